@@ -1,0 +1,102 @@
+"""The one module that converts between NED and MuJoCo's frames.
+
+MuJoCo world: ENU, x East, y North, z up. MuJoCo body: x forward, y port, z up (FLU).
+NED world: x North, y East, z down. NED body: x forward, y starboard, z down (FRD).
+
+Each hull is attached with a frame rotated +90 degrees about z, so its local x points North, and
+its planar joints are a slide along local x (North), a slide along local -y (East) and a hinge
+about local -z (down). The joint coordinates are therefore exactly (x_ned, y_ned, psi) and their
+velocities (x_dot_ned, y_dot_ned, r): a positive hinge angle is a clockwise turn seen from above.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Orientation of each vehicle's attachment frame in MuJoCo's world (w, x, y, z).
+ATTACH_QUAT = (np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5))
+#: Joint axes in the attachment frame giving (x_ned, y_ned, psi).
+JOINT_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, -1.0, 0.0), "psi": (0.0, 0.0, -1.0)}
+
+
+def ned_to_world(p_ned: np.ndarray) -> np.ndarray:
+    """NED position(s) to MuJoCo world (ENU) coordinates.
+
+    Args:
+        p_ned: (..., 3) x North, y East, z down [m].
+
+    Returns:
+        (..., 3) x East, y North, z up [m].
+    """
+    p = np.asarray(p_ned, dtype=float)
+    return np.stack([p[..., 1], p[..., 0], -p[..., 2]], axis=-1)
+
+
+def world_to_ned(p_world: np.ndarray) -> np.ndarray:
+    """MuJoCo world (ENU) position(s) to NED.
+
+    Args:
+        p_world: (..., 3) x East, y North, z up [m].
+
+    Returns:
+        (..., 3) x North, y East, z down [m].
+    """
+    p = np.asarray(p_world, dtype=float)
+    return np.stack([p[..., 1], p[..., 0], -p[..., 2]], axis=-1)
+
+
+def flu_to_frd(v_flu: np.ndarray) -> np.ndarray:
+    """A body-frame vector from MuJoCo's FLU body frame to the NED body frame (FRD).
+
+    Args:
+        v_flu: (..., 3) forward, left, up.
+
+    Returns:
+        (..., 3) forward, right (starboard), down.
+    """
+    v = np.asarray(v_flu, dtype=float)
+    return np.stack([v[..., 0], -v[..., 1], -v[..., 2]], axis=-1)
+
+
+def heading_from_world_xmat(xmat: np.ndarray) -> np.ndarray:
+    """Heading psi (from North, clockwise) of bodies from their MuJoCo world rotation matrices.
+
+    Args:
+        xmat: (..., 9) row-major rotation matrices (MuJoCo's ``data.xmat``).
+
+    Returns:
+        (...,) psi [rad] in (-pi, pi].
+    """
+    m = np.asarray(xmat, dtype=float).reshape(*np.shape(xmat)[:-1], 3, 3)
+    forward_world = m[..., :, 0]  # body x axis in ENU
+    return np.arctan2(forward_world[..., 0], forward_world[..., 1])
+
+
+def body_to_ned_velocity(psi: np.ndarray, nu_body: np.ndarray) -> np.ndarray:
+    """Ground velocity in NED from the body velocity: (x_dot, y_dot) = R(psi) (u, v), r.
+
+    Args:
+        psi: (N,) heading [rad].
+        nu_body: (N, 3) u, v [m/s], r [rad/s].
+
+    Returns:
+        (N, 3) x_dot, y_dot [m/s], r [rad/s].
+    """
+    c, s = np.cos(psi), np.sin(psi)
+    u, v = nu_body[:, 0], nu_body[:, 1]
+    return np.stack([c * u - s * v, s * u + c * v, nu_body[:, 2]], axis=1)
+
+
+def ned_to_body_velocity(psi: np.ndarray, vel_ned: np.ndarray) -> np.ndarray:
+    """Body velocity from the NED ground velocity: (u, v) = R(psi)^T (x_dot, y_dot), r.
+
+    Args:
+        psi: (N,) heading [rad].
+        vel_ned: (N, 3) x_dot, y_dot [m/s], r [rad/s].
+
+    Returns:
+        (N, 3) u, v [m/s], r [rad/s].
+    """
+    c, s = np.cos(psi), np.sin(psi)
+    xd, yd = vel_ned[:, 0], vel_ned[:, 1]
+    return np.stack([c * xd + s * yd, -s * xd + c * yd, vel_ned[:, 2]], axis=1)

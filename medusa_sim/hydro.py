@@ -1,0 +1,214 @@
+"""Hydrodynamics of the 3-DOF MEDUSA model as pure, vectorised functions of state and parameters.
+
+The model (SPEC section 3, Fossen's form with relative velocity nu_r = nu - nu_c)::
+
+    M_RB nu_dot + C_RB(nu) nu + M_A nu_r_dot + C_A(nu_r) nu_r + D(nu_r) nu_r = tau
+
+Every function works on all vehicles at once: states are arrays of shape (N, 3) in the layout of
+the MuJoCo joints (x_ned, y_ned, psi) and (x_dot_ned, y_dot_ned, r), currents are (N, 2) NED.
+
+How MuJoCo is made to integrate this model exactly (see :func:`applied_force_ned`): the hull's
+planar joints carry an armature equal to the added mass that can be put in the joint-space mass
+matrix without error (the smaller of the surge and sway added masses, isotropic in the plane,
+and N_rdot on the yaw hinge). The rigid-body Coriolis terms are then MuJoCo's own, and the rest of
+the model reduces to a force that depends on the relative velocity only (no acceleration
+feedback), scaled per body axis so that the remaining sway added mass is honoured exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from medusa_sim.frames import ned_to_body_velocity
+from medusa_sim.params import VehicleParams
+
+
+@dataclass(frozen=True)
+class HydroCoefficients:
+    """Struct of arrays, one entry per vehicle, of what the hydrodynamic force needs.
+
+    Attributes:
+        mass_kg: rigid mass m (N,).
+        iz_kgm2: rigid yaw inertia I_z (N,).
+        added_mass: M_A diagonal (N, 3): -X_udot, -Y_vdot, -N_rdot.
+        lin_damping: linear damping (N, 3): -X_u, -Y_v, -N_r (>= 0).
+        quad_damping: quadratic damping (N, 3): -X_|u|u, -Y_|v|v, -N_|r|r (>= 0).
+        armature: joint armature (N, 3) put in MuJoCo's mass matrix (x, y slides; yaw hinge).
+        axis_scale: (N, 3) ratio of MuJoCo's body-axis inertia to the model's (m + armature) /
+            (m + added mass) per body axis u, v, r.
+    """
+
+    mass_kg: np.ndarray
+    iz_kgm2: np.ndarray
+    added_mass: np.ndarray
+    lin_damping: np.ndarray
+    quad_damping: np.ndarray
+    armature: np.ndarray
+    axis_scale: np.ndarray
+
+    @classmethod
+    def from_params(cls, params: Sequence[VehicleParams]) -> HydroCoefficients:
+        """Stack the parameters of several vehicles.
+
+        Args:
+            params: one VehicleParams per vehicle, in joint order.
+
+        Returns:
+            The coefficients as (N,) and (N, 3) float arrays.
+        """
+        mass = np.array([p.rigid.mass_kg for p in params], dtype=float)
+        iz = np.array([p.rigid.iz_kgm2 for p in params], dtype=float)
+        h = [p.hydro for p in params]
+        added = np.array([hp.added_mass for hp in h], dtype=float)
+        lin = -np.array([(hp.x_u_kgps, hp.y_v_kgps, hp.n_r_kgm2ps) for hp in h], dtype=float)
+        quad = -np.array([(hp.x_uu_kgpm, hp.y_vv_kgpm, hp.n_rr_kgm2) for hp in h], dtype=float)
+        planar = np.minimum(added[:, 0], added[:, 1])
+        armature = np.stack([planar, planar, added[:, 2]], axis=1)
+        rigid = np.stack([mass, mass, iz], axis=1)
+        scale = (rigid + armature) / (rigid + added)
+        return cls(mass, iz, added, lin, quad, armature, scale)
+
+    @property
+    def thrust_exact(self) -> bool:
+        """True when MuJoCo's mass matrix is exact on surge and yaw (where thrust acts)."""
+        return bool(np.all(self.axis_scale[:, [0, 2]] == 1.0))
+
+
+def relative_body_velocity(
+    pose_ned: np.ndarray, vel_ned: np.ndarray, current_ned: np.ndarray
+) -> np.ndarray:
+    """Body-frame velocity relative to the water, nu_r = nu - nu_c.
+
+    Args:
+        pose_ned: (N, 3) x, y [m], psi [rad].
+        vel_ned: (N, 3) ground velocity x_dot, y_dot [m/s] and r [rad/s].
+        current_ned: (N, 2) current velocity V_c in NED [m/s].
+
+    Returns:
+        (N, 3) u_r, v_r [m/s], r [rad/s] (the current is irrotational).
+    """
+    rel = vel_ned.copy()
+    rel[:, :2] -= current_ned
+    return ned_to_body_velocity(pose_ned[:, 2], rel)
+
+
+def hydro_wrench(nu_r_body: np.ndarray, coeffs: HydroCoefficients) -> np.ndarray:
+    """Added-mass Coriolis and damping wrench, -C_A(nu_r) nu_r - D(nu_r) nu_r.
+
+    Args:
+        nu_r_body: (N, 3) relative body velocity u_r, v_r, r.
+        coeffs: stacked parameters.
+
+    Returns:
+        (N, 3) surge force [N], sway force [N], yaw moment [N m] on the hull.
+    """
+    ur, vr, r = nu_r_body[:, 0], nu_r_body[:, 1], nu_r_body[:, 2]
+    ma, dl, dq = coeffs.added_mass, coeffs.lin_damping, coeffs.quad_damping
+    d = dl + dq * np.abs(nu_r_body)
+    return np.stack(
+        [
+            ma[:, 1] * vr * r - d[:, 0] * ur,
+            -ma[:, 0] * ur * r - d[:, 1] * vr,
+            (ma[:, 0] - ma[:, 1]) * ur * vr - d[:, 2] * r,
+        ],
+        axis=1,
+    )
+
+
+def body_acceleration(
+    pose_ned: np.ndarray,
+    vel_ned: np.ndarray,
+    tau_body: np.ndarray,
+    current_ned: np.ndarray,
+    current_accel_ned: np.ndarray,
+    coeffs: HydroCoefficients,
+) -> np.ndarray:
+    """nu_dot of the full model, solved for the body acceleration (readable reference form).
+
+    (M_RB + M_A) nu_dot = tau - C_RB(nu) nu - C_A(nu_r) nu_r - D(nu_r) nu_r + M_A nu_c_dot,
+    with nu_c = R(psi)^T V_c, so nu_c_dot = r (v_c, -u_c, 0) + R(psi)^T V_c_dot.
+
+    Args:
+        pose_ned: (N, 3) pose.
+        vel_ned: (N, 3) ground velocity (NED) and yaw rate.
+        tau_body: (N, 3) thrust wrench (tau_u, tau_v, tau_r) [N, N, N m].
+        current_ned: (N, 2) or (2,) current V_c [m/s].
+        current_accel_ned: (N, 2) or (2,) its time derivative [m/s^2].
+        coeffs: stacked parameters.
+
+    Returns:
+        (N, 3) u_dot, v_dot [m/s^2], r_dot [rad/s^2].
+    """
+    psi = pose_ned[:, 2]
+    nu = ned_to_body_velocity(psi, vel_ned)
+    nu_r = relative_body_velocity(pose_ned, vel_ned, current_ned)
+    u, v, r = nu[:, 0], nu[:, 1], nu[:, 2]
+    m = coeffs.mass_kg
+    c_rb_nu = np.stack([-m * v * r, m * u * r, np.zeros_like(r)], axis=1)
+    nu_c = nu - nu_r
+    zero = np.zeros_like(r)
+    accel = np.broadcast_to(current_accel_ned, (len(psi), 2))
+    acc_body = ned_to_body_velocity(psi, np.stack([accel[:, 0], accel[:, 1], zero], axis=1))
+    nu_c_dot = np.stack([r * nu_c[:, 1] + acc_body[:, 0], -r * nu_c[:, 0] + acc_body[:, 1],
+                         np.zeros_like(r)], axis=1)
+    rigid = np.stack([m, m, coeffs.iz_kgm2], axis=1)
+    rhs = tau_body - c_rb_nu + hydro_wrench(nu_r, coeffs) + coeffs.added_mass * nu_c_dot
+    return rhs / (rigid + coeffs.added_mass)
+
+
+def applied_force_ned(
+    pose_ned: np.ndarray,
+    vel_ned: np.ndarray,
+    tau_body: np.ndarray | None,
+    current_ned: np.ndarray,
+    current_accel_ned: np.ndarray,
+    coeffs: HydroCoefficients,
+) -> np.ndarray:
+    """Generalised force on the (x, y, psi) joints that makes MuJoCo accelerate as the model.
+
+    MuJoCo's joints see M_mj = diag(m + a, m + a, I_z + a_r) (armature a) and apply the thrust
+    tau and the rigid-body Coriolis terms themselves. Writing nu_dot = a_b + (r v, -r u, 0) with
+    a_b the body-frame image of the world acceleration, the model reads
+    (M_RB + M_A) a_b = tau + G with
+
+        G_u = (m_a,v - m_a,u) r v_r + m_a,u (R^T V_c_dot)_x - d_u(u_r) u_r
+        G_v = (m_a,v - m_a,u) r u_r + m_a,v (R^T V_c_dot)_y - d_v(v_r) v_r
+        G_r = -(m_a,v - m_a,u) u_r v_r - d_r(r) r,
+
+    which depends on the relative velocity only. MuJoCo then needs
+    F = S (G + tau) - tau with S = M_mj (M_RB + M_A)^-1 per body axis.
+    For MEDUSA S_u = S_r = 1 and the thrusters give no sway force, so F = (G_u, S_v G_v, G_r).
+
+    Args:
+        pose_ned: (N, 3) pose.
+        vel_ned: (N, 3) ground velocity (NED) and yaw rate.
+        tau_body: (N, 3) thrust wrench that MuJoCo applies (tau_u, tau_v, tau_r); None when
+            ``coeffs.thrust_exact`` (S = 1 on every axis a thruster acts on).
+        current_ned: (N, 2) or (2,) current V_c [m/s].
+        current_accel_ned: (N, 2) or (2,) its time derivative [m/s^2].
+        coeffs: stacked parameters.
+
+    Returns:
+        (N, 3) generalised force on the joints x_ned [N], y_ned [N], psi [N m].
+    """
+    c, s = np.cos(pose_ned[:, 2]), np.sin(pose_ned[:, 2])
+    dx = vel_ned[:, 0] - current_ned[..., 0]
+    dy = vel_ned[:, 1] - current_ned[..., 1]
+    ur = c * dx + s * dy
+    vr = c * dy - s * dx
+    r = vel_ned[:, 2]
+    ma, dl, dq, sc = coeffs.added_mass, coeffs.lin_damping, coeffs.quad_damping, coeffs.axis_scale
+    dm = ma[:, 1] - ma[:, 0]
+    ax = c * current_accel_ned[..., 0] + s * current_accel_ned[..., 1]
+    ay = c * current_accel_ned[..., 1] - s * current_accel_ned[..., 0]
+    f_u = sc[:, 0] * (dm * r * vr + ma[:, 0] * ax - (dl[:, 0] + dq[:, 0] * np.abs(ur)) * ur)
+    f_v = sc[:, 1] * (dm * r * ur + ma[:, 1] * ay - (dl[:, 1] + dq[:, 1] * np.abs(vr)) * vr)
+    f_r = sc[:, 2] * (-dm * ur * vr - (dl[:, 2] + dq[:, 2] * np.abs(r)) * r)
+    if tau_body is not None:
+        f_u += (sc[:, 0] - 1.0) * tau_body[:, 0]
+        f_v += (sc[:, 1] - 1.0) * tau_body[:, 1]
+        f_r += (sc[:, 2] - 1.0) * tau_body[:, 2]
+    return np.stack([c * f_u - s * f_v, s * f_u + c * f_v, f_r], axis=1)

@@ -1,0 +1,275 @@
+"""The MuJoCo plant: the one adapter between medusa-sim's NED world and MuJoCo's data.
+
+Per physics step (all vehicles at once, one Python evaluation of the hydrodynamics):
+
+1. the thruster commands, delayed, are averaged over the step and written to ``ctrl``; MuJoCo's
+   filter actuators integrate the thruster lag inside RK4;
+2. the hydrodynamic force of :func:`medusa_sim.hydro.applied_force_ned` is evaluated at the
+   step's start and extrapolated to its midpoint from the previous step's value (second-order
+   Adams-Bashforth), then written to ``qfrc_applied``, which MuJoCo holds over the RK4 stages;
+3. ``mj_step``, then a check that every state is finite and MuJoCo raised no warning.
+
+The mass matrix carries the added mass as armature, so no force depends on an acceleration and
+the scheme is stable for any added-to-rigid mass ratio; its global error is O(dt^2).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Sequence
+
+import mujoco
+import numpy as np
+
+from medusa_sim.currents import ConstantCurrent, Current
+from medusa_sim.errors import ConfigError, DivergenceError
+from medusa_sim.frames import ned_to_body_velocity
+from medusa_sim.hydro import applied_force_ned, relative_body_velocity
+from medusa_sim.scene import Scene
+from medusa_sim.thrusters import THRUSTERS, DelayLine, ThrusterFault, percent_to_thrust
+
+_DIVERGENCE_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+)
+
+
+class MujocoPlant:
+    """N MEDUSA vehicles in MuJoCo with Table 2.2 hydrodynamics, a current and thrusters.
+
+    Attributes:
+        scene: the compiled scene.
+        model: the MjModel (a private copy when faults change it).
+        data: the MjData.
+        current: the current field.
+        dt: physics step [s].
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        current: Current | None = None,
+        faults: Sequence[ThrusterFault] = (),
+    ) -> None:
+        """Create the plant at the scene's start state.
+
+        Args:
+            scene: from :func:`medusa_sim.scene.build_scene`.
+            current: current field; None for still water.
+            faults: thruster faults to inject.
+        """
+        self.scene = scene
+        self.model = copy.copy(scene.model) if faults else scene.model
+        self.data = mujoco.MjData(self.model)
+        self.current = current if current is not None else ConstantCurrent()
+        self.dt = float(self.model.opt.timestep)
+        self.names = scene.names
+        n = len(self.names)
+        self._n = n
+        self._coeffs = scene.coeffs
+        self._thrust_exact = scene.coeffs.thrust_exact
+        self._arm = np.array([p.rigid.thruster_arm_m for p in scene.params])
+        self._pose = self.data.qpos.reshape(n, 3)
+        self._vel = self.data.qvel.reshape(n, 3)
+        self._qfrc = self.data.qfrc_applied.reshape(n, 3)
+        self._ctrl = self.data.ctrl.reshape(n, 2)
+        self._act = self.data.act.reshape(n, 2)
+        self._gain = self.model.actuator_gainprm[:, 0].reshape(n, 2)
+        self._faults = sorted(self._check_faults(faults), key=lambda f: f.t_start_s)
+        self._thr = [p.thruster for p in scene.params]
+        groups: dict[float, list[int]] = {}
+        for k, tp in enumerate(self._thr):
+            groups.setdefault(tp.delay_s, []).append(k)
+        self._delay_groups = [(DelayLine(d, 2 * len(ix)), np.array(ix)) for d, ix in groups.items()]
+        self.reset()
+
+    def _check_faults(self, faults: Sequence[ThrusterFault]) -> list[ThrusterFault]:
+        for f in faults:
+            if f.vehicle not in self.names:
+                raise ConfigError(f"fault.vehicle = {f.vehicle!r} is not in the scene {self.names}")
+        return list(faults)
+
+    # ----------------------------------------------------------------------------------------
+    # state
+    def reset(self) -> None:
+        """Return to the scene's start keyframe, idle thrusters, no fault active yet."""
+        key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, "start")
+        mujoco.mj_resetDataKeyframe(self.model, self.data, key)
+        self._gain[:] = 1.0
+        self._stuck = np.zeros((self._n, 2), dtype=bool)
+        self._stuck_value = np.zeros((self._n, 2))
+        self._next_fault = 0
+        self._f_prev: np.ndarray | None = None
+        for line, _ in self._delay_groups:
+            line.reset()
+        self._cmd = np.zeros((self._n, 2))
+        mujoco.mj_forward(self.model, self.data)
+
+    def set_state(self, pose_ned: np.ndarray, nu_body: np.ndarray) -> None:
+        """Overwrite the vehicles' pose and body velocity (restarts the force extrapolation).
+
+        Args:
+            pose_ned: (N, 3) x, y [m], psi [rad].
+            nu_body: (N, 3) u, v [m/s], r [rad/s] (ground velocity in the body frame).
+        """
+        pose = np.asarray(pose_ned, dtype=float).reshape(self._n, 3)
+        nu = np.asarray(nu_body, dtype=float).reshape(self._n, 3)
+        self._pose[:] = pose
+        c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+        self._vel[:, 0] = c * nu[:, 0] - s * nu[:, 1]
+        self._vel[:, 1] = s * nu[:, 0] + c * nu[:, 1]
+        self._vel[:, 2] = nu[:, 2]
+        self._f_prev = None
+        mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def t_s(self) -> float:
+        """Simulation time [s]."""
+        return float(self.data.time)
+
+    @property
+    def pose_ned(self) -> np.ndarray:
+        """(N, 3) x, y [m], psi [rad] (a copy)."""
+        return self._pose.copy()
+
+    @property
+    def vel_ned(self) -> np.ndarray:
+        """(N, 3) ground velocity x_dot, y_dot [m/s] and r [rad/s] (a copy)."""
+        return self._vel.copy()
+
+    @property
+    def nu_body(self) -> np.ndarray:
+        """(N, 3) body velocity over ground u, v [m/s], r [rad/s]."""
+        return ned_to_body_velocity(self._pose[:, 2], self._vel)
+
+    @property
+    def nu_r_body(self) -> np.ndarray:
+        """(N, 3) body velocity relative to the water u_r, v_r [m/s], r [rad/s]."""
+        vc, _ = self.current.sample(self.t_s)
+        return relative_body_velocity(self._pose, self._vel, vc)
+
+    @property
+    def thrust_n(self) -> np.ndarray:
+        """(N, 2) thrust delivered now by the port and starboard thrusters [N]."""
+        return self._gain * self._act
+
+    @property
+    def thrust_cmd_n(self) -> np.ndarray:
+        """(N, 2) latest commanded thrust after the static map, before delay and lag [N]."""
+        return self._cmd.copy()
+
+    # ----------------------------------------------------------------------------------------
+    # commands
+    def command_percent(self, pct: np.ndarray, at_s: float | None = None) -> None:
+        """Command the thrusters in percent.
+
+        Args:
+            pct: (N, 2) port and starboard commands [%].
+            at_s: time the command is issued [s], not before the current time; None: now.
+        """
+        pct = self._checked(pct, "pct")
+        cmd = np.empty((self._n, 2))
+        for k, tp in enumerate(self._thr):
+            cmd[k] = percent_to_thrust(pct[k], tp)
+        self._push(cmd, at_s)
+
+    def command_thrust(self, thrust_n: np.ndarray, at_s: float | None = None) -> None:
+        """Command the thrusters in newtons (through the same dead zone and limits).
+
+        Args:
+            thrust_n: (N, 2) port and starboard thrust commands [N].
+            at_s: time the command is issued [s], not before the current time; None: now.
+        """
+        f = self._checked(thrust_n, "thrust_n")
+        cmd = np.empty((self._n, 2))
+        for k, tp in enumerate(self._thr):
+            max_n = tp.max_thrust_n
+            dead_n = percent_to_thrust(np.array(tp.dead_zone_pct), tp)
+            clipped = np.clip(f[k], -max_n, max_n)
+            cmd[k] = np.where(np.abs(clipped) < dead_n, 0.0, clipped)
+        self._push(cmd, at_s)
+
+    def _checked(self, value: np.ndarray, unit: str) -> np.ndarray:
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != (self._n, 2):
+            raise ConfigError(f"thruster command: expected shape ({self._n}, 2), got {arr.shape}")
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            k, j = np.argwhere(bad)[0]
+            raise ConfigError(
+                f"thrust_{THRUSTERS[j]}_{unit} of vehicle {self.names[k]!r} at t = {self.t_s:.3f} s "
+                f"is {arr[k, j]}: commands must be finite")
+        return arr
+
+    def _push(self, cmd: np.ndarray, at_s: float | None) -> None:
+        t = self.t_s if at_s is None else float(at_s)
+        if not t >= self.t_s:
+            raise ConfigError(f"thruster command at t = {t} s is before the plant time {self.t_s} s")
+        self._cmd = cmd
+        for line, ix in self._delay_groups:
+            line.push(t, cmd[ix].ravel())
+
+    # ----------------------------------------------------------------------------------------
+    # stepping
+    def step(self) -> None:
+        """Advance one physics step.
+
+        Raises:
+            DivergenceError: a state became non-finite or MuJoCo reported a divergence.
+        """
+        t = float(self.data.time)
+        while self._next_fault < len(self._faults) and self._faults[self._next_fault].t_start_s <= t:
+            self._activate(self._faults[self._next_fault])
+            self._next_fault += 1
+        for line, ix in self._delay_groups:
+            self._ctrl[ix] = line.average(t, t + self.dt).reshape(-1, 2)
+        if self._stuck.any():
+            self._ctrl[self._stuck] = self._stuck_value[self._stuck]
+        vc, vc_dot = self.current.sample(t)
+        tau = None if self._thrust_exact else self._thrust_wrench()
+        force = applied_force_ned(self._pose, self._vel, tau, vc, vc_dot, self._coeffs)
+        if not np.isfinite(force).all():
+            self._diverged(force, "non-finite state or hydrodynamic force")
+        if self._f_prev is None:
+            self._qfrc[:] = force
+        else:
+            self._qfrc[:] = 1.5 * force - 0.5 * self._f_prev
+        self._f_prev = force
+        mujoco.mj_step(self.model, self.data)
+        warn = self.data.warning
+        if any(warn[w].number for w in _DIVERGENCE_WARNINGS) or not np.isfinite(self._vel).all():
+            self._diverged(np.abs(force), "MuJoCo reported a divergence")
+
+    def _thrust_wrench(self) -> np.ndarray:
+        f = self.thrust_n
+        return np.stack([f[:, 0] + f[:, 1], np.zeros(self._n), self._arm * (f[:, 0] - f[:, 1])],
+                        axis=1)
+
+    def _diverged(self, force: np.ndarray, detail: str) -> None:
+        bad = ~np.isfinite(force) | ~np.isfinite(self._vel) | ~np.isfinite(self._pose)
+        if bad.any():
+            k = int(np.argwhere(bad)[0][0])
+        else:
+            k = int(np.argmax(np.max(np.abs(force), axis=1)))
+        raise DivergenceError(self.names[k], float(self.data.time), detail)
+
+    def _activate(self, fault: ThrusterFault) -> None:
+        k, j = self.names.index(fault.vehicle), THRUSTERS.index(fault.thruster)
+        if fault.kind == "loss":
+            self._gain[k, j] = 1.0 - fault.fraction
+        else:
+            self._stuck[k, j] = True
+            held = self._act[k, j] if fault.stuck_thrust_n is None else fault.stuck_thrust_n
+            self._stuck_value[k, j] = held
+
+    def run_until(self, t_end_s: float) -> None:
+        """Step until the simulation time reaches t_end (to within half a step).
+
+        Args:
+            t_end_s: end time [s].
+        """
+        n = int(math.floor((t_end_s - self.t_s) / self.dt + 0.5))
+        for _ in range(max(n, 0)):
+            self.step()

@@ -1,0 +1,151 @@
+"""An independent reference of one MEDUSA: the SPEC section 3 equations in CasADi, with CVODES.
+
+The equations are written as printed, matrices and all, and solved for nu_dot symbolically:
+
+    M_RB nu_dot + C_RB(nu) nu + M_A nu_r_dot + C_A(nu_r) nu_r + D(nu_r) nu_r = tau,
+    nu_r = nu - nu_c,  nu_c = R(psi)^T V_c(t),  eta_dot = R(psi) nu_r + V_c,
+    F_dot = pole (F_cmd(t - delay) - F) for each thruster,  tau = (F_p + F_s, 0, l (F_p - F_s)).
+
+nu_c_dot comes from CasADi's differentiation of nu_c, not from a hand derivation. Nothing here
+is shared with the MuJoCo path except the parameter dataclasses. Inputs are piecewise (thrust
+commands held, the current linear between its breakpoints) and each piece is integrated by
+CVODES to tight tolerances.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from medusa_sim.currents import ConstantCurrent, Current
+from medusa_sim.params import VehicleParams
+
+
+def _rot(psi: ca.SX) -> ca.SX:
+    return ca.vertcat(ca.horzcat(ca.cos(psi), -ca.sin(psi)), ca.horzcat(ca.sin(psi), ca.cos(psi)))
+
+
+def vehicle_ode(params: VehicleParams) -> ca.Function:
+    """The right-hand side of the reference model as a CasADi function.
+
+    Args:
+        params: one vehicle's parameters.
+
+    Returns:
+        f(state[8], u[6]) -> state_dot[8] with state (x, y, psi, u, v, r, F_p, F_s) and
+        u = (F_p_cmd, F_s_cmd, V_c_N, V_c_E, V_c_dot_N, V_c_dot_E).
+    """
+    m, iz = params.rigid.mass_kg, params.rigid.iz_kgm2
+    arm = params.rigid.thruster_arm_m
+    h = params.hydro
+    state = ca.SX.sym("state", 8)
+    inp = ca.SX.sym("u", 6)
+    psi, nu, thrust = state[2], state[3:6], state[6:8]
+    vc, vc_dot = inp[2:4], inp[4:6]
+
+    def nu_c_of(psi_: ca.SX, vc_: ca.SX) -> ca.SX:
+        return ca.vertcat(_rot(psi_).T @ vc_, 0)
+
+    nu_c = nu_c_of(psi, vc)
+    nu_c_dot = ca.jacobian(nu_c, ca.vertcat(psi, vc)) @ ca.vertcat(nu[2], vc_dot)
+    nu_r = nu - nu_c
+    u, v, r = nu[0], nu[1], nu[2]
+    ur, vr = nu_r[0], nu_r[1]
+    m_rb = ca.diag(ca.vertcat(m, m, iz))
+    m_a = -ca.diag(ca.vertcat(h.x_udot_kg, h.y_vdot_kg, h.n_rdot_kgm2))
+    c_rb = ca.vertcat(ca.horzcat(0, 0, -m * v), ca.horzcat(0, 0, m * u),
+                      ca.horzcat(m * v, -m * u, 0))
+    c_a = ca.vertcat(ca.horzcat(0, 0, h.y_vdot_kg * vr), ca.horzcat(0, 0, -h.x_udot_kg * ur),
+                     ca.horzcat(-h.y_vdot_kg * vr, h.x_udot_kg * ur, 0))
+    d = ca.diag(ca.vertcat(-h.x_u_kgps - h.x_uu_kgpm * ca.fabs(ur),
+                           -h.y_v_kgps - h.y_vv_kgpm * ca.fabs(vr),
+                           -h.n_r_kgm2ps - h.n_rr_kgm2 * ca.fabs(r)))
+    tau = ca.vertcat(thrust[0] + thrust[1], 0, arm * (thrust[0] - thrust[1]))
+    # M_RB nu_dot + C_RB nu + M_A (nu_dot - nu_c_dot) + C_A nu_r + D nu_r = tau
+    nu_dot = ca.solve(m_rb + m_a, tau - c_rb @ nu - c_a @ nu_r - d @ nu_r + m_a @ nu_c_dot)
+    eta_dot = ca.vertcat(_rot(psi) @ nu_r[0:2] + vc, r)
+    f_dot = params.thruster.lag_pole_radps * (inp[0:2] - thrust)
+    return ca.Function("medusa_ode", [state, inp], [ca.vertcat(eta_dot, nu_dot, f_dot)])
+
+
+@dataclass(frozen=True)
+class ReferenceResult:
+    """Reference trajectory sampled at the requested times.
+
+    Attributes:
+        t_s: (K,) sample times [s].
+        pose_ned: (K, 3) x, y [m], psi [rad].
+        nu_body: (K, 3) u, v [m/s], r [rad/s].
+        thrust_n: (K, 2) delivered port and starboard thrust [N].
+    """
+
+    t_s: np.ndarray
+    pose_ned: np.ndarray
+    nu_body: np.ndarray
+    thrust_n: np.ndarray
+
+
+def simulate_reference(
+    params: VehicleParams,
+    command_times_s: np.ndarray,
+    command_thrust_n: np.ndarray,
+    sample_times_s: np.ndarray,
+    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    initial_nu: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    current: Current | None = None,
+    tol: float = 1e-11,
+) -> ReferenceResult:
+    """Integrate the reference model with CVODES from t = 0.
+
+    Args:
+        params: vehicle parameters (rigid part as the MJCF gives it).
+        command_times_s: (C,) increasing times at which the thrust commands change [s].
+        command_thrust_n: (C, 2) port and starboard commands [N] after the static thruster map
+            (dead zone, saturation); zero before the first time. They reach the propellers
+            ``params.thruster.delay_s`` later.
+        sample_times_s: (K,) increasing output times [s], >= 0.
+        initial_pose: NED x, y [m], psi [rad] at t = 0.
+        initial_nu: body u, v [m/s], r [rad/s] at t = 0 (thrusters idle).
+        current: current field; None for still water.
+        tol: relative and absolute tolerance of CVODES.
+
+    Returns:
+        The reference at the sample times.
+    """
+    current = current if current is not None else ConstantCurrent()
+    ode = vehicle_ode(params)
+    x = ca.SX.sym("x", 8)
+    tau = ca.SX.sym("tau")  # normalised time in the piece, 0..1
+    p = ca.SX.sym("p", 7)  # F_p_cmd, F_s_cmd, V_c at the piece's start (2), V_c_dot (2), duration
+    vc = p[2:4] + p[4:6] * p[6] * tau
+    rhs = p[6] * ode(x, ca.vertcat(p[0:2], vc, p[4:6]))
+    piece = ca.integrator("piece", "cvodes", {"t": tau, "x": x, "p": p, "ode": rhs}, 0.0, 1.0,
+                          {"abstol": tol, "reltol": tol, "max_num_steps": 100000})
+    switch = np.asarray(command_times_s, dtype=float) + params.thruster.delay_s
+    cmds = np.asarray(command_thrust_n, dtype=float).reshape(-1, 2)
+    samples = np.asarray(sample_times_s, dtype=float)
+    t_end = float(samples[-1])
+    cuts = np.concatenate([switch, current.breakpoints(0.0, t_end), samples])
+    cuts = np.unique(cuts[(cuts > 0.0) & (cuts <= t_end)])
+    state = np.array([*initial_pose, *initial_nu, 0.0, 0.0], dtype=float)
+    out = np.empty((len(samples), 8))
+    k_out = 0
+    while k_out < len(samples) and samples[k_out] <= 0.0:
+        out[k_out] = state
+        k_out += 1
+    t = 0.0
+    for t_next in cuts:
+        mid = 0.5 * (t + t_next)
+        n_active = int(np.searchsorted(switch, mid, side="right"))
+        cmd = cmds[n_active - 1] if n_active else np.zeros(2)
+        vc_mid, vc_dot = current.sample(mid)
+        vc0 = vc_mid - vc_dot * (mid - t)
+        par = np.concatenate([cmd, vc0, vc_dot, [t_next - t]])
+        state = np.asarray(piece(x0=state, p=par)["xf"]).ravel()
+        t = t_next
+        while k_out < len(samples) and samples[k_out] <= t + 1e-12:
+            out[k_out] = state
+            k_out += 1
+    return ReferenceResult(samples, out[:, 0:3], out[:, 3:6], out[:, 6:8])

@@ -1,0 +1,188 @@
+"""The DSOR thruster model, the common/differential mode mapping (Eq. 2.18) and faults.
+
+Chain, per thruster (SPEC section 3): command [%] -> saturation at +-max_pct -> dead zone ->
+RPM = 45 pct -> force = K RPM |RPM| [N] -> transport delay -> first-order lag on the force.
+The static part and the delay are here (vectorised over all thrusters); the lag is MuJoCo's own
+actuator dynamics (``dyntype="filter"``), so the RK4 integrator integrates it with the hull.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from medusa_sim.errors import ConfigError
+from medusa_sim.params import ThrusterParams
+
+THRUSTERS = ("port", "stbd")
+
+
+def percent_to_thrust(pct: np.ndarray, params: ThrusterParams) -> np.ndarray:
+    """Static thruster map: saturation, dead zone and the RPM-squared force law.
+
+    Args:
+        pct: commands [%], any shape.
+        params: thruster model.
+
+    Returns:
+        Commanded forces [N], same shape (the delay and lag come after).
+    """
+    p = np.clip(np.asarray(pct, dtype=float), -params.max_pct, params.max_pct)
+    p = np.where(np.abs(p) < params.dead_zone_pct, 0.0, p)
+    rpm = params.rpm_per_pct * p
+    return params.thrust_coeff_n_per_rpm2 * rpm * np.abs(rpm)
+
+
+def thrust_to_percent(thrust_n: np.ndarray, params: ThrusterParams) -> np.ndarray:
+    """Inverse of the force law (no saturation or dead zone applied): the command for a force.
+
+    Args:
+        thrust_n: desired forces [N], any shape.
+        params: thruster model.
+
+    Returns:
+        Commands [%] whose RPM-squared force is the given one.
+    """
+    f = np.asarray(thrust_n, dtype=float)
+    rpm = np.sign(f) * np.sqrt(np.abs(f) / params.thrust_coeff_n_per_rpm2)
+    return rpm / params.rpm_per_pct
+
+
+def common_differential(
+    thrust_port_n: np.ndarray, thrust_stbd_n: np.ndarray, arm_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 2.18: tau_u = F_p + F_s, tau_r = l (F_p - F_s) (NED: port thrust turns to starboard).
+
+    Args:
+        thrust_port_n: port thrust [N].
+        thrust_stbd_n: starboard thrust [N].
+        arm_m: l, lateral arm of each thruster [m].
+
+    Returns:
+        (tau_u [N], tau_r [N m]).
+    """
+    return thrust_port_n + thrust_stbd_n, arm_m * (thrust_port_n - thrust_stbd_n)
+
+
+def thrusts_from_modes(
+    tau_u_n: np.ndarray, tau_r_nm: np.ndarray, arm_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of Eq. 2.18: the port and starboard thrusts for a common and differential mode.
+
+    Args:
+        tau_u_n: common mode, surge force [N].
+        tau_r_nm: differential mode, yaw moment [N m].
+        arm_m: l [m].
+
+    Returns:
+        (F_p [N], F_s [N]), unsaturated.
+    """
+    half_diff = 0.5 * np.asarray(tau_r_nm, dtype=float) / arm_m
+    half_sum = 0.5 * np.asarray(tau_u_n, dtype=float)
+    return half_sum + half_diff, half_sum - half_diff
+
+
+@dataclass(frozen=True)
+class ThrusterFault:
+    """A thruster fault from a given time on.
+
+    Attributes:
+        vehicle: vehicle name.
+        thruster: "port" or "stbd".
+        t_start_s: time the fault appears [s].
+        kind: "loss" (the thruster gives only 1 - fraction of its thrust) or "stuck" (it stops
+            following commands and holds the thrust it delivered at t_start_s, or
+            ``stuck_thrust_n`` if given, which it approaches through its lag).
+        fraction: lost fraction of thrust for "loss", in [0, 1].
+        stuck_thrust_n: thrust a stuck thruster settles to [N]; None holds the current one.
+    """
+
+    vehicle: str
+    thruster: str
+    t_start_s: float
+    kind: str = "loss"
+    fraction: float = 1.0
+    stuck_thrust_n: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.thruster not in THRUSTERS:
+            raise ConfigError(f"fault.thruster = {self.thruster!r}: expected one of {THRUSTERS}")
+        if self.kind not in ("loss", "stuck"):
+            raise ConfigError(f"fault.kind = {self.kind!r}: expected 'loss' or 'stuck'")
+        if not math.isfinite(self.t_start_s) or self.t_start_s < 0.0:
+            raise ConfigError(f"fault.t_start_s = {self.t_start_s} must be finite and >= 0")
+        if not 0.0 <= self.fraction <= 1.0:
+            raise ConfigError(f"fault.fraction = {self.fraction} must be in [0, 1]")
+        if self.stuck_thrust_n is not None and not math.isfinite(self.stuck_thrust_n):
+            raise ConfigError("fault.stuck_thrust_n must be finite")
+
+
+class DelayLine:
+    """Transport delay of a zero-order-held vector signal, read as averages over physics steps.
+
+    The signal u(t) is piecewise constant, changing at the times it is pushed. ``average(t0, t1)``
+    returns the mean of u(t - delay) over [t0, t1], so a delay that is not a multiple of the
+    physics step is honoured to second order by the linear lag that follows it.
+
+    Attributes:
+        delay_s: the transport delay [s].
+    """
+
+    def __init__(self, delay_s: float, size: int) -> None:
+        """Create an idle line.
+
+        Args:
+            delay_s: transport delay [s] (>= 0).
+            size: length of the signal vector.
+        """
+        self.delay_s = float(delay_s)
+        self.size = int(size)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every command: the input is zero for all past time."""
+        self._times: list[float] = [-math.inf]
+        self._values: list[np.ndarray] = [np.zeros(self.size)]
+
+    def push(self, t_s: float, value: np.ndarray) -> None:
+        """Set the input from time t on (t must not go back in time).
+
+        Args:
+            t_s: time of the change [s].
+            value: the new input.
+        """
+        if t_s < self._times[-1]:
+            raise ConfigError(f"delay line: command time {t_s} s goes back in time")
+        if np.array_equal(value, self._values[-1]):
+            return
+        if t_s == self._times[-1]:
+            self._values[-1] = np.array(value, dtype=float)
+            return
+        self._times.append(float(t_s))
+        self._values.append(np.array(value, dtype=float))
+
+    def average(self, t0_s: float, t1_s: float) -> np.ndarray:
+        """Mean of the delayed input over [t0, t1] (t0 non-decreasing between calls).
+
+        Args:
+            t0_s: start of the window [s].
+            t1_s: end of the window [s] (> t0).
+
+        Returns:
+            The averaged delayed input.
+        """
+        a, b = t0_s - self.delay_s, t1_s - self.delay_s
+        times, values = self._times, self._values
+        while len(times) > 1 and times[1] <= a:
+            del times[0], values[0]
+        if len(times) == 1 or times[1] >= b:
+            return values[0]
+        acc = np.zeros_like(values[0])
+        for k, start in enumerate(times):
+            if start >= b:
+                break
+            end = times[k + 1] if k + 1 < len(times) else math.inf
+            acc += values[k] * (min(end, b) - max(start, a))
+        return acc / (b - a)
