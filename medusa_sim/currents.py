@@ -29,6 +29,23 @@ class Current:
         """
         raise NotImplementedError
 
+    @property
+    def is_constant(self) -> bool:
+        """True when V_c_dot is zero at all times (lets the plant skip that term)."""
+        return False
+
+    def mean_accel(self, t0_s: float, t1_s: float) -> np.ndarray:
+        """Mean of V_c_dot over [t0, t1] (the velocity change over the interval / its length).
+
+        Args:
+            t0_s: start [s].
+            t1_s: end [s] (> t0).
+
+        Returns:
+            NED acceleration [m/s^2], shape (2,).
+        """
+        return (self.sample(t1_s)[0] - self.sample(t0_s)[0]) / (t1_s - t0_s)
+
     def breakpoints(self, t0_s: float, t1_s: float) -> np.ndarray:
         """Times in (t0, t1) where V_c_dot jumps (for the reference integrator).
 
@@ -74,6 +91,11 @@ class ConstantCurrent(Current):
 
     def sample(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         return self.velocity_ned, np.zeros(2)
+
+    @property
+    def is_constant(self) -> bool:
+        """True: V_c_dot is zero at all times."""
+        return True
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,9 @@ feedback), scaled per body axis so that the remaining sway added mass is honoure
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from functools import cached_property
 
 import numpy as np
 
@@ -70,6 +71,16 @@ class HydroCoefficients:
         rigid = np.stack([mass, mass, iz], axis=1)
         scale = (rigid + armature) / (rigid + added)
         return cls(mass, iz, added, lin, quad, armature, scale)
+
+    @cached_property
+    def coriolis_j(self) -> np.ndarray:
+        """1j (m_a,v - m_a,u), the added-mass Coriolis factor of the fast path (N,)."""
+        return 1j * (self.added_mass[:, 1] - self.added_mass[:, 0])
+
+    @cached_property
+    def munk(self) -> np.ndarray:
+        """-(m_a,v - m_a,u) = m_a,u - m_a,v, the Munk-moment coefficient [kg] (N,)."""
+        return self.added_mass[:, 0] - self.added_mass[:, 1]
 
     @property
     def thrust_exact(self) -> bool:
@@ -164,7 +175,7 @@ def applied_force_ned(
     vel_ned: np.ndarray,
     tau_body: np.ndarray | None,
     current_ned: np.ndarray,
-    current_accel_ned: np.ndarray,
+    current_accel_ned: np.ndarray | None,
     coeffs: HydroCoefficients,
 ) -> np.ndarray:
     """Generalised force on the (x, y, psi) joints that makes MuJoCo accelerate as the model.
@@ -178,37 +189,73 @@ def applied_force_ned(
         G_v = (m_a,v - m_a,u) r u_r + m_a,v (R^T V_c_dot)_y - d_v(v_r) v_r
         G_r = -(m_a,v - m_a,u) u_r v_r - d_r(r) r,
 
-    which depends on the relative velocity only. MuJoCo then needs
+    which depends on the relative velocity only (and on V_c_dot, which the plant adds through
+    :func:`current_accel_force_ned` evaluated at the step's midpoint). MuJoCo then needs
     F = S (G + tau) - tau with S = M_mj (M_RB + M_A)^-1 per body axis.
     For MEDUSA S_u = S_r = 1 and the thrusters give no sway force, so F = (G_u, S_v G_v, G_r).
+
+    This is the per-step hot path: planar vectors are complex numbers (x + i y, rotated by
+    exp(-i psi) into the body frame) to keep the number of numpy calls small.
+    :func:`body_acceleration` is the readable form it is tested against.
 
     Args:
         pose_ned: (N, 3) pose.
         vel_ned: (N, 3) ground velocity (NED) and yaw rate.
         tau_body: (N, 3) thrust wrench that MuJoCo applies (tau_u, tau_v, tau_r); None when
             ``coeffs.thrust_exact`` (S = 1 on every axis a thruster acts on).
-        current_ned: (N, 2) or (2,) current V_c [m/s].
-        current_accel_ned: (N, 2) or (2,) its time derivative [m/s^2].
+        current_ned: (2,) uniform current V_c [m/s] (or (N, 2)).
+        current_accel_ned: (2,) its time derivative [m/s^2] (or (N, 2)); None when zero.
         coeffs: stacked parameters.
 
     Returns:
         (N, 3) generalised force on the joints x_ned [N], y_ned [N], psi [N m].
     """
-    c, s = np.cos(pose_ned[:, 2]), np.sin(pose_ned[:, 2])
-    dx = vel_ned[:, 0] - current_ned[..., 0]
-    dy = vel_ned[:, 1] - current_ned[..., 1]
-    ur = c * dx + s * dy
-    vr = c * dy - s * dx
+    n = len(pose_ned)
+    rot_to_body = np.exp(-1j * pose_ned[:, 2])
+    vc = np.asarray(current_ned)
+    rel = ((vel_ned[:, 0] - vc[..., 0]) + 1j * (vel_ned[:, 1] - vc[..., 1])) * rot_to_body
+    rel_f = rel.view(np.float64).reshape(n, 2)  # u_r, v_r
     r = vel_ned[:, 2]
-    ma, dl, dq, sc = coeffs.added_mass, coeffs.lin_damping, coeffs.quad_damping, coeffs.axis_scale
-    dm = ma[:, 1] - ma[:, 0]
-    ax = c * current_accel_ned[..., 0] + s * current_accel_ned[..., 1]
-    ay = c * current_accel_ned[..., 1] - s * current_accel_ned[..., 0]
-    f_u = sc[:, 0] * (dm * r * vr + ma[:, 0] * ax - (dl[:, 0] + dq[:, 0] * np.abs(ur)) * ur)
-    f_v = sc[:, 1] * (dm * r * ur + ma[:, 1] * ay - (dl[:, 1] + dq[:, 1] * np.abs(vr)) * vr)
-    f_r = sc[:, 2] * (-dm * ur * vr - (dl[:, 2] + dq[:, 2] * np.abs(r)) * r)
+    # (m_a,v - m_a,u) r (v_r, u_r) = (m_a,v - m_a,u) r i conj(u_r + i v_r)
+    g = (coeffs.coriolis_j * r) * np.conj(rel)
+    g_f = g.view(np.float64).reshape(n, 2)
+    g_f -= (coeffs.lin_damping[:, :2] + coeffs.quad_damping[:, :2] * np.abs(rel_f)) * rel_f
+    if current_accel_ned is not None:
+        ac = np.asarray(current_accel_ned)
+        acc_body = ((ac[..., 0] + 1j * ac[..., 1]) * rot_to_body).view(np.float64)
+        g_f += coeffs.added_mass[:, :2] * acc_body.reshape(n, 2)
+    g_f *= coeffs.axis_scale[:, :2]
+    out = np.empty((n, 3))
+    g_ned = g * np.conj(rot_to_body)
+    out[:, 0] = g_ned.real
+    out[:, 1] = g_ned.imag
+    d_r = coeffs.lin_damping[:, 2] + coeffs.quad_damping[:, 2] * np.abs(r)
+    out[:, 2] = coeffs.axis_scale[:, 2] * (coeffs.munk * rel_f[:, 0] * rel_f[:, 1] - d_r * r)
     if tau_body is not None:
-        f_u += (sc[:, 0] - 1.0) * tau_body[:, 0]
-        f_v += (sc[:, 1] - 1.0) * tau_body[:, 1]
-        f_r += (sc[:, 2] - 1.0) * tau_body[:, 2]
-    return np.stack([c * f_u - s * f_v, s * f_u + c * f_v, f_r], axis=1)
+        extra = (coeffs.axis_scale - 1.0) * tau_body
+        extra_ned = (extra[:, 0] + 1j * extra[:, 1]) * np.conj(rot_to_body)
+        out[:, 0] += extra_ned.real
+        out[:, 1] += extra_ned.imag
+        out[:, 2] += extra[:, 2]
+    return out
+
+
+def current_accel_force_ned(
+    psi: np.ndarray, current_accel_ned: np.ndarray, coeffs: HydroCoefficients
+) -> np.ndarray:
+    """The V_c_dot part of :func:`applied_force_ned`: S M_A R(psi)^T V_c_dot, in joint space.
+
+    Args:
+        psi: (N,) heading [rad].
+        current_accel_ned: (2,) current acceleration V_c_dot [m/s^2].
+        coeffs: stacked parameters.
+
+    Returns:
+        (N, 3) generalised force on the joints (the yaw entry is zero).
+    """
+    n = len(psi)
+    rot = np.exp(-1j * psi)
+    acc = ((current_accel_ned[0] + 1j * current_accel_ned[1]) * rot).view(np.float64).reshape(n, 2)
+    f = (coeffs.axis_scale[:, :2] * coeffs.added_mass[:, :2] * acc).copy().view(np.complex128)
+    f_ned = f[:, 0] * np.conj(rot)
+    return np.stack([f_ned.real, f_ned.imag, np.zeros(n)], axis=1)

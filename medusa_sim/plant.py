@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import mujoco
 import numpy as np
@@ -25,15 +25,9 @@ import numpy as np
 from medusa_sim.currents import ConstantCurrent, Current
 from medusa_sim.errors import ConfigError, DivergenceError
 from medusa_sim.frames import ned_to_body_velocity
-from medusa_sim.hydro import applied_force_ned, relative_body_velocity
+from medusa_sim.hydro import applied_force_ned, current_accel_force_ned, relative_body_velocity
 from medusa_sim.scene import Scene
 from medusa_sim.thrusters import THRUSTERS, DelayLine, ThrusterFault, percent_to_thrust
-
-_DIVERGENCE_WARNINGS = (
-    mujoco.mjtWarning.mjWARN_BADQACC,
-    mujoco.mjtWarning.mjWARN_BADQPOS,
-    mujoco.mjtWarning.mjWARN_BADQVEL,
-)
 
 
 class MujocoPlant:
@@ -64,6 +58,7 @@ class MujocoPlant:
         self.model = copy.copy(scene.model) if faults else scene.model
         self.data = mujoco.MjData(self.model)
         self.current = current if current is not None else ConstantCurrent()
+        self._still_current = self.current.is_constant
         self.dt = float(self.model.opt.timestep)
         self.names = scene.names
         n = len(self.names)
@@ -124,6 +119,22 @@ class MujocoPlant:
         self._f_prev = None
         mujoco.mj_forward(self.model, self.data)
 
+    def set_thrust_state(self, thrust_n: np.ndarray) -> None:
+        """Start from thrusters that have delivered these forces for ever (steady commands).
+
+        Sets the lag states and the whole delay history to the given forces, e.g. to start a
+        run in steady straight motion.
+
+        Args:
+            thrust_n: (N, 2) port and starboard thrust [N], within the thruster limits.
+        """
+        f = self._checked(thrust_n, "n")
+        self._act[:] = f
+        self._cmd = f.copy()
+        for line, ix in self._delay_groups:
+            line.reset(f[ix].ravel())
+        mujoco.mj_forward(self.model, self.data)
+
     @property
     def t_s(self) -> float:
         """Simulation time [s]."""
@@ -182,7 +193,7 @@ class MujocoPlant:
             thrust_n: (N, 2) port and starboard thrust commands [N].
             at_s: time the command is issued [s], not before the current time; None: now.
         """
-        f = self._checked(thrust_n, "thrust_n")
+        f = self._checked(thrust_n, "n")
         cmd = np.empty((self._n, 2))
         for k, tp in enumerate(self._thr):
             max_n = tp.max_thrust_n
@@ -220,40 +231,45 @@ class MujocoPlant:
             DivergenceError: a state became non-finite or MuJoCo reported a divergence.
         """
         t = float(self.data.time)
-        while self._next_fault < len(self._faults) and self._faults[self._next_fault].t_start_s <= t:
+        # A fault starts on the physics step nearest to its start time.
+        t_fault = t + 0.5 * self.dt
+        while self._next_fault < len(self._faults) and self._faults[self._next_fault].t_start_s <= t_fault:
             self._activate(self._faults[self._next_fault])
             self._next_fault += 1
         for line, ix in self._delay_groups:
             self._ctrl[ix] = line.average(t, t + self.dt).reshape(-1, 2)
         if self._stuck.any():
             self._ctrl[self._stuck] = self._stuck_value[self._stuck]
-        vc, vc_dot = self.current.sample(t)
+        vc, _ = self.current.sample(t)
         tau = None if self._thrust_exact else self._thrust_wrench()
-        force = applied_force_ned(self._pose, self._vel, tau, vc, vc_dot, self._coeffs)
+        force = applied_force_ned(self._pose, self._vel, tau, vc, None, self._coeffs)
         if not np.isfinite(force).all():
-            self._diverged(force, "non-finite state or hydrodynamic force")
+            self._diverged(force, "non-finite or overflowing velocity")
         if self._f_prev is None:
             self._qfrc[:] = force
         else:
-            self._qfrc[:] = 1.5 * force - 0.5 * self._f_prev
+            np.subtract(1.5 * force, 0.5 * self._f_prev, out=self._qfrc)
         self._f_prev = force
+        if not self._still_current:
+            # V_c_dot is a known function of time: use its exact mean over the step, rotated at
+            # the step's midpoint heading, instead of extrapolating across its jumps.
+            psi_mid = self._pose[:, 2] + 0.5 * self.dt * self._vel[:, 2]
+            self._qfrc += current_accel_force_ned(
+                psi_mid, self.current.mean_accel(t, t + self.dt), self._coeffs)
         mujoco.mj_step(self.model, self.data)
-        warn = self.data.warning
-        if any(warn[w].number for w in _DIVERGENCE_WARNINGS) or not np.isfinite(self._vel).all():
-            self._diverged(np.abs(force), "MuJoCo reported a divergence")
+        # scene.xml disables MuJoCo's auto-reset, so a bad step leaves non-finite values here.
+        if not np.isfinite(self._vel).all():
+            self._diverged(self._vel, "non-finite velocity after the physics step")
 
     def _thrust_wrench(self) -> np.ndarray:
         f = self.thrust_n
         return np.stack([f[:, 0] + f[:, 1], np.zeros(self._n), self._arm * (f[:, 0] - f[:, 1])],
                         axis=1)
 
-    def _diverged(self, force: np.ndarray, detail: str) -> None:
-        bad = ~np.isfinite(force) | ~np.isfinite(self._vel) | ~np.isfinite(self._pose)
-        if bad.any():
-            k = int(np.argwhere(bad)[0][0])
-        else:
-            k = int(np.argmax(np.max(np.abs(force), axis=1)))
-        raise DivergenceError(self.names[k], float(self.data.time), detail)
+    def _diverged(self, values: np.ndarray, detail: str) -> None:
+        """Name the first vehicle whose (N, 3) values are not finite and stop."""
+        k = int(np.argwhere(~np.isfinite(values))[0][0])
+        raise DivergenceError(self.names[k], self.t_s, detail)
 
     def _activate(self, fault: ThrusterFault) -> None:
         k, j = self.names.index(fault.vehicle), THRUSTERS.index(fault.thruster)

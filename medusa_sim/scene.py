@@ -12,20 +12,20 @@ import math
 import os
 import re
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from dm_control import mjcf  # noqa: E402
+import mujoco
+import numpy as np
+from dm_control import mjcf
 
-from medusa_sim import frames  # noqa: E402
-from medusa_sim.errors import ConfigError  # noqa: E402
-from medusa_sim.hydro import HydroCoefficients  # noqa: E402
-from medusa_sim.params import HydroParams, RigidBody, ThrusterParams, VehicleParams  # noqa: E402
+from medusa_sim import frames
+from medusa_sim.errors import ConfigError
+from medusa_sim.hydro import HydroCoefficients
+from medusa_sim.params import HydroParams, RigidBody, ThrusterParams, VehicleParams
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models" / "medusa"
 VEHICLE_XML = MODELS_DIR / "medusa.xml"

@@ -141,10 +141,11 @@ class DelayLine:
         self.size = int(size)
         self.reset()
 
-    def reset(self) -> None:
-        """Forget every command: the input is zero for all past time."""
+    def reset(self, value: np.ndarray | None = None) -> None:
+        """Forget every command: the input is ``value`` (default zero) for all past time."""
         self._times: list[float] = [-math.inf]
-        self._values: list[np.ndarray] = [np.zeros(self.size)]
+        init = np.zeros(self.size) if value is None else np.array(value, dtype=float)
+        self._values: list[np.ndarray] = [init]
 
     def push(self, t_s: float, value: np.ndarray) -> None:
         """Set the input from time t on (t must not go back in time).

@@ -6,8 +6,11 @@
 <mujoco model="medusa_scene">
   <include file="medusa.xml"/>
 
-  <!-- Physics step 0.01 s (100 Hz, ten steps per 10 Hz control period), RK4. -->
-  <option timestep="0.01" integrator="RK4"/>
+  <!-- Physics step 0.01 s (100 Hz, ten steps per 10 Hz control period), RK4. Auto-reset off:
+       medusa_sim.plant stops a diverging run with the vehicle's name instead. -->
+  <option timestep="0.01" integrator="RK4">
+    <flag autoreset="disable"/>
+  </option>
 
   <statistic center="0 0 0" extent="30"/>
 

@@ -1,0 +1,102 @@
+"""Bit-identical reruns, and clear errors on bad input or a diverging run."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from medusa_sim.currents import ConstantCurrent, GaussMarkov, GaussMarkovCurrent
+from medusa_sim.errors import ConfigError, DivergenceError
+from medusa_sim.params import HydroParams, ThrusterParams
+from medusa_sim.plant import MujocoPlant
+from medusa_sim.replay import read_commands
+from medusa_sim.scene import VehicleSpec, build_scene
+
+
+def _gm_current(seed):
+    return GaussMarkovCurrent(GaussMarkov(0.2, 0.1, 10.0, 0.0, 0.4),
+                              GaussMarkov(1.0, 0.4, 15.0, 0.0, 2.0), period_s=1.0, seed=seed)
+
+
+def _run(seed):
+    scene = build_scene([VehicleSpec("a"), VehicleSpec("b", role="auv", depth_m=3.0)])
+    plant = MujocoPlant(scene, current=_gm_current(seed))
+    out = []
+    for k in range(30):
+        plant.command_percent(np.array([[50 + k, 40.0], [30.0, 70 - k]]))
+        plant.run_until(plant.t_s + 1.0)
+        out.append(np.concatenate([plant.pose_ned.ravel(), plant.vel_ned.ravel()]))
+    return np.array(out)
+
+
+def test_same_inputs_and_seed_are_bit_identical():
+    """Same commands and current seed: identical bits; another seed: a different trajectory."""
+    a, b, c = _run(5), _run(5), _run(6)
+    assert a.tobytes() == b.tobytes()
+    assert not np.array_equal(a, c)
+
+
+def test_gauss_markov_current_is_bounded_and_reproducible():
+    """Speed and direction stay within their bounds; the draws do not depend on query order."""
+    cur = _gm_current(1)
+    t = np.linspace(0, 2000, 4001)
+    v = np.array([cur.sample(x)[0] for x in t])
+    speed = np.hypot(v[:, 0], v[:, 1])
+    assert speed.max() <= 0.4 + 1e-12 and speed.min() >= 0.0
+    jumped = _gm_current(1)  # queried far ahead first, then back: same draws
+    late, early = jumped.sample(1500.3)[0], jumped.sample(10.0)[0]
+    np.testing.assert_array_equal(late, cur.sample(1500.3)[0])
+    np.testing.assert_array_equal(early, v[20])
+
+
+@pytest.mark.parametrize(("make", "field"), [
+    (lambda: VehicleSpec("x", role="rov"), "role"),
+    (lambda: VehicleSpec("x", mass_kg=-17.0), "mass_kg"),
+    (lambda: VehicleSpec("x", role="auv", depth_m=0.0), "depth_m"),
+    (lambda: HydroParams(x_u_kgps=0.2), "hydro.x_u_kgps"),
+    (lambda: HydroParams(n_rr_kgm2=float("nan")), "hydro.n_rr_kgm2"),
+    (lambda: ThrusterParams(lag_pole_radps=-1.0), "thruster.lag_pole_radps"),
+    (lambda: ConstantCurrent(speed_mps=-0.1), "current.speed_mps"),
+    (lambda: build_scene([VehicleSpec("a"), VehicleSpec("a")]), "unique"),
+])
+def test_bad_configuration_names_the_field(make, field):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        make()
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_non_finite_thrust_is_refused(bad):
+    plant = MujocoPlant(build_scene([VehicleSpec("a"), VehicleSpec("b")]))
+    with pytest.raises(ConfigError, match=r"thrust_stbd_n of vehicle 'b' at t = 0\.000 s"):
+        plant.command_thrust(np.array([[1.0, 2.0], [3.0, bad]]))
+    with pytest.raises(ConfigError, match=r"thrust_port_pct of vehicle 'a'"):
+        plant.command_percent(np.array([[bad, 2.0], [3.0, 4.0]]))
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("t_s,thrust_port_n\n0,1\n", "missing columns"),
+    ("t_s,port_pct,stbd_pct\n0,1,1\n2,1,1\n2,3,3\n", "row 4, column t_s"),
+    ("t_s,port_pct,stbd_pct\n0,1,1\n3,1,1\n2,3,3\n", "not increasing"),
+    ("t_s,port_pct,stbd_pct\n0,1,abc\n", "row 2, column stbd_pct: not a number"),
+    ("t_s,thrust_port_n,thrust_stbd_n\n0,1,nan\n", "not finite"),
+    ("t_s,thrust_port_n,thrust_stbd_n\n-1,1,1\n", "must be >= 0"),
+    ("", "empty"),
+])
+def test_malformed_command_csv(tmp_path, text, message):
+    path = tmp_path / "cmd.csv"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        read_commands(path)
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered", "ignore:invalid value encountered")
+def test_diverging_run_names_vehicle_and_time():
+    """A state that overflows (1e200 m/s: the quadratic damping is inf) stops the run with the
+    vehicle's name and the time, instead of MuJoCo silently resetting it."""
+    scene = build_scene([VehicleSpec("calm"), VehicleSpec("wild", start_velocity=(1e200, 0, 0))])
+    plant = MujocoPlant(scene)
+    with pytest.raises(DivergenceError, match=r"vehicle 'wild': state became non-finite at t = 0"):
+        plant.run_until(1.0)
+    assert math.isfinite(plant.t_s)

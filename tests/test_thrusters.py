@@ -1,0 +1,93 @@
+"""The DSOR thruster model, Eq. 2.18 and fault injection."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from medusa_sim.params import ThrusterParams
+from medusa_sim.thrusters import (
+    DelayLine,
+    ThrusterFault,
+    common_differential,
+    percent_to_thrust,
+    thrust_to_percent,
+    thrusts_from_modes,
+)
+
+TP = ThrusterParams()
+
+
+def test_static_map_full_command_dead_zone_and_saturation():
+    """100 % -> 1.77778e-6 (45 * 100)^2 = 36.0 N; below 8.6 % nothing; beyond 100 % clipped."""
+    f = percent_to_thrust(np.array([100.0, -100.0, 150.0, 8.5, -8.5, 8.6, 50.0]), TP)
+    assert f[0] == pytest.approx(36.0, rel=1e-5)
+    assert f[1] == pytest.approx(-36.0, rel=1e-5)
+    assert f[2] == f[0]
+    assert f[3] == 0.0 and f[4] == 0.0
+    assert f[5] == pytest.approx(1.77778e-6 * (45 * 8.6) ** 2)
+    assert f[6] == pytest.approx(36.0 / 4, rel=1e-5)  # force is quadratic in the command
+    np.testing.assert_allclose(thrust_to_percent(f[[0, 1, 6]], TP), [100.0, -100.0, 50.0])
+
+
+def test_modes_eq_2_18_and_inverse():
+    """tau_u = F_p + F_s, tau_r = l (F_p - F_s), and thrusts_from_modes inverts it exactly."""
+    fp, fs = np.array([10.0, -3.0]), np.array([4.0, 7.0])
+    tau_u, tau_r = common_differential(fp, fs, 0.15)
+    np.testing.assert_allclose(tau_u, [14.0, 4.0])
+    np.testing.assert_allclose(tau_r, [0.9, -1.5])
+    back = thrusts_from_modes(tau_u, tau_r, 0.15)
+    np.testing.assert_allclose(back, (fp, fs))
+
+
+def test_delivered_thrust_delay_lag_and_steady_value(one_vehicle):
+    """A 100 % step at t = 0: nothing before the 0.345 s delay, 1 - 1/e of 36 N one time
+    constant (1 / 7.2115 s) later, 36 N after the lag has settled (10 time constants)."""
+    plant = one_vehicle(timestep_s=0.001)
+    plant.command_percent(np.array([[100.0, 100.0]]))
+    plant.run_until(0.344)
+    assert np.all(plant.thrust_n == 0.0)
+    plant.run_until(TP.delay_s + TP.lag_time_constant_s)
+    assert plant.thrust_n[0, 0] == pytest.approx(36.0 * (1 - math.exp(-1)), rel=2e-3)
+    plant.run_until(TP.delay_s + 12 * TP.lag_time_constant_s)
+    np.testing.assert_allclose(plant.thrust_n, 36.0, rtol=1e-5)
+
+
+def test_dead_zone_and_saturation_in_the_plant(one_vehicle):
+    """In newtons as in percent: a command under the dead-zone thrust gives nothing, 50 N gives
+    the 36 N limit."""
+    plant = one_vehicle()
+    plant.command_thrust(np.array([[0.2, 50.0]]))
+    plant.run_until(3.0)
+    assert plant.thrust_n[0, 0] == 0.0
+    assert plant.thrust_n[0, 1] == pytest.approx(TP.max_thrust_n, rel=1e-6)
+
+
+def test_delay_line_averages_a_switch_inside_a_step():
+    """A switch from 0 to 1 at 0.3 s, delayed 0.345 s, lands at 0.645 s: the step [0.64, 0.65]
+    averages to 0.5, its neighbours to 0 and 1."""
+    line = DelayLine(0.345, 1)
+    line.push(0.3, np.array([1.0]))
+    assert line.average(0.63, 0.64)[0] == 0.0
+    assert line.average(0.64, 0.65)[0] == pytest.approx(0.5)
+    assert line.average(0.65, 0.66)[0] == 1.0
+
+
+def test_loss_fault_scales_and_stuck_fault_freezes(one_vehicle):
+    """From 5 s, port loses 60 % of its thrust; starboard is stuck at what it gave at 5 s."""
+    faults = [ThrusterFault("medusa", "port", 5.0, "loss", fraction=0.6),
+              ThrusterFault("medusa", "stbd", 5.0, "stuck")]
+    plant = one_vehicle(faults=faults)
+    plant.command_thrust(np.array([[20.0, 20.0]]))
+    plant.run_until(5.0)
+    before = plant.thrust_n[0].copy()
+    plant.step()
+    assert plant.thrust_n[0, 0] == pytest.approx(0.4 * before[0], rel=0.02)
+    plant.command_thrust(np.array([[30.0, 0.0]]))
+    plant.run_until(15.0)
+    assert plant.thrust_n[0, 0] == pytest.approx(0.4 * 30.0, rel=1e-4)
+    assert plant.thrust_n[0, 1] == pytest.approx(before[1], rel=1e-9)
+    # The scene's model is untouched: a fault-free plant on it has full thrust.
+    assert plant.scene.model.actuator_gainprm[0, 0] == 1.0
