@@ -76,6 +76,12 @@ class ConstantCurrent(Current):
         _check_finite("current.direction_rad", self.direction_rad)
         if self.speed_mps < 0.0:
             raise ConfigError(f"current.speed_mps = {self.speed_mps} must be >= 0")
+        vel = np.array([self.speed_mps * math.cos(self.direction_rad),
+                        self.speed_mps * math.sin(self.direction_rad)])
+        vel.flags.writeable = False
+        object.__setattr__(self, "_vel", vel)
+        object.__setattr__(self, "_zero", np.zeros(2))
+        self._zero.flags.writeable = False
 
     @classmethod
     def from_degrees(cls, speed_mps: float, direction_deg: float) -> ConstantCurrent:
@@ -85,12 +91,11 @@ class ConstantCurrent(Current):
 
     @property
     def velocity_ned(self) -> np.ndarray:
-        """V_c in NED [m/s], shape (2,)."""
-        return np.array([self.speed_mps * math.cos(self.direction_rad),
-                         self.speed_mps * math.sin(self.direction_rad)])
+        """V_c in NED [m/s], shape (2,), read-only."""
+        return self._vel
 
     def sample(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        return self.velocity_ned, np.zeros(2)
+        return self._vel, self._zero
 
     @property
     def is_constant(self) -> bool:
@@ -151,6 +156,7 @@ class GaussMarkovCurrent(Current):
     _vel: np.ndarray = field(init=False, repr=False)
     _rng: np.random.Generator = field(init=False, repr=False)
     _state: np.ndarray = field(init=False, repr=False)
+    _slope: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         _check_finite("current.period_s", self.period_s)
@@ -161,6 +167,7 @@ class GaussMarkovCurrent(Current):
         self._rng = np.random.default_rng(self.seed)
         self._state = np.array([self.speed.mean, self.direction.mean])
         self._vel = self._velocity(self._state)[None, :]
+        self._slope = np.zeros((0, 2))
 
     @staticmethod
     def _velocity(state: np.ndarray) -> np.ndarray:
@@ -182,13 +189,23 @@ class GaussMarkovCurrent(Current):
         self._state = state
         self._vel = np.concatenate([self._vel, new])
 
-    def sample(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+    def _index(self, t_s: float) -> int:
         k = int(t_s // self.period_s)
         if k + 1 >= len(self._vel):
             self._extend(max(k + 2 - len(self._vel), len(self._vel)))
-        v0, v1 = self._vel[k], self._vel[k + 1]
-        slope = (v1 - v0) / self.period_s
-        return v0 + slope * (t_s - k * self.period_s), slope
+            self._slope = np.diff(self._vel, axis=0) / self.period_s
+        return k
+
+    def sample(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        k = self._index(t_s)
+        slope = self._slope[k]
+        return self._vel[k] + slope * (t_s - k * self.period_s), slope
+
+    def mean_accel(self, t0_s: float, t1_s: float) -> np.ndarray:
+        k = self._index(t0_s)
+        if t1_s <= (k + 1) * self.period_s:
+            return self._slope[k]
+        return super().mean_accel(t0_s, t1_s)
 
     def breakpoints(self, t0_s: float, t1_s: float) -> np.ndarray:
         k0 = math.floor(t0_s / self.period_s) + 1

@@ -27,7 +27,13 @@ from medusa_sim.errors import ConfigError, DivergenceError
 from medusa_sim.frames import ned_to_body_velocity
 from medusa_sim.hydro import applied_force_ned, current_accel_force_ned, relative_body_velocity
 from medusa_sim.scene import Scene
-from medusa_sim.thrusters import THRUSTERS, DelayLine, ThrusterFault, percent_to_thrust
+from medusa_sim.thrusters import (
+    THRUSTERS,
+    DelayLine,
+    ThrusterFault,
+    percent_to_thrust,
+    thrusts_from_modes,
+)
 
 
 class MujocoPlant:
@@ -78,6 +84,8 @@ class MujocoPlant:
         for k, tp in enumerate(self._thr):
             groups.setdefault(tp.delay_s, []).append(k)
         self._delay_groups = [(DelayLine(d, 2 * len(ix)), np.array(ix)) for d, ix in groups.items()]
+        # Fast path: one delay for every vehicle, whose line then covers ctrl in order.
+        self._single_delay = self._delay_groups[0][0] if len(groups) == 1 else None
         self.reset()
 
     def _check_faults(self, faults: Sequence[ThrusterFault]) -> list[ThrusterFault]:
@@ -94,6 +102,7 @@ class MujocoPlant:
         mujoco.mj_resetDataKeyframe(self.model, self.data, key)
         self._gain[:] = 1.0
         self._stuck = np.zeros((self._n, 2), dtype=bool)
+        self._any_stuck = False
         self._stuck_value = np.zeros((self._n, 2))
         self._next_fault = 0
         self._f_prev: np.ndarray | None = None
@@ -202,6 +211,18 @@ class MujocoPlant:
             cmd[k] = np.where(np.abs(clipped) < dead_n, 0.0, clipped)
         self._push(cmd, at_s)
 
+    def command_modes(self, tau_u_n: np.ndarray, tau_r_nm: np.ndarray,
+                      at_s: float | None = None) -> None:
+        """Command common and differential modes (inverse of Eq. 2.18), then as thrusts.
+
+        Args:
+            tau_u_n: (N,) surge force, common mode [N].
+            tau_r_nm: (N,) yaw moment, differential mode [N m].
+            at_s: time the command is issued [s]; None: now.
+        """
+        fp, fs = thrusts_from_modes(tau_u_n, tau_r_nm, self._arm)
+        self.command_thrust(np.stack([fp, fs], axis=1), at_s)
+
     def _checked(self, value: np.ndarray, unit: str) -> np.ndarray:
         arr = np.asarray(value, dtype=float)
         if arr.shape != (self._n, 2):
@@ -236,15 +257,16 @@ class MujocoPlant:
         while self._next_fault < len(self._faults) and self._faults[self._next_fault].t_start_s <= t_fault:
             self._activate(self._faults[self._next_fault])
             self._next_fault += 1
-        for line, ix in self._delay_groups:
-            self._ctrl[ix] = line.average(t, t + self.dt).reshape(-1, 2)
-        if self._stuck.any():
+        if self._single_delay is not None:
+            self.data.ctrl[:] = self._single_delay.average(t, t + self.dt)
+        else:
+            for line, ix in self._delay_groups:
+                self._ctrl[ix] = line.average(t, t + self.dt).reshape(-1, 2)
+        if self._any_stuck:
             self._ctrl[self._stuck] = self._stuck_value[self._stuck]
         vc, _ = self.current.sample(t)
         tau = None if self._thrust_exact else self._thrust_wrench()
         force = applied_force_ned(self._pose, self._vel, tau, vc, None, self._coeffs)
-        if not np.isfinite(force).all():
-            self._diverged(force, "non-finite or overflowing velocity")
         if self._f_prev is None:
             self._qfrc[:] = force
         else:
@@ -257,7 +279,8 @@ class MujocoPlant:
             self._qfrc += current_accel_force_ned(
                 psi_mid, self.current.mean_accel(t, t + self.dt), self._coeffs)
         mujoco.mj_step(self.model, self.data)
-        # scene.xml disables MuJoCo's auto-reset, so a bad step leaves non-finite values here.
+        # scene.xml disables MuJoCo's auto-reset, so a non-finite state or force (an overflow
+        # in the damping, say) stays visible here.
         if not np.isfinite(self._vel).all():
             self._diverged(self._vel, "non-finite velocity after the physics step")
 
@@ -277,6 +300,7 @@ class MujocoPlant:
             self._gain[k, j] = 1.0 - fault.fraction
         else:
             self._stuck[k, j] = True
+            self._any_stuck = True
             held = self._act[k, j] if fault.stuck_thrust_n is None else fault.stuck_thrust_n
             self._stuck_value[k, j] = held
 

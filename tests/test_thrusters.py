@@ -91,3 +91,15 @@ def test_loss_fault_scales_and_stuck_fault_freezes(one_vehicle):
     assert plant.thrust_n[0, 1] == pytest.approx(before[1], rel=1e-9)
     # The scene's model is untouched: a fault-free plant on it has full thrust.
     assert plant.scene.model.actuator_gainprm[0, 0] == 1.0
+
+
+def test_plant_differential_mode_gives_the_yaw_moment(one_vehicle):
+    """command_modes(0, 1.5 N m): F_p = -F_s = 5 N, so r settles where the yaw damping
+    4.14 r + 6.23 r^2 equals 1.5 N m (with no surge the Munk moment vanishes)."""
+    plant = one_vehicle()
+    plant.command_modes(np.array([0.0]), np.array([1.5]))
+    plant.run_until(30.0)
+    np.testing.assert_allclose(plant.thrust_n[0], [5.0, -5.0], rtol=1e-6)
+    r_ss = (-4.14 + math.sqrt(4.14**2 + 4 * 6.23 * 1.5)) / (2 * 6.23)
+    assert plant.nu_body[0, 2] == pytest.approx(r_ss, rel=1e-4)
+    assert abs(plant.nu_body[0, 0]) < 1e-9
