@@ -1,0 +1,195 @@
+"""Event-triggered communications (Section 4.2): estimators, triggers and an acoustic channel.
+
+Each vehicle i keeps estimates gamma_hat^[i]_j of every vehicle j, itself included, which run
+open loop between messages (SPEC errata 3, the missing Eqs. 4.13 and 4.15):
+gamma_hat_dot = v_p,j / L_j. Vehicle i broadcasts when its trigger h_i >= 0, with
+e_i = gamma_hat^[i]_i - gamma_i (4.14); it then resets its self-estimate to gamma_i. A message
+from j sent at t_k and delivered at t_d sets gamma_hat^[i]_j = gamma_j(t_k) + (t_d - t_k) v_p,j / L_j
+(the estimator's own model carried over the delay; with no delay, exactly errata 3's reset).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.cpf import CPFParams, Graph, discrete_error
+from medusa_sim.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class TimeTrigger:
+    """Time-dependent trigger (Eq. 4.16, Table 4.1): h = |e| - (c0 + c1 exp(-c2 t)).
+
+    Attributes:
+        c0: floor of the threshold (in gamma units).
+        c1: initial extra threshold.
+        c2: its decay rate [1/s].
+    """
+
+    c0: float = 0.01
+    c1: float = 0.5
+    c2: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("c0", "c1", "c2"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"time_trigger.{name} = {v} must be a finite number >= 0")
+
+    def value(self, t: float, i: int, error: float, gamma_hat: np.ndarray, graph: Graph) -> float:
+        """h_i(t); the vehicle broadcasts when h > 0."""
+        return abs(error) - (self.c0 + self.c1 * math.exp(-self.c2 * t))
+
+
+@dataclass(frozen=True)
+class StateTrigger:
+    """State-dependent trigger (Eq. 4.17, Hung et al.; constants of the thesis code):
+
+    h = e^2 - (theta sigma / sigma_i sum_j a_ij (gamma_hat_i - gamma_hat_j)^2 + eps0),
+    alpha = l / lambda_2, sigma = (1 - eps) k - alpha, sigma_i = k D_ii / eps + 2 alpha lambda_N.
+
+    Attributes:
+        l: l.
+        k: k.
+        epsilon: epsilon.
+        epsilon0: eps0 (floor).
+        theta: theta.
+    """
+
+    l: float = 1.0  # noqa: E741
+    k: float = 1.1584
+    epsilon: float = 0.1
+    epsilon0: float = 1e-4
+    theta: float = 0.99
+
+    def value(self, t: float, i: int, error: float, gamma_hat: np.ndarray, graph: Graph) -> float:
+        """h_i; the vehicle broadcasts when h > 0."""
+        alpha = self.l / graph.lambda2
+        sigma = (1 - self.epsilon) * self.k - alpha
+        sigma_i = self.k * graph.degree[i] / self.epsilon + 2 * alpha * graph.lambda_n
+        spread = float(graph.adjacency[i] @ (gamma_hat[i] - gamma_hat) ** 2)
+        return error * error - (self.theta * sigma / sigma_i * spread + self.epsilon0)
+
+
+@dataclass
+class Channel:
+    """Acoustic links with per-link delay and loss, seeded; every send and delivery recorded.
+
+    Attributes:
+        n: number of vehicles.
+        delay_s: (n, n) delay from i to j [s] (scalar broadcast to all links).
+        loss: (n, n) probability that a message from i to j is lost (scalar broadcast).
+        seed: seed of the loss draws.
+        sent: records (t_sent, sender) of every broadcast.
+        deliveries: records (t_sent, t_delivered, sender, receiver, delivered: bool).
+    """
+
+    n: int
+    delay_s: float | np.ndarray = 0.0
+    loss: float | np.ndarray = 0.0
+    seed: int = 0
+    sent: list[tuple[float, int]] = field(default_factory=list)
+    deliveries: list[tuple[float, float, int, int, bool]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.delay_s = np.broadcast_to(np.asarray(self.delay_s, dtype=float), (self.n, self.n)).copy()
+        self.loss = np.broadcast_to(np.asarray(self.loss, dtype=float), (self.n, self.n)).copy()
+        if not np.isfinite(self.delay_s).all() or (self.delay_s < 0).any():
+            raise ConfigError("channel.delay_s must be finite and >= 0")
+        if not ((self.loss >= 0) & (self.loss <= 1)).all():
+            raise ConfigError("channel.loss must be probabilities in [0, 1]")
+        self._rng = np.random.default_rng(self.seed)
+        self._queue: list[tuple[float, float, int, int, float]] = []
+
+    def send(self, t: float, sender: int, value: float, receivers: np.ndarray) -> None:
+        """Broadcast a coordination state to the given neighbours."""
+        self.sent.append((t, sender))
+        for j in receivers:
+            lost = self._rng.random() < self.loss[sender, j]
+            if lost:
+                self.deliveries.append((t, math.nan, sender, int(j), False))
+            else:
+                self._queue.append((t + self.delay_s[sender, j], t, sender, int(j), value))
+        self._queue.sort()
+
+    def due(self, t: float) -> list[tuple[float, float, int, int, float]]:
+        """Pop the messages delivered by time t: (t_delivered, t_sent, sender, receiver, value)."""
+        out = []
+        while self._queue and self._queue[0][0] <= t + 1e-9:
+            msg = self._queue.pop(0)
+            out.append(msg)
+            self.deliveries.append((msg[1], msg[0], msg[2], msg[3], True))
+        return out
+
+
+class EventTriggeredCPF:
+    """Discrete CPF on estimates (Eqs. 4.8-4.12) with event-triggered broadcasts (4.13-4.17).
+
+    Attributes:
+        graph: the network.
+        params: the speed-correction law's parameters.
+        trigger: TimeTrigger or StateTrigger.
+        channel: the acoustic channel.
+        gamma_hat: (N, N) estimates; row i is vehicle i's view (state).
+    """
+
+    def __init__(self, graph: Graph, params: CPFParams, trigger: TimeTrigger | StateTrigger,
+                 channel: Channel | None = None, gamma0: np.ndarray | None = None) -> None:
+        """Start with every estimate equal to the initial coordination states (known a priori).
+
+        Raises:
+            ConfigError: disconnected graph or mismatched sizes.
+        """
+        n = graph.size
+        if len(params.speed_profiles) != n:
+            raise ConfigError(f"etc: graph has {n} vehicles, parameters {len(params.speed_profiles)}")
+        graph.require_connected("event-triggered CPF")
+        self.graph, self.params, self.trigger = graph, params, trigger
+        self.channel = channel if channel is not None else Channel(n)
+        g0 = np.zeros(n) if gamma0 is None else np.asarray(gamma0, dtype=float)
+        self.gamma_hat = np.tile(g0, (n, 1))
+        self._rate = np.array(params.speed_profiles) / np.array(params.lengths)
+        self._vp = np.array(params.speed_profiles, dtype=float)
+        self._k = np.array(params.gains, dtype=float)
+        self._scale = params.scale()
+
+    def communicate(self, t: float, gamma: np.ndarray) -> np.ndarray:
+        """Deliver due messages, then let each vehicle test its trigger and broadcast.
+
+        Args:
+            t: time [s].
+            gamma: (N,) true coordination states (each vehicle knows only its own).
+
+        Returns:
+            (N,) bool, which vehicles broadcast at t.
+        """
+        for t_del, t_sent, j, i, value in self.channel.due(t):
+            self.gamma_hat[i, j] = value + (t_del - t_sent) * self._rate[j]
+        fired = np.zeros(self.graph.size, dtype=bool)
+        for i in range(self.graph.size):
+            err = self.gamma_hat[i, i] - gamma[i]
+            if self.trigger.value(t, i, err, self.gamma_hat[i], self.graph) > 0:
+                fired[i] = True
+                self.gamma_hat[i, i] = gamma[i]
+                self.channel.send(t, i, float(gamma[i]), self.graph.neighbours(i))
+        # messages with zero delay arrive at once
+        for t_del, t_sent, j, i, value in self.channel.due(t):
+            self.gamma_hat[i, j] = value + (t_del - t_sent) * self._rate[j]
+        return fired
+
+    def command(self, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Desired speeds from each vehicle's own gamma and its estimates of the others.
+
+        Returns:
+            (v_d [m/s], eps in the law's unit), each (N,).
+        """
+        eps = np.array([discrete_error(i, gamma[i], self.gamma_hat[i], self.graph)
+                        for i in range(self.graph.size)]) * self._scale
+        return self._vp - self._k * np.tanh(eps), eps
+
+    def propagate(self, dt: float) -> None:
+        """Run every estimate open loop over one step: gamma_hat_j += v_p,j / L_j dt."""
+        self.gamma_hat += self._rate[None, :] * dt

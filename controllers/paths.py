@@ -1,0 +1,343 @@
+"""Planar paths with known curvature, parameterised by arc length s (SPEC 5, thesis Section 2.6.2).
+
+Conventions: the plane is the NED horizontal plane (x North, y East); the tangent angle
+theta_c is measured from x towards y (the heading convention psi); the curvature is signed,
+positive when the path turns towards increasing theta_c (to starboard). Closed paths are periodic
+in s; open paths continue straight along their end tangents beyond [0, L], so a virtual target
+that overshoots an end stays well defined.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from medusa_sim.errors import ConfigError
+
+TWO_PI = 2.0 * math.pi
+
+
+class Path:
+    """Interface of every path: position, tangent angle and curvature as functions of s."""
+
+    length: float
+    closed: bool
+
+    def point(self, s: float) -> tuple[float, float, float, float]:
+        """Everything at arc length s in one call.
+
+        Args:
+            s: arc length [m] (any real for closed paths).
+
+        Returns:
+            (x [m], y [m], theta_c [rad], curvature [1/m]).
+        """
+        raise NotImplementedError
+
+    def position(self, s: float) -> tuple[float, float]:
+        """(x, y) at s [m]."""
+        x, y, _, _ = self.point(s)
+        return x, y
+
+    def tangent_angle(self, s: float) -> float:
+        """theta_c at s [rad]."""
+        return self.point(s)[2]
+
+    def curvature(self, s: float) -> float:
+        """Signed curvature at s [1/m]."""
+        return self.point(s)[3]
+
+    def sample(self, n: int = 400) -> np.ndarray:
+        """(n, 2) points along one length of the path, for drawing."""
+        return np.array([self.position(s) for s in np.linspace(0.0, self.length, n)])
+
+    def closest(self, x: float, y: float, s_hint: float | None = None) -> float:
+        """Arc length of the point of the path closest to (x, y).
+
+        A global search on a grid of the path, refined by Newton on d/ds |p(s) - q|^2; with a hint,
+        only a neighbourhood of the hint is searched (tracking a moving point).
+
+        Args:
+            x: North coordinate [m].
+            y: East coordinate [m].
+            s_hint: previous closest arc length, if known.
+
+        Returns:
+            s [m] (in [0, L) for closed paths).
+        """
+        if s_hint is None:
+            grid = np.linspace(0.0, self.length, 400, endpoint=not self.closed)
+        else:
+            span = min(self.length, 20.0)
+            grid = s_hint + np.linspace(-span / 2, span / 2, 41)
+            if not self.closed:
+                grid = np.clip(grid, 0.0, self.length)
+        pts = np.array([self.position(s) for s in grid])
+        s = float(grid[np.argmin((pts[:, 0] - x) ** 2 + (pts[:, 1] - y) ** 2)])
+        for _ in range(20):
+            px, py, th, kappa = self.point(s)
+            tx, ty = math.cos(th), math.sin(th)
+            dx, dy = px - x, py - y
+            grad = dx * tx + dy * ty
+            # d/ds of (p - q).t = 1 + (p - q).n kappa, with n = (-ty, tx)
+            hess = 1.0 + kappa * (-dx * ty + dy * tx)
+            step = -grad / hess if hess > 0.1 else -grad
+            s += max(-5.0, min(5.0, step))
+            if not self.closed:
+                s = min(max(s, 0.0), self.length)
+            if abs(step) < 1e-12:
+                break
+        return s % self.length if self.closed else s
+
+
+@dataclass(frozen=True)
+class Line(Path):
+    """A straight segment from ``start`` with heading ``angle_rad`` and the given length.
+
+    Attributes:
+        start: (x, y) of s = 0 [m].
+        angle_rad: tangent angle theta_c [rad].
+        length: segment length [m].
+    """
+
+    start: tuple[float, float]
+    angle_rad: float
+    length: float
+    closed: bool = False
+
+    def __post_init__(self) -> None:
+        _check_length("line", self.length)
+
+    def point(self, s: float) -> tuple[float, float, float, float]:
+        c, si = math.cos(self.angle_rad), math.sin(self.angle_rad)
+        return self.start[0] + s * c, self.start[1] + s * si, self.angle_rad, 0.0
+
+
+@dataclass(frozen=True)
+class Arc(Path):
+    """An arc of a circle; ``sweep_rad`` = 2 pi with ``closed`` makes a full, periodic circle.
+
+    Attributes:
+        centre: (x, y) of the centre [m].
+        radius: radius [m] (> 0).
+        start_angle_rad: polar angle of s = 0 about the centre, from x towards y [rad].
+        sweep_rad: signed angle swept; positive runs from x towards y (turning to starboard).
+        closed: True for a full circle (requires |sweep| = 2 pi).
+    """
+
+    centre: tuple[float, float]
+    radius: float
+    start_angle_rad: float
+    sweep_rad: float
+    closed: bool = False
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.radius) and self.radius > 0):
+            raise ConfigError(f"arc.radius = {self.radius} must be a finite number > 0")
+        _check_length("arc", abs(self.sweep_rad) * self.radius)
+        if self.closed and not math.isclose(abs(self.sweep_rad), TWO_PI):
+            raise ConfigError("a closed arc must sweep 2 pi")
+
+    @property
+    def length(self) -> float:  # type: ignore[override]
+        """Arc length |sweep| R [m]."""
+        return abs(self.sweep_rad) * self.radius
+
+    @property
+    def direction(self) -> float:
+        """+1 for a starboard (x towards y) turn, -1 for a port turn."""
+        return 1.0 if self.sweep_rad > 0 else -1.0
+
+    def point(self, s: float) -> tuple[float, float, float, float]:
+        d = self.direction
+        if self.closed:
+            s = s % self.length
+        phi = self.start_angle_rad + d * s / self.radius
+        x = self.centre[0] + self.radius * math.cos(phi)
+        y = self.centre[1] + self.radius * math.sin(phi)
+        theta_c = (phi + d * math.pi / 2 + math.pi) % (2 * math.pi) - math.pi
+        return x, y, theta_c, d / self.radius
+
+
+def circle(centre: tuple[float, float], radius: float, start_angle_rad: float = -math.pi / 2,
+           clockwise: bool = True) -> Arc:
+    """A full circle (periodic), by default starting at (cx, cy - R) and running x towards y.
+
+    Args:
+        centre: (x, y) [m].
+        radius: [m].
+        start_angle_rad: polar angle of s = 0 [rad] (SPEC 6: -pi/2).
+        clockwise: True runs from x towards y (clockwise seen from above in NED, turning to
+            starboard); False the other way.
+
+    Returns:
+        The closed arc.
+    """
+    return Arc(tuple(centre), radius, start_angle_rad, TWO_PI if clockwise else -TWO_PI, closed=True)
+
+
+class CompositePath(Path):
+    """Sections joined end to end (position and tangent continuous), e.g. a lawn-mower.
+
+    Attributes:
+        sections: the sections in order.
+        closed: whether the last section ends where the first begins (then periodic).
+    """
+
+    def __init__(self, sections: Sequence[Path], closed: bool = False) -> None:
+        """Join sections, checking that they connect.
+
+        Args:
+            sections: at least one section.
+            closed: True to make the path periodic (its end must meet its start).
+
+        Raises:
+            ConfigError: an empty list, a section that is not a Path, or a gap or kink between
+                sections larger than 1 mm / 1 mrad.
+        """
+        if not sections:
+            raise ConfigError("a composite path needs at least one section")
+        for k, sec in enumerate(sections):
+            if not isinstance(sec, Path):
+                raise ConfigError(f"path section {k}: unknown section type {type(sec).__name__}")
+        ends = [(sec.point(0.0), sec.point(sec.length)) for sec in sections]
+        pairs = list(zip(range(len(sections) - 1), range(1, len(sections)), strict=True))
+        if closed:
+            pairs.append((len(sections) - 1, 0))
+        for a, b in pairs:
+            end, start = ends[a][1], ends[b][0]
+            gap = math.hypot(end[0] - start[0], end[1] - start[1])
+            kink = abs(math.remainder(end[2] - start[2], TWO_PI))
+            if gap > 1e-3 or kink > 1e-3:
+                raise ConfigError(f"path sections {a} and {b} do not join (gap {gap:.3g} m, "
+                                  f"kink {kink:.3g} rad)")
+        self.sections = tuple(sections)
+        self.closed = closed
+        self._starts = np.cumsum([0.0] + [sec.length for sec in sections])
+        self.length = float(self._starts[-1])
+
+    def point(self, s: float) -> tuple[float, float, float, float]:
+        if self.closed:
+            s = s % self.length
+        elif s < 0.0 or s > self.length:
+            end = 0.0 if s < 0.0 else self.length
+            x, y, th, _ = self.point(end)
+            d = s - end
+            return x + d * math.cos(th), y + d * math.sin(th), th, 0.0
+        k = min(int(np.searchsorted(self._starts, s, side="right")) - 1, len(self.sections) - 1)
+        return self.sections[k].point(s - float(self._starts[k]))
+
+
+def lawn_mower(start: tuple[float, float], leg_length: float, spacing: float, n_legs: int,
+               heading_rad: float = 0.0) -> CompositePath:
+    """A lawn-mower survey: n_legs parallel legs joined by semicircles, turning alternately.
+
+    Args:
+        start: (x, y) of the first leg's start [m].
+        leg_length: length of each straight leg [m].
+        spacing: distance between legs (the turn diameter) [m].
+        n_legs: number of legs (>= 1).
+        heading_rad: direction of the first leg [rad].
+
+    Returns:
+        The open composite path; its curvature jumps between 0 and +-2 / spacing.
+    """
+    if n_legs < 1:
+        raise ConfigError(f"lawn_mower.n_legs = {n_legs} must be >= 1")
+    sections: list[Path] = []
+    pos, th = start, heading_rad
+    for k in range(n_legs):
+        leg = Line(pos, th, leg_length)
+        sections.append(leg)
+        if k == n_legs - 1:
+            break
+        ex, ey, _, _ = leg.point(leg_length)
+        d = 1.0 if k % 2 == 0 else -1.0  # first turn to starboard
+        r = spacing / 2
+        cx, cy = ex - d * r * math.sin(th), ey + d * r * math.cos(th)
+        turn = Arc((cx, cy), r, math.atan2(ey - cy, ex - cx), d * math.pi)
+        sections.append(turn)
+        px, py, th, _ = turn.point(turn.length)
+        pos = (px, py)
+    return CompositePath(sections)
+
+
+class Lemniscate(Path):
+    """Bernoulli's lemniscate, a closed figure-eight with smoothly varying curvature.
+
+    x = cx + a cos t / (1 + sin^2 t), y = cy + a sin t cos t / (1 + sin^2 t); the arc length is
+    tabulated once on a dense grid of t and inverted by cubic Hermite interpolation (arc-length
+    error ~1e-9 relative); derivatives in s are central differences in t.
+
+    Attributes:
+        centre: (x, y) of the crossing point [m].
+        a: half-width [m] (> 0).
+    """
+
+    closed = True
+
+    def __init__(self, centre: tuple[float, float], a: float, n_table: int = 20001) -> None:
+        """Tabulate the arc length.
+
+        Args:
+            centre: crossing point [m].
+            a: half-width [m].
+            n_table: number of table points.
+        """
+        if not (math.isfinite(a) and a > 0):
+            raise ConfigError(f"lemniscate.a = {a} must be a finite number > 0")
+        self.centre, self.a = tuple(centre), float(a)
+        t = np.linspace(0.0, TWO_PI, n_table)
+        st, ct = np.sin(t), np.cos(t)
+        xy = self.a * np.stack([ct, st * ct]) / (1.0 + st * st)
+        seg = np.hypot(*np.diff(xy, axis=1))
+        # chord lengths underestimate the arc by O(h^2); Richardson with the half grid fixes it
+        coarse = np.hypot(*(xy[:, 2::2] - xy[:, :-2:2]))
+        fine = seg[0::2] + seg[1::2]
+        corr = fine + (fine - coarse) / 3.0
+        cum = np.zeros(n_table)
+        cum[2::2] = np.cumsum(corr)
+        cum[1::2] = cum[:-1:2] + seg[0::2] * corr / fine
+        self._t, self._s = t, cum
+        self._dtds = 1.0 / np.hypot(*self._dxy(t))
+        self.length = float(cum[-1])
+
+    def _xy(self, t: float) -> tuple[float, float]:
+        st, ct = math.sin(t), math.cos(t)
+        den = 1.0 + st * st
+        return self.a * ct / den, self.a * st * ct / den
+
+    def _dxy(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        st, ct = np.sin(t), np.cos(t)
+        den2 = (1.0 + st * st) ** 2
+        dx = -self.a * st * (3.0 - st * st) / den2
+        dy = self.a * ((ct * ct - st * st) * (1.0 + st * st) - 2.0 * st * st * ct * ct) / den2
+        return dx, dy
+
+    def _t_of_s(self, s: float) -> float:
+        """Cubic Hermite inversion of the table, with slopes dt/ds = 1 / |r'(t)|."""
+        k = min(int(np.searchsorted(self._s, s, side="right")) - 1, len(self._s) - 2)
+        s0, s1 = self._s[k], self._s[k + 1]
+        h = s1 - s0
+        u = (s - s0) / h
+        h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
+        h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
+        return float(h00 * self._t[k] + h10 * h * self._dtds[k] + h01 * self._t[k + 1]
+                     + h11 * h * self._dtds[k + 1])
+
+    def point(self, s: float) -> tuple[float, float, float, float]:
+        t = self._t_of_s(s % self.length)
+        e = 1e-4
+        (x0, y0), (xm, ym), (xp, yp) = self._xy(t), self._xy(t - e), self._xy(t + e)
+        dx, dy = (xp - xm) / (2 * e), (yp - ym) / (2 * e)
+        ddx, ddy = (xp - 2 * x0 + xm) / e**2, (yp - 2 * y0 + ym) / e**2
+        kappa = (dx * ddy - dy * ddx) / math.hypot(dx, dy) ** 3
+        return self.centre[0] + x0, self.centre[1] + y0, math.atan2(dy, dx), kappa
+
+
+def _check_length(kind: str, length: float) -> None:
+    if not (math.isfinite(length) and length > 0.0):
+        raise ConfigError(f"{kind}: path length {length} must be a finite number > 0")

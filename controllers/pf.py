@@ -1,0 +1,439 @@
+"""Path-following laws of Chapter 3, each a small object with explicit state.
+
+Every law takes the vehicle's pose (x, y [m], theta [rad], NED plane) and speed and returns
+what the thesis's law returns: a turn-rate command (Lapierre, Micaelli-Samson) or a desired
+heading / course (the LOS family), which :class:`HeadingP` turns into a turn rate on the
+kinematic plant (the inner-loops package does it on the dynamic vehicle). All scalar ``math``:
+these run once per vehicle per control step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from controllers.paths import Path
+from medusa_sim.errors import ConfigError
+
+
+def wrap(angle: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def sin_diff_ratio(a: float, b: float) -> float:
+    """(sin a - sin b) / (a - b), continuous at a = b (where it is cos a)."""
+    h = 0.5 * (a - b)
+    return math.cos(0.5 * (a + b)) * (math.sin(h) / h if abs(h) > 1e-9 else 1.0 - h * h / 6.0)
+
+
+def _check_gains(owner: str, **gains: float) -> None:
+    for name, value in gains.items():
+        if not (isinstance(value, (int, float)) and math.isfinite(value)) or value < 0:
+            raise ConfigError(f"{owner}.{name} = {value!r} must be a finite number >= 0")
+
+
+def _check_pose(owner: str, x: float, y: float, theta: float, v: float) -> None:
+    if not all(math.isfinite(q) for q in (x, y, theta, v)):
+        raise ConfigError(f"{owner}: pose or speed is not finite: x={x}, y={y}, theta={theta}, v={v}")
+
+
+@dataclass(frozen=True)
+class PFOutput:
+    """What a path-following law computed at one control step.
+
+    Attributes:
+        omega: turn-rate command [rad/s] (for heading laws: from the heading loop, if any).
+        s: arc length of the reference point (virtual target or projection) [m].
+        s_dot: its rate [m/s].
+        s1: along-track error in the path frame [m].
+        y1: cross-track error in the path frame [m].
+        heading_ref: desired heading / course [rad] (heading laws; NaN for turn-rate laws).
+        lyapunov: the law's Lyapunov function value (NaN where none is defined).
+    """
+
+    omega: float
+    s: float
+    s_dot: float
+    s1: float
+    y1: float
+    heading_ref: float = math.nan
+    lyapunov: float = math.nan
+
+    @property
+    def distance(self) -> float:
+        """Distance from the vehicle to the reference point [m]."""
+        return math.hypot(self.s1, self.y1)
+
+
+def frenet_errors(path: Path, s: float, x: float, y: float) -> tuple[float, float, float, float]:
+    """Position of (x, y) in the Serret-Frenet frame at s.
+
+    Returns:
+        (s1, y1, theta_c, curvature): along- and cross-track [m], tangent angle, curvature.
+    """
+    px, py, th, kappa = path.point(s)
+    c, sn = math.cos(th), math.sin(th)
+    dx, dy = x - px, y - py
+    return c * dx + sn * dy, -sn * dx + c * dy, th, kappa
+
+
+@dataclass(frozen=True)
+class LapierreParams:
+    """Gains of the nonsingular law (Table 3.1).
+
+    Attributes:
+        gamma: Lyapunov weight gamma of Eq. 3.66.
+        k1: virtual-target gain of Eq. 3.68 [1/s].
+        k2: heading-error gain of Eq. 3.68 [1/s].
+        k_delta: approach-angle gain [1/m] ("text") or [s/m^2] ("code").
+        theta_a: maximum approach angle [rad], in [0, pi).
+        delta_form: "text": delta = -sign(v) theta_a tanh(k_delta y1) (Eqs. 3.50-3.51);
+            "code": delta = -theta_a tanh(k_delta y1 v), the thesis code's form (SPEC errata 7).
+    """
+
+    gamma: float = 1.0
+    k1: float = 1.0
+    k2: float = 0.3
+    k_delta: float = 0.5
+    theta_a: float = 0.8
+    delta_form: str = "text"
+
+    def __post_init__(self) -> None:
+        _check_gains("lapierre", gamma=self.gamma, k1=self.k1, k2=self.k2, k_delta=self.k_delta,
+                     theta_a=self.theta_a)
+        if self.gamma == 0 or self.theta_a >= math.pi:
+            raise ConfigError("lapierre: need gamma > 0 and 0 <= theta_a < pi")
+        if self.delta_form not in ("text", "code"):
+            raise ConfigError(f"lapierre.delta_form = {self.delta_form!r}: 'text' or 'code'")
+
+
+@dataclass
+class LapierrePF:
+    """Lapierre's nonsingular path following with a virtual target (Eqs. 3.56-3.70).
+
+    Virtual target at arc length s; errors (s1, y1) of the vehicle in its Serret-Frenet frame;
+    theta = theta_m - theta_c; approach angle delta(y1, v). Laws (3.68, 3.70)::
+
+        s_dot     = v cos(theta) + k1 s1
+        theta_dot = delta_dot - gamma y1 v (sin theta - sin delta) / (theta - delta)
+                    - k2 (theta - delta)
+        omega     = theta_dot + c_c(s) s_dot
+
+    so that V1 = (s1^2 + y1^2) / 2 + (theta - delta)^2 / (2 gamma) (3.66) has
+    V1_dot = -k1 s1^2 + y1 v sin(delta) - k2 (theta - delta)^2 / gamma <= 0 (3.69).
+
+    Attributes:
+        path: the path.
+        params: gains.
+        s: virtual-target arc length [m] (the law's state; unwrapped on closed paths).
+    """
+
+    path: Path
+    params: LapierreParams = field(default_factory=LapierreParams)
+    s: float = 0.0
+
+    def _delta(self, y1: float, v: float) -> tuple[float, float, float]:
+        p = self.params
+        if p.delta_form == "text":
+            sg = (v > 0) - (v < 0)
+            th = math.tanh(p.k_delta * y1)
+            return -sg * p.theta_a * th, -sg * p.theta_a * p.k_delta * (1 - th * th), 0.0
+        th = math.tanh(p.k_delta * y1 * v)
+        sech2 = 1 - th * th
+        return -p.theta_a * th, -p.theta_a * p.k_delta * v * sech2, -p.theta_a * p.k_delta * y1 * sech2
+
+    def command(self, x: float, y: float, theta_m: float, v: float, v_dot: float = 0.0) -> PFOutput:
+        """Evaluate the law at the current virtual target (does not advance it).
+
+        Args:
+            x: North [m].
+            y: East [m].
+            theta_m: heading [rad].
+            v: speed [m/s].
+            v_dot: its rate [m/s^2].
+
+        Returns:
+            The command and the errors.
+        """
+        _check_pose("lapierre", x, y, theta_m, v)
+        p = self.params
+        s1, y1, theta_c, kappa = frenet_errors(self.path, self.s, x, y)
+        theta = wrap(theta_m - theta_c)
+        s_dot = v * math.cos(theta) + p.k1 * s1
+        y1_dot = -kappa * s_dot * s1 + v * math.sin(theta)
+        delta, d_dy, d_dv = self._delta(y1, v)
+        delta_dot = d_dy * y1_dot + d_dv * v_dot
+        err = theta - delta
+        theta_dot = delta_dot - p.gamma * y1 * v * sin_diff_ratio(theta, delta) - p.k2 * err
+        v1 = 0.5 * (s1 * s1 + y1 * y1) + 0.5 * err * err / p.gamma
+        return PFOutput(theta_dot + kappa * s_dot, self.s, s_dot, s1, y1, lyapunov=v1)
+
+    def advance(self, s_dot: float, dt: float) -> None:
+        """Integrate the virtual target over one control step (explicit Euler, as the thesis)."""
+        self.s += s_dot * dt
+
+    def step(self, x: float, y: float, theta_m: float, v: float, dt: float,
+             v_dot: float = 0.0) -> PFOutput:
+        """Command for this step, then advance the virtual target by dt."""
+        out = self.command(x, y, theta_m, v, v_dot)
+        self.advance(out.s_dot, dt)
+        return out
+
+
+@dataclass
+class HeadingP:
+    """Kinematic heading loop with reference-rate feedforward:
+    omega = (psi_d,k - psi_d,k-1) / dt + k wrap(psi_d - psi) (Eq. 3.21 with K_i = K_d = 0, plus
+    the rate of the reference, so that a turning LOS reference is tracked without lag).
+
+    Attributes:
+        k: proportional gain [1/s].
+        previous_ref: last reference [rad] (state; None before the first step).
+    """
+
+    k: float = 1.0
+    previous_ref: float | None = None
+
+    def __post_init__(self) -> None:
+        _check_gains("heading_p", k=self.k)
+
+    def omega(self, heading_ref: float, theta: float, dt: float) -> float:
+        """Turn-rate command towards the desired heading, the shortest way round."""
+        ff = 0.0 if self.previous_ref is None else wrap(heading_ref - self.previous_ref) / dt
+        self.previous_ref = heading_ref
+        return ff + self.k * wrap(heading_ref - theta)
+
+
+@dataclass
+class _ProjectionLaw:
+    """Shared state of the laws that follow the vehicle's projection on the path."""
+
+    path: Path
+    heading_loop: HeadingP = field(default_factory=HeadingP)
+    s: float | None = None
+
+    def _project(self, x: float, y: float) -> tuple[float, float, float, float]:
+        self.s = self.path.closest(x, y, self.s)
+        s1, y1, th, kappa = frenet_errors(self.path, self.s, x, y)
+        return s1, y1, th, kappa
+
+    def _out(self, heading: float, theta_m: float, y1: float, v: float, dt: float) -> PFOutput:
+        return PFOutput(self.heading_loop.omega(heading, theta_m, dt), float(self.s), v, 0.0, y1,
+                        heading_ref=heading)
+
+
+@dataclass
+class EnclosureLOS(_ProjectionLaw):
+    """Enclosure-based LOS (Eqs. 3.1-3.7): aim at the intersection ahead of a circle of radius R
+    about the vehicle with the path's tangent line at the closest point (3.5); if the circle does
+    not reach the path, aim at the closest point.
+
+    Attributes:
+        radius: enclosure radius R [m].
+    """
+
+    radius: float = 5.0
+
+    def step(self, x: float, y: float, theta_m: float, v: float, dt: float) -> PFOutput:
+        """Desired course chi_d = atan2(y_los - y, x_los - x) (3.2) and its turn rate."""
+        _check_pose("enclosure_los", x, y, theta_m, v)
+        _, y1, th, _ = self._project(x, y)
+        px, py = self.path.position(float(self.s))
+        lam = math.sqrt(max(self.radius**2 - y1 * y1, 0.0))
+        chi = math.atan2(py + lam * math.sin(th) - y, px + lam * math.cos(th) - x)
+        return self._out(chi, theta_m, y1, v, dt)
+
+
+@dataclass
+class LookaheadLOS(_ProjectionLaw):
+    """Lookahead-based LOS (Eqs. 3.8-3.12): chi_d = alpha_c + atan(-K_p e - K_i int e), with
+    K_p = 1 / Delta and e the cross-track error at the closest point (3.11).
+
+    Attributes:
+        lookahead_m: Delta [m].
+        k_i: integral gain K_i of Eq. 3.10 [1/(m s)] (0: plain lookahead LOS).
+        integral: int e dt [m s] (state).
+    """
+
+    lookahead_m: float = 5.0
+    k_i: float = 0.0
+    integral: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_gains("lookahead_los", lookahead_m=self.lookahead_m, k_i=self.k_i)
+        if self.lookahead_m == 0:
+            raise ConfigError("lookahead_los.lookahead_m must be > 0")
+
+    def step(self, x: float, y: float, theta_m: float, v: float, dt: float) -> PFOutput:
+        """Desired course and its turn rate; integrates e."""
+        _check_pose("lookahead_los", x, y, theta_m, v)
+        _, e, alpha, _ = self._project(x, y)
+        chi = alpha + math.atan(-e / self.lookahead_m - self.k_i * self.integral)
+        self.integral += e * dt
+        return self._out(chi, theta_m, e, v, dt)
+
+
+@dataclass
+class CircularLOS:
+    """LOS for circular paths (Eqs. 3.13-3.19): p_c on the circle along the ray from the centre
+    through the vehicle (3.14), p_los a lookahead d along the tangent there (3.13), and
+    chi_d = atan2 of the LOS vector p_los - p (3.15-3.19, with atan2 for all quadrants).
+
+    Attributes:
+        centre: circle centre (x, y) [m].
+        radius: R [m].
+        lookahead_m: d [m].
+        clockwise: True for a circle run from x towards y (as controllers.paths.circle).
+        heading_loop: heading-to-turn-rate loop.
+    """
+
+    centre: tuple[float, float]
+    radius: float
+    lookahead_m: float = 5.0
+    clockwise: bool = True
+    heading_loop: HeadingP = field(default_factory=HeadingP)
+
+    def __post_init__(self) -> None:
+        _check_gains("circular_los", radius=self.radius, lookahead_m=self.lookahead_m)
+        if self.radius == 0 or self.lookahead_m == 0:
+            raise ConfigError("circular_los: radius and lookahead_m must be > 0")
+
+    def step(self, x: float, y: float, theta_m: float, v: float, dt: float) -> PFOutput:
+        """Desired course and its turn rate."""
+        _check_pose("circular_los", x, y, theta_m, v)
+        cx, cy = self.centre
+        polar = math.atan2(y - cy, x - cx)
+        d = 1.0 if self.clockwise else -1.0
+        pcx, pcy = cx + self.radius * math.cos(polar), cy + self.radius * math.sin(polar)
+        tang = polar + d * math.pi / 2
+        plx, ply = pcx + self.lookahead_m * math.cos(tang), pcy + self.lookahead_m * math.sin(tang)
+        chi = math.atan2(ply - y, plx - x)
+        cross = d * (math.hypot(x - cx, y - cy) - self.radius)  # > 0 outside a clockwise circle
+        s = (polar + math.pi / 2) * self.radius * d
+        return PFOutput(self.heading_loop.omega(chi, theta_m, dt), s, v, 0.0, cross, heading_ref=chi)
+
+
+@dataclass
+class MauryaILOS(_ProjectionLaw):
+    """Maurya's simplified integral LOS with anti-windup (Eqs. 3.24-3.34).
+
+    u = -(K1 e + K2 varsigma) / U, psi_d = alpha_c + asin(sat(u)) with sat to +-l_s (3.31-3.33),
+    varsigma_dot = e while |u| < l_s and 0 otherwise (3.34). The integral state lets the vehicle
+    crab into a cross current without estimating it.
+
+    Attributes:
+        k1: K1 [1/s].
+        k2: K2 [1/s^2].
+        speed_mps: U, speed through the water [m/s] (> 0).
+        l_s: saturation level of sin(psi_d - alpha_c), in (0, 1].
+        varsigma: int e dt under anti-windup [m s] (state).
+    """
+
+    k1: float = 0.2
+    k2: float = 0.01
+    speed_mps: float = 0.8
+    l_s: float = 0.9
+    varsigma: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_gains("maurya_ilos", k1=self.k1, k2=self.k2, speed_mps=self.speed_mps, l_s=self.l_s)
+        if self.speed_mps == 0 or not 0 < self.l_s <= 1:
+            raise ConfigError("maurya_ilos: need speed_mps > 0 and 0 < l_s <= 1")
+
+    def step(self, x: float, y: float, theta_m: float, v: float, dt: float) -> PFOutput:
+        """Desired heading, its turn rate, and the anti-windup integration of e."""
+        _check_pose("maurya_ilos", x, y, theta_m, v)
+        _, e, alpha, _ = self._project(x, y)
+        u = -(self.k1 * e + self.k2 * self.varsigma) / self.speed_mps
+        psi_d = alpha + math.asin(max(-self.l_s, min(self.l_s, u)))
+        if abs(u) < self.l_s:
+            self.varsigma += e * dt
+        return self._out(psi_d, theta_m, e, v, dt)
+
+
+@dataclass(frozen=True)
+class MicaelliParams:
+    """Gains of the Micaelli-Samson law (Eqs. 3.47-3.53).
+
+    Attributes:
+        k1: scale of f (3.52) [m].
+        k2: softening of f (3.52) [m].
+        k: heading gain k of 3.47 [1/m].
+        lambda_theta: lambda_theta of 3.43-3.47.
+        k_delta: approach gain of 3.51 [1/m].
+        theta_a: maximum approach angle of 3.51 [rad].
+    """
+
+    k1: float = 1.0
+    k2: float = 5.0
+    k: float = 1.0
+    lambda_theta: float = 1.0
+    k_delta: float = 0.5
+    theta_a: float = 0.8
+
+    def __post_init__(self) -> None:
+        _check_gains("micaelli", k1=self.k1, k2=self.k2, k=self.k, lambda_theta=self.lambda_theta,
+                     k_delta=self.k_delta, theta_a=self.theta_a)
+        if min(self.k1, self.k2, self.lambda_theta) == 0:
+            raise ConfigError("micaelli: k1, k2 and lambda_theta must be > 0")
+
+
+@dataclass
+class MicaelliSamson(_ProjectionLaw):
+    """Micaelli-Samson path following on the vehicle's projection (Eqs. 3.35-3.55).
+
+    omega = c v cos(theta) / (1 - c y) + delta'_y v sin(theta) + delta'_v v_dot
+            - lambda f f'_y v (sin theta - sin delta) / (theta - delta) - k lambda |v| (theta - delta)
+
+    with delta = -sign(v) theta_a tanh(k_delta y) (3.50-3.51) and f of 3.52 (through g_y of 3.53
+    when the path is curved), so V = (f^2 + (theta - delta)^2 / lambda) / 2 decreases (3.49). The
+    projection is singular at |y| = 1 / c_max: a start outside that tube is refused.
+
+    Attributes:
+        c_max: the path's maximum |curvature| [1/m] (0 for a straight path).
+        params: gains.
+    """
+
+    c_max: float = 0.0
+    params: MicaelliParams = field(default_factory=MicaelliParams)
+
+    def _f(self, y: float) -> tuple[float, float]:
+        p = self.params
+        if self.c_max > 0:
+            r = 1.0 / self.c_max
+            g = 0.5 * r * math.log((r + y) / (r - y))
+            dg = r * r / (r * r - y * y)
+        else:
+            g, dg = y, 1.0
+        q = (g / p.k2) ** 2
+        f = (g / p.k1) / (1 + q) ** (1 / 3)
+        df_dg = (1 + q - 2 * q / 3) / (p.k1 * (1 + q) ** (4 / 3))
+        return f, df_dg * dg
+
+    def step(self, x: float, y: float, theta_m: float, v: float, dt: float,
+             v_dot: float = 0.0) -> PFOutput:
+        """Turn-rate command of 3.47 at the vehicle's projection.
+
+        Raises:
+            ConfigError: the vehicle is outside the tube |y| < 1 / c_max.
+        """
+        _check_pose("micaelli_samson", x, y, theta_m, v)
+        _, yc, th_c, kappa = self._project(x, y)
+        if self.c_max > 0 and abs(yc) >= 1.0 / self.c_max:
+            raise ConfigError(f"micaelli_samson: cross-track error {yc:.3f} m is outside the tube "
+                              f"|y| < 1/c_max = {1.0 / self.c_max:.3f} m where the projection is defined")
+        p = self.params
+        theta = wrap(theta_m - th_c)
+        sg = (v > 0) - (v < 0)
+        th = math.tanh(p.k_delta * yc)
+        delta = -sg * p.theta_a * th
+        d_dy = -sg * p.theta_a * p.k_delta * (1 - th * th)
+        f, df = self._f(yc)
+        err = theta - delta
+        omega = (kappa * v * math.cos(theta) / (1 - kappa * yc) + d_dy * v * math.sin(theta)
+                 - p.lambda_theta * f * df * v * sin_diff_ratio(theta, delta)
+                 - p.k * p.lambda_theta * abs(v) * err)
+        lyap = 0.5 * (f * f + err * err / p.lambda_theta)
+        s_dot = v * math.cos(theta) / (1 - kappa * yc)
+        return PFOutput(omega, float(self.s), s_dot, 0.0, yc, lyapunov=lyap)

@@ -1,0 +1,144 @@
+"""Cooperative path following, event-triggered communications, and the thesis reproductions."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers import scenarios as sc
+from controllers.cpf import ContinuousCPF, CPFParams, Graph
+from controllers.etc import Channel, TimeTrigger
+from controllers.paths import circle, lawn_mower
+from medusa_sim.errors import ConfigError
+
+TRIANGLE = np.ones((3, 3)) - np.eye(3)
+
+
+def _three(**overrides):
+    """Three vehicles on paths of different lengths (circles R 15 and 25, a lawn-mower), all at
+    the same nominal rate gamma_dot = 0.003 /s, from different starts."""
+    paths = (circle((0.0, 0.0), 15.0), circle((0.0, 0.0), 25.0), lawn_mower((-60, -40), 80, 20, 3))
+    rate = 0.003
+    base = sc.CooperativeSetup(
+        name="three", paths=paths, starts=((-5.0, -20.0, 0.0), (10.0, -30.0, 1.0), (-70.0, -30.0, 0.5)),
+        speed_profiles=tuple(rate * p.length for p in paths), gains=(0.15, 0.15, 0.15),
+        adjacency=TRIANGLE, comm="continuous", duration_s=250.0, dt=0.05, method="exact",
+        s0=(0.0, 20.0, 5.0))
+    return sc.run(sc.CooperativeSetup(**{**base.__dict__, **overrides}))
+
+
+def test_graph_matrices_of_eq_4_1():
+    g = Graph(TRIANGLE)
+    np.testing.assert_allclose(g.laplacian, [[2, -1, -1], [-1, 2, -1], [-1, -1, 2]])
+    np.testing.assert_allclose(g.normalised_laplacian, g.laplacian / 2)
+    assert g.connected and g.lambda2 == pytest.approx(3.0)
+    assert not Graph(np.array([[0, 1, 0], [1, 0, 0], [0, 0, 0]])).connected
+
+
+def test_continuous_cpf_three_vehicles_coordinate():
+    """Coordination error (gamma units) below 1e-3 and speeds back on their profiles (1e-3 m/s)
+    before the end, with every vehicle on its path."""
+    r = _three()
+    assert r.settle_time(r.coord_error, 1e-3) < 200.0
+    vp = np.array(r.setup.speed_profiles)
+    assert np.abs(r.v_cmd[-1] - vp).max() < 1e-3
+    assert r.pf_error[-1].max() < 0.05
+
+
+def test_disconnected_graph_refuses_to_start():
+    params = CPFParams((0.5, 0.5, 0.5), (0.1,) * 3, (10.0,) * 3)
+    with pytest.raises(ConfigError, match="disconnected"):
+        ContinuousCPF(Graph(np.array([[0, 1, 0], [1, 0, 0], [0, 0, 0]])), params)
+    with pytest.raises(ConfigError, match="disconnected"):
+        _three(adjacency=np.array([[0, 1, 0], [1, 0, 0], [0, 0, 0.0]]))
+
+
+def _etc(**overrides):
+    return _three(comm="etc", trigger=TimeTrigger(0.002, 0.5, 1.0), duration_s=300.0, **overrides)
+
+
+def test_etc_coordinates_with_few_broadcasts():
+    """With the time trigger (c0 = 0.002) coordination reaches |eps| < 0.005 (gamma units; the
+    trigger floor bounds what estimates can resolve) with far fewer broadcasts than control
+    steps: under 2 % of the 3 x 6001 vehicle-steps."""
+    r = _etc()
+    assert r.settle_time(r.coord_error, 0.005) < 250.0
+    steps = r.broadcasts.size
+    assert r.broadcast_counts.sum() < 0.02 * steps
+    assert r.pf_error[-1].max() < 0.05
+
+
+def test_etc_with_loss_and_delay_still_coordinates_slower():
+    """30 % message loss and a 2 s delay on every link: coordination still settles, later."""
+    clean = _etc()
+    lossy = _etc(loss=0.3, delay_s=2.0, seed=11)
+    t_clean = clean.settle_time(clean.coord_error, 0.005)
+    t_lossy = lossy.settle_time(lossy.coord_error, 0.005)
+    assert t_lossy < 290.0 and t_lossy >= t_clean
+    lost = lossy.deliveries[:, 4] == 0
+    assert 0.2 < lost.mean() < 0.4  # the seeded draws honour the 30 %
+    delivered = lossy.deliveries[~lost]
+    np.testing.assert_allclose(delivered[:, 1] - delivered[:, 0], 2.0)
+
+
+def test_etc_dead_link_vehicles_follow_paths_on_estimates():
+    """Vehicle 2 hears nothing (loss 1 on both links to it): everyone still follows its path,
+    the two connected vehicles still coordinate with each other, and 2 keeps its estimates."""
+    loss = np.zeros((3, 3))
+    loss[:, 2] = loss[2, :] = 1.0
+    r = _etc(loss=loss)
+    assert r.pf_error[-1].max() < 0.05
+    pair = r.gamma[:, 0] - r.gamma[:, 1]
+    assert abs(pair[-1]) < 0.01
+
+
+def test_gamma_wrap_on_a_closed_path_gives_no_error_spike():
+    """Two coordinated vehicles on circles run past gamma = 1: gamma stays unwrapped and the
+    coordination error never jumps (|eps| stays at its converged value)."""
+    r = sc.run(sc.get("cpf", starts=((0.0, -25.0, 0.0), (0.0, -20.0, 0.0)), duration_s=400.0,
+                    method="exact"))
+    assert r.gamma[-1].min() > 1.1
+    assert np.abs(r.coord_error).max() < 1e-3
+    assert np.abs(np.diff(r.coord_error, axis=0)).max() < 1e-4
+
+
+def test_reproduction_pf_thesis_setup():
+    """Section 3.2.3 with the thesis code's step and Euler integration: converges."""
+    r = sc.run(sc.get("pf"))
+    assert r.setup.grid() == pytest.approx((200 / 3999, 4000))
+    assert r.settle_time(r.pf_error, 0.05) < 100.0
+    assert r.pf_error[-1, 0] < 1e-3
+
+
+def test_reproduction_cpf_etc_broadcasts():
+    """Section 4.2.2 with the thesis-code setup: both vehicles on their paths, coordinated within
+    the time trigger's floor c0 = 0.01, speeds back on their profiles, and a broadcast total
+    within 15 % of the thesis's 107."""
+    r = sc.run(sc.get("cpf_etc"))
+    total = int(r.broadcast_counts.sum())
+    assert abs(total - 107) <= 0.15 * 107, r.broadcast_counts
+    assert r.pf_error[-1].max() < 0.01
+    assert np.abs(r.coord_error[len(r.t) // 2:]).max() < 0.01
+    np.testing.assert_allclose(r.v_cmd[-1], r.setup.speed_profiles, atol=1e-3)
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda: Graph(np.array([[0, 1], [0, 0]])), "not symmetric"),
+    (lambda: CPFParams((0.5,), (-0.1,), (10.0,)), r"cpf\.gains\[0\]"),
+    (lambda: Channel(2, loss=1.5), "loss"),
+    (lambda: sc.get("nope"), "unknown scenario"),
+    (lambda: sc.get("pf", warp_speed=9), "unknown override"),
+    (lambda: TimeTrigger(c0=-1.0), "time_trigger.c0"),
+])
+def test_bad_input_names_the_field(make, message):
+    with pytest.raises(ConfigError, match=message):
+        make()
+
+
+def test_same_seed_same_run():
+    a = _etc(loss=0.3, seed=5)
+    b = _etc(loss=0.3, seed=5)
+    assert a.pose.tobytes() == b.pose.tobytes() and np.array_equal(a.broadcasts, b.broadcasts)
+    assert math.isfinite(a.settle_time(a.pf_error, 0.05))
