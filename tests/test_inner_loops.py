@@ -1,0 +1,177 @@
+"""Inner loops on the MuJoCo vehicle: step responses, saturation, currents, profile tracking."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers.kinematics import KinematicPlant, TurnRateLimit
+from controllers.paths import circle
+from controllers.pf import LapierrePF
+from inner_loops.design import design
+from inner_loops.loops import Allocator, InnerLoops, LoopSettings, RateLimiter
+from inner_loops.model import LoopModel
+from medusa_sim.currents import ConstantCurrent
+from medusa_sim.errors import ConfigError
+from medusa_sim.params import RigidBody, VehicleParams
+from medusa_sim.plant import MujocoPlant
+from medusa_sim.scene import VehicleSpec, build_scene
+from medusa_sim.tracking import Profile, control_substeps, track
+
+MODEL = LoopModel.from_params(VehicleParams(RigidBody(17.0, 1.541475, 0.15, -0.25)))
+
+
+def _settle(t, y, target, tol, t0):
+    k = t >= t0
+    bad = np.flatnonzero(np.abs(y[k] - target) > tol)
+    return 0.0 if bad.size == 0 else t[k][bad[-1] + 1] - t0 if bad[-1] + 1 < k.sum() else math.inf
+
+
+def test_design_is_reproducible_with_margins():
+    """The gains come from one function; the sampled loops (lag, delay, hold) keep at least 45 deg
+    of phase margin and 6 dB of gain margin."""
+    a, b = design(MODEL), design(MODEL)
+    assert a == b
+    for m in (a.surge, a.yaw):
+        assert m.phase_deg >= 45.0 and m.gain_db >= 6.0
+
+
+def test_surge_step():
+    """0.2 -> 0.8 m/s with lag and delay on: within 2 % in <= 10 s, overshoot <= 10 %, no
+    steady-state error (0.5 %)."""
+    r = track(Profile(np.array([0.0, 5.0]), np.array([0.2, 0.8]), np.zeros(2)), 40.0,
+              initial_speed_mps=0.2)
+    u = r.nu_r[:, 0]
+    assert _settle(r.t_s, u, 0.8, 0.02 * 0.8, 5.0) <= 10.0
+    assert (u.max() - 0.8) / 0.6 <= 0.10
+    assert abs(u[-1] - 0.8) <= 0.005 * 0.8
+
+
+def test_yaw_rate_step():
+    """0 -> 0.2 rad/s at 0.5 m/s: within 5 % in <= 6 s."""
+    r = track(Profile(np.array([0.0, 5.0]), np.full(2, 0.5), np.array([0.0, 0.2])), 25.0,
+              initial_speed_mps=0.5)
+    assert _settle(r.t_s, r.nu_r[:, 2], 0.2, 0.05 * 0.2, 5.0) <= 6.0
+    assert abs(r.nu_r[-1, 0] - 0.5) < 0.01  # the surge loop holds speed through the turn
+
+
+@pytest.mark.parametrize(("psi0_deg", "psi1_deg"), [(0.0, 90.0), (135.0, -135.0)])
+def test_heading_step_the_short_way(psi0_deg, psi1_deg):
+    """A 90 degree step at 0.5 m/s: within 2 deg in <= 20 s, overshoot <= 10 deg; from 135 to
+    -135 deg it turns +90 through 180 (the short way across the wrap), never the 270 deg way."""
+    psi0, psi1 = math.radians(psi0_deg), math.radians(psi1_deg)
+    r = track(Profile(np.array([0.0, 5.0]), np.full(2, 0.5), np.array([psi0, psi1]), "heading"),
+              40.0, initial_speed_mps=0.5, spec=VehicleSpec("medusa", start_pose=(0, 0, psi0)))
+    turned = np.unwrap(r.pose[:, 2]) - psi0
+    assert _settle(r.t_s, turned, math.pi / 2, math.radians(2), 5.0) <= 20.0
+    assert turned.max() - math.pi / 2 <= math.radians(10)
+    assert turned.min() >= -math.radians(1)
+
+
+def test_straight_running_at_1_mps_holds_heading():
+    """At 1.0 m/s the open-loop vehicle is directionally unstable (SPEC 3): from a 0.01 rad/s yaw
+    disturbance, held thrust lets the heading wander past 20 deg in 60 s; the loops hold it within
+    1 deg for 120 s."""
+    spec = VehicleSpec("medusa", start_velocity=(1.0, 0.0, 0.01))
+    plant = MujocoPlant(build_scene([spec]))
+    f = MODEL.surge_damping_force(1.0) / 2
+    plant.set_thrust_state(np.array([[f, f]]))
+    plant.command_thrust(np.array([[f, f]]))
+    plant.run_until(60.0)
+    assert abs(plant.pose_ned[0, 2]) > math.radians(20)
+    r = track(Profile(np.array([0.0]), np.array([1.0]), np.array([0.0]), "heading"), 120.0,
+              spec=spec, initial_speed_mps=1.0)
+    assert np.abs(r.pose[:, 2]).max() < math.radians(1)
+
+
+def test_saturation_without_windup():
+    """2.0 m/s is beyond the 1.69 m/s that 72 N gives: the thrusters saturate and the speed
+    settles at the maximum; back at 0.8 m/s the error is within 2 % in <= 10 s (no windup)."""
+    assert MODEL.max_speed_mps == pytest.approx(1.693, abs=1e-3)
+    r = track(Profile(np.array([0.0, 5.0, 45.0]), np.array([0.8, 2.0, 0.8]), np.zeros(3)), 75.0,
+              initial_speed_mps=0.8)
+    k = (r.t_s > 30) & (r.t_s < 44.5)
+    assert r.saturated[k].all()
+    assert r.nu_r[k, 0][-1] == pytest.approx(MODEL.max_speed_mps, rel=2e-3)
+    assert _settle(r.t_s, r.nu_r[:, 0], 0.8, 0.016, 45.0) <= 10.0
+
+
+def test_cross_current_tracking_and_heading_drift():
+    """In a 0.2 m/s current across the track (to the East, vehicle heading North at 0.8 m/s):
+    the surge loop holds 0.8 m/s through the water, the yaw-rate loop a 0.1 rad/s turn, and the
+    heading loop holds the heading (within 1 deg) while the course over ground drifts by
+    atan(0.2 / 0.8) = 14.0 deg: the heading loop does not compensate drift (the guidance does)."""
+    current = ConstantCurrent.from_degrees(0.2, 90.0)
+    r = track(Profile(np.array([0.0]), np.array([0.8]), np.array([0.0]), "heading"), 60.0,
+              current=current, initial_speed_mps=0.8)
+    assert abs(r.nu_r[-1, 0] - 0.8) < 0.004
+    assert np.abs(r.pose[-100:, 2]).max() < math.radians(1)
+    course = math.atan2(r.vel_ned[-1, 1], r.vel_ned[-1, 0])
+    assert math.degrees(course) == pytest.approx(math.degrees(math.atan2(0.2, 0.8)), abs=0.5)
+    r = track(Profile(np.array([0.0, 5.0]), np.full(2, 0.8), np.array([0.0, 0.1])), 40.0,
+              current=current, initial_speed_mps=0.8)
+    assert abs(r.nu_r[-1, 2] - 0.1) < 0.005 and abs(r.nu_r[-1, 0] - 0.8) < 0.008
+
+
+def _pf_profile():
+    """(v, omega) of a kinematic Lapierre run, 8 m off a R 25 m circle, at 10 Hz, with the turn
+    rate clipped to 0.3 rad/s so that the profile is one the vehicle can fly at 0.5 m/s."""
+    path = circle((0.0, 0.0), 25.0)
+    law = LapierrePF(path)
+    plant = KinematicPlant(np.array([[0.0, -33.0, 0.4]]), TurnRateLimit("clip", 0.3))
+    dt, n = 0.1, 900
+    u, w = np.full(n, 0.5), np.empty(n)
+    for k in range(n):
+        out = law.step(*plant.pose[0], 0.5, dt)
+        w[k] = plant.step(np.array([0.5]), np.array([out.omega]), dt)[0]
+    return Profile(np.arange(n) * dt, u, w)
+
+
+def test_tracks_a_kinematic_pf_profile():
+    """RMS tracking errors of a kinematic PF command profile, with bounds from the latency.
+
+    The thrusters answer L = delay + lag ~ 0.5 s (5 control periods) after a command, and the
+    loops are designed so the vehicle reproduces the reference delayed by L. So: (1) the
+    latency-aligned yaw-rate error RMS(r_ref(t - L) - r(t)) stays under 10 % of RMS(r_ref) (the
+    residual is the sway-yaw coupling and the reference's rate limit); (2) the plain RMS error
+    is at most 1.25 L RMS(d r_ref / dt), what a pure delay L would leave, plus 25 %; (3) the
+    speed, commanded constant, stays within 0.01 m/s RMS through the turns.
+    """
+    prof = _pf_profile()
+    r = track(prof, 90.0, initial_speed_mps=0.5, spec=VehicleSpec("m", start_pose=(0.0, -33.0, 0.4)))
+    rms_u, rms_r = r.rms()
+    lag = 5
+    aligned = r.yaw_rate_ref[:-lag] - r.nu_r[lag:, 2]
+    ref_rms = np.sqrt(np.mean(r.yaw_rate_ref**2))
+    rate_rms = np.sqrt(np.mean((np.diff(r.yaw_rate_ref) / 0.1) ** 2))
+    assert rms_u < 0.01
+    assert np.sqrt(np.mean(aligned**2)) < 0.1 * ref_rms
+    assert rms_r < 1.25 * (lag * 0.1) * rate_rms
+
+
+def test_allocation_gives_yaw_priority():
+    alloc = Allocator(MODEL)
+    thrust, tau_u, tau_r = alloc.allocate(np.array([80.0, 10.0]), np.array([3.0, 0.0]))
+    assert tau_r[0] == pytest.approx(3.0) and tau_u[0] == pytest.approx(2 * 36.000045 - 20.0)
+    assert np.abs(thrust).max() <= MODEL.max_thrust_n + 1e-12
+    np.testing.assert_allclose(thrust[1], [5.0, 5.0])
+
+
+def test_bad_input_is_refused():
+    loops = InnerLoops(MODEL, design(MODEL), 1)
+    with pytest.raises(ConfigError, match=r"surge command is not finite at t = 2\.000 s"):
+        loops.surge_yaw_rate(np.array([np.nan]), np.array([0.0]), np.zeros((1, 3)), 2.0)
+    with pytest.raises(ConfigError, match="heading command"):
+        loops.surge_heading(np.array([0.5]), np.array([np.inf]), np.array([0.0]), np.zeros((1, 3)))
+    with pytest.raises(ConfigError, match="rate limit"):
+        RateLimiter(-0.5)
+    with pytest.raises(ConfigError, match="period_s"):
+        LoopSettings(period_s=-0.1)
+    with pytest.raises(ConfigError, match="whole multiple"):
+        control_substeps(0.005, 0.01)  # a loop faster than the physics
+    with pytest.raises(ConfigError, match="whole multiple"):
+        control_substeps(0.015, 0.01)
+    with pytest.raises(ConfigError, match="r_max"):
+        InnerLoops(MODEL, design(MODEL), 1, LoopSettings(r_max=-1.0))
