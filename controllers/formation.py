@@ -1,0 +1,507 @@
+"""The layered formation system of Chapters 5-7: AUV targets and ASV trackers, all layers.
+
+:class:`FormationController` holds every law's state (PF virtual targets, CPF/ETC estimators of
+both networks, the CMFC link, the virtual circle, EKFs on the ASVs, CKFs on the AUVs) and turns
+measured poses into speed and turn-rate commands once per control step. It never sees a plant:
+:func:`run` drives it on the kinematic plant; the dynamic runner drives the same object through
+the inner loops. Scenario factories for ``mpf``, ``cmpf``, ``ekf``, ``ckf``, ``cmfc`` and
+``cmfc_filters`` are in :mod:`controllers.formation_scenarios`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.cmfc import VirtualCircle, elected_target_speed, scpf_speed, tracker_speed
+from controllers.cpf import CPFParams, Graph
+from controllers.etc import Channel, EventTriggeredCPF, TimeTrigger
+from controllers.filters import EKF_Q, EKF_R_M2, ComplementaryKF, RangeEKF
+from controllers.kinematics import KinematicPlant, TurnRateLimit
+from controllers.mpf import FrameState, MovingPathTracker
+from controllers.paths import Path, circle
+from controllers.pf import LapierreParams, LapierrePF, frenet_errors
+from controllers.scenarios import thesis_step
+from medusa_sim.errors import ConfigError
+
+FRAMES = ("auv_position", "auv_virtual_target", "ekf", "virtual_circle")
+
+
+@dataclass(frozen=True)
+class CMFCSetup:
+    """Chapter 7 parameters (Table 7.4).
+
+    Attributes:
+        path: the path the virtual circle's centre rides.
+        gamma0: the centre's initial coordination state.
+        speed_profile: the centre's v_p [m/s].
+        k_xi_circle: k_xi_f of the circle [m/s].
+        k_xi_target: k_xi_f of the elected AUV [m/s].
+        k_f: circle slow-down gain on the trackers' mean distance [1/m].
+        k_g: trackers' wait-for-alignment gain.
+        k_s: SCPF gain [1/m].
+    """
+
+    path: Path
+    gamma0: float
+    speed_profile: float
+    k_xi_circle: float = 0.1
+    k_xi_target: float = 0.1
+    k_f: float = 1.0
+    k_g: float = 1.0
+    k_s: float = 0.01
+
+
+@dataclass(frozen=True)
+class FilterSetup:
+    """Chapter 6 sensing and filtering.
+
+    Attributes:
+        range_period_s: period of the range measurements (2 s in the thesis code) [s].
+        range_std_m: range noise std (sqrt of R = 0.01) [m].
+        measuring_trackers: indices of the ASVs that measure ranges.
+        ekf_initial_offset: (2,) offset of the EKFs' initial position from the truth [m].
+        pre_estimation_s: time the AUVs hold still while the ASVs circle them (6.1.1) [s].
+        ckf: True to run a CKF on every AUV.
+        dvl_std_mps: DVL noise std per axis [m/s].
+        fix_period_s: minimum time between two fixes fused by a CKF [s].
+        navigate_on_ckf: AUVs follow their paths on their CKF position.
+        dvl_noise: how the CKF models the DVL noise ("input" or "printed", see ComplementaryKF).
+        fixes_only_within_th: fixes are sent only while |gamma_circle - gamma_elected| < t_h.
+        t_h: that threshold (Section 7.2.2).
+    """
+
+    range_period_s: float = 2.0
+    range_std_m: float = math.sqrt(EKF_R_M2)
+    measuring_trackers: tuple[int, ...] = (0, 1)
+    ekf_initial_offset: tuple[float, float] = (0.0, 0.0)
+    pre_estimation_s: float = 0.0
+    ckf: bool = False
+    dvl_std_mps: float = 0.1
+    fix_period_s: float = 5.0
+    navigate_on_ckf: bool = False
+    fixes_only_within_th: bool = False
+    t_h: float = 0.05
+    dvl_noise: str = "input"
+
+
+@dataclass(frozen=True)
+class FormationSetup:
+    """One formation scenario (see :mod:`controllers.formation_scenarios` for the six of SPEC 6).
+
+    Attributes mirror the thesis code's setups; lengths in m, speeds in m/s, angles in rad.
+    ``asv_start_angles`` are the polar angles of s = 0 of each tracker's circle about the frame
+    origin, so equal gammas keep the trackers that far apart in phase.
+    """
+
+    name: str
+    auv_paths: tuple[Path, ...]
+    auv_starts: tuple[tuple[float, float, float], ...]
+    auv_speeds: tuple[float, ...]
+    auv_gains: tuple[float, ...]
+    asv_radius: float
+    asv_start_angles: tuple[float, ...]
+    asv_starts: tuple[tuple[float, float, float], ...]
+    asv_speeds: tuple[float, ...]
+    asv_gains: tuple[float, ...]
+    frame: str = "auv_virtual_target"
+    frame_auv: int = 0
+    rotating: bool = False
+    auv_s0: tuple[float, ...] = ()
+    auv_adjacency: np.ndarray | None = None
+    asv_adjacency: np.ndarray | None = None
+    trigger: TimeTrigger = field(default_factory=TimeTrigger)
+    cmfc_trigger: TimeTrigger | None = None
+    auv_limit: TurnRateLimit = field(default_factory=TurnRateLimit)
+    asv_limit: TurnRateLimit = field(default_factory=TurnRateLimit)
+    pf: LapierreParams = field(default_factory=lambda: LapierreParams(delta_form="code"))
+    cmfc: CMFCSetup | None = None
+    filters: FilterSetup | None = None
+    current_ned: tuple[float, float] = (0.0, 0.0)
+    duration_s: float = 100.0
+    dt: float | None = None
+    method: str = "euler"
+    seed: int = 0
+    error_units: str = "metres"
+
+    def __post_init__(self) -> None:
+        na, ns = len(self.auv_paths), len(self.asv_starts)
+        if na == 0 or len(self.auv_starts) != na or len(self.auv_speeds) != na or len(self.auv_gains) != na:
+            raise ConfigError(f"{self.name}: AUV paths, starts, speeds and gains must match")
+        if len(self.asv_start_angles) != ns or len(self.asv_speeds) != ns or len(self.asv_gains) != ns:
+            raise ConfigError(f"{self.name}: asv_start_angles has {len(self.asv_start_angles)} entries, "
+                              f"but there are {ns} trackers (one phase per tracker)")
+        if self.frame not in FRAMES:
+            raise ConfigError(f"{self.name}: frame = {self.frame!r}, expected one of {FRAMES}")
+        if not 0 <= self.frame_auv < na:
+            raise ConfigError(f"{self.name}: elected / framed AUV {self.frame_auv} does not exist "
+                              f"(there are {na} AUVs)")
+        if self.frame == "virtual_circle" and self.cmfc is None:
+            raise ConfigError(f"{self.name}: a virtual-circle frame needs the cmfc parameters")
+        if self.frame == "ekf" and self.filters is None:
+            raise ConfigError(f"{self.name}: an EKF frame needs the filter parameters")
+        if self.filters is not None:
+            bad = [i for i in self.filters.measuring_trackers if not 0 <= i < ns]
+            if bad:
+                raise ConfigError(f"{self.name}: measuring tracker(s) {bad} do not exist")
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ConfigError(f"{self.name}: duration_s must be > 0")
+
+    def grid(self) -> tuple[float, int]:
+        """(dt, number of updates)."""
+        if self.dt is None:
+            return thesis_step(self.duration_s)
+        return self.dt, int(round(self.duration_s / self.dt)) + 1
+
+    def period_steps(self, period_s: float, what: str) -> int:
+        """Control steps per sensing period (the period is rounded to whole steps, >= 1)."""
+        dt, _ = self.grid()
+        n = max(1, int(round(period_s / dt)))
+        if abs(n * dt - period_s) > 0.5 * dt + 1e-9:
+            raise ConfigError(f"{self.name}: {what} = {period_s} s cannot be sampled at dt = {dt} s")
+        return n
+
+
+@dataclass
+class StepCommands:
+    """Commands of one control step.
+
+    Attributes:
+        auv_speed: (Na,) [m/s]. auv_omega: (Na,) [rad/s]. asv_speed: (Ns,) [m/s].
+        asv_omega: (Ns,) [rad/s]. asv_heading: (Ns,) heading references [rad].
+    """
+
+    auv_speed: np.ndarray
+    auv_omega: np.ndarray
+    asv_speed: np.ndarray
+    asv_omega: np.ndarray
+    asv_heading: np.ndarray
+
+
+class FormationController:
+    """All the layers' state and laws; see the module docstring."""
+
+    def __init__(self, setup: FormationSetup, auv_pose: np.ndarray, asv_pose: np.ndarray) -> None:
+        self.setup = s = setup
+        self.dt, _ = setup.grid()
+        na, ns = len(s.auv_paths), len(s.asv_starts)
+        self.na, self.ns = na, ns
+        self.rng = np.random.default_rng(s.seed)
+        s0 = np.array(s.auv_s0 if s.auv_s0 else [0.0] * na, dtype=float)
+        self.auv_laws = [LapierrePF(p, s.pf, float(x)) for p, x in zip(s.auv_paths, s0, strict=True)]
+        self.auv_len = np.array([p.length for p in s.auv_paths])
+        self.auv_vp = np.array(s.auv_speeds, dtype=float)
+        adj_a = s.auv_adjacency if s.auv_adjacency is not None else np.ones((na, na)) - np.eye(na)
+        self.net_auv = self._network(adj_a, self.auv_vp, s.auv_gains, self.auv_len, s0 / self.auv_len, 1) \
+            if na > 1 else None
+        self.asv_paths = [circle((0.0, 0.0), s.asv_radius, a) for a in s.asv_start_angles]
+        self.asv_len = np.array([p.length for p in self.asv_paths])
+        self.asv_vp = np.array(s.asv_speeds, dtype=float)
+        self.trackers = [MovingPathTracker(p, s.rotating, s.pf) for p in self.asv_paths]
+        adj_s = s.asv_adjacency if s.asv_adjacency is not None else np.ones((ns, ns)) - np.eye(ns)
+        self.net_asv = self._network(adj_s, self.asv_vp, s.asv_gains, self.asv_len, np.zeros(ns), 2) \
+            if ns > 1 else None
+        self.circle = self.net_f = None
+        if s.cmfc is not None:
+            c = s.cmfc
+            self.circle = VirtualCircle(c.path, c.speed_profile, c.k_f, c.gamma0)
+            lengths = np.array([c.path.length, s.auv_paths[s.frame_auv].length])
+            g0 = np.array([c.gamma0, s0[s.frame_auv] / lengths[1]])
+            self.net_f = self._network(np.array([[0.0, 1.0], [1.0, 0.0]]),
+                                       np.array([c.speed_profile, self.auv_vp[s.frame_auv]]),
+                                       (c.k_xi_circle, c.k_xi_target), lengths, g0, 3,
+                                       s.cmfc_trigger)
+        self.ekfs: list[RangeEKF] = []
+        self.ckfs: list[ComplementaryKF] = []
+        f = s.filters
+        if f is not None:
+            off = np.array(f.ekf_initial_offset, dtype=float)
+            self.ekfs = [RangeEKF(np.r_[auv_pose[i, :2] + off, 0.0, 0.0], self.dt, EKF_Q)
+                         for i in range(na)]
+            self.range_every = s.period_steps(f.range_period_s, "range_period_s")
+            self.fix_every = s.period_steps(f.fix_period_s, "fix_period_s")
+            if f.ckf:
+                cur = np.array(s.current_ned) * 0.0  # the AUVs do not know the current a priori
+                self.ckfs = [ComplementaryKF(np.r_[auv_pose[i, :2], cur], self.dt, dvl_noise=f.dvl_noise)
+                             for i in range(na)]
+            self.last_fix_step = np.full(na, -10**9)
+        self.last: dict = {}
+        frame0 = self.frame(0.0, auv_pose, np.zeros((na, 2)))
+        for k, tr in enumerate(self.trackers):
+            tr.start(frame0, float(asv_pose[k, 2]))
+        self.step_index = 0
+
+    def _network(self, adj, vp, gains, lengths, gamma0, seed_offset, trigger=None) -> EventTriggeredCPF:
+        params = CPFParams(tuple(vp), tuple(gains), tuple(lengths), self.setup.error_units)
+        chan = Channel(len(vp), seed=self.setup.seed + seed_offset)
+        trig = trigger if trigger is not None else self.setup.trigger
+        return EventTriggeredCPF(Graph(adj), params, trig, chan, gamma0)
+
+    # ------------------------------------------------------------------------------------------
+    def auv_gamma(self) -> np.ndarray:
+        """(Na,) unwrapped coordination states of the AUVs."""
+        return np.array([law.s for law in self.auv_laws]) / self.auv_len
+
+    def asv_gamma(self) -> np.ndarray:
+        """(Ns,) unwrapped coordination states of the trackers on their moving circles."""
+        return np.array([tr.law.s for tr in self.trackers]) / self.asv_len
+
+    def nav_position(self, auv_pose: np.ndarray) -> np.ndarray:
+        """(Na, 2) the positions the AUVs navigate on (CKF estimates or the truth)."""
+        if self.ckfs and self.setup.filters.navigate_on_ckf:
+            return np.array([f.x[:2] for f in self.ckfs])
+        return auv_pose[:, :2]
+
+    def frame(self, t: float, auv_pose: np.ndarray, auv_vel: np.ndarray) -> FrameState:
+        """The trackers' moving frame now."""
+        s, k = self.setup, self.setup.frame_auv
+        if s.frame == "virtual_circle":
+            return self.circle.frame()
+        if s.frame == "ekf":
+            x = self.ekfs[k].x
+            return FrameState(x[0], x[1], x[2], x[3])
+        if s.frame == "auv_position":
+            th = auv_pose[k, 2]
+            return FrameState(auv_pose[k, 0], auv_pose[k, 1], auv_vel[k, 0], auv_vel[k, 1],
+                              th if s.rotating else 0.0, self.last.get("auv_omega", np.zeros(self.na))[k]
+                              if s.rotating else 0.0)
+        law = self.auv_laws[k]
+        x, y, th, kappa = law.path.point(law.s)
+        v = self.auv_vp[k]
+        return FrameState(x, y, v * math.cos(th), v * math.sin(th),
+                          th if s.rotating else 0.0, v * kappa if s.rotating else 0.0)
+
+    def step(self, t: float, auv_pose: np.ndarray, asv_pose: np.ndarray,
+             auv_vel: np.ndarray) -> StepCommands:
+        """Every layer once, at time t.
+
+        Args:
+            t: time [s].
+            auv_pose: (Na, 3) true AUV poses (each AUV only uses its own heading and, unless it
+                navigates on its CKF, its own position).
+            asv_pose: (Ns, 3) ASV poses (GPS).
+            auv_vel: (Na, 2) AUV ground velocities, for a frame on an AUV's position [m/s].
+
+        Returns:
+            The commands for this step.
+        """
+        s, dt = self.setup, self.dt
+        cm = s.cmfc
+        nav = self.nav_position(auv_pose)
+        g_a = self.auv_gamma()
+        fired_a = np.zeros(self.na, dtype=bool)
+        v_a = self.auv_vp.copy()
+        if self.net_auv is not None:
+            fired_a = self.net_auv.communicate(t, g_a)
+            v_a, _ = self.net_auv.command(g_a)
+        vc_a = v_a - self.auv_vp
+        e_f_a = np.array([math.hypot(*frenet_errors(law.path, law.s, nav[i, 0], nav[i, 1])[:2])
+                          for i, law in enumerate(self.auv_laws)])
+        fired_f = np.zeros(2, dtype=bool)
+        v_cf = np.zeros(2)
+        if cm is not None:
+            g_f = np.array([self.circle.gamma, g_a[s.frame_auv]])
+            fired_f = self.net_f.communicate(t, g_f)
+            v_f, _ = self.net_f.command(g_f)
+            v_cf = v_f - np.array(self.net_f.params.speed_profiles)
+        speed_a = np.empty(self.na)
+        for i in range(self.na):
+            if cm is None:
+                speed_a[i] = v_a[i]
+            elif i == s.frame_auv:
+                speed_a[i] = elected_target_speed(self.auv_vp[i], vc_a[i], v_cf[1], e_f_a[i], cm.k_s)
+            else:
+                speed_a[i] = scpf_speed(self.auv_vp[i], vc_a[i], e_f_a[i], cm.k_s)
+        if s.filters is not None and t < s.filters.pre_estimation_s:
+            speed_a[:] = 0.0
+        omega_a = np.empty(self.na)
+        for i, law in enumerate(self.auv_laws):
+            out = law.command(nav[i, 0], nav[i, 1], auv_pose[i, 2], float(speed_a[i]))
+            omega_a[i] = out.omega
+            law.advance(out.s_dot, dt)
+        frame = self.frame(t, auv_pose, auv_vel)
+        g_s = self.asv_gamma()
+        fired_s = np.zeros(self.ns, dtype=bool)
+        vc_s = np.zeros(self.ns)
+        if self.net_asv is not None:
+            fired_s = self.net_asv.communicate(t, g_s)
+            v_s, _ = self.net_asv.command(g_s)
+            vc_s = v_s - self.asv_vp
+        e_f_s = np.empty(self.ns)
+        for k, tr in enumerate(self.trackers):
+            xr, yr = frame.to_frame(asv_pose[k, 0], asv_pose[k, 1])
+            e_f_s[k] = math.hypot(*frenet_errors(tr.path, tr.law.s, xr, yr)[:2])
+        gamma_err = 0.0
+        if cm is not None:
+            gamma_err = self.circle.gamma - self.net_f.gamma_hat[0, 1]
+        speed_s = np.empty(self.ns)
+        for k in range(self.ns):
+            if cm is None:
+                speed_s[k] = self.asv_vp[k] + vc_s[k]
+            else:
+                speed_s[k] = tracker_speed(self.asv_vp[k], vc_s[k], gamma_err, e_f_s[k], cm.k_g, cm.k_s)
+        if s.filters is not None and t < s.filters.pre_estimation_s:
+            speed_s[:] = self.asv_vp
+        lim = s.asv_limit.limit_radps if s.asv_limit.kind == "clip" else math.inf
+        cmds = [tr.step(frame, asv_pose[k, 0], asv_pose[k, 1], asv_pose[k, 2], float(speed_s[k]), dt, lim)
+                for k, tr in enumerate(self.trackers)]
+        if self.circle is not None:
+            self.circle.step(float(np.mean(e_f_s)), float(v_cf[0]), dt)
+        if self.net_auv is not None:
+            self.net_auv.propagate(dt)
+        if self.net_asv is not None:
+            self.net_asv.propagate(dt)
+        if self.net_f is not None:
+            self.net_f.propagate(dt)
+        self.last = {"auv_omega": omega_a, "fired_auv": fired_a, "fired_asv": fired_s, "fired_f": fired_f,
+                     "e_f_auv": e_f_a, "e_f_asv": e_f_s, "gamma_err": gamma_err, "frame": frame,
+                     "asv_target": [tr.target_point(frame) for tr in self.trackers]}
+        return StepCommands(speed_a, omega_a, np.array([c.speed for c in cmds]),
+                            np.array([c.yaw_rate for c in cmds]), np.array([c.heading for c in cmds]))
+
+    def sense(self, auv_pose: np.ndarray, asv_pose: np.ndarray, auv_speed: np.ndarray) -> None:
+        """Filters after the plant step: EKF prediction and ranges, CKF prediction and fixes.
+
+        Args:
+            auv_pose: (Na, 3) true AUV poses now.
+            asv_pose: (Ns, 3) ASV poses now.
+            auv_speed: (Na,) AUV speeds through the water (what the DVL measures) [m/s].
+        """
+        self.step_index += 1
+        f = self.setup.filters
+        if f is None:
+            return
+        for ekf in self.ekfs:
+            ekf.predict()
+        if self.step_index % self.range_every == 0:
+            q = asv_pose[list(f.measuring_trackers), :2]
+            for i, ekf in enumerate(self.ekfs):
+                d = np.hypot(auv_pose[i, 0] - q[:, 0], auv_pose[i, 1] - q[:, 1])
+                z = d + f.range_std_m * self.rng.standard_normal(len(d))
+                ekf.update(z, q, f.range_std_m**2)
+        if not self.ckfs:
+            return
+        allowed = True
+        if f.fixes_only_within_th and self.circle is not None:
+            g_e = self.auv_gamma()[self.setup.frame_auv]
+            allowed = abs(self.circle.gamma - g_e) < f.t_h
+        for i, ckf in enumerate(self.ckfs):
+            th = auv_pose[i, 2]
+            v = auv_speed[i] * np.array([math.cos(th), math.sin(th)])
+            ckf.predict(v + f.dvl_std_mps * self.rng.standard_normal(2))
+            if allowed and self.step_index - self.last_fix_step[i] >= self.fix_every \
+                    and self.step_index % self.range_every == 0:
+                ekf = self.ekfs[i]
+                ckf.update(ekf.x[:2], ekf.P[:2, :2])
+                self.last_fix_step[i] = self.step_index
+
+
+@dataclass(frozen=True)
+class FormationRun:
+    """Typed time series of a kinematic formation run (K steps, Na AUVs, Ns ASVs).
+
+    Attributes:
+        setup: what was run.
+        t: (K,) [s].
+        auv_pose: (K, Na, 3). asv_pose: (K, Ns, 3).
+        auv_speed, auv_omega: (K, Na) commands. asv_speed, asv_omega: (K, Ns) commands.
+        auv_gamma: (K, Na). asv_gamma: (K, Ns). circle_gamma: (K,) (NaN without CMFC).
+        auv_pf_error: (K, Na) distance of each AUV's true position to its virtual target [m].
+        asv_pf_error: (K, Ns) distance of each tracker to its virtual target on the moving circle.
+        frame_xy: (K, 2) the moving frame's origin.
+        broadcasts_auv: (K, Na). broadcasts_asv: (K, Ns). broadcasts_cmfc: (K, 2) (circle, elected).
+        ekf_x: (K, Na, 4), ekf_p: (K, Na, 4, 4) (NaN without filters).
+        ckf_x: (K, Na, 4), ckf_p: (K, Na, 4, 4) (NaN without CKFs).
+        gamma_error: (K,) gamma_circle - the trackers' estimate of the elected AUV's gamma.
+    """
+
+    setup: FormationSetup
+    t: np.ndarray
+    auv_pose: np.ndarray
+    asv_pose: np.ndarray
+    auv_speed: np.ndarray
+    auv_omega: np.ndarray
+    asv_speed: np.ndarray
+    asv_omega: np.ndarray
+    auv_gamma: np.ndarray
+    asv_gamma: np.ndarray
+    circle_gamma: np.ndarray
+    auv_pf_error: np.ndarray
+    asv_pf_error: np.ndarray
+    frame_xy: np.ndarray
+    broadcasts_auv: np.ndarray
+    broadcasts_asv: np.ndarray
+    broadcasts_cmfc: np.ndarray
+    ekf_x: np.ndarray
+    ekf_p: np.ndarray
+    ckf_x: np.ndarray
+    ckf_p: np.ndarray
+    gamma_error: np.ndarray
+
+    def settle_time(self, series: np.ndarray, threshold: float) -> float:
+        """First time after which |series| stays below threshold everywhere (inf if never)."""
+        bad = np.abs(series).reshape(len(self.t), -1).max(axis=1) >= threshold
+        if not bad.any():
+            return float(self.t[0])
+        last = int(np.flatnonzero(bad)[-1])
+        return math.inf if last == len(self.t) - 1 else float(self.t[last + 1])
+
+    def ekf_error(self) -> np.ndarray:
+        """(K, Na) EKF position error [m]."""
+        return np.hypot(*(self.ekf_x[:, :, :2] - self.auv_pose[:, :, :2]).transpose(2, 0, 1))
+
+    def ckf_error(self) -> np.ndarray:
+        """(K, Na) CKF position error [m]."""
+        return np.hypot(*(self.ckf_x[:, :, :2] - self.auv_pose[:, :, :2]).transpose(2, 0, 1))
+
+
+def run(setup: FormationSetup) -> FormationRun:
+    """Run a formation scenario on the kinematic plant (Eq. 2.24, both groups)."""
+    dt, n_t = setup.grid()
+    na, ns = len(setup.auv_paths), len(setup.asv_starts)
+    auv = KinematicPlant(np.array(setup.auv_starts, dtype=float), setup.auv_limit, setup.current_ned,
+                         setup.method)
+    asv = KinematicPlant(np.array(setup.asv_starts, dtype=float), setup.asv_limit, setup.current_ned,
+                         setup.method)
+    ctl = FormationController(setup, auv.pose.copy(), asv.pose.copy())
+    z = lambda *shape: np.full(shape, np.nan)  # noqa: E731
+    rec = {"auv_pose": z(n_t, na, 3), "asv_pose": z(n_t, ns, 3), "auv_speed": z(n_t, na),
+           "auv_omega": z(n_t, na), "asv_speed": z(n_t, ns), "asv_omega": z(n_t, ns),
+           "auv_gamma": z(n_t, na), "asv_gamma": z(n_t, ns), "circle_gamma": z(n_t),
+           "auv_pf_error": z(n_t, na), "asv_pf_error": z(n_t, ns), "frame_xy": z(n_t, 2),
+           "ekf_x": z(n_t, na, 4), "ekf_p": z(n_t, na, 4, 4), "ckf_x": z(n_t, na, 4),
+           "ckf_p": z(n_t, na, 4, 4), "gamma_error": z(n_t)}
+    fired = {"broadcasts_auv": np.zeros((n_t, na), bool), "broadcasts_asv": np.zeros((n_t, ns), bool),
+             "broadcasts_cmfc": np.zeros((n_t, 2), bool)}
+    auv_vel = np.zeros((na, 2))
+    for k in range(n_t):
+        t = k * dt
+        rec["auv_pose"][k], rec["asv_pose"][k] = auv.pose, asv.pose
+        rec["auv_gamma"][k], rec["asv_gamma"][k] = ctl.auv_gamma(), ctl.asv_gamma()
+        if ctl.circle is not None:
+            rec["circle_gamma"][k] = ctl.circle.gamma
+        for i, law in enumerate(ctl.auv_laws):
+            rec["auv_pf_error"][k, i] = math.hypot(*frenet_errors(law.path, law.s, *auv.pose[i, :2])[:2])
+        if ctl.ekfs:
+            rec["ekf_x"][k] = [f.x for f in ctl.ekfs]
+            rec["ekf_p"][k] = [f.P for f in ctl.ekfs]
+        if ctl.ckfs:
+            rec["ckf_x"][k] = [f.x for f in ctl.ckfs]
+            rec["ckf_p"][k] = [f.P for f in ctl.ckfs]
+        cmd = ctl.step(t, auv.pose, asv.pose, auv_vel)
+        last = ctl.last
+        rec["asv_pf_error"][k], rec["gamma_error"][k] = last["e_f_asv"], last["gamma_err"]
+        rec["frame_xy"][k] = last["frame"].x, last["frame"].y
+        fired["broadcasts_auv"][k], fired["broadcasts_asv"][k] = last["fired_auv"], last["fired_asv"]
+        fired["broadcasts_cmfc"][k] = last["fired_f"]
+        rec["auv_speed"][k], rec["auv_omega"][k] = cmd.auv_speed, cmd.auv_omega
+        rec["asv_speed"][k], rec["asv_omega"][k] = cmd.asv_speed, cmd.asv_omega
+        w_a = auv.step(cmd.auv_speed, cmd.auv_omega, dt)
+        asv.step(cmd.asv_speed, cmd.asv_omega, dt)
+        th = auv.pose[:, 2] - w_a * dt
+        auv_vel = np.stack([cmd.auv_speed * np.cos(th), cmd.auv_speed * np.sin(th)], axis=1) \
+            + np.asarray(setup.current_ned)
+        ctl.sense(auv.pose, asv.pose, cmd.auv_speed)
+    return FormationRun(setup, np.arange(n_t) * dt, **rec, **fired)

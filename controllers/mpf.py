@@ -1,0 +1,142 @@
+"""Moving path following (Chapter 5): a path fixed in a frame that moves with a target.
+
+Frame {P}: origin O(t) with velocity v_O, optionally rotating with angle theta_P and rate
+omega_P. A tracker's inertial position is p = O + R(theta_P) p_rel (Eq. 5.1), so its velocity is
+
+    p_dot = v_O + R(theta_P) (omega_P x p_rel) + R(theta_P) v_rel            (Eq. 5.6)
+
+(Eq. 5.3 when the frame does not rotate). The tracker runs Lapierre's law in {P} on a virtual
+unicycle (relative position p_rel measured, relative course theta_rel held as the law's state),
+and the vehicle is asked to fly the inertial velocity p_dot: surge speed |p_dot| and heading
+atan2(p_dot), with the heading's rate as a feed-forward yaw rate. R(theta) maps {P} to the
+NED plane (the usual rotation, written with the opposite sign convention in Eq. 5.4).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from controllers.paths import Path
+from controllers.pf import HeadingP, LapierreParams, LapierrePF, PFOutput, wrap
+from medusa_sim.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class FrameState:
+    """The moving frame at one instant.
+
+    Attributes:
+        x: origin North [m].
+        y: origin East [m].
+        vx: origin velocity North [m/s].
+        vy: origin velocity East [m/s].
+        angle: theta_P, orientation of {P} [rad] (0 for a non-rotating frame).
+        rate: omega_P [rad/s] (0 for a non-rotating frame).
+    """
+
+    x: float
+    y: float
+    vx: float = 0.0
+    vy: float = 0.0
+    angle: float = 0.0
+    rate: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(v) for v in (self.x, self.y, self.vx, self.vy, self.angle, self.rate)):
+            raise ConfigError(f"moving frame is not finite: {self}")
+
+    def to_frame(self, x: float, y: float) -> tuple[float, float]:
+        """Inertial position -> p_rel in {P}."""
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        dx, dy = x - self.x, y - self.y
+        return c * dx + s * dy, -s * dx + c * dy
+
+    def to_inertial(self, xr: float, yr: float) -> tuple[float, float]:
+        """p_rel in {P} -> inertial position."""
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        return self.x + c * xr - s * yr, self.y + s * xr + c * yr
+
+
+@dataclass(frozen=True)
+class MPFCommand:
+    """What a moving-path tracker asks of its vehicle at one control step.
+
+    Attributes:
+        velocity: (p_dot_x, p_dot_y), the inertial velocity to fly [m/s].
+        speed: |p_dot| [m/s].
+        heading: atan2(p_dot) [rad].
+        yaw_rate: yaw-rate command for a kinematic vehicle (heading loop with feed-forward) [rad/s].
+        pf: the path-following output in the frame (virtual target, errors).
+    """
+
+    velocity: tuple[float, float]
+    speed: float
+    heading: float
+    yaw_rate: float
+    pf: PFOutput
+
+
+@dataclass
+class MovingPathTracker:
+    """One tracker on a path fixed in a moving frame (Eqs. 5.1-5.6).
+
+    Attributes:
+        path: the path in {P} coordinates (e.g. a circle about the frame's origin).
+        rotating: True to follow a rotating frame (5.4-5.6), False for 5.1-5.3.
+        params: Lapierre gains.
+        theta_rel: course of the virtual unicycle in {P} [rad] (state).
+        heading_loop: turns the heading command into a yaw rate for a kinematic vehicle.
+        law: the Lapierre law in the frame (its s is the tracker's virtual target).
+    """
+
+    path: Path
+    rotating: bool = False
+    params: LapierreParams = field(default_factory=LapierreParams)
+    theta_rel: float = 0.0
+    s0: float = 0.0
+    heading_loop: HeadingP = field(default_factory=lambda: HeadingP(1.0))
+    law: LapierrePF = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.law = LapierrePF(self.path, self.params, self.s0)
+
+    def start(self, frame: FrameState, heading: float) -> None:
+        """Initialise the relative course from the vehicle's heading."""
+        self.theta_rel = wrap(heading - (frame.angle if self.rotating else 0.0))
+
+    def step(self, frame: FrameState, x: float, y: float, heading: float, v_rel: float,
+             dt: float, turn_limit: float = math.inf) -> MPFCommand:
+        """Command for this control step, then advance the law's state by dt.
+
+        Args:
+            frame: the frame now.
+            x: tracker North [m].
+            y: tracker East [m].
+            heading: tracker heading [rad].
+            v_rel: the tracker's speed along its path in {P} (from its CPF layer) [m/s].
+            dt: control step [s].
+            turn_limit: clip on the relative turn rate (the thesis's ASV limit) [rad/s].
+
+        Returns:
+            The command.
+        """
+        xr, yr = frame.to_frame(x, y)
+        out = self.law.command(xr, yr, self.theta_rel, v_rel)
+        vx_rel, vy_rel = v_rel * math.cos(self.theta_rel), v_rel * math.sin(self.theta_rel)
+        if self.rotating:
+            vx_rel -= frame.rate * yr
+            vy_rel += frame.rate * xr
+        c, s = math.cos(frame.angle), math.sin(frame.angle)
+        px = frame.vx + c * vx_rel - s * vy_rel
+        py = frame.vy + s * vx_rel + c * vy_rel
+        speed = math.hypot(px, py)
+        psi_d = math.atan2(py, px) if speed > 1e-9 else heading
+        self.law.advance(out.s_dot, dt)
+        self.theta_rel = wrap(self.theta_rel + max(-turn_limit, min(turn_limit, out.omega)) * dt)
+        omega = self.heading_loop.omega(psi_d, heading, dt)
+        return MPFCommand((px, py), speed, psi_d, omega, out)
+
+    def target_point(self, frame: FrameState) -> tuple[float, float]:
+        """Inertial position of the tracker's virtual target."""
+        return frame.to_inertial(*self.path.position(self.law.s))

@@ -1,0 +1,147 @@
+"""Chapters 5-7 on the kinematic plant: MPF, EKF, CKF, CMFC / SCPF, and the thesis scenarios."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers import formation_scenarios as fsc
+from controllers.cmfc import tracker_speed
+from controllers.etc import TimeTrigger
+from controllers.filters import ComplementaryKF, RangeEKF, check_covariance
+from controllers.formation import FilterSetup, FormationSetup, run
+from controllers.paths import Line, circle
+from medusa_sim.errors import ConfigError
+
+
+def _mpf(target_path, rotating):
+    """One tracker on a R 14 m circle about a target at 0.3 m/s; exact plant, dt 0.05 s."""
+    return run(FormationSetup(
+        name="mpf_test", auv_paths=(target_path,), auv_starts=((0.0, 0.0, 0.0),), auv_speeds=(0.3,),
+        auv_gains=(0.0,), asv_radius=14.0, asv_start_angles=(-math.pi / 2,),
+        asv_starts=((-20.0, 10.0, 1.0),), asv_speeds=(1.0,), asv_gains=(0.0,), frame="auv_position",
+        rotating=rotating, duration_s=400.0, dt=0.05, method="exact",
+        auv_s0=(0.0,)))
+
+
+@pytest.mark.parametrize("rotating", [False, True])
+@pytest.mark.parametrize("target", ["line", "circle"])
+def test_mpf_tracker_converges_to_the_moving_circle(target, rotating):
+    """The tracker's distance to its virtual target on the R 14 m circle that moves (and, rotating,
+    turns) with the target falls below 0.1 m and stays; it is then 14 m from the target."""
+    path = Line((0.0, 0.0), 0.5, 1000.0) if target == "line" else circle((0.0, 30.0), 30.0)
+    r = _mpf(path, rotating)
+    assert r.settle_time(r.asv_pf_error, 0.1) < 300.0
+    d = np.hypot(*(r.asv_pose[-1, 0, :2] - r.auv_pose[-1, 0, :2]))
+    assert d == pytest.approx(14.0, abs=0.15)
+
+
+def test_two_trackers_hold_90_degrees():
+    """cmpf: once coordinated (after 200 s), the two trackers stay 90 +- 2 degrees apart about the
+    frame origin (their circles start a quarter turn apart and their gammas agree)."""
+    r = run(fsc.get("cmpf"))
+    k = r.t > 200.0
+    rel = r.asv_pose[k, :, :2] - r.frame_xy[k, None, :]
+    ang = np.arctan2(rel[:, :, 1], rel[:, :, 0])
+    phase = np.degrees(np.remainder(ang[:, 1] - ang[:, 0], 2 * math.pi))
+    assert np.abs(phase - 90.0).max() < 2.0
+
+
+def test_reproduction_cmpf_broadcasts():
+    """cmpf with the thesis-code setup: AUV and ASV broadcast totals each within 15 % of the
+    thesis's 46 and 54."""
+    r = run(fsc.get("cmpf"))
+    auv, asv = int(r.broadcasts_auv.sum()), int(r.broadcasts_asv.sum())
+    assert abs(auv - 46) <= 0.15 * 46 and abs(asv - 54) <= 0.15 * 54, (auv, asv)
+
+
+def _nees_inside(r, t0=50.0):
+    """Fraction of steps after t0 whose NEES (4 dof) is inside the 95 % chi-square band
+    [0.484, 11.14]; the truth's velocity by central differences of its positions."""
+    pos = r.auv_pose[:, 0, :2]
+    truth = np.concatenate([pos, np.gradient(pos, r.t[1], axis=0)], axis=1)
+    e = truth - r.ekf_x[:, 0]
+    nees = np.einsum("ki,kij,kj->k", e, np.linalg.inv(r.ekf_p[:, 0]), e)
+    k = r.t >= t0
+    return float(np.mean((nees[k] > 0.484) & (nees[k] < 11.14)))
+
+
+def test_ekf_consistency_one_vs_two_trackers_and_bad_start():
+    """ekf scenario, seeded: with two trackers 90 degrees apart the NEES is inside the 95 % band
+    for over 80 % of the run (measured 89 %) and the RMS position error after 50 s is under 0.25 m
+    (measured 0.14 m); with one tracker it is several times larger (measured 1.2 m); an initial
+    guess 30 m off converges to within 0.5 m (the divergence guard re-inflates P after gated
+    ranges)."""
+    two = run(fsc.get("ekf"))
+    one = run(fsc.get("ekf", filters=FilterSetup(measuring_trackers=(0,))))
+    rms = [float(np.sqrt(np.mean(r.ekf_error()[r.t > 50] ** 2))) for r in (two, one)]
+    assert _nees_inside(two) > 0.8
+    assert rms[0] < 0.25 and rms[1] > 3 * rms[0]
+    bad = run(fsc.get("ekf", filters=FilterSetup(ekf_initial_offset=(30.0, 0.0))))
+    assert bad.ekf_error()[0, 0] == pytest.approx(30.0)
+    assert bad.settle_time(bad.ekf_error(), 0.5) < 300.0
+
+
+def test_ckf_learns_the_current_and_stays_bounded():
+    """ckf with a constant (0.05, -0.03) m/s current and a bias-free DVL: the estimated current is
+    within 0.02 m/s of the truth from 100 s on, and the position error stays under 0.5 m between
+    fixes (measured max 0.29 m)."""
+    vc = np.array([0.05, -0.03])
+    r = run(fsc.get("ckf", current_ned=tuple(vc)))
+    k = r.t > 100.0
+    assert np.hypot(*(r.ckf_x[k, 0, 2:] - vc).T).max() < 0.02
+    assert r.ckf_error()[k].max() < 0.5
+
+
+def test_cmfc_coordinates_and_trackers_wait_for_alignment():
+    """cmfc with the time trigger's floor lowered to 1e-4 on the circle-elected link (with the
+    thesis's 0.01 the error stays bounded by the floor, measured 7e-3): the circle-elected
+    coordination error falls below 1e-3, all AUV speeds return to their profiles, and the trackers
+    make less than a quarter lap on their moving circle before the formations are aligned
+    (|gamma_error| < 0.05) and several laps after."""
+    r = run(fsc.get("cmfc", cmfc_trigger=TimeTrigger(1e-4, 0.5, 1.0)))
+    err = r.circle_gamma - r.auv_gamma[:, 1]
+    assert r.settle_time(err, 1e-3) < 800.0
+    np.testing.assert_allclose(r.auv_speed[-1], r.setup.auv_speeds, atol=2e-3)
+    aligned = int(np.flatnonzero(np.abs(r.gamma_error) >= 0.05)[-1]) + 1
+    progress_before = r.asv_gamma[aligned] - r.asv_gamma[0]
+    assert np.all(progress_before < 0.25)
+    assert np.all(r.asv_gamma[-1] - r.asv_gamma[aligned] > 2.0)
+
+
+def test_cmfc_filters_thesis_run():
+    """cmfc_filters, 1000 s with the thesis parameters: formations coordinated within twice the
+    trigger floor, AUVs on their paths, EKF and CKF RMS errors over the last half under 0.2 m
+    (measured 0.11-0.14 m and 0.11-0.13 m)."""
+    r = run(fsc.get("cmfc_filters"))
+    half = r.t > 500.0
+    assert np.abs(r.circle_gamma[half] - r.auv_gamma[half, 1]).max() < 0.02
+    assert r.auv_pf_error[-1].max() < 0.5
+    assert np.sqrt(np.mean(r.ekf_error()[half] ** 2, axis=0)).max() < 0.2
+    assert np.sqrt(np.mean(r.ckf_error()[half] ** 2, axis=0)).max() < 0.2
+
+
+def test_tracker_speed_factor_is_clipped():
+    """Eq. 7.10's first factor exceeds 1 when aligned but far from the circle; it is clipped, so
+    the tracker never exceeds v_p + |v_c|."""
+    assert tracker_speed(0.6, 0.0, 0.0, 500.0, 1.0, 0.01) == pytest.approx(0.6)
+    assert tracker_speed(0.6, 0.0, 1.0, 0.0, 1.0, 0.01) == pytest.approx(0.6 * (1 - math.tanh(1.0)))
+
+
+def test_bad_input():
+    with pytest.raises(ConfigError, match="one phase per tracker"):
+        fsc.get("cmpf", asv_start_angles=(0.0,))
+    with pytest.raises(ConfigError, match="does not exist"):
+        fsc.get("cmfc", frame_auv=7)
+    with pytest.raises(ConfigError, match="not symmetric"):
+        check_covariance("ekf.Q", np.array([[1.0, 0.1], [0.0, 1.0]]), 2)
+    with pytest.raises(ConfigError, match="singular"):
+        RangeEKF(np.zeros(4), 0.05, q=np.zeros((4, 4)))
+    with pytest.raises(ConfigError, match="fix covariance"):
+        ComplementaryKF(np.zeros(4), 0.05).update(np.zeros(2), np.zeros((2, 2)))
+    with pytest.raises(ConfigError, match="range_period_s"):
+        run(fsc.get("ekf", filters=FilterSetup(range_period_s=0.01), duration_s=1.0))
+    with pytest.raises(ConfigError, match="unknown override"):
+        fsc.get("ekf", colour="red")
