@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controllers.cmfc import VirtualCircle, elected_target_speed, scpf_speed, tracker_speed
-from controllers.cpf import CPFParams, Graph
+from controllers.cpf import ContinuousCPF, CPFParams, Graph
 from controllers.etc import Channel, EventTriggeredCPF, TimeTrigger
 from controllers.filters import EKF_Q, EKF_R_M2, ComplementaryKF, RangeEKF
 from controllers.kinematics import KinematicPlant, TurnRateLimit
@@ -27,6 +27,7 @@ from controllers.scenarios import thesis_step
 from medusa_sim.errors import ConfigError
 
 FRAMES = ("auv_position", "auv_virtual_target", "ekf", "virtual_circle")
+NO_FRAME = FrameState(0.0, 0.0)  # placeholder when a scenario has no trackers
 
 
 @dataclass(frozen=True)
@@ -108,6 +109,9 @@ class FormationSetup:
     asv_gains: tuple[float, ...]
     frame: str = "auv_virtual_target"
     frame_auv: int = 0
+    auv_comm: str = "etc"
+    auv_delay_s: float = 0.0
+    auv_loss: float = 0.0
     rotating: bool = False
     auv_s0: tuple[float, ...] = ()
     auv_adjacency: np.ndarray | None = None
@@ -133,6 +137,10 @@ class FormationSetup:
         if len(self.asv_start_angles) != ns or len(self.asv_speeds) != ns or len(self.asv_gains) != ns:
             raise ConfigError(f"{self.name}: asv_start_angles has {len(self.asv_start_angles)} entries, "
                               f"but there are {ns} trackers (one phase per tracker)")
+        if self.auv_comm not in ("etc", "continuous", "none"):
+            raise ConfigError(f"{self.name}: auv_comm = {self.auv_comm!r}: 'etc', 'continuous' or 'none'")
+        if self.cmfc is not None and ns == 0:
+            raise ConfigError(f"{self.name}: CMFC needs at least one tracker")
         if self.frame not in FRAMES:
             raise ConfigError(f"{self.name}: frame = {self.frame!r}, expected one of {FRAMES}")
         if not 0 <= self.frame_auv < na:
@@ -194,8 +202,13 @@ class FormationController:
         self.auv_len = np.array([p.length for p in s.auv_paths])
         self.auv_vp = np.array(s.auv_speeds, dtype=float)
         adj_a = s.auv_adjacency if s.auv_adjacency is not None else np.ones((na, na)) - np.eye(na)
-        self.net_auv = self._network(adj_a, self.auv_vp, s.auv_gains, self.auv_len, s0 / self.auv_len, 1) \
-            if na > 1 else None
+        self.net_auv = self.cont_auv = None
+        if na > 1 and s.auv_comm == "etc":
+            self.net_auv = self._network(adj_a, self.auv_vp, s.auv_gains, self.auv_len, s0 / self.auv_len,
+                                         1, delay=s.auv_delay_s, loss=s.auv_loss)
+        elif na > 1 and s.auv_comm == "continuous":
+            self.cont_auv = ContinuousCPF(Graph(adj_a), CPFParams(
+                tuple(self.auv_vp), tuple(s.auv_gains), tuple(self.auv_len), s.error_units))
         self.asv_paths = [circle((0.0, 0.0), s.asv_radius, a) for a in s.asv_start_angles]
         self.asv_len = np.array([p.length for p in self.asv_paths])
         self.asv_vp = np.array(s.asv_speeds, dtype=float)
@@ -228,14 +241,16 @@ class FormationController:
                              for i in range(na)]
             self.last_fix_step = np.full(na, -10**9)
         self.last: dict = {}
-        frame0 = self.frame(0.0, auv_pose, np.zeros((na, 2)))
-        for k, tr in enumerate(self.trackers):
-            tr.start(frame0, float(asv_pose[k, 2]))
+        if ns:
+            frame0 = self.frame(0.0, auv_pose, np.zeros((na, 2)))
+            for k, tr in enumerate(self.trackers):
+                tr.start(frame0, float(asv_pose[k, 2]))
         self.step_index = 0
 
-    def _network(self, adj, vp, gains, lengths, gamma0, seed_offset, trigger=None) -> EventTriggeredCPF:
+    def _network(self, adj, vp, gains, lengths, gamma0, seed_offset, trigger=None, delay=0.0,
+                 loss=0.0) -> EventTriggeredCPF:
         params = CPFParams(tuple(vp), tuple(gains), tuple(lengths), self.setup.error_units)
-        chan = Channel(len(vp), seed=self.setup.seed + seed_offset)
+        chan = Channel(len(vp), delay, loss, seed=self.setup.seed + seed_offset)
         trig = trigger if trigger is not None else self.setup.trigger
         return EventTriggeredCPF(Graph(adj), params, trig, chan, gamma0)
 
@@ -255,7 +270,7 @@ class FormationController:
         return auv_pose[:, :2]
 
     def frame(self, t: float, auv_pose: np.ndarray, auv_vel: np.ndarray) -> FrameState:
-        """The trackers' moving frame now."""
+        """The trackers' moving frame now (NaN origin when there are no trackers)."""
         s, k = self.setup, self.setup.frame_auv
         if s.frame == "virtual_circle":
             return self.circle.frame()
@@ -296,6 +311,8 @@ class FormationController:
         if self.net_auv is not None:
             fired_a = self.net_auv.communicate(t, g_a)
             v_a, _ = self.net_auv.command(g_a)
+        elif self.cont_auv is not None:
+            v_a, _ = self.cont_auv.command(g_a)
         vc_a = v_a - self.auv_vp
         e_f_a = np.array([math.hypot(*frenet_errors(law.path, law.s, nav[i, 0], nav[i, 1])[:2])
                           for i, law in enumerate(self.auv_laws)])
@@ -321,7 +338,7 @@ class FormationController:
             out = law.command(nav[i, 0], nav[i, 1], auv_pose[i, 2], float(speed_a[i]))
             omega_a[i] = out.omega
             law.advance(out.s_dot, dt)
-        frame = self.frame(t, auv_pose, auv_vel)
+        frame = self.frame(t, auv_pose, auv_vel) if self.ns else NO_FRAME
         g_s = self.asv_gamma()
         fired_s = np.zeros(self.ns, dtype=bool)
         vc_s = np.zeros(self.ns)
@@ -361,13 +378,14 @@ class FormationController:
         return StepCommands(speed_a, omega_a, np.array([c.speed for c in cmds]),
                             np.array([c.yaw_rate for c in cmds]), np.array([c.heading for c in cmds]))
 
-    def sense(self, auv_pose: np.ndarray, asv_pose: np.ndarray, auv_speed: np.ndarray) -> None:
+    def sense(self, auv_pose: np.ndarray, asv_pose: np.ndarray, auv_water_vel: np.ndarray) -> None:
         """Filters after the plant step: EKF prediction and ranges, CKF prediction and fixes.
 
         Args:
             auv_pose: (Na, 3) true AUV poses now.
             asv_pose: (Ns, 3) ASV poses now.
-            auv_speed: (Na,) AUV speeds through the water (what the DVL measures) [m/s].
+            auv_water_vel: (Na, 2) AUV velocities through the water in NED, what a DVL in water
+                track measures (the kinematic model: v (cos psi, sin psi)) [m/s].
         """
         self.step_index += 1
         f = self.setup.filters
@@ -388,9 +406,7 @@ class FormationController:
             g_e = self.auv_gamma()[self.setup.frame_auv]
             allowed = abs(self.circle.gamma - g_e) < f.t_h
         for i, ckf in enumerate(self.ckfs):
-            th = auv_pose[i, 2]
-            v = auv_speed[i] * np.array([math.cos(th), math.sin(th)])
-            ckf.predict(v + f.dvl_std_mps * self.rng.standard_normal(2))
+            ckf.predict(auv_water_vel[i] + f.dvl_std_mps * self.rng.standard_normal(2))
             if allowed and self.step_index - self.last_fix_step[i] >= self.fix_every \
                     and self.step_index % self.range_every == 0:
                 ekf = self.ekfs[i]
@@ -501,7 +517,7 @@ def run(setup: FormationSetup) -> FormationRun:
         w_a = auv.step(cmd.auv_speed, cmd.auv_omega, dt)
         asv.step(cmd.asv_speed, cmd.asv_omega, dt)
         th = auv.pose[:, 2] - w_a * dt
-        auv_vel = np.stack([cmd.auv_speed * np.cos(th), cmd.auv_speed * np.sin(th)], axis=1) \
-            + np.asarray(setup.current_ned)
-        ctl.sense(auv.pose, asv.pose, cmd.auv_speed)
+        water = np.stack([cmd.auv_speed * np.cos(th), cmd.auv_speed * np.sin(th)], axis=1)
+        auv_vel = water + np.asarray(setup.current_ned)
+        ctl.sense(auv.pose, asv.pose, water)
     return FormationRun(setup, np.arange(n_t) * dt, **rec, **fired)

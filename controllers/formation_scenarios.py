@@ -1,4 +1,4 @@
-"""The formation scenarios of SPEC section 6 (Chapters 5-7) as named factories.
+"""The nine thesis scenarios of SPEC section 6 (Chapters 3-7) as named factories.
 
 Defaults are the thesis code's setups (its time grid, Euler steps, delta with the extra v,
 metre-scaled CPF error); every factory takes keyword overrides of :class:`FormationSetup`.
@@ -16,6 +16,40 @@ from controllers.paths import circle
 from medusa_sim.errors import ConfigError
 
 QUARTER = math.pi / 4
+
+
+def _auv_only(name: str, paths, starts, speeds, gains, **kw) -> FormationSetup:
+    return FormationSetup(name=name, auv_paths=paths, auv_starts=starts, auv_speeds=speeds,
+                          auv_gains=gains, asv_radius=1.0, asv_start_angles=(), asv_starts=(),
+                          asv_speeds=(), asv_gains=(), **kw)
+
+
+def pf(**overrides) -> FormationSetup:
+    """3.2.3: one vehicle on R 25 about (10, 5) from (5, 0), 0.8 m/s, turn rate clipped to
+    1.5 rad/s, 200 s (no trackers)."""
+    base = _auv_only("pf", (circle((10.0, 5.0), 25.0),), ((5.0, 0.0, 0.0),), (0.8,), (0.0,),
+                     auv_comm="none", auv_limit=TurnRateLimit("clip", 1.5), duration_s=200.0)
+    return replace(base, **overrides)
+
+
+def cpf(**overrides) -> FormationSetup:
+    """4.1.3: two vehicles on R 25 and R 20 about the origin, continuous communication,
+    0.5 and 0.4 m/s, k_xi 0.1, from (-10, -14) and (-10, -9), 200 s."""
+    p0, p1 = circle((0.0, 0.0), 25.0), circle((0.0, 0.0), 20.0)
+    base = _auv_only("cpf", (p0, p1), ((-10.0, -14.0, 0.0), (-10.0, -9.0, 0.0)),
+                     (0.5, 0.5 * p1.length / p0.length), (0.1, 0.1), auv_comm="continuous",
+                     duration_s=200.0)
+    return replace(base, **overrides)
+
+
+def cpf_etc(**overrides) -> FormationSetup:
+    """4.2.2: R 25 and R 20, 0.5 and 0.4 m/s, k_xi 0.4 and 0.32, both from (0, 0), time trigger
+    (Table 4.1), no turn limit, 300 s. The thesis reports 107 broadcasts."""
+    p0, p1 = circle((0.0, 0.0), 25.0), circle((0.0, 0.0), 20.0)
+    ratio = p1.length / p0.length
+    base = _auv_only("cpf_etc", (p0, p1), ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), (0.5, 0.5 * ratio),
+                     (0.4, 0.4 * ratio), auv_comm="etc", duration_s=300.0)
+    return replace(base, **overrides)
 
 
 def mpf(**overrides) -> FormationSetup:
@@ -97,7 +131,7 @@ def cmfc_filters(**overrides) -> FormationSetup:
 
 
 SCENARIOS: dict[str, Callable[..., FormationSetup]] = {
-    "mpf": mpf, "cmpf": cmpf, "ekf": ekf, "ckf": ckf, "cmfc": cmfc, "cmfc_filters": cmfc_filters}
+    "pf": pf, "cpf": cpf, "cpf_etc": cpf_etc, "mpf": mpf, "cmpf": cmpf, "ekf": ekf, "ckf": ckf, "cmfc": cmfc, "cmfc_filters": cmfc_filters}
 
 
 def get(name: str, **overrides) -> FormationSetup:

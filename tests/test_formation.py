@@ -145,3 +145,13 @@ def test_bad_input():
         run(fsc.get("ekf", filters=FilterSetup(range_period_s=0.01), duration_s=1.0))
     with pytest.raises(ConfigError, match="unknown override"):
         fsc.get("ekf", colour="red")
+
+
+@pytest.mark.parametrize("name", ["pf", "cpf", "cpf_etc"])
+def test_chapter_3_4_scenarios_run_the_same_in_the_formation_controller(name):
+    """pf, cpf and cpf_etc through the formation controller give exactly the trajectories and
+    broadcasts of controllers.scenarios (the same laws in the same order)."""
+    from controllers import scenarios as sc
+    a, b = run(fsc.get(name)), sc.run(sc.get(name))
+    np.testing.assert_allclose(a.auv_pose, b.pose, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(a.broadcasts_auv, b.broadcasts)
