@@ -244,7 +244,7 @@ class FormationController:
         if ns:
             frame0 = self.frame(0.0, auv_pose, np.zeros((na, 2)))
             for k, tr in enumerate(self.trackers):
-                tr.start(frame0, float(asv_pose[k, 2]))
+                tr.start(frame0, float(asv_pose[k, 0]), float(asv_pose[k, 1]), float(asv_pose[k, 2]))
         self.step_index = 0
 
     def _network(self, adj, vp, gains, lengths, gamma0, seed_offset, trigger=None, delay=0.0,
@@ -473,15 +473,66 @@ class FormationRun:
         return np.hypot(*(self.ckf_x[:, :, :2] - self.auv_pose[:, :, :2]).transpose(2, 0, 1))
 
 
-def run(setup: FormationSetup) -> FormationRun:
-    """Run a formation scenario on the kinematic plant (Eq. 2.24, both groups)."""
+class KinematicBackend:
+    """Both groups on the kinematic plant (Eq. 2.24), the current uniform (constant or sampled).
+
+    Attributes:
+        auv: the AUVs' plant. asv: the ASVs' plant.
+    """
+
+    def __init__(self, setup: FormationSetup, current=None) -> None:
+        """Args: setup; current: an object with ``sample(t) -> (V_c, V_c_dot)`` or None for the
+        setup's constant ``current_ned``."""
+        self.auv = KinematicPlant(np.array(setup.auv_starts, dtype=float), setup.auv_limit,
+                                  setup.current_ned, setup.method)
+        self.asv = KinematicPlant(np.array(setup.asv_starts, dtype=float).reshape(-1, 3),
+                                  setup.asv_limit, setup.current_ned, setup.method)
+        self.current = current
+
+    @property
+    def auv_pose(self) -> np.ndarray:
+        """(Na, 3) AUV poses."""
+        return self.auv.pose
+
+    @property
+    def asv_pose(self) -> np.ndarray:
+        """(Ns, 3) ASV poses."""
+        return self.asv.pose
+
+    def advance(self, t: float, cmd: StepCommands, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Apply one control step's commands.
+
+        Returns:
+            (AUV velocity through the water, AUV ground velocity), each (Na, 2) NED [m/s].
+        """
+        if self.current is not None:
+            vc = np.asarray(self.current.sample(t)[0], dtype=float)
+            self.auv.current_ned = self.asv.current_ned = vc
+        w_a = self.auv.step(cmd.auv_speed, cmd.auv_omega, dt)
+        if len(self.asv.pose):
+            self.asv.step(cmd.asv_speed, cmd.asv_omega, dt)
+        th = self.auv.pose[:, 2] - w_a * dt
+        water = np.stack([cmd.auv_speed * np.cos(th), cmd.auv_speed * np.sin(th)], axis=1)
+        return water, water + self.auv.current_ned
+
+
+def run(setup: FormationSetup, backend=None) -> FormationRun:
+    """Run a formation scenario, by default on the kinematic plant.
+
+    Args:
+        setup: the scenario.
+        backend: an object with ``auv_pose``, ``asv_pose`` and ``advance(t, commands, dt)`` (see
+            :class:`KinematicBackend`), and optionally ``measured()`` returning the poses the
+            controllers see when they differ from the truth; the dynamic runner passes its
+            MuJoCo backend.
+
+    Returns:
+        The time series, one row per control step.
+    """
     dt, n_t = setup.grid()
     na, ns = len(setup.auv_paths), len(setup.asv_starts)
-    auv = KinematicPlant(np.array(setup.auv_starts, dtype=float), setup.auv_limit, setup.current_ned,
-                         setup.method)
-    asv = KinematicPlant(np.array(setup.asv_starts, dtype=float), setup.asv_limit, setup.current_ned,
-                         setup.method)
-    ctl = FormationController(setup, auv.pose.copy(), asv.pose.copy())
+    plant = backend if backend is not None else KinematicBackend(setup)
+    ctl = FormationController(setup, plant.auv_pose.copy(), plant.asv_pose.copy())
     z = lambda *shape: np.full(shape, np.nan)  # noqa: E731
     rec = {"auv_pose": z(n_t, na, 3), "asv_pose": z(n_t, ns, 3), "auv_speed": z(n_t, na),
            "auv_omega": z(n_t, na), "asv_speed": z(n_t, ns), "asv_omega": z(n_t, ns),
@@ -494,19 +545,22 @@ def run(setup: FormationSetup) -> FormationRun:
     auv_vel = np.zeros((na, 2))
     for k in range(n_t):
         t = k * dt
-        rec["auv_pose"][k], rec["asv_pose"][k] = auv.pose, asv.pose
+        auv_pose, asv_pose = plant.auv_pose, plant.asv_pose
+        rec["auv_pose"][k], rec["asv_pose"][k] = auv_pose, asv_pose
         rec["auv_gamma"][k], rec["asv_gamma"][k] = ctl.auv_gamma(), ctl.asv_gamma()
         if ctl.circle is not None:
             rec["circle_gamma"][k] = ctl.circle.gamma
         for i, law in enumerate(ctl.auv_laws):
-            rec["auv_pf_error"][k, i] = math.hypot(*frenet_errors(law.path, law.s, *auv.pose[i, :2])[:2])
+            rec["auv_pf_error"][k, i] = math.hypot(*frenet_errors(law.path, law.s, *auv_pose[i, :2])[:2])
         if ctl.ekfs:
             rec["ekf_x"][k] = [f.x for f in ctl.ekfs]
             rec["ekf_p"][k] = [f.P for f in ctl.ekfs]
         if ctl.ckfs:
             rec["ckf_x"][k] = [f.x for f in ctl.ckfs]
             rec["ckf_p"][k] = [f.P for f in ctl.ckfs]
-        cmd = ctl.step(t, auv.pose, asv.pose, auv_vel)
+        if hasattr(plant, "measured"):
+            auv_pose, asv_pose = plant.measured()
+        cmd = ctl.step(t, auv_pose, asv_pose, auv_vel)
         last = ctl.last
         rec["asv_pf_error"][k], rec["gamma_error"][k] = last["e_f_asv"], last["gamma_err"]
         rec["frame_xy"][k] = last["frame"].x, last["frame"].y
@@ -514,10 +568,6 @@ def run(setup: FormationSetup) -> FormationRun:
         fired["broadcasts_cmfc"][k] = last["fired_f"]
         rec["auv_speed"][k], rec["auv_omega"][k] = cmd.auv_speed, cmd.auv_omega
         rec["asv_speed"][k], rec["asv_omega"][k] = cmd.asv_speed, cmd.asv_omega
-        w_a = auv.step(cmd.auv_speed, cmd.auv_omega, dt)
-        asv.step(cmd.asv_speed, cmd.asv_omega, dt)
-        th = auv.pose[:, 2] - w_a * dt
-        water = np.stack([cmd.auv_speed * np.cos(th), cmd.auv_speed * np.sin(th)], axis=1)
-        auv_vel = water + np.asarray(setup.current_ned)
-        ctl.sense(auv.pose, asv.pose, water)
+        water, auv_vel = plant.advance(t, cmd, dt)
+        ctl.sense(plant.auv_pose, plant.asv_pose, water)
     return FormationRun(setup, np.arange(n_t) * dt, **rec, **fired)

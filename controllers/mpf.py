@@ -6,9 +6,17 @@ omega_P. A tracker's inertial position is p = O + R(theta_P) p_rel (Eq. 5.1), so
     p_dot = v_O + R(theta_P) (omega_P x p_rel) + R(theta_P) v_rel            (Eq. 5.6)
 
 (Eq. 5.3 when the frame does not rotate). The tracker runs Lapierre's law in {P} on a virtual
-unicycle (relative position p_rel measured, relative course theta_rel held as the law's state),
-and the vehicle is asked to fly the inertial velocity p_dot: surge speed |p_dot| and heading
-atan2(p_dot), with the heading's rate as a feed-forward yaw rate. R(theta) maps {P} to the
+unicycle, exactly the thesis's kinematic tracker (its relative position and course are the law's
+state, integrated with the law's own commands), and the vehicle is asked to fly that unicycle's
+inertial velocity plus a bounded correction towards it:
+
+    p_dot_d = p_dot_virtual + sat(K_track (p_virtual - p)),
+
+as surge speed |p_dot_d| and heading atan2(p_dot_d), the heading's rate as a feed-forward yaw
+rate. On the kinematic plant the correction stays near zero and the trackers behave as the
+thesis's; on a dynamic vehicle it absorbs the thruster latency, where feeding the measured
+position straight into the law (with the course as the law's state) makes the law chase its own
+lag and circle. R(theta) maps {P} to the
 NED plane (the usual rotation, written with the opposite sign convention in Eq. 5.4).
 """
 
@@ -87,6 +95,10 @@ class MovingPathTracker:
         params: Lapierre gains.
         theta_rel: course of the virtual unicycle in {P} [rad] (state).
         heading_loop: turns the heading command into a yaw rate for a kinematic vehicle.
+        k_track: gain of the correction towards the virtual unicycle [1/s].
+        max_correction_mps: bound on that correction [m/s].
+        xv, yv: the virtual unicycle's inertial position [m] (state; it moves with the frame's
+            velocity plus its own, Euler-integrated as the thesis code does).
         law: the Lapierre law in the frame (its s is the tracker's virtual target).
     """
 
@@ -96,13 +108,18 @@ class MovingPathTracker:
     theta_rel: float = 0.0
     s0: float = 0.0
     heading_loop: HeadingP = field(default_factory=lambda: HeadingP(1.0))
+    k_track: float = 0.2
+    max_correction_mps: float = 0.5
+    xv: float = 0.0
+    yv: float = 0.0
     law: LapierrePF = field(init=False)
 
     def __post_init__(self) -> None:
         self.law = LapierrePF(self.path, self.params, self.s0)
 
-    def start(self, frame: FrameState, heading: float) -> None:
-        """Initialise the relative course from the vehicle's heading."""
+    def start(self, frame: FrameState, x: float, y: float, heading: float) -> None:
+        """Place the virtual unicycle on the vehicle: its position and its course in {P}."""
+        self.xv, self.yv = x, y
         self.theta_rel = wrap(heading - (frame.angle if self.rotating else 0.0))
 
     def step(self, frame: FrameState, x: float, y: float, heading: float, v_rel: float,
@@ -121,18 +138,26 @@ class MovingPathTracker:
         Returns:
             The command.
         """
-        xr, yr = frame.to_frame(x, y)
+        xr, yr = frame.to_frame(self.xv, self.yv)
         out = self.law.command(xr, yr, self.theta_rel, v_rel)
-        vx_rel, vy_rel = v_rel * math.cos(self.theta_rel), v_rel * math.sin(self.theta_rel)
+        ux, uy = v_rel * math.cos(self.theta_rel), v_rel * math.sin(self.theta_rel)
+        vx_rel, vy_rel = ux, uy
         if self.rotating:
             vx_rel -= frame.rate * yr
             vy_rel += frame.rate * xr
         c, s = math.cos(frame.angle), math.sin(frame.angle)
         px = frame.vx + c * vx_rel - s * vy_rel
         py = frame.vy + s * vx_rel + c * vy_rel
+        ref_x, ref_y = self.xv, self.yv
+        cx, cy = self.k_track * (ref_x - x), self.k_track * (ref_y - y)
+        norm = math.hypot(cx, cy)
+        if norm > self.max_correction_mps:
+            cx, cy = cx * self.max_correction_mps / norm, cy * self.max_correction_mps / norm
+        px, py = px + cx, py + cy
         speed = math.hypot(px, py)
         psi_d = math.atan2(py, px) if speed > 1e-9 else heading
         self.law.advance(out.s_dot, dt)
+        self.xv, self.yv = ref_x + (px - cx) * dt, ref_y + (py - cy) * dt
         self.theta_rel = wrap(self.theta_rel + max(-turn_limit, min(turn_limit, out.omega)) * dt)
         omega = self.heading_loop.omega(psi_d, heading, dt)
         return MPFCommand((px, py), speed, psi_d, omega, out)

@@ -208,7 +208,9 @@ class LoopSettings:
         period_s: control period [s] (SPEC 3: 10 Hz on the real vehicles).
         surge_accel_limit: max |du_ref/dt| [m/s^2] (None: no limit).
         yaw_accel_limit: max |dr_ref/dt| [rad/s^2] (None: no limit).
-        r_max: yaw-rate reference limit of the heading loop [rad/s].
+        r_max: yaw-rate reference limit [rad/s], applied to every yaw-rate reference (from the
+            heading loop or commanded directly): 0.4 rad/s needs about 9 N of differential
+            thrust per thruster at 0.8 m/s, leaving three quarters of the thrust for surge.
         min_turn_radius_m: minimum turning radius [m] or None.
     """
 
@@ -283,7 +285,7 @@ class InnerLoops:
 
     def _run(self, u_ref: np.ndarray, r_ref: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
         dt = self.settings.period_s
-        r_ref = self.heading.limit(r_ref, nu_r[:, 0]) if self.settings.min_turn_radius_m else r_ref
+        r_ref = self.heading.limit(r_ref, nu_r[:, 0])
         if self.u_limiter.value is None:  # start the references from where the vehicle is
             self.u_limiter.value = nu_r[:, 0].copy() if self.u_limiter.max_rate else None
             self.r_limiter.value = nu_r[:, 2].copy() if self.r_limiter.max_rate else None
