@@ -11,7 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from medusa_sim.currents import ConstantCurrent
-from medusa_sim.errors import MedusaSimError
+from medusa_sim.errors import ConfigError, MedusaSimError
 from medusa_sim.replay import read_commands, replay, write_trajectory
 
 
@@ -27,6 +27,103 @@ def _initial_state(text: str) -> tuple[tuple[float, float, float], tuple[float, 
     return (x, y, math.radians(psi_deg)), (u, v, r)
 
 
+def _add_overrides(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated time")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--current-speed", type=float, default=None, metavar="MPS")
+    p.add_argument("--current-direction", type=float, default=0.0, metavar="DEG",
+                   help="where the current flows to, degrees from North")
+    p.add_argument("--current-model", choices=("constant", "gauss_markov"), default="constant")
+    p.add_argument("--loss", type=float, default=None, help="AUV network message loss probability")
+    p.add_argument("--delay", type=float, default=None, metavar="S", help="AUV network delay")
+    p.add_argument("--range-std", type=float, default=None, metavar="M")
+    p.add_argument("--dvl-std", type=float, default=None, metavar="MPS")
+    p.add_argument("--fault", action="append", default=[], metavar="VEHICLE:THRUSTER:T_S:KIND[:FRACTION]",
+                   help="thruster fault, e.g. auv1:port:100:loss:0.5 or asv0:stbd:50:stuck")
+
+
+def _fault_arg(text: str) -> dict:
+    parts = text.split(":")
+    if len(parts) not in (4, 5):
+        raise ConfigError(f"--fault {text!r}: expected VEHICLE:THRUSTER:T_S:KIND[:FRACTION]")
+    spec = {"vehicle": parts[0], "thruster": parts[1], "kind": parts[3]}
+    try:
+        spec["t_start_s"] = float(parts[2])
+        if len(parts) == 5:
+            spec["fraction"] = float(parts[4])
+    except ValueError:
+        raise ConfigError(f"--fault {text!r}: T_S and FRACTION must be numbers") from None
+    return spec
+
+
+def _selection(args: argparse.Namespace):
+    from medusa_sim.config import load_file, select
+
+    if args.scenario.endswith(".toml"):
+        return load_file(args.scenario)
+    current = None
+    if args.current_speed is not None:
+        current = {"model": args.current_model, "speed_mps": args.current_speed,
+                   "direction_deg": args.current_direction}
+    return select(args.scenario, duration_s=args.duration, seed=args.seed, current=current,
+                  loss=args.loss, delay_s=args.delay, range_std_m=args.range_std,
+                  dvl_std_mps=args.dvl_std, faults=[_fault_arg(f) for f in args.fault], where="--")
+
+
+def _run(args: argparse.Namespace) -> None:
+    from medusa_sim.metrics import compute
+    from medusa_sim.outputs import check_writable, write_run
+    from medusa_sim.runner import run_scenario
+
+    sel = _selection(args)
+    check_writable(args.out)
+    res = run_scenario(sel.setup, args.mode, sel.current, sel.faults if args.mode == "dynamic" else (),
+                       progress=True)
+    paths = write_run(res, args.out, rrd=not args.no_rrd)
+    m = compute(res)
+    print(f"{m['scenario']} ({m['mode']}): {m['run']['sim_s']:.0f} s simulated in "
+          f"{m['run']['wall_s']:.1f} s ({m['run']['realtime_factor']:.0f}x real time)")
+    for name, v in m["vehicles"].items():
+        t05 = v["pf_error_stays_below_0.5m_s"]
+        print(f"  {name}: PF error RMS (last quarter) {v['pf_error_rms_last_quarter_m']:.3f} m, "
+              f"below 0.5 m from {'never' if t05 is None else f'{t05:.0f} s'}")
+    for net, v in m["networks"].items():
+        print(f"  network {net}: broadcasts {v['broadcasts']}, final coordination error "
+              f"{v['coordination_error_final']:.2e}")
+    for filt, v in m["filters"].items():
+        print(f"  {filt}: position error RMS {v['position_error_rms_m']:.3f} m, max {v['position_error_max_m']:.2f} m")
+    if args.video:
+        from medusa_sim.video import render_run
+
+        paths.append(render_run(res, args.out))
+    for p in paths:
+        print(f"wrote {p}")
+
+
+def _validate(args: argparse.Namespace) -> None:
+    from medusa_sim.compare import validate
+
+    sel = _selection(args)
+    for p in validate(sel, args.out):
+        print(f"wrote {p}")
+
+
+def _sweep(args: argparse.Namespace) -> None:
+    from medusa_sim.compare import sweep
+
+    sel = _selection(args)
+    speeds = [float(x) for x in args.current_speeds.split(",")]
+    dirs = [float(x) for x in args.current_directions.split(",")]
+    for p in sweep(sel, speeds, dirs, args.out, args.metric, args.jobs):
+        print(f"wrote {p}")
+
+
+def _video(args: argparse.Namespace) -> None:
+    from medusa_sim.video import render_dir
+
+    print(f"wrote {render_dir(args.dir)}")
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="medusa-sim", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -40,6 +137,29 @@ def _parser() -> argparse.ArgumentParser:
                      metavar="X,Y,PSI_DEG,U,V,R", help="initial NED state (m, m, deg, m/s, m/s, rad/s)")
     rep.add_argument("--timestep", type=float, default=None, metavar="S",
                      help="physics step (default: scene.xml's)")
+    run = sub.add_parser("run", help="run a scenario kinematic or dynamic")
+    run.add_argument("scenario", help="registry name (pf, cpf, cpf_etc, mpf, cmpf, ekf, ckf, cmfc, "
+                     "cmfc_filters) or a scenario .toml file")
+    run.add_argument("--mode", choices=("kinematic", "dynamic"), default="kinematic")
+    run.add_argument("--out", required=True, help="output folder")
+    run.add_argument("--video", action="store_true", help="also render video.mp4")
+    run.add_argument("--no-rrd", action="store_true", help="skip the Rerun log")
+    _add_overrides(run)
+    val = sub.add_parser("validate", help="run both modes and compare them")
+    val.add_argument("scenario")
+    val.add_argument("--out", required=True)
+    _add_overrides(val)
+    swp = sub.add_parser("sweep", help="dynamic runs over a grid of currents")
+    swp.add_argument("scenario")
+    swp.add_argument("--current-speeds", required=True, metavar="MPS,MPS,...")
+    swp.add_argument("--current-directions", required=True, metavar="DEG,DEG,...")
+    swp.add_argument("--metric", default="pf_error_rms_last_quarter_m",
+                     help="vehicle metric to map (worst vehicle)")
+    swp.add_argument("--jobs", type=int, default=2)
+    swp.add_argument("--out", required=True)
+    _add_overrides(swp)
+    vid = sub.add_parser("video", help="render DIR/video.mp4 from a run folder")
+    vid.add_argument("dir")
     return parser
 
 
@@ -74,8 +194,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     args = _parser().parse_args(argv)
     try:
-        if args.command == "replay":
-            _replay(args)
+        {"replay": _replay, "run": _run, "validate": _validate, "sweep": _sweep,
+         "video": _video}[args.command](args)
     except MedusaSimError as exc:
         print(f"medusa-sim: error: {exc}", file=sys.stderr)
         return 2

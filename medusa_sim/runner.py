@@ -73,6 +73,7 @@ class DynamicBackend:
         auv_loops, asv_loops: the inner loops of each group.
         thrust: (K, N, 2) delivered thrust per control step [N].
         nu_r: (K, N, 3) velocity through the water per control step.
+        nu: (K, N, 3) body velocity over ground per control step.
         saturated: (K, N) a thruster at its limit.
         power_w: (K, N) propulsive power |tau_u u_r| + |tau_r r| [W].
     """
@@ -95,6 +96,7 @@ class DynamicBackend:
         n = self.na + self.ns
         self.thrust = np.full((n_t, n, 2), np.nan)
         self.nu_r = np.full((n_t, n, 3), np.nan)
+        self.nu = np.full((n_t, n, 3), np.nan)
         self.saturated = np.zeros((n_t, n), dtype=bool)
         self.power_w = np.full((n_t, n), np.nan)
         self.r_ref = np.full((n_t, n), np.nan)
@@ -137,7 +139,7 @@ class DynamicBackend:
             thrust[self.na:] = self.asv_loops.surge_heading(cmd.asv_speed, cmd.asv_heading,
                                                             pose[self.na:, 2], nu_r[self.na:], t)
         k = self.k
-        self.nu_r[k], self.thrust[k] = nu_r, p.thrust_n
+        self.nu_r[k], self.thrust[k], self.nu[k] = nu_r, p.thrust_n, p.nu_body
         self.saturated[k] = np.any(np.abs(thrust) >= self._f_max - 1e-9, axis=1)
         f = p.thrust_n
         arm = p.scene.params[0].rigid.thruster_arm_m

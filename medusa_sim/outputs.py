@@ -1,0 +1,88 @@
+"""Writing a run's outputs all-or-nothing: files are made in a temporary folder beside the
+output folder and moved in only once every one of them is complete."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from medusa_sim.errors import ConfigError
+from medusa_sim.metrics import TRAJECTORY_COLUMNS, compute, trajectory_table
+from medusa_sim.runner import RunResult
+
+
+def check_writable(out_dir: str | os.PathLike) -> Path:
+    """Fail early, before a long run, if the output folder cannot be created or written.
+
+    Raises:
+        ConfigError: naming the folder and the reason.
+    """
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=out, prefix=".probe-", delete=True)
+        probe.close()
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot write there ({exc.strerror or exc})") from exc
+    return out
+
+
+def write_atomically(out_dir: str | os.PathLike, writers: dict[str, Callable[[Path], None]]) -> list[Path]:
+    """Write several files into out_dir, all or none.
+
+    Args:
+        out_dir: the folder.
+        writers: file name -> function writing that file at the path it is given.
+
+    Returns:
+        The paths written.
+    """
+    out = check_writable(out_dir)
+    tmp = Path(tempfile.mkdtemp(dir=out, prefix=".partial-"))
+    try:
+        for name, write in writers.items():
+            write(tmp / name)
+        done = []
+        for name in writers:
+            os.replace(tmp / name, out / name)
+            done.append(out / name)
+        return done
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def write_metrics(res: RunResult, path: Path) -> None:
+    """metrics.json."""
+    path.write_text(json.dumps(compute(res), indent=2, allow_nan=False) + "\n")
+
+
+def write_trajectory(res: RunResult, path: Path) -> None:
+    """trajectory.csv: one row per control step and vehicle (columns of metrics.TRAJECTORY_COLUMNS)."""
+    table, names = trajectory_table(res)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(TRAJECTORY_COLUMNS)
+        fmt = np.vectorize(lambda x: "" if not np.isfinite(x) else f"{x:.12g}", otypes=[str])
+        text = fmt(table)
+        for row, name in zip(text, names, strict=True):
+            w.writerow([row[0], name, *row[1:]])
+
+
+def write_run(res: RunResult, out_dir: str | os.PathLike, rrd: bool = True) -> list[Path]:
+    """run.rrd, metrics.json and trajectory.csv of a run, all or nothing."""
+    from medusa_sim.rerun_log import write_rrd
+
+    writers: dict[str, Callable[[Path], None]] = {
+        "metrics.json": lambda p: write_metrics(res, p),
+        "trajectory.csv": lambda p: write_trajectory(res, p),
+    }
+    if rrd:
+        writers["run.rrd"] = lambda p: write_rrd(res, p)
+    return write_atomically(out_dir, writers)
