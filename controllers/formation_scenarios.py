@@ -113,7 +113,8 @@ def cmfc(**overrides) -> FormationSetup:
                                                   (-60.0, -60.0, 0.0)),
         auv_speeds=(0.16, 0.20, 0.24), auv_gains=(0.12, 0.15, 0.18),
         auv_s0=tuple(0.125 * p.length for p in paths), asv_radius=14.0,
-        asv_start_angles=(0.0, -math.pi / 2), asv_starts=((-99.0, -99.0, 0.0), (-100.0, -100.0, 0.0)),
+        asv_start_angles=(0.0, -math.pi / 2),
+        asv_starts=((-99.0, -99.0, 0.0), (-100.0, -100.0, 0.0)),
         asv_speeds=(0.6, 0.6), asv_gains=(0.5, 0.5), frame="virtual_circle", frame_auv=1,
         cmfc=CMFCSetup(paths[1], 0.125, 0.2, 0.1, 0.1, 1.0, 1.0, 0.01),
         auv_limit=TurnRateLimit("tanh", QUARTER), asv_limit=TurnRateLimit("clip", QUARTER),
@@ -131,7 +132,8 @@ def cmfc_filters(**overrides) -> FormationSetup:
 
 
 SCENARIOS: dict[str, Callable[..., FormationSetup]] = {
-    "pf": pf, "cpf": cpf, "cpf_etc": cpf_etc, "mpf": mpf, "cmpf": cmpf, "ekf": ekf, "ckf": ckf, "cmfc": cmfc, "cmfc_filters": cmfc_filters}
+    "pf": pf, "cpf": cpf, "cpf_etc": cpf_etc, "mpf": mpf, "cmpf": cmpf, "ekf": ekf, "ckf": ckf,
+    "cmfc": cmfc, "cmfc_filters": cmfc_filters}
 
 
 def get(name: str, **overrides) -> FormationSetup:

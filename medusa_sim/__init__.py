@@ -1,3 +1,9 @@
 """medusa-sim: MEDUSA-class vehicles in MuJoCo with the thesis's 3-DOF hydrodynamics."""
 
+import os as _os
+
+# Offscreen rendering must pick its GL backend before mujoco is first imported: EGL works
+# headless on the CPU (Mesa) and on GPUs. A user's own MUJOCO_GL wins.
+_os.environ.setdefault("MUJOCO_GL", "egl")
+
 __version__ = "0.1.0"

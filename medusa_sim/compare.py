@@ -123,7 +123,8 @@ def sweep(sel: Selection, speeds: list[float], directions: list[float], out_dir:
     lines = ["speed_mps,direction_deg,ok,value,error"]
     lines += [f"{r['speed_mps']},{r['direction_deg']},{r['ok']},{'' if r['value'] is None else r['value']},"
               f"\"{r['error'] or ''}\"" for r in results]
-    md = [f"# sweep of {sel.setup.name}: worst-vehicle {metric}", "", "| speed [m/s] | direction [deg] | value | status |",
+    md = [f"# sweep of {sel.setup.name}: worst-vehicle {metric}", "",
+          "| speed [m/s] | direction [deg] | value | status |",
           "|---|---|---|---|"]
     md += [f"| {r['speed_mps']} | {r['direction_deg']} | {_cell(r['value'])} | "
            f"{'ok' if r['ok'] else 'FAILED: ' + r['error']} |" for r in results]

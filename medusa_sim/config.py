@@ -127,9 +127,9 @@ def select(name: str, *, duration_s: float | None = None, seed: int | None = Non
         if setup.filters is None:
             raise ConfigError(f"{where}.sensors: scenario {name!r} has no filters to add noise to")
         f = setup.filters
-        changes["filters"] = replace(
-            f, range_std_m=f.range_std_m if range_std_m is None else _number(f"{where}.sensors.range_std_m", range_std_m),
-            dvl_std_mps=f.dvl_std_mps if dvl_std_mps is None else _number(f"{where}.sensors.dvl_std_mps", dvl_std_mps))
+        rng = f.range_std_m if range_std_m is None else _number(f"{where}.sensors.range_std_m", range_std_m)
+        dvl = f.dvl_std_mps if dvl_std_mps is None else _number(f"{where}.sensors.dvl_std_mps", dvl_std_mps)
+        changes["filters"] = replace(f, range_std_m=rng, dvl_std_mps=dvl)
     setup = replace(setup, **changes)
     cur = make_current(where, current, setup.seed) if current else None
     flt = tuple(_fault(where, i, spec) for i, spec in enumerate(faults or []))

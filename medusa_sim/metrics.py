@@ -8,7 +8,7 @@ metrics.json::
              target stays below 0.5 m (null if it never does) [s],
          "pf_error_stays_below_0.1m_s": the same for 0.1 m [s],
          "pf_error_rms_last_quarter_m": RMS of that distance over the last quarter [m],
-         "max_sideslip_rad": max |atan2(v_r, u_r)| while moving (> 0.05 m/s) (null kinematic),
+         "max_sideslip_rad": max |atan2(v_r, u_r)| while moving ahead (u_r > 0.1 m/s) (null kinematic),
          "thruster_saturation_fraction": fraction of control steps with a thruster commanded at
              its limit (null kinematic),
          "energy_j": propulsive work int |tau_u u_r| + |tau_r r| dt (null kinematic) [J]}},
@@ -58,12 +58,13 @@ def pf_errors(res: RunResult) -> np.ndarray:
 
 
 def sideslip(res: RunResult) -> np.ndarray | None:
-    """(K, N) sideslip through the water [rad] (NaN below 0.05 m/s), or None (kinematic)."""
+    """(K, N) sideslip through the water atan2(v_r, u_r) [rad] while the vehicle moves ahead
+    (u_r > 0.1 m/s; NaN otherwise, e.g. at rest in a current), or None (kinematic)."""
     if res.dynamic is None:
         return None
     nu = res.dynamic.nu_r
     slip = np.arctan2(nu[..., 1], nu[..., 0])
-    return np.where(np.hypot(nu[..., 0], nu[..., 1]) > 0.05, slip, np.nan)
+    return np.where(nu[..., 0] > 0.1, slip, np.nan)
 
 
 def compute(res: RunResult) -> dict:

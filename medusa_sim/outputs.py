@@ -64,12 +64,13 @@ def write_metrics(res: RunResult, path: Path) -> None:
 
 
 def write_trajectory(res: RunResult, path: Path) -> None:
-    """trajectory.csv: one row per control step and vehicle (columns of metrics.TRAJECTORY_COLUMNS)."""
+    """trajectory.csv: one row per control step and vehicle (columns of metrics.TRAJECTORY_COLUMNS),
+    numbers written to round-trip exactly."""
     table, names = trajectory_table(res)
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(TRAJECTORY_COLUMNS)
-        fmt = np.vectorize(lambda x: "" if not np.isfinite(x) else f"{x:.12g}", otypes=[str])
+        fmt = np.vectorize(lambda x: "" if not np.isfinite(x) else repr(float(x)), otypes=[str])
         text = fmt(table)
         for row, name in zip(text, names, strict=True):
             w.writerow([row[0], name, *row[1:]])

@@ -1,0 +1,156 @@
+"""The testbed as users run it: one runner for both plants, outputs, Rerun, video, validate, sweep."""
+
+from __future__ import annotations
+
+import json
+from itertools import pairwise
+
+import numpy as np
+import pytest
+
+from controllers import formation_scenarios as fsc
+from controllers.formation import run as run_formation
+from medusa_sim.cli import main
+from medusa_sim.config import load_file, select
+from medusa_sim.errors import ConfigError
+from medusa_sim.metrics import compute
+from medusa_sim.runner import run_scenario
+
+
+def test_kinematic_runner_equals_the_controllers_own_run():
+    """cmpf through the runner in kinematic mode is the controllers' kinematic run, bit for bit."""
+    setup = fsc.get("cmpf", duration_s=120.0)
+    a, b = run_scenario(setup, "kinematic").run, run_formation(setup)
+    for name in ("auv_pose", "asv_pose", "auv_gamma", "asv_gamma", "broadcasts_auv", "broadcasts_asv"):
+        assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
+
+
+def test_dynamic_pf_converges_and_a_cross_current_degrades_it():
+    """Dynamic pf (R 25 m circle at 0.8 m/s) with the Lapierre cross-track weight gamma = 0.3:
+    in still water the PF error stays below 0.1 m after 60 s and its last-quarter RMS is under
+    1 cm (measured 0.2 mm). With Table 3.1's gamma = 1 the dynamic vehicle limit-cycles (see the
+    closing note), so the override is part of the scenario tested. In a 0.3 m/s current across
+    the circle (to the East) the run completes, and the metrics show the degradation: the error
+    never stays below 0.5 m and its RMS grows by more than 100x (measured 0.56 m)."""
+    still = compute(run_scenario(select("pf", pf={"gamma": 0.3}).setup, "dynamic"))
+    v = still["vehicles"]["auv0"]
+    assert v["pf_error_stays_below_0.1m_s"] is not None and v["pf_error_stays_below_0.1m_s"] < 60.0
+    assert v["pf_error_rms_last_quarter_m"] < 0.01
+    sel = select("pf", pf={"gamma": 0.3}, current={"speed_mps": 0.3, "direction_deg": 90.0})
+    cross = compute(run_scenario(sel.setup, "dynamic", sel.current))["vehicles"]["auv0"]
+    assert cross["pf_error_stays_below_0.5m_s"] is None
+    assert cross["pf_error_rms_last_quarter_m"] > 100 * v["pf_error_rms_last_quarter_m"]
+    assert 0 < cross["max_sideslip_rad"] < 1.0
+
+
+def test_run_outputs_and_rerun_read_back(tmp_path):
+    """run writes run.rrd, metrics.json and trajectory.csv; the .rrd read back with Rerun's own
+    reader holds exactly the trajectory file's positions and gammas (float64 scalars) and the
+    plotted points (float32, to 1e-6 relative), and a blueprint."""
+    from rerun.chunk import RrdReader
+
+    out = tmp_path / "run"
+    assert main(["run", "cmpf", "--mode", "kinematic", "--duration", "40", "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "run.rrd", "trajectory.csv"]
+    table = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True, dtype=None, encoding="utf8")
+    reader = RrdReader(out / "run.rrd")
+    assert reader.blueprints(), "no blueprint in the recording"
+    logged = {}
+    for chunk in reader.stream().to_chunks():
+        rb = chunk.to_record_batch()
+        cols = rb.schema.names
+        if "Scalars:scalars" in cols:
+            logged[chunk.entity_path] = np.array([x[0] for x in rb.column("Scalars:scalars").to_pylist()])
+        if "Points2D:positions" in cols and rb.num_rows > 1:
+            logged[chunk.entity_path + "#pts"] = np.array([x[0] for x in rb.column("Points2D:positions").to_pylist()])
+    for name in ("auv1", "asv0"):
+        rows = table[table["vehicle"] == name]
+        np.testing.assert_array_equal(logged[f"/vehicles/{name}/x_m"], rows["x_m"])
+        np.testing.assert_array_equal(logged[f"/vehicles/{name}/gamma"], rows["gamma"])
+        pts = logged[f"/world/vehicles/{name}#pts"]
+        np.testing.assert_allclose(pts[:, 0], rows["y_m"], rtol=1e-6, atol=1e-5)  # East
+        np.testing.assert_allclose(-pts[:, 1], rows["x_m"], rtol=1e-6, atol=1e-5)  # North up
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["vehicles"]) == {"auv0", "auv1", "auv2", "asv0", "asv1"}
+    assert metrics["vehicles"]["auv0"]["max_sideslip_rad"] is None  # kinematic
+
+
+def test_video_frames_size_and_content(tmp_path):
+    """video.mp4 has fps x duration frames of the requested size, not blank: consecutive frames
+    differ (the formation moves) and each frame has pixels of the AUV marker colour (blue)."""
+    import imageio_ffmpeg
+
+    from medusa_sim.video import render_run
+
+    res = run_scenario(fsc.get("cmpf", duration_s=60.0), "kinematic")
+    path = render_run(res, tmp_path, width=320, height=176, fps=4, video_s=3.0)
+    gen = imageio_ffmpeg.read_frames(str(path))
+    meta = next(gen)
+    assert tuple(meta["size"]) == (320, 176)
+    frames = [np.frombuffer(f, np.uint8).reshape(176, 320, 3).astype(int) for f in gen]
+    assert len(frames) == 12
+    assert all(np.abs(a - b).mean() > 0.05 for a, b in pairwise(frames))
+    for f in frames:
+        blue = (f[..., 2] > 200) & (f[..., 0] < 120) & (f[..., 1] > 100)
+        assert blue.sum() >= 4
+
+
+def test_validate_writes_tables_and_plot(tmp_path):
+    out = tmp_path / "val"
+    assert main(["validate", "cmfc_filters", "--duration", "60", "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["comparison.json", "comparison.md", "trajectories.png"]
+    table = json.loads((out / "comparison.json").read_text())
+    assert table["kinematic"]["mode"] == "kinematic" and table["dynamic"]["mode"] == "dynamic"
+    assert "| vehicles.auv1.pf_error_rms_last_quarter_m |" in (out / "comparison.md").read_text()
+
+
+def test_sweep_writes_every_run_and_reports_failures(tmp_path):
+    """A 2 x 2 grid, one of whose speeds is invalid: all four rows are in the table, the bad ones
+    marked FAILED with the reason, and the heat map is written."""
+    out = tmp_path / "sw"
+    assert main(["sweep", "pf", "--duration", "20", "--current-speeds", "0.1,-0.2",
+                 "--current-directions", "0,90", "--jobs", "2", "--out", str(out)]) == 0
+    rows = json.loads((out / "sweep.json").read_text())
+    assert len(rows) == 4
+    assert [r["ok"] for r in rows] == [True, True, False, False]
+    assert "speed_mps" in rows[2]["error"]
+    assert "FAILED" in (out / "sweep.md").read_text()
+    assert (out / "heatmap.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["run", "nope", "--out", "X"], "unknown scenario"),
+    (["run", "pf", "--out", "X", "--fault", "auv9:port:1:loss"], "auv9"),
+    (["run", "pf", "--out", "X", "--fault", "auv0:port:x:loss"], "must be numbers"),
+    (["run", "pf", "--out", "X", "--range-std", "0.2"], "no filters"),
+])
+def test_bad_input_gives_a_clear_error_and_no_output(tmp_path, capsys, argv, message):
+    argv = [a if a != "X" else str(tmp_path / "o") for a in argv]
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
+def test_malformed_scenario_files(tmp_path):
+    bad = tmp_path / "a.toml"
+    bad.write_text('base = "cmfc"\ncurent = { speed_mps = 0.2 }\n')
+    with pytest.raises(ConfigError, match=r"a\.toml: unknown field\(s\) \['curent'\]"):
+        load_file(bad)
+    bad.write_text('base = "cmfc"\n[current]\nspeed_mps = "fast"\n')
+    with pytest.raises(ConfigError, match=r"a\.toml\.current\.speed_mps"):
+        load_file(bad)
+    bad.write_text("base = [")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_file(bad)
+    good = tmp_path / "g.toml"
+    good.write_text('base = "cmfc"\nname = "mine"\nduration_s = 10\n[[faults]]\nvehicle = "auv1"\n'
+                    'thruster = "port"\nt_start_s = 5\nfraction = 0.5\n[pf]\ngamma = 0.3\n')
+    sel = load_file(good)
+    assert sel.setup.name == "mine" and sel.setup.pf.gamma == 0.3 and sel.faults[0].fraction == 0.5
+
+
+def test_unwritable_output_folder(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["run", "pf", "--duration", "5", "--out", str(blocker / "out")]) == 2
+    assert "cannot write" in capsys.readouterr().err
