@@ -140,21 +140,23 @@ class Arc(Path):
         _check_length("arc", abs(self.sweep_rad) * self.radius)
         if self.closed and not math.isclose(abs(self.sweep_rad), TWO_PI):
             raise ConfigError("a closed arc must sweep 2 pi")
+        object.__setattr__(self, "_length", abs(self.sweep_rad) * self.radius)
+        object.__setattr__(self, "_dir", 1.0 if self.sweep_rad > 0 else -1.0)
 
     @property
     def length(self) -> float:  # type: ignore[override]
         """Arc length |sweep| R [m]."""
-        return abs(self.sweep_rad) * self.radius
+        return self._length
 
     @property
     def direction(self) -> float:
         """+1 for a starboard (x towards y) turn, -1 for a port turn."""
-        return 1.0 if self.sweep_rad > 0 else -1.0
+        return self._dir
 
     def point(self, s: float) -> tuple[float, float, float, float]:
-        d = self.direction
+        d = self._dir
         if self.closed:
-            s = s % self.length
+            s = s % self._length
         phi = self.start_angle_rad + d * s / self.radius
         x = self.centre[0] + self.radius * math.cos(phi)
         y = self.centre[1] + self.radius * math.sin(phi)

@@ -24,9 +24,16 @@ def wrap(angle: np.ndarray) -> np.ndarray:
     return (np.asarray(angle) + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def check_finite(name: str, value: np.ndarray, t_s: float | None = None) -> np.ndarray:
-    """Refuse NaN or infinite commands and measurements, naming them."""
+def clip(x: np.ndarray, lo, hi) -> np.ndarray:
+    """np.clip without its dispatch overhead (two ufuncs; this runs every control step)."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def check_finite(name: str, value: np.ndarray, t_s: float | None = None, n: int | None = None) -> np.ndarray:
+    """Refuse NaN or infinite commands and measurements, naming them (and broadcast a scalar to n)."""
     arr = np.asarray(value, dtype=float)
+    if n is not None and arr.shape != (n,):
+        arr = np.full(n, float(arr)) if arr.ndim == 0 else arr.reshape(n)
     if not np.isfinite(arr).all():
         when = "" if t_s is None else f" at t = {t_s:.3f} s"
         raise ConfigError(f"inner loops: {name} is not finite{when}: {arr}")
@@ -58,7 +65,7 @@ class RateLimiter:
             prev = target if self.value is None else self.value
             self.value = target.copy()
             return self.value.copy(), (target - prev) / dt if self.max_rate else np.zeros_like(target)
-        change = np.clip(target - self.value, -self.max_rate * dt, self.max_rate * dt)
+        change = clip(target - self.value, -self.max_rate * dt, self.max_rate * dt)
         self.value = self.value + change
         return self.value.copy(), change / dt
 
@@ -168,7 +175,7 @@ class HeadingLoop:
         lim = np.full_like(r_ref, self.r_max)
         if self.min_turn_radius_m is not None:
             lim = np.minimum(lim, np.abs(u) / self.min_turn_radius_m)
-        return np.clip(r_ref, -lim, lim)
+        return clip(r_ref, -lim, lim)
 
 
 class Allocator:
@@ -192,9 +199,9 @@ class Allocator:
         """
         m = self.model
         f_max = m.max_thrust_n
-        f_d = np.clip(0.5 * tau_r / m.arm_m, -f_max, f_max)
+        f_d = clip(0.5 * tau_r / m.arm_m, -f_max, f_max)
         room = f_max - np.abs(f_d)
-        f_c = np.clip(0.5 * tau_u, -room, room)
+        f_c = clip(0.5 * tau_u, -room, room)
         thrust = np.stack([f_c + f_d, f_c - f_d], axis=1)
         thrust = np.where(np.abs(thrust) < m.dead_zone_n, 0.0, thrust)
         return thrust, thrust[:, 0] + thrust[:, 1], m.arm_m * (thrust[:, 0] - thrust[:, 1])
@@ -269,16 +276,16 @@ class InnerLoops:
         Returns:
             (N, 2) port and starboard thrust commands [N].
         """
-        u_ref = check_finite("surge command", np.broadcast_to(u_ref, (self.n,)), t_s)
-        r_ref = check_finite("yaw-rate command", np.broadcast_to(r_ref, (self.n,)), t_s)
+        u_ref = check_finite("surge command", u_ref, t_s, self.n)
+        r_ref = check_finite("yaw-rate command", r_ref, t_s, self.n)
         nu_r = check_finite("velocity measurement", nu_r, t_s).reshape(self.n, 3)
         return self._run(u_ref, r_ref, nu_r)
 
     def surge_heading(self, u_ref: np.ndarray, psi_ref: np.ndarray, psi: np.ndarray,
                       nu_r: np.ndarray, t_s: float | None = None) -> np.ndarray:
         """Thrusts for surge-speed and heading references (heading -> yaw rate -> thrust)."""
-        psi_ref = check_finite("heading command", np.broadcast_to(psi_ref, (self.n,)), t_s)
-        psi = check_finite("heading measurement", np.broadcast_to(psi, (self.n,)), t_s)
+        psi_ref = check_finite("heading command", psi_ref, t_s, self.n)
+        psi = check_finite("heading measurement", psi, t_s, self.n)
         nu_r = check_finite("velocity measurement", nu_r, t_s).reshape(self.n, 3)
         r_ref = self.heading.yaw_rate_ref(psi_ref, psi, nu_r[:, 0], self.settings.period_s)
         return self.surge_yaw_rate(u_ref, r_ref, nu_r, t_s)

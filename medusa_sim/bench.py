@@ -3,7 +3,8 @@
 Run: ``python -m medusa_sim.bench [--sim-seconds 100]``. Prints, for 1 and 5 vehicles, the wall
 time per simulated second of bare ``mj_step`` on the same compiled model, of the full plant step
 (hydrodynamics, thruster delay line, current) in a constant and a Gauss-Markov current, their
-ratios to bare ``mj_step``, and the cost of one vectorised hydrodynamics evaluation. Each figure
+ratios to bare ``mj_step``, and the cost of one evaluation of the hydrodynamics for all vehicles,
+in the readable numpy form and in the compiled kernel the plant steps with. Each figure
 is the best of three repeats, since this machine is noisy; compare ratios, not seconds.
 """
 
@@ -18,6 +19,7 @@ import numpy as np
 
 from medusa_sim.currents import ConstantCurrent, GaussMarkov, GaussMarkovCurrent
 from medusa_sim.hydro import applied_force_ned
+from medusa_sim.hydro_kernel import applied_force_ned_kernel
 from medusa_sim.plant import MujocoPlant
 from medusa_sim.scene import VehicleSpec, build_scene
 
@@ -72,7 +74,11 @@ def bench(n_vehicles: int, sim_s: float) -> dict[str, float]:
     n_eval = 20000
     hydro = _best(lambda: [applied_force_ned(pose, vel, None, vc, None, scene.coeffs)
                            for _ in range(n_eval)]) / n_eval
-    return {"bare": bare, "const": const, "gm": gm, "hydro_us": hydro * 1e6,
+    c, out = scene.coeffs, np.empty((n_vehicles, 3))
+    kernel = _best(lambda: [applied_force_ned_kernel(pose, vel, vc[0], vc[1], c.added_mass, c.lin_damping,
+                                                     c.quad_damping, c.axis_scale, out)
+                            for _ in range(n_eval)]) / n_eval
+    return {"bare": bare, "const": const, "gm": gm, "hydro_us": hydro * 1e6, "kernel_us": kernel * 1e6,
             "steps_per_s": steps / sim_s}
 
 
@@ -82,14 +88,14 @@ def main() -> None:
     parser.add_argument("--sim-seconds", type=float, default=100.0)
     args = parser.parse_args()
     print(f"{'vehicles':>8} {'bare mj_step':>14} {'plant, const':>14} {'ratio':>6} "
-          f"{'plant, GM':>12} {'ratio':>6} {'hydro eval':>11} {'1000 s run':>11}")
+          f"{'plant, GM':>12} {'ratio':>6} {'numpy hydro':>12} {'kernel':>8} {'1000 s run':>11}")
     print(f"{'':>8} {'[ms/sim s]':>14} {'[ms/sim s]':>14} {'':>6} {'[ms/sim s]':>12} {'':>6} "
-          f"{'[us/step]':>11} {'[s, const]':>11}")
+          f"{'[us/step]':>12} {'[us]':>8} {'[s, const]':>11}")
     for n in (1, 5):
         r = bench(n, args.sim_seconds)
         print(f"{n:>8} {1e3 * r['bare']:>14.2f} {1e3 * r['const']:>14.2f} "
               f"{r['const'] / r['bare']:>6.2f} {1e3 * r['gm']:>12.2f} {r['gm'] / r['bare']:>6.2f} "
-              f"{r['hydro_us']:>11.1f} {1000 * r['const']:>11.2f}")
+              f"{r['hydro_us']:>12.1f} {r['kernel_us']:>8.2f} {1000 * r['const']:>11.2f}")
 
 
 if __name__ == "__main__":

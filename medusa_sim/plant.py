@@ -1,13 +1,14 @@
 """The MuJoCo plant: the one adapter between medusa-sim's NED world and MuJoCo's data.
 
-Per physics step (all vehicles at once, one Python evaluation of the hydrodynamics):
+Per physics step (all vehicles at once, one evaluation of the hydrodynamics):
 
 1. the thruster commands, delayed, are averaged over the step and written to ``ctrl``; MuJoCo's
    filter actuators integrate the thruster lag inside RK4;
-2. the hydrodynamic force of :func:`medusa_sim.hydro.applied_force_ned` is evaluated at the
-   step's start and extrapolated to its midpoint from the previous step's value (second-order
+2. the hydrodynamic force of :func:`medusa_sim.hydro.applied_force_ned` (compiled as
+   :func:`medusa_sim.hydro_kernel.applied_force_ned_kernel`) is evaluated at the step's start
+   and extrapolated to its midpoint from the previous step's value (second-order
    Adams-Bashforth), then written to ``qfrc_applied``, which MuJoCo holds over the RK4 stages;
-3. ``mj_step``, then a check that every state is finite and MuJoCo raised no warning.
+3. ``mj_step``, then a check that every velocity is finite.
 
 The mass matrix carries the added mass as armature, so no force depends on an acceleration and
 the scheme is stable for any added-to-rigid mass ratio; its global error is O(dt^2).
@@ -25,7 +26,8 @@ import numpy as np
 from medusa_sim.currents import ConstantCurrent, Current
 from medusa_sim.errors import ConfigError, DivergenceError
 from medusa_sim.frames import ned_to_body_velocity
-from medusa_sim.hydro import applied_force_ned, current_accel_force_ned, relative_body_velocity
+from medusa_sim.hydro import applied_force_ned, current_accel_force_ned
+from medusa_sim.hydro_kernel import applied_force_ned_kernel
 from medusa_sim.scene import Scene
 from medusa_sim.thrusters import (
     THRUSTERS,
@@ -80,6 +82,8 @@ class MujocoPlant:
         self._gain = self.model.actuator_gainprm[:, 0].reshape(n, 2)
         self._faults = sorted(self._check_faults(faults), key=lambda f: f.t_start_s)
         self._thr = [p.thruster for p in scene.params]
+        self._max_n = np.array([[tp.max_thrust_n] for tp in self._thr])
+        self._dead_n = np.array([[float(percent_to_thrust(np.array(tp.dead_zone_pct), tp))] for tp in self._thr])
         groups: dict[float, list[int]] = {}
         for k, tp in enumerate(self._thr):
             groups.setdefault(tp.delay_s, []).append(k)
@@ -106,6 +110,8 @@ class MujocoPlant:
         self._stuck_value = np.zeros((self._n, 2))
         self._next_fault = 0
         self._f_prev: np.ndarray | None = None
+        self._f_buf = (np.zeros((self._n, 3)), np.zeros((self._n, 3)))  # alternate: now / previous
+        self._f_idx = 0
         for line, _ in self._delay_groups:
             line.reset()
         self._cmd = np.zeros((self._n, 2))
@@ -168,7 +174,13 @@ class MujocoPlant:
     def nu_r_body(self) -> np.ndarray:
         """(N, 3) body velocity relative to the water u_r, v_r [m/s], r [rad/s]."""
         vc, _ = self.current.sample(self.t_s)
-        return relative_body_velocity(self._pose, self._vel, vc)
+        c, s = np.cos(self._pose[:, 2]), np.sin(self._pose[:, 2])
+        dx, dy = self._vel[:, 0] - vc[0], self._vel[:, 1] - vc[1]
+        out = np.empty((self._n, 3))
+        out[:, 0] = c * dx + s * dy
+        out[:, 1] = c * dy - s * dx
+        out[:, 2] = self._vel[:, 2]
+        return out
 
     @property
     def thrust_n(self) -> np.ndarray:
@@ -203,13 +215,8 @@ class MujocoPlant:
             at_s: time the command is issued [s], not before the current time; None: now.
         """
         f = self._checked(thrust_n, "n")
-        cmd = np.empty((self._n, 2))
-        for k, tp in enumerate(self._thr):
-            max_n = tp.max_thrust_n
-            dead_n = percent_to_thrust(np.array(tp.dead_zone_pct), tp)
-            clipped = np.clip(f[k], -max_n, max_n)
-            cmd[k] = np.where(np.abs(clipped) < dead_n, 0.0, clipped)
-        self._push(cmd, at_s)
+        clipped = np.minimum(np.maximum(f, -self._max_n), self._max_n)
+        self._push(np.where(np.abs(clipped) < self._dead_n, 0.0, clipped), at_s)
 
     def command_modes(self, tau_u_n: np.ndarray, tau_r_nm: np.ndarray,
                       at_s: float | None = None) -> None:
@@ -265,8 +272,14 @@ class MujocoPlant:
         if self._any_stuck:
             self._ctrl[self._stuck] = self._stuck_value[self._stuck]
         vc, _ = self.current.sample(t)
-        tau = None if self._thrust_exact else self._thrust_wrench()
-        force = applied_force_ned(self._pose, self._vel, tau, vc, None, self._coeffs)
+        if self._thrust_exact:
+            force = self._f_buf[self._f_idx]
+            self._f_idx ^= 1
+            c = self._coeffs
+            applied_force_ned_kernel(self._pose, self._vel, float(vc[0]), float(vc[1]), c.added_mass,
+                                     c.lin_damping, c.quad_damping, c.axis_scale, force)
+        else:
+            force = applied_force_ned(self._pose, self._vel, self._thrust_wrench(), vc, None, self._coeffs)
         if self._f_prev is None:
             self._qfrc[:] = force
         else:

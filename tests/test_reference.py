@@ -86,3 +86,24 @@ def test_instantaneous_acceleration_equals_reference_model(one_vehicle):
         plant.step()
         got = (plant.nu_body[0] - nu) / h
         np.testing.assert_allclose(got, expected, rtol=1e-3, atol=1e-4)
+
+
+def test_compiled_kernel_equals_the_numpy_force():
+    """The numba kernel the plant steps with gives the numpy applied_force_ned to 1e-12
+    (relative), at random states of 7 vehicles with different parameters, in a current."""
+    from medusa_sim.hydro import HydroCoefficients, applied_force_ned
+    from medusa_sim.hydro_kernel import applied_force_ned_kernel
+    from medusa_sim.params import HydroParams, RigidBody, VehicleParams
+
+    rng = np.random.default_rng(11)
+    params = [VehicleParams(RigidBody(17.0 + k, 1.5 + 0.1 * k, 0.15, -0.25),
+                            HydroParams(y_vdot_kg=-30.0 - 2 * k, x_uu_kgpm=-25.0 + k)) for k in range(7)]
+    coeffs = HydroCoefficients.from_params(params)
+    pose = rng.normal(size=(7, 3)) * [10, 10, 3]
+    vel = rng.normal(size=(7, 3)) * [0.8, 0.8, 0.3]
+    vc = np.array([0.12, -0.07])
+    want = applied_force_ned(pose, vel, None, vc, None, coeffs)
+    got = np.empty((7, 3))
+    applied_force_ned_kernel(pose, vel, vc[0], vc[1], coeffs.added_mass, coeffs.lin_damping,
+                             coeffs.quad_damping, coeffs.axis_scale, got)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
