@@ -2,7 +2,7 @@
 
 The recorded poses are replayed in the MuJoCo scene of the run's vehicles (so kinematic runs get
 the same picture), the AUV paths and the moving circle are drawn as scene decorations, each
-hull gets a role-coloured marker (AUVs blue, seen through the water, ASVs orange), and the time
+hull sits on a role-coloured marker disc (AUVs blue, seen through the water, ASVs orange), and the time
 is written on every frame. By default the video lasts about a minute whatever the run's length
 (a 1000 s run at 15 frames/s is sampled every 1.1 s). Frames are encoded to H.264 by the ffmpeg
 binary that imageio-ffmpeg ships; ``MUJOCO_GL=egl`` is chosen when unset (medusa_sim/__init__).
@@ -27,8 +27,8 @@ from medusa_sim.outputs import write_atomically
 from medusa_sim.runner import AUV_DEPTH_M, RunResult
 from medusa_sim.scene import VehicleSpec, build_scene
 
-AUV_RGBA = np.array([0.15, 0.55, 1.0, 0.9], dtype=np.float32)
-ASV_RGBA = np.array([1.0, 0.6, 0.1, 0.9], dtype=np.float32)
+AUV_RGBA = np.array([0.15, 0.55, 1.0, 0.6], dtype=np.float32)
+ASV_RGBA = np.array([1.0, 0.6, 0.1, 0.6], dtype=np.float32)
 PATH_RGBA = np.array([0.9, 0.9, 0.9, 0.8], dtype=np.float32)
 CIRCLE_RGBA = np.array([1.0, 1.0, 0.3, 0.8], dtype=np.float32)
 
@@ -37,8 +37,8 @@ def _add_line(scn: mujoco.MjvScene, a: np.ndarray, b: np.ndarray, width: float, 
     if scn.ngeom >= scn.maxgeom:
         return
     g = scn.geoms[scn.ngeom]
-    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba)
-    mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, width, a, b)
+    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba)
+    mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, width, a, b)
     scn.ngeom += 1
 
 
@@ -73,11 +73,12 @@ def render(t: np.ndarray, poses: np.ndarray, names: list[str], roles: list[str],
     scene = build_scene(specs)
     model = scene.model
     model.vis.global_.offwidth, model.vis.global_.offheight = max(width, 64), max(height, 64)
+    model.vis.quality.offsamples = 2  # light multisampling: software GL renders every sample
     data = mujoco.MjData(model)
     n_frames = max(2, int(round(video_s * fps)))
     frame_t = np.linspace(t[0], t[-1], n_frames)
     idx = np.clip(np.searchsorted(t, frame_t), 0, len(t) - 1)
-    renderer = mujoco.Renderer(model, height, width, max_geom=4000)
+    renderer = mujoco.Renderer(model, height, width, max_geom=2000)
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.elevation, cam.azimuth = -90.0, 90.0
@@ -100,15 +101,17 @@ def render(t: np.ndarray, poses: np.ndarray, names: list[str], roles: list[str],
             cam.distance = 1.2 * extent
             renderer.update_scene(data, camera=cam)
             scn = renderer.scene
+            scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
             marker = 0.02 * extent
             for pts in path_pts:
-                _polyline(scn, pts, 0.02, 0.004 * extent, PATH_RGBA)
+                _polyline(scn, pts, 0.02, 2.0, PATH_RGBA)
             if circle_xy is not None and np.isfinite(circle_xy[k]).all():
                 ang = np.linspace(0, 2 * math.pi, 65)
                 ring = circle_xy[k] + circle_radius * np.c_[np.cos(ang), np.sin(ang)]
-                _polyline(scn, ring, 0.05, 0.004 * extent, CIRCLE_RGBA)
+                _polyline(scn, ring, 0.05, 2.0, CIRCLE_RGBA)
             for j, role in enumerate(roles):
-                z = -AUV_DEPTH_M - 0.3 if role == "auv" else 0.2
+                z = (-AUV_DEPTH_M if role == "auv" else 0.0) - 0.4  # under the hull, which shows on top
                 c = frames.ned_to_world(np.array([poses[k, j, 0], poses[k, j, 1], -z]))
                 _add_disc(scn, c, marker, AUV_RGBA if role == "auv" else ASV_RGBA)
             img = Image.fromarray(renderer.render())
@@ -125,7 +128,7 @@ def render_run(res: RunResult, out_dir: str | os.PathLike, **kw) -> Path:
     r, s = res.run, res.run.setup
     poses = np.concatenate([r.auv_pose, r.asv_pose], axis=1)
     roles = ["auv"] * len(s.auv_paths) + ["asv"] * len(s.asv_starts)
-    paths = [p.sample(200) for p in s.auv_paths]
+    paths = [p.sample(120) for p in s.auv_paths]
     circle = r.frame_xy if len(s.asv_starts) else None
     write_atomically(out_dir, {"video.mp4": lambda p: render(r.t, poses, res.names, roles, paths, circle,
                                                              s.asv_radius, p, **kw)})
