@@ -91,7 +91,19 @@ class PIState:
         self.integral = self.integral + np.where(frozen, 0.0, ki * error * dt)
 
 
-class SurgeLoop:
+class _PILoop:
+    """Shared part of the surge and yaw-rate loops: gains, integrator, its update."""
+
+    def __init__(self, model: LoopModel, kp: float, ki: float, n: int) -> None:
+        self.model, self.kp, self.ki = model, kp, ki
+        self.state = PIState(np.zeros(n))
+
+    def update(self, error: np.ndarray, commanded: np.ndarray, achieved: np.ndarray, dt: float) -> None:
+        """Advance the integrator over one control period."""
+        self.state.integrate(self.ki, error, commanded, achieved, dt)
+
+
+class SurgeLoop(_PILoop):
     """Surge speed PI with model feedforward (Eq. 2.19):
 
     tau_u = m_u u_dot_ref - m_v v r + d_u(u_ref) u_ref + K_p (u_ref - u) + I,   dI/dt = K_i (u_ref - u),
@@ -101,8 +113,7 @@ class SurgeLoop:
     """
 
     def __init__(self, model: LoopModel, gains: LoopGains, n: int) -> None:
-        self.model, self.kp, self.ki = model, gains.kp_u, gains.ki_u
-        self.state = PIState(np.zeros(n))
+        super().__init__(model, gains.kp_u, gains.ki_u, n)
 
     def command(self, u_ref: np.ndarray, u_ref_dot: np.ndarray, u_expected: np.ndarray,
                 u: np.ndarray, v: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -111,12 +122,8 @@ class SurgeLoop:
         ff = m.m_u * u_ref_dot - m.m_v * v * r + m.surge_damping_force(u_ref)
         return ff + self.kp * (u_expected - u) + self.state.integral
 
-    def update(self, error: np.ndarray, commanded: np.ndarray, achieved: np.ndarray, dt: float) -> None:
-        """Advance the integrator over one control period."""
-        self.state.integrate(self.ki, error, commanded, achieved, dt)
 
-
-class YawRateLoop:
+class YawRateLoop(_PILoop):
     """Yaw-rate PI with model feedforward, countering the Munk moment (Eq. 2.19):
 
     tau_r = m_r r_dot_ref - m_uv u v + d_r(r_ref) r_ref + K_p (r_ref - r) + I,   dI/dt = K_i (r_ref - r),
@@ -125,8 +132,7 @@ class YawRateLoop:
     """
 
     def __init__(self, model: LoopModel, gains: LoopGains, n: int) -> None:
-        self.model, self.kp, self.ki = model, gains.kp_r, gains.ki_r
-        self.state = PIState(np.zeros(n))
+        super().__init__(model, gains.kp_r, gains.ki_r, n)
 
     def command(self, r_ref: np.ndarray, r_ref_dot: np.ndarray, r_expected: np.ndarray,
                 u: np.ndarray, v: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -134,10 +140,6 @@ class YawRateLoop:
         m = self.model
         ff = m.m_r * r_ref_dot - m.m_uv * u * v + m.yaw_damping_moment(r_ref)
         return ff + self.kp * (r_expected - r) + self.state.integral
-
-    def update(self, error: np.ndarray, commanded: np.ndarray, achieved: np.ndarray, dt: float) -> None:
-        """Advance the integrator over one control period."""
-        self.state.integrate(self.ki, error, commanded, achieved, dt)
 
 
 class HeadingLoop:
