@@ -2,7 +2,8 @@
 
 The recorded poses are replayed in the MuJoCo scene of the run's vehicles (so kinematic runs get
 the same picture), the AUV paths and the moving circle are drawn as scene decorations, each
-hull sits on a role-coloured marker disc (AUVs blue, seen through the water, ASVs orange), and the time
+hull is drawn as a scaled-up MEDUSA silhouette along its heading, role-coloured (AUVs blue, seen
+through the water, ASVs orange), and the time
 is written on every frame. By default the video lasts about a minute whatever the run's length
 (a 1000 s run at 15 frames/s is sampled every 1.1 s). Frames are encoded to H.264 by the ffmpeg
 binary that imageio-ffmpeg ships; ``MUJOCO_GL=egl`` is chosen when unset (medusa_sim/__init__).
@@ -27,8 +28,8 @@ from medusa_sim.outputs import write_atomically
 from medusa_sim.runner import AUV_DEPTH_M, RunResult
 from medusa_sim.scene import VehicleSpec, build_scene
 
-AUV_RGBA = np.array([0.15, 0.55, 1.0, 0.6], dtype=np.float32)
-ASV_RGBA = np.array([1.0, 0.6, 0.1, 0.6], dtype=np.float32)
+AUV_RGBA = np.array([0.15, 0.55, 1.0, 0.9], dtype=np.float32)
+ASV_RGBA = np.array([1.0, 0.6, 0.1, 0.9], dtype=np.float32)
 PATH_RGBA = np.array([0.9, 0.9, 0.9, 0.8], dtype=np.float32)
 CIRCLE_RGBA = np.array([1.0, 1.0, 0.3, 0.8], dtype=np.float32)
 
@@ -42,13 +43,24 @@ def _add_line(scn: mujoco.MjvScene, a: np.ndarray, b: np.ndarray, width: float, 
     scn.ngeom += 1
 
 
-def _add_disc(scn: mujoco.MjvScene, centre: np.ndarray, radius: float, rgba: np.ndarray) -> None:
-    if scn.ngeom >= scn.maxgeom:
-        return
-    g = scn.geoms[scn.ngeom]
-    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CYLINDER, np.array([radius, radius, 0.05]), centre,
-                        np.eye(3).ravel(), rgba)
-    scn.ngeom += 1
+def _add_hull_marker(scn: mujoco.MjvScene, centre: np.ndarray, psi: float, size: float,
+                     rgba: np.ndarray) -> None:
+    """A scaled-up MEDUSA silhouette: a tube along the heading (1 : 7, as the 0.15 m x 1.035 m
+    tubes) with the two stern thrusters, so the hull and its heading read at any zoom."""
+    fwd = frames.ned_to_world(np.array([math.cos(psi), math.sin(psi), 0.0]))
+    side = frames.ned_to_world(np.array([-math.sin(psi), math.cos(psi), 0.0]))
+    half = 0.5 * size
+    for a, b, w in ((centre - half * fwd, centre + half * fwd, size / 7.0),
+                    (centre - 0.55 * half * fwd + 0.2 * size * side, centre - 0.35 * half * fwd + 0.2 * size * side,
+                     size / 12.0),
+                    (centre - 0.55 * half * fwd - 0.2 * size * side, centre - 0.35 * half * fwd - 0.2 * size * side,
+                     size / 12.0)):
+        if scn.ngeom >= scn.maxgeom:
+            return
+        g = scn.geoms[scn.ngeom]
+        mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba)
+        mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, w, a, b)
+        scn.ngeom += 1
 
 
 def _polyline(scn, pts_ned: np.ndarray, z_up: float, width: float, rgba: np.ndarray) -> None:
@@ -111,9 +123,9 @@ def render(t: np.ndarray, poses: np.ndarray, names: list[str], roles: list[str],
                 ring = circle_xy[k] + circle_radius * np.c_[np.cos(ang), np.sin(ang)]
                 _polyline(scn, ring, 0.05, 2.0, CIRCLE_RGBA)
             for j, role in enumerate(roles):
-                z = (-AUV_DEPTH_M if role == "auv" else 0.0) - 0.4  # under the hull, which shows on top
+                z = -AUV_DEPTH_M if role == "auv" else 0.3
                 c = frames.ned_to_world(np.array([poses[k, j, 0], poses[k, j, 1], -z]))
-                _add_disc(scn, c, marker, AUV_RGBA if role == "auv" else ASV_RGBA)
+                _add_hull_marker(scn, c, float(poses[k, j, 2]), 5.0 * marker, AUV_RGBA if role == "auv" else ASV_RGBA)
             img = Image.fromarray(renderer.render())
             ImageDraw.Draw(img).text((12, 10), f"t = {t[k]:7.1f} s", fill=(255, 255, 255))
             writer.send(np.ascontiguousarray(np.asarray(img)))
