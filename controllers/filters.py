@@ -98,6 +98,14 @@ class RangeEKF:
         """Eq. 6.7."""
         self.kf.predict()
 
+    def hold_still(self) -> None:
+        """The target is known not to move (pre-estimation, Section 6.1.1): zero its velocity
+        estimate and that estimate's uncertainty and correlations (back to Q's velocity part)."""
+        self.kf.x[2:] = 0.0
+        self.kf.P[2:, :] = 0.0
+        self.kf.P[:, 2:] = 0.0
+        self.kf.P[2:, 2:] = self.kf.Q[2:, 2:]
+
     def update(self, ranges_m: np.ndarray, trackers_xy: np.ndarray,
                variance_m2: float | np.ndarray = EKF_R_M2) -> bool:
         """Eq. 6.8 with one or more ranges.

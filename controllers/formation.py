@@ -64,7 +64,8 @@ class FilterSetup:
         range_std_m: range noise std (sqrt of R = 0.01) [m].
         measuring_trackers: indices of the ASVs that measure ranges.
         ekf_initial_offset: (2,) offset of the EKFs' initial position from the truth [m].
-        pre_estimation_s: time the AUVs hold still while the ASVs circle them (6.1.1) [s].
+        pre_estimation_s: time the AUVs hold still while the ASVs circle them (6.1.1); the EKFs
+            know it and keep their velocity at zero meanwhile [s].
         ckf: True to run a CKF on every AUV.
         dvl_std_mps: DVL noise std per axis [m/s].
         fix_period_s: minimum time between two fixes fused by a CKF [s].
@@ -399,6 +400,9 @@ class FormationController:
                 d = np.hypot(auv_pose[i, 0] - q[:, 0], auv_pose[i, 1] - q[:, 1])
                 z = d + f.range_std_m * self.rng.standard_normal(len(d))
                 ekf.update(z, q, f.range_std_m**2)
+        if self.step_index * self.dt < f.pre_estimation_s:
+            for ekf in self.ekfs:  # the targets are known to hold still: a static-target filter
+                ekf.hold_still()
         if not self.ckfs:
             return
         allowed = True

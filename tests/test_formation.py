@@ -155,3 +155,16 @@ def test_chapter_3_4_scenarios_run_the_same_in_the_formation_controller(name):
     a, b = run(fsc.get(name)), sc.run(sc.get(name))
     np.testing.assert_allclose(a.auv_pose, b.pose, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(a.broadcasts_auv, b.broadcasts)
+
+
+def test_ekf_pre_estimation_phase():
+    """With a 60 s pre-estimation phase (Section 6.1.1) the target holds still while the trackers
+    circle the estimate, and the EKF, told so, keeps its velocity at zero: started 5 m off, it has
+    converged (< 0.5 m; measured 0.07 m) before the target moves. (From 30 m off the trackers'
+    circle about the wrong point gives too poor a geometry; that start converges only once the
+    target moves, see the test above.)"""
+    r = run(fsc.get("ekf", duration_s=120.0, filters=FilterSetup(ekf_initial_offset=(5.0, 0.0),
+                                                                pre_estimation_s=60.0)))
+    before = r.t < 60.0
+    assert np.ptp(r.auv_pose[before, 0, :2], axis=0).max() < 1e-9
+    assert r.ekf_error()[np.searchsorted(r.t, 59.9), 0] < 0.5
