@@ -95,8 +95,11 @@ class RangeEKF:
         return self.kf.P
 
     def predict(self) -> None:
-        """Eq. 6.7."""
-        self.kf.predict()
+        """Eq. 6.7 (the same as filterpy's predict, without its prior bookkeeping, as this runs
+        every control step)."""
+        kf = self.kf
+        kf.x = kf.F @ kf.x
+        kf.P = kf.F @ kf.P @ kf.F.T + kf.Q
 
     def hold_still(self) -> None:
         """The target is known not to move (pre-estimation, Section 6.1.1): zero its velocity
@@ -214,7 +217,9 @@ class ComplementaryKF:
         v = np.asarray(v_dvl_ned, dtype=float).reshape(2, 1)
         if not np.isfinite(v).all():
             raise ConfigError("ckf: DVL velocity is not finite")
-        self.kf.predict(u=v)
+        kf = self.kf  # filterpy's predict(u) without its prior bookkeeping (every control step)
+        kf.x = kf.F @ kf.x + kf.B @ v
+        kf.P = kf.F @ kf.P @ kf.F.T + kf.Q
 
     def update(self, fix_xy: np.ndarray, fix_cov: np.ndarray) -> None:
         """Eq. 6.16 with an EKF position fix and its 2x2 covariance."""

@@ -77,6 +77,7 @@ class KinematicPlant:
         self.limits = [limits] * n if isinstance(limits, TurnRateLimit) else list(limits)
         if len(self.limits) != n:
             raise ConfigError(f"kinematic plant: {len(self.limits)} turn-rate limits for {n} vehicles")
+        self._uniform = all(lim == self.limits[0] for lim in self.limits)
         self.current_ned = np.array(current_ned, dtype=float)
         if method not in ("exact", "euler"):
             raise ConfigError(f"kinematic plant: method = {method!r}: expected 'exact' or 'euler'")
@@ -84,6 +85,8 @@ class KinematicPlant:
 
     def saturate(self, omega: np.ndarray) -> np.ndarray:
         """The turn rates the vehicles actually achieve for the commands [rad/s]."""
+        if self._uniform:
+            return self.limits[0].apply(omega)
         return np.array([lim.apply(w) for lim, w in zip(self.limits, omega, strict=True)])
 
     def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
