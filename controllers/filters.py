@@ -43,7 +43,23 @@ def check_covariance(name: str, cov: np.ndarray, size: int) -> np.ndarray:
     return c
 
 
-class RangeEKF:
+class _FilterState:
+    """The estimate and covariance of a filterpy filter held in ``self.kf``."""
+
+    kf: KalmanFilter
+
+    @property
+    def x(self) -> np.ndarray:
+        """(4,) estimate."""
+        return self.kf.x.ravel()
+
+    @property
+    def P(self) -> np.ndarray:  # noqa: N802
+        """(4, 4) covariance."""
+        return self.kf.P
+
+
+class RangeEKF(_FilterState):
     """Range-only EKF of one target's planar position and velocity (Eqs. 6.3-6.8).
 
     Divergence guard: each range set is gated on its normalised innovation squared
@@ -53,7 +69,7 @@ class RangeEKF:
     so that the next ranges can pull it back instead of being gated out for ever.
 
     Attributes:
-        kf: the filterpy filter (x, P, F, Q).
+        kf: the filterpy filter (x, P, F, Q); ``x`` is (x, y, v_x, v_y).
         nis: NIS of the last accepted update (NaN before any).
         rejected: consecutive rejected updates.
         resets: times the guard re-inflated the covariance.
@@ -83,16 +99,6 @@ class RangeEKF:
         self.kf.P = check_covariance("ekf.P0", q if p0 is None else p0, 4).copy()
         self.max_rejections, self.reset_variance_m2 = max_rejections, reset_variance_m2
         self.nis, self.rejected, self.resets = math.nan, 0, 0
-
-    @property
-    def x(self) -> np.ndarray:
-        """(4,) estimate x, y, v_x, v_y."""
-        return self.kf.x.ravel()
-
-    @property
-    def P(self) -> np.ndarray:  # noqa: N802
-        """(4, 4) covariance."""
-        return self.kf.P
 
     def predict(self) -> None:
         """Eq. 6.7 (the same as filterpy's predict, without its prior bookkeeping, as this runs
@@ -154,7 +160,7 @@ class RangeEKF:
         return True
 
 
-class ComplementaryKF:
+class ComplementaryKF(_FilterState):
     """Complementary Kalman filter of an AUV's position and the current (Eqs. 6.10-6.17).
 
     Prediction x <- F x + E v_dvl with F = I + Ts A (errata 4), E = Ts B, P <- F P F^T + W_nu;
@@ -167,7 +173,7 @@ class ComplementaryKF:
     dead reckoning by a factor 1 / Ts^2 (400 at 20 Hz), so the current is learnt very slowly.
 
     Attributes:
-        kf: the filterpy filter.
+        kf: the filterpy filter; ``x`` is (x, y, v_c,x, v_c,y).
         fixes: number of fixes fused.
     """
 
@@ -201,16 +207,6 @@ class ComplementaryKF:
         self.kf.P = check_covariance("ckf.P0", w_nu if p0 is None else p0, 4).copy()
         self.kf.H = np.hstack([np.eye(2), np.zeros((2, 2))])
         self.fixes = 0
-
-    @property
-    def x(self) -> np.ndarray:
-        """(4,) estimate x, y, v_c,x, v_c,y."""
-        return self.kf.x.ravel()
-
-    @property
-    def P(self) -> np.ndarray:  # noqa: N802
-        """(4, 4) covariance."""
-        return self.kf.P
 
     def predict(self, v_dvl_ned: np.ndarray) -> None:
         """Eq. 6.14 with the DVL velocity through the water, in NED [m/s]."""

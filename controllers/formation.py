@@ -237,8 +237,9 @@ class FormationController:
             self.range_every = s.period_steps(f.range_period_s, "range_period_s")
             self.fix_every = s.period_steps(f.fix_period_s, "fix_period_s")
             if f.ckf:
-                cur = np.array(s.current_ned) * 0.0  # the AUVs do not know the current a priori
-                self.ckfs = [ComplementaryKF(np.r_[auv_pose[i, :2], cur], self.dt, dvl_noise=f.dvl_noise)
+                unknown_current = np.zeros(2)  # the AUVs do not know the current a priori
+                self.ckfs = [ComplementaryKF(np.r_[auv_pose[i, :2], unknown_current], self.dt,
+                                             dvl_noise=f.dvl_noise)
                              for i in range(na)]
             self.last_fix_step = np.full(na, -10**9)
         self.last: dict = {}
