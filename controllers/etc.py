@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controllers.cpf import CPFParams, Graph, discrete_error
+from controllers.cpf import CPFParams, Graph
 from medusa_sim.errors import ConfigError
 
 
@@ -155,6 +155,8 @@ class EventTriggeredCPF:
         self._vp = np.array(params.speed_profiles, dtype=float)
         self._k = np.array(params.gains, dtype=float)
         self._scale = params.scale()
+        deg = graph.degree
+        self._inv_degree = np.divide(1.0, deg, out=np.zeros_like(deg), where=deg > 0)
 
     def communicate(self, t: float, gamma: np.ndarray) -> np.ndarray:
         """Deliver due messages, then let each vehicle test its trigger and broadcast.
@@ -186,9 +188,13 @@ class EventTriggeredCPF:
         Returns:
             (v_d [m/s], eps in the law's unit), each (N,).
         """
-        eps = np.array([discrete_error(i, gamma[i], self.gamma_hat[i], self.graph)
-                        for i in range(self.graph.size)]) * self._scale
+        eps = (np.asarray(gamma) - self._mean_weights_hat()) * self._scale
         return self._vp - self._k * np.tanh(eps), eps
+
+    def _mean_weights_hat(self) -> np.ndarray:
+        """(1/|N_i|) sum_j a_ij gamma_hat^[i]_j for every i at once (0 for isolated vehicles);
+        :func:`controllers.cpf.discrete_error` is the one-vehicle form."""
+        return (self.graph.adjacency * self.gamma_hat).sum(axis=1) * self._inv_degree
 
     def propagate(self, dt: float) -> None:
         """Run every estimate open loop over one step: gamma_hat_j += v_p,j / L_j dt."""
