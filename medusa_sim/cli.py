@@ -95,7 +95,7 @@ def _run(args: argparse.Namespace) -> None:
     if args.video:
         from medusa_sim.video import render_run
 
-        paths.append(render_run(res, args.out))
+        paths.append(render_run(res, args.out, **_video_options(args)))
     for p in paths:
         print(f"wrote {p}")
 
@@ -121,7 +121,24 @@ def _sweep(args: argparse.Namespace) -> None:
 def _video(args: argparse.Namespace) -> None:
     from medusa_sim.video import render_dir
 
-    print(f"wrote {render_dir(args.dir)}")
+    print(f"wrote {render_dir(args.dir, **_video_options(args))}")
+
+
+def _add_video_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--video-seconds", type=float, default=60.0, metavar="S",
+                   help="length of the time-lapsed video (default 60)")
+    p.add_argument("--fps", type=int, default=15)
+    p.add_argument("--size", default="1280x720", metavar="WxH")
+
+
+def _video_options(args: argparse.Namespace) -> dict:
+    try:
+        w, h = (int(x) for x in args.size.lower().split("x"))
+    except ValueError:
+        raise ConfigError(f"--size {args.size!r}: expected WIDTHxHEIGHT, e.g. 1280x720") from None
+    if w < 16 or h < 16 or args.fps < 1 or not args.video_seconds > 0:
+        raise ConfigError("video: size must be at least 16x16, fps >= 1 and --video-seconds > 0")
+    return {"width": w, "height": h, "fps": args.fps, "video_s": args.video_seconds}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -144,6 +161,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--video", action="store_true", help="also render video.mp4")
     run.add_argument("--no-rrd", action="store_true", help="skip the Rerun log")
+    _add_video_options(run)
     _add_overrides(run)
     val = sub.add_parser("validate", help="run both modes and compare them")
     val.add_argument("scenario")
@@ -160,6 +178,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_overrides(swp)
     vid = sub.add_parser("video", help="render DIR/video.mp4 from a run folder")
     vid.add_argument("dir")
+    _add_video_options(vid)
     return parser
 
 

@@ -154,3 +154,14 @@ def test_unwritable_output_folder(tmp_path, capsys):
     blocker.write_text("x")
     assert main(["run", "pf", "--duration", "5", "--out", str(blocker / "out")]) == 2
     assert "cannot write" in capsys.readouterr().err
+
+
+def test_video_command_on_a_run_folder(tmp_path, capsys):
+    """`video DIR` renders from the folder's trajectory.csv and metrics.json; a folder that is not
+    a run's is refused by name."""
+    out = tmp_path / "run"
+    assert main(["run", "mpf", "--duration", "30", "--no-rrd", "--out", str(out)]) == 0
+    assert main(["video", str(out), "--fps", "2", "--video-seconds", "2", "--size", "160x96"]) == 0
+    assert (out / "video.mp4").stat().st_size > 1000
+    assert main(["video", str(tmp_path), "--size", "160x96"]) == 2
+    assert "not a run folder" in capsys.readouterr().err
