@@ -222,3 +222,57 @@ class ComplementaryKF(_FilterState):
         r = check_covariance("ckf fix covariance (P_EKF)", fix_cov, 2)
         self.kf.update(np.asarray(fix_xy, dtype=float).reshape(2, 1), R=r)
         self.fixes += 1
+
+
+class FilterBank:
+    """Filters of one kind sharing F, Q (and B), predicted together in one batched step.
+
+    Every filter's ``kf.x`` and ``kf.P`` are views into the bank's stacked arrays, so the
+    prediction of all of them is two batched matrix products (this runs every control step);
+    updates stay filterpy's, and since filterpy replaces x and P with new arrays, :meth:`resync`
+    puts them back into the bank afterwards.
+
+    Attributes:
+        filters: the filters (RangeEKF or ComplementaryKF).
+        x: (n, 4, 1) stacked estimates. P: (n, 4, 4) stacked covariances.
+    """
+
+    def __init__(self, filters: list) -> None:
+        if not filters:
+            raise ConfigError("filter bank: no filters")
+        self.filters = list(filters)
+        kf0 = self.filters[0].kf
+        self.F, self.Q = kf0.F, kf0.Q
+        self.B = kf0.B if isinstance(kf0, KalmanFilter) else None
+        for f in self.filters:
+            if not (np.array_equal(f.kf.F, self.F) and np.array_equal(f.kf.Q, self.Q)):
+                raise ConfigError("filter bank: the filters must share F and Q")
+        self.x = np.stack([f.kf.x for f in self.filters])
+        self.P = np.stack([f.kf.P for f in self.filters])
+        for i in range(len(self.filters)):
+            self._bind(i)
+
+    def _bind(self, i: int) -> None:
+        kf = self.filters[i].kf
+        kf.x, kf.P = self.x[i], self.P[i]
+
+    def resync(self, i: int) -> None:
+        """Take filter i's x and P back into the bank after an update replaced them."""
+        kf = self.filters[i].kf
+        self.x[i], self.P[i] = kf.x, kf.P
+        self._bind(i)
+
+    def predict(self, inputs: np.ndarray | None = None) -> None:
+        """x <- F x (+ B u), P <- F P F^T + Q for every filter (Eq. 6.7 / 6.14).
+
+        Args:
+            inputs: (n, 2) inputs u (the DVL velocities of a CKF bank), or None.
+        """
+        x = self.F @ self.x
+        if inputs is not None:
+            u = np.asarray(inputs, dtype=float)
+            if not np.isfinite(u).all():
+                raise ConfigError("ckf: DVL velocity is not finite")
+            x += self.B @ u[..., None]
+        self.x[...] = x
+        self.P[...] = self.F @ self.P @ self.F.T + self.Q

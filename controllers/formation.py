@@ -18,7 +18,7 @@ import numpy as np
 from controllers.cmfc import VirtualCircle, elected_target_speed, scpf_speed, tracker_speed
 from controllers.cpf import ContinuousCPF, CPFParams, Graph
 from controllers.etc import Channel, EventTriggeredCPF, TimeTrigger
-from controllers.filters import EKF_Q, EKF_R_M2, ComplementaryKF, RangeEKF
+from controllers.filters import EKF_Q, EKF_R_M2, ComplementaryKF, FilterBank, RangeEKF
 from controllers.kinematics import KinematicPlant, TurnRateLimit
 from controllers.mpf import FrameState, MovingPathTracker
 from controllers.paths import Path, circle
@@ -227,6 +227,7 @@ class FormationController:
                                        np.array([c.speed_profile, self.auv_vp[s.frame_auv]]),
                                        (c.k_xi_circle, c.k_xi_target), lengths, g0, 3,
                                        s.cmfc_trigger)
+            self.net_f_vp = np.array(self.net_f.params.speed_profiles)
         self.ekfs: list[RangeEKF] = []
         self.ckfs: list[ComplementaryKF] = []
         f = s.filters
@@ -242,6 +243,8 @@ class FormationController:
                                              dvl_noise=f.dvl_noise)
                              for i in range(na)]
             self.last_fix_step = np.full(na, -10**9)
+            self.ekf_bank = FilterBank(self.ekfs)
+            self.ckf_bank = FilterBank(self.ckfs) if self.ckfs else None
         self.last: dict = {}
         if ns:
             frame0 = self.frame(0.0, auv_pose, np.zeros((na, 2)))
@@ -316,15 +319,21 @@ class FormationController:
         elif self.cont_auv is not None:
             v_a, _ = self.cont_auv.command(g_a)
         vc_a = v_a - self.auv_vp
-        e_f_a = np.array([math.hypot(*frenet_errors(law.path, law.s, nav[i, 0], nav[i, 1])[:2])
+        nav_l = nav.tolist()
+        e_f_a = np.array([math.hypot(*frenet_errors(law.path, law.s, nav_l[i][0], nav_l[i][1])[:2])
                           for i, law in enumerate(self.auv_laws)])
+        if not (self.ckfs and s.filters.navigate_on_ckf):  # navigating on the truth
+            e_true_a = e_f_a
+        else:
+            e_true_a = np.array([math.hypot(*frenet_errors(law.path, law.s, p[0], p[1])[:2])
+                                 for law, p in zip(self.auv_laws, auv_pose.tolist(), strict=True)])
         fired_f = np.zeros(2, dtype=bool)
         v_cf = np.zeros(2)
         if cm is not None:
             g_f = np.array([self.circle.gamma, g_a[s.frame_auv]])
             fired_f = self.net_f.communicate(t, g_f)
             v_f, _ = self.net_f.command(g_f)
-            v_cf = v_f - np.array(self.net_f.params.speed_profiles)
+            v_cf = v_f - self.net_f_vp
         speed_a = np.empty(self.na)
         for i in range(self.na):
             if cm is None:
@@ -336,8 +345,9 @@ class FormationController:
         if s.filters is not None and t < s.filters.pre_estimation_s:
             speed_a[:] = 0.0
         omega_a = np.empty(self.na)
-        for i, law in enumerate(self.auv_laws):
-            out = law.command(nav[i, 0], nav[i, 1], auv_pose[i, 2], float(speed_a[i]))
+        psi_a = auv_pose[:, 2].tolist()
+        for i, (law, v) in enumerate(zip(self.auv_laws, speed_a.tolist(), strict=True)):
+            out = law.command(nav_l[i][0], nav_l[i][1], psi_a[i], v)
             omega_a[i] = out.omega
             law.advance(out.s_dot, dt)
         frame = self.frame(t, auv_pose, auv_vel) if self.ns else NO_FRAME
@@ -349,8 +359,9 @@ class FormationController:
             v_s, _ = self.net_asv.command(g_s)
             vc_s = v_s - self.asv_vp
         e_f_s = np.empty(self.ns)
+        asv_l = asv_pose.tolist()
         for k, tr in enumerate(self.trackers):
-            xr, yr = frame.to_frame(asv_pose[k, 0], asv_pose[k, 1])
+            xr, yr = frame.to_frame(asv_l[k][0], asv_l[k][1])
             e_f_s[k] = math.hypot(*frenet_errors(tr.path, tr.law.s, xr, yr)[:2])
         gamma_err = 0.0
         if cm is not None:
@@ -364,8 +375,8 @@ class FormationController:
         if s.filters is not None and t < s.filters.pre_estimation_s:
             speed_s[:] = self.asv_vp
         lim = s.asv_limit.limit_radps if s.asv_limit.kind == "clip" else math.inf
-        cmds = [tr.step(frame, asv_pose[k, 0], asv_pose[k, 1], asv_pose[k, 2], float(speed_s[k]), dt, lim)
-                for k, tr in enumerate(self.trackers)]
+        cmds = [tr.step(frame, asv_l[k][0], asv_l[k][1], asv_l[k][2], v, dt, lim)
+                for k, (tr, v) in enumerate(zip(self.trackers, speed_s.tolist(), strict=True))]
         if self.circle is not None:
             self.circle.step(float(np.mean(e_f_s)), float(v_cf[0]), dt)
         if self.net_auv is not None:
@@ -375,8 +386,8 @@ class FormationController:
         if self.net_f is not None:
             self.net_f.propagate(dt)
         self.last = {"auv_omega": omega_a, "fired_auv": fired_a, "fired_asv": fired_s, "fired_f": fired_f,
-                     "e_f_auv": e_f_a, "e_f_asv": e_f_s, "gamma_err": gamma_err, "frame": frame,
-                     "asv_target": [tr.target_point(frame) for tr in self.trackers]}
+                     "e_f_auv": e_f_a, "pf_error_auv": e_true_a, "e_f_asv": e_f_s, "gamma_err": gamma_err,
+                     "frame": frame}
         return StepCommands(speed_a, omega_a, np.array([c.speed for c in cmds]),
                             np.array([c.yaw_rate for c in cmds]), np.array([c.heading for c in cmds]))
 
@@ -393,14 +404,14 @@ class FormationController:
         f = self.setup.filters
         if f is None:
             return
-        for ekf in self.ekfs:
-            ekf.predict()
+        self.ekf_bank.predict()
         if self.step_index % self.range_every == 0:
             q = asv_pose[list(f.measuring_trackers), :2]
             for i, ekf in enumerate(self.ekfs):
                 d = np.hypot(auv_pose[i, 0] - q[:, 0], auv_pose[i, 1] - q[:, 1])
                 z = d + f.range_std_m * self.rng.standard_normal(len(d))
                 ekf.update(z, q, f.range_std_m**2)
+                self.ekf_bank.resync(i)
         if self.step_index * self.dt < f.pre_estimation_s:
             for ekf in self.ekfs:  # the targets are known to hold still: a static-target filter
                 ekf.hold_still()
@@ -410,12 +421,15 @@ class FormationController:
         if f.fixes_only_within_th and self.circle is not None:
             g_e = self.auv_gamma()[self.setup.frame_auv]
             allowed = abs(self.circle.gamma - g_e) < f.t_h
+        noise = self.rng.standard_normal((len(self.ckfs), 2))  # same draws, in order, as per filter
+        self.ckf_bank.predict(auv_water_vel + f.dvl_std_mps * noise)
+        if not (allowed and self.step_index % self.range_every == 0):
+            return
         for i, ckf in enumerate(self.ckfs):
-            ckf.predict(auv_water_vel[i] + f.dvl_std_mps * self.rng.standard_normal(2))
-            if allowed and self.step_index - self.last_fix_step[i] >= self.fix_every \
-                    and self.step_index % self.range_every == 0:
+            if self.step_index - self.last_fix_step[i] >= self.fix_every:
                 ekf = self.ekfs[i]
                 ckf.update(ekf.x[:2], ekf.P[:2, :2])
+                self.ckf_bank.resync(i)
                 self.last_fix_step[i] = self.step_index
 
 
@@ -482,27 +496,27 @@ class KinematicBackend:
     """Both groups on the kinematic plant (Eq. 2.24), the current uniform (constant or sampled).
 
     Attributes:
-        auv: the AUVs' plant. asv: the ASVs' plant.
+        plant: one plant for every vehicle, AUVs first, each with its group's turn-rate limit.
     """
 
     def __init__(self, setup: FormationSetup, current=None) -> None:
         """Args: setup; current: an object with ``sample(t) -> (V_c, V_c_dot)`` or None for the
         setup's constant ``current_ned``."""
-        self.auv = KinematicPlant(np.array(setup.auv_starts, dtype=float), setup.auv_limit,
-                                  setup.current_ned, setup.method)
-        self.asv = KinematicPlant(np.array(setup.asv_starts, dtype=float).reshape(-1, 3),
-                                  setup.asv_limit, setup.current_ned, setup.method)
+        self.na, self.ns = len(setup.auv_starts), len(setup.asv_starts)
+        poses = np.array(list(setup.auv_starts) + list(setup.asv_starts), dtype=float)
+        limits = [setup.auv_limit] * self.na + [setup.asv_limit] * self.ns
+        self.plant = KinematicPlant(poses, limits, setup.current_ned, setup.method)
         self.current = current
 
     @property
     def auv_pose(self) -> np.ndarray:
-        """(Na, 3) AUV poses."""
-        return self.auv.pose
+        """(Na, 3) AUV poses (a view)."""
+        return self.plant.pose[: self.na]
 
     @property
     def asv_pose(self) -> np.ndarray:
-        """(Ns, 3) ASV poses."""
-        return self.asv.pose
+        """(Ns, 3) ASV poses (a view)."""
+        return self.plant.pose[self.na:]
 
     def advance(self, t: float, cmd: StepCommands, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Apply one control step's commands.
@@ -511,14 +525,12 @@ class KinematicBackend:
             (AUV velocity through the water, AUV ground velocity), each (Na, 2) NED [m/s].
         """
         if self.current is not None:
-            vc = np.asarray(self.current.sample(t)[0], dtype=float)
-            self.auv.current_ned = self.asv.current_ned = vc
-        w_a = self.auv.step(cmd.auv_speed, cmd.auv_omega, dt)
-        if len(self.asv.pose):
-            self.asv.step(cmd.asv_speed, cmd.asv_omega, dt)
-        th = self.auv.pose[:, 2] - w_a * dt
+            self.plant.current_ned = np.asarray(self.current.sample(t)[0], dtype=float)
+        th = self.plant.pose[: self.na, 2].copy()
+        self.plant.step(np.concatenate([cmd.auv_speed, cmd.asv_speed]),
+                        np.concatenate([cmd.auv_omega, cmd.asv_omega]), dt)
         water = np.stack([cmd.auv_speed * np.cos(th), cmd.auv_speed * np.sin(th)], axis=1)
-        return water, water + self.auv.current_ned
+        return water, water + self.plant.current_ned
 
 
 def run(setup: FormationSetup, backend=None) -> FormationRun:
@@ -555,19 +567,16 @@ def run(setup: FormationSetup, backend=None) -> FormationRun:
         rec["auv_gamma"][k], rec["asv_gamma"][k] = ctl.auv_gamma(), ctl.asv_gamma()
         if ctl.circle is not None:
             rec["circle_gamma"][k] = ctl.circle.gamma
-        for i, law in enumerate(ctl.auv_laws):
-            rec["auv_pf_error"][k, i] = math.hypot(*frenet_errors(law.path, law.s, *auv_pose[i, :2])[:2])
         if ctl.ekfs:
-            rec["ekf_x"][k] = [f.x for f in ctl.ekfs]
-            rec["ekf_p"][k] = [f.P for f in ctl.ekfs]
+            rec["ekf_x"][k], rec["ekf_p"][k] = ctl.ekf_bank.x[..., 0], ctl.ekf_bank.P
         if ctl.ckfs:
-            rec["ckf_x"][k] = [f.x for f in ctl.ckfs]
-            rec["ckf_p"][k] = [f.P for f in ctl.ckfs]
+            rec["ckf_x"][k], rec["ckf_p"][k] = ctl.ckf_bank.x[..., 0], ctl.ckf_bank.P
         if hasattr(plant, "measured"):
             auv_pose, asv_pose = plant.measured()
         cmd = ctl.step(t, auv_pose, asv_pose, auv_vel)
         last = ctl.last
         rec["asv_pf_error"][k], rec["gamma_error"][k] = last["e_f_asv"], last["gamma_err"]
+        rec["auv_pf_error"][k] = last["pf_error_auv"]
         rec["frame_xy"][k] = last["frame"].x, last["frame"].y
         fired["broadcasts_auv"][k], fired["broadcasts_asv"][k] = last["fired_auv"], last["fired_asv"]
         fired["broadcasts_cmfc"][k] = last["fired_f"]

@@ -78,6 +78,9 @@ class KinematicPlant:
         if len(self.limits) != n:
             raise ConfigError(f"kinematic plant: {len(self.limits)} turn-rate limits for {n} vehicles")
         self._uniform = all(lim == self.limits[0] for lim in self.limits)
+        self._clip = np.array([lim.kind == "clip" for lim in self.limits], dtype=bool)
+        self._tanh = np.array([lim.kind == "tanh" for lim in self.limits], dtype=bool)
+        self._lim = np.array([lim.limit_radps for lim in self.limits], dtype=float)
         self.current_ned = np.array(current_ned, dtype=float)
         if method not in ("exact", "euler"):
             raise ConfigError(f"kinematic plant: method = {method!r}: expected 'exact' or 'euler'")
@@ -87,7 +90,10 @@ class KinematicPlant:
         """The turn rates the vehicles actually achieve for the commands [rad/s]."""
         if self._uniform:
             return self.limits[0].apply(omega)
-        return np.array([lim.apply(w) for lim, w in zip(self.limits, omega, strict=True)])
+        w = np.array(omega, dtype=float)
+        w[self._clip] = np.minimum(np.maximum(w[self._clip], -self._lim[self._clip]), self._lim[self._clip])
+        w[self._tanh] = self._lim[self._tanh] * np.tanh(w[self._tanh])
+        return w
 
     def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
         """Advance all vehicles by dt with held speed and turn-rate commands.
