@@ -71,6 +71,7 @@ class FilterSetup:
         fix_period_s: minimum time between two fixes fused by a CKF [s].
         navigate_on_ckf: AUVs follow their paths on their CKF position.
         dvl_noise: how the CKF models the DVL noise ("input" or "printed", see ComplementaryKF).
+        gps_std_m: std of the ASVs' GPS positions the EKFs take as the trackers' positions [m].
         fixes_only_within_th: fixes are sent only while |gamma_circle - gamma_elected| < t_h.
         t_h: that threshold (Section 7.2.2).
     """
@@ -87,6 +88,7 @@ class FilterSetup:
     fixes_only_within_th: bool = False
     t_h: float = 0.05
     dvl_noise: str = "input"
+    gps_std_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -95,7 +97,10 @@ class FormationSetup:
 
     Attributes mirror the thesis code's setups; lengths in m, speeds in m/s, angles in rad.
     ``asv_start_angles`` are the polar angles of s = 0 of each tracker's circle about the frame
-    origin, so equal gammas keep the trackers that far apart in phase.
+    origin, so equal gammas keep the trackers that far apart in phase. ``auv_delay_s`` and
+    ``auv_loss`` apply to the acoustic links: the AUV network and the circle-elected AUV link (the
+    ASVs talk over WiFi, Section 7.2). ``FilterSetup.gps_std_m`` is the ASVs' GPS noise on the
+    tracker positions the EKFs use.
     """
 
     name: str
@@ -226,7 +231,7 @@ class FormationController:
             self.net_f = self._network(np.array([[0.0, 1.0], [1.0, 0.0]]),
                                        np.array([c.speed_profile, self.auv_vp[s.frame_auv]]),
                                        (c.k_xi_circle, c.k_xi_target), lengths, g0, 3,
-                                       s.cmfc_trigger)
+                                       s.cmfc_trigger, delay=s.auv_delay_s, loss=s.auv_loss)
             self.net_f_vp = np.array(self.net_f.params.speed_profiles)
         self.ekfs: list[RangeEKF] = []
         self.ckfs: list[ComplementaryKF] = []
@@ -407,10 +412,11 @@ class FormationController:
         self.ekf_bank.predict()
         if self.step_index % self.range_every == 0:
             q = asv_pose[list(f.measuring_trackers), :2]
+            q_gps = q + f.gps_std_m * self.rng.standard_normal(q.shape) if f.gps_std_m > 0 else q
             for i, ekf in enumerate(self.ekfs):
                 d = np.hypot(auv_pose[i, 0] - q[:, 0], auv_pose[i, 1] - q[:, 1])
                 z = d + f.range_std_m * self.rng.standard_normal(len(d))
-                ekf.update(z, q, f.range_std_m**2)
+                ekf.update(z, q_gps, f.range_std_m**2)
                 self.ekf_bank.resync(i)
         if self.step_index * self.dt < f.pre_estimation_s:
             for ekf in self.ekfs:  # the targets are known to hold still: a static-target filter

@@ -34,10 +34,12 @@ def _add_overrides(p: argparse.ArgumentParser) -> None:
     p.add_argument("--current-direction", type=float, default=0.0, metavar="DEG",
                    help="where the current flows to, degrees from North")
     p.add_argument("--current-model", choices=("constant", "gauss_markov"), default="constant")
-    p.add_argument("--loss", type=float, default=None, help="AUV network message loss probability")
-    p.add_argument("--delay", type=float, default=None, metavar="S", help="AUV network delay")
+    p.add_argument("--loss", type=float, default=None,
+                   help="acoustic message loss probability (AUV network and CMFC link)")
+    p.add_argument("--delay", type=float, default=None, metavar="S", help="acoustic delay (same links)")
     p.add_argument("--range-std", type=float, default=None, metavar="M")
     p.add_argument("--dvl-std", type=float, default=None, metavar="MPS")
+    p.add_argument("--gps-std", type=float, default=None, metavar="M", help="ASV GPS noise seen by the EKFs")
     p.add_argument("--fault", action="append", default=[], metavar="VEHICLE:THRUSTER:T_S:KIND[:FRACTION]",
                    help="thruster fault, e.g. auv1:port:100:loss:0.5 or asv0:stbd:50:stuck")
 
@@ -67,7 +69,8 @@ def _selection(args: argparse.Namespace):
                    "direction_deg": args.current_direction}
     return select(args.scenario, duration_s=args.duration, seed=args.seed, current=current,
                   loss=args.loss, delay_s=args.delay, range_std_m=args.range_std,
-                  dvl_std_mps=args.dvl_std, faults=[_fault_arg(f) for f in args.fault], where="--")
+                  dvl_std_mps=args.dvl_std, gps_std_m=args.gps_std,
+                  faults=[_fault_arg(f) for f in args.fault], where="--")
 
 
 def _run(args: argparse.Namespace) -> None:

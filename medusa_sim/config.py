@@ -17,11 +17,12 @@ A scenario file is TOML::
     direction_std_deg = 10.0      # gauss_markov only
     tau_s = 60.0                  # gauss_markov only
     [comms]
-    loss = 0.3                    # AUV network message loss probability
-    delay_s = 2.0                 # AUV network delay
+    loss = 0.3                    # acoustic message loss probability (AUV network, CMFC link)
+    delay_s = 2.0                 # acoustic delay (AUV network, CMFC link)
     [sensors]
     range_std_m = 0.1
     dvl_std_mps = 0.1
+    gps_std_m = 0.5
     [[faults]]
     vehicle = "auv1"
     thruster = "port"
@@ -92,7 +93,7 @@ def make_current(where: str, spec: dict[str, Any], seed: int) -> Current:
 def select(name: str, *, duration_s: float | None = None, seed: int | None = None,
            current: dict[str, Any] | None = None, loss: float | None = None,
            delay_s: float | None = None, range_std_m: float | None = None,
-           dvl_std_mps: float | None = None, faults: list[dict[str, Any]] | None = None,
+           dvl_std_mps: float | None = None, gps_std_m: float | None = None, faults: list[dict[str, Any]] | None = None,
            pf: dict[str, Any] | None = None, extra: dict[str, Any] | None = None,
            where: str = "scenario") -> Selection:
     """A registry scenario with overrides.
@@ -123,13 +124,14 @@ def select(name: str, *, duration_s: float | None = None, seed: int | None = Non
         if not isinstance(value, list) or len(value) != len(old):
             raise ConfigError(f"{where}.{key} must be a list of {len(old)} numbers")
         changes[key] = tuple(_number(f"{where}.{key}[{i}]", v) for i, v in enumerate(value))
-    if (range_std_m is not None or dvl_std_mps is not None):
+    if range_std_m is not None or dvl_std_mps is not None or gps_std_m is not None:
         if setup.filters is None:
             raise ConfigError(f"{where}.sensors: scenario {name!r} has no filters to add noise to")
         f = setup.filters
         rng = f.range_std_m if range_std_m is None else _number(f"{where}.sensors.range_std_m", range_std_m)
         dvl = f.dvl_std_mps if dvl_std_mps is None else _number(f"{where}.sensors.dvl_std_mps", dvl_std_mps)
-        changes["filters"] = replace(f, range_std_m=rng, dvl_std_mps=dvl)
+        gps = f.gps_std_m if gps_std_m is None else _number(f"{where}.sensors.gps_std_m", gps_std_m)
+        changes["filters"] = replace(f, range_std_m=rng, dvl_std_mps=dvl, gps_std_m=gps)
     setup = replace(setup, **changes)
     cur = make_current(where, current, setup.seed) if current else None
     flt = tuple(_fault(where, i, spec) for i, spec in enumerate(faults or []))
@@ -159,10 +161,11 @@ def load_file(path: str | Path) -> Selection:
         raise ConfigError(f"{where}: missing field 'base' (one of {sorted(registry.SCENARIOS)})")
     comms, sensors = data.get("comms", {}), data.get("sensors", {})
     _no_unknown(f"{where}.comms", comms, {"loss", "delay_s"})
-    _no_unknown(f"{where}.sensors", sensors, {"range_std_m", "dvl_std_mps"})
+    _no_unknown(f"{where}.sensors", sensors, {"range_std_m", "dvl_std_mps", "gps_std_m"})
     sel = select(data["base"], duration_s=data.get("duration_s"), seed=data.get("seed"),
                  current=data.get("current"), loss=comms.get("loss"), delay_s=comms.get("delay_s"),
                  range_std_m=sensors.get("range_std_m"), dvl_std_mps=sensors.get("dvl_std_mps"),
+                 gps_std_m=sensors.get("gps_std_m"),
                  faults=data.get("faults"), pf=data.get("pf"),
                  extra={k: data[k] for k in TUPLE_FIELDS if k in data}, where=where)
     if "name" in data:

@@ -165,3 +165,28 @@ def test_video_command_on_a_run_folder(tmp_path, capsys):
     assert (out / "video.mp4").stat().st_size > 1000
     assert main(["video", str(tmp_path), "--size", "160x96"]) == 2
     assert "not a run folder" in capsys.readouterr().err
+
+
+def test_noise_loss_and_delay_overrides_reach_the_run():
+    """Sensor and channel overrides change what the run sees: more range and GPS noise makes the
+    EKF worse; 100 % loss on the acoustic links stops every AUV and CMFC delivery."""
+    base = compute(run_scenario(select("ekf", duration_s=200.0).setup, "kinematic"))
+    noisy = compute(run_scenario(select("ekf", duration_s=200.0, range_std_m=1.0, gps_std_m=1.0).setup,
+                                 "kinematic"))
+    rms = [m["filters"]["ekf/auv0"]["position_error_rms_m"] for m in (base, noisy)]
+    assert rms[1] > 2 * rms[0]
+    from controllers.formation import FormationController, KinematicBackend
+
+    sel = select("cmfc", duration_s=100.0, loss=1.0, delay_s=1.0)
+    plant = KinematicBackend(sel.setup)
+    ctl = FormationController(sel.setup, plant.auv_pose.copy(), plant.asv_pose.copy())
+    vel = np.zeros((3, 2))
+    for k in range(400):
+        cmd = ctl.step(k * ctl.dt, plant.auv_pose, plant.asv_pose, vel)
+        water, vel = plant.advance(k * ctl.dt, cmd, ctl.dt)
+        ctl.sense(plant.auv_pose, plant.asv_pose, water)
+    for net in (ctl.net_auv, ctl.net_f):
+        d = np.array(net.channel.deliveries)
+        assert len(net.channel.sent) > 0 and len(d) > 0 and not d[:, 4].any()
+    asv = ctl.net_asv.channel.deliveries  # the ASVs' WiFi link is not acoustic: unaffected
+    assert asv and all(x[4] for x in asv)
