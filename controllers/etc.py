@@ -170,13 +170,16 @@ class EventTriggeredCPF:
         """
         for t_del, t_sent, j, i, value in self.channel.due(t):
             self.gamma_hat[i, j] = value + (t_del - t_sent) * self._rate[j]
-        fired = np.zeros(self.graph.size, dtype=bool)
-        for i in range(self.graph.size):
-            err = self.gamma_hat[i, i] - gamma[i]
-            if self.trigger.value(t, i, err, self.gamma_hat[i], self.graph) > 0:
-                fired[i] = True
-                self.gamma_hat[i, i] = gamma[i]
-                self.channel.send(t, i, float(gamma[i]), self.graph.neighbours(i))
+        n = self.graph.size
+        errors = np.diagonal(self.gamma_hat) - gamma
+        if isinstance(self.trigger, TimeTrigger):  # one threshold for all: test them at once
+            fired = np.abs(errors) - (self.trigger.c0 + self.trigger.c1 * math.exp(-self.trigger.c2 * t)) > 0
+        else:
+            fired = np.array([self.trigger.value(t, i, errors[i], self.gamma_hat[i], self.graph) > 0
+                              for i in range(n)], dtype=bool)
+        for i in np.flatnonzero(fired):
+            self.gamma_hat[i, i] = gamma[i]
+            self.channel.send(t, int(i), float(gamma[i]), self.graph.neighbours(i))
         # messages with zero delay arrive at once
         for t_del, t_sent, j, i, value in self.channel.due(t):
             self.gamma_hat[i, j] = value + (t_del - t_sent) * self._rate[j]

@@ -276,7 +276,7 @@ class FormationController:
     def nav_position(self, auv_pose: np.ndarray) -> np.ndarray:
         """(Na, 2) the positions the AUVs navigate on (CKF estimates or the truth)."""
         if self.ckfs and self.setup.filters.navigate_on_ckf:
-            return np.array([f.x[:2] for f in self.ckfs])
+            return self.ckf_bank.x[:, :2, 0]
         return auv_pose[:, :2]
 
     def frame(self, t: float, auv_pose: np.ndarray, auv_vel: np.ndarray) -> FrameState:
@@ -383,7 +383,7 @@ class FormationController:
         cmds = [tr.step(frame, asv_l[k][0], asv_l[k][1], asv_l[k][2], v, dt, lim)
                 for k, (tr, v) in enumerate(zip(self.trackers, speed_s.tolist(), strict=True))]
         if self.circle is not None:
-            self.circle.step(float(np.mean(e_f_s)), float(v_cf[0]), dt)
+            self.circle.step(sum(e_f_s.tolist()) / self.ns, float(v_cf[0]), dt)
         if self.net_auv is not None:
             self.net_auv.propagate(dt)
         if self.net_asv is not None:

@@ -51,7 +51,7 @@ class FrameState:
     rate: float = 0.0
 
     def __post_init__(self) -> None:
-        if not all(math.isfinite(v) for v in (self.x, self.y, self.vx, self.vy, self.angle, self.rate)):
+        if not math.isfinite(self.x + self.y + self.vx + self.vy + self.angle + self.rate):
             raise ConfigError(f"moving frame is not finite: {self}")
 
     def to_frame(self, x: float, y: float) -> tuple[float, float]:
