@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
 
@@ -39,8 +38,3 @@ def applied_force_ned_kernel(pose, vel, vcx, vcy, added, lin, quad, scale, out):
         out[k, 1] = s * f_u + c * f_v
         out[k, 2] = f_r
 
-
-def warm_up() -> None:
-    """Compile (or load the cached compilation) once."""
-    z = np.zeros((1, 3))
-    applied_force_ned_kernel(z, z, 0.0, 0.0, z, z, z, z, np.empty((1, 3)))
