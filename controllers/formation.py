@@ -325,8 +325,8 @@ class FormationController:
             v_a, _ = self.cont_auv.command(g_a)
         vc_a = v_a - self.auv_vp
         nav_l = nav.tolist()
-        e_f_a = np.array([math.hypot(*frenet_errors(law.path, law.s, nav_l[i][0], nav_l[i][1])[:2])
-                          for i, law in enumerate(self.auv_laws)])
+        geom_a = [law.geometry(p[0], p[1]) for law, p in zip(self.auv_laws, nav_l, strict=True)]
+        e_f_a = np.array([math.hypot(g[0], g[1]) for g in geom_a])
         if not (self.ckfs and s.filters.navigate_on_ckf):  # navigating on the truth
             e_true_a = e_f_a
         else:
@@ -352,7 +352,7 @@ class FormationController:
         omega_a = np.empty(self.na)
         psi_a = auv_pose[:, 2].tolist()
         for i, (law, v) in enumerate(zip(self.auv_laws, speed_a.tolist(), strict=True)):
-            out = law.command(nav_l[i][0], nav_l[i][1], psi_a[i], v)
+            out = law.command(nav_l[i][0], nav_l[i][1], psi_a[i], v, geometry=geom_a[i])
             omega_a[i] = out.omega
             law.advance(out.s_dot, dt)
         frame = self.frame(t, auv_pose, auv_vel) if self.ns else NO_FRAME

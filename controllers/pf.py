@@ -143,7 +143,12 @@ class LapierrePF:
         sech2 = 1 - th * th
         return -p.theta_a * th, -p.theta_a * p.k_delta * v * sech2, -p.theta_a * p.k_delta * y1 * sech2
 
-    def command(self, x: float, y: float, theta_m: float, v: float, v_dot: float = 0.0) -> PFOutput:
+    def geometry(self, x: float, y: float) -> tuple[float, float, float, float]:
+        """(s1, y1, theta_c, curvature) of (x, y) about the current virtual target."""
+        return frenet_errors(self.path, self.s, x, y)
+
+    def command(self, x: float, y: float, theta_m: float, v: float, v_dot: float = 0.0,
+                geometry: tuple[float, float, float, float] | None = None) -> PFOutput:
         """Evaluate the law at the current virtual target (does not advance it).
 
         Args:
@@ -152,13 +157,14 @@ class LapierrePF:
             theta_m: heading [rad].
             v: speed [m/s].
             v_dot: its rate [m/s^2].
+            geometry: :meth:`geometry` of (x, y), if the caller already has it.
 
         Returns:
             The command and the errors.
         """
         _check_pose("lapierre", x, y, theta_m, v)
         p = self.params
-        s1, y1, theta_c, kappa = frenet_errors(self.path, self.s, x, y)
+        s1, y1, theta_c, kappa = geometry if geometry is not None else frenet_errors(self.path, self.s, x, y)
         theta = wrap(theta_m - theta_c)
         s_dot = v * math.cos(theta) + p.k1 * s1
         y1_dot = -kappa * s_dot * s1 + v * math.sin(theta)
