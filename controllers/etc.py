@@ -171,15 +171,19 @@ class EventTriggeredCPF:
         for t_del, t_sent, j, i, value in self.channel.due(t):
             self.gamma_hat[i, j] = value + (t_del - t_sent) * self._rate[j]
         n = self.graph.size
-        errors = np.diagonal(self.gamma_hat) - gamma
-        if isinstance(self.trigger, TimeTrigger):  # one threshold for all: test them at once
-            fired = np.abs(errors) - (self.trigger.c0 + self.trigger.c1 * math.exp(-self.trigger.c2 * t)) > 0
+        g = np.asarray(gamma, dtype=float).tolist()
+        own = np.diagonal(self.gamma_hat).tolist()
+        fired = np.zeros(n, dtype=bool)
+        if isinstance(self.trigger, TimeTrigger):  # one threshold for all vehicles at this time
+            thr = self.trigger.c0 + self.trigger.c1 * math.exp(-self.trigger.c2 * t)
+            hits = [i for i in range(n) if abs(own[i] - g[i]) - thr > 0]
         else:
-            fired = np.array([self.trigger.value(t, i, errors[i], self.gamma_hat[i], self.graph) > 0
-                              for i in range(n)], dtype=bool)
-        for i in np.flatnonzero(fired):
-            self.gamma_hat[i, i] = gamma[i]
-            self.channel.send(t, int(i), float(gamma[i]), self.graph.neighbours(i))
+            hits = [i for i in range(n)
+                    if self.trigger.value(t, i, own[i] - g[i], self.gamma_hat[i], self.graph) > 0]
+        for i in hits:
+            fired[i] = True
+            self.gamma_hat[i, i] = g[i]
+            self.channel.send(t, i, g[i], self.graph.neighbours(i))
         # messages with zero delay arrive at once
         for t_del, t_sent, j, i, value in self.channel.due(t):
             self.gamma_hat[i, j] = value + (t_del - t_sent) * self._rate[j]
