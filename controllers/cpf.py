@@ -167,20 +167,3 @@ class ContinuousCPF:
         eps = self._scale * (self.graph.normalised_laplacian @ np.asarray(gamma, dtype=float))
         return self._vp - self._k * np.tanh(eps), eps
 
-
-def discrete_error(i: int, gamma_i: float, gamma_hat: np.ndarray, graph: Graph) -> float:
-    """eps_i = gamma_i - (1/|N_i|) sum_j a_ij gamma_hat_j (Eq. 4.8/4.12), in gamma units.
-
-    Args:
-        i: the vehicle.
-        gamma_i: its own (true) coordination state.
-        gamma_hat: (N,) its estimates of every vehicle.
-        graph: the network.
-
-    Returns:
-        The error (0 for an isolated vehicle).
-    """
-    deg = graph.degree[i]
-    if deg == 0:
-        return 0.0
-    return gamma_i - float(graph.adjacency[i] @ gamma_hat) / deg

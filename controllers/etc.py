@@ -199,8 +199,8 @@ class EventTriggeredCPF:
         return self._vp - self._k * np.tanh(eps), eps
 
     def _mean_weights_hat(self) -> np.ndarray:
-        """(1/|N_i|) sum_j a_ij gamma_hat^[i]_j for every i at once (0 for isolated vehicles);
-        :func:`controllers.cpf.discrete_error` is the one-vehicle form."""
+        """(1/|N_i|) sum_j a_ij gamma_hat^[i]_j for every i at once (0 for isolated vehicles), so
+        that eps_i = gamma_i - this is Eq. 4.8 / 4.12."""
         return (self.graph.adjacency * self.gamma_hat).sum(axis=1) * self._inv_degree
 
     def propagate(self, dt: float) -> None:

@@ -23,10 +23,19 @@ from controllers.kinematics import KinematicPlant, TurnRateLimit
 from controllers.mpf import FrameState, MovingPathTracker
 from controllers.paths import Path, circle
 from controllers.pf import LapierreParams, LapierrePF, frenet_errors
-from controllers.scenarios import thesis_step
 from medusa_sim.errors import ConfigError
 
 FRAMES = ("auv_position", "auv_virtual_target", "ekf", "virtual_circle")
+
+
+def thesis_step(duration_s: float) -> tuple[float, int]:
+    """The thesis code's time grid: numpy.linspace(0, T, 20 T) gives dt = T / (20 T - 1).
+
+    Returns:
+        (dt [s], number of updates).
+    """
+    n = int(round(20 * duration_s))
+    return duration_s / (n - 1), n
 NO_FRAME = FrameState(0.0, 0.0)  # placeholder when a scenario has no trackers
 
 
@@ -194,6 +203,11 @@ class StepCommands:
     asv_heading: np.ndarray
 
 
+def _graph(adjacency: np.ndarray | None, n: int) -> Graph:
+    """A network's graph: the given adjacency, or complete (the scenarios' default)."""
+    return Graph(adjacency if adjacency is not None else np.ones((n, n)) - np.eye(n))
+
+
 class FormationController:
     """All the layers' state and laws; see the module docstring."""
 
@@ -207,7 +221,7 @@ class FormationController:
         self.auv_laws = [LapierrePF(p, s.pf, float(x)) for p, x in zip(s.auv_paths, s0, strict=True)]
         self.auv_len = np.array([p.length for p in s.auv_paths])
         self.auv_vp = np.array(s.auv_speeds, dtype=float)
-        adj_a = s.auv_adjacency if s.auv_adjacency is not None else np.ones((na, na)) - np.eye(na)
+        adj_a = _graph(s.auv_adjacency, na).adjacency
         self.net_auv = self.cont_auv = None
         if na > 1 and s.auv_comm == "etc":
             self.net_auv = self._network(adj_a, self.auv_vp, s.auv_gains, self.auv_len, s0 / self.auv_len,
@@ -219,9 +233,8 @@ class FormationController:
         self.asv_len = np.array([p.length for p in self.asv_paths])
         self.asv_vp = np.array(s.asv_speeds, dtype=float)
         self.trackers = [MovingPathTracker(p, s.rotating, s.pf) for p in self.asv_paths]
-        adj_s = s.asv_adjacency if s.asv_adjacency is not None else np.ones((ns, ns)) - np.eye(ns)
-        self.net_asv = self._network(adj_s, self.asv_vp, s.asv_gains, self.asv_len, np.zeros(ns), 2) \
-            if ns > 1 else None
+        self.net_asv = self._network(_graph(s.asv_adjacency, ns).adjacency, self.asv_vp, s.asv_gains,
+                                     self.asv_len, np.zeros(ns), 2) if ns > 1 else None
         self.circle = self.net_f = None
         if s.cmfc is not None:
             c = s.cmfc
@@ -456,6 +469,8 @@ class FormationRun:
         ekf_x: (K, Na, 4), ekf_p: (K, Na, 4, 4) (NaN without filters).
         ckf_x: (K, Na, 4), ckf_p: (K, Na, 4, 4) (NaN without CKFs).
         gamma_error: (K,) gamma_circle - the trackers' estimate of the elected AUV's gamma.
+        deliveries_auv: (M, 5) the AUV network's messages: t_sent, t_delivered (NaN if lost),
+            sender, receiver, delivered (1) or lost (0).
     """
 
     setup: FormationSetup
@@ -480,6 +495,7 @@ class FormationRun:
     ckf_x: np.ndarray
     ckf_p: np.ndarray
     gamma_error: np.ndarray
+    deliveries_auv: np.ndarray
 
     def settle_time(self, series: np.ndarray, threshold: float) -> float:
         """First time after which |series| stays below threshold everywhere (inf if never)."""
@@ -488,6 +504,14 @@ class FormationRun:
             return float(self.t[0])
         last = int(np.flatnonzero(bad)[-1])
         return math.inf if last == len(self.t) - 1 else float(self.t[last + 1])
+
+    def auv_coordination_error(self) -> np.ndarray:
+        """(K, Na) true coordination error L_D gamma of the AUV network (gamma units)."""
+        return self.auv_gamma @ _graph(self.setup.auv_adjacency, self.auv_gamma.shape[1]).normalised_laplacian.T
+
+    def asv_coordination_error(self) -> np.ndarray:
+        """(K, Ns) the same for the trackers' network."""
+        return self.asv_gamma @ _graph(self.setup.asv_adjacency, self.asv_gamma.shape[1]).normalised_laplacian.T
 
     def ekf_error(self) -> np.ndarray:
         """(K, Na) EKF position error [m]."""
@@ -524,6 +548,10 @@ class KinematicBackend:
         """(Ns, 3) ASV poses (a view)."""
         return self.plant.pose[self.na:]
 
+    def measured(self) -> tuple[np.ndarray, np.ndarray]:
+        """What the controllers see: on the unicycle, the poses themselves."""
+        return self.auv_pose, self.asv_pose
+
     def advance(self, t: float, cmd: StepCommands, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Apply one control step's commands.
 
@@ -544,10 +572,9 @@ def run(setup: FormationSetup, backend=None) -> FormationRun:
 
     Args:
         setup: the scenario.
-        backend: an object with ``auv_pose``, ``asv_pose`` and ``advance(t, commands, dt)`` (see
-            :class:`KinematicBackend`), and optionally ``measured()`` returning the poses the
-            controllers see when they differ from the truth; the dynamic runner passes its
-            MuJoCo backend.
+        backend: an object with ``auv_pose`` and ``asv_pose`` (the truth, recorded),
+            ``measured()`` (the poses the controllers see) and ``advance(t, commands, dt)`` (see
+            :class:`KinematicBackend`); the dynamic runner passes its MuJoCo backend.
 
     Returns:
         The time series, one row per control step.
@@ -577,9 +604,7 @@ def run(setup: FormationSetup, backend=None) -> FormationRun:
             rec["ekf_x"][k], rec["ekf_p"][k] = ctl.ekf_bank.x[..., 0], ctl.ekf_bank.P
         if ctl.ckfs:
             rec["ckf_x"][k], rec["ckf_p"][k] = ctl.ckf_bank.x[..., 0], ctl.ckf_bank.P
-        if hasattr(plant, "measured"):
-            auv_pose, asv_pose = plant.measured()
-        cmd = ctl.step(t, auv_pose, asv_pose, auv_vel)
+        cmd = ctl.step(t, *plant.measured(), auv_vel)
         last = ctl.last
         rec["asv_pf_error"][k], rec["gamma_error"][k] = last["e_f_asv"], last["gamma_err"]
         rec["auv_pf_error"][k] = last["pf_error_auv"]
@@ -590,4 +615,6 @@ def run(setup: FormationSetup, backend=None) -> FormationRun:
         rec["asv_speed"][k], rec["asv_omega"][k] = cmd.asv_speed, cmd.asv_omega
         water, auv_vel = plant.advance(t, cmd, dt)
         ctl.sense(plant.auv_pose, plant.asv_pose, water)
-    return FormationRun(setup, np.arange(n_t) * dt, **rec, **fired)
+    deliveries = np.array(ctl.net_auv.channel.deliveries if ctl.net_auv is not None else [],
+                          dtype=float).reshape(-1, 5)
+    return FormationRun(setup, np.arange(n_t) * dt, **rec, **fired, deliveries_auv=deliveries)

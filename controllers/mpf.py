@@ -162,6 +162,3 @@ class MovingPathTracker:
         omega = self.heading_loop.omega(psi_d, heading, dt)
         return MPFCommand((px, py), speed, psi_d, omega, out)
 
-    def target_point(self, frame: FrameState) -> tuple[float, float]:
-        """Inertial position of the tracker's virtual target."""
-        return frame.to_inertial(*self.path.position(self.law.s))

@@ -45,7 +45,7 @@ from controllers import formation_scenarios as registry
 from controllers.formation import FormationSetup
 from controllers.pf import LapierreParams
 from medusa_sim.currents import ConstantCurrent, Current, GaussMarkov, GaussMarkovCurrent
-from medusa_sim.errors import ConfigError
+from medusa_sim.errors import ConfigError, require_finite
 from medusa_sim.thrusters import ThrusterFault
 
 TUPLE_FIELDS = {"auv_speeds", "auv_gains", "asv_speeds", "asv_gains"}
@@ -199,8 +199,7 @@ def _no_unknown(where: str, table: dict, allowed: set[str]) -> None:
 
 
 def _number(where: str, value: Any, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{where} = {value!r} must be a finite number")
+    require_finite(where, value)
     if positive and value <= 0:
         raise ConfigError(f"{where} = {value!r} must be > 0")
     return float(value)

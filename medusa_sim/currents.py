@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from medusa_sim.errors import ConfigError
+from medusa_sim.errors import ConfigError, require_finite
 
 
 class Current:
@@ -72,8 +72,8 @@ class ConstantCurrent(Current):
     direction_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        _check_finite("current.speed_mps", self.speed_mps)
-        _check_finite("current.direction_rad", self.direction_rad)
+        require_finite("current.speed_mps", self.speed_mps)
+        require_finite("current.direction_rad", self.direction_rad)
         if self.speed_mps < 0.0:
             raise ConfigError(f"current.speed_mps = {self.speed_mps} must be >= 0")
         vel = np.array([self.speed_mps * math.cos(self.direction_rad),
@@ -86,7 +86,7 @@ class ConstantCurrent(Current):
     @classmethod
     def from_degrees(cls, speed_mps: float, direction_deg: float) -> ConstantCurrent:
         """Build from a speed and a direction in degrees from North (where it flows to)."""
-        _check_finite("current.direction_deg", direction_deg)
+        require_finite("current.direction_deg", direction_deg)
         return cls(float(speed_mps), math.radians(direction_deg))
 
     @property
@@ -126,7 +126,7 @@ class GaussMarkov:
 
     def __post_init__(self) -> None:
         for name in ("mean", "std", "tau_s", "lower", "upper"):
-            _check_finite(f"gauss_markov.{name}", getattr(self, name))
+            require_finite(f"gauss_markov.{name}", getattr(self, name))
         if self.std < 0.0 or self.tau_s <= 0.0:
             raise ConfigError("gauss_markov.std must be >= 0 and gauss_markov.tau_s > 0")
         if not self.lower <= self.mean <= self.upper:
@@ -159,7 +159,7 @@ class GaussMarkovCurrent(Current):
     _slope: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        _check_finite("current.period_s", self.period_s)
+        require_finite("current.period_s", self.period_s)
         if self.period_s <= 0.0:
             raise ConfigError("current.period_s must be > 0")
         if self.speed.lower < 0.0:
@@ -213,7 +213,3 @@ class GaussMarkovCurrent(Current):
         times = np.arange(k0, k1) * self.period_s
         return times[(times > t0_s) & (times < t1_s)]
 
-
-def _check_finite(name: str, value: float) -> None:
-    if not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{name} = {value!r} must be a finite number")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 
 class MedusaSimError(Exception):
     """Base class of every error medusa-sim raises on purpose."""
@@ -24,3 +26,13 @@ class DivergenceError(MedusaSimError, RuntimeError):
         self.t_s = t_s
         msg = f"vehicle {vehicle!r}: state became non-finite at t = {t_s:.3f} s"
         super().__init__(f"{msg} ({detail})" if detail else msg)
+
+
+def require_finite(name: str, value: object) -> None:
+    """Refuse anything but a finite real number, naming the field.
+
+    Raises:
+        ConfigError: ``name = value must be a finite number``.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{name} = {value!r} must be a finite number")

@@ -29,7 +29,6 @@ import math
 
 import numpy as np
 
-from controllers.cpf import Graph
 from medusa_sim.runner import RunResult, vehicle_names
 
 TRAJECTORY_COLUMNS = ("t_s", "vehicle", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps",
@@ -41,11 +40,9 @@ def _num(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _stays_below(t: np.ndarray, e: np.ndarray, thr: float) -> float | None:
-    bad = np.flatnonzero(~(e < thr))
-    if bad.size == 0:
-        return float(t[0])
-    return None if bad[-1] == len(t) - 1 else float(t[bad[-1] + 1])
+def _stays_below(res: RunResult, e: np.ndarray, thr: float) -> float | None:
+    t = res.run.settle_time(e, thr)
+    return None if math.isinf(t) else t
 
 
 def _quarter(series: np.ndarray) -> np.ndarray:
@@ -78,8 +75,8 @@ def compute(res: RunResult) -> dict:
     vehicles = {}
     for j, name in enumerate(names):
         e = err[:, j]
-        v = {"pf_error_stays_below_0.5m_s": _stays_below(t, e, 0.5),
-             "pf_error_stays_below_0.1m_s": _stays_below(t, e, 0.1),
+        v = {"pf_error_stays_below_0.5m_s": _stays_below(res, e, 0.5),
+             "pf_error_stays_below_0.1m_s": _stays_below(res, e, 0.1),
              "pf_error_rms_last_quarter_m": _num(np.sqrt(np.mean(_quarter(e) ** 2))),
              "max_sideslip_rad": None, "thruster_saturation_fraction": None, "energy_j": None}
         if res.dynamic is not None:
@@ -90,18 +87,16 @@ def compute(res: RunResult) -> dict:
     auv, asv = vehicle_names(s)
     networks = {}
 
-    def network(gamma: np.ndarray, fired: np.ndarray, members: list[str], adjacency) -> dict:
-        n = len(members)
-        adj = adjacency if adjacency is not None else np.ones((n, n)) - np.eye(n)
-        eps = np.abs(gamma @ Graph(adj).normalised_laplacian.T).max(axis=1)
+    def network(eps_all: np.ndarray, fired: np.ndarray, members: list[str]) -> dict:
+        eps = np.abs(eps_all).max(axis=1)
         return {"broadcasts": {m: int(c) for m, c in zip(members, fired.sum(axis=0), strict=True)},
                 "coordination_error_final": _num(eps[-1]),
                 "coordination_error_rms_last_quarter": _num(np.sqrt(np.mean(_quarter(eps) ** 2)))}
 
     if len(auv) > 1 and s.auv_comm != "none":
-        networks["auv"] = network(r.auv_gamma, r.broadcasts_auv, auv, s.auv_adjacency)
+        networks["auv"] = network(r.auv_coordination_error(), r.broadcasts_auv, auv)
     if len(asv) > 1:
-        networks["asv"] = network(r.asv_gamma, r.broadcasts_asv, asv, s.asv_adjacency)
+        networks["asv"] = network(r.asv_coordination_error(), r.broadcasts_asv, asv)
     if s.cmfc is not None:
         eps = np.abs(r.circle_gamma - r.auv_gamma[:, s.frame_auv])
         networks["cmfc"] = {

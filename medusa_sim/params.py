@@ -7,10 +7,9 @@ Rigid-body facts (mass, yaw inertia, thruster positions) come from the MJCF geom
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields, replace
 
-from medusa_sim.errors import ConfigError
+from medusa_sim.errors import ConfigError, require_finite
 
 
 @dataclass(frozen=True)
@@ -43,7 +42,7 @@ class HydroParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            _require_finite(f"hydro.{f.name}", value)
+            require_finite(f"hydro.{f.name}", value)
             if value > 0.0:
                 raise ConfigError(
                     f"hydro.{f.name} = {value}: SNAME derivatives must be <= 0; a positive value "
@@ -82,7 +81,7 @@ class ThrusterParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            _require_finite(f"thruster.{f.name}", value)
+            require_finite(f"thruster.{f.name}", value)
             if value < 0.0:
                 raise ConfigError(f"thruster.{f.name} = {value} must be >= 0")
         for name in ("max_pct", "rpm_per_pct", "thrust_coeff_n_per_rpm2", "lag_pole_radps"):
@@ -121,7 +120,7 @@ class RigidBody:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            _require_finite(f"rigid.{f.name}", getattr(self, f.name))
+            require_finite(f"rigid.{f.name}", getattr(self, f.name))
         for name in ("mass_kg", "iz_kgm2", "thruster_arm_m"):
             if getattr(self, name) <= 0.0:
                 raise ConfigError(f"rigid.{name} = {getattr(self, name)} must be > 0")
@@ -151,7 +150,3 @@ class VehicleParams:
         """Return a copy with some Table 2.2 entries replaced."""
         return replace(self, hydro=replace(self.hydro, **changes))
 
-
-def _require_finite(name: str, value: float) -> None:
-    if not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{name} = {value!r} must be a finite number")

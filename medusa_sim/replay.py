@@ -9,7 +9,6 @@ from __future__ import annotations
 import csv
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -161,7 +160,7 @@ def _record(plant: MujocoPlant, row: np.ndarray) -> None:
 
 
 def write_trajectory(path: str | os.PathLike, traj: Trajectory) -> Path:
-    """Write a trajectory CSV atomically (a temporary file renamed into place).
+    """Write a trajectory CSV, all or nothing (:func:`medusa_sim.outputs.write_atomically`).
 
     Args:
         path: output file; its directory is created if needed.
@@ -173,18 +172,14 @@ def write_trajectory(path: str | os.PathLike, traj: Trajectory) -> Path:
     Raises:
         ConfigError: the directory cannot be created or written.
     """
+    from medusa_sim.outputs import write_atomically
+
     path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise ConfigError(f"--out {path}: cannot write there ({exc.strerror})") from exc
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
+
+    def write(p: Path) -> None:
+        with p.open("w", newline="") as fh:
             fh.write(",".join(TRAJECTORY_COLUMNS) + "\n")
             np.savetxt(fh, traj.table, delimiter=",", fmt="%.12g")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+
+    write_atomically(path.parent, {path.name: write})
     return path

@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from controllers import scenarios as sc
+from controllers import formation_scenarios as sc
 from controllers.cpf import ContinuousCPF, CPFParams, Graph
 from controllers.etc import Channel, TimeTrigger
+from controllers.formation import FormationSetup, run
 from controllers.paths import circle, lawn_mower
 from medusa_sim.errors import ConfigError
 
@@ -21,12 +22,14 @@ def _three(**overrides):
     the same nominal rate gamma_dot = 0.003 /s, from different starts."""
     paths = (circle((0.0, 0.0), 15.0), circle((0.0, 0.0), 25.0), lawn_mower((-60, -40), 80, 20, 3))
     rate = 0.003
-    base = sc.CooperativeSetup(
-        name="three", paths=paths, starts=((-5.0, -20.0, 0.0), (10.0, -30.0, 1.0), (-70.0, -30.0, 0.5)),
-        speed_profiles=tuple(rate * p.length for p in paths), gains=(0.15, 0.15, 0.15),
-        adjacency=TRIANGLE, comm="continuous", duration_s=250.0, dt=0.05, method="exact",
-        s0=(0.0, 20.0, 5.0))
-    return sc.run(sc.CooperativeSetup(**{**base.__dict__, **overrides}))
+    base = dict(
+        name="three", auv_paths=paths,
+        auv_starts=((-5.0, -20.0, 0.0), (10.0, -30.0, 1.0), (-70.0, -30.0, 0.5)),
+        auv_speeds=tuple(rate * p.length for p in paths), auv_gains=(0.15, 0.15, 0.15),
+        auv_adjacency=TRIANGLE, auv_comm="continuous", duration_s=250.0, dt=0.05, method="exact",
+        auv_s0=(0.0, 20.0, 5.0), asv_radius=1.0, asv_start_angles=(), asv_starts=(), asv_speeds=(),
+        asv_gains=())
+    return run(FormationSetup(**{**base, **overrides}))
 
 
 def test_graph_matrices_of_eq_4_1():
@@ -41,10 +44,10 @@ def test_continuous_cpf_three_vehicles_coordinate():
     """Coordination error (gamma units) below 1e-3 and speeds back on their profiles (1e-3 m/s)
     before the end, with every vehicle on its path."""
     r = _three()
-    assert r.settle_time(r.coord_error, 1e-3) < 200.0
-    vp = np.array(r.setup.speed_profiles)
-    assert np.abs(r.v_cmd[-1] - vp).max() < 1e-3
-    assert r.pf_error[-1].max() < 0.05
+    assert r.settle_time(r.auv_coordination_error(), 1e-3) < 200.0
+    vp = np.array(r.setup.auv_speeds)
+    assert np.abs(r.auv_speed[-1] - vp).max() < 1e-3
+    assert r.auv_pf_error[-1].max() < 0.05
 
 
 def test_disconnected_graph_refuses_to_start():
@@ -52,11 +55,11 @@ def test_disconnected_graph_refuses_to_start():
     with pytest.raises(ConfigError, match="disconnected"):
         ContinuousCPF(Graph(np.array([[0, 1, 0], [1, 0, 0], [0, 0, 0]])), params)
     with pytest.raises(ConfigError, match="disconnected"):
-        _three(adjacency=np.array([[0, 1, 0], [1, 0, 0], [0, 0, 0.0]]))
+        _three(auv_adjacency=np.array([[0, 1, 0], [1, 0, 0], [0, 0, 0.0]]))
 
 
 def _etc(**overrides):
-    return _three(comm="etc", trigger=TimeTrigger(0.002, 0.5, 1.0), duration_s=300.0, **overrides)
+    return _three(auv_comm="etc", trigger=TimeTrigger(0.002, 0.5, 1.0), duration_s=300.0, **overrides)
 
 
 def test_etc_coordinates_with_few_broadcasts():
@@ -64,22 +67,22 @@ def test_etc_coordinates_with_few_broadcasts():
     trigger floor bounds what estimates can resolve) with far fewer broadcasts than control
     steps: under 2 % of the 3 x 6001 vehicle-steps."""
     r = _etc()
-    assert r.settle_time(r.coord_error, 0.005) < 250.0
-    steps = r.broadcasts.size
-    assert r.broadcast_counts.sum() < 0.02 * steps
-    assert r.pf_error[-1].max() < 0.05
+    assert r.settle_time(r.auv_coordination_error(), 0.005) < 250.0
+    steps = r.broadcasts_auv.size
+    assert r.broadcasts_auv.sum() < 0.02 * steps
+    assert r.auv_pf_error[-1].max() < 0.05
 
 
 def test_etc_with_loss_and_delay_still_coordinates_slower():
     """30 % message loss and a 2 s delay on every link: coordination still settles, later."""
     clean = _etc()
-    lossy = _etc(loss=0.3, delay_s=2.0, seed=11)
-    t_clean = clean.settle_time(clean.coord_error, 0.005)
-    t_lossy = lossy.settle_time(lossy.coord_error, 0.005)
+    lossy = _etc(auv_loss=0.3, auv_delay_s=2.0, seed=11)
+    t_clean = clean.settle_time(clean.auv_coordination_error(), 0.005)
+    t_lossy = lossy.settle_time(lossy.auv_coordination_error(), 0.005)
     assert t_lossy < 290.0 and t_lossy >= t_clean
-    lost = lossy.deliveries[:, 4] == 0
+    lost = lossy.deliveries_auv[:, 4] == 0
     assert 0.2 < lost.mean() < 0.4  # the seeded draws honour the 30 %
-    delivered = lossy.deliveries[~lost]
+    delivered = lossy.deliveries_auv[~lost]
     np.testing.assert_allclose(delivered[:, 1] - delivered[:, 0], 2.0)
 
 
@@ -88,40 +91,40 @@ def test_etc_dead_link_vehicles_follow_paths_on_estimates():
     the two connected vehicles still coordinate with each other, and 2 keeps its estimates."""
     loss = np.zeros((3, 3))
     loss[:, 2] = loss[2, :] = 1.0
-    r = _etc(loss=loss)
-    assert r.pf_error[-1].max() < 0.05
-    pair = r.gamma[:, 0] - r.gamma[:, 1]
+    r = _etc(auv_loss=loss)
+    assert r.auv_pf_error[-1].max() < 0.05
+    pair = r.auv_gamma[:, 0] - r.auv_gamma[:, 1]
     assert abs(pair[-1]) < 0.01
 
 
 def test_gamma_wrap_on_a_closed_path_gives_no_error_spike():
     """Two coordinated vehicles on circles run past gamma = 1: gamma stays unwrapped and the
     coordination error never jumps (|eps| stays at its converged value)."""
-    r = sc.run(sc.get("cpf", starts=((0.0, -25.0, 0.0), (0.0, -20.0, 0.0)), duration_s=400.0,
+    r = run(sc.get("cpf", auv_starts=((0.0, -25.0, 0.0), (0.0, -20.0, 0.0)), duration_s=400.0,
                     method="exact"))
-    assert r.gamma[-1].min() > 1.1
-    assert np.abs(r.coord_error).max() < 1e-3
-    assert np.abs(np.diff(r.coord_error, axis=0)).max() < 1e-4
+    assert r.auv_gamma[-1].min() > 1.1
+    assert np.abs(r.auv_coordination_error()).max() < 1e-3
+    assert np.abs(np.diff(r.auv_coordination_error(), axis=0)).max() < 1e-4
 
 
 def test_reproduction_pf_thesis_setup():
     """Section 3.2.3 with the thesis code's step and Euler integration: converges."""
-    r = sc.run(sc.get("pf"))
+    r = run(sc.get("pf"))
     assert r.setup.grid() == pytest.approx((200 / 3999, 4000))
-    assert r.settle_time(r.pf_error, 0.05) < 100.0
-    assert r.pf_error[-1, 0] < 1e-3
+    assert r.settle_time(r.auv_pf_error, 0.05) < 100.0
+    assert r.auv_pf_error[-1, 0] < 1e-3
 
 
 def test_reproduction_cpf_etc_broadcasts():
     """Section 4.2.2 with the thesis-code setup: both vehicles on their paths, coordinated within
     the time trigger's floor c0 = 0.01, speeds back on their profiles, and a broadcast total
     within 15 % of the thesis's 107."""
-    r = sc.run(sc.get("cpf_etc"))
-    total = int(r.broadcast_counts.sum())
-    assert abs(total - 107) <= 0.15 * 107, r.broadcast_counts
-    assert r.pf_error[-1].max() < 0.01
-    assert np.abs(r.coord_error[len(r.t) // 2:]).max() < 0.01
-    np.testing.assert_allclose(r.v_cmd[-1], r.setup.speed_profiles, atol=1e-3)
+    r = run(sc.get("cpf_etc"))
+    total = int(r.broadcasts_auv.sum())
+    assert abs(total - 107) <= 0.15 * 107, r.broadcasts_auv.sum(axis=0)
+    assert r.auv_pf_error[-1].max() < 0.01
+    assert np.abs(r.auv_coordination_error()[len(r.t) // 2:]).max() < 0.01
+    np.testing.assert_allclose(r.auv_speed[-1], r.setup.auv_speeds, atol=1e-3)
 
 
 @pytest.mark.parametrize(("make", "message"), [
@@ -138,7 +141,7 @@ def test_bad_input_names_the_field(make, message):
 
 
 def test_same_seed_same_run():
-    a = _etc(loss=0.3, seed=5)
-    b = _etc(loss=0.3, seed=5)
-    assert a.pose.tobytes() == b.pose.tobytes() and np.array_equal(a.broadcasts, b.broadcasts)
-    assert math.isfinite(a.settle_time(a.pf_error, 0.05))
+    a = _etc(auv_loss=0.3, seed=5)
+    b = _etc(auv_loss=0.3, seed=5)
+    assert a.auv_pose.tobytes() == b.auv_pose.tobytes() and np.array_equal(a.broadcasts_auv, b.broadcasts_auv)
+    assert math.isfinite(a.settle_time(a.auv_pf_error, 0.05))

@@ -147,16 +147,6 @@ def test_bad_input():
         fsc.get("ekf", colour="red")
 
 
-@pytest.mark.parametrize("name", ["pf", "cpf", "cpf_etc"])
-def test_chapter_3_4_scenarios_run_the_same_in_the_formation_controller(name):
-    """pf, cpf and cpf_etc through the formation controller give exactly the trajectories and
-    broadcasts of controllers.scenarios (the same laws in the same order)."""
-    from controllers import scenarios as sc
-    a, b = run(fsc.get(name)), sc.run(sc.get(name))
-    np.testing.assert_allclose(a.auv_pose, b.pose, rtol=0, atol=1e-9)
-    np.testing.assert_array_equal(a.broadcasts_auv, b.broadcasts)
-
-
 def test_ekf_pre_estimation_phase():
     """With a 60 s pre-estimation phase (Section 6.1.1) the target holds still while the trackers
     circle the estimate, and the EKF, told so, keeps its velocity at zero: started 5 m off, it has

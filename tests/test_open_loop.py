@@ -37,8 +37,8 @@ def test_first_surge_acceleration_uses_added_mass(one_vehicle):
     """From rest, the first acceleration under a surge thrust is tau / (m - X_udot) = tau / 37.
 
     Thrust builds through the lag; over one 1 ms step from rest the velocity gain is
-    (mean thrust) * dt / 37 up to O(dt^2) damping (zero at rest), i.e. 1 % covers it with
-    room while tau / 17 would be 118 % off.
+    (mean thrust) * dt / 37 up to O(dt^2) terms (the mean of a lag over 1 ms, damping zero at
+    rest), far below the 0.1 % asserted, while tau / 17 would be 118 % off.
     """
     plant = one_vehicle(timestep_s=1e-3)
     plant.set_thrust_state(np.array([[10.0, 10.0]]))
