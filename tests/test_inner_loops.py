@@ -36,6 +36,12 @@ def test_design_is_reproducible_with_margins():
     assert a == b
     for m in (a.surge, a.yaw):
         assert m.phase_deg >= 45.0 and m.gain_db >= 6.0
+    # the PI gains put the linearised closed loop m s^2 + (d + K_p) s + K_i at the stated
+    # (w_n, zeta) = (0.6, 1) for surge at 0.5 m/s and (0.7, 1) for yaw rate: a double real pole
+    d_u = MODEL.d_u_lin + 2 * MODEL.d_u_quad * 0.5
+    for mass, damp, kp, ki, wn in ((MODEL.m_u, d_u, a.kp_u, a.ki_u, 0.6),
+                                   (MODEL.m_r, MODEL.d_r_lin, a.kp_r, a.ki_r, 0.7)):
+        np.testing.assert_allclose(np.roots([mass, damp + kp, ki]), [-wn, -wn], rtol=1e-6)
 
 
 def test_surge_step():
