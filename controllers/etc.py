@@ -115,6 +115,11 @@ class Channel:
                 self._queue.append((t + self.delay_s[sender, j], t, sender, int(j), value))
         self._queue.sort()
 
+    @property
+    def pending(self) -> int:
+        """Number of messages in flight."""
+        return len(self._queue)
+
     def due(self, t: float) -> list[tuple[float, float, int, int, float]]:
         """Pop the messages delivered by time t: (t_delivered, t_sent, sender, receiver, value)."""
         out = []
@@ -150,13 +155,28 @@ class EventTriggeredCPF:
         self.graph, self.params, self.trigger = graph, params, trigger
         self.channel = channel if channel is not None else Channel(n)
         g0 = np.zeros(n) if gamma0 is None else np.asarray(gamma0, dtype=float)
-        self.gamma_hat = np.tile(g0, (n, 1))
-        self._rate = np.array(params.speed_profiles) / np.array(params.lengths)
-        self._vp = np.array(params.speed_profiles, dtype=float)
-        self._k = np.array(params.gains, dtype=float)
-        self._scale = params.scale()
+        # State as plain lists: N is a handful of vehicles and every method runs every control
+        # step, where scalar loops beat numpy's per-call overhead several times over.
+        self._hat: list[list[float]] = [g0.astype(float).tolist() for _ in range(n)]
+        self._rate = (np.array(params.speed_profiles) / np.array(params.lengths)).tolist()
+        self._vp = [float(v) for v in params.speed_profiles]
+        self._k = [float(k) for k in params.gains]
+        self._scale = params.scale().tolist()
         deg = graph.degree
-        self._inv_degree = np.divide(1.0, deg, out=np.zeros_like(deg), where=deg > 0)
+        self._inv_degree = np.divide(1.0, deg, out=np.zeros_like(deg), where=deg > 0).tolist()
+        adj = graph.adjacency.tolist()
+        self._links = [[(j, a) for j, a in enumerate(row) if a > 0] for row in adj]
+        self._neighbours = [graph.neighbours(i) for i in range(n)]
+        self._rate_dt: tuple[float, list[float]] = (math.nan, [])
+
+    @property
+    def gamma_hat(self) -> np.ndarray:
+        """(N, N) the estimates, row i vehicle i's view (a copy)."""
+        return np.array(self._hat)
+
+    def estimate(self, i: int, j: int) -> float:
+        """Vehicle i's estimate of vehicle j's coordination state."""
+        return self._hat[i][j]
 
     def communicate(self, t: float, gamma: np.ndarray) -> np.ndarray:
         """Deliver due messages, then let each vehicle test its trigger and broadcast.
@@ -168,41 +188,57 @@ class EventTriggeredCPF:
         Returns:
             (N,) bool, which vehicles broadcast at t.
         """
-        for t_del, t_sent, j, i, value in self.channel.due(t):
-            self.gamma_hat[i, j] = value + (t_del - t_sent) * self._rate[j]
+        self._deliver(t)
         n = self.graph.size
         g = np.asarray(gamma, dtype=float).tolist()
-        own = np.diagonal(self.gamma_hat).tolist()
+        hat = self._hat
         fired = np.zeros(n, dtype=bool)
         if isinstance(self.trigger, TimeTrigger):  # one threshold for all vehicles at this time
             thr = self.trigger.c0 + self.trigger.c1 * math.exp(-self.trigger.c2 * t)
-            hits = [i for i in range(n) if abs(own[i] - g[i]) - thr > 0]
+            hits = [i for i in range(n) if abs(hat[i][i] - g[i]) - thr > 0]
         else:
+            hat_np = self.gamma_hat
             hits = [i for i in range(n)
-                    if self.trigger.value(t, i, own[i] - g[i], self.gamma_hat[i], self.graph) > 0]
+                    if self.trigger.value(t, i, hat[i][i] - g[i], hat_np[i], self.graph) > 0]
         for i in hits:
             fired[i] = True
-            self.gamma_hat[i, i] = g[i]
-            self.channel.send(t, i, g[i], self.graph.neighbours(i))
-        # messages with zero delay arrive at once
-        for t_del, t_sent, j, i, value in self.channel.due(t):
-            self.gamma_hat[i, j] = value + (t_del - t_sent) * self._rate[j]
+            hat[i][i] = g[i]
+            self.channel.send(t, i, g[i], self._neighbours[i])
+        if hits:  # messages with zero delay arrive at once
+            self._deliver(t)
         return fired
 
+    def _deliver(self, t: float) -> None:
+        """Apply the messages due by t (the estimator's model carried over each one's delay)."""
+        if not self.channel.pending:
+            return
+        for t_del, t_sent, j, i, value in self.channel.due(t):
+            self._hat[i][j] = value + (t_del - t_sent) * self._rate[j]
+
     def command(self, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Desired speeds from each vehicle's own gamma and its estimates of the others.
+        """Desired speeds from each vehicle's own gamma and its estimates of the others:
+        eps_i = (gamma_i - (1/|N_i|) sum_j a_ij gamma_hat^[i]_j) (Eq. 4.8 / 4.12, 0 mean for an
+        isolated vehicle), v_d,i = v_p,i - k_i tanh(eps_i).
 
         Returns:
             (v_d [m/s], eps in the law's unit), each (N,).
         """
-        eps = (np.asarray(gamma) - self._mean_weights_hat()) * self._scale
-        return self._vp - self._k * np.tanh(eps), eps
-
-    def _mean_weights_hat(self) -> np.ndarray:
-        """(1/|N_i|) sum_j a_ij gamma_hat^[i]_j for every i at once (0 for isolated vehicles), so
-        that eps_i = gamma_i - this is Eq. 4.8 / 4.12."""
-        return (self.graph.adjacency * self.gamma_hat).sum(axis=1) * self._inv_degree
+        g = np.asarray(gamma, dtype=float).tolist()
+        v_d, eps = [], []
+        for i, (row, links) in enumerate(zip(self._hat, self._links, strict=True)):
+            acc = 0.0
+            for j, a in links:
+                acc += a * row[j]
+            e = (g[i] - acc * self._inv_degree[i]) * self._scale[i]
+            eps.append(e)
+            v_d.append(self._vp[i] - self._k[i] * math.tanh(e))
+        return np.array(v_d), np.array(eps)
 
     def propagate(self, dt: float) -> None:
         """Run every estimate open loop over one step: gamma_hat_j += v_p,j / L_j dt."""
-        self.gamma_hat += self._rate[None, :] * dt
+        if self._rate_dt[0] != dt:
+            self._rate_dt = (dt, [r * dt for r in self._rate])
+        step = self._rate_dt[1]
+        for row in self._hat:
+            for j, d in enumerate(step):
+                row[j] += d

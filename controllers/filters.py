@@ -249,6 +249,14 @@ class FilterBank:
                 raise ConfigError("filter bank: the filters must share F and Q")
         self.x = np.stack([f.kf.x for f in self.filters])
         self.P = np.stack([f.kf.P for f in self.filters])
+        n, dim = self.x.shape[:2]
+        # row-major vec(F P F^T) = (F kron F) vec(P): the whole bank's prediction is then one
+        # (n, dim) x (dim, dim) and one (n, dim^2) x (dim^2, dim^2) product
+        self._x_rows, self._p_rows = self.x.reshape(n, dim), self.P.reshape(n, dim * dim)
+        self._f_t = np.ascontiguousarray(self.F.T)
+        self._ff_t = np.ascontiguousarray(np.kron(self.F, self.F).T)
+        self._q_row = self.Q.ravel().copy()
+        self._b_t = np.ascontiguousarray(self.B.T) if self.B is not None else None
         for i in range(len(self.filters)):
             self._bind(i)
 
@@ -268,11 +276,11 @@ class FilterBank:
         Args:
             inputs: (n, 2) inputs u (the DVL velocities of a CKF bank), or None.
         """
-        x = self.F @ self.x
+        x = self._x_rows @ self._f_t
         if inputs is not None:
             u = np.asarray(inputs, dtype=float)
             if not np.isfinite(u).all():
                 raise ConfigError("ckf: DVL velocity is not finite")
-            x += self.B @ u[..., None]
-        self.x[...] = x
-        self.P[...] = self.F @ self.P @ self.F.T + self.Q
+            x += u @ self._b_t
+        self._x_rows[...] = x
+        self._p_rows[...] = self._p_rows @ self._ff_t + self._q_row

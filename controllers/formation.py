@@ -22,7 +22,7 @@ from controllers.filters import EKF_Q, EKF_R_M2, ComplementaryKF, FilterBank, Ra
 from controllers.kinematics import KinematicPlant, TurnRateLimit
 from controllers.mpf import FrameState, MovingPathTracker
 from controllers.paths import Path, circle
-from controllers.pf import LapierreParams, LapierrePF, frenet_errors
+from controllers.pf import LapierreParams, LapierrePF, frenet_at
 from medusa_sim.errors import ConfigError
 
 FRAMES = ("auv_position", "auv_virtual_target", "ekf", "virtual_circle")
@@ -264,6 +264,13 @@ class FormationController:
             self.ekf_bank = FilterBank(self.ekfs)
             self.ckf_bank = FilterBank(self.ckfs) if self.ckfs else None
         self.last: dict = {}
+        self.last_auv_omega = np.zeros(na)  # the AUVs' last turn-rate commands (a rotating frame's rate)
+        self._auv_vp_l, self._asv_vp_l = self.auv_vp.tolist(), self.asv_vp.tolist()
+        self._net_f_vp_l = self.net_f_vp.tolist() if self.net_f is not None else []
+        self._networks = [n for n in (self.net_auv, self.net_asv, self.net_f) if n is not None]
+        self._no_fire_auv, self._no_fire_asv, self._no_fire_f = (np.zeros(m, dtype=bool) for m in (na, ns, 2))
+        for z in (self._no_fire_auv, self._no_fire_asv, self._no_fire_f):
+            z.flags.writeable = False  # shared "nobody broadcast" rows
         if ns:
             frame0 = self.frame(0.0, auv_pose, np.zeros((na, 2)))
             for k, tr in enumerate(self.trackers):
@@ -303,8 +310,8 @@ class FormationController:
         if s.frame == "auv_position":
             th = auv_pose[k, 2]
             return FrameState(auv_pose[k, 0], auv_pose[k, 1], auv_vel[k, 0], auv_vel[k, 1],
-                              th if s.rotating else 0.0, self.last.get("auv_omega", np.zeros(self.na))[k]
-                              if s.rotating else 0.0)
+                              th if s.rotating else 0.0,
+                              float(self.last_auv_omega[k]) if s.rotating else 0.0)
         law = self.auv_laws[k]
         x, y, th, kappa = law.path.point(law.s)
         v = self.auv_vp[k]
@@ -327,86 +334,81 @@ class FormationController:
         """
         s, dt = self.setup, self.dt
         cm = s.cmfc
-        nav = self.nav_position(auv_pose)
+        na, ns = self.na, self.ns
+        nav_l = self.nav_position(auv_pose).tolist()
+        vp_a, vp_s = self._auv_vp_l, self._asv_vp_l
         g_a = self.auv_gamma()
-        fired_a = np.zeros(self.na, dtype=bool)
-        v_a = self.auv_vp.copy()
+        fired_a = self._no_fire_auv
+        v_a = vp_a
         if self.net_auv is not None:
             fired_a = self.net_auv.communicate(t, g_a)
-            v_a, _ = self.net_auv.command(g_a)
+            v_a = self.net_auv.command(g_a)[0].tolist()
         elif self.cont_auv is not None:
-            v_a, _ = self.cont_auv.command(g_a)
-        vc_a = v_a - self.auv_vp
-        nav_l = nav.tolist()
-        geom_a = [law.geometry(p[0], p[1]) for law, p in zip(self.auv_laws, nav_l, strict=True)]
-        e_f_a = np.array([math.hypot(g[0], g[1]) for g in geom_a])
+            v_a = self.cont_auv.command(g_a)[0].tolist()
+        tgt_a = [law.target() for law in self.auv_laws]
+        geom_a = [frenet_at(tp, p[0], p[1]) for tp, p in zip(tgt_a, nav_l, strict=True)]
+        e_f_a = [math.hypot(g[0], g[1]) for g in geom_a]
         if not (self.ckfs and s.filters.navigate_on_ckf):  # navigating on the truth
             e_true_a = e_f_a
         else:
-            e_true_a = np.array([math.hypot(*frenet_errors(law.path, law.s, p[0], p[1])[:2])
-                                 for law, p in zip(self.auv_laws, auv_pose.tolist(), strict=True)])
-        fired_f = np.zeros(2, dtype=bool)
-        v_cf = np.zeros(2)
+            e_true_a = [math.hypot(*frenet_at(tp, p[0], p[1])[:2])
+                        for tp, p in zip(tgt_a, auv_pose.tolist(), strict=True)]
+        fired_f = self._no_fire_f
+        v_cf = (0.0, 0.0)
         if cm is not None:
             g_f = np.array([self.circle.gamma, g_a[s.frame_auv]])
             fired_f = self.net_f.communicate(t, g_f)
-            v_f, _ = self.net_f.command(g_f)
-            v_cf = v_f - self.net_f_vp
-        speed_a = np.empty(self.na)
-        for i in range(self.na):
-            if cm is None:
-                speed_a[i] = v_a[i]
-            elif i == s.frame_auv:
-                speed_a[i] = elected_target_speed(self.auv_vp[i], vc_a[i], v_cf[1], e_f_a[i], cm.k_s)
-            else:
-                speed_a[i] = scpf_speed(self.auv_vp[i], vc_a[i], e_f_a[i], cm.k_s)
-        if s.filters is not None and t < s.filters.pre_estimation_s:
-            speed_a[:] = 0.0
-        omega_a = np.empty(self.na)
+            v_f = self.net_f.command(g_f)[0].tolist()
+            v_cf = (v_f[0] - self._net_f_vp_l[0], v_f[1] - self._net_f_vp_l[1])
+        if cm is None:
+            speed_a = list(v_a)
+        else:
+            speed_a = [scpf_speed(vp_a[i], v_a[i] - vp_a[i], e_f_a[i], cm.k_s) for i in range(na)]
+            i = s.frame_auv
+            speed_a[i] = elected_target_speed(vp_a[i], v_a[i] - vp_a[i], v_cf[1], e_f_a[i], cm.k_s)
+        pre = s.filters is not None and t < s.filters.pre_estimation_s
+        if pre:
+            speed_a = [0.0] * na
+        omega_a = [0.0] * na
         psi_a = auv_pose[:, 2].tolist()
-        for i, (law, v) in enumerate(zip(self.auv_laws, speed_a.tolist(), strict=True)):
+        for i, (law, v) in enumerate(zip(self.auv_laws, speed_a, strict=True)):
             out = law.command(nav_l[i][0], nav_l[i][1], psi_a[i], v, geometry=geom_a[i])
             omega_a[i] = out.omega
             law.advance(out.s_dot, dt)
-        frame = self.frame(t, auv_pose, auv_vel) if self.ns else NO_FRAME
+        frame = self.frame(t, auv_pose, auv_vel) if ns else NO_FRAME  # on last step's omega
+        omega_arr = self.last_auv_omega = np.array(omega_a)
+        fired_s = self._no_fire_asv
+        v_s = vp_s
         g_s = self.asv_gamma()
-        fired_s = np.zeros(self.ns, dtype=bool)
-        vc_s = np.zeros(self.ns)
         if self.net_asv is not None:
             fired_s = self.net_asv.communicate(t, g_s)
-            v_s, _ = self.net_asv.command(g_s)
-            vc_s = v_s - self.asv_vp
-        e_f_s = np.empty(self.ns)
+            v_s = self.net_asv.command(g_s)[0].tolist()
         asv_l = asv_pose.tolist()
-        for k, tr in enumerate(self.trackers):
+        tgt_s = [tr.law.target() for tr in self.trackers]
+        e_f_s = []
+        for k, tp in enumerate(tgt_s):
             xr, yr = frame.to_frame(asv_l[k][0], asv_l[k][1])
-            e_f_s[k] = math.hypot(*frenet_errors(tr.path, tr.law.s, xr, yr)[:2])
+            e_f_s.append(math.hypot(*frenet_at(tp, xr, yr)[:2]))
         gamma_err = 0.0
         if cm is not None:
-            gamma_err = self.circle.gamma - self.net_f.gamma_hat[0, 1]
-        speed_s = np.empty(self.ns)
-        for k in range(self.ns):
-            if cm is None:
-                speed_s[k] = self.asv_vp[k] + vc_s[k]
-            else:
-                speed_s[k] = tracker_speed(self.asv_vp[k], vc_s[k], gamma_err, e_f_s[k], cm.k_g, cm.k_s)
-        if s.filters is not None and t < s.filters.pre_estimation_s:
-            speed_s[:] = self.asv_vp
+            gamma_err = self.circle.gamma - self.net_f.estimate(0, 1)
+            speed_s = [tracker_speed(vp_s[k], v_s[k] - vp_s[k], gamma_err, e_f_s[k], cm.k_g, cm.k_s)
+                       for k in range(ns)]
+        else:
+            speed_s = [vp_s[k] + (v_s[k] - vp_s[k]) for k in range(ns)]
+        if pre:
+            speed_s = list(vp_s)
         lim = s.asv_limit.limit_radps if s.asv_limit.kind == "clip" else math.inf
-        cmds = [tr.step(frame, asv_l[k][0], asv_l[k][1], asv_l[k][2], v, dt, lim)
-                for k, (tr, v) in enumerate(zip(self.trackers, speed_s.tolist(), strict=True))]
+        cmds = [tr.step(frame, asv_l[k][0], asv_l[k][1], asv_l[k][2], v, dt, lim, tgt_s[k])
+                for k, (tr, v) in enumerate(zip(self.trackers, speed_s, strict=True))]
         if self.circle is not None:
-            self.circle.step(sum(e_f_s.tolist()) / self.ns, float(v_cf[0]), dt)
-        if self.net_auv is not None:
-            self.net_auv.propagate(dt)
-        if self.net_asv is not None:
-            self.net_asv.propagate(dt)
-        if self.net_f is not None:
-            self.net_f.propagate(dt)
-        self.last = {"auv_omega": omega_a, "fired_auv": fired_a, "fired_asv": fired_s, "fired_f": fired_f,
+            self.circle.step(sum(e_f_s) / ns, v_cf[0], dt)
+        for net in self._networks:
+            net.propagate(dt)
+        self.last = {"auv_gamma": g_a, "asv_gamma": g_s, "fired_auv": fired_a, "fired_asv": fired_s, "fired_f": fired_f,
                      "e_f_auv": e_f_a, "pf_error_auv": e_true_a, "e_f_asv": e_f_s, "gamma_err": gamma_err,
                      "frame": frame}
-        return StepCommands(speed_a, omega_a, np.array([c.speed for c in cmds]),
+        return StepCommands(np.array(speed_a), omega_arr, np.array([c.speed for c in cmds]),
                             np.array([c.yaw_rate for c in cmds]), np.array([c.heading for c in cmds]))
 
     def sense(self, auv_pose: np.ndarray, asv_pose: np.ndarray, auv_water_vel: np.ndarray) -> None:
@@ -560,10 +562,9 @@ class KinematicBackend:
         """
         if self.current is not None:
             self.plant.current_ned = np.asarray(self.current.sample(t)[0], dtype=float)
-        th = self.plant.pose[: self.na, 2].copy()
-        self.plant.step(np.concatenate([cmd.auv_speed, cmd.asv_speed]),
-                        np.concatenate([cmd.auv_omega, cmd.asv_omega]), dt)
-        water = np.stack([cmd.auv_speed * np.cos(th), cmd.auv_speed * np.sin(th)], axis=1)
+        self.plant.step(cmd.auv_speed.tolist() + cmd.asv_speed.tolist(),
+                        cmd.auv_omega.tolist() + cmd.asv_omega.tolist(), dt)
+        water = self.plant.water_velocity_ned[: self.na]
         return water, water + self.plant.current_ned
 
 
@@ -593,26 +594,28 @@ def run(setup: FormationSetup, backend=None) -> FormationRun:
     fired = {"broadcasts_auv": np.zeros((n_t, na), bool), "broadcasts_asv": np.zeros((n_t, ns), bool),
              "broadcasts_cmfc": np.zeros((n_t, 2), bool)}
     auv_vel = np.zeros((na, 2))
+    r = rec  # the rows written every step, bound once
+    r_auv, r_asv, r_ga, r_gs, r_cg = r["auv_pose"], r["asv_pose"], r["auv_gamma"], r["asv_gamma"], r["circle_gamma"]
+    r_ekx, r_ekp, r_ckx, r_ckp = r["ekf_x"], r["ekf_p"], r["ckf_x"], r["ckf_p"]
+    r_es, r_ge, r_ea, r_fr = r["asv_pf_error"], r["gamma_error"], r["auv_pf_error"], r["frame_xy"]
+    r_us, r_ws, r_ua, r_wa = r["auv_speed"], r["auv_omega"], r["asv_speed"], r["asv_omega"]
+    f_a, f_s, f_f = fired["broadcasts_auv"], fired["broadcasts_asv"], fired["broadcasts_cmfc"]
     for k in range(n_t):
         t = k * dt
-        auv_pose, asv_pose = plant.auv_pose, plant.asv_pose
-        rec["auv_pose"][k], rec["asv_pose"][k] = auv_pose, asv_pose
-        rec["auv_gamma"][k], rec["asv_gamma"][k] = ctl.auv_gamma(), ctl.asv_gamma()
+        r_auv[k], r_asv[k] = plant.auv_pose, plant.asv_pose
         if ctl.circle is not None:
-            rec["circle_gamma"][k] = ctl.circle.gamma
+            r_cg[k] = ctl.circle.gamma
         if ctl.ekfs:
-            rec["ekf_x"][k], rec["ekf_p"][k] = ctl.ekf_bank.x[..., 0], ctl.ekf_bank.P
+            r_ekx[k], r_ekp[k] = ctl.ekf_bank.x[..., 0], ctl.ekf_bank.P
         if ctl.ckfs:
-            rec["ckf_x"][k], rec["ckf_p"][k] = ctl.ckf_bank.x[..., 0], ctl.ckf_bank.P
+            r_ckx[k], r_ckp[k] = ctl.ckf_bank.x[..., 0], ctl.ckf_bank.P
         cmd = ctl.step(t, *plant.measured(), auv_vel)
         last = ctl.last
-        rec["asv_pf_error"][k], rec["gamma_error"][k] = last["e_f_asv"], last["gamma_err"]
-        rec["auv_pf_error"][k] = last["pf_error_auv"]
-        rec["frame_xy"][k] = last["frame"].x, last["frame"].y
-        fired["broadcasts_auv"][k], fired["broadcasts_asv"][k] = last["fired_auv"], last["fired_asv"]
-        fired["broadcasts_cmfc"][k] = last["fired_f"]
-        rec["auv_speed"][k], rec["auv_omega"][k] = cmd.auv_speed, cmd.auv_omega
-        rec["asv_speed"][k], rec["asv_omega"][k] = cmd.asv_speed, cmd.asv_omega
+        r_ga[k], r_gs[k] = last["auv_gamma"], last["asv_gamma"]  # the states the step started from
+        r_es[k], r_ge[k], r_ea[k] = last["e_f_asv"], last["gamma_err"], last["pf_error_auv"]
+        r_fr[k] = last["frame"].x, last["frame"].y
+        f_a[k], f_s[k], f_f[k] = last["fired_auv"], last["fired_asv"], last["fired_f"]
+        r_us[k], r_ws[k], r_ua[k], r_wa[k] = cmd.auv_speed, cmd.auv_omega, cmd.asv_speed, cmd.asv_omega
         water, auv_vel = plant.advance(t, cmd, dt)
         ctl.sense(plant.auv_pose, plant.asv_pose, water)
     deliveries = np.array(ctl.net_auv.channel.deliveries if ctl.net_auv is not None else [],

@@ -46,6 +46,21 @@ class TurnRateLimit:
             return self.limit_radps * np.tanh(omega)
         return omega
 
+    def apply_scalar(self, omega: float) -> float:
+        """:meth:`apply` for one command."""
+        if self.kind == "clip":
+            return min(max(omega, -self.limit_radps), self.limit_radps)
+        if self.kind == "tanh":
+            return self.limit_radps * math.tanh(omega)
+        return omega
+
+
+def _floats(values) -> list[float]:
+    """A 1-D array or sequence of numbers as a list of floats."""
+    if isinstance(values, list):
+        return [float(q) for q in values]
+    return np.asarray(values, dtype=float).ravel().tolist()
+
 
 class KinematicPlant:
     """N unicycles (Eq. 2.24).
@@ -77,26 +92,22 @@ class KinematicPlant:
         self.limits = [limits] * n if isinstance(limits, TurnRateLimit) else list(limits)
         if len(self.limits) != n:
             raise ConfigError(f"kinematic plant: {len(self.limits)} turn-rate limits for {n} vehicles")
-        self._uniform = all(lim == self.limits[0] for lim in self.limits)
-        self._clip = np.array([lim.kind == "clip" for lim in self.limits], dtype=bool)
-        self._tanh = np.array([lim.kind == "tanh" for lim in self.limits], dtype=bool)
-        self._lim = np.array([lim.limit_radps for lim in self.limits], dtype=float)
         self.current_ned = np.array(current_ned, dtype=float)
         if method not in ("exact", "euler"):
             raise ConfigError(f"kinematic plant: method = {method!r}: expected 'exact' or 'euler'")
         self.method = method
+        self.water_velocity_ned = np.zeros((n, 2))
 
     def saturate(self, omega: np.ndarray) -> np.ndarray:
         """The turn rates the vehicles actually achieve for the commands [rad/s]."""
-        if self._uniform:
-            return self.limits[0].apply(omega)
-        w = np.array(omega, dtype=float)
-        w[self._clip] = np.minimum(np.maximum(w[self._clip], -self._lim[self._clip]), self._lim[self._clip])
-        w[self._tanh] = self._lim[self._tanh] * np.tanh(w[self._tanh])
-        return w
+        return np.array([lim.apply_scalar(w) for lim, w in zip(self.limits, _floats(omega), strict=True)])
 
     def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
         """Advance all vehicles by dt with held speed and turn-rate commands.
+
+        Scalar ``math`` per vehicle (a few vehicles, every control step: cheaper than numpy on
+        length-N arrays). Also sets :attr:`water_velocity_ned`, the velocity through the water
+        v (cos theta, sin theta) at the start of the step, what a DVL measures.
 
         Args:
             v: (N,) surge speeds through the water [m/s].
@@ -106,21 +117,29 @@ class KinematicPlant:
         Returns:
             (N,) the turn rates applied after saturation [rad/s].
         """
-        v = np.asarray(v, dtype=float)
-        w = self.saturate(np.asarray(omega, dtype=float))
-        if not (np.isfinite(v).all() and np.isfinite(w).all()):
-            raise ConfigError("kinematic plant: speed or turn-rate command is not finite")
-        th = self.pose[:, 2]
-        if self.method == "euler":
-            self.pose[:, 0] += (v * np.cos(th) + self.current_ned[0]) * dt
-            self.pose[:, 1] += (v * np.sin(th) + self.current_ned[1]) * dt
-        else:
-            dth = w * dt
-            # displacement along an arc: v dt (sinc-like factors), exact for held v and omega
-            half = 0.5 * dth
-            chord = v * dt * np.sinc(half / math.pi)
-            mid = th + half
-            self.pose[:, 0] += chord * np.cos(mid) + self.current_ned[0] * dt
-            self.pose[:, 1] += chord * np.sin(mid) + self.current_ned[1] * dt
-        self.pose[:, 2] = th + w * dt
-        return w
+        v_l = _floats(v)
+        w_l = [lim.apply_scalar(w) for lim, w in zip(self.limits, _floats(omega), strict=True)]
+        if len(v_l) != len(w_l) or not math.isfinite(sum(v_l) + sum(w_l)):
+            raise ConfigError("kinematic plant: speed or turn-rate command is not finite (or has the "
+                              "wrong length)")
+        cx, cy = self.current_ned.tolist()
+        euler = self.method == "euler"
+        rows, water = self.pose.tolist(), []
+        for row, vi, wi in zip(rows, v_l, w_l, strict=True):
+            x, y, th = row
+            c, sn = math.cos(th), math.sin(th)
+            water.append((vi * c, vi * sn))
+            if euler:
+                row[0] = x + (vi * c + cx) * dt
+                row[1] = y + (vi * sn + cy) * dt
+            else:
+                # displacement along an arc: a chord of v dt sin(h) / h, exact for held v and omega
+                half = 0.5 * wi * dt
+                chord = vi * dt * (math.sin(half) / half if abs(half) > 1e-9 else 1.0 - half * half / 6.0)
+                mid = th + half
+                row[0] = x + chord * math.cos(mid) + cx * dt
+                row[1] = y + chord * math.sin(mid) + cy * dt
+            row[2] = th + wi * dt
+        self.pose[...] = rows
+        self.water_velocity_ned = np.array(water)
+        return np.array(w_l)

@@ -24,15 +24,24 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from controllers.paths import Path
 from controllers.pf import HeadingP, LapierreParams, LapierrePF, PFOutput, wrap
 from medusa_sim.errors import ConfigError
 
 
-@dataclass(frozen=True)
-class FrameState:
-    """The moving frame at one instant.
+class _FrameFields(NamedTuple):
+    x: float
+    y: float
+    vx: float = 0.0
+    vy: float = 0.0
+    angle: float = 0.0
+    rate: float = 0.0
+
+
+class FrameState(_FrameFields):
+    """The moving frame at one instant (an immutable record, checked finite when made).
 
     Attributes:
         x: origin North [m].
@@ -43,21 +52,21 @@ class FrameState:
         rate: omega_P [rad/s] (0 for a non-rotating frame).
     """
 
-    x: float
-    y: float
-    vx: float = 0.0
-    vy: float = 0.0
-    angle: float = 0.0
-    rate: float = 0.0
+    __slots__ = ()
 
-    def __post_init__(self) -> None:
-        if not math.isfinite(self.x + self.y + self.vx + self.vy + self.angle + self.rate):
-            raise ConfigError(f"moving frame is not finite: {self}")
+    def __new__(cls, x: float, y: float, vx: float = 0.0, vy: float = 0.0, angle: float = 0.0,
+                rate: float = 0.0) -> FrameState:
+        if not math.isfinite(x + y + vx + vy + angle + rate):
+            raise ConfigError(f"moving frame is not finite: x={x}, y={y}, vx={vx}, vy={vy}, "
+                              f"angle={angle}, rate={rate}")
+        return super().__new__(cls, x, y, vx, vy, angle, rate)
 
     def to_frame(self, x: float, y: float) -> tuple[float, float]:
         """Inertial position -> p_rel in {P}."""
-        c, s = math.cos(self.angle), math.sin(self.angle)
         dx, dy = x - self.x, y - self.y
+        if self.angle == 0.0:  # non-rotating: the same numbers as the rotation by 0, cheaper
+            return dx, dy
+        c, s = math.cos(self.angle), math.sin(self.angle)
         return c * dx + s * dy, -s * dx + c * dy
 
     def to_inertial(self, xr: float, yr: float) -> tuple[float, float]:
@@ -66,8 +75,7 @@ class FrameState:
         return self.x + c * xr - s * yr, self.y + s * xr + c * yr
 
 
-@dataclass(frozen=True)
-class MPFCommand:
+class MPFCommand(NamedTuple):
     """What a moving-path tracker asks of its vehicle at one control step.
 
     Attributes:
@@ -123,7 +131,8 @@ class MovingPathTracker:
         self.theta_rel = wrap(heading - (frame.angle if self.rotating else 0.0))
 
     def step(self, frame: FrameState, x: float, y: float, heading: float, v_rel: float,
-             dt: float, turn_limit: float = math.inf) -> MPFCommand:
+             dt: float, turn_limit: float = math.inf,
+             target: tuple[float, float, float, float] | None = None) -> MPFCommand:
         """Command for this control step, then advance the law's state by dt.
 
         Args:
@@ -134,20 +143,23 @@ class MovingPathTracker:
             v_rel: the tracker's speed along its path in {P} (from its CPF layer) [m/s].
             dt: control step [s].
             turn_limit: clip on the relative turn rate (the thesis's ASV limit) [rad/s].
+            target: the law's virtual-target point ``law.target()``, if the caller has it.
 
         Returns:
             The command.
         """
         xr, yr = frame.to_frame(self.xv, self.yv)
-        out = self.law.command(xr, yr, self.theta_rel, v_rel)
-        ux, uy = v_rel * math.cos(self.theta_rel), v_rel * math.sin(self.theta_rel)
-        vx_rel, vy_rel = ux, uy
+        out = self.law.command(xr, yr, self.theta_rel, v_rel, geometry=self.law.geometry(xr, yr, target))
+        vx_rel, vy_rel = v_rel * math.cos(self.theta_rel), v_rel * math.sin(self.theta_rel)
         if self.rotating:
             vx_rel -= frame.rate * yr
             vy_rel += frame.rate * xr
-        c, s = math.cos(frame.angle), math.sin(frame.angle)
-        px = frame.vx + c * vx_rel - s * vy_rel
-        py = frame.vy + s * vx_rel + c * vy_rel
+        if frame.angle == 0.0:  # a non-rotating frame: R = I (the same numbers, no trigonometry)
+            px, py = frame.vx + vx_rel, frame.vy + vy_rel
+        else:
+            c, s = math.cos(frame.angle), math.sin(frame.angle)
+            px = frame.vx + c * vx_rel - s * vy_rel
+            py = frame.vy + s * vx_rel + c * vy_rel
         ref_x, ref_y = self.xv, self.yv
         cx, cy = self.k_track * (ref_x - x), self.k_track * (ref_y - y)
         norm = math.hypot(cx, cy)

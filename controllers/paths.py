@@ -9,6 +9,7 @@ that overshoots an end stays well defined.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -218,8 +219,8 @@ class CompositePath(Path):
                                   f"kink {kink:.3g} rad)")
         self.sections = tuple(sections)
         self.closed = closed
-        self._starts = np.cumsum([0.0] + [sec.length for sec in sections])
-        self.length = float(self._starts[-1])
+        self._starts = np.cumsum([0.0] + [sec.length for sec in sections]).tolist()
+        self.length = self._starts[-1]
 
     def point(self, s: float) -> tuple[float, float, float, float]:
         if self.closed:
@@ -229,8 +230,8 @@ class CompositePath(Path):
             x, y, th, _ = self.point(end)
             d = s - end
             return x + d * math.cos(th), y + d * math.sin(th), th, 0.0
-        k = min(int(np.searchsorted(self._starts, s, side="right")) - 1, len(self.sections) - 1)
-        return self.sections[k].point(s - float(self._starts[k]))
+        k = min(bisect.bisect_right(self._starts, s) - 1, len(self.sections) - 1)
+        return self.sections[k].point(s - self._starts[k])
 
 
 def lawn_mower(start: tuple[float, float], leg_length: float, spacing: float, n_legs: int,
@@ -304,6 +305,7 @@ class Lemniscate(Path):
         cum[2::2] = np.cumsum(corr)
         cum[1::2] = cum[:-1:2] + seg[0::2] * corr / fine
         self._t, self._s = t, cum
+        self._s_list = cum.tolist()  # bisect on a list: a scalar lookup without numpy overhead
         self._dtds = 1.0 / np.hypot(*self._dxy(t))
         self.length = float(cum[-1])
 
@@ -321,7 +323,7 @@ class Lemniscate(Path):
 
     def _t_of_s(self, s: float) -> float:
         """Cubic Hermite inversion of the table, with slopes dt/ds = 1 / |r'(t)|."""
-        k = min(int(np.searchsorted(self._s, s, side="right")) - 1, len(self._s) - 2)
+        k = min(bisect.bisect_right(self._s_list, s) - 1, len(self._s) - 2)
         s0, s1 = self._s[k], self._s[k + 1]
         h = s1 - s0
         u = (s - s0) / h

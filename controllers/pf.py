@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from controllers.paths import Path
 from medusa_sim.errors import ConfigError
@@ -34,13 +35,14 @@ def _check_gains(owner: str, **gains: float) -> None:
 
 
 def _check_pose(owner: str, x: float, y: float, theta: float, v: float) -> None:
-    if not all(math.isfinite(q) for q in (x, y, theta, v)):
+    # one isfinite on the sum: NaN or inf in any term makes it non-finite (runs every step)
+    if not math.isfinite(x + y + theta + v):
         raise ConfigError(f"{owner}: pose or speed is not finite: x={x}, y={y}, theta={theta}, v={v}")
 
 
-@dataclass(frozen=True)
-class PFOutput:
-    """What a path-following law computed at one control step.
+class PFOutput(NamedTuple):
+    """What a path-following law computed at one control step (an immutable record; a named
+    tuple because one is made per vehicle per control step).
 
     Attributes:
         omega: turn-rate command [rad/s] (for heading laws: from the heading loop, if any).
@@ -72,7 +74,12 @@ def frenet_errors(path: Path, s: float, x: float, y: float) -> tuple[float, floa
     Returns:
         (s1, y1, theta_c, curvature): along- and cross-track [m], tangent angle, curvature.
     """
-    px, py, th, kappa = path.point(s)
+    return frenet_at(path.point(s), x, y)
+
+
+def frenet_at(point: tuple[float, float, float, float], x: float, y: float) -> tuple[float, float, float, float]:
+    """:func:`frenet_errors` about a path point already evaluated, ``path.point(s)``."""
+    px, py, th, kappa = point
     c, sn = math.cos(th), math.sin(th)
     dx, dy = x - px, y - py
     return c * dx + sn * dy, -sn * dx + c * dy, th, kappa
@@ -143,9 +150,15 @@ class LapierrePF:
         sech2 = 1 - th * th
         return -p.theta_a * th, -p.theta_a * p.k_delta * v * sech2, -p.theta_a * p.k_delta * y1 * sech2
 
-    def geometry(self, x: float, y: float) -> tuple[float, float, float, float]:
-        """(s1, y1, theta_c, curvature) of (x, y) about the current virtual target."""
-        return frenet_errors(self.path, self.s, x, y)
+    def target(self) -> tuple[float, float, float, float]:
+        """The virtual target's path point (x, y, theta_c, curvature) now."""
+        return self.path.point(self.s)
+
+    def geometry(self, x: float, y: float,
+                 target: tuple[float, float, float, float] | None = None) -> tuple[float, float, float, float]:
+        """(s1, y1, theta_c, curvature) of (x, y) about the current virtual target (``target``:
+        :meth:`target`, if the caller already has it)."""
+        return frenet_at(self.target() if target is None else target, x, y)
 
     def command(self, x: float, y: float, theta_m: float, v: float, v_dot: float = 0.0,
                 geometry: tuple[float, float, float, float] | None = None) -> PFOutput:
