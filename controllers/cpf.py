@@ -155,15 +155,15 @@ class ContinuousCPF:
         self._k = np.array(params.gains, dtype=float)
         self._scale = params.scale()
 
-    def command(self, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def command(self, gamma: np.ndarray | list[float]) -> tuple[list[float], list[float]]:
         """Desired speeds for the current coordination states.
 
         Args:
             gamma: (N,) unwrapped coordination states.
 
         Returns:
-            (v_d [m/s], eps in the law's unit), each (N,).
+            (v_d [m/s], eps in the law's unit), each a list of N floats.
         """
         eps = self._scale * (self.graph.normalised_laplacian @ np.asarray(gamma, dtype=float))
-        return self._vp - self._k * np.tanh(eps), eps
+        return (self._vp - self._k * np.tanh(eps)).tolist(), eps.tolist()
 

@@ -19,6 +19,11 @@ from controllers.cpf import CPFParams, Graph
 from medusa_sim.errors import ConfigError
 
 
+def _floats(values) -> list[float]:
+    """Coordination states as a list of floats (lists pass through)."""
+    return values if isinstance(values, list) else np.asarray(values, dtype=float).tolist()
+
+
 @dataclass(frozen=True)
 class TimeTrigger:
     """Time-dependent trigger (Eq. 4.16, Table 4.1): h = |e| - (c0 + c1 exp(-c2 t)).
@@ -168,6 +173,9 @@ class EventTriggeredCPF:
         self._links = [[(j, a) for j, a in enumerate(row) if a > 0] for row in adj]
         self._neighbours = [graph.neighbours(i) for i in range(n)]
         self._rate_dt: tuple[float, list[float]] = (math.nan, [])
+        self._n, self._time_trigger = n, isinstance(trigger, TimeTrigger)
+        self._nobody = np.zeros(n, dtype=bool)
+        self._nobody.flags.writeable = False  # returned when no vehicle broadcasts
 
     @property
     def gamma_hat(self) -> np.ndarray:
@@ -186,26 +194,27 @@ class EventTriggeredCPF:
             gamma: (N,) true coordination states (each vehicle knows only its own).
 
         Returns:
-            (N,) bool, which vehicles broadcast at t.
+            (N,) bool, which vehicles broadcast at t (read-only when none did).
         """
         self._deliver(t)
-        n = self.graph.size
-        g = np.asarray(gamma, dtype=float).tolist()
+        n = self._n
+        g = _floats(gamma)
         hat = self._hat
-        fired = np.zeros(n, dtype=bool)
-        if isinstance(self.trigger, TimeTrigger):  # one threshold for all vehicles at this time
+        if self._time_trigger:  # one threshold for all vehicles at this time
             thr = self.trigger.c0 + self.trigger.c1 * math.exp(-self.trigger.c2 * t)
             hits = [i for i in range(n) if abs(hat[i][i] - g[i]) - thr > 0]
         else:
             hat_np = self.gamma_hat
             hits = [i for i in range(n)
                     if self.trigger.value(t, i, hat[i][i] - g[i], hat_np[i], self.graph) > 0]
+        if not hits:
+            return self._nobody
+        fired = np.zeros(n, dtype=bool)
         for i in hits:
             fired[i] = True
             hat[i][i] = g[i]
             self.channel.send(t, i, g[i], self._neighbours[i])
-        if hits:  # messages with zero delay arrive at once
-            self._deliver(t)
+        self._deliver(t)  # messages with zero delay arrive at once
         return fired
 
     def _deliver(self, t: float) -> None:
@@ -215,15 +224,15 @@ class EventTriggeredCPF:
         for t_del, t_sent, j, i, value in self.channel.due(t):
             self._hat[i][j] = value + (t_del - t_sent) * self._rate[j]
 
-    def command(self, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def command(self, gamma: np.ndarray | list[float]) -> tuple[list[float], list[float]]:
         """Desired speeds from each vehicle's own gamma and its estimates of the others:
         eps_i = (gamma_i - (1/|N_i|) sum_j a_ij gamma_hat^[i]_j) (Eq. 4.8 / 4.12, 0 mean for an
         isolated vehicle), v_d,i = v_p,i - k_i tanh(eps_i).
 
         Returns:
-            (v_d [m/s], eps in the law's unit), each (N,).
+            (v_d [m/s], eps in the law's unit), each a list of N floats.
         """
-        g = np.asarray(gamma, dtype=float).tolist()
+        g = _floats(gamma)
         v_d, eps = [], []
         for i, (row, links) in enumerate(zip(self._hat, self._links, strict=True)):
             acc = 0.0
@@ -232,7 +241,7 @@ class EventTriggeredCPF:
             e = (g[i] - acc * self._inv_degree[i]) * self._scale[i]
             eps.append(e)
             v_d.append(self._vp[i] - self._k[i] * math.tanh(e))
-        return np.array(v_d), np.array(eps)
+        return v_d, eps
 
     def propagate(self, dt: float) -> None:
         """Run every estimate open loop over one step: gamma_hat_j += v_p,j / L_j dt."""

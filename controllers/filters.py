@@ -14,7 +14,9 @@ import math
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
+from filterpy.kalman import update as kalman_update
 
+from controllers.filter_kernel import bank_predict_kernel
 from medusa_sim.errors import ConfigError
 
 #: SPEC 5 / Eq. 6.9: EKF process noise per step and range variance.
@@ -132,30 +134,25 @@ class RangeEKF(_FilterState):
         if not (np.isfinite(z).all() and np.isfinite(q).all()):
             raise ConfigError("ekf: range or tracker position is not finite")
         r = np.diag(np.broadcast_to(np.asarray(variance_m2, dtype=float), (len(z),)))
-
-        def h(x):
-            return np.hypot(x[0, 0] - q[:, 0], x[1, 0] - q[:, 1]).reshape(-1, 1)
-
-        def jac(x):
-            d = np.maximum(h(x), 1e-6)
-            jm = np.zeros((len(q), 4))
-            jm[:, 0] = (x[0, 0] - q[:, 0]) / d[:, 0]
-            jm[:, 1] = (x[1, 0] - q[:, 1]) / d[:, 0]
-            return jm
-
-        hm = jac(self.kf.x)
-        innov = z - h(self.kf.x)
-        s = hm @ self.kf.P @ hm.T + r
+        kf = self.kf
+        dx, dy = kf.x[0, 0] - q[:, 0], kf.x[1, 0] - q[:, 1]
+        h = np.hypot(dx, dy).reshape(-1, 1)  # h_j(x) = ||p - q_j||
+        d = np.maximum(h[:, 0], 1e-6)
+        hm = np.zeros((len(q), 4))  # its Jacobian (Eq. 6.5)
+        hm[:, 0], hm[:, 1] = dx / d, dy / d
+        innov = z - h
+        s = hm @ kf.P @ hm.T + r
         nis = (innov.T @ np.linalg.solve(s, innov)).item()
         if nis > self.GATE_PER_DOF * len(z):
             self.rejected += 1
             if self.rejected >= self.max_rejections:
-                self.kf.P[:2, :2] += self.reset_variance_m2 * np.eye(2)
+                kf.P[:2, :2] += self.reset_variance_m2 * np.eye(2)
                 self.rejected, self.resets = 0, self.resets + 1
             return False
         self.rejected = 0
-        self.kf.dim_z = len(z)
-        self.kf.update(z, jac, h, R=r)
+        # the EKF update is the linear one on the linearised measurement z - h(x) + H x (filterpy's
+        # functional update: K = P H^T S^-1, Joseph-form P), without the filter object's bookkeeping
+        kf.x, kf.P = kalman_update(kf.x, kf.P, innov + hm @ kf.x, r, hm)
         self.nis = nis
         return True
 
@@ -250,13 +247,10 @@ class FilterBank:
         self.x = np.stack([f.kf.x for f in self.filters])
         self.P = np.stack([f.kf.P for f in self.filters])
         n, dim = self.x.shape[:2]
-        # row-major vec(F P F^T) = (F kron F) vec(P): the whole bank's prediction is then one
-        # (n, dim) x (dim, dim) and one (n, dim^2) x (dim^2, dim^2) product
-        self._x_rows, self._p_rows = self.x.reshape(n, dim), self.P.reshape(n, dim * dim)
-        self._f_t = np.ascontiguousarray(self.F.T)
-        self._ff_t = np.ascontiguousarray(np.kron(self.F, self.F).T)
-        self._q_row = self.Q.ravel().copy()
-        self._b_t = np.ascontiguousarray(self.B.T) if self.B is not None else None
+        self._x_rows = self.x.reshape(n, dim)  # views on the bank's arrays
+        self._no_input = np.zeros((n, 1))
+        self._b = np.ascontiguousarray(self.B, dtype=float) if self.B is not None else np.zeros((dim, 1))
+        self._f, self._q = np.ascontiguousarray(self.F, dtype=float), np.ascontiguousarray(self.Q, dtype=float)
         for i in range(len(self.filters)):
             self._bind(i)
 
@@ -276,11 +270,19 @@ class FilterBank:
         Args:
             inputs: (n, 2) inputs u (the DVL velocities of a CKF bank), or None.
         """
-        x = self._x_rows @ self._f_t
-        if inputs is not None:
-            u = np.asarray(inputs, dtype=float)
-            if not np.isfinite(u).all():
-                raise ConfigError("ckf: DVL velocity is not finite")
-            x += u @ self._b_t
+        bank_predict_kernel(self._x_rows, self.P, self._f, self._q, self._b, self._inputs(inputs))
+
+    def predict_numpy(self, inputs: np.ndarray | None = None) -> None:
+        """:meth:`predict` in numpy, the readable reference the compiled kernel is tested against."""
+        x = self._x_rows @ self.F.T + self._inputs(inputs) @ self._b.T
         self._x_rows[...] = x
-        self._p_rows[...] = self._p_rows @ self._ff_t + self._q_row
+        self.P[...] = self.F @ self.P @ self.F.T + self.Q
+
+    def _inputs(self, inputs: np.ndarray | None) -> np.ndarray:
+        """(n, m) inputs, checked finite (a column of zeros without)."""
+        if inputs is None:
+            return self._no_input
+        u = np.ascontiguousarray(inputs, dtype=float)
+        if not np.isfinite(u).all():
+            raise ConfigError("ckf: DVL velocity is not finite")
+        return u

@@ -266,6 +266,7 @@ class FormationController:
         self.last: dict = {}
         self.last_auv_omega = np.zeros(na)  # the AUVs' last turn-rate commands (a rotating frame's rate)
         self._auv_vp_l, self._asv_vp_l = self.auv_vp.tolist(), self.asv_vp.tolist()
+        self._auv_len_l, self._asv_len_l = self.auv_len.tolist(), self.asv_len.tolist()
         self._net_f_vp_l = self.net_f_vp.tolist() if self.net_f is not None else []
         self._networks = [n for n in (self.net_auv, self.net_asv, self.net_f) if n is not None]
         self._no_fire_auv, self._no_fire_asv, self._no_fire_f = (np.zeros(m, dtype=bool) for m in (na, ns, 2))
@@ -337,14 +338,14 @@ class FormationController:
         na, ns = self.na, self.ns
         nav_l = self.nav_position(auv_pose).tolist()
         vp_a, vp_s = self._auv_vp_l, self._asv_vp_l
-        g_a = self.auv_gamma()
+        g_a = [law.s / n for law, n in zip(self.auv_laws, self._auv_len_l, strict=True)]
         fired_a = self._no_fire_auv
         v_a = vp_a
         if self.net_auv is not None:
             fired_a = self.net_auv.communicate(t, g_a)
-            v_a = self.net_auv.command(g_a)[0].tolist()
+            v_a = self.net_auv.command(g_a)[0]
         elif self.cont_auv is not None:
-            v_a = self.cont_auv.command(g_a)[0].tolist()
+            v_a = self.cont_auv.command(g_a)[0]
         tgt_a = [law.target() for law in self.auv_laws]
         geom_a = [frenet_at(tp, p[0], p[1]) for tp, p in zip(tgt_a, nav_l, strict=True)]
         e_f_a = [math.hypot(g[0], g[1]) for g in geom_a]
@@ -356,9 +357,9 @@ class FormationController:
         fired_f = self._no_fire_f
         v_cf = (0.0, 0.0)
         if cm is not None:
-            g_f = np.array([self.circle.gamma, g_a[s.frame_auv]])
+            g_f = [self.circle.gamma, g_a[s.frame_auv]]
             fired_f = self.net_f.communicate(t, g_f)
-            v_f = self.net_f.command(g_f)[0].tolist()
+            v_f = self.net_f.command(g_f)[0]
             v_cf = (v_f[0] - self._net_f_vp_l[0], v_f[1] - self._net_f_vp_l[1])
         if cm is None:
             speed_a = list(v_a)
@@ -379,10 +380,10 @@ class FormationController:
         omega_arr = self.last_auv_omega = np.array(omega_a)
         fired_s = self._no_fire_asv
         v_s = vp_s
-        g_s = self.asv_gamma()
+        g_s = [tr.law.s / n for tr, n in zip(self.trackers, self._asv_len_l, strict=True)]
         if self.net_asv is not None:
             fired_s = self.net_asv.communicate(t, g_s)
-            v_s = self.net_asv.command(g_s)[0].tolist()
+            v_s = self.net_asv.command(g_s)[0]
         asv_l = asv_pose.tolist()
         tgt_s = [tr.law.target() for tr in self.trackers]
         e_f_s = []

@@ -111,9 +111,10 @@ class Line(Path):
 
     def __post_init__(self) -> None:
         _check_length("line", self.length)
+        object.__setattr__(self, "_cs", (math.cos(self.angle_rad), math.sin(self.angle_rad)))
 
     def point(self, s: float) -> tuple[float, float, float, float]:
-        c, si = math.cos(self.angle_rad), math.sin(self.angle_rad)
+        c, si = self._cs
         return self.start[0] + s * c, self.start[1] + s * si, self.angle_rad, 0.0
 
 
