@@ -138,12 +138,18 @@ class Channel:
 class EventTriggeredCPF:
     """Discrete CPF on estimates (Eqs. 4.8-4.12) with event-triggered broadcasts (4.13-4.17).
 
+    The estimators run open loop at constant rates between messages, so they are kept in closed
+    form: gamma_hat^[i]_j(tau) = b_ij + (v_p,j / L_j) tau, with tau the estimators' elapsed time
+    (advanced by :meth:`propagate`) and b_ij reset by every message or broadcast. A step then costs
+    O(N) in the law (each vehicle's weighted sum of b is kept up to date when b changes) instead of
+    O(N^2) in the propagation.
+
     Attributes:
         graph: the network.
         params: the speed-correction law's parameters.
         trigger: TimeTrigger or StateTrigger.
         channel: the acoustic channel.
-        gamma_hat: (N, N) estimates; row i is vehicle i's view (state).
+        gamma_hat: (N, N) estimates; row i is vehicle i's view (a copy of the state).
     """
 
     def __init__(self, graph: Graph, params: CPFParams, trigger: TimeTrigger | StateTrigger,
@@ -160,31 +166,42 @@ class EventTriggeredCPF:
         self.graph, self.params, self.trigger = graph, params, trigger
         self.channel = channel if channel is not None else Channel(n)
         g0 = np.zeros(n) if gamma0 is None else np.asarray(gamma0, dtype=float)
-        # State as plain lists: N is a handful of vehicles and every method runs every control
-        # step, where scalar loops beat numpy's per-call overhead several times over.
-        self._hat: list[list[float]] = [g0.astype(float).tolist() for _ in range(n)]
+        # Plain lists: N is a handful of vehicles and every method runs every control step, where
+        # scalar loops beat numpy's per-call overhead several times over.
+        self._tau = 0.0
+        self._base: list[list[float]] = [g0.astype(float).tolist() for _ in range(n)]
         self._rate = (np.array(params.speed_profiles) / np.array(params.lengths)).tolist()
         self._vp = [float(v) for v in params.speed_profiles]
         self._k = [float(k) for k in params.gains]
         self._scale = params.scale().tolist()
         deg = graph.degree
         self._inv_degree = np.divide(1.0, deg, out=np.zeros_like(deg), where=deg > 0).tolist()
-        adj = graph.adjacency.tolist()
-        self._links = [[(j, a) for j, a in enumerate(row) if a > 0] for row in adj]
+        self._links = [[(j, a) for j, a in enumerate(row) if a > 0] for row in graph.adjacency.tolist()]
+        self._rate_sum = [sum(a * self._rate[j] for j, a in links) for links in self._links]
+        self._base_sum = [self._weighted_base(i) for i in range(n)]
         self._neighbours = [graph.neighbours(i) for i in range(n)]
-        self._rate_dt: tuple[float, list[float]] = (math.nan, [])
         self._n, self._time_trigger = n, isinstance(trigger, TimeTrigger)
         self._nobody = np.zeros(n, dtype=bool)
         self._nobody.flags.writeable = False  # returned when no vehicle broadcasts
 
+    def _weighted_base(self, i: int) -> float:
+        row = self._base[i]
+        return sum(a * row[j] for j, a in self._links[i])
+
     @property
     def gamma_hat(self) -> np.ndarray:
         """(N, N) the estimates, row i vehicle i's view (a copy)."""
-        return np.array(self._hat)
+        return np.array(self._base) + self._tau * np.array(self._rate)[None, :]
 
     def estimate(self, i: int, j: int) -> float:
         """Vehicle i's estimate of vehicle j's coordination state."""
-        return self._hat[i][j]
+        return self._base[i][j] + self._rate[j] * self._tau
+
+    def _set(self, i: int, j: int, value: float) -> None:
+        """Vehicle i's estimate of j becomes value now."""
+        self._base[i][j] = value - self._rate[j] * self._tau
+        if i != j:
+            self._base_sum[i] = self._weighted_base(i)
 
     def communicate(self, t: float, gamma: np.ndarray) -> np.ndarray:
         """Deliver due messages, then let each vehicle test its trigger and broadcast.
@@ -197,22 +214,21 @@ class EventTriggeredCPF:
             (N,) bool, which vehicles broadcast at t (read-only when none did).
         """
         self._deliver(t)
-        n = self._n
+        n, tau, rate, base = self._n, self._tau, self._rate, self._base
         g = _floats(gamma)
-        hat = self._hat
         if self._time_trigger:  # one threshold for all vehicles at this time
             thr = self.trigger.c0 + self.trigger.c1 * math.exp(-self.trigger.c2 * t)
-            hits = [i for i in range(n) if abs(hat[i][i] - g[i]) - thr > 0]
+            hits = [i for i in range(n) if abs(base[i][i] + rate[i] * tau - g[i]) - thr > 0]
         else:
             hat_np = self.gamma_hat
             hits = [i for i in range(n)
-                    if self.trigger.value(t, i, hat[i][i] - g[i], hat_np[i], self.graph) > 0]
+                    if self.trigger.value(t, i, hat_np[i, i] - g[i], hat_np[i], self.graph) > 0]
         if not hits:
             return self._nobody
         fired = np.zeros(n, dtype=bool)
         for i in hits:
             fired[i] = True
-            hat[i][i] = g[i]
+            self._set(i, i, g[i])
             self.channel.send(t, i, g[i], self._neighbours[i])
         self._deliver(t)  # messages with zero delay arrive at once
         return fired
@@ -222,7 +238,7 @@ class EventTriggeredCPF:
         if not self.channel.pending:
             return
         for t_del, t_sent, j, i, value in self.channel.due(t):
-            self._hat[i][j] = value + (t_del - t_sent) * self._rate[j]
+            self._set(i, j, value + (t_del - t_sent) * self._rate[j])
 
     def command(self, gamma: np.ndarray | list[float]) -> tuple[list[float], list[float]]:
         """Desired speeds from each vehicle's own gamma and its estimates of the others:
@@ -233,21 +249,15 @@ class EventTriggeredCPF:
             (v_d [m/s], eps in the law's unit), each a list of N floats.
         """
         g = _floats(gamma)
+        tau = self._tau
         v_d, eps = [], []
-        for i, (row, links) in enumerate(zip(self._hat, self._links, strict=True)):
-            acc = 0.0
-            for j, a in links:
-                acc += a * row[j]
-            e = (g[i] - acc * self._inv_degree[i]) * self._scale[i]
+        for i in range(self._n):
+            mean = (self._base_sum[i] + self._rate_sum[i] * tau) * self._inv_degree[i]
+            e = (g[i] - mean) * self._scale[i]
             eps.append(e)
             v_d.append(self._vp[i] - self._k[i] * math.tanh(e))
         return v_d, eps
 
     def propagate(self, dt: float) -> None:
-        """Run every estimate open loop over one step: gamma_hat_j += v_p,j / L_j dt."""
-        if self._rate_dt[0] != dt:
-            self._rate_dt = (dt, [r * dt for r in self._rate])
-        step = self._rate_dt[1]
-        for row in self._hat:
-            for j, d in enumerate(step):
-                row[j] += d
+        """Run every estimate open loop over one step: gamma_hat_j += v_p,j / L_j dt (exactly)."""
+        self._tau += dt
