@@ -16,7 +16,6 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 from filterpy.kalman import update as kalman_update
 
-from controllers.filter_kernel import bank_predict_kernel
 from medusa_sim.errors import ConfigError
 
 #: SPEC 5 / Eq. 6.9: EKF process noise per step and range variance.
@@ -247,10 +246,13 @@ class FilterBank:
         self.x = np.stack([f.kf.x for f in self.filters])
         self.P = np.stack([f.kf.P for f in self.filters])
         n, dim = self.x.shape[:2]
-        self._x_rows = self.x.reshape(n, dim)  # views on the bank's arrays
-        self._no_input = np.zeros((n, 1))
-        self._b = np.ascontiguousarray(self.B, dtype=float) if self.B is not None else np.zeros((dim, 1))
-        self._f, self._q = np.ascontiguousarray(self.F, dtype=float), np.ascontiguousarray(self.Q, dtype=float)
+        # row-major vec(F P F^T) = (F kron F) vec(P): the whole bank's prediction is then one
+        # (n, d) x (d, d) and one (n, d^2) x (d^2, d^2) product on views of the bank's arrays
+        self._x_rows, self._p_rows = self.x.reshape(n, dim), self.P.reshape(n, dim * dim)
+        self._f_t = np.ascontiguousarray(self.F.T)
+        self._ff_t = np.ascontiguousarray(np.kron(self.F, self.F).T)
+        self._q_row = self.Q.ravel().copy()
+        self._b_t = np.ascontiguousarray(self.B.T) if self.B is not None else None
         for i in range(len(self.filters)):
             self._bind(i)
 
@@ -270,19 +272,11 @@ class FilterBank:
         Args:
             inputs: (n, 2) inputs u (the DVL velocities of a CKF bank), or None.
         """
-        bank_predict_kernel(self._x_rows, self.P, self._f, self._q, self._b, self._inputs(inputs))
-
-    def predict_numpy(self, inputs: np.ndarray | None = None) -> None:
-        """:meth:`predict` in numpy, the readable reference the compiled kernel is tested against."""
-        x = self._x_rows @ self.F.T + self._inputs(inputs) @ self._b.T
+        x = self._x_rows @ self._f_t
+        if inputs is not None:
+            u = np.asarray(inputs, dtype=float)
+            if not np.isfinite(u).all():
+                raise ConfigError("ckf: DVL velocity is not finite")
+            x += u @ self._b_t
         self._x_rows[...] = x
-        self.P[...] = self.F @ self.P @ self.F.T + self.Q
-
-    def _inputs(self, inputs: np.ndarray | None) -> np.ndarray:
-        """(n, m) inputs, checked finite (a column of zeros without)."""
-        if inputs is None:
-            return self._no_input
-        u = np.ascontiguousarray(inputs, dtype=float)
-        if not np.isfinite(u).all():
-            raise ConfigError("ckf: DVL velocity is not finite")
-        return u
+        self._p_rows[...] = self._p_rows @ self._ff_t + self._q_row

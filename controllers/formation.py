@@ -441,7 +441,8 @@ class FormationController:
             return
         allowed = True
         if f.fixes_only_within_th and self.circle is not None:
-            g_e = self.auv_gamma()[self.setup.frame_auv]
+            k = self.setup.frame_auv
+            g_e = self.auv_laws[k].s / self._auv_len_l[k]
             allowed = abs(self.circle.gamma - g_e) < f.t_h
         noise = self.rng.standard_normal((len(self.ckfs), 2))  # same draws, in order, as per filter
         self.ckf_bank.predict(auv_water_vel + f.dvl_std_mps * noise)

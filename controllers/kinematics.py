@@ -56,9 +56,9 @@ class TurnRateLimit:
 
 
 def _floats(values) -> list[float]:
-    """A 1-D array or sequence of numbers as a list of floats."""
+    """A 1-D array as a list of floats (a list passes through)."""
     if isinstance(values, list):
-        return [float(q) for q in values]
+        return values
     return np.asarray(values, dtype=float).ravel().tolist()
 
 
@@ -97,6 +97,7 @@ class KinematicPlant:
             raise ConfigError(f"kinematic plant: method = {method!r}: expected 'exact' or 'euler'")
         self.method = method
         self.water_velocity_ned = np.zeros((n, 2))
+        self._saturators = [lim.apply_scalar for lim in self.limits]
 
     def saturate(self, omega: np.ndarray) -> np.ndarray:
         """The turn rates the vehicles actually achieve for the commands [rad/s]."""
@@ -117,15 +118,17 @@ class KinematicPlant:
         Returns:
             (N,) the turn rates applied after saturation [rad/s].
         """
-        v_l = _floats(v)
-        w_l = [lim.apply_scalar(w) for lim, w in zip(self.limits, _floats(omega), strict=True)]
-        if len(v_l) != len(w_l) or not math.isfinite(sum(v_l) + sum(w_l)):
+        v_l, w_cmd = _floats(v), _floats(omega)
+        if len(v_l) != len(self.limits) or len(w_cmd) != len(self.limits) \
+                or not math.isfinite(sum(v_l) + sum(w_cmd)):
             raise ConfigError("kinematic plant: speed or turn-rate command is not finite (or has the "
                               "wrong length)")
         cx, cy = self.current_ned.tolist()
         euler = self.method == "euler"
-        rows, water = self.pose.tolist(), []
-        for row, vi, wi in zip(rows, v_l, w_l, strict=True):
+        rows, water, w_l = self.pose.tolist(), [], []
+        for row, vi, wc, sat in zip(rows, v_l, w_cmd, self._saturators, strict=True):
+            wi = sat(wc)
+            w_l.append(wi)
             x, y, th = row
             c, sn = math.cos(th), math.sin(th)
             water.append((vi * c, vi * sn))
