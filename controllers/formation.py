@@ -409,8 +409,8 @@ class FormationController:
         self.last = {"auv_gamma": g_a, "asv_gamma": g_s, "fired_auv": fired_a, "fired_asv": fired_s, "fired_f": fired_f,
                      "e_f_auv": e_f_a, "pf_error_auv": e_true_a, "e_f_asv": e_f_s, "gamma_err": gamma_err,
                      "frame": frame}
-        return StepCommands(np.array(speed_a), omega_arr, np.array([c.speed for c in cmds]),
-                            np.array([c.yaw_rate for c in cmds]), np.array([c.heading for c in cmds]))
+        asv_cmd = np.array([(c.speed, c.yaw_rate, c.heading) for c in cmds]).reshape(ns, 3).T
+        return StepCommands(np.array(speed_a), omega_arr, asv_cmd[0], asv_cmd[1], asv_cmd[2])
 
     def sense(self, auv_pose: np.ndarray, asv_pose: np.ndarray, auv_water_vel: np.ndarray) -> None:
         """Filters after the plant step: EKF prediction and ranges, CKF prediction and fixes.

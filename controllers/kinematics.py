@@ -125,24 +125,22 @@ class KinematicPlant:
                               "wrong length)")
         cx, cy = self.current_ned.tolist()
         euler = self.method == "euler"
-        rows, water, w_l = self.pose.tolist(), [], []
-        for row, vi, wc, sat in zip(rows, v_l, w_cmd, self._saturators, strict=True):
+        flat, water, w_l = self.pose.ravel().tolist(), [], []
+        for k, (vi, wc, sat) in enumerate(zip(v_l, w_cmd, self._saturators, strict=True)):
             wi = sat(wc)
             w_l.append(wi)
-            x, y, th = row
+            x, y, th = flat[3 * k: 3 * k + 3]
             c, sn = math.cos(th), math.sin(th)
-            water.append((vi * c, vi * sn))
+            water += (vi * c, vi * sn)
             if euler:
-                row[0] = x + (vi * c + cx) * dt
-                row[1] = y + (vi * sn + cy) * dt
+                x, y = x + (vi * c + cx) * dt, y + (vi * sn + cy) * dt
             else:
                 # displacement along an arc: a chord of v dt sin(h) / h, exact for held v and omega
                 half = 0.5 * wi * dt
                 chord = vi * dt * (math.sin(half) / half if abs(half) > 1e-9 else 1.0 - half * half / 6.0)
                 mid = th + half
-                row[0] = x + chord * math.cos(mid) + cx * dt
-                row[1] = y + chord * math.sin(mid) + cy * dt
-            row[2] = th + wi * dt
-        self.pose[...] = rows
-        self.water_velocity_ned = np.array(water)
+                x, y = x + chord * math.cos(mid) + cx * dt, y + chord * math.sin(mid) + cy * dt
+            flat[3 * k: 3 * k + 3] = x, y, th + wi * dt
+        self.pose.flat = flat  # row-major, whatever the array's layout
+        self.water_velocity_ned = np.array(water).reshape(-1, 2)
         return np.array(w_l)

@@ -17,9 +17,12 @@ from controllers.paths import Path
 from medusa_sim.errors import ConfigError
 
 
+TWO_PI = 2.0 * math.pi
+
+
 def wrap(angle: float) -> float:
     """Angle wrapped to [-pi, pi)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+    return (angle + math.pi) % TWO_PI - math.pi
 
 
 def sin_diff_ratio(a: float, b: float) -> float:
@@ -175,10 +178,11 @@ class LapierrePF:
         Returns:
             The command and the errors.
         """
-        _check_pose("lapierre", x, y, theta_m, v)
+        if not math.isfinite(x + y + theta_m + v):  # _check_pose, inline: this runs every step
+            _check_pose("lapierre", x, y, theta_m, v)
         p = self.params
         s1, y1, theta_c, kappa = geometry if geometry is not None else frenet_errors(self.path, self.s, x, y)
-        theta = wrap(theta_m - theta_c)
+        theta = (theta_m - theta_c + math.pi) % TWO_PI - math.pi  # wrap(), inline
         s_dot = v * math.cos(theta) + p.k1 * s1
         y1_dot = -kappa * s_dot * s1 + v * math.sin(theta)
         delta, d_dy, d_dv = self._delta(y1, v)
