@@ -1,10 +1,12 @@
 """Benchmark (not a test): the whole closed loop on cmfc_filters, in one run.
 
-Run: ``python -m medusa_sim.bench_run [--duration 1000]``. Prints wall time and real-time factor
+Run: ``python -m medusa_sim.bench_run [--duration 1000] [--repeats 3]``. Prints wall time and real-time factor
 of cmfc_filters in kinematic mode (at the thesis code's 20 Hz grid and at the vehicles' 10 Hz)
 and dynamic mode, without and with the Rerun log, and the dynamic
 run's cost as a multiple of bare ``mj_step`` over the same number of physics steps on the same
-five-vehicle model (measured in the same process, since these machines are noisy). Targets
+five-vehicle model (measured in the same process, since these machines are noisy). The kinematic rows are the best
+of ``--repeats`` runs (the usual benchmark statistic: noise only ever adds time) with the median
+beside it; a 5 s warm-up run first takes the imports and first calls out of the figures. Targets
 (issue 6): dynamic with logging under 10 s for 1000 s (100x real time), kinematic under 2 s.
 """
 
@@ -24,22 +26,35 @@ from medusa_sim.rerun_log import write_rrd
 from medusa_sim.runner import run_scenario
 
 
+def _timed(setup, mode: str, current, repeats: int) -> tuple[list[float], float, object]:
+    """Wall times of `repeats` runs (sorted), the Rerun-log time of the last, and its result."""
+    walls = []
+    for _ in range(repeats):
+        res = run_scenario(setup, mode, current)
+        walls.append(res.wall_s)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        write_rrd(res, Path(tmp) / "run.rrd")
+        log_s = time.perf_counter() - t0
+    return sorted(walls), log_s, res
+
+
 def main() -> None:
     """Print the table."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--duration", type=float, default=1000.0)
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="runs per kinematic row (best and median printed) [3]")
     args = parser.parse_args()
     setup = registry.get("cmfc_filters", duration_s=args.duration)
     current = ConstantCurrent.from_degrees(0.05, 45.0)
+    run_scenario(replace(setup, duration_s=5.0), "kinematic", current)  # imports and first calls
     rows = []
-    for label, mode, dt in (("kinematic", "kinematic", None), ("kin. 10 Hz", "kinematic", 0.1),
-                            ("dynamic", "dynamic", None)):
-        res = run_scenario(replace(setup, dt=dt), mode, current)
-        with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            write_rrd(res, Path(tmp) / "run.rrd")
-            log_s = time.perf_counter() - t0
-        rows.append((label, res.wall_s, res.wall_s + log_s, res))
+    for label, mode, dt, repeats in (("kinematic", "kinematic", None, args.repeats),
+                                     ("kin. 10 Hz", "kinematic", 0.1, args.repeats),
+                                     ("dynamic", "dynamic", None, 1)):
+        walls, log_s, res = _timed(replace(setup, dt=dt), mode, current, repeats)
+        rows.append((label, walls, log_s, res))
     dyn = rows[2][3].dynamic
     model = dyn.plant.model
     data = mujoco.MjData(model)
@@ -48,17 +63,22 @@ def main() -> None:
     t0 = time.perf_counter()
     mujoco.mj_step(model, data, steps)
     bare = time.perf_counter() - t0
-    print(f"cmfc_filters, {args.duration:.0f} s simulated, {len(dyn.plant.names)} vehicles, "
-          f"{steps} physics steps of {model.opt.timestep} s")
-    print(f"{'mode':>10} {'wall [s]':>9} {'RTF':>7} {'+ Rerun log [s]':>16} {'RTF':>7}")
-    for mode, wall, logged, _ in rows:
-        sim = args.duration
-        print(f"{mode:>10} {wall:>9.2f} {sim / wall:>7.0f} {logged:>16.2f} {sim / logged:>7.0f}")
-    print(f"bare mj_step for the same {steps} steps: {bare:.2f} s; dynamic run = {rows[2][1] / bare:.1f}x "
-          f"bare mj_step (with logging {rows[2][2] / bare:.1f}x)")
-    print(f"targets: dynamic with logging < 10 s: {'met' if rows[2][2] < 10 else 'NOT met'}; "
-          f"kinematic < 2 s at the thesis grid (20 Hz): {'met' if rows[0][1] < 2 else 'NOT met'}, "
-          f"at the vehicles' 10 Hz: {'met' if rows[1][1] < 2 else 'NOT met'}")
+    sim = args.duration
+    print(f"cmfc_filters, {sim:.0f} s simulated, {len(dyn.plant.names)} vehicles, "
+          f"{steps} physics steps of {model.opt.timestep} s; kinematic rows: best of {args.repeats} "
+          f"(median in brackets)")
+    print(f"{'mode':>10} {'wall [s]':>16} {'RTF':>6} {'+ Rerun log [s]':>16} {'RTF':>6}")
+    for label, walls, log_s, _ in rows:
+        best, med = walls[0], walls[len(walls) // 2]
+        wall = f"{best:.2f} ({med:.2f})" if len(walls) > 1 else f"{best:.2f}"
+        print(f"{label:>10} {wall:>16} {sim / best:>6.0f} {best + log_s:>16.2f} {sim / (best + log_s):>6.0f}")
+    dyn_wall, dyn_log = rows[2][1][0], rows[2][1][0] + rows[2][2]
+    print(f"bare mj_step for the same {steps} steps: {bare:.2f} s; dynamic run = {dyn_wall / bare:.1f}x "
+          f"bare mj_step (with logging {dyn_log / bare:.1f}x)")
+    kin, kin10 = rows[0][1][0], rows[1][1][0]
+    print(f"targets: dynamic with logging < 10 s: {'met' if dyn_log < 10 else 'NOT met'}; "
+          f"kinematic < 2 s at the thesis grid (20 Hz): {'met' if kin < 2 else 'NOT met'}, "
+          f"at the vehicles' 10 Hz: {'met' if kin10 < 2 else 'NOT met'}")
 
 
 if __name__ == "__main__":
