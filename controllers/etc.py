@@ -108,16 +108,21 @@ class Channel:
             raise ConfigError("channel.loss must be probabilities in [0, 1]")
         self._rng = np.random.default_rng(self.seed)
         self._queue: list[tuple[float, float, int, int, float]] = []
+        # Python floats per link, so that message times and values stay floats (numpy scalars
+        # would turn every estimator's arithmetic into numpy scalar arithmetic, several times slower)
+        self._delay_l, self._loss_l = self.delay_s.tolist(), self.loss.tolist()
 
     def send(self, t: float, sender: int, value: float, receivers: np.ndarray) -> None:
         """Broadcast a coordination state to the given neighbours."""
         self.sent.append((t, sender))
+        t, value = float(t), float(value)
         for j in receivers:
-            lost = self._rng.random() < self.loss[sender, j]
+            j = int(j)
+            lost = self._rng.random() < self._loss_l[sender][j]
             if lost:
-                self.deliveries.append((t, math.nan, sender, int(j), False))
+                self.deliveries.append((t, math.nan, sender, j, False))
             else:
-                self._queue.append((t + self.delay_s[sender, j], t, sender, int(j), value))
+                self._queue.append((t + self._delay_l[sender][j], t, sender, j, value))
         self._queue.sort()
 
     @property

@@ -253,6 +253,7 @@ class FilterBank:
         self._ff_t = np.ascontiguousarray(np.kron(self.F, self.F).T)
         self._q_row = self.Q.ravel().copy()
         self._b_t = np.ascontiguousarray(self.B.T) if self.B is not None else None
+        self._x_tmp, self._p_tmp = np.empty_like(self._x_rows), np.empty_like(self._p_rows)
         for i in range(len(self.filters)):
             self._bind(i)
 
@@ -272,11 +273,13 @@ class FilterBank:
         Args:
             inputs: (n, 2) inputs u (the DVL velocities of a CKF bank), or None.
         """
-        x = self._x_rows @ self._f_t
-        if inputs is not None:
+        np.matmul(self._x_rows, self._f_t, out=self._x_tmp)
+        if inputs is None:
+            self._x_rows[...] = self._x_tmp
+        else:
             u = np.asarray(inputs, dtype=float)
             if not np.isfinite(u).all():
                 raise ConfigError("ckf: DVL velocity is not finite")
-            x += u @ self._b_t
-        self._x_rows[...] = x
-        self._p_rows[...] = self._p_rows @ self._ff_t + self._q_row
+            np.add(self._x_tmp, u @ self._b_t, out=self._x_rows)
+        np.matmul(self._p_rows, self._ff_t, out=self._p_tmp)
+        np.add(self._p_tmp, self._q_row, out=self._p_rows)

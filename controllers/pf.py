@@ -16,7 +16,6 @@ from typing import NamedTuple
 from controllers.paths import Path
 from medusa_sim.errors import ConfigError
 
-
 TWO_PI = 2.0 * math.pi
 
 
