@@ -71,6 +71,8 @@ class KinematicPlant:
         current_ned: (2,) uniform current [m/s].
         method: "exact" (closed-form arc under held commands, no integration error) or "euler"
             (the thesis code's explicit Euler step).
+        water_velocity_ned: (N, 2) velocity through the water v (cos theta, sin theta) over the
+            last step (its start), what a DVL measures [m/s].
     """
 
     def __init__(self, pose: np.ndarray, limits: TurnRateLimit | list[TurnRateLimit] | None = None,
