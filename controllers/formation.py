@@ -444,8 +444,8 @@ class FormationController:
             k = self.setup.frame_auv
             g_e = self.auv_laws[k].s / self._auv_len_l[k]
             allowed = abs(self.circle.gamma - g_e) < f.t_h
-        noise = self.rng.standard_normal((len(self.ckfs), 2))  # same draws, in order, as per filter
-        self.ckf_bank.predict(auv_water_vel + f.dvl_std_mps * noise)
+        # DVL: the velocity through the water plus white noise (v + std z, z ~ N(0, I) in order)
+        self.ckf_bank.predict(self.rng.normal(auv_water_vel, f.dvl_std_mps))
         if not (allowed and self.step_index % self.range_every == 0):
             return
         for i, ckf in enumerate(self.ckfs):
