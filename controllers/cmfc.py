@@ -24,8 +24,9 @@ def scpf_speed(v_p: float, v_c: float, e_f: float, k_s: float) -> float:
 
 
 def elected_target_speed(v_p: float, v_c: float, v_cf: float, e_f: float, k_s: float) -> float:
-    """Elected AUV (Eq. 7.9): v = v_p + (1 - tanh(k_s e_f)) (v_c + v_cf)."""
-    return v_p + (1.0 - math.tanh(k_s * e_f)) * (v_c + v_cf)
+    """Elected AUV (Eq. 7.9): v = v_p + (1 - tanh(k_s e_f)) (v_c + v_cf), the smart CPF law with
+    the formation correction added to its own."""
+    return scpf_speed(v_p, v_c + v_cf, e_f, k_s)
 
 
 def tracker_speed(v_p: float, v_c: float, gamma_error: float, e_f: float, k_g: float,

@@ -29,6 +29,7 @@ class Graph:
     Attributes:
         adjacency: (N, N) symmetric, non-negative, zero diagonal.
         degree: (N,) row sums D_ii.
+        inv_degree: (N,) 1 / D_ii (0 for an isolated vehicle).
         laplacian: L = D - A.
         normalised_laplacian: L_D = D^-1 (D - A) (Eq. 4.1); rows of isolated nodes are zero.
         eigenvalues: sorted eigenvalues of L (lambda_1 = 0 <= lambda_2 <= ... <= lambda_N).
@@ -57,8 +58,8 @@ class Graph:
         self.adjacency = a
         self.degree = a.sum(axis=1)
         self.laplacian = np.diag(self.degree) - a
-        inv = np.divide(1.0, self.degree, out=np.zeros_like(self.degree), where=self.degree > 0)
-        self.normalised_laplacian = inv[:, None] * self.laplacian
+        self.inv_degree = np.divide(1.0, self.degree, out=np.zeros_like(self.degree), where=self.degree > 0)
+        self.normalised_laplacian = self.inv_degree[:, None] * self.laplacian
         self.eigenvalues = np.sort(np.linalg.eigvalsh(self.laplacian))
 
     @classmethod
@@ -114,6 +115,8 @@ class CPFParams:
     error_units: str = "metres"
 
     def __post_init__(self) -> None:
+        for name in ("speed_profiles", "gains", "lengths"):  # plain floats, whatever came in
+            object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
         n = len(self.speed_profiles)
         if len(self.gains) != n or len(self.lengths) != n:
             raise ConfigError("cpf: speed_profiles, gains and lengths must have one entry per vehicle")
@@ -125,6 +128,12 @@ class CPFParams:
             raise ConfigError("cpf.lengths must be > 0")
         if self.error_units not in ERROR_UNITS:
             raise ConfigError(f"cpf.error_units = {self.error_units!r}: expected one of {ERROR_UNITS}")
+
+    def require_network(self, graph: Graph, what: str) -> None:
+        """One entry per vehicle of a connected graph, or a clear error."""
+        if graph.size != len(self.speed_profiles):
+            raise ConfigError(f"{what}: graph has {graph.size} vehicles, parameters {len(self.speed_profiles)}")
+        graph.require_connected(what)
 
     def scale(self) -> np.ndarray:
         """Per-vehicle factor from a gamma error to the law's error unit."""
@@ -146,10 +155,7 @@ class ContinuousCPF:
         Raises:
             ConfigError: disconnected graph or mismatched sizes.
         """
-        if graph.size != len(params.speed_profiles):
-            raise ConfigError(f"cpf: graph has {graph.size} vehicles, parameters "
-                              f"{len(params.speed_profiles)}")
-        graph.require_connected("continuous CPF")
+        params.require_network(graph, "continuous CPF")
         self.graph, self.params = graph, params
         self._vp = np.array(params.speed_profiles, dtype=float)
         self._k = np.array(params.gains, dtype=float)

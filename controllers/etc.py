@@ -15,13 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from controllers._lists import as_floats
 from controllers.cpf import CPFParams, Graph
 from medusa_sim.errors import ConfigError
-
-
-def _floats(values) -> list[float]:
-    """Coordination states as a list of floats (lists pass through)."""
-    return values if isinstance(values, list) else np.asarray(values, dtype=float).tolist()
 
 
 @dataclass(frozen=True)
@@ -165,9 +161,7 @@ class EventTriggeredCPF:
             ConfigError: disconnected graph or mismatched sizes.
         """
         n = graph.size
-        if len(params.speed_profiles) != n:
-            raise ConfigError(f"etc: graph has {n} vehicles, parameters {len(params.speed_profiles)}")
-        graph.require_connected("event-triggered CPF")
+        params.require_network(graph, "event-triggered CPF")
         self.graph, self.params, self.trigger = graph, params, trigger
         self.channel = channel if channel is not None else Channel(n)
         g0 = np.zeros(n) if gamma0 is None else np.asarray(gamma0, dtype=float)
@@ -176,11 +170,9 @@ class EventTriggeredCPF:
         self._tau = 0.0
         self._base: list[list[float]] = [g0.astype(float).tolist() for _ in range(n)]
         self._rate = (np.array(params.speed_profiles) / np.array(params.lengths)).tolist()
-        self._vp = [float(v) for v in params.speed_profiles]
-        self._k = [float(k) for k in params.gains]
+        self._vp, self._k = list(params.speed_profiles), list(params.gains)
         self._scale = params.scale().tolist()
-        deg = graph.degree
-        self._inv_degree = np.divide(1.0, deg, out=np.zeros_like(deg), where=deg > 0).tolist()
+        self._inv_degree = graph.inv_degree.tolist()
         self._links = [[(j, a) for j, a in enumerate(row) if a > 0] for row in graph.adjacency.tolist()]
         self._rate_sum = [sum(a * self._rate[j] for j, a in links) for links in self._links]
         self._base_sum = [self._weighted_base(i) for i in range(n)]
@@ -220,7 +212,7 @@ class EventTriggeredCPF:
         """
         self._deliver(t)
         n, tau, rate, base = self._n, self._tau, self._rate, self._base
-        g = _floats(gamma)
+        g = as_floats(gamma)
         if self._time_trigger:  # one threshold for all vehicles at this time
             thr = self.trigger.c0 + self.trigger.c1 * math.exp(-self.trigger.c2 * t)
             hits = [i for i in range(n) if abs(base[i][i] + rate[i] * tau - g[i]) - thr > 0]
@@ -253,7 +245,7 @@ class EventTriggeredCPF:
         Returns:
             (v_d [m/s], eps in the law's unit), each a list of N floats.
         """
-        g = _floats(gamma)
+        g = as_floats(gamma)
         tau = self._tau
         v_d, eps = [], []
         for i in range(self._n):

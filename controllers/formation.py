@@ -172,6 +172,11 @@ class FormationSetup:
         if not (math.isfinite(self.duration_s) and self.duration_s > 0):
             raise ConfigError(f"{self.name}: duration_s must be > 0")
 
+    def vehicle_names(self) -> tuple[list[str], list[str]]:
+        """Names of the AUVs (auv0..) and the ASVs (asv0..), in the scenario's order."""
+        return ([f"auv{i}" for i in range(len(self.auv_paths))],
+                [f"asv{k}" for k in range(len(self.asv_starts))])
+
     def grid(self) -> tuple[float, int]:
         """(dt, number of updates)."""
         if self.dt is None:
@@ -500,6 +505,11 @@ class FormationRun:
     ckf_p: np.ndarray
     gamma_error: np.ndarray
     deliveries_auv: np.ndarray
+
+    def all_vehicles(self, quantity: str) -> np.ndarray:
+        """(K, Na + Ns, ...) a per-vehicle series of both groups, AUVs first: ``quantity`` is one
+        of "pose", "speed", "omega", "gamma", "pf_error" (the ``auv_*`` and ``asv_*`` fields)."""
+        return np.concatenate([getattr(self, f"auv_{quantity}"), getattr(self, f"asv_{quantity}")], axis=1)
 
     def settle_time(self, series: np.ndarray, threshold: float) -> float:
         """First time after which |series| stays below threshold everywhere (inf if never)."""

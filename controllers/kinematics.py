@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers._lists import as_floats
 from medusa_sim.errors import ConfigError
 
 SATURATIONS = ("none", "clip", "tanh")
@@ -39,27 +40,16 @@ class TurnRateLimit:
             raise ConfigError(f"turn_rate_limit.limit_radps = {self.limit_radps} must be finite, > 0")
 
     def apply(self, omega: np.ndarray) -> np.ndarray:
-        """Saturate turn-rate commands [rad/s]."""
-        if self.kind == "clip":
-            return np.clip(omega, -self.limit_radps, self.limit_radps)
-        if self.kind == "tanh":
-            return self.limit_radps * np.tanh(omega)
-        return omega
+        """Saturate an array of turn-rate commands [rad/s]."""
+        return np.array([self.apply_scalar(w) for w in as_floats(omega)])
 
     def apply_scalar(self, omega: float) -> float:
-        """:meth:`apply` for one command."""
+        """Saturate one turn-rate command [rad/s]."""
         if self.kind == "clip":
             return min(max(omega, -self.limit_radps), self.limit_radps)
         if self.kind == "tanh":
             return self.limit_radps * math.tanh(omega)
         return omega
-
-
-def _floats(values) -> list[float]:
-    """A 1-D array as a list of floats (a list passes through)."""
-    if isinstance(values, list):
-        return values
-    return np.asarray(values, dtype=float).ravel().tolist()
 
 
 class KinematicPlant:
@@ -101,10 +91,6 @@ class KinematicPlant:
         self.water_velocity_ned = np.zeros((n, 2))
         self._saturators = [lim.apply_scalar for lim in self.limits]
 
-    def saturate(self, omega: np.ndarray) -> np.ndarray:
-        """The turn rates the vehicles actually achieve for the commands [rad/s]."""
-        return np.array([lim.apply_scalar(w) for lim, w in zip(self.limits, _floats(omega), strict=True)])
-
     def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
         """Advance all vehicles by dt with held speed and turn-rate commands.
 
@@ -120,7 +106,7 @@ class KinematicPlant:
         Returns:
             (N,) the turn rates applied after saturation [rad/s].
         """
-        v_l, w_cmd = _floats(v), _floats(omega)
+        v_l, w_cmd = as_floats(v), as_floats(omega)
         if len(v_l) != len(self.limits) or len(w_cmd) != len(self.limits) \
                 or not math.isfinite(sum(v_l) + sum(w_cmd)):
             raise ConfigError("kinematic plant: speed or turn-rate command is not finite (or has the "

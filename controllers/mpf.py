@@ -27,8 +27,9 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from controllers.paths import Path
-from controllers.pf import HeadingP, LapierreParams, LapierrePF, PFOutput, wrap
+from controllers.pf import HeadingP, LapierreParams, LapierrePF, PFOutput
 from medusa_sim.errors import ConfigError
+from medusa_sim.frames import wrap
 
 
 class _FrameFields(NamedTuple):

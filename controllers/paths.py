@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from medusa_sim.errors import ConfigError
+from medusa_sim.frames import wrap
 
 TWO_PI = 2.0 * math.pi
 
@@ -162,7 +163,7 @@ class Arc(Path):
         phi = self.start_angle_rad + d * s / self.radius
         x = self.centre[0] + self.radius * math.cos(phi)
         y = self.centre[1] + self.radius * math.sin(phi)
-        theta_c = (phi + d * math.pi / 2 + math.pi) % (2 * math.pi) - math.pi
+        theta_c = wrap(phi + d * math.pi / 2)
         return x, y, theta_c, d / self.radius
 
 

@@ -15,13 +15,7 @@ from typing import NamedTuple
 
 from controllers.paths import Path
 from medusa_sim.errors import ConfigError
-
-TWO_PI = 2.0 * math.pi
-
-
-def wrap(angle: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (angle + math.pi) % TWO_PI - math.pi
+from medusa_sim.frames import wrap
 
 
 def sin_diff_ratio(a: float, b: float) -> float:
@@ -68,6 +62,25 @@ class PFOutput(NamedTuple):
     def distance(self) -> float:
         """Distance from the vehicle to the reference point [m]."""
         return math.hypot(self.s1, self.y1)
+
+
+def approach_angle(y1: float, v: float, theta_a: float, k_delta: float,
+                   form: str = "text") -> tuple[float, float, float]:
+    """The approach angle delta(y1, v) and its partial derivatives.
+
+    "text": delta = -sign(v) theta_a tanh(k_delta y1) (Eqs. 3.50-3.51); "code": delta =
+    -theta_a tanh(k_delta y1 v), the thesis code's form (SPEC errata 7).
+
+    Returns:
+        (delta [rad], d delta / d y1 [rad/m], d delta / d v [rad s/m]).
+    """
+    if form == "text":
+        sg = (v > 0) - (v < 0)
+        th = math.tanh(k_delta * y1)
+        return -sg * theta_a * th, -sg * theta_a * k_delta * (1 - th * th), 0.0
+    th = math.tanh(k_delta * y1 * v)
+    sech2 = 1 - th * th
+    return -theta_a * th, -theta_a * k_delta * v * sech2, -theta_a * k_delta * y1 * sech2
 
 
 def frenet_errors(path: Path, s: float, x: float, y: float) -> tuple[float, float, float, float]:
@@ -142,16 +155,6 @@ class LapierrePF:
     params: LapierreParams = field(default_factory=LapierreParams)
     s: float = 0.0
 
-    def _delta(self, y1: float, v: float) -> tuple[float, float, float]:
-        p = self.params
-        if p.delta_form == "text":
-            sg = (v > 0) - (v < 0)
-            th = math.tanh(p.k_delta * y1)
-            return -sg * p.theta_a * th, -sg * p.theta_a * p.k_delta * (1 - th * th), 0.0
-        th = math.tanh(p.k_delta * y1 * v)
-        sech2 = 1 - th * th
-        return -p.theta_a * th, -p.theta_a * p.k_delta * v * sech2, -p.theta_a * p.k_delta * y1 * sech2
-
     def target(self) -> tuple[float, float, float, float]:
         """The virtual target's path point (x, y, theta_c, curvature) now."""
         return self.path.point(self.s)
@@ -177,14 +180,13 @@ class LapierrePF:
         Returns:
             The command and the errors.
         """
-        if not math.isfinite(x + y + theta_m + v):  # _check_pose, inline: this runs every step
-            _check_pose("lapierre", x, y, theta_m, v)
+        _check_pose("lapierre", x, y, theta_m, v)
         p = self.params
         s1, y1, theta_c, kappa = geometry if geometry is not None else frenet_errors(self.path, self.s, x, y)
-        theta = (theta_m - theta_c + math.pi) % TWO_PI - math.pi  # wrap(), inline
+        theta = wrap(theta_m - theta_c)
         s_dot = v * math.cos(theta) + p.k1 * s1
         y1_dot = -kappa * s_dot * s1 + v * math.sin(theta)
-        delta, d_dy, d_dv = self._delta(y1, v)
+        delta, d_dy, d_dv = approach_angle(y1, v, p.theta_a, p.k_delta, p.delta_form)
         delta_dot = d_dy * y1_dot + d_dv * v_dot
         err = theta - delta
         theta_dot = delta_dot - p.gamma * y1 * v * sin_diff_ratio(theta, delta) - p.k2 * err
@@ -447,10 +449,7 @@ class MicaelliSamson(_ProjectionLaw):
                               f"|y| < 1/c_max = {1.0 / self.c_max:.3f} m where the projection is defined")
         p = self.params
         theta = wrap(theta_m - th_c)
-        sg = (v > 0) - (v < 0)
-        th = math.tanh(p.k_delta * yc)
-        delta = -sg * p.theta_a * th
-        d_dy = -sg * p.theta_a * p.k_delta * (1 - th * th)
+        delta, d_dy, _ = approach_angle(yc, v, p.theta_a, p.k_delta)
         f, df = self._f(yc)
         err = theta - delta
         omega = (kappa * v * math.cos(theta) / (1 - kappa * yc) + d_dy * v * math.sin(theta)

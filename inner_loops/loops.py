@@ -17,11 +17,7 @@ import numpy as np
 from inner_loops.design import LoopGains
 from inner_loops.model import LoopModel
 from medusa_sim.errors import ConfigError
-
-
-def wrap(angle: np.ndarray) -> np.ndarray:
-    """Angles wrapped to [-pi, pi): the shortest way round."""
-    return (np.asarray(angle) + math.pi) % (2.0 * math.pi) - math.pi
+from medusa_sim.frames import wrap
 
 
 def clip(x: np.ndarray, lo, hi) -> np.ndarray:

@@ -18,22 +18,18 @@ from medusa_sim.outputs import check_writable, write_atomically
 from medusa_sim.runner import DYNAMIC_CONTROL_PERIOD_S, run_scenario
 
 
-def _flat(m: dict) -> dict[str, float | None]:
+def _flat(tree: dict, prefix: str = "") -> dict[str, float | None]:
+    """Dotted keys to the numbers of a metrics dictionary's sections."""
     out = {}
-    for name, v in m["vehicles"].items():
-        for k, x in v.items():
-            out[f"vehicles.{name}.{k}"] = x
-    for net, v in m["networks"].items():
-        for name, c in v["broadcasts"].items():
-            out[f"networks.{net}.broadcasts.{name}"] = c
-        out[f"networks.{net}.coordination_error_final"] = v["coordination_error_final"]
-        out[f"networks.{net}.coordination_error_rms_last_quarter"] = v["coordination_error_rms_last_quarter"]
-    for f, v in m["filters"].items():
-        for k, x in v.items():
-            out[f"filters.{f}.{k}"] = x
-    for k, x in m["run"].items():
-        out[f"run.{k}"] = x
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
     return out
+
+
+SECTIONS = ("vehicles", "networks", "filters", "run")
 
 
 def _cell(x) -> str:
@@ -58,7 +54,7 @@ def validate(sel: Selection, out_dir: str | os.PathLike) -> list[Path]:
     kin = run_scenario(setup, "kinematic", sel.current)
     dyn = run_scenario(setup, "dynamic", sel.current, sel.faults)
     mk, md = compute(kin), compute(dyn)
-    fk, fd = _flat(mk), _flat(md)
+    fk, fd = (_flat({s: m[s] for s in SECTIONS}) for m in (mk, md))
     rows = [(k, fk.get(k), fd.get(k)) for k in fk]
     table = {"scenario": setup.name, "control_period_s": DYNAMIC_CONTROL_PERIOD_S,
              "kinematic": mk, "dynamic": md}
@@ -70,7 +66,7 @@ def validate(sel: Selection, out_dir: str | os.PathLike) -> list[Path]:
     def plot(path: Path) -> None:
         fig, ax = plt.subplots(figsize=(8, 8))
         for res, style in ((kin, "--"), (dyn, "-")):
-            pose = np.concatenate([res.run.auv_pose, res.run.asv_pose], axis=1)
+            pose = res.run.all_vehicles("pose")
             for j, name in enumerate(res.names):
                 ax.plot(pose[:, j, 1], pose[:, j, 0], style, lw=1,
                         label=f"{name} {res.mode}")

@@ -135,7 +135,8 @@ def select(name: str, *, duration_s: float | None = None, seed: int | None = Non
     setup = replace(setup, **changes)
     cur = make_current(where, current, setup.seed) if current else None
     flt = tuple(_fault(where, i, spec) for i, spec in enumerate(faults or []))
-    names = [f"auv{i}" for i in range(len(setup.auv_paths))] + [f"asv{k}" for k in range(len(setup.asv_starts))]
+    auv, asv = setup.vehicle_names()
+    names = auv + asv
     for f in flt:
         if f.vehicle not in names:
             raise ConfigError(f"{where}.faults: vehicle {f.vehicle!r} is not in scenario {name!r} ({names})")

@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from medusa_sim.runner import RunResult, vehicle_names
+from medusa_sim.runner import RunResult
 
 TRAJECTORY_COLUMNS = ("t_s", "vehicle", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps",
                       "thrust_port_n", "thrust_stbd_n", "gamma", "surge_cmd_mps", "yaw_rate_cmd_radps")
@@ -45,13 +45,13 @@ def _stays_below(res: RunResult, e: np.ndarray, thr: float) -> float | None:
     return None if math.isinf(t) else t
 
 
-def _quarter(series: np.ndarray) -> np.ndarray:
-    return series[3 * len(series) // 4:]
+def _rms_last_quarter(series: np.ndarray) -> float | None:
+    return _num(np.sqrt(np.mean(series[3 * len(series) // 4:] ** 2)))
 
 
 def pf_errors(res: RunResult) -> np.ndarray:
     """(K, N) distance of every vehicle to its virtual target [m], AUVs then ASVs."""
-    return np.concatenate([res.run.auv_pf_error, res.run.asv_pf_error], axis=1)
+    return res.run.all_vehicles("pf_error")
 
 
 def sideslip(res: RunResult) -> np.ndarray | None:
@@ -77,33 +77,29 @@ def compute(res: RunResult) -> dict:
         e = err[:, j]
         v = {"pf_error_stays_below_0.5m_s": _stays_below(res, e, 0.5),
              "pf_error_stays_below_0.1m_s": _stays_below(res, e, 0.1),
-             "pf_error_rms_last_quarter_m": _num(np.sqrt(np.mean(_quarter(e) ** 2))),
+             "pf_error_rms_last_quarter_m": _rms_last_quarter(e),
              "max_sideslip_rad": None, "thruster_saturation_fraction": None, "energy_j": None}
         if res.dynamic is not None:
             v["max_sideslip_rad"] = _num(np.nanmax(np.abs(slip[:, j]))) if np.isfinite(slip[:, j]).any() else None
             v["thruster_saturation_fraction"] = float(res.dynamic.saturated[:, j].mean())
             v["energy_j"] = _num(np.nansum(res.dynamic.power_w[:, j]) * dt)
         vehicles[name] = v
-    auv, asv = vehicle_names(s)
+    auv, asv = s.vehicle_names()
     networks = {}
 
     def network(eps_all: np.ndarray, fired: np.ndarray, members: list[str]) -> dict:
         eps = np.abs(eps_all).max(axis=1)
         return {"broadcasts": {m: int(c) for m, c in zip(members, fired.sum(axis=0), strict=True)},
                 "coordination_error_final": _num(eps[-1]),
-                "coordination_error_rms_last_quarter": _num(np.sqrt(np.mean(_quarter(eps) ** 2)))}
+                "coordination_error_rms_last_quarter": _rms_last_quarter(eps)}
 
     if len(auv) > 1 and s.auv_comm != "none":
         networks["auv"] = network(r.auv_coordination_error(), r.broadcasts_auv, auv)
     if len(asv) > 1:
         networks["asv"] = network(r.asv_coordination_error(), r.broadcasts_asv, asv)
     if s.cmfc is not None:
-        eps = np.abs(r.circle_gamma - r.auv_gamma[:, s.frame_auv])
-        networks["cmfc"] = {
-            "broadcasts": {"circle": int(r.broadcasts_cmfc[:, 0].sum()),
-                           auv[s.frame_auv]: int(r.broadcasts_cmfc[:, 1].sum())},
-            "coordination_error_final": _num(eps[-1]),
-            "coordination_error_rms_last_quarter": _num(np.sqrt(np.mean(_quarter(eps) ** 2)))}
+        eps = (r.circle_gamma - r.auv_gamma[:, s.frame_auv])[:, None]
+        networks["cmfc"] = network(eps, r.broadcasts_cmfc, ["circle", auv[s.frame_auv]])
     filters = {}
     for kind, arr in (("ekf", r.ekf_x), ("ckf", r.ckf_x)):
         if np.isnan(arr).all():
@@ -129,11 +125,9 @@ def trajectory_table(res: RunResult) -> tuple[np.ndarray, list[str]]:
     """
     r = res.run
     t = r.t
-    pose = np.concatenate([r.auv_pose, r.asv_pose], axis=1)
+    pose = r.all_vehicles("pose")
     n_t, n = pose.shape[:2]
-    gamma = np.concatenate([r.auv_gamma, r.asv_gamma], axis=1)
-    cmd_u = np.concatenate([r.auv_speed, r.asv_speed], axis=1)
-    cmd_r = np.concatenate([r.auv_omega, r.asv_omega], axis=1)
+    gamma, cmd_u, cmd_r = r.all_vehicles("gamma"), r.all_vehicles("speed"), r.all_vehicles("omega")
     if res.dynamic is not None:
         nu, thrust = res.dynamic.nu, res.dynamic.thrust
     else:

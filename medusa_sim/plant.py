@@ -26,7 +26,7 @@ import numpy as np
 from medusa_sim.currents import ConstantCurrent, Current
 from medusa_sim.errors import ConfigError, DivergenceError
 from medusa_sim.frames import ned_to_body_velocity
-from medusa_sim.hydro import applied_force_ned, current_accel_force_ned
+from medusa_sim.hydro import applied_force_ned, current_accel_force_ned, relative_body_velocity
 from medusa_sim.hydro_kernel import applied_force_ned_kernel
 from medusa_sim.scene import Scene
 from medusa_sim.thrusters import (
@@ -173,14 +173,7 @@ class MujocoPlant:
     @property
     def nu_r_body(self) -> np.ndarray:
         """(N, 3) body velocity relative to the water u_r, v_r [m/s], r [rad/s]."""
-        vc, _ = self.current.sample(self.t_s)
-        c, s = np.cos(self._pose[:, 2]), np.sin(self._pose[:, 2])
-        dx, dy = self._vel[:, 0] - vc[0], self._vel[:, 1] - vc[1]
-        out = np.empty((self._n, 3))
-        out[:, 0] = c * dx + s * dy
-        out[:, 1] = c * dy - s * dx
-        out[:, 2] = self._vel[:, 2]
-        return out
+        return relative_body_velocity(self._pose, self._vel, self.current.sample(self.t_s)[0])
 
     @property
     def thrust_n(self) -> np.ndarray:

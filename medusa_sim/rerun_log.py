@@ -26,7 +26,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from medusa_sim.metrics import sideslip
-from medusa_sim.runner import RunResult, vehicle_names
+from medusa_sim.runner import RunResult
 
 
 def _display(north: np.ndarray, east: np.ndarray) -> np.ndarray:
@@ -74,15 +74,12 @@ def write_rrd(res: RunResult, path: str | os.PathLike) -> Path:
     rec = rr.RecordingStream("medusa-sim", recording_id=rid)
     rec.save(str(path))
     t = rr.TimeColumn("sim_time", duration=r.t)
-    auv, asv = vehicle_names(s)
+    auv, asv = s.vehicle_names()
     for name, p in zip(auv, s.auv_paths, strict=True):
         pts = p.sample(400)
         rec.log(f"world/paths/{name}", rr.LineStrips2D([_display(pts[:, 0], pts[:, 1])]), static=True)
-    pose = np.concatenate([r.auv_pose, r.asv_pose], axis=1)
-    gamma = np.concatenate([r.auv_gamma, r.asv_gamma], axis=1)
-    err = np.concatenate([r.auv_pf_error, r.asv_pf_error], axis=1)
-    u_cmd = np.concatenate([r.auv_speed, r.asv_speed], axis=1)
-    w_cmd = np.concatenate([r.auv_omega, r.asv_omega], axis=1)
+    pose, gamma, err = r.all_vehicles("pose"), r.all_vehicles("gamma"), r.all_vehicles("pf_error")
+    u_cmd, w_cmd = r.all_vehicles("speed"), r.all_vehicles("omega")
     speed = res.dynamic.nu_r[..., 0] if res.dynamic is not None else u_cmd
     slip = sideslip(res)
     for j, name in enumerate(res.names):

@@ -26,7 +26,7 @@ from medusa_sim.currents import ConstantCurrent, Current
 from medusa_sim.errors import ConfigError
 from medusa_sim.plant import MujocoPlant
 from medusa_sim.scene import VehicleSpec, build_scene
-from medusa_sim.thrusters import ThrusterFault
+from medusa_sim.thrusters import ThrusterFault, common_differential
 from medusa_sim.tracking import control_substeps
 
 MODES = ("kinematic", "dynamic")
@@ -34,12 +34,6 @@ MODES = ("kinematic", "dynamic")
 DYNAMIC_CONTROL_PERIOD_S = 0.1
 #: Depth of the AUVs in the dynamic scene [m] (the planar model does not depend on it).
 AUV_DEPTH_M = 4.0
-
-
-def vehicle_names(setup: FormationSetup) -> tuple[list[str], list[str]]:
-    """Names of the AUVs and ASVs, in the controllers' order."""
-    return ([f"auv{i}" for i in range(len(setup.auv_paths))],
-            [f"asv{k}" for k in range(len(setup.asv_starts))])
 
 
 class Progress:
@@ -80,7 +74,7 @@ class DynamicBackend:
 
     def __init__(self, setup: FormationSetup, current: Current | None = None,
                  faults: tuple[ThrusterFault, ...] = (), progress: Progress | None = None) -> None:
-        auv_names, asv_names = vehicle_names(setup)
+        auv_names, asv_names = setup.vehicle_names()
         self.na, self.ns = len(auv_names), len(asv_names)
         specs = [VehicleSpec(n, "auv", AUV_DEPTH_M, tuple(p)) for n, p in zip(auv_names, setup.auv_starts, strict=True)]
         specs += [VehicleSpec(n, "asv", 0.0, tuple(p)) for n, p in zip(asv_names, setup.asv_starts, strict=True)]
@@ -102,16 +96,24 @@ class DynamicBackend:
         self.r_ref = np.full((n_t, n), np.nan)
         self.k = 0
         self._f_max = model.max_thrust_n
+        self._arm = model.arm_m
+        self._sample()
+
+    def _sample(self) -> None:
+        """Read the plant's pose and velocity through the water once per control instant (every
+        reader until the next control step uses these)."""
+        self._pose, self._nu_r = self.plant.pose_ned, self.plant.nu_r_body
+        self._pose.flags.writeable = False
 
     @property
     def auv_pose(self) -> np.ndarray:
-        """(Na, 3) AUV NED poses."""
-        return self.plant.pose_ned[: self.na]
+        """(Na, 3) AUV NED poses (read-only view of this control instant's sample)."""
+        return self._pose[: self.na]
 
     @property
     def asv_pose(self) -> np.ndarray:
-        """(Ns, 3) ASV NED poses."""
-        return self.plant.pose_ned[self.na:]
+        """(Ns, 3) ASV NED poses (the same)."""
+        return self._pose[self.na:]
 
     def measured(self) -> tuple[np.ndarray, np.ndarray]:
         """What the controllers see: (x, y, course through the water) for every vehicle.
@@ -121,17 +123,16 @@ class DynamicBackend:
         is not that direction. The controllers get psi + atan2(v_r, u_r) instead (the heading
         itself below 0.05 m/s, where the slip angle is undefined).
         """
-        pose = self.plant.pose_ned
-        nu_r = self.plant.nu_r_body
+        nu_r = self._nu_r
         slip = np.where(np.hypot(nu_r[:, 0], nu_r[:, 1]) > 0.05, np.arctan2(nu_r[:, 1], nu_r[:, 0]), 0.0)
+        pose = self._pose.copy()
         pose[:, 2] += slip
         return pose[: self.na], pose[self.na:]
 
     def advance(self, t: float, cmd: StepCommands, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Inner loops once, then the physics steps of one control period."""
         p, s = self.plant, self.setup
-        nu_r = p.nu_r_body
-        pose = p.pose_ned
+        nu_r, pose = self._nu_r, self._pose
         w_auv = s.auv_limit.apply(cmd.auv_omega)
         thrust = np.empty((self.na + self.ns, 2))
         thrust[: self.na] = self.auv_loops.surge_yaw_rate(cmd.auv_speed, w_auv, nu_r[: self.na], t)
@@ -139,11 +140,11 @@ class DynamicBackend:
             thrust[self.na:] = self.asv_loops.surge_heading(cmd.asv_speed, cmd.asv_heading,
                                                             pose[self.na:, 2], nu_r[self.na:], t)
         k = self.k
-        self.nu_r[k], self.thrust[k], self.nu[k] = nu_r, p.thrust_n, p.nu_body
-        self.saturated[k] = np.any(np.abs(thrust) >= self._f_max - 1e-9, axis=1)
         f = p.thrust_n
-        arm = p.scene.params[0].rigid.thruster_arm_m
-        self.power_w[k] = np.abs((f[:, 0] + f[:, 1]) * nu_r[:, 0]) + np.abs(arm * (f[:, 0] - f[:, 1]) * nu_r[:, 2])
+        self.nu_r[k], self.thrust[k], self.nu[k] = nu_r, f, p.nu_body
+        self.saturated[k] = np.any(np.abs(thrust) >= self._f_max - 1e-9, axis=1)
+        tau_u, tau_r = common_differential(f[:, 0], f[:, 1], self._arm)
+        self.power_w[k] = np.abs(tau_u * nu_r[:, 0]) + np.abs(tau_r * nu_r[:, 2])
         self.r_ref[k, : self.na] = self.auv_loops.last_refs[1]
         if self.asv_loops is not None:
             self.r_ref[k, self.na:] = self.asv_loops.last_refs[1]
@@ -153,11 +154,9 @@ class DynamicBackend:
         self.k += 1
         if self.progress is not None:
             self.progress.update(p.t_s)
-        pose = p.pose_ned
-        nu_r = p.nu_r_body[: self.na]
-        c, sn = np.cos(pose[: self.na, 2]), np.sin(pose[: self.na, 2])
-        water = np.stack([c * nu_r[:, 0] - sn * nu_r[:, 1], sn * nu_r[:, 0] + c * nu_r[:, 1]], axis=1)
-        return water, p.vel_ned[: self.na, :2]
+        self._sample()
+        ground = p.vel_ned[: self.na, :2]
+        return ground - p.current.sample(p.t_s)[0], ground
 
 
 @dataclass(frozen=True)
@@ -181,7 +180,7 @@ class RunResult:
     @property
     def names(self) -> list[str]:
         """All vehicle names, AUVs first."""
-        a, s = vehicle_names(self.run.setup)
+        a, s = self.run.setup.vehicle_names()
         return a + s
 
 

@@ -34,12 +34,14 @@ PATH_RGBA = np.array([0.9, 0.9, 0.9, 0.8], dtype=np.float32)
 CIRCLE_RGBA = np.array([1.0, 1.0, 0.3, 0.8], dtype=np.float32)
 
 
-def _add_line(scn: mujoco.MjvScene, a: np.ndarray, b: np.ndarray, width: float, rgba: np.ndarray) -> None:
+def _add_connector(scn: mujoco.MjvScene, kind: mujoco.mjtGeom, a: np.ndarray, b: np.ndarray, width: float,
+                   rgba: np.ndarray) -> None:
+    """One decoration geom (a line or a capsule) from a to b, if the scene has room."""
     if scn.ngeom >= scn.maxgeom:
         return
     g = scn.geoms[scn.ngeom]
-    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba)
-    mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, width, a, b)
+    mujoco.mjv_initGeom(g, kind, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba)
+    mujoco.mjv_connector(g, kind, width, a, b)
     scn.ngeom += 1
 
 
@@ -55,18 +57,17 @@ def _add_hull_marker(scn: mujoco.MjvScene, centre: np.ndarray, psi: float, size:
                      size / 12.0),
                     (centre - 0.55 * half * fwd - 0.2 * size * side, centre - 0.35 * half * fwd - 0.2 * size * side,
                      size / 12.0)):
-        if scn.ngeom >= scn.maxgeom:
-            return
-        g = scn.geoms[scn.ngeom]
-        mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(), rgba)
-        mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, w, a, b)
-        scn.ngeom += 1
+        _add_connector(scn, mujoco.mjtGeom.mjGEOM_CAPSULE, a, b, w, rgba)
 
 
-def _polyline(scn, pts_ned: np.ndarray, z_up: float, width: float, rgba: np.ndarray) -> None:
-    world = frames.ned_to_world(np.c_[pts_ned, np.full(len(pts_ned), -z_up)])
+def _world_polyline(pts_ned: np.ndarray, z_up: float) -> np.ndarray:
+    """(K, 3) MuJoCo world points of a planar NED polyline at height z_up."""
+    return frames.ned_to_world(np.c_[pts_ned, np.full(len(pts_ned), -z_up)])
+
+
+def _polyline(scn, world: np.ndarray, width: float, rgba: np.ndarray) -> None:
     for a, b in pairwise(world):
-        _add_line(scn, a, b, width, rgba)
+        _add_connector(scn, mujoco.mjtGeom.mjGEOM_LINE, a, b, width, rgba)
 
 
 def render(t: np.ndarray, poses: np.ndarray, names: list[str], roles: list[str], path_pts: list[np.ndarray],
@@ -99,6 +100,9 @@ def render(t: np.ndarray, poses: np.ndarray, names: list[str], roles: list[str],
     writer = imageio_ffmpeg.write_frames(str(out_path), (width, height), fps=fps, codec="libx264",
                                          pix_fmt_out="yuv420p", macro_block_size=8, quality=6,
                                          ffmpeg_log_level="error")
+    path_world = [_world_polyline(pts, 0.02) for pts in path_pts]  # fixed: converted once
+    ang = np.linspace(0, 2 * math.pi, 65)
+    ring = circle_radius * np.c_[np.cos(ang), np.sin(ang)]
     writer.send(None)
     try:
         for k in idx:
@@ -116,12 +120,10 @@ def render(t: np.ndarray, poses: np.ndarray, names: list[str], roles: list[str],
             scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
             marker = 0.02 * extent
-            for pts in path_pts:
-                _polyline(scn, pts, 0.02, 2.0, PATH_RGBA)
+            for world in path_world:
+                _polyline(scn, world, 2.0, PATH_RGBA)
             if circle_xy is not None and np.isfinite(circle_xy[k]).all():
-                ang = np.linspace(0, 2 * math.pi, 65)
-                ring = circle_xy[k] + circle_radius * np.c_[np.cos(ang), np.sin(ang)]
-                _polyline(scn, ring, 0.05, 2.0, CIRCLE_RGBA)
+                _polyline(scn, _world_polyline(circle_xy[k] + ring, 0.05), 2.0, CIRCLE_RGBA)
             for j, role in enumerate(roles):
                 z = -AUV_DEPTH_M if role == "auv" else 0.3
                 c = frames.ned_to_world(np.array([poses[k, j, 0], poses[k, j, 1], -z]))
@@ -138,7 +140,7 @@ def render(t: np.ndarray, poses: np.ndarray, names: list[str], roles: list[str],
 def render_run(res: RunResult, out_dir: str | os.PathLike, **kw) -> Path:
     """out_dir/video.mp4 of a finished run (written atomically)."""
     r, s = res.run, res.run.setup
-    poses = np.concatenate([r.auv_pose, r.asv_pose], axis=1)
+    poses = r.all_vehicles("pose")
     roles = ["auv"] * len(s.auv_paths) + ["asv"] * len(s.asv_starts)
     paths = [p.sample(120) for p in s.auv_paths]
     circle = r.frame_xy if len(s.asv_starts) else None
