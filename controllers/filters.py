@@ -45,9 +45,20 @@ def check_covariance(name: str, cov: np.ndarray, size: int) -> np.ndarray:
 
 
 class _FilterState:
-    """The estimate and covariance of a filterpy filter held in ``self.kf``."""
+    """The estimate and covariance of a filterpy filter held in ``self.kf``.
+
+    Predictions are the :class:`FilterBank`'s (batched over the filters); corrections write x and
+    P in place, so a bank's views of them stay valid.
+    """
 
     kf: KalmanFilter
+
+    def _correct(self, z: np.ndarray, r: np.ndarray, h: np.ndarray) -> None:
+        """Linear Kalman update with measurement z (M, 1), noise R and matrix H (filterpy's
+        functional update: K = P H^T S^-1, Joseph-form P), in place."""
+        x, p = kalman_update(self.kf.x, self.kf.P, z, r, h)
+        self.kf.x[...] = x
+        self.kf.P[...] = p
 
     @property
     def x(self) -> np.ndarray:
@@ -101,13 +112,6 @@ class RangeEKF(_FilterState):
         self.max_rejections, self.reset_variance_m2 = max_rejections, reset_variance_m2
         self.nis, self.rejected, self.resets = math.nan, 0, 0
 
-    def predict(self) -> None:
-        """Eq. 6.7 (the same as filterpy's predict, without its prior bookkeeping, as this runs
-        every control step)."""
-        kf = self.kf
-        kf.x = kf.F @ kf.x
-        kf.P = kf.F @ kf.P @ kf.F.T + kf.Q
-
     def hold_still(self) -> None:
         """The target is known not to move (pre-estimation, Section 6.1.1): zero its velocity
         estimate and that estimate's uncertainty and correlations (back to Q's velocity part)."""
@@ -149,9 +153,8 @@ class RangeEKF(_FilterState):
                 self.rejected, self.resets = 0, self.resets + 1
             return False
         self.rejected = 0
-        # the EKF update is the linear one on the linearised measurement z - h(x) + H x (filterpy's
-        # functional update: K = P H^T S^-1, Joseph-form P), without the filter object's bookkeeping
-        kf.x, kf.P = kalman_update(kf.x, kf.P, innov + hm @ kf.x, r, hm)
+        # the EKF update is the linear one on the linearised measurement z - h(x) + H x
+        self._correct(innov + hm @ kf.x, r, hm)
         self.nis = nis
         return True
 
@@ -170,7 +173,6 @@ class ComplementaryKF(_FilterState):
 
     Attributes:
         kf: the filterpy filter; ``x`` is (x, y, v_c,x, v_c,y).
-        fixes: number of fixes fused.
     """
 
     def __init__(self, x0: np.ndarray, dt: float, w: np.ndarray = CKF_W,
@@ -202,31 +204,19 @@ class ComplementaryKF(_FilterState):
         self.kf.Q = w_nu
         self.kf.P = check_covariance("ckf.P0", w_nu if p0 is None else p0, 4).copy()
         self.kf.H = np.hstack([np.eye(2), np.zeros((2, 2))])
-        self.fixes = 0
-
-    def predict(self, v_dvl_ned: np.ndarray) -> None:
-        """Eq. 6.14 with the DVL velocity through the water, in NED [m/s]."""
-        v = np.asarray(v_dvl_ned, dtype=float).reshape(2, 1)
-        if not np.isfinite(v).all():
-            raise ConfigError("ckf: DVL velocity is not finite")
-        kf = self.kf  # filterpy's predict(u) without its prior bookkeeping (every control step)
-        kf.x = kf.F @ kf.x + kf.B @ v
-        kf.P = kf.F @ kf.P @ kf.F.T + kf.Q
 
     def update(self, fix_xy: np.ndarray, fix_cov: np.ndarray) -> None:
         """Eq. 6.16 with an EKF position fix and its 2x2 covariance."""
         r = check_covariance("ckf fix covariance (P_EKF)", fix_cov, 2)
-        self.kf.update(np.asarray(fix_xy, dtype=float).reshape(2, 1), R=r)
-        self.fixes += 1
+        self._correct(np.asarray(fix_xy, dtype=float).reshape(2, 1), r, self.kf.H)
 
 
 class FilterBank:
     """Filters of one kind sharing F, Q (and B), predicted together in one batched step.
 
     Every filter's ``kf.x`` and ``kf.P`` are views into the bank's stacked arrays, so the
-    prediction of all of them is two batched matrix products (this runs every control step);
-    updates stay filterpy's, and since filterpy replaces x and P with new arrays, :meth:`resync`
-    puts them back into the bank afterwards.
+    prediction of all of them is two batched matrix products (this runs every control step), and
+    the filters' own corrections, which write in place, land in the bank.
 
     Attributes:
         filters: the filters (RangeEKF or ComplementaryKF).
@@ -254,18 +244,8 @@ class FilterBank:
         self._q_row = self.Q.ravel().copy()
         self._b_t = np.ascontiguousarray(self.B.T) if self.B is not None else None
         self._x_tmp, self._p_tmp = np.empty_like(self._x_rows), np.empty_like(self._p_rows)
-        for i in range(len(self.filters)):
-            self._bind(i)
-
-    def _bind(self, i: int) -> None:
-        kf = self.filters[i].kf
-        kf.x, kf.P = self.x[i], self.P[i]
-
-    def resync(self, i: int) -> None:
-        """Take filter i's x and P back into the bank after an update replaced them."""
-        kf = self.filters[i].kf
-        self.x[i], self.P[i] = kf.x, kf.P
-        self._bind(i)
+        for f, x, p in zip(self.filters, self.x, self.P, strict=True):
+            f.kf.x, f.kf.P = x, p
 
     def predict(self, inputs: np.ndarray | None = None) -> None:
         """x <- F x (+ B u), P <- F P F^T + Q for every filter (Eq. 6.7 / 6.14).

@@ -224,8 +224,9 @@ class FormationController:
         self.rng = np.random.default_rng(s.seed)
         s0 = np.array(s.auv_s0 if s.auv_s0 else [0.0] * na, dtype=float)
         self.auv_laws = [LapierrePF(p, s.pf, float(x)) for p, x in zip(s.auv_paths, s0, strict=True)]
-        self.auv_len = np.array([p.length for p in s.auv_paths])
-        self.auv_vp = np.array(s.auv_speeds, dtype=float)
+        # per-vehicle constants as plain floats: the step does scalar arithmetic on them
+        self.auv_len = [float(p.length) for p in s.auv_paths]
+        self.auv_vp = [float(v) for v in s.auv_speeds]
         adj_a = _graph(s.auv_adjacency, na).adjacency
         self.net_auv = self.cont_auv = None
         if na > 1 and s.auv_comm == "etc":
@@ -235,11 +236,13 @@ class FormationController:
             self.cont_auv = ContinuousCPF(Graph(adj_a), CPFParams(
                 tuple(self.auv_vp), tuple(s.auv_gains), tuple(self.auv_len), s.error_units))
         self.asv_paths = [circle((0.0, 0.0), s.asv_radius, a) for a in s.asv_start_angles]
-        self.asv_len = np.array([p.length for p in self.asv_paths])
-        self.asv_vp = np.array(s.asv_speeds, dtype=float)
+        self.asv_len = [float(p.length) for p in self.asv_paths]
+        self.asv_vp = [float(v) for v in s.asv_speeds]
         self.trackers = [MovingPathTracker(p, s.rotating, s.pf) for p in self.asv_paths]
         self.net_asv = self._network(_graph(s.asv_adjacency, ns).adjacency, self.asv_vp, s.asv_gains,
                                      self.asv_len, np.zeros(ns), 2) if ns > 1 else None
+        # the trackers' relative turn-rate clip (the thesis's ASV limit); a tanh limit has none
+        self._asv_turn_clip = s.asv_limit.limit_radps if s.asv_limit.kind == "clip" else math.inf
         self.circle = self.net_f = None
         if s.cmfc is not None:
             c = s.cmfc
@@ -250,7 +253,6 @@ class FormationController:
                                        np.array([c.speed_profile, self.auv_vp[s.frame_auv]]),
                                        (c.k_xi_circle, c.k_xi_target), lengths, g0, 3,
                                        s.cmfc_trigger, delay=s.auv_delay_s, loss=s.auv_loss)
-            self.net_f_vp = np.array(self.net_f.params.speed_profiles)
         self.ekfs: list[RangeEKF] = []
         self.ckfs: list[ComplementaryKF] = []
         f = s.filters
@@ -269,10 +271,7 @@ class FormationController:
             self.ekf_bank = FilterBank(self.ekfs)
             self.ckf_bank = FilterBank(self.ckfs) if self.ckfs else None
         self.last: dict = {}
-        self.last_auv_omega = np.zeros(na)  # the AUVs' last turn-rate commands (a rotating frame's rate)
-        self._auv_vp_l, self._asv_vp_l = self.auv_vp.tolist(), self.asv_vp.tolist()
-        self._auv_len_l, self._asv_len_l = self.auv_len.tolist(), self.asv_len.tolist()
-        self._net_f_vp_l = self.net_f_vp.tolist() if self.net_f is not None else []
+        self.last_auv_omega = [0.0] * na  # the AUVs' last turn-rate commands (a rotating frame's rate)
         self._networks = [n for n in (self.net_auv, self.net_asv, self.net_f) if n is not None]
         self._no_fire_auv, self._no_fire_asv, self._no_fire_f = (np.zeros(m, dtype=bool) for m in (na, ns, 2))
         for z in (self._no_fire_auv, self._no_fire_asv, self._no_fire_f):
@@ -291,14 +290,6 @@ class FormationController:
         return EventTriggeredCPF(Graph(adj), params, trig, chan, gamma0)
 
     # ------------------------------------------------------------------------------------------
-    def auv_gamma(self) -> np.ndarray:
-        """(Na,) unwrapped coordination states of the AUVs."""
-        return np.array([law.s for law in self.auv_laws]) / self.auv_len
-
-    def asv_gamma(self) -> np.ndarray:
-        """(Ns,) unwrapped coordination states of the trackers on their moving circles."""
-        return np.array([tr.law.s for tr in self.trackers]) / self.asv_len
-
     def nav_position(self, auv_pose: np.ndarray) -> np.ndarray:
         """(Na, 2) the positions the AUVs navigate on (CKF estimates or the truth)."""
         if self.ckfs and self.setup.filters.navigate_on_ckf:
@@ -317,7 +308,7 @@ class FormationController:
             th = auv_pose[k, 2]
             return FrameState(auv_pose[k, 0], auv_pose[k, 1], auv_vel[k, 0], auv_vel[k, 1],
                               th if s.rotating else 0.0,
-                              float(self.last_auv_omega[k]) if s.rotating else 0.0)
+                              self.last_auv_omega[k] if s.rotating else 0.0)
         law = self.auv_laws[k]
         x, y, th, kappa = law.path.point(law.s)
         v = self.auv_vp[k]
@@ -342,8 +333,8 @@ class FormationController:
         cm = s.cmfc
         na, ns = self.na, self.ns
         nav_l = self.nav_position(auv_pose).tolist()
-        vp_a, vp_s = self._auv_vp_l, self._asv_vp_l
-        g_a = [law.s / n for law, n in zip(self.auv_laws, self._auv_len_l, strict=True)]
+        vp_a, vp_s = self.auv_vp, self.asv_vp
+        g_a = [law.s / n for law, n in zip(self.auv_laws, self.auv_len, strict=True)]
         fired_a = self._no_fire_auv
         v_a = vp_a
         if self.net_auv is not None:
@@ -365,7 +356,8 @@ class FormationController:
             g_f = [self.circle.gamma, g_a[s.frame_auv]]
             fired_f = self.net_f.communicate(t, g_f)
             v_f = self.net_f.command(g_f)[0]
-            v_cf = (v_f[0] - self._net_f_vp_l[0], v_f[1] - self._net_f_vp_l[1])
+            vp_f = self.net_f.params.speed_profiles
+            v_cf = (v_f[0] - vp_f[0], v_f[1] - vp_f[1])
         if cm is None:
             speed_a = list(v_a)
         else:
@@ -382,10 +374,10 @@ class FormationController:
             omega_a[i] = out.omega
             law.advance(out.s_dot, dt)
         frame = self.frame(t, auv_pose, auv_vel) if ns else NO_FRAME  # on last step's omega
-        omega_arr = self.last_auv_omega = np.array(omega_a)
+        self.last_auv_omega = omega_a
         fired_s = self._no_fire_asv
         v_s = vp_s
-        g_s = [tr.law.s / n for tr, n in zip(self.trackers, self._asv_len_l, strict=True)]
+        g_s = [tr.law.s / n for tr, n in zip(self.trackers, self.asv_len, strict=True)]
         if self.net_asv is not None:
             fired_s = self.net_asv.communicate(t, g_s)
             v_s = self.net_asv.command(g_s)[0]
@@ -401,10 +393,10 @@ class FormationController:
             speed_s = [tracker_speed(vp_s[k], v_s[k] - vp_s[k], gamma_err, e_f_s[k], cm.k_g, cm.k_s)
                        for k in range(ns)]
         else:
-            speed_s = [vp_s[k] + (v_s[k] - vp_s[k]) for k in range(ns)]
+            speed_s = list(v_s)
         if pre:
             speed_s = list(vp_s)
-        lim = s.asv_limit.limit_radps if s.asv_limit.kind == "clip" else math.inf
+        lim = self._asv_turn_clip
         cmds = [tr.step(frame, asv_l[k][0], asv_l[k][1], asv_l[k][2], v, dt, lim, tgt_s[k])
                 for k, (tr, v) in enumerate(zip(self.trackers, speed_s, strict=True))]
         if self.circle is not None:
@@ -412,10 +404,10 @@ class FormationController:
         for net in self._networks:
             net.propagate(dt)
         self.last = {"auv_gamma": g_a, "asv_gamma": g_s, "fired_auv": fired_a, "fired_asv": fired_s, "fired_f": fired_f,
-                     "e_f_auv": e_f_a, "pf_error_auv": e_true_a, "e_f_asv": e_f_s, "gamma_err": gamma_err,
+                     "pf_error_auv": e_true_a, "e_f_asv": e_f_s, "gamma_err": gamma_err,
                      "frame": frame}
         asv_cmd = np.array([(c.speed, c.yaw_rate, c.heading) for c in cmds]).reshape(ns, 3).T
-        return StepCommands(np.array(speed_a), omega_arr, asv_cmd[0], asv_cmd[1], asv_cmd[2])
+        return StepCommands(np.array(speed_a), np.array(omega_a), asv_cmd[0], asv_cmd[1], asv_cmd[2])
 
     def sense(self, auv_pose: np.ndarray, asv_pose: np.ndarray, auv_water_vel: np.ndarray) -> None:
         """Filters after the plant step: EKF prediction and ranges, CKF prediction and fixes.
@@ -438,7 +430,6 @@ class FormationController:
                 d = np.hypot(auv_pose[i, 0] - q[:, 0], auv_pose[i, 1] - q[:, 1])
                 z = d + f.range_std_m * self.rng.standard_normal(len(d))
                 ekf.update(z, q_gps, f.range_std_m**2)
-                self.ekf_bank.resync(i)
         if self.step_index * self.dt < f.pre_estimation_s:
             for ekf in self.ekfs:  # the targets are known to hold still: a static-target filter
                 ekf.hold_still()
@@ -447,7 +438,7 @@ class FormationController:
         allowed = True
         if f.fixes_only_within_th and self.circle is not None:
             k = self.setup.frame_auv
-            g_e = self.auv_laws[k].s / self._auv_len_l[k]
+            g_e = self.auv_laws[k].s / self.auv_len[k]
             allowed = abs(self.circle.gamma - g_e) < f.t_h
         # DVL: the velocity through the water plus white noise (v + std z, z ~ N(0, I) in order)
         self.ckf_bank.predict(self.rng.normal(auv_water_vel, f.dvl_std_mps))
@@ -457,7 +448,6 @@ class FormationController:
             if self.step_index - self.last_fix_step[i] >= self.fix_every:
                 ekf = self.ekfs[i]
                 ckf.update(ekf.x[:2], ekf.P[:2, :2])
-                self.ckf_bank.resync(i)
                 self.last_fix_step[i] = self.step_index
 
 

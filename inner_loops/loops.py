@@ -10,6 +10,7 @@ design's v. Parameters come in as data (:class:`inner_loops.model.LoopModel`,
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -259,7 +260,8 @@ class InnerLoops:
         self.r_limiter = RateLimiter(s.yaw_accel_limit)
         self.last_refs = (np.zeros(n), np.zeros(n))
         self.reference_lag_steps = int(round((model.delay_s + model.lag_s) / s.period_s))
-        self._history: list[tuple[np.ndarray, np.ndarray]] = []
+        # the (rate-limited) references of the last reference_lag_steps + 1 periods
+        self._history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.reference_lag_steps + 1)
 
     def surge_yaw_rate(self, u_ref: np.ndarray, r_ref: np.ndarray, nu_r: np.ndarray,
                        t_s: float | None = None) -> np.ndarray:
@@ -282,11 +284,12 @@ class InnerLoops:
     def surge_heading(self, u_ref: np.ndarray, psi_ref: np.ndarray, psi: np.ndarray,
                       nu_r: np.ndarray, t_s: float | None = None) -> np.ndarray:
         """Thrusts for surge-speed and heading references (heading -> yaw rate -> thrust)."""
+        u_ref = check_finite("surge command", u_ref, t_s, self.n)
         psi_ref = check_finite("heading command", psi_ref, t_s, self.n)
         psi = check_finite("heading measurement", psi, t_s, self.n)
         nu_r = check_finite("velocity measurement", nu_r, t_s).reshape(self.n, 3)
         r_ref = self.heading.yaw_rate_ref(psi_ref, psi, nu_r[:, 0], self.settings.period_s)
-        return self.surge_yaw_rate(u_ref, r_ref, nu_r, t_s)
+        return self._run(u_ref, r_ref, nu_r)
 
     def _run(self, u_ref: np.ndarray, r_ref: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
         dt = self.settings.period_s
@@ -297,8 +300,6 @@ class InnerLoops:
         u_c, u_c_dot = self.u_limiter.step(u_ref, dt)
         r_c, r_c_dot = self.r_limiter.step(r_ref, dt)
         self._history.append((u_c, r_c))
-        if len(self._history) > self.reference_lag_steps + 1:
-            del self._history[0]
         u_exp, r_exp = self._history[0]
         u, v, r = nu_r[:, 0], nu_r[:, 1], nu_r[:, 2]
         tau_u = self.surge.command(u_c, u_c_dot, u_exp, u, v, r)

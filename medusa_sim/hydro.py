@@ -194,9 +194,10 @@ def applied_force_ned(
     F = S (G + tau) - tau with S = M_mj (M_RB + M_A)^-1 per body axis.
     For MEDUSA S_u = S_r = 1 and the thrusters give no sway force, so F = (G_u, S_v G_v, G_r).
 
-    This is the per-step hot path: planar vectors are complex numbers (x + i y, rotated by
-    exp(-i psi) into the body frame) to keep the number of numpy calls small.
-    :func:`body_acceleration` is the readable form it is tested against.
+    The general form, for any S and any thrust wrench; the plant steps MEDUSA (S_u = S_r = 1,
+    no sway thrust) with :func:`medusa_sim.hydro_kernel.applied_force_ned_kernel`, which the tests
+    hold to this function. Planar vectors are complex numbers (x + i y, rotated by exp(-i psi)
+    into the body frame); :func:`body_acceleration` is the readable form this is tested against.
 
     Args:
         pose_ned: (N, 3) pose.

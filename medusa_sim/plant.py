@@ -38,6 +38,14 @@ from medusa_sim.thrusters import (
 )
 
 
+def _index(rows: list[int]) -> slice | np.ndarray:
+    """Rows of the (N, 2) command arrays: a slice when they are consecutive (the usual case, one
+    delay for every vehicle), so that writing them is a plain copy."""
+    if rows == list(range(rows[0], rows[-1] + 1)):
+        return slice(rows[0], rows[-1] + 1)
+    return np.array(rows)
+
+
 class MujocoPlant:
     """N MEDUSA vehicles in MuJoCo with Table 2.2 hydrodynamics, a current and thrusters.
 
@@ -87,9 +95,7 @@ class MujocoPlant:
         groups: dict[float, list[int]] = {}
         for k, tp in enumerate(self._thr):
             groups.setdefault(tp.delay_s, []).append(k)
-        self._delay_groups = [(DelayLine(d, 2 * len(ix)), np.array(ix)) for d, ix in groups.items()]
-        # Fast path: one delay for every vehicle, whose line then covers ctrl in order.
-        self._single_delay = self._delay_groups[0][0] if len(groups) == 1 else None
+        self._delay_groups = [(DelayLine(d, 2 * len(ix)), _index(ix)) for d, ix in groups.items()]
         self.reset()
 
     def _check_faults(self, faults: Sequence[ThrusterFault]) -> list[ThrusterFault]:
@@ -257,11 +263,8 @@ class MujocoPlant:
         while self._next_fault < len(self._faults) and self._faults[self._next_fault].t_start_s <= t_fault:
             self._activate(self._faults[self._next_fault])
             self._next_fault += 1
-        if self._single_delay is not None:
-            self.data.ctrl[:] = self._single_delay.average(t, t + self.dt)
-        else:
-            for line, ix in self._delay_groups:
-                self._ctrl[ix] = line.average(t, t + self.dt).reshape(-1, 2)
+        for line, ix in self._delay_groups:
+            self._ctrl[ix] = line.average(t, t + self.dt).reshape(-1, 2)
         if self._any_stuck:
             self._ctrl[self._stuck] = self._stuck_value[self._stuck]
         vc, _ = self.current.sample(t)
