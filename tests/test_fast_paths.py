@@ -43,7 +43,12 @@ def test_bank_prediction_equals_filterpy_predict():
     for i, ref in enumerate(refs):
         np.testing.assert_allclose(bank.x[i], ref.x, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(bank.P[i], ref.P, rtol=1e-12, atol=1e-12)
-        assert ckfs[i].kf.x is not None and np.shares_memory(ckfs[i].kf.P, bank.P)  # still bound
+        assert np.shares_memory(ckfs[i].kf.x, bank.x) and np.shares_memory(ckfs[i].kf.P, bank.P)
+    # a correction writes in place, so it lands in the bank that predicts next
+    before = bank.x[1].copy()
+    ckfs[1].update(bank.x[1, :2, 0] + 0.5, 0.1 * np.eye(2))
+    assert np.abs(bank.x[1] - before).max() > 0.01
+    np.testing.assert_array_equal(bank.x[1], ckfs[1].kf.x)
     ekfs = [RangeEKF(rng.normal(size=4), DT) for _ in range(2)]
     refs = [copy.deepcopy(f.kf) for f in ekfs]
     bank = FilterBank(ekfs)
@@ -120,21 +125,24 @@ def test_closed_form_etc_estimators_equal_euler_reference(delay_s):
     ref_channel = Channel(3, delay_s, 0.0, seed=1)
     rng = np.random.default_rng(2)
     g = g0.copy()
-    total = 0
+    fired_per_vehicle = np.zeros(3, dtype=int)
     for step in range(4000):
         t = step * DT
         thr = trig.c0 + trig.c1 * math.exp(-trig.c2 * t)
         fired = fast.communicate(t, g)
         fired_ref = ref.communicate(t, g, thr, ref_channel)
         assert np.array_equal(fired, fired_ref), f"broadcasts differ at t = {t}"
-        total += int(fired.sum())
+        fired_per_vehicle += fired
         v = np.array(fast.command(g)[0])
         np.testing.assert_allclose(v, ref.command(g), rtol=0, atol=1e-12)
         g = g + (v / lengths + rng.normal(scale=2e-4, size=3)) * DT
         fast.propagate(DT)
         ref.hat += (vp / lengths)[None, :] * DT
     np.testing.assert_allclose(fast.gamma_hat, ref.hat, rtol=0, atol=1e-12)
-    assert 10 < total < 4000 * 3  # the triggers did fire, and not every step
+    total = int(fired_per_vehicle.sum())
+    # every vehicle broadcast often enough that each link's deliveries were compared (measured
+    # 107-109 in all), and the triggers kept it event-driven: under 5 % of the vehicle-steps
+    assert fired_per_vehicle.min() >= 10 and total < 0.05 * 4000 * 3, fired_per_vehicle
 
 
 def test_scalar_unicycle_equals_eq_2_24_in_numpy():

@@ -76,8 +76,14 @@ def test_run_outputs_and_rerun_read_back(tmp_path):
 
 
 def test_video_frames_size_and_content(tmp_path):
-    """video.mp4 has fps x duration frames of the requested size, not blank: consecutive frames
-    differ (the formation moves) and each frame has pixels of the AUV marker colour (blue)."""
+    """video.mp4 has fps x duration frames of the requested size and is not blank.
+
+    Frames differ because the formation moves: below the time stamp's band (which changes on
+    every frame by itself) the mean absolute difference of consecutive frames is 2-12 grey levels
+    for this run and under 0.01 for the same run with the poses frozen, so 0.5 separates the two.
+    Each frame shows the three AUV markers: pixels of their blue, which neither the water
+    (0.10, 0.45, 0.70) nor the paths have: 374-581 such pixels measured per frame, so at least 90
+    (a quarter of the smallest; an empty sea has none)."""
     import imageio_ffmpeg
 
     from medusa_sim.video import render_run
@@ -89,10 +95,11 @@ def test_video_frames_size_and_content(tmp_path):
     assert tuple(meta["size"]) == (320, 176)
     frames = [np.frombuffer(f, np.uint8).reshape(176, 320, 3).astype(int) for f in gen]
     assert len(frames) == 12
-    assert all(np.abs(a - b).mean() > 0.05 for a, b in pairwise(frames))
+    below_stamp = slice(30, None)
+    assert all(np.abs(a[below_stamp] - b[below_stamp]).mean() > 0.5 for a, b in pairwise(frames))
     for f in frames:
         blue = (f[..., 2] > 200) & (f[..., 0] < 120) & (f[..., 1] > 100)
-        assert blue.sum() >= 4
+        assert blue.sum() >= 90
 
 
 def test_validate_writes_tables_and_plot(tmp_path):
