@@ -82,8 +82,8 @@ def _run(args: argparse.Namespace) -> None:
     check_writable(args.out)
     res = run_scenario(sel.setup, args.mode, sel.current, sel.faults if args.mode == "dynamic" else (),
                        progress=True)
-    paths = write_run(res, args.out, rrd=not args.no_rrd)
     m = compute(res)
+    paths = write_run(res, args.out, rrd=not args.no_rrd, metrics=m)
     print(f"{m['scenario']} ({m['mode']}): {m['run']['sim_s']:.0f} s simulated in "
           f"{m['run']['wall_s']:.1f} s ({m['run']['realtime_factor']:.0f}x real time)")
     for name, v in m["vehicles"].items():
@@ -115,10 +115,20 @@ def _sweep(args: argparse.Namespace) -> None:
     from medusa_sim.compare import sweep
 
     sel = _selection(args)
-    speeds = [float(x) for x in args.current_speeds.split(",")]
-    dirs = [float(x) for x in args.current_directions.split(",")]
+    speeds = _number_list("--current-speeds", args.current_speeds)
+    dirs = _number_list("--current-directions", args.current_directions)
     for p in sweep(sel, speeds, dirs, args.out, args.metric, args.jobs):
         print(f"wrote {p}")
+
+
+def _number_list(option: str, text: str) -> list[float]:
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise ConfigError(f"{option} {text!r}: expected comma-separated numbers, e.g. 0,0.1,0.2") from None
+    if not all(math.isfinite(v) for v in values):
+        raise ConfigError(f"{option} {text!r}: the numbers must be finite")
+    return values
 
 
 def _video(args: argparse.Namespace) -> None:

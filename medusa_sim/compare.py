@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
@@ -116,9 +117,12 @@ def sweep(sel: Selection, speeds: list[float], directions: list[float], out_dir:
     tasks = [(sel.setup, s, d, sel.faults, metric) for s in speeds for d in directions]
     with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
         results = list(pool.map(_sweep_one, tasks))
-    lines = ["speed_mps,direction_deg,ok,value,error"]
-    lines += [f"{r['speed_mps']},{r['direction_deg']},{r['ok']},{'' if r['value'] is None else r['value']},"
-              f"\"{r['error'] or ''}\"" for r in results]
+    def table(path: Path) -> None:
+        with path.open("w", newline="") as fh:
+            w = csv.writer(fh)  # quotes an error message's commas and quotes properly
+            w.writerow(["speed_mps", "direction_deg", "ok", "value", "error"])
+            w.writerows([r["speed_mps"], r["direction_deg"], r["ok"], "" if r["value"] is None else r["value"],
+                         r["error"] or ""] for r in results)
     md = [f"# sweep of {sel.setup.name}: worst-vehicle {metric}", "",
           "| speed [m/s] | direction [deg] | value | status |",
           "|---|---|---|---|"]
@@ -154,7 +158,7 @@ def sweep(sel: Selection, speeds: list[float], directions: list[float], out_dir:
         plt.close(fig)
 
     return write_atomically(out_dir, {
-        "sweep.csv": lambda p: p.write_text("\n".join(lines) + "\n"),
+        "sweep.csv": table,
         "sweep.md": lambda p: p.write_text("\n".join(md) + "\n"),
         "sweep.json": lambda p: p.write_text(json.dumps(results, indent=2) + "\n"),
         "heatmap.png": heatmap,

@@ -58,9 +58,9 @@ def write_atomically(out_dir: str | os.PathLike, writers: dict[str, Callable[[Pa
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def write_metrics(res: RunResult, path: Path) -> None:
-    """metrics.json."""
-    path.write_text(json.dumps(compute(res), indent=2, allow_nan=False) + "\n")
+def write_metrics(metrics: dict, path: Path) -> None:
+    """metrics.json, from :func:`medusa_sim.metrics.compute`."""
+    path.write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
 
 
 def write_trajectory(res: RunResult, path: Path) -> None:
@@ -76,12 +76,15 @@ def write_trajectory(res: RunResult, path: Path) -> None:
             w.writerow([row[0], name, *row[1:]])
 
 
-def write_run(res: RunResult, out_dir: str | os.PathLike, rrd: bool = True) -> list[Path]:
-    """run.rrd, metrics.json and trajectory.csv of a run, all or nothing."""
+def write_run(res: RunResult, out_dir: str | os.PathLike, rrd: bool = True,
+              metrics: dict | None = None) -> list[Path]:
+    """run.rrd, metrics.json and trajectory.csv of a run, all or nothing (``metrics``: the run's
+    :func:`medusa_sim.metrics.compute`, if the caller has it already)."""
     from medusa_sim.rerun_log import write_rrd
 
+    m = metrics if metrics is not None else compute(res)
     writers: dict[str, Callable[[Path], None]] = {
-        "metrics.json": lambda p: write_metrics(res, p),
+        "metrics.json": lambda p: write_metrics(m, p),
         "trajectory.csv": lambda p: write_trajectory(res, p),
     }
     if rrd:

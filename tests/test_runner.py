@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from itertools import pairwise
 
@@ -121,6 +122,9 @@ def test_sweep_writes_every_run_and_reports_failures(tmp_path):
     assert len(rows) == 4
     assert [r["ok"] for r in rows] == [True, True, False, False]
     assert "speed_mps" in rows[2]["error"]
+    with (out / "sweep.csv").open(newline="") as fh:  # the error text survives the CSV intact
+        table = list(csv.DictReader(fh))
+    assert [r["error"] for r in table] == [r["error"] or "" for r in rows]
     assert "FAILED" in (out / "sweep.md").read_text()
     assert (out / "heatmap.png").stat().st_size > 1000
 
@@ -130,6 +134,8 @@ def test_sweep_writes_every_run_and_reports_failures(tmp_path):
     (["run", "pf", "--out", "X", "--fault", "auv9:port:1:loss"], "auv9"),
     (["run", "pf", "--out", "X", "--fault", "auv0:port:x:loss"], "must be numbers"),
     (["run", "pf", "--out", "X", "--range-std", "0.2"], "no filters"),
+    (["sweep", "pf", "--current-speeds", "0.1,abc", "--current-directions", "0", "--out", "X"],
+     "--current-speeds"),
 ])
 def test_bad_input_gives_a_clear_error_and_no_output(tmp_path, capsys, argv, message):
     argv = [a if a != "X" else str(tmp_path / "o") for a in argv]
