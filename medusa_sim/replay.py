@@ -9,7 +9,7 @@ from __future__ import annotations
 import csv
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -133,8 +133,7 @@ def replay(
         The trajectory, one row per physics step including t = 0.
     """
     base = spec if spec is not None else VehicleSpec("medusa")
-    spec = VehicleSpec(base.name, base.role, base.depth_m, tuple(initial_pose), tuple(initial_nu),
-                       base.hydro, base.thruster, base.mass_kg)
+    spec = replace(base, start_pose=tuple(initial_pose), start_velocity=tuple(initial_nu))
     plant = MujocoPlant(build_scene([spec], timestep_s=timestep_s), current=current)
     dt = plant.dt
     n_steps = int(math.ceil(commands.t_s[-1] / dt - 1e-9))

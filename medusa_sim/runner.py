@@ -19,15 +19,13 @@ import numpy as np
 
 from controllers.formation import FormationRun, FormationSetup, KinematicBackend, StepCommands
 from controllers.formation import run as run_formation
-from inner_loops.design import design
-from inner_loops.loops import InnerLoops, LoopSettings
-from inner_loops.model import LoopModel
+from inner_loops.loops import LoopSettings
 from medusa_sim.currents import ConstantCurrent, Current
 from medusa_sim.errors import ConfigError
 from medusa_sim.plant import MujocoPlant
 from medusa_sim.scene import VehicleSpec, build_scene
 from medusa_sim.thrusters import ThrusterFault, common_differential
-from medusa_sim.tracking import control_substeps
+from medusa_sim.tracking import control_substeps, default_loops
 
 MODES = ("kinematic", "dynamic")
 #: Control period of the dynamic mode: the real vehicles' 10 Hz (SPEC 3) [s].
@@ -81,11 +79,10 @@ class DynamicBackend:
         self.plant = MujocoPlant(build_scene(specs), current=current, faults=faults)
         dt, n_t = setup.grid()
         self.sub = control_substeps(dt, self.plant.dt)
-        model = LoopModel.from_params(self.plant.scene.params[0])
         settings = LoopSettings(period_s=dt)
-        gains = design(model, period_s=dt)
-        self.auv_loops = InnerLoops(model, gains, self.na, settings)
-        self.asv_loops = InnerLoops(model, gains, self.ns, settings) if self.ns else None
+        self.auv_loops = default_loops(self.plant, settings, n=self.na)
+        model, gains = self.auv_loops.model, self.auv_loops.gains
+        self.asv_loops = default_loops(self.plant, settings, gains, n=self.ns) if self.ns else None
         self.setup, self.progress = setup, progress
         n = self.na + self.ns
         self.thrust = np.full((n_t, n, 2), np.nan)

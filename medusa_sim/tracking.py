@@ -101,12 +101,13 @@ def control_substeps(period_s: float, physics_dt: float) -> int:
 
 
 def default_loops(plant: MujocoPlant, settings: LoopSettings | None = None,
-                  gains: LoopGains | None = None) -> InnerLoops:
-    """Loops designed for the plant's first vehicle (all vehicles share its model)."""
+                  gains: LoopGains | None = None, n: int | None = None) -> InnerLoops:
+    """Loops designed for the plant's first vehicle (all vehicles share its model), for n
+    vehicles (default: all of the plant's)."""
     settings = settings if settings is not None else LoopSettings()
     model = LoopModel.from_params(plant.scene.params[0])
     gains = gains if gains is not None else design(model, period_s=settings.period_s)
-    return InnerLoops(model, gains, len(plant.names), settings)
+    return InnerLoops(model, gains, len(plant.names) if n is None else n, settings)
 
 
 def track(profile: Profile, duration_s: float, current: Current | None = None,
