@@ -440,8 +440,9 @@ class FormationController:
             k = self.setup.frame_auv
             g_e = self.auv_laws[k].s / self.auv_len[k]
             allowed = abs(self.circle.gamma - g_e) < f.t_h
-        # DVL: the velocity through the water plus white noise (v + std z, z ~ N(0, I) in order)
-        self.ckf_bank.predict(self.rng.normal(auv_water_vel, f.dvl_std_mps))
+        # DVL: the velocity through the water plus white noise, v + std z with z ~ N(0, I) drawn in
+        # row order (the same numbers as rng.normal(v, std), without its per-call argument checks)
+        self.ckf_bank.predict(auv_water_vel + f.dvl_std_mps * self.rng.standard_normal(auv_water_vel.shape))
         if not (allowed and self.step_index % self.range_every == 0):
             return
         for i, ckf in enumerate(self.ckfs):
