@@ -196,16 +196,18 @@ class FormationSetup:
 class StepCommands:
     """Commands of one control step.
 
+    One float per vehicle in plain lists (made every control step, read by the plant as lists).
+
     Attributes:
         auv_speed: (Na,) [m/s]. auv_omega: (Na,) [rad/s]. asv_speed: (Ns,) [m/s].
         asv_omega: (Ns,) [rad/s]. asv_heading: (Ns,) heading references [rad].
     """
 
-    auv_speed: np.ndarray
-    auv_omega: np.ndarray
-    asv_speed: np.ndarray
-    asv_omega: np.ndarray
-    asv_heading: np.ndarray
+    auv_speed: list[float]
+    auv_omega: list[float]
+    asv_speed: list[float]
+    asv_omega: list[float]
+    asv_heading: list[float]
 
 
 def _graph(adjacency: np.ndarray | None, n: int) -> Graph:
@@ -332,6 +334,7 @@ class FormationController:
         s, dt = self.setup, self.dt
         cm = s.cmfc
         na, ns = self.na, self.ns
+        auv_l = auv_pose.tolist()
         nav_l = self.nav_position(auv_pose).tolist()
         vp_a, vp_s = self.auv_vp, self.asv_vp
         g_a = [law.s / n for law, n in zip(self.auv_laws, self.auv_len, strict=True)]
@@ -349,7 +352,7 @@ class FormationController:
             e_true_a = e_f_a
         else:
             e_true_a = [math.hypot(*frenet_at(tp, p[0], p[1])[:2])
-                        for tp, p in zip(tgt_a, auv_pose.tolist(), strict=True)]
+                        for tp, p in zip(tgt_a, auv_l, strict=True)]
         fired_f = self._no_fire_f
         v_cf = (0.0, 0.0)
         if cm is not None:
@@ -368,9 +371,8 @@ class FormationController:
         if pre:
             speed_a = [0.0] * na
         omega_a = [0.0] * na
-        psi_a = auv_pose[:, 2].tolist()
         for i, (law, v) in enumerate(zip(self.auv_laws, speed_a, strict=True)):
-            out = law.command(nav_l[i][0], nav_l[i][1], psi_a[i], v, geometry=geom_a[i])
+            out = law.command(nav_l[i][0], nav_l[i][1], auv_l[i][2], v, geometry=geom_a[i])
             omega_a[i] = out.omega
             law.advance(out.s_dot, dt)
         frame = self.frame(t, auv_pose, auv_vel) if ns else NO_FRAME  # on last step's omega
@@ -406,8 +408,8 @@ class FormationController:
         self.last = {"auv_gamma": g_a, "asv_gamma": g_s, "fired_auv": fired_a, "fired_asv": fired_s, "fired_f": fired_f,
                      "pf_error_auv": e_true_a, "e_f_asv": e_f_s, "gamma_err": gamma_err,
                      "frame": frame}
-        asv_cmd = np.array([(c.speed, c.yaw_rate, c.heading) for c in cmds]).reshape(ns, 3).T
-        return StepCommands(np.array(speed_a), np.array(omega_a), asv_cmd[0], asv_cmd[1], asv_cmd[2])
+        return StepCommands(speed_a, omega_a, [c.speed for c in cmds], [c.yaw_rate for c in cmds],
+                            [c.heading for c in cmds])
 
     def sense(self, auv_pose: np.ndarray, asv_pose: np.ndarray, auv_water_vel: np.ndarray) -> None:
         """Filters after the plant step: EKF prediction and ranges, CKF prediction and fixes.
@@ -565,8 +567,7 @@ class KinematicBackend:
         """
         if self.current is not None:
             self.plant.current_ned = np.asarray(self.current.sample(t)[0], dtype=float)
-        self.plant.step(cmd.auv_speed.tolist() + cmd.asv_speed.tolist(),
-                        cmd.auv_omega.tolist() + cmd.asv_omega.tolist(), dt)
+        self.plant.step(cmd.auv_speed + cmd.asv_speed, cmd.auv_omega + cmd.asv_omega, dt)
         water = self.plant.water_velocity_ned[: self.na]
         return water, water + self.plant.current_ned
 
