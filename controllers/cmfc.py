@@ -71,8 +71,8 @@ class VirtualCircle:
 
     def frame(self) -> FrameState:
         """The non-rotating frame the trackers' circle is fixed in."""
-        x, y, th, _ = self.path.point(self.gamma * self.path.length)
-        return FrameState(x, y, self.speed * math.cos(th), self.speed * math.sin(th))
+        x, y, _, _, c, sn = self.path.frame(self.gamma * self.path.length)
+        return FrameState(x, y, self.speed * c, self.speed * sn)
 
     def step(self, mean_tracker_error_m: float, v_cf: float, dt: float) -> float:
         """Command the centre's speed (7.4) and advance gamma.

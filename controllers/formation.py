@@ -312,9 +312,9 @@ class FormationController:
                               th if s.rotating else 0.0,
                               self.last_auv_omega[k] if s.rotating else 0.0)
         law = self.auv_laws[k]
-        x, y, th, kappa = law.path.point(law.s)
+        x, y, th, kappa, c, sn = law.target()
         v = self.auv_vp[k]
-        return FrameState(x, y, v * math.cos(th), v * math.sin(th),
+        return FrameState(x, y, v * c, v * sn,
                           th if s.rotating else 0.0, v * kappa if s.rotating else 0.0)
 
     def step(self, t: float, auv_pose: np.ndarray, asv_pose: np.ndarray,

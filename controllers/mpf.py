@@ -133,7 +133,7 @@ class MovingPathTracker:
 
     def step(self, frame: FrameState, x: float, y: float, heading: float, v_rel: float,
              dt: float, turn_limit: float = math.inf,
-             target: tuple[float, float, float, float] | None = None) -> MPFCommand:
+             target: tuple[float, float, float, float, float, float] | None = None) -> MPFCommand:
         """Command for this control step, then advance the law's state by dt.
 
         Args:
@@ -144,7 +144,7 @@ class MovingPathTracker:
             v_rel: the tracker's speed along its path in {P} (from its CPF layer) [m/s].
             dt: control step [s].
             turn_limit: clip on the relative turn rate (the thesis's ASV limit) [rad/s].
-            target: the law's virtual-target point ``law.target()``, if the caller has it.
+            target: the law's virtual-target frame ``law.target()``, if the caller has it.
 
         Returns:
             The command.

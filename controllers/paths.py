@@ -28,16 +28,23 @@ class Path:
     length: float
     closed: bool
 
-    def point(self, s: float) -> tuple[float, float, float, float]:
-        """Everything at arc length s in one call.
+    def frame(self, s: float) -> tuple[float, float, float, float, float, float]:
+        """The Serret-Frenet frame at arc length s, everything in one call (each path implements it).
 
         Args:
             s: arc length [m] (any real for closed paths).
 
         Returns:
-            (x [m], y [m], theta_c [rad], curvature [1/m]).
+            (x [m], y [m], theta_c [rad], curvature [1/m], cos theta_c, sin theta_c): the point,
+            its tangent angle and curvature, and the tangent's direction, which each path has
+            without further trigonometry (a law rotates into this frame every control step).
         """
         raise NotImplementedError
+
+    def point(self, s: float) -> tuple[float, float, float, float]:
+        """(x [m], y [m], theta_c [rad], curvature [1/m]) at arc length s: :meth:`frame` without
+        the tangent's cos and sin."""
+        return self.frame(s)[:4]
 
     def position(self, s: float) -> tuple[float, float]:
         """(x, y) at s [m]."""
@@ -114,9 +121,9 @@ class Line(Path):
         _check_length("line", self.length)
         object.__setattr__(self, "_cs", (math.cos(self.angle_rad), math.sin(self.angle_rad)))
 
-    def point(self, s: float) -> tuple[float, float, float, float]:
+    def frame(self, s: float) -> tuple[float, float, float, float, float, float]:
         c, si = self._cs
-        return self.start[0] + s * c, self.start[1] + s * si, self.angle_rad, 0.0
+        return self.start[0] + s * c, self.start[1] + s * si, self.angle_rad, 0.0, c, si
 
 
 @dataclass(frozen=True)
@@ -156,15 +163,16 @@ class Arc(Path):
         """+1 for a starboard (x towards y) turn, -1 for a port turn."""
         return self._dir
 
-    def point(self, s: float) -> tuple[float, float, float, float]:
+    def frame(self, s: float) -> tuple[float, float, float, float, float, float]:
         d = self._dir
         if self.closed:
             s = s % self._length
         phi = self.start_angle_rad + d * s / self.radius
-        x = self.centre[0] + self.radius * math.cos(phi)
-        y = self.centre[1] + self.radius * math.sin(phi)
-        theta_c = wrap(phi + d * math.pi / 2)
-        return x, y, theta_c, d / self.radius
+        c_phi, s_phi = math.cos(phi), math.sin(phi)
+        x = self.centre[0] + self.radius * c_phi
+        y = self.centre[1] + self.radius * s_phi
+        # theta_c = phi + d pi/2: its cos and sin are -d sin(phi) and d cos(phi)
+        return x, y, wrap(phi + d * math.pi / 2), d / self.radius, -d * s_phi, d * c_phi
 
 
 def circle(centre: tuple[float, float], radius: float, start_angle_rad: float = -math.pi / 2,
@@ -224,16 +232,16 @@ class CompositePath(Path):
         self._starts = np.cumsum([0.0] + [sec.length for sec in sections]).tolist()
         self.length = self._starts[-1]
 
-    def point(self, s: float) -> tuple[float, float, float, float]:
+    def frame(self, s: float) -> tuple[float, float, float, float, float, float]:
         if self.closed:
             s = s % self.length
         elif s < 0.0 or s > self.length:
             end = 0.0 if s < 0.0 else self.length
-            x, y, th, _ = self.point(end)
+            x, y, th, _, c, sn = self.frame(end)
             d = s - end
-            return x + d * math.cos(th), y + d * math.sin(th), th, 0.0
+            return x + d * c, y + d * sn, th, 0.0, c, sn
         k = min(bisect.bisect_right(self._starts, s) - 1, len(self.sections) - 1)
-        return self.sections[k].point(s - self._starts[k])
+        return self.sections[k].frame(s - self._starts[k])
 
 
 def lawn_mower(start: tuple[float, float], leg_length: float, spacing: float, n_legs: int,
@@ -334,14 +342,15 @@ class Lemniscate(Path):
         return float(h00 * self._t[k] + h10 * h * self._dtds[k] + h01 * self._t[k + 1]
                      + h11 * h * self._dtds[k + 1])
 
-    def point(self, s: float) -> tuple[float, float, float, float]:
+    def frame(self, s: float) -> tuple[float, float, float, float, float, float]:
         t = self._t_of_s(s % self.length)
         e = 1e-4
         (x0, y0), (xm, ym), (xp, yp) = self._xy(t), self._xy(t - e), self._xy(t + e)
         dx, dy = (xp - xm) / (2 * e), (yp - ym) / (2 * e)
         ddx, ddy = (xp - 2 * x0 + xm) / e**2, (yp - 2 * y0 + ym) / e**2
-        kappa = (dx * ddy - dy * ddx) / math.hypot(dx, dy) ** 3
-        return self.centre[0] + x0, self.centre[1] + y0, math.atan2(dy, dx), kappa
+        speed = math.hypot(dx, dy)
+        kappa = (dx * ddy - dy * ddx) / speed**3
+        return self.centre[0] + x0, self.centre[1] + y0, math.atan2(dy, dx), kappa, dx / speed, dy / speed
 
 
 def _check_length(kind: str, length: float) -> None:

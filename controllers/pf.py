@@ -89,13 +89,13 @@ def frenet_errors(path: Path, s: float, x: float, y: float) -> tuple[float, floa
     Returns:
         (s1, y1, theta_c, curvature): along- and cross-track [m], tangent angle, curvature.
     """
-    return frenet_at(path.point(s), x, y)
+    return frenet_at(path.frame(s), x, y)
 
 
-def frenet_at(point: tuple[float, float, float, float], x: float, y: float) -> tuple[float, float, float, float]:
-    """:func:`frenet_errors` about a path point already evaluated, ``path.point(s)``."""
-    px, py, th, kappa = point
-    c, sn = math.cos(th), math.sin(th)
+def frenet_at(frame: tuple[float, float, float, float, float, float], x: float,
+              y: float) -> tuple[float, float, float, float]:
+    """:func:`frenet_errors` in a frame already evaluated, ``path.frame(s)``."""
+    px, py, th, kappa, c, sn = frame
     dx, dy = x - px, y - py
     return c * dx + sn * dy, -sn * dx + c * dy, th, kappa
 
@@ -155,12 +155,14 @@ class LapierrePF:
     params: LapierreParams = field(default_factory=LapierreParams)
     s: float = 0.0
 
-    def target(self) -> tuple[float, float, float, float]:
-        """The virtual target's path point (x, y, theta_c, curvature) now."""
-        return self.path.point(self.s)
+    def target(self) -> tuple[float, float, float, float, float, float]:
+        """The virtual target's Serret-Frenet frame now, ``path.frame(s)``: (x, y, theta_c,
+        curvature, cos theta_c, sin theta_c)."""
+        return self.path.frame(self.s)
 
     def geometry(self, x: float, y: float,
-                 target: tuple[float, float, float, float] | None = None) -> tuple[float, float, float, float]:
+                 target: tuple[float, float, float, float, float, float] | None = None,
+                 ) -> tuple[float, float, float, float]:
         """(s1, y1, theta_c, curvature) of (x, y) about the current virtual target (``target``:
         :meth:`target`, if the caller already has it)."""
         return frenet_at(self.target() if target is None else target, x, y)

@@ -39,6 +39,20 @@ def test_tangent_and_curvature_match_finite_differences(name):
         assert math.remainder(th1 - th0, 2 * math.pi) / (2 * h) == pytest.approx(kappa, abs=1e-4)
 
 
+@pytest.mark.parametrize("name", list(PATHS))
+def test_frame_carries_the_tangent_direction(name):
+    """frame(s) is point(s) plus (cos theta_c, sin theta_c), which each path forms without
+    trigonometry of theta_c (an arc from its polar angle, the lemniscate from its derivative):
+    equal to math.cos / math.sin of theta_c to 1e-12 (rounding of a few operations on O(1)
+    numbers), on the path and beyond an open path's ends (its straight extensions)."""
+    path = PATHS[name]
+    for s in np.linspace(-0.2 * path.length, 1.2 * path.length, 53):
+        frame = path.frame(float(s))
+        assert frame[:4] == path.point(float(s))
+        assert frame[4] == pytest.approx(math.cos(frame[2]), abs=1e-12)
+        assert frame[5] == pytest.approx(math.sin(frame[2]), abs=1e-12)
+
+
 def test_lengths_and_signs():
     """Lengths from geometry; a clockwise NED circle (x towards y) turns to starboard (+)."""
     assert PATHS["circle_cw"].length == pytest.approx(2 * math.pi * 25)
