@@ -253,13 +253,14 @@ class FilterBank:
         Args:
             inputs: (n, 2) inputs u (the DVL velocities of a CKF bank), or None.
         """
-        np.matmul(self._x_rows, self._f_t, out=self._x_tmp)
+        # np.dot: on these small 2-D operands it skips matmul's gufunc set-up (same products)
+        np.dot(self._x_rows, self._f_t, out=self._x_tmp)
         if inputs is None:
             self._x_rows[...] = self._x_tmp
         else:
             u = np.asarray(inputs, dtype=float)
             if not np.isfinite(u).all():
                 raise ConfigError("ckf: DVL velocity is not finite")
-            np.add(self._x_tmp, u @ self._b_t, out=self._x_rows)
-        np.matmul(self._p_rows, self._ff_t, out=self._p_tmp)
+            np.add(self._x_tmp, np.dot(u, self._b_t), out=self._x_rows)
+        np.dot(self._p_rows, self._ff_t, out=self._p_tmp)
         np.add(self._p_tmp, self._q_row, out=self._p_rows)

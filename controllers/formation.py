@@ -534,6 +534,8 @@ class KinematicBackend:
 
     Attributes:
         plant: one plant for every vehicle, AUVs first, each with its group's turn-rate limit.
+        auv_pose: (Na, 3) AUV poses, a view of the plant's (always current).
+        asv_pose: (Ns, 3) ASV poses, the same.
     """
 
     def __init__(self, setup: FormationSetup, current=None) -> None:
@@ -544,16 +546,9 @@ class KinematicBackend:
         limits = [setup.auv_limit] * self.na + [setup.asv_limit] * self.ns
         self.plant = KinematicPlant(poses, limits, setup.current_ned, setup.method)
         self.current = current
-
-    @property
-    def auv_pose(self) -> np.ndarray:
-        """(Na, 3) AUV poses (a view)."""
-        return self.plant.pose[: self.na]
-
-    @property
-    def asv_pose(self) -> np.ndarray:
-        """(Ns, 3) ASV poses (a view)."""
-        return self.plant.pose[self.na:]
+        # views of the plant's pose array, which its step writes in place
+        self.auv_pose: np.ndarray = self.plant.pose[: self.na]
+        self.asv_pose: np.ndarray = self.plant.pose[self.na:]
 
     def measured(self) -> tuple[np.ndarray, np.ndarray]:
         """What the controllers see: on the unicycle, the poses themselves."""

@@ -56,7 +56,8 @@ class KinematicPlant:
     """N unicycles (Eq. 2.24).
 
     Attributes:
-        pose: (N, 3) x, y [m], theta [rad] (unwrapped).
+        pose: (N, 3) x, y [m], theta [rad] (unwrapped); one array for the plant's life, updated
+            in place (views of it stay current).
         limits: one TurnRateLimit per vehicle.
         current_ned: (2,) uniform current [m/s].
         method: "exact" (closed-form arc under held commands, no integration error) or "euler"
