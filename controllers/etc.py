@@ -215,7 +215,10 @@ class EventTriggeredCPF:
         g = as_floats(gamma)
         if self._time_trigger:  # one threshold for all vehicles at this time
             thr = self.trigger.c0 + self.trigger.c1 * math.exp(-self.trigger.c2 * t)
-            hits = [i for i in range(n) if abs(base[i][i] + rate[i] * tau - g[i]) - thr > 0]
+            hits = []
+            for i, (row, r, gi) in enumerate(zip(base, rate, g)):
+                if abs(row[i] + r * tau - gi) - thr > 0:  # |gamma_hat_ii - gamma_i| above the threshold
+                    hits.append(i)
         else:
             hat_np = self.gamma_hat
             hits = [i for i in range(n)
@@ -245,14 +248,13 @@ class EventTriggeredCPF:
         Returns:
             (v_d [m/s], eps in the law's unit), each a list of N floats.
         """
-        g = as_floats(gamma)
         tau = self._tau
         v_d, eps = [], []
-        for i in range(self._n):
-            mean = (self._base_sum[i] + self._rate_sum[i] * tau) * self._inv_degree[i]
-            e = (g[i] - mean) * self._scale[i]
+        for g, b, r, inv, sc, vp, k in zip(as_floats(gamma), self._base_sum, self._rate_sum, self._inv_degree,
+                                           self._scale, self._vp, self._k):
+            e = (g - (b + r * tau) * inv) * sc
             eps.append(e)
-            v_d.append(self._vp[i] - self._k[i] * math.tanh(e))
+            v_d.append(vp - k * math.tanh(e))
         return v_d, eps
 
     def propagate(self, dt: float) -> None:

@@ -331,13 +331,24 @@ class FormationController:
         Returns:
             The commands for this step.
         """
-        s, dt = self.setup, self.dt
-        cm = s.cmfc
-        na, ns = self.na, self.ns
+        s, dt, cm = self.setup, self.dt, self.setup.cmfc
         auv_l = auv_pose.tolist()
-        nav_l = self.nav_position(auv_pose).tolist()
+        on_ckf = bool(self.ckfs) and s.filters.navigate_on_ckf
+        nav_l = self.nav_position(auv_pose).tolist() if on_ckf else auv_l  # x, y (, psi) per AUV
         vp_a, vp_s = self.auv_vp, self.asv_vp
-        g_a = [law.s / n for law, n in zip(self.auv_laws, self.auv_len, strict=True)]
+        # AUVs: coordination states, virtual targets and distances to them (navigated and true)
+        g_a, geom_a, e_f_a, e_true_a = [], [], [], []
+        for law, length, nav, pose in zip(self.auv_laws, self.auv_len, nav_l, auv_l):
+            g_a.append(law.s / length)
+            tp = law.target()
+            geo = frenet_at(tp, nav[0], nav[1])
+            geom_a.append(geo)
+            e_f_a.append(math.hypot(geo[0], geo[1]))
+            if on_ckf:
+                s1, y1, _, _ = frenet_at(tp, pose[0], pose[1])
+                e_true_a.append(math.hypot(s1, y1))
+        if not on_ckf:
+            e_true_a = e_f_a
         fired_a = self._no_fire_auv
         v_a = vp_a
         if self.net_auv is not None:
@@ -345,14 +356,6 @@ class FormationController:
             v_a = self.net_auv.command(g_a)[0]
         elif self.cont_auv is not None:
             v_a = self.cont_auv.command(g_a)[0]
-        tgt_a = [law.target() for law in self.auv_laws]
-        geom_a = [frenet_at(tp, p[0], p[1]) for tp, p in zip(tgt_a, nav_l, strict=True)]
-        e_f_a = [math.hypot(g[0], g[1]) for g in geom_a]
-        if not (self.ckfs and s.filters.navigate_on_ckf):  # navigating on the truth
-            e_true_a = e_f_a
-        else:
-            e_true_a = [math.hypot(*frenet_at(tp, p[0], p[1])[:2])
-                        for tp, p in zip(tgt_a, auv_l, strict=True)]
         fired_f = self._no_fire_f
         v_cf = (0.0, 0.0)
         if cm is not None:
@@ -364,52 +367,61 @@ class FormationController:
         if cm is None:
             speed_a = list(v_a)
         else:
-            speed_a = [scpf_speed(vp_a[i], v_a[i] - vp_a[i], e_f_a[i], cm.k_s) for i in range(na)]
+            speed_a = []
+            for vp, v, e in zip(vp_a, v_a, e_f_a):
+                speed_a.append(scpf_speed(vp, v - vp, e, cm.k_s))
             i = s.frame_auv
             speed_a[i] = elected_target_speed(vp_a[i], v_a[i] - vp_a[i], v_cf[1], e_f_a[i], cm.k_s)
         pre = s.filters is not None and t < s.filters.pre_estimation_s
         if pre:
-            speed_a = [0.0] * na
-        omega_a = [0.0] * na
-        for i, (law, v) in enumerate(zip(self.auv_laws, speed_a, strict=True)):
-            out = law.command(nav_l[i][0], nav_l[i][1], auv_l[i][2], v, geometry=geom_a[i])
-            omega_a[i] = out.omega
+            speed_a = [0.0] * self.na
+        omega_a = []
+        for law, v, nav, pose, geo in zip(self.auv_laws, speed_a, nav_l, auv_l, geom_a):
+            out = law.command(nav[0], nav[1], pose[2], v, geometry=geo)
+            omega_a.append(out.omega)
             law.advance(out.s_dot, dt)
-        frame = self.frame(t, auv_pose, auv_vel) if ns else NO_FRAME  # on last step's omega
+        frame = self.frame(t, auv_pose, auv_vel) if self.ns else NO_FRAME  # on last step's omega
         self.last_auv_omega = omega_a
+        # ASVs: coordination states, then each tracker's distance to its target on the moving path
+        asv_l = asv_pose.tolist()
+        g_s, tgt_s, e_f_s = [], [], []
+        for tr, length, pose in zip(self.trackers, self.asv_len, asv_l):
+            g_s.append(tr.law.s / length)
+            tp = tr.law.target()
+            tgt_s.append(tp)
+            xr, yr = frame.to_frame(pose[0], pose[1])
+            s1, y1, _, _ = frenet_at(tp, xr, yr)
+            e_f_s.append(math.hypot(s1, y1))
         fired_s = self._no_fire_asv
         v_s = vp_s
-        g_s = [tr.law.s / n for tr, n in zip(self.trackers, self.asv_len, strict=True)]
         if self.net_asv is not None:
             fired_s = self.net_asv.communicate(t, g_s)
             v_s = self.net_asv.command(g_s)[0]
-        asv_l = asv_pose.tolist()
-        tgt_s = [tr.law.target() for tr in self.trackers]
-        e_f_s = []
-        for k, tp in enumerate(tgt_s):
-            xr, yr = frame.to_frame(asv_l[k][0], asv_l[k][1])
-            e_f_s.append(math.hypot(*frenet_at(tp, xr, yr)[:2]))
         gamma_err = 0.0
         if cm is not None:
             gamma_err = self.circle.gamma - self.net_f.estimate(0, 1)
-            speed_s = [tracker_speed(vp_s[k], v_s[k] - vp_s[k], gamma_err, e_f_s[k], cm.k_g, cm.k_s)
-                       for k in range(ns)]
+            speed_s = []
+            for vp, v, e in zip(vp_s, v_s, e_f_s):
+                speed_s.append(tracker_speed(vp, v - vp, gamma_err, e, cm.k_g, cm.k_s))
         else:
             speed_s = list(v_s)
         if pre:
             speed_s = list(vp_s)
         lim = self._asv_turn_clip
-        cmds = [tr.step(frame, asv_l[k][0], asv_l[k][1], asv_l[k][2], v, dt, lim, tgt_s[k])
-                for k, (tr, v) in enumerate(zip(self.trackers, speed_s, strict=True))]
+        u_s, r_s, psi_s = [], [], []
+        for tr, pose, v, tp in zip(self.trackers, asv_l, speed_s, tgt_s):
+            c = tr.step(frame, pose[0], pose[1], pose[2], v, dt, lim, tp)
+            u_s.append(c.speed)
+            r_s.append(c.yaw_rate)
+            psi_s.append(c.heading)
         if self.circle is not None:
-            self.circle.step(sum(e_f_s) / ns, v_cf[0], dt)
+            self.circle.step(sum(e_f_s) / self.ns, v_cf[0], dt)
         for net in self._networks:
             net.propagate(dt)
-        self.last = {"auv_gamma": g_a, "asv_gamma": g_s, "fired_auv": fired_a, "fired_asv": fired_s, "fired_f": fired_f,
-                     "pf_error_auv": e_true_a, "e_f_asv": e_f_s, "gamma_err": gamma_err,
+        self.last = {"auv_gamma": g_a, "asv_gamma": g_s, "fired_auv": fired_a, "fired_asv": fired_s,
+                     "fired_f": fired_f, "pf_error_auv": e_true_a, "e_f_asv": e_f_s, "gamma_err": gamma_err,
                      "frame": frame}
-        return StepCommands(speed_a, omega_a, [c.speed for c in cmds], [c.yaw_rate for c in cmds],
-                            [c.heading for c in cmds])
+        return StepCommands(speed_a, omega_a, u_s, r_s, psi_s)
 
     def sense(self, auv_pose: np.ndarray, asv_pose: np.ndarray, auv_water_vel: np.ndarray) -> None:
         """Filters after the plant step: EKF prediction and ranges, CKF prediction and fixes.

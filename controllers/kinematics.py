@@ -114,11 +114,11 @@ class KinematicPlant:
                               "wrong length)")
         cx, cy = self.current_ned.tolist()
         euler = self.method == "euler"
-        flat, water, w_l = self.pose.ravel().tolist(), [], []
-        for k, (vi, wc, sat) in enumerate(zip(v_l, w_cmd, self._saturators, strict=True)):
+        flat = self.pose.ravel().tolist()  # x0, y0, th0, x1, ...
+        new, water, w_l = [], [], []
+        for x, y, th, vi, wc, sat in zip(flat[0::3], flat[1::3], flat[2::3], v_l, w_cmd, self._saturators):
             wi = sat(wc)
             w_l.append(wi)
-            x, y, th = flat[3 * k: 3 * k + 3]
             c, sn = math.cos(th), math.sin(th)
             water += (vi * c, vi * sn)
             if euler:
@@ -129,7 +129,7 @@ class KinematicPlant:
                 chord = vi * dt * (math.sin(half) / half if abs(half) > 1e-9 else 1.0 - half * half / 6.0)
                 mid = th + half
                 x, y = x + chord * math.cos(mid) + cx * dt, y + chord * math.sin(mid) + cy * dt
-            flat[3 * k: 3 * k + 3] = x, y, th + wi * dt
-        self.pose.flat = flat  # row-major, whatever the array's layout
+            new += (x, y, th + wi * dt)
+        self.pose.flat = new  # row-major, whatever the array's layout
         self.water_velocity_ned = np.array(water).reshape(-1, 2)
         return np.array(w_l)

@@ -150,8 +150,12 @@ class Arc(Path):
         _check_length("arc", abs(self.sweep_rad) * self.radius)
         if self.closed and not math.isclose(abs(self.sweep_rad), TWO_PI):
             raise ConfigError("a closed arc must sweep 2 pi")
-        object.__setattr__(self, "_length", abs(self.sweep_rad) * self.radius)
-        object.__setattr__(self, "_dir", 1.0 if self.sweep_rad > 0 else -1.0)
+        d = 1.0 if self.sweep_rad > 0 else -1.0
+        # the per-call constants of frame(), formed once
+        for name, value in (("_length", abs(self.sweep_rad) * self.radius), ("_dir", d),
+                            ("_kappa", d / self.radius), ("_quarter", d * math.pi / 2),
+                            ("_cx", float(self.centre[0])), ("_cy", float(self.centre[1]))):
+            object.__setattr__(self, name, value)
 
     @property
     def length(self) -> float:  # type: ignore[override]
@@ -164,15 +168,14 @@ class Arc(Path):
         return self._dir
 
     def frame(self, s: float) -> tuple[float, float, float, float, float, float]:
-        d = self._dir
         if self.closed:
             s = s % self._length
-        phi = self.start_angle_rad + d * s / self.radius
+        d, r = self._dir, self.radius
+        phi = self.start_angle_rad + d * s / r
         c_phi, s_phi = math.cos(phi), math.sin(phi)
-        x = self.centre[0] + self.radius * c_phi
-        y = self.centre[1] + self.radius * s_phi
         # theta_c = phi + d pi/2: its cos and sin are -d sin(phi) and d cos(phi)
-        return x, y, wrap(phi + d * math.pi / 2), d / self.radius, -d * s_phi, d * c_phi
+        return (self._cx + r * c_phi, self._cy + r * s_phi, wrap(phi + self._quarter), self._kappa,
+                -d * s_phi, d * c_phi)
 
 
 def circle(centre: tuple[float, float], radius: float, start_angle_rad: float = -math.pi / 2,
