@@ -210,19 +210,19 @@ class EventTriggeredCPF:
         Returns:
             (N,) bool, which vehicles broadcast at t (read-only when none did).
         """
-        self._deliver(t)
-        n, tau, rate, base = self._n, self._tau, self._rate, self._base
+        if self.channel.pending:
+            self._deliver(t)
+        n, tau, rate, base, trig = self._n, self._tau, self._rate, self._base, self.trigger
         g = as_floats(gamma)
         if self._time_trigger:  # one threshold for all vehicles at this time
-            thr = self.trigger.c0 + self.trigger.c1 * math.exp(-self.trigger.c2 * t)
+            thr = trig.c0 + trig.c1 * math.exp(-trig.c2 * t)
             hits = []
             for i, (row, r, gi) in enumerate(zip(base, rate, g)):
                 if abs(row[i] + r * tau - gi) - thr > 0:  # |gamma_hat_ii - gamma_i| above the threshold
                     hits.append(i)
         else:
             hat_np = self.gamma_hat
-            hits = [i for i in range(n)
-                    if self.trigger.value(t, i, hat_np[i, i] - g[i], hat_np[i], self.graph) > 0]
+            hits = [i for i in range(n) if trig.value(t, i, hat_np[i, i] - g[i], hat_np[i], self.graph) > 0]
         if not hits:
             return self._nobody
         fired = np.zeros(n, dtype=bool)
@@ -235,8 +235,6 @@ class EventTriggeredCPF:
 
     def _deliver(self, t: float) -> None:
         """Apply the messages due by t (the estimator's model carried over each one's delay)."""
-        if not self.channel.pending:
-            return
         for t_del, t_sent, j, i, value in self.channel.due(t):
             self._set(i, j, value + (t_del - t_sent) * self._rate[j])
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from controllers.paths import Path
-from controllers.pf import HeadingP, LapierreParams, LapierrePF, PFOutput
+from controllers.pf import HeadingP, LapierreParams, LapierrePF, PFOutput, frenet_at
 from medusa_sim.errors import ConfigError
 from medusa_sim.frames import wrap
 
@@ -150,7 +150,9 @@ class MovingPathTracker:
             The command.
         """
         xr, yr = frame.to_frame(self.xv, self.yv)
-        out = self.law.command(xr, yr, self.theta_rel, v_rel, geometry=self.law.geometry(xr, yr, target))
+        law = self.law
+        out = law.command(xr, yr, self.theta_rel, v_rel,
+                          geometry=frenet_at(law.target() if target is None else target, xr, yr))
         vx_rel, vy_rel = v_rel * math.cos(self.theta_rel), v_rel * math.sin(self.theta_rel)
         if self.rotating:
             vx_rel -= frame.rate * yr
@@ -169,7 +171,7 @@ class MovingPathTracker:
         px, py = px + cx, py + cy
         speed = math.hypot(px, py)
         psi_d = math.atan2(py, px) if speed > 1e-9 else heading
-        self.law.advance(out.s_dot, dt)
+        law.advance(out.s_dot, dt)
         self.xv, self.yv = ref_x + (px - cx) * dt, ref_y + (py - cy) * dt
         self.theta_rel = wrap(self.theta_rel + max(-turn_limit, min(turn_limit, out.omega)) * dt)
         omega = self.heading_loop.omega(psi_d, heading, dt)

@@ -30,10 +30,14 @@ def _check_gains(owner: str, **gains: float) -> None:
             raise ConfigError(f"{owner}.{name} = {value!r} must be a finite number >= 0")
 
 
+def _pose_error(owner: str, x: float, y: float, theta: float, v: float) -> ConfigError:
+    return ConfigError(f"{owner}: pose or speed is not finite: x={x}, y={y}, theta={theta}, v={v}")
+
+
 def _check_pose(owner: str, x: float, y: float, theta: float, v: float) -> None:
     # one isfinite on the sum: NaN or inf in any term makes it non-finite (runs every step)
     if not math.isfinite(x + y + theta + v):
-        raise ConfigError(f"{owner}: pose or speed is not finite: x={x}, y={y}, theta={theta}, v={v}")
+        raise _pose_error(owner, x, y, theta, v)
 
 
 class PFOutput(NamedTuple):
@@ -182,7 +186,8 @@ class LapierrePF:
         Returns:
             The command and the errors.
         """
-        _check_pose("lapierre", x, y, theta_m, v)
+        if not math.isfinite(x + y + theta_m + v):  # _check_pose, inline: this runs per vehicle per step
+            raise _pose_error("lapierre", x, y, theta_m, v)
         p = self.params
         s1, y1, theta_c, kappa = geometry if geometry is not None else frenet_errors(self.path, self.s, x, y)
         theta = wrap(theta_m - theta_c)
@@ -193,7 +198,7 @@ class LapierrePF:
         err = theta - delta
         theta_dot = delta_dot - p.gamma * y1 * v * sin_diff_ratio(theta, delta) - p.k2 * err
         v1 = 0.5 * (s1 * s1 + y1 * y1) + 0.5 * err * err / p.gamma
-        return PFOutput(theta_dot + kappa * s_dot, self.s, s_dot, s1, y1, lyapunov=v1)
+        return PFOutput(theta_dot + kappa * s_dot, self.s, s_dot, s1, y1, math.nan, v1)
 
     def advance(self, s_dot: float, dt: float) -> None:
         """Integrate the virtual target over one control step (explicit Euler, as the thesis)."""
