@@ -546,6 +546,7 @@ class KinematicBackend:
 
     Attributes:
         plant: one plant for every vehicle, AUVs first, each with its group's turn-rate limit.
+        pose: (Na + Ns, 3) every vehicle's pose, AUVs first (the plant's array).
         auv_pose: (Na, 3) AUV poses, a view of the plant's (always current).
         asv_pose: (Ns, 3) ASV poses, the same.
     """
@@ -558,7 +559,8 @@ class KinematicBackend:
         limits = [setup.auv_limit] * self.na + [setup.asv_limit] * self.ns
         self.plant = KinematicPlant(poses, limits, setup.current_ned, setup.method)
         self.current = current
-        # views of the plant's pose array, which its step writes in place
+        # the plant's pose array, which its step writes in place, and views of it
+        self.pose: np.ndarray = self.plant.pose
         self.auv_pose: np.ndarray = self.plant.pose[: self.na]
         self.asv_pose: np.ndarray = self.plant.pose[self.na:]
 
@@ -584,9 +586,10 @@ def run(setup: FormationSetup, backend=None) -> FormationRun:
 
     Args:
         setup: the scenario.
-        backend: an object with ``auv_pose`` and ``asv_pose`` (the truth, recorded),
-            ``measured()`` (the poses the controllers see) and ``advance(t, commands, dt)`` (see
-            :class:`KinematicBackend`); the dynamic runner passes its MuJoCo backend.
+        backend: an object with ``pose`` (all vehicles, AUVs first), ``auv_pose`` and
+            ``asv_pose`` (the truth, recorded), ``measured()`` (the poses the controllers see) and
+            ``advance(t, commands, dt)`` (see :class:`KinematicBackend`); the dynamic runner
+            passes its MuJoCo backend.
 
     Returns:
         The time series, one row per control step.
@@ -596,39 +599,43 @@ def run(setup: FormationSetup, backend=None) -> FormationRun:
     plant = backend if backend is not None else KinematicBackend(setup)
     ctl = FormationController(setup, plant.auv_pose.copy(), plant.asv_pose.copy())
     z = lambda *shape: np.full(shape, np.nan)  # noqa: E731
-    rec = {"auv_pose": z(n_t, na, 3), "asv_pose": z(n_t, ns, 3), "auv_speed": z(n_t, na),
-           "auv_omega": z(n_t, na), "asv_speed": z(n_t, ns), "asv_omega": z(n_t, ns),
-           "auv_gamma": z(n_t, na), "asv_gamma": z(n_t, ns), "circle_gamma": z(n_t),
-           "auv_pf_error": z(n_t, na), "asv_pf_error": z(n_t, ns), "frame_xy": z(n_t, 2),
-           "ekf_x": z(n_t, na, 4), "ekf_p": z(n_t, na, 4, 4), "ckf_x": z(n_t, na, 4),
-           "ckf_p": z(n_t, na, 4, 4), "gamma_error": z(n_t)}
+    # Rows written every step, allocated up front. Per-vehicle series hold both groups in one row
+    # (AUVs first) and filter estimates keep the banks' (n, 4, 1) shape: fewer, wider writes per
+    # step. They are split into the FormationRun fields after the loop.
+    both = {q: z(n_t, na + ns) for q in ("gamma", "pf_error", "speed", "omega")}
+    pose = z(n_t, na + ns, 3)
+    filt = {"ekf_x": z(n_t, na, 4, 1), "ekf_p": z(n_t, na, 4, 4), "ckf_x": z(n_t, na, 4, 1),
+            "ckf_p": z(n_t, na, 4, 4)}
+    rec = {"circle_gamma": z(n_t), "frame_xy": z(n_t, 2), "gamma_error": z(n_t)}
     fired = {"broadcasts_auv": np.zeros((n_t, na), bool), "broadcasts_asv": np.zeros((n_t, ns), bool),
              "broadcasts_cmfc": np.zeros((n_t, 2), bool)}
     auv_vel = np.zeros((na, 2))
-    r = rec  # the rows written every step, bound once
-    r_auv, r_asv, r_ga, r_gs, r_cg = r["auv_pose"], r["asv_pose"], r["auv_gamma"], r["asv_gamma"], r["circle_gamma"]
-    r_ekx, r_ekp, r_ckx, r_ckp = r["ekf_x"], r["ekf_p"], r["ckf_x"], r["ckf_p"]
-    r_es, r_ge, r_ea, r_fr = r["asv_pf_error"], r["gamma_error"], r["auv_pf_error"], r["frame_xy"]
-    r_us, r_ws, r_ua, r_wa = r["auv_speed"], r["auv_omega"], r["asv_speed"], r["asv_omega"]
+    r_g, r_e, r_u, r_w = both["gamma"], both["pf_error"], both["speed"], both["omega"]
+    r_ekx, r_ekp, r_ckx, r_ckp = filt["ekf_x"], filt["ekf_p"], filt["ckf_x"], filt["ckf_p"]
+    r_cg, r_fr, r_ge = rec["circle_gamma"], rec["frame_xy"], rec["gamma_error"]
     f_a, f_s, f_f = fired["broadcasts_auv"], fired["broadcasts_asv"], fired["broadcasts_cmfc"]
     for k in range(n_t):
         t = k * dt
-        r_auv[k], r_asv[k] = plant.auv_pose, plant.asv_pose
+        pose[k] = plant.pose
         if ctl.circle is not None:
             r_cg[k] = ctl.circle.gamma
         if ctl.ekfs:
-            r_ekx[k], r_ekp[k] = ctl.ekf_bank.x[..., 0], ctl.ekf_bank.P
+            r_ekx[k], r_ekp[k] = ctl.ekf_bank.x, ctl.ekf_bank.P
         if ctl.ckfs:
-            r_ckx[k], r_ckp[k] = ctl.ckf_bank.x[..., 0], ctl.ckf_bank.P
+            r_ckx[k], r_ckp[k] = ctl.ckf_bank.x, ctl.ckf_bank.P
         cmd = ctl.step(t, *plant.measured(), auv_vel)
         last = ctl.last
-        r_ga[k], r_gs[k] = last["auv_gamma"], last["asv_gamma"]  # the states the step started from
-        r_es[k], r_ge[k], r_ea[k] = last["e_f_asv"], last["gamma_err"], last["pf_error_auv"]
-        r_fr[k] = last["frame"].x, last["frame"].y
+        r_g[k] = last["auv_gamma"] + last["asv_gamma"]  # the states the step started from
+        r_e[k] = last["pf_error_auv"] + last["e_f_asv"]
+        r_ge[k], r_fr[k] = last["gamma_err"], last["frame"][:2]
         f_a[k], f_s[k], f_f[k] = last["fired_auv"], last["fired_asv"], last["fired_f"]
-        r_us[k], r_ws[k], r_ua[k], r_wa[k] = cmd.auv_speed, cmd.auv_omega, cmd.asv_speed, cmd.asv_omega
+        r_u[k], r_w[k] = cmd.auv_speed + cmd.asv_speed, cmd.auv_omega + cmd.asv_omega
         water, auv_vel = plant.advance(t, cmd, dt)
         ctl.sense(plant.auv_pose, plant.asv_pose, water)
+    for q, series in (("pose", pose), *both.items()):
+        rec[f"auv_{q}"], rec[f"asv_{q}"] = np.ascontiguousarray(series[:, :na]), np.ascontiguousarray(series[:, na:])
+    for q, series in filt.items():
+        rec[q] = np.ascontiguousarray(series[..., 0]) if q.endswith("_x") else series
     deliveries = np.array(ctl.net_auv.channel.deliveries if ctl.net_auv is not None else [],
                           dtype=float).reshape(-1, 5)
     return FormationRun(setup, np.arange(n_t) * dt, **rec, **fired, deliveries_auv=deliveries)

@@ -103,6 +103,11 @@ class DynamicBackend:
         self._pose.flags.writeable = False
 
     @property
+    def pose(self) -> np.ndarray:
+        """(Na + Ns, 3) every vehicle's NED pose, AUVs first (this control instant's sample, read-only)."""
+        return self._pose
+
+    @property
     def auv_pose(self) -> np.ndarray:
         """(Na, 3) AUV NED poses (read-only view of this control instant's sample)."""
         return self._pose[: self.na]
