@@ -214,13 +214,17 @@ class ComplementaryKF(_FilterState):
 class FilterBank:
     """Filters of one kind sharing F, Q (and B), predicted together in one batched step.
 
-    Every filter's ``kf.x`` and ``kf.P`` are views into the bank's stacked arrays, so the
-    prediction of all of them is two batched matrix products (this runs every control step), and
-    the filters' own corrections, which write in place, land in the bank.
+    The bank stores every filter's estimate and covariance side by side, one row per filter,
+    ``rows[i] = [x_i | vec(P_i)]`` (vec row-major), and each filter's ``kf.x`` and ``kf.P`` are
+    views into its row. Since vec(F P F^T) = (F kron F) vec(P), the prediction of the whole bank
+    is one product with the block-diagonal matrix diag(F^T, (F kron F)^T) plus [0 | vec Q] (and
+    the inputs through [B^T | 0]); the filters' own corrections, which write in place, land in the
+    bank.
 
     Attributes:
         filters: the filters (RangeEKF or ComplementaryKF).
-        x: (n, 4, 1) stacked estimates. P: (n, 4, 4) stacked covariances.
+        rows: (n, d + d^2) the bank's storage, [x | vec P] per filter.
+        x: (n, d, 1) the estimates (a view of ``rows``). P: (n, d, d) the covariances (a view).
     """
 
     def __init__(self, filters: list) -> None:
@@ -233,34 +237,35 @@ class FilterBank:
         for f in self.filters:
             if not (np.array_equal(f.kf.F, self.F) and np.array_equal(f.kf.Q, self.Q)):
                 raise ConfigError("filter bank: the filters must share F and Q")
-        self.x = np.stack([f.kf.x for f in self.filters])
-        self.P = np.stack([f.kf.P for f in self.filters])
-        n, dim = self.x.shape[:2]
-        # row-major vec(F P F^T) = (F kron F) vec(P): the whole bank's prediction is then one
-        # (n, d) x (d, d) and one (n, d^2) x (d^2, d^2) product on views of the bank's arrays
-        self._x_rows, self._p_rows = self.x.reshape(n, dim), self.P.reshape(n, dim * dim)
-        self._f_t = np.ascontiguousarray(self.F.T)
-        self._ff_t = np.ascontiguousarray(np.kron(self.F, self.F).T)
-        self._q_row = self.Q.ravel().copy()
-        self._b_t = np.ascontiguousarray(self.B.T) if self.B is not None else None
-        self._x_tmp, self._p_tmp = np.empty_like(self._x_rows), np.empty_like(self._p_rows)
+        n, d = len(self.filters), self.F.shape[0]
+        self.rows = np.empty((n, d + d * d))
+        self.x, self.P = self.rows[:, :d].reshape(n, d, 1), self.rows[:, d:].reshape(n, d, d)
+        assert np.shares_memory(self.x, self.rows) and np.shares_memory(self.P, self.rows)  # views
+        m = np.zeros((d + d * d, d + d * d))
+        m[:d, :d], m[d:, d:] = self.F.T, np.kron(self.F, self.F).T
+        self._m = m
+        self._q_row = np.concatenate([np.zeros(d), self.Q.ravel()])
+        self._b_rows = None
+        if self.B is not None:  # (dim_u, d + d^2): u -> [B u | 0]
+            self._b_rows = np.hstack([self.B.T, np.zeros((self.B.shape[1], d * d))])
+        self._tmp = np.empty_like(self.rows)
         for f, x, p in zip(self.filters, self.x, self.P, strict=True):
+            x[...], p[...] = f.kf.x, f.kf.P
             f.kf.x, f.kf.P = x, p
 
     def predict(self, inputs: np.ndarray | None = None) -> None:
         """x <- F x (+ B u), P <- F P F^T + Q for every filter (Eq. 6.7 / 6.14).
 
         Args:
-            inputs: (n, 2) inputs u (the DVL velocities of a CKF bank), or None.
+            inputs: (n, dim_u) inputs u (the DVL velocities of a CKF bank), or None.
         """
-        # np.dot: on these small 2-D operands it skips matmul's gufunc set-up (same products)
-        np.dot(self._x_rows, self._f_t, out=self._x_tmp)
+        # np.dot: on these small 2-D operands it skips matmul's gufunc set-up
+        np.dot(self.rows, self._m, out=self._tmp)
         if inputs is None:
-            self._x_rows[...] = self._x_tmp
-        else:
-            u = np.asarray(inputs, dtype=float)
-            if not np.isfinite(u).all():
-                raise ConfigError("ckf: DVL velocity is not finite")
-            np.add(self._x_tmp, np.dot(u, self._b_t), out=self._x_rows)
-        np.dot(self._p_rows, self._ff_t, out=self._p_tmp)
-        np.add(self._p_tmp, self._q_row, out=self._p_rows)
+            np.add(self._tmp, self._q_row, out=self.rows)
+            return
+        u = np.asarray(inputs, dtype=float)
+        if not np.isfinite(u).all():
+            raise ConfigError("ckf: DVL velocity is not finite")
+        np.add(self._tmp, self._q_row, out=self._tmp)
+        np.add(self._tmp, np.dot(u, self._b_rows), out=self.rows)

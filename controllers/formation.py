@@ -600,18 +600,17 @@ def run(setup: FormationSetup, backend=None) -> FormationRun:
     ctl = FormationController(setup, plant.auv_pose.copy(), plant.asv_pose.copy())
     z = lambda *shape: np.full(shape, np.nan)  # noqa: E731
     # Rows written every step, allocated up front. Per-vehicle series hold both groups in one row
-    # (AUVs first) and filter estimates keep the banks' (n, 4, 1) shape: fewer, wider writes per
-    # step. They are split into the FormationRun fields after the loop.
+    # (AUVs first) and the filters are recorded as their banks' rows: fewer, wider writes per step.
+    # They are split into the FormationRun fields after the loop.
     both = {q: z(n_t, na + ns) for q in ("gamma", "pf_error", "speed", "omega")}
     pose = z(n_t, na + ns, 3)
-    filt = {"ekf_x": z(n_t, na, 4, 1), "ekf_p": z(n_t, na, 4, 4), "ckf_x": z(n_t, na, 4, 1),
-            "ckf_p": z(n_t, na, 4, 4)}
+    filt = {"ekf": z(n_t, na, 4 + 16), "ckf": z(n_t, na, 4 + 16)}  # the banks' [x | vec P] rows
     rec = {"circle_gamma": z(n_t), "frame_xy": z(n_t, 2), "gamma_error": z(n_t)}
     fired = {"broadcasts_auv": np.zeros((n_t, na), bool), "broadcasts_asv": np.zeros((n_t, ns), bool),
              "broadcasts_cmfc": np.zeros((n_t, 2), bool)}
     auv_vel = np.zeros((na, 2))
     r_g, r_e, r_u, r_w = both["gamma"], both["pf_error"], both["speed"], both["omega"]
-    r_ekx, r_ekp, r_ckx, r_ckp = filt["ekf_x"], filt["ekf_p"], filt["ckf_x"], filt["ckf_p"]
+    r_ekf, r_ckf = filt["ekf"], filt["ckf"]
     r_cg, r_fr, r_ge = rec["circle_gamma"], rec["frame_xy"], rec["gamma_error"]
     f_a, f_s, f_f = fired["broadcasts_auv"], fired["broadcasts_asv"], fired["broadcasts_cmfc"]
     for k in range(n_t):
@@ -620,9 +619,9 @@ def run(setup: FormationSetup, backend=None) -> FormationRun:
         if ctl.circle is not None:
             r_cg[k] = ctl.circle.gamma
         if ctl.ekfs:
-            r_ekx[k], r_ekp[k] = ctl.ekf_bank.x, ctl.ekf_bank.P
+            r_ekf[k] = ctl.ekf_bank.rows
         if ctl.ckfs:
-            r_ckx[k], r_ckp[k] = ctl.ckf_bank.x, ctl.ckf_bank.P
+            r_ckf[k] = ctl.ckf_bank.rows
         cmd = ctl.step(t, *plant.measured(), auv_vel)
         last = ctl.last
         r_g[k] = last["auv_gamma"] + last["asv_gamma"]  # the states the step started from
@@ -635,7 +634,7 @@ def run(setup: FormationSetup, backend=None) -> FormationRun:
     for q, series in (("pose", pose), *both.items()):
         rec[f"auv_{q}"], rec[f"asv_{q}"] = np.ascontiguousarray(series[:, :na]), np.ascontiguousarray(series[:, na:])
     for q, series in filt.items():
-        rec[q] = np.ascontiguousarray(series[..., 0]) if q.endswith("_x") else series
+        rec[f"{q}_x"], rec[f"{q}_p"] = series[..., :4].copy(), series[..., 4:].reshape(n_t, na, 4, 4)
     deliveries = np.array(ctl.net_auv.channel.deliveries if ctl.net_auv is not None else [],
                           dtype=float).reshape(-1, 5)
     return FormationRun(setup, np.arange(n_t) * dt, **rec, **fired, deliveries_auv=deliveries)

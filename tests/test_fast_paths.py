@@ -44,6 +44,9 @@ def test_bank_prediction_equals_filterpy_predict():
         np.testing.assert_allclose(bank.x[i], ref.x, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(bank.P[i], ref.P, rtol=1e-12, atol=1e-12)
         assert np.shares_memory(ckfs[i].kf.x, bank.x) and np.shares_memory(ckfs[i].kf.P, bank.P)
+    # the layout the formation run records and splits: rows[i] = [x_i | P_i row-major]
+    np.testing.assert_allclose(bank.rows[:, :4], np.array([r.x.ravel() for r in refs]), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(bank.rows[:, 4:], np.array([r.P.ravel() for r in refs]), rtol=1e-12, atol=1e-12)
     # a correction writes in place, so it lands in the bank that predicts next
     before = bank.x[1].copy()
     ckfs[1].update(bank.x[1, :2, 0] + 0.5, 0.1 * np.eye(2))
