@@ -265,7 +265,7 @@ class FilterBank:
             np.add(self._tmp, self._q_row, out=self.rows)
             return
         u = np.asarray(inputs, dtype=float)
-        if not np.isfinite(u).all():
+        if not math.isfinite(u.sum()):  # NaN or inf anywhere makes the sum non-finite
             raise ConfigError("ckf: DVL velocity is not finite")
         np.add(self._tmp, self._q_row, out=self._tmp)
         np.add(self._tmp, np.dot(u, self._b_rows), out=self.rows)

@@ -563,6 +563,7 @@ class KinematicBackend:
         self.pose: np.ndarray = self.plant.pose
         self.auv_pose: np.ndarray = self.plant.pose[: self.na]
         self.asv_pose: np.ndarray = self.plant.pose[self.na:]
+        self._auv_water = self.plant.water_velocity_ned[: self.na]
 
     def measured(self) -> tuple[np.ndarray, np.ndarray]:
         """What the controllers see: on the unicycle, the poses themselves."""
@@ -572,12 +573,13 @@ class KinematicBackend:
         """Apply one control step's commands.
 
         Returns:
-            (AUV velocity through the water, AUV ground velocity), each (Na, 2) NED [m/s].
+            (AUV velocity through the water, AUV ground velocity), each (Na, 2) NED [m/s]; the
+            first is a view of the plant's, valid until the next advance.
         """
         if self.current is not None:
             self.plant.current_ned = np.asarray(self.current.sample(t)[0], dtype=float)
         self.plant.step(cmd.auv_speed + cmd.asv_speed, cmd.auv_omega + cmd.asv_omega, dt)
-        water = self.plant.water_velocity_ned[: self.na]
+        water = self._auv_water  # a view of the plant's, updated by its step
         return water, water + self.plant.current_ned
 
 

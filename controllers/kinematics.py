@@ -63,7 +63,7 @@ class KinematicPlant:
         method: "exact" (closed-form arc under held commands, no integration error) or "euler"
             (the thesis code's explicit Euler step).
         water_velocity_ned: (N, 2) velocity through the water v (cos theta, sin theta) over the
-            last step (its start), what a DVL measures [m/s].
+            last step (its start), what a DVL measures [m/s]; one array, updated in place.
     """
 
     def __init__(self, pose: np.ndarray, limits: TurnRateLimit | list[TurnRateLimit] | None = None,
@@ -105,7 +105,7 @@ class KinematicPlant:
             dt: step [s].
 
         Returns:
-            (N,) the turn rates applied after saturation [rad/s].
+            The N turn rates applied after saturation, a list [rad/s].
         """
         v_l, w_cmd = as_floats(v), as_floats(omega)
         if len(v_l) != len(self.limits) or len(w_cmd) != len(self.limits) \
@@ -131,5 +131,5 @@ class KinematicPlant:
                 x, y = x + chord * math.cos(mid) + cx * dt, y + chord * math.sin(mid) + cy * dt
             new += (x, y, th + wi * dt)
         self.pose.flat = new  # row-major, whatever the array's layout
-        self.water_velocity_ned = np.array(water).reshape(-1, 2)
-        return np.array(w_l)
+        self.water_velocity_ned.flat = water
+        return w_l
