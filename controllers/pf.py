@@ -164,13 +164,6 @@ class LapierrePF:
         curvature, cos theta_c, sin theta_c)."""
         return self.path.frame(self.s)
 
-    def geometry(self, x: float, y: float,
-                 target: tuple[float, float, float, float, float, float] | None = None,
-                 ) -> tuple[float, float, float, float]:
-        """(s1, y1, theta_c, curvature) of (x, y) about the current virtual target (``target``:
-        :meth:`target`, if the caller already has it)."""
-        return frenet_at(self.target() if target is None else target, x, y)
-
     def command(self, x: float, y: float, theta_m: float, v: float, v_dot: float = 0.0,
                 geometry: tuple[float, float, float, float] | None = None) -> PFOutput:
         """Evaluate the law at the current virtual target (does not advance it).
@@ -181,7 +174,7 @@ class LapierrePF:
             theta_m: heading [rad].
             v: speed [m/s].
             v_dot: its rate [m/s^2].
-            geometry: :meth:`geometry` of (x, y), if the caller already has it.
+            geometry: ``frenet_at(self.target(), x, y)``, if the caller already has it.
 
         Returns:
             The command and the errors.
