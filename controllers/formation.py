@@ -272,6 +272,8 @@ class FormationController:
             self.last_fix_step = np.full(na, -10**9)
             self.ekf_bank = FilterBank(self.ekfs)
             self.ckf_bank = FilterBank(self.ckfs) if self.ckfs else None
+        # the AUVs follow their paths on their CKF estimates (else on the truth)
+        self.navigate_on_ckf = bool(self.ckfs) and s.filters.navigate_on_ckf
         self.last: dict = {}
         self.last_auv_omega = [0.0] * na  # the AUVs' last turn-rate commands (a rotating frame's rate)
         self._networks = [n for n in (self.net_auv, self.net_asv, self.net_f) if n is not None]
@@ -294,7 +296,7 @@ class FormationController:
     # ------------------------------------------------------------------------------------------
     def nav_position(self, auv_pose: np.ndarray) -> np.ndarray:
         """(Na, 2) the positions the AUVs navigate on (CKF estimates or the truth)."""
-        if self.ckfs and self.setup.filters.navigate_on_ckf:
+        if self.navigate_on_ckf:
             return self.ckf_bank.x[:, :2, 0]
         return auv_pose[:, :2]
 
@@ -333,7 +335,7 @@ class FormationController:
         """
         s, dt, cm = self.setup, self.dt, self.setup.cmfc
         auv_l = auv_pose.tolist()
-        on_ckf = bool(self.ckfs) and s.filters.navigate_on_ckf
+        on_ckf = self.navigate_on_ckf
         nav_l = self.nav_position(auv_pose).tolist() if on_ckf else auv_l  # x, y (, psi) per AUV
         vp_a, vp_s = self.auv_vp, self.asv_vp
         # AUVs: coordination states, virtual targets and distances to them (navigated and true)
@@ -437,7 +439,8 @@ class FormationController:
         if f is None:
             return
         self.ekf_bank.predict()
-        if self.step_index % self.range_every == 0:
+        range_step = self.step_index % self.range_every == 0  # ranges now, and the fixes made of them
+        if range_step:
             q = asv_pose[list(f.measuring_trackers), :2]
             q_gps = q + f.gps_std_m * self.rng.standard_normal(q.shape) if f.gps_std_m > 0 else q
             for i, ekf in enumerate(self.ekfs):
@@ -449,16 +452,15 @@ class FormationController:
                 ekf.hold_still()
         if not self.ckfs:
             return
-        allowed = True
-        if f.fixes_only_within_th and self.circle is not None:
-            k = self.setup.frame_auv
-            g_e = self.auv_laws[k].s / self.auv_len[k]
-            allowed = abs(self.circle.gamma - g_e) < f.t_h
         # DVL: the velocity through the water plus white noise, v + std z with z ~ N(0, I) drawn in
         # row order (the same numbers as rng.normal(v, std), without its per-call argument checks)
         self.ckf_bank.predict(auv_water_vel + f.dvl_std_mps * self.rng.standard_normal(auv_water_vel.shape))
-        if not (allowed and self.step_index % self.range_every == 0):
+        if not range_step:
             return
+        if f.fixes_only_within_th and self.circle is not None:  # fixes sent only while aligned
+            k = self.setup.frame_auv
+            if abs(self.circle.gamma - self.auv_laws[k].s / self.auv_len[k]) >= f.t_h:
+                return
         for i, ckf in enumerate(self.ckfs):
             if self.step_index - self.last_fix_step[i] >= self.fix_every:
                 ekf = self.ekfs[i]
