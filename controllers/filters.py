@@ -18,6 +18,8 @@ from filterpy.kalman import update as kalman_update
 
 from medusa_sim.errors import ConfigError
 
+#: State size of both filters: (x, y, v_x, v_y) for the EKF, (x, y, v_c,x, v_c,y) for the CKF.
+STATE_DIM = 4
 #: SPEC 5 / Eq. 6.9: EKF process noise per step and range variance.
 EKF_Q = 1e-6 * np.diag([10.0, 10.0, 1.0, 1.0])
 EKF_R_M2 = 0.01
@@ -104,7 +106,7 @@ class RangeEKF(_FilterState):
         """
         if not (math.isfinite(dt) and dt > 0):
             raise ConfigError(f"ekf: dt = {dt} must be > 0")
-        self.kf = ExtendedKalmanFilter(dim_x=4, dim_z=1)
+        self.kf = ExtendedKalmanFilter(dim_x=STATE_DIM, dim_z=1)
         self.kf.x = np.asarray(x0, dtype=float).reshape(4, 1).copy()
         self.kf.F = np.block([[np.eye(2), dt * np.eye(2)], [np.zeros((2, 2)), np.eye(2)]])
         self.kf.Q = check_covariance("ekf.Q", q, 4)
@@ -192,7 +194,7 @@ class ComplementaryKF(_FilterState):
             raise ConfigError(f"ckf: dt = {dt} must be > 0")
         a = np.block([[np.zeros((2, 2)), np.eye(2)], [np.zeros((2, 2)), np.zeros((2, 2))]])
         b = np.vstack([np.eye(2), np.zeros((2, 2))])
-        self.kf = KalmanFilter(dim_x=4, dim_z=2, dim_u=2)
+        self.kf = KalmanFilter(dim_x=STATE_DIM, dim_z=2, dim_u=2)
         self.kf.x = np.asarray(x0, dtype=float).reshape(4, 1).copy()
         self.kf.F = np.eye(4) + dt * a
         self.kf.B = dt * b
@@ -238,7 +240,7 @@ class FilterBank:
             if not (np.array_equal(f.kf.F, self.F) and np.array_equal(f.kf.Q, self.Q)):
                 raise ConfigError("filter bank: the filters must share F and Q")
         n, d = len(self.filters), self.F.shape[0]
-        self.rows = np.empty((n, d + d * d))
+        self.rows = np.empty((n, self.row_width(d)))
         self.x, self.P = self.rows[:, :d].reshape(n, d, 1), self.rows[:, d:].reshape(n, d, d)
         assert np.shares_memory(self.x, self.rows) and np.shares_memory(self.P, self.rows)  # views
         m = np.zeros((d + d * d, d + d * d))
@@ -252,6 +254,17 @@ class FilterBank:
         for f, x, p in zip(self.filters, self.x, self.P, strict=True):
             x[...], p[...] = f.kf.x, f.kf.P
             f.kf.x, f.kf.P = x, p
+
+    @staticmethod
+    def row_width(dim: int) -> int:
+        """Length of a bank row, [x | vec P], for a state of size dim."""
+        return dim + dim * dim
+
+    @staticmethod
+    def split(rows: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
+        """Recorded bank rows (..., dim + dim^2) -> estimates (..., dim) and covariances
+        (..., dim, dim), both copies."""
+        return rows[..., :dim].copy(), rows[..., dim:].reshape(*rows.shape[:-1], dim, dim).copy()
 
     def predict(self, inputs: np.ndarray | None = None) -> None:
         """x <- F x (+ B u), P <- F P F^T + Q for every filter (Eq. 6.7 / 6.14).

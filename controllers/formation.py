@@ -18,7 +18,7 @@ import numpy as np
 from controllers.cmfc import VirtualCircle, elected_target_speed, scpf_speed, tracker_speed
 from controllers.cpf import ContinuousCPF, CPFParams, Graph
 from controllers.etc import Channel, EventTriggeredCPF, TimeTrigger
-from controllers.filters import EKF_Q, EKF_R_M2, ComplementaryKF, FilterBank, RangeEKF
+from controllers.filters import EKF_Q, EKF_R_M2, STATE_DIM, ComplementaryKF, FilterBank, RangeEKF
 from controllers.kinematics import KinematicPlant, TurnRateLimit
 from controllers.mpf import FrameState, MovingPathTracker
 from controllers.paths import Path, circle
@@ -608,7 +608,7 @@ def run(setup: FormationSetup, backend=None) -> FormationRun:
     # They are split into the FormationRun fields after the loop.
     both = {q: z(n_t, na + ns) for q in ("gamma", "pf_error", "speed", "omega")}
     pose = z(n_t, na + ns, 3)
-    filt = {"ekf": z(n_t, na, 4 + 16), "ckf": z(n_t, na, 4 + 16)}  # the banks' [x | vec P] rows
+    filt = {q: z(n_t, na, FilterBank.row_width(STATE_DIM)) for q in ("ekf", "ckf")}  # banks' rows
     rec = {"circle_gamma": z(n_t), "frame_xy": z(n_t, 2), "gamma_error": z(n_t)}
     fired = {"broadcasts_auv": np.zeros((n_t, na), bool), "broadcasts_asv": np.zeros((n_t, ns), bool),
              "broadcasts_cmfc": np.zeros((n_t, 2), bool)}
@@ -638,7 +638,7 @@ def run(setup: FormationSetup, backend=None) -> FormationRun:
     for q, series in (("pose", pose), *both.items()):
         rec[f"auv_{q}"], rec[f"asv_{q}"] = np.ascontiguousarray(series[:, :na]), np.ascontiguousarray(series[:, na:])
     for q, series in filt.items():
-        rec[f"{q}_x"], rec[f"{q}_p"] = series[..., :4].copy(), series[..., 4:].reshape(n_t, na, 4, 4)
+        rec[f"{q}_x"], rec[f"{q}_p"] = FilterBank.split(series, STATE_DIM)
     deliveries = np.array(ctl.net_auv.channel.deliveries if ctl.net_auv is not None else [],
                           dtype=float).reshape(-1, 5)
     return FormationRun(setup, np.arange(n_t) * dt, **rec, **fired, deliveries_auv=deliveries)

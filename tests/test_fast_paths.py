@@ -47,6 +47,9 @@ def test_bank_prediction_equals_filterpy_predict():
     # the layout the formation run records and splits: rows[i] = [x_i | P_i row-major]
     np.testing.assert_allclose(bank.rows[:, :4], np.array([r.x.ravel() for r in refs]), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(bank.rows[:, 4:], np.array([r.P.ravel() for r in refs]), rtol=1e-12, atol=1e-12)
+    x_rec, p_rec = FilterBank.split(bank.rows[None], 4)  # how the run unpacks its recorded rows
+    np.testing.assert_array_equal(x_rec[0], bank.x[..., 0])
+    np.testing.assert_array_equal(p_rec[0], bank.P)
     # a correction writes in place, so it lands in the bank that predicts next
     before = bank.x[1].copy()
     ckfs[1].update(bank.x[1, :2, 0] + 0.5, 0.1 * np.eye(2))
