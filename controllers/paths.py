@@ -87,8 +87,7 @@ class Path:
         pts = np.array([self.position(s) for s in grid])
         s = float(grid[np.argmin((pts[:, 0] - x) ** 2 + (pts[:, 1] - y) ** 2)])
         for _ in range(20):
-            px, py, th, kappa = self.point(s)
-            tx, ty = math.cos(th), math.sin(th)
+            px, py, _, kappa, tx, ty = self.frame(s)
             dx, dy = px - x, py - y
             grad = dx * tx + dy * ty
             # d/ds of (p - q).t = 1 + (p - q).n kappa, with n = (-ty, tx)

@@ -262,10 +262,10 @@ class EnclosureLOS(_ProjectionLaw):
     def step(self, x: float, y: float, theta_m: float, v: float, dt: float) -> PFOutput:
         """Desired course chi_d = atan2(y_los - y, x_los - x) (3.2) and its turn rate."""
         _check_pose("enclosure_los", x, y, theta_m, v)
-        _, y1, th, _ = self._project(x, y)
-        px, py = self.path.position(float(self.s))
+        _, y1, _, _ = self._project(x, y)
+        px, py, _, _, c, sn = self.path.frame(self.s)  # the closest point and its tangent
         lam = math.sqrt(max(self.radius**2 - y1 * y1, 0.0))
-        chi = math.atan2(py + lam * math.sin(th) - y, px + lam * math.cos(th) - x)
+        chi = math.atan2(py + lam * sn - y, px + lam * c - x)
         return self._out(chi, theta_m, y1, v, dt)
 
 
