@@ -9,9 +9,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from controllers.errors import ConfigError
 from controllers.mpf import FrameState
 from controllers.paths import Path
-from medusa_sim.errors import ConfigError
 
 
 def scpf_speed(v_p: float, v_c: float, e_f: float, k_s: float) -> float:

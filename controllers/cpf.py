@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from medusa_sim.errors import ConfigError
+from controllers.errors import ConfigError
 
 ERROR_UNITS = ("metres", "normalised")
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from controllers._lists import as_floats
 from controllers.cpf import CPFParams, Graph
-from medusa_sim.errors import ConfigError
+from controllers.errors import ConfigError
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 from filterpy.kalman import update as kalman_update
 
-from medusa_sim.errors import ConfigError
+from controllers.errors import ConfigError
 
 #: State size of both filters: (x, y, v_x, v_y) for the EKF, (x, y, v_c,x, v_c,y) for the CKF.
 STATE_DIM = 4

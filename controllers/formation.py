@@ -17,13 +17,13 @@ import numpy as np
 
 from controllers.cmfc import VirtualCircle, elected_target_speed, scpf_speed, tracker_speed
 from controllers.cpf import ContinuousCPF, CPFParams, Graph
+from controllers.errors import ConfigError
 from controllers.etc import Channel, EventTriggeredCPF, TimeTrigger
 from controllers.filters import EKF_Q, EKF_R_M2, STATE_DIM, ComplementaryKF, FilterBank, RangeEKF
 from controllers.kinematics import KinematicPlant, TurnRateLimit
 from controllers.mpf import FrameState, MovingPathTracker
 from controllers.paths import Path, circle
 from controllers.pf import LapierreParams, LapierrePF, frenet_at
-from medusa_sim.errors import ConfigError
 
 FRAMES = ("auv_position", "auv_virtual_target", "ekf", "virtual_circle")
 

@@ -10,10 +10,10 @@ import math
 from collections.abc import Callable
 from dataclasses import fields, replace
 
+from controllers.errors import ConfigError
 from controllers.formation import CMFCSetup, FilterSetup, FormationSetup
 from controllers.kinematics import TurnRateLimit
 from controllers.paths import circle
-from medusa_sim.errors import ConfigError
 
 QUARTER = math.pi / 4
 

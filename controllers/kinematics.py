@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers._lists import as_floats
-from medusa_sim.errors import ConfigError
+from controllers.errors import ConfigError
 
 SATURATIONS = ("none", "clip", "tanh")
 

@@ -26,10 +26,10 @@ import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+from controllers.angles import wrap
+from controllers.errors import ConfigError
 from controllers.paths import Path
 from controllers.pf import HeadingP, LapierreParams, LapierrePF, PFOutput, frenet_at
-from medusa_sim.errors import ConfigError
-from medusa_sim.frames import wrap
 
 
 class _FrameFields(NamedTuple):

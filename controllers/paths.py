@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from medusa_sim.errors import ConfigError
-from medusa_sim.frames import wrap
+from controllers.angles import wrap
+from controllers.errors import ConfigError
 
 TWO_PI = 2.0 * math.pi
 

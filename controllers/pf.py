@@ -13,9 +13,9 @@ import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+from controllers.angles import wrap
+from controllers.errors import ConfigError
 from controllers.paths import Path
-from medusa_sim.errors import ConfigError
-from medusa_sim.frames import wrap
 
 
 def sin_diff_ratio(a: float, b: float) -> float:

@@ -32,8 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.errors import ConfigError
 from inner_loops.model import LoopModel
-from medusa_sim.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -142,10 +142,3 @@ def design(model: LoopModel, operating_speed_mps: float = 0.5, period_s: float =
                      loop_margins(model.m_u, d_u, kp_u, ki_u, model, period_s),
                      loop_margins(model.m_r, model.d_r_lin, kp_r, ki_r, model, period_s),
                      operating_speed_mps)
-
-
-if __name__ == "__main__":
-    from medusa_sim.params import RigidBody, VehicleParams
-
-    g = design(LoopModel.from_params(VehicleParams(RigidBody(17.0, 1.541475, 0.15, -0.25))))
-    print(g)

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.angles import wrap
+from controllers.errors import ConfigError
 from inner_loops.design import LoopGains
 from inner_loops.model import LoopModel
-from medusa_sim.errors import ConfigError
-from medusa_sim.frames import wrap
 
 
 def clip(x: np.ndarray, lo, hi) -> np.ndarray:

@@ -1,15 +1,13 @@
 """What the low-level loops know of the vehicle: Eq. 2.19-2.22 coefficients, as data.
 
-Built from :class:`medusa_sim.params.VehicleParams` (no MuJoCo involved), so the loops use the
-same Table 2.2 numbers as the plant, from the one place they live.
+The simulator builds it from its vehicle parameters (``medusa_sim.vehicle.params``:
+``loop_model(params)``), so the loops use the same Table 2.2 numbers as the plant, from the one
+place they live; this package knows nothing of the simulator.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-
-from medusa_sim.params import VehicleParams
-from medusa_sim.thrusters import percent_to_thrust
 
 
 @dataclass(frozen=True)
@@ -45,16 +43,6 @@ class LoopModel:
     dead_zone_n: float
     lag_s: float
     delay_s: float
-
-    @classmethod
-    def from_params(cls, p: VehicleParams) -> LoopModel:
-        """Take the coefficients from the vehicle's parameter set."""
-        m_u, m_v, m_r = p.mass_matrix_diag
-        h, tp = p.hydro, p.thruster
-        dead = float(percent_to_thrust(tp.dead_zone_pct, tp))
-        return cls(m_u, m_v, m_r, -h.x_u_kgps, -h.x_uu_kgpm, -h.n_r_kgm2ps, -h.n_rr_kgm2,
-                   -h.y_v_kgps, p.rigid.thruster_arm_m, tp.max_thrust_n, dead,
-                   tp.lag_time_constant_s, tp.delay_s)
 
     @property
     def m_uv(self) -> float:

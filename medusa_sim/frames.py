@@ -11,26 +11,12 @@ velocities (x_dot_ned, y_dot_ned, r): a positive hinge angle is a clockwise turn
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 #: Orientation of each vehicle's attachment frame in MuJoCo's world (w, x, y, z).
 ATTACH_QUAT = (np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5))
 #: Joint axes in the attachment frame giving (x_ned, y_ned, psi).
 JOINT_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, -1.0, 0.0), "psi": (0.0, 0.0, -1.0)}
-
-
-def wrap(angle):
-    """Angle(s) wrapped to [-pi, pi), the shortest way round (floats or numpy arrays).
-
-    Args:
-        angle: angle(s) [rad].
-
-    Returns:
-        The same angle(s) in [-pi, pi) [rad].
-    """
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def ned_to_world(p_ned: np.ndarray) -> np.ndarray:

@@ -14,8 +14,10 @@ from inner_loops.loops import InnerLoops, LoopSettings
 from inner_loops.model import LoopModel
 from medusa_sim.currents import Current
 from medusa_sim.errors import ConfigError
+from medusa_sim.params import VehicleParams
 from medusa_sim.plant import MujocoPlant
 from medusa_sim.scene import VehicleSpec, build_scene
+from medusa_sim.thrusters import percent_to_thrust
 
 MODES = ("yaw_rate", "heading")
 
@@ -100,12 +102,23 @@ def control_substeps(period_s: float, physics_dt: float) -> int:
     return n
 
 
+def loop_model(p: VehicleParams) -> LoopModel:
+    """What the inner loops know of a vehicle, taken from its parameter set (Table 2.2, the
+    DSOR thruster, the MJCF's rigid body)."""
+    m_u, m_v, m_r = p.mass_matrix_diag
+    h, tp = p.hydro, p.thruster
+    dead = float(percent_to_thrust(tp.dead_zone_pct, tp))
+    return LoopModel(m_u, m_v, m_r, -h.x_u_kgps, -h.x_uu_kgpm, -h.n_r_kgm2ps, -h.n_rr_kgm2,
+                     -h.y_v_kgps, p.rigid.thruster_arm_m, tp.max_thrust_n, dead,
+                     tp.lag_time_constant_s, tp.delay_s)
+
+
 def default_loops(plant: MujocoPlant, settings: LoopSettings | None = None,
                   gains: LoopGains | None = None, n: int | None = None) -> InnerLoops:
     """Loops designed for the plant's first vehicle (all vehicles share its model), for n
     vehicles (default: all of the plant's)."""
     settings = settings if settings is not None else LoopSettings()
-    model = LoopModel.from_params(plant.scene.params[0])
+    model = loop_model(plant.scene.params[0])
     gains = gains if gains is not None else design(model, period_s=settings.period_s)
     return InnerLoops(model, gains, len(plant.names) if n is None else n, settings)
 

@@ -12,15 +12,14 @@ from controllers.paths import circle
 from controllers.pf import LapierrePF
 from inner_loops.design import design
 from inner_loops.loops import Allocator, InnerLoops, LoopSettings, RateLimiter
-from inner_loops.model import LoopModel
 from medusa_sim.currents import ConstantCurrent
 from medusa_sim.errors import ConfigError
 from medusa_sim.params import RigidBody, VehicleParams
 from medusa_sim.plant import MujocoPlant
 from medusa_sim.scene import VehicleSpec, build_scene
-from medusa_sim.tracking import Profile, control_substeps, track
+from medusa_sim.tracking import Profile, control_substeps, loop_model, track
 
-MODEL = LoopModel.from_params(VehicleParams(RigidBody(17.0, 1.541475, 0.15, -0.25)))
+MODEL = loop_model(VehicleParams(RigidBody(17.0, 1.541475, 0.15, -0.25)))
 
 
 def _settle(t, y, target, tol, t0):
