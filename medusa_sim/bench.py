@@ -17,11 +17,11 @@ import time
 import mujoco
 import numpy as np
 
-from medusa_sim.currents import ConstantCurrent, GaussMarkov, GaussMarkovCurrent
-from medusa_sim.hydro import applied_force_ned
-from medusa_sim.hydro_kernel import applied_force_ned_kernel
-from medusa_sim.plant import MujocoPlant
-from medusa_sim.scene import VehicleSpec, build_scene
+from medusa_sim.vehicle.currents import ConstantCurrent, GaussMarkov, GaussMarkovCurrent
+from medusa_sim.vehicle.hydro import applied_force_ned
+from medusa_sim.vehicle.hydro_kernel import applied_force_ned_kernel
+from medusa_sim.vehicle.plant import MujocoPlant
+from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 
 
 def _best(fn, repeats: int = 3) -> float:

@@ -21,9 +21,9 @@ from pathlib import Path
 import mujoco
 
 from controllers import formation_scenarios as registry
-from medusa_sim.currents import ConstantCurrent
-from medusa_sim.rerun_log import write_rrd
-from medusa_sim.runner import run_scenario
+from medusa_sim.output.rerun_log import write_rrd
+from medusa_sim.sim.runner import run_scenario
+from medusa_sim.vehicle.currents import ConstantCurrent
 
 
 def _timed(setup, mode: str, current, repeats: int) -> tuple[list[float], float, object]:

@@ -10,9 +10,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from medusa_sim.currents import ConstantCurrent
 from medusa_sim.errors import ConfigError, MedusaSimError
-from medusa_sim.replay import read_commands, replay, write_trajectory
+from medusa_sim.vehicle.currents import ConstantCurrent
+from medusa_sim.vehicle.replay import read_commands, replay, write_trajectory
 
 
 def _initial_state(text: str) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
@@ -59,7 +59,7 @@ def _fault_arg(text: str) -> dict:
 
 
 def _selection(args: argparse.Namespace):
-    from medusa_sim.config import load_file, select
+    from medusa_sim.sim.config import load_file, select
 
     if args.scenario.endswith(".toml"):
         return load_file(args.scenario)
@@ -74,9 +74,9 @@ def _selection(args: argparse.Namespace):
 
 
 def _run(args: argparse.Namespace) -> None:
-    from medusa_sim.metrics import compute
-    from medusa_sim.outputs import check_writable, write_run
-    from medusa_sim.runner import run_scenario
+    from medusa_sim.output.metrics import compute
+    from medusa_sim.output.outputs import check_writable, write_run
+    from medusa_sim.sim.runner import run_scenario
 
     sel = _selection(args)
     check_writable(args.out)
@@ -96,7 +96,7 @@ def _run(args: argparse.Namespace) -> None:
     for filt, v in m["filters"].items():
         print(f"  {filt}: position error RMS {v['position_error_rms_m']:.3f} m, max {v['position_error_max_m']:.2f} m")
     if args.video:
-        from medusa_sim.video import render_run
+        from medusa_sim.output.video import render_run
 
         paths.append(render_run(res, args.out, **_video_options(args)))
     for p in paths:
@@ -104,7 +104,7 @@ def _run(args: argparse.Namespace) -> None:
 
 
 def _validate(args: argparse.Namespace) -> None:
-    from medusa_sim.compare import validate
+    from medusa_sim.output.compare import validate
 
     sel = _selection(args)
     for p in validate(sel, args.out):
@@ -112,7 +112,7 @@ def _validate(args: argparse.Namespace) -> None:
 
 
 def _sweep(args: argparse.Namespace) -> None:
-    from medusa_sim.compare import sweep
+    from medusa_sim.output.compare import sweep
 
     sel = _selection(args)
     speeds = _number_list("--current-speeds", args.current_speeds)
@@ -132,7 +132,7 @@ def _number_list(option: str, text: str) -> list[float]:
 
 
 def _video(args: argparse.Namespace) -> None:
-    from medusa_sim.video import render_dir
+    from medusa_sim.output.video import render_dir
 
     print(f"wrote {render_dir(args.dir, **_video_options(args))}")
 

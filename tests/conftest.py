@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from medusa_sim.plant import MujocoPlant
-from medusa_sim.scene import VehicleSpec, build_scene
+from medusa_sim.vehicle.plant import MujocoPlant
+from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 
 
 def run_schedule(plant: MujocoPlant, times_s: np.ndarray, thrust_n: np.ndarray,

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from medusa_sim.currents import ConstantCurrent, GaussMarkov, GaussMarkovCurrent
 from medusa_sim.errors import ConfigError, DivergenceError
-from medusa_sim.params import HydroParams, ThrusterParams
-from medusa_sim.plant import MujocoPlant
-from medusa_sim.replay import read_commands
-from medusa_sim.scene import VehicleSpec, build_scene
+from medusa_sim.vehicle.currents import ConstantCurrent, GaussMarkov, GaussMarkovCurrent
+from medusa_sim.vehicle.params import HydroParams, ThrusterParams
+from medusa_sim.vehicle.plant import MujocoPlant
+from medusa_sim.vehicle.replay import read_commands
+from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 
 
 def _gm_current(seed):

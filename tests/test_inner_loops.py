@@ -12,12 +12,12 @@ from controllers.paths import circle
 from controllers.pf import LapierrePF
 from inner_loops.design import design
 from inner_loops.loops import Allocator, InnerLoops, LoopSettings, RateLimiter
-from medusa_sim.currents import ConstantCurrent
 from medusa_sim.errors import ConfigError
-from medusa_sim.params import RigidBody, VehicleParams
-from medusa_sim.plant import MujocoPlant
-from medusa_sim.scene import VehicleSpec, build_scene
-from medusa_sim.tracking import Profile, control_substeps, loop_model, track
+from medusa_sim.vehicle.currents import ConstantCurrent
+from medusa_sim.vehicle.params import RigidBody, VehicleParams
+from medusa_sim.vehicle.plant import MujocoPlant
+from medusa_sim.vehicle.scene import VehicleSpec, build_scene
+from medusa_sim.vehicle.tracking import Profile, control_substeps, loop_model, track
 
 MODEL = loop_model(VehicleParams(RigidBody(17.0, 1.541475, 0.15, -0.25)))
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from medusa_sim.currents import ConstantCurrent
-from medusa_sim.hydro import HydroCoefficients
+from medusa_sim.vehicle.currents import ConstantCurrent
+from medusa_sim.vehicle.hydro import HydroCoefficients
 
 
 def steady_surge(tau_n: float) -> float:

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from medusa_sim.currents import ConstantCurrent, GaussMarkov, GaussMarkovCurrent
-from medusa_sim.reference import simulate_reference, vehicle_ode
+from medusa_sim.vehicle.currents import ConstantCurrent, GaussMarkov, GaussMarkovCurrent
+from medusa_sim.vehicle.reference import simulate_reference, vehicle_ode
 
 from .conftest import run_schedule
 
@@ -91,9 +91,9 @@ def test_instantaneous_acceleration_equals_reference_model(one_vehicle):
 def test_compiled_kernel_equals_the_numpy_force():
     """The numba kernel the plant steps with gives the numpy applied_force_ned to 1e-12
     (relative), at random states of 7 vehicles with different parameters, in a current."""
-    from medusa_sim.hydro import HydroCoefficients, applied_force_ned
-    from medusa_sim.hydro_kernel import applied_force_ned_kernel
-    from medusa_sim.params import HydroParams, RigidBody, VehicleParams
+    from medusa_sim.vehicle.hydro import HydroCoefficients, applied_force_ned
+    from medusa_sim.vehicle.hydro_kernel import applied_force_ned_kernel
+    from medusa_sim.vehicle.params import HydroParams, RigidBody, VehicleParams
 
     rng = np.random.default_rng(11)
     params = [VehicleParams(RigidBody(17.0 + k, 1.5 + 0.1 * k, 0.15, -0.25),

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from medusa_sim.cli import main
-from medusa_sim.currents import ConstantCurrent
-from medusa_sim.params import ThrusterParams
-from medusa_sim.replay import TRAJECTORY_COLUMNS, CommandTable, read_commands, replay
-from medusa_sim.thrusters import percent_to_thrust
+from medusa_sim.vehicle.currents import ConstantCurrent
+from medusa_sim.vehicle.params import ThrusterParams
+from medusa_sim.vehicle.replay import TRAJECTORY_COLUMNS, CommandTable, read_commands, replay
+from medusa_sim.vehicle.thrusters import percent_to_thrust
 
 
 def _write(path, text):

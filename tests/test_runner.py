@@ -12,10 +12,10 @@ import pytest
 from controllers import formation_scenarios as fsc
 from controllers.formation import run as run_formation
 from medusa_sim.cli import main
-from medusa_sim.config import load_file, select
 from medusa_sim.errors import ConfigError
-from medusa_sim.metrics import compute
-from medusa_sim.runner import run_scenario
+from medusa_sim.output.metrics import compute
+from medusa_sim.sim.config import load_file, select
+from medusa_sim.sim.runner import run_scenario
 
 
 def test_kinematic_runner_equals_the_controllers_own_run():
@@ -87,7 +87,7 @@ def test_video_frames_size_and_content(tmp_path):
     (a quarter of the smallest; an empty sea has none)."""
     import imageio_ffmpeg
 
-    from medusa_sim.video import render_run
+    from medusa_sim.output.video import render_run
 
     res = run_scenario(fsc.get("cmpf", duration_s=60.0), "kinematic")
     path = render_run(res, tmp_path, width=320, height=176, fps=4, video_s=3.0)

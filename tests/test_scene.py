@@ -8,10 +8,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from medusa_sim import frames
-from medusa_sim.currents import ConstantCurrent
-from medusa_sim.plant import MujocoPlant
-from medusa_sim.scene import SCENE_XML, VehicleSpec, build_scene
+from medusa_sim.vehicle import frames
+from medusa_sim.vehicle.currents import ConstantCurrent
+from medusa_sim.vehicle.plant import MujocoPlant
+from medusa_sim.vehicle.scene import SCENE_XML, VehicleSpec, build_scene
 
 
 def _specs(n):

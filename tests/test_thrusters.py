@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from medusa_sim.params import ThrusterParams
-from medusa_sim.thrusters import (
+from medusa_sim.vehicle.params import ThrusterParams
+from medusa_sim.vehicle.thrusters import (
     DelayLine,
     ThrusterFault,
     common_differential,

@@ -2,10 +2,10 @@
   MEDUSA-class marine vehicle (IST DSOR), the vehicle alone.
 
   Frames: MuJoCo's world is ENU with z up; this body frame is x forward, y to port, z up.
-  medusa_sim.frames is the one module that converts to and from NED (x forward, y starboard,
+  medusa_sim.vehicle.frames is the one module that converts to and from NED (x forward, y starboard,
   z down in the body). The planar joints (x, y, psi) are added at scene assembly
-  (medusa_sim.scene), as are the hydrodynamic added mass (joint armature), the thruster lag
-  (actuator dynamics) and the thrust limits, all from medusa_sim.params: this file holds only
+  (medusa_sim.vehicle.scene), as are the hydrodynamic added mass (joint armature), the thruster lag
+  (actuator dynamics) and the thrust limits, all from medusa_sim.vehicle.params: this file holds only
   what the geometry decides (mass, inertia, thruster positions). See README.md for the table.
 -->
 <mujoco model="medusa">

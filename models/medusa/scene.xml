@@ -1,13 +1,13 @@
 <!--
-  One MEDUSA in open water: the environment that medusa_sim.scene reuses for N vehicles.
+  One MEDUSA in open water: the environment that medusa_sim.vehicle.scene reuses for N vehicles.
   MuJoCo's world is ENU (x East, y North, z up); the water surface is z = 0.
-  medusa_sim.scene drops the <include> below and attaches each vehicle with its planar joints.
+  medusa_sim.vehicle.scene drops the <include> below and attaches each vehicle with its planar joints.
 -->
 <mujoco model="medusa_scene">
   <include file="medusa.xml"/>
 
   <!-- Physics step 0.01 s (100 Hz, ten steps per 10 Hz control period), RK4. Auto-reset off:
-       medusa_sim.plant stops a diverging run with the vehicle's name instead. -->
+       medusa_sim.vehicle.plant stops a diverging run with the vehicle's name instead. -->
   <option timestep="0.01" integrator="RK4">
     <flag autoreset="disable"/>
   </option>

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from medusa_sim.currents import Current
 from medusa_sim.errors import ConfigError
-from medusa_sim.plant import MujocoPlant
-from medusa_sim.scene import VehicleSpec, build_scene
+from medusa_sim.vehicle.currents import Current
+from medusa_sim.vehicle.plant import MujocoPlant
+from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 
 COMMAND_COLUMNS = {
     "n": ("t_s", "thrust_port_n", "thrust_stbd_n"),
@@ -159,7 +159,7 @@ def _record(plant: MujocoPlant, row: np.ndarray) -> None:
 
 
 def write_trajectory(path: str | os.PathLike, traj: Trajectory) -> Path:
-    """Write a trajectory CSV, all or nothing (:func:`medusa_sim.outputs.write_atomically`).
+    """Write a trajectory CSV, all or nothing (:func:`medusa_sim.output.outputs.write_atomically`).
 
     Args:
         path: output file; its directory is created if needed.
@@ -171,7 +171,7 @@ def write_trajectory(path: str | os.PathLike, traj: Trajectory) -> Path:
     Raises:
         ConfigError: the directory cannot be created or written.
     """
-    from medusa_sim.outputs import write_atomically
+    from medusa_sim.output.outputs import write_atomically
 
     path = Path(path)
 

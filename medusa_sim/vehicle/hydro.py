@@ -23,8 +23,8 @@ from functools import cached_property
 
 import numpy as np
 
-from medusa_sim.frames import ned_to_body_velocity
-from medusa_sim.params import VehicleParams
+from medusa_sim.vehicle.frames import ned_to_body_velocity
+from medusa_sim.vehicle.params import VehicleParams
 
 
 @dataclass(frozen=True)
@@ -195,7 +195,7 @@ def applied_force_ned(
     For MEDUSA S_u = S_r = 1 and the thrusters give no sway force, so F = (G_u, S_v G_v, G_r).
 
     The general form, for any S and any thrust wrench; the plant steps MEDUSA (S_u = S_r = 1,
-    no sway thrust) with :func:`medusa_sim.hydro_kernel.applied_force_ned_kernel`, which the tests
+    no sway thrust) with :func:`medusa_sim.vehicle.hydro_kernel.applied_force_ned_kernel`, which the tests
     hold to this function. Planar vectors are complex numbers (x + i y, rotated by exp(-i psi)
     into the body frame); :func:`body_acceleration` is the readable form this is tested against.
 

@@ -1,6 +1,6 @@
 """The per-step hydrodynamic force compiled with numba: the hot path of every dynamic run.
 
-Same equations as :func:`medusa_sim.hydro.applied_force_ned` (the readable numpy form, which
+Same equations as :func:`medusa_sim.vehicle.hydro.applied_force_ned` (the readable numpy form, which
 the tests hold this against to 1e-12), for the case the plant uses, where MuJoCo's mass matrix is
 exact on surge and yaw (``HydroCoefficients.thrust_exact``). One loop over the vehicles in
 machine code instead of ~40 numpy calls on five-element arrays: about 1 us per step instead of

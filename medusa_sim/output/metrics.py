@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from medusa_sim.runner import RunResult
+from medusa_sim.sim.runner import RunResult
 
 TRAJECTORY_COLUMNS = ("t_s", "vehicle", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps",
                       "thrust_port_n", "thrust_stbd_n", "gamma", "surge_cmd_mps", "yaw_rate_cmd_radps")

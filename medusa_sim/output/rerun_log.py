@@ -25,8 +25,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from medusa_sim.metrics import sideslip
-from medusa_sim.runner import RunResult
+from medusa_sim.output.metrics import sideslip
+from medusa_sim.sim.runner import RunResult
 
 
 def _display(north: np.ndarray, east: np.ndarray) -> np.ndarray:

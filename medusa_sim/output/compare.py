@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from medusa_sim.config import Selection, make_current
-from medusa_sim.metrics import compute
-from medusa_sim.outputs import check_writable, write_atomically
-from medusa_sim.runner import DYNAMIC_CONTROL_PERIOD_S, run_scenario
+from medusa_sim.output.metrics import compute
+from medusa_sim.output.outputs import check_writable, write_atomically
+from medusa_sim.sim.config import Selection, make_current
+from medusa_sim.sim.runner import DYNAMIC_CONTROL_PERIOD_S, run_scenario
 
 
 def _flat(tree: dict, prefix: str = "") -> dict[str, float | None]:

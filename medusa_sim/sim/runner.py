@@ -20,12 +20,12 @@ import numpy as np
 from controllers.formation import FormationRun, FormationSetup, KinematicBackend, StepCommands
 from controllers.formation import run as run_formation
 from inner_loops.loops import LoopSettings
-from medusa_sim.currents import ConstantCurrent, Current
 from medusa_sim.errors import ConfigError
-from medusa_sim.plant import MujocoPlant
-from medusa_sim.scene import VehicleSpec, build_scene
-from medusa_sim.thrusters import ThrusterFault, common_differential
-from medusa_sim.tracking import control_substeps, default_loops
+from medusa_sim.vehicle.currents import ConstantCurrent, Current
+from medusa_sim.vehicle.plant import MujocoPlant
+from medusa_sim.vehicle.scene import VehicleSpec, build_scene
+from medusa_sim.vehicle.thrusters import ThrusterFault, common_differential
+from medusa_sim.vehicle.tracking import control_substeps, default_loops
 
 MODES = ("kinematic", "dynamic")
 #: Control period of the dynamic mode: the real vehicles' 10 Hz (SPEC 3) [s].

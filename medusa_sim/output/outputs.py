@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from medusa_sim.errors import ConfigError
-from medusa_sim.metrics import TRAJECTORY_COLUMNS, compute, trajectory_table
-from medusa_sim.runner import RunResult
+from medusa_sim.output.metrics import TRAJECTORY_COLUMNS, compute, trajectory_table
+from medusa_sim.sim.runner import RunResult
 
 
 def check_writable(out_dir: str | os.PathLike) -> Path:
@@ -59,7 +59,7 @@ def write_atomically(out_dir: str | os.PathLike, writers: dict[str, Callable[[Pa
 
 
 def write_metrics(metrics: dict, path: Path) -> None:
-    """metrics.json, from :func:`medusa_sim.metrics.compute`."""
+    """metrics.json, from :func:`medusa_sim.output.metrics.compute`."""
     path.write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
 
 
@@ -79,8 +79,8 @@ def write_trajectory(res: RunResult, path: Path) -> None:
 def write_run(res: RunResult, out_dir: str | os.PathLike, rrd: bool = True,
               metrics: dict | None = None) -> list[Path]:
     """run.rrd, metrics.json and trajectory.csv of a run, all or nothing (``metrics``: the run's
-    :func:`medusa_sim.metrics.compute`, if the caller has it already)."""
-    from medusa_sim.rerun_log import write_rrd
+    :func:`medusa_sim.output.metrics.compute`, if the caller has it already)."""
+    from medusa_sim.output.rerun_log import write_rrd
 
     m = metrics if metrics is not None else compute(res)
     writers: dict[str, Callable[[Path], None]] = {

@@ -44,9 +44,9 @@ from typing import Any
 from controllers import formation_scenarios as registry
 from controllers.formation import FormationSetup
 from controllers.pf import LapierreParams
-from medusa_sim.currents import ConstantCurrent, Current, GaussMarkov, GaussMarkovCurrent
 from medusa_sim.errors import ConfigError, require_finite
-from medusa_sim.thrusters import ThrusterFault
+from medusa_sim.vehicle.currents import ConstantCurrent, Current, GaussMarkov, GaussMarkovCurrent
+from medusa_sim.vehicle.thrusters import ThrusterFault
 
 TUPLE_FIELDS = {"auv_speeds", "auv_gains", "asv_speeds", "asv_gains"}
 TOP_KEYS = {"base", "name", "duration_s", "seed", "pf", "current", "comms", "sensors", "faults"} | TUPLE_FIELDS

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from medusa_sim.errors import ConfigError
-from medusa_sim.params import ThrusterParams
+from medusa_sim.vehicle.params import ThrusterParams
 
 THRUSTERS = ("port", "stbd")
 

@@ -2,7 +2,7 @@
 
 Rigid-body facts (mass, yaw inertia, thruster positions) come from the MJCF geometry
 (``models/medusa/medusa.xml``) and are read back from the compiled model by
-:func:`medusa_sim.scene.rigid_body_from_model`; everything else is here with its unit and source.
+:func:`medusa_sim.vehicle.scene.rigid_body_from_model`; everything else is here with its unit and source.
 """
 
 from __future__ import annotations

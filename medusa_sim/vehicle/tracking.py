@@ -12,12 +12,12 @@ import numpy as np
 from inner_loops.design import LoopGains, design
 from inner_loops.loops import InnerLoops, LoopSettings
 from inner_loops.model import LoopModel
-from medusa_sim.currents import Current
 from medusa_sim.errors import ConfigError
-from medusa_sim.params import VehicleParams
-from medusa_sim.plant import MujocoPlant
-from medusa_sim.scene import VehicleSpec, build_scene
-from medusa_sim.thrusters import percent_to_thrust
+from medusa_sim.vehicle.currents import Current
+from medusa_sim.vehicle.params import VehicleParams
+from medusa_sim.vehicle.plant import MujocoPlant
+from medusa_sim.vehicle.scene import VehicleSpec, build_scene
+from medusa_sim.vehicle.thrusters import percent_to_thrust
 
 MODES = ("yaw_rate", "heading")
 

@@ -22,11 +22,11 @@ import mujoco
 import numpy as np
 from PIL import Image, ImageDraw
 
-from medusa_sim import frames
 from medusa_sim.errors import ConfigError
-from medusa_sim.outputs import write_atomically
-from medusa_sim.runner import AUV_DEPTH_M, RunResult
-from medusa_sim.scene import VehicleSpec, build_scene
+from medusa_sim.output.outputs import write_atomically
+from medusa_sim.sim.runner import AUV_DEPTH_M, RunResult
+from medusa_sim.vehicle import frames
+from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 
 AUV_RGBA = np.array([0.15, 0.55, 1.0, 0.9], dtype=np.float32)
 ASV_RGBA = np.array([1.0, 0.6, 0.1, 0.9], dtype=np.float32)

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from medusa_sim.currents import ConstantCurrent, Current
-from medusa_sim.params import VehicleParams
+from medusa_sim.vehicle.currents import ConstantCurrent, Current
+from medusa_sim.vehicle.params import VehicleParams
 
 
 def _rot(psi: ca.SX) -> ca.SX:

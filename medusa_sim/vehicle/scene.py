@@ -2,8 +2,8 @@
 
 ``models/medusa/scene.xml`` (without its ``<include>`` of the vehicle) is the environment; each
 vehicle is a fresh copy of ``models/medusa/medusa.xml`` attached under its own name, given the
-planar joints of :mod:`medusa_sim.frames`, its added-mass armature and its thruster dynamics
-from :mod:`medusa_sim.params`.
+planar joints of :mod:`medusa_sim.vehicle.frames`, its added-mass armature and its thruster dynamics
+from :mod:`medusa_sim.vehicle.params`.
 """
 
 from __future__ import annotations
@@ -22,12 +22,12 @@ import mujoco
 import numpy as np
 from dm_control import mjcf
 
-from medusa_sim import frames
 from medusa_sim.errors import ConfigError
-from medusa_sim.hydro import HydroCoefficients
-from medusa_sim.params import HydroParams, RigidBody, ThrusterParams, VehicleParams
+from medusa_sim.vehicle import frames
+from medusa_sim.vehicle.hydro import HydroCoefficients
+from medusa_sim.vehicle.params import HydroParams, RigidBody, ThrusterParams, VehicleParams
 
-MODELS_DIR = Path(__file__).resolve().parents[1] / "models" / "medusa"
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models" / "medusa"
 VEHICLE_XML = MODELS_DIR / "medusa.xml"
 SCENE_XML = MODELS_DIR / "scene.xml"
 ROLES = ("asv", "auv")

@@ -4,8 +4,8 @@ Per physics step (all vehicles at once, one evaluation of the hydrodynamics):
 
 1. the thruster commands, delayed, are averaged over the step and written to ``ctrl``; MuJoCo's
    filter actuators integrate the thruster lag inside RK4;
-2. the hydrodynamic force of :func:`medusa_sim.hydro.applied_force_ned` (compiled as
-   :func:`medusa_sim.hydro_kernel.applied_force_ned_kernel`) is evaluated at the step's start
+2. the hydrodynamic force of :func:`medusa_sim.vehicle.hydro.applied_force_ned` (compiled as
+   :func:`medusa_sim.vehicle.hydro_kernel.applied_force_ned_kernel`) is evaluated at the step's start
    and extrapolated to its midpoint from the previous step's value (second-order
    Adams-Bashforth), then written to ``qfrc_applied``, which MuJoCo holds over the RK4 stages;
 3. ``mj_step``, then a check that every velocity is finite.
@@ -23,13 +23,13 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
-from medusa_sim.currents import ConstantCurrent, Current
 from medusa_sim.errors import ConfigError, DivergenceError
-from medusa_sim.frames import ned_to_body_velocity
-from medusa_sim.hydro import applied_force_ned, current_accel_force_ned, relative_body_velocity
-from medusa_sim.hydro_kernel import applied_force_ned_kernel
-from medusa_sim.scene import Scene
-from medusa_sim.thrusters import (
+from medusa_sim.vehicle.currents import ConstantCurrent, Current
+from medusa_sim.vehicle.frames import ned_to_body_velocity
+from medusa_sim.vehicle.hydro import applied_force_ned, current_accel_force_ned, relative_body_velocity
+from medusa_sim.vehicle.hydro_kernel import applied_force_ned_kernel
+from medusa_sim.vehicle.scene import Scene
+from medusa_sim.vehicle.thrusters import (
     THRUSTERS,
     DelayLine,
     ThrusterFault,
@@ -66,7 +66,7 @@ class MujocoPlant:
         """Create the plant at the scene's start state.
 
         Args:
-            scene: from :func:`medusa_sim.scene.build_scene`.
+            scene: from :func:`medusa_sim.vehicle.scene.build_scene`.
             current: current field; None for still water.
             faults: thruster faults to inject.
         """
