@@ -217,7 +217,7 @@ class EventTriggeredCPF:
         if self._time_trigger:  # one threshold for all vehicles at this time
             thr = trig.c0 + trig.c1 * math.exp(-trig.c2 * t)
             hits = []
-            for i, (row, r, gi) in enumerate(zip(base, rate, g)):
+            for i, (row, r, gi) in enumerate(zip(base, rate, g, strict=True)):
                 if abs(row[i] + r * tau - gi) - thr > 0:  # |gamma_hat_ii - gamma_i| above the threshold
                     hits.append(i)
         else:
@@ -249,7 +249,7 @@ class EventTriggeredCPF:
         tau = self._tau
         v_d, eps = [], []
         for g, b, r, inv, sc, vp, k in zip(as_floats(gamma), self._base_sum, self._rate_sum, self._inv_degree,
-                                           self._scale, self._vp, self._k):
+                                           self._scale, self._vp, self._k, strict=True):
             e = (g - (b + r * tau) * inv) * sc
             eps.append(e)
             v_d.append(vp - k * math.tanh(e))

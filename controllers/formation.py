@@ -1,17 +1,18 @@
-"""The layered formation system of Chapters 5-7: AUV targets and ASV trackers, all layers.
+"""The layered formation system of Chapters 3-7: AUV targets and ASV trackers, all layers.
 
-:class:`FormationController` holds every law's state (PF virtual targets, CPF/ETC estimators of
-both networks, the CMFC link, the virtual circle, EKFs on the ASVs, CKFs on the AUVs) and turns
-measured poses into speed and turn-rate commands once per control step. It never sees a plant:
-:func:`run` drives it on the kinematic plant; the dynamic runner drives the same object through
-the inner loops. Scenario factories for ``mpf``, ``cmpf``, ``ekf``, ``ckf``, ``cmfc`` and
-``cmfc_filters`` are in :mod:`controllers.formation_scenarios`.
+:class:`FormationController` holds every law's state (each AUV's path-following law, CPF/ETC
+estimators of both networks, the CMFC link, the virtual circle, EKFs on the ASVs, CKFs on the
+AUVs) and turns measurements into speed and turn-rate commands once per control step. It is a
+:class:`controllers.interface.Controller`: it never sees a plant, and the simulator
+(``medusa_sim.sim``) runs the same object on the kinematic unicycle and on the MuJoCo hulls.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import NamedTuple
 
 import numpy as np
 
@@ -19,13 +20,29 @@ from controllers.cmfc import VirtualCircle, elected_target_speed, scpf_speed, tr
 from controllers.cpf import ContinuousCPF, CPFParams, Graph
 from controllers.errors import ConfigError
 from controllers.etc import Channel, EventTriggeredCPF, TimeTrigger
-from controllers.filters import EKF_Q, EKF_R_M2, STATE_DIM, ComplementaryKF, FilterBank, RangeEKF
-from controllers.kinematics import KinematicPlant, TurnRateLimit
+from controllers.filters import EKF_Q, ComplementaryKF, FilterBank, RangeEKF
+from controllers.interface import Commands, Measurements, Role, Steering, VehicleInfo
+from controllers.kinematics import TurnRateLimit
 from controllers.mpf import FrameState, MovingPathTracker
 from controllers.paths import Path, circle
-from controllers.pf import LapierreParams, LapierrePF, frenet_at
+from controllers.pf import LapierreParams, LawSpec, frenet_at
 
-FRAMES = ("auv_position", "auv_virtual_target", "ekf", "virtual_circle")
+
+class FrameSource(StrEnum):
+    """What the trackers' moving frame rides (Chapters 5-7)."""
+
+    AUV_POSITION = "auv_position"
+    AUV_VIRTUAL_TARGET = "auv_virtual_target"
+    EKF = "ekf"
+    VIRTUAL_CIRCLE = "virtual_circle"
+
+
+class AUVComm(StrEnum):
+    """How the AUVs coordinate: event-triggered messages, continuous CPF, or not at all."""
+
+    ETC = "etc"
+    CONTINUOUS = "continuous"
+    NONE = "none"
 
 
 def thesis_step(duration_s: float) -> tuple[float, int]:
@@ -36,6 +53,8 @@ def thesis_step(duration_s: float) -> tuple[float, int]:
     """
     n = int(round(20 * duration_s))
     return duration_s / (n - 1), n
+
+
 NO_FRAME = FrameState(0.0, 0.0)  # placeholder when a scenario has no trackers
 
 
@@ -66,38 +85,37 @@ class CMFCSetup:
 
 @dataclass(frozen=True)
 class FilterSetup:
-    """Chapter 6 sensing and filtering.
+    """Chapter 6 filtering: what the filters assume (the sensors' drawn noise is the simulator's,
+    ``medusa_sim.sim.sensors.SensorSetup``; each assumed value left None equals the drawn one).
 
     Attributes:
-        range_period_s: period of the range measurements (2 s in the thesis code) [s].
-        range_std_m: range noise std (sqrt of R = 0.01) [m].
-        measuring_trackers: indices of the ASVs that measure ranges.
+        range_variance_m2: R, the range noise variance the EKFs assume [m^2] (None: the range
+            sensor's std squared).
+        ekf_q: (4, 4) EKF process noise per step, Eq. 6.9 (None: 1e-6 diag(10, 10, 1, 1)).
         ekf_initial_offset: (2,) offset of the EKFs' initial position from the truth [m].
         pre_estimation_s: time the AUVs hold still while the ASVs circle them (6.1.1); the EKFs
             know it and keep their velocity at zero meanwhile [s].
         ckf: True to run a CKF on every AUV.
-        dvl_std_mps: DVL noise std per axis [m/s].
+        dvl_variance_m2ps2: N, the DVL noise variance per axis the CKFs assume [m^2/s^2] (None:
+            the DVL's std squared; the thesis's N = 0.1 I is stated by its scenarios).
         fix_period_s: minimum time between two fixes fused by a CKF [s].
         navigate_on_ckf: AUVs follow their paths on their CKF position.
         dvl_noise: how the CKF models the DVL noise ("input" or "printed", see ComplementaryKF).
-        gps_std_m: std of the ASVs' GPS positions the EKFs take as the trackers' positions [m].
         fixes_only_within_th: fixes are sent only while |gamma_circle - gamma_elected| < t_h.
         t_h: that threshold (Section 7.2.2).
     """
 
-    range_period_s: float = 2.0
-    range_std_m: float = math.sqrt(EKF_R_M2)
-    measuring_trackers: tuple[int, ...] = (0, 1)
+    range_variance_m2: float | None = None
+    ekf_q: tuple[tuple[float, ...], ...] | None = None
     ekf_initial_offset: tuple[float, float] = (0.0, 0.0)
     pre_estimation_s: float = 0.0
     ckf: bool = False
-    dvl_std_mps: float = 0.1
+    dvl_variance_m2ps2: float | None = None
     fix_period_s: float = 5.0
     navigate_on_ckf: bool = False
     fixes_only_within_th: bool = False
     t_h: float = 0.05
     dvl_noise: str = "input"
-    gps_std_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -108,8 +126,10 @@ class FormationSetup:
     ``asv_start_angles`` are the polar angles of s = 0 of each tracker's circle about the frame
     origin, so equal gammas keep the trackers that far apart in phase. ``auv_delay_s`` and
     ``auv_loss`` apply to the acoustic links: the AUV network and the circle-elected AUV link (the
-    ASVs talk over WiFi, Section 7.2). ``FilterSetup.gps_std_m`` is the ASVs' GPS noise on the
-    tracker positions the EKFs use.
+    ASVs talk over WiFi, Section 7.2). ``auv_laws`` gives each AUV its path-following law and
+    gains (empty: Lapierre with ``pf`` for all); the trackers' MPF law is Lapierre with ``pf``.
+    ``auv_paths`` may be any paths (a lawn-mower for a survey); CMFC's circle rides
+    ``cmfc.path``.
     """
 
     name: str
@@ -122,9 +142,9 @@ class FormationSetup:
     asv_starts: tuple[tuple[float, float, float], ...]
     asv_speeds: tuple[float, ...]
     asv_gains: tuple[float, ...]
-    frame: str = "auv_virtual_target"
+    frame: FrameSource = FrameSource.AUV_VIRTUAL_TARGET
     frame_auv: int = 0
-    auv_comm: str = "etc"
+    auv_comm: AUVComm = AUVComm.ETC
     auv_delay_s: float = 0.0
     auv_loss: float = 0.0
     rotating: bool = False
@@ -136,6 +156,7 @@ class FormationSetup:
     auv_limit: TurnRateLimit = field(default_factory=TurnRateLimit)
     asv_limit: TurnRateLimit = field(default_factory=TurnRateLimit)
     pf: LapierreParams = field(default_factory=lambda: LapierreParams(delta_form="code"))
+    auv_laws: tuple[LawSpec, ...] = ()
     cmfc: CMFCSetup | None = None
     filters: FilterSetup | None = None
     current_ned: tuple[float, float] = (0.0, 0.0)
@@ -152,23 +173,23 @@ class FormationSetup:
         if len(self.asv_start_angles) != ns or len(self.asv_speeds) != ns or len(self.asv_gains) != ns:
             raise ConfigError(f"{self.name}: asv_start_angles has {len(self.asv_start_angles)} entries, "
                               f"but there are {ns} trackers (one phase per tracker)")
-        if self.auv_comm not in ("etc", "continuous", "none"):
-            raise ConfigError(f"{self.name}: auv_comm = {self.auv_comm!r}: 'etc', 'continuous' or 'none'")
+        for name, kind in (("auv_comm", AUVComm), ("frame", FrameSource)):
+            try:
+                object.__setattr__(self, name, kind(getattr(self, name)))
+            except ValueError:
+                raise ConfigError(f"{self.name}: {name} = {getattr(self, name)!r}, expected one of "
+                                  f"{[m.value for m in kind]}") from None
+        if self.auv_laws and len(self.auv_laws) != na:
+            raise ConfigError(f"{self.name}: auv_laws has {len(self.auv_laws)} entries for {na} AUVs")
         if self.cmfc is not None and ns == 0:
             raise ConfigError(f"{self.name}: CMFC needs at least one tracker")
-        if self.frame not in FRAMES:
-            raise ConfigError(f"{self.name}: frame = {self.frame!r}, expected one of {FRAMES}")
         if not 0 <= self.frame_auv < na:
             raise ConfigError(f"{self.name}: elected / framed AUV {self.frame_auv} does not exist "
                               f"(there are {na} AUVs)")
-        if self.frame == "virtual_circle" and self.cmfc is None:
+        if self.frame is FrameSource.VIRTUAL_CIRCLE and self.cmfc is None:
             raise ConfigError(f"{self.name}: a virtual-circle frame needs the cmfc parameters")
-        if self.frame == "ekf" and self.filters is None:
+        if self.frame is FrameSource.EKF and self.filters is None:
             raise ConfigError(f"{self.name}: an EKF frame needs the filter parameters")
-        if self.filters is not None:
-            bad = [i for i in self.filters.measuring_trackers if not 0 <= i < ns]
-            if bad:
-                raise ConfigError(f"{self.name}: measuring tracker(s) {bad} do not exist")
         if not (math.isfinite(self.duration_s) and self.duration_s > 0):
             raise ConfigError(f"{self.name}: duration_s must be > 0")
 
@@ -177,37 +198,65 @@ class FormationSetup:
         return ([f"auv{i}" for i in range(len(self.auv_paths))],
                 [f"asv{k}" for k in range(len(self.asv_starts))])
 
+    def vehicles(self) -> tuple[VehicleInfo, ...]:
+        """Every vehicle, AUVs first: AUVs steer by yaw rate, ASVs by heading (the thesis)."""
+        auv, asv = self.vehicle_names()
+        return (tuple(VehicleInfo(n, Role.AUV, Steering.YAW_RATE) for n in auv)
+                + tuple(VehicleInfo(n, Role.ASV, Steering.HEADING) for n in asv))
+
+    def laws(self) -> tuple[LawSpec, ...]:
+        """Each AUV's law (Lapierre with ``pf`` where none is given)."""
+        return self.auv_laws if self.auv_laws else (LawSpec(),) * len(self.auv_paths)
+
+    def asv_paths(self) -> tuple[Path, ...]:
+        """The trackers' circles in the moving frame's coordinates."""
+        return tuple(circle((0.0, 0.0), self.asv_radius, a) for a in self.asv_start_angles)
+
     def grid(self) -> tuple[float, int]:
         """(dt, number of updates)."""
         if self.dt is None:
             return thesis_step(self.duration_s)
         return self.dt, int(round(self.duration_s / self.dt)) + 1
 
-    def period_steps(self, period_s: float, what: str) -> int:
-        """Control steps per sensing period (the period is rounded to whole steps, >= 1)."""
-        dt, _ = self.grid()
+    def period_steps(self, period_s: float, what: str, dt: float) -> int:
+        """Control steps of dt per period (the period is rounded to whole steps, >= 1).
+
+        Raises:
+            ConfigError: the period cannot be sampled at dt.
+        """
         n = max(1, int(round(period_s / dt)))
         if abs(n * dt - period_s) > 0.5 * dt + 1e-9:
             raise ConfigError(f"{self.name}: {what} = {period_s} s cannot be sampled at dt = {dt} s")
         return n
 
 
-@dataclass
-class StepCommands:
-    """Commands of one control step.
-
-    One float per vehicle in plain lists (made every control step, read by the plant as lists).
+class FormationTelemetry(NamedTuple):
+    """What the formation controller reports after each step (the simulator records it).
 
     Attributes:
-        auv_speed: (Na,) [m/s]. auv_omega: (Na,) [rad/s]. asv_speed: (Ns,) [m/s].
-        asv_omega: (Ns,) [rad/s]. asv_heading: (Ns,) heading references [rad].
+        gamma: (N,) coordination states s / L the step started from, AUVs then ASVs.
+        pf_error_m: (N,) distance of each AUV's true position to its law's reference point, and of
+            each tracker to its virtual target on the moving circle [m].
+        broadcasts_auv: (Na,) who broadcast this step on the AUV network.
+        broadcasts_asv: (Ns,) the same for the trackers.
+        broadcasts_cmfc: (2,) the circle and the elected AUV on the formation link.
+        circle_gamma: the virtual circle's gamma (NaN without CMFC).
+        frame_xy: (2,) the trackers' moving frame's origin [m] (NaN without trackers).
+        gamma_error: gamma_circle - the trackers' estimate of the elected AUV's gamma.
+        ekf: (Na, 20) the EKF bank's rows [x | vec P] (None without filters).
+        ckf: (Na, 20) the CKF bank's rows (None without CKFs).
     """
 
-    auv_speed: list[float]
-    auv_omega: list[float]
-    asv_speed: list[float]
-    asv_omega: list[float]
-    asv_heading: list[float]
+    gamma: list[float]
+    pf_error_m: list[float]
+    broadcasts_auv: np.ndarray
+    broadcasts_asv: np.ndarray
+    broadcasts_cmfc: np.ndarray
+    circle_gamma: float
+    frame_xy: tuple[float, float]
+    gamma_error: float
+    ekf: np.ndarray | None
+    ckf: np.ndarray | None
 
 
 def _graph(adjacency: np.ndarray | None, n: int) -> Graph:
@@ -216,31 +265,56 @@ def _graph(adjacency: np.ndarray | None, n: int) -> Graph:
 
 
 class FormationController:
-    """All the layers' state and laws; see the module docstring."""
+    """All the layers' state and laws, as one :class:`controllers.interface.Controller`.
 
-    def __init__(self, setup: FormationSetup, auv_pose: np.ndarray, asv_pose: np.ndarray) -> None:
-        self.setup = s = setup
-        self.dt, _ = setup.grid()
-        na, ns = len(s.auv_paths), len(s.asv_starts)
-        self.na, self.ns = na, ns
-        self.rng = np.random.default_rng(s.seed)
+    Per step (Chapters 3-7): the filters take this instant's measurements (EKF prediction and
+    ranges, CKF prediction on the DVL and EKF fixes); then each AUV's law runs on its navigation
+    position at the speed its CPF / SCPF layer sets (Eqs. 4.12, 7.6-7.9); the trackers follow
+    their circles in the moving frame (MPF, Eqs. 5.1-5.6) at the speed CMFC sets (7.10); the
+    virtual circle advances (7.4) and the networks' estimators propagate (errata 3).
+
+    Attributes:
+        setup: the formation's parameters.
+        telemetry: what the last step computed (None before the first).
+    """
+
+    def __init__(self, setup: FormationSetup) -> None:
+        self.setup = setup
+        self.na, self.ns = len(setup.auv_paths), len(setup.asv_starts)
+        self.telemetry: FormationTelemetry | None = None
+
+    # ------------------------------------------------------------------------------------------
+    def reset(self, vehicles: tuple[VehicleInfo, ...], dt_s: float, first: Measurements) -> None:
+        """Build every layer's state from the vehicles' first measurements.
+
+        Raises:
+            ConfigError: the vehicles are not the setup's (AUVs first, then ASVs).
+        """
+        s, na, ns = self.setup, self.na, self.ns
+        if [v.name for v in vehicles] != [v.name for v in s.vehicles()]:
+            raise ConfigError(f"{s.name}: the formation controller drives {[v.name for v in s.vehicles()]}, "
+                              f"not {[v.name for v in vehicles]}")
+        self.dt = dt_s
+        auv_pose, asv_pose = first.pose_ned[:na], first.pose_ned[na:]
         s0 = np.array(s.auv_s0 if s.auv_s0 else [0.0] * na, dtype=float)
-        self.auv_laws = [LapierrePF(p, s.pf, float(x)) for p, x in zip(s.auv_paths, s0, strict=True)]
-        # per-vehicle constants as plain floats: the step does scalar arithmetic on them
         self.auv_len = [float(p.length) for p in s.auv_paths]
         self.auv_vp = [float(v) for v in s.auv_speeds]
+        self.auv_laws = [spec.build(p, v, float(x), s.pf)
+                         for spec, p, v, x in zip(s.laws(), s.auv_paths, self.auv_vp, s0, strict=True)]
+        for law, pose in zip(self.auv_laws, auv_pose.tolist(), strict=True):
+            law.locate(pose[0], pose[1])
         adj_a = _graph(s.auv_adjacency, na).adjacency
         self.net_auv = self.cont_auv = None
-        if na > 1 and s.auv_comm == "etc":
+        if na > 1 and s.auv_comm is AUVComm.ETC:
             self.net_auv = self._network(adj_a, self.auv_vp, s.auv_gains, self.auv_len, s0 / self.auv_len,
                                          1, delay=s.auv_delay_s, loss=s.auv_loss)
-        elif na > 1 and s.auv_comm == "continuous":
+        elif na > 1 and s.auv_comm is AUVComm.CONTINUOUS:
             self.cont_auv = ContinuousCPF(Graph(adj_a), CPFParams(
                 tuple(self.auv_vp), tuple(s.auv_gains), tuple(self.auv_len), s.error_units))
-        self.asv_paths = [circle((0.0, 0.0), s.asv_radius, a) for a in s.asv_start_angles]
-        self.asv_len = [float(p.length) for p in self.asv_paths]
+        asv_paths = s.asv_paths()
+        self.asv_len = [float(p.length) for p in asv_paths]
         self.asv_vp = [float(v) for v in s.asv_speeds]
-        self.trackers = [MovingPathTracker(p, s.rotating, s.pf) for p in self.asv_paths]
+        self.trackers = [MovingPathTracker(p, s.rotating, s.pf) for p in asv_paths]
         self.net_asv = self._network(_graph(s.asv_adjacency, ns).adjacency, self.asv_vp, s.asv_gains,
                                      self.asv_len, np.zeros(ns), 2) if ns > 1 else None
         # the trackers' relative turn-rate clip (the thesis's ASV limit); a tanh limit has none
@@ -255,36 +329,45 @@ class FormationController:
                                        np.array([c.speed_profile, self.auv_vp[s.frame_auv]]),
                                        (c.k_xi_circle, c.k_xi_target), lengths, g0, 3,
                                        s.cmfc_trigger, delay=s.auv_delay_s, loss=s.auv_loss)
-        self.ekfs: list[RangeEKF] = []
-        self.ckfs: list[ComplementaryKF] = []
-        f = s.filters
-        if f is not None:
-            off = np.array(f.ekf_initial_offset, dtype=float)
-            self.ekfs = [RangeEKF(np.r_[auv_pose[i, :2] + off, 0.0, 0.0], self.dt, EKF_Q)
-                         for i in range(na)]
-            self.range_every = s.period_steps(f.range_period_s, "range_period_s")
-            self.fix_every = s.period_steps(f.fix_period_s, "fix_period_s")
-            if f.ckf:
-                unknown_current = np.zeros(2)  # the AUVs do not know the current a priori
-                self.ckfs = [ComplementaryKF(np.r_[auv_pose[i, :2], unknown_current], self.dt,
-                                             dvl_noise=f.dvl_noise)
-                             for i in range(na)]
-            self.last_fix_step = np.full(na, -10**9)
-            self.ekf_bank = FilterBank(self.ekfs)
-            self.ckf_bank = FilterBank(self.ckfs) if self.ckfs else None
-        # the AUVs follow their paths on their CKF estimates (else on the truth)
-        self.navigate_on_ckf = bool(self.ckfs) and s.filters.navigate_on_ckf
-        self.last: dict = {}
+        self._reset_filters(auv_pose)
         self.last_auv_omega = [0.0] * na  # the AUVs' last turn-rate commands (a rotating frame's rate)
         self._networks = [n for n in (self.net_auv, self.net_asv, self.net_f) if n is not None]
         self._no_fire_auv, self._no_fire_asv, self._no_fire_f = (np.zeros(m, dtype=bool) for m in (na, ns, 2))
         for z in (self._no_fire_auv, self._no_fire_asv, self._no_fire_f):
             z.flags.writeable = False  # shared "nobody broadcast" rows
         if ns:
-            frame0 = self.frame(0.0, auv_pose, np.zeros((na, 2)))
+            frame0 = self.frame(auv_pose, np.zeros((na, 2)))
             for k, tr in enumerate(self.trackers):
                 tr.start(frame0, float(asv_pose[k, 0]), float(asv_pose[k, 1]), float(asv_pose[k, 2]))
-        self.step_index = 0
+        self.steps_taken = 0
+        self.telemetry = None
+
+    def _reset_filters(self, auv_pose: np.ndarray) -> None:
+        f, na = self.setup.filters, self.na
+        self.ekfs: list[RangeEKF] = []
+        self.ckfs: list[ComplementaryKF] = []
+        self.ekf_bank = self.ckf_bank = None
+        if f is None:
+            self.navigate_on_ckf = False
+            return
+        off = np.array(f.ekf_initial_offset, dtype=float)
+        q = EKF_Q if f.ekf_q is None else np.array(f.ekf_q, dtype=float)
+        self.ekfs = [RangeEKF(np.r_[auv_pose[i, :2] + off, 0.0, 0.0], self.dt, q) for i in range(na)]
+        self.fix_every = self.setup.period_steps(f.fix_period_s, "fix_period_s", self.dt)
+        if f.ckf:
+            if f.dvl_variance_m2ps2 is None:
+                raise ConfigError(f"{self.setup.name}: filters.dvl_variance_m2ps2 is not set (the "
+                                  "simulator sets it to the DVL's drawn variance)")
+            unknown_current = np.zeros(2)  # the AUVs do not know the current a priori
+            n = f.dvl_variance_m2ps2 * np.eye(2)
+            self.ckfs = [ComplementaryKF(np.r_[auv_pose[i, :2], unknown_current], self.dt, n=n,
+                                         dvl_noise=f.dvl_noise)
+                         for i in range(na)]
+        self.last_fix_step = np.full(na, -10**9)
+        self.ekf_bank = FilterBank(self.ekfs)
+        self.ckf_bank = FilterBank(self.ckfs) if self.ckfs else None
+        # the AUVs follow their paths on their CKF estimates (else on the truth)
+        self.navigate_on_ckf = bool(self.ckfs) and f.navigate_on_ckf
 
     def _network(self, adj, vp, gains, lengths, gamma0, seed_offset, trigger=None, delay=0.0,
                  loss=0.0) -> EventTriggeredCPF:
@@ -295,62 +378,75 @@ class FormationController:
 
     # ------------------------------------------------------------------------------------------
     def nav_position(self, auv_pose: np.ndarray) -> np.ndarray:
-        """(Na, 2) the positions the AUVs navigate on (CKF estimates or the truth)."""
+        """(Na, 2) the positions the AUVs navigate on (CKF estimates or the measured ones)."""
         if self.navigate_on_ckf:
             return self.ckf_bank.x[:, :2, 0]
         return auv_pose[:, :2]
 
-    def frame(self, t: float, auv_pose: np.ndarray, auv_vel: np.ndarray) -> FrameState:
-        """The trackers' moving frame now (NaN origin when there are no trackers)."""
+    def frame(self, auv_pose: np.ndarray, auv_vel: np.ndarray) -> FrameState:
+        """The trackers' moving frame now."""
         s, k = self.setup, self.setup.frame_auv
-        if s.frame == "virtual_circle":
+        if s.frame is FrameSource.VIRTUAL_CIRCLE:
             return self.circle.frame()
-        if s.frame == "ekf":
+        if s.frame is FrameSource.EKF:
             x = self.ekfs[k].x
             return FrameState(x[0], x[1], x[2], x[3])
-        if s.frame == "auv_position":
+        if s.frame is FrameSource.AUV_POSITION:
             th = auv_pose[k, 2]
             return FrameState(auv_pose[k, 0], auv_pose[k, 1], auv_vel[k, 0], auv_vel[k, 1],
                               th if s.rotating else 0.0,
                               self.last_auv_omega[k] if s.rotating else 0.0)
         law = self.auv_laws[k]
-        x, y, th, kappa, c, sn = law.target()
+        x, y, th, kappa, c, sn = law.path.frame(law.s)
         v = self.auv_vp[k]
         return FrameState(x, y, v * c, v * sn,
                           th if s.rotating else 0.0, v * kappa if s.rotating else 0.0)
 
-    def step(self, t: float, auv_pose: np.ndarray, asv_pose: np.ndarray,
-             auv_vel: np.ndarray) -> StepCommands:
-        """Every layer once, at time t.
+    def step(self, t_s: float, measurements: Measurements) -> Commands:
+        """Every layer once, at time t_s.
 
         Args:
-            t: time [s].
-            auv_pose: (Na, 3) true AUV poses (each AUV only uses its own heading and, unless it
-                navigates on its CKF, its own position).
-            asv_pose: (Ns, 3) ASV poses (GPS).
-            auv_vel: (Na, 2) AUV ground velocities, for a frame on an AUV's position [m/s].
+            t_s: time [s].
+            measurements: this instant's (each AUV uses its own heading and, unless it navigates
+                on its CKF, its own position; the ASVs' poses are their GPS).
 
         Returns:
-            The commands for this step.
+            The commands for this control period, AUVs then ASVs.
         """
+        if self.steps_taken > 0:
+            self.sense(measurements)
+        self.steps_taken += 1
+        na = self.na
+        auv_pose, asv_pose = measurements.pose_ned[:na], measurements.pose_ned[na:]
+        circle_gamma = self.circle.gamma if self.circle is not None else math.nan  # before it moves
+        speed_a, omega_a, g_a, e_true_a, fired_a, fired_f, v_cf = self._auv_layers(t_s, auv_pose)
+        frame = self.frame(auv_pose, measurements.velocity_ned[:na]) if self.ns else NO_FRAME
+        self.last_auv_omega = omega_a
+        u_s, r_s, psi_s, g_s, e_f_s, fired_s, gamma_err = self._asv_layers(t_s, asv_pose, frame, v_cf)
+        if self.circle is not None:
+            self.circle.step(sum(e_f_s) / self.ns, v_cf[0], self.dt)
+        for net in self._networks:
+            net.propagate(self.dt)
+        self.telemetry = FormationTelemetry(
+            g_a + g_s, e_true_a + e_f_s, fired_a, fired_s, fired_f,
+            circle_gamma, (frame.x, frame.y), gamma_err,
+            self.ekf_bank.rows if self.ekf_bank is not None else None,
+            self.ckf_bank.rows if self.ckf_bank is not None else None)
+        return Commands.of(speed_a + u_s, omega_a + r_s, [math.nan] * na + psi_s)
+
+    def _auv_layers(self, t: float, auv_pose: np.ndarray):
+        """The AUVs: coordination states, distances to the reference points, CPF / SCPF speeds,
+        the laws' turn rates."""
         s, dt, cm = self.setup, self.dt, self.setup.cmfc
         auv_l = auv_pose.tolist()
         on_ckf = self.navigate_on_ckf
         nav_l = self.nav_position(auv_pose).tolist() if on_ckf else auv_l  # x, y (, psi) per AUV
-        vp_a, vp_s = self.auv_vp, self.asv_vp
-        # AUVs: coordination states, virtual targets and distances to them (navigated and true)
-        g_a, geom_a, e_f_a, e_true_a = [], [], [], []
-        for law, length, nav, pose in zip(self.auv_laws, self.auv_len, nav_l, auv_l):
+        vp_a = self.auv_vp
+        g_a, e_f_a, e_true_a = [], [], []
+        for law, length, nav, pose in zip(self.auv_laws, self.auv_len, nav_l, auv_l, strict=True):
             g_a.append(law.s / length)
-            tp = law.target()
-            geo = frenet_at(tp, nav[0], nav[1])
-            geom_a.append(geo)
-            e_f_a.append(math.hypot(geo[0], geo[1]))
-            if on_ckf:
-                s1, y1, _, _ = frenet_at(tp, pose[0], pose[1])
-                e_true_a.append(math.hypot(s1, y1))
-        if not on_ckf:
-            e_true_a = e_f_a
+            e_f_a.append(law.distance(nav[0], nav[1]))
+            e_true_a.append(law.distance(pose[0], pose[1]) if on_ckf else e_f_a[-1])
         fired_a = self._no_fire_auv
         v_a = vp_a
         if self.net_auv is not None:
@@ -366,28 +462,26 @@ class FormationController:
             v_f = self.net_f.command(g_f)[0]
             vp_f = self.net_f.params.speed_profiles
             v_cf = (v_f[0] - vp_f[0], v_f[1] - vp_f[1])
-        if cm is None:
-            speed_a = list(v_a)
-        else:
-            speed_a = []
-            for vp, v, e in zip(vp_a, v_a, e_f_a):
-                speed_a.append(scpf_speed(vp, v - vp, e, cm.k_s))
+            speed_a = [scpf_speed(vp, v - vp, e, cm.k_s) for vp, v, e in zip(vp_a, v_a, e_f_a, strict=True)]
             i = s.frame_auv
             speed_a[i] = elected_target_speed(vp_a[i], v_a[i] - vp_a[i], v_cf[1], e_f_a[i], cm.k_s)
-        pre = s.filters is not None and t < s.filters.pre_estimation_s
-        if pre:
+        else:
+            speed_a = list(v_a)
+        if self._pre_estimation(t):
             speed_a = [0.0] * self.na
         omega_a = []
-        for law, v, nav, pose, geo in zip(self.auv_laws, speed_a, nav_l, auv_l, geom_a):
-            out = law.command(nav[0], nav[1], pose[2], v, geometry=geo)
-            omega_a.append(out.omega)
-            law.advance(out.s_dot, dt)
-        frame = self.frame(t, auv_pose, auv_vel) if self.ns else NO_FRAME  # on last step's omega
-        self.last_auv_omega = omega_a
-        # ASVs: coordination states, then each tracker's distance to its target on the moving path
+        for law, v, nav, pose in zip(self.auv_laws, speed_a, nav_l, auv_l, strict=True):
+            omega_a.append(law.step(nav[0], nav[1], pose[2], v, dt).omega)
+        return speed_a, omega_a, g_a, e_true_a, fired_a, fired_f, v_cf
+
+    def _asv_layers(self, t: float, asv_pose: np.ndarray, frame: FrameState, v_cf: tuple[float, float]):
+        """The ASVs: coordination states, each tracker's distance to its target on the moving
+        circle, CPF / CMFC speeds, the MPF commands."""
+        cm, dt = self.setup.cmfc, self.dt
         asv_l = asv_pose.tolist()
+        vp_s = self.asv_vp
         g_s, tgt_s, e_f_s = [], [], []
-        for tr, length, pose in zip(self.trackers, self.asv_len, asv_l):
+        for tr, length, pose in zip(self.trackers, self.asv_len, asv_l, strict=True):
             g_s.append(tr.law.s / length)
             tp = tr.law.target()
             tgt_s.append(tp)
@@ -402,243 +496,60 @@ class FormationController:
         gamma_err = 0.0
         if cm is not None:
             gamma_err = self.circle.gamma - self.net_f.estimate(0, 1)
-            speed_s = []
-            for vp, v, e in zip(vp_s, v_s, e_f_s):
-                speed_s.append(tracker_speed(vp, v - vp, gamma_err, e, cm.k_g, cm.k_s))
+            speed_s = [tracker_speed(vp, v - vp, gamma_err, e, cm.k_g, cm.k_s)
+                       for vp, v, e in zip(vp_s, v_s, e_f_s, strict=True)]
         else:
             speed_s = list(v_s)
-        if pre:
+        if self._pre_estimation(t):
             speed_s = list(vp_s)
-        lim = self._asv_turn_clip
         u_s, r_s, psi_s = [], [], []
-        for tr, pose, v, tp in zip(self.trackers, asv_l, speed_s, tgt_s):
-            c = tr.step(frame, pose[0], pose[1], pose[2], v, dt, lim, tp)
+        for tr, pose, v, tp in zip(self.trackers, asv_l, speed_s, tgt_s, strict=True):
+            c = tr.step(frame, pose[0], pose[1], pose[2], v, dt, self._asv_turn_clip, tp)
             u_s.append(c.speed)
             r_s.append(c.yaw_rate)
             psi_s.append(c.heading)
-        if self.circle is not None:
-            self.circle.step(sum(e_f_s) / self.ns, v_cf[0], dt)
-        for net in self._networks:
-            net.propagate(dt)
-        self.last = {"auv_gamma": g_a, "asv_gamma": g_s, "fired_auv": fired_a, "fired_asv": fired_s,
-                     "fired_f": fired_f, "pf_error_auv": e_true_a, "e_f_asv": e_f_s, "gamma_err": gamma_err,
-                     "frame": frame}
-        return StepCommands(speed_a, omega_a, u_s, r_s, psi_s)
+        return u_s, r_s, psi_s, g_s, e_f_s, fired_s, gamma_err
 
-    def sense(self, auv_pose: np.ndarray, asv_pose: np.ndarray, auv_water_vel: np.ndarray) -> None:
-        """Filters after the plant step: EKF prediction and ranges, CKF prediction and fixes.
+    def _pre_estimation(self, t: float) -> bool:
+        f = self.setup.filters
+        return f is not None and t < f.pre_estimation_s
+
+    def sense(self, m: Measurements) -> None:
+        """Filters at a new instant: EKF prediction and this instant's ranges, CKF prediction on
+        the DVL and the EKF fixes.
 
         Args:
-            auv_pose: (Na, 3) true AUV poses now.
-            asv_pose: (Ns, 3) ASV poses now.
-            auv_water_vel: (Na, 2) AUV velocities through the water in NED, what a DVL in water
-                track measures (the kinematic model: v (cos psi, sin psi)) [m/s].
+            m: the measurements (ranges and DVL where this instant has them).
         """
-        self.step_index += 1
         f = self.setup.filters
         if f is None:
             return
         self.ekf_bank.predict()
-        range_step = self.step_index % self.range_every == 0  # ranges now, and the fixes made of them
-        if range_step:
-            q = asv_pose[list(f.measuring_trackers), :2]
-            q_gps = q + f.gps_std_m * self.rng.standard_normal(q.shape) if f.gps_std_m > 0 else q
+        if m.ranges is not None:
             for i, ekf in enumerate(self.ekfs):
-                d = np.hypot(auv_pose[i, 0] - q[:, 0], auv_pose[i, 1] - q[:, 1])
-                z = d + f.range_std_m * self.rng.standard_normal(len(d))
-                ekf.update(z, q_gps, f.range_std_m**2)
-        if self.step_index * self.dt < f.pre_estimation_s:
+                ekf.update(m.ranges.ranges_m[i], m.ranges.trackers_ned, f.range_variance_m2)
+        if self.steps_taken * self.dt < f.pre_estimation_s:
             for ekf in self.ekfs:  # the targets are known to hold still: a static-target filter
                 ekf.hold_still()
         if not self.ckfs:
             return
-        # DVL: the velocity through the water plus white noise, v + std z with z ~ N(0, I) drawn in
-        # row order (the same numbers as rng.normal(v, std), without its per-call argument checks)
-        self.ckf_bank.predict(auv_water_vel + f.dvl_std_mps * self.rng.standard_normal(auv_water_vel.shape))
-        if not range_step:
+        if m.dvl_water_ned is None:
+            raise ConfigError(f"{self.setup.name}: the CKFs need a DVL sample every step, and this one has none")
+        self.ckf_bank.predict(m.dvl_water_ned[: self.na])
+        if m.ranges is None:  # fixes are made of the EKF's range updates
             return
         if f.fixes_only_within_th and self.circle is not None:  # fixes sent only while aligned
             k = self.setup.frame_auv
             if abs(self.circle.gamma - self.auv_laws[k].s / self.auv_len[k]) >= f.t_h:
                 return
         for i, ckf in enumerate(self.ckfs):
-            if self.step_index - self.last_fix_step[i] >= self.fix_every:
+            if self.steps_taken - self.last_fix_step[i] >= self.fix_every:
                 ekf = self.ekfs[i]
                 ckf.update(ekf.x[:2], ekf.P[:2, :2])
-                self.last_fix_step[i] = self.step_index
+                self.last_fix_step[i] = self.steps_taken
 
-
-@dataclass(frozen=True)
-class FormationRun:
-    """Typed time series of a kinematic formation run (K steps, Na AUVs, Ns ASVs).
-
-    Attributes:
-        setup: what was run.
-        t: (K,) [s].
-        auv_pose: (K, Na, 3). asv_pose: (K, Ns, 3).
-        auv_speed, auv_omega: (K, Na) commands. asv_speed, asv_omega: (K, Ns) commands.
-        auv_gamma: (K, Na). asv_gamma: (K, Ns). circle_gamma: (K,) (NaN without CMFC).
-        auv_pf_error: (K, Na) distance of each AUV's true position to its virtual target [m].
-        asv_pf_error: (K, Ns) distance of each tracker to its virtual target on the moving circle.
-        frame_xy: (K, 2) the moving frame's origin.
-        broadcasts_auv: (K, Na). broadcasts_asv: (K, Ns). broadcasts_cmfc: (K, 2) (circle, elected).
-        ekf_x: (K, Na, 4), ekf_p: (K, Na, 4, 4) (NaN without filters).
-        ckf_x: (K, Na, 4), ckf_p: (K, Na, 4, 4) (NaN without CKFs).
-        gamma_error: (K,) gamma_circle - the trackers' estimate of the elected AUV's gamma.
-        deliveries_auv: (M, 5) the AUV network's messages: t_sent, t_delivered (NaN if lost),
-            sender, receiver, delivered (1) or lost (0).
-    """
-
-    setup: FormationSetup
-    t: np.ndarray
-    auv_pose: np.ndarray
-    asv_pose: np.ndarray
-    auv_speed: np.ndarray
-    auv_omega: np.ndarray
-    asv_speed: np.ndarray
-    asv_omega: np.ndarray
-    auv_gamma: np.ndarray
-    asv_gamma: np.ndarray
-    circle_gamma: np.ndarray
-    auv_pf_error: np.ndarray
-    asv_pf_error: np.ndarray
-    frame_xy: np.ndarray
-    broadcasts_auv: np.ndarray
-    broadcasts_asv: np.ndarray
-    broadcasts_cmfc: np.ndarray
-    ekf_x: np.ndarray
-    ekf_p: np.ndarray
-    ckf_x: np.ndarray
-    ckf_p: np.ndarray
-    gamma_error: np.ndarray
-    deliveries_auv: np.ndarray
-
-    def all_vehicles(self, quantity: str) -> np.ndarray:
-        """(K, Na + Ns, ...) a per-vehicle series of both groups, AUVs first: ``quantity`` is one
-        of "pose", "speed", "omega", "gamma", "pf_error" (the ``auv_*`` and ``asv_*`` fields)."""
-        return np.concatenate([getattr(self, f"auv_{quantity}"), getattr(self, f"asv_{quantity}")], axis=1)
-
-    def settle_time(self, series: np.ndarray, threshold: float) -> float:
-        """First time after which |series| stays below threshold everywhere (inf if never)."""
-        bad = np.abs(series).reshape(len(self.t), -1).max(axis=1) >= threshold
-        if not bad.any():
-            return float(self.t[0])
-        last = int(np.flatnonzero(bad)[-1])
-        return math.inf if last == len(self.t) - 1 else float(self.t[last + 1])
-
-    def auv_coordination_error(self) -> np.ndarray:
-        """(K, Na) true coordination error L_D gamma of the AUV network (gamma units)."""
-        return self.auv_gamma @ _graph(self.setup.auv_adjacency, self.auv_gamma.shape[1]).normalised_laplacian.T
-
-    def asv_coordination_error(self) -> np.ndarray:
-        """(K, Ns) the same for the trackers' network."""
-        return self.asv_gamma @ _graph(self.setup.asv_adjacency, self.asv_gamma.shape[1]).normalised_laplacian.T
-
-    def ekf_error(self) -> np.ndarray:
-        """(K, Na) EKF position error [m]."""
-        return np.hypot(*(self.ekf_x[:, :, :2] - self.auv_pose[:, :, :2]).transpose(2, 0, 1))
-
-    def ckf_error(self) -> np.ndarray:
-        """(K, Na) CKF position error [m]."""
-        return np.hypot(*(self.ckf_x[:, :, :2] - self.auv_pose[:, :, :2]).transpose(2, 0, 1))
-
-
-class KinematicBackend:
-    """Both groups on the kinematic plant (Eq. 2.24), the current uniform (constant or sampled).
-
-    Attributes:
-        plant: one plant for every vehicle, AUVs first, each with its group's turn-rate limit.
-        pose: (Na + Ns, 3) every vehicle's pose, AUVs first (the plant's array).
-        auv_pose: (Na, 3) AUV poses, a view of the plant's (always current).
-        asv_pose: (Ns, 3) ASV poses, the same.
-    """
-
-    def __init__(self, setup: FormationSetup, current=None) -> None:
-        """Args: setup; current: an object with ``sample(t) -> (V_c, V_c_dot)`` or None for the
-        setup's constant ``current_ned``."""
-        self.na, self.ns = len(setup.auv_starts), len(setup.asv_starts)
-        poses = np.array(list(setup.auv_starts) + list(setup.asv_starts), dtype=float)
-        limits = [setup.auv_limit] * self.na + [setup.asv_limit] * self.ns
-        self.plant = KinematicPlant(poses, limits, setup.current_ned, setup.method)
-        self.current = current
-        # the plant's pose array, which its step writes in place, and views of it
-        self.pose: np.ndarray = self.plant.pose
-        self.auv_pose: np.ndarray = self.plant.pose[: self.na]
-        self.asv_pose: np.ndarray = self.plant.pose[self.na:]
-        self._auv_water = self.plant.water_velocity_ned[: self.na]
-
-    def measured(self) -> tuple[np.ndarray, np.ndarray]:
-        """What the controllers see: on the unicycle, the poses themselves."""
-        return self.auv_pose, self.asv_pose
-
-    def advance(self, t: float, cmd: StepCommands, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Apply one control step's commands.
-
-        Returns:
-            (AUV velocity through the water, AUV ground velocity), each (Na, 2) NED [m/s]; the
-            first is a view of the plant's, valid until the next advance.
-        """
-        if self.current is not None:
-            self.plant.current_ned = np.asarray(self.current.sample(t)[0], dtype=float)
-        self.plant.step(cmd.auv_speed + cmd.asv_speed, cmd.auv_omega + cmd.asv_omega, dt)
-        water = self._auv_water  # a view of the plant's, updated by its step
-        return water, water + self.plant.current_ned
-
-
-def run(setup: FormationSetup, backend=None) -> FormationRun:
-    """Run a formation scenario, by default on the kinematic plant.
-
-    Args:
-        setup: the scenario.
-        backend: an object with ``pose`` (all vehicles, AUVs first), ``auv_pose`` and
-            ``asv_pose`` (the truth, recorded), ``measured()`` (the poses the controllers see) and
-            ``advance(t, commands, dt)`` (see :class:`KinematicBackend`); the dynamic runner
-            passes its MuJoCo backend.
-
-    Returns:
-        The time series, one row per control step.
-    """
-    dt, n_t = setup.grid()
-    na, ns = len(setup.auv_paths), len(setup.asv_starts)
-    plant = backend if backend is not None else KinematicBackend(setup)
-    ctl = FormationController(setup, plant.auv_pose.copy(), plant.asv_pose.copy())
-    z = lambda *shape: np.full(shape, np.nan)  # noqa: E731
-    # Rows written every step, allocated up front. Per-vehicle series hold both groups in one row
-    # (AUVs first) and the filters are recorded as their banks' rows: fewer, wider writes per step.
-    # They are split into the FormationRun fields after the loop.
-    both = {q: z(n_t, na + ns) for q in ("gamma", "pf_error", "speed", "omega")}
-    pose = z(n_t, na + ns, 3)
-    filt = {q: z(n_t, na, FilterBank.row_width(STATE_DIM)) for q in ("ekf", "ckf")}  # banks' rows
-    rec = {"circle_gamma": z(n_t), "frame_xy": z(n_t, 2), "gamma_error": z(n_t)}
-    fired = {"broadcasts_auv": np.zeros((n_t, na), bool), "broadcasts_asv": np.zeros((n_t, ns), bool),
-             "broadcasts_cmfc": np.zeros((n_t, 2), bool)}
-    auv_vel = np.zeros((na, 2))
-    r_g, r_e, r_u, r_w = both["gamma"], both["pf_error"], both["speed"], both["omega"]
-    r_ekf, r_ckf = filt["ekf"], filt["ckf"]
-    r_cg, r_fr, r_ge = rec["circle_gamma"], rec["frame_xy"], rec["gamma_error"]
-    f_a, f_s, f_f = fired["broadcasts_auv"], fired["broadcasts_asv"], fired["broadcasts_cmfc"]
-    for k in range(n_t):
-        t = k * dt
-        pose[k] = plant.pose
-        if ctl.circle is not None:
-            r_cg[k] = ctl.circle.gamma
-        if ctl.ekfs:
-            r_ekf[k] = ctl.ekf_bank.rows
-        if ctl.ckfs:
-            r_ckf[k] = ctl.ckf_bank.rows
-        cmd = ctl.step(t, *plant.measured(), auv_vel)
-        last = ctl.last
-        r_g[k] = last["auv_gamma"] + last["asv_gamma"]  # the states the step started from
-        r_e[k] = last["pf_error_auv"] + last["e_f_asv"]
-        r_ge[k], r_fr[k] = last["gamma_err"], last["frame"][:2]
-        f_a[k], f_s[k], f_f[k] = last["fired_auv"], last["fired_asv"], last["fired_f"]
-        r_u[k], r_w[k] = cmd.auv_speed + cmd.asv_speed, cmd.auv_omega + cmd.asv_omega
-        water, auv_vel = plant.advance(t, cmd, dt)
-        ctl.sense(plant.auv_pose, plant.asv_pose, water)
-    for q, series in (("pose", pose), *both.items()):
-        rec[f"auv_{q}"], rec[f"asv_{q}"] = np.ascontiguousarray(series[:, :na]), np.ascontiguousarray(series[:, na:])
-    for q, series in filt.items():
-        rec[f"{q}_x"], rec[f"{q}_p"] = FilterBank.split(series, STATE_DIM)
-    deliveries = np.array(ctl.net_auv.channel.deliveries if ctl.net_auv is not None else [],
-                          dtype=float).reshape(-1, 5)
-    return FormationRun(setup, np.arange(n_t) * dt, **rec, **fired, deliveries_auv=deliveries)
+    def deliveries(self) -> np.ndarray:
+        """(M, 5) the AUV network's messages so far: t_sent, t_delivered (NaN if lost), sender,
+        receiver, delivered (1) or lost (0)."""
+        rows = self.net_auv.channel.deliveries if self.net_auv is not None else []
+        return np.array(rows, dtype=float).reshape(-1, 5)

@@ -51,13 +51,14 @@ class Path:
         x, y, _, _ = self.point(s)
         return x, y
 
-    def tangent_angle(self, s: float) -> float:
-        """theta_c at s [rad]."""
-        return self.point(s)[2]
-
     def curvature(self, s: float) -> float:
         """Signed curvature at s [1/m]."""
         return self.point(s)[3]
+
+    @property
+    def max_curvature(self) -> float:
+        """The largest |curvature| along the path [1/m] (Micaelli-Samson's tube is 1 / this)."""
+        raise NotImplementedError
 
     def sample(self, n: int = 400) -> np.ndarray:
         """(n, 2) points along one length of the path, for drawing."""
@@ -120,6 +121,11 @@ class Line(Path):
         _check_length("line", self.length)
         object.__setattr__(self, "_cs", (math.cos(self.angle_rad), math.sin(self.angle_rad)))
 
+    @property
+    def max_curvature(self) -> float:
+        """A line has none."""
+        return 0.0
+
     def frame(self, s: float) -> tuple[float, float, float, float, float, float]:
         c, si = self._cs
         return self.start[0] + s * c, self.start[1] + s * si, self.angle_rad, 0.0, c, si
@@ -165,6 +171,11 @@ class Arc(Path):
     def direction(self) -> float:
         """+1 for a starboard (x towards y) turn, -1 for a port turn."""
         return self._dir
+
+    @property
+    def max_curvature(self) -> float:
+        """1 / R."""
+        return 1.0 / self.radius
 
     def frame(self, s: float) -> tuple[float, float, float, float, float, float]:
         if self.closed:
@@ -233,6 +244,11 @@ class CompositePath(Path):
         self.closed = closed
         self._starts = np.cumsum([0.0] + [sec.length for sec in sections]).tolist()
         self.length = self._starts[-1]
+
+    @property
+    def max_curvature(self) -> float:
+        """The largest of the sections'."""
+        return max(sec.max_curvature for sec in self.sections)
 
     def frame(self, s: float) -> tuple[float, float, float, float, float, float]:
         if self.closed:
@@ -343,6 +359,11 @@ class Lemniscate(Path):
         h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
         return float(h00 * self._t[k] + h10 * h * self._dtds[k] + h01 * self._t[k + 1]
                      + h11 * h * self._dtds[k + 1])
+
+    @property
+    def max_curvature(self) -> float:
+        """3 / a, at the two far ends of the lobes (curvature 3 r / a^2 at distance r from the centre)."""
+        return 3.0 / self.a
 
     def frame(self, s: float) -> tuple[float, float, float, float, float, float]:
         t = self._t_of_s(s % self.length)

@@ -10,8 +10,9 @@ these run once per vehicle per control step.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import NamedTuple
+from dataclasses import dataclass, field, replace
+from enum import StrEnum
+from typing import NamedTuple, Protocol, runtime_checkable
 
 from controllers.angles import wrap
 from controllers.errors import ConfigError
@@ -164,6 +165,14 @@ class LapierrePF:
         curvature, cos theta_c, sin theta_c)."""
         return self.path.frame(self.s)
 
+    def locate(self, x: float, y: float) -> None:
+        """The virtual target starts where the scenario puts it (s0), wherever the vehicle is."""
+
+    def distance(self, x: float, y: float) -> float:
+        """Distance from (x, y) to the virtual target [m]."""
+        s1, y1, _, _ = frenet_at(self.target(), x, y)
+        return math.hypot(s1, y1)
+
     def command(self, x: float, y: float, theta_m: float, v: float, v_dot: float = 0.0,
                 geometry: tuple[float, float, float, float] | None = None) -> PFOutput:
         """Evaluate the law at the current virtual target (does not advance it).
@@ -231,16 +240,41 @@ class HeadingP:
 
 @dataclass
 class _ProjectionLaw:
-    """Shared state of the laws that follow the vehicle's projection on the path."""
+    """Shared state of the laws that follow the vehicle's projection on the path.
+
+    Attributes:
+        path: the path.
+        heading_loop: turns the law's desired heading into a turn rate.
+        s: arc length of the last projection [m] (None before the first step). Unwrapped on
+            closed paths (each new projection is taken within half a length of the last), so the
+            coordination state s / L of CPF does not jump from 1 to 0.
+    """
 
     path: Path
     heading_loop: HeadingP = field(default_factory=HeadingP)
     s: float | None = None
 
+    def _closest(self, x: float, y: float) -> float:
+        s = self.path.closest(x, y, self.s)
+        if self.path.closed:  # the representative nearest the last one (or nearest s = 0)
+            ref = 0.0 if self.s is None else self.s
+            s = ref + math.remainder(s - ref, self.path.length)
+        return s
+
     def _project(self, x: float, y: float) -> tuple[float, float, float, float]:
-        self.s = self.path.closest(x, y, self.s)
+        self.s = self._closest(x, y)
         s1, y1, th, kappa = frenet_errors(self.path, self.s, x, y)
         return s1, y1, th, kappa
+
+    def locate(self, x: float, y: float) -> None:
+        """Start from the projection of (x, y), unless a start was given."""
+        if self.s is None:
+            self.s = self._closest(x, y)
+
+    def distance(self, x: float, y: float) -> float:
+        """Distance from (x, y) to its projection on the path [m] (does not change the state)."""
+        s1, y1, _, _ = frenet_errors(self.path, self._closest(x, y), x, y)
+        return math.hypot(s1, y1)
 
     def _out(self, heading: float, theta_m: float, y1: float, v: float, dt: float) -> PFOutput:
         return PFOutput(self.heading_loop.omega(heading, theta_m, dt), float(self.s), v, 0.0, y1,
@@ -299,43 +333,33 @@ class LookaheadLOS(_ProjectionLaw):
 
 
 @dataclass
-class CircularLOS:
+class CircularLOS(_ProjectionLaw):
     """LOS for circular paths (Eqs. 3.13-3.19): p_c on the circle along the ray from the centre
     through the vehicle (3.14), p_los a lookahead d along the tangent there (3.13), and
     chi_d = atan2 of the LOS vector p_los - p (3.15-3.19, with atan2 for all quadrants).
 
+    On a circle the point on the ray is the vehicle's projection on the path, so the law is
+    written with the projection: on any other path (a line, a lawn-mower) p_c is the projection
+    too, which is where the thesis's construction generalises to (on a line it is lookahead LOS).
+
     Attributes:
-        centre: circle centre (x, y) [m].
-        radius: R [m].
         lookahead_m: d [m].
-        clockwise: True for a circle run from x towards y (as controllers.paths.circle).
-        heading_loop: heading-to-turn-rate loop.
     """
 
-    centre: tuple[float, float]
-    radius: float
     lookahead_m: float = 5.0
-    clockwise: bool = True
-    heading_loop: HeadingP = field(default_factory=HeadingP)
 
     def __post_init__(self) -> None:
-        _check_gains("circular_los", radius=self.radius, lookahead_m=self.lookahead_m)
-        if self.radius == 0 or self.lookahead_m == 0:
-            raise ConfigError("circular_los: radius and lookahead_m must be > 0")
+        _check_gains("los_circular", lookahead_m=self.lookahead_m)
+        if self.lookahead_m == 0:
+            raise ConfigError("los_circular.lookahead_m must be > 0")
 
     def step(self, x: float, y: float, theta_m: float, v: float, dt: float) -> PFOutput:
         """Desired course and its turn rate."""
-        _check_pose("circular_los", x, y, theta_m, v)
-        cx, cy = self.centre
-        polar = math.atan2(y - cy, x - cx)
-        d = 1.0 if self.clockwise else -1.0
-        pcx, pcy = cx + self.radius * math.cos(polar), cy + self.radius * math.sin(polar)
-        tang = polar + d * math.pi / 2
-        plx, ply = pcx + self.lookahead_m * math.cos(tang), pcy + self.lookahead_m * math.sin(tang)
-        chi = math.atan2(ply - y, plx - x)
-        cross = d * (math.hypot(x - cx, y - cy) - self.radius)  # > 0 outside a clockwise circle
-        s = (polar + math.pi / 2) * self.radius * d
-        return PFOutput(self.heading_loop.omega(chi, theta_m, dt), s, v, 0.0, cross, heading_ref=chi)
+        _check_pose("los_circular", x, y, theta_m, v)
+        _, y1, _, _ = self._project(x, y)
+        px, py, _, _, c, sn = self.path.frame(self.s)  # p_c and the tangent there
+        chi = math.atan2(py + self.lookahead_m * sn - y, px + self.lookahead_m * c - x)
+        return self._out(chi, theta_m, y1, v, dt)
 
 
 @dataclass
@@ -415,12 +439,17 @@ class MicaelliSamson(_ProjectionLaw):
     projection is singular at |y| = 1 / c_max: a start outside that tube is refused.
 
     Attributes:
-        c_max: the path's maximum |curvature| [1/m] (0 for a straight path).
+        c_max: the path's maximum |curvature| [1/m] (0 for a straight path; None: the path's own
+            ``max_curvature``).
         params: gains.
     """
 
-    c_max: float = 0.0
+    c_max: float | None = None
     params: MicaelliParams = field(default_factory=MicaelliParams)
+
+    def __post_init__(self) -> None:
+        if self.c_max is None:
+            self.c_max = self.path.max_curvature
 
     def _f(self, y: float) -> tuple[float, float]:
         p = self.params
@@ -458,3 +487,118 @@ class MicaelliSamson(_ProjectionLaw):
         lyap = 0.5 * (f * f + err * err / p.lambda_theta)
         s_dot = v * math.cos(theta) / (1 - kappa * yc)
         return PFOutput(omega, float(self.s), s_dot, 0.0, yc, lyapunov=lyap)
+
+
+@runtime_checkable
+class PathFollowingLaw(Protocol):
+    """What every law of Section 3.1 offers the layers above it (CPF, ETC, CMFC, the simulator).
+
+    Attributes:
+        path: the path it follows.
+        s: arc length of its reference point [m]: the virtual target (Lapierre) or the vehicle's
+            projection (the LOS family, ILOS, Micaelli-Samson); unwrapped on closed paths. CPF
+            coordinates the vehicles on gamma = s / L, so every law can be coordinated.
+    """
+
+    path: Path
+    s: float | None
+
+    def locate(self, x: float, y: float) -> None:
+        """Place the reference point for a vehicle at (x, y) before the first step."""
+
+    def distance(self, x: float, y: float) -> float:
+        """Distance from (x, y) to the reference point now [m] (does not change the state)."""
+
+    def step(self, x: float, y: float, theta_m: float, v: float, dt: float) -> PFOutput:
+        """The turn-rate command for this control step; advances the law's state by dt."""
+
+
+class LawName(StrEnum):
+    """The path-following laws a vehicle can use, by the names of scenarios and the CLI."""
+
+    LAPIERRE = "lapierre"
+    LOS_ENCLOSURE = "los_enclosure"
+    LOS_LOOKAHEAD = "los_lookahead"
+    LOS_CIRCULAR = "los_circular"
+    ILOS = "ilos"
+    MICAELLI_SAMSON = "micaelli_samson"
+
+    @classmethod
+    def parse(cls, name: str, where: str) -> LawName:
+        """The law called ``name``.
+
+        Raises:
+            ConfigError: an unknown name, naming ``where`` and the known ones.
+        """
+        try:
+            return cls(name)
+        except ValueError:
+            raise ConfigError(f"{where} = {name!r}: unknown law; known: {[m.value for m in cls]}") from None
+
+
+#: Each law's gains, by name, with unit (the defaults are the dataclasses' own).
+LAW_GAINS: dict[LawName, tuple[str, ...]] = {
+    LawName.LAPIERRE: ("gamma", "k1", "k2", "k_delta", "theta_a", "delta_form"),
+    LawName.LOS_ENCLOSURE: ("radius", "heading_gain"),
+    LawName.LOS_LOOKAHEAD: ("lookahead_m", "k_i", "heading_gain"),
+    LawName.LOS_CIRCULAR: ("lookahead_m", "heading_gain"),
+    LawName.ILOS: ("k1", "k2", "l_s", "heading_gain"),
+    LawName.MICAELLI_SAMSON: ("k1", "k2", "k", "lambda_theta", "k_delta", "theta_a"),
+}
+
+
+@dataclass(frozen=True)
+class LawSpec:
+    """A law and its gains, as a scenario states them.
+
+    Attributes:
+        name: the law.
+        gains: gain name -> value (names of :data:`LAW_GAINS`; the rest keep their defaults).
+            ``heading_gain`` is the proportional gain of :class:`HeadingP` [1/s].
+    """
+
+    name: LawName = LawName.LAPIERRE
+    gains: tuple[tuple[str, float | str], ...] = ()
+
+    def __post_init__(self) -> None:
+        allowed = LAW_GAINS[self.name]
+        bad = sorted(k for k, _ in self.gains if k not in allowed)
+        if bad:
+            raise ConfigError(f"{self.name.value}: unknown gain(s) {bad}; allowed: {list(allowed)}")
+
+    @classmethod
+    def of(cls, name: str | LawName, where: str = "law", **gains: float | str) -> LawSpec:
+        """A spec from a name and keyword gains."""
+        law = name if isinstance(name, LawName) else LawName.parse(name, where)
+        return cls(law, tuple(sorted(gains.items())))
+
+    def build(self, path: Path, speed_mps: float, s0: float = 0.0,
+              lapierre: LapierreParams | None = None) -> PathFollowingLaw:
+        """The law object on ``path``.
+
+        Args:
+            path: the path to follow.
+            speed_mps: the vehicle's nominal speed (ILOS's U) [m/s].
+            s0: the reference point's initial arc length (Lapierre's virtual target; a hint for
+                the projection laws on closed paths) [m].
+            lapierre: Lapierre's gains before this spec's own (default: Table 3.1, delta in the
+                thesis code's form).
+
+        Returns:
+            A fresh law with its own state.
+        """
+        g = dict(self.gains)
+        heading = HeadingP(float(g.pop("heading_gain", 1.0)))
+        if self.name is LawName.LAPIERRE:
+            base = lapierre if lapierre is not None else LapierreParams(delta_form="code")
+            return LapierrePF(path, replace(base, **g), float(s0))
+        hint = float(s0) if path.closed else None
+        if self.name is LawName.LOS_ENCLOSURE:
+            return EnclosureLOS(path, heading, hint, **g)
+        if self.name is LawName.LOS_LOOKAHEAD:
+            return LookaheadLOS(path, heading, hint, **g)
+        if self.name is LawName.LOS_CIRCULAR:
+            return CircularLOS(path, heading, hint, **g)
+        if self.name is LawName.ILOS:
+            return MauryaILOS(path, heading, hint, speed_mps=speed_mps, **g)
+        return MicaelliSamson(path, heading, hint, params=MicaelliParams(**g))

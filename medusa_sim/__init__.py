@@ -7,3 +7,9 @@ import os as _os
 _os.environ.setdefault("MUJOCO_GL", "egl")
 
 __version__ = "0.1.0"
+
+from medusa_sim.sim import scenario as scenarios
+from medusa_sim.sim.loop import Mode, RunResult
+from medusa_sim.sim.scenario import Scenario, simulate
+
+__all__ = ["Mode", "RunResult", "Scenario", "scenarios", "simulate"]

@@ -20,17 +20,18 @@ from pathlib import Path
 
 import mujoco
 
-from controllers import formation_scenarios as registry
 from medusa_sim.output.rerun_log import write_rrd
-from medusa_sim.sim.runner import run_scenario
+from medusa_sim.sim.dynamic import AUV_DEPTH_M
+from medusa_sim.sim.scenario import get, simulate
 from medusa_sim.vehicle.currents import ConstantCurrent
+from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 
 
-def _timed(setup, mode: str, current, repeats: int) -> tuple[list[float], float, object]:
+def _timed(scenario, mode: str, dt: float | None, repeats: int) -> tuple[list[float], float, object]:
     """Wall times of `repeats` runs (sorted), the Rerun-log time of the last, and its result."""
     walls = []
     for _ in range(repeats):
-        res = run_scenario(setup, mode, current)
+        res = simulate(scenario, mode, control_period_s=dt)
         walls.append(res.wall_s)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -46,17 +47,18 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3,
                         help="runs per kinematic row (best and median printed) [3]")
     args = parser.parse_args()
-    setup = registry.get("cmfc_filters", duration_s=args.duration)
     current = ConstantCurrent.from_degrees(0.05, 45.0)
-    run_scenario(replace(setup, duration_s=5.0), "kinematic", current)  # imports and first calls
+    scenario = replace(get("cmfc_filters", duration_s=args.duration), current=current)
+    simulate(scenario.with_overrides(duration_s=5.0), "kinematic")  # imports and first calls
     rows = []
     for label, mode, dt, repeats in (("kinematic", "kinematic", None, args.repeats),
                                      ("kin. 10 Hz", "kinematic", 0.1, args.repeats),
                                      ("dynamic", "dynamic", None, 1)):
-        walls, log_s, res = _timed(replace(setup, dt=dt), mode, current, repeats)
+        walls, log_s, res = _timed(scenario, mode, dt, repeats)
         rows.append((label, walls, log_s, res))
-    dyn = rows[2][3].dynamic
-    model = dyn.plant.model
+    specs = [VehicleSpec(v.name, v.role.value, AUV_DEPTH_M if v.role.value == "auv" else 0.0)
+             for v in rows[2][3].vehicles]
+    model = build_scene(specs).model  # the same five-vehicle model, bare
     data = mujoco.MjData(model)
     data.ctrl[:] = 10.0
     steps = int(round(args.duration / model.opt.timestep))
@@ -64,7 +66,7 @@ def main() -> None:
     mujoco.mj_step(model, data, steps)
     bare = time.perf_counter() - t0
     sim = args.duration
-    print(f"cmfc_filters, {sim:.0f} s simulated, {len(dyn.plant.names)} vehicles, "
+    print(f"cmfc_filters, {sim:.0f} s simulated, {len(specs)} vehicles, "
           f"{steps} physics steps of {model.opt.timestep} s; kinematic rows: best of {args.repeats} "
           f"(median in brackets)")
     print(f"{'mode':>10} {'wall [s]':>16} {'RTF':>6} {'+ Rerun log [s]':>16} {'RTF':>6}")

@@ -40,6 +40,9 @@ def _add_overrides(p: argparse.ArgumentParser) -> None:
     p.add_argument("--range-std", type=float, default=None, metavar="M")
     p.add_argument("--dvl-std", type=float, default=None, metavar="MPS")
     p.add_argument("--gps-std", type=float, default=None, metavar="M", help="ASV GPS noise seen by the EKFs")
+    p.add_argument("--pf-law", default=None, metavar="NAME",
+                   help="every AUV's path-following law, with the registry's bench gains: lapierre, "
+                        "los_enclosure, los_lookahead, los_circular, ilos, micaelli_samson")
     p.add_argument("--fault", action="append", default=[], metavar="VEHICLE:THRUSTER:T_S:KIND[:FRACTION]",
                    help="thruster fault, e.g. auv1:port:100:loss:0.5 or asv0:stbd:50:stuck")
 
@@ -59,36 +62,45 @@ def _fault_arg(text: str) -> dict:
 
 
 def _selection(args: argparse.Namespace):
-    from medusa_sim.sim.config import load_file, select
+    """The scenario (a registry name or a TOML file) with the command line's overrides on top."""
+    from medusa_sim.sim.config import apply_overrides, load_file
+    from medusa_sim.sim.scenario import get
 
-    if args.scenario.endswith(".toml"):
-        return load_file(args.scenario)
+    sc = load_file(args.scenario) if args.scenario.endswith(".toml") else get(args.scenario)
     current = None
     if args.current_speed is not None:
         current = {"model": args.current_model, "speed_mps": args.current_speed,
                    "direction_deg": args.current_direction}
-    return select(args.scenario, duration_s=args.duration, seed=args.seed, current=current,
-                  loss=args.loss, delay_s=args.delay, range_std_m=args.range_std,
-                  dvl_std_mps=args.dvl_std, gps_std_m=args.gps_std,
-                  faults=[_fault_arg(f) for f in args.fault], where="--")
+    return apply_overrides(sc, duration_s=args.duration, seed=args.seed, current=current,
+                           loss=args.loss, delay_s=args.delay, range_std_m=args.range_std,
+                           dvl_std_mps=args.dvl_std, gps_std_m=args.gps_std,
+                           faults=[_fault_arg(f) for f in args.fault], pf_law=args.pf_law)
 
 
 def _run(args: argparse.Namespace) -> None:
     from medusa_sim.output.metrics import compute
     from medusa_sim.output.outputs import check_writable, write_run
-    from medusa_sim.sim.runner import run_scenario
+    from medusa_sim.sim.progress import Progress
+    from medusa_sim.sim.scenario import simulate
 
-    sel = _selection(args)
+    sc = _selection(args)
     check_writable(args.out)
-    res = run_scenario(sel.setup, args.mode, sel.current, sel.faults if args.mode == "dynamic" else (),
-                       progress=True)
+    if args.mode == "kinematic" and sc.faults:
+        sc = sc.with_overrides(faults=())  # thruster faults are the hulls'; the unicycle has none
+    bar = Progress(sc.formation.duration_s, enabled=True)
+    res = simulate(sc, args.mode, progress=bar)
+    bar.close()
     m = compute(res)
     paths = write_run(res, args.out, rrd=not args.no_rrd, metrics=m)
     print(f"{m['scenario']} ({m['mode']}): {m['run']['sim_s']:.0f} s simulated in "
           f"{m['run']['wall_s']:.1f} s ({m['run']['realtime_factor']:.0f}x real time)")
     for name, v in m["vehicles"].items():
         t05 = v["pf_error_stays_below_0.5m_s"]
-        print(f"  {name}: PF error RMS (last quarter) {v['pf_error_rms_last_quarter_m']:.3f} m, "
+        pf = v["pf_error_rms_last_quarter_m"]
+        pf_text = "-" if pf is None else f"{pf:.3f} m"
+        law = m["laws"].get(name, "")
+        print(f"  {name}{f' ({law})' if law else ''}: cross-track RMS (last quarter) "
+              f"{v['cross_track_rms_last_quarter_m']:.3f} m, PF error RMS {pf_text}, "
               f"below 0.5 m from {'never' if t05 is None else f'{t05:.0f} s'}")
     for net, v in m["networks"].items():
         print(f"  network {net}: broadcasts {v['broadcasts']}, final coordination error "
@@ -168,8 +180,8 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("--timestep", type=float, default=None, metavar="S",
                      help="physics step (default: scene.xml's)")
     run = sub.add_parser("run", help="run a scenario kinematic or dynamic")
-    run.add_argument("scenario", help="registry name (pf, cpf, cpf_etc, mpf, cmpf, ekf, ckf, cmfc, "
-                     "cmfc_filters) or a scenario .toml file")
+    run.add_argument("scenario", help="registry name (pf, pf_line, pf_lawn_mower, cpf, cpf_etc, mpf, cmpf, "
+                     "ekf, ckf, cmfc, cmfc_filters, survey) or a scenario .toml file")
     run.add_argument("--mode", choices=("kinematic", "dynamic"), default="kinematic")
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--video", action="store_true", help="also render video.mp4")

@@ -8,6 +8,7 @@ from itertools import pairwise
 
 import numpy as np
 import pytest
+from medusa_sim.sim.runner import run_scenario
 
 from controllers import formation_scenarios as fsc
 from controllers.formation import run as run_formation
@@ -15,7 +16,6 @@ from medusa_sim.cli import main
 from medusa_sim.errors import ConfigError
 from medusa_sim.output.metrics import compute
 from medusa_sim.sim.config import load_file, select
-from medusa_sim.sim.runner import run_scenario
 
 
 def test_kinematic_runner_equals_the_controllers_own_run():

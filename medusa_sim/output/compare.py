@@ -15,8 +15,9 @@ import numpy as np
 
 from medusa_sim.output.metrics import compute
 from medusa_sim.output.outputs import check_writable, write_atomically
-from medusa_sim.sim.config import Selection, make_current
-from medusa_sim.sim.runner import DYNAMIC_CONTROL_PERIOD_S, run_scenario
+from medusa_sim.sim.config import make_current
+from medusa_sim.sim.dynamic import DYNAMIC_CONTROL_PERIOD_S
+from medusa_sim.sim.scenario import Scenario, simulate
 
 
 def _flat(tree: dict, prefix: str = "") -> dict[str, float | None]:
@@ -41,7 +42,7 @@ def _cell(x) -> str:
     return f"{x:.4g}"
 
 
-def validate(sel: Selection, out_dir: str | os.PathLike) -> list[Path]:
+def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
     """Run the scenario kinematic and dynamic, both with the dynamic mode's 10 Hz control step so
     that the difference is the plant's, and write comparison.md, comparison.json and
     trajectories.png."""
@@ -51,9 +52,9 @@ def validate(sel: Selection, out_dir: str | os.PathLike) -> list[Path]:
     import matplotlib.pyplot as plt
 
     check_writable(out_dir)
-    setup = replace(sel.setup, dt=DYNAMIC_CONTROL_PERIOD_S)
-    kin = run_scenario(setup, "kinematic", sel.current)
-    dyn = run_scenario(setup, "dynamic", sel.current, sel.faults)
+    setup = sel.formation
+    kin = simulate(sel.with_overrides(faults=()), "kinematic", control_period_s=DYNAMIC_CONTROL_PERIOD_S)
+    dyn = simulate(sel, "dynamic")
     mk, md = compute(kin), compute(dyn)
     fk, fd = (_flat({s: m[s] for s in SECTIONS}) for m in (mk, md))
     rows = [(k, fk.get(k), fd.get(k)) for k in fk]
@@ -67,10 +68,10 @@ def validate(sel: Selection, out_dir: str | os.PathLike) -> list[Path]:
     def plot(path: Path) -> None:
         fig, ax = plt.subplots(figsize=(8, 8))
         for res, style in ((kin, "--"), (dyn, "-")):
-            pose = res.run.all_vehicles("pose")
+            pose = res.pose_ned
             for j, name in enumerate(res.names):
                 ax.plot(pose[:, j, 1], pose[:, j, 0], style, lw=1,
-                        label=f"{name} {res.mode}")
+                        label=f"{name} {res.mode.value}")
         ax.set_xlabel("East [m]")
         ax.set_ylabel("North [m]")
         ax.set_aspect("equal")
@@ -87,10 +88,10 @@ def validate(sel: Selection, out_dir: str | os.PathLike) -> list[Path]:
 
 
 def _sweep_one(args: tuple) -> dict:
-    setup, speed, direction, faults, metric = args
+    scenario, speed, direction, metric = args
     try:
-        cur = make_current("sweep", {"speed_mps": speed, "direction_deg": direction}, setup.seed)
-        m = compute(run_scenario(setup, "dynamic", cur, faults))
+        cur = make_current("sweep", {"speed_mps": speed, "direction_deg": direction}, scenario.formation.seed)
+        m = compute(simulate(replace(scenario, current=cur), "dynamic"))
         values = [v[metric] for v in m["vehicles"].values()]
         if any(v is None for v in values):
             worst = None
@@ -103,7 +104,7 @@ def _sweep_one(args: tuple) -> dict:
                 "error": f"{type(exc).__name__}: {exc}", "trace": traceback.format_exc(limit=3)}
 
 
-def sweep(sel: Selection, speeds: list[float], directions: list[float], out_dir: str | os.PathLike,
+def sweep(sel: Scenario, speeds: list[float], directions: list[float], out_dir: str | os.PathLike,
           metric: str = "pf_error_rms_last_quarter_m", jobs: int = 2) -> list[Path]:
     """Dynamic runs over a grid of constant currents, in parallel processes; writes
     sweep.csv, sweep.md, sweep.json (each run's metrics or its error) and heatmap.png (polar map of
@@ -114,7 +115,7 @@ def sweep(sel: Selection, speeds: list[float], directions: list[float], out_dir:
     import matplotlib.pyplot as plt
 
     check_writable(out_dir)
-    tasks = [(sel.setup, s, d, sel.faults, metric) for s in speeds for d in directions]
+    tasks = [(sel, s, d, metric) for s in speeds for d in directions]
     with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
         results = list(pool.map(_sweep_one, tasks))
     def table(path: Path) -> None:
@@ -123,7 +124,7 @@ def sweep(sel: Selection, speeds: list[float], directions: list[float], out_dir:
             w.writerow(["speed_mps", "direction_deg", "ok", "value", "error"])
             w.writerows([r["speed_mps"], r["direction_deg"], r["ok"], "" if r["value"] is None else r["value"],
                          r["error"] or ""] for r in results)
-    md = [f"# sweep of {sel.setup.name}: worst-vehicle {metric}", "",
+    md = [f"# sweep of {sel.name}: worst-vehicle {metric}", "",
           "| speed [m/s] | direction [deg] | value | status |",
           "|---|---|---|---|"]
     md += [f"| {r['speed_mps']} | {r['direction_deg']} | {_cell(r['value'])} | "
@@ -153,7 +154,7 @@ def sweep(sel: Selection, speeds: list[float], directions: list[float], out_dir:
         ax.set_rlim(0.0, max(speeds) + dr / 2)
         sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(vmin, vmax))
         fig.colorbar(sm, ax=ax, label=f"{metric} (worst vehicle); red: failed run", shrink=0.7)
-        ax.set_title(f"{sel.setup.name}: current speed (radius) and direction it flows to")
+        ax.set_title(f"{sel.name}: current speed (radius) and direction it flows to")
         fig.savefig(path, dpi=110)
         plt.close(fig)
 

@@ -2,12 +2,15 @@
 
 metrics.json::
 
-    {"scenario": str, "mode": "kinematic" | "dynamic", "current": {...},
+    {"scenario": str, "mode": "kinematic" | "dynamic", "current": {...}, "laws": {NAME: law},
      "vehicles": {NAME: {
          "pf_error_stays_below_0.5m_s": first time after which the distance to the virtual
              target stays below 0.5 m (null if it never does) [s],
          "pf_error_stays_below_0.1m_s": the same for 0.1 m [s],
          "pf_error_rms_last_quarter_m": RMS of that distance over the last quarter [m],
+         "cross_track_rms_last_quarter_m": RMS of the distance to the path itself over the last
+             quarter, whatever the law (for a tracker: to its circle in the moving frame) [m],
+         "cross_track_max_last_quarter_m": its maximum over the last quarter [m],
          "max_sideslip_rad": max |atan2(v_r, u_r)| while moving ahead (u_r > 0.1 m/s) (null kinematic),
          "thruster_saturation_fraction": fraction of control steps with a thruster commanded at
              its limit (null kinematic),
@@ -20,7 +23,9 @@ metrics.json::
      "run": {"sim_s": ..., "wall_s": ..., "realtime_factor": ..., "control_steps": ...}}
 
 The ASVs' distance is to their virtual target on the moving circle. AUV names are auv0.., ASV
-names asv0.. in the scenario's order.
+names asv0.. in the scenario's order. Every metric reads the run's :class:`RunResult` only; the
+formation's (gamma, virtual-target distances, broadcasts, filters) are there when the controller
+reported them (a controller of one's own gets the plant's metrics and the cross-track ones).
 """
 
 from __future__ import annotations
@@ -29,7 +34,9 @@ import math
 
 import numpy as np
 
-from medusa_sim.sim.runner import RunResult
+from controllers.cpf import Graph
+from controllers.paths import Path
+from medusa_sim.sim.loop import Mode, RunResult
 
 TRAJECTORY_COLUMNS = ("t_s", "vehicle", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps",
                       "thrust_port_n", "thrust_stbd_n", "gamma", "surge_cmd_mps", "yaw_rate_cmd_radps")
@@ -41,78 +48,156 @@ def _num(x: float) -> float | None:
 
 
 def _stays_below(res: RunResult, e: np.ndarray, thr: float) -> float | None:
-    t = res.run.settle_time(e, thr)
+    t = res.settle_time(e, thr)
     return None if math.isinf(t) else t
 
 
+def _last_quarter(series: np.ndarray) -> np.ndarray:
+    return series[3 * len(series) // 4:]
+
+
 def _rms_last_quarter(series: np.ndarray) -> float | None:
-    return _num(np.sqrt(np.mean(series[3 * len(series) // 4:] ** 2)))
+    return _num(np.sqrt(np.mean(_last_quarter(series) ** 2)))
 
 
 def pf_errors(res: RunResult) -> np.ndarray:
-    """(K, N) distance of every vehicle to its virtual target [m], AUVs then ASVs."""
-    return res.run.all_vehicles("pf_error")
+    """(K, N) distance of every vehicle to its law's reference point [m] (NaN if not reported)."""
+    return res.control.get("pf_error_m", np.full(res.pose_ned.shape[:2], np.nan))
+
+
+def distance_to_path(path: Path, xy: np.ndarray) -> np.ndarray:
+    """(K,) distance of each point of a track to a path [m], projecting point by point (each
+    projection searched near the last one)."""
+    out = np.empty(len(xy))
+    s = None
+    for k, (x, y) in enumerate(xy.tolist()):
+        s = path.closest(x, y, s)
+        px, py = path.position(s)
+        out[k] = math.hypot(x - px, y - py)
+    return out
+
+
+def cross_track_last_quarter(res: RunResult) -> np.ndarray:
+    """(K4, N) every vehicle's distance to its own path over the last quarter of the run [m]: the
+    fixed path of an AUV; a tracker's circle in the moving frame (NaN without a path)."""
+    k0 = 3 * len(res.t_s) // 4
+    out = np.full((len(res.t_s) - k0, len(res.vehicles)), np.nan)
+    setup = getattr(res.scenario, "formation", None)
+    circles = setup.asv_paths() if setup is not None else ()
+    frame = res.control.get("frame_xy")
+    k_asv = 0
+    for j, path in enumerate(res.paths):
+        xy = res.pose_ned[k0:, j, :2]
+        if path is not None:
+            out[:, j] = distance_to_path(path, xy)
+        elif k_asv < len(circles) and frame is not None:
+            out[:, j] = distance_to_path(circles[k_asv], xy - frame[k0:])
+            k_asv += 1
+    return out
 
 
 def sideslip(res: RunResult) -> np.ndarray | None:
     """(K, N) sideslip through the water atan2(v_r, u_r) [rad] while the vehicle moves ahead
     (u_r > 0.1 m/s; NaN otherwise, e.g. at rest in a current), or None (kinematic)."""
-    if res.dynamic is None:
+    if res.mode is Mode.KINEMATIC:
         return None
-    nu = res.dynamic.nu_r
+    nu = res.nu_r_body
     slip = np.arctan2(nu[..., 1], nu[..., 0])
     return np.where(nu[..., 0] > 0.1, slip, np.nan)
 
 
-def compute(res: RunResult) -> dict:
-    """The metrics dictionary of a run (see the module docstring)."""
-    r, s = res.run, res.run.setup
-    t = r.t
-    names = res.names
-    err = pf_errors(res)
-    slip = sideslip(res)
-    dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
+def _vehicle_metrics(res: RunResult) -> dict:
+    err, slip = pf_errors(res), sideslip(res)
+    cross = cross_track_last_quarter(res)
+    dt = res.dt_s if len(res.t_s) > 1 else 0.0
     vehicles = {}
-    for j, name in enumerate(names):
+    for j, name in enumerate(res.names):
         e = err[:, j]
+        c = cross[:, j]
         v = {"pf_error_stays_below_0.5m_s": _stays_below(res, e, 0.5),
              "pf_error_stays_below_0.1m_s": _stays_below(res, e, 0.1),
              "pf_error_rms_last_quarter_m": _rms_last_quarter(e),
+             "cross_track_rms_last_quarter_m": _num(np.sqrt(np.mean(c**2))) if c.size else None,
+             "cross_track_max_last_quarter_m": _num(np.max(c)) if c.size else None,
              "max_sideslip_rad": None, "thruster_saturation_fraction": None, "energy_j": None}
-        if res.dynamic is not None:
+        if res.mode is Mode.DYNAMIC:
             v["max_sideslip_rad"] = _num(np.nanmax(np.abs(slip[:, j]))) if np.isfinite(slip[:, j]).any() else None
-            v["thruster_saturation_fraction"] = float(res.dynamic.saturated[:, j].mean())
-            v["energy_j"] = _num(np.nansum(res.dynamic.power_w[:, j]) * dt)
+            v["thruster_saturation_fraction"] = float(res.saturated[:, j].mean())
+            v["energy_j"] = _num(np.nansum(res.power_w[:, j]) * dt)
         vehicles[name] = v
-    auv, asv = s.vehicle_names()
-    networks = {}
+    return vehicles
+
+
+def coordination_error(gamma: np.ndarray, adjacency: np.ndarray | None) -> np.ndarray:
+    """(K, n) true coordination error L_D gamma of a network (gamma units; complete graph when
+    adjacency is None)."""
+    n = gamma.shape[1]
+    graph = Graph(adjacency if adjacency is not None else np.ones((n, n)) - np.eye(n))
+    return gamma @ graph.normalised_laplacian.T
+
+
+def _network_metrics(res: RunResult) -> dict:
+    c, setup = res.control, getattr(res.scenario, "formation", None)
+    if setup is None or "gamma" not in c:
+        return {}
+    na, ns = len(setup.auv_paths), len(setup.asv_starts)
+    auv, asv = setup.vehicle_names()
 
     def network(eps_all: np.ndarray, fired: np.ndarray, members: list[str]) -> dict:
         eps = np.abs(eps_all).max(axis=1)
-        return {"broadcasts": {m: int(c) for m, c in zip(members, fired.sum(axis=0), strict=True)},
+        return {"broadcasts": {m: int(n) for m, n in zip(members, fired.sum(axis=0), strict=True)},
                 "coordination_error_final": _num(eps[-1]),
                 "coordination_error_rms_last_quarter": _rms_last_quarter(eps)}
 
-    if len(auv) > 1 and s.auv_comm != "none":
-        networks["auv"] = network(r.auv_coordination_error(), r.broadcasts_auv, auv)
-    if len(asv) > 1:
-        networks["asv"] = network(r.asv_coordination_error(), r.broadcasts_asv, asv)
-    if s.cmfc is not None:
-        eps = (r.circle_gamma - r.auv_gamma[:, s.frame_auv])[:, None]
-        networks["cmfc"] = network(eps, r.broadcasts_cmfc, ["circle", auv[s.frame_auv]])
+    networks = {}
+    if na > 1 and setup.auv_comm != "none":
+        networks["auv"] = network(coordination_error(c["gamma"][:, :na], setup.auv_adjacency),
+                                  c["broadcasts_auv"], auv)
+    if ns > 1:
+        networks["asv"] = network(coordination_error(c["gamma"][:, na:], setup.asv_adjacency),
+                                  c["broadcasts_asv"], asv)
+    if setup.cmfc is not None:
+        eps = (c["circle_gamma"] - c["gamma"][:, setup.frame_auv])[:, None]
+        networks["cmfc"] = network(eps, c["broadcasts_cmfc"], ["circle", auv[setup.frame_auv]])
+    return networks
+
+
+def filter_errors(res: RunResult, kind: str) -> np.ndarray | None:
+    """(K, Na) position error of the ``kind`` ("ekf" or "ckf") filters [m], or None."""
+    rows = res.control.get(kind)
+    if rows is None:
+        return None
+    auv = [j for j, v in enumerate(res.vehicles) if v.role.value == "auv"]
+    return np.hypot(*(rows[:, :, :2] - res.pose_ned[:, auv, :2]).transpose(2, 0, 1))
+
+
+def _filter_metrics(res: RunResult) -> dict:
     filters = {}
-    for kind, arr in (("ekf", r.ekf_x), ("ckf", r.ckf_x)):
-        if np.isnan(arr).all():
+    auv = [v.name for v in res.vehicles if v.role.value == "auv"]
+    for kind in ("ekf", "ckf"):
+        e = filter_errors(res, kind)
+        if e is None:
             continue
-        e = r.ekf_error() if kind == "ekf" else r.ckf_error()
         for i, name in enumerate(auv):
             filters[f"{kind}/{name}"] = {"position_error_rms_m": _num(np.sqrt(np.mean(e[:, i] ** 2))),
                                          "position_error_max_m": _num(np.max(e[:, i]))}
+    return filters
+
+
+def compute(res: RunResult) -> dict:
+    """The metrics dictionary of a run (see the module docstring)."""
+    t = res.t_s
+    dt = res.dt_s if len(t) > 1 else 0.0
     sim_s = float(t[-1] + dt) if len(t) else 0.0
-    cur = res.current
-    return {"scenario": s.name, "mode": res.mode,
+    cur = res.scenario.current_field()
+    setup = getattr(res.scenario, "formation", None)
+    laws = {}
+    if setup is not None:
+        laws = {name: spec.name.value for name, spec in zip(setup.vehicle_names()[0], setup.laws(), strict=True)}
+    return {"scenario": res.scenario.name, "mode": res.mode.value,
             "current": {"kind": type(cur).__name__, "velocity_ned_at_0": [float(x) for x in cur.sample(0.0)[0]]},
-            "vehicles": vehicles, "networks": networks, "filters": filters,
+            "laws": laws, "vehicles": _vehicle_metrics(res), "networks": _network_metrics(res),
+            "filters": _filter_metrics(res),
             "run": {"sim_s": sim_s, "wall_s": res.wall_s, "realtime_factor": sim_s / max(res.wall_s, 1e-9),
                     "control_steps": len(t)}}
 
@@ -123,19 +208,12 @@ def trajectory_table(res: RunResult) -> tuple[np.ndarray, list[str]]:
     Returns:
         (numeric (K*N, 12) array of every column but ``vehicle``, the vehicle name per row).
     """
-    r = res.run
-    t = r.t
-    pose = r.all_vehicles("pose")
+    t, pose = res.t_s, res.pose_ned
     n_t, n = pose.shape[:2]
-    gamma, cmd_u, cmd_r = r.all_vehicles("gamma"), r.all_vehicles("speed"), r.all_vehicles("omega")
-    if res.dynamic is not None:
-        nu, thrust = res.dynamic.nu, res.dynamic.thrust
-    else:
-        dpsi = np.diff(pose[:, :, 2], axis=0, append=pose[-1:, :, 2]) / max(t[1] - t[0], 1e-12)
-        nu = np.stack([cmd_u, np.zeros_like(cmd_u), dpsi], axis=2)
-        nu[-1, :, 2] = nu[-2, :, 2] if n_t > 1 else 0.0
-        thrust = np.full((n_t, n, 2), np.nan)
+    gamma = res.control.get("gamma", np.full((n_t, n), np.nan))
+    nu, thrust = res.nu_body, res.thrust_n
     cols = [np.repeat(t[:, None], n, axis=1), pose[..., 0], pose[..., 1], pose[..., 2], nu[..., 0],
-            nu[..., 1], nu[..., 2], thrust[..., 0], thrust[..., 1], gamma, cmd_u, cmd_r]
+            nu[..., 1], nu[..., 2], thrust[..., 0], thrust[..., 1], gamma, res.surge_cmd_mps,
+            res.yaw_rate_cmd_radps]
     table = np.stack([c.reshape(-1) for c in cols], axis=1)
     return table, res.names * n_t

@@ -15,7 +15,7 @@ import numpy as np
 
 from medusa_sim.errors import ConfigError
 from medusa_sim.output.metrics import TRAJECTORY_COLUMNS, compute, trajectory_table
-from medusa_sim.sim.runner import RunResult
+from medusa_sim.sim.loop import RunResult
 
 
 def check_writable(out_dir: str | os.PathLike) -> Path:

@@ -26,7 +26,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from medusa_sim.output.metrics import sideslip
-from medusa_sim.sim.runner import RunResult
+from medusa_sim.sim.loop import Mode, RunResult
 
 
 def _display(north: np.ndarray, east: np.ndarray) -> np.ndarray:
@@ -69,51 +69,60 @@ def write_rrd(res: RunResult, path: str | os.PathLike) -> Path:
         The path written.
     """
     path = Path(path)
-    r, s = res.run, res.run.setup
-    rid = f"{s.name}-{res.mode}-seed{s.seed}"
+    s = getattr(res.scenario, "formation", None)
+    dynamic = res.mode is Mode.DYNAMIC
+    rid = f"{res.scenario.name}-{res.mode.value}-seed{s.seed if s is not None else 0}"
     rec = rr.RecordingStream("medusa-sim", recording_id=rid)
     rec.save(str(path))
-    t = rr.TimeColumn("sim_time", duration=r.t)
-    auv, asv = s.vehicle_names()
-    for name, p in zip(auv, s.auv_paths, strict=True):
-        pts = p.sample(400)
-        rec.log(f"world/paths/{name}", rr.LineStrips2D([_display(pts[:, 0], pts[:, 1])]), static=True)
-    pose, gamma, err = r.all_vehicles("pose"), r.all_vehicles("gamma"), r.all_vehicles("pf_error")
-    u_cmd, w_cmd = r.all_vehicles("speed"), r.all_vehicles("omega")
-    speed = res.dynamic.nu_r[..., 0] if res.dynamic is not None else u_cmd
+    t = rr.TimeColumn("sim_time", duration=res.t_s)
+    n = len(res.vehicles)
+    for name, p in zip(res.names, res.paths, strict=True):
+        if p is not None:
+            pts = p.sample(400)
+            rec.log(f"world/paths/{name}", rr.LineStrips2D([_display(pts[:, 0], pts[:, 1])]), static=True)
+    pose = res.pose_ned
+    gamma = res.control.get("gamma", np.full((len(res.t_s), n), np.nan))
+    err = res.control.get("pf_error_m", np.full((len(res.t_s), n), np.nan))
+    u_cmd, w_cmd = res.surge_cmd_mps, res.yaw_rate_cmd_radps
+    speed = res.nu_r_body[..., 0]
     slip = sideslip(res)
     for j, name in enumerate(res.names):
-        colour = [255, 170, 30] if j >= len(auv) else [40, 140, 255]
+        colour = [255, 170, 30] if res.vehicles[j].role.value == "asv" else [40, 140, 255]
         rec.send_columns(f"world/vehicles/{name}", indexes=[t],
                          columns=rr.Points2D.columns(positions=_display(pose[:, j, 0], pose[:, j, 1])))
         rec.log(f"world/vehicles/{name}", rr.Points2D.from_fields(colors=[colour], radii=[1.0]), static=True)
         scalars = {"x_m": pose[:, j, 0], "y_m": pose[:, j, 1], "psi_rad": pose[:, j, 2], "gamma": gamma[:, j],
                    "pf_error_m": err[:, j], "surge_cmd_mps": u_cmd[:, j], "yaw_rate_cmd_radps": w_cmd[:, j],
                    "speed_mps": speed[:, j]}
-        if res.dynamic is not None:
-            d = res.dynamic
-            scalars.update({"thrust_port_n": d.thrust[:, j, 0], "thrust_stbd_n": d.thrust[:, j, 1],
-                            "sideslip_rad": slip[:, j], "surge_error_mps": u_cmd[:, j] - d.nu_r[:, j, 0],
-                            "yaw_rate_error_radps": d.r_ref[:, j] - d.nu_r[:, j, 2]})
+        if dynamic:
+            scalars.update({"thrust_port_n": res.thrust_n[:, j, 0], "thrust_stbd_n": res.thrust_n[:, j, 1],
+                            "sideslip_rad": slip[:, j], "surge_error_mps": u_cmd[:, j] - res.nu_r_body[:, j, 0],
+                            "yaw_rate_error_radps": res.yaw_rate_ref_radps[:, j] - res.nu_r_body[:, j, 2]})
         for key, values in scalars.items():
             rec.send_columns(f"vehicles/{name}/{key}", indexes=[t], columns=rr.Scalars.columns(scalars=values))
-    for net, fired, members in (("auv", r.broadcasts_auv, auv), ("asv", r.broadcasts_asv, asv),
-                                ("cmfc", r.broadcasts_cmfc, ["circle", auv[s.frame_auv]])):
-        for j, name in enumerate(members):
-            k = np.flatnonzero(fired[:, j])
-            if k.size:
-                rec.send_columns(f"etc/{net}/{name}", indexes=[rr.TimeColumn("sim_time", duration=r.t[k])],
-                                 columns=rr.Scalars.columns(scalars=np.full(k.size, 1.0 + 0.1 * j)))
-    if s.cmfc is not None:
-        rec.send_columns("formation/circle", indexes=[t], columns=rr.Scalars.columns(scalars=r.circle_gamma))
-        rec.send_columns("formation/elected", indexes=[t],
-                         columns=rr.Scalars.columns(scalars=r.auv_gamma[:, s.frame_auv]))
-    if len(asv):
-        rec.send_columns("world/circle", indexes=[t],
-                         columns=rr.Points2D.columns(positions=_display(r.frame_xy[:, 0], r.frame_xy[:, 1])))
-        rec.log("world/circle", rr.Points2D.from_fields(radii=[s.asv_radius], colors=[[255, 255, 255, 40]]),
-                static=True)
-    rec.send_blueprint(blueprint(res.dynamic is not None))
+    if s is not None and "broadcasts_auv" in res.control:
+        auv, asv = s.vehicle_names()
+        c = res.control
+        for net, fired, members in (("auv", c["broadcasts_auv"], auv), ("asv", c.get("broadcasts_asv"), asv),
+                                    ("cmfc", c["broadcasts_cmfc"], ["circle", auv[s.frame_auv]])):
+            if fired is None:
+                continue
+            for j, name in enumerate(members):
+                k = np.flatnonzero(fired[:, j])
+                if k.size:
+                    rec.send_columns(f"etc/{net}/{name}", indexes=[rr.TimeColumn("sim_time", duration=res.t_s[k])],
+                                     columns=rr.Scalars.columns(scalars=np.full(k.size, 1.0 + 0.1 * j)))
+        if s.cmfc is not None:
+            rec.send_columns("formation/circle", indexes=[t], columns=rr.Scalars.columns(scalars=c["circle_gamma"]))
+            rec.send_columns("formation/elected", indexes=[t],
+                             columns=rr.Scalars.columns(scalars=c["gamma"][:, s.frame_auv]))
+        if len(asv):
+            fxy = c["frame_xy"]
+            rec.send_columns("world/circle", indexes=[t],
+                             columns=rr.Points2D.columns(positions=_display(fxy[:, 0], fxy[:, 1])))
+            rec.log("world/circle", rr.Points2D.from_fields(radii=[s.asv_radius], colors=[[255, 255, 255, 40]]),
+                    static=True)
+    rec.send_blueprint(blueprint(dynamic))
     rec.flush()
     del rec
     return path

@@ -24,7 +24,8 @@ from PIL import Image, ImageDraw
 
 from medusa_sim.errors import ConfigError
 from medusa_sim.output.outputs import write_atomically
-from medusa_sim.sim.runner import AUV_DEPTH_M, RunResult
+from medusa_sim.sim.dynamic import AUV_DEPTH_M
+from medusa_sim.sim.loop import RunResult
 from medusa_sim.vehicle import frames
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 
@@ -139,13 +140,13 @@ def render(t: np.ndarray, poses: np.ndarray, names: list[str], roles: list[str],
 
 def render_run(res: RunResult, out_dir: str | os.PathLike, **kw) -> Path:
     """out_dir/video.mp4 of a finished run (written atomically)."""
-    r, s = res.run, res.run.setup
-    poses = r.all_vehicles("pose")
-    roles = ["auv"] * len(s.auv_paths) + ["asv"] * len(s.asv_starts)
-    paths = [p.sample(120) for p in s.auv_paths]
-    circle = r.frame_xy if len(s.asv_starts) else None
-    write_atomically(out_dir, {"video.mp4": lambda p: render(r.t, poses, res.names, roles, paths, circle,
-                                                             s.asv_radius, p, **kw)})
+    s = getattr(res.scenario, "formation", None)
+    roles = [v.role.value for v in res.vehicles]
+    paths = [p.sample(120) for p in res.paths if p is not None]
+    circle = res.control.get("frame_xy") if "asv" in roles else None
+    radius = s.asv_radius if s is not None else 0.0
+    write_atomically(out_dir, {"video.mp4": lambda p: render(res.t_s, res.pose_ned, res.names, roles, paths,
+                                                             circle, radius, p, **kw)})
     return Path(out_dir) / "video.mp4"
 
 
@@ -155,7 +156,7 @@ def render_dir(run_dir: str | os.PathLike, **kw) -> Path:
     Raises:
         ConfigError: the folder lacks a run's files.
     """
-    from controllers import formation_scenarios as registry
+    from medusa_sim.sim import scenario as registry
 
     d = Path(run_dir)
     try:
@@ -170,7 +171,7 @@ def render_dir(run_dir: str | os.PathLike, **kw) -> Path:
     poses = np.array([[float(r["x_m"]), float(r["y_m"]), float(r["psi_rad"])] for r in rows]).reshape(-1, n, 3)
     roles = ["auv" if name.startswith("auv") else "asv" for name in names]
     try:
-        setup = registry.get(meta["scenario"])
+        setup = registry.get(meta["scenario"]).formation
         paths = [p.sample(200) for p in setup.auv_paths]
         radius = setup.asv_radius
     except ConfigError:  # a renamed user scenario: no path drawing

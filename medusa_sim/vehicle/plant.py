@@ -19,11 +19,13 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
 
 from medusa_sim.errors import ConfigError, DivergenceError
+from medusa_sim.vehicle import frames
 from medusa_sim.vehicle.currents import ConstantCurrent, Current
 from medusa_sim.vehicle.frames import ned_to_body_velocity
 from medusa_sim.vehicle.hydro import applied_force_ned, current_accel_force_ned, relative_body_velocity
@@ -36,6 +38,17 @@ from medusa_sim.vehicle.thrusters import (
     percent_to_thrust,
     thrusts_from_modes,
 )
+
+#: The MJCF sensors (models/medusa/medusa.xml) the simulator's sensors read.
+SENSORS = ("gps_position", "dvl_velocity", "imu_gyro")
+
+
+class SensorData(NamedTuple):
+    """What the MJCF sensors read, in NED (see :meth:`MujocoPlant.read_sensors`)."""
+
+    gps_position: np.ndarray
+    dvl_velocity: np.ndarray
+    gyro: np.ndarray
 
 
 def _index(rows: list[int]) -> slice | np.ndarray:
@@ -96,7 +109,19 @@ class MujocoPlant:
         for k, tp in enumerate(self._thr):
             groups.setdefault(tp.delay_s, []).append(k)
         self._delay_groups = [(DelayLine(d, 2 * len(ix)), _index(ix)) for d, ix in groups.items()]
+        self._gps_adr, self._dvl_adr, self._gyro_adr = (self._sensor_rows(s) for s in SENSORS)
         self.reset()
+
+    def _sensor_rows(self, sensor: str) -> np.ndarray:
+        """(N, 3) indices into ``sensordata`` of one MJCF sensor of every vehicle."""
+        rows = []
+        for name in self.names:
+            sid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SENSOR, f"{name}/{sensor}")
+            if sid < 0:
+                raise ConfigError(f"vehicle {name!r}: the MJCF has no sensor {sensor!r}")
+            adr = int(self.model.sensor_adr[sid])
+            rows.append(range(adr, adr + 3))
+        return np.array(rows)
 
     def _check_faults(self, faults: Sequence[ThrusterFault]) -> list[ThrusterFault]:
         for f in faults:
@@ -186,10 +211,20 @@ class MujocoPlant:
         """(N, 2) thrust delivered now by the port and starboard thrusters [N]."""
         return self._gain * self._act
 
-    @property
-    def thrust_cmd_n(self) -> np.ndarray:
-        """(N, 2) latest commanded thrust after the static map, before delay and lag [N]."""
-        return self._cmd.copy()
+    def read_sensors(self) -> SensorData:
+        """The MJCF sensors of every vehicle at the current state (``sensordata``), in NED.
+
+        Returns:
+            gps_position (N, 3) NED position of the GPS antenna site [m]; dvl_velocity (N, 3) the
+            velocimeter at the IMU site, body frame forward-starboard-down, over ground [m/s];
+            gyro (N, 3) body angular rate, forward-starboard-down [rad/s] (z: the yaw rate r).
+        """
+        # mj_step leaves sensordata at the start of the last step: evaluate it at the state now
+        # (a pure function of the state; the next step recomputes everything it uses)
+        mujoco.mj_forward(self.model, self.data)
+        data = self.data.sensordata
+        return SensorData(frames.world_to_ned(data[self._gps_adr]), frames.flu_to_frd(data[self._dvl_adr]),
+                          frames.flu_to_frd(data[self._gyro_adr]))
 
     # ----------------------------------------------------------------------------------------
     # commands

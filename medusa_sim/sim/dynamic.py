@@ -1,0 +1,118 @@
+"""The MuJoCo plant behind the simulation loop: MEDUSA hulls driven through their inner loops.
+
+Every vehicle is a MEDUSA in one MuJoCo scene (AUVs submerged, ASVs at the surface). Each
+control period the commands go through the inner loops (surge and yaw rate, or surge and heading,
+per the vehicle's :class:`controllers.interface.Steering`), the resulting thrusts are held over
+the physics steps, and the vehicles' sensors are read from MuJoCo's ``sensordata``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.interface import Commands, Measurements, Steering, VehicleInfo
+from controllers.kinematics import TurnRateLimit
+from inner_loops.loops import LoopSettings
+from medusa_sim.sim.loop import PlantStep
+from medusa_sim.sim.sensors import SensorSuite, SensorTruth
+from medusa_sim.vehicle.currents import Current
+from medusa_sim.vehicle.plant import MujocoPlant
+from medusa_sim.vehicle.scene import VehicleSpec, build_scene
+from medusa_sim.vehicle.thrusters import ThrusterFault, common_differential
+from medusa_sim.vehicle.tracking import control_substeps, default_loops
+
+#: Control period of the dynamic mode: the real vehicles' 10 Hz (SPEC 3) [s].
+DYNAMIC_CONTROL_PERIOD_S = 0.1
+#: Depth of the AUVs in the dynamic scene [m] (the planar model does not depend on it).
+AUV_DEPTH_M = 4.0
+#: Below this speed through the water the sideslip is undefined and the course is the heading [m/s].
+COURSE_MIN_SPEED_MPS = 0.05
+
+
+class MujocoAdapter:
+    """All vehicles in one MuJoCo scene, driven through the inner loops.
+
+    What the controllers see: x, y and the course through the water psi + atan2(v_r, u_r) (the
+    kinematic model's theta is the direction the vehicle moves through the water, Eq. 2.24; a
+    MEDUSA turning at 0.4 rad/s slips some 15 degrees). The sensors read the MJCF's.
+
+    Attributes:
+        vehicles: the vehicles, in row order.
+        dt_s: control period [s].
+        plant: the MuJoCo plant.
+    """
+
+    def __init__(self, vehicles: tuple[VehicleInfo, ...], start_poses: np.ndarray,
+                 limits: list[TurnRateLimit], dt_s: float, current: Current, sensors: SensorSuite,
+                 faults: tuple[ThrusterFault, ...] = ()) -> None:
+        self.vehicles, self.dt_s, self.sensors = vehicles, dt_s, sensors
+        specs = [VehicleSpec(v.name, v.role.value, AUV_DEPTH_M if v.role.value == "auv" else 0.0, tuple(p))
+                 for v, p in zip(vehicles, np.asarray(start_poses, dtype=float).tolist(), strict=True)]
+        self.plant = MujocoPlant(build_scene(specs), current=current, faults=faults)
+        self.sub = control_substeps(dt_s, self.plant.dt)
+        settings = LoopSettings(period_s=dt_s)
+        self._rate_rows = [j for j, v in enumerate(vehicles) if v.steering is Steering.YAW_RATE]
+        self._heading_rows = [j for j, v in enumerate(vehicles) if v.steering is Steering.HEADING]
+        first = default_loops(self.plant, settings, n=max(len(self._rate_rows), 1))
+        self._rate_loops = first if self._rate_rows else None
+        self._heading_loops = (default_loops(self.plant, settings, first.gains, n=len(self._heading_rows))
+                               if self._heading_rows else None)
+        self._limits = limits
+        self._f_max = first.model.max_thrust_n
+        self._arm = first.model.arm_m
+        self._velocity = np.zeros((len(vehicles), 2))
+        self._sample()
+
+    def _sample(self) -> None:
+        """The plant's pose and velocity through the water at this control instant."""
+        self._pose, self._nu_r = self.plant.pose_ned, self.plant.nu_r_body
+
+    def measure(self, k: int) -> Measurements:
+        """Navigation (x, y, course through the water), the last period's ground velocity, and
+        the MJCF sensors: GPS antenna position, DVL velocimeter (water track: the current the
+        hull sits in removed, rotated to NED with the heading), gyro."""
+        nu_r = self._nu_r
+        moving = np.hypot(nu_r[:, 0], nu_r[:, 1]) > COURSE_MIN_SPEED_MPS
+        slip = np.where(moving, np.arctan2(nu_r[:, 1], nu_r[:, 0]), 0.0)
+        nav = self._pose.copy()
+        nav[:, 2] += slip
+        data = self.plant.read_sensors()
+        psi = self._pose[:, 2]
+        c, s = np.cos(psi), np.sin(psi)
+        u, v = data.dvl_velocity[:, 0], data.dvl_velocity[:, 1]
+        ground_ned = np.stack([c * u - s * v, s * u + c * v], axis=1)
+        water_ned = ground_ned - self.plant.current.sample(self.plant.t_s)[0][:2]
+        truth = SensorTruth(data.gps_position[:, :2], water_ned, data.gyro[:, 2])
+        readings = self.sensors.read(k, truth)
+        return Measurements(nav, self._velocity, readings.yaw_rate_radps, readings.dvl_water_ned,
+                            readings.ranges)
+
+    def advance(self, commands: Commands) -> PlantStep:
+        """Inner loops once, then the physics steps of one control period."""
+        p = self.plant
+        nu_r, pose, t = self._nu_r, self._pose, p.t_s
+        n = len(self.vehicles)
+        thrust = np.empty((n, 2))
+        r_ref = np.empty(n)
+        rows = self._rate_rows
+        if rows:
+            w = np.array([self._limits[j].apply_scalar(w) for j, w in zip(rows, commands.yaw_rate_radps[rows],
+                                                                          strict=True)])
+            thrust[rows] = self._rate_loops.surge_yaw_rate(commands.surge_mps[rows], w, nu_r[rows], t)
+            r_ref[rows] = self._rate_loops.last_refs[1]
+        rows = self._heading_rows
+        if rows:
+            thrust[rows] = self._heading_loops.surge_heading(commands.surge_mps[rows], commands.heading_rad[rows],
+                                                             pose[rows, 2], nu_r[rows], t)
+            r_ref[rows] = self._heading_loops.last_refs[1]
+        f = p.thrust_n
+        saturated = np.any(np.abs(thrust) >= self._f_max - 1e-9, axis=1)
+        tau_u, tau_r = common_differential(f[:, 0], f[:, 1], self._arm)
+        power = np.abs(tau_u * nu_r[:, 0]) + np.abs(tau_r * nu_r[:, 2])
+        record = PlantStep(pose, nu_r, p.nu_body, f, saturated, power, r_ref)
+        p.command_thrust(thrust)
+        for _ in range(self.sub):
+            p.step()
+        self._sample()
+        self._velocity = p.vel_ned[:, :2]
+        return record

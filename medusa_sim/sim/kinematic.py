@@ -1,0 +1,155 @@
+"""The kinematic plant: N unicycles of Eq. 2.24, and its adapter to the simulation loop.
+
+    x_dot = v cos(theta) + V_c,x,   y_dot = v sin(theta) + V_c,y,   theta_dot = sat(omega)
+
+(x North, y East, theta = psi). v is the surge speed through the water, so a current makes the
+vehicle drift exactly as the dynamic model's kinematics eta_dot = R(psi) nu_r + V_c do with no
+sideslip. Commands are held over each step (zero-order hold).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from controllers.errors import ConfigError
+from controllers.interface import Commands, Measurements, VehicleInfo
+from controllers.kinematics import TurnRateLimit
+from medusa_sim.sim.loop import PlantStep
+from medusa_sim.sim.sensors import SensorSuite, SensorTruth
+from medusa_sim.vehicle.currents import Current
+
+
+class KinematicPlant:
+    """N unicycles (Eq. 2.24).
+
+    Attributes:
+        pose: (N, 3) x, y [m], theta [rad] (unwrapped); one array for the plant's life, updated
+            in place (views of it stay current).
+        limits: one TurnRateLimit per vehicle.
+        current_ned: (2,) uniform current [m/s].
+        method: "exact" (closed-form arc under held commands, no integration error) or "euler"
+            (the thesis code's explicit Euler step).
+        water_velocity_ned: (N, 2) velocity through the water v (cos theta, sin theta) over the
+            last step (its start), what a DVL measures [m/s]; one array, updated in place.
+    """
+
+    def __init__(self, pose: np.ndarray, limits: TurnRateLimit | list[TurnRateLimit] | None = None,
+                 current_ned: tuple[float, float] = (0.0, 0.0), method: str = "exact") -> None:
+        """Create the plant.
+
+        Args:
+            pose: (N, 3) initial poses.
+            limits: one limit for all or one per vehicle; None for no limit.
+            current_ned: uniform current (V_c,x, V_c,y) [m/s].
+            method: "exact" or "euler".
+        """
+        self.pose = np.array(pose, dtype=float).reshape(-1, 3)
+        n = len(self.pose)
+        if not np.isfinite(self.pose).all():
+            raise ConfigError("kinematic plant: initial pose is not finite")
+        if limits is None:
+            limits = TurnRateLimit()
+        self.limits = [limits] * n if isinstance(limits, TurnRateLimit) else list(limits)
+        if len(self.limits) != n:
+            raise ConfigError(f"kinematic plant: {len(self.limits)} turn-rate limits for {n} vehicles")
+        self.current_ned = np.array(current_ned, dtype=float)
+        if method not in ("exact", "euler"):
+            raise ConfigError(f"kinematic plant: method = {method!r}: expected 'exact' or 'euler'")
+        self.method = method
+        self.water_velocity_ned = np.zeros((n, 2))
+        self._saturators = [lim.apply_scalar for lim in self.limits]
+
+    def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
+        """Advance all vehicles by dt with held speed and turn-rate commands.
+
+        Scalar ``math`` per vehicle (a few vehicles, every control step: cheaper than numpy on
+        length-N arrays). Also sets :attr:`water_velocity_ned`, the velocity through the water
+        v (cos theta, sin theta) at the start of the step, what a DVL measures.
+
+        Args:
+            v: (N,) surge speeds through the water [m/s].
+            omega: (N,) turn-rate commands [rad/s] (saturated here).
+            dt: step [s].
+
+        Returns:
+            The N turn rates applied after saturation, a list [rad/s].
+        """
+        v_l, w_cmd = np.asarray(v, dtype=float).tolist(), np.asarray(omega, dtype=float).tolist()
+        if len(v_l) != len(self.limits) or len(w_cmd) != len(self.limits) \
+                or not math.isfinite(sum(v_l) + sum(w_cmd)):
+            raise ConfigError("kinematic plant: speed or turn-rate command is not finite (or has the "
+                              "wrong length)")
+        cx, cy = self.current_ned.tolist()
+        euler = self.method == "euler"
+        flat = self.pose.ravel().tolist()  # x0, y0, th0, x1, ...
+        new, water, w_l = [], [], []
+        for x, y, th, vi, wc, sat in zip(flat[0::3], flat[1::3], flat[2::3], v_l, w_cmd, self._saturators,
+                                         strict=True):
+            wi = sat(wc)
+            w_l.append(wi)
+            c, sn = math.cos(th), math.sin(th)
+            water += (vi * c, vi * sn)
+            if euler:
+                x, y = x + (vi * c + cx) * dt, y + (vi * sn + cy) * dt
+            else:
+                # displacement along an arc: a chord of v dt sin(h) / h, exact for held v and omega
+                half = 0.5 * wi * dt
+                chord = vi * dt * (math.sin(half) / half if abs(half) > 1e-9 else 1.0 - half * half / 6.0)
+                mid = th + half
+                x, y = x + chord * math.cos(mid) + cx * dt, y + chord * math.sin(mid) + cy * dt
+            new += (x, y, th + wi * dt)
+        self.pose.flat = new  # row-major, whatever the array's layout
+        self.water_velocity_ned.flat = water
+        return w_l
+
+
+class KinematicAdapter:
+    """The kinematic plant behind the loop's :class:`medusa_sim.sim.loop.Plant` protocol.
+
+    The controllers see the unicycles' poses themselves; the sensors sample the truth.
+
+    Attributes:
+        vehicles: the vehicles, in row order.
+        dt_s: control period (= the unicycle's step) [s].
+        plant: the unicycles.
+    """
+
+    def __init__(self, vehicles: tuple[VehicleInfo, ...], start_poses: np.ndarray,
+                 limits: list[TurnRateLimit], dt_s: float, method: str, current: Current,
+                 sensors: SensorSuite) -> None:
+        self.vehicles, self.dt_s = vehicles, dt_s
+        self.current, self.sensors = current, sensors
+        self.plant = KinematicPlant(start_poses, limits, current.sample(0.0)[0], method)
+        self._velocity = np.zeros((len(vehicles), 2))  # over ground, over the last step
+        self._yaw_rate = np.zeros(len(vehicles))
+        self._k = 0
+
+    def measure(self, k: int) -> Measurements:
+        """The poses, the last step's ground velocity and the sensors at instant k."""
+        pose = self.plant.pose
+        truth = SensorTruth(pose[:, :2], self.plant.water_velocity_ned, self._yaw_rate)
+        readings = self.sensors.read(k, truth)
+        return Measurements(pose, self._velocity, readings.yaw_rate_radps, readings.dvl_water_ned,
+                            readings.ranges)
+
+    def advance(self, commands: Commands) -> PlantStep:
+        """One unicycle step with the commands held."""
+        t = self._k * self.dt_s
+        start = self.plant.pose.copy()
+        if not self.current.is_constant or self._k == 0:
+            self.plant.current_ned = np.asarray(self.current.sample(t)[0], dtype=float)
+        w = np.array(self.plant.step(commands.surge_mps, commands.yaw_rate_radps, self.dt_s))
+        self._k += 1
+        self._yaw_rate = w
+        self._velocity = self.plant.water_velocity_ned + self.plant.current_ned
+        n = len(self.vehicles)
+        nu_r = np.stack([commands.surge_mps, np.zeros(n), w], axis=1)
+        c, s = np.cos(start[:, 2]), np.sin(start[:, 2])
+        vc = self.plant.current_ned
+        nu = nu_r.copy()
+        nu[:, 0] += c * vc[0] + s * vc[1]
+        nu[:, 1] += -s * vc[0] + c * vc[1]
+        nan = np.full(n, math.nan)
+        return PlantStep(start, nu_r, nu, np.full((n, 2), math.nan), np.zeros(n, dtype=bool), nan, w)

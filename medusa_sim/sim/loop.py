@@ -1,0 +1,212 @@
+"""The one simulation loop: any controller on any plant, the simulator owning time.
+
+Per control step k (t = k dt)::
+
+    m   = plant.measure(k)            # sensors and navigation at t
+    cmd = controller.step(t, m)       # the controller's commands for [t, t + dt)
+    s   = plant.advance(cmd)          # inner loops and physics over one control period
+
+and the step's record (:class:`StepRecord` fields plus the controller's telemetry) is written
+into arrays allocated before the loop. The result, :class:`RunResult`, is plain data: metrics,
+the Rerun log, the video and validate all read it, whichever plant and controller made it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import NamedTuple, Protocol
+
+import numpy as np
+
+from controllers.errors import ConfigError
+from controllers.interface import Commands, Controller, Measurements, VehicleInfo
+from controllers.paths import Path
+
+
+class Mode(StrEnum):
+    """Which plant runs: the kinematic unicycle (Eq. 2.24) or the MuJoCo hulls."""
+
+    KINEMATIC = "kinematic"
+    DYNAMIC = "dynamic"
+
+    @classmethod
+    def parse(cls, mode: str | Mode) -> Mode:
+        """The mode called ``mode``.
+
+        Raises:
+            ConfigError: naming the known modes.
+        """
+        try:
+            return cls(mode)
+        except ValueError:
+            raise ConfigError(f"mode = {mode!r}: expected one of {[m.value for m in cls]}") from None
+
+
+class PlantStep(NamedTuple):
+    """What a plant reports of one control period (N vehicles).
+
+    Attributes:
+        pose_ned: (N, 3) true pose at the period's start [m, m, rad].
+        nu_r_body: (N, 3) body velocity through the water u_r, v_r [m/s], r [rad/s] at the start
+            (kinematic: the commanded speed, no sway, the applied turn rate).
+        nu_body: (N, 3) body velocity over ground at the start.
+        thrust_n: (N, 2) thrust delivered at the start, port and starboard [N] (NaN kinematic).
+        saturated: (N,) a thruster commanded at its limit.
+        power_w: (N,) propulsive power |tau_u u_r| + |tau_r r| [W] (NaN kinematic).
+        yaw_rate_ref_radps: (N,) the yaw rate the vehicle is asked for after saturation and, for
+            heading-steered vehicles, the heading loop [rad/s].
+    """
+
+    pose_ned: np.ndarray
+    nu_r_body: np.ndarray
+    nu_body: np.ndarray
+    thrust_n: np.ndarray
+    saturated: np.ndarray
+    power_w: np.ndarray
+    yaw_rate_ref_radps: np.ndarray
+
+
+class Plant(Protocol):
+    """A plant the loop can drive (:class:`medusa_sim.sim.kinematic.KinematicAdapter`,
+    :class:`medusa_sim.sim.dynamic.MujocoAdapter`).
+
+    Attributes:
+        vehicles: the vehicles, in row order.
+        dt_s: the control period [s].
+    """
+
+    vehicles: tuple[VehicleInfo, ...]
+    dt_s: float
+
+    def measure(self, k: int) -> Measurements:
+        """The measurements of control instant k (sensors sampled and their noise drawn here)."""
+
+    def advance(self, commands: Commands) -> PlantStep:
+        """Apply the commands over one control period; report the period's start and actuation."""
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """A finished run, as plain data (no live plant or controller inside).
+
+    Attributes:
+        scenario: the scenario that was run (``medusa_sim.sim.scenario.Scenario``).
+        mode: the plant.
+        vehicles: the vehicles, in column order.
+        paths: each vehicle's path (NED, fixed), or None (a tracker's circle moves: see
+            ``control["frame_xy"]`` and ``scenario.formation.asv_paths()``).
+        t_s: (K,) control instants [s].
+        pose_ned, nu_r_body, nu_body, thrust_n, saturated, power_w, yaw_rate_ref_radps: the plant's
+            (K, N, ...) records (see :class:`PlantStep`).
+        surge_cmd_mps, yaw_rate_cmd_radps, heading_cmd_rad: (K, N) the controller's commands.
+        control: the controller's telemetry, one (K, ...) array per field of its ``telemetry``
+            (empty for a controller without one).
+        events: per-run tables the controller reports at the end (e.g. ``deliveries_auv``).
+        wall_s: wall-clock time of the loop [s].
+    """
+
+    scenario: object
+    mode: Mode
+    vehicles: tuple[VehicleInfo, ...]
+    paths: tuple[Path | None, ...]
+    t_s: np.ndarray
+    pose_ned: np.ndarray
+    nu_r_body: np.ndarray
+    nu_body: np.ndarray
+    thrust_n: np.ndarray
+    saturated: np.ndarray
+    power_w: np.ndarray
+    yaw_rate_ref_radps: np.ndarray
+    surge_cmd_mps: np.ndarray
+    yaw_rate_cmd_radps: np.ndarray
+    heading_cmd_rad: np.ndarray
+    control: dict[str, np.ndarray] = field(default_factory=dict)
+    events: dict[str, np.ndarray] = field(default_factory=dict)
+    wall_s: float = math.nan
+
+    @property
+    def names(self) -> list[str]:
+        """Vehicle names in column order."""
+        return [v.name for v in self.vehicles]
+
+    @property
+    def dt_s(self) -> float:
+        """Control period [s]."""
+        return float(self.t_s[1] - self.t_s[0]) if len(self.t_s) > 1 else math.nan
+
+    def settle_time(self, series: np.ndarray, threshold: float) -> float:
+        """First time after which |series| stays below threshold everywhere (inf if never)."""
+        bad = np.abs(series).reshape(len(self.t_s), -1).max(axis=1) >= threshold
+        if not bad.any():
+            return float(self.t_s[0])
+        last = int(np.flatnonzero(bad)[-1])
+        return math.inf if last == len(self.t_s) - 1 else float(self.t_s[last + 1])
+
+
+class _Recorder:
+    """Arrays for K steps, allocated at the first write of each field, written row by row."""
+
+    def __init__(self, n_steps: int) -> None:
+        self.n = n_steps
+        self.series: dict[str, np.ndarray] = {}
+
+    def write(self, k: int, record: NamedTuple) -> None:
+        for name, value in zip(record._fields, record, strict=True):
+            if value is None:
+                continue
+            rows = self.series.get(name)
+            if rows is None:
+                value = np.asarray(value)
+                rows = self.series[name] = np.full((self.n, *value.shape), _fill(value.dtype), value.dtype)
+            rows[k] = value
+
+
+def _fill(dtype: np.dtype):
+    return False if dtype == np.bool_ else math.nan
+
+
+def run_loop(plant: Plant, controller: Controller, n_steps: int, progress=None) -> tuple[dict, dict, float]:
+    """Run the controller on the plant for n_steps control periods.
+
+    Args:
+        plant: the plant, at its start state.
+        controller: the controller (reset here from the first measurements).
+        n_steps: number of control steps.
+        progress: an object with ``update(t_s)``, or None.
+
+    Returns:
+        (plant and command series, controller telemetry series, wall-clock seconds).
+
+    Raises:
+        ConfigError: a command of the wrong shape or not finite, naming the vehicle and time.
+    """
+    dt = plant.dt_s
+    vehicles = plant.vehicles
+    wall = time.perf_counter()
+    plant_rec, ctl_rec, cmd_rec = _Recorder(n_steps), _Recorder(n_steps), _Recorder(n_steps)
+    first = plant.measure(0)
+    controller.reset(vehicles, dt, first)
+    m = first
+    for k in range(n_steps):
+        t = k * dt
+        if k > 0:
+            m = plant.measure(k)
+        cmd = controller.step(t, m)
+        cmd.check(vehicles, t)
+        cmd_rec.write(k, _CommandRow(cmd.surge_mps, cmd.yaw_rate_radps, cmd.heading_rad))
+        telemetry = getattr(controller, "telemetry", None)
+        if telemetry is not None:
+            ctl_rec.write(k, telemetry)
+        plant_rec.write(k, plant.advance(cmd))
+        if progress is not None:
+            progress.update(t + dt)
+    return {**plant_rec.series, **cmd_rec.series}, ctl_rec.series, time.perf_counter() - wall
+
+
+class _CommandRow(NamedTuple):
+    surge_cmd_mps: np.ndarray
+    yaw_rate_cmd_radps: np.ndarray
+    heading_cmd_rad: np.ndarray

@@ -1,0 +1,193 @@
+"""Scenarios and :func:`simulate`, the public entry point of the simulator.
+
+A :class:`Scenario` is plain data: the vehicles, their paths, laws and gains, the networks and
+filters (all in the formation controller's :class:`controllers.formation.FormationSetup`), the
+sensors and the noise they draw, the current and the thruster faults. Registry scenarios are
+factories registered by name with :func:`register` (:mod:`medusa_sim.sim.scenarios`); a TOML file
+describes the same thing (:mod:`medusa_sim.sim.config`).
+
+    from medusa_sim import simulate, scenarios
+    result = simulate(scenarios.get("pf"), mode="dynamic")
+    result = simulate(scenarios.get("pf_line"), mode="kinematic", controller=MyController())
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+from controllers.errors import ConfigError
+from controllers.formation import FormationController, FormationSetup
+from controllers.interface import Controller, Role
+from controllers.kinematics import TurnRateLimit
+from medusa_sim.sim.dynamic import DYNAMIC_CONTROL_PERIOD_S, MujocoAdapter
+from medusa_sim.sim.kinematic import KinematicAdapter
+from medusa_sim.sim.loop import Mode, RunResult, run_loop
+from medusa_sim.sim.sensors import SensorSetup, SensorSuite
+from medusa_sim.vehicle.currents import ConstantCurrent, Current
+from medusa_sim.vehicle.thrusters import ThrusterFault
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything a run needs but the plant (see the module docstring).
+
+    Attributes:
+        formation: vehicles, paths, laws, networks and filters.
+        sensors: the sensors fitted and the noise they draw.
+        current: the current (None: the constant ``formation.current_ned``).
+        faults: thruster faults (dynamic mode).
+    """
+
+    formation: FormationSetup
+    sensors: SensorSetup = field(default_factory=SensorSetup)
+    current: Current | None = None
+    faults: tuple[ThrusterFault, ...] = ()
+
+    def __post_init__(self) -> None:
+        f, s = self.formation.filters, self.sensors
+        if f is not None and not s.ranges:
+            raise ConfigError(f"{self.name}: the EKFs need range sensors (sensors.ranges = true)")
+        if f is not None and f.ckf and not s.dvl:
+            raise ConfigError(f"{self.name}: the CKFs need a DVL on every AUV (sensors.dvl = true)")
+        names = [v.name for v in self.formation.vehicles()]
+        for fault in self.faults:
+            if fault.vehicle not in names:
+                raise ConfigError(f"{self.name}: fault on vehicle {fault.vehicle!r}, which is not in the "
+                                  f"scenario {names}")
+
+    @property
+    def name(self) -> str:
+        """The scenario's name."""
+        return self.formation.name
+
+    def current_field(self) -> Current:
+        """The current the run uses."""
+        if self.current is not None:
+            return self.current
+        vc = self.formation.current_ned
+        return ConstantCurrent(math.hypot(*vc), math.atan2(vc[1], vc[0]))
+
+    def with_overrides(self, **changes) -> Scenario:
+        """A copy with fields of the formation (``duration_s``, ``seed``, ``auv_laws``, ...) or of
+        the scenario itself (``sensors``, ``current``, ``faults``) replaced.
+
+        Raises:
+            ConfigError: an unknown field, naming it.
+        """
+        own = {f.name for f in fields(Scenario)} - {"formation"}
+        known = {f.name for f in fields(FormationSetup)}
+        bad = sorted(set(changes) - own - known)
+        if bad:
+            raise ConfigError(f"scenario {self.name!r}: unknown field(s) {bad}")
+        mine = {k: v for k, v in changes.items() if k in own}
+        formation = replace(self.formation, **{k: v for k, v in changes.items() if k not in own})
+        return replace(self, formation=formation, **mine)
+
+    def default_controller(self) -> FormationController:
+        """The thesis's layered controller with this scenario's parameters; each filter's assumed
+        noise left unset equals the noise its sensor draws."""
+        f, s = self.formation.filters, self.sensors
+        setup = self.formation
+        if f is not None:
+            f = replace(f, range_variance_m2=s.range_std_m**2 if f.range_variance_m2 is None else f.range_variance_m2,
+                        dvl_variance_m2ps2=(s.dvl_std_mps**2 if f.dvl_variance_m2ps2 is None
+                                            else f.dvl_variance_m2ps2))
+            setup = replace(setup, filters=f)
+        return FormationController(setup)
+
+
+def control_grid(scenario: Scenario, mode: Mode) -> tuple[float, int]:
+    """(control period [s], number of control steps) of a run: the scenario's grid kinematic
+    (the thesis code's by default), the vehicles' 10 Hz dynamic."""
+    if mode is Mode.DYNAMIC:
+        return replace(scenario.formation, dt=DYNAMIC_CONTROL_PERIOD_S).grid()
+    return scenario.formation.grid()
+
+
+def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: Controller | None = None,
+             progress=None, control_period_s: float | None = None) -> RunResult:
+    """Run a scenario on the kinematic or the MuJoCo plant.
+
+    Args:
+        scenario: what to run.
+        mode: ``"kinematic"`` or ``"dynamic"``.
+        controller: any :class:`controllers.interface.Controller` (default: the scenario's
+            formation controller, the thesis's stack).
+        progress: an object with ``update(t_s)`` (a progress bar), or None.
+        control_period_s: the control period instead of the mode's default [s].
+
+    Returns:
+        The run, as plain data.
+
+    Raises:
+        ConfigError: an unknown mode, faults in kinematic mode, a bad command.
+        DivergenceError: the dynamic state became non-finite (naming the vehicle and time).
+    """
+    mode = Mode.parse(mode)
+    if control_period_s is not None:
+        scenario = scenario.with_overrides(dt=control_period_s)
+        dt, n_steps = scenario.formation.grid()
+    else:
+        dt, n_steps = control_grid(scenario, mode)
+    setup = scenario.formation
+    vehicles = setup.vehicles()
+    auv_rows = [j for j, v in enumerate(vehicles) if v.role is Role.AUV]
+    asv_rows = [j for j, v in enumerate(vehicles) if v.role is Role.ASV]
+    sensors = SensorSuite(scenario.sensors, auv_rows, asv_rows, dt, setup.seed)
+    starts = np.array(list(setup.auv_starts) + list(setup.asv_starts), dtype=float)
+    limits: list[TurnRateLimit] = [setup.auv_limit] * len(auv_rows) + [setup.asv_limit] * len(asv_rows)
+    current = scenario.current_field()
+    if mode is Mode.KINEMATIC:
+        if scenario.faults:
+            raise ConfigError(f"{scenario.name}: thruster faults apply to dynamic runs only")
+        plant = KinematicAdapter(vehicles, starts, limits, dt, setup.method, current, sensors)
+    else:
+        plant = MujocoAdapter(vehicles, starts, limits, dt, current, sensors, scenario.faults)
+    ctl = controller if controller is not None else scenario.default_controller()
+    series, control, wall = run_loop(plant, ctl, n_steps, progress)
+    events = {}
+    if hasattr(ctl, "deliveries"):
+        events["deliveries_auv"] = ctl.deliveries()
+    paths = tuple(setup.auv_paths) + (None,) * len(asv_rows)
+    return RunResult(scenario, mode, vehicles, paths, np.arange(n_steps) * dt, control=control,
+                     events=events, wall_s=wall, **series)
+
+
+SCENARIOS: dict[str, Callable[..., Scenario]] = {}
+
+
+def register(name: str) -> Callable[[Callable[..., Scenario]], Callable[..., Scenario]]:
+    """Register a scenario factory under ``name`` (a decorator, as dm_control's suite)."""
+
+    def add(factory: Callable[..., Scenario]) -> Callable[..., Scenario]:
+        if name in SCENARIOS:
+            raise ConfigError(f"scenario {name!r} is registered twice")
+        SCENARIOS[name] = factory
+        return factory
+
+    return add
+
+
+def get(name: str, **overrides) -> Scenario:
+    """A registered scenario by name, with field overrides (see :meth:`Scenario.with_overrides`).
+
+    Raises:
+        ConfigError: unknown name or field.
+    """
+    import medusa_sim.sim.scenarios  # noqa: F401  (registers the built-in scenarios)
+
+    if name not in SCENARIOS:
+        raise ConfigError(f"unknown scenario {name!r}; known: {sorted(SCENARIOS)}")
+    base = SCENARIOS[name]()
+    return base.with_overrides(**overrides) if overrides else base
+
+
+def names() -> list[str]:
+    """The registered scenarios' names."""
+    import medusa_sim.sim.scenarios  # noqa: F401
+
+    return sorted(SCENARIOS)

@@ -1,0 +1,213 @@
+"""The registered scenarios: the nine thesis setups of SPEC section 6, single-vehicle path-following
+benches on a line and a lawn-mower, and a cooperative survey.
+
+Defaults of the thesis scenarios are the thesis code's setups (its time grid, Euler steps, delta
+with the extra v, metre-scaled CPF error). Each factory returns a :class:`Scenario`; override any
+field with :func:`medusa_sim.sim.scenario.get` (``get("cmfc", duration_s=300)``).
+"""
+
+from __future__ import annotations
+
+import math
+
+from controllers.filters import EKF_R_M2
+from controllers.formation import CMFCSetup, FilterSetup, FormationSetup
+from controllers.kinematics import TurnRateLimit
+from controllers.paths import Line, circle, lawn_mower
+from controllers.pf import LawName, LawSpec
+from medusa_sim.sim.scenario import Scenario, register
+from medusa_sim.sim.sensors import SensorSetup
+from medusa_sim.vehicle.currents import ConstantCurrent
+
+QUARTER = math.pi / 4
+#: The thesis's DVL noise covariance N = 0.1 I the CKFs assume (Section 6.2.1) [m^2/s^2].
+THESIS_CKF_N = 0.1
+#: The thesis's ranges: every 2 s from both ASVs, std sqrt(R) with R = 0.01 m^2 (Section 6.1.1).
+THESIS_RANGES = SensorSetup(ranges=True, range_period_s=2.0, range_std_m=math.sqrt(EKF_R_M2))
+
+#: Gains each law uses on the single-vehicle benches (``pf``, ``pf_line``, ``pf_lawn_mower``) at
+#: 0.8 m/s, chosen so that every law converges on the kinematic and the dynamic plant (see
+#: tests/test_laws.py). Lapierre keeps Table 3.1 (the dynamic loop with it is the validation
+#: issue's subject); ``lapierre_dynamic`` is gamma = 0.3, which converges on the hulls.
+PF_LAW_GAINS: dict[str, LawSpec] = {
+    "lapierre": LawSpec.of(LawName.LAPIERRE),
+    "lapierre_dynamic": LawSpec.of(LawName.LAPIERRE, gamma=0.3),
+    "los_enclosure": LawSpec.of(LawName.LOS_ENCLOSURE, radius=8.0, heading_gain=1.0),
+    "los_lookahead": LawSpec.of(LawName.LOS_LOOKAHEAD, lookahead_m=6.0, heading_gain=1.0),
+    "los_circular": LawSpec.of(LawName.LOS_CIRCULAR, lookahead_m=6.0, heading_gain=1.0),
+    "ilos": LawSpec.of(LawName.ILOS, k1=0.2, k2=0.01, heading_gain=1.0),
+    "micaelli_samson": LawSpec.of(LawName.MICAELLI_SAMSON),
+}
+
+
+def pf_law(name: str) -> LawSpec:
+    """The bench gains of a law (:data:`PF_LAW_GAINS`), or the law with its defaults."""
+    return PF_LAW_GAINS.get(name, LawSpec.of(name, where="pf_law"))
+
+
+def _auv_only(name: str, paths, starts, speeds, gains, **kw) -> FormationSetup:
+    return FormationSetup(name=name, auv_paths=paths, auv_starts=starts, auv_speeds=speeds,
+                          auv_gains=gains, asv_radius=1.0, asv_start_angles=(), asv_starts=(),
+                          asv_speeds=(), asv_gains=(), **kw)
+
+
+def _single(name: str, path, start, duration_s: float, law: str) -> Scenario:
+    laws = () if law == "lapierre" else (pf_law(law),)
+    return Scenario(_auv_only(name, (path,), (start,), (0.8,), (0.0,), auv_comm="none",
+                              auv_limit=TurnRateLimit("clip", 1.5), duration_s=duration_s, auv_laws=laws))
+
+
+@register("pf")
+def pf(law: str = "lapierre") -> Scenario:
+    """3.2.3: one vehicle on R 25 about (10, 5) from (5, 0), 0.8 m/s, turn rate clipped to
+    1.5 rad/s, 200 s (no trackers); ``law`` names the law (with its bench gains)."""
+    return _single("pf", circle((10.0, 5.0), 25.0), (5.0, 0.0, 0.0), 200.0, law)
+
+
+@register("pf_line")
+def pf_line(law: str = "lapierre") -> Scenario:
+    """One vehicle on a 300 m line heading North from the origin, starting 5 m to port of it
+    at 30 degrees, 0.8 m/s, 200 s."""
+    return _single("pf_line", Line((0.0, 0.0), 0.0, 300.0), (0.0, -5.0, math.radians(30.0)), 200.0, law)
+
+
+@register("pf_lawn_mower")
+def pf_lawn_mower(law: str = "lapierre") -> Scenario:
+    """One vehicle on a lawn-mower (4 legs of 100 m North-South, 20 m apart) from 3 m off its
+    start, 0.8 m/s, 500 s (the whole survey is 400 m of legs and 94 m of turns)."""
+    return _single("pf_lawn_mower", lawn_mower((0.0, 0.0), 100.0, 20.0, 4), (-2.0, -3.0, 0.0), 500.0, law)
+
+
+@register("cpf")
+def cpf() -> Scenario:
+    """4.1.3: two vehicles on R 25 and R 20 about the origin, continuous communication,
+    0.5 and 0.4 m/s, k_xi 0.1, from (-10, -14) and (-10, -9), 200 s."""
+    p0, p1 = circle((0.0, 0.0), 25.0), circle((0.0, 0.0), 20.0)
+    return Scenario(_auv_only("cpf", (p0, p1), ((-10.0, -14.0, 0.0), (-10.0, -9.0, 0.0)),
+                              (0.5, 0.5 * p1.length / p0.length), (0.1, 0.1), auv_comm="continuous",
+                              duration_s=200.0))
+
+
+@register("cpf_etc")
+def cpf_etc() -> Scenario:
+    """4.2.2: R 25 and R 20, 0.5 and 0.4 m/s, k_xi 0.4 and 0.32, both from (0, 0), time trigger
+    (Table 4.1), no turn limit, 300 s. The thesis reports 107 broadcasts."""
+    p0, p1 = circle((0.0, 0.0), 25.0), circle((0.0, 0.0), 20.0)
+    ratio = p1.length / p0.length
+    return Scenario(_auv_only("cpf_etc", (p0, p1), ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), (0.5, 0.5 * ratio),
+                              (0.4, 0.4 * ratio), auv_comm="etc", duration_s=300.0))
+
+
+@register("mpf")
+def mpf() -> Scenario:
+    """5.3.1: one tracker (R 10, 0.7 m/s) on a circle moving with one target (R 25, 0.2 m/s)
+    that it starts next to, at (-10, -10); 500 s."""
+    return Scenario(FormationSetup(
+        name="mpf", auv_paths=(circle((0.0, 0.0), 25.0),), auv_starts=((-10.0, -10.0, 0.0),),
+        auv_speeds=(0.2,), auv_gains=(0.0,), asv_radius=10.0, asv_start_angles=(-math.pi / 2,),
+        asv_starts=((-10.0, -10.0, 0.0),), asv_speeds=(0.7,), asv_gains=(0.0,),
+        frame="auv_position", duration_s=500.0))
+
+
+@register("cmpf")
+def cmpf() -> Scenario:
+    """5.3.2: AUVs on R 15, 20, 25 at 0.12, 0.16, 0.20 m/s (k_xi equal to the speeds), complete
+    graph, from (-4, -5), (-4, -10), (-4, -15); ASVs on R 7.5 circles (start angles -pi/2 and 0)
+    moving with AUV 1's virtual target, non-rotating, 0.8 m/s, k_xi 0.5, from (0, -12), (5, -13);
+    time trigger; 400 s. The thesis reports 46 AUV and 54 ASV broadcasts."""
+    speeds = (0.12, 0.16, 0.20)
+    return Scenario(FormationSetup(
+        name="cmpf", auv_paths=tuple(circle((0.0, 0.0), r) for r in (15.0, 20.0, 25.0)),
+        auv_starts=((-4.0, -5.0, 0.0), (-4.0, -10.0, 0.0), (-4.0, -15.0, 0.0)),
+        auv_speeds=speeds, auv_gains=speeds, asv_radius=7.5,
+        asv_start_angles=(-math.pi / 2, 0.0), asv_starts=((0.0, -12.0, 0.0), (5.0, -13.0, 0.0)),
+        asv_speeds=(0.8, 0.8), asv_gains=(0.5, 0.5), frame="auv_virtual_target", frame_auv=1,
+        duration_s=400.0))
+
+
+def _ekf_setup(**kw) -> FormationSetup:
+    base = dict(name="ekf", auv_paths=(circle((0.0, 0.0), 25.0),), auv_starts=((-2.0, -10.0, 0.0),),
+                auv_speeds=(0.2,), auv_gains=(0.0,), asv_radius=7.0, asv_start_angles=(-math.pi / 2, 0.0),
+                asv_starts=((0.0, -12.0, 0.0), (-1.0, -14.0, 0.0)), asv_speeds=(0.6, 0.6),
+                asv_gains=(0.5, 0.5), frame="ekf", filters=FilterSetup(), duration_s=500.0)
+    return FormationSetup(**{**base, **kw})
+
+
+@register("ekf")
+def ekf() -> Scenario:
+    """6.1.1: a target on R 25 at 0.2 m/s from (-2, -10); ASVs on R 7 circles about the EKF
+    estimate, 0.6 m/s, k_xi 0.5, from (0, -12), (-1, -14); ranges from both every 2 s; the EKF
+    starts at the true position with zero velocity; 500 s."""
+    return Scenario(_ekf_setup(), THESIS_RANGES)
+
+
+@register("ckf")
+def ckf() -> Scenario:
+    """6.2.1: a target on R 20 at 0.16 m/s navigating on its CKF estimate; DVL noise std 0.1 every
+    step; an EKF fix fused at most every 5 s; ASVs on R 7 circles about the EKF estimate at
+    0.7 m/s; 600 s."""
+    setup = _ekf_setup(name="ckf", auv_paths=(circle((0.0, 0.0), 20.0),), auv_speeds=(0.16,),
+                       asv_speeds=(0.7, 0.7), duration_s=600.0,
+                       filters=FilterSetup(ckf=True, navigate_on_ckf=True, dvl_variance_m2ps2=THESIS_CKF_N))
+    return Scenario(setup, SensorSetup(**{**THESIS_RANGES.__dict__, "dvl": True, "dvl_std_mps": 0.1}))
+
+
+def _cmfc_setup(**kw) -> FormationSetup:
+    paths = tuple(circle((0.0, 0.0), r) for r in (40.0, 50.0, 60.0))
+    base = dict(
+        name="cmfc", auv_paths=paths, auv_starts=((-40.0, -40.0, 0.0), (-50.0, -50.0, 0.0), (-60.0, -60.0, 0.0)),
+        auv_speeds=(0.16, 0.20, 0.24), auv_gains=(0.12, 0.15, 0.18),
+        auv_s0=tuple(0.125 * p.length for p in paths), asv_radius=14.0,
+        asv_start_angles=(0.0, -math.pi / 2), asv_starts=((-99.0, -99.0, 0.0), (-100.0, -100.0, 0.0)),
+        asv_speeds=(0.6, 0.6), asv_gains=(0.5, 0.5), frame="virtual_circle", frame_auv=1,
+        cmfc=CMFCSetup(paths[1], 0.125, 0.2, 0.1, 0.1, 1.0, 1.0, 0.01),
+        auv_limit=TurnRateLimit("tanh", QUARTER), asv_limit=TurnRateLimit("clip", QUARTER), duration_s=1000.0)
+    return FormationSetup(**{**base, **kw})
+
+
+@register("cmfc")
+def cmfc() -> Scenario:
+    """7.2.1: AUVs on R 40, 50, 60 at 0.16, 0.20, 0.24 m/s, k_xi 0.12, 0.15, 0.18, from (-40, -40),
+    (-50, -50), (-60, -60) at gamma 0.125; ASVs on R 14 circles (start angles 0 and -pi/2), 0.6 m/s,
+    k_xi 0.5, from (-99, -99), (-100, -100); the virtual centre rides the R 50 circle from
+    gamma 0.125 at 0.2 m/s, k_xi_f 0.1, k_f = k_g = 1, k_s 0.01; AUVs fully connected, the ASVs a
+    pair, one link circle - AUV 1 (elected); turn rate limit pi/4 rad/s for all; 1000 s."""
+    return Scenario(_cmfc_setup())
+
+
+@register("cmfc_filters")
+def cmfc_filters() -> Scenario:
+    """7.2.2: as cmfc but ASVs on R 18 circles at 0.5 m/s, k_xi 0.4; one EKF per AUV with ranges
+    from both ASVs every 2 s; one CKF per AUV, fixes fused at most every 5 s and only while the
+    circle and AUV 1 are within t_h = 0.05 in gamma; the AUVs navigate on their CKF estimates."""
+    setup = _cmfc_setup(name="cmfc_filters", asv_radius=18.0, asv_speeds=(0.5, 0.5), asv_gains=(0.4, 0.4),
+                        filters=FilterSetup(ckf=True, navigate_on_ckf=True, fixes_only_within_th=True,
+                                            dvl_variance_m2ps2=THESIS_CKF_N))
+    return Scenario(setup, SensorSetup(**{**THESIS_RANGES.__dict__, "dvl": True, "dvl_std_mps": 0.1}))
+
+
+@register("survey")
+def survey() -> Scenario:
+    """A cooperative seismic survey: three AUVs on parallel lawn-mowers (4 legs of 120 m running
+    North-South, legs 20 m apart, the three interleaved 60 m apart so they sweep side by side),
+    coordinated by event-triggered CPF (time trigger, Table 4.1) at 0.5 m/s, k_xi 0.2; two ASVs on
+    R 15 circles about the middle AUV's virtual target (MPF, non-rotating, 0.9 m/s, k_xi 0.5) that
+    range the AUVs every 2 s for one EKF each; each AUV navigates on its CKF (DVL std 0.05 m/s,
+    fixes every 5 s). In a 0.1 m/s current from the West; 1300 s.
+
+    What of CMFC carries over: the moving frame rides the elected AUV's virtual target along any
+    path, so MPF, the EKFs and the CKFs need no circle; the virtual circle of Chapter 7 rides a
+    path of its own, so on a lawn-mower its role is taken by the elected AUV's target here.
+    """
+    legs, spacing, n_legs = 120.0, 20.0, 4
+    paths = tuple(lawn_mower((0.0, 60.0 * k), legs, spacing, n_legs) for k in range(3))
+    starts = tuple((-5.0, 60.0 * k - 3.0, 0.0) for k in range(3))
+    setup = FormationSetup(
+        name="survey", auv_paths=paths, auv_starts=starts, auv_speeds=(0.5, 0.5, 0.5), auv_gains=(0.2, 0.2, 0.2),
+        asv_radius=15.0, asv_start_angles=(-math.pi / 2, math.pi / 2),
+        asv_starts=((-15.0, 60.0, 0.0), (15.0, 60.0, 0.0)), asv_speeds=(0.9, 0.9), asv_gains=(0.5, 0.5),
+        frame="auv_virtual_target", frame_auv=1, auv_comm="etc",
+        auv_limit=TurnRateLimit("clip", QUARTER), asv_limit=TurnRateLimit("clip", QUARTER),
+        filters=FilterSetup(ckf=True, navigate_on_ckf=True), duration_s=1300.0)
+    sensors = SensorSetup(ranges=True, range_period_s=2.0, range_std_m=0.1, dvl=True, dvl_std_mps=0.05)
+    return Scenario(setup, sensors, ConstantCurrent.from_degrees(0.1, 90.0))

@@ -1,0 +1,149 @@
+"""The vehicles' sensors: acoustic ranges, DVL, GPS and gyro, with their noise added in one place.
+
+A plant reports each sensor's noiseless reading (:class:`SensorTruth`): the kinematic plant from
+the unicycle's state, the MuJoCo plant from the MJCF sensors (``gps_position`` framepos,
+``dvl_velocity`` velocimeter, ``imu_gyro``; see ``models/medusa/medusa.xml``). :class:`SensorSuite`
+samples them on their periods and adds the noise the scenario states, from one generator seeded
+with the scenario's seed, always in the same order (GPS, ranges AUV by AUV, DVL, gyro), so the
+same seed gives the same draws in both modes.
+
+What a filter *assumes* about this noise is the filter's own parameter
+(``controllers.formation.FilterSetup``); by default it equals what is drawn here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from controllers.errors import ConfigError
+from controllers.interface import RangeFix
+
+
+@dataclass(frozen=True)
+class SensorSetup:
+    """Which sensors a scenario fits and the noise they draw.
+
+    Attributes:
+        ranges: acoustic ranges from the ranging ASVs to every AUV.
+        range_period_s: time between two range sets (2 s in the thesis code) [s].
+        range_std_m: std of the range noise drawn [m].
+        ranging_asvs: indices (among the ASVs) of the vehicles that range.
+        dvl: a DVL (water track) on every AUV, sampled every control step.
+        dvl_std_mps: std of the DVL noise drawn, per NED axis [m/s].
+        gps_std_m: std of the ASVs' GPS position noise drawn at each range set (the positions the
+            EKFs take as the trackers') [m].
+        gyro_std_radps: std of the gyro noise drawn every control step [rad/s].
+    """
+
+    ranges: bool = False
+    range_period_s: float = 2.0
+    range_std_m: float = 0.1
+    ranging_asvs: tuple[int, ...] = (0, 1)
+    dvl: bool = False
+    dvl_std_mps: float = 0.1
+    gps_std_m: float = 0.0
+    gyro_std_radps: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("range_period_s", "range_std_m", "dvl_std_mps", "gps_std_m", "gyro_std_radps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                    or value < 0:
+                raise ConfigError(f"sensors.{name} = {value!r} must be a finite number >= 0")
+        if self.range_period_s == 0:
+            raise ConfigError("sensors.range_period_s must be > 0")
+
+
+class SensorTruth(NamedTuple):
+    """Noiseless sensor readings at one instant, as a plant reports them (N vehicles).
+
+    Attributes:
+        position_ned: (N, 2) positions of the vehicles' position sensors (GPS antenna) [m].
+        water_velocity_ned: (N, 2) velocity through the water in NED (DVL water track) [m/s].
+        yaw_rate_radps: (N,) yaw rate [rad/s].
+    """
+
+    position_ned: np.ndarray
+    water_velocity_ned: np.ndarray
+    yaw_rate_radps: np.ndarray
+
+
+class SensorReadings(NamedTuple):
+    """Noisy readings of one instant: ranges (or None), DVL (or None), gyro."""
+
+    ranges: RangeFix | None
+    dvl_water_ned: np.ndarray | None
+    yaw_rate_radps: np.ndarray
+
+
+class SensorSuite:
+    """Samples every sensor of a scenario and adds its noise (see the module docstring).
+
+    Attributes:
+        setup: the sensors.
+        range_every: control steps between range sets.
+    """
+
+    def __init__(self, setup: SensorSetup, auv_rows: list[int], asv_rows: list[int], dt_s: float,
+                 seed: int) -> None:
+        """Fit the sensors.
+
+        Args:
+            setup: the sensors and their noise.
+            auv_rows: rows of the AUVs among the vehicles.
+            asv_rows: rows of the ASVs.
+            dt_s: control period [s].
+            seed: the scenario's seed.
+
+        Raises:
+            ConfigError: a ranging ASV that does not exist, or a range period that is not a whole
+                number of control steps.
+        """
+        self.setup = setup
+        bad = [i for i in setup.ranging_asvs if not 0 <= i < len(asv_rows)]
+        if setup.ranges and bad:
+            raise ConfigError(f"sensors.ranging_asvs: ASV(s) {bad} do not exist (there are {len(asv_rows)})")
+        self._auv, self._n = list(auv_rows), len(auv_rows) + len(asv_rows)
+        self._rangers = [asv_rows[i] for i in setup.ranging_asvs] if setup.ranges else []
+        self.range_every = max(1, int(round(setup.range_period_s / dt_s)))
+        if setup.ranges and abs(self.range_every * dt_s - setup.range_period_s) > 0.5 * dt_s + 1e-9:
+            raise ConfigError(f"sensors.range_period_s = {setup.range_period_s} s cannot be sampled at "
+                              f"dt = {dt_s} s")
+        self.rng = np.random.default_rng(seed)
+
+    def read(self, k: int, truth: SensorTruth) -> SensorReadings:
+        """The readings of control instant k (nothing is sampled at k = 0, the start).
+
+        Args:
+            k: control step index.
+            truth: the plant's noiseless readings now.
+
+        Returns:
+            Ranges on range instants, the DVL on every instant after the first (NaN rows for
+            vehicles without one), the gyro always.
+        """
+        s, rng = self.setup, self.rng
+        ranges = None
+        if self._rangers and k > 0 and k % self.range_every == 0:
+            q = truth.position_ned[self._rangers]
+            q_gps = q + s.gps_std_m * rng.standard_normal(q.shape) if s.gps_std_m > 0 else q
+            r = np.empty((len(self._auv), len(self._rangers)))
+            for i, row in enumerate(self._auv):
+                p = truth.position_ned[row]
+                d = np.hypot(p[0] - q[:, 0], p[1] - q[:, 1])
+                r[i] = d + s.range_std_m * rng.standard_normal(len(d))
+            ranges = RangeFix(r, q_gps)
+        dvl = None
+        if s.dvl and k > 0:
+            dvl = np.full((self._n, 2), math.nan)
+            water = truth.water_velocity_ned[self._auv]
+            # v + std z, z ~ N(0, I) in row order (the numbers of rng.normal(v, std))
+            dvl[self._auv] = water + s.dvl_std_mps * rng.standard_normal(water.shape)
+        gyro = truth.yaw_rate_radps
+        if s.gyro_std_radps > 0:
+            gyro = gyro + s.gyro_std_radps * rng.standard_normal(gyro.shape)
+        return SensorReadings(ranges, dvl, gyro)
