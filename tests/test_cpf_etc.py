@@ -7,14 +7,41 @@ import math
 import numpy as np
 import pytest
 
-from controllers import formation_scenarios as sc
 from controllers.cpf import ContinuousCPF, CPFParams, Graph
 from controllers.etc import Channel, TimeTrigger
-from controllers.formation import FormationSetup, run
+from controllers.formation import FormationSetup
 from controllers.paths import circle, lawn_mower
 from medusa_sim.errors import ConfigError
+from medusa_sim.output.metrics import coordination_error
+from medusa_sim.sim import scenario as sc
+from medusa_sim.sim.loop import RunResult
+from medusa_sim.sim.scenario import Scenario, simulate
 
 TRIANGLE = np.ones((3, 3)) - np.eye(3)
+
+
+def _na(r: RunResult) -> int:
+    return len(r.scenario.formation.auv_paths)
+
+
+def _auv_gamma(r: RunResult) -> np.ndarray:
+    """(K, Na) the AUVs' coordination states."""
+    return r.control["gamma"][:, :_na(r)]
+
+
+def _auv_pf_error(r: RunResult) -> np.ndarray:
+    """(K, Na) each AUV's distance to its virtual target [m]."""
+    return r.control["pf_error_m"][:, :_na(r)]
+
+
+def _auv_speed(r: RunResult) -> np.ndarray:
+    """(K, Na) the AUVs' surge commands [m/s]."""
+    return r.surge_cmd_mps[:, :_na(r)]
+
+
+def _auv_coordination_error(r: RunResult) -> np.ndarray:
+    """(K, Na) true coordination error L_D gamma of the AUV network (gamma units)."""
+    return coordination_error(_auv_gamma(r), r.scenario.formation.auv_adjacency)
 
 
 def _three(**overrides):
@@ -29,7 +56,7 @@ def _three(**overrides):
         auv_adjacency=TRIANGLE, auv_comm="continuous", duration_s=250.0, dt=0.05, method="exact",
         auv_s0=(0.0, 20.0, 5.0), asv_radius=1.0, asv_start_angles=(), asv_starts=(), asv_speeds=(),
         asv_gains=())
-    return run(FormationSetup(**{**base, **overrides}))
+    return simulate(Scenario(FormationSetup(**{**base, **overrides})))
 
 
 def test_graph_matrices_of_eq_4_1():
@@ -44,10 +71,10 @@ def test_continuous_cpf_three_vehicles_coordinate():
     """Coordination error (gamma units) below 1e-3 and speeds back on their profiles (1e-3 m/s)
     before the end, with every vehicle on its path."""
     r = _three()
-    assert r.settle_time(r.auv_coordination_error(), 1e-3) < 200.0
-    vp = np.array(r.setup.auv_speeds)
-    assert np.abs(r.auv_speed[-1] - vp).max() < 1e-3
-    assert r.auv_pf_error[-1].max() < 0.05
+    assert r.settle_time(_auv_coordination_error(r), 1e-3) < 200.0
+    vp = np.array(r.scenario.formation.auv_speeds)
+    assert np.abs(_auv_speed(r)[-1] - vp).max() < 1e-3
+    assert _auv_pf_error(r)[-1].max() < 0.05
 
 
 def test_disconnected_graph_refuses_to_start():
@@ -67,22 +94,22 @@ def test_etc_coordinates_with_few_broadcasts():
     trigger floor bounds what estimates can resolve) with far fewer broadcasts than control
     steps: under 2 % of the 3 x 6001 vehicle-steps."""
     r = _etc()
-    assert r.settle_time(r.auv_coordination_error(), 0.005) < 250.0
-    steps = r.broadcasts_auv.size
-    assert r.broadcasts_auv.sum() < 0.02 * steps
-    assert r.auv_pf_error[-1].max() < 0.05
+    assert r.settle_time(_auv_coordination_error(r), 0.005) < 250.0
+    steps = r.control["broadcasts_auv"].size
+    assert r.control["broadcasts_auv"].sum() < 0.02 * steps
+    assert _auv_pf_error(r)[-1].max() < 0.05
 
 
 def test_etc_with_loss_and_delay_still_coordinates_slower():
     """30 % message loss and a 2 s delay on every link: coordination still settles, later."""
     clean = _etc()
     lossy = _etc(auv_loss=0.3, auv_delay_s=2.0, seed=11)
-    t_clean = clean.settle_time(clean.auv_coordination_error(), 0.005)
-    t_lossy = lossy.settle_time(lossy.auv_coordination_error(), 0.005)
+    t_clean = clean.settle_time(_auv_coordination_error(clean), 0.005)
+    t_lossy = lossy.settle_time(_auv_coordination_error(lossy), 0.005)
     assert t_lossy < 290.0 and t_lossy >= t_clean
-    lost = lossy.deliveries_auv[:, 4] == 0
+    lost = lossy.events["deliveries_auv"][:, 4] == 0
     assert 0.2 < lost.mean() < 0.4  # the seeded draws honour the 30 %
-    delivered = lossy.deliveries_auv[~lost]
+    delivered = lossy.events["deliveries_auv"][~lost]
     np.testing.assert_allclose(delivered[:, 1] - delivered[:, 0], 2.0)
 
 
@@ -92,39 +119,39 @@ def test_etc_dead_link_vehicles_follow_paths_on_estimates():
     loss = np.zeros((3, 3))
     loss[:, 2] = loss[2, :] = 1.0
     r = _etc(auv_loss=loss)
-    assert r.auv_pf_error[-1].max() < 0.05
-    pair = r.auv_gamma[:, 0] - r.auv_gamma[:, 1]
+    assert _auv_pf_error(r)[-1].max() < 0.05
+    pair = _auv_gamma(r)[:, 0] - _auv_gamma(r)[:, 1]
     assert abs(pair[-1]) < 0.01
 
 
 def test_gamma_wrap_on_a_closed_path_gives_no_error_spike():
     """Two coordinated vehicles on circles run past gamma = 1: gamma stays unwrapped and the
     coordination error never jumps (|eps| stays at its converged value)."""
-    r = run(sc.get("cpf", auv_starts=((0.0, -25.0, 0.0), (0.0, -20.0, 0.0)), duration_s=400.0,
+    r = simulate(sc.get("cpf", auv_starts=((0.0, -25.0, 0.0), (0.0, -20.0, 0.0)), duration_s=400.0,
                     method="exact"))
-    assert r.auv_gamma[-1].min() > 1.1
-    assert np.abs(r.auv_coordination_error()).max() < 1e-3
-    assert np.abs(np.diff(r.auv_coordination_error(), axis=0)).max() < 1e-4
+    assert _auv_gamma(r)[-1].min() > 1.1
+    assert np.abs(_auv_coordination_error(r)).max() < 1e-3
+    assert np.abs(np.diff(_auv_coordination_error(r), axis=0)).max() < 1e-4
 
 
 def test_reproduction_pf_thesis_setup():
     """Section 3.2.3 with the thesis code's step and Euler integration: converges."""
-    r = run(sc.get("pf"))
-    assert r.setup.grid() == pytest.approx((200 / 3999, 4000))
-    assert r.settle_time(r.auv_pf_error, 0.05) < 100.0
-    assert r.auv_pf_error[-1, 0] < 1e-3
+    r = simulate(sc.get("pf"))
+    assert r.scenario.formation.grid() == pytest.approx((200 / 3999, 4000))
+    assert r.settle_time(_auv_pf_error(r), 0.05) < 100.0
+    assert _auv_pf_error(r)[-1, 0] < 1e-3
 
 
 def test_reproduction_cpf_etc_broadcasts():
     """Section 4.2.2 with the thesis-code setup: both vehicles on their paths, coordinated within
     the time trigger's floor c0 = 0.01, speeds back on their profiles, and a broadcast total
     within 15 % of the thesis's 107."""
-    r = run(sc.get("cpf_etc"))
-    total = int(r.broadcasts_auv.sum())
-    assert abs(total - 107) <= 0.15 * 107, r.broadcasts_auv.sum(axis=0)
-    assert r.auv_pf_error[-1].max() < 0.01
-    assert np.abs(r.auv_coordination_error()[len(r.t) // 2:]).max() < 0.01
-    np.testing.assert_allclose(r.auv_speed[-1], r.setup.auv_speeds, atol=1e-3)
+    r = simulate(sc.get("cpf_etc"))
+    total = int(r.control["broadcasts_auv"].sum())
+    assert abs(total - 107) <= 0.15 * 107, r.control["broadcasts_auv"].sum(axis=0)
+    assert _auv_pf_error(r)[-1].max() < 0.01
+    assert np.abs(_auv_coordination_error(r)[len(r.t_s) // 2:]).max() < 0.01
+    np.testing.assert_allclose(_auv_speed(r)[-1], r.scenario.formation.auv_speeds, atol=1e-3)
 
 
 @pytest.mark.parametrize(("make", "message"), [
@@ -132,7 +159,7 @@ def test_reproduction_cpf_etc_broadcasts():
     (lambda: CPFParams((0.5,), (-0.1,), (10.0,)), r"cpf\.gains\[0\]"),
     (lambda: Channel(2, loss=1.5), "loss"),
     (lambda: sc.get("nope"), "unknown scenario"),
-    (lambda: sc.get("pf", warp_speed=9), "unknown override"),
+    (lambda: sc.get("pf", warp_speed=9), r"unknown field\(s\) \['warp_speed'\]"),
     (lambda: TimeTrigger(c0=-1.0), "time_trigger.c0"),
 ])
 def test_bad_input_names_the_field(make, message):
@@ -143,5 +170,7 @@ def test_bad_input_names_the_field(make, message):
 def test_same_seed_same_run():
     a = _etc(auv_loss=0.3, seed=5)
     b = _etc(auv_loss=0.3, seed=5)
-    assert a.auv_pose.tobytes() == b.auv_pose.tobytes() and np.array_equal(a.broadcasts_auv, b.broadcasts_auv)
-    assert math.isfinite(a.settle_time(a.auv_pf_error, 0.05))
+    na = _na(a)
+    assert a.pose_ned[:, :na].tobytes() == b.pose_ned[:, :na].tobytes()
+    assert np.array_equal(a.control["broadcasts_auv"], b.control["broadcasts_auv"])
+    assert math.isfinite(a.settle_time(_auv_pf_error(a), 0.05))

@@ -19,7 +19,8 @@ from filterpy.kalman import ExtendedKalmanFilter
 from controllers.cpf import CPFParams, Graph
 from controllers.etc import Channel, EventTriggeredCPF, TimeTrigger
 from controllers.filters import ComplementaryKF, FilterBank, RangeEKF
-from controllers.kinematics import KinematicPlant, TurnRateLimit
+from controllers.kinematics import TurnRateLimit
+from medusa_sim.sim.kinematic import KinematicPlant
 
 DT = 0.05
 

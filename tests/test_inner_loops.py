@@ -7,12 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from controllers.kinematics import KinematicPlant, TurnRateLimit
+from controllers.kinematics import TurnRateLimit
 from controllers.paths import circle
 from controllers.pf import LapierrePF
 from inner_loops.design import design
 from inner_loops.loops import Allocator, InnerLoops, LoopSettings, RateLimiter
 from medusa_sim.errors import ConfigError
+from medusa_sim.sim.kinematic import KinematicPlant
 from medusa_sim.vehicle.currents import ConstantCurrent
 from medusa_sim.vehicle.params import RigidBody, VehicleParams
 from medusa_sim.vehicle.plant import MujocoPlant

@@ -104,7 +104,8 @@ def test_bad_paths_are_refused():
 def test_controllers_do_not_import_mujoco_or_rerun():
     """The same controller objects must run without the simulator (layout rule)."""
     code = ("import sys, controllers.paths, controllers.pf, controllers.cpf, controllers.etc, "
-            "controllers.kinematics, controllers.formation, controllers.formation_scenarios, inner_loops; "
+            "controllers.kinematics, controllers.formation, controllers.interface, controllers.filters, "
+            "controllers.mpf, controllers.cmfc, inner_loops; "
             "print(any(m.split('.')[0] in ('mujoco', 'rerun', 'dm_control') for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from controllers.kinematics import KinematicPlant, TurnRateLimit
+from controllers.kinematics import TurnRateLimit
 from controllers.paths import Lemniscate, Line, circle, lawn_mower
 from controllers.pf import (
     CircularLOS,
@@ -18,6 +18,7 @@ from controllers.pf import (
     MicaelliSamson,
 )
 from medusa_sim.errors import ConfigError
+from medusa_sim.sim.kinematic import KinematicPlant
 
 DT = 0.05  # the thesis's control step
 
@@ -74,14 +75,15 @@ def test_lapierre_converges_from_far_and_v1_never_grows(name):
 @pytest.mark.parametrize("path_name", ["line", "circle"])
 def test_los_laws_converge(law_name, path_name):
     """Each LOS law brings the cross-track error below 0.05 m on a line and on a circle
-    (circular LOS is defined for circles only, so on the line it is replaced by lookahead)."""
+    (circular LOS follows the vehicle's projection, so it is defined on the line too, where it is
+    lookahead LOS)."""
     path = PATHS[path_name]
     if law_name == "enclosure":
         law = EnclosureLOS(path, radius=8.0)
-    elif law_name == "lookahead" or path_name == "line":
+    elif law_name == "lookahead":
         law = LookaheadLOS(path, lookahead_m=6.0)
     else:
-        law = CircularLOS((10.0, 5.0), 25.0, lookahead_m=6.0)
+        law = CircularLOS(path, lookahead_m=6.0)
     start = (path.point(5.0)[0] + 12.0, path.point(5.0)[1] - 9.0, 1.0)
     _, _, cross = _run(law, start, duration=200.0)
     assert _settle(cross, 0.05) < 150.0

@@ -4,26 +4,52 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import replace
 from itertools import pairwise
 
 import numpy as np
 import pytest
-from medusa_sim.sim.runner import run_scenario
 
-from controllers import formation_scenarios as fsc
-from controllers.formation import run as run_formation
+from controllers.formation import FormationController
+from controllers.interface import Measurements
 from medusa_sim.cli import main
 from medusa_sim.errors import ConfigError
 from medusa_sim.output.metrics import compute
-from medusa_sim.sim.config import load_file, select
+from medusa_sim.sim.config import apply_overrides, load_file
+from medusa_sim.sim.kinematic import KinematicPlant
+from medusa_sim.sim.scenario import get, simulate
 
 
 def test_kinematic_runner_equals_the_controllers_own_run():
-    """cmpf through the runner in kinematic mode is the controllers' kinematic run, bit for bit."""
-    setup = fsc.get("cmpf", duration_s=120.0)
-    a, b = run_scenario(setup, "kinematic").run, run_formation(setup)
-    for name in ("auv_pose", "asv_pose", "auv_gamma", "asv_gamma", "broadcasts_auv", "broadcasts_asv"):
-        assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
+    """cmpf through the simulator in kinematic mode is the formation controller stepped by hand on
+    the unicycles (Eq. 2.24, the poses as its measurements), bit for bit."""
+    scenario = get("cmpf", duration_s=120.0)
+    a = simulate(scenario, "kinematic")
+    setup = scenario.formation
+    dt, n_t = setup.grid()
+    na, ns = len(setup.auv_paths), len(setup.asv_starts)
+    plant = KinematicPlant(np.array(setup.auv_starts + setup.asv_starts), [setup.auv_limit] * na
+                           + [setup.asv_limit] * ns, setup.current_ned, setup.method)
+    ctl = FormationController(setup)
+    vel, yaw_rate = np.zeros((na + ns, 2)), np.zeros(na + ns)
+    ctl.reset(setup.vehicles(), dt, Measurements(plant.pose, vel, yaw_rate, None, None))
+    b = {name: [] for name in ("pose_ned", "gamma", "broadcasts_auv", "broadcasts_asv")}
+    for k in range(n_t):
+        cmd = ctl.step(k * dt, Measurements(plant.pose, vel, yaw_rate, None, None))
+        b["pose_ned"].append(plant.pose.copy())
+        for name in ("gamma", "broadcasts_auv", "broadcasts_asv"):
+            b[name].append(getattr(ctl.telemetry, name))
+        yaw_rate = np.array(plant.step(cmd.surge_mps, cmd.yaw_rate_radps, dt))
+        vel = plant.water_velocity_ned + plant.current_ned
+    b = {name: np.array(rows) for name, rows in b.items()}
+    assert len(a.t_s) == n_t
+    for name, mine, theirs in (("auv_pose", a.pose_ned[:, :na], b["pose_ned"][:, :na]),
+                               ("asv_pose", a.pose_ned[:, na:], b["pose_ned"][:, na:]),
+                               ("auv_gamma", a.control["gamma"][:, :na], b["gamma"][:, :na]),
+                               ("asv_gamma", a.control["gamma"][:, na:], b["gamma"][:, na:]),
+                               ("broadcasts_auv", a.control["broadcasts_auv"], b["broadcasts_auv"]),
+                               ("broadcasts_asv", a.control["broadcasts_asv"], b["broadcasts_asv"])):
+        assert mine.dtype == theirs.dtype and mine.tobytes() == theirs.tobytes(), name
 
 
 def test_dynamic_pf_converges_and_a_cross_current_degrades_it():
@@ -33,12 +59,14 @@ def test_dynamic_pf_converges_and_a_cross_current_degrades_it():
     closing note), so the override is part of the scenario tested. In a 0.3 m/s current across
     the circle (to the East) the run completes, and the metrics show the degradation: the error
     never stays below 0.5 m and its RMS grows by more than 100x (measured 0.56 m)."""
-    still = compute(run_scenario(select("pf", pf={"gamma": 0.3}).setup, "dynamic"))
+    pf = get("pf")
+    pf = pf.with_overrides(pf=replace(pf.formation.pf, gamma=0.3))
+    still = compute(simulate(pf, "dynamic"))
     v = still["vehicles"]["auv0"]
     assert v["pf_error_stays_below_0.1m_s"] is not None and v["pf_error_stays_below_0.1m_s"] < 60.0
     assert v["pf_error_rms_last_quarter_m"] < 0.01
-    sel = select("pf", pf={"gamma": 0.3}, current={"speed_mps": 0.3, "direction_deg": 90.0})
-    cross = compute(run_scenario(sel.setup, "dynamic", sel.current))["vehicles"]["auv0"]
+    in_current = apply_overrides(pf, current={"speed_mps": 0.3, "direction_deg": 90.0})
+    cross = compute(simulate(in_current, "dynamic"))["vehicles"]["auv0"]
     assert cross["pf_error_stays_below_0.5m_s"] is None
     assert cross["pf_error_rms_last_quarter_m"] > 100 * v["pf_error_rms_last_quarter_m"]
     assert 0 < cross["max_sideslip_rad"] < 1.0
@@ -89,7 +117,7 @@ def test_video_frames_size_and_content(tmp_path):
 
     from medusa_sim.output.video import render_run
 
-    res = run_scenario(fsc.get("cmpf", duration_s=60.0), "kinematic")
+    res = simulate(get("cmpf", duration_s=60.0), "kinematic")
     path = render_run(res, tmp_path, width=320, height=176, fps=4, video_s=3.0)
     gen = imageio_ffmpeg.read_frames(str(path))
     meta = next(gen)
@@ -133,7 +161,7 @@ def test_sweep_writes_every_run_and_reports_failures(tmp_path):
     (["run", "nope", "--out", "X"], "unknown scenario"),
     (["run", "pf", "--out", "X", "--fault", "auv9:port:1:loss"], "auv9"),
     (["run", "pf", "--out", "X", "--fault", "auv0:port:x:loss"], "must be numbers"),
-    (["run", "pf", "--out", "X", "--range-std", "0.2"], "no filters"),
+    (["run", "pf", "--out", "X", "--range-std", "0.2"], "no sensors to add noise to"),
     (["sweep", "pf", "--current-speeds", "0.1,abc", "--current-directions", "0", "--out", "X"],
      "--current-speeds"),
 ])
@@ -158,8 +186,8 @@ def test_malformed_scenario_files(tmp_path):
     good = tmp_path / "g.toml"
     good.write_text('base = "cmfc"\nname = "mine"\nduration_s = 10\n[[faults]]\nvehicle = "auv1"\n'
                     'thruster = "port"\nt_start_s = 5\nfraction = 0.5\n[pf]\ngamma = 0.3\n')
-    sel = load_file(good)
-    assert sel.setup.name == "mine" and sel.setup.pf.gamma == 0.3 and sel.faults[0].fraction == 0.5
+    sc = load_file(good)
+    assert sc.formation.name == "mine" and sc.formation.pf.gamma == 0.3 and sc.faults[0].fraction == 0.5
 
 
 def test_unwritable_output_folder(tmp_path, capsys):
@@ -183,21 +211,14 @@ def test_video_command_on_a_run_folder(tmp_path, capsys):
 def test_noise_loss_and_delay_overrides_reach_the_run():
     """Sensor and channel overrides change what the run sees: more range and GPS noise makes the
     EKF worse; 100 % loss on the acoustic links stops every AUV and CMFC delivery."""
-    base = compute(run_scenario(select("ekf", duration_s=200.0).setup, "kinematic"))
-    noisy = compute(run_scenario(select("ekf", duration_s=200.0, range_std_m=1.0, gps_std_m=1.0).setup,
-                                 "kinematic"))
+    base = compute(simulate(apply_overrides(get("ekf"), duration_s=200.0), "kinematic"))
+    noisy = compute(simulate(apply_overrides(get("ekf"), duration_s=200.0, range_std_m=1.0, gps_std_m=1.0),
+                             "kinematic"))
     rms = [m["filters"]["ekf/auv0"]["position_error_rms_m"] for m in (base, noisy)]
     assert rms[1] > 2 * rms[0]
-    from controllers.formation import FormationController, KinematicBackend
-
-    sel = select("cmfc", duration_s=100.0, loss=1.0, delay_s=1.0)
-    plant = KinematicBackend(sel.setup)
-    ctl = FormationController(sel.setup, plant.auv_pose.copy(), plant.asv_pose.copy())
-    vel = np.zeros((3, 2))
-    for k in range(400):
-        cmd = ctl.step(k * ctl.dt, plant.auv_pose, plant.asv_pose, vel)
-        water, vel = plant.advance(k * ctl.dt, cmd, ctl.dt)
-        ctl.sense(plant.auv_pose, plant.asv_pose, water)
+    sc = apply_overrides(get("cmfc"), duration_s=100.0, loss=1.0, delay_s=1.0)
+    ctl = sc.default_controller()
+    simulate(sc, "kinematic", controller=ctl)
     for net in (ctl.net_auv, ctl.net_f):
         d = np.array(net.channel.deliveries)
         assert len(net.channel.sent) > 0 and len(d) > 0 and not d[:, 4].any()

@@ -36,13 +36,15 @@ PF_LAW_GAINS: dict[str, LawSpec] = {
     "los_lookahead": LawSpec.of(LawName.LOS_LOOKAHEAD, lookahead_m=6.0, heading_gain=1.0),
     "los_circular": LawSpec.of(LawName.LOS_CIRCULAR, lookahead_m=6.0, heading_gain=1.0),
     "ilos": LawSpec.of(LawName.ILOS, k1=0.2, k2=0.01, heading_gain=1.0),
-    "micaelli_samson": LawSpec.of(LawName.MICAELLI_SAMSON),
+    "micaelli_samson": LawSpec.of(LawName.MICAELLI_SAMSON, lambda_theta=0.3),
 }
 
 
 def pf_law(name: str) -> LawSpec:
     """The bench gains of a law (:data:`PF_LAW_GAINS`), or the law with its defaults."""
-    return PF_LAW_GAINS.get(name, LawSpec.of(name, where="pf_law"))
+    if name in PF_LAW_GAINS:
+        return PF_LAW_GAINS[name]
+    return LawSpec.of(name, where="--pf-law")
 
 
 def _auv_only(name: str, paths, starts, speeds, gains, **kw) -> FormationSetup:
@@ -192,8 +194,11 @@ def survey() -> Scenario:
     North-South, legs 20 m apart, the three interleaved 60 m apart so they sweep side by side),
     coordinated by event-triggered CPF (time trigger, Table 4.1) at 0.5 m/s, k_xi 0.2; two ASVs on
     R 15 circles about the middle AUV's virtual target (MPF, non-rotating, 0.9 m/s, k_xi 0.5) that
-    range the AUVs every 2 s for one EKF each; each AUV navigates on its CKF (DVL std 0.05 m/s,
-    fixes every 5 s). In a 0.1 m/s current from the West; 1300 s.
+    range the AUVs every 2 s for one EKF each; each AUV runs its CKF (DVL std 0.05 m/s, fixes every
+    5 s) but navigates on its own position: with the EKF's constant-velocity model (Eq. 6.3) a
+    lawn-mower's U-turns leave the EKF metres off (5-9 m RMS measured), and an AUV that navigates
+    on CKF fixes made of it is lost (set ``filters.navigate_on_ckf = true`` to see it). In a
+    0.1 m/s current towards the East; 1100 s (the legs and turns are 574 m long).
 
     What of CMFC carries over: the moving frame rides the elected AUV's virtual target along any
     path, so MPF, the EKFs and the CKFs need no circle; the virtual circle of Chapter 7 rides a
@@ -204,10 +209,10 @@ def survey() -> Scenario:
     starts = tuple((-5.0, 60.0 * k - 3.0, 0.0) for k in range(3))
     setup = FormationSetup(
         name="survey", auv_paths=paths, auv_starts=starts, auv_speeds=(0.5, 0.5, 0.5), auv_gains=(0.2, 0.2, 0.2),
-        asv_radius=15.0, asv_start_angles=(-math.pi / 2, math.pi / 2),
-        asv_starts=((-15.0, 60.0, 0.0), (15.0, 60.0, 0.0)), asv_speeds=(0.9, 0.9), asv_gains=(0.5, 0.5),
+        asv_radius=15.0, asv_start_angles=(-math.pi / 2, 0.0),
+        asv_starts=((-15.0, 60.0, 0.0), (0.0, 75.0, 0.0)), asv_speeds=(0.9, 0.9), asv_gains=(0.5, 0.5),
         frame="auv_virtual_target", frame_auv=1, auv_comm="etc",
         auv_limit=TurnRateLimit("clip", QUARTER), asv_limit=TurnRateLimit("clip", QUARTER),
-        filters=FilterSetup(ckf=True, navigate_on_ckf=True), duration_s=1300.0)
+        filters=FilterSetup(ckf=True, navigate_on_ckf=False), duration_s=1100.0)
     sensors = SensorSetup(ranges=True, range_period_s=2.0, range_std_m=0.1, dvl=True, dvl_std_mps=0.05)
     return Scenario(setup, sensors, ConstantCurrent.from_degrees(0.1, 90.0))

@@ -1,0 +1,60 @@
+"""Every path-following law of Section 3.1 drives a vehicle of a scenario, on both plants.
+
+Bound: on the kinematic plant each law is asymptotically stable on these paths (its Lyapunov
+argument, Sections 3.1-3.2), so over the last quarter of the run the distance to the path is
+below 0.05 m (measured: < 0.016 m, the largest being the LOS laws' lag in the lawn-mower's turns).
+On the MuJoCo hulls the inner loops' latency leaves a residual in the lawn-mower's turns, whose
+curvature jumps from 0 to 0.1 1/m: 0.2 m bounds it (measured: < 0.02 m RMS). The gains are the
+registry's bench gains (``medusa_sim.sim.scenarios.PF_LAW_GAINS``), which ``--pf-law NAME`` uses;
+Lapierre on the hulls uses gamma = 0.3 (Table 3.1's gamma = 1 limit-cycles there: the validation
+issue's subject).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from controllers.pf import LawName
+from medusa_sim.output.metrics import compute
+from medusa_sim.sim.config import apply_overrides
+from medusa_sim.sim.scenario import get, simulate
+from medusa_sim.sim.scenarios import pf_law
+from medusa_sim.vehicle.currents import ConstantCurrent
+
+LAWS = [m.value for m in LawName]
+PATHS = ["pf_line", "pf", "pf_lawn_mower"]
+
+
+def _cross_track(scenario, mode) -> float:
+    return compute(simulate(scenario, mode))["vehicles"]["auv0"]["cross_track_rms_last_quarter_m"]
+
+
+@pytest.mark.parametrize("path", PATHS)
+@pytest.mark.parametrize("law", LAWS)
+def test_every_law_converges_kinematic(law: str, path: str) -> None:
+    """--pf-law NAME on a line, a circle and a lawn-mower: cross-track RMS (last quarter) < 0.05 m."""
+    sc = apply_overrides(get(path), pf_law=law)
+    assert sc.formation.laws()[0].name.value == law
+    assert _cross_track(sc, "kinematic") < 0.05
+
+
+@pytest.mark.parametrize("path", PATHS)
+@pytest.mark.parametrize("law", LAWS)
+def test_every_law_converges_dynamic(law: str, path: str) -> None:
+    """The same on the MuJoCo hulls: cross-track RMS (last quarter) < 0.2 m."""
+    sc = apply_overrides(get(path), pf_law="lapierre_dynamic" if law == "lapierre" else law)
+    assert _cross_track(sc, "dynamic") < 0.2
+
+
+@pytest.mark.parametrize("mode", ["kinematic", "dynamic"])
+def test_ilos_rejects_a_cross_current(mode: str) -> None:
+    """A 0.2 m/s current across the North-going line (a quarter of the speed): plain lookahead LOS
+    settles at the offset where its aim angle cancels the drift, atan(e / Delta) = asin(0.25),
+    about 1.5 m for Delta = 6 m; Maurya's integral LOS crabs into the current and removes it
+    (below 0.05 m kinematic, 0.2 m on the hulls)."""
+    east = ConstantCurrent.from_degrees(0.2, 90.0)
+    base = get("pf_line", duration_s=300.0, current=east)
+    plain = _cross_track(apply_overrides(base, pf_law="los_lookahead"), mode)
+    ilos = _cross_track(apply_overrides(base, pf_law="ilos"), mode)
+    assert plain > 1.0
+    assert ilos < (0.05 if mode == "kinematic" else 0.2)

@@ -1,0 +1,93 @@
+"""Scenarios as data: every registered scenario runs on both plants, the survey coordinates in a
+current, a TOML file defines a whole scenario (lawn-mower paths, a law per AUV), command-line
+overrides apply on top of a file, and the custom-controller example runs on both plants."""
+
+from __future__ import annotations
+
+import json
+import math
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from medusa_sim.cli import main
+from medusa_sim.output.metrics import compute
+from medusa_sim.sim.config import load_file
+from medusa_sim.sim.scenario import get, names, simulate
+
+SURVEY_TOML = resources.files("medusa_sim.examples") / "survey.toml"
+
+
+@pytest.mark.parametrize("mode", ["kinematic", "dynamic"])
+@pytest.mark.parametrize("name", names())
+def test_every_registered_scenario_runs_shortened(name: str, mode: str) -> None:
+    """30 s of each scenario in each mode: finite poses for every vehicle, one row per control step
+    (the thesis grid kinematic, 10 Hz dynamic), and every vehicle's metrics present."""
+    res = simulate(get(name, duration_s=30.0), mode)
+    dt = 0.1 if mode == "dynamic" else 30.0 / (20 * 30.0 - 1)
+    assert res.pose_ned.shape[0] == len(res.t_s)
+    assert math.isclose(res.dt_s, dt, rel_tol=1e-12)
+    assert np.isfinite(res.pose_ned).all()
+    m = compute(res)
+    assert set(m["vehicles"]) == set(res.names)
+
+
+@pytest.mark.parametrize("mode", ["kinematic", "dynamic"])
+def test_survey_coordinates_in_a_current(mode: str) -> None:
+    """The survey in its 0.1 m/s cross current: the three AUVs' final coordination error (gamma
+    units) below 0.01, each AUV within 0.5 m of its lawn-mower over the last quarter (measured
+    ~0.14 m: the legs' ends), the trackers' network coordinated too."""
+    sc = get("survey")
+    assert math.isclose(np.hypot(*sc.current_field().sample(0.0)[0][:2]), 0.1)
+    m = compute(simulate(sc, mode))
+    assert m["networks"]["auv"]["coordination_error_final"] < 0.01
+    assert m["networks"]["asv"]["coordination_error_final"] < 0.01
+    for name in ("auv0", "auv1", "auv2"):
+        assert m["vehicles"][name]["cross_track_rms_last_quarter_m"] < 0.5
+
+
+def test_toml_file_defines_a_whole_scenario() -> None:
+    """The worked survey file: its lawn-mower paths and per-AUV laws are what runs, and the
+    vehicles follow their paths (cross-track RMS over the last quarter below 0.5 m)."""
+    sc = load_file(SURVEY_TOML)
+    laws = [spec.name.value for spec in sc.formation.laws()]
+    assert laws == ["lapierre", "ilos"]
+    assert sc.formation.auv_paths[0].length == pytest.approx(3 * 100.0 + 2 * math.pi * 10.0)
+    m = compute(simulate(sc.with_overrides(duration_s=300.0), "kinematic"))
+    assert m["laws"] == {"auv0": "lapierre", "auv1": "ilos"}
+    for name in ("auv0", "auv1"):
+        assert m["vehicles"][name]["cross_track_rms_last_quarter_m"] < 0.5
+    assert "ekf/auv1" in m["filters"]
+
+
+def test_cli_overrides_apply_on_top_of_a_toml_file(tmp_path) -> None:
+    """run FILE --duration --seed --pf-law: the run has the command line's duration and law, not
+    the file's."""
+    out = tmp_path / "run"
+    assert main(["run", str(SURVEY_TOML), "--duration", "20", "--pf-law", "los_lookahead",
+                 "--out", str(out), "--no-rrd"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["run"]["sim_s"] == pytest.approx(20.0, abs=0.06)  # the thesis grid: 400 steps of 20/399 s
+    assert m["laws"] == {"auv0": "los_lookahead", "auv1": "los_lookahead"}
+
+
+def test_unknown_law_and_path_fields_are_clear_errors(tmp_path) -> None:
+    """A TOML typo names the field."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text('base = "pf"\nlaw = "pure_pursuit"\n')
+    with pytest.raises(Exception, match="pure_pursuit"):
+        load_file(bad)
+    bad.write_text('[[auv]]\nstart = [0, 0, 0]\nspeed_mps = 0.5\npath = {type = "line", start = [0, 0], '
+                   'length = 10}\n')
+    with pytest.raises(Exception, match=r"auv\[0\]\.path.*length"):
+        load_file(bad)
+
+
+def test_own_controller_example_runs_on_both_plants() -> None:
+    """The example's waypoint LOS follows the line in both modes (cross-track RMS < 0.05 m)."""
+    from medusa_sim.examples.own_controller import main as example
+
+    rms = example()
+    assert set(rms) == {"kinematic", "dynamic"}
+    assert all(v < 0.05 for v in rms.values())
