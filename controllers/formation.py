@@ -120,7 +120,7 @@ class FilterSetup:
 
 @dataclass(frozen=True)
 class FormationSetup:
-    """One formation scenario (see :mod:`controllers.formation_scenarios` for the six of SPEC 6).
+    """One formation scenario (the registry's are in ``medusa_sim.sim.scenarios``).
 
     Attributes mirror the thesis code's setups; lengths in m, speeds in m/s, angles in rad.
     ``asv_start_angles`` are the polar angles of s = 0 of each tracker's circle about the frame

@@ -70,11 +70,6 @@ class FrameState(_FrameFields):
         c, s = math.cos(self.angle), math.sin(self.angle)
         return c * dx + s * dy, -s * dx + c * dy
 
-    def to_inertial(self, xr: float, yr: float) -> tuple[float, float]:
-        """p_rel in {P} -> inertial position."""
-        c, s = math.cos(self.angle), math.sin(self.angle)
-        return self.x + c * xr - s * yr, self.y + s * xr + c * yr
-
 
 class MPFCommand(NamedTuple):
     """What a moving-path tracker asks of its vehicle at one control step.

@@ -7,7 +7,7 @@ Rigid-body facts (mass, yaw inertia, thruster positions) come from the MJCF geom
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 
 from medusa_sim.errors import ConfigError, require_finite
 
@@ -145,8 +145,3 @@ class VehicleParams:
         """Diagonal of M_RB + M_A: (m_u, m_v, m_r) of Eq. 2.20 [kg, kg, kg m^2]."""
         ma = self.hydro.added_mass
         return (self.rigid.mass_kg + ma[0], self.rigid.mass_kg + ma[1], self.rigid.iz_kgm2 + ma[2])
-
-    def with_hydro(self, **changes: float) -> VehicleParams:
-        """Return a copy with some Table 2.2 entries replaced."""
-        return replace(self, hydro=replace(self.hydro, **changes))
-
