@@ -419,10 +419,11 @@ class FormationController:
         na = self.na
         auv_pose, asv_pose = measurements.pose_ned[:na], measurements.pose_ned[na:]
         circle_gamma = self.circle.gamma if self.circle is not None else math.nan  # before it moves
-        speed_a, omega_a, g_a, e_true_a, fired_a, fired_f, v_cf = self._auv_layers(t_s, auv_pose)
+        pre = self.setup.filters is not None and t_s < self.setup.filters.pre_estimation_s
+        speed_a, omega_a, g_a, e_true_a, fired_a, fired_f, v_cf = self._auv_layers(t_s, auv_pose, pre)
         frame = self.frame(auv_pose, measurements.velocity_ned[:na]) if self.ns else NO_FRAME
         self.last_auv_omega = omega_a
-        u_s, r_s, psi_s, g_s, e_f_s, fired_s, gamma_err = self._asv_layers(t_s, asv_pose, frame, v_cf)
+        u_s, r_s, psi_s, g_s, e_f_s, fired_s, gamma_err = self._asv_layers(t_s, asv_pose, frame, v_cf, pre)
         if self.circle is not None:
             self.circle.step(sum(e_f_s) / self.ns, v_cf[0], self.dt)
         for net in self._networks:
@@ -434,19 +435,21 @@ class FormationController:
             self.ckf_bank.rows if self.ckf_bank is not None else None)
         return Commands.of(speed_a + u_s, omega_a + r_s, [math.nan] * na + psi_s)
 
-    def _auv_layers(self, t: float, auv_pose: np.ndarray):
+    def _auv_layers(self, t: float, auv_pose: np.ndarray, pre_estimation: bool):
         """The AUVs: coordination states, distances to the reference points, CPF / SCPF speeds,
-        the laws' turn rates."""
+        the laws' turn rates (the AUVs hold still during the pre-estimation)."""
         s, dt, cm = self.setup, self.dt, self.setup.cmfc
         auv_l = auv_pose.tolist()
         on_ckf = self.navigate_on_ckf
         nav_l = self.nav_position(auv_pose).tolist() if on_ckf else auv_l  # x, y (, psi) per AUV
         vp_a = self.auv_vp
-        g_a, e_f_a, e_true_a = [], [], []
+        g_a, ref_a, e_f_a, e_true_a = [], [], [], []
         for law, length, nav, pose in zip(self.auv_laws, self.auv_len, nav_l, auv_l, strict=True):
             g_a.append(law.s / length)
-            e_f_a.append(law.distance(nav[0], nav[1]))
-            e_true_a.append(law.distance(pose[0], pose[1]) if on_ckf else e_f_a[-1])
+            ref = law.reference(nav[0], nav[1])
+            ref_a.append(ref)
+            e_f_a.append(ref.distance)
+            e_true_a.append(ref.distance_from(pose[0], pose[1]) if on_ckf else ref.distance)
         fired_a = self._no_fire_auv
         v_a = vp_a
         if self.net_auv is not None:
@@ -467,16 +470,18 @@ class FormationController:
             speed_a[i] = elected_target_speed(vp_a[i], v_a[i] - vp_a[i], v_cf[1], e_f_a[i], cm.k_s)
         else:
             speed_a = list(v_a)
-        if self._pre_estimation(t):
+        if pre_estimation:
             speed_a = [0.0] * self.na
         omega_a = []
-        for law, v, nav, pose in zip(self.auv_laws, speed_a, nav_l, auv_l, strict=True):
-            omega_a.append(law.step(nav[0], nav[1], pose[2], v, dt).omega)
+        for law, v, nav, pose, ref in zip(self.auv_laws, speed_a, nav_l, auv_l, ref_a, strict=True):
+            omega_a.append(law.step(nav[0], nav[1], pose[2], v, dt, reference=ref).omega)
         return speed_a, omega_a, g_a, e_true_a, fired_a, fired_f, v_cf
 
-    def _asv_layers(self, t: float, asv_pose: np.ndarray, frame: FrameState, v_cf: tuple[float, float]):
+    def _asv_layers(self, t: float, asv_pose: np.ndarray, frame: FrameState, v_cf: tuple[float, float],
+                    pre_estimation: bool):
         """The ASVs: coordination states, each tracker's distance to its target on the moving
-        circle, CPF / CMFC speeds, the MPF commands."""
+        circle, CPF / CMFC speeds (their nominal speeds during the pre-estimation), the MPF
+        commands."""
         cm, dt = self.setup.cmfc, self.dt
         asv_l = asv_pose.tolist()
         vp_s = self.asv_vp
@@ -500,7 +505,7 @@ class FormationController:
                        for vp, v, e in zip(vp_s, v_s, e_f_s, strict=True)]
         else:
             speed_s = list(v_s)
-        if self._pre_estimation(t):
+        if pre_estimation:
             speed_s = list(vp_s)
         u_s, r_s, psi_s = [], [], []
         for tr, pose, v, tp in zip(self.trackers, asv_l, speed_s, tgt_s, strict=True):
@@ -509,10 +514,6 @@ class FormationController:
             r_s.append(c.yaw_rate)
             psi_s.append(c.heading)
         return u_s, r_s, psi_s, g_s, e_f_s, fired_s, gamma_err
-
-    def _pre_estimation(self, t: float) -> bool:
-        f = self.setup.filters
-        return f is not None and t < f.pre_estimation_s
 
     def sense(self, m: Measurements) -> None:
         """Filters at a new instant: EKF prediction and this instant's ranges, CKF prediction on

@@ -88,8 +88,7 @@ class Measurements(NamedTuple):
     ranges: RangeFix | None
 
 
-@dataclass(frozen=True)
-class Commands:
+class Commands(NamedTuple):
     """One control period's commands, one entry per vehicle.
 
     Attributes:
@@ -111,25 +110,40 @@ class Commands:
         psi = np.full(u.shape, math.nan) if heading_rad is None else np.asarray(heading_rad, dtype=float)
         return cls(u, r, psi)
 
-    def check(self, vehicles: tuple[VehicleInfo, ...], t_s: float) -> None:
+    def check(self, vehicles: tuple[VehicleInfo, ...], t_s: float, heading_rows: list[int]) -> None:
         """Refuse commands of the wrong shape or a non-finite command a plant would use.
+
+        Args:
+            vehicles: the vehicles, in row order.
+            t_s: time, for the message [s].
+            heading_rows: rows of the heading-steered vehicles (whose heading is used).
 
         Raises:
             ConfigError: naming the vehicle, the command and the time.
         """
         n = len(vehicles)
+        if self.surge_mps.shape == self.yaw_rate_radps.shape == self.heading_rad.shape == (n,):
+            psi = self.heading_rad.tolist()
+            used = sum(self.surge_mps.tolist()) + sum(self.yaw_rate_radps.tolist())
+            if math.isfinite(used + sum([psi[j] for j in heading_rows])):
+                return  # every used command finite (a NaN or inf anywhere makes the sum non-finite)
         for name in ("surge_mps", "yaw_rate_radps", "heading_rad"):
             if getattr(self, name).shape != (n,):
                 raise ConfigError(f"controller at t = {t_s:.3f} s: {name} has shape "
                                   f"{getattr(self, name).shape}, expected ({n},)")
         for j, v in enumerate(vehicles):
             used = [("surge_mps", self.surge_mps[j]), ("yaw_rate_radps", self.yaw_rate_radps[j])]
-            if v.steering is Steering.HEADING:
+            if j in heading_rows:
                 used.append(("heading_rad", self.heading_rad[j]))
             for name, value in used:
                 if not math.isfinite(value):
                     raise ConfigError(f"controller at t = {t_s:.3f} s: {name} of vehicle {v.name!r} "
                                       f"is {value}")
+
+
+def heading_rows(vehicles: tuple[VehicleInfo, ...]) -> list[int]:
+    """Rows of the heading-steered vehicles (whose heading command is used)."""
+    return [j for j, v in enumerate(vehicles) if v.steering is Steering.HEADING]
 
 
 @runtime_checkable

@@ -69,6 +69,39 @@ class PFOutput(NamedTuple):
         return math.hypot(self.s1, self.y1)
 
 
+class Reference(NamedTuple):
+    """Where a vehicle at (x, y) stands relative to its law's reference point (the virtual target,
+    or its projection on the path), in the path's Serret-Frenet frame there. A law computes it
+    once per step: the layers above read its distance (SCPF's e_f) and hand it back to ``step``.
+
+    Attributes:
+        s: arc length of the reference point [m].
+        s1: along-track error [m].
+        y1: cross-track error [m].
+        theta_c: tangent angle there [rad].
+        curvature: curvature there [1/m].
+        x: North of the reference point [m].
+        y: East of the reference point [m].
+    """
+
+    s: float
+    s1: float
+    y1: float
+    theta_c: float
+    curvature: float
+    x: float
+    y: float
+
+    @property
+    def distance(self) -> float:
+        """Distance from the vehicle to the reference point [m]."""
+        return math.hypot(self.s1, self.y1)
+
+    def distance_from(self, x: float, y: float) -> float:
+        """Distance from another point (x, y) to the same reference point [m]."""
+        return math.hypot(x - self.x, y - self.y)
+
+
 def approach_angle(y1: float, v: float, theta_a: float, k_delta: float,
                    form: str = "text") -> tuple[float, float, float]:
     """The approach angle delta(y1, v) and its partial derivatives.
@@ -168,10 +201,11 @@ class LapierrePF:
     def locate(self, x: float, y: float) -> None:
         """The virtual target starts where the scenario puts it (s0), wherever the vehicle is."""
 
-    def distance(self, x: float, y: float) -> float:
-        """Distance from (x, y) to the virtual target [m]."""
-        s1, y1, _, _ = frenet_at(self.target(), x, y)
-        return math.hypot(s1, y1)
+    def reference(self, x: float, y: float) -> Reference:
+        """(x, y) relative to the virtual target now (does not change the state)."""
+        frame = self.target()
+        s1, y1, theta_c, kappa = frenet_at(frame, x, y)
+        return Reference(self.s, s1, y1, theta_c, kappa, frame[0], frame[1])
 
     def command(self, x: float, y: float, theta_m: float, v: float, v_dot: float = 0.0,
                 geometry: tuple[float, float, float, float] | None = None) -> PFOutput:
@@ -207,9 +241,11 @@ class LapierrePF:
         self.s += s_dot * dt
 
     def step(self, x: float, y: float, theta_m: float, v: float, dt: float,
-             v_dot: float = 0.0) -> PFOutput:
-        """Command for this step, then advance the virtual target by dt."""
-        out = self.command(x, y, theta_m, v, v_dot)
+             v_dot: float = 0.0, reference: Reference | None = None) -> PFOutput:
+        """Command for this step, then advance the virtual target by dt (``reference``: this
+        step's :meth:`reference` at (x, y), if the caller has it)."""
+        geometry = None if reference is None else reference[1:5]
+        out = self.command(x, y, theta_m, v, v_dot, geometry=geometry)
         self.advance(out.s_dot, dt)
         return out
 
@@ -261,20 +297,23 @@ class _ProjectionLaw:
             s = ref + math.remainder(s - ref, self.path.length)
         return s
 
-    def _project(self, x: float, y: float) -> tuple[float, float, float, float]:
-        self.s = self._closest(x, y)
-        s1, y1, th, kappa = frenet_errors(self.path, self.s, x, y)
-        return s1, y1, th, kappa
+    def _project(self, x: float, y: float, reference: Reference | None) -> tuple[float, float, float, float]:
+        """Move to the projection of (x, y) (``reference``, if the caller computed it this step)."""
+        ref = self.reference(x, y) if reference is None else reference
+        self.s = ref.s
+        return ref.s1, ref.y1, ref.theta_c, ref.curvature
 
     def locate(self, x: float, y: float) -> None:
         """Start from the projection of (x, y), unless a start was given."""
         if self.s is None:
             self.s = self._closest(x, y)
 
-    def distance(self, x: float, y: float) -> float:
-        """Distance from (x, y) to its projection on the path [m] (does not change the state)."""
-        s1, y1, _, _ = frenet_errors(self.path, self._closest(x, y), x, y)
-        return math.hypot(s1, y1)
+    def reference(self, x: float, y: float) -> Reference:
+        """(x, y) relative to its projection on the path (does not change the state)."""
+        s = self._closest(x, y)
+        frame = self.path.frame(s)
+        s1, y1, theta_c, kappa = frenet_at(frame, x, y)
+        return Reference(s, s1, y1, theta_c, kappa, frame[0], frame[1])
 
     def _out(self, heading: float, theta_m: float, y1: float, v: float, dt: float) -> PFOutput:
         return PFOutput(self.heading_loop.omega(heading, theta_m, dt), float(self.s), v, 0.0, y1,
@@ -293,10 +332,11 @@ class EnclosureLOS(_ProjectionLaw):
 
     radius: float = 5.0
 
-    def step(self, x: float, y: float, theta_m: float, v: float, dt: float) -> PFOutput:
+    def step(self, x: float, y: float, theta_m: float, v: float, dt: float,
+             reference: Reference | None = None) -> PFOutput:
         """Desired course chi_d = atan2(y_los - y, x_los - x) (3.2) and its turn rate."""
         _check_pose("enclosure_los", x, y, theta_m, v)
-        _, y1, _, _ = self._project(x, y)
+        _, y1, _, _ = self._project(x, y, reference)
         px, py, _, _, c, sn = self.path.frame(self.s)  # the closest point and its tangent
         lam = math.sqrt(max(self.radius**2 - y1 * y1, 0.0))
         chi = math.atan2(py + lam * sn - y, px + lam * c - x)
@@ -323,10 +363,11 @@ class LookaheadLOS(_ProjectionLaw):
         if self.lookahead_m == 0:
             raise ConfigError("lookahead_los.lookahead_m must be > 0")
 
-    def step(self, x: float, y: float, theta_m: float, v: float, dt: float) -> PFOutput:
+    def step(self, x: float, y: float, theta_m: float, v: float, dt: float,
+             reference: Reference | None = None) -> PFOutput:
         """Desired course and its turn rate; integrates e."""
         _check_pose("lookahead_los", x, y, theta_m, v)
-        _, e, alpha, _ = self._project(x, y)
+        _, e, alpha, _ = self._project(x, y, reference)
         chi = alpha + math.atan(-e / self.lookahead_m - self.k_i * self.integral)
         self.integral += e * dt
         return self._out(chi, theta_m, e, v, dt)
@@ -353,10 +394,11 @@ class CircularLOS(_ProjectionLaw):
         if self.lookahead_m == 0:
             raise ConfigError("los_circular.lookahead_m must be > 0")
 
-    def step(self, x: float, y: float, theta_m: float, v: float, dt: float) -> PFOutput:
+    def step(self, x: float, y: float, theta_m: float, v: float, dt: float,
+             reference: Reference | None = None) -> PFOutput:
         """Desired course and its turn rate."""
         _check_pose("los_circular", x, y, theta_m, v)
-        _, y1, _, _ = self._project(x, y)
+        _, y1, _, _ = self._project(x, y, reference)
         px, py, _, _, c, sn = self.path.frame(self.s)  # p_c and the tangent there
         chi = math.atan2(py + self.lookahead_m * sn - y, px + self.lookahead_m * c - x)
         return self._out(chi, theta_m, y1, v, dt)
@@ -389,10 +431,11 @@ class MauryaILOS(_ProjectionLaw):
         if self.speed_mps == 0 or not 0 < self.l_s <= 1:
             raise ConfigError("maurya_ilos: need speed_mps > 0 and 0 < l_s <= 1")
 
-    def step(self, x: float, y: float, theta_m: float, v: float, dt: float) -> PFOutput:
+    def step(self, x: float, y: float, theta_m: float, v: float, dt: float,
+             reference: Reference | None = None) -> PFOutput:
         """Desired heading, its turn rate, and the anti-windup integration of e."""
         _check_pose("maurya_ilos", x, y, theta_m, v)
-        _, e, alpha, _ = self._project(x, y)
+        _, e, alpha, _ = self._project(x, y, reference)
         u = -(self.k1 * e + self.k2 * self.varsigma) / self.speed_mps
         psi_d = alpha + math.asin(max(-self.l_s, min(self.l_s, u)))
         if abs(u) < self.l_s:
@@ -465,14 +508,14 @@ class MicaelliSamson(_ProjectionLaw):
         return f, df_dg * dg
 
     def step(self, x: float, y: float, theta_m: float, v: float, dt: float,
-             v_dot: float = 0.0) -> PFOutput:
+             v_dot: float = 0.0, reference: Reference | None = None) -> PFOutput:
         """Turn-rate command of 3.47 at the vehicle's projection.
 
         Raises:
             ConfigError: the vehicle is outside the tube |y| < 1 / c_max.
         """
         _check_pose("micaelli_samson", x, y, theta_m, v)
-        _, yc, th_c, kappa = self._project(x, y)
+        _, yc, th_c, kappa = self._project(x, y, reference)
         if self.c_max > 0 and abs(yc) >= 1.0 / self.c_max:
             raise ConfigError(f"micaelli_samson: cross-track error {yc:.3f} m is outside the tube "
                               f"|y| < 1/c_max = {1.0 / self.c_max:.3f} m where the projection is defined")
@@ -506,11 +549,13 @@ class PathFollowingLaw(Protocol):
     def locate(self, x: float, y: float) -> None:
         """Place the reference point for a vehicle at (x, y) before the first step."""
 
-    def distance(self, x: float, y: float) -> float:
-        """Distance from (x, y) to the reference point now [m] (does not change the state)."""
+    def reference(self, x: float, y: float) -> Reference:
+        """(x, y) relative to the reference point now (does not change the state)."""
 
-    def step(self, x: float, y: float, theta_m: float, v: float, dt: float) -> PFOutput:
-        """The turn-rate command for this control step; advances the law's state by dt."""
+    def step(self, x: float, y: float, theta_m: float, v: float, dt: float, *,
+             reference: Reference | None = None) -> PFOutput:
+        """The turn-rate command for this control step; advances the law's state by dt.
+        ``reference``: this step's :meth:`reference` at (x, y), so it is not computed twice."""
 
 
 class LawName(StrEnum):

@@ -16,6 +16,7 @@ from inner_loops.loops import LoopSettings
 from medusa_sim.sim.loop import PlantStep
 from medusa_sim.sim.sensors import SensorSuite, SensorTruth
 from medusa_sim.vehicle.currents import Current
+from medusa_sim.vehicle.frames import body_to_ned_velocity
 from medusa_sim.vehicle.plant import MujocoPlant
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 from medusa_sim.vehicle.thrusters import ThrusterFault, common_differential
@@ -77,10 +78,7 @@ class MujocoAdapter:
         nav = self._pose.copy()
         nav[:, 2] += slip
         data = self.plant.read_sensors()
-        psi = self._pose[:, 2]
-        c, s = np.cos(psi), np.sin(psi)
-        u, v = data.dvl_velocity[:, 0], data.dvl_velocity[:, 1]
-        ground_ned = np.stack([c * u - s * v, s * u + c * v], axis=1)
+        ground_ned = body_to_ned_velocity(self._pose[:, 2], data.dvl_velocity)[:, :2]
         water_ned = ground_ned - self.plant.current.sample(self.plant.t_s)[0][:2]
         truth = SensorTruth(data.gps_position[:, :2], water_ned, data.gyro[:, 2])
         readings = self.sensors.read(k, truth)
@@ -109,10 +107,15 @@ class MujocoAdapter:
         saturated = np.any(np.abs(thrust) >= self._f_max - 1e-9, axis=1)
         tau_u, tau_r = common_differential(f[:, 0], f[:, 1], self._arm)
         power = np.abs(tau_u * nu_r[:, 0]) + np.abs(tau_r * nu_r[:, 2])
-        record = PlantStep(pose, nu_r, p.nu_body, f, saturated, power, r_ref)
+        current = p.current.sample(t)[0][:2]
+        record = PlantStep(pose, r_ref, current, nu_r, p.nu_body, f, saturated, power)
         p.command_thrust(thrust)
         for _ in range(self.sub):
             p.step()
         self._sample()
         self._velocity = p.vel_ned[:, :2]
         return record
+
+    def finish(self, series: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The hulls report everything per step."""
+        return series

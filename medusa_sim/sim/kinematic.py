@@ -140,16 +140,22 @@ class KinematicAdapter:
         start = self.plant.pose.copy()
         if not self.current.is_constant or self._k == 0:
             self.plant.current_ned = np.asarray(self.current.sample(t)[0], dtype=float)
-        w = np.array(self.plant.step(commands.surge_mps, commands.yaw_rate_radps, self.dt_s))
+        current = self.plant.current_ned
+        self._yaw_rate = np.array(self.plant.step(commands.surge_mps, commands.yaw_rate_radps, self.dt_s))
         self._k += 1
-        self._yaw_rate = w
-        self._velocity = self.plant.water_velocity_ned + self.plant.current_ned
-        n = len(self.vehicles)
-        nu_r = np.stack([commands.surge_mps, np.zeros(n), w], axis=1)
-        c, s = np.cos(start[:, 2]), np.sin(start[:, 2])
-        vc = self.plant.current_ned
+        self._velocity = self.plant.water_velocity_ned + current
+        return PlantStep(start, self._yaw_rate, current)
+
+    def finish(self, series: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The unicycle's body velocity: through the water the commanded speed and the applied
+        turn rate, no sway; over ground that plus the current in the body frame. No thrusters."""
+        k, n = series["pose_ned"].shape[:2]
+        nu_r = np.stack([series["surge_cmd_mps"], np.zeros((k, n)), series["yaw_rate_ref_radps"]], axis=2)
+        psi = series["pose_ned"][..., 2]
+        vc = series["current_ned"][:, None, :]
+        c, s = np.cos(psi), np.sin(psi)
         nu = nu_r.copy()
-        nu[:, 0] += c * vc[0] + s * vc[1]
-        nu[:, 1] += -s * vc[0] + c * vc[1]
-        nan = np.full(n, math.nan)
-        return PlantStep(start, nu_r, nu, np.full((n, 2), math.nan), np.zeros(n, dtype=bool), nan, w)
+        nu[..., 0] += c * vc[..., 0] + s * vc[..., 1]
+        nu[..., 1] += -s * vc[..., 0] + c * vc[..., 1]
+        return {**series, "nu_r_body": nu_r, "nu_body": nu, "thrust_n": np.full((k, n, 2), math.nan),
+                "saturated": np.zeros((k, n), dtype=bool), "power_w": np.full((k, n), math.nan)}

@@ -6,8 +6,8 @@ Per control step k (t = k dt)::
     cmd = controller.step(t, m)       # the controller's commands for [t, t + dt)
     s   = plant.advance(cmd)          # inner loops and physics over one control period
 
-and the step's record (:class:`StepRecord` fields plus the controller's telemetry) is written
-into arrays allocated before the loop. The result, :class:`RunResult`, is plain data: metrics,
+and the step's record (the :class:`PlantStep`, the commands and the controller's telemetry) is
+written into arrays allocated at the first step. The result, :class:`RunResult`, is plain data: metrics,
 the Rerun log, the video and validate all read it, whichever plant and controller made it.
 """
 
@@ -22,7 +22,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from controllers.errors import ConfigError
-from controllers.interface import Commands, Controller, Measurements, VehicleInfo
+from controllers.interface import Commands, Controller, Measurements, VehicleInfo, heading_rows
 from controllers.paths import Path
 
 
@@ -46,27 +46,31 @@ class Mode(StrEnum):
 
 
 class PlantStep(NamedTuple):
-    """What a plant reports of one control period (N vehicles).
+    """What a plant reports of one control period (N vehicles). A plant reports None for what it
+    does not have per step and fills it in :meth:`Plant.finish` from the records (the unicycle
+    has no thrusters, and its body velocity follows from its commands and the current).
 
     Attributes:
         pose_ned: (N, 3) true pose at the period's start [m, m, rad].
+        yaw_rate_ref_radps: (N,) the yaw rate the vehicle is asked for after saturation and, for
+            heading-steered vehicles, the heading loop [rad/s] (kinematic: the applied turn rate).
+        current_ned: (2,) the current at the period's start [m/s].
         nu_r_body: (N, 3) body velocity through the water u_r, v_r [m/s], r [rad/s] at the start
             (kinematic: the commanded speed, no sway, the applied turn rate).
         nu_body: (N, 3) body velocity over ground at the start.
         thrust_n: (N, 2) thrust delivered at the start, port and starboard [N] (NaN kinematic).
-        saturated: (N,) a thruster commanded at its limit.
+        saturated: (N,) a thruster commanded at its limit (False kinematic).
         power_w: (N,) propulsive power |tau_u u_r| + |tau_r r| [W] (NaN kinematic).
-        yaw_rate_ref_radps: (N,) the yaw rate the vehicle is asked for after saturation and, for
-            heading-steered vehicles, the heading loop [rad/s].
     """
 
     pose_ned: np.ndarray
-    nu_r_body: np.ndarray
-    nu_body: np.ndarray
-    thrust_n: np.ndarray
-    saturated: np.ndarray
-    power_w: np.ndarray
     yaw_rate_ref_radps: np.ndarray
+    current_ned: np.ndarray
+    nu_r_body: np.ndarray | None = None
+    nu_body: np.ndarray | None = None
+    thrust_n: np.ndarray | None = None
+    saturated: np.ndarray | None = None
+    power_w: np.ndarray | None = None
 
 
 class Plant(Protocol):
@@ -87,6 +91,9 @@ class Plant(Protocol):
     def advance(self, commands: Commands) -> PlantStep:
         """Apply the commands over one control period; report the period's start and actuation."""
 
+    def finish(self, series: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The run's (K, ...) series with every :class:`PlantStep` field the plant left None."""
+
 
 @dataclass(frozen=True)
 class RunResult:
@@ -99,8 +106,8 @@ class RunResult:
         paths: each vehicle's path (NED, fixed), or None (a tracker's circle moves: see
             ``control["frame_xy"]`` and ``scenario.formation.asv_paths()``).
         t_s: (K,) control instants [s].
-        pose_ned, nu_r_body, nu_body, thrust_n, saturated, power_w, yaw_rate_ref_radps: the plant's
-            (K, N, ...) records (see :class:`PlantStep`).
+        pose_ned, yaw_rate_ref_radps, current_ned, nu_r_body, nu_body, thrust_n, saturated,
+            power_w: the plant's (K, ...) records (see :class:`PlantStep`).
         surge_cmd_mps, yaw_rate_cmd_radps, heading_cmd_rad: (K, N) the controller's commands.
         control: the controller's telemetry, one (K, ...) array per field of its ``telemetry``
             (empty for a controller without one).
@@ -114,12 +121,13 @@ class RunResult:
     paths: tuple[Path | None, ...]
     t_s: np.ndarray
     pose_ned: np.ndarray
+    yaw_rate_ref_radps: np.ndarray
+    current_ned: np.ndarray
     nu_r_body: np.ndarray
     nu_body: np.ndarray
     thrust_n: np.ndarray
     saturated: np.ndarray
     power_w: np.ndarray
-    yaw_rate_ref_radps: np.ndarray
     surge_cmd_mps: np.ndarray
     yaw_rate_cmd_radps: np.ndarray
     heading_cmd_rad: np.ndarray
@@ -147,25 +155,33 @@ class RunResult:
 
 
 class _Recorder:
-    """Arrays for K steps, allocated at the first write of each field, written row by row."""
+    """(K, ...) arrays, one per field of a NamedTuple record, allocated at the first write (a
+    field None there is not recorded), then written row by row."""
 
-    def __init__(self, n_steps: int) -> None:
-        self.n = n_steps
+    def __init__(self, n_steps: int, names: tuple[str, ...] | None = None) -> None:
+        self.n, self.names = n_steps, names
         self.series: dict[str, np.ndarray] = {}
+        self._rows: list[np.ndarray | None] | None = None
 
     def write(self, k: int, record: NamedTuple) -> None:
-        for name, value in zip(record._fields, record, strict=True):
-            if value is None:
-                continue
-            rows = self.series.get(name)
-            if rows is None:
-                value = np.asarray(value)
-                rows = self.series[name] = np.full((self.n, *value.shape), _fill(value.dtype), value.dtype)
-            rows[k] = value
+        if self._rows is None:
+            self._rows = [self._allocate(name, value) for name, value in
+                          zip(self.names or record._fields, record, strict=True)]
+        for rows, value in zip(self._rows, record, strict=True):
+            if rows is not None:
+                rows[k] = value
+
+    def _allocate(self, name: str, value) -> np.ndarray | None:
+        if value is None:
+            return None
+        value = np.asarray(value)
+        fill = False if value.dtype == np.bool_ else math.nan
+        rows = self.series[name] = np.full((self.n, *value.shape), fill, value.dtype)
+        return rows
 
 
-def _fill(dtype: np.dtype):
-    return False if dtype == np.bool_ else math.nan
+#: RunResult's names of the Commands fields.
+COMMAND_SERIES = ("surge_cmd_mps", "yaw_rate_cmd_radps", "heading_cmd_rad")
 
 
 def run_loop(plant: Plant, controller: Controller, n_steps: int, progress=None) -> tuple[dict, dict, float]:
@@ -185,8 +201,10 @@ def run_loop(plant: Plant, controller: Controller, n_steps: int, progress=None) 
     """
     dt = plant.dt_s
     vehicles = plant.vehicles
+    steered_by_heading = heading_rows(vehicles)
     wall = time.perf_counter()
-    plant_rec, ctl_rec, cmd_rec = _Recorder(n_steps), _Recorder(n_steps), _Recorder(n_steps)
+    plant_rec, ctl_rec = _Recorder(n_steps), _Recorder(n_steps)
+    cmd_rec = _Recorder(n_steps, COMMAND_SERIES)
     first = plant.measure(0)
     controller.reset(vehicles, dt, first)
     m = first
@@ -195,18 +213,13 @@ def run_loop(plant: Plant, controller: Controller, n_steps: int, progress=None) 
         if k > 0:
             m = plant.measure(k)
         cmd = controller.step(t, m)
-        cmd.check(vehicles, t)
-        cmd_rec.write(k, _CommandRow(cmd.surge_mps, cmd.yaw_rate_radps, cmd.heading_rad))
+        cmd.check(vehicles, t, steered_by_heading)
+        cmd_rec.write(k, cmd)
         telemetry = getattr(controller, "telemetry", None)
         if telemetry is not None:
             ctl_rec.write(k, telemetry)
         plant_rec.write(k, plant.advance(cmd))
         if progress is not None:
             progress.update(t + dt)
-    return {**plant_rec.series, **cmd_rec.series}, ctl_rec.series, time.perf_counter() - wall
-
-
-class _CommandRow(NamedTuple):
-    surge_cmd_mps: np.ndarray
-    yaw_rate_cmd_radps: np.ndarray
-    heading_cmd_rad: np.ndarray
+    wall = time.perf_counter() - wall
+    return plant.finish({**plant_rec.series, **cmd_rec.series}), ctl_rec.series, wall
