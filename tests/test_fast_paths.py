@@ -179,3 +179,31 @@ def test_scalar_unicycle_equals_eq_2_24_in_numpy():
             np.testing.assert_allclose(plant.water_velocity_ned, np.c_[v * np.cos(th), v * np.sin(th)],
                                        atol=1e-12)
         np.testing.assert_allclose(plant.pose, ref, rtol=0, atol=1e-12)
+
+
+def test_compiled_unicycle_equals_its_python_reference_bit_for_bit():
+    """The plant's numba kernel against unicycle_step_reference, the same operations in plain
+    Python: identical to the last bit (both call the C library's cos, sin and tanh, in the same
+    order), over 300 steps of each method with every saturation kind; a NaN command is refused
+    and leaves the state untouched."""
+    from medusa_sim.errors import ConfigError
+    from medusa_sim.sim.kinematic import unicycle_step_reference
+
+    rng = np.random.default_rng(11)
+    limits = [TurnRateLimit("tanh", math.pi / 4), TurnRateLimit("clip", 0.3), TurnRateLimit()] * 2
+    current = (0.07, -0.03)
+    for method in ("euler", "exact"):
+        pose0 = rng.normal(size=(6, 3))
+        plant = KinematicPlant(pose0, limits, current, method)
+        ref = pose0.copy()
+        for _ in range(300):
+            v, w = rng.uniform(0, 1, 6), rng.normal(scale=1.0, size=6)
+            applied = plant.step(v, w, DT)
+            ref, water, ref_applied = unicycle_step_reference(ref, v.tolist(), w.tolist(), limits, current, DT,
+                                                              method == "euler")
+            assert np.array_equal(plant.pose, ref) and np.array_equal(plant.water_velocity_ned, water)
+            assert np.array_equal(applied, ref_applied)
+        before = plant.pose.copy()
+        with pytest.raises(ConfigError, match="not finite"):
+            plant.step(np.r_[v[:5], math.nan], w, DT)
+        assert np.array_equal(plant.pose, before)

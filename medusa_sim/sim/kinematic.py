@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from controllers.errors import ConfigError
 from controllers.interface import Commands, Measurements, VehicleInfo
@@ -59,14 +60,15 @@ class KinematicPlant:
             raise ConfigError(f"kinematic plant: method = {method!r}: expected 'exact' or 'euler'")
         self.method = method
         self.water_velocity_ned = np.zeros((n, 2))
-        self._saturators = [lim.apply_scalar for lim in self.limits]
+        self._kinds = np.array([_KINDS[lim.kind] for lim in self.limits])
+        self._limits = np.array([lim.limit_radps for lim in self.limits])
 
     def step(self, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
-        """Advance all vehicles by dt with held speed and turn-rate commands.
+        """Advance all vehicles by dt with held speed and turn-rate commands (compiled:
+        :func:`_unicycle_step_kernel`, held to :func:`unicycle_step_reference` by the tests).
 
-        Scalar ``math`` per vehicle (a few vehicles, every control step: cheaper than numpy on
-        length-N arrays). Also sets :attr:`water_velocity_ned`, the velocity through the water
-        v (cos theta, sin theta) at the start of the step, what a DVL measures.
+        Also sets :attr:`water_velocity_ned`, the velocity through the water v (cos theta,
+        sin theta) at the start of the step, what a DVL measures.
 
         Args:
             v: (N,) surge speeds through the water [m/s].
@@ -74,35 +76,87 @@ class KinematicPlant:
             dt: step [s].
 
         Returns:
-            The N turn rates applied after saturation, a list [rad/s].
+            (N,) the turn rates applied after saturation [rad/s] (a new array).
+
+        Raises:
+            ConfigError: a command of the wrong length or not finite.
         """
-        v_l, w_cmd = np.asarray(v, dtype=float).tolist(), np.asarray(omega, dtype=float).tolist()
-        if len(v_l) != len(self.limits) or len(w_cmd) != len(self.limits) \
-                or not math.isfinite(sum(v_l) + sum(w_cmd)):
+        v, omega = np.asarray(v, dtype=float), np.asarray(omega, dtype=float)
+        applied = np.empty(len(self.limits))
+        if v.shape != applied.shape or omega.shape != applied.shape or not _unicycle_step_kernel(
+                self.pose, v, omega, self._kinds, self._limits, self.current_ned[0], self.current_ned[1], dt,
+                self.method == "euler", self.water_velocity_ned, applied):
             raise ConfigError("kinematic plant: speed or turn-rate command is not finite (or has the "
                               "wrong length)")
-        cx, cy = self.current_ned.tolist()
-        euler = self.method == "euler"
-        flat = self.pose.ravel().tolist()  # x0, y0, th0, x1, ...
-        new, water, w_l = [], [], []
-        for x, y, th, vi, wc, sat in zip(flat[0::3], flat[1::3], flat[2::3], v_l, w_cmd, self._saturators,
-                                         strict=True):
-            wi = sat(wc)
-            w_l.append(wi)
-            c, sn = math.cos(th), math.sin(th)
-            water += (vi * c, vi * sn)
-            if euler:
-                x, y = x + (vi * c + cx) * dt, y + (vi * sn + cy) * dt
-            else:
-                # displacement along an arc: a chord of v dt sin(h) / h, exact for held v and omega
-                half = 0.5 * wi * dt
-                chord = vi * dt * (math.sin(half) / half if abs(half) > 1e-9 else 1.0 - half * half / 6.0)
-                mid = th + half
-                x, y = x + chord * math.cos(mid) + cx * dt, y + chord * math.sin(mid) + cy * dt
-            new += (x, y, th + wi * dt)
-        self.pose.flat = new  # row-major, whatever the array's layout
-        self.water_velocity_ned.flat = water
-        return w_l
+        return applied
+
+
+_KINDS = {"none": 0, "clip": 1, "tanh": 2}
+
+
+def unicycle_step_reference(pose: np.ndarray, v: list[float], omega: list[float], limits: list[TurnRateLimit],
+                            current_ned: tuple[float, float], dt: float,
+                            euler: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. 2.24 over one step for N unicycles, in plain Python (the reference of the kernel).
+
+    Args:
+        pose: (N, 3) poses at the step's start.
+        v: surge speeds [m/s]. omega: turn-rate commands [rad/s]. limits: their saturations.
+        current_ned: (V_c,x, V_c,y) [m/s]. dt: step [s].
+        euler: the thesis code's explicit Euler step; else the exact arc under held commands.
+
+    Returns:
+        (the poses at the step's end, the water velocities at its start, the applied turn rates).
+    """
+    cx, cy = current_ned
+    new, water, applied = [], [], []
+    for (x, y, th), vi, wc, lim in zip(pose.tolist(), v, omega, limits, strict=True):
+        wi = lim.apply_scalar(wc)
+        c, sn = math.cos(th), math.sin(th)
+        if euler:
+            x, y = x + (vi * c + cx) * dt, y + (vi * sn + cy) * dt
+        else:
+            # displacement along an arc: a chord of v dt sin(h) / h, exact for held v and omega
+            half = 0.5 * wi * dt
+            chord = vi * dt * (math.sin(half) / half if abs(half) > 1e-9 else 1.0 - half * half / 6.0)
+            mid = th + half
+            x, y = x + chord * math.cos(mid) + cx * dt, y + chord * math.sin(mid) + cy * dt
+        new.append((x, y, th + wi * dt))
+        water.append((vi * c, vi * sn))
+        applied.append(wi)
+    return np.array(new), np.array(water), np.array(applied)
+
+
+@njit(cache=True, fastmath=False)
+def _unicycle_step_kernel(pose, v, omega, kinds, limits, cx, cy, dt, euler, water, applied):  # pragma: no cover
+    """:func:`unicycle_step_reference` in place, the same operations in the same order.
+
+    Returns:
+        False (and nothing changed) if a command is not finite.
+    """
+    n = pose.shape[0]
+    for i in range(n):
+        if not (math.isfinite(v[i]) and math.isfinite(omega[i])):
+            return False
+    for i in range(n):
+        wi = omega[i]
+        if kinds[i] == 1:
+            wi = min(max(wi, -limits[i]), limits[i])
+        elif kinds[i] == 2:
+            wi = limits[i] * math.tanh(wi)
+        applied[i] = wi
+        x, y, th, vi = pose[i, 0], pose[i, 1], pose[i, 2], v[i]
+        c, sn = math.cos(th), math.sin(th)
+        if euler:
+            x, y = x + (vi * c + cx) * dt, y + (vi * sn + cy) * dt
+        else:
+            half = 0.5 * wi * dt
+            chord = vi * dt * (math.sin(half) / half if abs(half) > 1e-9 else 1.0 - half * half / 6.0)
+            mid = th + half
+            x, y = x + chord * math.cos(mid) + cx * dt, y + chord * math.sin(mid) + cy * dt
+        pose[i, 0], pose[i, 1], pose[i, 2] = x, y, th + wi * dt
+        water[i, 0], water[i, 1] = vi * c, vi * sn
+    return True
 
 
 class KinematicAdapter:
@@ -141,7 +195,7 @@ class KinematicAdapter:
         if not self.current.is_constant or self._k == 0:
             self.plant.current_ned = np.asarray(self.current.sample(t)[0], dtype=float)
         current = self.plant.current_ned
-        self._yaw_rate = np.array(self.plant.step(commands.surge_mps, commands.yaw_rate_radps, self.dt_s))
+        self._yaw_rate = self.plant.step(commands.surge_mps, commands.yaw_rate_radps, self.dt_s)
         self._k += 1
         self._velocity = self.plant.water_velocity_ned + current
         return PlantStep(start, self._yaw_rate, current)

@@ -80,6 +80,13 @@ class SensorReadings(NamedTuple):
     yaw_rate_radps: np.ndarray
 
 
+def _index(rows: list[int]) -> slice | list[int]:
+    """Rows as a slice when they are consecutive (the usual case, AUVs first): a view, not a copy."""
+    if rows and rows == list(range(rows[0], rows[-1] + 1)):
+        return slice(rows[0], rows[-1] + 1)
+    return rows
+
+
 class SensorSuite:
     """Samples every sensor of a scenario and adds its noise (see the module docstring).
 
@@ -108,6 +115,9 @@ class SensorSuite:
         if setup.ranges and bad:
             raise ConfigError(f"sensors.ranging_asvs: ASV(s) {bad} do not exist (there are {len(asv_rows)})")
         self._auv, self._n = list(auv_rows), len(auv_rows) + len(asv_rows)
+        self._auv_index = _index(self._auv)
+        self._dvl_shape = (len(self._auv), 2)
+        self._no_dvl = np.full((self._n, 2), math.nan)  # the DVL rows of vehicles without one
         self._rangers = [asv_rows[i] for i in setup.ranging_asvs] if setup.ranges else []
         self.range_every = max(1, int(round(setup.range_period_s / dt_s)))
         if setup.ranges and abs(self.range_every * dt_s - setup.range_period_s) > 0.5 * dt_s + 1e-9:
@@ -139,10 +149,10 @@ class SensorSuite:
             ranges = RangeFix(r, q_gps)
         dvl = None
         if s.dvl and k > 0:
-            dvl = np.full((self._n, 2), math.nan)
-            water = truth.water_velocity_ned[self._auv]
+            dvl = self._no_dvl.copy()
+            rows = self._auv_index
             # v + std z, z ~ N(0, I) in row order (the numbers of rng.normal(v, std))
-            dvl[self._auv] = water + s.dvl_std_mps * rng.standard_normal(water.shape)
+            dvl[rows] = truth.water_velocity_ned[rows] + s.dvl_std_mps * rng.standard_normal(self._dvl_shape)
         gyro = truth.yaw_rate_radps
         if s.gyro_std_radps > 0:
             gyro = gyro + s.gyro_std_radps * rng.standard_normal(gyro.shape)
