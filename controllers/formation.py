@@ -241,7 +241,8 @@ class FormationTelemetry(NamedTuple):
         broadcasts_asv: (Ns,) the same for the trackers.
         broadcasts_cmfc: (2,) the circle and the elected AUV on the formation link.
         circle_gamma: the virtual circle's gamma (NaN without CMFC).
-        frame_xy: (2,) the trackers' moving frame's origin [m] (NaN without trackers).
+        frame_xy: (2,) the trackers' moving frame's origin [m] ((0, 0) without trackers).
+        frame_angle_rad: the frame's orientation [rad] (0 for a non-rotating frame).
         gamma_error: gamma_circle - the trackers' estimate of the elected AUV's gamma.
         ekf: (Na, 20) the EKF bank's rows [x | vec P] (None without filters).
         ckf: (Na, 20) the CKF bank's rows (None without CKFs).
@@ -254,6 +255,7 @@ class FormationTelemetry(NamedTuple):
     broadcasts_cmfc: np.ndarray
     circle_gamma: float
     frame_xy: tuple[float, float]
+    frame_angle_rad: float
     gamma_error: float
     ekf: np.ndarray | None
     ckf: np.ndarray | None
@@ -430,7 +432,7 @@ class FormationController:
             net.propagate(self.dt)
         self.telemetry = FormationTelemetry(
             g_a + g_s, e_true_a + e_f_s, fired_a, fired_s, fired_f,
-            circle_gamma, (frame.x, frame.y), gamma_err,
+            circle_gamma, (frame.x, frame.y), frame.angle, gamma_err,
             self.ekf_bank.rows if self.ekf_bank is not None else None,
             self.ckf_bank.rows if self.ckf_bank is not None else None)
         return Commands.of(speed_a + u_s, omega_a + r_s, [math.nan] * na + psi_s)

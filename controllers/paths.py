@@ -64,6 +64,15 @@ class Path:
         """(n, 2) points along one length of the path, for drawing."""
         return np.array([self.position(s) for s in np.linspace(0.0, self.length, n)])
 
+    def distance(self, xy: np.ndarray) -> np.ndarray:
+        """(K,) distance of each point (K, 2) to the path, the nearest point anywhere on it [m].
+
+        Lines and arcs (and so compositions of them) have it in closed form; this general form
+        measures it to a polyline of 4001 points along the path, whose chords depart from the path
+        by at most kappa h^2 / 8 (h = L / 4000: under 0.1 mm for a lemniscate of a = 50 m).
+        """
+        return _polyline_distance(self.sample(4001), np.asarray(xy, dtype=float))
+
     def closest(self, x: float, y: float, s_hint: float | None = None) -> float:
         """Arc length of the point of the path closest to (x, y).
 
@@ -126,6 +135,13 @@ class Line(Path):
         """A line has none."""
         return 0.0
 
+    def distance(self, xy: np.ndarray) -> np.ndarray:
+        """Distance to the segment: to the foot of the perpendicular, or to the nearer end."""
+        c, si = self._cs
+        d = np.asarray(xy, dtype=float) - np.asarray(self.start, dtype=float)
+        along = np.clip(d[:, 0] * c + d[:, 1] * si, 0.0, self.length)
+        return np.hypot(d[:, 0] - along * c, d[:, 1] - along * si)
+
     def frame(self, s: float) -> tuple[float, float, float, float, float, float]:
         c, si = self._cs
         return self.start[0] + s * c, self.start[1] + s * si, self.angle_rad, 0.0, c, si
@@ -176,6 +192,18 @@ class Arc(Path):
     def max_curvature(self) -> float:
         """1 / R."""
         return 1.0 / self.radius
+
+    def distance(self, xy: np.ndarray) -> np.ndarray:
+        """| |p - c| - R | where the point's polar angle lies within the sweep, else the distance to
+        the nearer end."""
+        d = np.asarray(xy, dtype=float) - np.array([self._cx, self._cy])
+        radial = np.abs(np.hypot(d[:, 0], d[:, 1]) - self.radius)
+        if self.closed:
+            return radial
+        swept = np.mod(self._dir * (np.arctan2(d[:, 1], d[:, 0]) - self.start_angle_rad), TWO_PI)
+        ends = np.array([self.position(0.0), self.position(self.length)])
+        to_end = np.min(np.hypot(xy[:, None, 0] - ends[None, :, 0], xy[:, None, 1] - ends[None, :, 1]), axis=1)
+        return np.where(swept <= abs(self.sweep_rad), radial, to_end)
 
     def frame(self, s: float) -> tuple[float, float, float, float, float, float]:
         if self.closed:
@@ -249,6 +277,10 @@ class CompositePath(Path):
     def max_curvature(self) -> float:
         """The largest of the sections'."""
         return max(sec.max_curvature for sec in self.sections)
+
+    def distance(self, xy: np.ndarray) -> np.ndarray:
+        """The nearest of the sections' distances."""
+        return np.min([sec.distance(xy) for sec in self.sections], axis=0)
 
     def frame(self, s: float) -> tuple[float, float, float, float, float, float]:
         if self.closed:
@@ -379,3 +411,17 @@ class Lemniscate(Path):
 def _check_length(kind: str, length: float) -> None:
     if not (math.isfinite(length) and length > 0.0):
         raise ConfigError(f"{kind}: path length {length} must be a finite number > 0")
+
+
+def _polyline_distance(pts: np.ndarray, xy: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """(K,) distance of points (K, 2) to the polyline through pts (M, 2), in chunks of points."""
+    a, seg = pts[:-1], np.diff(pts, axis=0)
+    seg_len2 = np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-300)
+    out = np.empty(len(xy))
+    for k in range(0, len(xy), chunk):
+        q = xy[k:k + chunk, None, :] - a[None]
+        u = np.clip(np.einsum("kij,ij->ki", q, seg) / seg_len2, 0.0, 1.0)
+        gap = q - u[..., None] * seg[None]
+        out[k:k + chunk] = np.sqrt(np.min(np.einsum("kij,kij->ki", gap, gap), axis=1))
+    return out
+

@@ -8,7 +8,7 @@ _os.environ.setdefault("MUJOCO_GL", "egl")
 
 __version__ = "0.1.0"
 
-from medusa_sim.sim import scenario as scenarios
+from medusa_sim.sim import scenarios
 from medusa_sim.sim.loop import Mode, RunResult
 from medusa_sim.sim.scenario import Scenario, simulate
 

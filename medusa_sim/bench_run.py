@@ -21,10 +21,11 @@ from pathlib import Path
 import mujoco
 
 from medusa_sim.output.rerun_log import write_rrd
-from medusa_sim.sim.dynamic import AUV_DEPTH_M
-from medusa_sim.sim.scenario import get, simulate
+from medusa_sim.sim.dynamic import vehicle_specs
+from medusa_sim.sim.scenario import simulate
+from medusa_sim.sim.scenarios import get
 from medusa_sim.vehicle.currents import ConstantCurrent
-from medusa_sim.vehicle.scene import VehicleSpec, build_scene
+from medusa_sim.vehicle.scene import build_scene
 
 
 def _timed(scenario, mode: str, dt: float | None, repeats: int) -> tuple[list[float], float, object]:
@@ -56,8 +57,7 @@ def main() -> None:
                                      ("dynamic", "dynamic", None, 1)):
         walls, log_s, res = _timed(scenario, mode, dt, repeats)
         rows.append((label, walls, log_s, res))
-    specs = [VehicleSpec(v.name, v.role.value, AUV_DEPTH_M if v.role.value == "auv" else 0.0)
-             for v in rows[2][3].vehicles]
+    specs = vehicle_specs(rows[2][3].vehicles)
     model = build_scene(specs).model  # the same five-vehicle model, bare
     data = mujoco.MjData(model)
     data.ctrl[:] = 10.0

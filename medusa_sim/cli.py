@@ -64,7 +64,7 @@ def _fault_arg(text: str) -> dict:
 def _selection(args: argparse.Namespace):
     """The scenario (a registry name or a TOML file) with the command line's overrides on top."""
     from medusa_sim.sim.config import apply_overrides, load_file
-    from medusa_sim.sim.scenario import get
+    from medusa_sim.sim.scenarios import get
 
     sc = load_file(args.scenario) if args.scenario.endswith(".toml") else get(args.scenario)
     current = None
@@ -85,8 +85,6 @@ def _run(args: argparse.Namespace) -> None:
 
     sc = _selection(args)
     check_writable(args.out)
-    if args.mode == "kinematic" and sc.faults:
-        sc = sc.with_overrides(faults=())  # thruster faults are the hulls'; the unicycle has none
     bar = Progress(sc.formation.duration_s, enabled=True)
     res = simulate(sc, args.mode, progress=bar)
     bar.close()

@@ -13,7 +13,7 @@ from controllers.formation import FormationSetup
 from controllers.paths import circle, lawn_mower
 from medusa_sim.errors import ConfigError
 from medusa_sim.output.metrics import coordination_error
-from medusa_sim.sim import scenario as sc
+from medusa_sim.sim import scenarios as sc
 from medusa_sim.sim.loop import RunResult
 from medusa_sim.sim.scenario import Scenario, simulate
 

@@ -15,7 +15,7 @@ from controllers.formation import FilterSetup, FormationSetup
 from controllers.paths import Line, circle
 from medusa_sim.errors import ConfigError
 from medusa_sim.output.metrics import filter_errors
-from medusa_sim.sim import scenario as fsc
+from medusa_sim.sim import scenarios as fsc
 from medusa_sim.sim.loop import RunResult
 from medusa_sim.sim.scenario import Scenario, simulate
 

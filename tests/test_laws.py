@@ -17,7 +17,8 @@ import pytest
 from controllers.pf import LawName
 from medusa_sim.output.metrics import compute
 from medusa_sim.sim.config import apply_overrides
-from medusa_sim.sim.scenario import get, simulate
+from medusa_sim.sim.scenario import simulate
+from medusa_sim.sim.scenarios import get
 from medusa_sim.vehicle.currents import ConstantCurrent
 
 LAWS = [m.value for m in LawName]

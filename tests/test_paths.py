@@ -109,3 +109,23 @@ def test_controllers_do_not_import_mujoco_or_rerun():
             "print(any(m.split('.')[0] in ('mujoco', 'rerun', 'dm_control') for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("name", sorted(PATHS))
+def test_vectorised_distance_equals_a_dense_brute_force(name):
+    """Path.distance (closed forms for lines and arcs, the nearest section of a composite, a
+    polyline for the lemniscate) against the minimum over 200 001 points of the path, for points
+    up to 15 m from it. The brute force's nearest point is within half its spacing h of the true
+    foot, so it exceeds the true distance by at most h / 2; the lemniscate's polyline adds its
+    chord error kappa_max h_poly^2 / 8 (3 / a (L / 4000)^2 / 8, 2e-5 m here)."""
+    path = PATHS[name]
+    rng = np.random.default_rng(3)
+    s = rng.uniform(0.0, path.length, 60)
+    base = np.array([path.position(v) for v in s])
+    xy = base + rng.uniform(-15.0, 15.0, base.shape)
+    dense = np.array([path.position(v) for v in np.linspace(0.0, path.length, 200_001)])
+    brute = np.array([np.min(np.hypot(*(dense - p).T)) for p in xy])
+    h = path.length / 200_000
+    chord = path.max_curvature * (path.length / 4000) ** 2 / 8 if name == "lemniscate" else 0.0
+    gap = brute - path.distance(xy)
+    assert np.all(gap >= -chord - 1e-12) and np.all(gap <= h / 2 + chord + 1e-12), gap

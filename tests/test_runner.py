@@ -17,7 +17,8 @@ from medusa_sim.errors import ConfigError
 from medusa_sim.output.metrics import compute
 from medusa_sim.sim.config import apply_overrides, load_file
 from medusa_sim.sim.kinematic import KinematicPlant
-from medusa_sim.sim.scenario import get, simulate
+from medusa_sim.sim.scenario import simulate
+from medusa_sim.sim.scenarios import get
 
 
 def test_kinematic_runner_equals_the_controllers_own_run():

@@ -12,9 +12,11 @@ import numpy as np
 import pytest
 
 from medusa_sim.cli import main
+from medusa_sim.errors import ConfigError
 from medusa_sim.output.metrics import compute
 from medusa_sim.sim.config import load_file
-from medusa_sim.sim.scenario import get, names, simulate
+from medusa_sim.sim.scenario import simulate
+from medusa_sim.sim.scenarios import get, names
 
 SURVEY_TOML = resources.files("medusa_sim.examples") / "survey.toml"
 
@@ -22,22 +24,28 @@ SURVEY_TOML = resources.files("medusa_sim.examples") / "survey.toml"
 @pytest.mark.parametrize("mode", ["kinematic", "dynamic"])
 @pytest.mark.parametrize("name", names())
 def test_every_registered_scenario_runs_shortened(name: str, mode: str) -> None:
-    """30 s of each scenario in each mode: finite poses for every vehicle, one row per control step
-    (the thesis grid kinematic, 10 Hz dynamic), and every vehicle's metrics present."""
+    """30 s of each scenario in each mode, one row per control step (the thesis grid kinematic,
+    10 Hz dynamic), finite, and every vehicle driven: each covers at least a tenth of the distance
+    its nominal speed would in 30 s (CPF and CMFC speed vehicles up and slow them down: measured
+    0.15 to 2 times; a vehicle the controller does not drive, or the hull at rest, stays near 0)."""
     res = simulate(get(name, duration_s=30.0), mode)
     dt = 0.1 if mode == "dynamic" else 30.0 / (20 * 30.0 - 1)
     assert res.pose_ned.shape[0] == len(res.t_s)
     assert math.isclose(res.dt_s, dt, rel_tol=1e-12)
     assert np.isfinite(res.pose_ned).all()
-    m = compute(res)
-    assert set(m["vehicles"]) == set(res.names)
+    setup = res.scenario.formation
+    nominal = np.array(setup.auv_speeds + setup.asv_speeds) * 30.0
+    travelled = np.sum(np.hypot(*np.diff(res.pose_ned[:, :, :2], axis=0).transpose(2, 0, 1)), axis=0)
+    assert np.all(travelled > 0.1 * nominal), travelled / nominal
 
 
 @pytest.mark.parametrize("mode", ["kinematic", "dynamic"])
 def test_survey_coordinates_in_a_current(mode: str) -> None:
     """The survey in its 0.1 m/s cross current: the three AUVs' final coordination error (gamma
-    units) below 0.01, each AUV within 0.5 m of its lawn-mower over the last quarter (measured
-    ~0.14 m: the legs' ends), the trackers' network coordinated too."""
+    units) below 0.01 (measured 0 kinematic, 3e-16 dynamic: identical paths and speeds), the
+    trackers' network below 0.01 too (measured 0.0035, 0.0024), and each AUV within 0.5 m of its
+    lawn-mower over the last quarter: Lapierre has no integral action, so the current across the
+    legs leaves a steady offset (measured 0.136 m RMS in both modes, 0.0005 m in still water)."""
     sc = get("survey")
     assert math.isclose(np.hypot(*sc.current_field().sample(0.0)[0][:2]), 0.1)
     m = compute(simulate(sc, mode))
@@ -76,12 +84,20 @@ def test_unknown_law_and_path_fields_are_clear_errors(tmp_path) -> None:
     """A TOML typo names the field."""
     bad = tmp_path / "bad.toml"
     bad.write_text('base = "pf"\nlaw = "pure_pursuit"\n')
-    with pytest.raises(Exception, match="pure_pursuit"):
+    with pytest.raises(ConfigError, match="pure_pursuit"):
         load_file(bad)
     bad.write_text('[[auv]]\nstart = [0, 0, 0]\nspeed_mps = 0.5\npath = {type = "line", start = [0, 0], '
                    'length = 10}\n')
-    with pytest.raises(Exception, match=r"auv\[0\]\.path.*length"):
+    with pytest.raises(ConfigError, match=r"auv\[0\]\.path.*length"):
         load_file(bad)
+
+
+def test_faults_in_a_kinematic_run_are_refused(tmp_path, capsys) -> None:
+    """The unicycle has no thrusters: a fault on it is an error naming why, and no output is left."""
+    out = tmp_path / "run"
+    assert main(["run", "pf", "--duration", "5", "--fault", "auv0:port:1:loss", "--out", str(out)]) == 2
+    assert "dynamic runs only" in capsys.readouterr().err
+    assert not any(out.iterdir())
 
 
 def test_own_controller_example_runs_on_both_plants() -> None:

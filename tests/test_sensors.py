@@ -12,7 +12,7 @@ import numpy as np
 
 from controllers.interface import Commands
 from medusa_sim.sim.dynamic import MujocoAdapter
-from medusa_sim.sim.scenario import get
+from medusa_sim.sim.scenarios import get
 from medusa_sim.sim.sensors import SensorSetup, SensorSuite
 
 

@@ -35,7 +35,7 @@ import math
 import numpy as np
 
 from controllers.cpf import Graph
-from controllers.paths import Path
+from controllers.interface import Role
 from medusa_sim.sim.loop import Mode, RunResult
 
 TRAJECTORY_COLUMNS = ("t_s", "vehicle", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps",
@@ -65,33 +65,24 @@ def pf_errors(res: RunResult) -> np.ndarray:
     return res.control.get("pf_error_m", np.full(res.pose_ned.shape[:2], np.nan))
 
 
-def distance_to_path(path: Path, xy: np.ndarray) -> np.ndarray:
-    """(K,) distance of each point of a track to a path [m], projecting point by point (each
-    projection searched near the last one)."""
-    out = np.empty(len(xy))
-    s = None
-    for k, (x, y) in enumerate(xy.tolist()):
-        s = path.closest(x, y, s)
-        px, py = path.position(s)
-        out[k] = math.hypot(x - px, y - py)
-    return out
-
-
 def cross_track_last_quarter(res: RunResult) -> np.ndarray:
-    """(K4, N) every vehicle's distance to its own path over the last quarter of the run [m]: the
-    fixed path of an AUV; a tracker's circle in the moving frame (NaN without a path)."""
+    """(K4, N) every vehicle's distance to its own path over the last quarter of the run [m]
+    (``Path.distance``: the nearest point of the path): the fixed path of an AUV; a tracker's
+    circle in its moving frame; NaN for a vehicle without a path."""
     k0 = 3 * len(res.t_s) // 4
     out = np.full((len(res.t_s) - k0, len(res.vehicles)), np.nan)
-    setup = getattr(res.scenario, "formation", None)
-    circles = setup.asv_paths() if setup is not None else ()
-    frame = res.control.get("frame_xy")
+    circles = res.scenario.formation.asv_paths()
+    frame_xy, frame_angle = res.control.get("frame_xy"), res.control.get("frame_angle_rad")
     k_asv = 0
     for j, path in enumerate(res.paths):
         xy = res.pose_ned[k0:, j, :2]
         if path is not None:
-            out[:, j] = distance_to_path(path, xy)
-        elif k_asv < len(circles) and frame is not None:
-            out[:, j] = distance_to_path(circles[k_asv], xy - frame[k0:])
+            out[:, j] = path.distance(xy)
+        elif k_asv < len(circles) and frame_xy is not None:
+            rel = xy - frame_xy[k0:]  # into the frame {P}: p_rel = R(angle)^T (p - origin)
+            c, s = np.cos(frame_angle[k0:]), np.sin(frame_angle[k0:])
+            out[:, j] = circles[k_asv].distance(np.stack([c * rel[:, 0] + s * rel[:, 1],
+                                                          -s * rel[:, 0] + c * rel[:, 1]], axis=1))
             k_asv += 1
     return out
 
@@ -137,8 +128,8 @@ def coordination_error(gamma: np.ndarray, adjacency: np.ndarray | None) -> np.nd
 
 
 def _network_metrics(res: RunResult) -> dict:
-    c, setup = res.control, getattr(res.scenario, "formation", None)
-    if setup is None or "gamma" not in c:
+    c, setup = res.control, res.scenario.formation
+    if "gamma" not in c:  # a controller that reports no coordination states
         return {}
     na, ns = len(setup.auv_paths), len(setup.asv_starts)
     auv, asv = setup.vehicle_names()
@@ -167,13 +158,13 @@ def filter_errors(res: RunResult, kind: str) -> np.ndarray | None:
     rows = res.control.get(kind)
     if rows is None:
         return None
-    auv = [j for j, v in enumerate(res.vehicles) if v.role.value == "auv"]
+    auv = [j for j, v in enumerate(res.vehicles) if v.role is Role.AUV]
     return np.hypot(*(rows[:, :, :2] - res.pose_ned[:, auv, :2]).transpose(2, 0, 1))
 
 
 def _filter_metrics(res: RunResult) -> dict:
     filters = {}
-    auv = [v.name for v in res.vehicles if v.role.value == "auv"]
+    auv = [v.name for v in res.vehicles if v.role is Role.AUV]
     for kind in ("ekf", "ckf"):
         e = filter_errors(res, kind)
         if e is None:
@@ -190,10 +181,8 @@ def compute(res: RunResult) -> dict:
     dt = res.dt_s if len(t) > 1 else 0.0
     sim_s = float(t[-1] + dt) if len(t) else 0.0
     cur = res.scenario.current_field()
-    setup = getattr(res.scenario, "formation", None)
-    laws = {}
-    if setup is not None:
-        laws = {name: spec.name.value for name, spec in zip(setup.vehicle_names()[0], setup.laws(), strict=True)}
+    setup = res.scenario.formation
+    laws = {name: spec.name.value for name, spec in zip(setup.vehicle_names()[0], setup.laws(), strict=True)}
     return {"scenario": res.scenario.name, "mode": res.mode.value,
             "current": {"kind": type(cur).__name__, "velocity_ned_at_0": [float(x) for x in cur.sample(0.0)[0]]},
             "laws": laws, "vehicles": _vehicle_metrics(res), "networks": _network_metrics(res),

@@ -25,6 +25,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from controllers.interface import Role
 from medusa_sim.output.metrics import sideslip
 from medusa_sim.sim.loop import Mode, RunResult
 
@@ -69,9 +70,9 @@ def write_rrd(res: RunResult, path: str | os.PathLike) -> Path:
         The path written.
     """
     path = Path(path)
-    s = getattr(res.scenario, "formation", None)
+    s = res.scenario.formation
     dynamic = res.mode is Mode.DYNAMIC
-    rid = f"{res.scenario.name}-{res.mode.value}-seed{s.seed if s is not None else 0}"
+    rid = f"{res.scenario.name}-{res.mode.value}-seed{s.seed}"
     rec = rr.RecordingStream("medusa-sim", recording_id=rid)
     rec.save(str(path))
     t = rr.TimeColumn("sim_time", duration=res.t_s)
@@ -87,7 +88,7 @@ def write_rrd(res: RunResult, path: str | os.PathLike) -> Path:
     speed = res.nu_r_body[..., 0]
     slip = sideslip(res)
     for j, name in enumerate(res.names):
-        colour = [255, 170, 30] if res.vehicles[j].role.value == "asv" else [40, 140, 255]
+        colour = [255, 170, 30] if res.vehicles[j].role is Role.ASV else [40, 140, 255]
         rec.send_columns(f"world/vehicles/{name}", indexes=[t],
                          columns=rr.Points2D.columns(positions=_display(pose[:, j, 0], pose[:, j, 1])))
         rec.log(f"world/vehicles/{name}", rr.Points2D.from_fields(colors=[colour], radii=[1.0]), static=True)
@@ -100,7 +101,7 @@ def write_rrd(res: RunResult, path: str | os.PathLike) -> Path:
                             "yaw_rate_error_radps": res.yaw_rate_ref_radps[:, j] - res.nu_r_body[:, j, 2]})
         for key, values in scalars.items():
             rec.send_columns(f"vehicles/{name}/{key}", indexes=[t], columns=rr.Scalars.columns(scalars=values))
-    if s is not None and "broadcasts_auv" in res.control:
+    if "broadcasts_auv" in res.control:  # the formation controller's telemetry
         auv, asv = s.vehicle_names()
         c = res.control
         for net, fired, members in (("auv", c["broadcasts_auv"], auv), ("asv", c.get("broadcasts_asv"), asv),

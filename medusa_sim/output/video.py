@@ -140,11 +140,10 @@ def render(t: np.ndarray, poses: np.ndarray, names: list[str], roles: list[str],
 
 def render_run(res: RunResult, out_dir: str | os.PathLike, **kw) -> Path:
     """out_dir/video.mp4 of a finished run (written atomically)."""
-    s = getattr(res.scenario, "formation", None)
     roles = [v.role.value for v in res.vehicles]
     paths = [p.sample(120) for p in res.paths if p is not None]
     circle = res.control.get("frame_xy") if "asv" in roles else None
-    radius = s.asv_radius if s is not None else 0.0
+    radius = res.scenario.formation.asv_radius
     write_atomically(out_dir, {"video.mp4": lambda p: render(res.t_s, res.pose_ned, res.names, roles, paths,
                                                              circle, radius, p, **kw)})
     return Path(out_dir) / "video.mp4"
@@ -156,7 +155,7 @@ def render_dir(run_dir: str | os.PathLike, **kw) -> Path:
     Raises:
         ConfigError: the folder lacks a run's files.
     """
-    from medusa_sim.sim import scenario as registry
+    from medusa_sim.sim import scenarios as registry
 
     d = Path(run_dir)
     try:

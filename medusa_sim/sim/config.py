@@ -103,7 +103,8 @@ from controllers.formation import CMFCSetup, FilterSetup, FormationSetup
 from controllers.kinematics import TurnRateLimit
 from controllers.paths import Arc, CompositePath, Lemniscate, Line, Path, circle, lawn_mower
 from controllers.pf import LapierreParams, LawSpec
-from medusa_sim.sim.scenario import Scenario, get
+from medusa_sim.sim.scenario import Scenario
+from medusa_sim.sim.scenarios import get
 from medusa_sim.sim.sensors import SensorSetup
 from medusa_sim.vehicle.currents import ConstantCurrent, Current, GaussMarkov, GaussMarkovCurrent
 from medusa_sim.vehicle.thrusters import ThrusterFault
@@ -252,20 +253,14 @@ def make_law(where: str, name: Any, gains: Any) -> LawSpec:
     """A law and its gains from a name and a table."""
     if not isinstance(name, str):
         raise ConfigError(f"{where}.law must be a string")
-    table = _no_unknown(f"{where}.gains", gains if gains is not None else {}, set(_law_gain_names(where, name)))
-    values = {}
-    for k, v in table.items():
-        values[k] = v if isinstance(v, str) else _number(f"{where}.gains.{k}", v)
-    try:
+    table = gains if gains is not None else {}
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}.gains must be a table")
+    values = {k: v if isinstance(v, str) else _number(f"{where}.gains.{k}", v) for k, v in table.items()}
+    try:  # LawSpec names the law and its allowed gains when one is unknown
         return LawSpec.of(name, where=f"{where}.law", **values)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
-
-
-def _law_gain_names(where: str, name: str) -> tuple[str, ...]:
-    from controllers.pf import LAW_GAINS, LawName
-
-    return LAW_GAINS[LawName.parse(name, f"{where}.law")]
 
 
 AUV_KEYS = {"start", "speed_mps", "k_xi", "s0_m", "law", "gains", "path"}
@@ -557,7 +552,7 @@ def apply_overrides(sc: Scenario, *, where: str = "--", duration_s: float | None
                                        ("gps_std_m", gps_std_m)) if v is not None})
     out = sc.with_overrides(**ch) if ch else sc
     if current:
-        out = replace(out, current=make_current(where.rstrip("-") or "--", current, out.formation.seed))
+        out = replace(out, current=make_current(where, current, out.formation.seed))
     if faults:
         out = replace(out, faults=tuple(_fault(where, i, spec) for i, spec in enumerate(faults)))
     return out

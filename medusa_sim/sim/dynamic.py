@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.interface import Commands, Measurements, Steering, VehicleInfo
+from controllers.interface import Commands, Measurements, Role, Steering, VehicleInfo
 from controllers.kinematics import TurnRateLimit
 from inner_loops.loops import LoopSettings
 from medusa_sim.sim.loop import PlantStep
 from medusa_sim.sim.sensors import SensorSuite, SensorTruth
 from medusa_sim.vehicle.currents import Current
 from medusa_sim.vehicle.frames import body_to_ned_velocity
-from medusa_sim.vehicle.plant import MujocoPlant
+from medusa_sim.vehicle.plant import MujocoPlant, row_index
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 from medusa_sim.vehicle.thrusters import ThrusterFault, common_differential
 from medusa_sim.vehicle.tracking import control_substeps, default_loops
@@ -28,6 +28,18 @@ DYNAMIC_CONTROL_PERIOD_S = 0.1
 AUV_DEPTH_M = 4.0
 #: Below this speed through the water the sideslip is undefined and the course is the heading [m/s].
 COURSE_MIN_SPEED_MPS = 0.05
+
+
+def vehicle_specs(vehicles: tuple[VehicleInfo, ...], start_poses: np.ndarray | None = None) -> list[VehicleSpec]:
+    """The MJCF specs of a scenario's vehicles: AUVs at AUV_DEPTH_M, ASVs at the surface.
+
+    Args:
+        vehicles: the vehicles, in row order.
+        start_poses: (N, 3) NED start poses (default: the origin, heading North).
+    """
+    poses = np.zeros((len(vehicles), 3)) if start_poses is None else np.asarray(start_poses, dtype=float)
+    return [VehicleSpec(v.name, v.role.value, AUV_DEPTH_M if v.role is Role.AUV else 0.0, tuple(p))
+            for v, p in zip(vehicles, poses.tolist(), strict=True)]
 
 
 class MujocoAdapter:
@@ -47,9 +59,7 @@ class MujocoAdapter:
                  limits: list[TurnRateLimit], dt_s: float, current: Current, sensors: SensorSuite,
                  faults: tuple[ThrusterFault, ...] = ()) -> None:
         self.vehicles, self.dt_s, self.sensors = vehicles, dt_s, sensors
-        specs = [VehicleSpec(v.name, v.role.value, AUV_DEPTH_M if v.role.value == "auv" else 0.0, tuple(p))
-                 for v, p in zip(vehicles, np.asarray(start_poses, dtype=float).tolist(), strict=True)]
-        self.plant = MujocoPlant(build_scene(specs), current=current, faults=faults)
+        self.plant = MujocoPlant(build_scene(vehicle_specs(vehicles, start_poses)), current=current, faults=faults)
         self.sub = control_substeps(dt_s, self.plant.dt)
         settings = LoopSettings(period_s=dt_s)
         self._rate_rows = [j for j, v in enumerate(vehicles) if v.steering is Steering.YAW_RATE]
@@ -58,7 +68,8 @@ class MujocoAdapter:
         self._rate_loops = first if self._rate_rows else None
         self._heading_loops = (default_loops(self.plant, settings, first.gains, n=len(self._heading_rows))
                                if self._heading_rows else None)
-        self._limits = limits
+        self._rate_limits = [limits[j] for j in self._rate_rows]
+        self._rate_index, self._heading_index = row_index(self._rate_rows), row_index(self._heading_rows)
         self._f_max = first.model.max_thrust_n
         self._arm = first.model.arm_m
         self._velocity = np.zeros((len(vehicles), 2))
@@ -92,14 +103,14 @@ class MujocoAdapter:
         n = len(self.vehicles)
         thrust = np.empty((n, 2))
         r_ref = np.empty(n)
-        rows = self._rate_rows
-        if rows:
-            w = np.array([self._limits[j].apply_scalar(w) for j, w in zip(rows, commands.yaw_rate_radps[rows],
-                                                                          strict=True)])
+        if self._rate_rows:
+            rows = self._rate_index
+            requested = commands.yaw_rate_radps[rows].tolist()
+            w = np.array([lim.apply_scalar(w) for lim, w in zip(self._rate_limits, requested, strict=True)])
             thrust[rows] = self._rate_loops.surge_yaw_rate(commands.surge_mps[rows], w, nu_r[rows], t)
             r_ref[rows] = self._rate_loops.last_refs[1]
-        rows = self._heading_rows
-        if rows:
+        if self._heading_rows:
+            rows = self._heading_index
             thrust[rows] = self._heading_loops.surge_heading(commands.surge_mps[rows], commands.heading_rad[rows],
                                                              pose[rows, 2], nu_r[rows], t)
             r_ref[rows] = self._heading_loops.last_refs[1]

@@ -179,10 +179,12 @@ class KinematicAdapter:
         self._velocity = np.zeros((len(vehicles), 2))  # over ground, over the last step
         self._yaw_rate = np.zeros(len(vehicles))
         self._k = 0
+        self._start: np.ndarray | None = None  # the pose measure() saw, until advance() moves it
 
     def measure(self, k: int) -> Measurements:
-        """The poses, the last step's ground velocity and the sensors at instant k."""
-        pose = self.plant.pose
+        """The poses (a copy: they are also the period's start that :meth:`advance` reports), the
+        last step's ground velocity and the sensors at instant k."""
+        pose = self._start = self.plant.pose.copy()
         truth = SensorTruth(pose[:, :2], self.plant.water_velocity_ned, self._yaw_rate)
         readings = self.sensors.read(k, truth)
         return Measurements(pose, self._velocity, readings.yaw_rate_radps, readings.dvl_water_ned,
@@ -191,7 +193,8 @@ class KinematicAdapter:
     def advance(self, commands: Commands) -> PlantStep:
         """One unicycle step with the commands held."""
         t = self._k * self.dt_s
-        start = self.plant.pose.copy()
+        start = self._start if self._start is not None else self.plant.pose.copy()
+        self._start = None
         if not self.current.is_constant or self._k == 0:
             self.plant.current_ned = np.asarray(self.current.sample(t)[0], dtype=float)
         current = self.plant.current_ned

@@ -17,13 +17,16 @@ import math
 import time
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import NamedTuple, Protocol
+from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
 
 from controllers.errors import ConfigError
 from controllers.interface import Commands, Controller, Measurements, VehicleInfo, heading_rows
 from controllers.paths import Path
+
+if TYPE_CHECKING:  # the scenario module builds on this one
+    from medusa_sim.sim.scenario import Scenario
 
 
 class Mode(StrEnum):
@@ -115,7 +118,7 @@ class RunResult:
         wall_s: wall-clock time of the loop [s].
     """
 
-    scenario: object
+    scenario: Scenario
     mode: Mode
     vehicles: tuple[VehicleInfo, ...]
     paths: tuple[Path | None, ...]

@@ -3,8 +3,8 @@
 A :class:`Scenario` is plain data: the vehicles, their paths, laws and gains, the networks and
 filters (all in the formation controller's :class:`controllers.formation.FormationSetup`), the
 sensors and the noise they draw, the current and the thruster faults. Registry scenarios are
-factories registered by name with :func:`register` (:mod:`medusa_sim.sim.scenarios`); a TOML file
-describes the same thing (:mod:`medusa_sim.sim.config`).
+factories registered by name (:mod:`medusa_sim.sim.scenarios`); a TOML file describes the same
+thing (:mod:`medusa_sim.sim.config`).
 
     from medusa_sim import simulate, scenarios
     result = simulate(scenarios.get("pf"), mode="dynamic")
@@ -14,7 +14,6 @@ describes the same thing (:mod:`medusa_sim.sim.config`).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
@@ -155,39 +154,3 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
     paths = tuple(setup.auv_paths) + (None,) * len(asv_rows)
     return RunResult(scenario, mode, vehicles, paths, np.arange(n_steps) * dt, control=control,
                      events=events, wall_s=wall, **series)
-
-
-SCENARIOS: dict[str, Callable[..., Scenario]] = {}
-
-
-def register(name: str) -> Callable[[Callable[..., Scenario]], Callable[..., Scenario]]:
-    """Register a scenario factory under ``name`` (a decorator, as dm_control's suite)."""
-
-    def add(factory: Callable[..., Scenario]) -> Callable[..., Scenario]:
-        if name in SCENARIOS:
-            raise ConfigError(f"scenario {name!r} is registered twice")
-        SCENARIOS[name] = factory
-        return factory
-
-    return add
-
-
-def get(name: str, **overrides) -> Scenario:
-    """A registered scenario by name, with field overrides (see :meth:`Scenario.with_overrides`).
-
-    Raises:
-        ConfigError: unknown name or field.
-    """
-    import medusa_sim.sim.scenarios  # noqa: F401  (registers the built-in scenarios)
-
-    if name not in SCENARIOS:
-        raise ConfigError(f"unknown scenario {name!r}; known: {sorted(SCENARIOS)}")
-    base = SCENARIOS[name]()
-    return base.with_overrides(**overrides) if overrides else base
-
-
-def names() -> list[str]:
-    """The registered scenarios' names."""
-    import medusa_sim.sim.scenarios  # noqa: F401
-
-    return sorted(SCENARIOS)

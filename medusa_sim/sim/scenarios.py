@@ -1,23 +1,58 @@
-"""The registered scenarios: the nine thesis setups of SPEC section 6, single-vehicle path-following
-benches on a line and a lawn-mower, and a cooperative survey.
+"""The scenario registry (``register``, ``get``, ``names``) and its scenarios: the nine thesis
+setups of SPEC section 6, single-vehicle path-following benches on a line and a lawn-mower, and a
+cooperative survey.
 
 Defaults of the thesis scenarios are the thesis code's setups (its time grid, Euler steps, delta
 with the extra v, metre-scaled CPF error). Each factory returns a :class:`Scenario`; override any
-field with :func:`medusa_sim.sim.scenario.get` (``get("cmfc", duration_s=300)``).
+field with :func:`get` (``get("cmfc", duration_s=300)``).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
+from controllers.errors import ConfigError
 from controllers.filters import EKF_R_M2
 from controllers.formation import CMFCSetup, FilterSetup, FormationSetup
 from controllers.kinematics import TurnRateLimit
 from controllers.paths import Line, circle, lawn_mower
 from controllers.pf import LawName, LawSpec
-from medusa_sim.sim.scenario import Scenario, register
+from medusa_sim.sim.scenario import Scenario
 from medusa_sim.sim.sensors import SensorSetup
 from medusa_sim.vehicle.currents import ConstantCurrent
+
+SCENARIOS: dict[str, Callable[..., Scenario]] = {}
+
+
+def register(name: str) -> Callable[[Callable[..., Scenario]], Callable[..., Scenario]]:
+    """Register a scenario factory under ``name`` (a decorator, as dm_control's suite)."""
+
+    def add(factory: Callable[..., Scenario]) -> Callable[..., Scenario]:
+        if name in SCENARIOS:
+            raise ConfigError(f"scenario {name!r} is registered twice")
+        SCENARIOS[name] = factory
+        return factory
+
+    return add
+
+
+def get(name: str, **overrides) -> Scenario:
+    """A registered scenario by name, with field overrides (see :meth:`Scenario.with_overrides`).
+
+    Raises:
+        ConfigError: unknown name or field.
+    """
+    if name not in SCENARIOS:
+        raise ConfigError(f"unknown scenario {name!r}; known: {sorted(SCENARIOS)}")
+    base = SCENARIOS[name]()
+    return base.with_overrides(**overrides) if overrides else base
+
+
+def names() -> list[str]:
+    """The registered scenarios' names."""
+    return sorted(SCENARIOS)
+
 
 QUARTER = math.pi / 4
 #: The thesis's DVL noise covariance N = 0.1 I the CKFs assume (Section 6.2.1) [m^2/s^2].

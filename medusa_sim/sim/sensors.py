@@ -21,6 +21,7 @@ import numpy as np
 
 from controllers.errors import ConfigError
 from controllers.interface import RangeFix
+from medusa_sim.vehicle.plant import row_index
 
 
 @dataclass(frozen=True)
@@ -80,13 +81,6 @@ class SensorReadings(NamedTuple):
     yaw_rate_radps: np.ndarray
 
 
-def _index(rows: list[int]) -> slice | list[int]:
-    """Rows as a slice when they are consecutive (the usual case, AUVs first): a view, not a copy."""
-    if rows and rows == list(range(rows[0], rows[-1] + 1)):
-        return slice(rows[0], rows[-1] + 1)
-    return rows
-
-
 class SensorSuite:
     """Samples every sensor of a scenario and adds its noise (see the module docstring).
 
@@ -115,7 +109,7 @@ class SensorSuite:
         if setup.ranges and bad:
             raise ConfigError(f"sensors.ranging_asvs: ASV(s) {bad} do not exist (there are {len(asv_rows)})")
         self._auv, self._n = list(auv_rows), len(auv_rows) + len(asv_rows)
-        self._auv_index = _index(self._auv)
+        self._auv_index = row_index(self._auv)
         self._dvl_shape = (len(self._auv), 2)
         self._no_dvl = np.full((self._n, 2), math.nan)  # the DVL rows of vehicles without one
         self._rangers = [asv_rows[i] for i in setup.ranging_asvs] if setup.ranges else []

@@ -19,17 +19,11 @@ ATTACH_QUAT = (np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5))
 JOINT_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, -1.0, 0.0), "psi": (0.0, 0.0, -1.0)}
 
 
-def ned_to_world(p_ned: np.ndarray) -> np.ndarray:
-    """NED position(s) to MuJoCo world (ENU) coordinates.
-
-    Args:
-        p_ned: (..., 3) x North, y East, z down [m].
-
-    Returns:
-        (..., 3) x East, y North, z up [m].
-    """
-    p = np.asarray(p_ned, dtype=float)
-    return np.stack([p[..., 1], p[..., 0], -p[..., 2]], axis=-1)
+#: NED <-> MuJoCo world (ENU): the horizontal axes swap and the vertical flips (its own inverse).
+_SWAP_HORIZONTAL = [1, 0, 2]
+_FLIP_VERTICAL = np.array([1.0, 1.0, -1.0])
+#: MuJoCo body (FLU) <-> NED body (FRD): y and z flip (its own inverse).
+_FLIP_Y_Z = np.array([1.0, -1.0, -1.0])
 
 
 def world_to_ned(p_world: np.ndarray) -> np.ndarray:
@@ -41,8 +35,20 @@ def world_to_ned(p_world: np.ndarray) -> np.ndarray:
     Returns:
         (..., 3) x North, y East, z down [m].
     """
-    p = np.asarray(p_world, dtype=float)
-    return np.stack([p[..., 1], p[..., 0], -p[..., 2]], axis=-1)
+    return np.asarray(p_world, dtype=float)[..., _SWAP_HORIZONTAL] * _FLIP_VERTICAL
+
+
+def ned_to_world(p_ned: np.ndarray) -> np.ndarray:
+    """NED position(s) to MuJoCo world (ENU) coordinates: the same swap and flip, which is its
+    own inverse.
+
+    Args:
+        p_ned: (..., 3) x North, y East, z down [m].
+
+    Returns:
+        (..., 3) x East, y North, z up [m].
+    """
+    return world_to_ned(p_ned)
 
 
 def flu_to_frd(v_flu: np.ndarray) -> np.ndarray:
@@ -54,8 +60,7 @@ def flu_to_frd(v_flu: np.ndarray) -> np.ndarray:
     Returns:
         (..., 3) forward, right (starboard), down.
     """
-    v = np.asarray(v_flu, dtype=float)
-    return np.stack([v[..., 0], -v[..., 1], -v[..., 2]], axis=-1)
+    return np.asarray(v_flu, dtype=float) * _FLIP_Y_Z
 
 
 def heading_from_world_xmat(xmat: np.ndarray) -> np.ndarray:

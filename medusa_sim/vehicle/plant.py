@@ -51,10 +51,10 @@ class SensorData(NamedTuple):
     gyro: np.ndarray
 
 
-def _index(rows: list[int]) -> slice | np.ndarray:
-    """Rows of the (N, 2) command arrays: a slice when they are consecutive (the usual case, one
-    delay for every vehicle), so that writing them is a plain copy."""
-    if rows == list(range(rows[0], rows[-1] + 1)):
+def row_index(rows: list[int]) -> slice | np.ndarray:
+    """Rows of per-vehicle arrays: a slice when they are consecutive (the usual case: one delay
+    for every vehicle, the AUVs first), so that reading them is a view and writing a plain copy."""
+    if rows and rows == list(range(rows[0], rows[-1] + 1)):
         return slice(rows[0], rows[-1] + 1)
     return np.array(rows)
 
@@ -108,7 +108,7 @@ class MujocoPlant:
         groups: dict[float, list[int]] = {}
         for k, tp in enumerate(self._thr):
             groups.setdefault(tp.delay_s, []).append(k)
-        self._delay_groups = [(DelayLine(d, 2 * len(ix)), _index(ix)) for d, ix in groups.items()]
+        self._delay_groups = [(DelayLine(d, 2 * len(ix)), row_index(ix)) for d, ix in groups.items()]
         self._gps_adr, self._dvl_adr, self._gyro_adr = (self._sensor_rows(s) for s in SENSORS)
         self.reset()
 
