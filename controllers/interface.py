@@ -9,8 +9,10 @@ their inner loops. A controller is any object with::
     step(t_s, measurements) -> Commands  # once per control period
 
 and optionally a ``telemetry`` attribute (a NamedTuple of floats or arrays, refreshed by each
-step) that the simulator records every step and logs. Nothing here imports the simulator, MuJoCo
-or Rerun: the same objects drive both plants.
+step) that the simulator records every step into ``RunResult.control`` (the Rerun log and the
+metrics read the formation controller's fields from there; another controller's fields are in the
+result, not in the log). Nothing here imports the simulator, MuJoCo or Rerun: the same objects
+drive both plants.
 """
 
 from __future__ import annotations
