@@ -30,16 +30,23 @@ def elected_target_speed(v_p: float, v_c: float, v_cf: float, e_f: float, k_s: f
 
 
 def tracker_speed(v_p: float, v_c: float, gamma_error: float, e_f: float, k_g: float,
-                  k_s: float) -> float:
+                  k_s: float, clip_factor: bool = True) -> float:
     """Tracker (Eq. 7.10, read as SPEC errata 6):
 
-    v = min(1, 1 - tanh(k_g |gamma_error|) + tanh(k_s e_f)) v_p + (1 - tanh(k_s e_f)) v_c.
+    v = f v_p + (1 - tanh(k_s e_f)) v_c,  f = 1 - tanh(k_g |gamma_error|) + tanh(k_s e_f).
 
-    The first factor can exceed 1 (far from the circle while the formations are aligned); it is
-    clipped to 1 so that the SCPF compensation lets a far tracker move at its nominal speed, never
-    beyond it (the formation-discoordination factor is then the only thing that slows it).
+    The factor f exceeds 1 when a tracker is far from its virtual target (e_f large) while the
+    formations are nearly aligned: a far tracker then hurries, up to 2 v_p. That is the thesis
+    code's law, and what its figures need: the trackers of ``cmfc_filters`` start about 100 m
+    from the moving circle, and at most v_p they take some 150 s longer to reach it, their
+    gammas lagging the estimators all that time (measured: 398 ASV broadcasts instead of the
+    code's 300; with f unclipped, 312). ``clip_factor`` (the default, see
+    ``controllers.formation.CMFCSetup.clip_tracker_factor``) caps f at 1 instead: a far tracker
+    moves at its nominal speed, never beyond it.
     """
-    factor = min(1.0, 1.0 - math.tanh(k_g * abs(gamma_error)) + math.tanh(k_s * e_f))
+    factor = 1.0 - math.tanh(k_g * abs(gamma_error)) + math.tanh(k_s * e_f)
+    if clip_factor:
+        factor = min(1.0, factor)
     return factor * v_p + (1.0 - math.tanh(k_s * e_f)) * v_c
 
 

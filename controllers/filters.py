@@ -11,21 +11,40 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 from filterpy.kalman import update as kalman_update
+from scipy.stats import chi2
 
 from controllers.errors import ConfigError
 
 #: State size of both filters: (x, y, v_x, v_y) for the EKF, (x, y, v_c,x, v_c,y) for the CKF.
 STATE_DIM = 4
-#: SPEC 5 / Eq. 6.9: EKF process noise per step and range variance.
+#: SPEC 5 / Eq. 6.9: the text's EKF process noise per step, and its range variance.
 EKF_Q = 1e-6 * np.diag([10.0, 10.0, 1.0, 1.0])
 EKF_R_M2 = 0.01
 #: Eq. 6.17: CKF process noise and DVL noise covariance.
 CKF_W = 1e-6 * np.diag([10.0, 10.0, 1.0, 1.0])
 CKF_N = 0.1 * np.eye(2)
+
+
+def white_acceleration_q(psd_m2ps3: float, dt: float) -> np.ndarray:
+    """Process noise of a constant-velocity model driven by white acceleration of power spectral
+    density q (the continuous white-noise-acceleration model, Bar-Shalom et al. 2001, 6.2.2):
+    Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I, dt I]] for the state (x, y, v_x, v_y).
+
+    Args:
+        psd_m2ps3: q [m^2/s^3].
+        dt: the step [s].
+
+    Returns:
+        (4, 4) Q per step [m^2, m^2/s, m^2/s^2].
+    """
+    block = np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
+    return psd_m2ps3 * np.kron(block, np.eye(2))
 
 
 def check_covariance(name: str, cov: np.ndarray, size: int) -> np.ndarray:
@@ -73,27 +92,144 @@ class _FilterState:
         return self.kf.P
 
 
-class RangeEKF(_FilterState):
-    """Range-only EKF of one target's planar position and velocity (Eqs. 6.3-6.8).
+@dataclass(frozen=True)
+class EKFGuard:
+    """How a :class:`RangeEKF` notices that its ranges stopped agreeing with it, and re-acquires.
 
-    Divergence guard: each range set is gated on its normalised innovation squared
-    (NIS = y^T S^-1 y, chi-square with one degree of freedom per range); a set beyond the 99.99 %
-    gate is rejected, and after ``max_rejections`` consecutive rejections the filter is judged
-    lost and its position covariance re-inflated to ``reset_variance_m2`` (the estimate kept),
-    so that the next ranges can pull it back instead of being gated out for ever.
+    Each range set is gated on its normalised innovation squared NIS = y^T S^-1 y, which is
+    chi-square with one degree of freedom per range when the filter is consistent; a set beyond
+    the ``gate_probability`` quantile is rejected. After ``max_rejections`` consecutive rejections
+    the filter is judged lost and re-acquires from the set it just rejected: with two or more
+    trackers it is re-initialised at the position the ranges give (two circles meet in two mirror
+    points; the one nearer the prediction is taken), with the covariance of that position fix and
+    an unknown velocity (zero, variance ``reset_velocity_variance_m2ps2``); with one tracker, or
+    trackers in line with the target (no fix), the whole state's covariance is inflated (position
+    by ``reset_position_variance_m2``, velocity by ``reset_velocity_variance_m2ps2``,
+    correlations dropped) so that the next ranges pull position *and* velocity back. The previous
+    guard inflated only the position and kept a wrong velocity with a small covariance, and lost
+    its targets (issue 12).
+
+    Attributes:
+        gate_probability: chi-square quantile of the NIS gate (0 < p < 1); None: no gate, every
+            set is fused (the thesis code).
+        max_rejections: consecutive rejected sets before the filter re-acquires.
+        reset_position_variance_m2: position variance added when no fix can be made [m^2].
+        reset_velocity_variance_m2ps2: velocity variance after a re-acquisition [m^2/s^2].
+        settle_updates: accepted sets after a re-acquisition before the estimate is trusted
+            again (a CKF fuses only trusted fixes).
+        trusted_position_std_m: largest position standard deviation (the covariance's major
+            semi-axis) of a trusted estimate [m].
+    """
+
+    gate_probability: float | None = 0.9999
+    max_rejections: int = 3
+    reset_position_variance_m2: float = 100.0
+    reset_velocity_variance_m2ps2: float = 0.25
+    settle_updates: int = 3
+    trusted_position_std_m: float = 1.0
+
+    def __post_init__(self) -> None:
+        p = self.gate_probability
+        if p is not None and not (isinstance(p, (int, float)) and 0.0 < p < 1.0):
+            raise ConfigError(f"ekf guard: gate_probability = {p!r} must be in (0, 1) (or None: no gate)")
+        for name in ("max_rejections", "settle_updates"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not float(v).is_integer() or v < (1 if name == "max_rejections" else 0):
+                raise ConfigError(f"ekf guard: {name} = {v!r} must be a whole number "
+                                  f"(>= {1 if name == 'max_rejections' else 0})")
+            object.__setattr__(self, name, int(v))
+        for name in ("reset_position_variance_m2", "reset_velocity_variance_m2ps2", "trusted_position_std_m"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"ekf guard: {name} = {v!r} must be a finite number > 0")
+
+    def gate(self, n_ranges: int) -> float:
+        """The NIS gate of a set of n ranges (inf without a gate)."""
+        if self.gate_probability is None:
+            return math.inf
+        return float(chi2.ppf(self.gate_probability, n_ranges))
+
+
+def position_fix(ranges_m: np.ndarray, trackers_xy: np.ndarray, variance_m2: np.ndarray,
+                 near_xy: np.ndarray, history: list[tuple[np.ndarray, np.ndarray]] = (),
+                 min_sine: float = 0.1) -> tuple[np.ndarray, np.ndarray] | None:
+    """The target's position from one set of ranges, and its covariance (trilateration).
+
+    The first two trackers' range circles meet in two points mirrored about the line through the
+    trackers (in one point on that line if the noisy circles do not meet). The mirror point is
+    as consistent with this set as the true one, but not with earlier sets taken from other
+    tracker positions: the candidate is the one whose ranges to the trackers of ``history`` (the
+    sets the filter rejected just before, a few seconds old) agree best with those sets' ranges,
+    the one nearer ``near_xy`` (the prediction) breaking a tie. It is refined by Gauss-Newton on
+    all this set's ranges, and its covariance is (J^T R^-1 J)^-1 with J the ranges' Jacobian
+    there.
+
+    Args:
+        ranges_m: (M,) ranges [m].
+        trackers_xy: (M, 2) the trackers' positions [m].
+        variance_m2: (M,) range variances [m^2].
+        near_xy: (2,) the prediction [m].
+        history: earlier (ranges (M,), trackers (M, 2)) sets of the same target.
+        min_sine: smallest sine of the angle between two bearings for a usable fix.
+
+    Returns:
+        (position (2,), covariance (2, 2)), or None with fewer than two trackers or trackers in
+        line with the target (the bearings' angle below asin(min_sine)).
+    """
+    if len(ranges_m) < 2:
+        return None
+    q0, q1 = trackers_xy[0], trackers_xy[1]
+    r0, r1 = float(ranges_m[0]), float(ranges_m[1])
+    base = q1 - q0
+    d = float(np.hypot(*base))
+    if d < 1e-6:
+        return None
+    e = base / d
+    n = np.array([-e[1], e[0]])
+    a = (r0 * r0 - r1 * r1 + d * d) / (2.0 * d)  # along the baseline from q0
+    h = math.sqrt(max(r0 * r0 - a * a, 0.0))  # off the baseline
+    candidates = (q0 + a * e + h * n, q0 + a * e - h * n)
+
+    def disagreement(c: np.ndarray) -> float:
+        """Squared range residuals over the history [m^2], and 1e-3 of the squared distance to
+        the prediction (which decides only between candidates the history cannot tell apart)."""
+        past = sum(float(np.sum((r - np.hypot(*(c - q).T)) ** 2)) for r, q in history)
+        return past + 1e-3 * float(np.sum((c - near_xy) ** 2))
+
+    p = min(candidates, key=disagreement)
+    inv_r = 1.0 / np.asarray(variance_m2, dtype=float)
+    for _ in range(3):  # Gauss-Newton on all the ranges (exact already for two)
+        diff = p - trackers_xy
+        dist = np.maximum(np.hypot(diff[:, 0], diff[:, 1]), 1e-6)
+        jac = diff / dist[:, None]
+        info = jac.T @ (inv_r[:, None] * jac)
+        if np.linalg.det(info) <= 0:
+            return None
+        p = p + np.linalg.solve(info, jac.T @ (inv_r * (ranges_m - dist)))
+    bearings = (p - trackers_xy) / np.maximum(np.hypot(*(p - trackers_xy).T), 1e-6)[:, None]
+    b0, b1 = bearings[0], bearings[1]
+    sine = abs(float(b0[0] * b1[1] - b0[1] * b1[0]))  # |sin| of the angle between them
+    if sine < min_sine:
+        return None
+    return p, np.linalg.inv(info)
+
+
+class RangeEKF(_FilterState):
+    """Range-only EKF of one target's planar position and velocity (Eqs. 6.3-6.8), guarded by an
+    :class:`EKFGuard` (NIS gate, re-acquisition from the ranges).
 
     Attributes:
         kf: the filterpy filter (x, P, F, Q); ``x`` is (x, y, v_x, v_y).
-        nis: NIS of the last accepted update (NaN before any).
-        rejected: consecutive rejected updates.
-        resets: times the guard re-inflated the covariance.
+        guard: the gate and re-acquisition parameters.
+        nis: NIS of the last range set, accepted or not (NaN before any).
+        rejected: consecutive rejected sets.
+        rejections: rejected sets in all.
+        resets: re-acquisitions in all.
+        since_reset: accepted sets since the last re-acquisition (or the start).
     """
 
-    GATE_PER_DOF = 15.1  # chi2 99.99 % for 1 dof; scaled by the number of ranges below
-
     def __init__(self, x0: np.ndarray, dt: float, q: np.ndarray = EKF_Q,
-                 p0: np.ndarray | None = None, max_rejections: int = 5,
-                 reset_variance_m2: float = 100.0) -> None:
+                 p0: np.ndarray | None = None, guard: EKFGuard | None = None) -> None:
         """Start the filter.
 
         Args:
@@ -101,8 +237,7 @@ class RangeEKF(_FilterState):
             dt: prediction step T_s [s].
             q: (4, 4) process noise per step (Eq. 6.9).
             p0: (4, 4) initial covariance; default Q (as the thesis).
-            max_rejections: consecutive gated updates before the guard resets P.
-            reset_variance_m2: position variance the guard resets to [m^2].
+            guard: the divergence guard (default :class:`EKFGuard`'s).
         """
         if not (math.isfinite(dt) and dt > 0):
             raise ConfigError(f"ekf: dt = {dt} must be > 0")
@@ -111,8 +246,12 @@ class RangeEKF(_FilterState):
         self.kf.F = np.block([[np.eye(2), dt * np.eye(2)], [np.zeros((2, 2)), np.eye(2)]])
         self.kf.Q = check_covariance("ekf.Q", q, 4)
         self.kf.P = check_covariance("ekf.P0", q if p0 is None else p0, 4).copy()
-        self.max_rejections, self.reset_variance_m2 = max_rejections, reset_variance_m2
-        self.nis, self.rejected, self.resets = math.nan, 0, 0
+        self.guard = guard if guard is not None else EKFGuard()
+        self._gates = [self.guard.gate(m) for m in range(1, 9)]  # sets of 1..8 ranges
+        self.nis, self.rejected, self.rejections, self.resets = math.nan, 0, 0, 0
+        self._rejected_sets: list[tuple[np.ndarray, np.ndarray]] = []  # the consecutive rejected sets
+        # the start counts as settled: the initial estimate is the scenario's to state
+        self.since_reset = self.guard.settle_updates
 
     def hold_still(self) -> None:
         """The target is known not to move (pre-estimation, Section 6.1.1): zero its velocity
@@ -122,9 +261,17 @@ class RangeEKF(_FilterState):
         self.kf.P[:, 2:] = 0.0
         self.kf.P[2:, 2:] = self.kf.Q[2:, 2:]
 
+    def trusted(self) -> bool:
+        """The estimate is consistent with its ranges: the last set was accepted, the filter has
+        settled since its last re-acquisition, and its position covariance's major semi-axis is
+        within the guard's ``trusted_position_std_m``."""
+        if self.rejected or self.since_reset < self.guard.settle_updates:
+            return False
+        return float(np.linalg.eigvalsh(self.kf.P[:2, :2])[-1]) <= self.guard.trusted_position_std_m ** 2
+
     def update(self, ranges_m: np.ndarray, trackers_xy: np.ndarray,
                variance_m2: float | np.ndarray = EKF_R_M2) -> bool:
-        """Eq. 6.8 with one or more ranges.
+        """Eq. 6.8 with one or more ranges, through the guard.
 
         Args:
             ranges_m: (M,) measured ranges [m].
@@ -132,13 +279,14 @@ class RangeEKF(_FilterState):
             variance_m2: range variance (scalar or (M,)) [m^2].
 
         Returns:
-            True if the update was accepted, False if the guard rejected it.
+            True if the set was fused, False if the guard rejected it (or re-acquired from it).
         """
         z = np.asarray(ranges_m, dtype=float).reshape(-1, 1)
         q = np.asarray(trackers_xy, dtype=float).reshape(-1, 2)
         if not (np.isfinite(z).all() and np.isfinite(q).all()):
             raise ConfigError("ekf: range or tracker position is not finite")
-        r = np.diag(np.broadcast_to(np.asarray(variance_m2, dtype=float), (len(z),)))
+        var = np.broadcast_to(np.asarray(variance_m2, dtype=float), (len(z),))
+        r = np.diag(var)
         kf = self.kf
         dx, dy = kf.x[0, 0] - q[:, 0], kf.x[1, 0] - q[:, 1]
         h = np.hypot(dx, dy).reshape(-1, 1)  # h_j(x) = ||p - q_j||
@@ -147,18 +295,59 @@ class RangeEKF(_FilterState):
         hm[:, 0], hm[:, 1] = dx / d, dy / d
         innov = z - h
         s = hm @ kf.P @ hm.T + r
-        nis = (innov.T @ np.linalg.solve(s, innov)).item()
-        if nis > self.GATE_PER_DOF * len(z):
+        self.nis = nis = (innov.T @ np.linalg.solve(s, innov)).item()
+        gate = self._gates[len(z) - 1] if len(z) <= len(self._gates) else self.guard.gate(len(z))
+        if nis > gate:
             self.rejected += 1
-            if self.rejected >= self.max_rejections:
-                kf.P[:2, :2] += self.reset_variance_m2 * np.eye(2)
-                self.rejected, self.resets = 0, self.resets + 1
+            self.rejections += 1
+            self._rejected_sets = [*self._rejected_sets[-(self.guard.max_rejections - 1):], (z[:, 0], q)]
+            if self.rejected >= self.guard.max_rejections:
+                self._reacquire(z[:, 0], q, var)
             return False
-        self.rejected = 0
+        self.rejected, self._rejected_sets = 0, []
+        self.since_reset += 1
         # the EKF update is the linear one on the linearised measurement z - h(x) + H x
         self._correct(innov + hm @ kf.x, r, hm)
-        self.nis = nis
         return True
+
+    def _reacquire(self, ranges_m: np.ndarray, trackers_xy: np.ndarray, variance_m2: np.ndarray) -> None:
+        """The filter is lost: restart it from the ranges (see :class:`EKFGuard`), in place."""
+        g, kf = self.guard, self.kf
+        fix = position_fix(ranges_m, trackers_xy, variance_m2, kf.x[:2, 0], self._rejected_sets)
+        p_new = np.zeros((4, 4))
+        if fix is not None:  # a fresh start at the fix, the velocity unknown
+            kf.x[:2, 0], p_new[:2, :2] = fix
+            kf.x[2:, 0] = 0.0
+            p_new[2:, 2:] = g.reset_velocity_variance_m2ps2 * np.eye(2)
+        else:  # keep the estimate, let go of its confidence
+            p_new[:2, :2] = kf.P[:2, :2] + g.reset_position_variance_m2 * np.eye(2)
+            p_new[2:, 2:] = kf.P[2:, 2:] + g.reset_velocity_variance_m2ps2 * np.eye(2)
+        kf.P[...] = p_new
+        self.rejected, self.resets, self.since_reset, self._rejected_sets = 0, self.resets + 1, 0, []
+
+
+class DVLNoiseModel(StrEnum):
+    """How a CKF's process noise carries the DVL noise N (see :class:`ComplementaryKF`)."""
+
+    INPUT = "input"
+    PRINTED = "printed"
+    CODE = "code"
+
+    @classmethod
+    def parse(cls, value: str) -> DVLNoiseModel:
+        """The model named ``value``.
+
+        Raises:
+            ConfigError: an unknown name.
+        """
+        try:
+            return cls(value)
+        except ValueError:
+            raise ConfigError(f"ckf.dvl_noise = {value!r}: expected one of {[m.value for m in cls]}") from None
+
+    def position_factor(self, dt: float) -> float:
+        """The factor on N of W_nu's position block: Ts^2, 1 or 2."""
+        return {DVLNoiseModel.INPUT: dt * dt, DVLNoiseModel.PRINTED: 1.0, DVLNoiseModel.CODE: 2.0}[self]
 
 
 class ComplementaryKF(_FilterState):
@@ -167,11 +356,13 @@ class ComplementaryKF(_FilterState):
     Prediction x <- F x + E v_dvl with F = I + Ts A (errata 4), E = Ts B, P <- F P F^T + W_nu;
     update with an EKF fix p_EKF and its covariance P_EKF as the measurement noise (Eq. 6.16).
 
-    W_nu adds the DVL noise N to the process noise W (Eq. 6.13). The velocity noise enters the
-    state through E, so by default W_nu = W + E N E^T = W + Ts^2 blkdiag(N, 0), which keeps the
-    units (m^2) right; ``dvl_noise="printed"`` uses Eq. 6.13 literally, W + blkdiag(N, 0), which
-    treats N [m^2/s^2] as a position variance per step and makes the filter distrust its own
-    dead reckoning by a factor 1 / Ts^2 (400 at 20 Hz), so the current is learnt very slowly.
+    W_nu adds the DVL noise N to the process noise W (Eq. 6.13), in one of three forms
+    (:class:`DVLNoiseModel`). The velocity noise enters the state through E, so by default
+    W_nu = W + E N E^T = W + Ts^2 blkdiag(N, 0), which keeps the units (m^2) right;
+    ``"printed"`` uses Eq. 6.13 literally, W + blkdiag(N, 0), which treats N [m^2/s^2] as a
+    position variance per step and makes the filter distrust its own dead reckoning by a factor
+    1 / Ts^2 (400 at 20 Hz), so the current is learnt very slowly; ``"code"`` is the thesis
+    code's, which adds that printed term twice, W + 2 blkdiag(N, 0) (SPEC section 7, item 4).
 
     Attributes:
         kf: the filterpy filter; ``x`` is (x, y, v_c,x, v_c,y).
@@ -188,7 +379,8 @@ class ComplementaryKF(_FilterState):
             w: (4, 4) process noise W.
             n: (2, 2) DVL velocity noise covariance N.
             p0: initial covariance; default W_nu (as the thesis).
-            dvl_noise: "input" (E N E^T, default) or "printed" (Eq. 6.13 literally).
+            dvl_noise: a :class:`DVLNoiseModel` name: "input" (E N E^T, default), "printed"
+                (Eq. 6.13 literally) or "code" (the thesis code's, twice the printed term).
         """
         if not (math.isfinite(dt) and dt > 0):
             raise ConfigError(f"ckf: dt = {dt} must be > 0")
@@ -198,9 +390,8 @@ class ComplementaryKF(_FilterState):
         self.kf.x = np.asarray(x0, dtype=float).reshape(4, 1).copy()
         self.kf.F = np.eye(4) + dt * a
         self.kf.B = dt * b
-        if dvl_noise not in ("input", "printed"):
-            raise ConfigError(f"ckf.dvl_noise = {dvl_noise!r}: expected 'input' or 'printed'")
-        n_pos = check_covariance("ckf.N", n, 2) * (dt * dt if dvl_noise == "input" else 1.0)
+        model = DVLNoiseModel.parse(dvl_noise)
+        n_pos = check_covariance("ckf.N", n, 2) * model.position_factor(dt)
         w_nu = check_covariance("ckf.W", w, 4) + np.block(
             [[n_pos, np.zeros((2, 2))], [np.zeros((2, 2)), np.zeros((2, 2))]])
         self.kf.Q = w_nu

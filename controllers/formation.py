@@ -20,7 +20,16 @@ from controllers.cmfc import VirtualCircle, elected_target_speed, scpf_speed, tr
 from controllers.cpf import ContinuousCPF, CPFParams, Graph
 from controllers.errors import ConfigError
 from controllers.etc import Channel, EventTriggeredCPF, TimeTrigger
-from controllers.filters import EKF_Q, ComplementaryKF, FilterBank, RangeEKF
+from controllers.filters import (
+    CKF_W,
+    ComplementaryKF,
+    DVLNoiseModel,
+    EKFGuard,
+    FilterBank,
+    RangeEKF,
+    check_covariance,
+    white_acceleration_q,
+)
 from controllers.interface import Commands, Measurements, Role, Steering, VehicleInfo
 from controllers.kinematics import TurnRateLimit
 from controllers.mpf import FrameState, MovingPathTracker
@@ -71,6 +80,12 @@ class CMFCSetup:
         k_f: circle slow-down gain on the trackers' mean distance [1/m].
         k_g: trackers' wait-for-alignment gain.
         k_s: SCPF gain [1/m].
+        clip_tracker_factor: cap Eq. 7.10's first factor at 1 (see
+            :func:`controllers.cmfc.tracker_speed`). The thesis code does not, and false
+            reproduces its ASV broadcast count (312 against its 300; 398 clipped), but its
+            trackers then reach the circle while AUV 2 crosses the line through them, where the
+            thesis code's memoryless EKF (``--profile thesis-code``) flips to the mirror
+            solution in 5 of 10 seeds (the thesis's 3 seeds did not): clipped by default.
     """
 
     path: Path
@@ -81,41 +96,114 @@ class CMFCSetup:
     k_f: float = 1.0
     k_g: float = 1.0
     k_s: float = 0.01
+    clip_tracker_factor: bool = True
 
 
 @dataclass(frozen=True)
 class FilterSetup:
     """Chapter 6 filtering: what the filters assume (the sensors' drawn noise is the simulator's,
-    ``medusa_sim.sim.sensors.SensorSetup``; each assumed value left None equals the drawn one).
+    ``medusa_sim.sim.sensors.SensorSetup``; each assumed variance left None equals the drawn one).
+    ``medusa_sim.sim.profiles`` sets these fields as a whole: ``default`` (drawn = assumed, the
+    text's equations) or ``thesis-code`` (what produced the thesis's figures).
 
     Attributes:
         range_variance_m2: R, the range noise variance the EKFs assume [m^2] (None: the range
             sensor's std squared).
-        ekf_q: (4, 4) EKF process noise per step, Eq. 6.9 (None: 1e-6 diag(10, 10, 1, 1)).
+        ekf_q: (4, 4) EKF process noise per control step, Eq. 6.9 [m^2, m^2/s^2] (None: the
+            white-acceleration Q of ``ekf_acceleration_psd_m2ps3`` at the run's step; the text's
+            is 1e-6 diag(10, 10, 1, 1), the thesis code's 10 exp(-6) diag(10, 10, 1, 1)).
+        ekf_acceleration_psd_m2ps3: q of that white-acceleration model [m^2/s^3]. The default,
+            3e-4, is a velocity change of std sqrt(2 q) = 0.024 m/s per 2 s range period, the
+            scale of the AUVs' own manoeuvres (CPF / SCPF speed corrections of up to k_xi =
+            0.18 m/s over tens of seconds, v^2 / R of 1e-3 m/s^2 on the circles). The text's Q
+            allows 0.006 m/s and leaves the EKFs overconfident while the speeds change.
+        ekf_p0: (4, 4) EKF initial covariance [m^2, m^2/s^2] (None: Q, the thesis's). The default
+            is 1 m^2 in position (the EKF starts at the AUV's known start) and 0.25 m^2/s^2 in
+            velocity (it starts at zero, the AUV moving at up to 0.5 m/s).
         ekf_initial_offset: (2,) offset of the EKFs' initial position from the truth [m].
+        ekf_gate: gate each range set on its NIS (the guard, :class:`controllers.filters.EKFGuard`);
+            false fuses every set (the thesis code).
+        ekf_gate_probability: the gate's chi-square quantile.
+        ekf_max_rejections: consecutive gated sets before the EKF re-acquires from the ranges.
+        ekf_reset_position_variance_m2: position variance added when no fix can be made [m^2].
+        ekf_reset_velocity_variance_m2ps2: velocity variance after a re-acquisition [m^2/s^2].
+        ekf_settle_updates: accepted sets after a re-acquisition before its fixes are trusted.
+        ekf_trusted_std_m: largest position std of a trusted EKF estimate [m].
         pre_estimation_s: time the AUVs hold still while the ASVs circle them (6.1.1); the EKFs
             know it and keep their velocity at zero meanwhile [s].
         ckf: True to run a CKF on every AUV.
+        ckf_w: (4, 4) CKF process noise W, Eq. 6.17 [m^2, m^2/s^2] (None: 1e-6 diag(10, 10, 1, 1)).
+        ckf_p0: (4, 4) CKF initial covariance (None: W_nu, the thesis's).
         dvl_variance_m2ps2: N, the DVL noise variance per axis the CKFs assume [m^2/s^2] (None:
-            the DVL's std squared; the thesis's N = 0.1 I is stated by its scenarios).
+            the DVL's std squared).
+        dvl_noise: how W_nu carries N: "input", "printed" or "code"
+            (:class:`controllers.filters.DVLNoiseModel`).
         fix_period_s: minimum time between two fixes fused by a CKF [s].
+        fix_on_range_steps: fuse fixes only at the steps the EKF took ranges (else at any step,
+            the predicted EKF estimate, as the thesis code).
+        fix_needs_trusted_ekf: a CKF refuses a fix whose EKF is not trusted (last set rejected,
+            re-acquiring, or its covariance too large).
         navigate_on_ckf: AUVs follow their paths on their CKF position.
-        dvl_noise: how the CKF models the DVL noise ("input" or "printed", see ComplementaryKF).
         fixes_only_within_th: fixes are sent only while |gamma_circle - gamma_elected| < t_h.
         t_h: that threshold (Section 7.2.2).
     """
 
     range_variance_m2: float | None = None
     ekf_q: tuple[tuple[float, ...], ...] | None = None
+    ekf_acceleration_psd_m2ps3: float = 3e-4
+    ekf_p0: tuple[tuple[float, ...], ...] | None = ((1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0),
+                                                     (0.0, 0.0, 0.25, 0.0), (0.0, 0.0, 0.0, 0.25))
     ekf_initial_offset: tuple[float, float] = (0.0, 0.0)
+    ekf_gate: bool = True
+    ekf_gate_probability: float = 0.9999
+    ekf_max_rejections: int = 3
+    ekf_reset_position_variance_m2: float = 100.0
+    ekf_reset_velocity_variance_m2ps2: float = 0.25
+    ekf_settle_updates: int = 3
+    ekf_trusted_std_m: float = 1.0
     pre_estimation_s: float = 0.0
     ckf: bool = False
+    ckf_w: tuple[tuple[float, ...], ...] | None = None
+    ckf_p0: tuple[tuple[float, ...], ...] | None = None
     dvl_variance_m2ps2: float | None = None
+    dvl_noise: str = "input"
     fix_period_s: float = 5.0
+    fix_on_range_steps: bool = True
+    fix_needs_trusted_ekf: bool = True
     navigate_on_ckf: bool = False
     fixes_only_within_th: bool = False
     t_h: float = 0.05
-    dvl_noise: str = "input"
+
+    def __post_init__(self) -> None:
+        self.guard()  # its own checks, naming the field
+        DVLNoiseModel.parse(self.dvl_noise)
+        for name in ("range_variance_m2", "dvl_variance_m2ps2"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool)
+                                      and math.isfinite(v) and v > 0):
+                raise ConfigError(f"filters.{name} = {v!r} must be a finite number > 0 (or unset)")
+        for name in ("fix_period_s", "t_h", "pre_estimation_s", "ekf_acceleration_psd_m2ps3"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"filters.{name} = {v!r} must be a finite number >= 0")
+        for name in ("ekf_q", "ekf_p0", "ckf_w", "ckf_p0"):
+            if getattr(self, name) is not None:
+                check_covariance(f"filters.{name}", np.array(getattr(self, name), dtype=float), 4)
+
+    def guard(self) -> EKFGuard:
+        """The EKFs' divergence guard."""
+        names = {"max_rejections": "ekf_max_rejections", "settle_updates": "ekf_settle_updates",
+                 "reset_position_variance_m2": "ekf_reset_position_variance_m2",
+                 "reset_velocity_variance_m2ps2": "ekf_reset_velocity_variance_m2ps2",
+                 "trusted_position_std_m": "ekf_trusted_std_m"}
+        try:
+            return EKFGuard(self.ekf_gate_probability if self.ekf_gate else None,
+                            **{k: getattr(self, v) for k, v in names.items()})
+        except ConfigError as exc:  # name the field as this setup spells it
+            text = str(exc).replace("ekf guard: ", "filters.")
+            for guard_name, own in {**names, "gate_probability": "ekf_gate_probability"}.items():
+                text = text.replace(f"filters.{guard_name} ", f"filters.{own} ")
+            raise ConfigError(text) from None
 
 
 @dataclass(frozen=True)
@@ -246,6 +334,8 @@ class FormationTelemetry(NamedTuple):
         gamma_error: gamma_circle - the trackers' estimate of the elected AUV's gamma.
         ekf: (Na, 20) the EKF bank's rows [x | vec P] (None without filters).
         ckf: (Na, 20) the CKF bank's rows (None without CKFs).
+        filter_counts: (Na, 4) so far, per AUV: EKF range sets rejected by the guard, EKF
+            re-acquisitions, CKF fixes fused, CKF fixes refused (zeros without filters).
     """
 
     gamma: list[float]
@@ -259,6 +349,7 @@ class FormationTelemetry(NamedTuple):
     gamma_error: float
     ekf: np.ndarray | None
     ckf: np.ndarray | None
+    filter_counts: np.ndarray
 
 
 def _graph(adjacency: np.ndarray | None, n: int) -> Graph:
@@ -349,12 +440,17 @@ class FormationController:
         self.ekfs: list[RangeEKF] = []
         self.ckfs: list[ComplementaryKF] = []
         self.ekf_bank = self.ckf_bank = None
+        #: per AUV: EKF range sets rejected, EKF re-acquisitions, CKF fixes fused, fixes refused
+        self.filter_counts = np.zeros((na, 4), dtype=np.int64)
         if f is None:
             self.navigate_on_ckf = False
             return
         off = np.array(f.ekf_initial_offset, dtype=float)
-        q = EKF_Q if f.ekf_q is None else np.array(f.ekf_q, dtype=float)
-        self.ekfs = [RangeEKF(np.r_[auv_pose[i, :2] + off, 0.0, 0.0], self.dt, q) for i in range(na)]
+        q = (white_acceleration_q(f.ekf_acceleration_psd_m2ps3, self.dt) if f.ekf_q is None
+             else np.array(f.ekf_q, dtype=float))
+        p0 = None if f.ekf_p0 is None else np.array(f.ekf_p0, dtype=float)
+        guard = f.guard()
+        self.ekfs = [RangeEKF(np.r_[auv_pose[i, :2] + off, 0.0, 0.0], self.dt, q, p0, guard) for i in range(na)]
         self.fix_every = self.setup.period_steps(f.fix_period_s, "fix_period_s", self.dt)
         if f.ckf:
             if f.dvl_variance_m2ps2 is None:
@@ -362,7 +458,9 @@ class FormationController:
                                   "simulator sets it to the DVL's drawn variance)")
             unknown_current = np.zeros(2)  # the AUVs do not know the current a priori
             n = f.dvl_variance_m2ps2 * np.eye(2)
-            self.ckfs = [ComplementaryKF(np.r_[auv_pose[i, :2], unknown_current], self.dt, n=n,
+            w = CKF_W if f.ckf_w is None else np.array(f.ckf_w, dtype=float)
+            p0_c = None if f.ckf_p0 is None else np.array(f.ckf_p0, dtype=float)
+            self.ckfs = [ComplementaryKF(np.r_[auv_pose[i, :2], unknown_current], self.dt, w, n, p0_c,
                                          dvl_noise=f.dvl_noise)
                          for i in range(na)]
         self.last_fix_step = np.full(na, -10**9)
@@ -434,7 +532,7 @@ class FormationController:
             g_a + g_s, e_true_a + e_f_s, fired_a, fired_s, fired_f,
             circle_gamma, (frame.x, frame.y), frame.angle, gamma_err,
             self.ekf_bank.rows if self.ekf_bank is not None else None,
-            self.ckf_bank.rows if self.ckf_bank is not None else None)
+            self.ckf_bank.rows if self.ckf_bank is not None else None, self.filter_counts)
         return Commands.of(speed_a + u_s, omega_a + r_s, [math.nan] * na + psi_s)
 
     def _auv_layers(self, t: float, auv_pose: np.ndarray, pre_estimation: bool):
@@ -503,7 +601,7 @@ class FormationController:
         gamma_err = 0.0
         if cm is not None:
             gamma_err = self.circle.gamma - self.net_f.estimate(0, 1)
-            speed_s = [tracker_speed(vp, v - vp, gamma_err, e, cm.k_g, cm.k_s)
+            speed_s = [tracker_speed(vp, v - vp, gamma_err, e, cm.k_g, cm.k_s, cm.clip_tracker_factor)
                        for vp, v, e in zip(vp_s, v_s, e_f_s, strict=True)]
         else:
             speed_s = list(v_s)
@@ -531,6 +629,7 @@ class FormationController:
         if m.ranges is not None:
             for i, ekf in enumerate(self.ekfs):
                 ekf.update(m.ranges.ranges_m[i], m.ranges.trackers_ned, f.range_variance_m2)
+                self.filter_counts[i, :2] = ekf.rejections, ekf.resets
         if self.steps_taken * self.dt < f.pre_estimation_s:
             for ekf in self.ekfs:  # the targets are known to hold still: a static-target filter
                 ekf.hold_still()
@@ -539,7 +638,7 @@ class FormationController:
         if m.dvl_water_ned is None:
             raise ConfigError(f"{self.setup.name}: the CKFs need a DVL sample every step, and this one has none")
         self.ckf_bank.predict(m.dvl_water_ned[: self.na])
-        if m.ranges is None:  # fixes are made of the EKF's range updates
+        if f.fix_on_range_steps and m.ranges is None:  # fixes are made of the EKF's range updates
             return
         if f.fixes_only_within_th and self.circle is not None:  # fixes sent only while aligned
             k = self.setup.frame_auv
@@ -548,8 +647,12 @@ class FormationController:
         for i, ckf in enumerate(self.ckfs):
             if self.steps_taken - self.last_fix_step[i] >= self.fix_every:
                 ekf = self.ekfs[i]
+                if f.fix_needs_trusted_ekf and not ekf.trusted():
+                    self.filter_counts[i, 3] += 1  # a fix the EKF cannot stand behind
+                    continue
                 ckf.update(ekf.x[:2], ekf.P[:2, :2])
                 self.last_fix_step[i] = self.steps_taken
+                self.filter_counts[i, 2] += 1
 
     def deliveries(self) -> np.ndarray:
         """(M, 5) the AUV network's messages so far: t_sent, t_delivered (NaN if lost), sender,

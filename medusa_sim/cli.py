@@ -43,6 +43,9 @@ def _add_overrides(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pf-law", default=None, metavar="NAME",
                    help="every AUV's path-following law, with the registry's bench gains: lapierre, "
                         "los_enclosure, los_lookahead, los_circular, ilos, micaelli_samson")
+    p.add_argument("--profile", default=None, choices=("default", "thesis-code"),
+                   help="filter profile: default (drawn noise = assumed noise, the guard) or thesis-code "
+                        "(what produced the thesis's figures; SPEC section 7)")
     p.add_argument("--fault", action="append", default=[], metavar="VEHICLE:THRUSTER:T_S:KIND[:FRACTION]",
                    help="thruster fault, e.g. auv1:port:100:loss:0.5 or asv0:stbd:50:stuck")
 
@@ -74,7 +77,8 @@ def _selection(args: argparse.Namespace):
     return apply_overrides(sc, duration_s=args.duration, seed=args.seed, current=current,
                            loss=args.loss, delay_s=args.delay, range_std_m=args.range_std,
                            dvl_std_mps=args.dvl_std, gps_std_m=args.gps_std,
-                           faults=[_fault_arg(f) for f in args.fault], pf_law=args.pf_law)
+                           faults=[_fault_arg(f) for f in args.fault], pf_law=args.pf_law,
+                           profile=args.profile)
 
 
 def _run(args: argparse.Namespace) -> None:
@@ -103,8 +107,16 @@ def _run(args: argparse.Namespace) -> None:
     for net, v in m["networks"].items():
         print(f"  network {net}: broadcasts {v['broadcasts']}, final coordination error "
               f"{v['coordination_error_final']:.2e}")
+    if m["filters"]:
+        print(f"  filters ({m['profile']} profile), position error [m]: mean / RMS / max over the last half; "
+              "RMS / max over the run; time lost (> 5 m)")
     for filt, v in m["filters"].items():
-        print(f"  {filt}: position error RMS {v['position_error_rms_m']:.3f} m, max {v['position_error_max_m']:.2f} m")
+        guard = (f", {v['rejected_range_sets']} range sets rejected, {v['reacquisitions']} re-acquisitions"
+                 if "reacquisitions" in v else
+                 f", {v['fixes_fused']} fixes fused, {v['fixes_refused']} refused" if "fixes_fused" in v else "")
+        print(f"  {filt}: {v['position_error_mean_last_half_m']:.3f} / {v['position_error_rms_last_half_m']:.3f} / "
+              f"{v['position_error_max_last_half_m']:.2f}; {v['position_error_rms_m']:.2f} / "
+              f"{v['position_error_max_m']:.2f}; lost {v['lost_s']:.0f} s{guard}")
     if args.video:
         from medusa_sim.output.video import render_run
 

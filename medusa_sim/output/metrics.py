@@ -19,7 +19,17 @@ metrics.json::
          "coordination_error_final": max |eps| at the end (gamma units; for cmfc
              gamma_circle - gamma_elected),
          "coordination_error_rms_last_quarter": RMS of max |eps| over the last quarter}},
-     "filters": {"ekf/NAME" | "ckf/NAME": {"position_error_rms_m": ..., "position_error_max_m": ...}},
+     "profile": the filter profile the scenario was given ("default" | "thesis-code"),
+     "filters": {"ekf/NAME" | "ckf/NAME": {
+         "position_error_mean_last_half_m", "position_error_rms_last_half_m",
+         "position_error_max_last_half_m": the estimate's distance to the truth over the second
+             half of the run (the thesis code's figures are last-half means) [m],
+         "position_error_rms_m", "position_error_max_m": the same over the whole run [m],
+         "lost_s": time with the error above LOST_M = 5 m [s],
+         "lost_after_200s_s": the same after the first 200 s (the approach of the cmfc
+             scenarios' trackers) [s],
+         EKF only: "rejected_range_sets", "reacquisitions": the guard's work;
+         CKF only: "fixes_fused", "fixes_refused" (fixes whose EKF was not trusted)}},
      "run": {"sim_s": ..., "wall_s": ..., "realtime_factor": ..., "control_steps": ...}}
 
 The ASVs' distance is to their virtual target on the moving circle. AUV names are auv0.., ASV
@@ -162,16 +172,36 @@ def filter_errors(res: RunResult, kind: str) -> np.ndarray | None:
     return np.hypot(*(rows[:, :, :2] - res.pose_ned[:, auv, :2]).transpose(2, 0, 1))
 
 
+#: A filter whose position error exceeds this is counted as lost (``lost_s``) [m].
+LOST_M = 5.0
+
+
 def _filter_metrics(res: RunResult) -> dict:
     filters = {}
     auv = [v.name for v in res.vehicles if v.role is Role.AUV]
+    t, dt = res.t_s, res.dt_s if len(res.t_s) > 1 else 0.0
+    half = t >= 0.5 * (t[-1] + dt)
+    counts = res.control.get("filter_counts")
     for kind in ("ekf", "ckf"):
         e = filter_errors(res, kind)
         if e is None:
             continue
         for i, name in enumerate(auv):
-            filters[f"{kind}/{name}"] = {"position_error_rms_m": _num(np.sqrt(np.mean(e[:, i] ** 2))),
-                                         "position_error_max_m": _num(np.max(e[:, i]))}
+            ei, late = e[:, i], e[half, i]
+            m = {"position_error_mean_last_half_m": _num(np.mean(late)),
+                 "position_error_rms_last_half_m": _num(np.sqrt(np.mean(late**2))),
+                 "position_error_max_last_half_m": _num(np.max(late)),
+                 "position_error_rms_m": _num(np.sqrt(np.mean(ei**2))),
+                 "position_error_max_m": _num(np.max(ei)),
+                 "lost_s": float(np.count_nonzero(ei > LOST_M) * dt),
+                 "lost_after_200s_s": float(np.count_nonzero(ei[t >= 200.0] > LOST_M) * dt)}
+            if counts is not None:
+                final = counts[-1, i]
+                if kind == "ekf":
+                    m |= {"rejected_range_sets": int(final[0]), "reacquisitions": int(final[1])}
+                else:
+                    m |= {"fixes_fused": int(final[2]), "fixes_refused": int(final[3])}
+            filters[f"{kind}/{name}"] = m
     return filters
 
 
@@ -185,7 +215,8 @@ def compute(res: RunResult) -> dict:
     laws = {name: spec.name.value for name, spec in zip(setup.vehicle_names()[0], setup.laws(), strict=True)}
     return {"scenario": res.scenario.name, "mode": res.mode.value,
             "current": {"kind": type(cur).__name__, "velocity_ned_at_0": [float(x) for x in cur.sample(0.0)[0]]},
-            "laws": laws, "vehicles": _vehicle_metrics(res), "networks": _network_metrics(res),
+            "laws": laws, "profile": res.scenario.profile.value,
+            "vehicles": _vehicle_metrics(res), "networks": _network_metrics(res),
             "filters": _filter_metrics(res),
             "run": {"sim_s": sim_s, "wall_s": res.wall_s, "realtime_factor": sim_s / max(res.wall_s, 1e-9),
                     "control_steps": len(t)}}

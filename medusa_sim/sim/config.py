@@ -6,6 +6,8 @@ defines the whole scenario (no ``base``; then ``[[auv]]`` is required). Every ke
 unknown one is an error naming it. Units are in the names; angles are in degrees. Schema::
 
     base = "cmfc"                  # optional: a registry scenario to start from
+    profile = "thesis-code"        # filter profile applied before [filters] / [sensors]:
+                                   # "default" or "thesis-code" (medusa_sim.sim.profiles)
     name = "my_survey"
     duration_s = 600.0
     seed = 3
@@ -61,15 +63,34 @@ unknown one is an error naming it. Units are in the names; angles are in degrees
     [filters]                      # what the filters assume (FilterSetup); absent: no filters
     ckf = true
     navigate_on_ckf = true
-    range_variance_m2 = 0.01       # default: sensors.range_std_m squared
-    dvl_variance_m2ps2 = 0.1       # default: sensors.dvl_std_mps squared
+    range_variance_m2 = 0.01       # R; default: sensors.range_std_m squared
+    ekf_q = [[...4 rows of 4...]]  # EKF Q per control step [m^2, m^2/s^2]; default: white
+    ekf_acceleration_psd_m2ps3 = 3e-4   # acceleration of this PSD at the run's step
+    ekf_p0 = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0.25, 0], [0, 0, 0, 0.25]]
+    ekf_initial_offset = [0.0, 0.0]      # EKF start minus the truth [m]
+    ekf_gate = true                # the NIS guard (false: fuse every range set)
+    ekf_gate_probability = 0.9999
+    ekf_max_rejections = 3         # consecutive gated sets before re-acquiring from the ranges
+    ekf_reset_position_variance_m2 = 100.0
+    ekf_reset_velocity_variance_m2ps2 = 0.25
+    ekf_settle_updates = 3
+    ekf_trusted_std_m = 1.0
+    ckf_w = [[...]]                # CKF W [m^2, m^2/s^2]; default 1e-6 diag(10, 10, 1, 1)
+    ckf_p0 = [[...]]               # default: W_nu
+    dvl_variance_m2ps2 = 0.01      # N per axis; default: sensors.dvl_std_mps squared
+    dvl_noise = "input"            # how W_nu carries N: input | printed | code
     fix_period_s = 5.0
+    fix_on_range_steps = true      # false: at any step (the thesis code)
+    fix_needs_trusted_ekf = true
+    fixes_only_within_th = false
+    t_h = 0.05
     [sensors]                      # what the sensors draw (SensorSetup)
     ranges = true
     range_period_s = 2.0
     range_std_m = 0.1
     dvl = true
     dvl_std_mps = 0.05
+    dvl_noise_axes = "ned"         # or "surge": drawn on the speed along the heading
     gps_std_m = 0.0
     gyro_std_radps = 0.0
     [current]
@@ -103,13 +124,14 @@ from controllers.formation import CMFCSetup, FilterSetup, FormationSetup
 from controllers.kinematics import TurnRateLimit
 from controllers.paths import Arc, CompositePath, Lemniscate, Line, Path, circle, lawn_mower
 from controllers.pf import LapierreParams, LawSpec
+from medusa_sim.sim.profiles import FilterProfile, filters_for, sensors_for
 from medusa_sim.sim.scenario import Scenario
 from medusa_sim.sim.scenarios import get
 from medusa_sim.sim.sensors import SensorSetup
 from medusa_sim.vehicle.currents import ConstantCurrent, Current, GaussMarkov, GaussMarkovCurrent
 from medusa_sim.vehicle.thrusters import ThrusterFault
 
-TOP_KEYS = {"base", "name", "duration_s", "seed", "dt_s", "method", "law", "law_gains", "pf", "auv", "asv",
+TOP_KEYS = {"base", "profile", "name", "duration_s", "seed", "dt_s", "method", "law", "law_gains", "pf", "auv", "asv",
             "trackers", "turn_limits", "auv_network", "asv_network", "cmfc", "filters", "sensors", "current",
             "comms", "faults"}
 
@@ -388,6 +410,13 @@ def from_table(data: dict, where: str) -> Scenario:
         raise ConfigError(f"{where}: give 'base' (a registry scenario) or define the vehicles with [[auv]]")
     else:
         sc = None
+    profile = None
+    if "profile" in data:
+        if not isinstance(data["profile"], str):
+            raise ConfigError(f"{where}.profile must be a string")
+        profile = FilterProfile.parse(data["profile"], f"{where}.profile")
+        if sc is not None:
+            sc = sc.with_profile(profile)
     setup = sc.formation if sc is not None else None
     ch: dict[str, Any] = {}
     default_law = make_law(where, data["law"], data.get("law_gains")) if "law" in data else None
@@ -461,6 +490,8 @@ def from_table(data: dict, where: str) -> Scenario:
         ch["cmfc"] = CMFCSetup(path, rest.pop("gamma0", 0.0), _number(f"{where}.cmfc.speed_mps", speed), **rest)
     if "filters" in data:
         base_f = setup.filters if setup is not None and setup.filters is not None else FilterSetup()
+        if profile is not None:
+            base_f = filters_for(base_f, profile)
         ch["filters"] = _dataclass(FilterSetup, f"{where}.filters", data["filters"], base_f)
     comms = _no_unknown(f"{where}.comms", data.get("comms", {}), {"loss", "delay_s"})
     if "loss" in comms:
@@ -483,13 +514,16 @@ def from_table(data: dict, where: str) -> Scenario:
     except TypeError as exc:
         raise ConfigError(f"{where}: {exc}") from None
     sensors = sc.sensors if sc is not None else SensorSetup()
+    if profile is not None:
+        sensors = sensors_for(sensors, profile)
     if "sensors" in data:
         sensors = _dataclass(SensorSetup, f"{where}.sensors", data["sensors"], sensors)
     current = sc.current if sc is not None else None
     if "current" in data:
         current = make_current(where, data["current"], formation.seed)
     faults = tuple(_fault(where, i, f) for i, f in enumerate(_list(where, data.get("faults", []))))
-    return Scenario(formation, sensors, current, faults if "faults" in data else (sc.faults if sc else ()))
+    return Scenario(formation, sensors, current, faults if "faults" in data else (sc.faults if sc else ()),
+                    profile if profile is not None else (sc.profile if sc is not None else FilterProfile.DEFAULT))
 
 
 def _list(where: str, value: Any) -> list:
@@ -522,12 +556,15 @@ def apply_overrides(sc: Scenario, *, where: str = "--", duration_s: float | None
                     current: dict[str, Any] | None = None, loss: float | None = None, delay_s: float | None = None,
                     range_std_m: float | None = None, dvl_std_mps: float | None = None,
                     gps_std_m: float | None = None, faults: list[dict[str, Any]] | None = None,
-                    pf_law: str | None = None) -> Scenario:
-    """Command-line overrides on top of a scenario (registry or file).
+                    pf_law: str | None = None, profile: str | None = None) -> Scenario:
+    """Command-line overrides on top of a scenario (registry or file). A filter profile applies
+    first (it sets the noise that ``range_std_m`` and ``dvl_std_mps`` then override).
 
     Raises:
         ConfigError: a bad value, or noise for sensors the scenario does not fit, naming it.
     """
+    if profile is not None:
+        sc = sc.with_profile(profile, f"{where}profile")
     ch: dict[str, Any] = {}
     f = sc.formation
     if duration_s is not None:

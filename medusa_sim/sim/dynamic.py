@@ -91,7 +91,7 @@ class MujocoAdapter:
         data = self.plant.read_sensors()
         ground_ned = body_to_ned_velocity(self._pose[:, 2], data.dvl_velocity)[:, :2]
         water_ned = ground_ned - self.plant.current.sample(self.plant.t_s)[0][:2]
-        truth = SensorTruth(data.gps_position[:, :2], water_ned, data.gyro[:, 2])
+        truth = SensorTruth(data.gps_position[:, :2], water_ned, data.gyro[:, 2], self._pose[:, 2])
         readings = self.sensors.read(k, truth)
         return Measurements(nav, self._velocity, readings.yaw_rate_radps, readings.dvl_water_ned,
                             readings.ranges)

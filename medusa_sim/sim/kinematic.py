@@ -185,7 +185,7 @@ class KinematicAdapter:
         """The poses (a copy: they are also the period's start that :meth:`advance` reports), the
         last step's ground velocity and the sensors at instant k."""
         pose = self._start = self.plant.pose.copy()
-        truth = SensorTruth(pose[:, :2], self.plant.water_velocity_ned, self._yaw_rate)
+        truth = SensorTruth(pose[:, :2], self.plant.water_velocity_ned, self._yaw_rate, pose[:, 2])
         readings = self.sensors.read(k, truth)
         return Measurements(pose, self._velocity, readings.yaw_rate_radps, readings.dvl_water_ned,
                             readings.ranges)

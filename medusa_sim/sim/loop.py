@@ -178,7 +178,12 @@ class _Recorder:
         if value is None:
             return None
         value = np.asarray(value)
-        fill = False if value.dtype == np.bool_ else math.nan
+        if value.dtype == np.bool_:
+            fill = False
+        elif np.issubdtype(value.dtype, np.integer):
+            fill = 0  # counters (a row is always written before it is read)
+        else:
+            fill = math.nan
         rows = self.series[name] = np.full((self.n, *value.shape), fill, value.dtype)
         return rows
 

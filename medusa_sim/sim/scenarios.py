@@ -55,8 +55,6 @@ def names() -> list[str]:
 
 
 QUARTER = math.pi / 4
-#: The thesis's DVL noise covariance N = 0.1 I the CKFs assume (Section 6.2.1) [m^2/s^2].
-THESIS_CKF_N = 0.1
 #: The thesis's ranges: every 2 s from both ASVs, std sqrt(R) with R = 0.01 m^2 (Section 6.1.1).
 THESIS_RANGES = SensorSetup(ranges=True, range_period_s=2.0, range_std_m=math.sqrt(EKF_R_M2))
 
@@ -185,7 +183,7 @@ def ckf() -> Scenario:
     0.7 m/s; 600 s."""
     setup = _ekf_setup(name="ckf", auv_paths=(circle((0.0, 0.0), 20.0),), auv_speeds=(0.16,),
                        asv_speeds=(0.7, 0.7), duration_s=600.0,
-                       filters=FilterSetup(ckf=True, navigate_on_ckf=True, dvl_variance_m2ps2=THESIS_CKF_N))
+                       filters=FilterSetup(ckf=True, navigate_on_ckf=True))
     return Scenario(setup, SensorSetup(**{**THESIS_RANGES.__dict__, "dvl": True, "dvl_std_mps": 0.1}))
 
 
@@ -218,8 +216,7 @@ def cmfc_filters() -> Scenario:
     from both ASVs every 2 s; one CKF per AUV, fixes fused at most every 5 s and only while the
     circle and AUV 1 are within t_h = 0.05 in gamma; the AUVs navigate on their CKF estimates."""
     setup = _cmfc_setup(name="cmfc_filters", asv_radius=18.0, asv_speeds=(0.5, 0.5), asv_gains=(0.4, 0.4),
-                        filters=FilterSetup(ckf=True, navigate_on_ckf=True, fixes_only_within_th=True,
-                                            dvl_variance_m2ps2=THESIS_CKF_N))
+                        filters=FilterSetup(ckf=True, navigate_on_ckf=True, fixes_only_within_th=True))
     return Scenario(setup, SensorSetup(**{**THESIS_RANGES.__dict__, "dvl": True, "dvl_std_mps": 0.1}))
 
 

@@ -34,7 +34,10 @@ class SensorSetup:
         range_std_m: std of the range noise drawn [m].
         ranging_asvs: indices (among the ASVs) of the vehicles that range.
         dvl: a DVL (water track) on every AUV, sampled every control step.
-        dvl_std_mps: std of the DVL noise drawn, per NED axis [m/s].
+        dvl_std_mps: std of the DVL noise drawn [m/s], on each NED axis or on the surge alone
+            (``dvl_noise_axes``).
+        dvl_noise_axes: "ned" (independent noise on North and East) or "surge" (one draw on
+            the speed along the heading, as the thesis code).
         gps_std_m: std of the ASVs' GPS position noise drawn at each range set (the positions the
             EKFs take as the trackers') [m].
         gyro_std_radps: std of the gyro noise drawn every control step [rad/s].
@@ -46,6 +49,7 @@ class SensorSetup:
     ranging_asvs: tuple[int, ...] = (0, 1)
     dvl: bool = False
     dvl_std_mps: float = 0.1
+    dvl_noise_axes: str = "ned"
     gps_std_m: float = 0.0
     gyro_std_radps: float = 0.0
 
@@ -55,6 +59,8 @@ class SensorSetup:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
                     or value < 0:
                 raise ConfigError(f"sensors.{name} = {value!r} must be a finite number >= 0")
+        if self.dvl_noise_axes not in ("ned", "surge"):
+            raise ConfigError(f"sensors.dvl_noise_axes = {self.dvl_noise_axes!r}: expected 'ned' or 'surge'")
         if self.range_period_s == 0:
             raise ConfigError("sensors.range_period_s must be > 0")
 
@@ -65,12 +71,14 @@ class SensorTruth(NamedTuple):
     Attributes:
         position_ned: (N, 2) positions of the vehicles' position sensors (GPS antenna) [m].
         water_velocity_ned: (N, 2) velocity through the water in NED (DVL water track) [m/s].
+        heading_rad: (N,) the hulls' headings (the DVL's mounting) [rad].
         yaw_rate_radps: (N,) yaw rate [rad/s].
     """
 
     position_ned: np.ndarray
     water_velocity_ned: np.ndarray
     yaw_rate_radps: np.ndarray
+    heading_rad: np.ndarray
 
 
 class SensorReadings(NamedTuple):
@@ -145,8 +153,13 @@ class SensorSuite:
         if s.dvl and k > 0:
             dvl = self._no_dvl.copy()
             rows = self._auv_index
-            # v + std z, z ~ N(0, I) in row order (the numbers of rng.normal(v, std))
-            dvl[rows] = truth.water_velocity_ned[rows] + s.dvl_std_mps * rng.standard_normal(self._dvl_shape)
+            if s.dvl_noise_axes == "ned":
+                # v + std z, z ~ N(0, I) in row order (the numbers of rng.normal(v, std))
+                dvl[rows] = truth.water_velocity_ned[rows] + s.dvl_std_mps * rng.standard_normal(self._dvl_shape)
+            else:  # one draw per AUV on the speed along its heading
+                psi = truth.heading_rad[rows]
+                n = s.dvl_std_mps * rng.standard_normal(len(psi))
+                dvl[rows] = truth.water_velocity_ned[rows] + (n * np.array([np.cos(psi), np.sin(psi)])).T
         gyro = truth.yaw_rate_radps
         if s.gyro_std_radps > 0:
             gyro = gyro + s.gyro_std_radps * rng.standard_normal(gyro.shape)

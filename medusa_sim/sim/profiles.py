@@ -1,0 +1,97 @@
+"""Filter profiles: Chapter 6's noise models, guard and fix timing as one named preset.
+
+``default``
+    Physically consistent: each filter assumes the noise its sensor draws (R = range std^2,
+    N = DVL std^2 per NED axis), the text's equations with a white-acceleration EKF process
+    noise scaled to the AUVs' manoeuvres, an initial covariance that covers the initial
+    uncertainty, the NIS guard that re-acquires a lost target from its ranges, and CKFs that
+    fuse only fixes their EKF stands behind, at range instants. These are
+    :class:`controllers.formation.FilterSetup`'s and :class:`SensorSetup`'s own defaults.
+
+``thesis-code``
+    What produced the thesis's Chapter 7 figures (the thesis code at commit 89d3823; SPEC
+    section 7): ranges drawn with std 0.01 m while the EKF assumes R = 0.01 m^2; EKF
+    Q = 10 exp(-6) diag(10, 10, 1, 1) per step and P0 = Q; the DVL noise drawn on the speed along
+    the heading (std 0.1 m/s) while the CKF assumes N = 0.1 I; the CKF's process noise adds the
+    printed N term twice; a fix fused every 5.05 s at any step (the EKF's prediction between
+    range sets); no gate and no consistency check (the code has neither).
+
+A profile sets exactly the fields listed in :data:`PROFILE_FILTER_FIELDS` and
+:data:`PROFILE_SENSOR_FIELDS`; what a scenario chooses beyond them (which filters, navigation
+on the CKF, t_h, the range period, the initial offset) is left as it is.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from enum import StrEnum
+
+import numpy as np
+
+from controllers.errors import ConfigError
+from controllers.formation import FilterSetup
+from medusa_sim.sim.sensors import SensorSetup
+
+
+class FilterProfile(StrEnum):
+    """The filter profiles (see the module docstring)."""
+
+    DEFAULT = "default"
+    THESIS_CODE = "thesis-code"
+
+    @classmethod
+    def parse(cls, value: str, where: str = "profile") -> FilterProfile:
+        """The profile named ``value``.
+
+        Raises:
+            ConfigError: an unknown name, naming the field.
+        """
+        try:
+            return cls(value)
+        except ValueError:
+            raise ConfigError(f"{where} = {value!r}: expected one of {[m.value for m in cls]}") from None
+
+
+def _matrix(m: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(x) for x in row) for row in m)
+
+
+#: The thesis code's EKF process noise per step, 10 * exp(-6) * diag(10, 10, 1, 1) (SPEC 7.2;
+#: evidently meant as 1e-6, but it is what produced the figures) [m^2, m^2/s^2].
+THESIS_CODE_EKF_Q = _matrix(10.0 * math.exp(-6.0) * np.diag([10.0, 10.0, 1.0, 1.0]))
+
+#: FilterSetup fields a profile sets, and their thesis-code values.
+PROFILE_FILTER_FIELDS: dict[str, object] = {
+    "range_variance_m2": 0.01,
+    "ekf_q": THESIS_CODE_EKF_Q,
+    "ekf_p0": THESIS_CODE_EKF_Q,
+    "ekf_gate": False,
+    "dvl_variance_m2ps2": 0.1,
+    "dvl_noise": "code",
+    "fix_period_s": 5.05,
+    "fix_on_range_steps": False,
+    "fix_needs_trusted_ekf": False,
+}
+#: SensorSetup fields a profile sets, and their thesis-code values.
+PROFILE_SENSOR_FIELDS: dict[str, object] = {
+    "range_std_m": 0.01,
+    "dvl_std_mps": 0.1,
+    "dvl_noise_axes": "surge",
+}
+
+
+def filters_for(setup: FilterSetup, profile: FilterProfile) -> FilterSetup:
+    """``setup`` with the profile's fields set."""
+    if profile is FilterProfile.THESIS_CODE:
+        return replace(setup, **PROFILE_FILTER_FIELDS)
+    defaults = FilterSetup()
+    return replace(setup, **{k: getattr(defaults, k) for k in PROFILE_FILTER_FIELDS})
+
+
+def sensors_for(setup: SensorSetup, profile: FilterProfile) -> SensorSetup:
+    """``setup`` with the profile's fields set (the default profile keeps the scenario's drawn
+    noise and draws the DVL's per NED axis)."""
+    if profile is FilterProfile.THESIS_CODE:
+        return replace(setup, **PROFILE_SENSOR_FIELDS)
+    return replace(setup, dvl_noise_axes=SensorSetup().dvl_noise_axes)

@@ -1,0 +1,176 @@
+"""Filter profiles (thesis-code against the thesis code's figures, default against its promises),
+the EKF guard's re-acquisition, and the cause of the ASV broadcast count (issue 12).
+
+The thesis code's figures are SPEC section 7's: kinematic cmfc_filters, 1000 s, 3 seeds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from controllers.errors import ConfigError
+from controllers.filters import EKFGuard, RangeEKF, position_fix
+from medusa_sim.output.metrics import compute, filter_errors
+from medusa_sim.sim import scenarios
+from medusa_sim.sim.config import apply_overrides, from_table
+from medusa_sim.sim.profiles import THESIS_CODE_EKF_Q, FilterProfile
+from medusa_sim.sim.scenario import simulate
+from medusa_sim.sim.sensors import SensorSetup, SensorSuite, SensorTruth
+
+
+def _late_mean(res, kind: str) -> np.ndarray:
+    e = filter_errors(res, kind)
+    return e[res.t_s >= 0.5 * res.t_s[-1]].mean(axis=0)
+
+
+def _broadcasts(res) -> tuple[int, int, int]:
+    c = res.control
+    return int(c["broadcasts_auv"].sum()), int(c["broadcasts_asv"].sum()), int(c["broadcasts_cmfc"].sum())
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_thesis_code_profile_reproduces_the_filter_figures(seed):
+    """--profile thesis-code, kinematic cmfc_filters: each EKF's mean position error over the last
+    half within 20 % of the code's 0.015-0.021 m (measured 0.015-0.021 m), each CKF's within 20 %
+    of 0.035-0.049 m (measured 0.031-0.037 m), the AUVs' true path-following RMS over the last half
+    within 20 % of 0.035-0.050 m (measured 0.033-0.040 m). Broadcasts: the ASVs' 398 against the
+    code's 300 is the tracker factor's clip (next test); the AUVs' 32 and the link's 43 against 28
+    and 39 are within 15 % (the cause of the AUVs' excess is not found: noted in the README)."""
+    res = simulate(scenarios.get("cmfc_filters", seed=seed).with_profile("thesis-code"))
+    assert np.all((_late_mean(res, "ekf") > 0.8 * 0.015) & (_late_mean(res, "ekf") < 1.2 * 0.021))
+    assert np.all((_late_mean(res, "ckf") > 0.8 * 0.035) & (_late_mean(res, "ckf") < 1.2 * 0.049))
+    half = res.t_s >= 0.5 * res.t_s[-1]
+    pf_rms = np.sqrt(np.mean(res.control["pf_error_m"][half, :3] ** 2, axis=0))
+    assert np.all((pf_rms > 0.8 * 0.035) & (pf_rms < 1.2 * 0.050))
+    auv, asv, link = _broadcasts(res)
+    assert abs(asv - 398) <= 4
+    assert abs(auv - 28) <= 0.15 * 28 and abs(link - 39) <= 0.15 * 39
+
+
+def test_asv_broadcast_excess_is_the_tracker_factor_clip():
+    """The trackers start ~100 m from the moving circle; with Eq. 7.10's factor capped at 1 they
+    approach at v_p and their gammas run behind their estimators for ~350 s (a broadcast every
+    ~2 s each): 398 broadcasts. Unclipped, as the thesis code, a far tracker hurries (up to 2 v_p):
+    within 10 % of the code's 300 (measured 312, every seed)."""
+    base = scenarios.get("cmfc_filters").with_profile("thesis-code")
+    clipped = simulate(base)
+    cm = base.formation.cmfc
+    unclipped = simulate(base.with_overrides(cmfc=replace(cm, clip_tracker_factor=False)))
+    assert abs(_broadcasts(clipped)[1] - 398) <= 4
+    assert abs(_broadcasts(unclipped)[1] - 300) <= 30
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_default_profile_never_loses_a_filter(seed):
+    """Default profile, kinematic cmfc_filters: every EKF's and CKF's error stays under 1 m over the
+    last half (measured max 0.65 m) and no filter is lost (> 5 m) after 300 s. After 200 s none is
+    lost either, but in seed 9, where the EKFs of AUVs 1 and 2 slide to the mirror solution while
+    the two trackers approach nearly side by side (bearings within 1-3 degrees for the first 80 s:
+    the position across them is unobservable) and stay on it until the trackers' baseline turns
+    (re-acquired at 268 s; measured 68 s lost after 200 s). Every re-acquisition happens on an
+    estimate already off by more than 1 m (measured 3.2 m at least): the guard never resets a
+    correct estimate."""
+    res = simulate(scenarios.get("cmfc_filters", seed=seed))
+    m = compute(res)["filters"]
+    for name, f in m.items():
+        assert f["position_error_max_last_half_m"] < 1.0, name
+        assert f["lost_after_200s_s"] == 0.0 or (seed == 9 and f["lost_after_200s_s"] < 70.0), name
+    for kind in ("ekf", "ckf"):
+        e = filter_errors(res, kind)
+        assert (e[res.t_s >= 300.0] < 5.0).all()
+    counts, e = res.control["filter_counts"], filter_errors(res, "ekf")
+    for i in range(counts.shape[1]):
+        steps = np.flatnonzero(np.diff(counts[:, i, 1]) > 0) + 1
+        assert np.all(e[steps - 1, i] > 1.0), (i, res.t_s[steps])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_default_profile_dynamic(seed):
+    """Default profile, dynamic cmfc_filters: no filter lost after 200 s, EKF max over the last half
+    under 1 m (measured 0.86 m at most)."""
+    res = simulate(scenarios.get("cmfc_filters", seed=seed), "dynamic")
+    for name, f in compute(res)["filters"].items():
+        assert f["lost_after_200s_s"] == 0.0, name
+        assert f["position_error_max_last_half_m"] < 1.0, name
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_guard_reacquires_a_target_30_m_off(seed):
+    """ekf scenario with the EKF started 30 m from the target: three gated range sets (6 s), then a
+    re-acquisition from the ranges; the error stays below 0.5 m within 90 s (measured 8-54 s)."""
+    sc = scenarios.get("ekf", seed=seed)
+    sc = sc.with_overrides(filters=replace(sc.formation.filters, ekf_initial_offset=(30.0, 0.0)))
+    res = simulate(sc)
+    e = filter_errors(res, "ekf")
+    assert e[0, 0] == pytest.approx(30.0)
+    assert res.settle_time(e, 0.5) < 90.0
+    assert res.control["filter_counts"][-1, 0, 1] >= 1
+
+
+def test_position_fix_resolves_the_mirror_with_history():
+    """Two trackers, exact ranges: the fix is the target, not its mirror about the trackers' line,
+    even when the prediction sits on the mirror's side, because the earlier set (trackers elsewhere)
+    disagrees with the mirror; its covariance is (J^T R^-1 J)^-1."""
+    target = np.array([3.0, 10.0])
+    q_now = np.array([[0.0, 0.0], [10.0, 0.0]])
+    q_before = np.array([[0.0, 4.0], [9.0, -3.0]])
+
+    def ranges(q):
+        return np.hypot(*(target - q).T)
+
+    mirror_side = np.array([3.0, -10.0])
+    var = np.full(2, 0.01)
+    p, cov = position_fix(ranges(q_now), q_now, var, mirror_side, [(ranges(q_before), q_before)])
+    np.testing.assert_allclose(p, target, atol=1e-9)
+    jac = (target - q_now) / ranges(q_now)[:, None]
+    np.testing.assert_allclose(cov, np.linalg.inv(jac.T @ jac / 0.01), rtol=1e-9)
+    p_alone, _ = position_fix(ranges(q_now), q_now, var, mirror_side)
+    np.testing.assert_allclose(p_alone, mirror_side, atol=1e-9)  # without history: the prediction's side
+    assert position_fix(ranges(q_now)[:1], q_now[:1], var[:1], target) is None
+
+
+def test_reacquisition_inflates_the_whole_state_without_a_fix():
+    """One tracker: no fix, so after max_rejections gated sets both the position and the velocity
+    covariance grow (the old guard left the velocity's) and the correlations are dropped."""
+    ekf = RangeEKF(np.array([0.0, 0.0, 0.3, 0.0]), 0.05, p0=np.eye(4) * 1e-4, guard=EKFGuard(max_rejections=2))
+    p_vel = ekf.P[2:, 2:].copy()
+    for _ in range(2):
+        assert not ekf.update(np.array([50.0]), np.array([[10.0, 0.0]]), 0.01)
+    assert ekf.resets == 1 and ekf.since_reset == 0 and not ekf.trusted()
+    assert np.all(np.diag(ekf.P)[:2] > 100.0) and np.all(np.diag(ekf.P[2:, 2:]) > np.diag(p_vel) + 0.2)
+    assert np.count_nonzero(ekf.P[:2, 2:]) == 0
+
+
+def test_profile_from_toml_and_command_line():
+    """A TOML ``profile`` applies before its own [filters] table; --profile applies on top of a file;
+    an unknown profile is an error naming the field."""
+    sc = from_table({"base": "cmfc_filters", "profile": "thesis-code", "filters": {"fix_period_s": 6.0}}, "s.toml")
+    f = sc.formation.filters
+    assert sc.profile is FilterProfile.THESIS_CODE and f.ekf_q == THESIS_CODE_EKF_Q and f.fix_period_s == 6.0
+    assert sc.sensors.range_std_m == 0.01 and sc.sensors.dvl_noise_axes == "surge" and not f.ekf_gate
+    back = apply_overrides(sc, profile="default")
+    assert back.formation.filters.ekf_q is None and back.formation.filters.ekf_gate
+    assert back.sensors.dvl_noise_axes == "ned" and back.profile is FilterProfile.DEFAULT
+    with pytest.raises(ConfigError, match=r"s\.toml\.profile"):
+        from_table({"base": "cmfc_filters", "profile": "thesis"}, "s.toml")
+    with pytest.raises(ConfigError, match=r"filters\.ekf_max_rejections"):
+        from_table({"base": "ekf", "filters": {"ekf_max_rejections": 0}}, "s.toml")
+
+
+def test_dvl_noise_on_the_surge_alone():
+    """dvl_noise_axes = "surge": the reading minus the truth lies along each AUV's heading, with the
+    drawn standard normal times dvl_std (the same generator draws it, seeded)."""
+    setup = SensorSetup(dvl=True, dvl_std_mps=0.1, dvl_noise_axes="surge")
+    suite = SensorSuite(setup, [0, 1], [], 0.05, seed=4)
+    heading = np.array([0.3, -2.0])
+    water = np.array([[0.5, 0.1], [-0.2, 0.4]])
+    reading = suite.read(1, SensorTruth(np.zeros((2, 2)), water, np.zeros(2), heading)).dvl_water_ned
+    z = np.random.default_rng(4).standard_normal(2)
+    expected = water + (0.1 * z * np.array([np.cos(heading), np.sin(heading)])).T
+    np.testing.assert_allclose(reading, expected, rtol=0, atol=1e-15)
+    assert math.isclose(float(np.cross(np.r_[reading[0] - water[0], 0], np.r_[np.cos(0.3), np.sin(0.3), 0])[2]),
+                        0.0, abs_tol=1e-15)
