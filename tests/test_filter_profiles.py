@@ -157,6 +157,9 @@ def test_profile_from_toml_and_command_line():
     assert back.sensors.dvl_noise_axes == "ned" and back.profile is FilterProfile.DEFAULT
     with pytest.raises(ConfigError, match=r"s\.toml\.profile"):
         from_table({"base": "cmfc_filters", "profile": "thesis"}, "s.toml")
+    unclipped = from_table({"base": "cmfc_filters", "cmfc": {"clip_tracker_factor": False}}, "s.toml")
+    assert not unclipped.formation.cmfc.clip_tracker_factor
+    assert unclipped.formation.cmfc.path.length == pytest.approx(2 * math.pi * 50.0)  # the base's R 50 circle
     with pytest.raises(ConfigError, match=r"filters\.ekf_max_rejections"):
         from_table({"base": "ekf", "filters": {"ekf_max_rejections": 0}}, "s.toml")
 

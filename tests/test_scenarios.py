@@ -41,11 +41,13 @@ def test_every_registered_scenario_runs_shortened(name: str, mode: str) -> None:
 
 @pytest.mark.parametrize("mode", ["kinematic", "dynamic"])
 def test_survey_coordinates_in_a_current(mode: str) -> None:
-    """The survey in its 0.1 m/s cross current: the three AUVs' final coordination error (gamma
-    units) below 0.01 (measured 0 kinematic, 3e-16 dynamic: identical paths and speeds), the
-    trackers' network below 0.01 too (measured 0.0035, 0.0024), and each AUV within 0.5 m of its
-    lawn-mower over the last quarter: Lapierre has no integral action, so the current across the
-    legs leaves a steady offset (measured 0.136 m RMS in both modes, 0.0005 m in still water)."""
+    """The survey in its 0.1 m/s cross current, the AUVs navigating on their CKFs: the three AUVs'
+    final coordination error (gamma units) below 0.01 (measured 7e-4 kinematic, 4e-4 dynamic), the
+    trackers' network below 0.01 too (measured 0.0026, 0.0011), each AUV within 0.5 m of its
+    lawn-mower over the last quarter (measured 0.18-0.35 m: Lapierre has no integral action, so
+    the cross current leaves a steady offset, and the AUVs steer on estimates), and no CKF ever
+    lost (error < 5 m; measured max 3.5 m kinematic, 4.6 m dynamic): the EKFs' constant-velocity
+    model falls behind in the U-turns (re-acquired 3-27 times), and the CKFs refuse those fixes."""
     sc = get("survey")
     assert math.isclose(np.hypot(*sc.current_field().sample(0.0)[0][:2]), 0.1)
     m = compute(simulate(sc, mode))
@@ -53,6 +55,7 @@ def test_survey_coordinates_in_a_current(mode: str) -> None:
     assert m["networks"]["asv"]["coordination_error_final"] < 0.01
     for name in ("auv0", "auv1", "auv2"):
         assert m["vehicles"][name]["cross_track_rms_last_quarter_m"] < 0.5
+        assert m["filters"][f"ckf/{name}"]["position_error_max_m"] < 5.0
 
 
 def test_toml_file_defines_a_whole_scenario() -> None:

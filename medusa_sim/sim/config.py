@@ -60,6 +60,7 @@ unknown one is an error naming it. Units are in the names; angles are in degrees
     k_f = 1.0
     k_g = 1.0
     k_s = 0.01
+    clip_tracker_factor = true     # cap Eq. 7.10's first factor at 1 (false: the thesis code)
     [filters]                      # what the filters assume (FilterSetup); absent: no filters
     ckf = true
     navigate_on_ckf = true
@@ -479,15 +480,27 @@ def from_table(data: dict, where: str) -> Scenario:
             ch["asv_adjacency"] = _adjacency(f"{where}.asv_network.adjacency", net["adjacency"], n_asv)
     if "cmfc" in data:
         c = dict(_no_unknown(f"{where}.cmfc", data["cmfc"], {"path", "gamma0", "speed_mps", "k_xi_circle",
-                                                             "k_xi_target", "k_f", "k_g", "k_s", "trigger"}))
-        if "path" not in c:
+                                                             "k_xi_target", "k_f", "k_g", "k_s", "trigger",
+                                                             "clip_tracker_factor"}))
+        base_c = setup.cmfc if setup is not None else None
+        if "path" not in c and base_c is None:
             raise ConfigError(f"{where}.cmfc: missing field 'path'")
-        path = make_path(f"{where}.cmfc.path", c.pop("path"))
+        path = make_path(f"{where}.cmfc.path", c.pop("path")) if "path" in c else base_c.path
         if "trigger" in c:
             ch["cmfc_trigger"] = _trigger(f"{where}.cmfc.trigger", c.pop("trigger"))
-        speed = c.pop("speed_mps", 0.2)
+        clip = c.pop("clip_tracker_factor", base_c.clip_tracker_factor if base_c is not None else True)
+        if not isinstance(clip, bool):
+            raise ConfigError(f"{where}.cmfc.clip_tracker_factor must be true or false")
+        speed = c.pop("speed_mps", base_c.speed_profile if base_c is not None else 0.2)
         rest = {k: _number(f"{where}.cmfc.{k}", v) for k, v in c.items()}
-        ch["cmfc"] = CMFCSetup(path, rest.pop("gamma0", 0.0), _number(f"{where}.cmfc.speed_mps", speed), **rest)
+        gamma0 = rest.pop("gamma0", base_c.gamma0 if base_c is not None else 0.0)
+        if base_c is not None:
+            ch["cmfc"] = replace(base_c, path=path, gamma0=gamma0,
+                                 speed_profile=_number(f"{where}.cmfc.speed_mps", speed),
+                                 clip_tracker_factor=clip, **rest)
+        else:
+            ch["cmfc"] = CMFCSetup(path, gamma0, _number(f"{where}.cmfc.speed_mps", speed),
+                                   clip_tracker_factor=clip, **rest)
     if "filters" in data:
         base_f = setup.filters if setup is not None and setup.filters is not None else FilterSetup()
         if profile is not None:

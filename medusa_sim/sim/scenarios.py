@@ -226,11 +226,11 @@ def survey() -> Scenario:
     North-South, legs 20 m apart, the three interleaved 60 m apart so they sweep side by side),
     coordinated by event-triggered CPF (time trigger, Table 4.1) at 0.5 m/s, k_xi 0.2; two ASVs on
     R 15 circles about the middle AUV's virtual target (MPF, non-rotating, 0.9 m/s, k_xi 0.5) that
-    range the AUVs every 2 s for one EKF each; each AUV runs its CKF (DVL std 0.05 m/s, fixes every
-    5 s) but navigates on its own position: with the EKF's constant-velocity model (Eq. 6.3) a
-    lawn-mower's U-turns leave the EKF metres off (5-9 m RMS measured), and an AUV that navigates
-    on CKF fixes made of it is lost (set ``filters.navigate_on_ckf = true`` to see it). In a
-    0.1 m/s current towards the East; 1100 s (the legs and turns are 574 m long).
+    range the AUVs every 2 s for one EKF each; each AUV navigates on its CKF (DVL std 0.05 m/s,
+    fixes every 5 s). The EKF's constant-velocity model (Eq. 6.3) falls metres behind in the
+    lawn-mower's U-turns; its guard re-acquires from the ranges and the CKFs refuse the fixes it
+    cannot stand behind, dead-reckoning on the DVL meanwhile. In a 0.1 m/s current towards the
+    East; 1100 s (the legs and turns are 574 m long).
 
     What of CMFC carries over: the moving frame rides the elected AUV's virtual target along any
     path, so MPF, the EKFs and the CKFs need no circle; the virtual circle of Chapter 7 rides a
@@ -245,6 +245,6 @@ def survey() -> Scenario:
         asv_starts=((-15.0, 60.0, 0.0), (0.0, 75.0, 0.0)), asv_speeds=(0.9, 0.9), asv_gains=(0.5, 0.5),
         frame="auv_virtual_target", frame_auv=1, auv_comm="etc",
         auv_limit=TurnRateLimit("clip", QUARTER), asv_limit=TurnRateLimit("clip", QUARTER),
-        filters=FilterSetup(ckf=True, navigate_on_ckf=False), duration_s=1100.0)
+        filters=FilterSetup(ckf=True, navigate_on_ckf=True), duration_s=1100.0)
     sensors = SensorSetup(ranges=True, range_period_s=2.0, range_std_m=0.1, dvl=True, dvl_std_mps=0.05)
     return Scenario(setup, sensors, ConstantCurrent.from_degrees(0.1, 90.0))
