@@ -110,8 +110,9 @@ class EKFGuard:
     its targets (issue 12).
 
     Attributes:
-        gate_probability: chi-square quantile of the NIS gate (0 < p < 1); None: no gate, every
-            set is fused (the thesis code).
+        gate: gate each range set (false: every set is fused and nothing re-acquires, the thesis
+            code).
+        gate_probability: chi-square quantile of the NIS gate (0 < p < 1).
         max_rejections: consecutive rejected sets before the filter re-acquires.
         reset_position_variance_m2: position variance added when no fix can be made [m^2].
         reset_velocity_variance_m2ps2: velocity variance after a re-acquisition [m^2/s^2].
@@ -121,33 +122,55 @@ class EKFGuard:
             semi-axis) of a trusted estimate [m].
     """
 
-    gate_probability: float | None = 0.9999
+    gate: bool = True
+    gate_probability: float = 0.9999
     max_rejections: int = 3
     reset_position_variance_m2: float = 100.0
     reset_velocity_variance_m2ps2: float = 0.25
     settle_updates: int = 3
     trusted_position_std_m: float = 1.0
 
+    #: how errors name the guard (its place in a scenario's filters)
+    WHERE = "filters.ekf_guard"
+
     def __post_init__(self) -> None:
         p = self.gate_probability
-        if p is not None and not (isinstance(p, (int, float)) and 0.0 < p < 1.0):
-            raise ConfigError(f"ekf guard: gate_probability = {p!r} must be in (0, 1) (or None: no gate)")
+        if not isinstance(self.gate, bool):
+            raise ConfigError(f"{self.WHERE}.gate = {self.gate!r} must be true or false")
+        if isinstance(p, bool) or not (isinstance(p, (int, float)) and 0.0 < p < 1.0):
+            raise ConfigError(f"{self.WHERE}.gate_probability = {p!r} must be in (0, 1)")
         for name in ("max_rejections", "settle_updates"):
             v = getattr(self, name)
             if isinstance(v, bool) or not float(v).is_integer() or v < (1 if name == "max_rejections" else 0):
-                raise ConfigError(f"ekf guard: {name} = {v!r} must be a whole number "
+                raise ConfigError(f"{self.WHERE}.{name} = {v!r} must be a whole number "
                                   f"(>= {1 if name == 'max_rejections' else 0})")
             object.__setattr__(self, name, int(v))
         for name in ("reset_position_variance_m2", "reset_velocity_variance_m2ps2", "trusted_position_std_m"):
             v = getattr(self, name)
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"ekf guard: {name} = {v!r} must be a finite number > 0")
+                raise ConfigError(f"{self.WHERE}.{name} = {v!r} must be a finite number > 0")
 
-    def gate(self, n_ranges: int) -> float:
+    def nis_gate(self, n_ranges: int) -> float:
         """The NIS gate of a set of n ranges (inf without a gate)."""
-        if self.gate_probability is None:
+        if not self.gate:
             return math.inf
         return float(chi2.ppf(self.gate_probability, n_ranges))
+
+
+def range_model(p_xy: np.ndarray, trackers_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ranges h_j(p) = ||p - q_j|| from each tracker to a position, and their Jacobian dh_j/dp,
+    the unit bearings from the trackers (Eq. 6.5; a tracker closer than 1 um counts as 1 um).
+
+    Args:
+        p_xy: (2,) the position [m].
+        trackers_xy: (M, 2) the trackers [m].
+
+    Returns:
+        ((M,) ranges [m], (M, 2) Jacobian).
+    """
+    diff = p_xy - trackers_xy
+    dist = np.hypot(diff[:, 0], diff[:, 1])
+    return dist, diff / np.maximum(dist, 1e-6)[:, None]
 
 
 def position_fix(ranges_m: np.ndarray, trackers_xy: np.ndarray, variance_m2: np.ndarray,
@@ -193,25 +216,22 @@ def position_fix(ranges_m: np.ndarray, trackers_xy: np.ndarray, variance_m2: np.
     def disagreement(c: np.ndarray) -> float:
         """Squared range residuals over the history [m^2], and 1e-3 of the squared distance to
         the prediction (which decides only between candidates the history cannot tell apart)."""
-        past = sum(float(np.sum((r - np.hypot(*(c - q).T)) ** 2)) for r, q in history)
+        past = sum(float(np.sum((r - range_model(c, q)[0]) ** 2)) for r, q in history)
         return past + 1e-3 * float(np.sum((c - near_xy) ** 2))
 
     p = min(candidates, key=disagreement)
     inv_r = 1.0 / np.asarray(variance_m2, dtype=float)
     for _ in range(3):  # Gauss-Newton on all the ranges (exact already for two)
-        diff = p - trackers_xy
-        dist = np.maximum(np.hypot(diff[:, 0], diff[:, 1]), 1e-6)
-        jac = diff / dist[:, None]
+        dist, jac = range_model(p, trackers_xy)
         info = jac.T @ (inv_r[:, None] * jac)
         if np.linalg.det(info) <= 0:
             return None
         p = p + np.linalg.solve(info, jac.T @ (inv_r * (ranges_m - dist)))
-    bearings = (p - trackers_xy) / np.maximum(np.hypot(*(p - trackers_xy).T), 1e-6)[:, None]
-    b0, b1 = bearings[0], bearings[1]
-    sine = abs(float(b0[0] * b1[1] - b0[1] * b1[0]))  # |sin| of the angle between them
+    _, jac = range_model(p, trackers_xy)  # the bearings and the information at the fix itself
+    sine = abs(float(jac[0, 0] * jac[1, 1] - jac[0, 1] * jac[1, 0]))  # |sin| of their angle
     if sine < min_sine:
         return None
-    return p, np.linalg.inv(info)
+    return p, np.linalg.inv(jac.T @ (inv_r[:, None] * jac))
 
 
 class RangeEKF(_FilterState):
@@ -247,7 +267,7 @@ class RangeEKF(_FilterState):
         self.kf.Q = check_covariance("ekf.Q", q, 4)
         self.kf.P = check_covariance("ekf.P0", q if p0 is None else p0, 4).copy()
         self.guard = guard if guard is not None else EKFGuard()
-        self._gates = [self.guard.gate(m) for m in range(1, 9)]  # sets of 1..8 ranges
+        self._gates = [self.guard.nis_gate(m) for m in range(1, 9)]  # sets of 1..8 ranges
         self.nis, self.rejected, self.rejections, self.resets = math.nan, 0, 0, 0
         self._rejected_sets: list[tuple[np.ndarray, np.ndarray]] = []  # the consecutive rejected sets
         # the start counts as settled: the initial estimate is the scenario's to state
@@ -288,15 +308,13 @@ class RangeEKF(_FilterState):
         var = np.broadcast_to(np.asarray(variance_m2, dtype=float), (len(z),))
         r = np.diag(var)
         kf = self.kf
-        dx, dy = kf.x[0, 0] - q[:, 0], kf.x[1, 0] - q[:, 1]
-        h = np.hypot(dx, dy).reshape(-1, 1)  # h_j(x) = ||p - q_j||
-        d = np.maximum(h[:, 0], 1e-6)
-        hm = np.zeros((len(q), 4))  # its Jacobian (Eq. 6.5)
-        hm[:, 0], hm[:, 1] = dx / d, dy / d
-        innov = z - h
+        h, bearings = range_model(kf.x[:2, 0], q)
+        hm = np.zeros((len(q), 4))  # the Jacobian of h(x) in the full state (Eq. 6.5)
+        hm[:, :2] = bearings
+        innov = z - h.reshape(-1, 1)
         s = hm @ kf.P @ hm.T + r
         self.nis = nis = (innov.T @ np.linalg.solve(s, innov)).item()
-        gate = self._gates[len(z) - 1] if len(z) <= len(self._gates) else self.guard.gate(len(z))
+        gate = self._gates[len(z) - 1] if len(z) <= len(self._gates) else self.guard.nis_gate(len(z))
         if nis > gate:
             self.rejected += 1
             self.rejections += 1
@@ -304,7 +322,9 @@ class RangeEKF(_FilterState):
             if self.rejected >= self.guard.max_rejections:
                 self._reacquire(z[:, 0], q, var)
             return False
-        self.rejected, self._rejected_sets = 0, []
+        self.rejected = 0
+        if self._rejected_sets:
+            self._rejected_sets = []
         self.since_reset += 1
         # the EKF update is the linear one on the linearised measurement z - h(x) + H x
         self._correct(innov + hm @ kf.x, r, hm)

@@ -121,14 +121,8 @@ class FilterSetup:
             is 1 m^2 in position (the EKF starts at the AUV's known start) and 0.25 m^2/s^2 in
             velocity (it starts at zero, the AUV moving at up to 0.5 m/s).
         ekf_initial_offset: (2,) offset of the EKFs' initial position from the truth [m].
-        ekf_gate: gate each range set on its NIS (the guard, :class:`controllers.filters.EKFGuard`);
-            false fuses every set (the thesis code).
-        ekf_gate_probability: the gate's chi-square quantile.
-        ekf_max_rejections: consecutive gated sets before the EKF re-acquires from the ranges.
-        ekf_reset_position_variance_m2: position variance added when no fix can be made [m^2].
-        ekf_reset_velocity_variance_m2ps2: velocity variance after a re-acquisition [m^2/s^2].
-        ekf_settle_updates: accepted sets after a re-acquisition before its fixes are trusted.
-        ekf_trusted_std_m: largest position std of a trusted EKF estimate [m].
+        ekf_guard: the EKFs' NIS gate and re-acquisition (:class:`controllers.filters.EKFGuard`,
+            its fields and units; ``gate = false`` fuses every set, the thesis code).
         pre_estimation_s: time the AUVs hold still while the ASVs circle them (6.1.1); the EKFs
             know it and keep their velocity at zero meanwhile [s].
         ckf: True to run a CKF on every AUV.
@@ -154,13 +148,7 @@ class FilterSetup:
     ekf_p0: tuple[tuple[float, ...], ...] | None = ((1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0),
                                                      (0.0, 0.0, 0.25, 0.0), (0.0, 0.0, 0.0, 0.25))
     ekf_initial_offset: tuple[float, float] = (0.0, 0.0)
-    ekf_gate: bool = True
-    ekf_gate_probability: float = 0.9999
-    ekf_max_rejections: int = 3
-    ekf_reset_position_variance_m2: float = 100.0
-    ekf_reset_velocity_variance_m2ps2: float = 0.25
-    ekf_settle_updates: int = 3
-    ekf_trusted_std_m: float = 1.0
+    ekf_guard: EKFGuard = field(default_factory=EKFGuard)
     pre_estimation_s: float = 0.0
     ckf: bool = False
     ckf_w: tuple[tuple[float, ...], ...] | None = None
@@ -175,7 +163,8 @@ class FilterSetup:
     t_h: float = 0.05
 
     def __post_init__(self) -> None:
-        self.guard()  # its own checks, naming the field
+        if not isinstance(self.ekf_guard, EKFGuard):
+            raise ConfigError(f"filters.ekf_guard = {self.ekf_guard!r} must be an EKFGuard")
         DVLNoiseModel.parse(self.dvl_noise)
         for name in ("range_variance_m2", "dvl_variance_m2ps2"):
             v = getattr(self, name)
@@ -189,21 +178,6 @@ class FilterSetup:
         for name in ("ekf_q", "ekf_p0", "ckf_w", "ckf_p0"):
             if getattr(self, name) is not None:
                 check_covariance(f"filters.{name}", np.array(getattr(self, name), dtype=float), 4)
-
-    def guard(self) -> EKFGuard:
-        """The EKFs' divergence guard."""
-        names = {"max_rejections": "ekf_max_rejections", "settle_updates": "ekf_settle_updates",
-                 "reset_position_variance_m2": "ekf_reset_position_variance_m2",
-                 "reset_velocity_variance_m2ps2": "ekf_reset_velocity_variance_m2ps2",
-                 "trusted_position_std_m": "ekf_trusted_std_m"}
-        try:
-            return EKFGuard(self.ekf_gate_probability if self.ekf_gate else None,
-                            **{k: getattr(self, v) for k, v in names.items()})
-        except ConfigError as exc:  # name the field as this setup spells it
-            text = str(exc).replace("ekf guard: ", "filters.")
-            for guard_name, own in {**names, "gate_probability": "ekf_gate_probability"}.items():
-                text = text.replace(f"filters.{guard_name} ", f"filters.{own} ")
-            raise ConfigError(text) from None
 
 
 @dataclass(frozen=True)
@@ -449,8 +423,8 @@ class FormationController:
         q = (white_acceleration_q(f.ekf_acceleration_psd_m2ps3, self.dt) if f.ekf_q is None
              else np.array(f.ekf_q, dtype=float))
         p0 = None if f.ekf_p0 is None else np.array(f.ekf_p0, dtype=float)
-        guard = f.guard()
-        self.ekfs = [RangeEKF(np.r_[auv_pose[i, :2] + off, 0.0, 0.0], self.dt, q, p0, guard) for i in range(na)]
+        self.ekfs = [RangeEKF(np.r_[auv_pose[i, :2] + off, 0.0, 0.0], self.dt, q, p0, f.ekf_guard)
+                     for i in range(na)]
         self.fix_every = self.setup.period_steps(f.fix_period_s, "fix_period_s", self.dt)
         if f.ckf:
             if f.dvl_variance_m2ps2 is None:

@@ -30,6 +30,11 @@ def _worst_pf(m: dict, role: str = "auv") -> float:
     return max(v["pf_error_rms_last_quarter_m"] for k, v in m["vehicles"].items() if k.startswith(role))
 
 
+def _filters(m: dict, kind: str, key: str) -> list[float]:
+    """One figure of every filter of a kind ("ekf" or "ckf")."""
+    return [v[key] for name, v in m["filters"].items() if name.startswith(kind)]
+
+
 def _span(values: list[float], digits: int = 3) -> str:
     lo, hi = min(values), max(values)
     return f"{lo:.{digits}f}" if f"{lo:.{digits}f}" == f"{hi:.{digits}f}" else f"{lo:.{digits}f}-{hi:.{digits}f}"
@@ -49,22 +54,18 @@ def rows() -> list[tuple[str, str, str]]:
     out.append(("mpf", "converges", f"tracker PF error RMS (last quarter) {_worst_pf(m, 'asv'):.4f} m"))
     _, m = _run("cmpf")
     out.append(("cmpf", "46 AUV / 54 ASV broadcasts", f"{_broadcasts(m, 'auv')} / {_broadcasts(m, 'asv')}"))
-    _, m = _run("ekf")
-    mean = m["filters"]["ekf/auv0"]["position_error_mean_last_half_m"]
-    out.append(("ekf", "small EKF error", f"EKF error mean (last half) {mean:.3f} m"))
-    _, m = _run("ckf")
-    mean = m["filters"]["ckf/auv0"]["position_error_mean_last_half_m"]
-    out.append(("ckf", "small CKF error", f"CKF error mean (last half) {mean:.3f} m"))
+    for kind in ("ekf", "ckf"):
+        mean = _filters(_run(kind)[1], kind, "position_error_mean_last_half_m")
+        out.append((kind, f"small {kind.upper()} error", f"{kind.upper()} error mean (last half) {_span(mean)} m"))
     _, m = _run("cmfc")
     out.append(("cmfc", "formations coordinate",
                 f"final circle-elected error {m['networks']['cmfc']['coordination_error_final']:.1e}"))
     ekf, ckf, pf, ekf_max, bc = [], [], [], [], []
     for seed in SEEDS:
         res, m = _run("cmfc_filters", seed)
-        f = m["filters"]
-        ekf += [v["position_error_mean_last_half_m"] for k, v in f.items() if k.startswith("ekf")]
-        ckf += [v["position_error_mean_last_half_m"] for k, v in f.items() if k.startswith("ckf")]
-        ekf_max += [v["position_error_max_m"] for k, v in f.items() if k.startswith("ekf")]
+        ekf += _filters(m, "ekf", "position_error_mean_last_half_m")
+        ckf += _filters(m, "ckf", "position_error_mean_last_half_m")
+        ekf_max += _filters(m, "ekf", "position_error_max_m")
         half = res.t_s >= 0.5 * res.t_s[-1]
         na = len(res.scenario.formation.auv_paths)
         pf += np.sqrt(np.mean(res.control["pf_error_m"][half, :na] ** 2, axis=0)).tolist()

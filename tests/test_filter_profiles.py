@@ -150,18 +150,20 @@ def test_profile_from_toml_and_command_line():
     an unknown profile is an error naming the field."""
     sc = from_table({"base": "cmfc_filters", "profile": "thesis-code", "filters": {"fix_period_s": 6.0}}, "s.toml")
     f = sc.formation.filters
-    assert sc.profile is FilterProfile.THESIS_CODE and f.ekf_q == THESIS_CODE_EKF_Q and f.fix_period_s == 6.0
-    assert sc.sensors.range_std_m == 0.01 and sc.sensors.dvl_noise_axes == "surge" and not f.ekf_gate
+    assert sc.profile == "custom" and f.ekf_q == THESIS_CODE_EKF_Q and f.fix_period_s == 6.0
+    assert sc.sensors.range_std_m == 0.01 and sc.sensors.dvl_noise_axes == "surge" and not f.ekf_guard.gate
     back = apply_overrides(sc, profile="default")
-    assert back.formation.filters.ekf_q is None and back.formation.filters.ekf_gate
-    assert back.sensors.dvl_noise_axes == "ned" and back.profile is FilterProfile.DEFAULT
+    assert back.formation.filters.ekf_q is None and back.formation.filters.ekf_guard.gate
+    assert back.sensors.dvl_noise_axes == "ned" and back.profile == FilterProfile.DEFAULT
+    assert scenarios.get("cmfc_filters").with_profile("thesis-code").profile == FilterProfile.THESIS_CODE
+    assert scenarios.get("cmfc").profile == "none"
     with pytest.raises(ConfigError, match=r"s\.toml\.profile"):
         from_table({"base": "cmfc_filters", "profile": "thesis"}, "s.toml")
     unclipped = from_table({"base": "cmfc_filters", "cmfc": {"clip_tracker_factor": False}}, "s.toml")
     assert not unclipped.formation.cmfc.clip_tracker_factor
     assert unclipped.formation.cmfc.path.length == pytest.approx(2 * math.pi * 50.0)  # the base's R 50 circle
-    with pytest.raises(ConfigError, match=r"filters\.ekf_max_rejections"):
-        from_table({"base": "ekf", "filters": {"ekf_max_rejections": 0}}, "s.toml")
+    with pytest.raises(ConfigError, match=r"filters\.ekf_guard\.max_rejections"):
+        from_table({"base": "ekf", "filters": {"ekf_guard": {"max_rejections": 0}}}, "s.toml")
 
 
 def test_dvl_noise_on_the_surge_alone():
@@ -175,5 +177,5 @@ def test_dvl_noise_on_the_surge_alone():
     z = np.random.default_rng(4).standard_normal(2)
     expected = water + (0.1 * z * np.array([np.cos(heading), np.sin(heading)])).T
     np.testing.assert_allclose(reading, expected, rtol=0, atol=1e-15)
-    assert math.isclose(float(np.cross(np.r_[reading[0] - water[0], 0], np.r_[np.cos(0.3), np.sin(0.3), 0])[2]),
-                        0.0, abs_tol=1e-15)
+    along = reading - water  # parallel to each heading: zero cross product
+    np.testing.assert_allclose(along[:, 1] * np.cos(heading) - along[:, 0] * np.sin(heading), 0.0, atol=1e-15)

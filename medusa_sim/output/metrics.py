@@ -19,7 +19,8 @@ metrics.json::
          "coordination_error_final": max |eps| at the end (gamma units; for cmfc
              gamma_circle - gamma_elected),
          "coordination_error_rms_last_quarter": RMS of max |eps| over the last quarter}},
-     "profile": the filter profile the scenario was given ("default" | "thesis-code"),
+     "profile": the filter profile its filters are in ("default" | "thesis-code" | "custom" |
+         "none", medusa_sim.sim.profiles.profile_of),
      "filters": {"ekf/NAME" | "ckf/NAME": {
          "position_error_mean_last_half_m", "position_error_rms_last_half_m",
          "position_error_max_last_half_m": the estimate's distance to the truth over the second
@@ -215,7 +216,7 @@ def compute(res: RunResult) -> dict:
     laws = {name: spec.name.value for name, spec in zip(setup.vehicle_names()[0], setup.laws(), strict=True)}
     return {"scenario": res.scenario.name, "mode": res.mode.value,
             "current": {"kind": type(cur).__name__, "velocity_ned_at_0": [float(x) for x in cur.sample(0.0)[0]]},
-            "laws": laws, "profile": res.scenario.profile.value,
+            "laws": laws, "profile": res.scenario.profile,
             "vehicles": _vehicle_metrics(res), "networks": _network_metrics(res),
             "filters": _filter_metrics(res),
             "run": {"sim_s": sim_s, "wall_s": res.wall_s, "realtime_factor": sim_s / max(res.wall_s, 1e-9),

@@ -69,13 +69,9 @@ unknown one is an error naming it. Units are in the names; angles are in degrees
     ekf_acceleration_psd_m2ps3 = 3e-4   # acceleration of this PSD at the run's step
     ekf_p0 = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0.25, 0], [0, 0, 0, 0.25]]
     ekf_initial_offset = [0.0, 0.0]      # EKF start minus the truth [m]
-    ekf_gate = true                # the NIS guard (false: fuse every range set)
-    ekf_gate_probability = 0.9999
-    ekf_max_rejections = 3         # consecutive gated sets before re-acquiring from the ranges
-    ekf_reset_position_variance_m2 = 100.0
-    ekf_reset_velocity_variance_m2ps2 = 0.25
-    ekf_settle_updates = 3
-    ekf_trusted_std_m = 1.0
+    ekf_guard = {gate = true, gate_probability = 0.9999, max_rejections = 3,
+                 reset_position_variance_m2 = 100.0, reset_velocity_variance_m2ps2 = 0.25,
+                 settle_updates = 3, trusted_position_std_m = 1.0}   # EKFGuard; false gate: fuse all
     ckf_w = [[...]]                # CKF W [m^2, m^2/s^2]; default 1e-6 diag(10, 10, 1, 1)
     ckf_p0 = [[...]]               # default: W_nu
     dvl_variance_m2ps2 = 0.01      # N per axis; default: sensors.dvl_std_mps squared
@@ -113,7 +109,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import fields, replace
+from dataclasses import MISSING, Field, fields, is_dataclass, replace
 from pathlib import Path as FilePath
 from typing import Any
 
@@ -175,8 +171,12 @@ def _dataclass(cls, where: str, table: Any, base=None, renames: dict[str, str] |
     _no_unknown(where, table, set(known))
     values = {}
     for key, value in table.items():
-        default = getattr(base, key) if base is not None else known[key].default
-        if isinstance(default, bool) or isinstance(value, bool):
+        default = getattr(base, key) if base is not None else _field_default(known[key])
+        if is_dataclass(default) or isinstance(value, dict):  # a nested table: the field's own dataclass
+            if not (is_dataclass(default) and isinstance(value, dict)):
+                raise ConfigError(f"{where}.{key} must be {'a table' if is_dataclass(default) else 'a value'}")
+            values[key] = _dataclass(type(default), f"{where}.{key}", value, default)
+        elif isinstance(default, bool) or isinstance(value, bool):
             if not isinstance(value, bool):
                 raise ConfigError(f"{where}.{key} = {value!r} must be true or false")
             values[key] = value
@@ -194,6 +194,11 @@ def _dataclass(cls, where: str, table: Any, base=None, renames: dict[str, str] |
         return replace(base, **values) if base is not None else cls(**values)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
+
+
+def _field_default(f: Field) -> Any:
+    """A dataclass field's default (made by its factory where it has one)."""
+    return f.default_factory() if f.default_factory is not MISSING else f.default
 
 
 def _nested_tuple(where: str, value: list):
@@ -485,22 +490,22 @@ def from_table(data: dict, where: str) -> Scenario:
         base_c = setup.cmfc if setup is not None else None
         if "path" not in c and base_c is None:
             raise ConfigError(f"{where}.cmfc: missing field 'path'")
-        path = make_path(f"{where}.cmfc.path", c.pop("path")) if "path" in c else base_c.path
         if "trigger" in c:
             ch["cmfc_trigger"] = _trigger(f"{where}.cmfc.trigger", c.pop("trigger"))
-        clip = c.pop("clip_tracker_factor", base_c.clip_tracker_factor if base_c is not None else True)
-        if not isinstance(clip, bool):
-            raise ConfigError(f"{where}.cmfc.clip_tracker_factor must be true or false")
-        speed = c.pop("speed_mps", base_c.speed_profile if base_c is not None else 0.2)
-        rest = {k: _number(f"{where}.cmfc.{k}", v) for k, v in c.items()}
-        gamma0 = rest.pop("gamma0", base_c.gamma0 if base_c is not None else 0.0)
+        values: dict[str, Any] = {}  # CMFCSetup's fields, the base's kept where the table is silent
+        if "path" in c:
+            values["path"] = make_path(f"{where}.cmfc.path", c.pop("path"))
+        if "clip_tracker_factor" in c:
+            values["clip_tracker_factor"] = c.pop("clip_tracker_factor")
+            if not isinstance(values["clip_tracker_factor"], bool):
+                raise ConfigError(f"{where}.cmfc.clip_tracker_factor must be true or false")
+        if "speed_mps" in c:
+            values["speed_profile"] = _number(f"{where}.cmfc.speed_mps", c.pop("speed_mps"))
+        values |= {k: _number(f"{where}.cmfc.{k}", v) for k, v in c.items()}
         if base_c is not None:
-            ch["cmfc"] = replace(base_c, path=path, gamma0=gamma0,
-                                 speed_profile=_number(f"{where}.cmfc.speed_mps", speed),
-                                 clip_tracker_factor=clip, **rest)
+            ch["cmfc"] = replace(base_c, **values)
         else:
-            ch["cmfc"] = CMFCSetup(path, gamma0, _number(f"{where}.cmfc.speed_mps", speed),
-                                   clip_tracker_factor=clip, **rest)
+            ch["cmfc"] = CMFCSetup(**{"gamma0": 0.0, "speed_profile": 0.2, **values})
     if "filters" in data:
         base_f = setup.filters if setup is not None and setup.filters is not None else FilterSetup()
         if profile is not None:
@@ -535,8 +540,7 @@ def from_table(data: dict, where: str) -> Scenario:
     if "current" in data:
         current = make_current(where, data["current"], formation.seed)
     faults = tuple(_fault(where, i, f) for i, f in enumerate(_list(where, data.get("faults", []))))
-    return Scenario(formation, sensors, current, faults if "faults" in data else (sc.faults if sc else ()),
-                    profile if profile is not None else (sc.profile if sc is not None else FilterProfile.DEFAULT))
+    return Scenario(formation, sensors, current, faults if "faults" in data else (sc.faults if sc else ()))
 
 
 def _list(where: str, value: Any) -> list:

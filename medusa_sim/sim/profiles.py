@@ -11,7 +11,7 @@
 ``thesis-code``
     What produced the thesis's Chapter 7 figures (the thesis code at commit 89d3823; SPEC
     section 7): ranges drawn with std 0.01 m while the EKF assumes R = 0.01 m^2; EKF
-    Q = 10 exp(-6) diag(10, 10, 1, 1) per step and P0 = Q; the DVL noise drawn on the speed along
+    Q = 10 exp(-6) diag(10, 10, 1, 1) per step and P0 = Q (``ekf_p0`` unset); the DVL noise drawn on the speed along
     the heading (std 0.1 m/s) while the CKF assumes N = 0.1 I; the CKF's process noise adds the
     printed N term twice; a fix fused every 5.05 s at any step (the EKF's prediction between
     range sets); no gate and no consistency check (the code has neither).
@@ -30,6 +30,7 @@ from enum import StrEnum
 import numpy as np
 
 from controllers.errors import ConfigError
+from controllers.filters import EKFGuard
 from controllers.formation import FilterSetup
 from medusa_sim.sim.sensors import SensorSetup
 
@@ -65,8 +66,8 @@ THESIS_CODE_EKF_Q = _matrix(10.0 * math.exp(-6.0) * np.diag([10.0, 10.0, 1.0, 1.
 PROFILE_FILTER_FIELDS: dict[str, object] = {
     "range_variance_m2": 0.01,
     "ekf_q": THESIS_CODE_EKF_Q,
-    "ekf_p0": THESIS_CODE_EKF_Q,
-    "ekf_gate": False,
+    "ekf_p0": None,  # P0 = Q
+    "ekf_guard": EKFGuard(gate=False),
     "dvl_variance_m2ps2": 0.1,
     "dvl_noise": "code",
     "fix_period_s": 5.05,
@@ -95,3 +96,18 @@ def sensors_for(setup: SensorSetup, profile: FilterProfile) -> SensorSetup:
     if profile is FilterProfile.THESIS_CODE:
         return replace(setup, **PROFILE_SENSOR_FIELDS)
     return replace(setup, dvl_noise_axes=SensorSetup().dvl_noise_axes)
+
+
+def profile_of(filters: FilterSetup | None, sensors: SensorSetup) -> str:
+    """The profile a scenario's filters and sensors are in: ``"default"`` or ``"thesis-code"``
+    when every field a profile sets has that profile's value, ``"custom"`` otherwise (a profile
+    and then a changed field), ``"none"`` without filters. Derived, so it cannot go stale."""
+    if filters is None:
+        return "none"
+    for profile in FilterProfile:
+        f, s = filters_for(filters, profile), sensors_for(sensors, profile)
+        same_sensors = all(getattr(s, k) == getattr(sensors, k) for k in ("dvl_noise_axes", *(
+            PROFILE_SENSOR_FIELDS if profile is FilterProfile.THESIS_CODE else ())))
+        if f == filters and same_sensors:
+            return profile.value
+    return "custom"

@@ -25,7 +25,7 @@ from controllers.kinematics import TurnRateLimit
 from medusa_sim.sim.dynamic import DYNAMIC_CONTROL_PERIOD_S, MujocoAdapter
 from medusa_sim.sim.kinematic import KinematicAdapter
 from medusa_sim.sim.loop import Mode, RunResult, run_loop
-from medusa_sim.sim.profiles import FilterProfile, filters_for, sensors_for
+from medusa_sim.sim.profiles import FilterProfile, filters_for, profile_of, sensors_for
 from medusa_sim.sim.sensors import SensorSetup, SensorSuite
 from medusa_sim.vehicle.currents import ConstantCurrent, Current
 from medusa_sim.vehicle.thrusters import ThrusterFault
@@ -40,15 +40,12 @@ class Scenario:
         sensors: the sensors fitted and the noise they draw.
         current: the current (None: the constant ``formation.current_ned``).
         faults: thruster faults (dynamic mode).
-        profile: the filter profile last applied (:meth:`with_profile`; a label, reported in
-            the metrics: the filter and sensor fields are the truth).
     """
 
     formation: FormationSetup
     sensors: SensorSetup = field(default_factory=SensorSetup)
     current: Current | None = None
     faults: tuple[ThrusterFault, ...] = ()
-    profile: FilterProfile = FilterProfile.DEFAULT
 
     def __post_init__(self) -> None:
         f, s = self.formation.filters, self.sensors
@@ -72,7 +69,12 @@ class Scenario:
         profile = FilterProfile.parse(profile, where)
         f = self.formation.filters
         formation = self.formation if f is None else replace(self.formation, filters=filters_for(f, profile))
-        return replace(self, formation=formation, sensors=sensors_for(self.sensors, profile), profile=profile)
+        return replace(self, formation=formation, sensors=sensors_for(self.sensors, profile))
+
+    @property
+    def profile(self) -> str:
+        """The filter profile its filters and sensors are in (:func:`profiles.profile_of`)."""
+        return profile_of(self.formation.filters, self.sensors)
 
     @property
     def name(self) -> str:

@@ -21,6 +21,7 @@ import numpy as np
 
 from controllers.errors import ConfigError
 from controllers.interface import RangeFix
+from medusa_sim.vehicle.frames import body_to_ned_velocity
 from medusa_sim.vehicle.plant import row_index
 
 
@@ -156,10 +157,11 @@ class SensorSuite:
             if s.dvl_noise_axes == "ned":
                 # v + std z, z ~ N(0, I) in row order (the numbers of rng.normal(v, std))
                 dvl[rows] = truth.water_velocity_ned[rows] + s.dvl_std_mps * rng.standard_normal(self._dvl_shape)
-            else:  # one draw per AUV on the speed along its heading
-                psi = truth.heading_rad[rows]
-                n = s.dvl_std_mps * rng.standard_normal(len(psi))
-                dvl[rows] = truth.water_velocity_ned[rows] + (n * np.array([np.cos(psi), np.sin(psi)])).T
+            else:  # one draw per AUV on the surge, rotated to NED with the heading
+                surge_noise = np.zeros((self._dvl_shape[0], 3))
+                surge_noise[:, 0] = s.dvl_std_mps * rng.standard_normal(self._dvl_shape[0])
+                dvl[rows] = (truth.water_velocity_ned[rows]
+                             + body_to_ned_velocity(truth.heading_rad[rows], surge_noise)[:, :2])
         gyro = truth.yaw_rate_radps
         if s.gyro_std_radps > 0:
             gyro = gyro + s.gyro_std_radps * rng.standard_normal(gyro.shape)
