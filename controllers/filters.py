@@ -120,6 +120,9 @@ class EKFGuard:
             again (a CKF fuses only trusted fixes).
         trusted_position_std_m: largest position standard deviation (the covariance's major
             semi-axis) of a trusted estimate [m].
+        mirror_decision_nis: the sequential test between a re-acquisition's fix and its mirror
+            decides when the running sum of their NIS differences passes +-this: 2 ln(1e4), a
+            likelihood ratio of 10^4 (:meth:`RangeEKF._check_mirror`).
     """
 
     gate: bool = True
@@ -129,6 +132,7 @@ class EKFGuard:
     reset_velocity_variance_m2ps2: float = 0.25
     settle_updates: int = 3
     trusted_position_std_m: float = 1.0
+    mirror_decision_nis: float = 2.0 * math.log(1e4)
 
     #: how errors name the guard (its place in a scenario's filters)
     WHERE = "filters.ekf_guard"
@@ -145,7 +149,8 @@ class EKFGuard:
                 raise ConfigError(f"{self.WHERE}.{name} = {v!r} must be a whole number "
                                   f"(>= {1 if name == 'max_rejections' else 0})")
             object.__setattr__(self, name, int(v))
-        for name in ("reset_position_variance_m2", "reset_velocity_variance_m2ps2", "trusted_position_std_m"):
+        for name in ("reset_position_variance_m2", "reset_velocity_variance_m2ps2", "trusted_position_std_m",
+                     "mirror_decision_nis"):
             v = getattr(self, name)
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"{self.WHERE}.{name} = {v!r} must be a finite number > 0")
@@ -234,6 +239,24 @@ def position_fix(ranges_m: np.ndarray, trackers_xy: np.ndarray, variance_m2: np.
     return p, np.linalg.inv(jac.T @ (inv_r[:, None] * jac))
 
 
+def _mirror_hypothesis(x: np.ndarray, p: np.ndarray, trackers_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """A fix's mirror across the line through the first two trackers, with the mirrored
+    covariance (None with more than two trackers, which resolve the mirror, or when the mirror
+    lies within 3 standard deviations of the fix, where the two are one hypothesis)."""
+    if len(trackers_xy) != 2:
+        return None
+    base = trackers_xy[1] - trackers_xy[0]
+    n = np.array([-base[1], base[0]]) / max(float(np.hypot(*base)), 1e-9)
+    off = float(n @ (x[:2, 0] - trackers_xy[0]))
+    if 2.0 * abs(off) < 3.0 * math.sqrt(float(n @ p[:2, :2] @ n)):
+        return None
+    reflect = np.eye(4)
+    reflect[:2, :2] -= 2.0 * np.outer(n, n)
+    xm = x.copy()
+    xm[:2, 0] = x[:2, 0] - 2.0 * off * n
+    return xm, reflect @ p @ reflect.T
+
+
 class RangeEKF(_FilterState):
     """Range-only EKF of one target's planar position and velocity (Eqs. 6.3-6.8), guarded by an
     :class:`EKFGuard` (NIS gate, re-acquisition from the ranges).
@@ -270,6 +293,10 @@ class RangeEKF(_FilterState):
         self._gates = [self.guard.nis_gate(m) for m in range(1, 9)]  # sets of 1..8 ranges
         self.nis, self.rejected, self.rejections, self.resets = math.nan, 0, 0, 0
         self._rejected_sets: list[tuple[np.ndarray, np.ndarray]] = []  # the consecutive rejected sets
+        #: the mirror hypothesis of the last re-acquisition, (x (4, 1), P (4, 4)), until ruled out
+        self.mirror: tuple[np.ndarray, np.ndarray] | None = None
+        self.mirror_llr = 0.0  # sum of NIS_filter - NIS_mirror since the re-acquisition
+        self.mirror_switches = 0
         # the start counts as settled: the initial estimate is the scenario's to state
         self.since_reset = self.guard.settle_updates
 
@@ -281,11 +308,52 @@ class RangeEKF(_FilterState):
         self.kf.P[:, 2:] = 0.0
         self.kf.P[2:, 2:] = self.kf.Q[2:, 2:]
 
+    def predict_mirror(self) -> None:
+        """Predict the mirror hypothesis with the filter's own model (the bank predicts the
+        filter itself); nothing without one."""
+        if self.mirror is not None:
+            x, p = self.mirror
+            f = self.kf.F
+            self.mirror = (f @ x, f @ p @ f.T + self.kf.Q)
+
+    def _check_mirror(self, z: np.ndarray, q: np.ndarray, r: np.ndarray, nis: float, gate: float) -> bool:
+        """Fuse this set into the mirror hypothesis and judge the two (see :meth:`_reacquire`):
+        a sequential test on their likelihood ratio, the running sum of NIS_filter - NIS_mirror
+        (twice the log-likelihood ratio, the covariances being mirror images). The mirror is
+        dropped when its own gate rejects a set or the sum falls below -``mirror_decision_nis``;
+        the filter takes the mirror's state when the sum exceeds +``mirror_decision_nis``, or
+        when the filter's gate rejects a set that the mirror accepts.
+
+        Returns:
+            True if the filter switched to the mirror (this set then fused, as the mirror's).
+        """
+        x, p = self.mirror
+        h, bearings = range_model(x[:2, 0], q)
+        hm = np.zeros((len(q), 4))
+        hm[:, :2] = bearings
+        innov = z - h.reshape(-1, 1)
+        nis_m = (innov.T @ np.linalg.solve(hm @ p @ hm.T + r, innov)).item()
+        self.mirror_llr += nis - nis_m
+        limit = self.guard.mirror_decision_nis
+        if nis_m > gate or self.mirror_llr < -limit:  # the ranges rule the mirror out
+            self.mirror = None
+            return False
+        x, p = kalman_update(x, p, innov + hm @ x, r, hm)
+        if nis <= gate and self.mirror_llr <= limit:
+            self.mirror = (x, p)
+            return False
+        self.kf.x[...], self.kf.P[...] = x, p  # the mirror was right: it becomes the filter
+        self.mirror, self.rejected, self._rejected_sets = None, 0, []
+        self.mirror_switches += 1
+        self.since_reset += 1
+        return True
+
     def trusted(self) -> bool:
         """The estimate is consistent with its ranges: the last set was accepted, the filter has
-        settled since its last re-acquisition, and its position covariance's major semi-axis is
-        within the guard's ``trusted_position_std_m``."""
-        if self.rejected or self.since_reset < self.guard.settle_updates:
+        settled since its last re-acquisition, the mirror hypothesis of that re-acquisition (if
+        any) has been ruled out, and its position covariance's major semi-axis is within the
+        guard's ``trusted_position_std_m``."""
+        if self.rejected or self.since_reset < self.guard.settle_updates or self.mirror is not None:
             return False
         return float(np.linalg.eigvalsh(self.kf.P[:2, :2])[-1]) <= self.guard.trusted_position_std_m ** 2
 
@@ -315,6 +383,8 @@ class RangeEKF(_FilterState):
         s = hm @ kf.P @ hm.T + r
         self.nis = nis = (innov.T @ np.linalg.solve(s, innov)).item()
         gate = self._gates[len(z) - 1] if len(z) <= len(self._gates) else self.guard.nis_gate(len(z))
+        if self.mirror is not None and self._check_mirror(z, q, r, nis, gate):
+            return True
         if nis > gate:
             self.rejected += 1
             self.rejections += 1
@@ -331,14 +401,25 @@ class RangeEKF(_FilterState):
         return True
 
     def _reacquire(self, ranges_m: np.ndarray, trackers_xy: np.ndarray, variance_m2: np.ndarray) -> None:
-        """The filter is lost: restart it from the ranges (see :class:`EKFGuard`), in place."""
+        """The filter is lost: restart it from the ranges (see :class:`EKFGuard`), in place.
+
+        With two trackers the fix has a mirror point across their baseline that fits this set
+        equally well; the history picks one, but a few seconds of tracker motion do not always
+        tell them apart, and a filter restarted on the mirror is consistent with its ranges, so
+        trusted, while tens of metres off (a CKF that fused its fixes learnt a current of 0.9 m/s,
+        issue 13). So the mirror is carried as a second hypothesis, predicted and updated with the
+        same sets, and the filter is not trusted until the ranges rule it out (its NIS beyond the
+        gate); if the ranges rule the filter out first, the mirror becomes the filter."""
         g, kf = self.guard, self.kf
         fix = position_fix(ranges_m, trackers_xy, variance_m2, kf.x[:2, 0], self._rejected_sets)
         p_new = np.zeros((4, 4))
+        self.mirror = None
         if fix is not None:  # a fresh start at the fix, the velocity unknown
             kf.x[:2, 0], p_new[:2, :2] = fix
             kf.x[2:, 0] = 0.0
             p_new[2:, 2:] = g.reset_velocity_variance_m2ps2 * np.eye(2)
+            self.mirror = _mirror_hypothesis(kf.x, p_new, trackers_xy)
+            self.mirror_llr = 0.0
         else:  # keep the estimate, let go of its confidence
             p_new[:2, :2] = kf.P[:2, :2] + g.reset_position_variance_m2 * np.eye(2)
             p_new[2:, 2:] = kf.P[2:, 2:] + g.reset_velocity_variance_m2ps2 * np.eye(2)
@@ -386,6 +467,9 @@ class ComplementaryKF(_FilterState):
 
     Attributes:
         kf: the filterpy filter; ``x`` is (x, y, v_c,x, v_c,y).
+        p0: the initial covariance (a re-acquisition returns to its diagonal).
+        gated_in_row: fixes gated since the last fused one.
+        resets: re-acquisitions so far (see :meth:`update`).
     """
 
     def __init__(self, x0: np.ndarray, dt: float, w: np.ndarray = CKF_W,
@@ -417,11 +501,60 @@ class ComplementaryKF(_FilterState):
         self.kf.Q = w_nu
         self.kf.P = check_covariance("ckf.P0", w_nu if p0 is None else p0, 4).copy()
         self.kf.H = np.hstack([np.eye(2), np.zeros((2, 2))])
+        self.p0 = self.kf.P.copy()
+        self.gated_in_row = 0
+        self.resets = 0
 
-    def update(self, fix_xy: np.ndarray, fix_cov: np.ndarray) -> None:
-        """Eq. 6.16 with an EKF position fix and its 2x2 covariance."""
+    def update(self, fix_xy: np.ndarray, fix_cov: np.ndarray, gate: float = math.inf,
+               max_gated: int = 3) -> bool:
+        """Eq. 6.16 with an EKF position fix and its 2x2 covariance, if the fix agrees with the
+        prediction: its NIS y^T (P_pos + P_EKF)^-1 y, chi-square with 2 degrees of freedom when
+        both are consistent, must not exceed ``gate``.
+
+        A fix from an EKF that re-acquired on the mirror point (consistent with its own ranges,
+        so trusted) is tens of metres off; fused, it teaches the CKF a current of the order of
+        the error over the fix period, and the AUV dead-reckons away (issue 13's main-job
+        regression: 0.9 m/s learnt from one 35 m fix). A CKF that fused such a fix before its
+        gate could tell (at the start, its covariance still wide) is itself wrong and
+        overconfident, and would gate every true fix after it (the dynamic survey: 42 m off
+        after 270 s). So after ``max_gated`` gated fixes in a row the CKF re-acquires
+        (:meth:`_reacquire`): it is never worse than its EKF for more than ``max_gated`` fix
+        periods.
+
+        Args:
+            fix_xy: (2,) the EKF's position [m].
+            fix_cov: (2, 2) its covariance [m^2].
+            gate: the NIS threshold (inf: every fix is fused, the thesis).
+            max_gated: gated fixes in a row before the CKF re-acquires.
+
+        Returns:
+            True if the fix was fused (also after a re-acquisition), False if gated.
+        """
         r = check_covariance("ckf fix covariance (P_EKF)", fix_cov, 2)
-        self._correct(np.asarray(fix_xy, dtype=float).reshape(2, 1), r, self.kf.H)
+        z = np.asarray(fix_xy, dtype=float).reshape(2, 1)
+        if math.isfinite(gate):
+            y = z - self.kf.H @ self.kf.x
+            s = self.kf.H @ self.kf.P @ self.kf.H.T + r
+            if (y.T @ np.linalg.solve(s, y)).item() > gate:
+                self.gated_in_row += 1
+                if self.gated_in_row < max_gated:
+                    return False
+                self._reacquire(z, r)
+                return True
+        self.gated_in_row = 0
+        self._correct(z, r, self.kf.H)
+        return True
+
+    def _reacquire(self, fix_xy: np.ndarray, fix_cov: np.ndarray) -> None:
+        """Restart from a fix: the position is the fix's (with its covariance), the current keeps
+        its estimate with its initial variance, and nothing correlates them, so the jump itself
+        teaches the current nothing (the next fixes' drift does)."""
+        self.kf.x[:2] = fix_xy
+        self.kf.P[...] = 0.0
+        self.kf.P[:2, :2] = fix_cov
+        self.kf.P[2:, 2:] = np.diag(np.diag(self.p0)[2:])
+        self.gated_in_row = 0
+        self.resets += 1
 
 
 class FilterBank:

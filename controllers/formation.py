@@ -15,6 +15,7 @@ from enum import StrEnum
 from typing import NamedTuple
 
 import numpy as np
+from scipy.stats import chi2
 
 from controllers.cmfc import VirtualCircle, elected_target_speed, scpf_speed, tracker_speed
 from controllers.cpf import ContinuousCPF, CPFParams, Graph
@@ -127,7 +128,11 @@ class FilterSetup:
             know it and keep their velocity at zero meanwhile [s].
         ckf: True to run a CKF on every AUV.
         ckf_w: (4, 4) CKF process noise W, Eq. 6.17 [m^2, m^2/s^2] (None: 1e-6 diag(10, 10, 1, 1)).
-        ckf_p0: (4, 4) CKF initial covariance (None: W_nu, the thesis's).
+        ckf_p0: (4, 4) CKF initial covariance [m^2, m^2/s^2] (None: W_nu, the thesis's, which
+            claims to know the current to 1 mm/s). The default is 1 m^2 in position and
+            0.04 m^2/s^2 in current (it starts at zero and the scenarios' currents reach
+            0.2 m/s): with W_nu a CKF took a 0.05 m/s current for a measured drift and gated
+            (or, ungated, chased) the fixes that showed it.
         dvl_variance_m2ps2: N, the DVL noise variance per axis the CKFs assume [m^2/s^2] (None:
             the DVL's std squared).
         dvl_noise: how W_nu carries N: "input", "printed" or "code"
@@ -137,6 +142,11 @@ class FilterSetup:
             the predicted EKF estimate, as the thesis code).
         fix_needs_trusted_ekf: a CKF refuses a fix whose EKF is not trusted (last set rejected,
             re-acquiring, or its covariance too large).
+        ckf_fix_gate_probability: a CKF fuses a fix only inside this chi-square quantile of its
+            NIS against the CKF's own prediction (None: every fix, the thesis;
+            :meth:`controllers.filters.ComplementaryKF.update`).
+        ckf_max_gated: gated fixes in a row after which a CKF re-acquires (its covariance back
+            to its initial one, and the fix fused).
         navigate_on_ckf: AUVs follow their paths on their CKF position.
         fixes_only_within_th: fixes are sent only while |gamma_circle - gamma_elected| < t_h.
         t_h: that threshold (Section 7.2.2).
@@ -152,12 +162,15 @@ class FilterSetup:
     pre_estimation_s: float = 0.0
     ckf: bool = False
     ckf_w: tuple[tuple[float, ...], ...] | None = None
-    ckf_p0: tuple[tuple[float, ...], ...] | None = None
+    ckf_p0: tuple[tuple[float, ...], ...] | None = ((1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0),
+                                                     (0.0, 0.0, 0.04, 0.0), (0.0, 0.0, 0.0, 0.04))
     dvl_variance_m2ps2: float | None = None
     dvl_noise: str = "input"
     fix_period_s: float = 5.0
     fix_on_range_steps: bool = True
     fix_needs_trusted_ekf: bool = True
+    ckf_fix_gate_probability: float | None = 0.9999
+    ckf_max_gated: int = 3
     navigate_on_ckf: bool = False
     fixes_only_within_th: bool = False
     t_h: float = 0.05
@@ -175,6 +188,13 @@ class FilterSetup:
             v = getattr(self, name)
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"filters.{name} = {v!r} must be a finite number >= 0")
+        p = self.ckf_fix_gate_probability
+        if p is not None and (isinstance(p, bool) or not (isinstance(p, (int, float)) and 0.0 < p < 1.0)):
+            raise ConfigError(f"filters.ckf_fix_gate_probability = {p!r} must be in (0, 1) (or unset)")
+        g = self.ckf_max_gated
+        if isinstance(g, bool) or not (isinstance(g, (int, float)) and float(g).is_integer() and g >= 1):
+            raise ConfigError(f"filters.ckf_max_gated = {g!r} must be a whole number >= 1")
+        object.__setattr__(self, "ckf_max_gated", int(g))
         for name in ("ekf_q", "ekf_p0", "ckf_w", "ckf_p0"):
             if getattr(self, name) is not None:
                 check_covariance(f"filters.{name}", np.array(getattr(self, name), dtype=float), 4)
@@ -308,8 +328,10 @@ class FormationTelemetry(NamedTuple):
         gamma_error: gamma_circle - the trackers' estimate of the elected AUV's gamma.
         ekf: (Na, 20) the EKF bank's rows [x | vec P] (None without filters).
         ckf: (Na, 20) the CKF bank's rows (None without CKFs).
-        filter_counts: (Na, 4) so far, per AUV: EKF range sets rejected by the guard, EKF
-            re-acquisitions, CKF fixes fused, CKF fixes refused (zeros without filters).
+        filter_counts: (Na, 7) so far, per AUV: EKF range sets rejected by the guard, EKF
+            re-acquisitions, CKF fixes fused, CKF fixes refused (EKF not trusted), CKF fixes
+            rejected by the CKF's gate, CKF re-acquisitions, EKF switches to the mirror
+            hypothesis of a re-acquisition (zeros without filters).
     """
 
     gamma: list[float]
@@ -414,8 +436,9 @@ class FormationController:
         self.ekfs: list[RangeEKF] = []
         self.ckfs: list[ComplementaryKF] = []
         self.ekf_bank = self.ckf_bank = None
-        #: per AUV: EKF range sets rejected, EKF re-acquisitions, CKF fixes fused, fixes refused
-        self.filter_counts = np.zeros((na, 4), dtype=np.int64)
+        #: per AUV: EKF range sets rejected, EKF re-acquisitions, CKF fixes fused, refused, gated,
+        #: CKF re-acquisitions, EKF switches to the mirror hypothesis
+        self.filter_counts = np.zeros((na, 7), dtype=np.int64)
         if f is None:
             self.navigate_on_ckf = False
             return
@@ -426,6 +449,8 @@ class FormationController:
         self.ekfs = [RangeEKF(np.r_[auv_pose[i, :2] + off, 0.0, 0.0], self.dt, q, p0, f.ekf_guard)
                      for i in range(na)]
         self.fix_every = self.setup.period_steps(f.fix_period_s, "fix_period_s", self.dt)
+        p_gate = f.ckf_fix_gate_probability
+        self.fix_gate = math.inf if p_gate is None else float(chi2.ppf(p_gate, 2))
         if f.ckf:
             if f.dvl_variance_m2ps2 is None:
                 raise ConfigError(f"{self.setup.name}: filters.dvl_variance_m2ps2 is not set (the "
@@ -600,10 +625,13 @@ class FormationController:
         if f is None:
             return
         self.ekf_bank.predict()
+        for ekf in self.ekfs:
+            ekf.predict_mirror()
         if m.ranges is not None:
             for i, ekf in enumerate(self.ekfs):
                 ekf.update(m.ranges.ranges_m[i], m.ranges.trackers_ned, f.range_variance_m2)
                 self.filter_counts[i, :2] = ekf.rejections, ekf.resets
+                self.filter_counts[i, 6] = ekf.mirror_switches
         if self.steps_taken * self.dt < f.pre_estimation_s:
             for ekf in self.ekfs:  # the targets are known to hold still: a static-target filter
                 ekf.hold_still()
@@ -624,7 +652,11 @@ class FormationController:
                 if f.fix_needs_trusted_ekf and not ekf.trusted():
                     self.filter_counts[i, 3] += 1  # a fix the EKF cannot stand behind
                     continue
-                ckf.update(ekf.x[:2], ekf.P[:2, :2])
+                fused = ckf.update(ekf.x[:2], ekf.P[:2, :2], self.fix_gate, f.ckf_max_gated)
+                self.filter_counts[i, 5] = ckf.resets
+                if not fused:
+                    self.filter_counts[i, 4] += 1  # a fix that disagrees with the CKF's prediction
+                    continue
                 self.last_fix_step[i] = self.steps_taken
                 self.filter_counts[i, 2] += 1
 

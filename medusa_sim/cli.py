@@ -46,6 +46,10 @@ def _add_overrides(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", default=None, choices=("default", "thesis-code"),
                    help="filter profile: default (drawn noise = assumed noise, the guard) or thesis-code "
                         "(what produced the thesis's figures; SPEC section 7)")
+    p.add_argument("--pf-feedback", default=None, choices=("heading", "course-water", "course-ground"),
+                   help="dynamic runs: the angle the laws are fed (default: the scenario's, heading)")
+    p.add_argument("--latency-compensation", action="store_const", const=True, default=None,
+                   help="dynamic runs: feed the pose predicted one thruster delay + lag ahead")
     p.add_argument("--fault", action="append", default=[], metavar="VEHICLE:THRUSTER:T_S:KIND[:FRACTION]",
                    help="thruster fault, e.g. auv1:port:100:loss:0.5 or asv0:stbd:50:stuck")
 
@@ -78,12 +82,25 @@ def _selection(args: argparse.Namespace):
                            loss=args.loss, delay_s=args.delay, range_std_m=args.range_std,
                            dvl_std_mps=args.dvl_std, gps_std_m=args.gps_std,
                            faults=[_fault_arg(f) for f in args.fault], pf_law=args.pf_law,
-                           profile=args.profile)
+                           profile=args.profile, pf_feedback=args.pf_feedback,
+                           latency_compensation=args.latency_compensation)
+
+
+def _filter_counts(v: dict) -> str:
+    """A filter's counts for the run summary: the EKF guard's, or the CKF's fixes."""
+    if "fixes_fused" in v:
+        return (f", {v['fixes_fused']} fixes fused, {v['fixes_refused']} refused, {v['fixes_gated']} gated, "
+                f"{v['reacquisitions']} re-acquisitions")
+    if "reacquisitions" in v:
+        return (f", {v['rejected_range_sets']} range sets rejected, {v['reacquisitions']} re-acquisitions, "
+                f"{v['mirror_switches']} mirror switches")
+    return ""
 
 
 def _run(args: argparse.Namespace) -> None:
     from medusa_sim.output.metrics import compute
     from medusa_sim.output.outputs import check_writable, write_run
+    from medusa_sim.output.verdict import Verdict
     from medusa_sim.sim.progress import Progress
     from medusa_sim.sim.scenario import simulate
 
@@ -101,7 +118,8 @@ def _run(args: argparse.Namespace) -> None:
         pf = v["pf_error_rms_last_quarter_m"]
         pf_text = "-" if pf is None else f"{pf:.3f} m"
         law = m["laws"].get(name, "")
-        print(f"  {name}{f' ({law})' if law else ''}: cross-track RMS (last quarter) "
+        verdict = "" if v["verdict"] is None else f"{Verdict(**v['verdict_figures']).summary()}; "
+        print(f"  {name}{f' ({law})' if law else ''}: {verdict}cross-track RMS (last quarter) "
               f"{v['cross_track_rms_last_quarter_m']:.3f} m, PF error RMS {pf_text}, "
               f"below 0.5 m from {'never' if t05 is None else f'{t05:.0f} s'}")
     for net, v in m["networks"].items():
@@ -111,12 +129,9 @@ def _run(args: argparse.Namespace) -> None:
         print(f"  filters ({m['profile']} profile), position error [m]: mean / RMS / max over the last half; "
               "RMS / max over the run; time lost (> 5 m)")
     for filt, v in m["filters"].items():
-        guard = (f", {v['rejected_range_sets']} range sets rejected, {v['reacquisitions']} re-acquisitions"
-                 if "reacquisitions" in v else
-                 f", {v['fixes_fused']} fixes fused, {v['fixes_refused']} refused" if "fixes_fused" in v else "")
         print(f"  {filt}: {v['position_error_mean_last_half_m']:.3f} / {v['position_error_rms_last_half_m']:.3f} / "
               f"{v['position_error_max_last_half_m']:.2f}; {v['position_error_rms_m']:.2f} / "
-              f"{v['position_error_max_m']:.2f}; lost {v['lost_s']:.0f} s{guard}")
+              f"{v['position_error_max_m']:.2f}; lost {v['lost_s']:.0f} s{_filter_counts(v)}")
     if args.video:
         from medusa_sim.output.video import render_run
 

@@ -179,3 +179,76 @@ def test_dvl_noise_on_the_surge_alone():
     np.testing.assert_allclose(reading, expected, rtol=0, atol=1e-15)
     along = reading - water  # parallel to each heading: zero cross product
     np.testing.assert_allclose(along[:, 1] * np.cos(heading) - along[:, 0] * np.sin(heading), 0.0, atol=1e-15)
+
+
+def test_ckf_gate_refuses_a_mirror_fix_and_recovers_from_its_own_drift():
+    """The CKF's fix gate (chi-square, 2 dof, 99.99 %: NIS 18.42). A CKF that believes the
+    current is zero (P0 = W_nu, 1 mm/s) in a 0.1 m/s current, with a DVL of 0.01 m/s std reading
+    zero and a true fix of std 0.1 m every 5 s: its drift 0.1 t outruns its position std at first,
+    and its covariance then grows mostly as 1e-6 (t / Ts)^3 Ts^2 / 3 = 6.7e-6 t^3 (the current's
+    random walk integrated), so the NIS (0.1 t)^2 / (2.1e-4 t + 6.7e-6 t^3 + 0.01) falls below
+    the gate near t = 85 s (measured: the first fix fused at 85 s) when nothing forces it. With
+    the default re-acquisition after 3 gated fixes in a row it restarts from the third (15 s),
+    and after either the error is the fix's. A 30 m mirror fix against a settled CKF is gated."""
+    from controllers.filters import CKF_W, ComplementaryKF
+
+    dt, gate = 0.05, 18.42
+    truth_current = np.array([0.1, 0.0])
+    for max_gated, first in ((10**6, (60.0, 120.0)), (3, (14.0, 16.0))):
+        ckf = ComplementaryKF(np.zeros(4), dt, CKF_W, 1e-4 * np.eye(2), dvl_noise="input")
+        fused_at = []
+        for k in range(1, int(200 / dt) + 1):
+            ckf.kf.predict(u=np.zeros((2, 1)))
+            if k % 100 == 0 and ckf.update(truth_current * k * dt, 0.01 * np.eye(2), gate, max_gated):
+                fused_at.append(k * dt)
+        assert fused_at and first[0] < fused_at[0] < first[1], (max_gated, fused_at[:3])
+        assert np.hypot(*(ckf.x[:2] - truth_current * 200.0)) < 0.5
+        assert not ckf.update(ckf.x[:2] + np.array([30.0, 0.0]), 0.01 * np.eye(2), gate, max_gated)
+
+
+def test_ekf_carries_the_mirror_until_the_ranges_rule_it_out():
+    """Two trackers on the y axis at (0, -10) and (0, 10), the target at (20, 0) moving North at
+    0.5 m/s; the EKF is restarted on the mirror point (-20, 0) (as a re-acquisition can pick it)
+    and the second tracker then circles the origin at 0.05 rad/s, so the baseline turns (a
+    baseline that only translates at constant velocity leaves a mirror track that a
+    constant-velocity filter follows as well as the truth). The mirror hypothesis
+    (20, 0) tracks the ranges, the filter's own does not: within 30 s the filter switches to it
+    (one switch), is trusted again and within 1 m of the truth; and it is not trusted while both
+    hypotheses fit the ranges (the first set after the restart)."""
+    dt, guard = 0.05, EKFGuard()
+    ekf = RangeEKF(np.array([-20.0, 0.0, 0.0, 0.0]), dt, 1e-4 * np.eye(4), np.diag([1.0, 1.0, 0.25, 0.25]), guard)
+    from controllers.filters import _mirror_hypothesis
+
+    trackers0 = np.array([[0.0, -10.0], [0.0, 10.0]])
+    ekf.mirror = _mirror_hypothesis(ekf.kf.x, ekf.kf.P, trackers0)
+    ekf.since_reset = 0
+    untrusted_at_start = None
+    for k in range(1, int(30 / dt) + 1):
+        t = k * dt
+        ekf.kf.predict()
+        ekf.predict_mirror()
+        if k % 40 == 0:  # a range set every 2 s
+            a = 0.05 * t  # the second tracker circles the first's partner point: the baseline turns
+            trackers = np.array([trackers0[0], [10.0 * math.sin(a), 10.0 * math.cos(a)]])
+            truth = np.array([20.0 + 0.5 * t, 0.0])
+            ekf.update(np.hypot(*(truth - trackers).T), trackers, 0.01)
+            if untrusted_at_start is None:
+                untrusted_at_start = not ekf.trusted()
+    assert untrusted_at_start
+    assert ekf.mirror_switches == 1
+    assert ekf.trusted() and np.hypot(*(ekf.x[:2] - truth)) < 1.0
+
+
+def test_main_job_ckfs_stay_on_their_auvs():
+    """The README's main job (dynamic cmfc_filters, 0.05 m/s current at 45 deg). AUV1's EKF
+    re-acquired on the mirror point near 330 s (35 m off, consistent with its own ranges, so
+    trusted); its fix taught the CKF a 0.9 m/s current and the AUV was 930 m off at the end.
+    Now the EKF carries the mirror hypothesis and switches to it (at least once), and the CKFs
+    gate what disagrees with their prediction: every CKF within 1 m of its AUV over the last half
+    (measured 0.36-0.49 m, the EKFs' own 0.38-0.69 m)."""
+    sc = apply_overrides(scenarios.get("cmfc_filters"),
+                         current={"model": "constant", "speed_mps": 0.05, "direction_deg": 45.0})
+    m = compute(simulate(sc, "dynamic"))
+    for i in range(3):
+        assert m["filters"][f"ckf/auv{i}"]["position_error_max_last_half_m"] < 1.0
+    assert sum(m["filters"][f"ekf/auv{i}"]["mirror_switches"] for i in range(3)) >= 1

@@ -41,9 +41,16 @@ def test_every_law_converges_kinematic(law: str, path: str) -> None:
 @pytest.mark.parametrize("path", PATHS)
 @pytest.mark.parametrize("law", LAWS)
 def test_every_law_converges_dynamic(law: str, path: str) -> None:
-    """The same on the MuJoCo hulls: cross-track RMS (last quarter) < 0.2 m."""
+    """The same on the MuJoCo hulls. Fed the course through the water (the kinematic model's
+    theta), every law converges: cross-track RMS (last quarter) < 0.05 m (measured at most
+    0.019 m, the lawn-mower's last U-turn). Fed the heading (the default, as the real vehicles),
+    a turn leaves the hull's steady sideslip beta = m_u r / d_v between what the law sees and
+    where the hull goes, so on the curved paths a steady offset remains (Lapierre's is
+    k_theta beta / k_y, see test_runner): below 0.25 m (measured at most 0.206 m, lookahead LOS
+    on the lawn-mower's turns; zero on the line)."""
     sc = apply_overrides(get(path), pf_law="lapierre_dynamic" if law == "lapierre" else law)
-    assert _cross_track(sc, "dynamic") < 0.2
+    assert _cross_track(apply_overrides(sc, pf_feedback="course-water"), "dynamic") < 0.05
+    assert _cross_track(sc, "dynamic") < (0.25 if path != "pf_line" else 0.01)
 
 
 @pytest.mark.parametrize("mode", ["kinematic", "dynamic"])

@@ -54,14 +54,15 @@ def test_kinematic_runner_equals_the_controllers_own_run():
 
 
 def test_dynamic_pf_converges_and_a_cross_current_degrades_it():
-    """Dynamic pf (R 25 m circle at 0.8 m/s) with the Lapierre cross-track weight gamma = 0.3:
-    in still water the PF error stays below 0.1 m after 60 s and its last-quarter RMS is under
-    1 cm (measured 0.2 mm). With Table 3.1's gamma = 1 the dynamic vehicle limit-cycles (see the
-    closing note), so the override is part of the scenario tested. In a 0.3 m/s current across
-    the circle (to the East) the run completes, and the metrics show the degradation: the error
-    never stays below 0.5 m and its RMS grows by more than 100x (measured 0.56 m)."""
+    """Dynamic pf (R 25 m circle at 0.8 m/s) with the Lapierre cross-track weight gamma = 0.3,
+    fed the course through the water: in still water the PF error stays below 0.1 m after 60 s
+    and its last-quarter RMS is under 1 cm (measured 0.2 mm). With Table 3.1's gamma = 1 the
+    dynamic vehicle limit-cycles (test_validation), so the override is part of the scenario
+    tested. In a 0.3 m/s current across the circle (to the East) the run completes, and the
+    metrics show the degradation: the error never stays below 0.5 m and its RMS grows by more
+    than 100x (measured 0.56 m)."""
     pf = get("pf")
-    pf = pf.with_overrides(pf=replace(pf.formation.pf, gamma=0.3))
+    pf = apply_overrides(pf.with_overrides(pf=replace(pf.formation.pf, gamma=0.3)), pf_feedback="course-water")
     still = compute(simulate(pf, "dynamic"))
     v = still["vehicles"]["auv0"]
     assert v["pf_error_stays_below_0.1m_s"] is not None and v["pf_error_stays_below_0.1m_s"] < 60.0
@@ -71,6 +72,27 @@ def test_dynamic_pf_converges_and_a_cross_current_degrades_it():
     assert cross["pf_error_stays_below_0.5m_s"] is None
     assert cross["pf_error_rms_last_quarter_m"] > 100 * v["pf_error_rms_last_quarter_m"]
     assert 0 < cross["max_sideslip_rad"] < 1.0
+
+
+def test_heading_fed_lapierre_keeps_the_sideslip_offset_on_a_circle():
+    """Fed the heading, Lapierre on the R 25 m circle at 0.8 m/s (gamma = 0.3) settles where its
+    linear law balances the hull's steady sideslip: the hull turns at r = v / R with its course
+    tangent and its heading turned in by beta = m_u r / d_v (sway equation, no current), which
+    the law reads as a heading error; omega = -(k_theta theta + k_y y1) then holds
+    y1 = k_theta beta / k_y = 0.556 x 0.0237 / 0.336 = 0.039 m (k_theta, k_y from the law's
+    linearisation). The last quarter's mean cross-track distance is within 10 % of it (the
+    rest: the nonlinear terms and the quadratic sway damping)."""
+    from medusa_sim.sim.margins import linearise_law, medusa_loop_model
+
+    pf = get("pf")
+    pf = pf.with_overrides(pf=replace(pf.formation.pf, gamma=0.3))
+    res = simulate(pf, "dynamic")
+    k_theta, k_y = linearise_law(pf.formation.laws()[0], 0.8, pf.formation.pf)
+    model = medusa_loop_model()
+    beta = model.m_u * (0.8 / 25.0) / model.d_v_lin
+    late = res.t_s >= 0.75 * res.t_s[-1]
+    offset = float(np.mean(pf.formation.auv_paths[0].distance(res.pose_ned[late, 0, :2])))
+    assert offset == pytest.approx(k_theta * beta / k_y, rel=0.1)
 
 
 def test_run_outputs_and_rerun_read_back(tmp_path):

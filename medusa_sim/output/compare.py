@@ -37,7 +37,7 @@ SECTIONS = ("vehicles", "networks", "filters", "run")
 def _cell(x) -> str:
     if x is None:
         return "-"
-    if isinstance(x, int):
+    if isinstance(x, (int, str)):
         return str(x)
     return f"{x:.4g}"
 

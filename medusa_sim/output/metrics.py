@@ -14,7 +14,10 @@ metrics.json::
          "max_sideslip_rad": max |atan2(v_r, u_r)| while moving ahead (u_r > 0.1 m/s) (null kinematic),
          "thruster_saturation_fraction": fraction of control steps with a thruster commanded at
              its limit (null kinematic),
-         "energy_j": propulsive work int |tau_u u_r| + |tau_r r| dt (null kinematic) [J]}},
+         "energy_j": propulsive work int |tau_u u_r| + |tau_r r| dt (null kinematic) [J],
+         "verdict": "converged" | "offset" | "limit_cycle" | "diverged" (null without a path),
+         "verdict_figures": {cross_track_peak_m, offset_m, amplitude_m, period_s,
+             yaw_rate_amplitude_radps} (medusa_sim.output.verdict)}},
      "networks": {"auv" | "asv" | "cmfc": {"broadcasts": {VEHICLE: count},
          "coordination_error_final": max |eps| at the end (gamma units; for cmfc
              gamma_circle - gamma_elected),
@@ -29,8 +32,11 @@ metrics.json::
          "lost_s": time with the error above LOST_M = 5 m [s],
          "lost_after_200s_s": the same after the first 200 s (the approach of the cmfc
              scenarios' trackers) [s],
-         EKF only: "rejected_range_sets", "reacquisitions": the guard's work;
-         CKF only: "fixes_fused", "fixes_refused" (fixes whose EKF was not trusted)}},
+         EKF only: "rejected_range_sets", "reacquisitions", "mirror_switches" (to the
+         mirror hypothesis of a re-acquisition): the guard's work;
+         CKF only: "fixes_fused", "fixes_refused" (fixes whose EKF was not trusted),
+         "fixes_gated" (fixes outside the CKF's own gate), "reacquisitions" (after
+         ckf_max_gated gated fixes in a row)}},
      "run": {"sim_s": ..., "wall_s": ..., "realtime_factor": ..., "control_steps": ...}}
 
 The ASVs' distance is to their virtual target on the moving circle. AUV names are auv0.., ASV
@@ -47,6 +53,7 @@ import numpy as np
 
 from controllers.cpf import Graph
 from controllers.interface import Role
+from medusa_sim.output.verdict import verdict_of_run
 from medusa_sim.sim.loop import Mode, RunResult
 
 TRAJECTORY_COLUMNS = ("t_s", "vehicle", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps",
@@ -111,6 +118,7 @@ def sideslip(res: RunResult) -> np.ndarray | None:
 def _vehicle_metrics(res: RunResult) -> dict:
     err, slip = pf_errors(res), sideslip(res)
     cross = cross_track_last_quarter(res)
+    verdicts = verdict_of_run(res.t_s, cross, res.nu_body[..., 2])
     dt = res.dt_s if len(res.t_s) > 1 else 0.0
     vehicles = {}
     for j, name in enumerate(res.names):
@@ -121,7 +129,9 @@ def _vehicle_metrics(res: RunResult) -> dict:
              "pf_error_rms_last_quarter_m": _rms_last_quarter(e),
              "cross_track_rms_last_quarter_m": _num(np.sqrt(np.mean(c**2))) if c.size else None,
              "cross_track_max_last_quarter_m": _num(np.max(c)) if c.size else None,
-             "max_sideslip_rad": None, "thruster_saturation_fraction": None, "energy_j": None}
+             "max_sideslip_rad": None, "thruster_saturation_fraction": None, "energy_j": None,
+             "verdict": None if verdicts[j] is None else verdicts[j].verdict,
+             "verdict_figures": None if verdicts[j] is None else verdicts[j].as_dict()}
         if res.mode is Mode.DYNAMIC:
             v["max_sideslip_rad"] = _num(np.nanmax(np.abs(slip[:, j]))) if np.isfinite(slip[:, j]).any() else None
             v["thruster_saturation_fraction"] = float(res.saturated[:, j].mean())
@@ -199,9 +209,11 @@ def _filter_metrics(res: RunResult) -> dict:
             if counts is not None:
                 final = counts[-1, i]
                 if kind == "ekf":
-                    m |= {"rejected_range_sets": int(final[0]), "reacquisitions": int(final[1])}
+                    m |= {"rejected_range_sets": int(final[0]), "reacquisitions": int(final[1]),
+                          "mirror_switches": int(final[6])}
                 else:
-                    m |= {"fixes_fused": int(final[2]), "fixes_refused": int(final[3])}
+                    m |= {"fixes_fused": int(final[2]), "fixes_refused": int(final[3]),
+                          "fixes_gated": int(final[4]), "reacquisitions": int(final[5])}
             filters[f"{kind}/{name}"] = m
     return filters
 

@@ -97,6 +97,10 @@ unknown one is an error naming it. Units are in the names; angles are in degrees
     [comms]
     loss = 0.3                     # acoustic message loss (AUV network and CMFC link)
     delay_s = 2.0
+    [dynamics]                     # what dynamic runs feed the controllers (DynamicSetup)
+    pf_feedback = "heading"        # or "course-water" | "course-ground"
+    latency_compensation = false   # feed the pose predicted one thruster delay + lag ahead
+    assumed_delay_s = 0.345        # the predictor's thruster delay (default: the MJCF's)
     [[faults]]
     vehicle = "auv1"
     thruster = "port"
@@ -121,6 +125,7 @@ from controllers.formation import CMFCSetup, FilterSetup, FormationSetup
 from controllers.kinematics import TurnRateLimit
 from controllers.paths import Arc, CompositePath, Lemniscate, Line, Path, circle, lawn_mower
 from controllers.pf import LapierreParams, LawSpec
+from medusa_sim.sim.dynamic import DynamicSetup
 from medusa_sim.sim.profiles import FilterProfile, filters_for, sensors_for
 from medusa_sim.sim.scenario import Scenario
 from medusa_sim.sim.scenarios import get
@@ -130,7 +135,7 @@ from medusa_sim.vehicle.thrusters import ThrusterFault
 
 TOP_KEYS = {"base", "profile", "name", "duration_s", "seed", "dt_s", "method", "law", "law_gains", "pf", "auv", "asv",
             "trackers", "turn_limits", "auv_network", "asv_network", "cmfc", "filters", "sensors", "current",
-            "comms", "faults"}
+            "comms", "faults", "dynamics"}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -540,7 +545,10 @@ def from_table(data: dict, where: str) -> Scenario:
     if "current" in data:
         current = make_current(where, data["current"], formation.seed)
     faults = tuple(_fault(where, i, f) for i, f in enumerate(_list(where, data.get("faults", []))))
-    return Scenario(formation, sensors, current, faults if "faults" in data else (sc.faults if sc else ()))
+    dynamics = sc.dynamics if sc is not None else DynamicSetup()
+    if "dynamics" in data:
+        dynamics = _dataclass(DynamicSetup, f"{where}.dynamics", data["dynamics"], dynamics)
+    return Scenario(formation, sensors, current, faults if "faults" in data else (sc.faults if sc else ()), dynamics)
 
 
 def _list(where: str, value: Any) -> list:
@@ -573,7 +581,8 @@ def apply_overrides(sc: Scenario, *, where: str = "--", duration_s: float | None
                     current: dict[str, Any] | None = None, loss: float | None = None, delay_s: float | None = None,
                     range_std_m: float | None = None, dvl_std_mps: float | None = None,
                     gps_std_m: float | None = None, faults: list[dict[str, Any]] | None = None,
-                    pf_law: str | None = None, profile: str | None = None) -> Scenario:
+                    pf_law: str | None = None, profile: str | None = None, pf_feedback: str | None = None,
+                    latency_compensation: bool | None = None) -> Scenario:
     """Command-line overrides on top of a scenario (registry or file). A filter profile applies
     first (it sets the noise that ``range_std_m`` and ``dvl_std_mps`` then override).
 
@@ -609,4 +618,7 @@ def apply_overrides(sc: Scenario, *, where: str = "--", duration_s: float | None
         out = replace(out, current=make_current(where, current, out.formation.seed))
     if faults:
         out = replace(out, faults=tuple(_fault(where, i, spec) for i, spec in enumerate(faults)))
+    if pf_feedback is not None or latency_compensation is not None:
+        dyn = {"pf_feedback": pf_feedback, "latency_compensation": latency_compensation}
+        out = replace(out, dynamics=replace(out.dynamics, **{k: v for k, v in dyn.items() if v is not None}))
     return out

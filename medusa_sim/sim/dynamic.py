@@ -8,11 +8,18 @@ the physics steps, and the vehicles' sensors are read from MuJoCo's ``sensordata
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
 import numpy as np
 
+from controllers.angles import wrap
+from controllers.errors import ConfigError
 from controllers.interface import Commands, Measurements, Role, Steering, VehicleInfo
 from controllers.kinematics import TurnRateLimit
 from inner_loops.loops import LoopSettings
+from inner_loops.predictor import PosePredictor
 from medusa_sim.sim.loop import PlantStep
 from medusa_sim.sim.sensors import SensorSuite, SensorTruth
 from medusa_sim.vehicle.currents import Current
@@ -30,6 +37,59 @@ AUV_DEPTH_M = 4.0
 COURSE_MIN_SPEED_MPS = 0.05
 
 
+class PFFeedback(StrEnum):
+    """The angle the controllers are fed as the vehicle's theta in dynamic runs.
+
+    ``heading``: the hull's yaw psi (what the real MEDUSA stack feeds; the default).
+    ``course-water``: psi + atan2(v_r, u_r), the direction of motion through the water (the
+    kinematic model's theta, Eq. 2.24): the hull skids outward when the yaw rate steps, and the
+    course lags the heading by (0.2 s + 1) / (0.94 s + 1), which costs the cross-track loop some
+    28 degrees of phase at its crossover (SPEC section 8).
+    ``course-ground``: atan2 of the velocity over the ground (the current included).
+    """
+
+    HEADING = "heading"
+    COURSE_WATER = "course-water"
+    COURSE_GROUND = "course-ground"
+
+    @classmethod
+    def parse(cls, value: str, where: str = "dynamics.pf_feedback") -> PFFeedback:
+        """The feedback named ``value``.
+
+        Raises:
+            ConfigError: an unknown name, naming ``where``.
+        """
+        try:
+            return cls(value)
+        except ValueError:
+            raise ConfigError(f"{where} = {value!r}: expected one of {[m.value for m in cls]}") from None
+
+
+@dataclass(frozen=True)
+class DynamicSetup:
+    """What a dynamic run feeds its controllers (kinematic runs ignore it).
+
+    Attributes:
+        pf_feedback: the angle fed as theta (:class:`PFFeedback`).
+        latency_compensation: feed the pose predicted at the time a command takes effect (one
+            thruster delay plus lag ahead; :class:`inner_loops.predictor.PosePredictor`).
+        assumed_delay_s: the thruster delay the predictor assumes [s] (None: the vehicle's, from
+            the MJCF); set it off the truth to test the predictor's robustness.
+    """
+
+    pf_feedback: str = "heading"
+    latency_compensation: bool = False
+    assumed_delay_s: float | None = None
+
+    def __post_init__(self) -> None:
+        PFFeedback.parse(self.pf_feedback)
+        if not isinstance(self.latency_compensation, bool):
+            raise ConfigError(f"dynamics.latency_compensation = {self.latency_compensation!r} must be true or false")
+        d = self.assumed_delay_s
+        if d is not None and (isinstance(d, bool) or not (isinstance(d, (int, float)) and math.isfinite(d) and d >= 0)):
+            raise ConfigError(f"dynamics.assumed_delay_s = {d!r} must be a finite number >= 0 (or unset)")
+
+
 def vehicle_specs(vehicles: tuple[VehicleInfo, ...], start_poses: np.ndarray | None = None) -> list[VehicleSpec]:
     """The MJCF specs of a scenario's vehicles: AUVs at AUV_DEPTH_M, ASVs at the surface.
 
@@ -45,9 +105,10 @@ def vehicle_specs(vehicles: tuple[VehicleInfo, ...], start_poses: np.ndarray | N
 class MujocoAdapter:
     """All vehicles in one MuJoCo scene, driven through the inner loops.
 
-    What the controllers see: x, y and the course through the water psi + atan2(v_r, u_r) (the
-    kinematic model's theta is the direction the vehicle moves through the water, Eq. 2.24; a
-    MEDUSA turning at 0.4 rad/s slips some 15 degrees). The sensors read the MJCF's.
+    What the controllers see: x, y and the angle :class:`DynamicSetup` names (the heading by
+    default; the course through the water psi + atan2(v_r, u_r) is the kinematic model's theta,
+    Eq. 2.24, and a MEDUSA turning at 0.4 rad/s slips some 15 degrees). The sensors read the
+    MJCF's.
 
     Attributes:
         vehicles: the vehicles, in row order.
@@ -57,8 +118,10 @@ class MujocoAdapter:
 
     def __init__(self, vehicles: tuple[VehicleInfo, ...], start_poses: np.ndarray,
                  limits: list[TurnRateLimit], dt_s: float, current: Current, sensors: SensorSuite,
-                 faults: tuple[ThrusterFault, ...] = ()) -> None:
+                 faults: tuple[ThrusterFault, ...] = (), setup: DynamicSetup | None = None) -> None:
         self.vehicles, self.dt_s, self.sensors = vehicles, dt_s, sensors
+        self.setup = setup if setup is not None else DynamicSetup()
+        self.feedback = PFFeedback.parse(self.setup.pf_feedback)
         self.plant = MujocoPlant(build_scene(vehicle_specs(vehicles, start_poses)), current=current, faults=faults)
         self.sub = control_substeps(dt_s, self.plant.dt)
         settings = LoopSettings(period_s=dt_s)
@@ -70,6 +133,8 @@ class MujocoAdapter:
                                if self._heading_rows else None)
         self._rate_limits = [limits[j] for j in self._rate_rows]
         self._rate_index, self._heading_index = row_index(self._rate_rows), row_index(self._heading_rows)
+        self.predictor = (PosePredictor(first.model, len(vehicles), dt_s, self.setup.assumed_delay_s)
+                          if self.setup.latency_compensation else None)
         self._f_max = first.model.max_thrust_n
         self._arm = first.model.arm_m
         self._velocity = np.zeros((len(vehicles), 2))
@@ -80,14 +145,17 @@ class MujocoAdapter:
         self._pose, self._nu_r = self.plant.pose_ned, self.plant.nu_r_body
 
     def measure(self, k: int) -> Measurements:
-        """Navigation (x, y, course through the water), the last period's ground velocity, and
-        the MJCF sensors: GPS antenna position, DVL velocimeter (water track: the current the
-        hull sits in removed, rotated to NED with the heading), gyro."""
-        nu_r = self._nu_r
-        moving = np.hypot(nu_r[:, 0], nu_r[:, 1]) > COURSE_MIN_SPEED_MPS
-        slip = np.where(moving, np.arctan2(nu_r[:, 1], nu_r[:, 0]), 0.0)
+        """Navigation (x, y, the fed angle), the last period's ground velocity, and the MJCF
+        sensors: GPS antenna position, DVL velocimeter (water track: the current the hull sits in
+        removed, rotated to NED with the heading), gyro."""
         nav = self._pose.copy()
-        nav[:, 2] += slip
+        nav[:, 2] = self._fed_angle(self._pose[:, 2], self._nu_r, self.plant.vel_ned[:, :2])
+        if self.predictor is not None:  # what the hull will be when this command acts
+            pose_p, nu_p = self.predictor.predict(self._pose, self._nu_r)
+            drift = self.plant.vel_ned[:, :2] - body_to_ned_velocity(self._pose[:, 2], self._nu_r)[:, :2]
+            ground_p = body_to_ned_velocity(pose_p[:, 2], nu_p)[:, :2] + drift
+            nav = pose_p
+            nav[:, 2] = self._fed_angle(pose_p[:, 2], nu_p, ground_p)
         data = self.plant.read_sensors()
         ground_ned = body_to_ned_velocity(self._pose[:, 2], data.dvl_velocity)[:, :2]
         water_ned = ground_ned - self.plant.current.sample(self.plant.t_s)[0][:2]
@@ -96,24 +164,38 @@ class MujocoAdapter:
         return Measurements(nav, self._velocity, readings.yaw_rate_radps, readings.dvl_water_ned,
                             readings.ranges)
 
+    def _fed_angle(self, psi: np.ndarray, nu_r: np.ndarray, vel_ned: np.ndarray) -> np.ndarray:
+        """(N,) the angle fed as theta: heading, course through the water or over the ground
+        (the heading below COURSE_MIN_SPEED_MPS, where a course is undefined)."""
+        if self.feedback is PFFeedback.HEADING:
+            return psi
+        if self.feedback is PFFeedback.COURSE_WATER:
+            moving = np.hypot(nu_r[:, 0], nu_r[:, 1]) > COURSE_MIN_SPEED_MPS
+            return psi + np.where(moving, np.arctan2(nu_r[:, 1], nu_r[:, 0]), 0.0)
+        moving = np.hypot(vel_ned[:, 0], vel_ned[:, 1]) > COURSE_MIN_SPEED_MPS
+        course = psi + wrap(np.arctan2(vel_ned[:, 1], vel_ned[:, 0]) - psi)  # unwrapped like psi
+        return np.where(moving, course, psi)
+
     def advance(self, commands: Commands) -> PlantStep:
         """Inner loops once, then the physics steps of one control period."""
         p = self.plant
         nu_r, pose, t = self._nu_r, self._pose, p.t_s
         n = len(self.vehicles)
         thrust = np.empty((n, 2))
-        r_ref = np.empty(n)
+        r_ref, u_ref = np.empty(n), np.empty(n)
         if self._rate_rows:
             rows = self._rate_index
             requested = commands.yaw_rate_radps[rows].tolist()
             w = np.array([lim.apply_scalar(w) for lim, w in zip(self._rate_limits, requested, strict=True)])
             thrust[rows] = self._rate_loops.surge_yaw_rate(commands.surge_mps[rows], w, nu_r[rows], t)
-            r_ref[rows] = self._rate_loops.last_refs[1]
+            u_ref[rows], r_ref[rows] = self._rate_loops.last_refs
         if self._heading_rows:
             rows = self._heading_index
             thrust[rows] = self._heading_loops.surge_heading(commands.surge_mps[rows], commands.heading_rad[rows],
                                                              pose[rows, 2], nu_r[rows], t)
-            r_ref[rows] = self._heading_loops.last_refs[1]
+            u_ref[rows], r_ref[rows] = self._heading_loops.last_refs
+        if self.predictor is not None:
+            self.predictor.record(u_ref, r_ref)
         f = p.thrust_n
         saturated = np.any(np.abs(thrust) >= self._f_max - 1e-9, axis=1)
         tau_u, tau_r = common_differential(f[:, 0], f[:, 1], self._arm)

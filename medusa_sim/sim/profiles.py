@@ -68,11 +68,13 @@ PROFILE_FILTER_FIELDS: dict[str, object] = {
     "ekf_q": THESIS_CODE_EKF_Q,
     "ekf_p0": None,  # P0 = Q
     "ekf_guard": EKFGuard(gate=False),
+    "ckf_p0": None,  # P0 = W_nu
     "dvl_variance_m2ps2": 0.1,
     "dvl_noise": "code",
     "fix_period_s": 5.05,
     "fix_on_range_steps": False,
     "fix_needs_trusted_ekf": False,
+    "ckf_fix_gate_probability": None,
 }
 #: SensorSetup fields a profile sets, and their thesis-code values.
 PROFILE_SENSOR_FIELDS: dict[str, object] = {

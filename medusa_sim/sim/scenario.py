@@ -22,7 +22,7 @@ from controllers.errors import ConfigError
 from controllers.formation import FormationController, FormationSetup
 from controllers.interface import Controller, Role
 from controllers.kinematics import TurnRateLimit
-from medusa_sim.sim.dynamic import DYNAMIC_CONTROL_PERIOD_S, MujocoAdapter
+from medusa_sim.sim.dynamic import DYNAMIC_CONTROL_PERIOD_S, DynamicSetup, MujocoAdapter
 from medusa_sim.sim.kinematic import KinematicAdapter
 from medusa_sim.sim.loop import Mode, RunResult, run_loop
 from medusa_sim.sim.profiles import FilterProfile, filters_for, profile_of, sensors_for
@@ -40,12 +40,14 @@ class Scenario:
         sensors: the sensors fitted and the noise they draw.
         current: the current (None: the constant ``formation.current_ned``).
         faults: thruster faults (dynamic mode).
+        dynamics: what a dynamic run feeds the controllers (the angle, latency compensation).
     """
 
     formation: FormationSetup
     sensors: SensorSetup = field(default_factory=SensorSetup)
     current: Current | None = None
     faults: tuple[ThrusterFault, ...] = ()
+    dynamics: DynamicSetup = field(default_factory=DynamicSetup)
 
     def __post_init__(self) -> None:
         f, s = self.formation.filters, self.sensors
@@ -163,7 +165,7 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
             raise ConfigError(f"{scenario.name}: thruster faults apply to dynamic runs only")
         plant = KinematicAdapter(vehicles, starts, limits, dt, setup.method, current, sensors)
     else:
-        plant = MujocoAdapter(vehicles, starts, limits, dt, current, sensors, scenario.faults)
+        plant = MujocoAdapter(vehicles, starts, limits, dt, current, sensors, scenario.faults, scenario.dynamics)
     ctl = controller if controller is not None else scenario.default_controller()
     series, control, wall = run_loop(plant, ctl, n_steps, progress)
     events = {}
