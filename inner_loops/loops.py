@@ -132,11 +132,15 @@ class YawRateLoop(_PILoop):
         super().__init__(model, gains.kp_r, gains.ki_r, n)
 
     def command(self, r_ref: np.ndarray, r_ref_dot: np.ndarray, r_expected: np.ndarray,
-                u: np.ndarray, v: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """Unsaturated yaw moment [N m]; the feedback acts on r_expected - r."""
+                u: np.ndarray, v: np.ndarray, r: np.ndarray, error_clamp: float | None = None,
+                moment_limit: float | None = None) -> np.ndarray:
+        """Yaw moment [N m]; the feedback acts on r_expected - r (clamped to +-error_clamp),
+        the moment limited to +-moment_limit (None: neither)."""
         m = self.model
         ff = m.m_r * r_ref_dot - m.m_uv * u * v + m.yaw_damping_moment(r_ref)
-        return ff + self.kp * (r_expected - r) + self.state.integral
+        error = r_expected - r if error_clamp is None else clip(r_expected - r, -error_clamp, error_clamp)
+        tau = ff + self.kp * error + self.state.integral
+        return tau if moment_limit is None else clip(tau, -moment_limit, moment_limit)
 
 
 class HeadingLoop:
@@ -218,6 +222,9 @@ class LoopSettings:
             heading loop or commanded directly): 0.4 rad/s needs about 9 N of differential
             thrust per thruster at 0.8 m/s, leaving three quarters of the thrust for surge.
         min_turn_radius_m: minimum turning radius [m] or None.
+        surge_ref_max_mps: cap on the surge reference [m/s] or None (DSOR's farol: 0.7 m/s).
+        yaw_error_clamp_radps: clamp on the yaw-rate PI's error [rad/s] or None (farol: 3 deg/s).
+        yaw_moment_limit_nm: limit on the yaw loop's moment [N m] or None (farol: 14 N m).
     """
 
     period_s: float = 0.1
@@ -225,10 +232,17 @@ class LoopSettings:
     yaw_accel_limit: float | None = 0.5
     r_max: float = 0.4
     min_turn_radius_m: float | None = None
+    surge_ref_max_mps: float | None = None
+    yaw_error_clamp_radps: float | None = None
+    yaw_moment_limit_nm: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.period_s) and self.period_s > 0):
             raise ConfigError(f"inner loops: period_s = {self.period_s} must be a finite number > 0")
+        for name in ("surge_ref_max_mps", "yaw_error_clamp_radps", "yaw_moment_limit_nm"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"inner loops: {name} = {v} must be a finite number > 0 (or unset)")
 
 
 class InnerLoops:
@@ -292,8 +306,10 @@ class InnerLoops:
         return self._run(u_ref, r_ref, nu_r)
 
     def _run(self, u_ref: np.ndarray, r_ref: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
-        dt = self.settings.period_s
+        dt, s = self.settings.period_s, self.settings
         r_ref = self.heading.limit(r_ref, nu_r[:, 0])
+        if s.surge_ref_max_mps is not None:
+            u_ref = np.minimum(u_ref, s.surge_ref_max_mps)
         if self.u_limiter.value is None:  # start the references from where the vehicle is
             self.u_limiter.value = nu_r[:, 0].copy() if self.u_limiter.max_rate else None
             self.r_limiter.value = nu_r[:, 2].copy() if self.r_limiter.max_rate else None
@@ -303,9 +319,11 @@ class InnerLoops:
         u_exp, r_exp = self._history[0]
         u, v, r = nu_r[:, 0], nu_r[:, 1], nu_r[:, 2]
         tau_u = self.surge.command(u_c, u_c_dot, u_exp, u, v, r)
-        tau_r = self.yaw.command(r_c, r_c_dot, r_exp, u, v, r)
+        tau_r = self.yaw.command(r_c, r_c_dot, r_exp, u, v, r, s.yaw_error_clamp_radps, s.yaw_moment_limit_nm)
         thrust, ach_u, ach_r = self.allocator.allocate(tau_u, tau_r)
         self.surge.update(u_exp - u, tau_u, ach_u, dt)
-        self.yaw.update(r_exp - r, tau_r, ach_r, dt)
+        r_err = r_exp - r if s.yaw_error_clamp_radps is None else clip(r_exp - r, -s.yaw_error_clamp_radps,
+                                                                        s.yaw_error_clamp_radps)
+        self.yaw.update(r_err, tau_r, ach_r, dt)
         self.last_refs = (u_c, r_c)
         return thrust

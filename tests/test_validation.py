@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from controllers.interface import Commands
 from medusa_sim.output.metrics import compute
 from medusa_sim.output.verdict import CONVERGED_M, classify
 from medusa_sim.sim.config import apply_overrides
@@ -115,3 +116,91 @@ def test_pf_fed_the_course_limit_cycles_and_its_margin_says_so():
     assert v["verdict"] == "limit_cycle"
     assert v["verdict_figures"]["amplitude_m"] > 1.0
     assert scenario_margins(sc, "dynamic")["auv0"].phase_margin_deg < 0
+
+
+def test_latency_compensation_makes_the_thesis_gains_converge():
+    """pf on the hulls, Table 3.1's gains fed the course (limit cycle of 3 m without): with the
+    pose predicted one thruster delay plus lag ahead, the cross-track RMS over the last quarter is
+    below 0.05 m (measured 0.000 m). Fed the heading it converges too, to the sideslip offset
+    k_theta beta / k_y = 0.556 x 0.0237 / 0.896 = 0.015 m (measured 0.015 m, within 20 %)."""
+    course = apply_overrides(get("pf"), pf_feedback="course-water", latency_compensation=True)
+    v = compute(simulate(course, "dynamic"))["vehicles"]["auv0"]
+    assert v["verdict"] == "converged" and v["cross_track_rms_last_quarter_m"] < 0.05
+    heading = apply_overrides(get("pf"), pf_feedback="heading", latency_compensation=True)
+    h = compute(simulate(heading, "dynamic"))["vehicles"]["auv0"]
+    assert h["cross_track_rms_last_quarter_m"] == pytest.approx(0.556 * 37 * 0.032 / 50 / 0.896, rel=0.2)
+
+
+def test_pose_predictor_matches_the_hull_on_a_step():
+    """The predictor against the plant: a MEDUSA at 0.8 m/s whose yaw-rate reference steps to
+    0.3 rad/s; 20 s in (steady turn, sideslip settled), the pose predicted one delay plus lag
+    (0.48 s) ahead is within 2 cm and 0.5 deg of where the hull is 0.5 s later (the control
+    grid's nearest instant; the hull moves 0.4 m and turns 8.6 deg in that time)."""
+    from medusa_sim.sim.dynamic import DynamicSetup
+
+    sc = get("pf_line").with_overrides(duration_s=30.0)
+    sc = replace(sc, dynamics=DynamicSetup(pf_feedback="heading", latency_compensation=True))
+
+    class Step:
+        """Surge 0.8 m/s, yaw rate 0 then 0.3 rad/s from 5 s."""
+
+        def reset(self, vehicles, dt_s, first):
+            pass
+
+        def step(self, t_s, measurements):
+            return Commands.of([0.8], [0.3 if t_s >= 5.0 else 0.0])
+
+    res = simulate(sc, "dynamic", controller=Step())
+    k = int(round(20.0 / res.dt_s))
+    ahead = int(round(0.5 / res.dt_s))
+    from inner_loops.predictor import PosePredictor
+    from medusa_sim.sim.margins import medusa_loop_model
+
+    pred = PosePredictor(medusa_loop_model(), 1, res.dt_s)
+    for j in range(k - 10, k):
+        pred.record(res.surge_cmd_mps[j], res.yaw_rate_ref_radps[j])
+    pose_p, _ = pred.predict(res.pose_ned[k], res.nu_r_body[k])
+    assert np.hypot(*(pose_p[0, :2] - res.pose_ned[k + ahead, 0, :2])) < 0.02
+    assert abs(pose_p[0, 2] - res.pose_ned[k + ahead, 0, 2]) < math.radians(0.5)
+
+
+def test_pf_farol_converges_on_the_hulls():
+    """pf_farol (the real MEDUSA stack's Lapierre and inner loops, fed the yaw, 0.7 m/s): the
+    dynamic verdict is converged with the cross-track RMS over the last quarter below 0.1 m
+    (measured 0.032 m), which is the sideslip offset k_theta beta / k_y with farol's gains
+    (k_theta = 1.56, k_y = 1.01 from the linearisation; beta = m_u (v / R) / d_v) within 15 %;
+    its predicted margin is comfortable (measured 31 deg, against Table 3.1's -1.4 deg)."""
+    from medusa_sim.sim.margins import linearise_law, medusa_loop_model
+
+    sc = get("pf_farol")
+    v = compute(simulate(sc, "dynamic"))["vehicles"]["auv0"]
+    assert v["verdict"] == "converged" and v["cross_track_rms_last_quarter_m"] < 0.1
+    k_theta, k_y = linearise_law(sc.formation.laws()[0], 0.7, sc.formation.pf)
+    model = medusa_loop_model()
+    assert v["cross_track_rms_last_quarter_m"] == pytest.approx(
+        k_theta * model.m_u * (0.7 / 25.0) / model.d_v_lin / k_y, rel=0.15)
+    assert scenario_margins(sc, "dynamic")["auv0"].phase_margin_deg > 20.0
+
+
+def test_farol_gains_are_this_projects_lapierre():
+    """farol's law evaluated by hand (SPEC 8's form) at a few states equals this project's
+    Lapierre with the mapped gains (k1 <-> k2, k2 <-> gamma, k3 <-> k1, delta in the text's
+    form), to 1e-12, and so is the virtual target's speed u_P = u_d cos psi_e + k3 s1: the mapping
+    is exact, not fitted."""
+    from controllers.paths import Line
+    from medusa_sim.sim.scenarios import FAROL_LAPIERRE
+
+    f_k1, f_k2, f_k3, f_theta, f_kd = 1.0, 0.3, 0.3, 0.8, 1.0
+    spec = get("pf_farol").formation.laws()[0]
+    u_d = 0.7
+    for y1, psi_e, s1 in ((0.5, 0.1, 0.0), (-2.0, 0.4, 0.3), (1.0, -0.2, -0.5)):
+        law = spec.build(Line((0.0, 0.0), 0.0, 1000.0), u_d, 500.0, FAROL_LAPIERRE)
+        out = law.step(500.0 + s1, y1, psi_e, u_d, 1e-12)
+        r_ours = out[0]
+        assert out.s_dot == pytest.approx(u_d * math.cos(psi_e) + f_k3 * s1, abs=1e-12)  # farol's u_P
+        delta = -f_theta * math.tanh(f_kd * y1)
+        y_dot = u_d * math.sin(psi_e)  # straight path: no curvature term
+        delta_dot = -f_theta * f_kd * (1 - math.tanh(f_kd * y1) ** 2) * y_dot
+        psi_t = psi_e - delta
+        r_farol = delta_dot - f_k1 * psi_t - f_k2 * y1 * u_d * (math.sin(psi_e) - math.sin(delta)) / psi_t
+        assert r_ours == pytest.approx(r_farol, abs=1e-12)

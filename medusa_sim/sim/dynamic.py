@@ -9,7 +9,7 @@ the physics steps, and the vehicles' sensors are read from MuJoCo's ``sensordata
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 
 import numpy as np
@@ -18,7 +18,9 @@ from controllers.angles import wrap
 from controllers.errors import ConfigError
 from controllers.interface import Commands, Measurements, Role, Steering, VehicleInfo
 from controllers.kinematics import TurnRateLimit
+from inner_loops.design import LoopGains, design
 from inner_loops.loops import LoopSettings
+from inner_loops.model import LoopModel
 from inner_loops.predictor import PosePredictor
 from medusa_sim.sim.loop import PlantStep
 from medusa_sim.sim.sensors import SensorSuite, SensorTruth
@@ -27,7 +29,7 @@ from medusa_sim.vehicle.frames import body_to_ned_velocity
 from medusa_sim.vehicle.plant import MujocoPlant, row_index
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 from medusa_sim.vehicle.thrusters import ThrusterFault, common_differential
-from medusa_sim.vehicle.tracking import control_substeps, default_loops
+from medusa_sim.vehicle.tracking import control_substeps, default_loops, loop_model
 
 #: Control period of the dynamic mode: the real vehicles' 10 Hz (SPEC 3) [s].
 DYNAMIC_CONTROL_PERIOD_S = 0.1
@@ -75,16 +77,44 @@ class DynamicSetup:
             thruster delay plus lag ahead; :class:`inner_loops.predictor.PosePredictor`).
         assumed_delay_s: the thruster delay the predictor assumes [s] (None: the vehicle's, from
             the MJCF); set it off the truth to test the predictor's robustness.
+        inner_gains: the inner loops' PI gains (K_p,u [N s/m], K_i,u [N/m], K_p,r [N m s],
+            K_i,r [N m]) instead of :func:`inner_loops.design.design`'s (None).
+        r_max_radps, min_turn_radius_m, surge_ref_max_mps, yaw_error_clamp_radps,
+            yaw_moment_limit_nm: the inner loops' limits (:class:`inner_loops.loops.LoopSettings`).
     """
 
     pf_feedback: str = "heading"
     latency_compensation: bool = False
     assumed_delay_s: float | None = None
+    inner_gains: tuple[float, float, float, float] | None = None
+    r_max_radps: float = 0.4
+    min_turn_radius_m: float | None = None
+    surge_ref_max_mps: float | None = None
+    yaw_error_clamp_radps: float | None = None
+    yaw_moment_limit_nm: float | None = None
+
+    def loop_settings(self, period_s: float) -> LoopSettings:
+        """The inner loops' settings at a control period."""
+        return LoopSettings(period_s=period_s, r_max=self.r_max_radps, min_turn_radius_m=self.min_turn_radius_m,
+                            surge_ref_max_mps=self.surge_ref_max_mps, yaw_error_clamp_radps=self.yaw_error_clamp_radps,
+                            yaw_moment_limit_nm=self.yaw_moment_limit_nm)
+
+    def gains(self, model: LoopModel, period_s: float) -> LoopGains:
+        """The inner loops' gains: the design's, with ``inner_gains`` in place of its PIs."""
+        designed = design(model, period_s=period_s)
+        if self.inner_gains is None:
+            return designed
+        kp_u, ki_u, kp_r, ki_r = self.inner_gains
+        return replace(designed, kp_u=kp_u, ki_u=ki_u, kp_r=kp_r, ki_r=ki_r)
 
     def __post_init__(self) -> None:
         PFFeedback.parse(self.pf_feedback)
         if not isinstance(self.latency_compensation, bool):
             raise ConfigError(f"dynamics.latency_compensation = {self.latency_compensation!r} must be true or false")
+        if self.inner_gains is not None and (len(self.inner_gains) != 4 or not all(
+                math.isfinite(g) and g >= 0 for g in self.inner_gains)):
+            raise ConfigError(f"dynamics.inner_gains = {self.inner_gains!r}: four finite gains >= 0")
+        self.loop_settings(DYNAMIC_CONTROL_PERIOD_S)  # checks the limits
         d = self.assumed_delay_s
         if d is not None and (isinstance(d, bool) or not (isinstance(d, (int, float)) and math.isfinite(d) and d >= 0)):
             raise ConfigError(f"dynamics.assumed_delay_s = {d!r} must be a finite number >= 0 (or unset)")
@@ -124,10 +154,11 @@ class MujocoAdapter:
         self.feedback = PFFeedback.parse(self.setup.pf_feedback)
         self.plant = MujocoPlant(build_scene(vehicle_specs(vehicles, start_poses)), current=current, faults=faults)
         self.sub = control_substeps(dt_s, self.plant.dt)
-        settings = LoopSettings(period_s=dt_s)
+        settings = self.setup.loop_settings(dt_s)
+        gains = self.setup.gains(loop_model(self.plant.scene.params[0]), dt_s)
         self._rate_rows = [j for j, v in enumerate(vehicles) if v.steering is Steering.YAW_RATE]
         self._heading_rows = [j for j, v in enumerate(vehicles) if v.steering is Steering.HEADING]
-        first = default_loops(self.plant, settings, n=max(len(self._rate_rows), 1))
+        first = default_loops(self.plant, settings, gains, n=max(len(self._rate_rows), 1))
         self._rate_loops = first if self._rate_rows else None
         self._heading_loops = (default_loops(self.plant, settings, first.gains, n=len(self._heading_rows))
                                if self._heading_rows else None)

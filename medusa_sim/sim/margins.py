@@ -175,7 +175,8 @@ SPEC_FORM = LoopForm(sideslip_on_cross_track=False, munk_residue=False)
 
 def loop_response(k_theta: float, k_y: float, speed_mps: float, period_s: float,
                   model: LoopModel | None, feedback: PFFeedback, omega: np.ndarray = OMEGA_RADPS,
-                  form: LoopForm = LoopForm()) -> tuple[control.TransferFunction, np.ndarray]:
+                  form: LoopForm = LoopForm(), gains: LoopGains | None = None
+                  ) -> tuple[control.TransferFunction, np.ndarray]:
     """The loop L: its rational part (the law and the kinematics, with G_beta) and its exact
     frequency response (times the hold and the inner loop T).
 
@@ -187,6 +188,7 @@ def loop_response(k_theta: float, k_y: float, speed_mps: float, period_s: float,
         feedback: what the law is fed.
         omega: frequencies [rad/s].
         form: the effects modelled (:class:`LoopForm`).
+        gains: the inner loops' gains (default: the design's).
 
     Returns:
         (rational part of L, (len(omega),) complex response of L).
@@ -199,7 +201,8 @@ def loop_response(k_theta: float, k_y: float, speed_mps: float, period_s: float,
     jw = 1j * omega
     response = control.frequency_response(rational, omega).complex * (1.0 - np.exp(-jw * period_s)) / (jw * period_s)
     if model is not None and form.munk_residue:
-        response = response * yaw_rate_response(model, design(model, period_s=period_s), speed_mps, period_s, omega)
+        gains = gains if gains is not None else design(model, period_s=period_s)
+        response = response * yaw_rate_response(model, gains, speed_mps, period_s, omega)
     elif model is not None:
         response = response * np.exp(-jw * model.delay_s) / (model.lag_s * jw + 1.0)
     return rational, response
@@ -223,13 +226,14 @@ def frequency_margins(response: np.ndarray, omega: np.ndarray = OMEGA_RADPS) -> 
 
 
 def margins(k_theta: float, k_y: float, speed_mps: float, period_s: float, model: LoopModel | None,
-            feedback: PFFeedback, form: LoopForm = LoopForm()) -> LoopMargins:
-    """The margins of one loop (module docstring).
+            feedback: PFFeedback, form: LoopForm = LoopForm(), gains: LoopGains | None = None) -> LoopMargins:
+    """The margins of one loop (module docstring; ``gains``: the inner loops', default the
+    design's).
 
     Returns:
         The margins and the predicted verdict.
     """
-    rational, resp = loop_response(k_theta, k_y, speed_mps, period_s, model, feedback, form=form)
+    rational, resp = loop_response(k_theta, k_y, speed_mps, period_s, model, feedback, form=form, gains=gains)
     pm, gm_db, w_gc, w_pc = frequency_margins(resp)
     total_delay = (0.0 if model is None else model.delay_s) + 0.5 * period_s
     num, den = control.pade(total_delay, 6)
@@ -258,11 +262,12 @@ def scenario_margins(scenario, mode: str, model: LoopModel | None = None,
         model = medusa_loop_model()
     feedback = PFFeedback.parse(scenario.dynamics.pf_feedback) if dynamic else PFFeedback.HEADING
     period = DYNAMIC_CONTROL_PERIOD_S if dynamic else setup.grid()[0]
+    gains = scenario.dynamics.gains(model, period) if dynamic else None
     out = {}
     names = setup.vehicle_names()[0]
     for name, spec, speed in zip(names, setup.laws(), setup.auv_speeds, strict=True):
         k_theta, k_y = linearise_law(spec, speed, setup.pf)
-        out[name] = margins(k_theta, k_y, speed, period, model if dynamic else None, feedback, form)
+        out[name] = margins(k_theta, k_y, speed, period, model if dynamic else None, feedback, form, gains)
     return out
 
 

@@ -11,13 +11,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import replace
 
 from controllers.errors import ConfigError
 from controllers.filters import EKF_R_M2
 from controllers.formation import CMFCSetup, FilterSetup, FormationSetup
 from controllers.kinematics import TurnRateLimit
 from controllers.paths import Line, circle, lawn_mower
-from controllers.pf import LawName, LawSpec
+from controllers.pf import LapierreParams, LawName, LawSpec
+from medusa_sim.sim.dynamic import DynamicSetup
 from medusa_sim.sim.scenario import Scenario
 from medusa_sim.sim.sensors import SensorSetup
 from medusa_sim.vehicle.currents import ConstantCurrent
@@ -97,6 +99,32 @@ def pf(law: str = "lapierre") -> Scenario:
     """3.2.3: one vehicle on R 25 about (10, 5) from (5, 0), 0.8 m/s, turn rate clipped to
     1.5 rad/s, 200 s (no trackers); ``law`` names the law (with its bench gains)."""
     return _single("pf", circle((10.0, 5.0), 25.0), (5.0, 0.0, 0.0), 200.0, law)
+
+
+#: The real MEDUSA stack's path following (DSOR's farol, farol_bringup control.yaml of the
+#: MEDUSA vehicles; SPEC section 8). Its Lapierre form
+#:     r = c_c u_P + delta_dot - k1 psi~ - k2 y1 u_d (sin psi_e - sin delta) / psi~,
+#:     u_P = u_d cos psi_e + k3 s1,   delta = -theta tanh(k_delta y1),   psi~ = psi_e - delta,
+#: is this project's (Eqs. 3.56-3.70, delta in the text's form) term by term:
+#:     farol k1 (heading error) = our k2,   farol k2 (Lyapunov weight) = our gamma,
+#:     farol k3 (virtual target) = our k1,  farol theta = our theta_a,  k_delta = k_delta.
+FAROL_LAPIERRE = LapierreParams(gamma=0.3, k1=0.3, k2=1.0, k_delta=1.0, theta_a=0.8, delta_form="text")
+#: farol's inner loops (SPEC 8), in SI units: yaw-rate PI 0.16 and 0.0444 N m per deg/s
+#: (x 180 / pi), error clamped to +-3 deg/s, moment +-14 N m; surge PI 6.03 N s/m and
+#: 0.997 N/m; surge reference capped at 0.7 m/s; minimum turning radius 5 m; fed the yaw.
+FAROL_DYNAMICS = DynamicSetup(
+    pf_feedback="heading", inner_gains=(6.03, 0.997, math.degrees(0.16), math.degrees(0.0444)),
+    min_turn_radius_m=5.0, surge_ref_max_mps=0.7, yaw_error_clamp_radps=math.radians(3.0),
+    yaw_moment_limit_nm=14.0)
+
+
+@register("pf_farol")
+def pf_farol() -> Scenario:
+    """The pf circle (R 25 m about (10, 5) from (5, 0), 200 s) with the real MEDUSA stack's law,
+    gains and inner loops (:data:`FAROL_LAPIERRE`, :data:`FAROL_DYNAMICS`); 0.7 m/s, the
+    stack's surge cap."""
+    base = _single("pf_farol", circle((10.0, 5.0), 25.0), (5.0, 0.0, 0.0), 200.0, "lapierre")
+    return replace(base.with_overrides(pf=FAROL_LAPIERRE, auv_speeds=(0.7,)), dynamics=FAROL_DYNAMICS)
 
 
 @register("pf_line")
