@@ -68,12 +68,10 @@ def _fault_arg(text: str) -> dict:
     return spec
 
 
-def _selection(args: argparse.Namespace):
-    """The scenario (a registry name or a TOML file) with the command line's overrides on top."""
-    from medusa_sim.sim.config import apply_overrides, load_file
-    from medusa_sim.sim.scenarios import get
+def _overrides(args: argparse.Namespace, sc):
+    """The command line's overrides on top of a scenario."""
+    from medusa_sim.sim.config import apply_overrides
 
-    sc = load_file(args.scenario) if args.scenario.endswith(".toml") else get(args.scenario)
     current = None
     if args.current_speed is not None:
         current = {"model": args.current_model, "speed_mps": args.current_speed,
@@ -84,6 +82,15 @@ def _selection(args: argparse.Namespace):
                            faults=[_fault_arg(f) for f in args.fault], pf_law=args.pf_law,
                            profile=args.profile, pf_feedback=args.pf_feedback,
                            latency_compensation=args.latency_compensation)
+
+
+def _selection(args: argparse.Namespace):
+    """The scenario (a registry name or a TOML file) with the command line's overrides on top."""
+    from medusa_sim.sim.config import load_file
+    from medusa_sim.sim.scenarios import get
+
+    sc = load_file(args.scenario) if args.scenario.endswith(".toml") else get(args.scenario)
+    return _overrides(args, sc)
 
 
 def _filter_counts(v: dict) -> str:
@@ -141,21 +148,55 @@ def _run(args: argparse.Namespace) -> None:
 
 
 def _validate(args: argparse.Namespace) -> None:
-    from medusa_sim.output.compare import validate
+    import json
+
+    from medusa_sim.output.compare import validate, verdict_cells
 
     sel = _selection(args)
-    for p in validate(sel, args.out):
+    paths = validate(sel, args.out)
+    table = json.loads(next(p for p in paths if p.name == "comparison.json").read_text())
+    print(f"{sel.name}: kinematic vs dynamic (fed the {sel.dynamics.pf_feedback}"
+          f"{', latency-compensated' if sel.dynamics.latency_compensation else ''})")
+    for row in table["verdicts"]:
+        print("  " + " | ".join(verdict_cells(row)))
+    for p in paths:
         print(f"wrote {p}")
 
 
 def _sweep(args: argparse.Namespace) -> None:
-    from medusa_sim.output.compare import sweep
+    from medusa_sim.output.sweep import Param, grid_scenarios, parse_param, sweep
+    from medusa_sim.sim.config import read_table
+    from medusa_sim.sim.scenarios import get
 
-    sel = _selection(args)
-    speeds = _number_list("--current-speeds", args.current_speeds)
-    dirs = _number_list("--current-directions", args.current_directions)
-    for p in sweep(sel, speeds, dirs, args.out, args.metric, args.jobs):
+    params = [parse_param(p) for p in args.param]
+    if args.current_speeds is not None:
+        params.append(Param("current.speed_mps", tuple(_number_list("--current-speeds", args.current_speeds))))
+    if args.current_directions is not None:
+        params.append(Param("current.direction_deg",
+                            tuple(_number_list("--current-directions", args.current_directions))))
+    if not params:
+        raise ConfigError("sweep: give at least one --param NAME=V1,V2,... (or --current-speeds / "
+                          "--current-directions)")
+    if args.scenario.endswith(".toml"):
+        table, where = read_table(args.scenario), args.scenario
+    else:
+        get(args.scenario)  # an unknown name fails here, by name
+        table, where = {"base": args.scenario}, args.scenario
+    if any(p.name.startswith("current.") for p in params) and "current" not in table:
+        base = _overrides(args, load_scenario(table, where)).current_field()
+        table = {**table, "current": {"speed_mps": base.speed_mps,
+                                      "direction_deg": math.degrees(base.direction_rad)}}
+    tasks = grid_scenarios(table, params, where, finish=lambda sc: _overrides(args, sc))
+    for p in sweep(tasks, params, args.out, args.mode, args.jobs, title=f"{args.scenario} ({args.mode})",
+                   polar_metric=args.metric):
         print(f"wrote {p}")
+
+
+def load_scenario(table: dict, where: str):
+    """A scenario from a file's table."""
+    from medusa_sim.sim.config import from_table
+
+    return from_table(table, where)
 
 
 def _number_list(option: str, text: str) -> list[float]:
@@ -217,12 +258,18 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("scenario")
     val.add_argument("--out", required=True)
     _add_overrides(val)
-    swp = sub.add_parser("sweep", help="dynamic runs over a grid of currents")
+    swp = sub.add_parser("sweep", help="runs over a grid of any scenario parameters")
     swp.add_argument("scenario")
-    swp.add_argument("--current-speeds", required=True, metavar="MPS,MPS,...")
-    swp.add_argument("--current-directions", required=True, metavar="DEG,DEG,...")
+    swp.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...",
+                     help="a scenario-file key and its values, e.g. pf.gamma=0.1,0.3,1 or "
+                          "dynamics.pf_feedback=heading,course-water (repeat for a grid)")
+    swp.add_argument("--current-speeds", default=None, metavar="MPS,MPS,...",
+                     help="shorthand for --param current.speed_mps=...")
+    swp.add_argument("--current-directions", default=None, metavar="DEG,DEG,...",
+                     help="shorthand for --param current.direction_deg=...")
+    swp.add_argument("--mode", choices=("kinematic", "dynamic"), default="dynamic")
     swp.add_argument("--metric", default="pf_error_rms_last_quarter_m",
-                     help="vehicle metric to map (worst vehicle)")
+                     help="vehicle metric of the current sweep's polar map (worst vehicle)")
     swp.add_argument("--jobs", type=int, default=2)
     swp.add_argument("--out", required=True)
     _add_overrides(swp)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 from dataclasses import replace
 from itertools import pairwise
@@ -154,29 +155,125 @@ def test_video_frames_size_and_content(tmp_path):
         assert blue.sum() >= 90
 
 
-def test_validate_writes_tables_and_plot(tmp_path):
+def test_validate_writes_the_report_with_every_plot_and_the_verdict_table(tmp_path):
+    """validate cmfc_filters (60 s): report.html, parsed, holds every plot as an embedded PNG (the
+    four every scenario has, plus coordination and filters) whose bytes are the PNG beside it,
+    the verdict table with a row per vehicle (five) and a margin for each AUV, and the
+    parameters; comparison.json holds both runs and the verdicts."""
+    import base64
+    from html.parser import HTMLParser
+
     out = tmp_path / "val"
     assert main(["validate", "cmfc_filters", "--duration", "60", "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["comparison.json", "comparison.md", "trajectories.png"]
+    plots = ["trajectories", "cross_track", "yaw_rate", "surge", "coordination", "filters"]
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["comparison.json", "comparison.md", "report.html"] + [f"{n}.png" for n in plots])
+
+    class Report(HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.images, self.rows, self.ids, self._cells = {}, [], set(), None
+
+        def handle_starttag(self, tag, attrs):
+            a = dict(attrs)
+            if "id" in a:
+                self.ids.add(a["id"])
+            if tag == "img":
+                self.images[a["id"]] = a["src"]
+            if tag == "tr":
+                self._cells = []
+
+        def handle_data(self, data):
+            if self._cells is not None and data.strip():
+                self._cells.append(data.strip())
+
+        def handle_endtag(self, tag):
+            if tag == "tr":
+                self.rows.append(self._cells)
+                self._cells = None
+
+    rep = Report()
+    rep.feed((out / "report.html").read_text())
+    for name in plots:
+        src = rep.images[f"plot-{name}"]
+        assert src.startswith("data:image/png;base64,")
+        assert base64.b64decode(src.split(",", 1)[1]) == (out / f"{name}.png").read_bytes()
+    body = [r for r in rep.rows[1:] if r and r[0].startswith(("auv", "asv"))]
+    assert [r[0] for r in body] == ["auv0", "auv1", "auv2", "asv0", "asv1"]
+    assert all("deg at" in r[2] and "deg at" in r[4] for r in body[:3])
+    assert {"verdicts", "parameters"} <= rep.ids
     table = json.loads((out / "comparison.json").read_text())
     assert table["kinematic"]["mode"] == "kinematic" and table["dynamic"]["mode"] == "dynamic"
+    assert [r["vehicle"] for r in table["verdicts"]] == ["auv0", "auv1", "auv2", "asv0", "asv1"]
     assert "| vehicles.auv1.pf_error_rms_last_quarter_m |" in (out / "comparison.md").read_text()
 
 
-def test_sweep_writes_every_run_and_reports_failures(tmp_path):
-    """A 2 x 2 grid, one of whose speeds is invalid: all four rows are in the table, the bad ones
-    marked FAILED with the reason, and the heat map is written."""
+def test_validate_pf_fed_the_course_says_limit_cycle_and_why(tmp_path):
+    """validate pf with the thesis gains fed the course (issue 13): the dynamic verdict is a limit
+    cycle, the predicted phase margin is negative, the kinematic run converges with a positive
+    margin."""
+    out = tmp_path / "val"
+    assert main(["validate", "pf", "--pf-feedback", "course-water", "--out", str(out)]) == 0
+    row = json.loads((out / "comparison.json").read_text())["verdicts"][0]
+    assert row["dynamic"] == "limit_cycle" and row["dynamic_margins"]["phase_margin_deg"] < 0
+    assert row["kinematic"] == "converged" and row["kinematic_margins"]["phase_margin_deg"] > 20
+
+
+def test_sweep_over_two_gains_writes_a_row_per_point_with_its_verdict(tmp_path):
+    """sweep pf over gamma x feedback (2 x 2, 200 s on the hulls): four rows, in grid order, each
+    with its parameters and a verdict; Table 3.1's gamma = 1 limit-cycles fed either angle and
+    gamma = 0.3 does not (test_validation's margins: -1.4 / -17 deg against 33 / 15 deg at 0.3),
+    and the map is written."""
     out = tmp_path / "sw"
-    assert main(["sweep", "pf", "--duration", "20", "--current-speeds", "0.1,-0.2",
-                 "--current-directions", "0,90", "--jobs", "2", "--out", str(out)]) == 0
-    rows = json.loads((out / "sweep.json").read_text())
-    assert len(rows) == 4
-    assert [r["ok"] for r in rows] == [True, True, False, False]
-    assert "speed_mps" in rows[2]["error"]
+    assert main(["sweep", "pf", "--param", "pf.gamma=0.3,1", "--param", "dynamics.pf_feedback=heading,course-water",
+                 "--jobs", "2", "--out", str(out)]) == 0
+    with (out / "sweep.csv").open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["pf.gamma"], r["dynamics.pf_feedback"]) for r in rows] == [
+        ("0.3", "heading"), ("0.3", "course-water"), ("1", "heading"), ("1", "course-water")]
+    verdicts = [r["verdict"] for r in rows]
+    assert verdicts[2:] == ["limit_cycle", "limit_cycle"] and "limit_cycle" not in verdicts[:2]
+    assert all(r["ok"] == "True" and float(r["cross_track_rms_last_quarter_m"]) >= 0 for r in rows)
+    assert (out / "sweep.png").stat().st_size > 1000 and not (out / "heatmap.png").exists()
+
+
+def test_sweep_reports_a_failed_run_with_its_reason(tmp_path, monkeypatch):
+    """A run that fails (here made to) is a row marked not ok with its reason; the others run."""
+    from medusa_sim.output import sweep as sweep_module
+
+    real = sweep_module.simulate
+
+    def flaky(sc, mode):
+        if sc.formation.seed == 1:
+            raise ValueError("made to fail, with a comma")
+        return real(sc, mode)
+
+    monkeypatch.setattr(sweep_module, "simulate", flaky)
+    out = tmp_path / "sw"
+    assert main(["sweep", "pf", "--duration", "20", "--param", "seed=0,1,2", "--jobs", "1", "--out", str(out)]) == 0
     with (out / "sweep.csv").open(newline="") as fh:  # the error text survives the CSV intact
-        table = list(csv.DictReader(fh))
-    assert [r["error"] for r in table] == [r["error"] or "" for r in rows]
-    assert "FAILED" in (out / "sweep.md").read_text()
+        rows = list(csv.DictReader(fh))
+    assert [r["ok"] for r in rows] == ["True", "False", "True"]
+    assert rows[1]["error"] == "ValueError: made to fail, with a comma"
+
+
+def test_current_sweep_polar_map_tiles_the_directions(tmp_path):
+    """The current shorthands make the polar map; each direction's wedge spans its own bin: the
+    wedges of any set of directions tile the circle without overlapping (0 and 90 deg: 180 deg
+    each, centred between their neighbours), and a lone direction gets 30 deg."""
+    from medusa_sim.output.sweep import direction_bins_deg
+
+    for dirs in ([0.0, 90.0], [0.0, 90.0, 180.0, 270.0], [10.0, 20.0, 200.0]):
+        bins = direction_bins_deg(dirs)
+        assert sum(w for _, w in bins) == pytest.approx(360.0)
+        spans = sorted((lo % 360.0, w) for lo, w in bins)
+        for (a, wa), (b, _) in itertools.pairwise([*spans, (spans[0][0] + 360.0, 0.0)]):
+            assert a + wa == pytest.approx(b)
+    assert direction_bins_deg([0.0, 90.0]) == [(-135.0, 180.0), (45.0, 180.0)]
+    assert direction_bins_deg([45.0]) == [(30.0, 30.0)]
+    out = tmp_path / "sw"
+    assert main(["sweep", "pf", "--duration", "20", "--current-speeds", "0,0.1", "--current-directions", "0,90",
+                 "--out", str(out)]) == 0
     assert (out / "heatmap.png").stat().st_size > 1000
 
 
@@ -187,6 +284,13 @@ def test_sweep_writes_every_run_and_reports_failures(tmp_path):
     (["run", "pf", "--out", "X", "--range-std", "0.2"], "no sensors to add noise to"),
     (["sweep", "pf", "--current-speeds", "0.1,abc", "--current-directions", "0", "--out", "X"],
      "--current-speeds"),
+    (["sweep", "pf", "--current-speeds", "0.1,-0.2", "--current-directions", "0", "--out", "X"],
+     "current.speed_mps"),
+    (["sweep", "pf", "--param", "pf.gamam=0.3,1", "--out", "X"], "gamam"),
+    (["sweep", "pf", "--param", "pf.gamma=0.3,fast", "--out", "X"], "pf.gamma"),
+    (["sweep", "pf", "--param", "dynamics.pf_feedback=heading,sideways", "--out", "X"], "pf_feedback"),
+    (["sweep", "pf", "--param", "pf.gamma", "--out", "X"], "NAME=V1,V2"),
+    (["sweep", "pf", "--out", "X"], "at least one --param"),
 ])
 def test_bad_input_gives_a_clear_error_and_no_output(tmp_path, capsys, argv, message):
     argv = [a if a != "X" else str(tmp_path / "o") for a in argv]

@@ -28,16 +28,22 @@ T = np.arange(0.0, 100.0, 0.1)
     ("sustained", 2.0 * np.abs(np.sin(0.4 * T)), 0.4 * np.sin(0.4 * T), "limit_cycle"),
     ("growing", 0.1 * np.exp(T / 15.0) * np.abs(np.sin(0.4 * T)), 0.01 * np.exp(T / 15.0) * np.sin(0.4 * T),
      "diverged"),
+    ("lost", 40.0 + 0.0 * T, 0.0 * T, "diverged"),
+    ("closing in", 60.0 - 0.4 * T, 0.0 * T, "offset"),
+    ("irregular kicks", 0.3 + 0.0 * T, 0.05 * np.sin(0.4 * T + 3.0 * np.sin(0.13 * T) ** 2 * T / 10.0), "offset"),
 ])
 def test_verdict_on_synthetic_signals(name, d, r, expected):
     """Four last quarters (100 s at 10 Hz): an oscillation decaying with a 10 s time constant
     ends below CONVERGED_M; a steady 0.3 m with a steady turn rate is an offset of 0.3 m; a
     sustained +-2 m oscillation at 0.4 rad/s is a limit cycle of 2 m and 2 pi / 0.4 = 15.7 s
-    (to the sampling and the crossings' spacing, 2 %); one growing e-fold every 15 s diverges."""
+    (to the sampling and the crossings' spacing, 2 %); one growing e-fold every 15 s diverges; one
+    40 m off is lost (diverged), one 60 m off closing in at 0.4 m/s is not (an offset, its size
+    the distance); a yaw rate that crosses its trend at irregular intervals (a chirp whose
+    half-periods vary by more than REGULARITY_CV) is no limit cycle."""
     v = classify(T, d, r)
     assert v.verdict == expected
     if expected == "offset":
-        assert v.offset_m == pytest.approx(0.3)
+        assert v.offset_m == pytest.approx(float(np.mean(d[len(d) // 2:])))
     if expected == "limit_cycle":
         assert v.amplitude_m == pytest.approx(2.0, rel=0.01)
         assert v.period_s == pytest.approx(2 * math.pi / 0.4, rel=0.02)

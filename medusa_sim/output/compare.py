@@ -1,26 +1,47 @@
-"""Kinematic-versus-dynamic validation and current sweeps."""
+"""Kinematic-versus-dynamic validation of one scenario, and its report.
+
+``validate`` runs the scenario on both plants with the dynamic mode's 10 Hz control step (so that
+the difference is the plant's), computes each AUV's loop margins (``medusa_sim.sim.margins``),
+and writes, together or not at all:
+
+- ``report.html``: one self-contained page (plots embedded): the verdict and margin table, the
+  trajectories of both modes with the reference paths and start markers, kinematic-against-
+  dynamic time series (cross-track error, yaw rate and its command, surge and its command,
+  coordination errors, filter errors), and the scenario's parameters;
+- the same plots as PNGs beside it (``trajectories.png``, ``cross_track.png``, ``yaw_rate.png``,
+  ``surge.png``, and ``coordination.png`` / ``filters.png`` where the scenario has them);
+- ``comparison.json`` (both runs' metrics, the verdicts, the margins, the parameters) and
+  ``comparison.md`` (the same as tables).
+
+Every plot gives each vehicle one colour (its index in the scenario), kinematic dashed and
+dynamic solid.
+"""
 
 from __future__ import annotations
 
-import csv
+import base64
+import html
 import json
-import math
 import os
-import traceback
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
+from dataclasses import fields, is_dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from medusa_sim.output.metrics import compute
+from medusa_sim.output.metrics import compute, coordination_error, cross_track_series, filter_errors
 from medusa_sim.output.outputs import check_writable, write_atomically
-from medusa_sim.sim.config import make_current
 from medusa_sim.sim.dynamic import DYNAMIC_CONTROL_PERIOD_S
+from medusa_sim.sim.loop import RunResult
+from medusa_sim.sim.margins import scenario_margins
 from medusa_sim.sim.scenario import Scenario, simulate
 
+SECTIONS = ("vehicles", "networks", "filters", "run")
+#: kinematic dashed, dynamic solid
+STYLES = {"kinematic": "--", "dynamic": "-"}
 
-def _flat(tree: dict, prefix: str = "") -> dict[str, float | None]:
+
+def _flat(tree: dict, prefix: str = "") -> dict[str, Any]:
     """Dotted keys to the numbers of a metrics dictionary's sections."""
     out = {}
     for key, value in tree.items():
@@ -31,136 +52,302 @@ def _flat(tree: dict, prefix: str = "") -> dict[str, float | None]:
     return out
 
 
-SECTIONS = ("vehicles", "networks", "filters", "run")
-
-
 def _cell(x) -> str:
     if x is None:
         return "-"
-    if isinstance(x, (int, str)):
+    if isinstance(x, (bool, int, str)):
         return str(x)
     return f"{x:.4g}"
 
 
+def colour(j: int) -> str:
+    """Vehicle j's colour in every plot."""
+    import matplotlib.pyplot as plt
+
+    return plt.get_cmap("tab10")(j % 10)
+
+
+def _plain(value: Any) -> Any:
+    """A scenario's parameters as JSON: dataclasses as tables, arrays as lists, paths by name."""
+    if is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (bool, int, float, str)) or value is None:
+        return value
+    return repr(value)
+
+
+def scenario_parameters(sc: Scenario) -> dict:
+    """The scenario's parameters, as plain data."""
+    return {"formation": _plain(sc.formation), "sensors": _plain(sc.sensors), "dynamics": _plain(sc.dynamics),
+            "current": repr(sc.current_field()), "faults": _plain(list(sc.faults))}
+
+
+def verdict_table(mk: dict, md: dict, margins: dict[str, dict]) -> list[dict]:
+    """One row per vehicle: both verdicts, the predicted ones and the margins."""
+    rows = []
+    for name in md["vehicles"]:
+        row = {"vehicle": name, "kinematic": mk["vehicles"][name]["verdict"],
+               "dynamic": md["vehicles"][name]["verdict"],
+               "dynamic_figures": md["vehicles"][name]["verdict_figures"]}
+        for mode in ("kinematic", "dynamic"):
+            m = margins[mode].get(name)
+            row[f"{mode}_margins"] = None if m is None else m.as_dict()
+        rows.append(row)
+    return rows
+
+
+def _verdict_text(verdict: str | None, figures: dict | None) -> str:
+    if verdict is None:
+        return "-"
+    if verdict == "limit_cycle" and figures:
+        return f"limit_cycle ({figures['amplitude_m']:.2f} m, {figures['period_s']:.1f} s)"
+    if verdict == "offset" and figures:
+        return f"offset ({figures['offset_m']:.2f} m)"
+    return verdict
+
+
+def _margin_text(m: dict | None) -> str:
+    if m is None:
+        return "-"
+    return f"{m['phase_margin_deg']:.1f} deg at {m['crossover_radps']:.2f} rad/s -> {m['predicted']}"
+
+
+VERDICT_HEADER = ["vehicle", "kinematic verdict", "kinematic margin (predicted)", "dynamic verdict",
+                  "dynamic margin (predicted)"]
+
+
+def verdict_cells(row: dict) -> list[str]:
+    return [row["vehicle"], _verdict_text(row["kinematic"], None), _margin_text(row["kinematic_margins"]),
+            _verdict_text(row["dynamic"], row["dynamic_figures"]), _margin_text(row["dynamic_margins"])]
+
+
+def _figure_cross_track(runs: dict[str, RunResult], path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    for mode, res in runs.items():
+        e = cross_track_series(res)
+        for j, name in enumerate(res.names):
+            if np.isfinite(e[:, j]).any():
+                ax.plot(res.t_s, e[:, j], STYLES[mode], color=colour(j), lw=1, label=f"{name} {mode}")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("distance to the path [m]")
+    ax.set_yscale("symlog", linthresh=0.01)
+    ax.legend(fontsize=7, ncol=4)
+    ax.set_title("cross-track error (kinematic dashed, dynamic solid)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _figure_commanded(runs: dict[str, RunResult], measured: str, ylabel: str, title: str, path: Path) -> None:
+    """A measured series (``"r"`` yaw rate or ``"u"`` surge) against the reference its inner
+    loop tracked and the law's command: a column per mode, a row per role (AUVs, ASVs). Each
+    row's axis spans its vehicles and references: a law's command beyond the loops' limits runs
+    off it."""
+    import matplotlib.pyplot as plt
+
+    res0 = next(iter(runs.values()))
+    roles = [role for role in ("auv", "asv") if any(n.startswith(role) for n in res0.names)]
+    fig, axes = plt.subplots(len(roles), 2, figsize=(12, 3.5 * len(roles)), sharex=True, squeeze=False)
+    for row, role in enumerate(roles):
+        lo, hi = np.inf, -np.inf
+        for ax, (mode, res) in zip(axes[row], runs.items(), strict=True):
+            actual = res.nu_body[..., 2] if measured == "r" else res.nu_r_body[..., 0]
+            law = res.yaw_rate_cmd_radps if measured == "r" else res.surge_cmd_mps
+            ref = res.yaw_rate_ref_radps if measured == "r" else law
+            for j, name in enumerate(res.names):
+                if not name.startswith(role):
+                    continue
+                ax.plot(res.t_s, actual[:, j], "-", color=colour(j), lw=1.2, label=name)
+                ax.plot(res.t_s, ref[:, j], "--", color=colour(j), lw=0.8)
+                ax.plot(res.t_s, law[:, j], ":", color=colour(j), lw=0.8, alpha=0.6)
+                both = np.concatenate([actual[:, j], ref[:, j]])
+                both = both[np.isfinite(both)]
+                if both.size:
+                    lo, hi = min(lo, float(np.percentile(both, 0.5))), max(hi, float(np.percentile(both, 99.5)))
+            ax.set_title(f"{role.upper()}s, {mode}")
+            ax.set_ylabel(ylabel)
+            ax.legend(fontsize=7, ncol=3)
+        if np.isfinite(lo) and hi > lo:
+            pad = 0.15 * (hi - lo)
+            axes[row, 0].set_ylim(lo - pad, hi + pad)
+            axes[row, 1].set_ylim(lo - pad, hi + pad)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _figure_trajectories(runs: dict[str, RunResult], sc: Scenario, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 8))
+    res0 = next(iter(runs.values()))
+    for j, p in enumerate(res0.paths):
+        if p is not None:
+            xy = p.sample(800)
+            ax.plot(xy[:, 1], xy[:, 0], color="0.6", lw=3, alpha=0.5, zorder=0,
+                    label="reference paths" if j == 0 else None)
+    for mode, res in runs.items():
+        for j, name in enumerate(res.names):
+            pose = res.pose_ned[:, j]
+            ax.plot(pose[:, 1], pose[:, 0], STYLES[mode], color=colour(j), lw=1, label=f"{name} {mode}")
+    for j, _ in enumerate(res0.names):
+        ax.plot(res0.pose_ned[0, j, 1], res0.pose_ned[0, j, 0], "o", color=colour(j), ms=7, mec="k")
+    ax.set_xlabel("East [m]")
+    ax.set_ylabel("North [m]")
+    ax.set_aspect("equal")
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title(f"{sc.name}: kinematic (dashed) vs dynamic (solid); circles: starts")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _figure_coordination(runs: dict[str, RunResult], path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    for mode, res in runs.items():
+        setup = res.scenario.formation
+        na = len(setup.auv_paths)
+        g = res.control["gamma"]
+        nets = {"auv": coordination_error(g[:, :na], setup.auv_adjacency)} if na > 1 else {}
+        if len(setup.asv_starts) > 1:
+            nets["asv"] = coordination_error(g[:, na:], setup.asv_adjacency)
+        for k, (net, eps) in enumerate(nets.items()):
+            ax.plot(res.t_s, np.abs(eps).max(axis=1), STYLES[mode], color=colour(k), lw=1, label=f"{net} {mode}")
+    ax.set_yscale("log")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("max |L gamma| [gamma units]")
+    ax.legend(fontsize=7)
+    ax.set_title("coordination error per network (one colour per network)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _figure_filters(runs: dict[str, RunResult], path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4), sharey=True)
+    for ax, kind in zip(axes, ("ekf", "ckf"), strict=True):
+        for mode, res in runs.items():
+            e = filter_errors(res, kind)
+            if e is None:
+                continue
+            for j in range(e.shape[1]):
+                ax.plot(res.t_s, e[:, j], STYLES[mode], color=colour(j), lw=1, label=f"auv{j} {mode}")
+        ax.set_yscale("log")
+        ax.set_title(f"{kind.upper()} position error")
+        ax.set_xlabel("t [s]")
+        ax.legend(fontsize=7, ncol=2)
+    axes[0].set_ylabel("|estimate - truth| [m]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _markdown(sc: Scenario, rows: list[dict], mk: dict, md: dict) -> str:
+    fk, fd = (_flat({s: m[s] for s in SECTIONS}) for m in (mk, md))
+    lines = [f"# {sc.name}: kinematic vs dynamic", "", f"Control step {DYNAMIC_CONTROL_PERIOD_S} s in both modes; "
+             f"dynamic runs fed the {sc.dynamics.pf_feedback}"
+             f"{', latency-compensated' if sc.dynamics.latency_compensation else ''}.", "",
+             "| " + " | ".join(VERDICT_HEADER) + " |", "|" + "---|" * len(VERDICT_HEADER)]
+    lines += ["| " + " | ".join(verdict_cells(r)) + " |" for r in rows]
+    lines += ["", "| metric | kinematic | dynamic |", "|---|---|---|"]
+    lines += [f"| {k} | {_cell(fk.get(k))} | {_cell(fd.get(k))} |" for k in fk]
+    return "\n".join(lines) + "\n"
+
+
+def _html(sc: Scenario, rows: list[dict], plots: list[tuple[str, str, Path]], params: dict) -> str:
+    """The report page; each plot is embedded as a base64 PNG with id ``plot-NAME``."""
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in VERDICT_HEADER)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in verdict_cells(r)) + "</tr>" for r in rows)
+    figures = []
+    for name, caption, path in plots:
+        data = base64.b64encode(path.read_bytes()).decode("ascii")
+        figures.append(f'<figure><img id="plot-{name}" alt="{html.escape(caption)}" '
+                       f'src="data:image/png;base64,{data}"><figcaption>{html.escape(caption)}</figcaption></figure>')
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{html.escape(sc.name)}: validation</title>
+<style>body{{font-family:sans-serif;max-width:1250px;margin:auto}} table{{border-collapse:collapse}}
+td,th{{border:1px solid #999;padding:3px 8px}} img{{max-width:100%}}
+pre{{background:#f4f4f4;padding:8px;overflow:auto}}</style>
+</head><body>
+<h1>{html.escape(sc.name)}: kinematic against dynamic</h1>
+<p>Both plants at the {DYNAMIC_CONTROL_PERIOD_S} s control step; the dynamic laws are fed the
+{html.escape(sc.dynamics.pf_feedback)}{', latency-compensated' if sc.dynamics.latency_compensation else ''}.
+Verdicts from the late cross-track error and yaw rate; margins of the linearised cross-track loop
+(negative: the small-signal loop is unstable; "marginal": within 3 deg of zero). How to read them:
+the README's "Reading a validation".</p>
+<h2>Verdicts and margins</h2>
+<table id="verdicts"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>
+<h2>Plots</h2>
+{''.join(figures)}
+<h2>Parameters</h2>
+<pre id="parameters">{html.escape(json.dumps(params, indent=1))}</pre>
+</body></html>
+"""
+
+
 def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
-    """Run the scenario kinematic and dynamic, both with the dynamic mode's 10 Hz control step so
-    that the difference is the plant's, and write comparison.md, comparison.json and
-    trajectories.png."""
+    """Run the scenario on both plants and write the report (module docstring).
+
+    Returns:
+        The files written.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     check_writable(out_dir)
-    setup = sel.formation
     kin = simulate(sel.with_overrides(faults=()), "kinematic", control_period_s=DYNAMIC_CONTROL_PERIOD_S)
     dyn = simulate(sel, "dynamic")
+    runs = {"kinematic": kin, "dynamic": dyn}
     mk, md = compute(kin), compute(dyn)
-    fk, fd = (_flat({s: m[s] for s in SECTIONS}) for m in (mk, md))
-    rows = [(k, fk.get(k), fd.get(k)) for k in fk]
-    table = {"scenario": setup.name, "control_period_s": DYNAMIC_CONTROL_PERIOD_S,
-             "kinematic": mk, "dynamic": md}
-    md_lines = [f"# {setup.name}: kinematic vs dynamic", "",
-                f"Control step {DYNAMIC_CONTROL_PERIOD_S} s in both modes.", "",
-                "| metric | kinematic | dynamic |", "|---|---|---|"]
-    md_lines += [f"| {k} | {_cell(a)} | {_cell(b)} |" for k, a, b in rows]
+    margins = {"kinematic": scenario_margins(sel, "kinematic", period_s=DYNAMIC_CONTROL_PERIOD_S),
+               "dynamic": scenario_margins(sel, "dynamic")}
+    rows = verdict_table(mk, md, margins)
+    params = scenario_parameters(sel)
+    table = {"scenario": sel.name, "control_period_s": DYNAMIC_CONTROL_PERIOD_S, "verdicts": rows,
+             "margins": {mode: {k: v.as_dict() for k, v in m.items()} for mode, m in margins.items()},
+             "kinematic": mk, "dynamic": md, "parameters": params}
+    plots: list[tuple[str, str, Path]] = []
 
-    def plot(path: Path) -> None:
-        fig, ax = plt.subplots(figsize=(8, 8))
-        for res, style in ((kin, "--"), (dyn, "-")):
-            pose = res.pose_ned
-            for j, name in enumerate(res.names):
-                ax.plot(pose[:, j, 1], pose[:, j, 0], style, lw=1,
-                        label=f"{name} {res.mode.value}")
-        ax.set_xlabel("East [m]")
-        ax.set_ylabel("North [m]")
-        ax.set_aspect("equal")
-        ax.legend(fontsize=7, ncol=2)
-        ax.set_title(f"{setup.name}: kinematic (dashed) vs dynamic (solid)")
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+    def plot(name: str, caption: str, draw) -> tuple[str, Any]:
+        def write(path: Path) -> None:
+            draw(path)
+            plots.append((name, caption, path))
+        return f"{name}.png", write
 
-    return write_atomically(out_dir, {
-        "comparison.md": lambda p: p.write_text("\n".join(md_lines) + "\n"),
-        "comparison.json": lambda p: p.write_text(json.dumps(table, indent=2) + "\n"),
-        "trajectories.png": plot,
-    })
+    entries = [
+        plot("trajectories", "Trajectories of both modes with the reference paths and the starts",
+             lambda p: _figure_trajectories(runs, sel, p)),
+        plot("cross_track", "Cross-track error, kinematic against dynamic", lambda p: _figure_cross_track(runs, p)),
+        plot("yaw_rate", "Yaw rate, the reference its loop tracked and the law's command", lambda p: _figure_commanded(
+            runs, "r", "yaw rate [rad/s]",
+            "yaw rate (solid), the inner loop's reference after its limits (dashed), the law's command (dotted)", p)),
+        plot("surge", "Surge speed through the water and its command", lambda p: _figure_commanded(
+            runs, "u", "surge u_r [m/s]", "surge through the water (solid) and its command (dashed)", p)),
+    ]
+    setup = sel.formation
+    if "gamma" in dyn.control and (len(setup.auv_paths) > 1 or len(setup.asv_starts) > 1):
+        entries.append(plot("coordination", "Coordination error per network", lambda p: _figure_coordination(runs, p)))
+    if filter_errors(dyn, "ekf") is not None:
+        entries.append(plot("filters", "EKF and CKF position errors", lambda p: _figure_filters(runs, p)))
+    files = dict(entries)
+    files["comparison.json"] = lambda p: p.write_text(json.dumps(table, indent=2) + "\n")
+    files["comparison.md"] = lambda p: p.write_text(_markdown(sel, rows, mk, md))
+    files["report.html"] = lambda p: p.write_text(_html(sel, rows, plots, params))  # after the PNGs
+    return write_atomically(out_dir, files)
 
-
-def _sweep_one(args: tuple) -> dict:
-    scenario, speed, direction, metric = args
-    try:
-        cur = make_current("sweep", {"speed_mps": speed, "direction_deg": direction}, scenario.formation.seed)
-        m = compute(simulate(replace(scenario, current=cur), "dynamic"))
-        values = [v[metric] for v in m["vehicles"].values()]
-        if any(v is None for v in values):
-            worst = None
-        else:
-            worst = max(values)
-        return {"speed_mps": speed, "direction_deg": direction, "ok": True, "value": worst,
-                "error": None, "metrics": m}
-    except Exception as exc:  # a failed run is reported, not lost
-        return {"speed_mps": speed, "direction_deg": direction, "ok": False, "value": None,
-                "error": f"{type(exc).__name__}: {exc}", "trace": traceback.format_exc(limit=3)}
-
-
-def sweep(sel: Scenario, speeds: list[float], directions: list[float], out_dir: str | os.PathLike,
-          metric: str = "pf_error_rms_last_quarter_m", jobs: int = 2) -> list[Path]:
-    """Dynamic runs over a grid of constant currents, in parallel processes; writes
-    sweep.csv, sweep.md, sweep.json (each run's metrics or its error) and heatmap.png (polar map of
-    the worst vehicle's ``metric``)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    check_writable(out_dir)
-    tasks = [(sel, s, d, metric) for s in speeds for d in directions]
-    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
-        results = list(pool.map(_sweep_one, tasks))
-    def table(path: Path) -> None:
-        with path.open("w", newline="") as fh:
-            w = csv.writer(fh)  # quotes an error message's commas and quotes properly
-            w.writerow(["speed_mps", "direction_deg", "ok", "value", "error"])
-            w.writerows([r["speed_mps"], r["direction_deg"], r["ok"], "" if r["value"] is None else r["value"],
-                         r["error"] or ""] for r in results)
-    md = [f"# sweep of {sel.name}: worst-vehicle {metric}", "",
-          "| speed [m/s] | direction [deg] | value | status |",
-          "|---|---|---|---|"]
-    md += [f"| {r['speed_mps']} | {r['direction_deg']} | {_cell(r['value'])} | "
-           f"{'ok' if r['ok'] else 'FAILED: ' + r['error']} |" for r in results]
-
-    def heatmap(path: Path) -> None:
-        grid = np.full((len(speeds), len(directions)), np.nan)
-        for r in results:
-            if r["value"] is not None:
-                grid[speeds.index(r["speed_mps"]), directions.index(r["direction_deg"])] = r["value"]
-        fig = plt.figure(figsize=(6, 6))
-        ax = fig.add_subplot(projection="polar")
-        ax.set_theta_zero_location("N")
-        ax.set_theta_direction(-1)  # clockwise from North, as NED
-        th = np.radians(directions)
-        dth = (2 * math.pi / max(len(directions), 1))
-        dr = (max(speeds) - min(speeds)) / max(len(speeds) - 1, 1) if len(speeds) > 1 else max(speeds[0], 0.1)
-        finite = grid[np.isfinite(grid)]
-        vmin, vmax = (finite.min(), finite.max()) if finite.size else (0.0, 1.0)
-        cmap = plt.get_cmap("viridis")
-        for i, s in enumerate(speeds):
-            for j in range(len(directions)):
-                v = grid[i, j]
-                colour = "red" if not np.isfinite(v) else cmap((v - vmin) / max(vmax - vmin, 1e-12))
-                lo = max(s - dr / 2, 0.0)
-                ax.bar(th[j], s + dr / 2 - lo, width=dth, bottom=lo, color=colour, edgecolor="k", lw=0.3)
-        ax.set_rlim(0.0, max(speeds) + dr / 2)
-        sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(vmin, vmax))
-        fig.colorbar(sm, ax=ax, label=f"{metric} (worst vehicle); red: failed run", shrink=0.7)
-        ax.set_title(f"{sel.name}: current speed (radius) and direction it flows to")
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-
-    return write_atomically(out_dir, {
-        "sweep.csv": table,
-        "sweep.md": lambda p: p.write_text("\n".join(md) + "\n"),
-        "sweep.json": lambda p: p.write_text(json.dumps(results, indent=2) + "\n"),
-        "heatmap.png": heatmap,
-    })

@@ -85,9 +85,14 @@ def pf_errors(res: RunResult) -> np.ndarray:
 
 def cross_track_last_quarter(res: RunResult) -> np.ndarray:
     """(K4, N) every vehicle's distance to its own path over the last quarter of the run [m]
+    (:func:`cross_track_series`)."""
+    return cross_track_series(res, 3 * len(res.t_s) // 4)
+
+
+def cross_track_series(res: RunResult, k0: int = 0) -> np.ndarray:
+    """(K - k0, N) every vehicle's distance to its own path from step k0 on [m]
     (``Path.distance``: the nearest point of the path): the fixed path of an AUV; a tracker's
     circle in its moving frame; NaN for a vehicle without a path."""
-    k0 = 3 * len(res.t_s) // 4
     out = np.full((len(res.t_s) - k0, len(res.vehicles)), np.nan)
     circles = res.scenario.formation.asv_paths()
     frame_xy, frame_angle = res.control.get("frame_xy"), res.control.get("frame_angle_rad")

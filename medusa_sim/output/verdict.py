@@ -3,15 +3,18 @@
 From the late cross-track distance d(t) (unsigned, to the vehicle's own path) and the yaw rate
 r(t), over the last quarter of the run split in two halves, the earlier E and the later L:
 
-- ``diverged``: d is not finite, or its mean over L exceeds ``DIVERGED_M`` (the vehicle is
-  lost), or its peak over L exceeds 1.5 x its peak over E plus ``GROWTH_FLOOR_M`` (still
-  growing; the floor keeps a path's late turns, with their steady offsets of a few tenths of a
-  metre after straight legs, from reading as growth);
+- ``diverged``: d is not finite, or its mean over L exceeds ``DIVERGED_M`` without having
+  shrunk since E (the vehicle is lost; one still closing in from far is an
+  ``offset``, its size saying how far), or its peak over L exceeds 1.5 x its peak over E plus
+  ``GROWTH_FLOOR_M`` (still growing; the floor keeps a path's late turns, with their steady
+  offsets of a few tenths of a metre after straight legs, from reading as growth);
 - ``converged``: the peak of d over L is below ``CONVERGED_M``;
-- ``limit_cycle``: otherwise, if the yaw rate oscillates about its trend (the path's curvature
-  times the speed): at least ``MIN_CROSSINGS`` zero crossings of r minus its linear fit over the
-  last quarter, with an amplitude above ``OSCILLATION_RADPS`` that is not decaying (the L half's
-  at least ``SUSTAINED_RATIO`` of the E half's). Its figures: amplitude = the peak of d over L
+- ``limit_cycle``: otherwise, if the yaw rate oscillates regularly about its trend (the path's
+  curvature times the speed): at least ``MIN_CROSSINGS`` zero crossings of r minus its linear
+  fit over the last quarter, evenly spaced (the half-periods' coefficient of variation below
+  ``REGULARITY_CV``: the yaw-rate kicks of a formation's speed changes or of a filter's fixes
+  are not), with an amplitude above ``OSCILLATION_RADPS`` that is not decaying (the L half's at
+  least ``SUSTAINED_RATIO`` of the E half's). Its figures: amplitude = the peak of d over L
   [m], period = twice the mean spacing of the crossings [s], and the yaw-rate amplitude [rad/s];
 - ``offset``: otherwise (a steady error, or one still creeping in): its size is the mean of d
   over L [m].
@@ -37,6 +40,8 @@ GROWTH_FLOOR_M = 1.0
 OSCILLATION_RADPS = 0.01
 #: Zero crossings of the detrended yaw rate for an oscillation (two periods).
 MIN_CROSSINGS = 4
+#: Largest coefficient of variation of the half-periods of a limit cycle.
+REGULARITY_CV = 0.35
 #: A sustained oscillation keeps at least this fraction of its amplitude from E to L.
 SUSTAINED_RATIO = 0.7
 #: The verdicts.
@@ -99,7 +104,8 @@ def classify(t_s: np.ndarray, cross_track_m: np.ndarray, yaw_rate_radps: np.ndar
     half = d.size // 2
     early, late = d[:half], d[half:]
     peak, mean = float(np.max(late)), float(np.mean(late))
-    if mean > DIVERGED_M or peak > 1.5 * float(np.max(early)) + GROWTH_FLOOR_M:
+    lost = mean > DIVERGED_M and mean >= float(np.mean(early))
+    if lost or peak > 1.5 * float(np.max(early)) + GROWTH_FLOOR_M:
         return Verdict("diverged", peak, mean)
     if peak < CONVERGED_M:
         return Verdict("converged", peak, mean)
@@ -108,9 +114,10 @@ def classify(t_s: np.ndarray, cross_track_m: np.ndarray, yaw_rate_radps: np.ndar
     wobble = r - trend
     crossings = np.flatnonzero(np.signbit(wobble[1:]) != np.signbit(wobble[:-1]))
     amp_early, amp_late = _amplitude(wobble[:half]), _amplitude(wobble[half:])
-    if (crossings.size >= MIN_CROSSINGS and amp_late > OSCILLATION_RADPS
-            and amp_late >= SUSTAINED_RATIO * amp_early):
-        period = 2.0 * float(np.mean(np.diff(t[crossings])))
+    halves = np.diff(t[crossings])
+    regular = halves.size >= MIN_CROSSINGS - 1 and float(np.std(halves)) < REGULARITY_CV * float(np.mean(halves))
+    if regular and amp_late > OSCILLATION_RADPS and amp_late >= SUSTAINED_RATIO * amp_early:
+        period = 2.0 * float(np.mean(halves))
         return Verdict("limit_cycle", peak, mean, peak, period, amp_late)
     return Verdict("offset", peak, mean)
 

@@ -563,6 +563,15 @@ def load_file(path: str | FilePath) -> Scenario:
     Raises:
         ConfigError: unreadable or malformed file, unknown key or value, naming it.
     """
+    return from_table(read_table(path), FilePath(path).name)
+
+
+def read_table(path: str | FilePath) -> dict:
+    """A scenario file's parsed table (not yet checked).
+
+    Raises:
+        ConfigError: unreadable file or not TOML.
+    """
     path = FilePath(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -574,7 +583,7 @@ def load_file(path: str | FilePath) -> Scenario:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from exc
     except RecursionError:
         raise ConfigError(f"{path}: nested too deeply to be a scenario") from None
-    return from_table(data, path.name)
+    return data
 
 
 def apply_overrides(sc: Scenario, *, where: str = "--", duration_s: float | None = None, seed: int | None = None,

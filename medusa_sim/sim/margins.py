@@ -60,6 +60,7 @@ from controllers.pf import LapierreParams, LawSpec
 from inner_loops.design import LoopGains, design
 from inner_loops.model import LoopModel
 from medusa_sim.sim.dynamic import DYNAMIC_CONTROL_PERIOD_S, PFFeedback
+from medusa_sim.sim.loop import Mode
 
 #: Within this phase margin of zero the model cannot call the verdict [deg]: the simulated
 #: inner loop differs from its linear model by a few degrees (its gain 1.14 against 1.07 at
@@ -163,10 +164,13 @@ class LoopForm:
             not the heading; without it only the fed angle sees G_beta.
         munk_residue: the inner loop's late Munk cancellation (T as in the module docstring);
             without it T = A, the thrusters' delay and lag.
+        latency_compensated: the law is fed the pose one delay plus lag ahead
+            (``inner_loops.predictor``), modelled as an ideal predictor: T = 1.
     """
 
     sideslip_on_cross_track: bool = True
     munk_residue: bool = True
+    latency_compensated: bool = False
 
 
 #: SPEC section 8's simplified form.
@@ -200,7 +204,9 @@ def loop_response(k_theta: float, k_y: float, speed_mps: float, period_s: float,
     rational = k_theta * fed / s + k_y * speed_mps * on_cross_track / s**2
     jw = 1j * omega
     response = control.frequency_response(rational, omega).complex * (1.0 - np.exp(-jw * period_s)) / (jw * period_s)
-    if model is not None and form.munk_residue:
+    if model is not None and form.latency_compensated:
+        pass  # an ideal predictor: the law acts on the pose its command will meet
+    elif model is not None and form.munk_residue:
         gains = gains if gains is not None else design(model, period_s=period_s)
         response = response * yaw_rate_response(model, gains, speed_mps, period_s, omega)
     elif model is not None:
@@ -245,23 +251,27 @@ def margins(k_theta: float, k_y: float, speed_mps: float, period_s: float, model
 
 
 def scenario_margins(scenario, mode: str, model: LoopModel | None = None,
-                     form: LoopForm = LoopForm()) -> dict[str, LoopMargins]:
+                     form: LoopForm | None = None, period_s: float | None = None) -> dict[str, LoopMargins]:
     """Every AUV's cross-track loop margins in a scenario and mode.
 
     Args:
         scenario: a :class:`medusa_sim.sim.scenario.Scenario`.
         mode: "kinematic" or "dynamic".
         model: the vehicle's loop model (default: the MEDUSA's, from the MJCF's parameters).
+        form: the effects modelled (default: all, the latency compensation as the scenario's).
+        period_s: the control period (default: the mode's).
 
     Returns:
         AUV name -> margins.
     """
     setup = scenario.formation
-    dynamic = str(mode) in ("dynamic", "Mode.DYNAMIC")
+    dynamic = Mode.parse(mode) is Mode.DYNAMIC
     if dynamic and model is None:
         model = medusa_loop_model()
     feedback = PFFeedback.parse(scenario.dynamics.pf_feedback) if dynamic else PFFeedback.HEADING
-    period = DYNAMIC_CONTROL_PERIOD_S if dynamic else setup.grid()[0]
+    period = period_s if period_s is not None else DYNAMIC_CONTROL_PERIOD_S if dynamic else setup.grid()[0]
+    if form is None:
+        form = LoopForm(latency_compensated=dynamic and scenario.dynamics.latency_compensation)
     gains = scenario.dynamics.gains(model, period) if dynamic else None
     out = {}
     names = setup.vehicle_names()[0]

@@ -1,0 +1,310 @@
+"""Sweeps over any scenario parameter: one dynamic (or kinematic) run per grid point.
+
+A parameter is named as in a scenario file (``medusa_sim.sim.config``), dotted into its table:
+``pf.gamma``, ``pf.k_delta``, ``law``, ``seed``, ``duration_s``, ``comms.loss``,
+``comms.delay_s``, ``current.speed_mps``, ``current.direction_deg``, ``dynamics.pf_feedback``,
+``dynamics.latency_compensation``, ``filters.t_h``, ``sensors.range_std_m``, ... Each grid point
+is the base scenario with those keys set, built through the file reader, so every value is
+checked (and every error names its field) before any run starts. Values are TOML literals
+(``0.3``, ``true``, ``"text"``), a bare word being a string (``course-water``, ``ilos``).
+
+Outputs (written together, or not at all):
+
+- ``sweep.csv``: one row per run: its parameters, ``ok`` / ``error``, the worst vehicle's
+  verdict (converged < offset < limit_cycle < diverged) and each vehicle's, and the worst
+  vehicle's cross-track RMS, PF-error RMS and cross-track maximum over the last quarter;
+- ``sweep.json``: the same with each run's full metrics;
+- ``sweep.png``: the verdicts and the cross-track RMS over the first two parameters (a line over
+  one parameter);
+- ``heatmap.png``: with the current's speed and direction as the two parameters, the polar map
+  of the worst vehicle's metric, each wedge spanning its own direction bin.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import math
+import os
+import tomllib
+import traceback
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controllers.errors import ConfigError
+from medusa_sim.output.metrics import compute
+from medusa_sim.output.outputs import check_writable, write_atomically
+from medusa_sim.output.verdict import VERDICTS
+from medusa_sim.sim.scenario import Scenario, simulate
+
+#: The worst-vehicle figures each row carries.
+ROW_METRICS = ("cross_track_rms_last_quarter_m", "pf_error_rms_last_quarter_m", "cross_track_max_last_quarter_m")
+#: Verdict colours in the map.
+VERDICT_COLOURS = {"converged": "#2ca02c", "offset": "#bcbd22", "limit_cycle": "#ff7f0e", "diverged": "#d62728",
+                   "failed": "#7f7f7f"}
+
+
+@dataclass(frozen=True)
+class Param:
+    """One swept parameter.
+
+    Attributes:
+        name: its dotted scenario-file key.
+        values: its values, in order.
+    """
+
+    name: str
+    values: tuple[Any, ...]
+
+
+def _literal(text: str) -> Any:
+    """A TOML literal, or the bare word as a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text.strip()
+
+
+def parse_param(text: str) -> Param:
+    """``NAME=V1,V2,...`` -> :class:`Param`.
+
+    Raises:
+        ConfigError: no ``=``, an empty name or no values.
+    """
+    name, sep, values = text.partition("=")
+    name = name.strip()
+    if not sep or not name or not values.strip():
+        raise ConfigError(f"--param {text!r}: expected NAME=V1,V2,... (e.g. pf.gamma=0.3,0.5,1)")
+    return Param(name, tuple(_literal(v) for v in values.split(",")))
+
+
+def _nest(name: str, value: Any) -> dict:
+    """``"pf.gamma", 0.3`` -> ``{"pf": {"gamma": 0.3}}``."""
+    out: Any = value
+    for key in reversed(name.split(".")):
+        out = {key: out}
+    return out
+
+
+def _merge(into: dict, extra: dict) -> dict:
+    """Deep-merge tables (extra's values win)."""
+    out = dict(into)
+    for k, v in extra.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def grid_scenarios(base_table: dict, params: list[Param], where: str, finish=None) -> list[tuple[dict, Scenario]]:
+    """Every grid point's scenario, built (and so checked) before anything runs.
+
+    Args:
+        base_table: the scenario as a file's table (``{"base": NAME}`` for a registry scenario).
+        params: the swept parameters (the grid is their product, the first varying slowest).
+        where: how errors name the source.
+        finish: applied to each scenario after its parameters (the command line's overrides).
+
+    Returns:
+        [(parameter values, scenario)] in grid order.
+
+    Raises:
+        ConfigError: a bad name or value, naming the parameter.
+    """
+    from medusa_sim.sim.config import from_table
+
+    names = [p.name for p in params]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"--param: {sorted({n for n in names if names.count(n) > 1})} given twice")
+    out = []
+    for values in itertools.product(*(p.values for p in params)):
+        table = base_table
+        for name, value in zip(names, values, strict=True):
+            table = _merge(table, _nest(name, value))
+        point = dict(zip(names, values, strict=True))
+        try:
+            sc = from_table(table, where)
+        except ConfigError as exc:
+            raise ConfigError(f"--param {', '.join(f'{k}={v!r}' for k, v in point.items())}: {exc}") from None
+        out.append((point, finish(sc) if finish is not None else sc))
+    return out
+
+
+def _worst(verdicts: list[str | None]) -> str | None:
+    ranked = [v for v in verdicts if v is not None]
+    return max(ranked, key=VERDICTS.index) if ranked else None
+
+
+def _run_one(task: tuple[dict, Scenario, str]) -> dict:
+    point, scenario, mode = task
+    row: dict[str, Any] = {"params": point, "ok": False, "error": None}
+    try:
+        m = compute(simulate(scenario, mode))
+    except Exception as exc:  # a failed run is reported with its reason, not lost
+        row["error"] = f"{type(exc).__name__}: {exc}"
+        row["trace"] = traceback.format_exc(limit=3)
+        return row
+    vehicles = m["vehicles"]
+    row |= {"ok": True, "verdict": _worst([v["verdict"] for v in vehicles.values()]),
+            "verdicts": {k: v["verdict"] for k, v in vehicles.items()}, "metrics": m}
+    for key in ROW_METRICS:
+        values = [v[key] for v in vehicles.values() if v[key] is not None]
+        row[key] = max(values) if values else None
+    return row
+
+
+def run_grid(tasks: list[tuple[dict, Scenario]], mode: str, jobs: int) -> list[dict]:
+    """Run the grid (in ``jobs`` processes; the results do not depend on it)."""
+    work = [(p, sc, mode) for p, sc in tasks]
+    if jobs <= 1:
+        return [_run_one(t) for t in work]
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        return list(pool.map(_run_one, work))
+
+
+def _table(rows: list[dict], params: list[Param], vehicles: list[str], path: Path) -> None:
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)  # quotes an error message's commas properly
+        w.writerow([p.name for p in params] + ["ok", "error", "verdict"] + [f"verdict.{v}" for v in vehicles]
+                   + list(ROW_METRICS))
+        for r in rows:
+            w.writerow([r["params"][p.name] for p in params] + [r["ok"], r["error"] or "", r.get("verdict") or ""]
+                       + [(r.get("verdicts") or {}).get(v) or "" for v in vehicles]
+                       + ["" if r.get(k) is None else r[k] for k in ROW_METRICS])
+
+
+def _label(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _map(rows: list[dict], params: list[Param], title: str, path: Path) -> None:
+    """Verdicts (colour) and cross-track RMS (text, and a second panel) over the first two
+    parameters; a line over one."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    metric = "cross_track_rms_last_quarter_m"
+    p0 = params[0]
+    p1 = params[1] if len(params) > 1 else Param("", ("",))
+    cells: dict[tuple[Any, Any], list[dict]] = {}
+    for r in rows:
+        cells.setdefault((r["params"][p0.name], r["params"].get(p1.name, "")), []).append(r)
+    fig, (ax_v, ax_e) = plt.subplots(1, 2, figsize=(12, 5))
+    err = np.full((len(p1.values), len(p0.values)), np.nan)
+    for i, a in enumerate(p0.values):
+        for j, b in enumerate(p1.values):
+            group = cells.get((a, b), [])  # several rows when more than two parameters vary
+            ok = [r for r in group if r["ok"]]
+            verdict = _worst([r["verdict"] for r in ok]) if len(ok) == len(group) and ok else "failed"
+            worst = max((r[metric] for r in ok if r[metric] is not None), default=math.nan)
+            err[j, i] = worst
+            ax_v.add_patch(plt.Rectangle((i - 0.5, j - 0.5), 1, 1, color=VERDICT_COLOURS[verdict or "failed"]))
+            ax_v.text(i, j, f"{verdict}\n{worst:.3g} m" if math.isfinite(worst) else verdict,
+                      ha="center", va="center", fontsize=8)
+    for ax in (ax_v, ax_e):
+        ax.set_xticks(range(len(p0.values)), [_label(v) for v in p0.values])
+        ax.set_yticks(range(len(p1.values)), [_label(v) for v in p1.values])
+        ax.set_xlabel(p0.name)
+        ax.set_ylabel(p1.name or "-")
+        ax.set_xlim(-0.5, len(p0.values) - 0.5)
+        ax.set_ylim(-0.5, len(p1.values) - 0.5)
+    ax_v.set_title("verdict (worst vehicle) and its cross-track RMS")
+    ax_v.legend(handles=[Patch(color=c, label=k) for k, c in VERDICT_COLOURS.items()], fontsize=7,
+                loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    cmap = plt.get_cmap("viridis").with_extremes(bad=VERDICT_COLOURS["failed"])
+    im = ax_e.imshow(np.ma.masked_invalid(err), origin="lower", cmap=cmap, aspect="auto",
+                     extent=(-0.5, len(p0.values) - 0.5, -0.5, len(p1.values) - 0.5))
+    fig.colorbar(im, ax=ax_e, label="cross-track RMS, last quarter, worst vehicle [m]")
+    ax_e.set_title("cross-track RMS [m] (grey: failed)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def direction_bins_deg(directions: list[float]) -> list[tuple[float, float]]:
+    """Each direction's wedge (start, width) [deg]: from the midpoint to its previous neighbour
+    to the midpoint to its next, round the circle (a lone direction gets 30 deg), so wedges
+    tile without overlapping whatever the spacing."""
+    if len(directions) == 1:
+        return [(directions[0] - 15.0, 30.0)]
+    order = sorted(range(len(directions)), key=lambda j: directions[j] % 360.0)
+    ang = [directions[j] % 360.0 for j in order]
+    bins: list[tuple[float, float]] = [(0.0, 0.0)] * len(directions)
+    for k, j in enumerate(order):
+        prev = ang[k - 1] - (360.0 if k == 0 else 0.0)
+        nxt = ang[(k + 1) % len(ang)] + (360.0 if k == len(ang) - 1 else 0.0)
+        lo, hi = 0.5 * (prev + ang[k]), 0.5 * (ang[k] + nxt)
+        bins[j] = (lo, hi - lo)
+    return bins
+
+
+def _polar(rows: list[dict], speeds: list[float], directions: list[float], metric: str, title: str,
+           path: Path) -> None:
+    """The worst vehicle's metric over current speed (radius) and direction (wedge)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    grid = np.full((len(speeds), len(directions)), np.nan)
+    for r in rows:
+        if r["ok"] and r.get(metric) is not None:
+            grid[speeds.index(r["params"]["current.speed_mps"]),
+                 directions.index(r["params"]["current.direction_deg"])] = r[metric]
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="polar")
+    ax.set_theta_zero_location("N")
+    ax.set_theta_direction(-1)  # clockwise from North, as NED
+    ordered = sorted(speeds)
+    edges = [0.0] + [0.5 * (a + b) for a, b in itertools.pairwise(ordered)] + [ordered[-1] + 0.5 * (
+        (ordered[-1] - ordered[-2]) if len(ordered) > 1 else max(ordered[-1], 0.1))]
+    finite = grid[np.isfinite(grid)]
+    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    cmap = plt.get_cmap("viridis")
+    for i, s in enumerate(speeds):
+        k = ordered.index(s)
+        for j, (start, width) in enumerate(direction_bins_deg(directions)):
+            v = grid[i, j]
+            colour = "red" if not np.isfinite(v) else cmap((v - vmin) / max(vmax - vmin, 1e-12))
+            ax.bar(math.radians(start + 0.5 * width), edges[k + 1] - edges[k], width=math.radians(width),
+                   bottom=edges[k], color=colour, edgecolor="k", lw=0.3)
+    ax.set_rlim(0.0, edges[-1])
+    ax.set_xlabel("direction the current flows to [deg from North]")
+    ax.set_ylabel("current speed [m/s]", labelpad=30)
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(vmin, vmax))
+    fig.colorbar(sm, ax=ax, label=f"{metric} (worst vehicle) [m]; red: failed run", shrink=0.7, pad=0.12)
+    ax.set_title(title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def sweep(tasks: list[tuple[dict, Scenario]], params: list[Param], out_dir: str | os.PathLike,
+          mode: str = "dynamic", jobs: int = 2, title: str = "",
+          polar_metric: str = "pf_error_rms_last_quarter_m") -> list[Path]:
+    """Run a grid (:func:`grid_scenarios`) and write its outputs (module docstring).
+
+    Returns:
+        The files written.
+    """
+    check_writable(out_dir)
+    rows = run_grid(tasks, mode, jobs)
+    vehicles = sorted({v for r in rows for v in (r.get("verdicts") or {})})
+    files = {
+        "sweep.csv": lambda p: _table(rows, params, vehicles, p),
+        "sweep.json": lambda p: p.write_text(json.dumps(rows, indent=2) + "\n"),
+        "sweep.png": lambda p: _map(rows, params, title, p),
+    }
+    names = [p.name for p in params]
+    if sorted(names) == ["current.direction_deg", "current.speed_mps"]:
+        speeds = list(next(p for p in params if p.name == "current.speed_mps").values)
+        dirs = list(next(p for p in params if p.name == "current.direction_deg").values)
+        files["heatmap.png"] = lambda p: _polar(rows, speeds, dirs, polar_metric,
+                                                f"{title}: current speed (radius) and direction", p)
+    return write_atomically(out_dir, files)
