@@ -245,6 +245,12 @@ class LoopSettings:
                 raise ConfigError(f"inner loops: {name} = {v} must be a finite number > 0 (or unset)")
 
 
+def reference_lag_steps(model: LoopModel, period_s: float) -> int:
+    """Control periods by which the PI feedback's reference is delayed: the thrusters' delay
+    plus lag, rounded (see :class:`InnerLoops`)."""
+    return int(round((model.delay_s + model.lag_s) / period_s))
+
+
 class InnerLoops:
     """The three loops and the allocation for N vehicles: commands in, thrusts out.
 
@@ -273,7 +279,7 @@ class InnerLoops:
         self.u_limiter = RateLimiter(s.surge_accel_limit)
         self.r_limiter = RateLimiter(s.yaw_accel_limit)
         self.last_refs = (np.zeros(n), np.zeros(n))
-        self.reference_lag_steps = int(round((model.delay_s + model.lag_s) / s.period_s))
+        self.reference_lag_steps = reference_lag_steps(model, s.period_s)
         # the (rate-limited) references of the last reference_lag_steps + 1 periods
         self._history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.reference_lag_steps + 1)
 

@@ -113,9 +113,8 @@ def _run(args: argparse.Namespace) -> None:
 
     sc = _selection(args)
     check_writable(args.out)
-    bar = Progress(sc.formation.duration_s, enabled=True)
-    res = simulate(sc, args.mode, progress=bar)
-    bar.close()
+    with Progress(sc.formation.duration_s, f"{sc.name} ({args.mode})") as bar:
+        res = simulate(sc, args.mode, progress=bar)
     m = compute(res)
     paths = write_run(res, args.out, rrd=not args.no_rrd, metrics=m)
     print(f"{m['scenario']} ({m['mode']}): {m['run']['sim_s']:.0f} s simulated in "
@@ -177,19 +176,48 @@ def _sweep(args: argparse.Namespace) -> None:
     if not params:
         raise ConfigError("sweep: give at least one --param NAME=V1,V2,... (or --current-speeds / "
                           "--current-directions)")
+    _no_clash(args, params)
     if args.scenario.endswith(".toml"):
         table, where = read_table(args.scenario), args.scenario
     else:
         get(args.scenario)  # an unknown name fails here, by name
         table, where = {"base": args.scenario}, args.scenario
-    if any(p.name.startswith("current.") for p in params) and "current" not in table:
-        base = _overrides(args, load_scenario(table, where)).current_field()
-        table = {**table, "current": {"speed_mps": base.speed_mps,
-                                      "direction_deg": math.degrees(base.direction_rad)}}
+    if any(p.name.startswith("current.") for p in params):
+        base = load_scenario(table, where).current_field()
+        current = {"model": args.current_model}
+        if hasattr(base, "speed_mps"):  # a constant current: the grid starts from its speed and direction
+            current |= {"speed_mps": base.speed_mps, "direction_deg": math.degrees(base.direction_rad)}
+        table = {**table, "current": {**current, **table.get("current", {})}}
     tasks = grid_scenarios(table, params, where, finish=lambda sc: _overrides(args, sc))
     for p in sweep(tasks, params, args.out, args.mode, args.jobs, title=f"{args.scenario} ({args.mode})",
                    polar_metric=args.metric):
         print(f"wrote {p}")
+
+
+#: Command-line overrides and the scenario-file keys they set: a sweep may not vary what an
+#: option fixes for every run.
+OPTION_KEYS = {"duration": ("duration_s",), "seed": ("seed",), "current_speed": ("current",),
+               "loss": ("comms.loss", "auv_network.loss"), "delay": ("comms.delay_s", "auv_network.delay_s"),
+               "range_std": ("sensors.range_std_m",), "dvl_std": ("sensors.dvl_std_mps",),
+               "gps_std": ("sensors.gps_std_m",), "pf_law": ("law", "law_gains", "auv"),
+               "profile": ("profile", "filters", "sensors"), "pf_feedback": ("dynamics.pf_feedback",),
+               "latency_compensation": ("dynamics.latency_compensation",), "fault": ("faults",)}
+
+
+def _no_clash(args: argparse.Namespace, params) -> None:
+    """A sweep's parameter and a command-line option may not set the same field.
+
+    Raises:
+        ConfigError: naming both.
+    """
+    for option, keys in OPTION_KEYS.items():
+        value = getattr(args, option)
+        if value is None or value == []:
+            continue
+        for p in params:
+            if any(p.name == k or p.name.startswith(k + ".") for k in keys):
+                raise ConfigError(f"sweep: --{option.replace('_', '-')} and --param {p.name}=... both set "
+                                  f"{p.name}; vary it with --param only")
 
 
 def load_scenario(table: dict, where: str):
@@ -234,6 +262,8 @@ def _video_options(args: argparse.Namespace) -> dict:
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="medusa-sim", description=__doc__)
+    parser.add_argument("--quiet", action="store_true", help="no progress bars (none either when stderr is not "
+                                                            "a terminal)")
     sub = parser.add_subparsers(dest="command", required=True)
     rep = sub.add_parser("replay", help="simulate one vehicle under logged thruster commands")
     rep.add_argument("commands", help="CSV: t_s,thrust_port_n,thrust_stbd_n or t_s,port_pct,stbd_pct")
@@ -309,6 +339,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         Process exit status: 0 on success, 2 on bad input or a failed run.
     """
     args = _parser().parse_args(argv)
+    from medusa_sim.sim import progress
+
+    progress.QUIET = args.quiet
     try:
         {"replay": _replay, "run": _run, "validate": _validate, "sweep": _sweep,
          "video": _video}[args.command](args)

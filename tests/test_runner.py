@@ -90,21 +90,21 @@ def test_heading_fed_lapierre_keeps_the_sideslip_offset_on_a_circle():
     res = simulate(pf, "dynamic")
     k_theta, k_y = linearise_law(pf.formation.laws()[0], 0.8, pf.formation.pf)
     model = medusa_loop_model()
-    beta = model.m_u * (0.8 / 25.0) / model.d_v_lin
+    beta = model.m_u * (0.8 * pf.formation.auv_paths[0].max_curvature) / model.d_v_lin
     late = res.t_s >= 0.75 * res.t_s[-1]
     offset = float(np.mean(pf.formation.auv_paths[0].distance(res.pose_ned[late, 0, :2])))
     assert offset == pytest.approx(k_theta * beta / k_y, rel=0.1)
 
 
 def test_run_outputs_and_rerun_read_back(tmp_path):
-    """run writes run.rrd, metrics.json and trajectory.csv; the .rrd read back with Rerun's own
+    """run writes run.rrd, metrics.json, trajectory.csv and summary.png; the .rrd read back with Rerun's own
     reader holds exactly the trajectory file's positions and gammas (float64 scalars) and the
     plotted points (float32, to 1e-6 relative), and a blueprint."""
     from rerun.chunk import RrdReader
 
     out = tmp_path / "run"
     assert main(["run", "cmpf", "--mode", "kinematic", "--duration", "40", "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "run.rrd", "trajectory.csv"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "run.rrd", "summary.png", "trajectory.csv"]
     table = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True, dtype=None, encoding="utf8")
     reader = RrdReader(out / "run.rrd")
     assert reader.blueprints(), "no blueprint in the recording"
@@ -119,7 +119,7 @@ def test_run_outputs_and_rerun_read_back(tmp_path):
     for name in ("auv1", "asv0"):
         rows = table[table["vehicle"] == name]
         np.testing.assert_array_equal(logged[f"/vehicles/{name}/x_m"], rows["x_m"])
-        np.testing.assert_array_equal(logged[f"/vehicles/{name}/gamma"], rows["gamma"])
+        np.testing.assert_array_equal(logged[f"/plots/gamma/{name}"], rows["gamma"])
         pts = logged[f"/world/vehicles/{name}#pts"]
         np.testing.assert_allclose(pts[:, 0], rows["y_m"], rtol=1e-6, atol=1e-5)  # East
         np.testing.assert_allclose(-pts[:, 1], rows["x_m"], rtol=1e-6, atol=1e-5)  # North up
@@ -233,8 +233,19 @@ def test_sweep_over_two_gains_writes_a_row_per_point_with_its_verdict(tmp_path):
         ("0.3", "heading"), ("0.3", "course-water"), ("1", "heading"), ("1", "course-water")]
     verdicts = [r["verdict"] for r in rows]
     assert verdicts[2:] == ["limit_cycle", "limit_cycle"] and "limit_cycle" not in verdicts[:2]
-    assert all(r["ok"] == "True" and float(r["cross_track_rms_last_quarter_m"]) >= 0 for r in rows)
+    assert all(r["ok"] == "True" for r in rows)
+    rms = [float(r["cross_track_rms_last_quarter_m"]) for r in rows]
+    assert max(rms[:2]) < 0.5 < 1.0 < min(rms[2:])  # the limit cycles swing metres, gamma = 0.3 does not
     assert (out / "sweep.png").stat().st_size > 1000 and not (out / "heatmap.png").exists()
+
+
+def test_sweep_values_may_be_toml_arrays():
+    """A swept value is a TOML literal; commas inside brackets or quotes belong to it."""
+    from medusa_sim.output.sweep import parse_param
+
+    p = parse_param('dynamics.inner_gains=[6.03, 0.997, 9.17, 2.54],[19, 13, 10, 5]')
+    assert p.values == ([6.03, 0.997, 9.17, 2.54], [19, 13, 10, 5])
+    assert parse_param('dynamics.pf_feedback=heading,"course-water"').values == ("heading", "course-water")
 
 
 def test_sweep_reports_a_failed_run_with_its_reason(tmp_path, monkeypatch):
@@ -291,6 +302,10 @@ def test_current_sweep_polar_map_tiles_the_directions(tmp_path):
     (["sweep", "pf", "--param", "dynamics.pf_feedback=heading,sideways", "--out", "X"], "pf_feedback"),
     (["sweep", "pf", "--param", "pf.gamma", "--out", "X"], "NAME=V1,V2"),
     (["sweep", "pf", "--out", "X"], "at least one --param"),
+    (["sweep", "pf", "--param", "seed=0,1", "--seed", "5", "--out", "X"], "--seed and --param seed"),
+    (["sweep", "pf", "--param", "dynamics.r_max_radps=0.4,-1", "--out", "X"], "dynamics.r_max_radps"),
+    (["sweep", "pf", "--param", "dynamics.yaw_moment_limit_nm=14,abc", "--out", "X"], "yaw_moment_limit_nm"),
+    (["sweep", "pf", "--param", "dynamics.inner_gains=[6.03, 0.997]", "--out", "X"], "inner_gains"),
 ])
 def test_bad_input_gives_a_clear_error_and_no_output(tmp_path, capsys, argv, message):
     argv = [a if a != "X" else str(tmp_path / "o") for a in argv]
@@ -351,3 +366,43 @@ def test_noise_loss_and_delay_overrides_reach_the_run():
         assert len(net.channel.sent) > 0 and len(d) > 0 and not d[:, 4].any()
     asv = ctl.net_asv.channel.deliveries  # the ASVs' WiFi link is not acoustic: unaffected
     assert asv and all(x[4] for x in asv)
+
+
+def test_progress_shows_on_a_terminal_and_not_when_piped(tmp_path):
+    """run on a pseudo-terminal draws tqdm bars for the simulation and the writing on stderr; the
+    same run with stderr piped, or with --quiet on the terminal, writes none."""
+    import fcntl
+    import os
+    import pty
+    import struct
+    import subprocess
+    import sys
+    import termios
+
+    def run(out, quiet: bool, tty: bool) -> str:
+        argv = [sys.executable, "-m", "medusa_sim.cli", *(["--quiet"] if quiet else []), "run", "pf",
+                "--duration", "100", "--out", str(out)]
+        if not tty:
+            return subprocess.run(argv, capture_output=True, text=True, check=True).stderr
+        master, slave = pty.openpty()
+        fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # a terminal's size
+        proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=slave)
+        os.close(slave)
+        chunks = []
+        while True:
+            try:
+                data = os.read(master, 4096)
+            except OSError:  # the child closed the terminal
+                break
+            if not data:
+                break
+            chunks.append(data)
+        proc.wait()
+        os.close(master)
+        assert proc.returncode == 0
+        return b"".join(chunks).decode(errors="replace")
+
+    shown = run(tmp_path / "a", quiet=False, tty=True)
+    assert "pf (kinematic)" in shown and "%|" in shown and "writing" in shown
+    assert "%|" not in run(tmp_path / "b", quiet=False, tty=False)
+    assert "%|" not in run(tmp_path / "c", quiet=True, tty=True)

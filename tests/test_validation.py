@@ -28,18 +28,21 @@ T = np.arange(0.0, 100.0, 0.1)
     ("sustained", 2.0 * np.abs(np.sin(0.4 * T)), 0.4 * np.sin(0.4 * T), "limit_cycle"),
     ("growing", 0.1 * np.exp(T / 15.0) * np.abs(np.sin(0.4 * T)), 0.01 * np.exp(T / 15.0) * np.sin(0.4 * T),
      "diverged"),
-    ("lost", 40.0 + 0.0 * T, 0.0 * T, "diverged"),
+    ("drifting away", 40.0 + 0.2 * T, 0.0 * T, "diverged"),
+    ("far and steady", 40.0 + 0.0 * T, 0.0 * T, "offset"),
     ("closing in", 60.0 - 0.4 * T, 0.0 * T, "offset"),
+    ("chatter over an offset", 0.3 + 0.001 * np.sin(8.0 * T), 0.02 * np.sin(8.0 * T), "offset"),
     ("irregular kicks", 0.3 + 0.0 * T, 0.05 * np.sin(0.4 * T + 3.0 * np.sin(0.13 * T) ** 2 * T / 10.0), "offset"),
 ])
 def test_verdict_on_synthetic_signals(name, d, r, expected):
     """Four last quarters (100 s at 10 Hz): an oscillation decaying with a 10 s time constant
     ends below CONVERGED_M; a steady 0.3 m with a steady turn rate is an offset of 0.3 m; a
     sustained +-2 m oscillation at 0.4 rad/s is a limit cycle of 2 m and 2 pi / 0.4 = 15.7 s
-    (to the sampling and the crossings' spacing, 2 %); one growing e-fold every 15 s diverges; one
-    40 m off is lost (diverged), one 60 m off closing in at 0.4 m/s is not (an offset, its size
-    the distance); a yaw rate that crosses its trend at irregular intervals (a chirp whose
-    half-periods vary by more than REGULARITY_CV) is no limit cycle."""
+    (to the sampling and the crossings' spacing, 2 %); one growing e-fold every 15 s diverges, and
+    so does one 40 m off drifting away at 0.2 m/s; one steady 40 m off, or 60 m off closing in at
+    0.4 m/s, is an offset (its size the distance); a yaw rate that crosses its trend at irregular
+    intervals (a chirp whose half-periods vary by more than REGULARITY_CV) is no limit cycle, nor
+    is a 0.02 rad/s inner-loop chatter over a steady 0.3 m offset (d swings 1 mm)."""
     v = classify(T, d, r)
     assert v.verdict == expected
     if expected == "offset":
@@ -111,7 +114,7 @@ def test_predicted_verdict_agrees_with_the_simulated_one_over_a_gain_grid():
                 assert simulated == predicted, (feedback, gamma, k_delta)
                 called += 1
                 kinds.add(predicted)
-    assert called >= 16 and kinds == {"converged", "limit_cycle"}
+    assert called == 17 and kinds == {"converged", "limit_cycle"}
 
 
 def test_pf_fed_the_course_limit_cycles_and_its_margin_says_so():
@@ -128,20 +131,29 @@ def test_latency_compensation_makes_the_thesis_gains_converge():
     """pf on the hulls, Table 3.1's gains fed the course (limit cycle of 3 m without): with the
     pose predicted one thruster delay plus lag ahead, the cross-track RMS over the last quarter is
     below 0.05 m (measured 0.000 m). Fed the heading it converges too, to the sideslip offset
-    k_theta beta / k_y = 0.556 x 0.0237 / 0.896 = 0.015 m (measured 0.015 m, within 20 %)."""
+    k_theta beta / k_y with beta = m_u (v / R) / d_v: 0.556 x 0.0237 / 0.896 = 0.015 m (measured
+    0.015 m; within 20 %, the nonlinear terms and the quadratic sway damping)."""
+    from medusa_sim.sim.margins import linearise_law, medusa_loop_model
+
     course = apply_overrides(get("pf"), pf_feedback="course-water", latency_compensation=True)
     v = compute(simulate(course, "dynamic"))["vehicles"]["auv0"]
     assert v["verdict"] == "converged" and v["cross_track_rms_last_quarter_m"] < 0.05
     heading = apply_overrides(get("pf"), pf_feedback="heading", latency_compensation=True)
     h = compute(simulate(heading, "dynamic"))["vehicles"]["auv0"]
-    assert h["cross_track_rms_last_quarter_m"] == pytest.approx(0.556 * 37 * 0.032 / 50 / 0.896, rel=0.2)
+    setup, model = heading.formation, medusa_loop_model()
+    k_theta, k_y = linearise_law(setup.laws()[0], setup.auv_speeds[0], setup.pf)
+    radius = 1.0 / setup.auv_paths[0].max_curvature  # pf's circle
+    beta = model.m_u * (setup.auv_speeds[0] / radius) / model.d_v_lin
+    assert h["cross_track_rms_last_quarter_m"] == pytest.approx(k_theta * beta / k_y, rel=0.2)
 
 
 def test_pose_predictor_matches_the_hull_on_a_step():
-    """The predictor against the plant: a MEDUSA at 0.8 m/s whose yaw-rate reference steps to
-    0.3 rad/s; 20 s in (steady turn, sideslip settled), the pose predicted one delay plus lag
-    (0.48 s) ahead is within 2 cm and 0.5 deg of where the hull is 0.5 s later (the control
-    grid's nearest instant; the hull moves 0.4 m and turns 8.6 deg in that time)."""
+    """The predictor against the plant: a MEDUSA at 0.8 m/s whose yaw-rate command steps to
+    0.3 rad/s at 5 s. At 5.2 s the step is still in the thrusters (delay 0.345 s): the pose
+    predicted one delay plus lag (0.48 s) ahead from the references already sent is within 2 cm
+    and 0.2 deg of where the hull is 0.5 s later (the control grid's nearest instant); a predictor
+    without the references (the hull's present yaw rate held) is 0.9 deg off, so the references
+    are what it uses."""
     from medusa_sim.sim.dynamic import DynamicSetup
 
     sc = get("pf_line").with_overrides(duration_s=30.0)
@@ -157,7 +169,7 @@ def test_pose_predictor_matches_the_hull_on_a_step():
             return Commands.of([0.8], [0.3 if t_s >= 5.0 else 0.0])
 
     res = simulate(sc, "dynamic", controller=Step())
-    k = int(round(20.0 / res.dt_s))
+    k = int(round(5.2 / res.dt_s))
     ahead = int(round(0.5 / res.dt_s))
     from inner_loops.predictor import PosePredictor
     from medusa_sim.sim.margins import medusa_loop_model
@@ -166,8 +178,11 @@ def test_pose_predictor_matches_the_hull_on_a_step():
     for j in range(k - 10, k):
         pred.record(res.surge_cmd_mps[j], res.yaw_rate_ref_radps[j])
     pose_p, _ = pred.predict(res.pose_ned[k], res.nu_r_body[k])
-    assert np.hypot(*(pose_p[0, :2] - res.pose_ned[k + ahead, 0, :2])) < 0.02
-    assert abs(pose_p[0, 2] - res.pose_ned[k + ahead, 0, 2]) < math.radians(0.5)
+    truth = res.pose_ned[k + ahead, 0]
+    assert np.hypot(*(pose_p[0, :2] - truth[:2])) < 0.02
+    assert abs(pose_p[0, 2] - truth[2]) < math.radians(0.2)
+    blind = PosePredictor(medusa_loop_model(), 1, res.dt_s)
+    assert abs(blind.predict(res.pose_ned[k], res.nu_r_body[k])[0][0, 2] - truth[2]) > math.radians(0.5)
 
 
 def test_pf_farol_converges_on_the_hulls():
@@ -184,7 +199,7 @@ def test_pf_farol_converges_on_the_hulls():
     k_theta, k_y = linearise_law(sc.formation.laws()[0], 0.7, sc.formation.pf)
     model = medusa_loop_model()
     assert v["cross_track_rms_last_quarter_m"] == pytest.approx(
-        k_theta * model.m_u * (0.7 / 25.0) / model.d_v_lin / k_y, rel=0.15)
+        k_theta * model.m_u * 0.7 * sc.formation.auv_paths[0].max_curvature / model.d_v_lin / k_y, rel=0.15)
     assert scenario_margins(sc, "dynamic")["auv0"].phase_margin_deg > 20.0
 
 

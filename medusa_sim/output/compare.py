@@ -31,12 +31,15 @@ import numpy as np
 
 from medusa_sim.output.metrics import compute, coordination_error, cross_track_series, filter_errors
 from medusa_sim.output.outputs import check_writable, write_atomically
+from medusa_sim.output.verdict import Verdict
 from medusa_sim.sim.dynamic import DYNAMIC_CONTROL_PERIOD_S
 from medusa_sim.sim.loop import RunResult
-from medusa_sim.sim.margins import scenario_margins
+from medusa_sim.sim.margins import MARGINAL_DEG, SMALL_MARGIN_DEG, scenario_margins
 from medusa_sim.sim.scenario import Scenario, simulate
 
 SECTIONS = ("vehicles", "networks", "filters", "run")
+#: the networks' colours (not a vehicle's)
+NETWORK_COLOURS = {"auv": "#1f5fbf", "asv": "#e08a00"}
 #: kinematic dashed, dynamic solid
 STYLES = {"kinematic": "--", "dynamic": "-"}
 
@@ -89,10 +92,11 @@ def scenario_parameters(sc: Scenario) -> dict:
 
 
 def verdict_table(mk: dict, md: dict, margins: dict[str, dict]) -> list[dict]:
-    """One row per vehicle: both verdicts, the predicted ones and the margins."""
+    """One row per vehicle: both verdicts with their figures, the predicted ones and the margins."""
     rows = []
     for name in md["vehicles"]:
         row = {"vehicle": name, "kinematic": mk["vehicles"][name]["verdict"],
+               "kinematic_figures": mk["vehicles"][name]["verdict_figures"],
                "dynamic": md["vehicles"][name]["verdict"],
                "dynamic_figures": md["vehicles"][name]["verdict_figures"]}
         for mode in ("kinematic", "dynamic"):
@@ -102,20 +106,17 @@ def verdict_table(mk: dict, md: dict, margins: dict[str, dict]) -> list[dict]:
     return rows
 
 
-def _verdict_text(verdict: str | None, figures: dict | None) -> str:
-    if verdict is None:
-        return "-"
-    if verdict == "limit_cycle" and figures:
-        return f"limit_cycle ({figures['amplitude_m']:.2f} m, {figures['period_s']:.1f} s)"
-    if verdict == "offset" and figures:
-        return f"offset ({figures['offset_m']:.2f} m)"
-    return verdict
+def _verdict_text(figures: dict | None) -> str:
+    return "-" if figures is None else Verdict(**figures).summary()
 
 
 def _margin_text(m: dict | None) -> str:
     if m is None:
         return "-"
-    return f"{m['phase_margin_deg']:.1f} deg at {m['crossover_radps']:.2f} rad/s -> {m['predicted']}"
+    gm = "inf" if m["gain_margin_db"] is None else f"{m['gain_margin_db']:.1f}"
+    fragile = ", fragile" if m["fragile"] else ""
+    return (f"PM {m['phase_margin_deg']:.1f} deg at {m['crossover_radps']:.2f} rad/s, GM {gm} dB"
+            f" -> {m['predicted']}{fragile}")
 
 
 VERDICT_HEADER = ["vehicle", "kinematic verdict", "kinematic margin (predicted)", "dynamic verdict",
@@ -123,8 +124,8 @@ VERDICT_HEADER = ["vehicle", "kinematic verdict", "kinematic margin (predicted)"
 
 
 def verdict_cells(row: dict) -> list[str]:
-    return [row["vehicle"], _verdict_text(row["kinematic"], None), _margin_text(row["kinematic_margins"]),
-            _verdict_text(row["dynamic"], row["dynamic_figures"]), _margin_text(row["dynamic_margins"])]
+    return [row["vehicle"], _verdict_text(row["kinematic_figures"]), _margin_text(row["kinematic_margins"]),
+            _verdict_text(row["dynamic_figures"]), _margin_text(row["dynamic_margins"])]
 
 
 def _figure_cross_track(runs: dict[str, RunResult], path: Path) -> None:
@@ -161,7 +162,7 @@ def _figure_commanded(runs: dict[str, RunResult], measured: str, ylabel: str, ti
         for ax, (mode, res) in zip(axes[row], runs.items(), strict=True):
             actual = res.nu_body[..., 2] if measured == "r" else res.nu_r_body[..., 0]
             law = res.yaw_rate_cmd_radps if measured == "r" else res.surge_cmd_mps
-            ref = res.yaw_rate_ref_radps if measured == "r" else law
+            ref = res.yaw_rate_ref_radps if measured == "r" else law  # the surge reference is the command
             for j, name in enumerate(res.names):
                 if not name.startswith(role):
                     continue
@@ -224,13 +225,14 @@ def _figure_coordination(runs: dict[str, RunResult], path: Path) -> None:
         nets = {"auv": coordination_error(g[:, :na], setup.auv_adjacency)} if na > 1 else {}
         if len(setup.asv_starts) > 1:
             nets["asv"] = coordination_error(g[:, na:], setup.asv_adjacency)
-        for k, (net, eps) in enumerate(nets.items()):
-            ax.plot(res.t_s, np.abs(eps).max(axis=1), STYLES[mode], color=colour(k), lw=1, label=f"{net} {mode}")
+        for net, eps in nets.items():
+            ax.plot(res.t_s, np.abs(eps).max(axis=1), STYLES[mode], color=NETWORK_COLOURS[net], lw=1,
+                    label=f"{net} {mode}")
     ax.set_yscale("log")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("max |L gamma| [gamma units]")
     ax.legend(fontsize=7)
-    ax.set_title("coordination error per network (one colour per network)")
+    ax.set_title("coordination error per network (AUVs blue, ASVs orange)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -254,6 +256,76 @@ def _figure_filters(runs: dict[str, RunResult], path: Path) -> None:
     axes[0].set_ylabel("|estimate - truth| [m]")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def summary_figure(res: RunResult, path: Path) -> None:
+    """``summary.png`` of one run: trajectories with the reference paths and starts, cross-track
+    errors, coordination errors, filter errors (where the run has them), thrusts (dynamic)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    setup = res.scenario.formation
+    panels = ["cross_track"]
+    if "gamma" in res.control and (len(setup.auv_paths) > 1 or len(setup.asv_starts) > 1):
+        panels.append("coordination")
+    if filter_errors(res, "ekf") is not None:
+        panels.append("filters")
+    if res.mode.value == "dynamic":
+        panels.append("thrust")
+    fig = plt.figure(figsize=(15, 8))
+    grid = fig.add_gridspec(len(panels), 2, width_ratios=[1.1, 1.4])
+    ax = fig.add_subplot(grid[:, 0])
+    for j, name in enumerate(res.names):
+        p = res.paths[j]
+        if p is not None:
+            xy = p.sample(800)
+            ax.plot(xy[:, 1], xy[:, 0], color=colour(j), lw=3, alpha=0.25)
+        ax.plot(res.pose_ned[:, j, 1], res.pose_ned[:, j, 0], color=colour(j), lw=1, label=name)
+        ax.plot(res.pose_ned[0, j, 1], res.pose_ned[0, j, 0], "o", color=colour(j), mec="k")
+    ax.set_aspect("equal")
+    ax.set_xlabel("East [m]")
+    ax.set_ylabel("North [m]")
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title(f"{res.scenario.name} ({res.mode.value}): trajectories, paths (wide), starts (circles)")
+    cross = cross_track_series(res)
+    for row, panel in enumerate(panels):
+        a = fig.add_subplot(grid[row, 1])
+        if panel == "cross_track":
+            for j, name in enumerate(res.names):
+                if np.isfinite(cross[:, j]).any():
+                    a.plot(res.t_s, cross[:, j], color=colour(j), lw=1, label=name)
+            a.set_yscale("symlog", linthresh=0.01)
+            a.set_ylabel("cross-track [m]")
+        elif panel == "coordination":
+            na = len(setup.auv_paths)
+            g = res.control["gamma"]
+            if na > 1 and setup.auv_comm != "none":
+                a.plot(res.t_s, np.abs(coordination_error(g[:, :na], setup.auv_adjacency)).max(axis=1), label="AUVs")
+            if len(setup.asv_starts) > 1:
+                a.plot(res.t_s, np.abs(coordination_error(g[:, na:], setup.asv_adjacency)).max(axis=1), label="ASVs")
+            a.set_yscale("log")
+            a.set_ylabel("coordination [gamma]")
+        elif panel == "filters":
+            for kind, style in (("ekf", "-"), ("ckf", "--")):
+                e = filter_errors(res, kind)
+                if e is not None:
+                    for i in range(e.shape[1]):
+                        a.plot(res.t_s, e[:, i], style, color=colour(i), lw=1, label=f"{kind} auv{i}")
+            a.set_yscale("log")
+            a.set_ylabel("filter error [m]")
+        else:
+            for j, name in enumerate(res.names):
+                a.plot(res.t_s, res.thrust_n[:, j, 0], color=colour(j), lw=0.7, label=f"{name} port")
+                a.plot(res.t_s, res.thrust_n[:, j, 1], ":", color=colour(j), lw=0.7)
+            a.set_ylabel("thrust [N] (dotted: stbd)")
+        a.legend(fontsize=6, ncol=4)
+        if row == len(panels) - 1:
+            a.set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
@@ -288,7 +360,8 @@ pre{{background:#f4f4f4;padding:8px;overflow:auto}}</style>
 <p>Both plants at the {DYNAMIC_CONTROL_PERIOD_S} s control step; the dynamic laws are fed the
 {html.escape(sc.dynamics.pf_feedback)}{', latency-compensated' if sc.dynamics.latency_compensation else ''}.
 Verdicts from the late cross-track error and yaw rate; margins of the linearised cross-track loop
-(negative: the small-signal loop is unstable; "marginal": within 3 deg of zero). How to read them:
+(negative: the small-signal loop is unstable; "marginal": within {MARGINAL_DEG:g} deg of zero;
+"fragile": under {SMALL_MARGIN_DEG:g} deg). How to read them:
 the README's "Reading a validation".</p>
 <h2>Verdicts and margins</h2>
 <table id="verdicts"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>
@@ -310,9 +383,15 @@ def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
 
     matplotlib.use("Agg")
 
+    from medusa_sim.sim.progress import Progress
+
     check_writable(out_dir)
-    kin = simulate(sel.with_overrides(faults=()), "kinematic", control_period_s=DYNAMIC_CONTROL_PERIOD_S)
-    dyn = simulate(sel, "dynamic")
+    duration = sel.formation.duration_s
+    with Progress(duration, f"{sel.name} (kinematic)") as bar:
+        kin = simulate(sel.with_overrides(faults=()), "kinematic", progress=bar,
+                       control_period_s=DYNAMIC_CONTROL_PERIOD_S)
+    with Progress(duration, f"{sel.name} (dynamic)") as bar:
+        dyn = simulate(sel, "dynamic", progress=bar)
     runs = {"kinematic": kin, "dynamic": dyn}
     mk, md = compute(kin), compute(dyn)
     margins = {"kinematic": scenario_margins(sel, "kinematic", period_s=DYNAMIC_CONTROL_PERIOD_S),

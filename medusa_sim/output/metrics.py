@@ -53,7 +53,7 @@ import numpy as np
 
 from controllers.cpf import Graph
 from controllers.interface import Role
-from medusa_sim.output.verdict import verdict_of_run
+from medusa_sim.output.verdict import LOST_M, verdict_of_run
 from medusa_sim.sim.loop import Mode, RunResult
 
 TRAJECTORY_COLUMNS = ("t_s", "vehicle", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps",
@@ -188,8 +188,8 @@ def filter_errors(res: RunResult, kind: str) -> np.ndarray | None:
     return np.hypot(*(rows[:, :, :2] - res.pose_ned[:, auv, :2]).transpose(2, 0, 1))
 
 
-#: A filter whose position error exceeds this is counted as lost (``lost_s``) [m].
-LOST_M = 5.0
+#: A filter whose position error exceeds LOST_M (medusa_sim.output.verdict) is counted as lost
+#: (``lost_s``).
 
 
 def _filter_metrics(res: RunResult) -> dict:

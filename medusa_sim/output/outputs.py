@@ -35,7 +35,7 @@ def check_writable(out_dir: str | os.PathLike) -> Path:
 
 
 def write_atomically(out_dir: str | os.PathLike, writers: dict[str, Callable[[Path], None]]) -> list[Path]:
-    """Write several files into out_dir, all or none.
+    """Write several files into out_dir, all or none (a progress bar over the files).
 
     Args:
         out_dir: the folder.
@@ -44,11 +44,16 @@ def write_atomically(out_dir: str | os.PathLike, writers: dict[str, Callable[[Pa
     Returns:
         The paths written.
     """
+    from medusa_sim.sim.progress import Progress
+
     out = check_writable(out_dir)
     tmp = Path(tempfile.mkdtemp(dir=out, prefix=".partial-"))
     try:
-        for name, write in writers.items():
-            write(tmp / name)
+        with Progress(len(writers), "writing", "files") as bar:
+            for name, write in writers.items():
+                bar.bar.set_postfix_str(name)
+                write(tmp / name)
+                bar.step()
         done = []
         for name in writers:
             os.replace(tmp / name, out / name)
@@ -78,14 +83,16 @@ def write_trajectory(res: RunResult, path: Path) -> None:
 
 def write_run(res: RunResult, out_dir: str | os.PathLike, rrd: bool = True,
               metrics: dict | None = None) -> list[Path]:
-    """run.rrd, metrics.json and trajectory.csv of a run, all or nothing (``metrics``: the run's
-    :func:`medusa_sim.output.metrics.compute`, if the caller has it already)."""
+    """run.rrd, metrics.json, trajectory.csv and summary.png of a run, all or nothing
+    (``metrics``: the run's :func:`medusa_sim.output.metrics.compute`, if the caller has it)."""
+    from medusa_sim.output.compare import summary_figure
     from medusa_sim.output.rerun_log import write_rrd
 
     m = metrics if metrics is not None else compute(res)
     writers: dict[str, Callable[[Path], None]] = {
         "metrics.json": lambda p: write_metrics(m, p),
         "trajectory.csv": lambda p: write_trajectory(res, p),
+        "summary.png": lambda p: summary_figure(res, p),
     }
     if rrd:
         writers["run.rrd"] = lambda p: write_rrd(res, p)

@@ -1,23 +1,35 @@
 """Headless Rerun logging of a finished run, in batched columns on the ``sim_time`` timeline.
 
 Open the file with ``rerun DIR/run.rrd`` (the viewer of the rerun-sdk package). The default
-blueprint is the thesis dashboard (Fig. 2.4): positions with the paths and the moving circle,
-yaw-rate commands, velocities, ETC broadcasts, path progression gamma and formation
-coordination; in dynamic mode also thrusts, sideslip and inner-loop tracking errors.
+blueprint is the thesis dashboard (Fig. 2.4) and more: the 2D picture beside a grid of plots, each
+plot a view whose origin is one quantity's subtree (``/plots/QUANTITY``, contents ``$origin/**``,
+the only wildcard Rerun's queries support), so every view holds what was logged for every
+vehicle. Time-series views show the whole run.
 
-Entities (NED quantities in SI units):
-- ``world/paths/NAME`` (static line strips) and ``world/vehicles/NAME`` (points); 2D views are
-  drawn East to the right and North up, so a point is logged at (East, -North) (Rerun's 2D y
-  axis points down);
-- ``world/circle``: the moving circle's centre;
-- ``vehicles/NAME/{x_m, y_m, psi_rad, gamma, pf_error_m, surge_cmd_mps, yaw_rate_cmd_radps,
-  speed_mps}`` scalars; dynamic: ``thrust_port_n``, ``thrust_stbd_n``, ``sideslip_rad``,
-  ``surge_error_mps``, ``yaw_rate_error_radps``;
-- ``etc/NETWORK/NAME``: 1 at each broadcast; ``formation/{circle, elected}``: the gammas of CMFC.
+Entities (NED quantities in SI units; 2D views are drawn East to the right and North up, so a
+point is logged at (East, -North), Rerun's 2D y axis pointing down). Each vehicle has one colour
+(:func:`vehicle_colour`, the validate plots' too):
+
+- ``world/paths/NAME``: reference paths (static line strips);
+- ``world/vehicles/NAME``: positions (labelled points), ``world/headings/NAME``: an arrow along
+  the heading, ``world/trails/NAME``: the last ``TRAIL_S`` of the path (once a second);
+- ``world/circle``: the trackers' moving circle (a line strip, once a second);
+- ``world/current``: the current as an arrow at the scene's corner, labelled with its speed;
+- ``world/ekf/NAME``, ``world/ckf/NAME``: the filters' estimates (points);
+  ``world/ekf_ellipse/NAME``, ``world/ckf_ellipse/NAME``: their 2-sigma position ellipses (once
+  a second); ``world/ranges/ASV``: at each range instant, lines from the ranging ASV to each
+  AUV's EKF estimate (cleared 0.5 s later);
+- ``plots/cross_track/NAME``, ``plots/pf_error/NAME``, ``plots/yaw_rate/NAME/{actual, command}``,
+  ``plots/surge/NAME/{actual, command}``, ``plots/gamma/NAME``, ``plots/coordination/NETWORK``,
+  ``plots/broadcasts/NETWORK/NAME`` (1 at each broadcast), ``plots/filter_error/{ekf, ckf}/NAME``;
+  dynamic: ``plots/thrust/NAME/{port, stbd}``, ``plots/sideslip/NAME``,
+  ``plots/inner_loop_error/NAME/{surge, yaw_rate}``;
+- ``vehicles/NAME/{x_m, y_m, psi_rad}``: the raw pose (in no view).
 """
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -25,38 +37,239 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from controllers.interface import Role
-from medusa_sim.output.metrics import sideslip
+from medusa_sim.output.metrics import coordination_error, cross_track_series, filter_errors, sideslip
 from medusa_sim.sim.loop import Mode, RunResult
+from medusa_sim.sim.sensors import range_every_steps
+
+#: How much recent path a trail shows [s], and how often trails, the circle and ellipses are
+#: logged [s].
+TRAIL_S = 60.0
+SLOW_PERIOD_S = 1.0
+#: Heading arrow length [m].
+HEADING_ARROW_M = 3.0
+#: Columns of the plots' grid.
+GRID_COLUMNS = 3
+#: Points of a drawn circle or ellipse.
+CIRCLE_POINTS = 48
+
+#: Broadcast events' heights per network in their plot, and the networks' colours.
+NET_LEVEL = {"auv": 1.0, "asv": 2.0, "cmfc": 3.0}
+NET_COLOURS = {"auv": [40, 140, 255], "asv": [255, 170, 30], "cmfc": [230, 230, 230]}
+
+#: The plots of every run: (origin under /plots, title).
+PLOTS = (("cross_track", "Cross-track error [m]"), ("pf_error", "Virtual-target (PF) error [m]"),
+         ("yaw_rate", "Yaw rate and its command [rad/s]"), ("surge", "Surge and its command [m/s]"),
+         ("gamma", "Path progression gamma"), ("coordination", "Coordination error [gamma units]"),
+         ("broadcasts", "Broadcasts (events)"), ("filter_error", "Filter position error [m]"))
+#: The plots of dynamic runs only.
+DYNAMIC_PLOTS = (("thrust", "Thrusts [N]"), ("sideslip", "Sideslip [rad]"),
+                 ("inner_loop_error", "Inner-loop tracking errors"))
+
+
+def vehicle_colour(j: int) -> list[int]:
+    """Vehicle j's colour, RGB 0-255 (matplotlib's tab10, as the validate plots)."""
+    import matplotlib.pyplot as plt
+
+    return [int(round(255 * c)) for c in plt.get_cmap("tab10")(j % 10)[:3]]
 
 
 def _display(north: np.ndarray, east: np.ndarray) -> np.ndarray:
     return np.stack([east, -north], axis=-1)
 
 
-def blueprint(dynamic: bool) -> rrb.Blueprint:
-    """The default layout."""
-    plots = [
-        rrb.TimeSeriesView(origin="/", contents="/vehicles/*/yaw_rate_cmd_radps", name="Yaw-rate commands"),
-        rrb.TimeSeriesView(origin="/", contents="/vehicles/*/speed_mps", name="Velocities"),
-        rrb.TimeSeriesView(origin="/etc", name="ETC broadcasts"),
-        rrb.TimeSeriesView(origin="/", contents="/vehicles/*/gamma", name="Path progression (gamma)"),
-        rrb.TimeSeriesView(origin="/formation", name="Formation coordination"),
-        rrb.TimeSeriesView(origin="/", contents="/vehicles/*/pf_error_m", name="PF error"),
-    ]
-    if dynamic:
-        plots += [
-            rrb.TimeSeriesView(origin="/", contents=["/vehicles/*/thrust_port_n", "/vehicles/*/thrust_stbd_n"],
-                               name="Thrusts"),
-            rrb.TimeSeriesView(origin="/", contents="/vehicles/*/sideslip_rad", name="Sideslip"),
-            rrb.TimeSeriesView(origin="/", contents=["/vehicles/*/surge_error_mps",
-                                                     "/vehicles/*/yaw_rate_error_radps"],
-                               name="Inner-loop tracking errors"),
-        ]
+def blueprint(dynamic: bool, plots: list[tuple[str, str]] | None = None) -> rrb.Blueprint:
+    """The default layout: the 2D picture beside a grid of time series, one per quantity."""
+    plots = list(PLOTS + (DYNAMIC_PLOTS if dynamic else ())) if plots is None else plots
+    whole_run = rrb.VisibleTimeRange("sim_time", start=rrb.TimeRangeBoundary.infinite(),
+                                     end=rrb.TimeRangeBoundary.infinite())
+    whole_axis = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
+                                                       end=rrb.TimeRangeBoundary.infinite()))
+    views = [rrb.TimeSeriesView(origin=f"/plots/{key}", name=title, time_ranges=whole_run, axis_x=whole_axis)
+             for key, title in plots]
     return rrb.Blueprint(
-        rrb.Horizontal(rrb.Spatial2DView(origin="/world", name="Vehicle positions (N up, E right)"),
-                       rrb.Grid(*plots), column_shares=[2, 3]),
+        rrb.Horizontal(rrb.Spatial2DView(origin="/world", name="Vehicles (N up, E right)"),
+                       rrb.Grid(*views, grid_columns=GRID_COLUMNS), column_shares=[2, 3]),
         collapse_panels=True)
+
+
+def _scalars(rec: rr.RecordingStream, t: rr.TimeColumn, path: str, values: np.ndarray,
+             colour: list[int] | None = None, width: float = 1.5) -> None:
+    """A scalar series, drawn as a line of the given colour (Rerun's own palette without one)."""
+    rec.send_columns(path, indexes=[t], columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)))
+    if colour is not None:
+        rec.log(path, rr.SeriesLines(colors=[colour], widths=[width]), static=True)
+
+
+def _ellipse(centre_ne: np.ndarray, cov_ne: np.ndarray, k_sigma: float = 2.0) -> np.ndarray:
+    """Display points of the k-sigma ellipse of a 2x2 NED position covariance."""
+    w, v = np.linalg.eigh(0.5 * (cov_ne + cov_ne.T))
+    a = np.linspace(0.0, 2 * math.pi, CIRCLE_POINTS)
+    unit = np.stack([np.cos(a), np.sin(a)], axis=1) * (k_sigma * np.sqrt(np.maximum(w, 0.0)))
+    pts = centre_ne + unit @ v.T
+    return _display(pts[:, 0], pts[:, 1])
+
+
+def _log_world(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn, slow: np.ndarray) -> None:
+    """The 2D picture: paths, vehicles with headings and trails, circle, current."""
+    pose = res.pose_ned
+    t_slow = rr.TimeColumn("sim_time", duration=res.t_s[slow])
+    trail_steps = max(1, int(round(TRAIL_S / res.dt_s))) if len(res.t_s) > 1 else 1
+    stride = max(1, int(round(SLOW_PERIOD_S / res.dt_s))) if len(res.t_s) > 1 else 1
+    for j, (name, p) in enumerate(zip(res.names, res.paths, strict=True)):
+        colour = vehicle_colour(j)
+        if p is not None:
+            pts = p.sample(400)
+            rec.log(f"world/paths/{name}", rr.LineStrips2D([_display(pts[:, 0], pts[:, 1])],
+                                                           colors=[[*colour, 110]], radii=[0.15]), static=True)
+        xy = _display(pose[:, j, 0], pose[:, j, 1])
+        rec.send_columns(f"world/vehicles/{name}", indexes=[t], columns=rr.Points2D.columns(positions=xy))
+        rec.log(f"world/vehicles/{name}", rr.Points2D.from_fields(colors=[colour], radii=[0.6], labels=[name],
+                                                                  show_labels=[True]), static=True)
+        psi = pose[:, j, 2]
+        arrows = HEADING_ARROW_M * np.stack([np.sin(psi), -np.cos(psi)], axis=1)
+        rec.send_columns(f"world/headings/{name}", indexes=[t],
+                         columns=rr.Arrows2D.columns(origins=xy, vectors=arrows))
+        rec.log(f"world/headings/{name}", rr.Arrows2D.from_fields(colors=[colour], radii=[0.25]), static=True)
+        trails = [xy[max(0, k - trail_steps):k + 1:stride] for k in slow]
+        rec.send_columns(f"world/trails/{name}", indexes=[t_slow],
+                         columns=rr.LineStrips2D.columns(strips=trails).partition([1] * len(trails)))
+        rec.log(f"world/trails/{name}", rr.LineStrips2D.from_fields(colors=[[*colour, 160]], radii=[0.12]),
+                static=True)
+    c, setup = res.control, res.scenario.formation
+    if len(setup.asv_starts) and "frame_xy" in c:
+        a = np.linspace(0.0, 2 * math.pi, CIRCLE_POINTS)
+        ring = setup.asv_radius * np.stack([np.cos(a), np.sin(a)], axis=1)
+        strips = [_display(*(c["frame_xy"][k] + ring).T) for k in slow]
+        rec.send_columns("world/circle", indexes=[t_slow],
+                         columns=rr.LineStrips2D.columns(strips=strips).partition([1] * len(strips)))
+        rec.log("world/circle", rr.LineStrips2D.from_fields(colors=[[255, 255, 255, 150]], radii=[0.12],
+                                                            labels=["moving circle"]), static=True)
+    current = res.current_ned[slow]
+    extent = np.concatenate([p.sample(100) for p in res.paths if p is not None] + [pose[-1, :, :2]])
+    corner = _display(np.array([np.max(extent[:, 0])]), np.array([np.min(extent[:, 1])]))[0]
+    speed = np.hypot(current[:, 0], current[:, 1])
+    scale = 10.0 / max(float(np.max(speed)), 0.05)  # the largest current draws 10 m long
+    rec.send_columns("world/current", indexes=[t_slow], columns=rr.Arrows2D.columns(
+        origins=np.repeat(corner[None, :], len(slow), axis=0), vectors=scale * _display(current[:, 0], current[:, 1]),
+        labels=[f"current {v:.2f} m/s" for v in speed]))
+    rec.log("world/current", rr.Arrows2D.from_fields(colors=[[120, 200, 255]], radii=[0.3], show_labels=[True]),
+            static=True)
+
+
+def _log_filters(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn, slow: np.ndarray) -> None:
+    """Estimates, 2-sigma ellipses, errors and ranges of the EKFs and CKFs."""
+    t_slow = rr.TimeColumn("sim_time", duration=res.t_s[slow])
+    auv_names = res.scenario.formation.vehicle_names()[0]
+    for kind in ("ekf", "ckf"):
+        rows = res.control.get(kind)
+        if rows is None:
+            continue
+        err = filter_errors(res, kind)
+        x = rows[:, :, :4]
+        cov = rows[:, :, 4:].reshape(len(res.t_s), -1, 4, 4)[:, :, :2, :2]
+        for i, name in enumerate(auv_names):
+            colour = vehicle_colour(i)
+            rec.send_columns(f"world/{kind}/{name}", indexes=[t],
+                             columns=rr.Points2D.columns(positions=_display(x[:, i, 0], x[:, i, 1])))
+            rec.log(f"world/{kind}/{name}", rr.Points2D.from_fields(
+                colors=[[*colour, 255 if kind == "ekf" else 180]], radii=[0.35 if kind == "ekf" else 0.25]),
+                static=True)
+            ellipses = [_ellipse(x[k, i, :2], cov[k, i]) for k in slow]
+            rec.send_columns(f"world/{kind}_ellipse/{name}", indexes=[t_slow],
+                             columns=rr.LineStrips2D.columns(strips=ellipses).partition([1] * len(ellipses)))
+            rec.log(f"world/{kind}_ellipse/{name}",
+                    rr.LineStrips2D.from_fields(colors=[[*colour, 140]], radii=[0.08]), static=True)
+            _scalars(rec, t, f"plots/filter_error/{kind}/{name}", err[:, i], colour, 1.5 if kind == "ekf" else 0.8)
+    ekf = res.control.get("ekf")
+    sensors = res.scenario.sensors
+    if ekf is None or not sensors.ranges:
+        return
+    every = range_every_steps(sensors, res.dt_s)
+    instants = np.arange(every, len(res.t_s), every)
+    asv_rows = [j for j, v in enumerate(res.vehicles) if v.role.value == "asv"]
+    for a in sensors.ranging_asvs:
+        row = asv_rows[a]
+        name = res.names[row]
+        for k in instants:
+            tracker = _display(*res.pose_ned[k, row, :2])
+            targets = _display(ekf[k, :, 0], ekf[k, :, 1])
+            rec.set_time("sim_time", duration=float(res.t_s[k]))
+            rec.log(f"world/ranges/{name}", rr.LineStrips2D([[tracker, p] for p in targets],
+                                                            colors=[[255, 255, 0, 120]], radii=[0.06]))
+            rec.set_time("sim_time", duration=float(res.t_s[k]) + 0.5)
+            rec.log(f"world/ranges/{name}", rr.Clear(recursive=False))
+
+
+def _log_plots(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn) -> None:
+    """Every per-vehicle time series, the coordination errors and the broadcasts."""
+    n = len(res.vehicles)
+    cross = cross_track_series(res)
+    gamma = res.control.get("gamma", np.full((len(res.t_s), n), np.nan))
+    err = res.control.get("pf_error_m", np.full((len(res.t_s), n), np.nan))
+    dynamic = res.mode is Mode.DYNAMIC
+    slip = sideslip(res)
+    for j, name in enumerate(res.names):
+        for key, values in (("x_m", res.pose_ned[:, j, 0]), ("y_m", res.pose_ned[:, j, 1]),
+                            ("psi_rad", res.pose_ned[:, j, 2])):
+            _scalars(rec, t, f"vehicles/{name}/{key}", values)
+        series = {"cross_track": cross[:, j], "pf_error": err[:, j], "gamma": gamma[:, j],
+                  "yaw_rate/actual": res.nu_body[:, j, 2], "yaw_rate/command": res.yaw_rate_cmd_radps[:, j],
+                  "surge/actual": res.nu_r_body[:, j, 0], "surge/command": res.surge_cmd_mps[:, j]}
+        if dynamic:
+            series |= {"thrust/port": res.thrust_n[:, j, 0], "thrust/stbd": res.thrust_n[:, j, 1],
+                       "sideslip": slip[:, j],
+                       "inner_loop_error/surge": res.surge_cmd_mps[:, j] - res.nu_r_body[:, j, 0],
+                       "inner_loop_error/yaw_rate": res.yaw_rate_ref_radps[:, j] - res.nu_r_body[:, j, 2]}
+        colour = vehicle_colour(j)
+        for key, values in series.items():
+            quantity, _, part = key.partition("/")
+            path = f"plots/{quantity}/{name}" + (f"/{part}" if part else "")
+            if np.isfinite(values).any():  # a command or second thruster: thinner
+                _scalars(rec, t, path, values, colour, 0.8 if part in ("command", "stbd", "yaw_rate") else 1.5)
+    c, s = res.control, res.scenario.formation
+    if "broadcasts_auv" not in c:
+        return
+    auv, asv = s.vehicle_names()
+    na = len(auv)
+    nets = {"auv": (c["broadcasts_auv"], auv), "asv": (c.get("broadcasts_asv"), asv)}
+    if s.cmfc is not None:
+        nets["cmfc"] = (c["broadcasts_cmfc"], ["circle", auv[s.frame_auv]])
+    for net, (fired, members) in nets.items():
+        if fired is None:
+            continue
+        for j, name in enumerate(members):
+            k = np.flatnonzero(fired[:, j])
+            if k.size:  # events: markers at a height per sender
+                path = f"plots/broadcasts/{net}/{name}"
+                rec.send_columns(path, indexes=[rr.TimeColumn("sim_time", duration=res.t_s[k])],
+                                 columns=rr.Scalars.columns(scalars=np.full(k.size, NET_LEVEL[net] + 0.1 * j)))
+                rec.log(path, rr.SeriesPoints(markers=["circle"], marker_sizes=[2.5],
+                                              colors=[vehicle_colour(res.names.index(name)) if name in res.names
+                                                      else [255, 255, 255]]), static=True)
+    worst = {}
+    if na > 1 and s.auv_comm != "none":
+        worst["auv"] = np.abs(coordination_error(gamma[:, :na], s.auv_adjacency)).max(axis=1)
+    if len(asv) > 1:
+        worst["asv"] = np.abs(coordination_error(gamma[:, na:], s.asv_adjacency)).max(axis=1)
+    if s.cmfc is not None:
+        worst["cmfc"] = np.abs(c["circle_gamma"] - gamma[:, s.frame_auv])
+    for net, values in worst.items():
+        _scalars(rec, t, f"plots/coordination/{net}", values, NET_COLOURS[net])
+
+
+def logged_plots(res: RunResult) -> list[tuple[str, str]]:
+    """The plots this run has data for (a view for an empty quantity would be a blank panel)."""
+    dynamic = res.mode is Mode.DYNAMIC
+    c, s = res.control, res.scenario.formation
+    fired = any(np.any(c.get(key, 0)) for key in ("broadcasts_auv", "broadcasts_asv", "broadcasts_cmfc"))
+    has = {"cross_track": any(p is not None for p in res.paths) or len(s.asv_starts) > 0,
+           "pf_error": "pf_error_m" in c, "yaw_rate": True, "surge": True, "gamma": "gamma" in c,
+           "coordination": "gamma" in c and ((len(s.auv_paths) > 1 and s.auv_comm != "none")
+                                             or len(s.asv_starts) > 1 or s.cmfc is not None),
+           "broadcasts": "broadcasts_auv" in c and bool(fired),
+           "filter_error": c.get("ekf") is not None,
+           "thrust": dynamic, "sideslip": dynamic, "inner_loop_error": dynamic}
+    return [(k, title) for k, title in PLOTS + (DYNAMIC_PLOTS if dynamic else ()) if has[k]]
 
 
 def write_rrd(res: RunResult, path: str | os.PathLike) -> Path:
@@ -71,59 +284,16 @@ def write_rrd(res: RunResult, path: str | os.PathLike) -> Path:
     """
     path = Path(path)
     s = res.scenario.formation
-    dynamic = res.mode is Mode.DYNAMIC
     rid = f"{res.scenario.name}-{res.mode.value}-seed{s.seed}"
     rec = rr.RecordingStream("medusa-sim", recording_id=rid)
     rec.save(str(path))
     t = rr.TimeColumn("sim_time", duration=res.t_s)
-    n = len(res.vehicles)
-    for name, p in zip(res.names, res.paths, strict=True):
-        if p is not None:
-            pts = p.sample(400)
-            rec.log(f"world/paths/{name}", rr.LineStrips2D([_display(pts[:, 0], pts[:, 1])]), static=True)
-    pose = res.pose_ned
-    gamma = res.control.get("gamma", np.full((len(res.t_s), n), np.nan))
-    err = res.control.get("pf_error_m", np.full((len(res.t_s), n), np.nan))
-    u_cmd, w_cmd = res.surge_cmd_mps, res.yaw_rate_cmd_radps
-    speed = res.nu_r_body[..., 0]
-    slip = sideslip(res)
-    for j, name in enumerate(res.names):
-        colour = [255, 170, 30] if res.vehicles[j].role is Role.ASV else [40, 140, 255]
-        rec.send_columns(f"world/vehicles/{name}", indexes=[t],
-                         columns=rr.Points2D.columns(positions=_display(pose[:, j, 0], pose[:, j, 1])))
-        rec.log(f"world/vehicles/{name}", rr.Points2D.from_fields(colors=[colour], radii=[1.0]), static=True)
-        scalars = {"x_m": pose[:, j, 0], "y_m": pose[:, j, 1], "psi_rad": pose[:, j, 2], "gamma": gamma[:, j],
-                   "pf_error_m": err[:, j], "surge_cmd_mps": u_cmd[:, j], "yaw_rate_cmd_radps": w_cmd[:, j],
-                   "speed_mps": speed[:, j]}
-        if dynamic:
-            scalars.update({"thrust_port_n": res.thrust_n[:, j, 0], "thrust_stbd_n": res.thrust_n[:, j, 1],
-                            "sideslip_rad": slip[:, j], "surge_error_mps": u_cmd[:, j] - res.nu_r_body[:, j, 0],
-                            "yaw_rate_error_radps": res.yaw_rate_ref_radps[:, j] - res.nu_r_body[:, j, 2]})
-        for key, values in scalars.items():
-            rec.send_columns(f"vehicles/{name}/{key}", indexes=[t], columns=rr.Scalars.columns(scalars=values))
-    if "broadcasts_auv" in res.control:  # the formation controller's telemetry
-        auv, asv = s.vehicle_names()
-        c = res.control
-        for net, fired, members in (("auv", c["broadcasts_auv"], auv), ("asv", c.get("broadcasts_asv"), asv),
-                                    ("cmfc", c["broadcasts_cmfc"], ["circle", auv[s.frame_auv]])):
-            if fired is None:
-                continue
-            for j, name in enumerate(members):
-                k = np.flatnonzero(fired[:, j])
-                if k.size:
-                    rec.send_columns(f"etc/{net}/{name}", indexes=[rr.TimeColumn("sim_time", duration=res.t_s[k])],
-                                     columns=rr.Scalars.columns(scalars=np.full(k.size, 1.0 + 0.1 * j)))
-        if s.cmfc is not None:
-            rec.send_columns("formation/circle", indexes=[t], columns=rr.Scalars.columns(scalars=c["circle_gamma"]))
-            rec.send_columns("formation/elected", indexes=[t],
-                             columns=rr.Scalars.columns(scalars=c["gamma"][:, s.frame_auv]))
-        if len(asv):
-            fxy = c["frame_xy"]
-            rec.send_columns("world/circle", indexes=[t],
-                             columns=rr.Points2D.columns(positions=_display(fxy[:, 0], fxy[:, 1])))
-            rec.log("world/circle", rr.Points2D.from_fields(radii=[s.asv_radius], colors=[[255, 255, 255, 40]]),
-                    static=True)
-    rec.send_blueprint(blueprint(dynamic))
+    stride = max(1, int(round(SLOW_PERIOD_S / res.dt_s))) if len(res.t_s) > 1 else 1
+    slow = np.arange(0, len(res.t_s), stride)
+    _log_world(rec, res, t, slow)
+    _log_filters(rec, res, t, slow)
+    _log_plots(rec, res, t)
+    rec.send_blueprint(blueprint(res.mode is Mode.DYNAMIC, logged_plots(res)))
     rec.flush()
     del rec
     return path

@@ -70,6 +70,26 @@ def _literal(text: str) -> Any:
         return text.strip()
 
 
+def _split_values(text: str) -> list[str]:
+    """The values of ``V1,V2,...``: split at the commas outside brackets and quotes, so that a
+    TOML array or string is one value (``inner_gains=[6,1,9,2.5],[19,13,10,5]``)."""
+    out, depth, quote, start = [], 0, None, 0
+    for i, ch in enumerate(text):
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            out.append(text[start:i])
+            start = i + 1
+    out.append(text[start:])
+    return out
+
+
 def parse_param(text: str) -> Param:
     """``NAME=V1,V2,...`` -> :class:`Param`.
 
@@ -78,9 +98,10 @@ def parse_param(text: str) -> Param:
     """
     name, sep, values = text.partition("=")
     name = name.strip()
-    if not sep or not name or not values.strip():
+    parts = _split_values(values)
+    if not sep or not name or not all(p.strip() for p in parts):
         raise ConfigError(f"--param {text!r}: expected NAME=V1,V2,... (e.g. pf.gamma=0.3,0.5,1)")
-    return Param(name, tuple(_literal(v) for v in values.split(",")))
+    return Param(name, tuple(_literal(v) for v in parts))
 
 
 def _nest(name: str, value: Any) -> dict:
@@ -158,11 +179,21 @@ def _run_one(task: tuple[dict, Scenario, str]) -> dict:
 
 def run_grid(tasks: list[tuple[dict, Scenario]], mode: str, jobs: int) -> list[dict]:
     """Run the grid (in ``jobs`` processes; the results do not depend on it)."""
+    from medusa_sim.sim.progress import Progress
+
     work = [(p, sc, mode) for p, sc in tasks]
-    if jobs <= 1:
-        return [_run_one(t) for t in work]
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        return list(pool.map(_run_one, work))
+    rows = []
+    with Progress(len(work), "sweep", "runs") as bar:
+        if jobs <= 1:
+            for t in work:
+                rows.append(_run_one(t))
+                bar.step()
+            return rows
+        with ProcessPoolExecutor(max_workers=min(jobs, len(work))) as pool:
+            for row in pool.map(_run_one, work):  # in grid order, as they finish
+                rows.append(row)
+                bar.step()
+    return rows
 
 
 def _table(rows: list[dict], params: list[Param], vehicles: list[str], path: Path) -> None:
@@ -279,7 +310,7 @@ def _polar(rows: list[dict], speeds: list[float], directions: list[float], metri
     ax.set_xlabel("direction the current flows to [deg from North]")
     ax.set_ylabel("current speed [m/s]", labelpad=30)
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(vmin, vmax))
-    fig.colorbar(sm, ax=ax, label=f"{metric} (worst vehicle) [m]; red: failed run", shrink=0.7, pad=0.12)
+    fig.colorbar(sm, ax=ax, label=f"{metric} (worst vehicle); red: failed run", shrink=0.7, pad=0.12)
     ax.set_title(title)
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -3,18 +3,21 @@
 From the late cross-track distance d(t) (unsigned, to the vehicle's own path) and the yaw rate
 r(t), over the last quarter of the run split in two halves, the earlier E and the later L:
 
-- ``diverged``: d is not finite, or its mean over L exceeds ``DIVERGED_M`` without having
-  shrunk since E (the vehicle is lost; one still closing in from far is an
-  ``offset``, its size saying how far), or its peak over L exceeds 1.5 x its peak over E plus
-  ``GROWTH_FLOOR_M`` (still growing; the floor keeps a path's late turns, with their steady
-  offsets of a few tenths of a metre after straight legs, from reading as growth);
+- ``diverged``: d is not finite, or its peak over L exceeds 1.5 x its peak over E plus
+  ``GROWTH_FLOOR_M`` (growing; the floor keeps a path's late turns, with their steady offsets of
+  a few tenths of a metre after straight legs, from reading as growth), or its mean over L
+  exceeds ``DIVERGED_M`` and grew by more than ``DRIFT_RATIO`` since E (drifting away); a
+  vehicle far off but steady or closing in is an ``offset`` (or a ``limit_cycle``), its size
+  saying how far;
 - ``converged``: the peak of d over L is below ``CONVERGED_M``;
 - ``limit_cycle``: otherwise, if the yaw rate oscillates regularly about its trend (the path's
   curvature times the speed): at least ``MIN_CROSSINGS`` zero crossings of r minus its linear
   fit over the last quarter, evenly spaced (the half-periods' coefficient of variation below
   ``REGULARITY_CV``: the yaw-rate kicks of a formation's speed changes or of a filter's fixes
   are not), with an amplitude above ``OSCILLATION_RADPS`` that is not decaying (the L half's at
-  least ``SUSTAINED_RATIO`` of the E half's). Its figures: amplitude = the peak of d over L
+  least ``SUSTAINED_RATIO`` of the E half's), and d itself swinging (half its peak-to-peak over
+  L at least ``RIPPLE_M``: a chatter of the inner loop over a steady offset is no limit cycle).
+  Its figures: amplitude = the peak of d over L
   [m], period = twice the mean spacing of the crossings [s], and the yaw-rate amplitude [rad/s];
 - ``offset``: otherwise (a steady error, or one still creeping in): its size is the mean of d
   over L [m].
@@ -32,13 +35,22 @@ import numpy as np
 
 #: Below this cross-track peak the vehicle is on its path [m] (issue 13: "converges, below 0.1 m").
 CONVERGED_M = 0.1
-#: Above this mean cross-track distance the vehicle is lost [m] (as the filters' LOST_M).
-DIVERGED_M = 5.0
+#: A distance beyond which a vehicle, or a filter's estimate of it, is lost [m] (the filters'
+#: "time lost" in metrics.json, and the verdict's drift threshold).
+LOST_M = 5.0
+#: Above this mean cross-track distance a vehicle that keeps drifting away has diverged [m].
+DIVERGED_M = LOST_M
+#: Growth of the mean distance from E to L that counts as drifting away.
+DRIFT_RATIO = 0.05
+#: Smallest swing of d (half its peak-to-peak) in a limit cycle [m].
+RIPPLE_M = 0.5 * CONVERGED_M
 #: Growth of the cross-track peak from E to L beyond 1.5 x that counts as diverging [m].
 GROWTH_FLOOR_M = 1.0
 #: Smallest yaw-rate oscillation amplitude that counts as a limit cycle [rad/s].
 OSCILLATION_RADPS = 0.01
-#: Zero crossings of the detrended yaw rate for an oscillation (two periods).
+#: Zero crossings of the detrended yaw rate for an oscillation (three half-periods: a period and
+#: a half; pf's 200 s run holds 1.5 periods of its slowest limit cycles, gamma = 2, in its last
+#: quarter).
 MIN_CROSSINGS = 4
 #: Largest coefficient of variation of the half-periods of a limit cycle.
 REGULARITY_CV = 0.35
@@ -104,8 +116,8 @@ def classify(t_s: np.ndarray, cross_track_m: np.ndarray, yaw_rate_radps: np.ndar
     half = d.size // 2
     early, late = d[:half], d[half:]
     peak, mean = float(np.max(late)), float(np.mean(late))
-    lost = mean > DIVERGED_M and mean >= float(np.mean(early))
-    if lost or peak > 1.5 * float(np.max(early)) + GROWTH_FLOOR_M:
+    drifting = mean > DIVERGED_M and mean > (1.0 + DRIFT_RATIO) * float(np.mean(early))
+    if drifting or peak > 1.5 * float(np.max(early)) + GROWTH_FLOOR_M:
         return Verdict("diverged", peak, mean)
     if peak < CONVERGED_M:
         return Verdict("converged", peak, mean)
@@ -116,7 +128,8 @@ def classify(t_s: np.ndarray, cross_track_m: np.ndarray, yaw_rate_radps: np.ndar
     amp_early, amp_late = _amplitude(wobble[:half]), _amplitude(wobble[half:])
     halves = np.diff(t[crossings])
     regular = halves.size >= MIN_CROSSINGS - 1 and float(np.std(halves)) < REGULARITY_CV * float(np.mean(halves))
-    if regular and amp_late > OSCILLATION_RADPS and amp_late >= SUSTAINED_RATIO * amp_early:
+    swinging = _amplitude(late) >= RIPPLE_M
+    if regular and swinging and amp_late > OSCILLATION_RADPS and amp_late >= SUSTAINED_RATIO * amp_early:
         period = 2.0 * float(np.mean(halves))
         return Verdict("limit_cycle", peak, mean, peak, period, amp_late)
     return Verdict("offset", peak, mean)

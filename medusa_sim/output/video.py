@@ -104,9 +104,13 @@ def render(t: np.ndarray, poses: np.ndarray, names: list[str], roles: list[str],
     path_world = [_world_polyline(pts, 0.02) for pts in path_pts]  # fixed: converted once
     ang = np.linspace(0, 2 * math.pi, 65)
     ring = circle_radius * np.c_[np.cos(ang), np.sin(ang)]
+    from medusa_sim.sim.progress import Progress
+
     writer.send(None)
+    bar = Progress(n_frames, "rendering", "frames")
     try:
         for k in idx:
+            bar.step()
             data.qpos[:] = poses[k].ravel()
             mujoco.mj_forward(model, data)
             pts = poses[k, :, :2]
@@ -133,6 +137,7 @@ def render(t: np.ndarray, poses: np.ndarray, names: list[str], roles: list[str],
             ImageDraw.Draw(img).text((12, 10), f"t = {t[k]:7.1f} s", fill=(255, 255, 255))
             writer.send(np.ascontiguousarray(np.asarray(img)))
     finally:
+        bar.close()
         writer.close()
         renderer.close()
     return n_frames

@@ -114,7 +114,14 @@ class DynamicSetup:
         if self.inner_gains is not None and (len(self.inner_gains) != 4 or not all(
                 math.isfinite(g) and g >= 0 for g in self.inner_gains)):
             raise ConfigError(f"dynamics.inner_gains = {self.inner_gains!r}: four finite gains >= 0")
-        self.loop_settings(DYNAMIC_CONTROL_PERIOD_S)  # checks the limits
+        for name in ("r_max_radps", "min_turn_radius_m", "surge_ref_max_mps", "yaw_error_clamp_radps",
+                     "yaw_moment_limit_nm"):
+            v = getattr(self, name)
+            optional = name != "r_max_radps"
+            if (v is None and optional) or (not isinstance(v, bool) and isinstance(v, (int, float))
+                                            and math.isfinite(v) and v > 0):
+                continue
+            raise ConfigError(f"dynamics.{name} = {v!r} must be a finite number > 0{' (or unset)' if optional else ''}")
         d = self.assumed_delay_s
         if d is not None and (isinstance(d, bool) or not (isinstance(d, (int, float)) and math.isfinite(d) and d >= 0)):
             raise ConfigError(f"dynamics.assumed_delay_s = {d!r} must be a finite number >= 0 (or unset)")

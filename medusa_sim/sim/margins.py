@@ -13,7 +13,8 @@ so that
 with F = 1 when the law is fed the heading and F = G_beta when it is fed the course (through the
 water, or over the ground: the same in still water). The blocks:
 
-- H(s) = (1 - exp(-s T_c)) / (s T_c), the zero-order hold of the control period T_c (exact);
+- H(s) = (1 - exp(-s T_c)) / (s T_c), the zero-order hold of the control period T_c (its
+  continuous-time response, good below the Nyquist frequency);
 - T(s), the yaw rate's response to its command: 1 on the kinematic plant; on the dynamics the
   inner loop as designed (``inner_loops.loops.InnerLoops``): the torque
   tau = A(s) [G_r^-1 r_ref - m_uv u v + C(s) (D(s) r_ref - r)] reaches the hull through the
@@ -58,6 +59,7 @@ import numpy as np
 from controllers.paths import Line
 from controllers.pf import LapierreParams, LawSpec
 from inner_loops.design import LoopGains, design
+from inner_loops.loops import reference_lag_steps
 from inner_loops.model import LoopModel
 from medusa_sim.sim.dynamic import DYNAMIC_CONTROL_PERIOD_S, PFFeedback
 from medusa_sim.sim.loop import Mode
@@ -86,7 +88,6 @@ class LoopMargins:
             limit-cycle on the yaw-rate limits).
         k_theta: the law's linearised heading-error gain [1/s].
         k_y: its cross-track gain [1/(m s)].
-        pade_max_real_pole: the largest real part of the closed-loop poles with a Pade delay [1/s].
     """
 
     phase_margin_deg: float
@@ -97,7 +98,6 @@ class LoopMargins:
     fragile: bool
     k_theta: float
     k_y: float
-    pade_max_real_pole: float
 
     def as_dict(self) -> dict:
         """JSON-safe (inf and NaN as None)."""
@@ -107,8 +107,11 @@ class LoopMargins:
 def linearise_law(spec: LawSpec, speed_mps: float, lapierre: LapierreParams | None = None,
                   eps: float = 1e-4) -> tuple[float, float]:
     """(k_theta, k_y) of omega = -(k_theta theta + k_y y1) for a law on a straight path, by
-    central differences of its command about the path (the law's own state, Lapierre's virtual
-    target or an integral, held: a step of 1 ns).
+    central differences of its command about the path, from a fresh law (its own state held: a
+    step of 1 ns). Exact for laws whose command is a function of the errors (Lapierre, farol's
+    form, Micaelli-Samson); the LOS family's heading-reference feedforward (HeadingP's
+    psi_ref_dot, zero on a fresh law) and ILOS's integral are left out, so their margins are
+    those of the proportional part only.
 
     Args:
         spec: the law and its gains.
@@ -147,7 +150,7 @@ def yaw_rate_response(model: LoopModel, gains: LoopGains, speed_mps: float, peri
     actuator = np.exp(-s * model.delay_s) / (model.lag_s * s + 1.0)
     pi = gains.kp_r + gains.ki_r / s
     inverse = model.m_r * s + model.d_r_lin
-    lag_steps = round((model.delay_s + model.lag_s) / period_s)  # as InnerLoops.reference_lag_steps
+    lag_steps = reference_lag_steps(model, period_s)
     reference = np.exp(-s * lag_steps * period_s)
     sway = -model.m_u * speed_mps / (model.m_v * s + model.d_v_lin)
     munk = model.m_uv * speed_mps * sway * (actuator - 1.0)
@@ -239,15 +242,11 @@ def margins(k_theta: float, k_y: float, speed_mps: float, period_s: float, model
     Returns:
         The margins and the predicted verdict.
     """
-    rational, resp = loop_response(k_theta, k_y, speed_mps, period_s, model, feedback, form=form, gains=gains)
-    pm, gm_db, w_gc, w_pc = frequency_margins(resp)
-    total_delay = (0.0 if model is None else model.delay_s) + 0.5 * period_s
-    num, den = control.pade(total_delay, 6)
-    lag = 1 if model is None else control.tf([1.0], [model.lag_s, 1.0])
-    closed = control.feedback(rational * control.tf(num, den) * lag, 1)
+    omega = OMEGA_RADPS[OMEGA_RADPS < math.pi / period_s]
+    _, resp = loop_response(k_theta, k_y, speed_mps, period_s, model, feedback, omega, form=form, gains=gains)
+    pm, gm_db, w_gc, w_pc = frequency_margins(resp, omega)
     predicted = "marginal" if abs(pm) <= MARGINAL_DEG else "converged" if pm > 0 else "limit_cycle"
-    return LoopMargins(pm, gm_db, w_gc, w_pc, predicted, MARGINAL_DEG < pm < SMALL_MARGIN_DEG, k_theta, k_y,
-                       float(np.max(np.real(control.poles(closed)))))
+    return LoopMargins(pm, gm_db, w_gc, w_pc, predicted, MARGINAL_DEG < pm < SMALL_MARGIN_DEG, k_theta, k_y)
 
 
 def scenario_margins(scenario, mode: str, model: LoopModel | None = None,

@@ -90,6 +90,11 @@ class SensorReadings(NamedTuple):
     yaw_rate_radps: np.ndarray
 
 
+def range_every_steps(setup: SensorSetup, dt_s: float) -> int:
+    """Control steps between two range sets: a set at every step k > 0 with k % this == 0."""
+    return max(1, int(round(setup.range_period_s / dt_s)))
+
+
 class SensorSuite:
     """Samples every sensor of a scenario and adds its noise (see the module docstring).
 
@@ -122,7 +127,7 @@ class SensorSuite:
         self._dvl_shape = (len(self._auv), 2)
         self._no_dvl = np.full((self._n, 2), math.nan)  # the DVL rows of vehicles without one
         self._rangers = [asv_rows[i] for i in setup.ranging_asvs] if setup.ranges else []
-        self.range_every = max(1, int(round(setup.range_period_s / dt_s)))
+        self.range_every = range_every_steps(setup, dt_s)
         if setup.ranges and abs(self.range_every * dt_s - setup.range_period_s) > 0.5 * dt_s + 1e-9:
             raise ConfigError(f"sensors.range_period_s = {setup.range_period_s} s cannot be sampled at "
                               f"dt = {dt_s} s")

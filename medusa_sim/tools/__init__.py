@@ -1,0 +1,1 @@
+"""Tools for looking at runs as users see them."""
