@@ -77,8 +77,24 @@ def _display(north: np.ndarray, east: np.ndarray) -> np.ndarray:
     return np.stack([east, -north], axis=-1)
 
 
-def blueprint(dynamic: bool, plots: list[tuple[str, str]] | None = None) -> rrb.Blueprint:
-    """The default layout: the 2D picture beside a grid of time series, one per quantity."""
+def scene_bounds(res: RunResult, pad: float = 0.12) -> tuple[list[float], list[float]]:
+    """The 2D view's (x, y) ranges in display coordinates: the reference paths, the moving
+    circle's last position and the vehicles' last positions, padded (the approach from far
+    starts stays off-screen; zoom out to see it)."""
+    pts = [p.sample(200) for p in res.paths if p is not None] + [res.pose_ned[-1, :, :2]]
+    c, setup = res.control, res.scenario.formation
+    if len(setup.asv_starts) and "frame_xy" in c:
+        pts.append(c["frame_xy"][-1] + setup.asv_radius * np.array([[1, 1], [-1, -1]]))
+    xy = _display(*np.concatenate(pts).T)
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    margin = pad * float(np.max(hi - lo)) + 5.0
+    return [float(lo[0] - margin), float(hi[0] + margin)], [float(lo[1] - margin), float(hi[1] + margin)]
+
+
+def blueprint(dynamic: bool, plots: list[tuple[str, str]] | None = None,
+              bounds: tuple[list[float], list[float]] | None = None) -> rrb.Blueprint:
+    """The default layout: the 2D picture (within ``bounds``, display x and y ranges) beside a
+    grid of time series, one per quantity."""
     plots = list(PLOTS + (DYNAMIC_PLOTS if dynamic else ())) if plots is None else plots
     whole_run = rrb.VisibleTimeRange("sim_time", start=rrb.TimeRangeBoundary.infinite(),
                                      end=rrb.TimeRangeBoundary.infinite())
@@ -87,7 +103,9 @@ def blueprint(dynamic: bool, plots: list[tuple[str, str]] | None = None) -> rrb.
     views = [rrb.TimeSeriesView(origin=f"/plots/{key}", name=title, time_ranges=whole_run, axis_x=whole_axis)
              for key, title in plots]
     return rrb.Blueprint(
-        rrb.Horizontal(rrb.Spatial2DView(origin="/world", name="Vehicles (N up, E right)"),
+        rrb.Horizontal(rrb.Spatial2DView(origin="/world", name="Vehicles (N up, E right)",
+                                         visual_bounds=None if bounds is None else rrb.VisualBounds2D(
+                                             x_range=bounds[0], y_range=bounds[1])),
                        rrb.Grid(*views, grid_columns=GRID_COLUMNS), column_shares=[2, 3]),
         collapse_panels=True)
 
@@ -145,8 +163,8 @@ def _log_world(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn, slow: 
         rec.log("world/circle", rr.LineStrips2D.from_fields(colors=[[255, 255, 255, 150]], radii=[0.12],
                                                             labels=["moving circle"]), static=True)
     current = res.current_ned[slow]
-    extent = np.concatenate([p.sample(100) for p in res.paths if p is not None] + [pose[-1, :, :2]])
-    corner = _display(np.array([np.max(extent[:, 0])]), np.array([np.min(extent[:, 1])]))[0]
+    (x_lo, x_hi), (y_lo, y_hi) = scene_bounds(res)
+    corner = np.array([x_lo + 0.08 * (x_hi - x_lo), y_lo + 0.12 * (y_hi - y_lo)])  # top left, inside
     speed = np.hypot(current[:, 0], current[:, 1])
     scale = 10.0 / max(float(np.max(speed)), 0.05)  # the largest current draws 10 m long
     rec.send_columns("world/current", indexes=[t_slow], columns=rr.Arrows2D.columns(
@@ -293,7 +311,7 @@ def write_rrd(res: RunResult, path: str | os.PathLike) -> Path:
     _log_world(rec, res, t, slow)
     _log_filters(rec, res, t, slow)
     _log_plots(rec, res, t)
-    rec.send_blueprint(blueprint(res.mode is Mode.DYNAMIC, logged_plots(res)))
+    rec.send_blueprint(blueprint(res.mode is Mode.DYNAMIC, logged_plots(res), scene_bounds(res)))
     rec.flush()
     del rec
     return path
