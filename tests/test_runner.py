@@ -97,14 +97,15 @@ def test_heading_fed_lapierre_keeps_the_sideslip_offset_on_a_circle():
 
 
 def test_run_outputs_and_rerun_read_back(tmp_path):
-    """run writes run.rrd, metrics.json, trajectory.csv and summary.png; the .rrd read back with Rerun's own
-    reader holds exactly the trajectory file's positions and gammas (float64 scalars) and the
-    plotted points (float32, to 1e-6 relative), and a blueprint."""
+    """run writes run.rrd, metrics.json, trajectory.csv, summary.png and scenario.json; the .rrd
+    read back with Rerun's own reader holds exactly the trajectory file's positions and gammas
+    (float64 scalars) and the plotted points (float32, to 1e-6 relative), and a blueprint."""
     from rerun.chunk import RrdReader
 
     out = tmp_path / "run"
     assert main(["run", "cmpf", "--mode", "kinematic", "--duration", "40", "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "run.rrd", "summary.png", "trajectory.csv"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "run.rrd", "scenario.json", "summary.png",
+                                                     "trajectory.csv"]
     table = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True, dtype=None, encoding="utf8")
     reader = RrdReader(out / "run.rrd")
     assert reader.blueprints(), "no blueprint in the recording"
@@ -132,13 +133,15 @@ def test_video_frames_size_and_content(tmp_path):
     """video.mp4 has fps x duration frames of the requested size and is not blank.
 
     Frames differ because the formation moves: below the time stamp's band (which changes on
-    every frame by itself) the mean absolute difference of consecutive frames is 2-12 grey levels
-    for this run and under 0.01 for the same run with the poses frozen, so 0.5 separates the two.
-    Each frame shows the three AUV markers: pixels of their blue, which neither the water
-    (0.10, 0.45, 0.70) nor the paths have: 374-581 such pixels measured per frame, so at least 90
-    (a quarter of the smallest; an empty sea has none)."""
+    every frame by itself) the mean absolute difference of consecutive frames is several grey
+    levels for this run and under 0.01 for the same run with the poses frozen, so 0.5 separates
+    the two. Each frame shows each AUV in its own colour (the dashboard's: orange, green, red),
+    which the water (0.10, 0.45, 0.70) and the white paths do not have: within 70 levels of it,
+    98-168 pixels measured for the AUVs seen through the water at 320 x 176, so at least 30 (an
+    empty sea has none)."""
     import imageio_ffmpeg
 
+    from medusa_sim.output.rerun_log import vehicle_colour
     from medusa_sim.output.video import render_run
 
     res = simulate(get("cmpf", duration_s=60.0), "kinematic")
@@ -151,8 +154,47 @@ def test_video_frames_size_and_content(tmp_path):
     below_stamp = slice(30, None)
     assert all(np.abs(a[below_stamp] - b[below_stamp]).mean() > 0.5 for a, b in pairwise(frames))
     for f in frames:
-        blue = (f[..., 2] > 200) & (f[..., 0] < 120) & (f[..., 1] > 100)
-        assert blue.sum() >= 90
+        for j in range(3):
+            near = np.abs(f - np.array(vehicle_colour(j))).max(axis=2) < 70
+            assert near[below_stamp].sum() >= 30, j
+
+
+def _frames(path) -> list[np.ndarray]:
+    import imageio_ffmpeg
+
+    gen = imageio_ffmpeg.read_frames(str(path))
+    meta = next(gen)
+    w, h = meta["size"]
+    return [np.frombuffer(f, np.uint8).reshape(h, w, 3).astype(int) for f in gen]
+
+
+def test_video_of_a_toml_run_folder_draws_its_paths_and_explains_itself(tmp_path):
+    """`video DIR` on the run folder of a TOML scenario with lawn-mower paths draws those paths:
+    it reads the folder's scenario.json, not the registry (rendered again with the paths removed
+    from scenario.json, the frames lose thousands of the paths' near-white pixels). The time
+    stamp's text is at least 2 % of the frame's height (its font is 4.5 %; the digits' white
+    measured 3.1 % after encoding)."""
+    import shutil
+    from importlib import resources
+
+    survey_toml = str(resources.files("medusa_sim.examples") / "survey.toml")
+    out = tmp_path / "run"
+    assert main(["--quiet", "run", survey_toml, "--duration", "60", "--no-rrd", "--out", str(out)]) == 0
+    assert main(["--quiet", "video", str(out), "--fps", "2", "--video-seconds", "2", "--size", "640x360"]) == 0
+    with_paths = _frames(out / "video.mp4")
+    bare = tmp_path / "bare"
+    shutil.copytree(out, bare)
+    geo = json.loads((bare / "scenario.json").read_text())
+    assert set(geo["paths"]) == {"auv0", "auv1"} and len(geo["paths"]["auv0"]) > 100
+    geo["paths"] = {}
+    (bare / "scenario.json").write_text(json.dumps(geo))
+    assert main(["--quiet", "video", str(bare), "--fps", "2", "--video-seconds", "2", "--size", "640x360"]) == 0
+    without = _frames(bare / "video.mp4")
+    white = [((f > 200).all(axis=2)).sum() for f in (with_paths[-1], without[-1])]
+    assert white[0] - white[1] > 400, white
+    stamp = with_paths[0][: int(0.07 * 360), : 640 // 3]  # the time stamp's corner, above the legend
+    rows = np.flatnonzero(((stamp > 200).all(axis=2)).any(axis=1))
+    assert rows.size and rows.max() - rows.min() + 1 >= 0.02 * 360
 
 
 def test_validate_writes_the_report_with_every_plot_and_the_verdict_table(tmp_path):
@@ -340,8 +382,8 @@ def test_unwritable_output_folder(tmp_path, capsys):
 
 
 def test_video_command_on_a_run_folder(tmp_path, capsys):
-    """`video DIR` renders from the folder's trajectory.csv and metrics.json; a folder that is not
-    a run's is refused by name."""
+    """`video DIR` renders from the folder's trajectory.csv and scenario.json; a folder that is
+    not a run's is refused by name."""
     out = tmp_path / "run"
     assert main(["run", "mpf", "--duration", "30", "--no-rrd", "--out", str(out)]) == 0
     assert main(["video", str(out), "--fps", "2", "--video-seconds", "2", "--size", "160x96"]) == 0

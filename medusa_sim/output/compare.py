@@ -31,6 +31,7 @@ import numpy as np
 
 from medusa_sim.output.metrics import compute, coordination_error, cross_track_series, filter_errors
 from medusa_sim.output.outputs import check_writable, write_atomically
+from medusa_sim.output.rerun_log import vehicle_colour
 from medusa_sim.output.verdict import Verdict
 from medusa_sim.sim.dynamic import DYNAMIC_CONTROL_PERIOD_S
 from medusa_sim.sim.loop import RunResult
@@ -63,11 +64,9 @@ def _cell(x) -> str:
     return f"{x:.4g}"
 
 
-def colour(j: int) -> str:
-    """Vehicle j's colour in every plot."""
-    import matplotlib.pyplot as plt
-
-    return plt.get_cmap("tab10")(j % 10)
+def colour(j: int) -> tuple[float, float, float]:
+    """Vehicle j's colour in every plot (:func:`medusa_sim.output.rerun_log.vehicle_colour`)."""
+    return tuple(c / 255.0 for c in vehicle_colour(j))
 
 
 def _plain(value: Any) -> Any:

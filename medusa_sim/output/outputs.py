@@ -83,16 +83,19 @@ def write_trajectory(res: RunResult, path: Path) -> None:
 
 def write_run(res: RunResult, out_dir: str | os.PathLike, rrd: bool = True,
               metrics: dict | None = None) -> list[Path]:
-    """run.rrd, metrics.json, trajectory.csv and summary.png of a run, all or nothing
+    """run.rrd, metrics.json, trajectory.csv, summary.png and scenario.json (what ``video DIR``
+    draws) of a run, all or nothing
     (``metrics``: the run's :func:`medusa_sim.output.metrics.compute`, if the caller has it)."""
     from medusa_sim.output.compare import summary_figure
     from medusa_sim.output.rerun_log import write_rrd
+    from medusa_sim.output.video import video_data, write_scenario_json
 
     m = metrics if metrics is not None else compute(res)
     writers: dict[str, Callable[[Path], None]] = {
         "metrics.json": lambda p: write_metrics(m, p),
         "trajectory.csv": lambda p: write_trajectory(res, p),
         "summary.png": lambda p: summary_figure(res, p),
+        "scenario.json": lambda p: write_scenario_json(video_data(res), p),
     }
     if rrd:
         writers["run.rrd"] = lambda p: write_rrd(res, p)

@@ -66,11 +66,16 @@ DYNAMIC_PLOTS = (("thrust", "Thrusts [N]"), ("sideslip", "Sideslip [rad]"),
                  ("inner_loop_error", "Inner-loop tracking errors"))
 
 
+#: Vehicle colours: matplotlib's tab10 without its blue, which the video's water shares.
+VEHICLE_PALETTE = (1, 2, 3, 4, 5, 6, 8, 9, 7)
+
+
 def vehicle_colour(j: int) -> list[int]:
-    """Vehicle j's colour, RGB 0-255 (matplotlib's tab10, as the validate plots)."""
+    """Vehicle j's colour, RGB 0-255, in the dashboard, the plots and the video alike."""
     import matplotlib.pyplot as plt
 
-    return [int(round(255 * c)) for c in plt.get_cmap("tab10")(j % 10)[:3]]
+    c = plt.get_cmap("tab10")(VEHICLE_PALETTE[j % len(VEHICLE_PALETTE)])
+    return [int(round(255 * v)) for v in c[:3]]
 
 
 def _display(north: np.ndarray, east: np.ndarray) -> np.ndarray:

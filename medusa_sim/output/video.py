@@ -1,10 +1,12 @@
 """Offscreen MP4 of a run: a top-down view that follows the formation.
 
 The recorded poses are replayed in the MuJoCo scene of the run's vehicles (so kinematic runs get
-the same picture), the AUV paths and the moving circle are drawn as scene decorations, each
-hull is drawn as a scaled-up MEDUSA silhouette along its heading, role-coloured (AUVs blue, seen
-through the water, ASVs orange), and the time
-is written on every frame. By default the video lasts about a minute whatever the run's length
+the same picture), the paths and the moving circle are drawn as scene decorations, each hull as
+a scaled-up MEDUSA silhouette along its heading in its vehicle's colour (the dashboard's and the
+validate plots'), and every frame explains itself: the time (4.5 % of the frame's height), a scale
+bar in metres that follows the zoom, a north arrow, the current as an arrow with its speed, a
+legend and a label per vehicle, 60 s trails, and the EKF (o) and CKF (x) estimates beside the
+AUVs. By default the video lasts about a minute whatever the run's length
 (a 1000 s run at 15 frames/s is sampled every 1.1 s). Frames are encoded to H.264 by the ffmpeg
 binary that imageio-ffmpeg ships; ``MUJOCO_GL=egl`` is chosen when unset (medusa_sim/__init__).
 """
@@ -15,15 +17,17 @@ import csv
 import json
 import math
 import os
+from dataclasses import dataclass
 from itertools import pairwise
 from pathlib import Path
 
 import mujoco
 import numpy as np
-from PIL import Image, ImageDraw
+from PIL import Image, ImageDraw, ImageFont
 
 from medusa_sim.errors import ConfigError
 from medusa_sim.output.outputs import write_atomically
+from medusa_sim.output.rerun_log import vehicle_colour
 from medusa_sim.sim.dynamic import AUV_DEPTH_M
 from medusa_sim.sim.loop import RunResult
 from medusa_sim.vehicle import frames
@@ -71,27 +75,167 @@ def _polyline(scn, world: np.ndarray, width: float, rgba: np.ndarray) -> None:
         _add_connector(scn, mujoco.mjtGeom.mjGEOM_LINE, a, b, width, rgba)
 
 
-def render(t: np.ndarray, poses: np.ndarray, names: list[str], roles: list[str], path_pts: list[np.ndarray],
-           circle_xy: np.ndarray | None, circle_radius: float, out_path: Path, width: int = 1280,
-           height: int = 720, fps: int = 15, video_s: float = 60.0) -> int:
-    """Render poses (K, N, 3) sampled at t to an MP4.
+@dataclass(frozen=True)
+class VideoData:
+    """What a video draws, from a finished run or from its folder (:func:`video_data`).
+
+    Attributes:
+        t_s: (K,) times [s].
+        poses: (K, N, 3) NED poses.
+        names: the vehicles, in column order; roles: "auv" or "asv" each.
+        paths: vehicle name -> (M, 2) NED polyline of its reference path.
+        circle_xy: (K, 2) the moving circle's centre (None without trackers); circle_radius_m.
+        current_ned: (K, 2) the current [m/s].
+        estimates: "ekf" / "ckf" -> (K, Na, 2) the AUVs' estimated positions (absent without).
+    """
+
+    t_s: np.ndarray
+    poses: np.ndarray
+    names: list[str]
+    roles: list[str]
+    paths: dict[str, np.ndarray]
+    circle_xy: np.ndarray | None
+    circle_radius_m: float
+    current_ned: np.ndarray
+    estimates: dict[str, np.ndarray]
+
+
+def video_data(res: RunResult) -> VideoData:
+    """The video's data of a finished run."""
+    roles = [v.role.value for v in res.vehicles]
+    paths = {name: p.sample(200) for name, p in zip(res.names, res.paths, strict=True) if p is not None}
+    circle = res.control.get("frame_xy") if "asv" in roles else None
+    estimates = {k: res.control[k][:, :, :2] for k in ("ekf", "ckf") if res.control.get(k) is not None}
+    return VideoData(res.t_s, res.pose_ned, list(res.names), roles, paths, circle,
+                     res.scenario.formation.asv_radius, res.current_ned, estimates)
+
+
+def write_scenario_json(data: VideoData, path: Path) -> None:
+    """scenario.json: the resolved geometry a video of the run folder draws (paths, the moving
+    circle, the current, the filters' estimates; mm and mm/s precision)."""
+    def arr(a: np.ndarray | None):
+        return None if a is None else np.round(np.asarray(a, dtype=float), 3).tolist()
+
+    path.write_text(json.dumps({
+        "names": data.names, "roles": data.roles, "paths": {k: arr(v) for k, v in data.paths.items()},
+        "circle": None if data.circle_xy is None else {"radius_m": data.circle_radius_m,
+                                                       "centre_ned": arr(data.circle_xy)},
+        "current_ned": arr(data.current_ned), "estimates": {k: arr(v) for k, v in data.estimates.items()},
+    }) + "\n")
+
+
+def _font(px: int):
+    return ImageFont.load_default(size=max(px, 8))
+
+
+def _nice_length(span_m: float) -> float:
+    """A round length near a fifth of span_m: 1, 2 or 5 times a power of ten [m]."""
+    raw = max(span_m / 5.0, 1e-3)
+    base = 10.0 ** math.floor(math.log10(raw))
+    return max(m * base for m in (1.0, 2.0, 5.0) if m * base <= raw)
+
+
+class _Camera:
+    """The top-down camera of a frame and its NED-to-pixel map (checked against rendered frames
+    in the tests): image right is East, image up is North."""
+
+    def __init__(self, centre_ne: np.ndarray, distance_m: float, fovy_deg: float, width: int, height: int):
+        self.centre, self.width, self.height = centre_ne, width, height
+        self.px_per_m = 0.5 * height / (distance_m * math.tan(math.radians(0.5 * fovy_deg)))
+
+    def pixel(self, ne: np.ndarray) -> np.ndarray:
+        """(..., 2) NED (North, East) -> (..., 2) pixel (x right, y down)."""
+        d = np.asarray(ne, dtype=float) - self.centre
+        return np.stack([0.5 * self.width + d[..., 1] * self.px_per_m,
+                         0.5 * self.height - d[..., 0] * self.px_per_m], axis=-1)
+
+
+def _overlay(img: Image.Image, cam: _Camera, data: VideoData, k: int, k_trail: int) -> None:
+    """What the picture needs to explain itself: trails, estimates, labels, time, scale bar,
+    north arrow, current, legend."""
+    draw = ImageDraw.Draw(img)
+    h, w = img.height, img.width
+    font, small = _font(int(0.045 * h)), _font(int(0.024 * h))
+    for j, name in enumerate(data.names):
+        colour = tuple(vehicle_colour(j))
+        trail = cam.pixel(data.poses[k_trail:k + 1, j, :2])
+        if len(trail) > 1:
+            draw.line([tuple(p) for p in trail], fill=colour, width=max(1, h // 360))
+        x, y = cam.pixel(data.poses[k, j, :2])
+        draw.text((x + 0.012 * h, y - 0.03 * h), name, fill=colour, font=small, stroke_width=2, stroke_fill=(0, 0, 0))
+    auv_cols = [j for j, r in enumerate(data.roles) if r == "auv"]
+    for kind, est in data.estimates.items():
+        r = 0.006 * h if kind == "ekf" else 0.004 * h
+        for i, j in enumerate(auv_cols):
+            x, y = cam.pixel(est[k, i])
+            colour = tuple(vehicle_colour(j))
+            if kind == "ekf":
+                draw.ellipse((x - r, y - r, x + r, y + r), outline=colour, width=max(1, h // 360))
+            else:
+                draw.line((x - r, y - r, x + r, y + r), fill=colour, width=max(1, h // 360))
+                draw.line((x - r, y + r, x + r, y - r), fill=colour, width=max(1, h // 360))
+    draw.text((0.015 * w, 0.015 * h), f"t = {data.t_s[k]:7.1f} s", fill=(255, 255, 255), font=font,
+              stroke_width=2, stroke_fill=(0, 0, 0))
+    length = _nice_length(w / cam.px_per_m)  # the scale bar, bottom left
+    x0, y0 = 0.03 * w, 0.94 * h
+    x1 = x0 + length * cam.px_per_m
+    draw.line((x0, y0, x1, y0), fill=(255, 255, 255), width=max(2, h // 240))
+    for x in (x0, x1):
+        draw.line((x, y0 - 0.012 * h, x, y0 + 0.012 * h), fill=(255, 255, 255), width=max(2, h // 240))
+    draw.text((x0, y0 - 0.05 * h), f"{length:g} m", fill=(255, 255, 255), font=small, stroke_width=2,
+              stroke_fill=(0, 0, 0))
+    nx, ny, nl = 0.95 * w, 0.12 * h, 0.06 * h  # the north arrow, top right
+    draw.line((nx, ny + nl, nx, ny), fill=(255, 255, 255), width=max(2, h // 240))
+    draw.polygon([(nx, ny - 0.01 * h), (nx - 0.012 * h, ny + 0.015 * h), (nx + 0.012 * h, ny + 0.015 * h)],
+                 fill=(255, 255, 255))
+    draw.text((nx - 0.012 * h, ny - 0.06 * h), "N", fill=(255, 255, 255), font=small, stroke_width=2,
+              stroke_fill=(0, 0, 0))
+    vc = data.current_ned[k]  # the current, bottom right, its length per its speed (0.1 m/s = 6 % of h)
+    speed = float(np.hypot(*vc))
+    cx, cy = 0.9 * w, 0.88 * h
+    if speed > 1e-6:
+        tip = (cx + vc[1] / 0.1 * 0.06 * h, cy - vc[0] / 0.1 * 0.06 * h)
+        draw.line((cx, cy, *tip), fill=(120, 200, 255), width=max(2, h // 240))
+        draw.ellipse((tip[0] - 0.006 * h, tip[1] - 0.006 * h, tip[0] + 0.006 * h, tip[1] + 0.006 * h),
+                     fill=(120, 200, 255))
+    draw.text((cx - 0.08 * w, cy + 0.03 * h), f"current {speed:.2f} m/s", fill=(120, 200, 255), font=small,
+              stroke_width=2, stroke_fill=(0, 0, 0))
+    ly = 0.075 * h  # the legend, under the time
+    for j, name in enumerate(data.names):
+        colour = tuple(vehicle_colour(j))
+        draw.rectangle((0.015 * w, ly + 0.006 * h, 0.015 * w + 0.02 * h, ly + 0.026 * h), fill=colour)
+        draw.text((0.015 * w + 0.03 * h, ly), f"{name} ({data.roles[j].upper()})", fill=(255, 255, 255),
+                  font=small, stroke_width=2, stroke_fill=(0, 0, 0))
+        ly += 0.035 * h
+    if data.estimates:
+        draw.text((0.015 * w, ly), "o EKF   x CKF", fill=(255, 255, 255), font=small, stroke_width=2,
+                  stroke_fill=(0, 0, 0))
+
+
+def render(data: VideoData, out_path: Path, width: int = 1280, height: int = 720, fps: int = 15,
+           video_s: float = 60.0, trail_s: float = 60.0) -> int:
+    """Render a run (:class:`VideoData`) to an MP4.
 
     Returns:
         The number of frames written.
     """
     import imageio_ffmpeg
 
+    from medusa_sim.sim.progress import Progress
+
+    t, poses, roles = data.t_s, data.poses, data.roles
     if len(t) < 2:
         raise ConfigError("video: the run has fewer than two samples")
-    specs = [VehicleSpec(n, r, AUV_DEPTH_M if r == "auv" else 0.0) for n, r in zip(names, roles, strict=True)]
+    specs = [VehicleSpec(n, r, AUV_DEPTH_M if r == "auv" else 0.0) for n, r in zip(data.names, roles, strict=True)]
     scene = build_scene(specs)
     model = scene.model
     model.vis.global_.offwidth, model.vis.global_.offheight = max(width, 64), max(height, 64)
     model.vis.quality.offsamples = 2  # light multisampling: software GL renders every sample
-    data = mujoco.MjData(model)
+    mj = mujoco.MjData(model)
     n_frames = max(2, int(round(video_s * fps)))
     frame_t = np.linspace(t[0], t[-1], n_frames)
     idx = np.clip(np.searchsorted(t, frame_t), 0, len(t) - 1)
+    trail_steps = int(round(trail_s / (t[1] - t[0])))
     renderer = mujoco.Renderer(model, height, width, max_geom=2000)
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
@@ -101,26 +245,27 @@ def render(t: np.ndarray, poses: np.ndarray, names: list[str], roles: list[str],
     writer = imageio_ffmpeg.write_frames(str(out_path), (width, height), fps=fps, codec="libx264",
                                          pix_fmt_out="yuv420p", macro_block_size=8, quality=6,
                                          ffmpeg_log_level="error")
-    path_world = [_world_polyline(pts, 0.02) for pts in path_pts]  # fixed: converted once
+    path_world = [_world_polyline(pts, 0.02) for pts in data.paths.values()]  # fixed: converted once
     ang = np.linspace(0, 2 * math.pi, 65)
-    ring = circle_radius * np.c_[np.cos(ang), np.sin(ang)]
-    from medusa_sim.sim.progress import Progress
-
+    ring = data.circle_radius_m * np.c_[np.cos(ang), np.sin(ang)]
+    circle_xy = data.circle_xy
+    colours = [np.array([*(np.array(vehicle_colour(j)) / 255.0), 0.95], dtype=np.float32)
+               for j in range(len(data.names))]
     writer.send(None)
     bar = Progress(n_frames, "rendering", "frames")
     try:
         for k in idx:
             bar.step()
-            data.qpos[:] = poses[k].ravel()
-            mujoco.mj_forward(model, data)
+            mj.qpos[:] = poses[k].ravel()
+            mujoco.mj_forward(model, mj)
             pts = poses[k, :, :2]
             if circle_xy is not None and np.isfinite(circle_xy[k]).all():
-                pts = np.vstack([pts, circle_xy[k] + circle_radius * np.array([[1, 1], [-1, -1]])])
+                pts = np.vstack([pts, circle_xy[k] + data.circle_radius_m * np.array([[1, 1], [-1, -1]])])
             centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
             extent = max(float(np.ptp(pts, axis=0).max()) + 20.0, 0.25 * spread, 30.0)
             cam.lookat[:] = frames.ned_to_world(np.array([centre[0], centre[1], 0.0]))
             cam.distance = 1.2 * extent
-            renderer.update_scene(data, camera=cam)
+            renderer.update_scene(mj, camera=cam)
             scn = renderer.scene
             scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
@@ -132,9 +277,10 @@ def render(t: np.ndarray, poses: np.ndarray, names: list[str], roles: list[str],
             for j, role in enumerate(roles):
                 z = -AUV_DEPTH_M if role == "auv" else 0.3
                 c = frames.ned_to_world(np.array([poses[k, j, 0], poses[k, j, 1], -z]))
-                _add_hull_marker(scn, c, float(poses[k, j, 2]), 5.0 * marker, AUV_RGBA if role == "auv" else ASV_RGBA)
+                _add_hull_marker(scn, c, float(poses[k, j, 2]), 5.0 * marker, colours[j])
             img = Image.fromarray(renderer.render())
-            ImageDraw.Draw(img).text((12, 10), f"t = {t[k]:7.1f} s", fill=(255, 255, 255))
+            view = _Camera(centre, cam.distance, float(model.vis.global_.fovy), width, height)
+            _overlay(img, view, data, int(k), max(0, int(k) - trail_steps))
             writer.send(np.ascontiguousarray(np.asarray(img)))
     finally:
         bar.close()
@@ -145,41 +291,34 @@ def render(t: np.ndarray, poses: np.ndarray, names: list[str], roles: list[str],
 
 def render_run(res: RunResult, out_dir: str | os.PathLike, **kw) -> Path:
     """out_dir/video.mp4 of a finished run (written atomically)."""
-    roles = [v.role.value for v in res.vehicles]
-    paths = [p.sample(120) for p in res.paths if p is not None]
-    circle = res.control.get("frame_xy") if "asv" in roles else None
-    radius = res.scenario.formation.asv_radius
-    write_atomically(out_dir, {"video.mp4": lambda p: render(res.t_s, res.pose_ned, res.names, roles, paths,
-                                                             circle, radius, p, **kw)})
+    data = video_data(res)
+    write_atomically(out_dir, {"video.mp4": lambda p: render(data, p, **kw)})
     return Path(out_dir) / "video.mp4"
 
 
 def render_dir(run_dir: str | os.PathLike, **kw) -> Path:
-    """Render the video of a run folder from its trajectory.csv and metrics.json.
+    """Render the video of a run folder from its trajectory.csv and scenario.json (the run's
+    own geometry: paths, moving circle, current, estimates), whatever the scenario's source.
 
     Raises:
-        ConfigError: the folder lacks a run's files.
+        ConfigError: the folder lacks a run's files or they are malformed.
     """
-    from medusa_sim.sim import scenarios as registry
-
     d = Path(run_dir)
     try:
-        meta = json.loads((d / "metrics.json").read_text())
+        geo = json.loads((d / "scenario.json").read_text())
         with (d / "trajectory.csv").open() as fh:
             rows = list(csv.DictReader(fh))
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"{d}: not a run folder (needs metrics.json and trajectory.csv): {exc}") from exc
-    names = list(meta["vehicles"])
-    n = len(names)
-    t = np.array([float(r["t_s"]) for r in rows[::n]])
-    poses = np.array([[float(r["x_m"]), float(r["y_m"]), float(r["psi_rad"])] for r in rows]).reshape(-1, n, 3)
-    roles = ["auv" if name.startswith("auv") else "asv" for name in names]
-    try:
-        setup = registry.get(meta["scenario"]).formation
-        paths = [p.sample(200) for p in setup.auv_paths]
-        radius = setup.asv_radius
-    except ConfigError:  # a renamed user scenario: no path drawing
-        paths, radius = [], 0.0
+        names, roles = list(geo["names"]), list(geo["roles"])
+        n = len(names)
+        t = np.array([float(r["t_s"]) for r in rows[::n]])
+        poses = np.array([[float(r["x_m"]), float(r["y_m"]), float(r["psi_rad"])] for r in rows]).reshape(-1, n, 3)
+        circle = geo["circle"]
+        data = VideoData(t, poses, names, roles, {k: np.array(v) for k, v in geo["paths"].items()},
+                         None if circle is None else np.array(circle["centre_ned"]),
+                         0.0 if circle is None else float(circle["radius_m"]), np.array(geo["current_ned"]),
+                         {k: np.array(v) for k, v in geo["estimates"].items()})
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"{d}: not a run folder (needs scenario.json and trajectory.csv from `run`): {exc}") from exc
     out = d / "video.mp4"
-    write_atomically(d, {"video.mp4": lambda p: render(t, poses, names, roles, paths, None, radius, p, **kw)})
+    write_atomically(d, {"video.mp4": lambda p: render(data, p, **kw)})
     return out
