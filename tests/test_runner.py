@@ -171,7 +171,8 @@ def _frames(path) -> list[np.ndarray]:
 def test_video_of_a_toml_run_folder_draws_its_paths_and_explains_itself(tmp_path):
     """`video DIR` on the run folder of a TOML scenario with lawn-mower paths draws those paths:
     it reads the folder's scenario.json, not the registry (rendered again with the paths removed
-    from scenario.json, the frames lose thousands of the paths' near-white pixels). The time
+    from scenario.json, the last frame loses 1466 of its 1942 near-white pixels at 640 x 360; at
+    least 400 asked). The time
     stamp's text is at least 2 % of the frame's height (its font is 4.5 %; the digits' white
     measured 3.1 % after encoding)."""
     import shutil

@@ -14,11 +14,11 @@ binary that imageio-ffmpeg ships; ``MUJOCO_GL=egl`` is chosen when unset (medusa
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
 import os
 from dataclasses import dataclass
-from itertools import pairwise
 from pathlib import Path
 
 import mujoco
@@ -33,10 +33,8 @@ from medusa_sim.sim.loop import RunResult
 from medusa_sim.vehicle import frames
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 
-AUV_RGBA = np.array([0.15, 0.55, 1.0, 0.9], dtype=np.float32)
-ASV_RGBA = np.array([1.0, 0.6, 0.1, 0.9], dtype=np.float32)
-PATH_RGBA = np.array([0.9, 0.9, 0.9, 0.8], dtype=np.float32)
-CIRCLE_RGBA = np.array([1.0, 1.0, 0.3, 0.8], dtype=np.float32)
+PATH_RGB = (230, 230, 230)
+CIRCLE_RGB = (255, 255, 77)
 
 
 def _add_connector(scn: mujoco.MjvScene, kind: mujoco.mjtGeom, a: np.ndarray, b: np.ndarray, width: float,
@@ -63,16 +61,6 @@ def _add_hull_marker(scn: mujoco.MjvScene, centre: np.ndarray, psi: float, size:
                     (centre - 0.55 * half * fwd - 0.2 * size * side, centre - 0.35 * half * fwd - 0.2 * size * side,
                      size / 12.0)):
         _add_connector(scn, mujoco.mjtGeom.mjGEOM_CAPSULE, a, b, w, rgba)
-
-
-def _world_polyline(pts_ned: np.ndarray, z_up: float) -> np.ndarray:
-    """(K, 3) MuJoCo world points of a planar NED polyline at height z_up."""
-    return frames.ned_to_world(np.c_[pts_ned, np.full(len(pts_ned), -z_up)])
-
-
-def _polyline(scn, world: np.ndarray, width: float, rgba: np.ndarray) -> None:
-    for a, b in pairwise(world):
-        _add_connector(scn, mujoco.mjtGeom.mjGEOM_LINE, a, b, width, rgba)
 
 
 @dataclass(frozen=True)
@@ -124,7 +112,9 @@ def write_scenario_json(data: VideoData, path: Path) -> None:
     }) + "\n")
 
 
+@functools.lru_cache(maxsize=8)
 def _font(px: int):
+    """Pillow's bundled font at px pixels (loaded once per size)."""
     return ImageFont.load_default(size=max(px, 8))
 
 
@@ -156,9 +146,17 @@ def _overlay(img: Image.Image, cam: _Camera, data: VideoData, k: int, k_trail: i
     draw = ImageDraw.Draw(img)
     h, w = img.height, img.width
     font, small = _font(int(0.045 * h)), _font(int(0.024 * h))
+    line = max(1, h // 360)
+    for path in data.paths.values():  # drawn here, not as MuJoCo geoms: crisp, and cheaper to draw
+        draw.line([tuple(p) for p in cam.pixel(path)], fill=PATH_RGB, width=max(2, h // 300))
+    if data.circle_xy is not None and np.isfinite(data.circle_xy[k]).all():
+        ang = np.linspace(0.0, 2 * math.pi, 73)
+        ring = data.circle_xy[k] + data.circle_radius_m * np.c_[np.cos(ang), np.sin(ang)]
+        draw.line([tuple(p) for p in cam.pixel(ring)], fill=CIRCLE_RGB, width=line)
     for j, name in enumerate(data.names):
         colour = tuple(vehicle_colour(j))
-        trail = cam.pixel(data.poses[k_trail:k + 1, j, :2])
+        stride = max(1, (k - k_trail) // 120)  # a trail of at most ~120 points
+        trail = cam.pixel(data.poses[k_trail:k + 1:stride, j, :2])
         if len(trail) > 1:
             draw.line([tuple(p) for p in trail], fill=colour, width=max(1, h // 360))
         x, y = cam.pixel(data.poses[k, j, :2])
@@ -212,9 +210,65 @@ def _overlay(img: Image.Image, cam: _Camera, data: VideoData, k: int, k_trail: i
                   stroke_fill=(0, 0, 0))
 
 
+class _FrameDrawer:
+    """The renderer of a run's frames: the MuJoCo scene of its vehicles, a camera that follows the
+    formation, the hulls and the overlay."""
+
+    def __init__(self, data: VideoData, width: int, height: int, trail_s: float) -> None:
+        self.data, self.width, self.height = data, width, height
+        specs = [VehicleSpec(n, r, AUV_DEPTH_M if r == "auv" else 0.0)
+                 for n, r in zip(data.names, data.roles, strict=True)]
+        self.model = build_scene(specs).model
+        self.model.vis.global_.offwidth, self.model.vis.global_.offheight = max(width, 64), max(height, 64)
+        self.model.vis.quality.offsamples = 2  # light multisampling: software GL renders every sample
+        self.mj = mujoco.MjData(self.model)
+        self.renderer = mujoco.Renderer(self.model, height, width, max_geom=2000)
+        self.cam = mujoco.MjvCamera()
+        self.cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        self.cam.elevation, self.cam.azimuth = -90.0, 90.0
+        pos_all = data.poses[:, :, :2].reshape(-1, 2)
+        self.spread = float(np.ptp(pos_all, axis=0).max()) if len(pos_all) else 10.0
+        self.trail_steps = int(round(trail_s / (data.t_s[1] - data.t_s[0])))
+        self.colours = [np.array([*(np.array(vehicle_colour(j)) / 255.0), 0.95], dtype=np.float32)
+                        for j in range(len(data.names))]
+
+    def frame(self, k: int) -> np.ndarray:
+        """(H, W, 3) uint8 frame of step k."""
+        data, poses, cam = self.data, self.data.poses, self.cam
+        self.mj.qpos[:] = poses[k].ravel()
+        mujoco.mj_forward(self.model, self.mj)
+        pts = poses[k, :, :2]
+        circle_xy = data.circle_xy
+        if circle_xy is not None and np.isfinite(circle_xy[k]).all():
+            pts = np.vstack([pts, circle_xy[k] + data.circle_radius_m * np.array([[1, 1], [-1, -1]])])
+        centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        extent = max(float(np.ptp(pts, axis=0).max()) + 20.0, 0.25 * self.spread, 30.0)
+        cam.lookat[:] = frames.ned_to_world(np.array([centre[0], centre[1], 0.0]))
+        cam.distance = 1.2 * extent
+        self.renderer.update_scene(self.mj, camera=cam)
+        scn = self.renderer.scene
+        scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0  # a top-down view needs neither
+        scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        marker = 0.02 * extent
+        for j, role in enumerate(data.roles):
+            z = -AUV_DEPTH_M if role == "auv" else 0.3
+            c = frames.ned_to_world(np.array([poses[k, j, 0], poses[k, j, 1], -z]))
+            _add_hull_marker(scn, c, float(poses[k, j, 2]), 5.0 * marker, self.colours[j])
+        img = Image.fromarray(self.renderer.render())
+        view = _Camera(centre, cam.distance, float(self.model.vis.global_.fovy), self.width, self.height)
+        _overlay(img, view, data, k, max(0, k - self.trail_steps))
+        return np.ascontiguousarray(np.asarray(img))
+
+    def close(self) -> None:
+        """Free the renderer."""
+        self.renderer.close()
+
+
 def render(data: VideoData, out_path: Path, width: int = 1280, height: int = 720, fps: int = 15,
            video_s: float = 60.0, trail_s: float = 60.0) -> int:
-    """Render a run (:class:`VideoData`) to an MP4.
+    """Render a run (:class:`VideoData`) to an MP4, the frames encoded by ffmpeg (its own process)
+    as they are drawn. (Drawing in two worker processes was measured no faster on two cores: the
+    encoder takes the second.)
 
     Returns:
         The number of frames written.
@@ -223,69 +277,27 @@ def render(data: VideoData, out_path: Path, width: int = 1280, height: int = 720
 
     from medusa_sim.sim.progress import Progress
 
-    t, poses, roles = data.t_s, data.poses, data.roles
+    t = data.t_s
     if len(t) < 2:
         raise ConfigError("video: the run has fewer than two samples")
-    specs = [VehicleSpec(n, r, AUV_DEPTH_M if r == "auv" else 0.0) for n, r in zip(data.names, roles, strict=True)]
-    scene = build_scene(specs)
-    model = scene.model
-    model.vis.global_.offwidth, model.vis.global_.offheight = max(width, 64), max(height, 64)
-    model.vis.quality.offsamples = 2  # light multisampling: software GL renders every sample
-    mj = mujoco.MjData(model)
     n_frames = max(2, int(round(video_s * fps)))
-    frame_t = np.linspace(t[0], t[-1], n_frames)
-    idx = np.clip(np.searchsorted(t, frame_t), 0, len(t) - 1)
-    trail_steps = int(round(trail_s / (t[1] - t[0])))
-    renderer = mujoco.Renderer(model, height, width, max_geom=2000)
-    cam = mujoco.MjvCamera()
-    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-    cam.elevation, cam.azimuth = -90.0, 90.0
-    pos_all = poses[:, :, :2].reshape(-1, 2)
-    spread = float(np.ptp(pos_all, axis=0).max()) if len(pos_all) else 10.0
+    idx = np.clip(np.searchsorted(t, np.linspace(t[0], t[-1], n_frames)), 0, len(t) - 1).tolist()
     writer = imageio_ffmpeg.write_frames(str(out_path), (width, height), fps=fps, codec="libx264",
                                          pix_fmt_out="yuv420p", macro_block_size=8, quality=6,
                                          ffmpeg_log_level="error")
-    path_world = [_world_polyline(pts, 0.02) for pts in data.paths.values()]  # fixed: converted once
-    ang = np.linspace(0, 2 * math.pi, 65)
-    ring = data.circle_radius_m * np.c_[np.cos(ang), np.sin(ang)]
-    circle_xy = data.circle_xy
-    colours = [np.array([*(np.array(vehicle_colour(j)) / 255.0), 0.95], dtype=np.float32)
-               for j in range(len(data.names))]
     writer.send(None)
     bar = Progress(n_frames, "rendering", "frames")
     try:
-        for k in idx:
-            bar.step()
-            mj.qpos[:] = poses[k].ravel()
-            mujoco.mj_forward(model, mj)
-            pts = poses[k, :, :2]
-            if circle_xy is not None and np.isfinite(circle_xy[k]).all():
-                pts = np.vstack([pts, circle_xy[k] + data.circle_radius_m * np.array([[1, 1], [-1, -1]])])
-            centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-            extent = max(float(np.ptp(pts, axis=0).max()) + 20.0, 0.25 * spread, 30.0)
-            cam.lookat[:] = frames.ned_to_world(np.array([centre[0], centre[1], 0.0]))
-            cam.distance = 1.2 * extent
-            renderer.update_scene(mj, camera=cam)
-            scn = renderer.scene
-            scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            marker = 0.02 * extent
-            for world in path_world:
-                _polyline(scn, world, 2.0, PATH_RGBA)
-            if circle_xy is not None and np.isfinite(circle_xy[k]).all():
-                _polyline(scn, _world_polyline(circle_xy[k] + ring, 0.05), 2.0, CIRCLE_RGBA)
-            for j, role in enumerate(roles):
-                z = -AUV_DEPTH_M if role == "auv" else 0.3
-                c = frames.ned_to_world(np.array([poses[k, j, 0], poses[k, j, 1], -z]))
-                _add_hull_marker(scn, c, float(poses[k, j, 2]), 5.0 * marker, colours[j])
-            img = Image.fromarray(renderer.render())
-            view = _Camera(centre, cam.distance, float(model.vis.global_.fovy), width, height)
-            _overlay(img, view, data, int(k), max(0, int(k) - trail_steps))
-            writer.send(np.ascontiguousarray(np.asarray(img)))
+        drawer = _FrameDrawer(data, width, height, trail_s)
+        try:
+            for k in idx:
+                writer.send(drawer.frame(k))
+                bar.step()
+        finally:
+            drawer.close()
     finally:
         bar.close()
         writer.close()
-        renderer.close()
     return n_frames
 
 
