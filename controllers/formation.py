@@ -200,6 +200,12 @@ class FilterSetup:
                 check_covariance(f"filters.{name}", np.array(getattr(self, name), dtype=float), 4)
 
 
+#: The most control steps a run records (its (K, ...) arrays are allocated up front: about
+#: 1 kB per step for five vehicles with filters, so 2.5 million steps take some 2.5 GB; a
+#: 100 000 s run at 20 Hz is 2 million).
+MAX_CONTROL_STEPS = 2_500_000
+
+
 @dataclass(frozen=True)
 class FormationSetup:
     """One formation scenario (the registry's are in ``medusa_sim.sim.scenarios``).
@@ -274,6 +280,12 @@ class FormationSetup:
             raise ConfigError(f"{self.name}: an EKF frame needs the filter parameters")
         if not (math.isfinite(self.duration_s) and self.duration_s > 0):
             raise ConfigError(f"{self.name}: duration_s must be > 0")
+        loss, delay = np.asarray(self.auv_loss, dtype=float), np.asarray(self.auv_delay_s, dtype=float)
+        if not (np.isfinite(loss).all() and ((loss >= 0.0) & (loss <= 1.0)).all()):
+            raise ConfigError(f"{self.name}: auv_loss = {self.auv_loss!r}: a probability (or a matrix of them, "
+                              "per link), in [0, 1]")
+        if not (np.isfinite(delay).all() and (delay >= 0.0).all()):
+            raise ConfigError(f"{self.name}: auv_delay_s = {self.auv_delay_s!r} must be finite and >= 0")
 
     def vehicle_names(self) -> tuple[list[str], list[str]]:
         """Names of the AUVs (auv0..) and the ASVs (asv0..), in the scenario's order."""
@@ -295,10 +307,23 @@ class FormationSetup:
         return tuple(circle((0.0, 0.0), self.asv_radius, a) for a in self.asv_start_angles)
 
     def grid(self) -> tuple[float, int]:
-        """(dt, number of updates)."""
+        """(dt, number of updates).
+
+        Raises:
+            ConfigError: fewer than two updates, or more than MAX_CONTROL_STEPS (the records of a
+                run are allocated up front), naming the duration.
+        """
+        if self.duration_s < 2.0 * (self.dt or 0.05):
+            raise ConfigError(f"{self.name}: duration_s = {self.duration_s} s gives fewer than two control steps "
+                              f"of {self.dt or 0.05} s")
         if self.dt is None:
-            return thesis_step(self.duration_s)
-        return self.dt, int(round(self.duration_s / self.dt)) + 1
+            dt, n = thesis_step(self.duration_s)
+        else:
+            dt, n = self.dt, int(round(self.duration_s / self.dt)) + 1
+        if n > MAX_CONTROL_STEPS:
+            raise ConfigError(f"{self.name}: duration_s = {self.duration_s:g} s is {n} control steps of {dt:g} s; "
+                              f"at most {MAX_CONTROL_STEPS} ({MAX_CONTROL_STEPS * dt:g} s) fit in memory")
+        return dt, n
 
     def period_steps(self, period_s: float, what: str, dt: float) -> int:
         """Control steps of dt per period (the period is rounded to whole steps, >= 1).

@@ -265,7 +265,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--quiet", action="store_true", help="no progress bars (none either when stderr is not "
                                                             "a terminal)")
     sub = parser.add_subparsers(dest="command", required=True)
-    rep = sub.add_parser("replay", help="simulate one vehicle under logged thruster commands")
+    quiet = argparse.ArgumentParser(add_help=False)  # --quiet after the subcommand too
+    quiet.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress bars")
+    rep = sub.add_parser("replay", parents=[quiet], help="simulate one vehicle under logged thruster commands")
     rep.add_argument("commands", help="CSV: t_s,thrust_port_n,thrust_stbd_n or t_s,port_pct,stbd_pct")
     rep.add_argument("--out", required=True, help="trajectory CSV to write")
     rep.add_argument("--current-speed", type=float, default=0.0, metavar="MPS")
@@ -275,7 +277,7 @@ def _parser() -> argparse.ArgumentParser:
                      metavar="X,Y,PSI_DEG,U,V,R", help="initial NED state (m, m, deg, m/s, m/s, rad/s)")
     rep.add_argument("--timestep", type=float, default=None, metavar="S",
                      help="physics step (default: scene.xml's)")
-    run = sub.add_parser("run", help="run a scenario kinematic or dynamic")
+    run = sub.add_parser("run", parents=[quiet], help="run a scenario kinematic or dynamic")
     run.add_argument("scenario", help="registry name (pf, pf_line, pf_lawn_mower, cpf, cpf_etc, mpf, cmpf, "
                      "ekf, ckf, cmfc, cmfc_filters, survey) or a scenario .toml file")
     run.add_argument("--mode", choices=("kinematic", "dynamic"), default="kinematic")
@@ -284,11 +286,11 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--no-rrd", action="store_true", help="skip the Rerun log")
     _add_video_options(run)
     _add_overrides(run)
-    val = sub.add_parser("validate", help="run both modes and compare them")
+    val = sub.add_parser("validate", parents=[quiet], help="run both modes and compare them")
     val.add_argument("scenario")
     val.add_argument("--out", required=True)
     _add_overrides(val)
-    swp = sub.add_parser("sweep", help="runs over a grid of any scenario parameters")
+    swp = sub.add_parser("sweep", parents=[quiet], help="runs over a grid of any scenario parameters")
     swp.add_argument("scenario")
     swp.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...",
                      help="a scenario-file key and its values, e.g. pf.gamma=0.1,0.3,1 or "
@@ -303,7 +305,7 @@ def _parser() -> argparse.ArgumentParser:
     swp.add_argument("--jobs", type=int, default=2)
     swp.add_argument("--out", required=True)
     _add_overrides(swp)
-    vid = sub.add_parser("video", help="render DIR/video.mp4 from a run folder")
+    vid = sub.add_parser("video", parents=[quiet], help="render DIR/video.mp4 from a run folder")
     vid.add_argument("dir")
     _add_video_options(vid)
     return parser

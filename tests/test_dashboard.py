@@ -33,8 +33,12 @@ def _entities_with_data(rrd) -> set[str]:
     for chunk in reader.stream(store=reader.recordings()[0]).to_chunks():
         rb = chunk.to_record_batch()
         data = [n for n in rb.schema.names if ":" in n and not n.startswith("rerun.controls")]
-        if rb.num_rows and any(n.startswith(("Scalars:", "Points2D:positions", "LineStrips2D:strips",
-                                             "Arrows2D:vectors")) for n in data):
+        if "Scalars:scalars" in data:  # a series of nothing but NaN draws nothing
+            values = np.array([x[0] for x in rb.column("Scalars:scalars").to_pylist()], dtype=float)
+            if np.isfinite(values).any():
+                out.add(chunk.entity_path)
+        elif rb.num_rows and any(n.startswith(("Points2D:positions", "LineStrips2D:strips", "Arrows2D:vectors"))
+                                 for n in data):
             out.add(chunk.entity_path)
     return out
 
@@ -42,8 +46,10 @@ def _entities_with_data(rrd) -> set[str]:
 def resolve(origin: str, expressions: list[str], entities: set[str]) -> set[str]:
     """Rerun's documented query rules: one expression per line, ``+`` (default) includes and
     ``-`` excludes; ``$origin`` is the view's origin; a trailing ``/**`` matches the path and its
-    whole subtree; anything else matches that exact path (no other wildcard exists)."""
-    included, excluded = set(), set()
+    whole subtree; anything else matches that exact path (no other wildcard exists). For each
+    entity the most specific matching rule decides (an exact path over a subtree, a deeper
+    subtree over a shallower one), the last of equally specific ones winning."""
+    rules = []
     for line in expressions:
         for expr in line.splitlines():
             expr = expr.strip()
@@ -51,13 +57,25 @@ def resolve(origin: str, expressions: list[str], entities: set[str]) -> set[str]
                 continue
             sign = expr[0] if expr[0] in "+-" else "+"
             expr = expr.lstrip("+-").strip().replace("$origin", origin.rstrip("/") or "")
+            rules.append((sign, expr))
+
+    def decide(entity: str) -> bool:
+        best = None
+        for i, (sign, expr) in enumerate(rules):
             if expr.endswith("/**"):
                 root = expr[:-3] or "/"
-                hits = {e for e in entities if root == "/" or e == root or e.startswith(root + "/")}
+                if not (root == "/" or entity == root or entity.startswith(root + "/")):
+                    continue
+                rank = (0, root.count("/") if root != "/" else 0, i)
+            elif entity == expr:
+                rank = (1, expr.count("/"), i)
             else:
-                hits = {e for e in entities if e == expr}
-            (included if sign == "+" else excluded).update(hits)
-    return included - excluded
+                continue
+            if best is None or rank > best[0]:
+                best = (rank, sign)
+        return best is not None and best[1] == "+"
+
+    return {e for e in entities if decide(e)}
 
 
 @pytest.mark.parametrize("mode", ["kinematic", "dynamic"])
@@ -66,21 +84,36 @@ def test_every_view_of_every_scenario_shows_data(tmp_path, scenario, mode):
     """Each registered scenario (60 s), both plants: every view of the stored blueprint resolves,
     by the rules above, to at least one entity with logged data (the first wave's
     ``/vehicles/*/...`` queries matched nothing: Rerun has no ``*``)."""
-    res = simulate(get(scenario, duration_s=60.0), mode)
+    sc = get(scenario, duration_s=60.0)
+    res = simulate(sc, mode)
     rrd = write_rrd(res, tmp_path / "run.rrd")
     entities = _entities_with_data(rrd)
     views = _views(rrd)
-    assert len(views) >= 6  # the 2D view and at least cross-track, PF error, yaw rate, surge, gamma
+    f = sc.formation
+    expected = {"/world", "/plots/cross_track", "/plots/pf_error", "/plots/yaw_rate", "/plots/surge", "/plots/gamma"}
+    if mode == "dynamic":
+        expected |= {"/plots/thrust", "/plots/sideslip", "/plots/inner_loop_error"}
+    if f.filters is not None:
+        expected.add("/plots/filter_error")
+    if (len(f.auv_paths) > 1 and f.auv_comm != "none") or len(f.asv_starts) > 1 or f.cmfc is not None:
+        expected.add("/plots/coordination")
+    origins = {o for o, _ in views}
+    assert expected <= origins <= expected | {"/plots/broadcasts"}, (scenario, mode, origins ^ expected)
     for origin, expressions in views:
         assert resolve(origin, expressions, entities), (scenario, mode, origin, expressions)
 
 
 def test_query_resolution_follows_rerun_rules():
-    """The resolver itself: ``/**`` is a subtree, ``*`` matches nothing, exclusions remove."""
+    """The resolver itself: ``/**`` is a subtree, ``*`` matches nothing, exclusions remove, and
+    the most specific rule wins (the example of Rerun's entity-query documentation:
+    ``+ /world/**``, ``- /world/car/**``, ``+ /world/car/driver`` keeps the house and the driver)."""
     e = {"/plots/a/x", "/plots/a/y", "/plots/b", "/vehicles/auv0/gamma"}
     assert resolve("/plots/a", ["$origin/**"], e) == {"/plots/a/x", "/plots/a/y"}
     assert resolve("/", ["/vehicles/*/gamma"], e) == set()
     assert resolve("/plots", ["$origin/**\n- /plots/a/**"], e) == {"/plots/b"}
+    world = {"/world/house", "/world/car", "/world/car/driver", "/world/car/wheel"}
+    assert resolve("/", ["+ /world/**\n- /world/car/**\n+ /world/car/driver"], world) == {
+        "/world/house", "/world/car/driver"}
 
 
 def test_cmfc_filters_log_holds_the_filters_for_every_auv(tmp_path):

@@ -349,6 +349,12 @@ def test_current_sweep_polar_map_tiles_the_directions(tmp_path):
     (["sweep", "pf", "--param", "dynamics.r_max_radps=0.4,-1", "--out", "X"], "dynamics.r_max_radps"),
     (["sweep", "pf", "--param", "dynamics.yaw_moment_limit_nm=14,abc", "--out", "X"], "yaw_moment_limit_nm"),
     (["sweep", "pf", "--param", "dynamics.inner_gains=[6.03, 0.997]", "--out", "X"], "inner_gains"),
+    (["run", "pf", "--duration", "0.05", "--out", "X"], "fewer than two control steps"),
+    (["run", "pf", "--mode", "dynamic", "--duration", "0.15", "--out", "X"], "fewer than two control steps"),
+    (["run", "pf", "--duration", "1e7", "--out", "X"], "fit in memory"),
+    (["run", "pf", "--loss", "1.5", "--out", "X"], "auv_loss = 1.5"),
+    (["run", "pf", "--delay", "-2", "--out", "X"], "auv_delay_s = -2"),
+    (["run", "pf", "--out", ""], "--out ''"),
 ])
 def test_bad_input_gives_a_clear_error_and_no_output(tmp_path, capsys, argv, message):
     argv = [a if a != "X" else str(tmp_path / "o") for a in argv]
@@ -413,7 +419,8 @@ def test_noise_loss_and_delay_overrides_reach_the_run():
 
 def test_progress_shows_on_a_terminal_and_not_when_piped(tmp_path):
     """run on a pseudo-terminal draws tqdm bars for the simulation and the writing on stderr; the
-    same run with stderr piped, or with --quiet on the terminal, writes none."""
+    same run with stderr piped, or with --quiet (after the subcommand) on the terminal, writes
+    none."""
     import fcntl
     import os
     import pty
@@ -423,7 +430,7 @@ def test_progress_shows_on_a_terminal_and_not_when_piped(tmp_path):
     import termios
 
     def run(out, quiet: bool, tty: bool) -> str:
-        argv = [sys.executable, "-m", "medusa_sim.cli", *(["--quiet"] if quiet else []), "run", "pf",
+        argv = [sys.executable, "-m", "medusa_sim.cli", "run", "pf", *(["--quiet"] if quiet else []),
                 "--duration", "100", "--out", str(out)]
         if not tty:
             return subprocess.run(argv, capture_output=True, text=True, check=True).stderr
@@ -449,3 +456,42 @@ def test_progress_shows_on_a_terminal_and_not_when_piped(tmp_path):
     assert "pf (kinematic)" in shown and "%|" in shown and "writing" in shown
     assert "%|" not in run(tmp_path / "b", quiet=False, tty=False)
     assert "%|" not in run(tmp_path / "c", quiet=True, tty=True)
+
+
+def test_video_overlay_sits_on_the_hulls():
+    """The overlay's NED-to-pixel map (labels, trails, scale bar) agrees with where MuJoCo draws
+    each hull marker: the median pixel of an AUV's and an ASV's colour lies within 6 px of the
+    map's pixel for the vehicle, at two zooms (the stern thrusters and the label, in the same
+    colour, move it by 3-5 px; the markers are drawn on the surface: drawn 4 m deep, an AUV's
+    was 10-18 px off)."""
+    from medusa_sim.output.rerun_log import vehicle_colour
+    from medusa_sim.output.video import _FrameDrawer, video_data
+
+    res = simulate(get("cmpf", duration_s=60.0), "kinematic")
+    data = video_data(res)
+    drawer = _FrameDrawer(data, 640, 360, trail_s=0.0)
+    try:
+        for k in (0, len(res.t_s) - 1):
+            frame = drawer.frame(k).astype(int)
+            for j in (0, 3):  # auv0, asv0
+                x, y = drawer.last_view.pixel(res.pose_ned[k, j, :2])
+                x0, y0 = int(x) - 30, int(y) - 30  # a window about the mapped pixel (not the legend's swatch)
+                window = frame[max(y0, 0):y0 + 61, max(x0, 0):x0 + 61]
+                ys, xs = np.nonzero(np.abs(window - np.array(vehicle_colour(j))).max(axis=2) < 60)
+                assert xs.size > 20
+                assert abs(np.median(xs) + max(x0, 0) - x) < 6 and abs(np.median(ys) + max(y0, 0) - y) < 6, (k, j)
+    finally:
+        drawer.close()
+
+
+def test_progress_counts_every_step(monkeypatch):
+    """A bar counted with step() reaches its total (it froze at 1 when it redrew only on a new
+    percent and took its count from the bar's last drawn value)."""
+    from medusa_sim.sim import progress
+
+    monkeypatch.setattr(progress, "enabled", lambda: True)
+    bar = progress.Progress(900, "rendering", "frames")
+    for _ in range(900):
+        bar.step()
+    assert bar.value == 900 and bar.bar.n == 900
+    bar.close()

@@ -24,6 +24,8 @@ def check_writable(out_dir: str | os.PathLike) -> Path:
     Raises:
         ConfigError: naming the folder and the reason.
     """
+    if not str(out_dir).strip():
+        raise ConfigError("--out '': give an output folder (an empty name would write into the current one)")
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)

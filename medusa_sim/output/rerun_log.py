@@ -54,7 +54,9 @@ CIRCLE_POINTS = 48
 
 #: Broadcast events' heights per network in their plot, and the networks' colours.
 NET_LEVEL = {"auv": 1.0, "asv": 2.0, "cmfc": 3.0}
-NET_COLOURS = {"auv": [40, 140, 255], "asv": [255, 170, 30], "cmfc": [230, 230, 230]}
+NET_COLOURS = {"auv": [40, 140, 255], "asv": [255, 170, 30], "cmfc": [110, 110, 110]}
+#: The moving circle's colour (mid-grey: seen on the viewer's light and dark themes alike).
+CIRCLE_COLOUR = [120, 120, 120, 200]
 
 #: The plots of every run: (origin under /plots, title).
 PLOTS = (("cross_track", "Cross-track error [m]"), ("pf_error", "Virtual-target (PF) error [m]"),
@@ -105,7 +107,8 @@ def blueprint(dynamic: bool, plots: list[tuple[str, str]] | None = None,
                                      end=rrb.TimeRangeBoundary.infinite())
     whole_axis = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
                                                        end=rrb.TimeRangeBoundary.infinite()))
-    views = [rrb.TimeSeriesView(origin=f"/plots/{key}", name=title, time_ranges=whole_run, axis_x=whole_axis)
+    views = [rrb.TimeSeriesView(origin=f"/plots/{key}", name=title, time_ranges=whole_run, axis_x=whole_axis,
+                                plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop))
              for key, title in plots]
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Spatial2DView(origin="/world", name="Vehicles (N up, E right)",
@@ -146,8 +149,8 @@ def _log_world(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn, slow: 
                                                            colors=[[*colour, 110]], radii=[0.15]), static=True)
         xy = _display(pose[:, j, 0], pose[:, j, 1])
         rec.send_columns(f"world/vehicles/{name}", indexes=[t], columns=rr.Points2D.columns(positions=xy))
-        rec.log(f"world/vehicles/{name}", rr.Points2D.from_fields(colors=[colour], radii=[0.6], labels=[name],
-                                                                  show_labels=[True]), static=True)
+        rec.log(f"world/vehicles/{name}", rr.Points2D.from_fields(colors=[colour], radii=[rr.Radius.ui_points(6.0)],
+                                                                  labels=[name], show_labels=[True]), static=True)
         psi = pose[:, j, 2]
         arrows = HEADING_ARROW_M * np.stack([np.sin(psi), -np.cos(psi)], axis=1)
         rec.send_columns(f"world/headings/{name}", indexes=[t],
@@ -165,7 +168,7 @@ def _log_world(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn, slow: 
         strips = [_display(*(c["frame_xy"][k] + ring).T) for k in slow]
         rec.send_columns("world/circle", indexes=[t_slow],
                          columns=rr.LineStrips2D.columns(strips=strips).partition([1] * len(strips)))
-        rec.log("world/circle", rr.LineStrips2D.from_fields(colors=[[255, 255, 255, 150]], radii=[0.12],
+        rec.log("world/circle", rr.LineStrips2D.from_fields(colors=[CIRCLE_COLOUR], radii=[0.15],
                                                             labels=["moving circle"]), static=True)
     current = res.current_ned[slow]
     (x_lo, x_hi), (y_lo, y_hi) = scene_bounds(res)
@@ -194,9 +197,9 @@ def _log_filters(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn, slow
             colour = vehicle_colour(i)
             rec.send_columns(f"world/{kind}/{name}", indexes=[t],
                              columns=rr.Points2D.columns(positions=_display(x[:, i, 0], x[:, i, 1])))
+            shade = [int(0.5 * c + (0 if kind == "ekf" else 127)) for c in colour]  # darker EKF, lighter CKF
             rec.log(f"world/{kind}/{name}", rr.Points2D.from_fields(
-                colors=[[*colour, 255 if kind == "ekf" else 180]], radii=[0.35 if kind == "ekf" else 0.25]),
-                static=True)
+                colors=[shade], radii=[rr.Radius.ui_points(4.0 if kind == "ekf" else 3.0)]), static=True)
             ellipses = [_ellipse(x[k, i, :2], cov[k, i]) for k in slow]
             rec.send_columns(f"world/{kind}_ellipse/{name}", indexes=[t_slow],
                              columns=rr.LineStrips2D.columns(strips=ellipses).partition([1] * len(ellipses)))
@@ -268,7 +271,7 @@ def _log_plots(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn) -> Non
                                  columns=rr.Scalars.columns(scalars=np.full(k.size, NET_LEVEL[net] + 0.1 * j)))
                 rec.log(path, rr.SeriesPoints(markers=["circle"], marker_sizes=[2.5],
                                               colors=[vehicle_colour(res.names.index(name)) if name in res.names
-                                                      else [255, 255, 255]]), static=True)
+                                                      else CIRCLE_COLOUR[:3]]), static=True)
     worst = {}
     if na > 1 and s.auv_comm != "none":
         worst["auv"] = np.abs(coordination_error(gamma[:, :na], s.auv_adjacency)).max(axis=1)

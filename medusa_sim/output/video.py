@@ -126,8 +126,9 @@ def _nice_length(span_m: float) -> float:
 
 
 class _Camera:
-    """The top-down camera of a frame and its NED-to-pixel map (checked against rendered frames
-    in the tests): image right is East, image up is North."""
+    """The top-down camera of a frame and its NED-to-pixel map on the water's surface (z = 0,
+    where the hull markers are drawn; checked against rendered markers in the tests): image
+    right is East, image up is North."""
 
     def __init__(self, centre_ne: np.ndarray, distance_m: float, fovy_deg: float, width: int, height: int):
         self.centre, self.width, self.height = centre_ne, width, height
@@ -205,9 +206,10 @@ def _overlay(img: Image.Image, cam: _Camera, data: VideoData, k: int, k_trail: i
         draw.text((0.015 * w + 0.03 * h, ly), f"{name} ({data.roles[j].upper()})", fill=(255, 255, 255),
                   font=small, stroke_width=2, stroke_fill=(0, 0, 0))
         ly += 0.035 * h
-    if data.estimates:
-        draw.text((0.015 * w, ly), "o EKF   x CKF", fill=(255, 255, 255), font=small, stroke_width=2,
-                  stroke_fill=(0, 0, 0))
+    keys = [k for k in ("ekf", "ckf") if k in data.estimates]
+    if keys:
+        text = "   ".join({"ekf": "o EKF", "ckf": "x CKF"}[k] for k in keys)
+        draw.text((0.015 * w, ly), text, fill=(255, 255, 255), font=small, stroke_width=2, stroke_fill=(0, 0, 0))
 
 
 class _FrameDrawer:
@@ -251,11 +253,14 @@ class _FrameDrawer:
         scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         marker = 0.02 * extent
         for j, role in enumerate(data.roles):
-            z = -AUV_DEPTH_M if role == "auv" else 0.3
+            # the markers sit on the overlay's plane (z = 0): the perspective camera would draw a
+            # hull 4 m deep 10-18 px toward the centre of where its label and trail are
+            z = -0.2 if role == "auv" else 0.3
             c = frames.ned_to_world(np.array([poses[k, j, 0], poses[k, j, 1], -z]))
             _add_hull_marker(scn, c, float(poses[k, j, 2]), 5.0 * marker, self.colours[j])
         img = Image.fromarray(self.renderer.render())
         view = _Camera(centre, cam.distance, float(self.model.vis.global_.fovy), self.width, self.height)
+        self.last_view = view
         _overlay(img, view, data, k, max(0, k - self.trail_steps))
         return np.ascontiguousarray(np.asarray(img))
 

@@ -34,10 +34,11 @@ class Progress:
         self.bar = tqdm(total=self.total, desc=desc, unit=unit, disable=not enabled(), leave=False,
                         dynamic_ncols=True, bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} "
                         "{unit} [{elapsed}<{remaining}]")
-        self._shown = -1
+        self._shown, self.value = -1, 0.0
 
     def update(self, value: float) -> None:
         """The quantity reached (redrawn at most once per percent)."""
+        self.value = value
         pct = int(100 * value / self.total) if self.total > 0 else 100
         if pct != self._shown and not self.bar.disable:
             self._shown = pct
@@ -46,7 +47,7 @@ class Progress:
 
     def step(self, n: int = 1) -> None:
         """Count n more (files, frames, points)."""
-        self.update(self.bar.n + n)
+        self.update(self.value + n)
 
     def close(self) -> None:
         """Remove the bar."""
