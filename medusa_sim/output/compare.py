@@ -305,7 +305,10 @@ def summary_figure(res: RunResult, path: Path) -> None:
                 a.plot(res.t_s, np.abs(coordination_error(g[:, :na], setup.auv_adjacency)).max(axis=1), label="AUVs")
             if len(setup.asv_starts) > 1:
                 a.plot(res.t_s, np.abs(coordination_error(g[:, na:], setup.asv_adjacency)).max(axis=1), label="ASVs")
+            if setup.cmfc is not None:
+                a.plot(res.t_s, np.abs(res.control["circle_gamma"] - g[:, setup.frame_auv]), label="circle - elected")
             a.set_yscale("log")
+            a.set_ylim(bottom=1e-6)  # the exact zeros of the first instant would stretch it to 1e-16
             a.set_ylabel("coordination [gamma]")
         elif panel == "filters":
             for kind, style in (("ekf", "-"), ("ckf", "--")):

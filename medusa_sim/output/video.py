@@ -34,6 +34,7 @@ from medusa_sim.vehicle import frames
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 
 PATH_RGB = (230, 230, 230)
+CURRENT_RGB = (255, 255, 255)
 CIRCLE_RGB = (255, 255, 77)
 
 
@@ -189,15 +190,18 @@ def _overlay(img: Image.Image, cam: _Camera, data: VideoData, k: int, k_trail: i
                  fill=(255, 255, 255))
     draw.text((nx - 0.012 * h, ny - 0.06 * h), "N", fill=(255, 255, 255), font=small, stroke_width=2,
               stroke_fill=(0, 0, 0))
-    vc = data.current_ned[k]  # the current, bottom right, its length per its speed (0.1 m/s = 6 % of h)
+    vc = data.current_ned[k]  # the current, bottom right: 0.1 m/s draws 6 % of h, capped at 10 %
     speed = float(np.hypot(*vc))
-    cx, cy = 0.9 * w, 0.88 * h
+    cx, cy = 0.9 * w, 0.86 * h
     if speed > 1e-6:
-        tip = (cx + vc[1] / 0.1 * 0.06 * h, cy - vc[0] / 0.1 * 0.06 * h)
-        draw.line((cx, cy, *tip), fill=(120, 200, 255), width=max(2, h // 240))
-        draw.ellipse((tip[0] - 0.006 * h, tip[1] - 0.006 * h, tip[0] + 0.006 * h, tip[1] + 0.006 * h),
-                     fill=(120, 200, 255))
-    draw.text((cx - 0.08 * w, cy + 0.03 * h), f"current {speed:.2f} m/s", fill=(120, 200, 255), font=small,
+        length = min(speed / 0.1 * 0.06 * h, 0.10 * h)
+        ux, uy = vc[1] / speed, -vc[0] / speed  # East right, North up
+        tip = (cx + length * ux, cy + length * uy)
+        head = 0.018 * h
+        draw.line((cx, cy, *tip), fill=CURRENT_RGB, width=max(2, h // 240))
+        draw.polygon([tip, (tip[0] - head * (ux - 0.5 * uy), tip[1] - head * (uy + 0.5 * ux)),
+                      (tip[0] - head * (ux + 0.5 * uy), tip[1] - head * (uy - 0.5 * ux))], fill=CURRENT_RGB)
+    draw.text((cx - 0.08 * w, cy + 0.05 * h), f"current {speed:.2f} m/s", fill=CURRENT_RGB, font=small,
               stroke_width=2, stroke_fill=(0, 0, 0))
     ly = 0.075 * h  # the legend, under the time
     for j, name in enumerate(data.names):
