@@ -45,8 +45,10 @@ from medusa_sim.sim.sensors import range_every_steps
 #: logged [s].
 TRAIL_S = 60.0
 SLOW_PERIOD_S = 1.0
-#: Heading arrow length [m].
+#: Heading arrows: at least this long [m], and this fraction of the 2D view's span (so that
+#: they read on a 200 m scene as on a 20 m one).
 HEADING_ARROW_M = 3.0
+HEADING_ARROW_SHARE = 0.03
 #: Columns of the plots' grid.
 GRID_COLUMNS = 3
 #: Points of a drawn circle or ellipse.
@@ -140,6 +142,8 @@ def _log_world(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn, slow: 
     pose = res.pose_ned
     t_slow = rr.TimeColumn("sim_time", duration=res.t_s[slow])
     trail_steps = max(1, int(round(TRAIL_S / res.dt_s))) if len(res.t_s) > 1 else 1
+    (x_lo, x_hi), (y_lo, y_hi) = scene_bounds(res)
+    arrow_m = max(HEADING_ARROW_M, HEADING_ARROW_SHARE * max(x_hi - x_lo, y_hi - y_lo))
     stride = max(1, int(round(SLOW_PERIOD_S / res.dt_s))) if len(res.t_s) > 1 else 1
     for j, (name, p) in enumerate(zip(res.names, res.paths, strict=True)):
         colour = vehicle_colour(j)
@@ -152,7 +156,7 @@ def _log_world(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn, slow: 
         rec.log(f"world/vehicles/{name}", rr.Points2D.from_fields(colors=[colour], radii=[rr.Radius.ui_points(6.0)],
                                                                   labels=[name], show_labels=[True]), static=True)
         psi = pose[:, j, 2]
-        arrows = HEADING_ARROW_M * np.stack([np.sin(psi), -np.cos(psi)], axis=1)
+        arrows = arrow_m * np.stack([np.sin(psi), -np.cos(psi)], axis=1)
         rec.send_columns(f"world/headings/{name}", indexes=[t],
                          columns=rr.Arrows2D.columns(origins=xy, vectors=arrows))
         rec.log(f"world/headings/{name}", rr.Arrows2D.from_fields(colors=[colour], radii=[0.25]), static=True)
