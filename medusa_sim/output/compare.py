@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from medusa_sim.output.metrics import compute, coordination_error, cross_track_series, filter_errors
+from medusa_sim.output.metrics import compute, cross_track_series, filter_errors, network_coordination
 from medusa_sim.output.outputs import check_writable, write_atomically
 from medusa_sim.output.rerun_log import vehicle_colour
 from medusa_sim.output.verdict import Verdict
@@ -40,7 +40,10 @@ from medusa_sim.sim.scenario import Scenario, simulate
 
 SECTIONS = ("vehicles", "networks", "filters", "run")
 #: the networks' colours (not a vehicle's)
-NETWORK_COLOURS = {"auv": "#1f5fbf", "asv": "#e08a00"}
+NETWORK_COLOURS = {"auv": "#1f5fbf", "asv": "#e08a00", "cmfc": "#6e6e6e"}
+#: the coordination plots' lower limit (the exact zeros of the first instant would stretch a log
+#: axis to 1e-16) [gamma units]
+COORDINATION_FLOOR = 1e-6
 #: kinematic dashed, dynamic solid
 STYLES = {"kinematic": "--", "dynamic": "-"}
 
@@ -218,20 +221,14 @@ def _figure_coordination(runs: dict[str, RunResult], path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(10, 4))
     for mode, res in runs.items():
-        setup = res.scenario.formation
-        na = len(setup.auv_paths)
-        g = res.control["gamma"]
-        nets = {"auv": coordination_error(g[:, :na], setup.auv_adjacency)} if na > 1 else {}
-        if len(setup.asv_starts) > 1:
-            nets["asv"] = coordination_error(g[:, na:], setup.asv_adjacency)
-        for net, eps in nets.items():
-            ax.plot(res.t_s, np.abs(eps).max(axis=1), STYLES[mode], color=NETWORK_COLOURS[net], lw=1,
-                    label=f"{net} {mode}")
+        for net, eps in network_coordination(res).items():
+            ax.plot(res.t_s, eps, STYLES[mode], color=NETWORK_COLOURS[net], lw=1, label=f"{net} {mode}")
     ax.set_yscale("log")
+    ax.set_ylim(bottom=COORDINATION_FLOOR)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("max |L gamma| [gamma units]")
     ax.legend(fontsize=7)
-    ax.set_title("coordination error per network (AUVs blue, ASVs orange)")
+    ax.set_title("coordination error per network (AUVs blue, ASVs orange, circle - elected grey)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -299,16 +296,11 @@ def summary_figure(res: RunResult, path: Path) -> None:
             a.set_yscale("symlog", linthresh=0.01)
             a.set_ylabel("cross-track [m]")
         elif panel == "coordination":
-            na = len(setup.auv_paths)
-            g = res.control["gamma"]
-            if na > 1 and setup.auv_comm != "none":
-                a.plot(res.t_s, np.abs(coordination_error(g[:, :na], setup.auv_adjacency)).max(axis=1), label="AUVs")
-            if len(setup.asv_starts) > 1:
-                a.plot(res.t_s, np.abs(coordination_error(g[:, na:], setup.asv_adjacency)).max(axis=1), label="ASVs")
-            if setup.cmfc is not None:
-                a.plot(res.t_s, np.abs(res.control["circle_gamma"] - g[:, setup.frame_auv]), label="circle - elected")
+            labels = {"auv": "AUVs", "asv": "ASVs", "cmfc": "circle - elected"}
+            for net, eps in network_coordination(res).items():
+                a.plot(res.t_s, eps, color=NETWORK_COLOURS[net], label=labels[net])
             a.set_yscale("log")
-            a.set_ylim(bottom=1e-6)  # the exact zeros of the first instant would stretch it to 1e-16
+            a.set_ylim(bottom=COORDINATION_FLOOR)
             a.set_ylabel("coordination [gamma]")
         elif panel == "filters":
             for kind, style in (("ekf", "-"), ("ckf", "--")):

@@ -153,29 +153,35 @@ def coordination_error(gamma: np.ndarray, adjacency: np.ndarray | None) -> np.nd
     return gamma @ graph.normalised_laplacian.T
 
 
+def network_coordination(res: RunResult) -> dict[str, np.ndarray]:
+    """(K,) each network's coordination error the run has: max |L_D gamma| of the AUVs ("auv",
+    with two or more that talk) and of the trackers ("asv", two or more), and CMFC's
+    |gamma_circle - gamma_elected| ("cmfc") (empty for a controller that reports no gammas)."""
+    c, setup = res.control, res.scenario.formation
+    if "gamma" not in c:
+        return {}
+    na, g = len(setup.auv_paths), c["gamma"]
+    out = {}
+    if na > 1 and setup.auv_comm != "none":
+        out["auv"] = np.abs(coordination_error(g[:, :na], setup.auv_adjacency)).max(axis=1)
+    if len(setup.asv_starts) > 1:
+        out["asv"] = np.abs(coordination_error(g[:, na:], setup.asv_adjacency)).max(axis=1)
+    if setup.cmfc is not None:
+        out["cmfc"] = np.abs(c["circle_gamma"] - g[:, setup.frame_auv])
+    return out
+
+
 def _network_metrics(res: RunResult) -> dict:
     c, setup = res.control, res.scenario.formation
-    if "gamma" not in c:  # a controller that reports no coordination states
-        return {}
-    na, ns = len(setup.auv_paths), len(setup.asv_starts)
     auv, asv = setup.vehicle_names()
-
-    def network(eps_all: np.ndarray, fired: np.ndarray, members: list[str]) -> dict:
-        eps = np.abs(eps_all).max(axis=1)
-        return {"broadcasts": {m: int(n) for m, n in zip(members, fired.sum(axis=0), strict=True)},
-                "coordination_error_final": _num(eps[-1]),
-                "coordination_error_rms_last_quarter": _rms_last_quarter(eps)}
-
+    members = {"auv": (c.get("broadcasts_auv"), auv), "asv": (c.get("broadcasts_asv"), asv),
+               "cmfc": (c.get("broadcasts_cmfc"), ["circle", auv[setup.frame_auv]] if auv else [])}
     networks = {}
-    if na > 1 and setup.auv_comm != "none":
-        networks["auv"] = network(coordination_error(c["gamma"][:, :na], setup.auv_adjacency),
-                                  c["broadcasts_auv"], auv)
-    if ns > 1:
-        networks["asv"] = network(coordination_error(c["gamma"][:, na:], setup.asv_adjacency),
-                                  c["broadcasts_asv"], asv)
-    if setup.cmfc is not None:
-        eps = (c["circle_gamma"] - c["gamma"][:, setup.frame_auv])[:, None]
-        networks["cmfc"] = network(eps, c["broadcasts_cmfc"], ["circle", auv[setup.frame_auv]])
+    for net, eps in network_coordination(res).items():
+        fired, names = members[net]
+        networks[net] = {"broadcasts": {m: int(n) for m, n in zip(names, fired.sum(axis=0), strict=True)},
+                         "coordination_error_final": _num(eps[-1]),
+                         "coordination_error_rms_last_quarter": _rms_last_quarter(eps)}
     return networks
 
 

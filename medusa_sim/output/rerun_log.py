@@ -37,7 +37,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from medusa_sim.output.metrics import coordination_error, cross_track_series, filter_errors, sideslip
+from medusa_sim.output.metrics import cross_track_series, filter_errors, network_coordination, sideslip
 from medusa_sim.sim.loop import Mode, RunResult
 from medusa_sim.sim.sensors import range_every_steps
 
@@ -260,7 +260,6 @@ def _log_plots(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn) -> Non
     if "broadcasts_auv" not in c:
         return
     auv, asv = s.vehicle_names()
-    na = len(auv)
     nets = {"auv": (c["broadcasts_auv"], auv), "asv": (c.get("broadcasts_asv"), asv)}
     if s.cmfc is not None:
         nets["cmfc"] = (c["broadcasts_cmfc"], ["circle", auv[s.frame_auv]])
@@ -276,14 +275,7 @@ def _log_plots(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn) -> Non
                 rec.log(path, rr.SeriesPoints(markers=["circle"], marker_sizes=[2.5],
                                               colors=[vehicle_colour(res.names.index(name)) if name in res.names
                                                       else CIRCLE_COLOUR[:3]]), static=True)
-    worst = {}
-    if na > 1 and s.auv_comm != "none":
-        worst["auv"] = np.abs(coordination_error(gamma[:, :na], s.auv_adjacency)).max(axis=1)
-    if len(asv) > 1:
-        worst["asv"] = np.abs(coordination_error(gamma[:, na:], s.asv_adjacency)).max(axis=1)
-    if s.cmfc is not None:
-        worst["cmfc"] = np.abs(c["circle_gamma"] - gamma[:, s.frame_auv])
-    for net, values in worst.items():
+    for net, values in network_coordination(res).items():
         _scalars(rec, t, f"plots/coordination/{net}", values, NET_COLOURS[net])
 
 
@@ -294,8 +286,7 @@ def logged_plots(res: RunResult) -> list[tuple[str, str]]:
     fired = any(np.any(c.get(key, 0)) for key in ("broadcasts_auv", "broadcasts_asv", "broadcasts_cmfc"))
     has = {"cross_track": any(p is not None for p in res.paths) or len(s.asv_starts) > 0,
            "pf_error": "pf_error_m" in c, "yaw_rate": True, "surge": True, "gamma": "gamma" in c,
-           "coordination": "gamma" in c and ((len(s.auv_paths) > 1 and s.auv_comm != "none")
-                                             or len(s.asv_starts) > 1 or s.cmfc is not None),
+           "coordination": bool(network_coordination(res)),
            "broadcasts": "broadcasts_auv" in c and bool(fired),
            "filter_error": c.get("ekf") is not None,
            "thrust": dynamic, "sideslip": dynamic, "inner_loop_error": dynamic}

@@ -71,14 +71,17 @@ unknown one is an error naming it. Units are in the names; angles are in degrees
     ekf_initial_offset = [0.0, 0.0]      # EKF start minus the truth [m]
     ekf_guard = {gate = true, gate_probability = 0.9999, max_rejections = 3,
                  reset_position_variance_m2 = 100.0, reset_velocity_variance_m2ps2 = 0.25,
-                 settle_updates = 3, trusted_position_std_m = 1.0}   # EKFGuard; false gate: fuse all
+                 settle_updates = 3, trusted_position_std_m = 1.0,
+                 mirror_decision_nis = 18.42}   # EKFGuard; false gate: fuse all
     ckf_w = [[...]]                # CKF W [m^2, m^2/s^2]; default 1e-6 diag(10, 10, 1, 1)
-    ckf_p0 = [[...]]               # default: W_nu
+    ckf_p0 = [[...]]               # default diag(1, 1, 0.04, 0.04); thesis-code: W_nu
     dvl_variance_m2ps2 = 0.01      # N per axis; default: sensors.dvl_std_mps squared
     dvl_noise = "input"            # how W_nu carries N: input | printed | code
     fix_period_s = 5.0
     fix_on_range_steps = true      # false: at any step (the thesis code)
     fix_needs_trusted_ekf = true
+    ckf_fix_gate_probability = 0.9999   # a CKF's gate on fixes against its prediction (unset: none)
+    ckf_max_gated = 3              # gated fixes in a row before a CKF re-acquires
     fixes_only_within_th = false
     t_h = 0.05
     [sensors]                      # what the sensors draw (SensorSetup)

@@ -175,7 +175,7 @@ class MujocoAdapter:
                           if self.setup.latency_compensation else None)
         self._f_max = first.model.max_thrust_n
         self._arm = first.model.arm_m
-        self._velocity = np.zeros((len(vehicles), 2))
+        self._velocity = self.plant.vel_ned[:, :2]  # the ground velocity at the last sample
         self._sample()
 
     def _sample(self) -> None:
@@ -187,10 +187,10 @@ class MujocoAdapter:
         sensors: GPS antenna position, DVL velocimeter (water track: the current the hull sits in
         removed, rotated to NED with the heading), gyro."""
         nav = self._pose.copy()
-        nav[:, 2] = self._fed_angle(self._pose[:, 2], self._nu_r, self.plant.vel_ned[:, :2])
+        nav[:, 2] = self._fed_angle(self._pose[:, 2], self._nu_r, self._velocity)
         if self.predictor is not None:  # what the hull will be when this command acts
             pose_p, nu_p = self.predictor.predict(self._pose, self._nu_r)
-            drift = self.plant.vel_ned[:, :2] - body_to_ned_velocity(self._pose[:, 2], self._nu_r)[:, :2]
+            drift = self._velocity - body_to_ned_velocity(self._pose[:, 2], self._nu_r)[:, :2]
             ground_p = body_to_ned_velocity(pose_p[:, 2], nu_p)[:, :2] + drift
             nav = pose_p
             nav[:, 2] = self._fed_angle(pose_p[:, 2], nu_p, ground_p)
