@@ -356,7 +356,7 @@ class FormationTelemetry(NamedTuple):
         filter_counts: (Na, 7) so far, per AUV: EKF range sets rejected by the guard, EKF
             re-acquisitions, CKF fixes fused, CKF fixes refused (EKF not trusted), CKF fixes
             rejected by the CKF's gate, CKF re-acquisitions, EKF switches to the mirror
-            hypothesis of a re-acquisition (zeros without filters).
+            hypothesis of a re-acquisition (None without filters).
     """
 
     gamma: list[float]
@@ -370,7 +370,7 @@ class FormationTelemetry(NamedTuple):
     gamma_error: float
     ekf: np.ndarray | None
     ckf: np.ndarray | None
-    filter_counts: np.ndarray
+    filter_counts: np.ndarray | None
 
 
 def _graph(adjacency: np.ndarray | None, n: int) -> Graph:
@@ -463,7 +463,7 @@ class FormationController:
         self.ekf_bank = self.ckf_bank = None
         #: per AUV: EKF range sets rejected, EKF re-acquisitions, CKF fixes fused, refused, gated,
         #: CKF re-acquisitions, EKF switches to the mirror hypothesis
-        self.filter_counts = np.zeros((na, 7), dtype=np.int64)
+        self.filter_counts = np.zeros((na, 7), dtype=np.int32)
         if f is None:
             self.navigate_on_ckf = False
             return
@@ -556,7 +556,8 @@ class FormationController:
             g_a + g_s, e_true_a + e_f_s, fired_a, fired_s, fired_f,
             circle_gamma, (frame.x, frame.y), frame.angle, gamma_err,
             self.ekf_bank.rows if self.ekf_bank is not None else None,
-            self.ckf_bank.rows if self.ckf_bank is not None else None, self.filter_counts)
+            self.ckf_bank.rows if self.ckf_bank is not None else None,
+            self.filter_counts if self.setup.filters is not None else None)
         return Commands.of(speed_a + u_s, omega_a + r_s, [math.nan] * na + psi_s)
 
     def _auv_layers(self, t: float, auv_pose: np.ndarray, pre_estimation: bool):

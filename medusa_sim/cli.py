@@ -10,9 +10,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from medusa_sim.errors import ConfigError, MedusaSimError
+from medusa_sim.errors import ConfigError, Interrupted, MedusaSimError
 from medusa_sim.vehicle.currents import ConstantCurrent
-from medusa_sim.vehicle.replay import read_commands, replay, write_trajectory
+from medusa_sim.vehicle.replay import check_output_file, read_commands, replay, write_trajectory
+
+#: The --fault option's syntax.
+FAULT_SYNTAX = "VEHICLE:THRUSTER:START[-END]:KIND[:VALUE]"
 
 
 def _initial_state(text: str) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
@@ -31,9 +34,10 @@ def _add_overrides(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated time")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--current-speed", type=float, default=None, metavar="MPS")
-    p.add_argument("--current-direction", type=float, default=0.0, metavar="DEG",
-                   help="where the current flows to, degrees from North")
-    p.add_argument("--current-model", choices=("constant", "gauss_markov"), default="constant")
+    p.add_argument("--current-direction", type=float, default=None, metavar="DEG",
+                   help="where the current flows to, degrees from North (default 0)")
+    p.add_argument("--current-model", choices=("constant", "gauss_markov"), default=None,
+                   help="constant (default) or gauss_markov")
     p.add_argument("--loss", type=float, default=None,
                    help="acoustic message loss probability (AUV network and CMFC link)")
     p.add_argument("--delay", type=float, default=None, metavar="S", help="acoustic delay (same links)")
@@ -50,21 +54,30 @@ def _add_overrides(p: argparse.ArgumentParser) -> None:
                    help="dynamic runs: the angle the laws are fed (default: the scenario's, heading)")
     p.add_argument("--latency-compensation", action="store_const", const=True, default=None,
                    help="dynamic runs: feed the pose predicted one thruster delay + lag ahead")
-    p.add_argument("--fault", action="append", default=[], metavar="VEHICLE:THRUSTER:T_S:KIND[:FRACTION]",
-                   help="thruster fault, e.g. auv1:port:100:loss:0.5 or asv0:stbd:50:stuck")
+    p.add_argument("--fault", action="append", default=[], metavar=FAULT_SYNTAX,
+                   help="thruster fault (repeatable): THRUSTER port, stbd or both; KIND loss (VALUE the "
+                        "lost fraction, default 1) or stuck (VALUE the held thrust in N); e.g. "
+                        "auv1:both:500-700:loss or asv0:stbd:50:stuck:10")
 
 
 def _fault_arg(text: str) -> dict:
+    """A fault from ``VEHICLE:THRUSTER:START[-END]:KIND[:VALUE]`` (THRUSTER port, stbd or both;
+    KIND loss with VALUE the lost fraction, default 1, or stuck with VALUE the held thrust [N],
+    default the thrust it gives then; times in seconds), as a scenario file's fault table."""
     parts = text.split(":")
     if len(parts) not in (4, 5):
-        raise ConfigError(f"--fault {text!r}: expected VEHICLE:THRUSTER:T_S:KIND[:FRACTION]")
-    spec = {"vehicle": parts[0], "thruster": parts[1], "kind": parts[3]}
+        raise ConfigError(f"--fault {text!r}: expected {FAULT_SYNTAX}, e.g. auv1:both:500-700:loss")
+    vehicle, thruster, window, kind = parts[:4]
+    spec: dict = {"vehicle": vehicle, "thruster": thruster, "kind": kind}
+    start, _, end = window.partition("-")
     try:
-        spec["t_start_s"] = float(parts[2])
+        spec["t_start_s"] = float(start)
+        if end:
+            spec["t_end_s"] = float(end)
         if len(parts) == 5:
-            spec["fraction"] = float(parts[4])
+            spec["stuck_thrust_n" if kind == "stuck" else "fraction"] = float(parts[4])
     except ValueError:
-        raise ConfigError(f"--fault {text!r}: T_S and FRACTION must be numbers") from None
+        raise ConfigError(f"--fault {text!r}: START, END and VALUE must be numbers ({FAULT_SYNTAX})") from None
     return spec
 
 
@@ -72,10 +85,15 @@ def _overrides(args: argparse.Namespace, sc):
     """The command line's overrides on top of a scenario."""
     from medusa_sim.sim.config import apply_overrides
 
+    for name in ("duration", "current_speed", "current_direction", "loss", "delay", "range_std", "dvl_std",
+                 "gps_std"):
+        _finite(f"--{name.replace('_', '-')}", getattr(args, name))
     current = None
     if args.current_speed is not None:
-        current = {"model": args.current_model, "speed_mps": args.current_speed,
-                   "direction_deg": args.current_direction}
+        current = {"model": args.current_model or "constant", "speed_mps": args.current_speed,
+                   "direction_deg": 0.0 if args.current_direction is None else args.current_direction}
+    elif args.current_direction is not None or args.current_model is not None:
+        raise ConfigError("--current-direction and --current-model need --current-speed (the current they describe)")
     return apply_overrides(sc, duration_s=args.duration, seed=args.seed, current=current,
                            loss=args.loss, delay_s=args.delay, range_std_m=args.range_std,
                            dvl_std_mps=args.dvl_std, gps_std_m=args.gps_std,
@@ -112,11 +130,12 @@ def _run(args: argparse.Namespace) -> None:
     from medusa_sim.sim.scenario import simulate
 
     sc = _selection(args)
+    video = _video_options(args) if args.video else None  # checked before the run, as everything
     check_writable(args.out)
     with Progress(sc.formation.duration_s, f"{sc.name} ({args.mode})") as bar:
         res = simulate(sc, args.mode, progress=bar)
     m = compute(res)
-    paths = write_run(res, args.out, rrd=not args.no_rrd, metrics=m)
+    paths = write_run(res, args.out, rrd=not args.no_rrd, metrics=m, video=video)
     print(f"{m['scenario']} ({m['mode']}): {m['run']['sim_s']:.0f} s simulated in "
           f"{m['run']['wall_s']:.1f} s ({m['run']['realtime_factor']:.0f}x real time)")
     for name, v in m["vehicles"].items():
@@ -125,9 +144,11 @@ def _run(args: argparse.Namespace) -> None:
         pf_text = "-" if pf is None else f"{pf:.3f} m"
         law = m["laws"].get(name, "")
         verdict = "" if v["verdict"] is None else f"{Verdict(**v['verdict_figures']).summary()}; "
+        progress = ("" if v["progress"] is None else
+                    f", progress {v['progress']:.2f} of the fault-free plan ({v['mission_time_lost_s']:.0f} s lost)")
         print(f"  {name}{f' ({law})' if law else ''}: {verdict}cross-track RMS (last quarter) "
               f"{v['cross_track_rms_last_quarter_m']:.3f} m, PF error RMS {pf_text}, "
-              f"below 0.5 m from {'never' if t05 is None else f'{t05:.0f} s'}")
+              f"below 0.5 m from {'never' if t05 is None else f'{t05:.0f} s'}{progress}")
     for net, v in m["networks"].items():
         print(f"  network {net}: broadcasts {v['broadcasts']}, final coordination error "
               f"{v['coordination_error_final']:.2e}")
@@ -138,10 +159,6 @@ def _run(args: argparse.Namespace) -> None:
         print(f"  {filt}: {v['position_error_mean_last_half_m']:.3f} / {v['position_error_rms_last_half_m']:.3f} / "
               f"{v['position_error_max_last_half_m']:.2f}; {v['position_error_rms_m']:.2f} / "
               f"{v['position_error_max_m']:.2f}; lost {v['lost_s']:.0f} s{_filter_counts(v)}")
-    if args.video:
-        from medusa_sim.output.video import render_run
-
-        paths.append(render_run(res, args.out, **_video_options(args)))
     for p in paths:
         print(f"wrote {p}")
 
@@ -184,10 +201,13 @@ def _sweep(args: argparse.Namespace) -> None:
         table, where = {"base": args.scenario}, args.scenario
     if any(p.name.startswith("current.") for p in params):
         base = load_scenario(table, where).current_field()
-        current = {"model": args.current_model}
+        current = {"model": args.current_model or "constant"}
         if hasattr(base, "speed_mps"):  # a constant current: the grid starts from its speed and direction
             current |= {"speed_mps": base.speed_mps, "direction_deg": math.degrees(base.direction_rad)}
-        table = {**table, "current": {**current, **table.get("current", {})}}
+        given = {} if args.current_direction is None else {"direction_deg": args.current_direction}
+        table = {**table, "current": {**current, **table.get("current", {}), **given}}
+        # the grid's current carries --current-model and --current-direction: no override left
+        args = argparse.Namespace(**{**vars(args), "current_model": None, "current_direction": None})
     tasks = grid_scenarios(table, params, where, finish=lambda sc: _overrides(args, sc))
     for p in sweep(tasks, params, args.out, args.mode, args.jobs, title=f"{args.scenario} ({args.mode})",
                    polar_metric=args.metric):
@@ -260,12 +280,26 @@ def _video_options(args: argparse.Namespace) -> dict:
     return {"width": w, "height": h, "fps": args.fps, "video_s": args.video_seconds}
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (the usage stays behind --help)."""
+
+    def error(self, message: str):
+        """Exit 2 with ``PROG: error: MESSAGE`` on one line."""
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _finite(option: str, value: float | None) -> None:
+    """Refuse a NaN or infinite number given to an option, naming it."""
+    if value is not None and not math.isfinite(value):
+        raise ConfigError(f"{option} = {value}: must be a finite number")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="medusa-sim", description=__doc__)
+    parser = _Parser(prog="medusa-sim", description=__doc__)
     parser.add_argument("--quiet", action="store_true", help="no progress bars (none either when stderr is not "
                                                             "a terminal)")
     sub = parser.add_subparsers(dest="command", required=True)
-    quiet = argparse.ArgumentParser(add_help=False)  # --quiet after the subcommand too
+    quiet = _Parser(add_help=False)  # --quiet after the subcommand too
     quiet.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress bars")
     rep = sub.add_parser("replay", parents=[quiet], help="simulate one vehicle under logged thruster commands")
     rep.add_argument("commands", help="CSV: t_s,thrust_port_n,thrust_stbd_n or t_s,port_pct,stbd_pct")
@@ -301,8 +335,10 @@ def _parser() -> argparse.ArgumentParser:
                      help="shorthand for --param current.direction_deg=...")
     swp.add_argument("--mode", choices=("kinematic", "dynamic"), default="dynamic")
     swp.add_argument("--metric", default="pf_error_rms_last_quarter_m",
-                     help="vehicle metric of the current sweep's polar map (worst vehicle)")
-    swp.add_argument("--jobs", type=int, default=2)
+                     help="vehicle metric of the current sweep's polar map (worst vehicle): "
+                          "pf_error_rms_last_quarter_m, cross_track_rms_last_quarter_m or "
+                          "cross_track_max_last_quarter_m")
+    swp.add_argument("--jobs", type=int, default=2, help="worker processes (at most one per grid point)")
     swp.add_argument("--out", required=True)
     _add_overrides(swp)
     vid = sub.add_parser("video", parents=[quiet], help="render DIR/video.mp4 from a run folder")
@@ -312,6 +348,11 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _replay(args: argparse.Namespace) -> None:
+    check_output_file(args.out)
+    for name in ("current_speed", "current_direction"):
+        _finite(f"--{name.replace('_', '-')}", getattr(args, name))
+    if args.current_speed < 0:
+        raise ConfigError(f"--current-speed = {args.current_speed}: must be >= 0")
     commands = read_commands(args.commands)
     current = ConstantCurrent.from_degrees(args.current_speed, args.current_direction)
     pose, nu = args.initial
@@ -338,9 +379,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         argv: arguments (default: sys.argv[1:]).
 
     Returns:
-        Process exit status: 0 on success, 2 on bad input or a failed run.
+        Process exit status: 0 on success, 2 on bad input or a failed run, 130 on SIGINT and
+        143 on SIGTERM (an output folder being built is then removed, the old one kept).
     """
-    args = _parser().parse_args(argv)
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a usage error, already printed on one line (2)
+        return int(exc.code or 0)
     from medusa_sim.sim import progress
 
     progress.QUIET = args.quiet
@@ -348,8 +393,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         {"replay": _replay, "run": _run, "validate": _validate, "sweep": _sweep,
          "video": _video}[args.command](args)
     except MedusaSimError as exc:
-        print(f"medusa-sim: error: {exc}", file=sys.stderr)
+        print(f"medusa-sim: error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line
         return 2
+    except KeyboardInterrupt:
+        print("medusa-sim: interrupted (SIGINT); no output written", file=sys.stderr)
+        return 130
+    except Interrupted:
+        print("medusa-sim: terminated (SIGTERM); no output written", file=sys.stderr)
+        return 143
     return 0
 
 

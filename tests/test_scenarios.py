@@ -96,11 +96,12 @@ def test_unknown_law_and_path_fields_are_clear_errors(tmp_path) -> None:
 
 
 def test_faults_in_a_kinematic_run_are_refused(tmp_path, capsys) -> None:
-    """The unicycle has no thrusters: a fault on it is an error naming why, and no output is left."""
+    """The unicycle has no thrusters: a fault other than motors off is an error naming why, and
+    no output folder is left (none is created before the run)."""
     out = tmp_path / "run"
     assert main(["run", "pf", "--duration", "5", "--fault", "auv0:port:1:loss", "--out", str(out)]) == 2
-    assert "dynamic runs only" in capsys.readouterr().err
-    assert not any(out.iterdir())
+    assert "need --mode dynamic" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_own_controller_example_runs_on_both_plants() -> None:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import math
 import os
 from dataclasses import fields, is_dataclass
 from pathlib import Path
@@ -30,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from medusa_sim.output.metrics import compute, cross_track_series, filter_errors, network_coordination
-from medusa_sim.output.outputs import check_writable, write_atomically
+from medusa_sim.output.outputs import check_writable, staged_folder, write_files
 from medusa_sim.output.rerun_log import vehicle_colour
 from medusa_sim.output.verdict import Verdict
 from medusa_sim.sim.dynamic import DYNAMIC_CONTROL_PERIOD_S
@@ -255,6 +256,45 @@ def _figure_filters(runs: dict[str, RunResult], path: Path) -> None:
     plt.close(fig)
 
 
+#: Most points a plotted series keeps: a longer one is reduced to its min-max envelope (a figure
+#: has a few thousand pixels across, so the picture is the same; a 10 000 s run's 100 000
+#: points per series took 40 MB more to draw).
+MAX_PLOT_POINTS = 4000
+
+
+def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_PLOT_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """A series reduced to the minimum and maximum of each of max_points / 2 buckets, in time
+    order (every peak stays); unchanged if it is short enough.
+
+    Args:
+        t: (K,) times. y: (K,) values (NaN allowed).
+        max_points: the most points returned.
+
+    Returns:
+        (t, y) kept.
+    """
+    n = len(t)
+    if n <= max_points:
+        return t, y
+    size = math.ceil(n / (max_points // 2))
+    m = math.ceil(n / size)
+    padded = np.full(m * size, np.nan)
+    padded[:n] = y
+    rows = padded.reshape(m, size)
+    finite = np.isfinite(rows)
+    lo = np.where(finite, rows, np.inf).argmin(axis=1)
+    hi = np.where(finite, rows, -np.inf).argmax(axis=1)
+    keep = np.unique(np.concatenate([lo, hi]) + np.tile(np.arange(m) * size, 2))
+    keep = keep[keep < n]
+    return t[keep], y[keep]
+
+
+def _thinned(xy: np.ndarray, max_points: int = 5 * MAX_PLOT_POINTS) -> np.ndarray:
+    """A trajectory's points, every k-th so that at most max_points remain (and the last)."""
+    stride = max(1, math.ceil(len(xy) / max_points))
+    return np.concatenate([xy[::stride], xy[-1:]]) if stride > 1 else xy
+
+
 def summary_figure(res: RunResult, path: Path) -> None:
     """``summary.png`` of one run: trajectories with the reference paths and starts, cross-track
     errors, coordination errors, filter errors (where the run has them), thrusts (dynamic)."""
@@ -279,7 +319,8 @@ def summary_figure(res: RunResult, path: Path) -> None:
         if p is not None:
             xy = p.sample(800)
             ax.plot(xy[:, 1], xy[:, 0], color=colour(j), lw=3, alpha=0.25)
-        ax.plot(res.pose_ned[:, j, 1], res.pose_ned[:, j, 0], color=colour(j), lw=1, label=name)
+        track = _thinned(res.pose_ned[:, j, :2])
+        ax.plot(track[:, 1], track[:, 0], color=colour(j), lw=1, label=name)
         ax.plot(res.pose_ned[0, j, 1], res.pose_ned[0, j, 0], "o", color=colour(j), mec="k")
     ax.set_aspect("equal")
     ax.set_xlabel("East [m]")
@@ -292,13 +333,13 @@ def summary_figure(res: RunResult, path: Path) -> None:
         if panel == "cross_track":
             for j, name in enumerate(res.names):
                 if np.isfinite(cross[:, j]).any():
-                    a.plot(res.t_s, cross[:, j], color=colour(j), lw=1, label=name)
+                    a.plot(*envelope(res.t_s, cross[:, j]), color=colour(j), lw=1, label=name)
             a.set_yscale("symlog", linthresh=0.01)
             a.set_ylabel("cross-track [m]")
         elif panel == "coordination":
             labels = {"auv": "AUVs", "asv": "ASVs", "cmfc": "circle - elected"}
             for net, eps in network_coordination(res).items():
-                a.plot(res.t_s, eps, color=NETWORK_COLOURS[net], label=labels[net])
+                a.plot(*envelope(res.t_s, eps), color=NETWORK_COLOURS[net], label=labels[net])
             a.set_yscale("log")
             a.set_ylim(bottom=COORDINATION_FLOOR)
             a.set_ylabel("coordination [gamma]")
@@ -307,13 +348,13 @@ def summary_figure(res: RunResult, path: Path) -> None:
                 e = filter_errors(res, kind)
                 if e is not None:
                     for i in range(e.shape[1]):
-                        a.plot(res.t_s, e[:, i], style, color=colour(i), lw=1, label=f"{kind} auv{i}")
+                        a.plot(*envelope(res.t_s, e[:, i]), style, color=colour(i), lw=1, label=f"{kind} auv{i}")
             a.set_yscale("log")
             a.set_ylabel("filter error [m]")
         else:
             for j, name in enumerate(res.names):
-                a.plot(res.t_s, res.thrust_n[:, j, 0], color=colour(j), lw=0.7, label=f"{name} port")
-                a.plot(res.t_s, res.thrust_n[:, j, 1], ":", color=colour(j), lw=0.7)
+                a.plot(*envelope(res.t_s, res.thrust_n[:, j, 0]), color=colour(j), lw=0.7, label=f"{name} port")
+                a.plot(*envelope(res.t_s, res.thrust_n[:, j, 1]), ":", color=colour(j), lw=0.7)
             a.set_ylabel("thrust [N] (dotted: stbd)")
         a.legend(fontsize=6, ncol=4)
         if row == len(panels) - 1:
@@ -382,7 +423,8 @@ def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
     check_writable(out_dir)
     duration = sel.formation.duration_s
     with Progress(duration, f"{sel.name} (kinematic)") as bar:
-        kin = simulate(sel.with_overrides(faults=()), "kinematic", progress=bar,
+        motors_off = tuple(f for f in sel.faults if f.motors_off)  # the only faults a unicycle has
+        kin = simulate(sel.with_overrides(faults=motors_off), "kinematic", progress=bar,
                        control_period_s=DYNAMIC_CONTROL_PERIOD_S)
     with Progress(duration, f"{sel.name} (dynamic)") as bar:
         dyn = simulate(sel, "dynamic", progress=bar)
@@ -422,5 +464,7 @@ def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
     files["comparison.json"] = lambda p: p.write_text(json.dumps(table, indent=2) + "\n")
     files["comparison.md"] = lambda p: p.write_text(_markdown(sel, rows, mk, md))
     files["report.html"] = lambda p: p.write_text(_html(sel, rows, plots, params))  # after the PNGs
-    return write_atomically(out_dir, files)
+    with staged_folder(out_dir) as stage:
+        written = write_files(stage, files)
+    return [Path(out_dir) / name for name in written]
 

@@ -17,7 +17,12 @@ metrics.json::
          "energy_j": propulsive work int |tau_u u_r| + |tau_r r| dt (null kinematic) [J],
          "verdict": "converged" | "offset" | "limit_cycle" | "diverged" (null without a path),
          "verdict_figures": {cross_track_peak_m, offset_m, amplitude_m, period_s,
-             yaw_rate_amplitude_radps} (medusa_sim.output.verdict)}},
+             yaw_rate_amplitude_radps} (medusa_sim.output.verdict),
+         "progress": runs with faults: the path parameter gained over the run divided by what
+             the fault-free plan (the same scenario and seed without its faults) gained: 1 on
+             plan, < 1 behind (null without faults or a path parameter),
+         "mission_time_lost_s": the run's duration less the plan's time to reach where the
+             vehicle got: how long the mission stood still, or waited for a stalled vehicle [s]}},
      "networks": {"auv" | "asv" | "cmfc": {"broadcasts": {VEHICLE: count},
          "coordination_error_final": max |eps| at the end (gamma units; for cmfc
              gamma_circle - gamma_elected),
@@ -125,6 +130,7 @@ def _vehicle_metrics(res: RunResult) -> dict:
     cross = cross_track_last_quarter(res)
     verdicts = verdict_of_run(res.t_s, cross, res.nu_body[..., 2])
     dt = res.dt_s if len(res.t_s) > 1 else 0.0
+    progress = mission_progress(res)
     vehicles = {}
     for j, name in enumerate(res.names):
         e = err[:, j]
@@ -136,13 +142,41 @@ def _vehicle_metrics(res: RunResult) -> dict:
              "cross_track_max_last_quarter_m": _num(np.max(c)) if c.size else None,
              "max_sideslip_rad": None, "thruster_saturation_fraction": None, "energy_j": None,
              "verdict": None if verdicts[j] is None else verdicts[j].verdict,
-             "verdict_figures": None if verdicts[j] is None else verdicts[j].as_dict()}
+             "verdict_figures": None if verdicts[j] is None else verdicts[j].as_dict(),
+             "progress": progress[j][0], "mission_time_lost_s": progress[j][1]}
         if res.mode is Mode.DYNAMIC:
             v["max_sideslip_rad"] = _num(np.nanmax(np.abs(slip[:, j]))) if np.isfinite(slip[:, j]).any() else None
             v["thruster_saturation_fraction"] = float(res.saturated[:, j].mean())
             v["energy_j"] = _num(np.nansum(res.power_w[:, j]) * dt)
         vehicles[name] = v
     return vehicles
+
+
+def mission_progress(res: RunResult) -> list[tuple[float | None, float | None]]:
+    """Each vehicle's progress against the fault-free plan and the mission time it lost.
+
+    The plan is the same scenario run without its faults (``events["fault_free_gamma"]``, made
+    by :func:`medusa_sim.sim.scenario.simulate` for a faulty scenario): progress is the path
+    parameter gamma gained over the run divided by the plan's, and the time lost is the run's
+    duration less the time the plan took to reach the gamma the run ended at.
+
+    Returns:
+        (progress ratio, mission time lost [s]) per vehicle; (None, None) without faults or a
+        gamma series.
+    """
+    gamma, plan = res.control.get("gamma"), res.events.get("fault_free_gamma")
+    if gamma is None or plan is None or len(res.t_s) < 2:
+        return [(None, None)] * len(res.vehicles)
+    t, out = res.t_s, []
+    for j in range(len(res.vehicles)):
+        gained, planned = gamma[-1, j] - gamma[0, j], plan[-1, j] - plan[0, j]
+        if not (math.isfinite(gained) and math.isfinite(planned) and planned > 0):
+            out.append((None, None))
+            continue
+        reached = np.maximum.accumulate(plan[:, j])  # the plan's gamma, made monotone to invert it
+        t_plan = float(np.interp(gamma[-1, j], reached, t)) if gamma[-1, j] < reached[-1] else float(t[-1])
+        out.append((float(gained / planned), float(t[-1]) - t_plan))
+    return out
 
 
 def coordination_error(gamma: np.ndarray, adjacency: np.ndarray | None) -> np.ndarray:
@@ -246,18 +280,19 @@ def compute(res: RunResult) -> dict:
                     "control_steps": len(t)}}
 
 
-def trajectory_table(res: RunResult) -> tuple[np.ndarray, list[str]]:
-    """Rows (time-major, then vehicle) of trajectory.csv.
+def trajectory_table(res: RunResult, k0: int = 0, k1: int | None = None) -> np.ndarray:
+    """Rows of trajectory.csv for control steps k0 to k1 (time-major, then vehicle; row i is
+    vehicle i mod N's, names in ``res.names``), every column but ``vehicle``.
 
     Returns:
-        (numeric (K*N, 12) array of every column but ``vehicle``, the vehicle name per row).
+        A numeric ((k1 - k0) * N, 12) array.
     """
-    t, pose = res.t_s, res.pose_ned
+    window = slice(k0, k1)
+    t, pose = res.t_s[window], res.pose_ned[window]
     n_t, n = pose.shape[:2]
-    gamma = res.control.get("gamma", np.full((n_t, n), np.nan))
-    nu, thrust = res.nu_body, res.thrust_n
+    gamma = res.control["gamma"][window] if "gamma" in res.control else np.full((n_t, n), np.nan)
+    nu, thrust = res.nu_body[window], res.thrust_n[window]
     cols = [np.repeat(t[:, None], n, axis=1), pose[..., 0], pose[..., 1], pose[..., 2], nu[..., 0],
-            nu[..., 1], nu[..., 2], thrust[..., 0], thrust[..., 1], gamma, res.surge_cmd_mps,
-            res.yaw_rate_cmd_radps]
-    table = np.stack([c.reshape(-1) for c in cols], axis=1)
-    return table, res.names * n_t
+            nu[..., 1], nu[..., 2], thrust[..., 0], thrust[..., 1], gamma, res.surge_cmd_mps[window],
+            res.yaw_rate_cmd_radps[window]]
+    return np.stack([c.reshape(-1) for c in cols], axis=1)

@@ -1,25 +1,28 @@
-"""Writing a run's outputs all-or-nothing: files are made in a temporary folder beside the
-output folder and moved in only once every one of them is complete."""
+"""Writing a run's outputs all or nothing: an output folder is built in a staging folder beside
+it and replaces it whole only once every file (the video included) is complete."""
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import shutil
+import signal
 import tempfile
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
-from medusa_sim.errors import ConfigError
+from medusa_sim.errors import ConfigError, Interrupted
 from medusa_sim.output.metrics import TRAJECTORY_COLUMNS, compute, trajectory_table
 from medusa_sim.sim.loop import RunResult
 
 
 def check_writable(out_dir: str | os.PathLike) -> Path:
-    """Fail early, before a long run, if the output folder cannot be created or written.
+    """Fail early, before a long run, if the output folder could not be written (nothing is
+    created: a run that fails leaves no folder behind).
 
     Raises:
         ConfigError: naming the folder and the reason.
@@ -27,35 +30,114 @@ def check_writable(out_dir: str | os.PathLike) -> Path:
     if not str(out_dir).strip():
         raise ConfigError("--out '': give an output folder (an empty name would write into the current one)")
     out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = tempfile.NamedTemporaryFile(dir=out, prefix=".probe-", delete=True)
-        probe.close()
-    except OSError as exc:
-        raise ConfigError(f"--out {out}: cannot write there ({exc.strerror or exc})") from exc
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: cannot write there (it exists and is not a folder)")
+    if out.exists():
+        return out
+    parent = out.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"--out {out}: cannot write there ({parent} is not a writable folder)")
     return out
 
 
-def write_atomically(out_dir: str | os.PathLike, writers: dict[str, Callable[[Path], None]]) -> list[Path]:
-    """Write several files into out_dir, all or none (a progress bar over the files).
+@contextmanager
+def staged_folder(out_dir: str | os.PathLike) -> Iterator[Path]:
+    """Build an output folder all or nothing: the block writes into a staging folder beside it,
+    which replaces the whole folder (no file of an older run survives) only when the block
+    succeeds. On an error, SIGINT or SIGTERM the staging folder is removed and the old folder
+    is left exactly as it was.
 
     Args:
-        out_dir: the folder.
+        out_dir: the output folder (created with its parents if needed).
+
+    Yields:
+        The staging folder to write into.
+
+    Raises:
+        ConfigError: the folder cannot be written. Interrupted: SIGTERM during the block.
+    """
+    out = check_writable(out_dir).absolute()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.staging-"))
+    umask = os.umask(0)
+    os.umask(umask)
+    stage.chmod(0o777 & ~umask)  # a folder as mkdir would make it (mkdtemp's is private)
+    previous = _raise_on_sigterm()
+    try:
+        yield stage
+        _replace_folder(stage, out)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _replace_folder(stage: Path, out: Path) -> None:
+    """Move the staging folder to out, the old folder (if any) aside first and removed after,
+    with SIGINT and SIGTERM held off so that out is never left missing."""
+    blocked = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
+    try:
+        if out.exists():
+            aside = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+            os.replace(out, aside / out.name)
+            os.replace(stage, out)
+            shutil.rmtree(aside, ignore_errors=True)
+        else:
+            os.replace(stage, out)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _raise_on_sigterm():
+    """Make SIGTERM raise :class:`Interrupted` (main thread only); the previous handler, or None."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise Interrupted(f"signal {signum}")
+
+    return signal.signal(signal.SIGTERM, handler)
+
+
+def write_files(folder: Path, writers: dict[str, Callable[[Path], None]]) -> list[str]:
+    """Write files into a (staging) folder, a progress bar over them.
+
+    Args:
+        folder: the folder.
+        writers: file name -> function writing that file at the path it is given.
+
+    Returns:
+        The names written.
+    """
+    from medusa_sim.sim.progress import Progress
+
+    with Progress(len(writers), "writing", "files") as bar:
+        for name, write in writers.items():
+            bar.bar.set_postfix_str(name)
+            write(folder / name)
+            bar.step()
+    return list(writers)
+
+
+def write_atomically(out_dir: str | os.PathLike, writers: dict[str, Callable[[Path], None]]) -> list[Path]:
+    """Add files to an existing folder (a video to a run folder), all or none: they are written
+    into a temporary folder inside it and moved in only once every one is complete.
+
+    Args:
+        out_dir: the folder (created if needed).
         writers: file name -> function writing that file at the path it is given.
 
     Returns:
         The paths written.
     """
-    from medusa_sim.sim.progress import Progress
-
     out = check_writable(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out, prefix=".partial-"))
     try:
-        with Progress(len(writers), "writing", "files") as bar:
-            for name, write in writers.items():
-                bar.bar.set_postfix_str(name)
-                write(tmp / name)
-                bar.step()
+        write_files(tmp, writers)
         done = []
         for name in writers:
             os.replace(tmp / name, out / name)
@@ -70,27 +152,50 @@ def write_metrics(metrics: dict, path: Path) -> None:
     path.write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
 
 
+#: Control steps of trajectory.csv formatted at a time (bounds the memory writing takes).
+CSV_CHUNK_STEPS = 8_192
+
+
 def write_trajectory(res: RunResult, path: Path) -> None:
     """trajectory.csv: one row per control step and vehicle (columns of metrics.TRAJECTORY_COLUMNS),
-    numbers written to round-trip exactly."""
-    table, names = trajectory_table(res)
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(TRAJECTORY_COLUMNS)
-        fmt = np.vectorize(lambda x: "" if not np.isfinite(x) else repr(float(x)), otypes=[str])
-        text = fmt(table)
-        for row, name in zip(text, names, strict=True):
-            w.writerow([row[0], name, *row[1:]])
+    numbers in their shortest form that reads back exactly (Arrow's CSV writer), non-finite
+    values as empty cells; made and written CSV_CHUNK_STEPS control steps at a time, so the
+    memory it takes stays bounded whatever the duration."""
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+
+    options = pa_csv.WriteOptions(include_header=False, quoting_style="none")
+    names = np.asarray(res.names)
+    with path.open("wb") as fh:
+        fh.write((",".join(TRAJECTORY_COLUMNS) + "\n").encode())
+        for k0 in range(0, len(res.t_s), CSV_CHUNK_STEPS):
+            chunk = trajectory_table(res, k0, k0 + CSV_CHUNK_STEPS)
+            blank = ~np.isfinite(chunk)
+            columns = [pa.array(chunk[:, j], mask=blank[:, j]) for j in range(chunk.shape[1])]
+            columns.insert(1, pa.array(np.tile(names, len(chunk) // len(names))))
+            pa_csv.write_csv(pa.table(columns, names=list(TRAJECTORY_COLUMNS)), fh, options)
 
 
 def write_run(res: RunResult, out_dir: str | os.PathLike, rrd: bool = True,
-              metrics: dict | None = None) -> list[Path]:
+              metrics: dict | None = None, video: dict | None = None) -> list[Path]:
     """run.rrd, metrics.json, trajectory.csv, summary.png and scenario.json (what ``video DIR``
-    draws) of a run, all or nothing
-    (``metrics``: the run's :func:`medusa_sim.output.metrics.compute`, if the caller has it)."""
+    draws) of a run, and video.mp4 if ``video`` (options of
+    :func:`medusa_sim.output.video.render`) is given: a new folder, all or nothing
+    (:func:`staged_folder`).
+
+    Args:
+        res: the run.
+        out_dir: the output folder (replaced whole).
+        rrd: write the Rerun log.
+        metrics: the run's :func:`medusa_sim.output.metrics.compute`, if the caller has it.
+        video: video options, or None for no video.
+
+    Returns:
+        The paths written.
+    """
     from medusa_sim.output.compare import summary_figure
     from medusa_sim.output.rerun_log import write_rrd
-    from medusa_sim.output.video import video_data, write_scenario_json
+    from medusa_sim.output.video import render, video_data, write_scenario_json
 
     m = metrics if metrics is not None else compute(res)
     writers: dict[str, Callable[[Path], None]] = {
@@ -101,4 +206,8 @@ def write_run(res: RunResult, out_dir: str | os.PathLike, rrd: bool = True,
     }
     if rrd:
         writers["run.rrd"] = lambda p: write_rrd(res, p)
-    return write_atomically(out_dir, writers)
+    if video is not None:
+        writers["video.mp4"] = lambda p: render(video_data(res), p, **video)
+    with staged_folder(out_dir) as stage:
+        names = write_files(stage, writers)
+    return [Path(out_dir) / name for name in names]

@@ -120,10 +120,42 @@ def blueprint(dynamic: bool, plots: list[tuple[str, str]] | None = None,
         collapse_panels=True)
 
 
-def _scalars(rec: rr.RecordingStream, t: rr.TimeColumn, path: str, values: np.ndarray,
+#: Control steps sent to Rerun at a time: its memory grows with what one call hands it, so a
+#: series goes in chunks (measured: 34 series of 100 000 steps took 136 MB in single calls, 25 MB
+#: in chunks of 10 000 with a flush after each series).
+RRD_CHUNK_STEPS = 10_000
+
+
+#: Line strips (trails, circles, ellipses: tens of points each) sent at a time.
+RRD_CHUNK_STRIPS = 200
+
+
+def _send(rec: rr.RecordingStream, path: str, t_s: np.ndarray, columns, chunk: int = RRD_CHUNK_STEPS) -> None:
+    """Send a time series in chunks, then flush.
+
+    Args:
+        rec: the recording.
+        path: the entity.
+        t_s: (K,) its times [s].
+        columns: a function of a slice of the K steps giving that chunk's component columns.
+        chunk: instants per call.
+    """
+    for k0 in range(0, len(t_s), chunk):
+        window = slice(k0, k0 + chunk)
+        rec.send_columns(path, indexes=[rr.TimeColumn("sim_time", duration=t_s[window])], columns=columns(window))
+    rec.flush()
+
+
+def _strips(strips: list[np.ndarray]):
+    """Line-strip columns of one strip per instant."""
+    return rr.LineStrips2D.columns(strips=strips).partition([1] * len(strips))
+
+
+def _scalars(rec: rr.RecordingStream, t_s: np.ndarray, path: str, values: np.ndarray,
              colour: list[int] | None = None, width: float = 1.5) -> None:
     """A scalar series, drawn as a line of the given colour (Rerun's own palette without one)."""
-    rec.send_columns(path, indexes=[t], columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)))
+    values = np.asarray(values, dtype=float)
+    _send(rec, path, t_s, lambda w: rr.Scalars.columns(scalars=values[w]))
     if colour is not None:
         rec.log(path, rr.SeriesLines(colors=[colour], widths=[width]), static=True)
 
@@ -137,10 +169,9 @@ def _ellipse(centre_ne: np.ndarray, cov_ne: np.ndarray, k_sigma: float = 2.0) ->
     return _display(pts[:, 0], pts[:, 1])
 
 
-def _log_world(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn, slow: np.ndarray) -> None:
+def _log_world(rec: rr.RecordingStream, res: RunResult, t: np.ndarray, slow: np.ndarray) -> None:
     """The 2D picture: paths, vehicles with headings and trails, circle, current."""
     pose = res.pose_ned
-    t_slow = rr.TimeColumn("sim_time", duration=res.t_s[slow])
     trail_steps = max(1, int(round(TRAIL_S / res.dt_s))) if len(res.t_s) > 1 else 1
     (x_lo, x_hi), (y_lo, y_hi) = scene_bounds(res)
     arrow_m = max(HEADING_ARROW_M, HEADING_ARROW_SHARE * max(x_hi - x_lo, y_hi - y_lo))
@@ -152,17 +183,16 @@ def _log_world(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn, slow: 
             rec.log(f"world/paths/{name}", rr.LineStrips2D([_display(pts[:, 0], pts[:, 1])],
                                                            colors=[[*colour, 110]], radii=[0.15]), static=True)
         xy = _display(pose[:, j, 0], pose[:, j, 1])
-        rec.send_columns(f"world/vehicles/{name}", indexes=[t], columns=rr.Points2D.columns(positions=xy))
+        _send(rec, f"world/vehicles/{name}", t, lambda w, xy=xy: rr.Points2D.columns(positions=xy[w]))
         rec.log(f"world/vehicles/{name}", rr.Points2D.from_fields(colors=[colour], radii=[rr.Radius.ui_points(6.0)],
                                                                   labels=[name], show_labels=[True]), static=True)
         psi = pose[:, j, 2]
         arrows = arrow_m * np.stack([np.sin(psi), -np.cos(psi)], axis=1)
-        rec.send_columns(f"world/headings/{name}", indexes=[t],
-                         columns=rr.Arrows2D.columns(origins=xy, vectors=arrows))
+        _send(rec, f"world/headings/{name}", t,
+              lambda w, xy=xy, arrows=arrows: rr.Arrows2D.columns(origins=xy[w], vectors=arrows[w]))
         rec.log(f"world/headings/{name}", rr.Arrows2D.from_fields(colors=[colour], radii=[0.25]), static=True)
         trails = [xy[max(0, k - trail_steps):k + 1:stride] for k in slow]
-        rec.send_columns(f"world/trails/{name}", indexes=[t_slow],
-                         columns=rr.LineStrips2D.columns(strips=trails).partition([1] * len(trails)))
+        _send(rec, f"world/trails/{name}", t[slow], lambda w, trails=trails: _strips(trails[w]), RRD_CHUNK_STRIPS)
         rec.log(f"world/trails/{name}", rr.LineStrips2D.from_fields(colors=[[*colour, 160]], radii=[0.12]),
                 static=True)
     c, setup = res.control, res.scenario.formation
@@ -170,8 +200,7 @@ def _log_world(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn, slow: 
         a = np.linspace(0.0, 2 * math.pi, CIRCLE_POINTS)
         ring = setup.asv_radius * np.stack([np.cos(a), np.sin(a)], axis=1)
         strips = [_display(*(c["frame_xy"][k] + ring).T) for k in slow]
-        rec.send_columns("world/circle", indexes=[t_slow],
-                         columns=rr.LineStrips2D.columns(strips=strips).partition([1] * len(strips)))
+        _send(rec, "world/circle", t[slow], lambda w: _strips(strips[w]), RRD_CHUNK_STRIPS)
         rec.log("world/circle", rr.LineStrips2D.from_fields(colors=[CIRCLE_COLOUR], radii=[0.15],
                                                             labels=["moving circle"]), static=True)
     current = res.current_ned[slow]
@@ -179,16 +208,17 @@ def _log_world(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn, slow: 
     corner = np.array([x_lo + 0.08 * (x_hi - x_lo), y_lo + 0.12 * (y_hi - y_lo)])  # top left, inside
     speed = np.hypot(current[:, 0], current[:, 1])
     scale = 10.0 / max(float(np.max(speed)), 0.05)  # the largest current draws 10 m long
-    rec.send_columns("world/current", indexes=[t_slow], columns=rr.Arrows2D.columns(
-        origins=np.repeat(corner[None, :], len(slow), axis=0), vectors=scale * _display(current[:, 0], current[:, 1]),
-        labels=[f"current {v:.2f} m/s" for v in speed]))
+    origins = np.repeat(corner[None, :], len(slow), axis=0)
+    vectors = scale * _display(current[:, 0], current[:, 1])
+    labels = [f"current {v:.2f} m/s" for v in speed]
+    _send(rec, "world/current", t[slow],
+          lambda w: rr.Arrows2D.columns(origins=origins[w], vectors=vectors[w], labels=labels[w]))
     rec.log("world/current", rr.Arrows2D.from_fields(colors=[[120, 200, 255]], radii=[0.3], show_labels=[True]),
             static=True)
 
 
-def _log_filters(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn, slow: np.ndarray) -> None:
+def _log_filters(rec: rr.RecordingStream, res: RunResult, t: np.ndarray, slow: np.ndarray) -> None:
     """Estimates, 2-sigma ellipses, errors and ranges of the EKFs and CKFs."""
-    t_slow = rr.TimeColumn("sim_time", duration=res.t_s[slow])
     auv_names = res.scenario.formation.vehicle_names()[0]
     for kind in ("ekf", "ckf"):
         rows = res.control.get(kind)
@@ -199,14 +229,13 @@ def _log_filters(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn, slow
         cov = rows[:, :, 4:].reshape(len(res.t_s), -1, 4, 4)[:, :, :2, :2]
         for i, name in enumerate(auv_names):
             colour = vehicle_colour(i)
-            rec.send_columns(f"world/{kind}/{name}", indexes=[t],
-                             columns=rr.Points2D.columns(positions=_display(x[:, i, 0], x[:, i, 1])))
+            estimate = _display(x[:, i, 0], x[:, i, 1])
+            _send(rec, f"world/{kind}/{name}", t, lambda w, e=estimate: rr.Points2D.columns(positions=e[w]))
             shade = [int(0.5 * c + (0 if kind == "ekf" else 127)) for c in colour]  # darker EKF, lighter CKF
             rec.log(f"world/{kind}/{name}", rr.Points2D.from_fields(
                 colors=[shade], radii=[rr.Radius.ui_points(4.0 if kind == "ekf" else 3.0)]), static=True)
             ellipses = [_ellipse(x[k, i, :2], cov[k, i]) for k in slow]
-            rec.send_columns(f"world/{kind}_ellipse/{name}", indexes=[t_slow],
-                             columns=rr.LineStrips2D.columns(strips=ellipses).partition([1] * len(ellipses)))
+            _send(rec, f"world/{kind}_ellipse/{name}", t[slow], lambda w, e=ellipses: _strips(e[w]), RRD_CHUNK_STRIPS)
             rec.log(f"world/{kind}_ellipse/{name}",
                     rr.LineStrips2D.from_fields(colors=[[*colour, 140]], radii=[0.08]), static=True)
             _scalars(rec, t, f"plots/filter_error/{kind}/{name}", err[:, i], colour, 1.5 if kind == "ekf" else 0.8)
@@ -230,7 +259,7 @@ def _log_filters(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn, slow
             rec.log(f"world/ranges/{name}", rr.Clear(recursive=False))
 
 
-def _log_plots(rec: rr.RecordingStream, res: RunResult, t: rr.TimeColumn) -> None:
+def _log_plots(rec: rr.RecordingStream, res: RunResult, t: np.ndarray) -> None:
     """Every per-vehicle time series, the coordination errors and the broadcasts."""
     n = len(res.vehicles)
     cross = cross_track_series(res)
@@ -308,7 +337,7 @@ def write_rrd(res: RunResult, path: str | os.PathLike) -> Path:
     rid = f"{res.scenario.name}-{res.mode.value}-seed{s.seed}"
     rec = rr.RecordingStream("medusa-sim", recording_id=rid)
     rec.save(str(path))
-    t = rr.TimeColumn("sim_time", duration=res.t_s)
+    t = res.t_s
     stride = max(1, int(round(SLOW_PERIOD_S / res.dt_s))) if len(res.t_s) > 1 else 1
     slow = np.arange(0, len(res.t_s), stride)
     _log_world(rec, res, t, slow)

@@ -38,7 +38,7 @@ import numpy as np
 
 from controllers.errors import ConfigError
 from medusa_sim.output.metrics import compute
-from medusa_sim.output.outputs import check_writable, write_atomically
+from medusa_sim.output.outputs import check_writable, staged_folder, write_files
 from medusa_sim.output.verdict import VERDICTS
 from medusa_sim.sim.scenario import Scenario, simulate
 
@@ -323,9 +323,19 @@ def sweep(tasks: list[tuple[dict, Scenario]], params: list[Param], out_dir: str 
 
     Returns:
         The files written.
+
+    Raises:
+        ConfigError: an unknown metric, jobs below 1, or every run failed (then nothing is
+            written; the first failure is named).
     """
+    if polar_metric not in ROW_METRICS:
+        raise ConfigError(f"sweep: --metric {polar_metric!r}: expected one of {list(ROW_METRICS)}")
+    if jobs < 1:
+        raise ConfigError(f"sweep: --jobs {jobs}: at least 1")
     check_writable(out_dir)
     rows = run_grid(tasks, mode, jobs)
+    if not any(r["ok"] for r in rows):
+        raise ConfigError(f"sweep: all {len(rows)} runs failed; the first with {rows[0]['params']}: {rows[0]['error']}")
     vehicles = sorted({v for r in rows for v in (r.get("verdicts") or {})})
     files = {
         "sweep.csv": lambda p: _table(rows, params, vehicles, p),
@@ -338,4 +348,6 @@ def sweep(tasks: list[tuple[dict, Scenario]], params: list[Param], out_dir: str 
         dirs = list(next(p for p in params if p.name == "current.direction_deg").values)
         files["heatmap.png"] = lambda p: _polar(rows, speeds, dirs, polar_metric,
                                                 f"{title}: current speed (radius) and direction", p)
-    return write_atomically(out_dir, files)
+    with staged_folder(out_dir) as stage:
+        written = write_files(stage, files)
+    return [Path(out_dir) / name for name in written]

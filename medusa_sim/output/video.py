@@ -99,18 +99,48 @@ def video_data(res: RunResult) -> VideoData:
                      res.scenario.formation.asv_radius, res.current_ned, estimates)
 
 
+#: Rows of an array written to scenario.json at a time (bounds the text held in memory).
+JSON_CHUNK_ROWS = 8_192
+
+
+def _json_array(fh, a: np.ndarray | None) -> None:
+    """Write an array as a JSON nested list at mm (mm/s) precision, JSON_CHUNK_ROWS rows at a time."""
+    if a is None:
+        fh.write("null")
+        return
+    a = np.asarray(a, dtype=float)
+    fh.write("[")
+    for k0 in range(0, len(a), JSON_CHUNK_ROWS):
+        fh.write(("," if k0 else "") + json.dumps(np.round(a[k0:k0 + JSON_CHUNK_ROWS], 3).tolist())[1:-1])
+    fh.write("]")
+
+
 def write_scenario_json(data: VideoData, path: Path) -> None:
     """scenario.json: the resolved geometry a video of the run folder draws (paths, the moving
-    circle, the current, the filters' estimates; mm and mm/s precision)."""
-    def arr(a: np.ndarray | None):
-        return None if a is None else np.round(np.asarray(a, dtype=float), 3).tolist()
+    circle, the current, the filters' estimates; mm and mm/s precision), its per-step arrays
+    written in chunks so that the memory it takes stays bounded whatever the duration."""
+    def arrays(fh, named: dict[str, np.ndarray]) -> None:
+        fh.write("{")
+        for i, (key, value) in enumerate(named.items()):
+            fh.write(("," if i else "") + json.dumps(key) + ":")
+            _json_array(fh, value)
+        fh.write("}")
 
-    path.write_text(json.dumps({
-        "names": data.names, "roles": data.roles, "paths": {k: arr(v) for k, v in data.paths.items()},
-        "circle": None if data.circle_xy is None else {"radius_m": data.circle_radius_m,
-                                                       "centre_ned": arr(data.circle_xy)},
-        "current_ned": arr(data.current_ned), "estimates": {k: arr(v) for k, v in data.estimates.items()},
-    }) + "\n")
+    with path.open("w") as fh:
+        fh.write(f'{{"names":{json.dumps(data.names)},"roles":{json.dumps(data.roles)},"paths":')
+        arrays(fh, data.paths)
+        fh.write(',"circle":')
+        if data.circle_xy is None:
+            fh.write("null")
+        else:
+            fh.write(f'{{"radius_m":{json.dumps(data.circle_radius_m)},"centre_ned":')
+            _json_array(fh, data.circle_xy)
+            fh.write("}")
+        fh.write(',"current_ned":')
+        _json_array(fh, data.current_ned)
+        fh.write(',"estimates":')
+        arrays(fh, data.estimates)
+        fh.write("}\n")
 
 
 @functools.lru_cache(maxsize=8)

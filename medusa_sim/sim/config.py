@@ -106,10 +106,11 @@ unknown one is an error naming it. Units are in the names; angles are in degrees
     assumed_delay_s = 0.345        # the predictor's thruster delay (default: the MJCF's)
     [[faults]]
     vehicle = "auv1"
-    thruster = "port"
+    thruster = "port"              # or "stbd" | "both"
     t_start_s = 100.0
-    kind = "loss"                  # or "stuck"
-    fraction = 0.5
+    t_end_s = 300.0                # optional: the thruster heals then (default: never)
+    kind = "loss"                  # or "stuck" (stuck_thrust_n = N, default: what it gives then)
+    fraction = 0.5                 # kinematic runs take only motors off: both, loss, 1.0
 """
 
 from __future__ import annotations
@@ -392,15 +393,18 @@ def make_current(where: str, spec: dict[str, Any], seed: int) -> Current:
 def _fault(where: str, i: int, spec: Any) -> ThrusterFault:
     if not isinstance(spec, dict):
         raise ConfigError(f"{where}.faults[{i}] must be a table")
-    _no_unknown(f"{where}.faults[{i}]", spec, {"vehicle", "thruster", "t_start_s", "kind", "fraction",
-                                               "stuck_thrust_n"})
+    w = f"{where}.faults[{i}]"
+    _no_unknown(w, spec, {"vehicle", "thruster", "t_start_s", "t_end_s", "kind", "fraction", "stuck_thrust_n"})
     try:
+        for key in ("vehicle", "thruster", "kind"):
+            if key in spec and not isinstance(spec[key], str):
+                raise ConfigError(f"{w}.{key} = {spec[key]!r} must be a string")
         stuck = spec.get("stuck_thrust_n")
-        return ThrusterFault(spec["vehicle"], spec["thruster"], _number(f"{where}.faults[{i}].t_start_s",
-                                                                        spec["t_start_s"]),
-                             spec.get("kind", "loss"),
-                             _number(f"{where}.faults[{i}].fraction", spec.get("fraction", 1.0)),
-                             None if stuck is None else _number(f"{where}.faults[{i}].stuck_thrust_n", stuck))
+        end = spec.get("t_end_s")
+        return ThrusterFault(spec["vehicle"], spec["thruster"], _number(f"{w}.t_start_s", spec["t_start_s"]),
+                             spec.get("kind", "loss"), _number(f"{w}.fraction", spec.get("fraction", 1.0)),
+                             None if stuck is None else _number(f"{w}.stuck_thrust_n", stuck),
+                             math.inf if end is None else _number(f"{w}.t_end_s", end))
     except KeyError as exc:
         raise ConfigError(f"{where}.faults[{i}]: missing field {exc.args[0]!r}") from None
     except ConfigError as exc:

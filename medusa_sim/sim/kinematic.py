@@ -20,6 +20,7 @@ from controllers.kinematics import TurnRateLimit
 from medusa_sim.sim.loop import PlantStep
 from medusa_sim.sim.sensors import SensorSuite, SensorTruth
 from medusa_sim.vehicle.currents import Current
+from medusa_sim.vehicle.thrusters import ThrusterFault
 
 
 class KinematicPlant:
@@ -162,7 +163,10 @@ def _unicycle_step_kernel(pose, v, omega, kinds, limits, cx, cy, dt, euler, wate
 class KinematicAdapter:
     """The kinematic plant behind the loop's :class:`medusa_sim.sim.loop.Plant` protocol.
 
-    The controllers see the unicycles' poses themselves; the sensors sample the truth.
+    The controllers see the unicycles' poses themselves; the sensors sample the truth. A
+    motors-off fault (both thrusters, total loss: :attr:`ThrusterFault.motors_off`) stops its
+    unicycle over its window: no speed through the water and no turn, so it drifts with the
+    current and its DVL reads zero; a unicycle has no thrusters for any other fault.
 
     Attributes:
         vehicles: the vehicles, in row order.
@@ -172,8 +176,14 @@ class KinematicAdapter:
 
     def __init__(self, vehicles: tuple[VehicleInfo, ...], start_poses: np.ndarray,
                  limits: list[TurnRateLimit], dt_s: float, method: str, current: Current,
-                 sensors: SensorSuite) -> None:
+                 sensors: SensorSuite, faults: tuple[ThrusterFault, ...] = ()) -> None:
+        """Fit the plant.
+
+        Raises:
+            ConfigError: a fault other than motors off, or on a vehicle that does not exist.
+        """
         self.vehicles, self.dt_s = vehicles, dt_s
+        self.outages = motor_outages(vehicles, faults, dt_s)
         self.current, self.sensors = current, sensors
         self.plant = KinematicPlant(start_poses, limits, current.sample(0.0)[0], method)
         self._velocity = np.zeros((len(vehicles), 2))  # over ground, over the last step
@@ -198,16 +208,25 @@ class KinematicAdapter:
         if not self.current.is_constant or self._k == 0:
             self.plant.current_ned = np.asarray(self.current.sample(t)[0], dtype=float)
         current = self.plant.current_ned
-        self._yaw_rate = self.plant.step(commands.surge_mps, commands.yaw_rate_radps, self.dt_s)
+        surge, yaw_rate = commands.surge_mps, commands.yaw_rate_radps
+        if self.outages:
+            stopped = [row for row, k0, k1 in self.outages if k0 <= self._k < k1]
+            if stopped:
+                surge, yaw_rate = surge.copy(), yaw_rate.copy()
+                surge[stopped], yaw_rate[stopped] = 0.0, 0.0
+        self._yaw_rate = self.plant.step(surge, yaw_rate, self.dt_s)
         self._k += 1
         self._velocity = self.plant.water_velocity_ned + current
         return PlantStep(start, self._yaw_rate, current)
 
     def finish(self, series: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The unicycle's body velocity: through the water the commanded speed and the applied
-        turn rate, no sway; over ground that plus the current in the body frame. No thrusters."""
+        turn rate (zero while its motors are off), no sway; over ground that plus the current in the
+        body frame. No thrusters."""
         k, n = series["pose_ned"].shape[:2]
         nu_r = np.stack([series["surge_cmd_mps"], np.zeros((k, n)), series["yaw_rate_ref_radps"]], axis=2)
+        for row, k0, k1 in self.outages:
+            nu_r[k0:k1, row, 0] = 0.0  # motors off: no speed through the water
         psi = series["pose_ned"][..., 2]
         vc = series["current_ned"][:, None, :]
         c, s = np.cos(psi), np.sin(psi)
@@ -216,3 +235,25 @@ class KinematicAdapter:
         nu[..., 1] += -s * vc[..., 0] + c * vc[..., 1]
         return {**series, "nu_r_body": nu_r, "nu_body": nu, "thrust_n": np.full((k, n, 2), math.nan),
                 "saturated": np.zeros((k, n), dtype=bool), "power_w": np.full((k, n), math.nan)}
+
+
+def motor_outages(vehicles: tuple[VehicleInfo, ...], faults: tuple[ThrusterFault, ...],
+                  dt_s: float) -> list[tuple[int, int, int]]:
+    """The control steps [k0, k1) of each motors-off fault, by vehicle row (a fault starts and
+    ends on the control step nearest to its times, as the MuJoCo plant's do on its physics steps).
+
+    Raises:
+        ConfigError: a fault a unicycle cannot have, or an unknown vehicle, naming it.
+    """
+    names = [v.name for v in vehicles]
+    out = []
+    for f in faults:
+        if f.vehicle not in names:
+            raise ConfigError(f"fault.vehicle = {f.vehicle!r} is not in the scenario {names}")
+        if not f.motors_off:
+            raise ConfigError(f"fault on {f.vehicle} ({f.thruster}, {f.kind}): a kinematic run has no thrusters; "
+                              "only motors off (thruster = both, kind = loss, fraction = 1) stops a unicycle, "
+                              "other faults need --mode dynamic")
+        k1 = math.inf if math.isinf(f.t_end_s) else math.floor(f.t_end_s / dt_s + 0.5)
+        out.append((names.index(f.vehicle), math.floor(f.t_start_s / dt_s + 0.5), k1))
+    return out

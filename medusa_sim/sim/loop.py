@@ -157,27 +157,56 @@ class RunResult:
         return math.inf if last == len(self.t_s) - 1 else float(self.t_s[last + 1])
 
 
+#: Most memory a run's records may take [bytes]. Writing the outputs takes about as much again
+#: on top of the ~0.45 GB the libraries take (measured: 10 000 s of dynamic cpf peaks at 0.50 GB,
+#: 100 000 s of kinematic cpf, 0.67 GB of records, at 1.36 GB), so 4 GiB keeps a run within a
+#: 16 GB machine.
+MAX_RECORD_BYTES = 4 * 2**30
+
+
+class _Budget:
+    """The bytes the records of one run take, against MAX_RECORD_BYTES."""
+
+    def __init__(self, n_steps: int, dt_s: float, limit: int = MAX_RECORD_BYTES) -> None:
+        self.n_steps, self.dt_s, self.limit, self.per_step = n_steps, dt_s, limit, 0
+
+    def take(self, per_step: int) -> None:
+        """Add a recorder's bytes per step.
+
+        Raises:
+            ConfigError: the run's records would not fit, with the duration that would.
+        """
+        self.per_step += per_step
+        need = self.per_step * self.n_steps
+        if need > self.limit:
+            fit = self.limit // self.per_step
+            raise ConfigError(f"duration: {self.n_steps} control steps of {self.dt_s:g} s need {need / 1e9:.1f} GB "
+                              f"of records ({self.per_step} bytes a step); at most {self.limit / 1e9:.1f} GB fit "
+                              f"({fit} steps, {fit * self.dt_s:.0f} s)")
+
+
 class _Recorder:
     """(K, ...) arrays, one per field of a NamedTuple record, allocated at the first write (a
-    field None there is not recorded), then written row by row."""
+    field None there is not recorded) once the budget has room for them, then written row by row."""
 
-    def __init__(self, n_steps: int, names: tuple[str, ...] | None = None) -> None:
-        self.n, self.names = n_steps, names
+    def __init__(self, n_steps: int, budget: _Budget, names: tuple[str, ...] | None = None) -> None:
+        self.n, self.budget, self.names = n_steps, budget, names
         self.series: dict[str, np.ndarray] = {}
         self._rows: list[np.ndarray | None] | None = None
 
     def write(self, k: int, record: NamedTuple) -> None:
         if self._rows is None:
+            values = [None if value is None else np.asarray(value) for value in record]
+            self.budget.take(sum(v.nbytes for v in values if v is not None))
             self._rows = [self._allocate(name, value) for name, value in
-                          zip(self.names or record._fields, record, strict=True)]
+                          zip(self.names or record._fields, values, strict=True)]
         for rows, value in zip(self._rows, record, strict=True):
             if rows is not None:
                 rows[k] = value
 
-    def _allocate(self, name: str, value) -> np.ndarray | None:
+    def _allocate(self, name: str, value: np.ndarray | None) -> np.ndarray | None:
         if value is None:
             return None
-        value = np.asarray(value)
         if value.dtype == np.bool_:
             fill = False
         elif np.issubdtype(value.dtype, np.integer):
@@ -205,14 +234,16 @@ def run_loop(plant: Plant, controller: Controller, n_steps: int, progress=None) 
         (plant and command series, controller telemetry series, wall-clock seconds).
 
     Raises:
-        ConfigError: a command of the wrong shape or not finite, naming the vehicle and time.
+        ConfigError: a command of the wrong shape or not finite, naming the vehicle and time; or
+            records that would take more than MAX_RECORD_BYTES (at the first step).
     """
     dt = plant.dt_s
     vehicles = plant.vehicles
     steered_by_heading = heading_rows(vehicles)
     wall = time.perf_counter()
-    plant_rec, ctl_rec = _Recorder(n_steps), _Recorder(n_steps)
-    cmd_rec = _Recorder(n_steps, COMMAND_SERIES)
+    budget = _Budget(n_steps, dt)
+    plant_rec, ctl_rec = _Recorder(n_steps, budget), _Recorder(n_steps, budget)
+    cmd_rec = _Recorder(n_steps, budget, COMMAND_SERIES)
     first = plant.measure(0)
     controller.reset(vehicles, dt, first)
     m = first

@@ -39,7 +39,7 @@ class Scenario:
         formation: vehicles, paths, laws, networks and filters.
         sensors: the sensors fitted and the noise they draw.
         current: the current (None: the constant ``formation.current_ned``).
-        faults: thruster faults (dynamic mode).
+        faults: thruster faults (dynamic mode; a kinematic run takes motors-off faults only).
         dynamics: what a dynamic run feeds the controllers (the angle, latency compensation).
     """
 
@@ -140,10 +140,12 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
         control_period_s: the control period instead of the mode's default [s].
 
     Returns:
-        The run, as plain data.
+        The run, as plain data. A faulty scenario run with its own controller is run again
+        without its faults: that plan's gamma is ``events["fault_free_gamma"]`` (the metrics'
+        progress and mission time lost).
 
     Raises:
-        ConfigError: an unknown mode, faults in kinematic mode, a bad command.
+        ConfigError: an unknown mode, a fault the kinematic plant cannot have, a bad command.
         DivergenceError: the dynamic state became non-finite (naming the vehicle and time).
     """
     mode = Mode.parse(mode)
@@ -161,9 +163,7 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
     limits: list[TurnRateLimit] = [setup.auv_limit] * len(auv_rows) + [setup.asv_limit] * len(asv_rows)
     current = scenario.current_field()
     if mode is Mode.KINEMATIC:
-        if scenario.faults:
-            raise ConfigError(f"{scenario.name}: thruster faults apply to dynamic runs only")
-        plant = KinematicAdapter(vehicles, starts, limits, dt, setup.method, current, sensors)
+        plant = KinematicAdapter(vehicles, starts, limits, dt, setup.method, current, sensors, scenario.faults)
     else:
         plant = MujocoAdapter(vehicles, starts, limits, dt, current, sensors, scenario.faults, scenario.dynamics)
     ctl = controller if controller is not None else scenario.default_controller()
@@ -171,6 +171,9 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
     events = {}
     if hasattr(ctl, "deliveries"):
         events["deliveries_auv"] = ctl.deliveries()
+    if scenario.faults and controller is None and "gamma" in control:
+        plan = simulate(replace(scenario, faults=()), mode, control_period_s=control_period_s)
+        events["fault_free_gamma"] = plan.control["gamma"]  # the plan a faulty run's progress is measured against
     paths = tuple(setup.auv_paths) + (None,) * len(asv_rows)
     return RunResult(scenario, mode, vehicles, paths, np.arange(n_steps) * dt, control=control,
                      events=events, wall_s=wall, **series)

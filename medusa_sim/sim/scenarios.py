@@ -23,6 +23,7 @@ from medusa_sim.sim.dynamic import DynamicSetup
 from medusa_sim.sim.scenario import Scenario
 from medusa_sim.sim.sensors import SensorSetup
 from medusa_sim.vehicle.currents import ConstantCurrent
+from medusa_sim.vehicle.thrusters import ThrusterFault
 
 SCENARIOS: dict[str, Callable[..., Scenario]] = {}
 
@@ -246,6 +247,21 @@ def cmfc_filters() -> Scenario:
     setup = _cmfc_setup(name="cmfc_filters", asv_radius=18.0, asv_speeds=(0.5, 0.5), asv_gains=(0.4, 0.4),
                         filters=FilterSetup(ckf=True, navigate_on_ckf=True, fixes_only_within_th=True))
     return Scenario(setup, SensorSetup(**{**THESIS_RANGES.__dict__, "dvl": True, "dvl_std_mps": 0.1}))
+
+
+@register("cmfc_filters_motor_loss")
+def cmfc_filters_motor_loss() -> Scenario:
+    """The thesis code's extreme case ("Extreme cases" commits, SPEC section 7): cmfc_filters with
+    the trackers on R 20 circles, t_h = 0.01, and AUV 1's motors off from 500 to 700 s (both
+    thrusters, total loss; a kinematic run stops the unicycle). The thesis code's DVL kept
+    reporting the commanded speed while the AUV stood still, so its CKF diverged; here the DVL
+    measures the vehicle, and the formation, the filters and the stalled AUV recover after 700 s.
+    1000 s, as cmfc_filters."""
+    base = cmfc_filters()
+    setup = replace(base.formation, name="cmfc_filters_motor_loss", asv_radius=20.0,
+                    filters=replace(base.formation.filters, t_h=0.01))
+    motors_off = ThrusterFault("auv1", "both", 500.0, "loss", 1.0, t_end_s=700.0)
+    return replace(base, formation=setup, faults=(motors_off,))
 
 
 @register("survey")

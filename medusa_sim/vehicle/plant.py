@@ -102,6 +102,9 @@ class MujocoPlant:
         self._act = self.data.act.reshape(n, 2)
         self._gain = self.model.actuator_gainprm[:, 0].reshape(n, 2)
         self._faults = sorted(self._check_faults(faults), key=lambda f: f.t_start_s)
+        # the instants where a fault starts or ends: the thrusters' state is rebuilt at each
+        self._fault_events = sorted({t for f in self._faults for t in (f.t_start_s, f.t_end_s)
+                                     if math.isfinite(t)})
         self._thr = [p.thruster for p in scene.params]
         self._max_n = np.array([[tp.max_thrust_n] for tp in self._thr])
         self._dead_n = np.array([[float(percent_to_thrust(np.array(tp.dead_zone_pct), tp))] for tp in self._thr])
@@ -139,7 +142,8 @@ class MujocoPlant:
         self._stuck = np.zeros((self._n, 2), dtype=bool)
         self._any_stuck = False
         self._stuck_value = np.zeros((self._n, 2))
-        self._next_fault = 0
+        self._next_event = 0
+        self._held_n: dict[int, float] = {}  # a stuck fault's thrust, fixed when it starts
         self._f_prev: np.ndarray | None = None
         self._f_buf = (np.zeros((self._n, 3)), np.zeros((self._n, 3)))  # alternate: now / previous
         self._f_idx = 0
@@ -293,11 +297,13 @@ class MujocoPlant:
             DivergenceError: a state became non-finite or MuJoCo reported a divergence.
         """
         t = float(self.data.time)
-        # A fault starts on the physics step nearest to its start time.
+        # A fault starts (and ends) on the physics step nearest to its start (end) time.
         t_fault = t + 0.5 * self.dt
-        while self._next_fault < len(self._faults) and self._faults[self._next_fault].t_start_s <= t_fault:
-            self._activate(self._faults[self._next_fault])
-            self._next_fault += 1
+        events = self._fault_events
+        if self._next_event < len(events) and events[self._next_event] <= t_fault:
+            while self._next_event < len(events) and events[self._next_event] <= t_fault:
+                self._next_event += 1
+            self._apply_faults(t_fault)
         for line, ix in self._delay_groups:
             self._ctrl[ix] = line.average(t, t + self.dt).reshape(-1, 2)
         if self._any_stuck:
@@ -338,15 +344,27 @@ class MujocoPlant:
         k = int(np.argwhere(~np.isfinite(values))[0][0])
         raise DivergenceError(self.names[k], self.t_s, detail)
 
-    def _activate(self, fault: ThrusterFault) -> None:
-        k, j = self.names.index(fault.vehicle), THRUSTERS.index(fault.thruster)
-        if fault.kind == "loss":
-            self._gain[k, j] = 1.0 - fault.fraction
-        else:
-            self._stuck[k, j] = True
-            self._any_stuck = True
-            held = self._act[k, j] if fault.stuck_thrust_n is None else fault.stuck_thrust_n
-            self._stuck_value[k, j] = held
+    def _apply_faults(self, t_s: float) -> None:
+        """The thrusters' gains and stuck values from the faults active at time t: a gain is the
+        product of the remaining fractions of its active losses; the latest active stuck fault
+        holds its thruster (at the thrust delivered when it started, unless it names one)."""
+        self._gain[:] = 1.0
+        self._stuck[:] = False
+        for i, fault in enumerate(self._faults):
+            if not fault.active(t_s):
+                continue
+            k = self.names.index(fault.vehicle)
+            for j in fault.thruster_indices:
+                if fault.kind == "loss":
+                    self._gain[k, j] *= 1.0 - fault.fraction
+                    continue
+                key = 2 * i + j
+                if key not in self._held_n:
+                    self._held_n[key] = (float(self._act[k, j]) if fault.stuck_thrust_n is None
+                                         else fault.stuck_thrust_n)
+                self._stuck[k, j] = True
+                self._stuck_value[k, j] = self._held_n[key]
+        self._any_stuck = bool(self._stuck.any())
 
     def run_until(self, t_end_s: float) -> None:
         """Step until the simulation time reaches t_end (to within half a step).

@@ -25,6 +25,17 @@ COMMAND_COLUMNS = {
 }
 TRAJECTORY_COLUMNS = ("t_s", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps",
                       "thrust_port_n", "thrust_stbd_n")
+#: Largest physics step a replay takes [s]. Measured on examples/turn_in_current.csv (100 s,
+#: 0.2 m/s current) against a 1 ms reference: 1.2 mm / 1e-4 rad at 0.01 s, 31 mm / 3e-3 rad at
+#: 0.05 s, 0.47 m / 0.04 rad at 0.2 s (second order: the hydrodynamic force is held over the
+#: step), and the thruster lag (tau 0.14 s, integrated by RK4) diverges beyond 2.78 tau = 0.39 s,
+#: where delivered thrust overshot its limit. Below the bound the lag's RK4 step is a convex
+#: blend of the old thrust and the command, so delivered thrust never exceeds the limit.
+MAX_TIMESTEP_S = 0.05
+#: Smallest physics step [s] (below it the step count, not accuracy, is what grows).
+MIN_TIMESTEP_S = 1e-4
+#: Most physics steps one replay records (the trajectory is held in memory: 9 floats a step).
+MAX_REPLAY_STEPS = 2_500_000
 
 
 @dataclass(frozen=True)
@@ -73,10 +84,14 @@ def read_commands(path: str | os.PathLike) -> CommandTable:
     """
     path = Path(path)
     try:
-        with path.open(newline="") as fh:
+        with path.open(newline="", encoding="utf-8") as fh:
             rows = list(csv.reader(fh))
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read commands ({exc.strerror})") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text ({exc.reason})") from None
+    except csv.Error as exc:
+        raise ConfigError(f"{path}: not a CSV file ({exc})") from None
     if not rows:
         raise ConfigError(f"{path}: empty file, expected a header row")
     header = [h.strip() for h in rows[0]]
@@ -131,12 +146,22 @@ def replay(
 
     Returns:
         The trajectory, one row per physics step including t = 0.
+
+    Raises:
+        ConfigError: a timestep outside [MIN_TIMESTEP_S, MAX_TIMESTEP_S], or more than
+            MAX_REPLAY_STEPS steps.
     """
+    if timestep_s is not None and not MIN_TIMESTEP_S <= timestep_s <= MAX_TIMESTEP_S:
+        raise ConfigError(f"--timestep = {timestep_s} s: expected {MIN_TIMESTEP_S} to {MAX_TIMESTEP_S} s (above it "
+                          "the replay loses accuracy and the thruster lag's integration diverges)")
     base = spec if spec is not None else VehicleSpec("medusa")
     spec = replace(base, start_pose=tuple(initial_pose), start_velocity=tuple(initial_nu))
     plant = MujocoPlant(build_scene([spec], timestep_s=timestep_s), current=current)
     dt = plant.dt
     n_steps = int(math.ceil(commands.t_s[-1] / dt - 1e-9))
+    if n_steps > MAX_REPLAY_STEPS:
+        raise ConfigError(f"replay: the commands last {commands.t_s[-1]:g} s, {n_steps} physics steps of {dt:g} s; "
+                          f"at most {MAX_REPLAY_STEPS} ({MAX_REPLAY_STEPS * dt:g} s) fit in memory")
     out = np.empty((n_steps + 1, len(TRAJECTORY_COLUMNS)))
     send = plant.command_thrust if commands.unit == "n" else plant.command_percent
     j, n_cmd = 0, len(commands.t_s)
@@ -158,6 +183,23 @@ def _record(plant: MujocoPlant, row: np.ndarray) -> None:
     row[7:9] = plant.thrust_n[0]
 
 
+def check_output_file(path: str | os.PathLike) -> Path:
+    """The trajectory CSV's path, checked before a replay runs.
+
+    Raises:
+        ConfigError: an empty name, an existing folder, or a folder that cannot be written.
+    """
+    from medusa_sim.output.outputs import check_writable
+
+    if not str(path).strip():
+        raise ConfigError("--out '': give the trajectory CSV's file name")
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"--out {path}: is a folder; give the trajectory CSV's file name")
+    check_writable(path.parent)
+    return path
+
+
 def write_trajectory(path: str | os.PathLike, traj: Trajectory) -> Path:
     """Write a trajectory CSV, all or nothing (:func:`medusa_sim.output.outputs.write_atomically`).
 
@@ -173,7 +215,7 @@ def write_trajectory(path: str | os.PathLike, traj: Trajectory) -> Path:
     """
     from medusa_sim.output.outputs import write_atomically
 
-    path = Path(path)
+    path = check_output_file(path)
 
     def write(p: Path) -> None:
         with p.open("w", newline="") as fh:

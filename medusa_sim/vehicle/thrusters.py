@@ -86,12 +86,17 @@ def thrusts_from_modes(
 
 @dataclass(frozen=True)
 class ThrusterFault:
-    """A thruster fault from a given time on.
+    """A thruster fault over a time window [t_start_s, t_end_s).
+
+    While several faults of one thruster are active, its gain is the product of their
+    remaining fractions and the latest stuck fault holds it; when the last one ends the
+    thruster is healthy again (it follows its commands through its delay and lag).
 
     Attributes:
         vehicle: vehicle name.
-        thruster: "port" or "stbd".
+        thruster: "port", "stbd" or "both".
         t_start_s: time the fault appears [s].
+        t_end_s: time it ends [s] (inf: never).
         kind: "loss" (the thruster gives only 1 - fraction of its thrust) or "stuck" (it stops
             following commands and holds the thrust it delivered at t_start_s, or
             ``stuck_thrust_n`` if given, which it approaches through its lag).
@@ -105,18 +110,35 @@ class ThrusterFault:
     kind: str = "loss"
     fraction: float = 1.0
     stuck_thrust_n: float | None = None
+    t_end_s: float = math.inf
 
     def __post_init__(self) -> None:
-        if self.thruster not in THRUSTERS:
-            raise ConfigError(f"fault.thruster = {self.thruster!r}: expected one of {THRUSTERS}")
+        if self.thruster not in (*THRUSTERS, "both"):
+            raise ConfigError(f"fault.thruster = {self.thruster!r}: expected 'port', 'stbd' or 'both'")
         if self.kind not in ("loss", "stuck"):
             raise ConfigError(f"fault.kind = {self.kind!r}: expected 'loss' or 'stuck'")
         if not math.isfinite(self.t_start_s) or self.t_start_s < 0.0:
             raise ConfigError(f"fault.t_start_s = {self.t_start_s} must be finite and >= 0")
+        if math.isnan(self.t_end_s) or self.t_end_s <= self.t_start_s:
+            raise ConfigError(f"fault.t_end_s = {self.t_end_s} must be after t_start_s = {self.t_start_s}")
         if not 0.0 <= self.fraction <= 1.0:
             raise ConfigError(f"fault.fraction = {self.fraction} must be in [0, 1]")
         if self.stuck_thrust_n is not None and not math.isfinite(self.stuck_thrust_n):
             raise ConfigError("fault.stuck_thrust_n must be finite")
+
+    @property
+    def thruster_indices(self) -> tuple[int, ...]:
+        """Indices into :data:`THRUSTERS` of the thrusters it affects."""
+        return (0, 1) if self.thruster == "both" else (THRUSTERS.index(self.thruster),)
+
+    @property
+    def motors_off(self) -> bool:
+        """Both thrusters give nothing: the one fault a unicycle can also have (it stops)."""
+        return self.thruster == "both" and self.kind == "loss" and self.fraction == 1.0
+
+    def active(self, t_s: float) -> bool:
+        """Whether the fault is on at time t [s]."""
+        return self.t_start_s <= t_s < self.t_end_s
 
 
 class DelayLine:

@@ -1,0 +1,255 @@
+"""Bad input never crashes and never destroys a good run (issue 14): every example of the issue,
+each as a test. A failure is exit status 2 with one line on stderr naming the field, and the
+output folder exactly as it was."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from medusa_sim.cli import main
+
+
+def snapshot(folder: Path) -> dict[str, str]:
+    """Every file under folder (hidden ones too) and its content's hash: 'exactly as it was'."""
+    if not folder.exists():
+        return {}
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def leftovers(parent: Path) -> list[str]:
+    """Staging or set-aside folders left beside an output folder."""
+    return [p.name for p in parent.iterdir() if ".staging-" in p.name or ".old-" in p.name]
+
+
+def fails(capsys, argv: list[str], *needles: str) -> str:
+    """Run the CLI, expect exit 2 and a one-line message containing every needle."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def good_run(tmp_path_factory) -> Path:
+    """A finished 20 s cpf run folder (what the failing reruns must leave alone)."""
+    out = tmp_path_factory.mktemp("good") / "D"
+    assert main(["--quiet", "run", "cpf", "--duration", "20", "--no-rrd", "--out", str(out)]) == 0
+    return out
+
+
+def test_toml_scenario_takes_the_command_line_overrides(tmp_path, capsys) -> None:
+    """`run s.toml --duration 50 --seed 7 --loss 0.5 --fault auv9:bad:x:y` ran the file's 5 s and
+    exited 0: now the bad fault fails by name, and valid overrides apply on top of the file."""
+    toml = tmp_path / "s.toml"
+    toml.write_text('base = "cpf"\nduration_s = 5.0\n')
+    fails(capsys, ["run", str(toml), "--duration", "50", "--seed", "7", "--loss", "0.5", "--fault", "auv9:bad:x:y",
+                   "--out", str(tmp_path / "o")], "--fault", "auv9:bad:x:y")
+    assert not (tmp_path / "o").exists()
+    out = tmp_path / "ok"
+    assert main(["--quiet", "run", str(toml), "--duration", "8", "--no-rrd", "--out", str(out)]) == 0
+    import json
+
+    assert json.loads((out / "metrics.json").read_text())["run"]["sim_s"] == pytest.approx(8.0, abs=0.06)
+
+
+def test_a_failed_rerun_leaves_the_previous_folder_exactly_as_it_was(good_run, capsys) -> None:
+    """`run cpf --duration 5 --video --fps 0 --out D` after a good run: the video options are
+    checked before anything runs, and D is untouched."""
+    before = snapshot(good_run)
+    fails(capsys, ["run", "cpf", "--duration", "5", "--video", "--fps", "0", "--out", str(good_run)], "fps")
+    assert snapshot(good_run) == before
+    assert leftovers(good_run.parent) == []
+
+
+def test_a_rerun_replaces_the_whole_folder(tmp_path) -> None:
+    """No stale file of an older run (its video, say) survives beside a new run's files."""
+    out = tmp_path / "D"
+    assert main(["--quiet", "run", "cpf", "--duration", "5", "--no-rrd", "--out", str(out)]) == 0
+    (out / "video.mp4").write_bytes(b"an older run's video")
+    assert main(["--quiet", "run", "cpf", "--duration", "6", "--no-rrd", "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "scenario.json", "summary.png",
+                                                     "trajectory.csv"]
+    assert oct(out.stat().st_mode & 0o777) != oct(0o700)  # a folder as mkdir makes it, not mkdtemp's
+    assert leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("phase", ["simulation", "metrics", "log", "video"])
+def test_failure_at_each_phase_keeps_the_previous_folder(good_run, monkeypatch, capsys, phase) -> None:
+    """A run that fails in its simulation, its metrics, its Rerun log or its video leaves the
+    previous folder exactly as it was and no staging folder behind."""
+    from medusa_sim.errors import DivergenceError
+
+    def boom(*args, **kwargs):
+        raise DivergenceError("auv0", 1.0, f"injected failure in the {phase}")
+
+    target = {"simulation": "medusa_sim.sim.scenario.simulate", "metrics": "medusa_sim.output.metrics.compute",
+              "log": "medusa_sim.output.rerun_log.write_rrd", "video": "medusa_sim.output.video.render"}[phase]
+    monkeypatch.setattr(target, boom)
+    before = snapshot(good_run)
+    fails(capsys, ["--quiet", "run", "cpf", "--duration", "5", "--video", "--video-seconds", "1", "--size", "64x48",
+                   "--out", str(good_run)], phase)
+    assert snapshot(good_run) == before
+    assert leftovers(good_run.parent) == []
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_an_interrupted_run_leaves_no_staging_folder(good_run, tmp_path, sig, code) -> None:
+    """SIGTERM or SIGINT while the outputs (here a video, the longest phase) are being built: the
+    process exits 143 / 130, removes its staging folder and leaves the old folder as it was."""
+    out = tmp_path / "D"
+    import shutil
+
+    shutil.copytree(good_run, out)
+    before = snapshot(out)
+    proc = subprocess.Popen([sys.executable, "-m", "medusa_sim.cli", "--quiet", "run", "cpf", "--duration", "60",
+                             "--no-rrd", "--video", "--video-seconds", "30", "--size", "320x240", "--out", str(out)],
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "MUJOCO_GL": "egl"})
+    deadline = time.monotonic() + 120
+    while not leftovers(tmp_path) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert leftovers(tmp_path), "the run finished before a staging folder appeared"
+    time.sleep(0.5)  # inside the writing phase
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == code, err
+    assert leftovers(tmp_path) == []
+    assert snapshot(out) == before
+
+
+def test_replay_timestep_is_bounded_and_thrust_never_exceeds_its_limit(tmp_path, capsys) -> None:
+    """`replay --timestep 0.5` gave -37.6 N for a +50 % command (limit 36 N) and `--timestep 1000`
+    x = -1e12 m, both exit 0: now both are refused by name. At the largest allowed step the
+    thruster lag's RK4 step is a convex blend of thrust and command (the amplification
+    1 + z + z^2/2 + z^3/6 + z^4/24 of z = -dt/tau lies in (0, 1) for dt < 2.78 tau), so the
+    delivered thrust stays within the command's, itself within the limit."""
+    from medusa_sim.vehicle.params import ThrusterParams
+    from medusa_sim.vehicle.replay import MAX_TIMESTEP_S, read_commands, replay
+
+    cmd = tmp_path / "c.csv"
+    cmd.write_text("t_s,port_pct,stbd_pct\n0,50,50\n5,-100,100\n10,100,-100\n15,0,0\n")
+    for step in ("0.5", "1000", "0", "-0.01", "nan"):
+        fails(capsys, ["replay", str(cmd), "--timestep", step, "--out", str(tmp_path / "r.csv")], "--timestep")
+    assert not (tmp_path / "r.csv").exists()
+    limit = ThrusterParams().max_thrust_n
+    for dt in (MAX_TIMESTEP_S, 0.02, 0.01):
+        thrust = replay(read_commands(cmd), timestep_s=dt).table[:, 7:9]
+        assert np.abs(thrust).max() <= limit * (1 + 1e-12), dt
+
+
+FAULT = b'base = "cpf"\n[[faults]]\nvehicle = "auv0"\n'
+BAD_FILES = {
+    "not_utf8.toml": b"\xff\xfe\x00base",
+    "utf16.toml": 'base = "cpf"\n'.encode("utf-16"),
+    "deep.toml": ("a = " + "[" * 5000 + "]" * 5000 + "\n").encode(),
+    "fault_type.toml": FAULT + b'thruster = "port"\nkind = "loss"\nt_start_s = "abc"\n',
+    "fault_bool.toml": FAULT + b'thruster = "port"\nkind = "loss"\nt_start_s = true\n',
+    "fault_end.toml": FAULT + b'thruster = "both"\nt_start_s = 5.0\nt_end_s = 2.0\n',
+    "base_list.toml": b'base = ["cpf"]\n',
+    "not_toml.toml": b"base = = cpf\n",
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_FILES))
+def test_bad_scenario_files_fail_in_one_line(tmp_path, capsys, name) -> None:
+    """Non-UTF-8 and UTF-16 files, a 5000-deep array, wrong types in a fault (a string, a
+    boolean taken as 1.0 before), a fault that ends before it starts, base as a list, broken TOML."""
+    path = tmp_path / name
+    path.write_bytes(BAD_FILES[name])
+    fails(capsys, ["run", str(path), "--mode", "dynamic", "--out", str(tmp_path / "o")], name)
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["run", "cpf", "--seed", "-1"], "--seed"),
+    (["run", "cpf", "--duration", "0.05"], "duration"),
+    (["run", "cpf", "--duration", "0.01"], "duration"),
+    (["run", "cpf", "--duration", "0.02"], "duration"),
+    (["run", "cpf", "--duration", "1e7"], "at most"),
+    (["run", "cpf", "--duration", "nan"], "--duration"),
+    (["run", "cpf", "--duration", "inf"], "--duration"),
+    (["run", "cpf", "--out", ""], "--out ''"),
+    (["run", "cpf", "--fault", "auv0:port:1:loss:0.5"], "need --mode dynamic"),
+    (["run", "pf", "--loss", "1.5", "--delay", "-2"], "loss"),
+    (["run", "cmfc_filters", "--range-std", "-1"], "range_std"),
+    (["run", "cmfc_filters", "--dvl-std", "nan"], "--dvl-std"),
+    (["run", "cpf", "--current-direction", "nan"], "--current-direction"),
+    (["run", "cpf", "--current-speed", "0.1", "--current-direction", "inf"], "--current-direction"),
+    (["run", "nosuch"], "nosuch"),
+    (["run", "cpf", "--nosuch"], "--nosuch"),
+    (["run", "cpf", "--mode", "quantum"], "--mode"),
+    (["run", "cpf", "--fault", "auv1:both:700-500:loss", "--mode", "dynamic"], "t_end_s"),
+    (["run", "cpf", "--fault", "auv1:port:1:stuck:x", "--mode", "dynamic"], "VALUE"),
+    (["sweep", "cpf", "--mode", "kinematic", "--current-speeds=-1,nan"], "current"),
+    (["sweep", "cpf", "--mode", "kinematic", "--current-speeds", "0,0.1", "--metric", "nosuch"], "--metric"),
+    (["sweep", "cpf", "--mode", "kinematic", "--current-speeds", "0", "--jobs", "0"], "--jobs"),
+    (["video", "NOSUCH_FOLDER"], "not a run folder"),
+])
+def test_bad_options_fail_in_one_line_before_anything_is_written(tmp_path, capsys, argv, needle) -> None:
+    """Tracebacks and silent acceptance of the issue's campaign, each now one line naming the field."""
+    out = tmp_path / "o"
+    full = [a.replace("NOSUCH_FOLDER", str(tmp_path / "none")) for a in argv]
+    if "--out" not in full and full[0] != "video":
+        full += ["--out", str(out)]
+    fails(capsys, ["--quiet", *full], needle)
+    assert not out.exists()
+
+
+def test_replay_out_must_be_a_file_name(tmp_path, capsys) -> None:
+    """`replay --out ''` and `replay --out EXISTING_FOLDER` were tracebacks."""
+    cmd = tmp_path / "c.csv"
+    cmd.write_text("t_s,port_pct,stbd_pct\n0,50,50\n1,50,50\n")
+    fails(capsys, ["replay", str(cmd), "--out", ""], "--out ''")
+    (tmp_path / "folder").mkdir()
+    fails(capsys, ["replay", str(cmd), "--out", str(tmp_path / "folder")], "is a folder")
+    bad = tmp_path / "bad.csv"
+    bad.write_bytes(b"t_s,port_pct,stbd_pct\n0,\xff\xfe,1\n")
+    fails(capsys, ["replay", str(bad), "--out", str(tmp_path / "r.csv")], "UTF-8")
+
+
+def test_video_of_a_malformed_run_folder(tmp_path, capsys) -> None:
+    """`video DIR` on a folder whose scenario.json is broken, or whose trajectory is missing."""
+    d = tmp_path / "mal"
+    d.mkdir()
+    (d / "scenario.json").write_text("{")
+    fails(capsys, ["video", str(d)], "not a run folder")
+    assert sorted(p.name for p in d.iterdir()) == ["scenario.json"]
+
+
+def test_sweep_where_every_point_fails_is_an_error(tmp_path, capsys, monkeypatch) -> None:
+    """A sweep whose every run fails exits 2 naming the first failure (it wrote a table of FAILED
+    rows and exited 0); jobs are capped at the number of points (30 asked, one point: one)."""
+    import medusa_sim.output.sweep as sweep_module
+    from medusa_sim.errors import DivergenceError
+
+    def diverge(*args, **kwargs):
+        raise DivergenceError("auv0", 2.0, "injected")
+
+    monkeypatch.setattr(sweep_module, "simulate", diverge)
+    fails(capsys, ["--quiet", "sweep", "cpf", "--mode", "kinematic", "--duration", "5", "--current-speeds", "0,0.1",
+                   "--jobs", "1", "--out", str(tmp_path / "s")], "all 2 runs failed", "auv0")
+    assert not (tmp_path / "s").exists()
+    monkeypatch.undo()
+    workers = []
+
+    class Pool(sweep_module.ProcessPoolExecutor):
+        def __init__(self, max_workers=None, **kw):
+            workers.append(max_workers)
+            super().__init__(max_workers=max_workers, **kw)
+
+    monkeypatch.setattr(sweep_module, "ProcessPoolExecutor", Pool)
+    assert main(["--quiet", "sweep", "cpf", "--mode", "kinematic", "--duration", "5", "--current-speeds", "0",
+                 "--jobs", "30", "--out", str(tmp_path / "one")]) == 0
+    assert workers in ([], [1])
