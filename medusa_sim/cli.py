@@ -313,7 +313,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="physics step (default: scene.xml's)")
     run = sub.add_parser("run", parents=[quiet], help="run a scenario kinematic or dynamic")
     run.add_argument("scenario", help="registry name (pf, pf_line, pf_lawn_mower, cpf, cpf_etc, mpf, cmpf, "
-                     "ekf, ckf, cmfc, cmfc_filters, survey) or a scenario .toml file")
+                     "ekf, ckf, cmfc, cmfc_filters, cmfc_filters_motor_loss, pf_farol, survey) or a "
+                     "scenario .toml file")
     run.add_argument("--mode", choices=("kinematic", "dynamic"), default="kinematic")
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--video", action="store_true", help="also render video.mp4")
