@@ -286,6 +286,10 @@ class FormationSetup:
                               "per link), in [0, 1]")
         if not (np.isfinite(delay).all() and (delay >= 0.0).all()):
             raise ConfigError(f"{self.name}: auv_delay_s = {self.auv_delay_s!r} must be finite and >= 0")
+        acoustic = (na > 1 and self.auv_comm is AUVComm.ETC) or self.cmfc is not None
+        if not acoustic and (loss.any() or delay.any()):
+            raise ConfigError(f"{self.name}: auv_loss / auv_delay_s (--loss, --delay) apply to acoustic links, and "
+                              "this scenario has none (they are the event-triggered AUV network and the CMFC link)")
 
     def vehicle_names(self) -> tuple[list[str], list[str]]:
         """Names of the AUVs (auv0..) and the ASVs (asv0..), in the scenario's order."""

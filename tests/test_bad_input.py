@@ -183,6 +183,8 @@ def test_bad_scenario_files_fail_in_one_line(tmp_path, capsys, name) -> None:
     (["run", "cpf", "--out", ""], "--out ''"),
     (["run", "cpf", "--fault", "auv0:port:1:loss:0.5"], "need --mode dynamic"),
     (["run", "pf", "--loss", "1.5", "--delay", "-2"], "loss"),
+    (["run", "pf", "--loss", "0.5"], "acoustic links"),
+    (["run", "cpf", "--delay", "1"], "acoustic links"),
     (["run", "cmfc_filters", "--range-std", "-1"], "range_std"),
     (["run", "cmfc_filters", "--dvl-std", "nan"], "--dvl-std"),
     (["run", "cpf", "--current-direction", "nan"], "--current-direction"),

@@ -192,17 +192,17 @@ class _Recorder:
     def __init__(self, n_steps: int, budget: _Budget, names: tuple[str, ...] | None = None) -> None:
         self.n, self.budget, self.names = n_steps, budget, names
         self.series: dict[str, np.ndarray] = {}
-        self._rows: list[np.ndarray | None] | None = None
+        self._rows: list[tuple[int, np.ndarray]] | None = None
 
     def write(self, k: int, record: NamedTuple) -> None:
         if self._rows is None:
             values = [None if value is None else np.asarray(value) for value in record]
             self.budget.take(sum(v.nbytes for v in values if v is not None))
-            self._rows = [self._allocate(name, value) for name, value in
-                          zip(self.names or record._fields, values, strict=True)]
-        for rows, value in zip(self._rows, record, strict=True):
-            if rows is not None:
-                rows[k] = value
+            allocated = [self._allocate(name, value) for name, value in
+                         zip(self.names or record._fields, values, strict=True)]
+            self._rows = [(i, rows) for i, rows in enumerate(allocated) if rows is not None]  # the recorded fields
+        for i, rows in self._rows:
+            rows[k] = record[i]
 
     def _allocate(self, name: str, value: np.ndarray | None) -> np.ndarray | None:
         if value is None:
