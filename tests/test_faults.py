@@ -64,6 +64,8 @@ def test_motors_off_stop_the_unicycle() -> None:
     assert res.pose_ned[k1, 0, 2] == pytest.approx(res.pose_ned[k0, 0, 2], abs=1e-12)
     assert np.all(res.nu_r_body[k0:k1, 0, 0] == 0.0)
     assert np.hypot(*(res.pose_ned[-1, 0, :2] - res.pose_ned[k1, 0, :2])) > 0.5
+    forever = simulate(apply_overrides(sc, faults=[_fault_arg("auv0:both:10:loss")]), "kinematic")
+    assert np.all(forever.nu_r_body[k0:, 0, 0] == 0.0)  # a fault without an end stops it for good
 
 
 def test_partial_faults_need_the_dynamic_plant() -> None:

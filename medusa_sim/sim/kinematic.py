@@ -10,6 +10,7 @@ sideslip. Commands are held over each step (zero-order hold).
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 from numba import njit
@@ -254,6 +255,6 @@ def motor_outages(vehicles: tuple[VehicleInfo, ...], faults: tuple[ThrusterFault
             raise ConfigError(f"fault on {f.vehicle} ({f.thruster}, {f.kind}): a kinematic run has no thrusters; "
                               "only motors off (thruster = both, kind = loss, fraction = 1) stops a unicycle, "
                               "other faults need --mode dynamic")
-        k1 = math.inf if math.isinf(f.t_end_s) else math.floor(f.t_end_s / dt_s + 0.5)
+        k1 = sys.maxsize if math.isinf(f.t_end_s) else math.floor(f.t_end_s / dt_s + 0.5)  # never ends
         out.append((names.index(f.vehicle), math.floor(f.t_start_s / dt_s + 0.5), k1))
     return out
