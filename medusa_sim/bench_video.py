@@ -18,18 +18,16 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from medusa_sim.output.video import render, video_data
+from medusa_sim.output.video import render, scene_specs, video_data
 from medusa_sim.sim.config import apply_overrides
-from medusa_sim.sim.dynamic import AUV_DEPTH_M
 from medusa_sim.sim.scenario import simulate
 from medusa_sim.sim.scenarios import get
-from medusa_sim.vehicle.scene import VehicleSpec, build_scene
+from medusa_sim.vehicle.scene import build_scene
 
 
 def bare_fps(data, width: int, height: int, frames: int, shadows: bool) -> float:
     """Frames per second of ``mujoco.Renderer`` drawing the run's scene, nothing added."""
-    specs = [VehicleSpec(n, r, AUV_DEPTH_M if r == "auv" else 0.0) for n, r in zip(data.names, data.roles, strict=True)]
-    model = build_scene(specs).model
+    model = build_scene(scene_specs(data)).model
     model.vis.global_.offwidth, model.vis.global_.offheight = width, height
     model.vis.quality.offsamples = 2
     mj = mujoco.MjData(model)

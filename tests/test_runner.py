@@ -141,11 +141,12 @@ def test_video_frames_size_and_content(tmp_path):
     empty sea has none)."""
     import imageio_ffmpeg
 
-    from medusa_sim.output.rerun_log import vehicle_colour
-    from medusa_sim.output.video import render_run
+    from medusa_sim.output.colours import vehicle_colour
+    from medusa_sim.output.video import render, video_data
 
     res = simulate(get("cmpf", duration_s=60.0), "kinematic")
-    path = render_run(res, tmp_path, width=320, height=176, fps=4, video_s=3.0)
+    path = tmp_path / "video.mp4"
+    render(video_data(res), path, width=320, height=176, fps=4, video_s=3.0)
     gen = imageio_ffmpeg.read_frames(str(path))
     meta = next(gen)
     assert tuple(meta["size"]) == (320, 176)
@@ -278,7 +279,8 @@ def test_sweep_over_two_gains_writes_a_row_per_point_with_its_verdict(tmp_path):
     assert verdicts[2:] == ["limit_cycle", "limit_cycle"] and "limit_cycle" not in verdicts[:2]
     assert all(r["ok"] == "True" for r in rows)
     rms = [float(r["cross_track_rms_last_quarter_m"]) for r in rows]
-    assert max(rms[:2]) < 0.5 < 1.0 < min(rms[2:])  # the limit cycles swing metres, gamma = 0.3 does not
+    assert max(rms[:2]) < 0.5  # gamma = 0.3 converges: what is left is its sideslip offset
+    assert min(rms[2:]) > 1.0  # the limit cycles swing metres
     assert (out / "sweep.png").stat().st_size > 1000 and not (out / "heatmap.png").exists()
 
 
@@ -464,7 +466,7 @@ def test_video_overlay_sits_on_the_hulls():
     map's pixel for the vehicle, at two zooms (the stern thrusters and the label, in the same
     colour, move it by 3-5 px; the markers are drawn on the surface: drawn 4 m deep, an AUV's
     was 10-18 px off)."""
-    from medusa_sim.output.rerun_log import vehicle_colour
+    from medusa_sim.output.colours import vehicle_colour
     from medusa_sim.output.video import _FrameDrawer, video_data
 
     res = simulate(get("cmpf", duration_s=60.0), "kinematic")

@@ -30,9 +30,9 @@ from typing import Any
 
 import numpy as np
 
+from medusa_sim.output.colours import NETWORK_COLOURS, unit_rgb, vehicle_colour
 from medusa_sim.output.metrics import compute, cross_track_series, filter_errors, network_coordination
 from medusa_sim.output.outputs import check_writable, staged_folder, write_files
-from medusa_sim.output.rerun_log import vehicle_colour
 from medusa_sim.output.verdict import Verdict
 from medusa_sim.sim.dynamic import DYNAMIC_CONTROL_PERIOD_S
 from medusa_sim.sim.loop import RunResult
@@ -41,7 +41,6 @@ from medusa_sim.sim.scenario import Scenario, simulate
 
 SECTIONS = ("vehicles", "networks", "filters", "run")
 #: the networks' colours (not a vehicle's)
-NETWORK_COLOURS = {"auv": "#1f5fbf", "asv": "#e08a00", "cmfc": "#6e6e6e"}
 #: the coordination plots' lower limit (the exact zeros of the first instant would stretch a log
 #: axis to 1e-16) [gamma units]
 COORDINATION_FLOOR = 1e-6
@@ -69,8 +68,8 @@ def _cell(x) -> str:
 
 
 def colour(j: int) -> tuple[float, float, float]:
-    """Vehicle j's colour in every plot (:func:`medusa_sim.output.rerun_log.vehicle_colour`)."""
-    return tuple(c / 255.0 for c in vehicle_colour(j))
+    """Vehicle j's colour in every plot (:func:`medusa_sim.output.colours.vehicle_colour`)."""
+    return unit_rgb(vehicle_colour(j))
 
 
 def _plain(value: Any) -> Any:
@@ -136,13 +135,9 @@ def _figure_cross_track(runs: dict[str, RunResult], path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(10, 4))
     for mode, res in runs.items():
-        e = cross_track_series(res)
-        for j, name in enumerate(res.names):
-            if np.isfinite(e[:, j]).any():
-                ax.plot(res.t_s, e[:, j], STYLES[mode], color=colour(j), lw=1, label=f"{name} {mode}")
+        draw_cross_track(ax, res, STYLES[mode], f" {mode}")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("distance to the path [m]")
-    ax.set_yscale("symlog", linthresh=0.01)
     ax.legend(fontsize=7, ncol=4)
     ax.set_title("cross-track error (kinematic dashed, dynamic solid)")
     fig.tight_layout()
@@ -202,9 +197,7 @@ def _figure_trajectories(runs: dict[str, RunResult], sc: Scenario, path: Path) -
             ax.plot(xy[:, 1], xy[:, 0], color="0.6", lw=3, alpha=0.5, zorder=0,
                     label="reference paths" if j == 0 else None)
     for mode, res in runs.items():
-        for j, name in enumerate(res.names):
-            pose = res.pose_ned[:, j]
-            ax.plot(pose[:, 1], pose[:, 0], STYLES[mode], color=colour(j), lw=1, label=f"{name} {mode}")
+        draw_tracks(ax, res, STYLES[mode], f" {mode}")
     for j, _ in enumerate(res0.names):
         ax.plot(res0.pose_ned[0, j, 1], res0.pose_ned[0, j, 0], "o", color=colour(j), ms=7, mec="k")
     ax.set_xlabel("East [m]")
@@ -222,10 +215,7 @@ def _figure_coordination(runs: dict[str, RunResult], path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(10, 4))
     for mode, res in runs.items():
-        for net, eps in network_coordination(res).items():
-            ax.plot(res.t_s, eps, STYLES[mode], color=NETWORK_COLOURS[net], lw=1, label=f"{net} {mode}")
-    ax.set_yscale("log")
-    ax.set_ylim(bottom=COORDINATION_FLOOR)
+        draw_coordination(ax, res, STYLES[mode], f" {mode}")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("max |L gamma| [gamma units]")
     ax.legend(fontsize=7)
@@ -241,12 +231,7 @@ def _figure_filters(runs: dict[str, RunResult], path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(12, 4), sharey=True)
     for ax, kind in zip(axes, ("ekf", "ckf"), strict=True):
         for mode, res in runs.items():
-            e = filter_errors(res, kind)
-            if e is None:
-                continue
-            for j in range(e.shape[1]):
-                ax.plot(res.t_s, e[:, j], STYLES[mode], color=colour(j), lw=1, label=f"auv{j} {mode}")
-        ax.set_yscale("log")
+            draw_filter_errors(ax, res, kind, STYLES[mode], f" {mode}")
         ax.set_title(f"{kind.upper()} position error")
         ax.set_xlabel("t [s]")
         ax.legend(fontsize=7, ncol=2)
@@ -295,6 +280,44 @@ def _thinned(xy: np.ndarray, max_points: int = 5 * MAX_PLOT_POINTS) -> np.ndarra
     return np.concatenate([xy[::stride], xy[-1:]]) if stride > 1 else xy
 
 
+#: The networks' names in plot legends.
+NETWORK_LABELS = {"auv": "AUVs", "asv": "ASVs", "cmfc": "circle - elected"}
+
+
+def draw_tracks(ax, res: RunResult, style: str = "-", suffix: str = "") -> None:
+    """Each vehicle's track (North up, East right), thinned to at most 5 MAX_PLOT_POINTS points."""
+    for j, name in enumerate(res.names):
+        track = _thinned(res.pose_ned[:, j, :2])
+        ax.plot(track[:, 1], track[:, 0], style, color=colour(j), lw=1, label=f"{name}{suffix}")
+
+
+def draw_cross_track(ax, res: RunResult, style: str = "-", suffix: str = "") -> None:
+    """Each vehicle's distance to its path (min-max envelopes) on a symlog axis (linear below 1 cm)."""
+    cross = cross_track_series(res)
+    for j, name in enumerate(res.names):
+        if np.isfinite(cross[:, j]).any():
+            ax.plot(*envelope(res.t_s, cross[:, j]), style, color=colour(j), lw=1, label=f"{name}{suffix}")
+    ax.set_yscale("symlog", linthresh=0.01)
+
+
+def draw_coordination(ax, res: RunResult, style: str = "-", suffix: str = "") -> None:
+    """Each network's coordination error (min-max envelopes) on a log axis from COORDINATION_FLOOR."""
+    for net, eps in network_coordination(res).items():
+        ax.plot(*envelope(res.t_s, eps), style, color=unit_rgb(NETWORK_COLOURS[net]), lw=1,
+                label=f"{NETWORK_LABELS[net]}{suffix}")
+    ax.set_yscale("log")
+    ax.set_ylim(bottom=COORDINATION_FLOOR)
+
+
+def draw_filter_errors(ax, res: RunResult, kind: str, style: str = "-", suffix: str = "", prefix: str = "") -> None:
+    """Each AUV's EKF or CKF position error (min-max envelopes) on a log axis (nothing without)."""
+    e = filter_errors(res, kind)
+    if e is not None:
+        for i in range(e.shape[1]):
+            ax.plot(*envelope(res.t_s, e[:, i]), style, color=colour(i), lw=1, label=f"{prefix}auv{i}{suffix}")
+    ax.set_yscale("log")
+
+
 def summary_figure(res: RunResult, path: Path) -> None:
     """``summary.png`` of one run: trajectories with the reference paths and starts, cross-track
     errors, coordination errors, filter errors (where the run has them), thrusts (dynamic)."""
@@ -303,9 +326,8 @@ def summary_figure(res: RunResult, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    setup = res.scenario.formation
     panels = ["cross_track"]
-    if "gamma" in res.control and (len(setup.auv_paths) > 1 or len(setup.asv_starts) > 1):
+    if network_coordination(res):
         panels.append("coordination")
     if filter_errors(res, "ekf") is not None:
         panels.append("filters")
@@ -314,42 +336,28 @@ def summary_figure(res: RunResult, path: Path) -> None:
     fig = plt.figure(figsize=(15, 8))
     grid = fig.add_gridspec(len(panels), 2, width_ratios=[1.1, 1.4])
     ax = fig.add_subplot(grid[:, 0])
-    for j, name in enumerate(res.names):
-        p = res.paths[j]
+    for j, p in enumerate(res.paths):
         if p is not None:
             xy = p.sample(800)
             ax.plot(xy[:, 1], xy[:, 0], color=colour(j), lw=3, alpha=0.25)
-        track = _thinned(res.pose_ned[:, j, :2])
-        ax.plot(track[:, 1], track[:, 0], color=colour(j), lw=1, label=name)
         ax.plot(res.pose_ned[0, j, 1], res.pose_ned[0, j, 0], "o", color=colour(j), mec="k")
+    draw_tracks(ax, res)
     ax.set_aspect("equal")
     ax.set_xlabel("East [m]")
     ax.set_ylabel("North [m]")
     ax.legend(fontsize=7, ncol=2)
     ax.set_title(f"{res.scenario.name} ({res.mode.value}): trajectories, paths (wide), starts (circles)")
-    cross = cross_track_series(res)
     for row, panel in enumerate(panels):
         a = fig.add_subplot(grid[row, 1])
         if panel == "cross_track":
-            for j, name in enumerate(res.names):
-                if np.isfinite(cross[:, j]).any():
-                    a.plot(*envelope(res.t_s, cross[:, j]), color=colour(j), lw=1, label=name)
-            a.set_yscale("symlog", linthresh=0.01)
+            draw_cross_track(a, res)
             a.set_ylabel("cross-track [m]")
         elif panel == "coordination":
-            labels = {"auv": "AUVs", "asv": "ASVs", "cmfc": "circle - elected"}
-            for net, eps in network_coordination(res).items():
-                a.plot(*envelope(res.t_s, eps), color=NETWORK_COLOURS[net], label=labels[net])
-            a.set_yscale("log")
-            a.set_ylim(bottom=COORDINATION_FLOOR)
+            draw_coordination(a, res)
             a.set_ylabel("coordination [gamma]")
         elif panel == "filters":
             for kind, style in (("ekf", "-"), ("ckf", "--")):
-                e = filter_errors(res, kind)
-                if e is not None:
-                    for i in range(e.shape[1]):
-                        a.plot(*envelope(res.t_s, e[:, i]), style, color=colour(i), lw=1, label=f"{kind} auv{i}")
-            a.set_yscale("log")
+                draw_filter_errors(a, res, kind, style, prefix=f"{kind} ")
             a.set_ylabel("filter error [m]")
         else:
             for j, name in enumerate(res.names):
@@ -455,8 +463,7 @@ def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
         plot("surge", "Surge speed through the water and its command", lambda p: _figure_commanded(
             runs, "u", "surge u_r [m/s]", "surge through the water (solid) and its command (dashed)", p)),
     ]
-    setup = sel.formation
-    if "gamma" in dyn.control and (len(setup.auv_paths) > 1 or len(setup.asv_starts) > 1):
+    if network_coordination(dyn):
         entries.append(plot("coordination", "Coordination error per network", lambda p: _figure_coordination(runs, p)))
     if filter_errors(dyn, "ekf") is not None:
         entries.append(plot("filters", "EKF and CKF position errors", lambda p: _figure_filters(runs, p)))

@@ -228,10 +228,6 @@ def filter_errors(res: RunResult, kind: str) -> np.ndarray | None:
     return np.hypot(*(rows[:, :, :2] - res.pose_ned[:, auv, :2]).transpose(2, 0, 1))
 
 
-#: A filter whose position error exceeds LOST_M (medusa_sim.output.verdict) is counted as lost
-#: (``lost_s``).
-
-
 def _filter_metrics(res: RunResult) -> dict:
     filters = {}
     auv = [v.name for v in res.vehicles if v.role is Role.AUV]

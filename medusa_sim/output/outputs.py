@@ -43,14 +43,17 @@ def check_writable(out_dir: str | os.PathLike) -> Path:
 
 
 @contextmanager
-def staged_folder(out_dir: str | os.PathLike) -> Iterator[Path]:
-    """Build an output folder all or nothing: the block writes into a staging folder beside it,
-    which replaces the whole folder (no file of an older run survives) only when the block
-    succeeds. On an error, SIGINT or SIGTERM the staging folder is removed and the old folder
-    is left exactly as it was.
+def staged_folder(out_dir: str | os.PathLike, replace_all: bool = True) -> Iterator[Path]:
+    """Write into an output folder all or nothing: the block writes into a staging folder, whose
+    files reach the folder only when the block succeeds. ``replace_all``: the staging folder,
+    beside the output folder, replaces it whole (no file of an older run survives); otherwise
+    (a video added to a run folder, a replay's trajectory) the staging folder is inside it and
+    its files are moved in, replacing only same-named ones. On an error, SIGINT or SIGTERM the
+    staging folder is removed and the folder is left exactly as it was.
 
     Args:
         out_dir: the output folder (created with its parents if needed).
+        replace_all: replace the whole folder, or add the block's files to it.
 
     Yields:
         The staging folder to write into.
@@ -59,36 +62,45 @@ def staged_folder(out_dir: str | os.PathLike) -> Iterator[Path]:
         ConfigError: the folder cannot be written. Interrupted: SIGTERM during the block.
     """
     out = check_writable(out_dir).absolute()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.staging-"))
+    (out.parent if replace_all else out).mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(dir=out.parent if replace_all else out, prefix=f".{out.name}.staging-"))
     umask = os.umask(0)
     os.umask(umask)
     stage.chmod(0o777 & ~umask)  # a folder as mkdir would make it (mkdtemp's is private)
     previous = _raise_on_sigterm()
     try:
         yield stage
-        _replace_folder(stage, out)
+        with _signals_held():
+            if replace_all:
+                _replace_folder(stage, out)
+            else:
+                for path in stage.iterdir():
+                    os.replace(path, out / path.name)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 
 
-def _replace_folder(stage: Path, out: Path) -> None:
-    """Move the staging folder to out, the old folder (if any) aside first and removed after,
-    with SIGINT and SIGTERM held off so that out is never left missing."""
-    blocked = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held off (delivered after the block), so that a move is never cut."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
-        if out.exists():
-            aside = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-            os.replace(out, aside / out.name)
-            os.replace(stage, out)
-            shutil.rmtree(aside, ignore_errors=True)
-        else:
-            os.replace(stage, out)
+        yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _replace_folder(stage: Path, out: Path) -> None:
+    """Move the staging folder to out, the old folder (if any) aside first and removed after."""
+    if out.exists():
+        aside = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+        os.replace(out, aside / out.name)
+        os.replace(stage, out)
+        shutil.rmtree(aside, ignore_errors=True)
+    else:
+        os.replace(stage, out)
 
 
 def _raise_on_sigterm():
@@ -120,31 +132,6 @@ def write_files(folder: Path, writers: dict[str, Callable[[Path], None]]) -> lis
             write(folder / name)
             bar.step()
     return list(writers)
-
-
-def write_atomically(out_dir: str | os.PathLike, writers: dict[str, Callable[[Path], None]]) -> list[Path]:
-    """Add files to an existing folder (a video to a run folder), all or none: they are written
-    into a temporary folder inside it and moved in only once every one is complete.
-
-    Args:
-        out_dir: the folder (created if needed).
-        writers: file name -> function writing that file at the path it is given.
-
-    Returns:
-        The paths written.
-    """
-    out = check_writable(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out, prefix=".partial-"))
-    try:
-        write_files(tmp, writers)
-        done = []
-        for name in writers:
-            os.replace(tmp / name, out / name)
-            done.append(out / name)
-        return done
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def write_metrics(metrics: dict, path: Path) -> None:
@@ -198,16 +185,17 @@ def write_run(res: RunResult, out_dir: str | os.PathLike, rrd: bool = True,
     from medusa_sim.output.video import render, video_data, write_scenario_json
 
     m = metrics if metrics is not None else compute(res)
+    drawn = video_data(res)
     writers: dict[str, Callable[[Path], None]] = {
         "metrics.json": lambda p: write_metrics(m, p),
         "trajectory.csv": lambda p: write_trajectory(res, p),
         "summary.png": lambda p: summary_figure(res, p),
-        "scenario.json": lambda p: write_scenario_json(video_data(res), p),
+        "scenario.json": lambda p: write_scenario_json(drawn, p),
     }
     if rrd:
         writers["run.rrd"] = lambda p: write_rrd(res, p)
     if video is not None:
-        writers["video.mp4"] = lambda p: render(video_data(res), p, **video)
+        writers["video.mp4"] = lambda p: render(drawn, p, **video)
     with staged_folder(out_dir) as stage:
         names = write_files(stage, writers)
     return [Path(out_dir) / name for name in names]

@@ -8,7 +8,7 @@ vehicle. Time-series views show the whole run.
 
 Entities (NED quantities in SI units; 2D views are drawn East to the right and North up, so a
 point is logged at (East, -North), Rerun's 2D y axis pointing down). Each vehicle has one colour
-(:func:`vehicle_colour`, the validate plots' too):
+(:func:`medusa_sim.output.colours.vehicle_colour`, the plots' and the video's too):
 
 - ``world/paths/NAME``: reference paths (static line strips);
 - ``world/vehicles/NAME``: positions (labelled points), ``world/headings/NAME``: an arrow along
@@ -37,7 +37,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from medusa_sim.output.metrics import cross_track_series, filter_errors, network_coordination, sideslip
+from medusa_sim.output.colours import NETWORK_COLOURS, vehicle_colour
+from medusa_sim.output.metrics import cross_track_series, filter_errors, network_coordination, pf_errors, sideslip
 from medusa_sim.sim.loop import Mode, RunResult
 from medusa_sim.sim.sensors import range_every_steps
 
@@ -56,7 +57,6 @@ CIRCLE_POINTS = 48
 
 #: Broadcast events' heights per network in their plot, and the networks' colours.
 NET_LEVEL = {"auv": 1.0, "asv": 2.0, "cmfc": 3.0}
-NET_COLOURS = {"auv": [40, 140, 255], "asv": [255, 170, 30], "cmfc": [110, 110, 110]}
 #: The moving circle's colour (mid-grey: seen on the viewer's light and dark themes alike).
 CIRCLE_COLOUR = [120, 120, 120, 200]
 
@@ -68,18 +68,6 @@ PLOTS = (("cross_track", "Cross-track error [m]"), ("pf_error", "Virtual-target 
 #: The plots of dynamic runs only.
 DYNAMIC_PLOTS = (("thrust", "Thrusts [N]"), ("sideslip", "Sideslip [rad]"),
                  ("inner_loop_error", "Inner-loop tracking errors"))
-
-
-#: Vehicle colours: matplotlib's tab10 without its blue, which the video's water shares.
-VEHICLE_PALETTE = (1, 2, 3, 4, 5, 6, 8, 9, 7)
-
-
-def vehicle_colour(j: int) -> list[int]:
-    """Vehicle j's colour, RGB 0-255, in the dashboard, the plots and the video alike."""
-    import matplotlib.pyplot as plt
-
-    c = plt.get_cmap("tab10")(VEHICLE_PALETTE[j % len(VEHICLE_PALETTE)])
-    return [int(round(255 * v)) for v in c[:3]]
 
 
 def _display(north: np.ndarray, east: np.ndarray) -> np.ndarray:
@@ -177,7 +165,7 @@ def _log_world(rec: rr.RecordingStream, res: RunResult, t: np.ndarray, slow: np.
     arrow_m = max(HEADING_ARROW_M, HEADING_ARROW_SHARE * max(x_hi - x_lo, y_hi - y_lo))
     stride = max(1, int(round(SLOW_PERIOD_S / res.dt_s))) if len(res.t_s) > 1 else 1
     for j, (name, p) in enumerate(zip(res.names, res.paths, strict=True)):
-        colour = vehicle_colour(j)
+        colour = list(vehicle_colour(j))
         if p is not None:
             pts = p.sample(400)
             rec.log(f"world/paths/{name}", rr.LineStrips2D([_display(pts[:, 0], pts[:, 1])],
@@ -228,7 +216,7 @@ def _log_filters(rec: rr.RecordingStream, res: RunResult, t: np.ndarray, slow: n
         x = rows[:, :, :4]
         cov = rows[:, :, 4:].reshape(len(res.t_s), -1, 4, 4)[:, :, :2, :2]
         for i, name in enumerate(auv_names):
-            colour = vehicle_colour(i)
+            colour = list(vehicle_colour(i))
             estimate = _display(x[:, i, 0], x[:, i, 1])
             _send(rec, f"world/{kind}/{name}", t, lambda w, e=estimate: rr.Points2D.columns(positions=e[w]))
             shade = [int(0.5 * c + (0 if kind == "ekf" else 127)) for c in colour]  # darker EKF, lighter CKF
@@ -264,7 +252,7 @@ def _log_plots(rec: rr.RecordingStream, res: RunResult, t: np.ndarray) -> None:
     n = len(res.vehicles)
     cross = cross_track_series(res)
     gamma = res.control.get("gamma", np.full((len(res.t_s), n), np.nan))
-    err = res.control.get("pf_error_m", np.full((len(res.t_s), n), np.nan))
+    err = pf_errors(res)
     dynamic = res.mode is Mode.DYNAMIC
     slip = sideslip(res)
     for j, name in enumerate(res.names):
@@ -279,7 +267,7 @@ def _log_plots(rec: rr.RecordingStream, res: RunResult, t: np.ndarray) -> None:
                        "sideslip": slip[:, j],
                        "inner_loop_error/surge": res.surge_cmd_mps[:, j] - res.nu_r_body[:, j, 0],
                        "inner_loop_error/yaw_rate": res.yaw_rate_ref_radps[:, j] - res.nu_r_body[:, j, 2]}
-        colour = vehicle_colour(j)
+        colour = list(vehicle_colour(j))
         for key, values in series.items():
             quantity, _, part = key.partition("/")
             path = f"plots/{quantity}/{name}" + (f"/{part}" if part else "")
@@ -299,13 +287,13 @@ def _log_plots(rec: rr.RecordingStream, res: RunResult, t: np.ndarray) -> None:
             k = np.flatnonzero(fired[:, j])
             if k.size:  # events: markers at a height per sender
                 path = f"plots/broadcasts/{net}/{name}"
-                rec.send_columns(path, indexes=[rr.TimeColumn("sim_time", duration=res.t_s[k])],
-                                 columns=rr.Scalars.columns(scalars=np.full(k.size, NET_LEVEL[net] + 0.1 * j)))
+                level = np.full(k.size, NET_LEVEL[net] + 0.1 * j)
+                _send(rec, path, res.t_s[k], lambda w, level=level: rr.Scalars.columns(scalars=level[w]))
                 rec.log(path, rr.SeriesPoints(markers=["circle"], marker_sizes=[2.5],
-                                              colors=[vehicle_colour(res.names.index(name)) if name in res.names
+                                              colors=[list(vehicle_colour(res.names.index(name))) if name in res.names
                                                       else CIRCLE_COLOUR[:3]]), static=True)
     for net, values in network_coordination(res).items():
-        _scalars(rec, t, f"plots/coordination/{net}", values, NET_COLOURS[net])
+        _scalars(rec, t, f"plots/coordination/{net}", values, list(NETWORK_COLOURS[net]))
 
 
 def logged_plots(res: RunResult) -> list[tuple[str, str]]:

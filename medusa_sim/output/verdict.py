@@ -28,7 +28,6 @@ and on runs.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -152,8 +151,3 @@ def verdict_of_run(t_s: np.ndarray, cross_track_last_quarter: np.ndarray, yaw_ra
         d = cross_track_last_quarter[:, j]
         out.append(None if np.isnan(d).all() else classify(t_s[k0:], d, yaw_rate_radps[k0:, j]))
     return out
-
-
-def finite_or_none(x: float | None) -> float | None:
-    """A JSON-safe number."""
-    return None if x is None or not math.isfinite(x) else float(x)

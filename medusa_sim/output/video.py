@@ -13,7 +13,6 @@ binary that imageio-ffmpeg ships; ``MUJOCO_GL=egl`` is chosen when unset (medusa
 
 from __future__ import annotations
 
-import csv
 import functools
 import json
 import math
@@ -23,11 +22,13 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pa_csv
 from PIL import Image, ImageDraw, ImageFont
 
 from medusa_sim.errors import ConfigError
-from medusa_sim.output.outputs import write_atomically
-from medusa_sim.output.rerun_log import vehicle_colour
+from medusa_sim.output.colours import vehicle_colour
+from medusa_sim.output.outputs import staged_folder
 from medusa_sim.sim.dynamic import AUV_DEPTH_M
 from medusa_sim.sim.loop import RunResult
 from medusa_sim.vehicle import frames
@@ -186,7 +187,7 @@ def _overlay(img: Image.Image, cam: _Camera, data: VideoData, k: int, k_trail: i
         ring = data.circle_xy[k] + data.circle_radius_m * np.c_[np.cos(ang), np.sin(ang)]
         draw.line([tuple(p) for p in cam.pixel(ring)], fill=CIRCLE_RGB, width=line)
     for j, name in enumerate(data.names):
-        colour = tuple(vehicle_colour(j))
+        colour = vehicle_colour(j)
         stride = max(1, (k - k_trail) // 120)  # a trail of at most ~120 points
         trail = cam.pixel(data.poses[k_trail:k + 1:stride, j, :2])
         if len(trail) > 1:
@@ -198,7 +199,7 @@ def _overlay(img: Image.Image, cam: _Camera, data: VideoData, k: int, k_trail: i
         r = 0.006 * h if kind == "ekf" else 0.004 * h
         for i, j in enumerate(auv_cols):
             x, y = cam.pixel(est[k, i])
-            colour = tuple(vehicle_colour(j))
+            colour = vehicle_colour(j)
             if kind == "ekf":
                 draw.ellipse((x - r, y - r, x + r, y + r), outline=colour, width=max(1, h // 360))
             else:
@@ -235,7 +236,7 @@ def _overlay(img: Image.Image, cam: _Camera, data: VideoData, k: int, k_trail: i
               stroke_width=2, stroke_fill=(0, 0, 0))
     ly = 0.075 * h  # the legend, under the time
     for j, name in enumerate(data.names):
-        colour = tuple(vehicle_colour(j))
+        colour = vehicle_colour(j)
         draw.rectangle((0.015 * w, ly + 0.006 * h, 0.015 * w + 0.02 * h, ly + 0.026 * h), fill=colour)
         draw.text((0.015 * w + 0.03 * h, ly), f"{name} ({data.roles[j].upper()})", fill=(255, 255, 255),
                   font=small, stroke_width=2, stroke_fill=(0, 0, 0))
@@ -246,15 +247,19 @@ def _overlay(img: Image.Image, cam: _Camera, data: VideoData, k: int, k_trail: i
         draw.text((0.015 * w, ly), text, fill=(255, 255, 255), font=small, stroke_width=2, stroke_fill=(0, 0, 0))
 
 
+def scene_specs(data: VideoData) -> list[VehicleSpec]:
+    """The MJCF specs of the video's hulls: AUVs at AUV_DEPTH_M, ASVs at the surface (their poses
+    are set per frame)."""
+    return [VehicleSpec(n, r, AUV_DEPTH_M if r == "auv" else 0.0) for n, r in zip(data.names, data.roles, strict=True)]
+
+
 class _FrameDrawer:
     """The renderer of a run's frames: the MuJoCo scene of its vehicles, a camera that follows the
     formation, the hulls and the overlay."""
 
     def __init__(self, data: VideoData, width: int, height: int, trail_s: float) -> None:
         self.data, self.width, self.height = data, width, height
-        specs = [VehicleSpec(n, r, AUV_DEPTH_M if r == "auv" else 0.0)
-                 for n, r in zip(data.names, data.roles, strict=True)]
-        self.model = build_scene(specs).model
+        self.model = build_scene(scene_specs(data)).model
         self.model.vis.global_.offwidth, self.model.vis.global_.offheight = max(width, 64), max(height, 64)
         self.model.vis.quality.offsamples = 2  # light multisampling: software GL renders every sample
         self.mj = mujoco.MjData(self.model)
@@ -340,13 +345,6 @@ def render(data: VideoData, out_path: Path, width: int = 1280, height: int = 720
     return n_frames
 
 
-def render_run(res: RunResult, out_dir: str | os.PathLike, **kw) -> Path:
-    """out_dir/video.mp4 of a finished run (written atomically)."""
-    data = video_data(res)
-    write_atomically(out_dir, {"video.mp4": lambda p: render(data, p, **kw)})
-    return Path(out_dir) / "video.mp4"
-
-
 def render_dir(run_dir: str | os.PathLike, **kw) -> Path:
     """Render the video of a run folder from its trajectory.csv and scenario.json (the run's
     own geometry: paths, moving circle, current, estimates), whatever the scenario's source.
@@ -357,19 +355,19 @@ def render_dir(run_dir: str | os.PathLike, **kw) -> Path:
     d = Path(run_dir)
     try:
         geo = json.loads((d / "scenario.json").read_text())
-        with (d / "trajectory.csv").open() as fh:
-            rows = list(csv.DictReader(fh))
         names, roles = list(geo["names"]), list(geo["roles"])
         n = len(names)
-        t = np.array([float(r["t_s"]) for r in rows[::n]])
-        poses = np.array([[float(r["x_m"]), float(r["y_m"]), float(r["psi_rad"])] for r in rows]).reshape(-1, n, 3)
+        columns = ["t_s", "x_m", "y_m", "psi_rad"]  # read as columns only: memory stays with the arrays
+        table = pa_csv.read_csv(d / "trajectory.csv", convert_options=pa_csv.ConvertOptions(include_columns=columns))
+        t = table.column("t_s").to_numpy()[::n]
+        poses = np.stack([table.column(c).to_numpy() for c in columns[1:]], axis=1).reshape(-1, n, 3)
         circle = geo["circle"]
         data = VideoData(t, poses, names, roles, {k: np.array(v) for k, v in geo["paths"].items()},
                          None if circle is None else np.array(circle["centre_ned"]),
                          0.0 if circle is None else float(circle["radius_m"]), np.array(geo["current_ned"]),
                          {k: np.array(v) for k, v in geo["estimates"].items()})
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+    except (OSError, ValueError, KeyError, TypeError, pa.ArrowException) as exc:
         raise ConfigError(f"{d}: not a run folder (needs scenario.json and trajectory.csv from `run`): {exc}") from exc
-    out = d / "video.mp4"
-    write_atomically(d, {"video.mp4": lambda p: render(data, p, **kw)})
-    return out
+    with staged_folder(d, replace_all=False) as stage:  # the run folder keeps its files
+        render(data, stage / "video.mp4", **kw)
+    return d / "video.mp4"

@@ -201,7 +201,7 @@ def check_output_file(path: str | os.PathLike) -> Path:
 
 
 def write_trajectory(path: str | os.PathLike, traj: Trajectory) -> Path:
-    """Write a trajectory CSV, all or nothing (:func:`medusa_sim.output.outputs.write_atomically`).
+    """Write a trajectory CSV, all or nothing (:func:`medusa_sim.output.outputs.staged_folder`).
 
     Args:
         path: output file; its directory is created if needed.
@@ -213,14 +213,10 @@ def write_trajectory(path: str | os.PathLike, traj: Trajectory) -> Path:
     Raises:
         ConfigError: the directory cannot be created or written.
     """
-    from medusa_sim.output.outputs import write_atomically
+    from medusa_sim.output.outputs import staged_folder
 
     path = check_output_file(path)
-
-    def write(p: Path) -> None:
-        with p.open("w", newline="") as fh:
-            fh.write(",".join(TRAJECTORY_COLUMNS) + "\n")
-            np.savetxt(fh, traj.table, delimiter=",", fmt="%.12g")
-
-    write_atomically(path.parent, {path.name: write})
+    with staged_folder(path.parent, replace_all=False) as stage, (stage / path.name).open("w", newline="") as fh:
+        fh.write(",".join(TRAJECTORY_COLUMNS) + "\n")
+        np.savetxt(fh, traj.table, delimiter=",", fmt="%.12g")
     return path
