@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from medusa_sim.errors import ConfigError, Interrupted, MedusaSimError
+from medusa_sim.errors import ConfigError, Interrupted, MedusaSimError, require_finite
 from medusa_sim.vehicle.currents import ConstantCurrent
 from medusa_sim.vehicle.replay import check_output_file, read_commands, replay, write_trajectory
 
@@ -81,25 +81,34 @@ def _fault_arg(text: str) -> dict:
     return spec
 
 
-def _overrides(args: argparse.Namespace, sc):
-    """The command line's overrides on top of a scenario."""
+def _overrides(args: argparse.Namespace, sc, with_current: bool = True):
+    """The command line's overrides on top of a scenario (``with_current`` False: a sweep's grid
+    carries the current options itself)."""
     from medusa_sim.sim.config import apply_overrides
 
-    for name in ("duration", "current_speed", "current_direction", "loss", "delay", "range_std", "dvl_std",
-                 "gps_std"):
-        _finite(f"--{name.replace('_', '-')}", getattr(args, name))
-    current = None
-    if args.current_speed is not None:
-        current = {"model": args.current_model or "constant", "speed_mps": args.current_speed,
-                   "direction_deg": 0.0 if args.current_direction is None else args.current_direction}
-    elif args.current_direction is not None or args.current_model is not None:
-        raise ConfigError("--current-direction and --current-model need --current-speed (the current they describe)")
+    _finite(args, ("duration", "current_speed", "current_direction", "loss", "delay", "range_std", "dvl_std",
+                   "gps_std"))
+    current = _current_override(args) if with_current else None
     return apply_overrides(sc, duration_s=args.duration, seed=args.seed, current=current,
                            loss=args.loss, delay_s=args.delay, range_std_m=args.range_std,
                            dvl_std_mps=args.dvl_std, gps_std_m=args.gps_std,
                            faults=[_fault_arg(f) for f in args.fault], pf_law=args.pf_law,
                            profile=args.profile, pf_feedback=args.pf_feedback,
                            latency_compensation=args.latency_compensation)
+
+
+def _current_override(args: argparse.Namespace) -> dict | None:
+    """The current table the options describe (None without --current-speed).
+
+    Raises:
+        ConfigError: --current-direction or --current-model without --current-speed.
+    """
+    if args.current_speed is not None:
+        return {"model": args.current_model or "constant", "speed_mps": args.current_speed,
+                "direction_deg": 0.0 if args.current_direction is None else args.current_direction}
+    if args.current_direction is not None or args.current_model is not None:
+        raise ConfigError("--current-direction and --current-model need --current-speed (the current they describe)")
+    return None
 
 
 def _selection(args: argparse.Namespace):
@@ -127,13 +136,16 @@ def _run(args: argparse.Namespace) -> None:
     from medusa_sim.output.outputs import check_writable, write_run
     from medusa_sim.output.verdict import Verdict
     from medusa_sim.sim.progress import Progress
-    from medusa_sim.sim.scenario import simulate
+    from medusa_sim.sim.scenario import simulate, with_fault_free_plan
 
     sc = _selection(args)
     video = _video_options(args) if args.video else None  # checked before the run, as everything
     check_writable(args.out)
     with Progress(sc.formation.duration_s, f"{sc.name} ({args.mode})") as bar:
         res = simulate(sc, args.mode, progress=bar)
+    if sc.faults:  # the plan its progress is measured against
+        with Progress(sc.formation.duration_s, f"{sc.name} ({args.mode}, fault-free plan)") as bar:
+            res = with_fault_free_plan(res, progress=bar)
     m = compute(res)
     paths = write_run(res, args.out, rrd=not args.no_rrd, metrics=m, video=video)
     print(f"{m['scenario']} ({m['mode']}): {m['run']['sim_s']:.0f} s simulated in "
@@ -181,7 +193,7 @@ def _validate(args: argparse.Namespace) -> None:
 
 def _sweep(args: argparse.Namespace) -> None:
     from medusa_sim.output.sweep import Param, grid_scenarios, parse_param, sweep
-    from medusa_sim.sim.config import read_table
+    from medusa_sim.sim.config import from_table, read_table
     from medusa_sim.sim.scenarios import get
 
     params = [parse_param(p) for p in args.param]
@@ -200,15 +212,14 @@ def _sweep(args: argparse.Namespace) -> None:
         get(args.scenario)  # an unknown name fails here, by name
         table, where = {"base": args.scenario}, args.scenario
     if any(p.name.startswith("current.") for p in params):
-        base = load_scenario(table, where).current_field()
+        base = from_table(table, where).current_field()
         current = {"model": args.current_model or "constant"}
         if hasattr(base, "speed_mps"):  # a constant current: the grid starts from its speed and direction
             current |= {"speed_mps": base.speed_mps, "direction_deg": math.degrees(base.direction_rad)}
         given = {} if args.current_direction is None else {"direction_deg": args.current_direction}
         table = {**table, "current": {**current, **table.get("current", {}), **given}}
-        # the grid's current carries --current-model and --current-direction: no override left
-        args = argparse.Namespace(**{**vars(args), "current_model": None, "current_direction": None})
-    tasks = grid_scenarios(table, params, where, finish=lambda sc: _overrides(args, sc))
+    with_current = not any(p.name.startswith("current.") for p in params)  # else the grid carries them
+    tasks = grid_scenarios(table, params, where, finish=lambda sc: _overrides(args, sc, with_current))
     for p in sweep(tasks, params, args.out, args.mode, args.jobs, title=f"{args.scenario} ({args.mode})",
                    polar_metric=args.metric):
         print(f"wrote {p}")
@@ -238,13 +249,6 @@ def _no_clash(args: argparse.Namespace, params) -> None:
             if any(p.name == k or p.name.startswith(k + ".") for k in keys):
                 raise ConfigError(f"sweep: --{option.replace('_', '-')} and --param {p.name}=... both set "
                                   f"{p.name}; vary it with --param only")
-
-
-def load_scenario(table: dict, where: str):
-    """A scenario from a file's table."""
-    from medusa_sim.sim.config import from_table
-
-    return from_table(table, where)
 
 
 def _number_list(option: str, text: str) -> list[float]:
@@ -288,10 +292,11 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def _finite(option: str, value: float | None) -> None:
-    """Refuse a NaN or infinite number given to an option, naming it."""
-    if value is not None and not math.isfinite(value):
-        raise ConfigError(f"{option} = {value}: must be a finite number")
+def _finite(args: argparse.Namespace, names: tuple[str, ...]) -> None:
+    """Refuse a NaN or infinite number given to an option, naming the option as typed."""
+    for name in names:
+        if getattr(args, name) is not None:
+            require_finite(f"--{name.replace('_', '-')}", getattr(args, name))
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -350,10 +355,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _replay(args: argparse.Namespace) -> None:
     check_output_file(args.out)
-    for name in ("current_speed", "current_direction"):
-        _finite(f"--{name.replace('_', '-')}", getattr(args, name))
-    if args.current_speed < 0:
-        raise ConfigError(f"--current-speed = {args.current_speed}: must be >= 0")
+    _finite(args, ("current_speed", "current_direction"))  # ConstantCurrent refuses a negative speed
     commands = read_commands(args.commands)
     current = ConstantCurrent.from_degrees(args.current_speed, args.current_direction)
     pose, nu = args.initial

@@ -4,14 +4,16 @@ fault, motors off on the unicycle, and the thesis code's extreme case, cmfc_filt
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from medusa_sim.cli import _fault_arg
 from medusa_sim.output.metrics import compute, filter_errors, network_coordination
+from medusa_sim.output.verdict import LOST_M
 from medusa_sim.sim.config import apply_overrides
-from medusa_sim.sim.scenario import simulate
+from medusa_sim.sim.scenario import simulate, with_fault_free_plan
 from medusa_sim.sim.scenarios import get
 from medusa_sim.vehicle.currents import ConstantCurrent
 from medusa_sim.vehicle.thrusters import ThrusterFault
@@ -52,7 +54,9 @@ def test_thrusters_heal_when_a_fault_ends(one_vehicle) -> None:
 def test_motors_off_stop_the_unicycle() -> None:
     """Kinematic motors off (both thrusters, total loss) from 10 to 20 s: the vehicle only drifts
     with the current (its displacement is the current times the window, to rounding) and keeps
-    its heading; the record shows no speed through the water; after 20 s it moves again."""
+    its heading; the record shows no speed through the water; after 20 s it moves through the
+    water again (at pf's 0.8 m/s, so over the last 10 s it leaves the current's drift by more
+    than half of 8 m, allowing for the arc of its circle)."""
     sc = apply_overrides(get("pf"), duration_s=30.0, faults=[_fault_arg("auv0:both:10-20:loss")],
                          current={"speed_mps": 0.1, "direction_deg": 90.0})
     res = simulate(sc, "kinematic")
@@ -63,7 +67,9 @@ def test_motors_off_stop_the_unicycle() -> None:
     np.testing.assert_allclose(drift, vc * (t[k1] - t[k0]), atol=1e-9)
     assert res.pose_ned[k1, 0, 2] == pytest.approx(res.pose_ned[k0, 0, 2], abs=1e-12)
     assert np.all(res.nu_r_body[k0:k1, 0, 0] == 0.0)
-    assert np.hypot(*(res.pose_ned[-1, 0, :2] - res.pose_ned[k1, 0, :2])) > 0.5
+    assert np.all(res.nu_r_body[k1:, 0, 0] > 0.0)
+    own = res.pose_ned[-1, 0, :2] - res.pose_ned[k1, 0, :2] - vc * (t[-1] - t[k1])
+    assert np.hypot(*own) > 4.0, own
     forever = simulate(apply_overrides(sc, faults=[_fault_arg("auv0:both:10:loss")]), "kinematic")
     assert np.all(forever.nu_r_body[k0:, 0, 0] == 0.0)  # a fault without an end stops it for good
 
@@ -79,17 +85,20 @@ def test_partial_faults_need_the_dynamic_plant() -> None:
 
 @pytest.fixture(scope="module")
 def motor_loss_dynamic():
-    return simulate(get("cmfc_filters_motor_loss"), "dynamic")
+    return with_fault_free_plan(simulate(get("cmfc_filters_motor_loss"), "dynamic"))
 
 
 def test_motor_loss_recovers_after_700_s(motor_loss_dynamic) -> None:
     """The thesis code's extreme case on the dynamics: AUV 1's motors off from 500 to 700 s. The
-    DVL measures the stopped hull (not the commanded speed, as the thesis code's did), so its CKF
-    stays bounded; after 700 s every CKF and EKF error returns below 0.5 m (checked over the
-    last 100 s) and the AUVs' and the circle - elected AUV coordination errors are below 0.01
-    by the end (the issue's figures)."""
+    DVL measures the stopped hull (not the commanded speed, as the thesis code's did), so the
+    CKFs stay found through the stall (below LOST_M = 5 m; no fixes are sent then, so they
+    dead-reckon: 1.7-3.4 m measured); after 700 s every CKF and EKF error returns below 0.5 m
+    (checked over the last 100 s) and the AUVs' and the circle - elected AUV coordination errors
+    are below 0.01 by the end (the issue's thresholds; measured 0.41 m, 1.0e-3 and 1.1e-3)."""
     res = motor_loss_dynamic
     late = res.t_s >= res.t_s[-1] - 100.0
+    during = (res.t_s >= 500.0) & (res.t_s < 700.0)
+    assert filter_errors(res, "ckf")[during].max() < LOST_M
     for kind in ("ekf", "ckf"):
         err = filter_errors(res, kind)
         assert err[late].max() < 0.5, (kind, err[late].max(axis=0))
@@ -103,11 +112,18 @@ def test_motor_loss_recovers_after_700_s(motor_loss_dynamic) -> None:
 
 
 def test_progress_shows_the_stalled_mission(motor_loss_dynamic) -> None:
-    """progress is the gamma gained against the same scenario without its faults: the stalled
-    AUV and the AUVs that waited for it end behind their plan, with minutes of mission time lost
-    (the stall was 200 s; the formation shares the delay), while the plan itself reads 1."""
+    """progress is the gamma gained against the same scenario without its faults. AUV 1 stalls
+    for 200 s; coordination spreads the deficit over the three AUVs (the CPF corrections move
+    gammas towards each other, not ahead of the plan), so each ends at least 200 s / 3 behind,
+    progress at most 1 - 66.7 / 1000 < 0.95, and none loses more than the stall itself (after it
+    they run at up to their SCPF speeds; measured 136-142 s). The plan against itself reads 1
+    and no time lost, exactly."""
     m = compute(motor_loss_dynamic)["vehicles"]
     for name in ("auv0", "auv1", "auv2"):
         assert m[name]["progress"] < 0.95, m[name]
-        assert 30.0 < m[name]["mission_time_lost_s"] < 200.0, m[name]
+        assert 200.0 / 3 < m[name]["mission_time_lost_s"] < 200.0, m[name]
+    plan = motor_loss_dynamic.events["fault_free_gamma"]
+    itself = replace(motor_loss_dynamic, control={**motor_loss_dynamic.control, "gamma": plan})
+    for v in list(compute(itself)["vehicles"].values())[:3]:
+        assert v["progress"] == 1.0 and v["mission_time_lost_s"] == 0.0
     assert compute(simulate(get("cmfc_filters", duration_s=20.0), "kinematic"))["vehicles"]["auv0"]["progress"] is None

@@ -40,6 +40,7 @@ from controllers.errors import ConfigError
 from medusa_sim.output.metrics import compute
 from medusa_sim.output.outputs import check_writable, staged_folder, write_files
 from medusa_sim.output.verdict import VERDICTS
+from medusa_sim.sim.loop import Mode
 from medusa_sim.sim.scenario import Scenario, simulate
 
 #: The worst-vehicle figures each row carries.
@@ -332,6 +333,8 @@ def sweep(tasks: list[tuple[dict, Scenario]], params: list[Param], out_dir: str 
         raise ConfigError(f"sweep: --metric {polar_metric!r}: expected one of {list(ROW_METRICS)}")
     if jobs < 1:
         raise ConfigError(f"sweep: --jobs {jobs}: at least 1")
+    for _, scenario in tasks:  # what the plant cannot run fails here, before any run
+        scenario.check_mode(Mode.parse(mode))
     check_writable(out_dir)
     rows = run_grid(tasks, mode, jobs)
     if not any(r["ok"] for r in rows):

@@ -10,7 +10,6 @@ sideslip. Commands are held over each step (zero-order hold).
 from __future__ import annotations
 
 import math
-import sys
 
 import numpy as np
 from numba import njit
@@ -178,11 +177,7 @@ class KinematicAdapter:
     def __init__(self, vehicles: tuple[VehicleInfo, ...], start_poses: np.ndarray,
                  limits: list[TurnRateLimit], dt_s: float, method: str, current: Current,
                  sensors: SensorSuite, faults: tuple[ThrusterFault, ...] = ()) -> None:
-        """Fit the plant.
-
-        Raises:
-            ConfigError: a fault other than motors off, or on a vehicle that does not exist.
-        """
+        """Fit the plant (``faults``: motors-off faults only, as ``Scenario.check_mode`` ensures)."""
         self.vehicles, self.dt_s = vehicles, dt_s
         self.outages = motor_outages(vehicles, faults, dt_s)
         self.current, self.sensors = current, sensors
@@ -240,21 +235,8 @@ class KinematicAdapter:
 
 def motor_outages(vehicles: tuple[VehicleInfo, ...], faults: tuple[ThrusterFault, ...],
                   dt_s: float) -> list[tuple[int, int, int]]:
-    """The control steps [k0, k1) of each motors-off fault, by vehicle row (a fault starts and
-    ends on the control step nearest to its times, as the MuJoCo plant's do on its physics steps).
-
-    Raises:
-        ConfigError: a fault a unicycle cannot have, or an unknown vehicle, naming it.
-    """
+    """The control steps [k0, k1) of each motors-off fault (:meth:`ThrusterFault.steps`), by
+    vehicle row (the scenario has checked that every fault is motors off, on one of its vehicles:
+    :meth:`medusa_sim.sim.scenario.Scenario.check_mode`)."""
     names = [v.name for v in vehicles]
-    out = []
-    for f in faults:
-        if f.vehicle not in names:
-            raise ConfigError(f"fault.vehicle = {f.vehicle!r} is not in the scenario {names}")
-        if not f.motors_off:
-            raise ConfigError(f"fault on {f.vehicle} ({f.thruster}, {f.kind}): a kinematic run has no thrusters; "
-                              "only motors off (thruster = both, kind = loss, fraction = 1) stops a unicycle, "
-                              "other faults need --mode dynamic")
-        k1 = sys.maxsize if math.isinf(f.t_end_s) else math.floor(f.t_end_s / dt_s + 0.5)  # never ends
-        out.append((names.index(f.vehicle), math.floor(f.t_start_s / dt_s + 0.5), k1))
-    return out
+    return [(names.index(f.vehicle), *f.steps(dt_s)) for f in faults]

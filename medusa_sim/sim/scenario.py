@@ -61,6 +61,20 @@ class Scenario:
                 raise ConfigError(f"{self.name}: fault on vehicle {fault.vehicle!r}, which is not in the "
                                   f"scenario {names}")
 
+    def check_mode(self, mode: Mode) -> None:
+        """Refuse what the plant of ``mode`` cannot run, before anything runs.
+
+        Raises:
+            ConfigError: a kinematic run with a fault other than motors off (a unicycle has no
+                thrusters: only both of them lost entirely stops it).
+        """
+        if mode is Mode.KINEMATIC:
+            for f in self.faults:
+                if not f.motors_off:
+                    raise ConfigError(f"{self.name}: fault on {f.vehicle} ({f.thruster}, {f.kind}): a kinematic run "
+                                      "has no thrusters; only motors off (thruster = both, kind = loss, fraction = 1) "
+                                      "stops a unicycle, other faults need --mode dynamic")
+
     def with_profile(self, profile: FilterProfile | str, where: str = "profile") -> Scenario:
         """A copy with a filter profile's fields set on its filters and sensors
         (:mod:`medusa_sim.sim.profiles`).
@@ -140,15 +154,15 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
         control_period_s: the control period instead of the mode's default [s].
 
     Returns:
-        The run, as plain data. A faulty scenario run with its own controller is run again
-        without its faults: that plan's gamma is ``events["fault_free_gamma"]`` (the metrics'
-        progress and mission time lost).
+        The run, as plain data (:func:`with_fault_free_plan` adds the plan a faulty run's
+        progress is measured against).
 
     Raises:
         ConfigError: an unknown mode, a fault the kinematic plant cannot have, a bad command.
         DivergenceError: the dynamic state became non-finite (naming the vehicle and time).
     """
     mode = Mode.parse(mode)
+    scenario.check_mode(mode)
     if control_period_s is not None:
         scenario = scenario.with_overrides(dt=control_period_s)
         dt, n_steps = scenario.formation.grid()
@@ -171,9 +185,25 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
     events = {}
     if hasattr(ctl, "deliveries"):
         events["deliveries_auv"] = ctl.deliveries()
-    if scenario.faults and controller is None and "gamma" in control:
-        plan = simulate(replace(scenario, faults=()), mode, control_period_s=control_period_s)
-        events["fault_free_gamma"] = plan.control["gamma"]  # the plan a faulty run's progress is measured against
     paths = tuple(setup.auv_paths) + (None,) * len(asv_rows)
     return RunResult(scenario, mode, vehicles, paths, np.arange(n_steps) * dt, control=control,
                      events=events, wall_s=wall, **series)
+
+
+def with_fault_free_plan(res: RunResult, progress=None) -> RunResult:
+    """The run with its fault-free plan: the same scenario, mode, seed and control period run
+    again without its faults by the scenario's own controller; the plan's gamma becomes
+    ``events["fault_free_gamma"]``, which the metrics' ``progress`` and ``mission_time_lost_s``
+    read. A run without faults or without a gamma series is returned as it is.
+
+    Args:
+        res: a finished run.
+        progress: a progress bar for the plan's run, or None.
+    """
+    if not res.scenario.faults or "gamma" not in res.control:
+        return res
+    fault_free = replace(res.scenario, faults=())
+    dt, n = control_grid(fault_free, res.mode)
+    period = None if (dt, n) == (res.dt_s, len(res.t_s)) else res.dt_s  # the run's own grid either way
+    plan = simulate(fault_free, res.mode, progress=progress, control_period_s=period)
+    return replace(res, events={**res.events, "fault_free_gamma": plan.control["gamma"]})

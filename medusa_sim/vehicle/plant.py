@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import math
+import sys
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -102,9 +103,10 @@ class MujocoPlant:
         self._act = self.data.act.reshape(n, 2)
         self._gain = self.model.actuator_gainprm[:, 0].reshape(n, 2)
         self._faults = sorted(self._check_faults(faults), key=lambda f: f.t_start_s)
-        # the instants where a fault starts or ends: the thrusters' state is rebuilt at each
-        self._fault_events = sorted({t for f in self._faults for t in (f.t_start_s, f.t_end_s)
-                                     if math.isfinite(t)})
+        # each fault's physics steps, and the steps where one starts or ends (the thrusters'
+        # state is rebuilt at each)
+        self._fault_steps = [f.steps(self.dt) for f in self._faults]
+        self._fault_events = sorted({k for window in self._fault_steps for k in window if k < sys.maxsize})
         self._thr = [p.thruster for p in scene.params]
         self._max_n = np.array([[tp.max_thrust_n] for tp in self._thr])
         self._dead_n = np.array([[float(percent_to_thrust(np.array(tp.dead_zone_pct), tp))] for tp in self._thr])
@@ -297,13 +299,12 @@ class MujocoPlant:
             DivergenceError: a state became non-finite or MuJoCo reported a divergence.
         """
         t = float(self.data.time)
-        # A fault starts (and ends) on the physics step nearest to its start (end) time.
-        t_fault = t + 0.5 * self.dt
-        events = self._fault_events
-        if self._next_event < len(events) and events[self._next_event] <= t_fault:
-            while self._next_event < len(events) and events[self._next_event] <= t_fault:
+        if self._next_event < len(self._fault_events):  # a fault starts or ends on its nearest step
+            k, passed = round(t / self.dt), self._next_event
+            while self._next_event < len(self._fault_events) and self._fault_events[self._next_event] <= k:
                 self._next_event += 1
-            self._apply_faults(t_fault)
+            if self._next_event > passed:
+                self._apply_faults(k)
         for line, ix in self._delay_groups:
             self._ctrl[ix] = line.average(t, t + self.dt).reshape(-1, 2)
         if self._any_stuck:
@@ -344,26 +345,26 @@ class MujocoPlant:
         k = int(np.argwhere(~np.isfinite(values))[0][0])
         raise DivergenceError(self.names[k], self.t_s, detail)
 
-    def _apply_faults(self, t_s: float) -> None:
-        """The thrusters' gains and stuck values from the faults active at time t: a gain is the
-        product of the remaining fractions of its active losses; the latest active stuck fault
-        holds its thruster (at the thrust delivered when it started, unless it names one)."""
+    def _apply_faults(self, k: int) -> None:
+        """The thrusters' gains and stuck values from the faults active on physics step k: a gain
+        is the product of the remaining fractions of its active losses; the latest active stuck
+        fault holds its thruster (at the thrust delivered when it started, unless it names one)."""
         self._gain[:] = 1.0
         self._stuck[:] = False
-        for i, fault in enumerate(self._faults):
-            if not fault.active(t_s):
+        for i, (fault, (k0, k1)) in enumerate(zip(self._faults, self._fault_steps, strict=True)):
+            if not k0 <= k < k1:
                 continue
-            k = self.names.index(fault.vehicle)
+            row = self.names.index(fault.vehicle)
             for j in fault.thruster_indices:
                 if fault.kind == "loss":
-                    self._gain[k, j] *= 1.0 - fault.fraction
+                    self._gain[row, j] *= 1.0 - fault.fraction
                     continue
                 key = 2 * i + j
                 if key not in self._held_n:
-                    self._held_n[key] = (float(self._act[k, j]) if fault.stuck_thrust_n is None
+                    self._held_n[key] = (float(self._act[row, j]) if fault.stuck_thrust_n is None
                                          else fault.stuck_thrust_n)
-                self._stuck[k, j] = True
-                self._stuck_value[k, j] = self._held_n[key]
+                self._stuck[row, j] = True
+                self._stuck_value[row, j] = self._held_n[key]
         self._any_stuck = bool(self._stuck.any())
 
     def run_until(self, t_end_s: float) -> None:

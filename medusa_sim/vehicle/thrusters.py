@@ -9,6 +9,7 @@ actuator dynamics (``dyntype="filter"``), so the RK4 integrator integrates it wi
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -136,9 +137,12 @@ class ThrusterFault:
         """Both thrusters give nothing: the one fault a unicycle can also have (it stops)."""
         return self.thruster == "both" and self.kind == "loss" and self.fraction == 1.0
 
-    def active(self, t_s: float) -> bool:
-        """Whether the fault is on at time t [s]."""
-        return self.t_start_s <= t_s < self.t_end_s
+    def steps(self, dt_s: float) -> tuple[int, int]:
+        """The steps [k0, k1) of a grid of step dt_s it is on: it starts and ends on the steps
+        nearest to its times (k1 = sys.maxsize for a fault that never ends). Both plants use
+        it, the MuJoCo one on its physics steps, the kinematic one on its control steps."""
+        k1 = sys.maxsize if math.isinf(self.t_end_s) else math.floor(self.t_end_s / dt_s + 0.5)
+        return math.floor(self.t_start_s / dt_s + 0.5), k1
 
 
 class DelayLine:
