@@ -190,7 +190,7 @@ class FilterSetup:
                 raise ConfigError(f"filters.{name} = {v!r} must be a finite number >= 0")
         p = self.ckf_fix_gate_probability
         if p is not None and (isinstance(p, bool) or not (isinstance(p, (int, float)) and 0.0 < p < 1.0)):
-            raise ConfigError(f"filters.ckf_fix_gate_probability = {p!r} must be in (0, 1) (or unset)")
+            raise ConfigError(f"filters.ckf_fix_gate_probability = {p!r} must be in (0, 1) (or false: no gate)")
         g = self.ckf_max_gated
         if isinstance(g, bool) or not (isinstance(g, (int, float)) and float(g).is_integer() and g >= 1):
             raise ConfigError(f"filters.ckf_max_gated = {g!r} must be a whole number >= 1")
@@ -286,10 +286,15 @@ class FormationSetup:
                               "per link), in [0, 1]")
         if not (np.isfinite(delay).all() and (delay >= 0.0).all()):
             raise ConfigError(f"{self.name}: auv_delay_s = {self.auv_delay_s!r} must be finite and >= 0")
-        acoustic = (na > 1 and self.auv_comm is AUVComm.ETC) or self.cmfc is not None
-        if not acoustic and (loss.any() or delay.any()):
+        if not (self.has_auv_network or self.cmfc is not None) and (loss.any() or delay.any()):
             raise ConfigError(f"{self.name}: auv_loss / auv_delay_s (--loss, --delay) apply to acoustic links, and "
                               "this scenario has none (they are the event-triggered AUV network and the CMFC link)")
+
+    @property
+    def has_auv_network(self) -> bool:
+        """The AUVs talk over an acoustic, event-triggered network (at least two AUVs, ETC); with
+        the CMFC link, the links that ``auv_loss`` and ``auv_delay_s`` apply to."""
+        return len(self.auv_paths) > 1 and self.auv_comm is AUVComm.ETC
 
     def vehicle_names(self) -> tuple[list[str], list[str]]:
         """Names of the AUVs (auv0..) and the ASVs (asv0..), in the scenario's order."""
@@ -423,7 +428,7 @@ class FormationController:
             law.locate(pose[0], pose[1])
         adj_a = _graph(s.auv_adjacency, na).adjacency
         self.net_auv = self.cont_auv = None
-        if na > 1 and s.auv_comm is AUVComm.ETC:
+        if s.has_auv_network:
             self.net_auv = self._network(adj_a, self.auv_vp, s.auv_gains, self.auv_len, s0 / self.auv_len,
                                          1, delay=s.auv_delay_s, loss=s.auv_loss)
         elif na > 1 and s.auv_comm is AUVComm.CONTINUOUS:

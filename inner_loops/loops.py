@@ -131,14 +131,17 @@ class YawRateLoop(_PILoop):
     def __init__(self, model: LoopModel, gains: LoopGains, n: int) -> None:
         super().__init__(model, gains.kp_r, gains.ki_r, n)
 
-    def command(self, r_ref: np.ndarray, r_ref_dot: np.ndarray, r_expected: np.ndarray,
-                u: np.ndarray, v: np.ndarray, r: np.ndarray, error_clamp: float | None = None,
-                moment_limit: float | None = None) -> np.ndarray:
-        """Yaw moment [N m]; the feedback acts on r_expected - r (clamped to +-error_clamp),
-        the moment limited to +-moment_limit (None: neither)."""
+    @staticmethod
+    def error(r_expected: np.ndarray, r: np.ndarray, error_clamp: float | None = None) -> np.ndarray:
+        """The feedback error r_expected - r, clamped to +-error_clamp (None: not clamped)."""
+        return r_expected - r if error_clamp is None else clip(r_expected - r, -error_clamp, error_clamp)
+
+    def command(self, r_ref: np.ndarray, r_ref_dot: np.ndarray, error: np.ndarray,
+                u: np.ndarray, v: np.ndarray, moment_limit: float | None = None) -> np.ndarray:
+        """Yaw moment [N m]; the feedback acts on ``error`` (:meth:`error`), the moment limited to
+        +-moment_limit (None: not limited)."""
         m = self.model
         ff = m.m_r * r_ref_dot - m.m_uv * u * v + m.yaw_damping_moment(r_ref)
-        error = r_expected - r if error_clamp is None else clip(r_expected - r, -error_clamp, error_clamp)
         tau = ff + self.kp * error + self.state.integral
         return tau if moment_limit is None else clip(tau, -moment_limit, moment_limit)
 
@@ -325,11 +328,10 @@ class InnerLoops:
         u_exp, r_exp = self._history[0]
         u, v, r = nu_r[:, 0], nu_r[:, 1], nu_r[:, 2]
         tau_u = self.surge.command(u_c, u_c_dot, u_exp, u, v, r)
-        tau_r = self.yaw.command(r_c, r_c_dot, r_exp, u, v, r, s.yaw_error_clamp_radps, s.yaw_moment_limit_nm)
+        r_err = self.yaw.error(r_exp, r, s.yaw_error_clamp_radps)  # the same error drives the moment and the integral
+        tau_r = self.yaw.command(r_c, r_c_dot, r_err, u, v, s.yaw_moment_limit_nm)
         thrust, ach_u, ach_r = self.allocator.allocate(tau_u, tau_r)
         self.surge.update(u_exp - u, tau_u, ach_u, dt)
-        r_err = r_exp - r if s.yaw_error_clamp_radps is None else clip(r_exp - r, -s.yaw_error_clamp_radps,
-                                                                        s.yaw_error_clamp_radps)
         self.yaw.update(r_err, tau_r, ach_r, dt)
         self.last_refs = (u_c, r_c)
         return thrust

@@ -42,7 +42,7 @@ class PosePredictor:
     #: integration steps per control period
     SUBSTEPS = 5
 
-    def __init__(self, model: LoopModel, n: int, period_s: float, delay_s: float | None = None) -> None:
+    def __init__(self, model: LoopModel, period_s: float, delay_s: float | None = None) -> None:
         if not (math.isfinite(period_s) and period_s > 0):
             raise ConfigError(f"pose predictor: period_s = {period_s} must be > 0")
         self.model, self.period_s = model, period_s
@@ -52,20 +52,22 @@ class PosePredictor:
         self.horizon_s = self.delay_s + model.lag_s
         lookback = int(math.ceil(self.delay_s / period_s)) + 1
         self.history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=lookback)
-        self.n = n
+        self._n_steps = max(1, int(math.ceil(self.horizon_s / period_s * self.SUBSTEPS)))
+        self._h = self.horizon_s / self._n_steps
+        # each substep's reference: the one sent that many periods back (0: the one sent now),
+        # since what acts at t ahead was sent delay_s - t earlier
+        self._periods_back = [max(0, int(math.ceil((self.delay_s - i * self._h) / period_s)))
+                              for i in range(self._n_steps)]
 
     def record(self, u_ref: np.ndarray, r_ref: np.ndarray) -> None:
         """The references the inner loops were sent this period (held until the next)."""
         self.history.append((np.array(u_ref, dtype=float), np.array(r_ref, dtype=float)))
 
-    def _reference_at(self, age_s: float, now: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """The references sent ``age_s`` ago (the oldest kept, or ``now`` for the future)."""
-        if age_s <= 0 or not self.history:
+    def _reference(self, periods_back: int, now: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """The references sent that many periods back (``now`` for 0, the oldest kept beyond)."""
+        if periods_back == 0 or not self.history:
             return now
-        k = int(math.ceil(age_s / self.period_s))  # periods back: the one sent at or before then
-        if k > len(self.history):
-            return self.history[0]
-        return self.history[-k]
+        return self.history[-min(periods_back, len(self.history))]
 
     def predict(self, pose: np.ndarray, nu_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The poses and body velocities horizon_s ahead.
@@ -81,11 +83,9 @@ class PosePredictor:
         x, y, psi = (pose[:, i].astype(float) for i in range(3))
         u, v, r = (nu_r[:, i].astype(float) for i in range(3))
         now = self.history[-1] if self.history else (u.copy(), r.copy())
-        n_steps = max(1, int(math.ceil(self.horizon_s / self.period_s * self.SUBSTEPS)))
-        h = self.horizon_s / n_steps
-        for i in range(n_steps):
-            t = i * h  # time ahead of now; the reference acting then was sent delay_s earlier
-            u_ref, r_ref = self._reference_at(self.delay_s - t, now)
+        h = self._h
+        for back in self._periods_back:
+            u_ref, r_ref = self._reference(back, now)
             u_dot = (u_ref - u) / m.lag_s
             r_dot = (r_ref - r) / m.lag_s
             v_dot = -(m.m_u * u * r + m.d_v_lin * v) / m.m_v

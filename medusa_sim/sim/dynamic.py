@@ -108,7 +108,7 @@ class DynamicSetup:
         return replace(designed, kp_u=kp_u, ki_u=ki_u, kp_r=kp_r, ki_r=ki_r)
 
     def __post_init__(self) -> None:
-        PFFeedback.parse(self.pf_feedback)
+        object.__setattr__(self, "pf_feedback", PFFeedback.parse(self.pf_feedback))  # parsed once, here
         if not isinstance(self.latency_compensation, bool):
             raise ConfigError(f"dynamics.latency_compensation = {self.latency_compensation!r} must be true or false")
         if self.inner_gains is not None and (len(self.inner_gains) != 4 or not all(
@@ -158,7 +158,7 @@ class MujocoAdapter:
                  faults: tuple[ThrusterFault, ...] = (), setup: DynamicSetup | None = None) -> None:
         self.vehicles, self.dt_s, self.sensors = vehicles, dt_s, sensors
         self.setup = setup if setup is not None else DynamicSetup()
-        self.feedback = PFFeedback.parse(self.setup.pf_feedback)
+        self.feedback = self.setup.pf_feedback
         self.plant = MujocoPlant(build_scene(vehicle_specs(vehicles, start_poses)), current=current, faults=faults)
         self.sub = control_substeps(dt_s, self.plant.dt)
         settings = self.setup.loop_settings(dt_s)
@@ -171,7 +171,7 @@ class MujocoAdapter:
                                if self._heading_rows else None)
         self._rate_limits = [limits[j] for j in self._rate_rows]
         self._rate_index, self._heading_index = row_index(self._rate_rows), row_index(self._heading_rows)
-        self.predictor = (PosePredictor(first.model, len(vehicles), dt_s, self.setup.assumed_delay_s)
+        self.predictor = (PosePredictor(first.model, dt_s, self.setup.assumed_delay_s)
                           if self.setup.latency_compensation else None)
         self._f_max = first.model.max_thrust_n
         self._arm = first.model.arm_m
@@ -186,14 +186,14 @@ class MujocoAdapter:
         """Navigation (x, y, the fed angle), the last period's ground velocity, and the MJCF
         sensors: GPS antenna position, DVL velocimeter (water track: the current the hull sits in
         removed, rotated to NED with the heading), gyro."""
-        nav = self._pose.copy()
-        nav[:, 2] = self._fed_angle(self._pose[:, 2], self._nu_r, self._velocity)
-        if self.predictor is not None:  # what the hull will be when this command acts
-            pose_p, nu_p = self.predictor.predict(self._pose, self._nu_r)
+        if self.predictor is None:
+            nav = self._pose.copy()
+            nav[:, 2] = self._fed_angle(self._pose[:, 2], self._nu_r, self._velocity)
+        else:  # what the hull will be when this command acts
+            nav, nu_p = self.predictor.predict(self._pose, self._nu_r)
             drift = self._velocity - body_to_ned_velocity(self._pose[:, 2], self._nu_r)[:, :2]
-            ground_p = body_to_ned_velocity(pose_p[:, 2], nu_p)[:, :2] + drift
-            nav = pose_p
-            nav[:, 2] = self._fed_angle(pose_p[:, 2], nu_p, ground_p)
+            ground_p = body_to_ned_velocity(nav[:, 2], nu_p)[:, :2] + drift
+            nav[:, 2] = self._fed_angle(nav[:, 2], nu_p, ground_p)
         data = self.plant.read_sensors()
         ground_ned = body_to_ned_velocity(self._pose[:, 2], data.dvl_velocity)[:, :2]
         water_ned = ground_ned - self.plant.current.sample(self.plant.t_s)[0][:2]

@@ -207,13 +207,13 @@ def loop_response(k_theta: float, k_y: float, speed_mps: float, period_s: float,
     rational = k_theta * fed / s + k_y * speed_mps * on_cross_track / s**2
     jw = 1j * omega
     response = control.frequency_response(rational, omega).complex * (1.0 - np.exp(-jw * period_s)) / (jw * period_s)
-    if model is not None and form.latency_compensated:
-        pass  # an ideal predictor: the law acts on the pose its command will meet
-    elif model is not None and form.munk_residue:
-        gains = gains if gains is not None else design(model, period_s=period_s)
-        response = response * yaw_rate_response(model, gains, speed_mps, period_s, omega)
-    elif model is not None:
-        response = response * np.exp(-jw * model.delay_s) / (model.lag_s * jw + 1.0)
+    # latency compensated: an ideal predictor, the law acts on the pose its command will meet
+    if model is not None and not form.latency_compensated:
+        if form.munk_residue:
+            gains = gains if gains is not None else design(model, period_s=period_s)
+            response = response * yaw_rate_response(model, gains, speed_mps, period_s, omega)
+        else:
+            response = response * np.exp(-jw * model.delay_s) / (model.lag_s * jw + 1.0)
     return rational, response
 
 
@@ -267,7 +267,7 @@ def scenario_margins(scenario, mode: str, model: LoopModel | None = None,
     dynamic = Mode.parse(mode) is Mode.DYNAMIC
     if dynamic and model is None:
         model = medusa_loop_model()
-    feedback = PFFeedback.parse(scenario.dynamics.pf_feedback) if dynamic else PFFeedback.HEADING
+    feedback = scenario.dynamics.pf_feedback if dynamic else PFFeedback.HEADING
     period = period_s if period_s is not None else DYNAMIC_CONTROL_PERIOD_S if dynamic else setup.grid()[0]
     if form is None:
         form = LoopForm(latency_compensated=dynamic and scenario.dynamics.latency_compensation)
