@@ -111,3 +111,21 @@ def test_own_controller_example_runs_on_both_plants() -> None:
     rms = example()
     assert set(rms) == {"kinematic", "dynamic"}
     assert all(v < 0.05 for v in rms.values())
+
+
+def test_false_unsets_an_optional_field(tmp_path) -> None:
+    """`false` in a scenario file sets a field that may be None to None (the thesis code's no
+    gate on fixes, its W_nu initial covariance, no yaw-moment limit), and is refused for a number
+    that may not be None."""
+    from medusa_sim.errors import ConfigError
+    from medusa_sim.sim.config import load_file
+
+    path = tmp_path / "s.toml"
+    path.write_text('base = "cmfc_filters"\n[filters]\nckf_fix_gate_probability = false\nckf_p0 = false\n'
+                    '[dynamics]\nyaw_moment_limit_nm = false\n')
+    sc = load_file(path)
+    assert sc.formation.filters.ckf_fix_gate_probability is None and sc.formation.filters.ckf_p0 is None
+    assert sc.dynamics.yaw_moment_limit_nm is None
+    path.write_text('base = "cmfc_filters"\n[filters]\nckf_max_gated = false\n')
+    with pytest.raises(ConfigError, match="ckf_max_gated"):
+        load_file(path)

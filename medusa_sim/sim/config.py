@@ -74,13 +74,13 @@ unknown one is an error naming it. Units are in the names; angles are in degrees
                  settle_updates = 3, trusted_position_std_m = 1.0,
                  mirror_decision_nis = 18.42}   # EKFGuard; false gate: fuse all
     ckf_w = [[...]]                # CKF W [m^2, m^2/s^2]; default 1e-6 diag(10, 10, 1, 1)
-    ckf_p0 = [[...]]               # default diag(1, 1, 0.04, 0.04); thesis-code: W_nu
+    ckf_p0 = [[...]]               # default diag(1, 1, 0.04, 0.04); false: W_nu (thesis-code)
     dvl_variance_m2ps2 = 0.01      # N per axis; default: sensors.dvl_std_mps squared
     dvl_noise = "input"            # how W_nu carries N: input | printed | code
     fix_period_s = 5.0
     fix_on_range_steps = true      # false: at any step (the thesis code)
     fix_needs_trusted_ekf = true
-    ckf_fix_gate_probability = 0.9999   # a CKF's gate on fixes against its prediction (unset: none)
+    ckf_fix_gate_probability = 0.9999   # a CKF's gate on fixes against its prediction (false: none)
     ckf_max_gated = 3              # gated fixes in a row before a CKF re-acquires
     fixes_only_within_th = false
     t_h = 0.05
@@ -104,6 +104,13 @@ unknown one is an error naming it. Units are in the names; angles are in degrees
     pf_feedback = "heading"        # or "course-water" | "course-ground"
     latency_compensation = false   # feed the pose predicted one thruster delay + lag ahead
     assumed_delay_s = 0.345        # the predictor's thruster delay (default: the MJCF's)
+    inner_gains = [6.03, 0.997, 9.17, 2.55]   # the inner PIs K_p,u [N s/m], K_i,u [N/m], K_p,r
+                                   # [N m s], K_i,r [N m] (default, or false: the pole-placement design)
+    r_max_radps = 0.4              # yaw-rate reference limit
+    min_turn_radius_m = 5.0        # yaw-rate reference limited to u / R (false: none)
+    surge_ref_max_mps = 0.7        # surge reference cap (false: none)
+    yaw_error_clamp_radps = 0.052  # the yaw-rate PI's error clamp (false: none)
+    yaw_moment_limit_nm = 14.0     # the yaw-rate PI's moment limit (false: none)
     [[faults]]
     vehicle = "auv1"
     thruster = "port"              # or "stbd" | "both"
@@ -175,7 +182,8 @@ def _vector(where: str, value: Any, n: int) -> tuple[float, ...]:
 
 
 def _dataclass(cls, where: str, table: Any, base=None, renames: dict[str, str] | None = None):
-    """An instance of a frozen dataclass from a table of its fields (numbers, booleans, strings)."""
+    """An instance of a frozen dataclass from a table of its fields (numbers, booleans, strings,
+    lists, nested tables; ``false`` for a field that may be None sets it to None)."""
     known = {f.name: f for f in fields(cls)}
     _no_unknown(where, table, set(known))
     values = {}
@@ -185,6 +193,8 @@ def _dataclass(cls, where: str, table: Any, base=None, renames: dict[str, str] |
             if not (is_dataclass(default) and isinstance(value, dict)):
                 raise ConfigError(f"{where}.{key} must be {'a table' if is_dataclass(default) else 'a value'}")
             values[key] = _dataclass(type(default), f"{where}.{key}", value, default)
+        elif value is False and not isinstance(default, bool) and "None" in str(known[key].type):
+            values[key] = None  # false unsets an optional field (no gate, no limit, the default model)
         elif isinstance(default, bool) or isinstance(value, bool):
             if not isinstance(value, bool):
                 raise ConfigError(f"{where}.{key} = {value!r} must be true or false")
