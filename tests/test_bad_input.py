@@ -62,6 +62,7 @@ def test_toml_scenario_takes_the_command_line_overrides(tmp_path, capsys) -> Non
     assert main(["--quiet", "run", str(toml), "--duration", "8", "--no-rrd", "--out", str(out)]) == 0
     import json
 
+    # the thesis code's grid ends within one control step (about 0.05 s) of the duration
     assert json.loads((out / "metrics.json").read_text())["run"]["sim_s"] == pytest.approx(8.0, abs=0.06)
 
 
@@ -82,14 +83,19 @@ def test_a_rerun_replaces_the_whole_folder(tmp_path) -> None:
     assert main(["--quiet", "run", "cpf", "--duration", "6", "--no-rrd", "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "scenario.json", "summary.png",
                                                      "trajectory.csv"]
-    assert oct(out.stat().st_mode & 0o777) != oct(0o700)  # a folder as mkdir makes it, not mkdtemp's
+    umask = os.umask(0)
+    os.umask(umask)
+    assert out.stat().st_mode & 0o777 == 0o777 & ~umask  # a folder as mkdir makes it, not mkdtemp's 0700
     assert leftovers(tmp_path) == []
 
 
 @pytest.mark.parametrize("phase", ["simulation", "metrics", "log", "video"])
 def test_failure_at_each_phase_keeps_the_previous_folder(good_run, monkeypatch, capsys, phase) -> None:
     """A run that fails in its simulation, its metrics, its Rerun log or its video leaves the
-    previous folder exactly as it was and no staging folder behind."""
+    previous folder exactly as it was and no staging folder behind. The simulation and the
+    metrics come before any file is staged (nothing may be created or touched by then); the log
+    and the video fail inside the staging folder, which must go. The injected error names its
+    phase, so the message shows it was that failure that stopped the run."""
     from medusa_sim.errors import DivergenceError
 
     def boom(*args, **kwargs):
@@ -254,4 +260,4 @@ def test_sweep_where_every_point_fails_is_an_error(tmp_path, capsys, monkeypatch
     monkeypatch.setattr(sweep_module, "ProcessPoolExecutor", Pool)
     assert main(["--quiet", "sweep", "cpf", "--mode", "kinematic", "--duration", "5", "--current-speeds", "0",
                  "--jobs", "30", "--out", str(tmp_path / "one")]) == 0
-    assert workers in ([], [1])
+    assert workers == [1]

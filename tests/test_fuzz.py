@@ -7,7 +7,8 @@ seed (310 cases a run: 150 command lines, 100 TOML files, 60 CSVs). Whatever the
 - on failure the output folder is exactly as it was (a sentinel file survives, nothing added),
   and no staging folder is left beside it.
 
-Valid inputs run for real, so durations are drawn short (at most 2 s simulated).
+Valid inputs run for real, so durations are drawn short (at most 2 s simulated); each test
+requires that both outcomes, a run and a refusal, occurred among its cases.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import contextlib
 import io
 import shutil
 import tempfile
+from collections import Counter
 from pathlib import Path
 
 from hypothesis import HealthCheck, event, given, settings
@@ -52,9 +54,10 @@ OPTIONS = {
 VIDEO = {"--video-seconds": ["1", "0", "-1", "nan"], "--fps": ["2", "0", "x"], "--size": ["64x48", "8x8", "big", "0x0"]}
 
 
-def run_cli(argv: list[str], out: Path) -> None:
+def run_cli(argv: list[str], out: Path, codes: Counter) -> None:
     """Run the CLI in-process on argv with out as the output folder, which holds a sentinel
-    file before; check the three properties of the module docstring."""
+    file before; check the three properties of the module docstring and count the exit code.
+    (MuJoCo's own warnings of an unstable simulation, on stderr through absl, are not ours.)"""
     out.mkdir(parents=True, exist_ok=True)
     (out / "sentinel.txt").write_text("an older run")
     before = snapshot(out)
@@ -62,12 +65,19 @@ def run_cli(argv: list[str], out: Path) -> None:
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(std):
         code = main(argv)
     assert code in (0, 2), (argv, code, err.getvalue())
-    event(f"exit {code}")  # the statistics (pytest --hypothesis-show-statistics) show both happen
-    lines = [line for line in err.getvalue().splitlines() if line.strip()]
+    codes[code] += 1
+    event(f"exit {code}")  # pytest --hypothesis-show-statistics shows the shares
+    lines = [line for line in err.getvalue().splitlines() if line.strip() and "absl" not in line]
     if code == 2:
         assert len(lines) == 1 and lines[0].startswith("medusa-sim"), (argv, err.getvalue())
         assert snapshot(out) == before, argv
     assert leftovers(out.parent) == [], argv
+
+
+def both_outcomes(codes: Counter) -> None:
+    """The cases ran some inputs and refused others (a generator drifted to all-invalid, or
+    all-valid, inputs would prove less than it claims)."""
+    assert codes[0] > 0 and codes[2] > 0, codes
 
 
 @st.composite
@@ -101,19 +111,28 @@ def command_lines(draw) -> tuple[str, list[str]]:
     return command, args
 
 
-@fuzz(150)
-@given(command_lines())
-def test_fuzz_command_lines(case) -> None:
-    """150 command lines of run, sweep and video (a video of the last good run's folder)."""
-    command, args = case
-    tmp = Path(tempfile.mkdtemp())
-    try:
-        out = tmp / "out"
-        if command == "video":  # a run folder to render: sometimes a real one, sometimes not
-            assert main(["--quiet", "run", "pf", "--duration", "1", "--no-rrd", "--out", str(out)]) == 0
-        run_cli(["--quiet", *[str(out) if a == "OUT" else a for a in args]], out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+def test_fuzz_command_lines(tmp_path) -> None:
+    """150 command lines of run, sweep and video (`video` renders a copy of one real run folder,
+    made once)."""
+    run_folder = tmp_path / "run"
+    assert main(["--quiet", "run", "pf", "--duration", "1", "--no-rrd", "--out", str(run_folder)]) == 0
+    codes: Counter = Counter()
+
+    @fuzz(150)
+    @given(command_lines())
+    def case(drawn) -> None:
+        command, args = drawn
+        tmp = Path(tempfile.mkdtemp())
+        try:
+            out = tmp / "out"
+            if command == "video":
+                shutil.copytree(run_folder, out)
+            run_cli(["--quiet", *[str(out) if a == "OUT" else a for a in args]], out, codes)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+    case()
+    both_outcomes(codes)
 
 
 SCALARS = st.one_of(st.integers(-10**20, 10**20), st.floats(allow_nan=True, allow_infinity=True),
@@ -157,17 +176,24 @@ def toml_files(draw) -> bytes:
     return ("\n".join(lines) + "\n").encode()
 
 
-@fuzz(100)
-@given(toml_files(), st.sampled_from(["kinematic"] * 3 + ["dynamic"]))
-def test_fuzz_scenario_files(text, mode) -> None:
+def test_fuzz_scenario_files() -> None:
     """100 scenario files, run kinematic or dynamic."""
-    tmp = Path(tempfile.mkdtemp())
-    try:
-        scenario = tmp / "s.toml"
-        scenario.write_bytes(text)
-        run_cli(["--quiet", "run", str(scenario), "--mode", mode, "--no-rrd", "--out", str(tmp / "out")], tmp / "out")
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    codes: Counter = Counter()
+
+    @fuzz(100)
+    @given(toml_files(), st.sampled_from(["kinematic"] * 3 + ["dynamic"]))
+    def case(text, mode) -> None:
+        tmp = Path(tempfile.mkdtemp())
+        try:
+            scenario = tmp / "s.toml"
+            scenario.write_bytes(text)
+            out = tmp / "out"
+            run_cli(["--quiet", "run", str(scenario), "--mode", mode, "--no-rrd", "--out", str(out)], out, codes)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+    case()
+    both_outcomes(codes)
 
 
 CELLS = st.one_of(st.floats(-1.0, 5.0), st.floats(allow_nan=True, allow_infinity=True), st.integers(-200, 200),
@@ -176,37 +202,43 @@ CELLS = st.one_of(st.floats(-1.0, 5.0), st.floats(allow_nan=True, allow_infinity
 
 @st.composite
 def command_csvs(draw) -> bytes:
-    """A replay command file: a header (right, wrong or partial), rows of any cells, or raw bytes."""
-    if draw(st.integers(0, 9)) == 0:
+    """A replay command file: a well-formed table (increasing times within 5 s, commands of any
+    size: the limits apply), a header (right, wrong or partial) over rows of any cells, or raw
+    bytes."""
+    kind = draw(st.integers(0, 9))
+    if kind == 0:
         return draw(st.binary(max_size=64))
+    if kind <= 3:
+        steps = draw(st.lists(st.floats(0.01, 1.0), min_size=1, max_size=5))
+        times = [round(sum(steps[:i]), 6) for i in range(len(steps))] + [round(sum(steps), 6)]
+        command = st.floats(-300.0, 300.0)
+        rows = [f"{t},{draw(command)},{draw(command)}" for t in times]
+        return ("t_s,port_pct,stbd_pct\n" + "\n".join(rows) + "\n").encode()
     header = draw(st.sampled_from(["t_s,port_pct,stbd_pct", "t_s,thrust_port_n,thrust_stbd_n", "t,port,stbd",
                                    "t_s,port_pct", "", "t_s,port_pct,stbd_pct,extra"]))
     rows = draw(st.lists(st.lists(CELLS, min_size=0, max_size=4), max_size=6))
     return (header + "\n" + "\n".join(",".join(str(c) for c in r) for r in rows) + "\n").encode()
 
 
-@fuzz(60)
-@given(command_csvs(), st.sampled_from([[], ["--timestep", "0.01"], ["--timestep", "0.05"], ["--timestep", "1"],
-                                        ["--initial", "0,0,0,0,0,0"], ["--initial", "1,2"],
-                                        ["--current-speed", "nan"]]))
-def test_fuzz_replay_csvs(text, extra) -> None:
+REPLAY_OPTIONS = [[], ["--timestep", "0.01"], ["--timestep", "0.05"], ["--timestep", "1"],
+                  ["--initial", "0,0,0,0,0,0"], ["--initial", "1,2"], ["--current-speed", "nan"]]
+
+
+def test_fuzz_replay_csvs() -> None:
     """60 replay command files (their times drawn within 5 s, so a valid one replays quickly)."""
-    tmp = Path(tempfile.mkdtemp())
-    try:
-        commands = tmp / "c.csv"
-        commands.write_bytes(text)
-        out = tmp / "out"
-        out.mkdir()
-        (out / "sentinel.txt").write_text("an older run")
-        before = snapshot(out)
-        err = io.StringIO()
-        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-            code = main(["--quiet", "replay", str(commands), "--out", str(out / "traj.csv"), *extra])
-        assert code in (0, 2), err.getvalue()
-        event(f"exit {code}")
-        lines = [line for line in err.getvalue().splitlines() if line.strip() and "absl" not in line]
-        if code == 2:
-            assert len(lines) == 1 and lines[0].startswith("medusa-sim"), err.getvalue()
-            assert snapshot(out) == before
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    codes: Counter = Counter()
+
+    @fuzz(60)
+    @given(command_csvs(), st.sampled_from(REPLAY_OPTIONS))
+    def case(text, extra) -> None:
+        tmp = Path(tempfile.mkdtemp())
+        try:
+            commands = tmp / "c.csv"
+            commands.write_bytes(text)
+            out = tmp / "out"
+            run_cli(["--quiet", "replay", str(commands), "--out", str(out / "traj.csv"), *extra], out, codes)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+    case()
+    both_outcomes(codes)

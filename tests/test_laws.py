@@ -45,12 +45,21 @@ def test_every_law_converges_dynamic(law: str, path: str) -> None:
     theta), every law converges: cross-track RMS (last quarter) < 0.05 m (measured at most
     0.019 m, the lawn-mower's last U-turn). Fed the heading (the default, as the real vehicles),
     a turn leaves the hull's steady sideslip beta = m_u r / d_v between what the law sees and
-    where the hull goes, so on the curved paths a steady offset remains (Lapierre's is
-    k_theta beta / k_y, see test_runner): below 0.25 m (measured at most 0.206 m, lookahead LOS
-    on the lawn-mower's turns; zero on the line)."""
+    where the hull goes, so on the curved paths a steady offset remains: the law's linearised
+    omega = -(k_theta theta + k_y y1) (margins.linearise_law) holds y1 = k_theta beta / k_y with
+    beta at the path's largest curvature, which bounds the RMS: within 10 % (the linearisation
+    about a straight path; measured within 1 % on the circle, where the turn never ends, and at
+    most 0.58 of it on the lawn-mower, half of which is straight; ILOS's integral removes most of
+    it), and 1 cm on the line, where there is no turn."""
+    from medusa_sim.sim.margins import linearise_law, medusa_loop_model
+
     sc = apply_overrides(get(path), pf_law="lapierre_dynamic" if law == "lapierre" else law)
     assert _cross_track(apply_overrides(sc, pf_feedback="course-water"), "dynamic") < 0.05
-    assert _cross_track(sc, "dynamic") < (0.25 if path != "pf_line" else 0.01)
+    speed, model = sc.formation.auv_speeds[0], medusa_loop_model()
+    k_theta, k_y = linearise_law(sc.formation.laws()[0], speed, sc.formation.pf)
+    beta = model.m_u * speed * sc.formation.auv_paths[0].max_curvature / model.d_v_lin
+    bound = 1.1 * k_theta * beta / k_y if path != "pf_line" else 0.01
+    assert _cross_track(sc, "dynamic") < bound
 
 
 @pytest.mark.parametrize("mode", ["kinematic", "dynamic"])

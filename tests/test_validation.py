@@ -32,7 +32,8 @@ T = np.arange(0.0, 100.0, 0.1)
     ("far and steady", 40.0 + 0.0 * T, 0.0 * T, "offset"),
     ("closing in", 60.0 - 0.4 * T, 0.0 * T, "offset"),
     ("chatter over an offset", 0.3 + 0.001 * np.sin(8.0 * T), 0.02 * np.sin(8.0 * T), "offset"),
-    ("irregular kicks", 0.3 + 0.0 * T, 0.05 * np.sin(0.4 * T + 3.0 * np.sin(0.13 * T) ** 2 * T / 10.0), "offset"),
+    ("irregular kicks", 0.3 + 0.2 * np.abs(np.sin(0.4 * T)),
+     0.05 * np.sin(0.4 * T + 3.0 * np.sin(0.13 * T) ** 2 * T / 10.0), "offset"),
 ])
 def test_verdict_on_synthetic_signals(name, d, r, expected):
     """Four last quarters (100 s at 10 Hz): an oscillation decaying with a 10 s time constant
@@ -41,7 +42,8 @@ def test_verdict_on_synthetic_signals(name, d, r, expected):
     (to the sampling and the crossings' spacing, 2 %); one growing e-fold every 15 s diverges, and
     so does one 40 m off drifting away at 0.2 m/s; one steady 40 m off, or 60 m off closing in at
     0.4 m/s, is an offset (its size the distance); a yaw rate that crosses its trend at irregular
-    intervals (a chirp whose half-periods vary by more than REGULARITY_CV) is no limit cycle, nor
+    intervals (a chirp whose half-periods vary by more than REGULARITY_CV) under a swinging d is
+    no limit cycle (with the regularity rule off it would read as one), nor
     is a 0.02 rad/s inner-loop chatter over a steady 0.3 m offset (d swings 1 mm)."""
     v = classify(T, d, r)
     assert v.verdict == expected
@@ -78,7 +80,8 @@ def test_margins_of_table_3_1_at_0_8_mps():
     7.4 deg fed the heading (SPEC: about 7), -21.0 deg fed the course (SPEC: -21), each within
     1.5 deg. The full model (the cross-track integrates the course, and the inner loop's late
     Munk cancellation) is -17 deg fed the course, still unstable, and -1.4 deg fed the heading,
-    within the marginal band (the run converges, slowly: test below)."""
+    within the marginal band (the run limit-cycles: tests/test_runner.py's sweep of gamma and the
+    fed angle)."""
     pf = get("pf")
     no_hold = scenario_margins(pf.with_overrides(dt=1e-4), "kinematic")["auv0"]
     assert no_hold.phase_margin_deg == pytest.approx(36.2, abs=0.3)
@@ -174,14 +177,14 @@ def test_pose_predictor_matches_the_hull_on_a_step():
     from inner_loops.predictor import PosePredictor
     from medusa_sim.sim.margins import medusa_loop_model
 
-    pred = PosePredictor(medusa_loop_model(), 1, res.dt_s)
+    pred = PosePredictor(medusa_loop_model(), res.dt_s)
     for j in range(k - 10, k):
         pred.record(res.surge_cmd_mps[j], res.yaw_rate_ref_radps[j])
     pose_p, _ = pred.predict(res.pose_ned[k], res.nu_r_body[k])
     truth = res.pose_ned[k + ahead, 0]
     assert np.hypot(*(pose_p[0, :2] - truth[:2])) < 0.02
     assert abs(pose_p[0, 2] - truth[2]) < math.radians(0.2)
-    blind = PosePredictor(medusa_loop_model(), 1, res.dt_s)
+    blind = PosePredictor(medusa_loop_model(), res.dt_s)
     assert abs(blind.predict(res.pose_ned[k], res.nu_r_body[k])[0][0, 2] - truth[2]) > math.radians(0.5)
 
 
