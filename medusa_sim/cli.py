@@ -13,6 +13,8 @@ import numpy as np
 from medusa_sim.errors import ConfigError, Interrupted, MedusaSimError, require_finite
 from medusa_sim.vehicle.currents import ConstantCurrent
 from medusa_sim.vehicle.replay import check_output_file, read_commands, replay, write_trajectory
+from medusa_sim.vehicle.scene import VehicleSpec
+from medusa_sim.vehicle.vehicle_file import read_vehicle
 
 #: The --fault option's syntax.
 FAULT_SYNTAX = "VEHICLE:THRUSTER:START[-END]:KIND[:VALUE]"
@@ -54,6 +56,9 @@ def _add_overrides(p: argparse.ArgumentParser) -> None:
                    help="dynamic runs: the angle the laws are fed (default: the scenario's, heading)")
     p.add_argument("--latency-compensation", action="store_const", const=True, default=None,
                    help="dynamic runs: feed the pose predicted one thruster delay + lag ahead")
+    p.add_argument("--vehicle", default=None, metavar="FILE",
+                   help="every vehicle's parameters from a vehicle file ([hydro], [rigid], [thruster]; "
+                        "what identify writes); dynamic runs")
     p.add_argument("--fault", action="append", default=[], metavar=FAULT_SYNTAX,
                    help="thruster fault (repeatable): THRUSTER port, stbd or both; KIND loss (VALUE the "
                         "lost fraction, default 1) or stuck (VALUE the held thrust in N); e.g. "
@@ -94,7 +99,7 @@ def _overrides(args: argparse.Namespace, sc, with_current: bool = True):
                            dvl_std_mps=args.dvl_std, gps_std_m=args.gps_std,
                            faults=[_fault_arg(f) for f in args.fault], pf_law=args.pf_law,
                            profile=args.profile, pf_feedback=args.pf_feedback,
-                           latency_compensation=args.latency_compensation)
+                           latency_compensation=args.latency_compensation, vehicle=args.vehicle)
 
 
 def _current_override(args: argparse.Namespace) -> dict | None:
@@ -232,7 +237,8 @@ OPTION_KEYS = {"duration": ("duration_s",), "seed": ("seed",), "current_speed": 
                "range_std": ("sensors.range_std_m",), "dvl_std": ("sensors.dvl_std_mps",),
                "gps_std": ("sensors.gps_std_m",), "pf_law": ("law", "law_gains", "auv"),
                "profile": ("profile", "filters", "sensors"), "pf_feedback": ("dynamics.pf_feedback",),
-               "latency_compensation": ("dynamics.latency_compensation",), "fault": ("faults",)}
+               "latency_compensation": ("dynamics.latency_compensation",), "fault": ("faults",),
+               "vehicle": ("vehicle",)}
 
 
 def _no_clash(args: argparse.Namespace, params) -> None:
@@ -316,6 +322,8 @@ def _parser() -> argparse.ArgumentParser:
                      metavar="X,Y,PSI_DEG,U,V,R", help="initial NED state (m, m, deg, m/s, m/s, rad/s)")
     rep.add_argument("--timestep", type=float, default=None, metavar="S",
                      help="physics step (default: scene.xml's)")
+    rep.add_argument("--vehicle", default=None, metavar="FILE",
+                     help="the vehicle's parameters from a vehicle file (default: MEDUSA's)")
     run = sub.add_parser("run", parents=[quiet], help="run a scenario kinematic or dynamic")
     run.add_argument("scenario", help="registry name (pf, pf_line, pf_lawn_mower, cpf, cpf_etc, mpf, cmpf, "
                      "ekf, ckf, cmfc, cmfc_filters, cmfc_filters_motor_loss, pf_farol, survey) or a "
@@ -360,7 +368,8 @@ def _replay(args: argparse.Namespace) -> None:
     current = ConstantCurrent.from_degrees(args.current_speed, args.current_direction)
     pose, nu = args.initial
     wall = time.perf_counter()
-    traj = replay(commands, pose, nu, current=current, timestep_s=args.timestep)
+    spec = None if args.vehicle is None else read_vehicle(args.vehicle).apply(VehicleSpec("medusa"))
+    traj = replay(commands, pose, nu, current=current, spec=spec, timestep_s=args.timestep)
     wall = time.perf_counter() - wall
     path = write_trajectory(args.out, traj)
     t, x, y = traj.column("t_s"), traj.column("x_m"), traj.column("y_m")

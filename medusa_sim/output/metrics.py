@@ -27,6 +27,7 @@ metrics.json::
          "coordination_error_final": max |eps| at the end (gamma units; for cmfc
              gamma_circle - gamma_elected),
          "coordination_error_rms_last_quarter": RMS of max |eps| over the last quarter}},
+     "vehicle_file": the vehicle file every hull's parameters came from (None: MEDUSA's),
      "profile": the filter profile its filters are in ("default" | "thesis-code" | "custom" |
          "none", medusa_sim.sim.profiles.profile_of),
      "filters": {"ekf/NAME" | "ckf/NAME": {
@@ -270,6 +271,7 @@ def compute(res: RunResult) -> dict:
     return {"scenario": res.scenario.name, "mode": res.mode.value,
             "current": {"kind": type(cur).__name__, "velocity_ned_at_0": [float(x) for x in cur.sample(0.0)[0]]},
             "laws": laws, "profile": res.scenario.profile,
+            "vehicle_file": None if res.scenario.vehicle is None else res.scenario.vehicle.path,
             "vehicles": _vehicle_metrics(res), "networks": _network_metrics(res),
             "filters": _filter_metrics(res),
             "run": {"sim_s": sim_s, "wall_s": res.wall_s, "realtime_factor": sim_s / max(res.wall_s, 1e-9),

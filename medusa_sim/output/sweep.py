@@ -148,7 +148,7 @@ def grid_scenarios(base_table: dict, params: list[Param], where: str, finish=Non
             table = _merge(table, _nest(name, value))
         point = dict(zip(names, values, strict=True))
         try:
-            sc = from_table(table, where)
+            sc = from_table(table, where, Path(where).parent)
         except ConfigError as exc:
             raise ConfigError(f"--param {', '.join(f'{k}={v!r}' for k, v in point.items())}: {exc}") from None
         out.append((point, finish(sc) if finish is not None else sc))

@@ -6,6 +6,8 @@ defines the whole scenario (no ``base``; then ``[[auv]]`` is required). Every ke
 unknown one is an error naming it. Units are in the names; angles are in degrees. Schema::
 
     base = "cmfc"                  # optional: a registry scenario to start from
+    vehicle = "my_hull.toml"       # optional: every vehicle's parameters, a vehicle file
+                                   # (medusa_sim.vehicle.vehicle_file; relative to this file)
     profile = "thesis-code"        # filter profile applied before [filters] / [sensors]:
                                    # "default" or "thesis-code" (medusa_sim.sim.profiles)
     name = "my_survey"
@@ -143,10 +145,11 @@ from medusa_sim.sim.scenarios import get
 from medusa_sim.sim.sensors import SensorSetup
 from medusa_sim.vehicle.currents import ConstantCurrent, Current, GaussMarkov, GaussMarkovCurrent
 from medusa_sim.vehicle.thrusters import ThrusterFault
+from medusa_sim.vehicle.vehicle_file import read_vehicle
 
 TOP_KEYS = {"base", "profile", "name", "duration_s", "seed", "dt_s", "method", "law", "law_gains", "pf", "auv", "asv",
             "trackers", "turn_limits", "auv_network", "asv_network", "cmfc", "filters", "sensors", "current",
-            "comms", "faults", "dynamics"}
+            "comms", "faults", "dynamics", "vehicle"}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -423,8 +426,13 @@ def _fault(where: str, i: int, spec: Any) -> ThrusterFault:
         raise ConfigError(f"{where}.faults[{i}]: {exc}") from None
 
 
-def from_table(data: dict, where: str) -> Scenario:
+def from_table(data: dict, where: str, folder: FilePath | None = None) -> Scenario:
     """A scenario from a parsed TOML document (see the module docstring).
+
+    Args:
+        data: the parsed document.
+        where: its name in messages (the file's name).
+        folder: what a relative ``vehicle`` path is relative to (default: the working folder).
 
     Raises:
         ConfigError: any malformed, unknown or missing field, naming it.
@@ -565,7 +573,13 @@ def from_table(data: dict, where: str) -> Scenario:
     dynamics = sc.dynamics if sc is not None else DynamicSetup()
     if "dynamics" in data:
         dynamics = _dataclass(DynamicSetup, f"{where}.dynamics", data["dynamics"], dynamics)
-    return Scenario(formation, sensors, current, faults if "faults" in data else (sc.faults if sc else ()), dynamics)
+    hull = sc.vehicle if sc is not None else None
+    if "vehicle" in data:
+        if not isinstance(data["vehicle"], str) or not data["vehicle"]:
+            raise ConfigError(f"{where}.vehicle must be a vehicle file's path")
+        hull = read_vehicle((folder or FilePath()) / data["vehicle"])
+    return Scenario(formation, sensors, current, faults if "faults" in data else (sc.faults if sc else ()), dynamics,
+                    hull)
 
 
 def _list(where: str, value: Any) -> list:
@@ -580,7 +594,7 @@ def load_file(path: str | FilePath) -> Scenario:
     Raises:
         ConfigError: unreadable or malformed file, unknown key or value, naming it.
     """
-    return from_table(read_table(path), FilePath(path).name)
+    return from_table(read_table(path), FilePath(path).name, FilePath(path).parent)
 
 
 def read_table(path: str | FilePath) -> dict:
@@ -608,7 +622,7 @@ def apply_overrides(sc: Scenario, *, where: str = "--", duration_s: float | None
                     range_std_m: float | None = None, dvl_std_mps: float | None = None,
                     gps_std_m: float | None = None, faults: list[dict[str, Any]] | None = None,
                     pf_law: str | None = None, profile: str | None = None, pf_feedback: str | None = None,
-                    latency_compensation: bool | None = None) -> Scenario:
+                    latency_compensation: bool | None = None, vehicle: str | None = None) -> Scenario:
     """Command-line overrides on top of a scenario (registry or file). A filter profile applies
     first (it sets the noise that ``range_std_m`` and ``dvl_std_mps`` then override).
 
@@ -644,6 +658,8 @@ def apply_overrides(sc: Scenario, *, where: str = "--", duration_s: float | None
         out = replace(out, current=make_current(where, current, out.formation.seed))
     if faults:
         out = replace(out, faults=tuple(_fault(where, i, spec) for i, spec in enumerate(faults)))
+    if vehicle is not None:
+        out = replace(out, vehicle=read_vehicle(vehicle))
     if pf_feedback is not None or latency_compensation is not None:
         dyn = {"pf_feedback": pf_feedback, "latency_compensation": latency_compensation}
         out = replace(out, dynamics=replace(out.dynamics, **{k: v for k, v in dyn.items() if v is not None}))

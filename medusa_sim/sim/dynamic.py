@@ -30,6 +30,7 @@ from medusa_sim.vehicle.plant import MujocoPlant, row_index
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 from medusa_sim.vehicle.thrusters import ThrusterFault, common_differential
 from medusa_sim.vehicle.tracking import control_substeps, default_loops, loop_model
+from medusa_sim.vehicle.vehicle_file import VehicleFile
 
 #: Control period of the dynamic mode: the real vehicles' 10 Hz (SPEC 3) [s].
 DYNAMIC_CONTROL_PERIOD_S = 0.1
@@ -127,16 +128,19 @@ class DynamicSetup:
             raise ConfigError(f"dynamics.assumed_delay_s = {d!r} must be a finite number >= 0 (or unset)")
 
 
-def vehicle_specs(vehicles: tuple[VehicleInfo, ...], start_poses: np.ndarray | None = None) -> list[VehicleSpec]:
+def vehicle_specs(vehicles: tuple[VehicleInfo, ...], start_poses: np.ndarray | None = None,
+                  hull: VehicleFile | None = None) -> list[VehicleSpec]:
     """The MJCF specs of a scenario's vehicles: AUVs at AUV_DEPTH_M, ASVs at the surface.
 
     Args:
         vehicles: the vehicles, in row order.
         start_poses: (N, 3) NED start poses (default: the origin, heading North).
+        hull: the vehicle file every vehicle's parameters come from (None: MEDUSA's).
     """
     poses = np.zeros((len(vehicles), 3)) if start_poses is None else np.asarray(start_poses, dtype=float)
-    return [VehicleSpec(v.name, v.role.value, AUV_DEPTH_M if v.role is Role.AUV else 0.0, tuple(p))
-            for v, p in zip(vehicles, poses.tolist(), strict=True)]
+    specs = [VehicleSpec(v.name, v.role.value, AUV_DEPTH_M if v.role is Role.AUV else 0.0, tuple(p))
+             for v, p in zip(vehicles, poses.tolist(), strict=True)]
+    return specs if hull is None else [hull.apply(s) for s in specs]
 
 
 class MujocoAdapter:
@@ -155,11 +159,13 @@ class MujocoAdapter:
 
     def __init__(self, vehicles: tuple[VehicleInfo, ...], start_poses: np.ndarray,
                  limits: list[TurnRateLimit], dt_s: float, current: Current, sensors: SensorSuite,
-                 faults: tuple[ThrusterFault, ...] = (), setup: DynamicSetup | None = None) -> None:
+                 faults: tuple[ThrusterFault, ...] = (), setup: DynamicSetup | None = None,
+                 hull: VehicleFile | None = None) -> None:
         self.vehicles, self.dt_s, self.sensors = vehicles, dt_s, sensors
         self.setup = setup if setup is not None else DynamicSetup()
         self.feedback = self.setup.pf_feedback
-        self.plant = MujocoPlant(build_scene(vehicle_specs(vehicles, start_poses)), current=current, faults=faults)
+        self.plant = MujocoPlant(build_scene(vehicle_specs(vehicles, start_poses, hull)), current=current,
+                                 faults=faults)
         self.sub = control_substeps(dt_s, self.plant.dt)
         settings = self.setup.loop_settings(dt_s)
         gains = self.setup.gains(loop_model(self.plant.scene.params[0]), dt_s)

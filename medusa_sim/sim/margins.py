@@ -266,7 +266,7 @@ def scenario_margins(scenario, mode: str, model: LoopModel | None = None,
     setup = scenario.formation
     dynamic = Mode.parse(mode) is Mode.DYNAMIC
     if dynamic and model is None:
-        model = medusa_loop_model()
+        model = medusa_loop_model(scenario.vehicle)
     feedback = scenario.dynamics.pf_feedback if dynamic else PFFeedback.HEADING
     period = period_s if period_s is not None else DYNAMIC_CONTROL_PERIOD_S if dynamic else setup.grid()[0]
     if form is None:
@@ -280,13 +280,13 @@ def scenario_margins(scenario, mode: str, model: LoopModel | None = None,
     return out
 
 
-def medusa_loop_model() -> LoopModel:
+def medusa_loop_model(hull=None) -> LoopModel:
     """The MEDUSA's loop model as the dynamic runs build it (the MJCF's rigid body, Table 2.2,
-    the DSOR thruster)."""
+    the DSOR thruster; or ``hull``, a vehicle file's)."""
     from controllers.interface import Role, Steering, VehicleInfo
     from medusa_sim.sim.dynamic import vehicle_specs
     from medusa_sim.vehicle.scene import build_scene
     from medusa_sim.vehicle.tracking import loop_model
 
     probe = (VehicleInfo("auv0", Role.AUV, Steering.YAW_RATE),)
-    return loop_model(build_scene(vehicle_specs(probe)).params[0])
+    return loop_model(build_scene(vehicle_specs(probe, hull=hull)).params[0])

@@ -29,6 +29,7 @@ from medusa_sim.sim.profiles import FilterProfile, filters_for, profile_of, sens
 from medusa_sim.sim.sensors import SensorSetup, SensorSuite
 from medusa_sim.vehicle.currents import ConstantCurrent, Current
 from medusa_sim.vehicle.thrusters import ThrusterFault
+from medusa_sim.vehicle.vehicle_file import VehicleFile
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,8 @@ class Scenario:
         current: the current (None: the constant ``formation.current_ned``).
         faults: thruster faults (dynamic mode; a kinematic run takes motors-off faults only).
         dynamics: what a dynamic run feeds the controllers (the angle, latency compensation).
+        vehicle: the hull every vehicle of a dynamic run has (a vehicle file,
+            :mod:`medusa_sim.vehicle.vehicle_file`); None for MEDUSA's.
     """
 
     formation: FormationSetup
@@ -48,6 +51,7 @@ class Scenario:
     current: Current | None = None
     faults: tuple[ThrusterFault, ...] = ()
     dynamics: DynamicSetup = field(default_factory=DynamicSetup)
+    vehicle: VehicleFile | None = None
 
     def __post_init__(self) -> None:
         f, s = self.formation.filters, self.sensors
@@ -179,7 +183,8 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
     if mode is Mode.KINEMATIC:
         plant = KinematicAdapter(vehicles, starts, limits, dt, setup.method, current, sensors, scenario.faults)
     else:
-        plant = MujocoAdapter(vehicles, starts, limits, dt, current, sensors, scenario.faults, scenario.dynamics)
+        plant = MujocoAdapter(vehicles, starts, limits, dt, current, sensors, scenario.faults, scenario.dynamics,
+                              scenario.vehicle)
     ctl = controller if controller is not None else scenario.default_controller()
     series, control, wall = run_loop(plant, ctl, n_steps, progress)
     events = {}

@@ -2,19 +2,43 @@
 
 Rigid-body facts (mass, yaw inertia, thruster positions) come from the MJCF geometry
 (``models/medusa/medusa.xml``) and are read back from the compiled model by
-:func:`medusa_sim.vehicle.scene.rigid_body_from_model`; everything else is here with its unit and source.
+:func:`medusa_sim.vehicle.scene.rigid_body_from_model`. The hydrodynamic and thruster numbers live,
+with their units and sources, in the model folder's ``models/medusa/vehicle.toml``; the defaults of
+:class:`HydroParams` and :class:`ThrusterParams` are read from it here.
 """
 
 from __future__ import annotations
 
+import tomllib
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 
 from medusa_sim.errors import ConfigError, require_finite
+
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models" / "medusa"
+#: MEDUSA's own parameter file (the format of every vehicle file, :mod:`vehicle_file`).
+MEDUSA_VEHICLE_TOML = MODELS_DIR / "vehicle.toml"
+
+
+def _model_table(section: str, names: tuple[str, ...]) -> dict[str, float]:
+    """One table of MEDUSA's vehicle file, checked to hold exactly ``names`` as numbers."""
+    with MEDUSA_VEHICLE_TOML.open("rb") as fh:
+        table = tomllib.load(fh).get(section, {})
+    if set(table) != set(names) or not all(isinstance(v, float | int) for v in table.values()):
+        raise RuntimeError(f"{MEDUSA_VEHICLE_TOML} [{section}] must give exactly {names} as numbers")
+    return {k: float(v) for k, v in table.items()}
+
+
+_HYDRO = _model_table("hydro", ("x_udot_kg", "y_vdot_kg", "n_rdot_kgm2", "x_u_kgps", "y_v_kgps", "n_r_kgm2ps",
+                                "x_uu_kgpm", "y_vv_kgpm", "n_rr_kgm2"))
+_THRUSTER = _model_table("thruster", ("dead_zone_pct", "max_pct", "rpm_per_pct", "thrust_coeff_n_per_rpm2",
+                                      "lag_pole_radps", "delay_s"))
 
 
 @dataclass(frozen=True)
 class HydroParams:
-    """Table 2.2 of the thesis (SNAME notation: every derivative is <= 0).
+    """Table 2.2 of the thesis (SNAME notation: every derivative is <= 0); the defaults are
+    MEDUSA's, read from ``models/medusa/vehicle.toml``.
 
     Attributes:
         x_udot_kg: surge added mass derivative X_udot [kg].
@@ -29,15 +53,15 @@ class HydroParams:
         n_rr_kgm2: quadratic yaw damping N_|r|r [kg m^2].
     """
 
-    x_udot_kg: float = -20.0
-    y_vdot_kg: float = -30.0
-    n_rdot_kgm2: float = -8.69
-    x_u_kgps: float = -0.2
-    y_v_kgps: float = -50.0
-    n_r_kgm2ps: float = -4.14
-    x_uu_kgpm: float = -25.0
-    y_vv_kgpm: float = -0.01
-    n_rr_kgm2: float = -6.23
+    x_udot_kg: float = _HYDRO["x_udot_kg"]
+    y_vdot_kg: float = _HYDRO["y_vdot_kg"]
+    n_rdot_kgm2: float = _HYDRO["n_rdot_kgm2"]
+    x_u_kgps: float = _HYDRO["x_u_kgps"]
+    y_v_kgps: float = _HYDRO["y_v_kgps"]
+    n_r_kgm2ps: float = _HYDRO["n_r_kgm2ps"]
+    x_uu_kgpm: float = _HYDRO["x_uu_kgpm"]
+    y_vv_kgpm: float = _HYDRO["y_vv_kgpm"]
+    n_rr_kgm2: float = _HYDRO["n_rr_kgm2"]
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -57,7 +81,8 @@ class HydroParams:
 
 @dataclass(frozen=True)
 class ThrusterParams:
-    """DSOR MEDUSA thruster model (SPEC section 3, from DSOR's vehicle configurations).
+    """DSOR MEDUSA thruster model (SPEC section 3, from DSOR's vehicle configurations); the
+    defaults are read from ``models/medusa/vehicle.toml``.
 
     Command in percent -> saturation -> dead zone -> RPM = rpm_per_pct * pct ->
     force = thrust_coeff * RPM |RPM| -> transport delay -> first-order lag on the force.
@@ -71,12 +96,12 @@ class ThrusterParams:
         delay_s: transport delay between command and propeller [s].
     """
 
-    dead_zone_pct: float = 8.6
-    max_pct: float = 100.0
-    rpm_per_pct: float = 45.0
-    thrust_coeff_n_per_rpm2: float = 1.77778e-6
-    lag_pole_radps: float = 7.2115
-    delay_s: float = 0.345
+    dead_zone_pct: float = _THRUSTER["dead_zone_pct"]
+    max_pct: float = _THRUSTER["max_pct"]
+    rpm_per_pct: float = _THRUSTER["rpm_per_pct"]
+    thrust_coeff_n_per_rpm2: float = _THRUSTER["thrust_coeff_n_per_rpm2"]
+    lag_pole_radps: float = _THRUSTER["lag_pole_radps"]
+    delay_s: float = _THRUSTER["delay_s"]
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -14,7 +14,6 @@ import re
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -25,9 +24,8 @@ from dm_control import mjcf
 from medusa_sim.errors import ConfigError
 from medusa_sim.vehicle import frames
 from medusa_sim.vehicle.hydro import HydroCoefficients
-from medusa_sim.vehicle.params import HydroParams, RigidBody, ThrusterParams, VehicleParams
+from medusa_sim.vehicle.params import MODELS_DIR, HydroParams, RigidBody, ThrusterParams, VehicleParams
 
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models" / "medusa"
 VEHICLE_XML = MODELS_DIR / "medusa.xml"
 SCENE_XML = MODELS_DIR / "scene.xml"
 ROLES = ("asv", "auv")
@@ -47,6 +45,8 @@ class VehicleSpec:
         hydro: Table 2.2 parameters (override per vehicle).
         thruster: thruster model (override per vehicle).
         mass_kg: override of the MJCF mass; the geometry's inertia scales with it.
+        iz_kgm2: override of the yaw inertia I_z the geometry gives (after ``mass_kg``) [kg m^2];
+            the difference is put on the yaw hinge, which is all the planar model sees of it.
     """
 
     name: str
@@ -57,6 +57,7 @@ class VehicleSpec:
     hydro: HydroParams = field(default_factory=HydroParams)
     thruster: ThrusterParams = field(default_factory=ThrusterParams)
     mass_kg: float | None = None
+    iz_kgm2: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
@@ -75,6 +76,8 @@ class VehicleSpec:
                 raise ConfigError(f"{where}: {label} = {vec!r} must be three finite numbers")
         if self.mass_kg is not None and not (math.isfinite(self.mass_kg) and self.mass_kg > 0):
             raise ConfigError(f"{where}: mass_kg = {self.mass_kg} must be a finite number > 0")
+        if self.iz_kgm2 is not None and not (math.isfinite(self.iz_kgm2) and self.iz_kgm2 > 0):
+            raise ConfigError(f"{where}: iz_kgm2 = {self.iz_kgm2} must be a finite number > 0")
 
 
 @dataclass
@@ -167,10 +170,24 @@ def build_scene(specs: Sequence[VehicleSpec], timestep_s: float | None = None) -
     root.keyframe.add("key", name="start", qpos=start_qpos, qvel=start_qvel)
     model = mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
     _check_layout(model, names)
+    for k, spec in enumerate(specs):
+        if spec.iz_kgm2 is not None:
+            _set_yaw_inertia(model, spec, armature[k, 2])
     params = tuple(
-        VehicleParams(rigid_body_from_model(model, spec.name), spec.hydro, spec.thruster)
-        for spec in specs)
+        VehicleParams(rigid_body_from_model(model, spec.name, armature[k, 2]), spec.hydro, spec.thruster)
+        for k, spec in enumerate(specs))
     return Scene(root, model, specs, params, HydroCoefficients.from_params(params))
+
+
+def _set_yaw_inertia(model: mujoco.MjModel, spec: VehicleSpec, added_r: float) -> None:
+    """Give the yaw hinge the armature that makes its inertia I_z + added_r (``spec.iz_kgm2``)."""
+    geometry = rigid_body_from_model(model, spec.name, added_r).iz_kgm2
+    dof = model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{spec.name}/psi")]
+    total = added_r + spec.iz_kgm2 - geometry
+    if total < 0.0:
+        raise ConfigError(f"vehicle {spec.name!r}: iz_kgm2 = {spec.iz_kgm2} is below what the hull's geometry "
+                          f"gives less its yaw added inertia ({geometry - added_r:.4g} kg m^2); change the MJCF")
+    model.dof_armature[dof] = total
 
 
 def _start_state(specs: Sequence[VehicleSpec]) -> tuple[np.ndarray, np.ndarray]:
@@ -189,15 +206,17 @@ def _check_layout(model: mujoco.MjModel, names: Sequence[str]) -> None:
         raise RuntimeError(f"unexpected MJCF layout: joints {got_j}, actuators {got_a}")
 
 
-def rigid_body_from_model(model: mujoco.MjModel, name: str) -> RigidBody:
+def rigid_body_from_model(model: mujoco.MjModel, name: str, added_r: float | None = None) -> RigidBody:
     """Read a vehicle's rigid-body facts from the compiled model.
 
-    I_z is the yaw entry of MuJoCo's joint-space mass matrix less the hinge armature, i.e. the
-    yaw inertia that the MJCF geometry gives.
+    I_z is the yaw entry of MuJoCo's joint-space mass matrix less the yaw added inertia on the
+    hinge's armature: the yaw inertia that the MJCF geometry gives, or ``VehicleSpec.iz_kgm2``.
 
     Args:
         model: compiled model.
         name: vehicle name.
+        added_r: the yaw added inertia -N_rdot in the hinge's armature [kg m^2]; None: all of
+            the armature.
 
     Returns:
         Mass, I_z and thruster geometry.
@@ -209,7 +228,7 @@ def rigid_body_from_model(model: mujoco.MjModel, name: str) -> RigidBody:
     mass_matrix = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, data, mass_matrix)
     dof = model.jnt_dofadr[hinge]
-    iz = mass_matrix[dof, dof] - model.dof_armature[dof]
+    iz = mass_matrix[dof, dof] - (model.dof_armature[dof] if added_r is None else added_r)
     port = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"{name}/thruster_port")
     stbd = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"{name}/thruster_stbd")
     p, s = model.site_pos[port], model.site_pos[stbd]
