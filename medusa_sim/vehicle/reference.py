@@ -9,47 +9,55 @@ The equations are written as printed, matrices and all, and solved for nu_dot sy
 nu_c_dot comes from CasADi's differentiation of nu_c, not from a hand derivation. Nothing here
 is shared with the MuJoCo path except the parameter dataclasses. Inputs are piecewise (thrust
 commands held, the current linear between its breakpoints) and each piece is integrated by
-CVODES to tight tolerances.
+CVODES to tight tolerances. :func:`hull_dynamics` takes the hydrodynamic derivatives as numbers or
+as CasADi symbols: identification (:mod:`medusa_sim.identify`) fits these same equations.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from types import SimpleNamespace
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from medusa_sim.vehicle.currents import ConstantCurrent, Current
-from medusa_sim.vehicle.params import VehicleParams
+from medusa_sim.vehicle.params import RigidBody, VehicleParams
 
 
 def _rot(psi: ca.SX) -> ca.SX:
     return ca.vertcat(ca.horzcat(ca.cos(psi), -ca.sin(psi)), ca.horzcat(ca.sin(psi), ca.cos(psi)))
 
 
-def vehicle_ode(params: VehicleParams) -> ca.Function:
-    """The right-hand side of the reference model as a CasADi function.
+def hull_dynamics(eta: ca.SX, nu: ca.SX, thrust: ca.SX, vc: ca.SX, vc_dot: ca.SX, rigid: RigidBody,
+                  hydro: Mapping[str, Any]) -> ca.SX:
+    """eta_dot and nu_dot of the hull, the equations of the module docstring.
 
     Args:
-        params: one vehicle's parameters.
+        eta: (3,) NED x, y [m], psi [rad].
+        nu: (3,) body u, v [m/s], r [rad/s] (over the ground).
+        thrust: (2,) delivered port and starboard thrust [N].
+        vc: (2,) current V_c, NED [m/s].
+        vc_dot: (2,) its time derivative [m/s^2].
+        rigid: mass, yaw inertia, thruster arm.
+        hydro: the HydroParams fields by name, numbers or CasADi symbols (identification).
 
     Returns:
-        f(state[8], u[6]) -> state_dot[8] with state (x, y, psi, u, v, r, F_p, F_s) and
-        u = (F_p_cmd, F_s_cmd, V_c_N, V_c_E, V_c_dot_N, V_c_dot_E).
+        (6,) (eta_dot, nu_dot).
     """
-    m, iz = params.rigid.mass_kg, params.rigid.iz_kgm2
-    arm = params.rigid.thruster_arm_m
-    h = params.hydro
-    state = ca.SX.sym("state", 8)
-    inp = ca.SX.sym("u", 6)
-    psi, nu, thrust = state[2], state[3:6], state[6:8]
-    vc, vc_dot = inp[2:4], inp[4:6]
+    m, iz, arm = rigid.mass_kg, rigid.iz_kgm2, rigid.thruster_arm_m
+    h = SimpleNamespace(**hydro)
+    psi = eta[2]
 
     def nu_c_of(psi_: ca.SX, vc_: ca.SX) -> ca.SX:
         return ca.vertcat(_rot(psi_).T @ vc_, 0)
 
+    psi_s, vc_s = ca.SX.sym("psi"), ca.SX.sym("vc", 2)  # differentiated on symbols, evaluated here
+    jac = ca.Function("nu_c_jacobian", [psi_s, vc_s], [ca.jacobian(nu_c_of(psi_s, vc_s), ca.vertcat(psi_s, vc_s))])
     nu_c = nu_c_of(psi, vc)
-    nu_c_dot = ca.jacobian(nu_c, ca.vertcat(psi, vc)) @ ca.vertcat(nu[2], vc_dot)
+    nu_c_dot = jac(psi, vc) @ ca.vertcat(nu[2], vc_dot)
     nu_r = nu - nu_c
     u, v, r = nu[0], nu[1], nu[2]
     ur, vr = nu_r[0], nu_r[1]
@@ -66,8 +74,26 @@ def vehicle_ode(params: VehicleParams) -> ca.Function:
     # M_RB nu_dot + C_RB nu + M_A (nu_dot - nu_c_dot) + C_A nu_r + D nu_r = tau
     nu_dot = ca.solve(m_rb + m_a, tau - c_rb @ nu - c_a @ nu_r - d @ nu_r + m_a @ nu_c_dot)
     eta_dot = ca.vertcat(_rot(psi) @ nu_r[0:2] + vc, r)
+    return ca.vertcat(eta_dot, nu_dot)
+
+
+def vehicle_ode(params: VehicleParams) -> ca.Function:
+    """The right-hand side of the reference model as a CasADi function.
+
+    Args:
+        params: one vehicle's parameters.
+
+    Returns:
+        f(state[8], u[6]) -> state_dot[8] with state (x, y, psi, u, v, r, F_p, F_s) and
+        u = (F_p_cmd, F_s_cmd, V_c_N, V_c_E, V_c_dot_N, V_c_dot_E).
+    """
+    state = ca.SX.sym("state", 8)
+    inp = ca.SX.sym("u", 6)
+    thrust = state[6:8]
+    hydro = {f.name: getattr(params.hydro, f.name) for f in fields(params.hydro)}
+    hull = hull_dynamics(state[0:3], state[3:6], thrust, inp[2:4], inp[4:6], params.rigid, hydro)
     f_dot = params.thruster.lag_pole_radps * (inp[0:2] - thrust)
-    return ca.Function("medusa_ode", [state, inp], [ca.vertcat(eta_dot, nu_dot, f_dot)])
+    return ca.Function("medusa_ode", [state, inp], [ca.vertcat(hull, f_dot)])
 
 
 @dataclass(frozen=True)

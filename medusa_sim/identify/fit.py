@@ -1,0 +1,432 @@
+"""Identification of the 3-DOF hydrodynamic model from logs: nonlinear least squares in CasADi.
+
+The model is :func:`medusa_sim.vehicle.reference.hull_dynamics`, the reference's own equations,
+with the nine Table 2.2 derivatives (and optionally a constant current) as unknowns and the
+rigid body (mass, yaw inertia, thruster arm) known from the MJCF or the vehicle file.
+
+Method (multiple shooting): the logs are cut into segments of ``segment_s``; each segment's
+initial state (x, y, psi, u, v, r) is a free variable, the model is integrated over the segment
+by RK4 at the logs' sample period (the delivered thrust at the start, middle and end of each
+interval from the log at its own rate), and the weighted residuals of every measured sample are
+minimised by IPOPT with the parameters bounded to physical values (added masses and damping >= 0)::
+
+    min_{theta, c, s_1..s_J}  1/2 sum_j sum_k || W (x_jk(theta, c, s_j) - y_jk) ||^2
+
+The weights W are 1 / (each channel's noise std), estimated from the residuals and refitted
+(:data:`REWEIGHT_ROUNDS`); samples whose residual exceeds :data:`OUTLIER_SIGMA` stds (GPS
+outliers) are then left out. Standard errors come from the Gauss-Newton Hessian J^T J (the
+covariance is its inverse, times the reduced chi-square). A parameter is *identified* when the
+logs excite it: its relative standard error is below :data:`IDENTIFIED_REL_STDERR` and it is off
+its bound; the others are fixed at their prior (MEDUSA's, or ``prior``'s) and the rest refitted.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+from scipy import sparse
+from scipy.sparse import linalg as splinalg
+
+from medusa_sim.errors import ConfigError
+from medusa_sim.identify.logs import Node, VehicleLog, nodes
+from medusa_sim.vehicle.params import HydroParams, RigidBody, ThrusterParams
+from medusa_sim.vehicle.reference import hull_dynamics
+
+#: The nine derivatives, in the fit's order (HydroParams' field names, SNAME signs).
+HYDRO_NAMES = ("x_udot_kg", "y_vdot_kg", "n_rdot_kgm2", "x_u_kgps", "y_v_kgps", "n_r_kgm2ps",
+               "x_uu_kgpm", "y_vv_kgpm", "n_rr_kgm2")
+CURRENT_NAMES = ("current_north_mps", "current_east_mps")
+#: Residual channels, in state order.
+CHANNELS = ("x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps")
+#: First-guess noise std of each channel, before the residuals tell [m, m, rad, m/s, m/s, rad/s].
+FIRST_NOISE_STD = (0.1, 0.1, 0.02, 0.05, 0.05, 0.02)
+#: Time between shooting nodes [s]: short enough that a node's start, noisy or not yet fitted,
+#: does not grow far where the hull is directionally unstable (at speed, the Munk moment).
+NODE_S = 1.0
+#: Length of one continuous trajectory [s]: long enough that the slow surge decay that X_u shows
+#: fits whole, short enough that an unmodelled disturbance does not dominate it.
+SEGMENT_S = 30.0
+#: Rounds of re-estimating the channel noise from the residuals and refitting.
+REWEIGHT_ROUNDS = 2
+#: A sample whose residual exceeds this many channel stds is an outlier, left out (5: one in
+#: 1.7 million of a Gaussian).
+OUTLIER_SIGMA = 5.0
+#: Identified when the standard error is below this fraction of the estimate (the 95 % interval
+#: within +-50 %): a looser one is a parameter the logs do not excite.
+IDENTIFIED_REL_STDERR = 0.25
+#: Upper bound of each derivative's magnitude, in multiples of the prior's (a physical box).
+UPPER_FACTOR = 20.0
+#: Largest current magnitude a fit may find [m/s].
+MAX_CURRENT_MPS = 3.0
+#: Ridge added to J^T J before inverting it, relative to its largest diagonal entry.
+RIDGE = 1e-12
+#: IPOPT's options (quiet; the tolerance on the scaled gradient).
+IPOPT_OPTIONS = {"print_level": 0, "sb": "yes", "tol": 1e-8}
+#: 95 % two-sided normal quantile.
+Z95 = 1.959963984540054
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """What to fit and how.
+
+    Attributes:
+        rigid: the known rigid body (mass, yaw inertia, thruster arm).
+        prior: first guess and value of what is not identified (MEDUSA's by default).
+        thruster: the thruster (its lag shapes the thrust between samples).
+        fit_current: estimate a constant current (else ``current_ned`` is assumed).
+        current_ned: the assumed current, NED [m/s].
+        period_s: the fit's sample period [s].
+        max_iter: IPOPT's iteration limit per solve.
+    """
+
+    rigid: RigidBody
+    prior: HydroParams = field(default_factory=HydroParams)
+    thruster: ThrusterParams = field(default_factory=ThrusterParams)
+    fit_current: bool = False
+    current_ned: tuple[float, float] = (0.0, 0.0)
+    period_s: float = 0.1
+    max_iter: int = 200
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One parameter's estimate.
+
+    Attributes:
+        name: HydroParams field or current component.
+        value: the estimate (SNAME sign for derivatives) or, not identified, the prior.
+        stderr: its standard error (None when not identified).
+        identified: whether the logs excite it enough (see the module docstring).
+        reason: why not, when not.
+    """
+
+    name: str
+    value: float
+    stderr: float | None
+    identified: bool
+    reason: str = ""
+
+    @property
+    def ci95(self) -> tuple[float, float] | None:
+        """The 95 % confidence interval (normal), or None."""
+        if self.stderr is None:
+            return None
+        return (self.value - Z95 * self.stderr, self.value + Z95 * self.stderr)
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """What a fit found.
+
+    Attributes:
+        estimates: one per parameter, in HYDRO_NAMES (then CURRENT_NAMES) order.
+        correlation: correlation matrix of the identified parameters, in their order.
+        correlated: the identified parameters' names, the order of ``correlation``.
+        noise_std: each channel's estimated noise std (its residual RMS over the fitted
+            samples), by CHANNELS name.
+        samples: samples fitted; outliers: left out as outliers; segments: shooting segments.
+        ipopt_status: IPOPT's return status of the last solve.
+        wall_s: time taken [s].
+    """
+
+    estimates: tuple[Estimate, ...]
+    correlation: np.ndarray
+    correlated: tuple[str, ...]
+    noise_std: dict[str, float]
+    samples: int
+    outliers: int
+    segments: int
+    ipopt_status: str
+    wall_s: float
+
+    def hydro(self) -> HydroParams:
+        """The derivatives as parameters (priors where not identified)."""
+        return HydroParams(**{e.name: e.value for e in self.estimates if e.name in HYDRO_NAMES})
+
+    def current_ned(self, options: FitOptions) -> tuple[float, float]:
+        """The current the model uses: fitted, or the assumed one."""
+        if not options.fit_current:
+            return options.current_ned
+        by_name = {e.name: e.value for e in self.estimates}
+        return (by_name[CURRENT_NAMES[0]], by_name[CURRENT_NAMES[1]])
+
+
+def rk4_step(rigid: RigidBody) -> ca.Function:
+    """One RK4 step of the hull with symbolic derivatives.
+
+    Returns:
+        step(x[6], p[9 + 2 + 7]) -> x_next[6], p = (the nine derivatives' magnitudes, the
+        current NED, thrust at the step's start, middle and end (port, stbd each), step h).
+    """
+    x = ca.SX.sym("x", 6)
+    p = ca.SX.sym("p", 18)
+    hydro = {name: -p[i] for i, name in enumerate(HYDRO_NAMES)}
+    vc = p[9:11]
+    thrust_a, thrust_m, thrust_b, h = p[11:13], p[13:15], p[15:17], p[17]
+    zero = ca.SX.zeros(2)
+
+    def f(state: ca.SX, thrust: ca.SX) -> ca.SX:
+        return hull_dynamics(state[0:3], state[3:6], thrust, vc, zero, rigid, hydro)
+
+    k1 = f(x, thrust_a)
+    k2 = f(x + 0.5 * h * k1, thrust_m)
+    k3 = f(x + 0.5 * h * k2, thrust_m)
+    k4 = f(x + h * k3, thrust_b)
+    return ca.Function("rk4", [x, p], [x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)])
+
+
+@dataclass
+class _Problem:
+    """The nodes as arrays the NLP reads (padded to one length: h = 0 past a node's end)."""
+
+    y: np.ndarray         # (6, N * K) samples 0..K-1 of each node, 0 where not measured
+    mask: np.ndarray      # (6, N * K) 1 where measured
+    inputs: np.ndarray    # (7, N * K) thrust (a, m, b) and h per interval
+    y0: np.ndarray        # (6, N) each node's first guess of its state
+    links: np.ndarray     # (L,) nodes n whose end must meet node n + 1's start
+    k: int
+
+    @property
+    def n_nodes(self) -> int:
+        """N."""
+        return self.y0.shape[1]
+
+
+def _stack(nodes: list[Node]) -> _Problem:
+    k = max(n.n_intervals for n in nodes)
+    y = np.zeros((6, len(nodes) * k))
+    mask = np.zeros_like(y)
+    inputs = np.zeros((7, len(nodes) * k))
+    y0 = np.zeros((6, len(nodes)))
+    for i, node in enumerate(nodes):
+        m = node.n_intervals
+        meas = node.states[:-1].T  # the end sample is the next node's first
+        cols = slice(i * k, i * k + m)
+        y[:, cols] = np.nan_to_num(meas)
+        mask[:, cols] = np.isfinite(meas)
+        inputs[0:6, cols] = node.thrust_n.reshape(m, 6).T
+        inputs[6, cols] = np.diff(node.t_s)
+        y0[:, i] = [_first_finite(node.states[:, c]) for c in range(6)]
+    links = np.array([i for i in range(len(nodes) - 1) if nodes[i + 1].continues], dtype=int)
+    return _Problem(y, mask, inputs, y0, links, k)
+
+
+def _first_finite(values: np.ndarray) -> float:
+    finite = values[np.isfinite(values)]
+    return float(finite[0]) if finite.size else 0.0
+
+
+class _Nlp:
+    """The least-squares NLP over the nodes (continuity as equality constraints), built once."""
+
+    def __init__(self, problem: _Problem, rigid: RigidBody, scale: np.ndarray, max_iter: int) -> None:
+        self.problem, self.scale = problem, scale
+        n, k = problem.n_nodes, problem.k
+        node = rk4_step(rigid).mapaccum("node", k).map(n)
+        z = ca.MX.sym("z", 9)
+        c = ca.MX.sym("c", 2)
+        d = ca.MX.sym("d", 6, n)  # each node's state minus its first guess
+        self.weights = ca.MX.sym("w", 6)
+        self.mask = ca.MX.sym("mask", 6, n * k)
+        self.w = ca.vertcat(z, c, ca.vec(d))
+        x0 = ca.DM(problem.y0) + d
+        theta = ca.vertcat(z * ca.DM(scale), c)
+        params = ca.vertcat(ca.repmat(theta, 1, n * k), ca.DM(problem.inputs))
+        traj = node(ca.repmat(x0, 1, 1), params)  # (6, N K): the state after each interval
+        after = ca.reshape(traj, 6 * k, n)  # column i: node i's states after intervals 1..K
+        before = ca.vertcat(x0, after[: 6 * (k - 1), :])  # states at samples 0..K-1
+        x_pred = ca.reshape(before, 6, n * k)
+        ends = after[6 * (k - 1):, :]  # each node's end (h = 0 pads keep the real end)
+        self.raw = x_pred - ca.DM(problem.y)
+        self.residual = self.mask * self.raw * ca.repmat(self.weights, 1, n * k)
+        gaps = ends[:, problem.links.tolist()] - x0[:, (problem.links + 1).tolist()]
+        self.n_g = 6 * len(problem.links)
+        p = ca.vertcat(self.weights, ca.vec(self.mask))
+        res_vec = ca.vec(self.residual)
+        jac = ca.jacobian(res_vec, self.w)
+        # IPOPT on the Gauss-Newton Hessian J^T J of the objective (first derivatives only, the
+        # constraints' curvature left out: constrained Gauss-Newton, the standard for multiple
+        # shooting in least squares).
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", self.n_g)
+        hess = ca.Function("gauss_newton", [self.w, p, lam_f, lam_g], [ca.triu(lam_f * (jac.T @ jac))],
+                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+        opts = {"print_time": False, "hess_lag": hess, "ipopt.max_iter": max_iter,
+                **{f"ipopt.{key}": v for key, v in IPOPT_OPTIONS.items()}}
+        nlp = {"x": self.w, "f": 0.5 * ca.sumsqr(self.residual), "g": ca.vec(gaps), "p": p}
+        self.solver = ca.nlpsol("identify", "ipopt", nlp, opts)
+        self.raw_fn = ca.Function("raw_residual", [self.w], [self.raw])
+        self.jac_fn = ca.Function("residual_jacobian", [self.w, p], [jac, res_vec])
+        self.gap_jac_fn = ca.Function("gap_jacobian", [self.w], [ca.jacobian(ca.vec(gaps), self.w)])
+        self.n_w = self.w.shape[0]
+
+    def solve(self, w0: np.ndarray, lbw: np.ndarray, ubw: np.ndarray, weights: np.ndarray,
+              mask: np.ndarray) -> tuple[np.ndarray, str]:
+        p = np.concatenate([weights, mask.ravel(order="F")])
+        sol = self.solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0.0, ubg=0.0, p=p)
+        return np.asarray(sol["x"]).ravel(), self.solver.stats()["return_status"]
+
+    def jacobian(self, w: np.ndarray, weights: np.ndarray, mask: np.ndarray):
+        """(J of the weighted residuals, the residuals, J of the continuity gaps)."""
+        p = np.concatenate([weights, mask.ravel(order="F")])
+        jac, res = self.jac_fn(w, p)
+        return jac.sparse(), np.asarray(res).ravel(), self.gap_jac_fn(w).sparse()
+
+    def raw_residuals(self, w: np.ndarray) -> np.ndarray:
+        return np.asarray(self.raw_fn(w))
+
+
+def fit(logs: list[VehicleLog], options: FitOptions) -> FitResult:
+    """Identify the derivatives (and the current) from gap-free logs (see the module docstring).
+
+    Args:
+        logs: gap-free pieces of logs (:func:`medusa_sim.identify.logs.pieces`).
+        options: what to fit.
+
+    Returns:
+        Estimates, standard errors, correlations and fit statistics.
+
+    Raises:
+        ConfigError: no log long enough, or a fit IPOPT cannot solve.
+    """
+    wall = time.perf_counter()
+    prior = np.array([-getattr(options.prior, n) for n in HYDRO_NAMES])
+    scale = np.where(prior > 0.0, prior, 1.0)
+    z_prior = prior / scale
+    per_node = max(1, round(NODE_S / options.period_s))
+    per_segment = max(1, round(SEGMENT_S / NODE_S))
+    all_nodes = [nd for log in logs for nd in nodes(log, options.period_s, per_node, per_segment)]
+    if not all_nodes:
+        raise ConfigError("identify: no stretch of log long enough to fit (two samples without a gap)")
+    stage = _Stage(all_nodes, options, scale)
+    weights = 1.0 / np.asarray(FIRST_NOISE_STD)
+    theta = np.concatenate([z_prior, np.asarray(options.current_ned, dtype=float)])
+    mask = stage.problem.mask
+    outlier = np.zeros(mask.shape[1], dtype=bool)
+    for round_ in range(REWEIGHT_ROUNDS + 1):
+        theta, raw = stage.solve(theta, weights, mask)
+        noise = _channel_std(raw, mask)
+        if round_ == REWEIGHT_ROUNDS - 1:  # outliers judged on weights the residuals have set
+            outlier = (stage.problem.mask.astype(bool) & (np.abs(raw) > OUTLIER_SIGMA * noise[:, None])).any(axis=0)
+            mask = np.where(outlier[None, :], 0.0, stage.problem.mask)
+            noise = _channel_std(raw, mask)
+        weights = 1.0 / noise
+    estimates, cov = stage.estimates(weights, mask)
+    not_identified = [i for i, e in enumerate(estimates[:9]) if not e.identified]
+    if not_identified:  # fixed at the prior, the rest refitted
+        stage.fix(not_identified, z_prior)
+        theta[not_identified] = z_prior[not_identified]
+        theta, raw = stage.solve(theta, weights, mask)
+        estimates, cov = stage.estimates(weights, mask, [estimates[i] for i in not_identified])
+    identified = [i for i, e in enumerate(estimates) if e.identified]
+    sd = np.sqrt(np.diag(cov))[identified]
+    corr = cov[np.ix_(identified, identified)] / np.outer(sd, sd) if identified else np.zeros((0, 0))
+    return FitResult(tuple(estimates), corr, tuple(estimates[i].name for i in identified),
+                     dict(zip(CHANNELS, _channel_std(raw, mask).tolist(), strict=True)),
+                     int(mask.any(axis=0).sum()), int(outlier.sum()), stage.problem.n_nodes, stage.status,
+                     time.perf_counter() - wall)
+
+
+class _Stage:
+    """The NLP, its bounds and its current solution."""
+
+    def __init__(self, all_nodes: list[Node], options: FitOptions, scale: np.ndarray) -> None:
+        self.options, self.scale = options, scale
+        self.problem = _stack(all_nodes)
+        self.nlp = _Nlp(self.problem, options.rigid, scale, options.max_iter)
+        n_states = 6 * self.problem.n_nodes
+        self.lbw = np.concatenate([np.zeros(9), [-MAX_CURRENT_MPS] * 2, np.full(n_states, -np.inf)])
+        self.ubw = np.concatenate([np.full(9, UPPER_FACTOR), [MAX_CURRENT_MPS] * 2, np.full(n_states, np.inf)])
+        if not options.fit_current:
+            self.lbw[9:11] = self.ubw[9:11] = options.current_ned
+        self.free = np.ones(9, dtype=bool)
+        self.w = np.zeros(self.nlp.n_w)
+        self.status = ""
+
+    def fix(self, rows: list[int], z: np.ndarray) -> None:
+        """Hold these derivatives at ``z`` (scaled)."""
+        for i in rows:
+            self.lbw[i] = self.ubw[i] = z[i]
+            self.free[i] = False
+
+    def solve(self, theta: np.ndarray, weights: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Solve from the parameters ``theta`` (scaled derivatives, current) and the last node
+        states; returns the new parameters and the raw residuals.
+
+        Raises:
+            ConfigError: IPOPT did not converge.
+        """
+        self.w[:11] = np.clip(theta, self.lbw[:11], self.ubw[:11])
+        self.w, self.status = self.nlp.solve(self.w, self.lbw, self.ubw, weights, mask)
+        if self.status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+            raise ConfigError(f"identify: IPOPT did not converge ({self.status}); the logs may not fit the model "
+                              "(a current not modelled, a wrong rigid mass) or need more excitation")
+        return self.w[:11].copy(), self.nlp.raw_residuals(self.w)
+
+    def estimates(self, weights: np.ndarray, mask: np.ndarray,
+                  fixed: list[Estimate] | None = None) -> tuple[list[Estimate], np.ndarray]:
+        """The estimates at the current solution (:func:`_estimates`)."""
+        return _estimates(self.nlp, self.w, weights, mask, self.scale, self.free, self.lbw, self.ubw, self.options,
+                          fixed)
+
+
+def _channel_std(raw: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Each channel's residual RMS over its measured samples (a floor keeps weights finite)."""
+    n = np.maximum(mask.sum(axis=1), 1.0)
+    return np.maximum(np.sqrt(np.sum((raw * mask) ** 2, axis=1) / n), 1e-9)
+
+
+def _estimates(nlp: _Nlp, w: np.ndarray, weights: np.ndarray, mask: np.ndarray, scale: np.ndarray,
+               free: np.ndarray, lbw: np.ndarray, ubw: np.ndarray, options: FitOptions,
+               fixed: list[Estimate] | None = None) -> tuple[list[Estimate], np.ndarray]:
+    """Estimates and the parameters' covariance (physical units) from the Gauss-Newton Hessian
+    under the continuity constraints: the top-left block of [[J^T J, G^T], [G, 0]]^-1, times the
+    reduced chi-square."""
+    jac, res, gap_jac = nlp.jacobian(w, weights, mask)
+    n_par = 11
+    varying = np.concatenate([free, [options.fit_current] * 2, np.ones(nlp.n_w - n_par, dtype=bool)])
+    jv, gv = sparse.csc_matrix(jac)[:, varying], sparse.csc_matrix(gap_jac)[:, varying]
+    h = (jv.T @ jv).tocsc()
+    n_par_v = int(varying[:n_par].sum())
+    # A direction the logs do not excite has a zero eigenvalue: a tiny ridge on the parameters
+    # turns it into a huge variance (flagged below) instead of a singular system.
+    ridge = RIDGE * max(float(h.diagonal()[:n_par_v].max()), 1e-300) if n_par_v else 0.0
+    h = h + sparse.diags(np.concatenate([np.full(n_par_v, ridge), np.zeros(h.shape[0] - n_par_v)]))
+    kkt = sparse.bmat([[h, gv.T], [gv, None]], format="csc")
+    rhs = np.zeros((kkt.shape[0], n_par_v))
+    rhs[np.arange(n_par_v), np.arange(n_par_v)] = 1.0
+    dof = max(int(mask.sum()) - int(varying.sum()) + gv.shape[0], 1)
+    chi2 = float(res @ res) / dof
+    cov_v = splinalg.splu(kkt).solve(rhs)[:n_par_v] * chi2 if n_par_v else np.zeros((0, 0))
+    cov = np.zeros((n_par, n_par))
+    idx = np.flatnonzero(varying[:n_par])
+    cov[np.ix_(idx, idx)] = cov_v
+    phys_scale = np.concatenate([scale, [1.0, 1.0]])
+    cov_phys = cov * np.outer(phys_scale, phys_scale)
+    fixed_by_name = {e.name: e for e in (fixed or [])}
+    out: list[Estimate] = []
+    for i, name in enumerate(HYDRO_NAMES):
+        if name in fixed_by_name:
+            out.append(fixed_by_name[name])
+            continue
+        value = -w[i] * scale[i]
+        se = math.sqrt(max(cov_phys[i, i], 0.0))
+        at_bound = w[i] <= lbw[i] + 1e-6 or w[i] >= ubw[i] - 1e-6
+        rel = se / abs(value) if value != 0.0 else math.inf
+        if at_bound:
+            out.append(Estimate(name, getattr(options.prior, name), None, False,
+                                "at its bound: the logs push it out of the physical range"))
+        elif rel > IDENTIFIED_REL_STDERR:
+            out.append(Estimate(name, getattr(options.prior, name), None, False,
+                                f"relative standard error {rel:.2g} > {IDENTIFIED_REL_STDERR}: not excited "
+                                "enough by these logs"))
+        else:
+            out.append(Estimate(name, value, se, True))
+    if options.fit_current:
+        for i, name in enumerate(CURRENT_NAMES, start=9):
+            out.append(Estimate(name, float(w[i]), math.sqrt(max(cov_phys[i, i], 0.0)), True))
+    return out, cov_phys

@@ -1,0 +1,207 @@
+"""Vehicle logs for identification: reading, checking, resampling and cutting into segments.
+
+A log has the columns of ``replay``'s output (:data:`medusa_sim.vehicle.replay.TRAJECTORY_COLUMNS`):
+time, NED pose, body velocity over the ground and the delivered thrusts. Optionally the commands
+as well, ``cmd_port_n, cmd_stbd_n`` (after the static thruster map) or ``port_pct, stbd_pct``;
+then the thruster's lag and delay are identified too. Extra columns are ignored.
+
+What a log may and may not hold:
+
+- an empty ``x_m`` / ``y_m`` cell is a GPS dropout: that sample's position is left out of the fit;
+- a gap in time (a step over :data:`GAP_FACTOR` times the median step) cuts the log there;
+- any other empty, non-numeric or non-finite cell, and a time that repeats or goes back, is an
+  error naming the file, the row and the column.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from medusa_sim.errors import ConfigError
+from medusa_sim.vehicle.replay import TRAJECTORY_COLUMNS
+
+#: The measured channels, in the fit's state order.
+STATE_COLUMNS = ("x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps")
+THRUST_COLUMNS = ("thrust_port_n", "thrust_stbd_n")
+#: Optional command columns: newtons after the static map, or percent.
+COMMAND_COLUMNS = {"n": ("cmd_port_n", "cmd_stbd_n"), "pct": ("port_pct", "stbd_pct")}
+#: Cells that may be empty: the GPS position (a dropout).
+DROPOUT_COLUMNS = ("x_m", "y_m")
+#: A time step longer than this many median steps cuts the log (a logging gap).
+GAP_FACTOR = 2.5
+
+
+@dataclass(frozen=True)
+class VehicleLog:
+    """One log, checked.
+
+    Attributes:
+        name: the file's name (for messages and reports).
+        t_s: (K,) strictly increasing times [s].
+        states: (K, 6) x, y [m], psi [rad] (unwrapped), u, v [m/s], r [rad/s]; NaN where a
+            GPS dropout left the position out.
+        thrust_n: (K, 2) delivered port and starboard thrust [N].
+        commands: (K, 2) the commands, or None.
+        command_unit: "n" or "pct" (None without commands).
+    """
+
+    name: str
+    t_s: np.ndarray
+    states: np.ndarray
+    thrust_n: np.ndarray
+    commands: np.ndarray | None = None
+    command_unit: str | None = None
+
+    @property
+    def dropouts(self) -> int:
+        """Samples without a position."""
+        return int(np.isnan(self.states[:, 0]).sum())
+
+    def window(self, t0_s: float, t1_s: float) -> VehicleLog:
+        """The rows with t0 <= t < t1."""
+        rows = (self.t_s >= t0_s) & (self.t_s < t1_s)
+        cmd = None if self.commands is None else self.commands[rows]
+        return VehicleLog(self.name, self.t_s[rows], self.states[rows], self.thrust_n[rows], cmd, self.command_unit)
+
+
+def read_log(path: str | os.PathLike) -> VehicleLog:
+    """Read and check a log (see the module docstring).
+
+    Raises:
+        ConfigError: unreadable file, missing column, bad cell or bad time, naming the row
+            (as a spreadsheet counts them: the header is row 1) and the column.
+    """
+    path = Path(path)
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the log ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text ({exc.reason})") from None
+    except csv.Error as exc:
+        raise ConfigError(f"{path}: not a CSV file ({exc})") from None
+    if not rows:
+        raise ConfigError(f"{path}: empty file, expected a header row")
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in TRAJECTORY_COLUMNS if c not in header]
+    if missing:
+        raise ConfigError(f"{path}: missing column(s) {missing}; a log has {list(TRAJECTORY_COLUMNS)}")
+    unit = next((u for u, cols in COMMAND_COLUMNS.items() if set(cols) <= set(header)), None)
+    wanted = list(TRAJECTORY_COLUMNS) + (list(COMMAND_COLUMNS[unit]) if unit else [])
+    body = [(i + 2, r) for i, r in enumerate(rows[1:]) if any(cell.strip() for cell in r)]
+    if len(body) < 2:
+        raise ConfigError(f"{path}: fewer than two rows of data after the header")
+    data = np.empty((len(body), len(wanted)))
+    for k, (row_no, row) in enumerate(body):
+        for j, name in enumerate(wanted):
+            data[k, j] = _cell(path, row_no, name, row, header.index(name))
+    t = data[:, 0]
+    bad = np.flatnonzero(np.diff(t) <= 0.0)
+    if bad.size:
+        row_no = body[int(bad[0]) + 1][0]
+        raise ConfigError(f"{path}: row {row_no}, column t_s = {t[bad[0] + 1]:g}: time is not increasing "
+                          f"(row {body[int(bad[0])][0]} has {t[bad[0]]:g}); repeated time stamps are not allowed")
+    states = data[:, 1:7].copy()
+    states[:, 2] = np.unwrap(states[:, 2])
+    commands = data[:, 9:11].copy() if unit else None
+    return VehicleLog(path.name, t.copy(), states, data[:, 7:9].copy(), commands, unit)
+
+
+def _cell(path: Path, row_no: int, name: str, row: list[str], col: int) -> float:
+    text = row[col].strip() if col < len(row) else ""
+    if not text:
+        if name in DROPOUT_COLUMNS:
+            return math.nan
+        raise ConfigError(f"{path}: row {row_no}, column {name}: empty (only x_m and y_m may be, a GPS dropout)")
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigError(f"{path}: row {row_no}, column {name} = {text!r}: not a number") from None
+    if not math.isfinite(value):
+        raise ConfigError(f"{path}: row {row_no}, column {name} = {text}: not finite (leave x_m, y_m empty "
+                          "for a GPS dropout)")
+    return value
+
+
+@dataclass(frozen=True)
+class Node:
+    """A stretch of log between two shooting nodes, sampled at the fit's period.
+
+    Attributes:
+        log: the log's name.
+        t_s: (K + 1,) sample times [s]; the last is the next node's first.
+        states: (K + 1, 6) measured states (NaN: not measured).
+        thrust_n: (K, 3, 2) the thrust RK4 reads at the start, middle and end of each interval
+            [N]: the logged ones at the ends, and in the middle the value whose Simpson weight
+            (RK4's) gives the interval the impulse the log's own rows give it (trapezoid). An
+            interpolated middle missed the kink where a command step reaches the thruster
+            inside an interval and biased the added masses by 0.3 % (2.5 standard errors) in
+            the identification test. A log at the fit's period has no rows inside an interval:
+            then the middle is the straight line's, and at 10 Hz the bias is some 0.7 %.
+        continues: whether the trajectory runs on from the previous node (same segment).
+    """
+
+    log: str
+    t_s: np.ndarray
+    states: np.ndarray
+    thrust_n: np.ndarray
+    continues: bool
+
+    @property
+    def n_intervals(self) -> int:
+        """K, the number of sample intervals."""
+        return len(self.t_s) - 1
+
+
+def median_step(log: VehicleLog) -> float:
+    """The log's median time step [s]."""
+    return float(np.median(np.diff(log.t_s)))
+
+
+def pieces(log: VehicleLog) -> list[VehicleLog]:
+    """The log cut at its gaps (steps over GAP_FACTOR median steps)."""
+    dt = np.diff(log.t_s)
+    cuts = np.flatnonzero(dt > GAP_FACTOR * np.median(dt)) + 1
+    bounds = [0, *cuts.tolist(), len(log.t_s)]
+    out = []
+    for a, b in itertools.pairwise(bounds):
+        cmd = None if log.commands is None else log.commands[a:b]
+        out.append(VehicleLog(log.name, log.t_s[a:b], log.states[a:b], log.thrust_n[a:b], cmd, log.command_unit))
+    return out
+
+
+def nodes(log: VehicleLog, period_s: float, intervals: int, per_segment: int) -> list[Node]:
+    """Cut a gap-free log into shooting nodes of ``intervals`` sample intervals (the last one may
+    be shorter), sampled every ``period_s`` (the log's own rows, every n-th when the log is
+    faster), grouped into segments of ``per_segment`` nodes along which the trajectory is one.
+
+    Args:
+        log: a piece of log without gaps (:func:`pieces`).
+        period_s: the fit's sample period [s] (at least the log's step).
+        intervals: sample intervals per node.
+        per_segment: nodes per segment.
+
+    Returns:
+        The nodes in time order.
+    """
+    stride = max(1, round(period_s / median_step(log)))
+    rows = np.arange(0, len(log.t_s), stride)
+    impulse = np.concatenate([np.zeros((1, 2)), np.cumsum(0.5 * (log.thrust_n[1:] + log.thrust_n[:-1])
+                                                          * np.diff(log.t_s)[:, None], axis=0)])
+    out = []
+    for n, start in enumerate(range(0, len(rows) - 1, intervals)):
+        idx = rows[start:start + intervals + 1]
+        t = log.t_s[idx]
+        f_a, f_b = log.thrust_n[idx[:-1]], log.thrust_n[idx[1:]]
+        mean = (impulse[idx[1:]] - impulse[idx[:-1]]) / np.diff(t)[:, None]
+        thrust = np.stack([f_a, (6.0 * mean - f_a - f_b) / 4.0, f_b], axis=1)
+        out.append(Node(log.name, t, log.states[idx], thrust, n % per_segment != 0))
+    return out
