@@ -355,6 +355,28 @@ def _parser() -> argparse.ArgumentParser:
     swp.add_argument("--jobs", type=int, default=2, help="worker processes (at most one per grid point)")
     swp.add_argument("--out", required=True)
     _add_overrides(swp)
+    exc = sub.add_parser("excite", parents=[quiet], help="write a thruster command sequence that excites every "
+                         "hydrodynamic parameter (for identify)")
+    exc.add_argument("--out", required=True, help="command CSV to write (replay's input format)")
+    exc.add_argument("--duration", type=float, default=600.0, metavar="S", help="length (default 600 s)")
+    exc.add_argument("--seed", type=int, default=0, help="seed of the random steps")
+    exc.add_argument("--unit", choices=("n", "pct"), default="n",
+                     help="newtons (thrust_port_n, thrust_stbd_n) or percent (port_pct, stbd_pct)")
+    exc.add_argument("--vehicle", default=None, metavar="FILE", help="the thruster whose full thrust it scales to")
+    idf = sub.add_parser("identify", parents=[quiet], help="identify a vehicle's hydrodynamics from logs (CasADi)")
+    idf.add_argument("logs", nargs="+", help="log CSVs with replay's columns (t_s, x_m, y_m, psi_rad, u_mps, "
+                                             "v_mps, r_radps, thrust_port_n, thrust_stbd_n)")
+    idf.add_argument("--out", required=True, help="output folder (vehicle.toml, identification.json/.md, fit.png)")
+    idf.add_argument("--fit-current", action="store_true", help="also estimate a constant current")
+    idf.add_argument("--current-speed", type=float, default=None, metavar="MPS",
+                     help="the current assumed during the logs (default: still water)")
+    idf.add_argument("--current-direction", type=float, default=0.0, metavar="DEG",
+                     help="where it flows to, degrees from North")
+    idf.add_argument("--holdout", type=float, default=60.0, metavar="S",
+                     help="seconds at the end of the last log held out of the fit and predicted (default 60)")
+    idf.add_argument("--period", type=float, default=0.1, metavar="S", help="the fit's sample period (default 0.1)")
+    idf.add_argument("--vehicle", default=None, metavar="FILE",
+                     help="prior vehicle file: its rigid body, and its derivatives where the logs do not tell")
     vid = sub.add_parser("video", parents=[quiet], help="render DIR/video.mp4 from a run folder")
     vid.add_argument("dir")
     _add_video_options(vid)
@@ -384,6 +406,52 @@ def _replay(args: argparse.Namespace) -> None:
     print(f"wrote {path}")
 
 
+def _excite(args: argparse.Namespace) -> None:
+    from medusa_sim.identify.excite import as_percent, excite
+    from medusa_sim.output.outputs import staged_folder
+
+    path = check_output_file(args.out)
+    _finite(args, ("duration",))
+    thruster = None if args.vehicle is None else read_vehicle(args.vehicle).thruster
+    t, thrust, phases = excite(args.duration, args.seed, thruster)
+    values = thrust if args.unit == "n" else as_percent(thrust, thruster)
+    header = "t_s,thrust_port_n,thrust_stbd_n,phase" if args.unit == "n" else "t_s,port_pct,stbd_pct,phase"
+    with staged_folder(path.parent, replace_all=False) as stage:
+        with (stage / path.name).open("w", newline="") as fh:
+            fh.write(header + "\n")
+            for ti, (a, b), label in zip(t.tolist(), values.tolist(), phases, strict=True):
+                fh.write(f"{ti:.10g},{a:.10g},{b:.10g},{label}\n")
+    print(f"excitation: {t[-1]:.0f} s, {len(t)} rows ({args.unit}), phases: "
+          f"{', '.join(dict.fromkeys(phases))}")
+    print(f"wrote {path}")
+
+
+def _identify(args: argparse.Namespace) -> int:
+    from medusa_sim.identify.report import write_identification
+    from medusa_sim.identify.run import IdentifyOptions, identify
+    from medusa_sim.output.outputs import check_writable
+
+    _finite(args, ("current_speed", "current_direction", "holdout", "period"))
+    check_writable(args.out)
+    current = (0.0, 0.0)
+    if args.current_speed is not None:
+        if args.fit_current:
+            raise ConfigError("--current-speed and --fit-current: assume a current or fit one, not both")
+        vc = ConstantCurrent.from_degrees(args.current_speed, args.current_direction).sample(0.0)[0]
+        current = (float(vc[0]), float(vc[1]))
+    prior = None if args.vehicle is None else read_vehicle(args.vehicle)
+    ident = identify(args.logs, IdentifyOptions(args.fit_current, current, args.holdout, args.period, prior))
+    paths = write_identification(ident, args.out)
+    for e in ident.fit.estimates:
+        text = (f"{e.value:.5g} +- {e.stderr:.2g} (95 %: {e.ci95[0]:.5g} .. {e.ci95[1]:.5g})" if e.identified
+                else f"not identified ({e.reason}); kept {e.value:.5g}")
+        print(f"  {e.name}: {text}")
+    print(f"{ident.verdict} fit: {ident.reason} ({ident.fit.wall_s:.1f} s)")
+    for p in paths:
+        print(f"wrote {p}")
+    return 0 if ident.verdict == "good" else 1
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script.
 
@@ -391,7 +459,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         argv: arguments (default: sys.argv[1:]).
 
     Returns:
-        Process exit status: 0 on success, 2 on bad input or a failed run, 130 on SIGINT and
+        Process exit status: 0 on success, 1 when ``identify`` judges its fit bad (its outputs
+        are written), 2 on bad input or a failed run, 130 on SIGINT and
         143 on SIGTERM (an output folder being built is then removed, the old one kept).
     """
     try:
@@ -402,8 +471,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     progress.QUIET = args.quiet
     try:
-        {"replay": _replay, "run": _run, "validate": _validate, "sweep": _sweep,
-         "video": _video}[args.command](args)
+        status = {"replay": _replay, "run": _run, "validate": _validate, "sweep": _sweep,
+                  "video": _video, "excite": _excite, "identify": _identify}[args.command](args)
     except MedusaSimError as exc:
         print(f"medusa-sim: error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line
         return 2
@@ -413,7 +482,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Interrupted:
         print("medusa-sim: terminated (SIGTERM); no output written", file=sys.stderr)
         return 143
-    return 0
+    return status or 0
 
 
 if __name__ == "__main__":

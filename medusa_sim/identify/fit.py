@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -180,6 +180,55 @@ def rk4_step(rigid: RigidBody) -> ca.Function:
     return ca.Function("rk4", [x, p], [x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)])
 
 
+def simulate(rigid: RigidBody, hydro: HydroParams, current_ned: tuple[float, float], x0: np.ndarray,
+             node: Node) -> np.ndarray:
+    """The identified model run open loop over a stretch of log, by the fit's own RK4.
+
+    Args:
+        rigid: the rigid body.
+        hydro: the derivatives.
+        current_ned: the constant current, NED [m/s].
+        x0: (6,) the state at the stretch's first sample.
+        node: the stretch (its thrust and times).
+
+    Returns:
+        (K + 1, 6) the states at the stretch's samples.
+    """
+    theta = np.concatenate([[-getattr(hydro, n) for n in HYDRO_NAMES], current_ned])
+    inputs = np.concatenate([np.repeat(theta[:, None], node.n_intervals, axis=1),
+                             node.thrust_n.reshape(node.n_intervals, 6).T, np.diff(node.t_s)[None, :]])
+    traj = rk4_step(rigid).mapaccum("holdout", node.n_intervals)(x0, inputs)
+    return np.vstack([x0[None, :], np.asarray(traj).T])
+
+
+def start_state(window: VehicleLog, options: FitOptions, hydro: HydroParams, current_ned: tuple[float, float],
+                noise_std: dict[str, float]) -> np.ndarray:
+    """The state at a stretch's first sample that best explains the stretch, the model fixed
+    (one continuous trajectory through its samples, each channel weighted by its noise).
+
+    Args:
+        window: a gap-free stretch of log.
+        options: the fit's options (rigid body, period).
+        hydro: the derivatives, held fixed.
+        current_ned: the current, held fixed [m/s].
+        noise_std: each channel's noise std, by CHANNELS name.
+
+    Returns:
+        (6,) x, y, psi, u, v, r at the first sample.
+    """
+    fixed = replace(options, prior=hydro, fit_current=False, current_ned=tuple(current_ned))
+    per_node = max(1, round(NODE_S / options.period_s))
+    stretch = nodes(window, options.period_s, per_node, len(window.t_s))
+    prior = np.array([-getattr(hydro, n) for n in HYDRO_NAMES])
+    scale = np.where(prior > 0.0, prior, 1.0)
+    stage = _Stage(stretch, fixed, scale)
+    z = prior / scale
+    stage.fix(list(range(9)), z)
+    stage.solve(np.concatenate([z, current_ned]), 1.0 / np.array([noise_std[c] for c in CHANNELS]),
+                stage.problem.mask)
+    return stage.problem.y0[:, 0] + stage.w[11:17]
+
+
 @dataclass
 class _Problem:
     """The nodes as arrays the NLP reads (padded to one length: h = 0 past a node's end)."""
@@ -255,7 +304,7 @@ class _Nlp:
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", self.n_g)
         hess = ca.Function("gauss_newton", [self.w, p, lam_f, lam_g], [ca.triu(lam_f * (jac.T @ jac))],
                            ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-        opts = {"print_time": False, "hess_lag": hess, "ipopt.max_iter": max_iter,
+        opts = {"print_time": False, "show_eval_warnings": False, "hess_lag": hess, "ipopt.max_iter": max_iter,
                 **{f"ipopt.{key}": v for key, v in IPOPT_OPTIONS.items()}}
         nlp = {"x": self.w, "f": 0.5 * ca.sumsqr(self.residual), "g": ca.vec(gaps), "p": p}
         self.solver = ca.nlpsol("identify", "ipopt", nlp, opts)
@@ -418,8 +467,10 @@ def _estimates(nlp: _Nlp, w: np.ndarray, weights: np.ndarray, mask: np.ndarray, 
         at_bound = w[i] <= lbw[i] + 1e-6 or w[i] >= ubw[i] - 1e-6
         rel = se / abs(value) if value != 0.0 else math.inf
         if at_bound:
+            bound = "0" if w[i] <= lbw[i] + 1e-6 else f"{UPPER_FACTOR:g} x the prior"
             out.append(Estimate(name, getattr(options.prior, name), None, False,
-                                "at its bound: the logs push it out of the physical range"))
+                                f"at the bound of its physical range ({bound}): not excited enough by these logs "
+                                "to be told from it"))
         elif rel > IDENTIFIED_REL_STDERR:
             out.append(Estimate(name, getattr(options.prior, name), None, False,
                                 f"relative standard error {rel:.2g} > {IDENTIFIED_REL_STDERR}: not excited "

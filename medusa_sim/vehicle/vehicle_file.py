@@ -112,7 +112,8 @@ def read_vehicle(path: str | os.PathLike) -> VehicleFile:
 
 
 def vehicle_text(hydro: dict[str, float], hydro_stderr: dict[str, float] | None = None,
-                 thruster: dict[str, float] | None = None, header: str = "") -> str:
+                 thruster: dict[str, float] | None = None, header: str = "",
+                 rigid: dict[str, float] | None = None) -> str:
     """The text of a vehicle file that gives ``hydro`` (and the rest), in the format above.
 
     Args:
@@ -120,12 +121,14 @@ def vehicle_text(hydro: dict[str, float], hydro_stderr: dict[str, float] | None 
         hydro_stderr: their standard errors.
         thruster: ThrusterParams fields to write.
         header: comment lines put at the top (without the '#').
+        rigid: [rigid] fields to write (mass_kg, iz_kgm2).
 
     Returns:
         TOML text that :func:`read_vehicle` reads back to the same numbers.
     """
     lines = [f"# {line}".rstrip() for line in header.splitlines()]
-    for table, values in (("hydro", hydro), ("hydro_stderr", hydro_stderr or {}), ("thruster", thruster or {})):
+    for table, values in (("hydro", hydro), ("hydro_stderr", hydro_stderr or {}), ("rigid", rigid or {}),
+                          ("thruster", thruster or {})):
         if values:
             lines += ["", f"[{table}]"] + [f"{k} = {float(v)!r}" for k, v in values.items()]
     return "\n".join(lines).lstrip("\n") + "\n"

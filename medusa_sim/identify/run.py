@@ -1,0 +1,175 @@
+"""``medusa-sim identify``: logs in, an identified vehicle and its report out.
+
+Steps: read and check the logs; hold out the last ``holdout_s`` of the last log; cut the rest at
+its gaps; fit (:func:`medusa_sim.identify.fit.fit`); run the identified model open loop over the
+held-out stretch from a start fitted on its first :data:`HOLDOUT_START_S` (the only use of the
+held-out data in the fit) and compare; give a verdict.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from medusa_sim.errors import ConfigError
+from medusa_sim.identify.fit import FitOptions, FitResult, fit, simulate, start_state
+from medusa_sim.identify.logs import VehicleLog, median_step, nodes, pieces, read_log
+from medusa_sim.vehicle.scene import VehicleSpec, build_scene
+from medusa_sim.vehicle.vehicle_file import VehicleFile
+
+#: Default held-out stretch at the end of the last log [s].
+DEFAULT_HOLDOUT_S = 60.0
+#: The held-out stretch's start is fitted on its first seconds [s] (the identified model fixed).
+HOLDOUT_START_S = 5.0
+#: A held-out position RMS above this is a bad fit [m] (the model cannot explain the logs).
+BAD_FIT_HOLDOUT_RMS_M = 1.0
+#: Least fitted log left after the hold-out [s].
+MIN_FIT_S = 30.0
+
+
+@dataclass(frozen=True)
+class IdentifyOptions:
+    """What ``identify`` does.
+
+    Attributes:
+        fit_current: estimate a constant current (else ``current_ned`` is assumed).
+        current_ned: the assumed current, NED [m/s].
+        holdout_s: held-out stretch at the end of the last log [s] (0: none).
+        period_s: the fit's sample period [s].
+        prior: the vehicle file whose rigid body is used and whose derivatives start the fit
+            and stand where the logs do not identify them (None: MEDUSA's).
+        bad_fit_rms_m: the held-out position RMS above which the fit is bad [m].
+    """
+
+    fit_current: bool = False
+    current_ned: tuple[float, float] = (0.0, 0.0)
+    holdout_s: float = DEFAULT_HOLDOUT_S
+    period_s: float = 0.1
+    prior: VehicleFile | None = None
+    bad_fit_rms_m: float = BAD_FIT_HOLDOUT_RMS_M
+
+
+@dataclass(frozen=True)
+class Holdout:
+    """The identified model against the held-out stretch.
+
+    Attributes:
+        log: the log's name.
+        t_s: (K,) sample times [s].
+        logged: (K, 6) the logged states (NaN: a dropout).
+        simulated: (K, 6) the model's, open loop from the fitted start.
+        position_rms_m: RMS distance between them [m].
+        heading_rms_rad: RMS heading difference [rad].
+    """
+
+    log: str
+    t_s: np.ndarray
+    logged: np.ndarray
+    simulated: np.ndarray
+    position_rms_m: float
+    heading_rms_rad: float
+
+
+@dataclass(frozen=True)
+class LogSummary:
+    """One log as read: name, rows, duration [s], median step [s], dropouts, gaps."""
+
+    name: str
+    rows: int
+    duration_s: float
+    step_s: float
+    dropouts: int
+    gaps: int
+
+
+@dataclass(frozen=True)
+class Identification:
+    """Everything ``identify`` found.
+
+    Attributes:
+        fit: the estimates and statistics.
+        options: how it was run.
+        fit_options: what the fit assumed (rigid body, prior).
+        logs: what was read.
+        holdout: the held-out comparison (None without one).
+        verdict: "good" or "bad".
+        reason: why, in a sentence.
+    """
+
+    fit: FitResult
+    options: IdentifyOptions
+    fit_options: FitOptions
+    logs: tuple[LogSummary, ...]
+    holdout: Holdout | None
+    verdict: str
+    reason: str
+
+
+def identify(paths: list[str | os.PathLike], options: IdentifyOptions) -> Identification:
+    """Identify a vehicle from logs (see the module docstring).
+
+    Raises:
+        ConfigError: a bad log (naming its row and column), too little log, a bad option, or a
+            fit that does not converge.
+    """
+    if not paths:
+        raise ConfigError("identify: give at least one log")
+    if not (math.isfinite(options.holdout_s) and options.holdout_s >= 0.0):
+        raise ConfigError(f"--holdout = {options.holdout_s}: a finite number of seconds >= 0")
+    if not (math.isfinite(options.period_s) and 0.0 < options.period_s <= 1.0):
+        raise ConfigError(f"--period = {options.period_s}: expected 0 < period <= 1 s")
+    logs = [read_log(p) for p in paths]
+    for log in logs:
+        if median_step(log) > options.period_s * 1.0001:
+            raise ConfigError(f"{log.name}: logged every {median_step(log):g} s, slower than the fit's period "
+                              f"{options.period_s:g} s; give --period {median_step(log):g} or more")
+    spec = VehicleSpec("medusa") if options.prior is None else options.prior.apply(VehicleSpec("medusa"))
+    params = build_scene([spec]).params[0]
+    fit_options = FitOptions(params.rigid, params.hydro, params.thruster, options.fit_current, options.current_ned,
+                             options.period_s)
+    fitted, held = list(logs), None
+    if options.holdout_s > 0.0:
+        last = logs[-1]
+        split = last.t_s[-1] - options.holdout_s
+        if split - last.t_s[0] < MIN_FIT_S and len(logs) == 1:
+            span = last.t_s[-1] - last.t_s[0]
+            raise ConfigError(f"{last.name}: {span:.0f} s of log leaves less than {MIN_FIT_S:.0f} s to fit after "
+                              f"the {options.holdout_s:g} s hold-out; give a longer log or --holdout 0")
+        fitted[-1], held = last.window(last.t_s[0], split), last.window(split, math.inf)
+    result = fit([p for log in fitted for p in pieces(log) if len(p.t_s) > 1], fit_options)
+    holdout = _holdout(held, result, fit_options) if held is not None else None
+    summaries = tuple(LogSummary(log.name, len(log.t_s), float(log.t_s[-1] - log.t_s[0]), median_step(log),
+                                 log.dropouts, len(pieces(log)) - 1) for log in logs)
+    verdict, reason = _verdict(holdout, options)
+    return Identification(result, options, fit_options, summaries, holdout, verdict, reason)
+
+
+def _holdout(held: VehicleLog, result: FitResult, fit_options: FitOptions) -> Holdout:
+    """Run the identified model over the held-out stretch (its first piece, if it has gaps)."""
+    piece = pieces(held)[0]
+    hydro, current = result.hydro(), result.current_ned(fit_options)
+    stretch = nodes(piece, fit_options.period_s, len(piece.t_s), 1)[0]
+    first = piece.window(piece.t_s[0], piece.t_s[0] + HOLDOUT_START_S)
+    x0 = start_state(first, fit_options, hydro, current, result.noise_std)
+    sim = simulate(fit_options.rigid, hydro, current, x0, stretch)
+    logged = stretch.states
+    err = np.hypot(sim[:, 0] - logged[:, 0], sim[:, 1] - logged[:, 1])
+    pos_rms = float(np.sqrt(np.nanmean(err**2)))
+    heading_rms = float(np.sqrt(np.mean((sim[:, 2] - logged[:, 2]) ** 2)))
+    return Holdout(held.name, stretch.t_s, logged, sim, pos_rms, heading_rms)
+
+
+def _verdict(holdout: Holdout | None, options: IdentifyOptions) -> tuple[str, str]:
+    if holdout is None:
+        return "good", "no held-out stretch (--holdout 0): the fit's residuals are the only check"
+    span = holdout.t_s[-1] - holdout.t_s[0]
+    if holdout.position_rms_m <= options.bad_fit_rms_m:
+        return "good", (f"the identified model follows the held-out {span:.0f} s to {holdout.position_rms_m:.3f} m RMS "
+                        f"(a bad fit above {options.bad_fit_rms_m:g} m)")
+    hint = ("a current the fit did not model (try --fit-current)" if not options.fit_current
+            else "a current that is not constant, a wrong rigid mass, or a disturbance")
+    return "bad", (f"the identified model drifts {holdout.position_rms_m:.2f} m RMS from the held-out {span:.0f} s "
+                   f"(more than {options.bad_fit_rms_m:g} m): the model cannot explain the logs; likely {hint}")
