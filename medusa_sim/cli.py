@@ -446,10 +446,10 @@ def _identify(args: argparse.Namespace) -> int:
         text = (f"{e.value:.5g} +- {e.stderr:.2g} (95 %: {e.ci95[0]:.5g} .. {e.ci95[1]:.5g})" if e.identified
                 else f"not identified ({e.reason}); kept {e.value:.5g}")
         print(f"  {e.name}: {text}")
-    print(f"{ident.verdict} fit: {ident.reason} ({ident.fit.wall_s:.1f} s)")
+    print(f"verdict: {ident.verdict}: {ident.reason} (fitted in {ident.fit.wall_s:.1f} s)")
     for p in paths:
         print(f"wrote {p}")
-    return 0 if ident.verdict == "good" else 1
+    return 1 if ident.verdict == "bad" else 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:

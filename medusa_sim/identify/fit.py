@@ -16,8 +16,9 @@ The weights W are 1 / (each channel's noise std), estimated from the residuals a
 (:data:`REWEIGHT_ROUNDS`); samples whose residual exceeds :data:`OUTLIER_SIGMA` stds (GPS
 outliers) are then left out. Standard errors come from the Gauss-Newton Hessian J^T J (the
 covariance is its inverse, times the reduced chi-square). A parameter is *identified* when the
-logs excite it: its relative standard error is below :data:`IDENTIFIED_REL_STDERR` and it is off
-its bound; the others are fixed at their prior (MEDUSA's, or ``prior``'s) and the rest refitted.
+logs excite it: its body axis moves (velocity RMS over :data:`EXCITATION_SNR` noise stds), its
+relative standard error is below :data:`IDENTIFIED_REL_STDERR` and it is off its bound; the
+others are fixed at their prior (MEDUSA's, or ``prior``'s) and the rest refitted.
 """
 
 from __future__ import annotations
@@ -58,10 +59,18 @@ OUTLIER_SIGMA = 5.0
 #: Identified when the standard error is below this fraction of the estimate (the 95 % interval
 #: within +-50 %): a looser one is a parameter the logs do not excite.
 IDENTIFIED_REL_STDERR = 0.25
+#: The derivatives each body axis's motion excites, and the velocity that shows it.
+EXCITED_BY = (("surge", "u_mps", ("x_udot_kg", "x_u_kgps", "x_uu_kgpm")),
+              ("sway", "v_mps", ("y_vdot_kg", "y_v_kgps", "y_vv_kgpm")),
+              ("yaw", "r_radps", ("n_rdot_kgm2", "n_r_kgm2ps", "n_rr_kgm2")))
+#: An axis whose velocity's RMS is under this many noise stds is not excited.
+EXCITATION_SNR = 3.0
 #: Upper bound of each derivative's magnitude, in multiples of the prior's (a physical box).
 UPPER_FACTOR = 20.0
 #: Largest current magnitude a fit may find [m/s].
 MAX_CURRENT_MPS = 3.0
+#: IPOPT's statuses of a finished solve.
+CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: Ridge added to J^T J before inverting it, relative to its largest diagonal entry.
 RIDGE = 1e-12
 #: IPOPT's options (quiet; the tolerance on the scaled gradient).
@@ -130,7 +139,7 @@ class FitResult:
         noise_std: each channel's estimated noise std (its residual RMS over the fitted
             samples), by CHANNELS name.
         samples: samples fitted; outliers: left out as outliers; segments: shooting segments.
-        ipopt_status: IPOPT's return status of the last solve.
+        ipopt_status: IPOPT's return status: of the first solve it did not finish, or of the last.
         wall_s: time taken [s].
     """
 
@@ -143,6 +152,11 @@ class FitResult:
     segments: int
     ipopt_status: str
     wall_s: float
+
+    @property
+    def converged(self) -> bool:
+        """Whether every IPOPT solve finished."""
+        return self.ipopt_status in CONVERGED
 
     def hydro(self) -> HydroParams:
         """The derivatives as parameters (priors where not identified)."""
@@ -356,27 +370,30 @@ def fit(logs: list[VehicleLog], options: FitOptions) -> FitResult:
     theta = np.concatenate([z_prior, np.asarray(options.current_ned, dtype=float)])
     mask = stage.problem.mask
     outlier = np.zeros(mask.shape[1], dtype=bool)
+    unfinished = None  # the first status of a solve IPOPT did not finish
     for round_ in range(REWEIGHT_ROUNDS + 1):
         theta, raw = stage.solve(theta, weights, mask)
+        unfinished = unfinished or (None if stage.converged else stage.status)
         noise = _channel_std(raw, mask)
         if round_ == REWEIGHT_ROUNDS - 1:  # outliers judged on weights the residuals have set
             outlier = (stage.problem.mask.astype(bool) & (np.abs(raw) > OUTLIER_SIGMA * noise[:, None])).any(axis=0)
             mask = np.where(outlier[None, :], 0.0, stage.problem.mask)
             noise = _channel_std(raw, mask)
         weights = 1.0 / noise
-    estimates, cov = stage.estimates(weights, mask)
+    estimates, cov = stage.estimates(weights, mask, _unexcited(stage.problem, mask, 1.0 / weights, options.prior))
     not_identified = [i for i, e in enumerate(estimates[:9]) if not e.identified]
     if not_identified:  # fixed at the prior, the rest refitted
         stage.fix(not_identified, z_prior)
         theta[not_identified] = z_prior[not_identified]
         theta, raw = stage.solve(theta, weights, mask)
+        unfinished = unfinished or (None if stage.converged else stage.status)
         estimates, cov = stage.estimates(weights, mask, [estimates[i] for i in not_identified])
     identified = [i for i, e in enumerate(estimates) if e.identified]
     sd = np.sqrt(np.diag(cov))[identified]
     corr = cov[np.ix_(identified, identified)] / np.outer(sd, sd) if identified else np.zeros((0, 0))
     return FitResult(tuple(estimates), corr, tuple(estimates[i].name for i in identified),
                      dict(zip(CHANNELS, _channel_std(raw, mask).tolist(), strict=True)),
-                     int(mask.any(axis=0).sum()), int(outlier.sum()), stage.problem.n_nodes, stage.status,
+                     int(mask.any(axis=0).sum()), int(outlier.sum()), stage.problem.n_nodes, unfinished or stage.status,
                      time.perf_counter() - wall)
 
 
@@ -404,23 +421,47 @@ class _Stage:
 
     def solve(self, theta: np.ndarray, weights: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Solve from the parameters ``theta`` (scaled derivatives, current) and the last node
-        states; returns the new parameters and the raw residuals.
+        states; returns the new parameters and the raw residuals. A solve IPOPT does not finish
+        leaves its last iterate and its status (:attr:`converged` False): a model that cannot
+        explain the logs is a result to report, not an error.
 
         Raises:
-            ConfigError: IPOPT did not converge.
+            ConfigError: the iterate is not finite.
         """
         self.w[:11] = np.clip(theta, self.lbw[:11], self.ubw[:11])
         self.w, self.status = self.nlp.solve(self.w, self.lbw, self.ubw, weights, mask)
-        if self.status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
-            raise ConfigError(f"identify: IPOPT did not converge ({self.status}); the logs may not fit the model "
-                              "(a current not modelled, a wrong rigid mass) or need more excitation")
+        if not np.all(np.isfinite(self.w)):
+            raise ConfigError(f"identify: IPOPT ended on a non-finite iterate ({self.status}); the logs do not "
+                              "fit the model at all (check the units and the rigid mass)")
         return self.w[:11].copy(), self.nlp.raw_residuals(self.w)
+
+    @property
+    def converged(self) -> bool:
+        """Whether IPOPT's last solve finished."""
+        return self.status in CONVERGED
 
     def estimates(self, weights: np.ndarray, mask: np.ndarray,
                   fixed: list[Estimate] | None = None) -> tuple[list[Estimate], np.ndarray]:
         """The estimates at the current solution (:func:`_estimates`)."""
         return _estimates(self.nlp, self.w, weights, mask, self.scale, self.free, self.lbw, self.ubw, self.options,
                           fixed)
+
+
+def _unexcited(problem: _Problem, mask: np.ndarray, noise: np.ndarray, prior: HydroParams) -> list[Estimate]:
+    """The derivatives of an axis the logs hardly move on: RMS of its velocity under
+    EXCITATION_SNR times the channel's noise (a surge-only log's v and r are its noise: the
+    Hessian alone then credits the sway and yaw terms with what the fit reads into the noise)."""
+    out = []
+    for axis, channel, names in EXCITED_BY:
+        row = CHANNELS.index(channel)
+        measured = mask[row] > 0
+        rms = float(np.sqrt(np.mean(problem.y[row, measured] ** 2))) if measured.any() else 0.0
+        snr = rms / noise[row]
+        if snr < EXCITATION_SNR:
+            reason = (f"the logs hardly move the {axis} axis: {channel} RMS {rms:.3g} is {snr:.1f} times its noise "
+                      f"(under {EXCITATION_SNR:g})")
+            out += [Estimate(n, getattr(prior, n), None, False, reason) for n in names]
+    return out
 
 
 def _channel_std(raw: np.ndarray, mask: np.ndarray) -> np.ndarray:

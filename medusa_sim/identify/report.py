@@ -32,6 +32,7 @@ def as_dict(ident: Identification) -> dict:
     hold = ident.holdout
     return {
         "verdict": ident.verdict, "reason": ident.reason,
+        "directional_stability_limit_mps": ident.u_crit_mps if math.isfinite(ident.u_crit_mps) else None,
         "estimates": {e.name: {"value": e.value, "stderr": e.stderr, "ci95": None if e.ci95 is None else list(e.ci95),
                                "identified": e.identified, "reason": e.reason or None} for e in f.estimates},
         "correlation": {"parameters": list(f.correlated), "matrix": f.correlation.round(6).tolist()},
@@ -69,6 +70,8 @@ def markdown(ident: Identification) -> str:
     """identification.md."""
     f = ident.fit
     lines = [f"# Identification: {ident.verdict}", "", ident.reason + ".", "",
+             f"Directional-stability limit of the identified hull: {ident.u_crit_mps:.3g} m/s (straight running "
+             "above it needs control).", "",
              "| parameter | estimate | std. error | 95 % interval | identified |", "|---|---|---|---|---|"]
     for e in f.estimates:
         ci = "" if e.ci95 is None else f"{e.ci95[0]:.5g} .. {e.ci95[1]:.5g}"
@@ -111,7 +114,7 @@ def plot(ident: Identification, path: Path) -> None:
         err = np.hypot(hold.simulated[:, 0] - hold.logged[:, 0], hold.simulated[:, 1] - hold.logged[:, 1])
         axes[0, 1].plot(t, err, color="tab:red")
         axes[0, 1].set(xlabel="t [s]", ylabel="position error [m]", title="model minus log")
-        for ax, col, label in ((axes[1, 0], 3, "u [m/s]"), (axes[1, 1], 5, "r [rad/s]")):
+        for ax, col, label in ((axes[1, 0], 3, "u, v [m/s]"), (axes[1, 1], 5, "r [rad/s]")):
             ax.plot(t, hold.logged[:, col], ".", ms=2, color="0.5", label="logged")
             ax.plot(t, hold.simulated[:, col], color="tab:blue", label="identified model")
             ax.set(xlabel="t [s]", ylabel=label)

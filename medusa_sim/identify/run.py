@@ -17,6 +17,7 @@ import numpy as np
 from medusa_sim.errors import ConfigError
 from medusa_sim.identify.fit import FitOptions, FitResult, fit, simulate, start_state
 from medusa_sim.identify.logs import VehicleLog, median_step, nodes, pieces, read_log
+from medusa_sim.vehicle.params import HydroParams, RigidBody
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 from medusa_sim.vehicle.vehicle_file import VehicleFile
 
@@ -26,6 +27,11 @@ DEFAULT_HOLDOUT_S = 60.0
 HOLDOUT_START_S = 5.0
 #: A held-out position RMS above this is a bad fit [m] (the model cannot explain the logs).
 BAD_FIT_HOLDOUT_RMS_M = 1.0
+#: |r| below this is running straight [rad/s].
+STRAIGHT_RADPS = 0.05
+#: A held-out stretch with this much straight running above the directional-stability limit
+#: cannot judge a fit by its open-loop drift [s].
+UNSTABLE_STRAIGHT_S = 10.0
 #: Least fitted log left after the hold-out [s].
 MIN_FIT_S = 30.0
 
@@ -95,8 +101,12 @@ class Identification:
         fit_options: what the fit assumed (rigid body, prior).
         logs: what was read.
         holdout: the held-out comparison (None without one).
-        verdict: "good" or "bad".
+        verdict: "good", "bad" (the model cannot explain the held-out stretch) or "unstable"
+            (the held-out stretch runs straight above the hull's directional-stability limit,
+            where an open-loop prediction cannot judge the fit).
         reason: why, in a sentence.
+        u_crit_mps: the identified hull's directional-stability limit [m/s]
+            (:func:`directional_stability_limit`).
     """
 
     fit: FitResult
@@ -106,6 +116,7 @@ class Identification:
     holdout: Holdout | None
     verdict: str
     reason: str
+    u_crit_mps: float
 
 
 def identify(paths: list[str | os.PathLike], options: IdentifyOptions) -> Identification:
@@ -143,8 +154,9 @@ def identify(paths: list[str | os.PathLike], options: IdentifyOptions) -> Identi
     holdout = _holdout(held, result, fit_options) if held is not None else None
     summaries = tuple(LogSummary(log.name, len(log.t_s), float(log.t_s[-1] - log.t_s[0]), median_step(log),
                                  log.dropouts, len(pieces(log)) - 1) for log in logs)
-    verdict, reason = _verdict(holdout, options)
-    return Identification(result, options, fit_options, summaries, holdout, verdict, reason)
+    u_crit = directional_stability_limit(params.rigid, result.hydro())
+    verdict, reason = _verdict(holdout, options, u_crit, result)
+    return Identification(result, options, fit_options, summaries, holdout, verdict, reason, u_crit)
 
 
 def _holdout(held: VehicleLog, result: FitResult, fit_options: FitOptions) -> Holdout:
@@ -162,14 +174,45 @@ def _holdout(held: VehicleLog, result: FitResult, fit_options: FitOptions) -> Ho
     return Holdout(held.name, stretch.t_s, logged, sim, pos_rms, heading_rms)
 
 
-def _verdict(holdout: Holdout | None, options: IdentifyOptions) -> tuple[str, str]:
+def directional_stability_limit(rigid: RigidBody, hydro: HydroParams) -> float:
+    """The surge speed above which the hull runs straight only under control [m/s].
+
+    Linearised about straight motion at speed u, sway and yaw follow
+    M_v v_dot = -M_u u r - d_v v and M_r r_dot = (m_a,u - m_a,v) u v - d_r r (the Munk moment),
+    whose determinant d_v d_r - M_u (m_a,v - m_a,u) u^2 turns negative above
+    u_crit = sqrt(d_v d_r / (M_u (m_a,v - m_a,u))): 0.75 m/s for the MEDUSA of Table 2.2.
+
+    Returns:
+        u_crit, or infinity when the sway added mass does not exceed the surge's.
+    """
+    munk = hydro.x_udot_kg - hydro.y_vdot_kg  # m_a,v - m_a,u
+    if munk <= 0.0:
+        return math.inf
+    m_u = rigid.mass_kg - hydro.x_udot_kg
+    return math.sqrt(hydro.y_v_kgps * hydro.n_r_kgm2ps / (m_u * munk))
+
+
+def _verdict(holdout: Holdout | None, options: IdentifyOptions, u_crit: float, result: FitResult) -> tuple[str, str]:
+    hint = ("a current the fit did not model (try --fit-current)" if not options.fit_current
+            else "a current that is not constant, a wrong rigid mass, or a disturbance")
+    if not result.converged:
+        return "bad", (f"IPOPT did not finish the fit ({result.ipopt_status}): the model cannot explain the logs; "
+                       f"likely {hint}")
     if holdout is None:
         return "good", "no held-out stretch (--holdout 0): the fit's residuals are the only check"
     span = holdout.t_s[-1] - holdout.t_s[0]
     if holdout.position_rms_m <= options.bad_fit_rms_m:
         return "good", (f"the identified model follows the held-out {span:.0f} s to {holdout.position_rms_m:.3f} m RMS "
                         f"(a bad fit above {options.bad_fit_rms_m:g} m)")
-    hint = ("a current the fit did not model (try --fit-current)" if not options.fit_current
-            else "a current that is not constant, a wrong rigid mass, or a disturbance")
+    logged = holdout.logged
+    straight_fast = (np.abs(logged[:, 3]) > u_crit) & (np.abs(logged[:, 5]) < STRAIGHT_RADPS)
+    straight_s = float(straight_fast.mean() * span)
+    if straight_s >= UNSTABLE_STRAIGHT_S:
+        rms = holdout.position_rms_m
+        return "unstable", (f"the held-out {span:.0f} s drift {rms:.2f} m RMS, but {straight_s:.0f} s of "
+                            f"them run straight faster than the identified hull's directional-stability limit "
+                            f"({u_crit:.2f} m/s, the Munk moment): open loop, the noise in the prediction's start "
+                            "grows there, so this drift does not judge the fit; hold out a stretch with turns or "
+                            "slower running")
     return "bad", (f"the identified model drifts {holdout.position_rms_m:.2f} m RMS from the held-out {span:.0f} s "
                    f"(more than {options.bad_fit_rms_m:g} m): the model cannot explain the logs; likely {hint}")

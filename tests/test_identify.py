@@ -1,0 +1,240 @@
+"""Identification: excite -> replay -> identify recovers the simulated vehicle's hydrodynamics.
+
+Every log here is the MuJoCo plant's own (``replay``), so the truth is known: a vehicle whose
+Table 2.2 derivatives are changed by up to +-40 %. The fit's model is the CasADi reference's
+equations (:mod:`medusa_sim.vehicle.reference`), which share nothing with the MuJoCo path but
+the parameter dataclasses: a recovery is an agreement of two independent implementations.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from medusa_sim.cli import main
+from medusa_sim.identify.excite import PHASES, as_percent, excite
+from medusa_sim.identify.fit import HYDRO_NAMES
+from medusa_sim.vehicle.currents import ConstantCurrent
+from medusa_sim.vehicle.params import HydroParams, ThrusterParams
+from medusa_sim.vehicle.replay import TRAJECTORY_COLUMNS, CommandTable, Trajectory, replay
+from medusa_sim.vehicle.scene import VehicleSpec
+from medusa_sim.vehicle.thrusters import percent_to_thrust
+from medusa_sim.vehicle.vehicle_file import read_vehicle
+
+#: Measurement noise added to the logs: position 0.05 m, heading 0.01 rad, u and v 0.02 m/s (the
+#: issue's figures) and a yaw rate 0.01 rad/s (a MEMS gyro's order; the issue is silent).
+NOISE_STD = np.array([0.05, 0.05, 0.01, 0.02, 0.02, 0.01])
+ADDED_MASS_AND_LINEAR = ("x_udot_kg", "y_vdot_kg", "n_rdot_kgm2", "x_u_kgps", "y_v_kgps", "n_r_kgm2ps")
+
+
+def _changed_vehicle(seed: int) -> HydroParams:
+    """Table 2.2 with every derivative scaled by a factor drawn in [0.6, 1.4]."""
+    factors = 1.0 + np.random.default_rng(seed).uniform(-0.4, 0.4, len(HYDRO_NAMES))
+    base = HydroParams()
+    return HydroParams(**{n: getattr(base, n) * f for n, f in zip(HYDRO_NAMES, factors, strict=True)})
+
+
+def _log(path, hydro: HydroParams, seed: int, duration_s: float = 600.0, current: ConstantCurrent | None = None,
+         thrust_n: np.ndarray | None = None) -> np.ndarray:
+    """Replay the excitation (or ``thrust_n``) on the vehicle, add noise, write the log CSV."""
+    t, thrust, _ = excite(duration_s)
+    traj = replay(CommandTable(t, thrust if thrust_n is None else thrust_n, "n"),
+                  spec=VehicleSpec("medusa", hydro=hydro), current=current)
+    table = traj.table.copy()
+    table[:, 1:7] += np.random.default_rng(seed + 100).normal(size=(len(table), 6)) * NOISE_STD
+    np.savetxt(path, table, delimiter=",", header=",".join(TRAJECTORY_COLUMNS), comments="", fmt="%.10g")
+    return table
+
+
+def _write_table(path, table: np.ndarray, blank_xy: np.ndarray | None = None) -> None:
+    lines = [",".join(TRAJECTORY_COLUMNS)]
+    for k, row in enumerate(table):
+        cells = [f"{v:.10g}" for v in row]
+        if blank_xy is not None and blank_xy[k]:
+            cells[1] = cells[2] = ""
+        lines.append(",".join(cells))
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.fixture(scope="module")
+def recovered(tmp_path_factory):
+    """excite -> replay on a changed vehicle (600 s at the plant's 100 Hz) with noise, ten 5 m GPS
+    outliers, 20 s of GPS dropout and a 5 s logging gap -> identify through the command line."""
+    tmp = tmp_path_factory.mktemp("identify")
+    truth = _changed_vehicle(7)
+    table = _log(tmp / "clean.csv", truth, seed=7)
+    rng = np.random.default_rng(8)
+    spikes = 10 * rng.choice(np.arange(100, 1900), 10, replace=False)  # rows the 10 Hz fit reads
+    table[spikes, 1] += 5.0
+    dropout = (table[:, 0] >= 200.0) & (table[:, 0] < 220.0)
+    keep = ~((table[:, 0] >= 400.0) & (table[:, 0] < 405.0))
+    _write_table(tmp / "log.csv", table[keep], dropout[keep])
+    rc = main(["--quiet", "identify", str(tmp / "log.csv"), "--out", str(tmp / "ident")])
+    report = json.loads((tmp / "ident" / "identification.json").read_text())
+    return rc, report, truth, tmp
+
+
+def test_parameters_recovered_within_their_intervals(recovered):
+    """Every identified derivative's 95 % interval holds the truth, and the added masses and
+    linear damping are identified within 10 % (the issue's bounds)."""
+    rc, report, truth, _ = recovered
+    assert rc == 0 and report["verdict"] == "good"
+    est = report["estimates"]
+    for name in HYDRO_NAMES:
+        e = est[name]
+        if e["identified"]:
+            lo, hi = e["ci95"]
+            assert lo <= getattr(truth, name) <= hi, (name, e, getattr(truth, name))
+    for name in ADDED_MASS_AND_LINEAR:
+        assert est[name]["identified"], (name, est[name])
+        assert est[name]["value"] == pytest.approx(getattr(truth, name), rel=0.10), name
+
+
+def test_held_out_prediction_and_robustness(recovered):
+    """The identified model, open loop, follows the held-out 60 s within 0.3 m RMS (the issue's
+    bound; the noise alone gives 0.07 m); the ten outliers were left out, the gap cut the log and
+    the dropout's samples were fitted without positions."""
+    _, report, _, _ = recovered
+    hold = report["holdout"]
+    assert hold["t_end_s"] - hold["t_start_s"] == pytest.approx(60.0, abs=0.02)
+    assert hold["position_rms_m"] < 0.3
+    assert report["outliers_left_out"] >= 10
+    log = report["logs"][0]
+    assert log["gaps"] == 1 and log["dropouts"] == 2000
+
+
+def test_identified_vehicle_is_simulated_at_once(recovered):
+    """vehicle.toml reads back to the reported estimates, and `run --vehicle` and `replay
+    --vehicle` take it: the replayed identified vehicle ends within 0.5 m of the true vehicle
+    after the 100 s turn of examples/turn_in_current.csv (still water)."""
+    _, report, truth, tmp = recovered
+    hull = read_vehicle(tmp / "ident" / "vehicle.toml")
+    for name in HYDRO_NAMES:
+        e = report["estimates"][name]
+        assert getattr(hull.hydro, name) == (e["value"] if e["identified"] else getattr(HydroParams(), name))
+    from importlib.resources import files
+
+    cmds = str(files("medusa_sim.examples") / "turn_in_current.csv")
+    assert main(["--quiet", "replay", cmds, "--out", str(tmp / "ident_turn.csv"),
+                 "--vehicle", str(tmp / "ident" / "vehicle.toml")]) == 0
+    (tmp / "true.toml").write_text("[hydro]\n" + "".join(f"{n} = {float(getattr(truth, n))!r}\n" for n in HYDRO_NAMES))
+    assert main(["--quiet", "replay", cmds, "--out", str(tmp / "true_turn.csv"), "--vehicle",
+                 str(tmp / "true.toml")]) == 0
+    end_ident = np.loadtxt(tmp / "ident_turn.csv", delimiter=",", skiprows=1)[-1, 1:3]
+    end_true = np.loadtxt(tmp / "true_turn.csv", delimiter=",", skiprows=1)[-1, 1:3]
+    assert np.hypot(*(end_ident - end_true)) < 0.5
+    out = tmp / "run"
+    assert main(["--quiet", "run", "pf", "--mode", "dynamic", "--duration", "20", "--no-rrd", "--out", str(out),
+                 "--vehicle", str(tmp / "ident" / "vehicle.toml")]) == 0
+    assert json.loads((out / "metrics.json").read_text())["vehicle_file"].endswith("vehicle.toml")
+
+
+def test_current_identified_and_a_wrong_current_is_a_bad_fit(tmp_path):
+    """In a 0.1 m/s current towards 30 deg, --fit-current finds it within 0.02 m/s (the issue's
+    bound); identified as if in still water, the same log is a bad fit (exit 1, verdict bad):
+    the model cannot carry the vehicle with the water, and the held-out stretch drifts metres."""
+    current = ConstantCurrent.from_degrees(0.1, 30.0)
+    _log(tmp_path / "log.csv", _changed_vehicle(3), seed=3, duration_s=400.0, current=current)
+    assert main(["--quiet", "identify", str(tmp_path / "log.csv"), "--out", str(tmp_path / "fit"),
+                 "--fit-current"]) == 0
+    fitted = json.loads((tmp_path / "fit" / "identification.json").read_text())["current"]["ned_mps"]
+    truth = current.sample(0.0)[0][:2]
+    assert math.hypot(fitted[0] - truth[0], fitted[1] - truth[1]) < 0.02
+    assert main(["--quiet", "identify", str(tmp_path / "log.csv"), "--out", str(tmp_path / "still")]) == 1
+    report = json.loads((tmp_path / "still" / "identification.json").read_text())
+    assert report["verdict"] == "bad" and report["holdout"]["position_rms_m"] > 1.0
+
+
+def test_surge_only_log_leaves_sway_and_yaw_unidentified(tmp_path):
+    """Equal thrust on both sides (the surge staircase, coast-down and reversal) never turns the
+    hull: v and r stay zero, so sway and yaw parameters are reported not identifiable and kept
+    at MEDUSA's values, while the surge ones are identified. The held-out stretch runs straight
+    at 0.8 m/s, above MEDUSA's directional-stability limit (0.75 m/s): its open-loop prediction
+    turns away on the noise of its start, and the verdict says so instead of calling the fit bad."""
+    _t, thrust, _ = excite(200.0)
+    surge = np.repeat(thrust.mean(axis=1, keepdims=True), 2, axis=1)
+    _log(tmp_path / "log.csv", _changed_vehicle(5), seed=5, duration_s=200.0, thrust_n=surge)
+    assert main(["--quiet", "identify", str(tmp_path / "log.csv"), "--out", str(tmp_path / "id")]) == 0
+    report = json.loads((tmp_path / "id" / "identification.json").read_text())
+    assert report["verdict"] == "unstable" and 0.7 < report["directional_stability_limit_mps"] < 0.8
+    est = report["estimates"]
+    for name in ("y_vdot_kg", "n_rdot_kgm2", "y_v_kgps", "n_r_kgm2ps", "y_vv_kgpm", "n_rr_kgm2"):
+        assert not est[name]["identified"], (name, est[name])
+        assert est[name]["value"] == getattr(HydroParams(), name)
+    for name in ("x_udot_kg", "x_uu_kgpm"):
+        assert est[name]["identified"], (name, est[name])
+    text = (tmp_path / "id" / "vehicle.toml").read_text()
+    assert "y_vdot_kg" not in text.split("[hydro]")[1].split("[")[0]
+
+
+def test_directional_stability_limit_is_where_an_eigenvalue_crosses_zero():
+    """The closed form u_crit against the CasADi reference's own Jacobian about straight running:
+    the sway-yaw block's determinant changes sign there (to 1e-9 relative, the Jacobian is exact)."""
+    import casadi as ca
+
+    from medusa_sim.identify.run import directional_stability_limit
+    from medusa_sim.vehicle.reference import hull_dynamics
+    from medusa_sim.vehicle.scene import build_scene
+
+    rigid = build_scene([VehicleSpec("m")]).params[0].rigid
+    hydro = _changed_vehicle(11)
+    u_crit = directional_stability_limit(rigid, hydro)
+    nu = ca.SX.sym("nu", 3)
+    linear = HydroParams(**{**{n: getattr(hydro, n) for n in HYDRO_NAMES}, "y_vv_kgpm": 0.0, "n_rr_kgm2": 0.0})
+    f = hull_dynamics(ca.SX.zeros(3), nu, ca.SX.zeros(2), ca.SX.zeros(2), ca.SX.zeros(2), rigid,
+                      {n: getattr(linear, n) for n in HYDRO_NAMES})
+    jac = ca.Function("j", [nu], [ca.jacobian(f[4:6], nu[1:3])])
+    dets = [float(np.linalg.det(np.asarray(jac([u, 0.0, 0.0])))) for u in (u_crit * (1 - 1e-6), u_crit * (1 + 1e-6))]
+    assert dets[0] > 0.0 > dets[1]
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (lambda rows: [rows[0].replace("r_radps,", ""), *rows[1:]], "missing column"),
+    (lambda rows: [*rows[:5], rows[5].replace(rows[5].split(",")[4], "nan", 1), *rows[6:]], "row 6, column u_mps"),
+    (lambda rows: [*rows[:7], rows[5], *rows[8:]], "row 8, column t_s"),
+    (lambda rows: [*rows[:4], rows[4].replace(rows[4].split(",")[3], "north", 1), *rows[5:]], "row 5, column psi_rad"),
+])
+def test_bad_logs_exit_2_naming_row_and_column(tmp_path, capsys, edit, needle):
+    """A missing column, a NaN, a time that goes back and a non-number fail before any fit, with
+    exit 2, one line naming the row (the header is row 1) and the column, and no output."""
+    header = ",".join(TRAJECTORY_COLUMNS)
+    rows = [header] + [",".join(f"{v:g}" for v in (k * 0.1, k, 0, 0.5, 0.3, 0, 0, 5, 5)) for k in range(50)]
+    (tmp_path / "bad.csv").write_text("\n".join(edit(rows)) + "\n")
+    assert main(["--quiet", "identify", str(tmp_path / "bad.csv"), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.count("\n") == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_excitation_design_and_percent_form(tmp_path):
+    """The sequence holds every designed phase, stays within full thrust, turns both ways and
+    reverses; written in percent it gives back the same forces through the thruster map (to 1e-9
+    N, outside the dead zone's 0.27 N) and replays exactly as the newton form."""
+    _t, thrust, phases = excite(600.0, seed=2)
+    tp = ThrusterParams()
+    assert set(p[3] for p in PHASES) <= set(phases) and "random" in phases
+    assert np.all(np.abs(thrust) <= tp.max_thrust_n + 1e-9)
+    assert (thrust[:, 0] - thrust[:, 1]).max() > 0.3 * tp.max_thrust_n
+    assert (thrust[:, 0] - thrust[:, 1]).min() < -0.3 * tp.max_thrust_n
+    assert thrust.sum(axis=1).min() < 0.0
+    pct = as_percent(thrust)
+    dead = percent_to_thrust(np.array(tp.dead_zone_pct), tp)
+    live = np.abs(thrust) > dead
+    assert np.allclose(percent_to_thrust(pct, tp)[live], thrust[live], atol=1e-9)
+    assert main(["--quiet", "excite", "--out", str(tmp_path / "e.csv"), "--unit", "pct", "--duration", "60"]) == 0
+    header = (tmp_path / "e.csv").read_text().splitlines()[0]
+    assert header == "t_s,port_pct,stbd_pct,phase"
+
+
+def test_trajectory_round_trip_is_a_log(tmp_path):
+    """replay's output file is a log as it is (the columns identify reads)."""
+    from medusa_sim.identify.logs import read_log
+    from medusa_sim.vehicle.replay import write_trajectory
+
+    table = np.column_stack([np.arange(5) * 0.25, np.ones((5, 8))])  # exact in %.12g
+    write_trajectory(tmp_path / "t.csv", Trajectory(table))
+    log = read_log(tmp_path / "t.csv")
+    assert np.array_equal(log.t_s, table[:, 0]) and np.array_equal(log.thrust_n, table[:, 7:9])
