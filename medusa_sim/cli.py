@@ -446,6 +446,10 @@ def _identify(args: argparse.Namespace) -> int:
         text = (f"{e.value:.5g} +- {e.stderr:.2g} (95 %: {e.ci95[0]:.5g} .. {e.ci95[1]:.5g})" if e.identified
                 else f"not identified ({e.reason}); kept {e.value:.5g}")
         print(f"  {e.name}: {text}")
+    if ident.thruster is not None:
+        th = ident.thruster
+        print(f"  thruster lag pole: {th.lag_pole_radps:.5g} +- {th.lag_pole_stderr:.2g} rad/s, "
+              f"delay: {th.delay_s:.4g} +- {th.delay_stderr:.2g} s")
     print(f"verdict: {ident.verdict}: {ident.reason} (fitted in {ident.fit.wall_s:.1f} s)")
     for p in paths:
         print(f"wrote {p}")

@@ -17,6 +17,7 @@ import pytest
 from medusa_sim.cli import main
 from medusa_sim.identify.excite import PHASES, as_percent, excite
 from medusa_sim.identify.fit import HYDRO_NAMES
+from medusa_sim.identify.logs import LOG_COLUMNS
 from medusa_sim.vehicle.currents import ConstantCurrent
 from medusa_sim.vehicle.params import HydroParams, ThrusterParams
 from medusa_sim.vehicle.replay import TRAJECTORY_COLUMNS, CommandTable, Trajectory, replay
@@ -50,7 +51,7 @@ def _log(path, hydro: HydroParams, seed: int, duration_s: float = 600.0, current
 
 
 def _write_table(path, table: np.ndarray, blank_xy: np.ndarray | None = None) -> None:
-    lines = [",".join(TRAJECTORY_COLUMNS)]
+    lines = [",".join(TRAJECTORY_COLUMNS)]  # replay's, commands included
     for k, row in enumerate(table):
         cells = [f"{v:.10g}" for v in row]
         if blank_xy is not None and blank_xy[k]:
@@ -200,7 +201,7 @@ def test_directional_stability_limit_is_where_an_eigenvalue_crosses_zero():
 def test_bad_logs_exit_2_naming_row_and_column(tmp_path, capsys, edit, needle):
     """A missing column, a NaN, a time that goes back and a non-number fail before any fit, with
     exit 2, one line naming the row (the header is row 1) and the column, and no output."""
-    header = ",".join(TRAJECTORY_COLUMNS)
+    header = ",".join(LOG_COLUMNS)
     rows = [header] + [",".join(f"{v:g}" for v in (k * 0.1, k, 0, 0.5, 0.3, 0, 0, 5, 5)) for k in range(50)]
     (tmp_path / "bad.csv").write_text("\n".join(edit(rows)) + "\n")
     assert main(["--quiet", "identify", str(tmp_path / "bad.csv"), "--out", str(tmp_path / "out")]) == 2
@@ -234,7 +235,24 @@ def test_trajectory_round_trip_is_a_log(tmp_path):
     from medusa_sim.identify.logs import read_log
     from medusa_sim.vehicle.replay import write_trajectory
 
-    table = np.column_stack([np.arange(5) * 0.25, np.ones((5, 8))])  # exact in %.12g
+    table = np.column_stack([np.arange(5) * 0.25, np.ones((5, 10))])  # exact in %.12g
     write_trajectory(tmp_path / "t.csv", Trajectory(table))
     log = read_log(tmp_path / "t.csv")
     assert np.array_equal(log.t_s, table[:, 0]) and np.array_equal(log.thrust_n, table[:, 7:9])
+    assert log.command_unit == "n" and np.array_equal(log.commands, table[:, 9:11])
+
+
+def test_lag_and_delay_identified_from_commands(tmp_path):
+    """With replay's command columns in the log, a thruster of pole 5 rad/s and delay 0.30 s
+    (MEDUSA's: 7.21 and 0.345) is recovered: the pole within 1 % and the delay within 5 ms (half
+    the plant's physics step: its delay line and RK4 lag are what the exact recursion is held
+    to), and vehicle.toml carries them."""
+    tp = ThrusterParams(delay_s=0.3, lag_pole_radps=5.0)
+    t, thrust, _ = excite(300.0)
+    traj = replay(CommandTable(t, thrust, "n"), spec=VehicleSpec("medusa", thruster=tp))
+    np.savetxt(tmp_path / "log.csv", traj.table, delimiter=",", header=",".join(TRAJECTORY_COLUMNS),
+               comments="", fmt="%.10g")
+    assert main(["--quiet", "identify", str(tmp_path / "log.csv"), "--out", str(tmp_path / "id")]) == 0
+    hull = read_vehicle(tmp_path / "id" / "vehicle.toml")
+    assert hull.thruster.lag_pole_radps == pytest.approx(5.0, rel=0.01)
+    assert hull.thruster.delay_s == pytest.approx(0.3, abs=0.005)

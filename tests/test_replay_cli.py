@@ -32,11 +32,14 @@ def test_cli_replay_writes_one_row_per_step(tmp_path, capsys):
         rows = list(csv.reader(fh))
     assert tuple(rows[0]) == TRAJECTORY_COLUMNS
     table = np.array(rows[1:], dtype=float)
-    assert table.shape == (3001, 9)
+    assert table.shape == (3001, 11)
     np.testing.assert_allclose(table[:, 0], np.arange(3001) * 0.01, atol=1e-9)
     np.testing.assert_allclose(table[0, 1:5], [1.0, 2.0, math.radians(45), 0.3])
     f60 = float(percent_to_thrust(np.array(60.0), ThrusterParams()))
     assert table[1000, 7] == pytest.approx(f60, rel=1e-4)  # 10 s: settled on 60 %
+    assert table[999, 9] == pytest.approx(f60, rel=1e-12)  # the command in force, before delay and lag
+    f80 = float(percent_to_thrust(np.array(80.0), ThrusterParams()))
+    assert table[1001, 9] == pytest.approx(f80, rel=1e-12) and table[1001, 7] < f60 + 1e-6
     assert "wrote" in capsys.readouterr().out
 
 

@@ -1,9 +1,10 @@
 """Vehicle logs for identification: reading, checking, resampling and cutting into segments.
 
 A log has the columns of ``replay``'s output (:data:`medusa_sim.vehicle.replay.TRAJECTORY_COLUMNS`):
-time, NED pose, body velocity over the ground and the delivered thrusts. Optionally the commands
-as well, ``cmd_port_n, cmd_stbd_n`` (after the static thruster map) or ``port_pct, stbd_pct``;
-then the thruster's lag and delay are identified too. Extra columns are ignored.
+time, NED pose, body velocity over the ground and the delivered thrusts (:data:`LOG_COLUMNS`, all
+required), and optionally the commands, ``cmd_port_n, cmd_stbd_n`` (after the static thruster
+map; ``replay`` writes them) or ``port_pct, stbd_pct``; with commands the thruster's lag and
+delay are identified too. Extra columns are ignored.
 
 What a log may and may not hold:
 
@@ -26,6 +27,9 @@ import numpy as np
 
 from medusa_sim.errors import ConfigError
 from medusa_sim.vehicle.replay import TRAJECTORY_COLUMNS
+
+#: The required columns: time, pose, velocity, delivered thrust.
+LOG_COLUMNS = TRAJECTORY_COLUMNS[:9]
 
 #: The measured channels, in the fit's state order.
 STATE_COLUMNS = ("x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps")
@@ -91,11 +95,11 @@ def read_log(path: str | os.PathLike) -> VehicleLog:
     if not rows:
         raise ConfigError(f"{path}: empty file, expected a header row")
     header = [h.strip() for h in rows[0]]
-    missing = [c for c in TRAJECTORY_COLUMNS if c not in header]
+    missing = [c for c in LOG_COLUMNS if c not in header]
     if missing:
-        raise ConfigError(f"{path}: missing column(s) {missing}; a log has {list(TRAJECTORY_COLUMNS)}")
+        raise ConfigError(f"{path}: missing column(s) {missing}; a log has {list(LOG_COLUMNS)}")
     unit = next((u for u, cols in COMMAND_COLUMNS.items() if set(cols) <= set(header)), None)
-    wanted = list(TRAJECTORY_COLUMNS) + (list(COMMAND_COLUMNS[unit]) if unit else [])
+    wanted = list(LOG_COLUMNS) + (list(COMMAND_COLUMNS[unit]) if unit else [])
     body = [(i + 2, r) for i, r in enumerate(rows[1:]) if any(cell.strip() for cell in r)]
     if len(body) < 2:
         raise ConfigError(f"{path}: fewer than two rows of data after the header")

@@ -4,7 +4,8 @@ The folder is written all or nothing (:func:`medusa_sim.output.outputs.staged_fo
 
 - ``vehicle.toml``: the identified derivatives in ``[hydro]`` (only those the logs identify;
   the others keep MEDUSA's values, or the prior file's, when read), their standard errors in
-  ``[hydro_stderr]``, and the prior file's ``[rigid]`` and ``[thruster]`` when one was given;
+  ``[hydro_stderr]``, the prior file's ``[rigid]`` and ``[thruster]`` when one was given, and
+  the identified lag pole and delay in ``[thruster]`` when the logs had commands;
   ``--vehicle DIR/vehicle.toml`` simulates the identified vehicle at once.
 - ``identification.json``: every estimate with its standard error, 95 % interval and whether it
   is identified (and why not), the correlation matrix, the channels' noise, the held-out figures,
@@ -45,6 +46,10 @@ def as_dict(ident: Identification) -> dict:
         "holdout": None if hold is None else {"log": hold.log, "t_start_s": float(hold.t_s[0]),
                                               "t_end_s": float(hold.t_s[-1]), "position_rms_m": hold.position_rms_m,
                                               "heading_rms_rad": hold.heading_rms_rad},
+        "thruster": None if ident.thruster is None else {
+            "lag_pole_radps": {"value": ident.thruster.lag_pole_radps, "stderr": ident.thruster.lag_pole_stderr},
+            "delay_s": {"value": ident.thruster.delay_s, "stderr": ident.thruster.delay_stderr},
+            "rms_n": ident.thruster.rms_n},
         "logs": [vars(s) for s in ident.logs],
         "prior": None if ident.options.prior is None else ident.options.prior.path,
     }
@@ -63,6 +68,9 @@ def vehicle_file_text(ident: Identification) -> str:
     if prior is not None and (prior.mass_kg is not None or prior.iz_kgm2 is not None):
         rigid = {k: v for k, v in (("mass_kg", prior.mass_kg), ("iz_kgm2", prior.iz_kgm2)) if v is not None}
     thruster = None if prior is None else {k: getattr(prior.thruster, k) for k in vars(prior.thruster)}
+    if ident.thruster is not None:
+        thruster = {**(thruster or {}), "lag_pole_radps": ident.thruster.lag_pole_radps,
+                    "delay_s": ident.thruster.delay_s}
     return vehicle_text({e.name: e.value for e in est}, {e.name: e.stderr for e in est}, thruster, header, rigid)
 
 
@@ -84,7 +92,13 @@ def markdown(ident: Identification) -> str:
         lines.append(f"| `{name}` | " + " | ".join(f"{v:+.2f}" for v in row) + " |")
     lines += ["", "Noise of each channel (residual RMS): " + ", ".join(f"{c} {f.noise_std[c]:.3g}" for c in CHANNELS)
               + f"; {f.samples} samples fitted, {f.outliers} outliers left out, {f.segments} shooting nodes, "
-              f"IPOPT {f.ipopt_status}, {f.wall_s:.1f} s.", "", "Logs:", ""]
+              f"IPOPT {f.ipopt_status}, {f.wall_s:.1f} s.", ""]
+    th = ident.thruster
+    if th is not None:
+        lines += [f"Thruster (from the logged commands): lag pole {th.lag_pole_radps:.5g} +- {th.lag_pole_stderr:.2g} "
+                  f"rad/s, delay {th.delay_s:.4g} +- {th.delay_stderr:.2g} s; delivered thrust fitted to "
+                  f"{th.rms_n:.3g} N RMS.", ""]
+    lines += ["Logs:", ""]
     lines += [f"- {s.name}: {s.rows} rows, {s.duration_s:.1f} s every {s.step_s:g} s, {s.dropouts} GPS dropouts, "
               f"{s.gaps} gaps" for s in ident.logs]
     return "\n".join(lines) + "\n"

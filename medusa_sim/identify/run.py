@@ -1,7 +1,8 @@
 """``medusa-sim identify``: logs in, an identified vehicle and its report out.
 
 Steps: read and check the logs; hold out the last ``holdout_s`` of the last log; cut the rest at
-its gaps; fit (:func:`medusa_sim.identify.fit.fit`); run the identified model open loop over the
+its gaps; fit (:func:`medusa_sim.identify.fit.fit`), and the thruster's lag and delay when the
+logs have commands (:func:`medusa_sim.identify.thruster.fit_thruster`); run the identified model open loop over the
 held-out stretch from a start fitted on its first :data:`HOLDOUT_START_S` (the only use of the
 held-out data in the fit) and compare; give a verdict.
 """
@@ -17,6 +18,7 @@ import numpy as np
 from medusa_sim.errors import ConfigError
 from medusa_sim.identify.fit import FitOptions, FitResult, fit, simulate, start_state
 from medusa_sim.identify.logs import VehicleLog, median_step, nodes, pieces, read_log
+from medusa_sim.identify.thruster import ThrusterFit, fit_thruster
 from medusa_sim.vehicle.params import HydroParams, RigidBody
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 from medusa_sim.vehicle.vehicle_file import VehicleFile
@@ -107,6 +109,7 @@ class Identification:
         reason: why, in a sentence.
         u_crit_mps: the identified hull's directional-stability limit [m/s]
             (:func:`directional_stability_limit`).
+        thruster: the lag and delay, when every log has commands (None otherwise).
     """
 
     fit: FitResult
@@ -117,6 +120,7 @@ class Identification:
     verdict: str
     reason: str
     u_crit_mps: float
+    thruster: ThrusterFit | None = None
 
 
 def identify(paths: list[str | os.PathLike], options: IdentifyOptions) -> Identification:
@@ -150,13 +154,16 @@ def identify(paths: list[str | os.PathLike], options: IdentifyOptions) -> Identi
             raise ConfigError(f"{last.name}: {span:.0f} s of log leaves less than {MIN_FIT_S:.0f} s to fit after "
                               f"the {options.holdout_s:g} s hold-out; give a longer log or --holdout 0")
         fitted[-1], held = last.window(last.t_s[0], split), last.window(split, math.inf)
-    result = fit([p for log in fitted for p in pieces(log) if len(p.t_s) > 1], fit_options)
+    fit_pieces = [p for log in fitted for p in pieces(log) if len(p.t_s) > 1]
+    result = fit(fit_pieces, fit_options)
+    with_commands = all(log.commands is not None for log in logs)
+    thruster = fit_thruster(fit_pieces, params.thruster) if with_commands else None
     holdout = _holdout(held, result, fit_options) if held is not None else None
     summaries = tuple(LogSummary(log.name, len(log.t_s), float(log.t_s[-1] - log.t_s[0]), median_step(log),
                                  log.dropouts, len(pieces(log)) - 1) for log in logs)
     u_crit = directional_stability_limit(params.rigid, result.hydro())
     verdict, reason = _verdict(holdout, options, u_crit, result)
-    return Identification(result, options, fit_options, summaries, holdout, verdict, reason, u_crit)
+    return Identification(result, options, fit_options, summaries, holdout, verdict, reason, u_crit, thruster)
 
 
 def _holdout(held: VehicleLog, result: FitResult, fit_options: FitOptions) -> Holdout:

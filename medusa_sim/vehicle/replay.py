@@ -18,13 +18,14 @@ from medusa_sim.errors import ConfigError
 from medusa_sim.vehicle.currents import Current
 from medusa_sim.vehicle.plant import MujocoPlant
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
+from medusa_sim.vehicle.thrusters import command_to_thrust
 
 COMMAND_COLUMNS = {
     "n": ("t_s", "thrust_port_n", "thrust_stbd_n"),
     "pct": ("t_s", "port_pct", "stbd_pct"),
 }
 TRAJECTORY_COLUMNS = ("t_s", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps",
-                      "thrust_port_n", "thrust_stbd_n")
+                      "thrust_port_n", "thrust_stbd_n", "cmd_port_n", "cmd_stbd_n")
 #: Largest physics step a replay takes [s]. Measured on examples/turn_in_current.csv (100 s,
 #: 0.2 m/s current) against a 1 ms reference: 1.2 mm / 1e-4 rad at 0.01 s, 31 mm / 3e-3 rad at
 #: 0.05 s, 0.47 m / 0.04 rad at 0.2 s (second order: the hydrodynamic force is held over the
@@ -34,7 +35,7 @@ TRAJECTORY_COLUMNS = ("t_s", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps
 MAX_TIMESTEP_S = 0.05
 #: Smallest physics step [s] (below it the step count, not accuracy, is what grows).
 MIN_TIMESTEP_S = 1e-4
-#: Most physics steps one replay records (the trajectory is held in memory: 9 floats a step).
+#: Most physics steps one replay records (the trajectory is held in memory: 11 floats a step).
 MAX_REPLAY_STEPS = 2_500_000
 
 
@@ -55,10 +56,12 @@ class CommandTable:
 
 @dataclass(frozen=True)
 class Trajectory:
-    """One row per physics step, the columns of :data:`TRAJECTORY_COLUMNS`.
+    """One row per physics step, the columns of :data:`TRAJECTORY_COLUMNS`: time, NED pose,
+    body velocity over the ground, the delivered thrusts, and the commanded ones (the last
+    command issued, after the static map, before the delay and the lag).
 
     Attributes:
-        table: (K, 9) float array.
+        table: (K, 11) float array.
     """
 
     table: np.ndarray
@@ -173,6 +176,9 @@ def replay(
             j += 1
         plant.step()
         _record(plant, out[k + 1])
+    in_force = np.searchsorted(commands.t_s, out[:, 0] + 1e-9, side="right") - 1  # the last issued by then
+    held = np.where(in_force[:, None] >= 0, commands.values[np.maximum(in_force, 0)], 0.0)
+    out[:, 9:11] = command_to_thrust(held, commands.unit, spec.thruster)
     return Trajectory(out)
 
 

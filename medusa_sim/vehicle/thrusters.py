@@ -36,6 +36,24 @@ def percent_to_thrust(pct: np.ndarray, params: ThrusterParams) -> np.ndarray:
     return params.thrust_coeff_n_per_rpm2 * rpm * np.abs(rpm)
 
 
+def command_to_thrust(values: np.ndarray, unit: str, params: ThrusterParams) -> np.ndarray:
+    """A command as the plant takes it, in newtons before the delay and the lag.
+
+    Args:
+        values: commands, any shape: percent (``unit`` "pct") or newtons ("n").
+        unit: "pct" (the static map) or "n" (the limits and the dead zone's force applied).
+        params: thruster model.
+
+    Returns:
+        Commanded forces [N], same shape.
+    """
+    if unit == "pct":
+        return percent_to_thrust(values, params)
+    f = np.clip(np.asarray(values, dtype=float), -params.max_thrust_n, params.max_thrust_n)
+    dead = float(percent_to_thrust(np.array(params.dead_zone_pct), params))
+    return np.where(np.abs(f) < dead, 0.0, f)
+
+
 def thrust_to_percent(thrust_n: np.ndarray, params: ThrusterParams) -> np.ndarray:
     """Inverse of the force law (no saturation or dead zone applied): the command for a force.
 
