@@ -54,6 +54,9 @@ class VehicleLog:
         thrust_n: (K, 2) delivered port and starboard thrust [N].
         commands: (K, 2) the commands, or None.
         command_unit: "n" or "pct" (None without commands).
+        impulse_n_s: (K, 2) the thrust's time integral from the first row [N s], from the
+            identified thruster model (:func:`medusa_sim.identify.thruster.with_model_impulse`);
+            None: the trapezoid of the logged rows.
     """
 
     name: str
@@ -62,6 +65,7 @@ class VehicleLog:
     thrust_n: np.ndarray
     commands: np.ndarray | None = None
     command_unit: str | None = None
+    impulse_n_s: np.ndarray | None = None
 
     @property
     def dropouts(self) -> int:
@@ -70,9 +74,13 @@ class VehicleLog:
 
     def window(self, t0_s: float, t1_s: float) -> VehicleLog:
         """The rows with t0 <= t < t1."""
-        rows = (self.t_s >= t0_s) & (self.t_s < t1_s)
+        return self._rows((self.t_s >= t0_s) & (self.t_s < t1_s))
+
+    def _rows(self, rows) -> VehicleLog:
         cmd = None if self.commands is None else self.commands[rows]
-        return VehicleLog(self.name, self.t_s[rows], self.states[rows], self.thrust_n[rows], cmd, self.command_unit)
+        impulse = None if self.impulse_n_s is None else self.impulse_n_s[rows]
+        return VehicleLog(self.name, self.t_s[rows], self.states[rows], self.thrust_n[rows], cmd, self.command_unit,
+                          impulse)
 
 
 def read_log(path: str | os.PathLike) -> VehicleLog:
@@ -145,11 +153,12 @@ class Node:
         states: (K + 1, 6) measured states (NaN: not measured).
         thrust_n: (K, 3, 2) the thrust RK4 reads at the start, middle and end of each interval
             [N]: the logged ones at the ends, and in the middle the value whose Simpson weight
-            (RK4's) gives the interval the impulse the log's own rows give it (trapezoid). An
-            interpolated middle missed the kink where a command step reaches the thruster
-            inside an interval and biased the added masses by 0.3 % (2.5 standard errors) in
-            the identification test. A log at the fit's period has no rows inside an interval:
-            then the middle is the straight line's, and at 10 Hz the bias is some 0.7 %.
+            (RK4's) gives the interval its impulse: the identified thruster model's when the
+            log has commands (``VehicleLog.impulse_n_s``), else the trapezoid of the log's own
+            rows. An interpolated middle missed the kink where a command step reaches the
+            thruster inside an interval and biased the added masses by 0.3 % (2.5 standard
+            errors) in the identification test; a 10 Hz log without commands has no rows
+            inside an interval, and its straight line biases them by some 0.7 %.
         continues: whether the trajectory runs on from the previous node (same segment).
     """
 
@@ -175,11 +184,7 @@ def pieces(log: VehicleLog) -> list[VehicleLog]:
     dt = np.diff(log.t_s)
     cuts = np.flatnonzero(dt > GAP_FACTOR * np.median(dt)) + 1
     bounds = [0, *cuts.tolist(), len(log.t_s)]
-    out = []
-    for a, b in itertools.pairwise(bounds):
-        cmd = None if log.commands is None else log.commands[a:b]
-        out.append(VehicleLog(log.name, log.t_s[a:b], log.states[a:b], log.thrust_n[a:b], cmd, log.command_unit))
-    return out
+    return [log._rows(slice(a, b)) for a, b in itertools.pairwise(bounds)]
 
 
 def nodes(log: VehicleLog, period_s: float, intervals: int, per_segment: int) -> list[Node]:
@@ -198,8 +203,10 @@ def nodes(log: VehicleLog, period_s: float, intervals: int, per_segment: int) ->
     """
     stride = max(1, round(period_s / median_step(log)))
     rows = np.arange(0, len(log.t_s), stride)
-    impulse = np.concatenate([np.zeros((1, 2)), np.cumsum(0.5 * (log.thrust_n[1:] + log.thrust_n[:-1])
-                                                          * np.diff(log.t_s)[:, None], axis=0)])
+    impulse = log.impulse_n_s
+    if impulse is None:  # the trapezoid of the logged rows
+        impulse = np.concatenate([np.zeros((1, 2)), np.cumsum(0.5 * (log.thrust_n[1:] + log.thrust_n[:-1])
+                                                              * np.diff(log.t_s)[:, None], axis=0)])
     out = []
     for n, start in enumerate(range(0, len(rows) - 1, intervals)):
         idx = rows[start:start + intervals + 1]

@@ -18,7 +18,7 @@ import numpy as np
 from medusa_sim.errors import ConfigError
 from medusa_sim.identify.fit import FitOptions, FitResult, fit, simulate, start_state
 from medusa_sim.identify.logs import VehicleLog, median_step, nodes, pieces, read_log
-from medusa_sim.identify.thruster import ThrusterFit, fit_thruster
+from medusa_sim.identify.thruster import ThrusterFit, fit_thruster, with_model_impulse
 from medusa_sim.vehicle.params import HydroParams, RigidBody
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 from medusa_sim.vehicle.vehicle_file import VehicleFile
@@ -132,11 +132,19 @@ def identify(paths: list[str | os.PathLike], options: IdentifyOptions) -> Identi
     """
     if not paths:
         raise ConfigError("identify: give at least one log")
+    return identify_logs([read_log(p) for p in paths], options)
+
+
+def identify_logs(logs: list[VehicleLog], options: IdentifyOptions) -> Identification:
+    """:func:`identify` on logs already read (:func:`medusa_sim.identify.logs.read_log`).
+
+    Raises:
+        ConfigError: too little log, a bad option, or a fit that cannot start.
+    """
     if not (math.isfinite(options.holdout_s) and options.holdout_s >= 0.0):
         raise ConfigError(f"--holdout = {options.holdout_s}: a finite number of seconds >= 0")
     if not (math.isfinite(options.period_s) and 0.0 < options.period_s <= 1.0):
         raise ConfigError(f"--period = {options.period_s}: expected 0 < period <= 1 s")
-    logs = [read_log(p) for p in paths]
     for log in logs:
         if median_step(log) > options.period_s * 1.0001:
             raise ConfigError(f"{log.name}: logged every {median_step(log):g} s, slower than the fit's period "
@@ -155,9 +163,12 @@ def identify(paths: list[str | os.PathLike], options: IdentifyOptions) -> Identi
                               f"the {options.holdout_s:g} s hold-out; give a longer log or --holdout 0")
         fitted[-1], held = last.window(last.t_s[0], split), last.window(split, math.inf)
     fit_pieces = [p for log in fitted for p in pieces(log) if len(p.t_s) > 1]
+    thruster = None
+    if all(log.commands is not None for log in logs):  # the lag and delay first: they shape the thrust
+        thruster = fit_thruster(fit_pieces, params.thruster)
+        fit_pieces = [with_model_impulse(p, params.thruster, thruster) for p in fit_pieces]
+        held = None if held is None else with_model_impulse(held, params.thruster, thruster)
     result = fit(fit_pieces, fit_options)
-    with_commands = all(log.commands is not None for log in logs)
-    thruster = fit_thruster(fit_pieces, params.thruster) if with_commands else None
     holdout = _holdout(held, result, fit_options) if held is not None else None
     summaries = tuple(LogSummary(log.name, len(log.t_s), float(log.t_s[-1] - log.t_s[0]), median_step(log),
                                  log.dropouts, len(pieces(log)) - 1) for log in logs)

@@ -15,7 +15,7 @@ errors come from the Gauss-Newton approximation with a central-difference Jacobi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import optimize, signal
@@ -72,6 +72,36 @@ def _response(cmd: np.ndarray, f0: np.ndarray, step_s: float, pole: float, delay
     out[0] = f0
     out[1:] = signal.lfilter([1.0], [1.0, -a], drive, axis=0, zi=(a * f0)[None, :])[0]
     return out
+
+
+def with_model_impulse(log: VehicleLog, thruster: ThrusterParams, fit: ThrusterFit) -> VehicleLog:
+    """The log with the thrust impulse between its rows from the identified lag and delay.
+
+    Over each row interval the delayed command switches once, at phi h (see the module
+    docstring); from the logged thrust at the interval's start the lag's response integrates in
+    closed form. The fit then reads the thrust inside an interval from the model instead of a
+    straight line between rows, which at 10 Hz biased the added masses by 0.7 % (6 standard errors).
+
+    Args:
+        log: a gap-free log with commands and a uniform step.
+        thruster: the static map (for percent commands).
+        fit: the identified lag and delay.
+
+    Returns:
+        The log with ``impulse_n_s`` set.
+    """
+    cmd, h = _commands_n(log, thruster), median_step(log)
+    p, delay = fit.lag_pole_radps, fit.delay_s
+    j = int(math.floor(delay / h + 1e-12))
+    phi = delay / h - j
+    pad = np.concatenate([np.repeat(cmd[:1], j + 1, axis=0), cmd])
+    n = len(cmd)
+    c1, c2, f_k = pad[0:n - 1], pad[1:n], log.thrust_n[:-1]
+    first, second = phi * h, (1.0 - phi) * h
+    f_switch = c1 + (f_k - c1) * math.exp(-p * first)
+    area = (c1 * first + (f_k - c1) * (1.0 - math.exp(-p * first)) / p
+            + c2 * second + (f_switch - c2) * (1.0 - math.exp(-p * second)) / p)
+    return replace(log, impulse_n_s=np.concatenate([np.zeros((1, 2)), np.cumsum(area, axis=0)]))
 
 
 def _residual(pieces: list[tuple[np.ndarray, np.ndarray, float]], pole: float, delay_s: float) -> np.ndarray:
