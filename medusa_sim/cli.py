@@ -7,10 +7,13 @@ import math
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
 from medusa_sim.errors import ConfigError, Interrupted, MedusaSimError, require_finite
+from medusa_sim.identify.excite import DEFAULT_DURATION_S
+from medusa_sim.identify.run import IdentifyOptions
 from medusa_sim.vehicle.currents import ConstantCurrent
 from medusa_sim.vehicle.replay import check_output_file, read_commands, replay, write_trajectory
 from medusa_sim.vehicle.scene import VehicleSpec
@@ -217,7 +220,7 @@ def _sweep(args: argparse.Namespace) -> None:
         get(args.scenario)  # an unknown name fails here, by name
         table, where = {"base": args.scenario}, args.scenario
     if any(p.name.startswith("current.") for p in params):
-        base = from_table(table, where).current_field()
+        base = from_table(table, where, Path(where).parent).current_field()
         current = {"model": args.current_model or "constant"}
         if hasattr(base, "speed_mps"):  # a constant current: the grid starts from its speed and direction
             current |= {"speed_mps": base.speed_mps, "direction_deg": math.degrees(base.direction_rad)}
@@ -358,7 +361,8 @@ def _parser() -> argparse.ArgumentParser:
     exc = sub.add_parser("excite", parents=[quiet], help="write a thruster command sequence that excites every "
                          "hydrodynamic parameter (for identify)")
     exc.add_argument("--out", required=True, help="command CSV to write (replay's input format)")
-    exc.add_argument("--duration", type=float, default=600.0, metavar="S", help="length (default 600 s)")
+    exc.add_argument("--duration", type=float, default=DEFAULT_DURATION_S, metavar="S",
+                     help=f"length (default {DEFAULT_DURATION_S:g} s)")
     exc.add_argument("--seed", type=int, default=0, help="seed of the random steps")
     exc.add_argument("--unit", choices=("n", "pct"), default="n",
                      help="newtons (thrust_port_n, thrust_stbd_n) or percent (port_pct, stbd_pct)")
@@ -372,9 +376,11 @@ def _parser() -> argparse.ArgumentParser:
                      help="the current assumed during the logs (default: still water)")
     idf.add_argument("--current-direction", type=float, default=0.0, metavar="DEG",
                      help="where it flows to, degrees from North")
-    idf.add_argument("--holdout", type=float, default=60.0, metavar="S",
-                     help="seconds at the end of the last log held out of the fit and predicted (default 60)")
-    idf.add_argument("--period", type=float, default=0.1, metavar="S", help="the fit's sample period (default 0.1)")
+    idf.add_argument("--holdout", type=float, default=IdentifyOptions.holdout_s, metavar="S",
+                     help="seconds at the end of the last log held out of the fit and predicted "
+                          f"(default {IdentifyOptions.holdout_s:g})")
+    idf.add_argument("--period", type=float, default=IdentifyOptions.period_s, metavar="S",
+                     help=f"the fit's sample period (default {IdentifyOptions.period_s:g} s)")
     idf.add_argument("--vehicle", default=None, metavar="FILE",
                      help="prior vehicle file: its rigid body, and its derivatives where the logs do not tell")
     vid = sub.add_parser("video", parents=[quiet], help="render DIR/video.mp4 from a run folder")
@@ -428,11 +434,14 @@ def _excite(args: argparse.Namespace) -> None:
 
 def _identify(args: argparse.Namespace) -> int:
     from medusa_sim.identify.report import write_identification
-    from medusa_sim.identify.run import IdentifyOptions, identify
+    from medusa_sim.identify.run import identify
     from medusa_sim.output.outputs import check_writable
 
     _finite(args, ("current_speed", "current_direction", "holdout", "period"))
-    check_writable(args.out)
+    out = check_writable(args.out).resolve()
+    for log in args.logs:
+        if out in Path(log).resolve().parents:
+            raise ConfigError(f"--out {args.out}: holds the log {log}, which writing the folder would remove")
     current = (0.0, 0.0)
     if args.current_speed is not None:
         if args.fit_current:

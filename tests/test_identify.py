@@ -20,7 +20,7 @@ from medusa_sim.identify.fit import HYDRO_NAMES
 from medusa_sim.identify.logs import LOG_COLUMNS
 from medusa_sim.vehicle.currents import ConstantCurrent
 from medusa_sim.vehicle.params import HydroParams, ThrusterParams
-from medusa_sim.vehicle.replay import TRAJECTORY_COLUMNS, CommandTable, Trajectory, replay
+from medusa_sim.vehicle.replay import TRAJECTORY_COLUMNS, CommandTable, Trajectory, read_commands, replay
 from medusa_sim.vehicle.scene import VehicleSpec
 from medusa_sim.vehicle.thrusters import percent_to_thrust
 from medusa_sim.vehicle.vehicle_file import read_vehicle
@@ -167,8 +167,8 @@ def test_surge_only_log_leaves_sway_and_yaw_unidentified(tmp_path):
         assert est[name]["value"] == getattr(HydroParams(), name)
     for name in ("x_udot_kg", "x_uu_kgpm"):
         assert est[name]["identified"], (name, est[name])
-    text = (tmp_path / "id" / "vehicle.toml").read_text()
-    assert "y_vdot_kg" not in text.split("[hydro]")[1].split("[")[0]
+    hull = read_vehicle(tmp_path / "id" / "vehicle.toml")
+    assert hull.hydro.y_vdot_kg == HydroParams().y_vdot_kg and "y_vdot_kg" not in hull.hydro_stderr
 
 
 def test_directional_stability_limit_is_where_an_eigenvalue_crosses_zero():
@@ -225,9 +225,12 @@ def test_excitation_design_and_percent_form(tmp_path):
     dead = percent_to_thrust(np.array(tp.dead_zone_pct), tp)
     live = np.abs(thrust) > dead
     assert np.allclose(percent_to_thrust(pct, tp)[live], thrust[live], atol=1e-9)
-    assert main(["--quiet", "excite", "--out", str(tmp_path / "e.csv"), "--unit", "pct", "--duration", "60"]) == 0
-    header = (tmp_path / "e.csv").read_text().splitlines()[0]
-    assert header == "t_s,port_pct,stbd_pct,phase"
+    for unit in ("pct", "n"):
+        assert main(["--quiet", "excite", "--out", str(tmp_path / f"{unit}.csv"), "--unit", unit, "--duration",
+                     "60"]) == 0
+    assert (tmp_path / "pct.csv").read_text().splitlines()[0] == "t_s,port_pct,stbd_pct,phase"
+    by_unit = [replay(read_commands(tmp_path / f"{unit}.csv")).table for unit in ("pct", "n")]
+    np.testing.assert_allclose(by_unit[0][:, :9], by_unit[1][:, :9], rtol=0, atol=1e-6)
 
 
 def test_trajectory_round_trip_is_a_log(tmp_path):

@@ -39,7 +39,7 @@ def test_cli_replay_writes_one_row_per_step(tmp_path, capsys):
     assert table[1000, 7] == pytest.approx(f60, rel=1e-4)  # 10 s: settled on 60 %
     assert table[999, 9] == pytest.approx(f60, rel=1e-12)  # the command in force, before delay and lag
     f80 = float(percent_to_thrust(np.array(80.0), ThrusterParams()))
-    assert table[1001, 9] == pytest.approx(f80, rel=1e-12) and table[1001, 7] < f60 + 1e-6
+    assert table[1000, 9] == pytest.approx(f80, rel=1e-12) and table[1001, 7] < f60 + 1e-6  # issued at 10 s
     assert "wrote" in capsys.readouterr().out
 
 

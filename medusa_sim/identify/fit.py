@@ -4,21 +4,29 @@ The model is :func:`medusa_sim.vehicle.reference.hull_dynamics`, the reference's
 with the nine Table 2.2 derivatives (and optionally a constant current) as unknowns and the
 rigid body (mass, yaw inertia, thruster arm) known from the MJCF or the vehicle file.
 
-Method (multiple shooting): the logs are cut into segments of ``segment_s``; each segment's
-initial state (x, y, psi, u, v, r) is a free variable, the model is integrated over the segment
-by RK4 at the logs' sample period (the delivered thrust at the start, middle and end of each
-interval from the log at its own rate), and the weighted residuals of every measured sample are
-minimised by IPOPT with the parameters bounded to physical values (added masses and damping >= 0)::
+Method (multiple shooting): the logs are cut into shooting nodes every :data:`NODE_S`, grouped
+into continuous trajectories of :data:`SEGMENT_S`; each node's state (x, y, psi, u, v, r) is a
+free variable, the model is integrated from it over the node by RK4 at the fit's sample period
+(the delivered thrust at the start, middle and end of each interval, see
+:class:`medusa_sim.identify.logs.Node`), each node's end must meet the next node's start
+(equality constraints), and the weighted residuals of every measured sample are minimised by
+IPOPT with the parameters bounded to physical values (added masses and damping >= 0)::
 
-    min_{theta, c, s_1..s_J}  1/2 sum_j sum_k || W (x_jk(theta, c, s_j) - y_jk) ||^2
+    min_{theta, c, s_1..s_N}  1/2 sum_n sum_k || W (x_nk(theta, c, s_n) - y_nk) ||^2
+    s.t.  x_nK(theta, c, s_n) = s_{n+1}  within a segment
+
+on the Gauss-Newton Hessian (constrained Gauss-Newton). Single shooting over long segments
+failed where the hull is directionally unstable (at speed): the noise in a segment's start grew.
 
 The weights W are 1 / (each channel's noise std), estimated from the residuals and refitted
 (:data:`REWEIGHT_ROUNDS`); samples whose residual exceeds :data:`OUTLIER_SIGMA` stds (GPS
-outliers) are then left out. Standard errors come from the Gauss-Newton Hessian J^T J (the
-covariance is its inverse, times the reduced chi-square). A parameter is *identified* when the
-logs excite it: its body axis moves (velocity RMS over :data:`EXCITATION_SNR` noise stds), its
-relative standard error is below :data:`IDENTIFIED_REL_STDERR` and it is off its bound; the
-others are fixed at their prior (MEDUSA's, or ``prior``'s) and the rest refitted.
+outliers; a sample is left out whole when any channel is) are then left out. Standard errors
+come from the Gauss-Newton Hessian J^T J under the continuity constraints G: the covariance is
+the parameters' block of [[J^T J, G^T], [G, 0]]^-1, times the reduced chi-square. A parameter
+is *identified* when the logs excite it: its body axis moves (velocity std over
+:data:`EXCITATION_SNR` noise stds), its relative standard error is below
+:data:`IDENTIFIED_REL_STDERR` and it is off its bound; the others are fixed at their prior
+(MEDUSA's, or ``prior``'s) and the rest refitted, until none drops out.
 """
 
 from __future__ import annotations
@@ -63,7 +71,7 @@ IDENTIFIED_REL_STDERR = 0.25
 EXCITED_BY = (("surge", "u_mps", ("x_udot_kg", "x_u_kgps", "x_uu_kgpm")),
               ("sway", "v_mps", ("y_vdot_kg", "y_v_kgps", "y_vv_kgpm")),
               ("yaw", "r_radps", ("n_rdot_kgm2", "n_r_kgm2ps", "n_rr_kgm2")))
-#: An axis whose velocity's RMS is under this many noise stds is not excited.
+#: An axis whose velocity's std is under this many noise stds is not excited.
 EXCITATION_SNR = 3.0
 #: Upper bound of each derivative's magnitude, in multiples of the prior's (a physical box).
 UPPER_FACTOR = 20.0
@@ -138,7 +146,7 @@ class FitResult:
         correlated: the identified parameters' names, the order of ``correlation``.
         noise_std: each channel's estimated noise std (its residual RMS over the fitted
             samples), by CHANNELS name.
-        samples: samples fitted; outliers: left out as outliers; segments: shooting segments.
+        samples: samples fitted; outliers: left out as outliers; segments: shooting nodes.
         ipopt_status: IPOPT's return status: of the first solve it did not finish, or of the last.
         wall_s: time taken [s].
     """
@@ -381,13 +389,15 @@ def fit(logs: list[VehicleLog], options: FitOptions) -> FitResult:
             noise = _channel_std(raw, mask)
         weights = 1.0 / noise
     estimates, cov = stage.estimates(weights, mask, _unexcited(stage.problem, mask, 1.0 / weights, options.prior))
-    not_identified = [i for i, e in enumerate(estimates[:9]) if not e.identified]
-    if not_identified:  # fixed at the prior, the rest refitted
-        stage.fix(not_identified, z_prior)
-        theta[not_identified] = z_prior[not_identified]
+    fixed: list[Estimate] = []
+    while newly := [i for i, e in enumerate(estimates[:9]) if not e.identified and e not in fixed]:
+        # fixed at the prior and the rest refitted, until no estimate drops out
+        stage.fix(newly, z_prior)
+        theta[newly] = z_prior[newly]
+        fixed += [estimates[i] for i in newly]
         theta, raw = stage.solve(theta, weights, mask)
         unfinished = unfinished or (None if stage.converged else stage.status)
-        estimates, cov = stage.estimates(weights, mask, [estimates[i] for i in not_identified])
+        estimates, cov = stage.estimates(weights, mask, fixed)
     identified = [i for i, e in enumerate(estimates) if e.identified]
     sd = np.sqrt(np.diag(cov))[identified]
     corr = cov[np.ix_(identified, identified)] / np.outer(sd, sd) if identified else np.zeros((0, 0))
@@ -448,18 +458,19 @@ class _Stage:
 
 
 def _unexcited(problem: _Problem, mask: np.ndarray, noise: np.ndarray, prior: HydroParams) -> list[Estimate]:
-    """The derivatives of an axis the logs hardly move on: RMS of its velocity under
-    EXCITATION_SNR times the channel's noise (a surge-only log's v and r are its noise: the
-    Hessian alone then credits the sway and yaw terms with what the fit reads into the noise)."""
+    """The derivatives of an axis the logs hardly move on: the std of its velocity under
+    EXCITATION_SNR times the channel's noise (a surge-only log's v and r are its noise, plus a
+    current's steady part: the Hessian alone then credits the sway and yaw terms with what the
+    fit reads into the noise)."""
     out = []
     for axis, channel, names in EXCITED_BY:
         row = CHANNELS.index(channel)
         measured = mask[row] > 0
-        rms = float(np.sqrt(np.mean(problem.y[row, measured] ** 2))) if measured.any() else 0.0
-        snr = rms / noise[row]
+        spread = float(np.std(problem.y[row, measured])) if measured.any() else 0.0  # a current's mean left out
+        snr = spread / noise[row]
         if snr < EXCITATION_SNR:
-            reason = (f"the logs hardly move the {axis} axis: {channel} RMS {rms:.3g} is {snr:.1f} times its noise "
-                      f"(under {EXCITATION_SNR:g})")
+            reason = (f"the logs hardly move the {axis} axis: {channel} varies by {spread:.3g} (std), {snr:.1f} times "
+                      f"its noise (under {EXCITATION_SNR:g})")
             out += [Estimate(n, getattr(prior, n), None, False, reason) for n in names]
     return out
 
@@ -482,10 +493,10 @@ def _estimates(nlp: _Nlp, w: np.ndarray, weights: np.ndarray, mask: np.ndarray, 
     jv, gv = sparse.csc_matrix(jac)[:, varying], sparse.csc_matrix(gap_jac)[:, varying]
     h = (jv.T @ jv).tocsc()
     n_par_v = int(varying[:n_par].sum())
-    # A direction the logs do not excite has a zero eigenvalue: a tiny ridge on the parameters
-    # turns it into a huge variance (flagged below) instead of a singular system.
-    ridge = RIDGE * max(float(h.diagonal()[:n_par_v].max()), 1e-300) if n_par_v else 0.0
-    h = h + sparse.diags(np.concatenate([np.full(n_par_v, ridge), np.zeros(h.shape[0] - n_par_v)]))
+    # A direction the logs do not excite (a parameter, or the position of a stretch without
+    # GPS) has a zero eigenvalue: a tiny ridge turns it into a huge variance (flagged below)
+    # instead of a singular system.
+    h = h + sparse.identity(h.shape[0]) * (RIDGE * max(float(h.diagonal().max()), 1e-300))
     kkt = sparse.bmat([[h, gv.T], [gv, None]], format="csc")
     rhs = np.zeros((kkt.shape[0], n_par_v))
     rhs[np.arange(n_par_v), np.arange(n_par_v)] = 1.0
@@ -495,7 +506,7 @@ def _estimates(nlp: _Nlp, w: np.ndarray, weights: np.ndarray, mask: np.ndarray, 
     cov = np.zeros((n_par, n_par))
     idx = np.flatnonzero(varying[:n_par])
     cov[np.ix_(idx, idx)] = cov_v
-    phys_scale = np.concatenate([scale, [1.0, 1.0]])
+    phys_scale = np.concatenate([-scale, [1.0, 1.0]])  # a derivative is -z scale
     cov_phys = cov * np.outer(phys_scale, phys_scale)
     fixed_by_name = {e.name: e for e in (fixed or [])}
     out: list[Estimate] = []

@@ -92,7 +92,7 @@ def read_log(path: str | os.PathLike) -> VehicleLog:
     """
     path = Path(path)
     try:
-        with path.open(newline="", encoding="utf-8") as fh:
+        with path.open(newline="", encoding="utf-8-sig") as fh:  # a spreadsheet's byte-order mark too
             rows = list(csv.reader(fh))
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read the log ({exc.strerror})") from None

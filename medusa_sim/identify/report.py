@@ -2,9 +2,9 @@
 
 The folder is written all or nothing (:func:`medusa_sim.output.outputs.staged_folder`):
 
-- ``vehicle.toml``: the identified derivatives in ``[hydro]`` (only those the logs identify;
-  the others keep MEDUSA's values, or the prior file's, when read), their standard errors in
-  ``[hydro_stderr]``, the prior file's ``[rigid]`` and ``[thruster]`` when one was given, and
+- ``vehicle.toml``: all nine derivatives in ``[hydro]`` (the identified ones, and the prior's
+  values, MEDUSA's or the ``--vehicle`` file's, where the logs do not tell), the identified
+  ones' standard errors in ``[hydro_stderr]``, the prior file's ``[rigid]`` and ``[thruster]`` when one was given, and
   the identified lag pole and delay in ``[thruster]`` when the logs had commands;
   ``--vehicle DIR/vehicle.toml`` simulates the identified vehicle at once.
 - ``identification.json``: every estimate with its standard error, 95 % interval and whether it
@@ -51,18 +51,20 @@ def as_dict(ident: Identification) -> dict:
             "delay_s": {"value": ident.thruster.delay_s, "stderr": ident.thruster.delay_stderr},
             "rms_n": ident.thruster.rms_n},
         "logs": [vars(s) for s in ident.logs],
+        "notes": list(ident.notes),
         "prior": None if ident.options.prior is None else ident.options.prior.path,
     }
 
 
 def vehicle_file_text(ident: Identification) -> str:
     """The identified vehicle as a vehicle file."""
-    est = [e for e in ident.fit.estimates if e.identified and e.name in HYDRO_NAMES]
-    missing = [e.name for e in ident.fit.estimates if not e.identified and e.name in HYDRO_NAMES]
+    hydro = [e for e in ident.fit.estimates if e.name in HYDRO_NAMES]
+    missing = [e.name for e in hydro if not e.identified]
     prior = ident.options.prior
     header = (f"Identified by medusa-sim identify from {', '.join(s.name for s in ident.logs)}.\n"
               f"Verdict: {ident.verdict}: {ident.reason}.\n"
-              + (f"Not identified (kept at the prior's value when read): {', '.join(missing)}.\n" if missing else "")
+              + (f"Not identified, written at the prior's value (no standard error): {', '.join(missing)}.\n"
+                 if missing else "")
               + "Signs and units as HydroParams (SNAME: every derivative <= 0).")
     rigid = None
     if prior is not None and (prior.mass_kg is not None or prior.iz_kgm2 is not None):
@@ -71,7 +73,8 @@ def vehicle_file_text(ident: Identification) -> str:
     if ident.thruster is not None:
         thruster = {**(thruster or {}), "lag_pole_radps": ident.thruster.lag_pole_radps,
                     "delay_s": ident.thruster.delay_s}
-    return vehicle_text({e.name: e.value for e in est}, {e.name: e.stderr for e in est}, thruster, header, rigid)
+    return vehicle_text({e.name: e.value for e in hydro}, {e.name: e.stderr for e in hydro if e.identified},
+                        thruster, header, rigid)
 
 
 def markdown(ident: Identification) -> str:
@@ -98,7 +101,7 @@ def markdown(ident: Identification) -> str:
         lines += [f"Thruster (from the logged commands): lag pole {th.lag_pole_radps:.5g} +- {th.lag_pole_stderr:.2g} "
                   f"rad/s, delay {th.delay_s:.4g} +- {th.delay_stderr:.2g} s; delivered thrust fitted to "
                   f"{th.rms_n:.3g} N RMS.", ""]
-    lines += ["Logs:", ""]
+    lines += [f"Note: {n}." for n in ident.notes] + ([""] if ident.notes else []) + ["Logs:", ""]
     lines += [f"- {s.name}: {s.rows} rows, {s.duration_s:.1f} s every {s.step_s:g} s, {s.dropouts} GPS dropouts, "
               f"{s.gaps} gaps" for s in ident.logs]
     return "\n".join(lines) + "\n"

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -103,13 +103,15 @@ class Identification:
         fit_options: what the fit assumed (rigid body, prior).
         logs: what was read.
         holdout: the held-out comparison (None without one).
-        verdict: "good", "bad" (the model cannot explain the held-out stretch) or "unstable"
-            (the held-out stretch runs straight above the hull's directional-stability limit,
-            where an open-loop prediction cannot judge the fit).
+        verdict: "good", "bad" (the model cannot explain the held-out stretch, or IPOPT did not
+            finish), "unstable" (the held-out stretch runs straight above the hull's
+            directional-stability limit, where an open-loop prediction cannot judge the fit) or
+            "unchecked" (no held-out stretch).
         reason: why, in a sentence.
         u_crit_mps: the identified hull's directional-stability limit [m/s]
             (:func:`directional_stability_limit`).
         thruster: the lag and delay, when every log has commands (None otherwise).
+        notes: what was left undone and why.
     """
 
     fit: FitResult
@@ -121,14 +123,15 @@ class Identification:
     reason: str
     u_crit_mps: float
     thruster: ThrusterFit | None = None
+    notes: tuple[str, ...] = ()
 
 
 def identify(paths: list[str | os.PathLike], options: IdentifyOptions) -> Identification:
     """Identify a vehicle from logs (see the module docstring).
 
     Raises:
-        ConfigError: a bad log (naming its row and column), too little log, a bad option, or a
-            fit that does not converge.
+        ConfigError: a bad log (naming its row and column), too little log or a bad option (a
+            fit IPOPT does not finish is the verdict "bad", not an error).
     """
     if not paths:
         raise ConfigError("identify: give at least one log")
@@ -153,42 +156,69 @@ def identify_logs(logs: list[VehicleLog], options: IdentifyOptions) -> Identific
     params = build_scene([spec]).params[0]
     fit_options = FitOptions(params.rigid, params.hydro, params.thruster, options.fit_current, options.current_ned,
                              options.period_s)
-    fitted, held = list(logs), None
-    if options.holdout_s > 0.0:
-        last = logs[-1]
-        split = last.t_s[-1] - options.holdout_s
-        if split - last.t_s[0] < MIN_FIT_S and len(logs) == 1:
-            span = last.t_s[-1] - last.t_s[0]
-            raise ConfigError(f"{last.name}: {span:.0f} s of log leaves less than {MIN_FIT_S:.0f} s to fit after "
-                              f"the {options.holdout_s:g} s hold-out; give a longer log or --holdout 0")
-        fitted[-1], held = last.window(last.t_s[0], split), last.window(split, math.inf)
-    fit_pieces = [p for log in fitted for p in pieces(log) if len(p.t_s) > 1]
+    notes: list[str] = []
     thruster = None
+    fitted, held = _split(logs, options.holdout_s)
     if all(log.commands is not None for log in logs):  # the lag and delay first: they shape the thrust
-        thruster = fit_thruster(fit_pieces, params.thruster)
-        fit_pieces = [with_model_impulse(p, params.thruster, thruster) for p in fit_pieces]
-        held = None if held is None else with_model_impulse(held, params.thruster, thruster)
-    result = fit(fit_pieces, fit_options)
+        try:
+            thruster = fit_thruster([p for log in fitted for p in pieces(log) if len(p.t_s) > 1], params.thruster)
+        except ConfigError as exc:
+            notes.append(f"lag and delay not identified ({exc}); the thrust inside an interval is the log's")
+        else:  # on the whole logs, so that the held-out stretch keeps its command history
+            fitted, held = _split([_with_impulse(log, params.thruster, thruster) for log in logs], options.holdout_s)
+    result = fit([p for log in fitted for p in pieces(log) if len(p.t_s) > 1], fit_options)
     holdout = _holdout(held, result, fit_options) if held is not None else None
+    if held is not None and holdout is None:
+        notes.append("the held-out stretch has no gap-free run of positions long enough to predict")
     summaries = tuple(LogSummary(log.name, len(log.t_s), float(log.t_s[-1] - log.t_s[0]), median_step(log),
                                  log.dropouts, len(pieces(log)) - 1) for log in logs)
     u_crit = directional_stability_limit(params.rigid, result.hydro())
     verdict, reason = _verdict(holdout, options, u_crit, result)
-    return Identification(result, options, fit_options, summaries, holdout, verdict, reason, u_crit, thruster)
+    return Identification(result, options, fit_options, summaries, holdout, verdict, reason, u_crit, thruster,
+                          tuple(notes))
 
 
-def _holdout(held: VehicleLog, result: FitResult, fit_options: FitOptions) -> Holdout:
-    """Run the identified model over the held-out stretch (its first piece, if it has gaps)."""
-    piece = pieces(held)[0]
+def _split(logs: list[VehicleLog], holdout_s: float) -> tuple[list[VehicleLog], VehicleLog | None]:
+    """(the logs to fit, the held-out stretch: the last ``holdout_s`` of the last log, or None).
+
+    Raises:
+        ConfigError: a single log too short to leave MIN_FIT_S to fit.
+    """
+    if holdout_s <= 0.0:
+        return list(logs), None
+    last = logs[-1]
+    split = last.t_s[-1] - holdout_s
+    if split - last.t_s[0] < MIN_FIT_S and len(logs) == 1:
+        span = last.t_s[-1] - last.t_s[0]
+        raise ConfigError(f"{last.name}: {span:.0f} s of log leaves less than {MIN_FIT_S:.0f} s to fit after "
+                          f"the {holdout_s:g} s hold-out; give a longer log or --holdout 0")
+    return [*logs[:-1], last.window(last.t_s[0], split)], last.window(split, math.inf)
+
+
+def _with_impulse(log: VehicleLog, thruster_params, thruster: ThrusterFit) -> VehicleLog:
+    """The whole log with the model's impulse on each gap-free piece."""
+    parts = [with_model_impulse(p, thruster_params, thruster).impulse_n_s if len(p.t_s) > 1 else np.zeros((1, 2))
+             for p in pieces(log)]
+    return replace(log, impulse_n_s=np.concatenate(parts))
+
+
+def _holdout(held: VehicleLog, result: FitResult, fit_options: FitOptions) -> Holdout | None:
+    """Run the identified model over the held-out stretch (its longest gap-free piece), from a
+    start fitted on its first HOLDOUT_START_S; the figures are over the rest. None when the
+    piece is too short or has no positions."""
+    piece = max(pieces(held), key=lambda p: len(p.t_s))
+    if piece.t_s[-1] - piece.t_s[0] <= 2 * HOLDOUT_START_S or np.all(np.isnan(piece.states[:, 0])):
+        return None
     hydro, current = result.hydro(), result.current_ned(fit_options)
     stretch = nodes(piece, fit_options.period_s, len(piece.t_s), 1)[0]
     first = piece.window(piece.t_s[0], piece.t_s[0] + HOLDOUT_START_S)
     x0 = start_state(first, fit_options, hydro, current, result.noise_std)
     sim = simulate(fit_options.rigid, hydro, current, x0, stretch)
     logged = stretch.states
-    err = np.hypot(sim[:, 0] - logged[:, 0], sim[:, 1] - logged[:, 1])
-    pos_rms = float(np.sqrt(np.nanmean(err**2)))
-    heading_rms = float(np.sqrt(np.mean((sim[:, 2] - logged[:, 2]) ** 2)))
+    after = (stretch.t_s >= stretch.t_s[0] + HOLDOUT_START_S) & np.isfinite(logged[:, 0])
+    err = np.hypot(sim[after, 0] - logged[after, 0], sim[after, 1] - logged[after, 1])
+    pos_rms = float(np.sqrt(np.mean(err**2)))
+    heading_rms = float(np.sqrt(np.mean((sim[after, 2] - logged[after, 2]) ** 2)))
     return Holdout(held.name, stretch.t_s, logged, sim, pos_rms, heading_rms)
 
 
@@ -217,7 +247,7 @@ def _verdict(holdout: Holdout | None, options: IdentifyOptions, u_crit: float, r
         return "bad", (f"IPOPT did not finish the fit ({result.ipopt_status}): the model cannot explain the logs; "
                        f"likely {hint}")
     if holdout is None:
-        return "good", "no held-out stretch (--holdout 0): the fit's residuals are the only check"
+        return "unchecked", "no held-out stretch was predicted: nothing judged the fit beyond its residuals"
     span = holdout.t_s[-1] - holdout.t_s[0]
     if holdout.position_rms_m <= options.bad_fit_rms_m:
         return "good", (f"the identified model follows the held-out {span:.0f} s to {holdout.position_rms_m:.3f} m RMS "
