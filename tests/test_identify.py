@@ -259,3 +259,24 @@ def test_lag_and_delay_identified_from_commands(tmp_path):
     hull = read_vehicle(tmp_path / "id" / "vehicle.toml")
     assert hull.thruster.lag_pole_radps == pytest.approx(5.0, rel=0.01)
     assert hull.thruster.delay_s == pytest.approx(0.3, abs=0.005)
+
+
+def test_percent_command_columns_give_the_same_lag_and_delay(tmp_path):
+    """A log whose commands are in percent (port_pct, stbd_pct) goes through the static map and
+    gives the lag and delay the newton columns give (to 1e-9: the same forces)."""
+    from medusa_sim.identify.logs import pieces, read_log
+    from medusa_sim.identify.thruster import fit_thruster
+    from medusa_sim.vehicle.thrusters import thrust_to_percent
+
+    t, thrust, _ = excite(120.0)
+    table = replay(CommandTable(t, thrust, "n")).table
+    pct = thrust_to_percent(table[:, 9:11], ThrusterParams())
+    header = ",".join(LOG_COLUMNS)
+    np.savetxt(tmp_path / "n.csv", table, delimiter=",", header=",".join(TRAJECTORY_COLUMNS), comments="",
+               fmt="%.17g")
+    np.savetxt(tmp_path / "pct.csv", np.column_stack([table[:, :9], pct]), delimiter=",",
+               header=header + ",port_pct,stbd_pct", comments="", fmt="%.17g")
+    fits = [fit_thruster(pieces(read_log(tmp_path / f"{u}.csv")), ThrusterParams()) for u in ("n", "pct")]
+    assert read_log(tmp_path / "pct.csv").command_unit == "pct"
+    assert fits[1].lag_pole_radps == pytest.approx(fits[0].lag_pole_radps, rel=1e-9)
+    assert fits[1].delay_s == pytest.approx(fits[0].delay_s, abs=1e-9)

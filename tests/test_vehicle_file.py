@@ -92,8 +92,9 @@ def test_replay_with_vehicle_reaches_its_terminal_speed(tmp_path, capsys):
 
 
 def test_scenario_file_vehicle_relative_to_the_file(tmp_path):
-    """``vehicle = "FILE"`` in a scenario is read relative to the scenario file, and reaches the
-    dynamic plant's parameters and metrics.json."""
+    """``vehicle = "FILE"`` in a scenario is read relative to the scenario file and gives every
+    vehicle's MJCF spec its parameters (test_identify runs a dynamic run with --vehicle and reads
+    metrics.json's vehicle_file); a missing file is refused by name."""
     from medusa_sim.sim.config import load_file
     from medusa_sim.sim.dynamic import vehicle_specs
 

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import casadi as ca
 import numpy as np
@@ -46,8 +46,7 @@ from medusa_sim.vehicle.params import HydroParams, RigidBody, ThrusterParams
 from medusa_sim.vehicle.reference import hull_dynamics
 
 #: The nine derivatives, in the fit's order (HydroParams' field names, SNAME signs).
-HYDRO_NAMES = ("x_udot_kg", "y_vdot_kg", "n_rdot_kgm2", "x_u_kgps", "y_v_kgps", "n_r_kgm2ps",
-               "x_uu_kgpm", "y_vv_kgpm", "n_rr_kgm2")
+HYDRO_NAMES = tuple(f.name for f in fields(HydroParams))
 CURRENT_NAMES = ("current_north_mps", "current_east_mps")
 #: Residual channels, in state order.
 CHANNELS = ("x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps")
