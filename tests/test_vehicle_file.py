@@ -107,3 +107,22 @@ def test_scenario_file_vehicle_relative_to_the_file(tmp_path):
     (tmp_path / "s2.toml").write_text('base = "pf"\nvehicle = "missing.toml"\n')
     with pytest.raises(ConfigError, match=r"missing\.toml"):
         load_file(tmp_path / "s2.toml")
+
+
+def test_thruster_arm_override_sets_the_spin_rate(tmp_path):
+    """[rigid] thruster_arm_m = 0.25: +-5 N on the spot spins the hull at the r that balances
+    2 l F = -N_r r - N_|r|r r^2 (to 1e-3 rad/s after 40 s, the yaw time constant being 1.6 s;
+    surge and sway stay at rest, so the Munk and Coriolis terms vanish)."""
+    hull = tmp_path / "hull.toml"
+    hull.write_text("[rigid]\nthruster_arm_m = 0.25\nthruster_x_m = -0.3\n")
+    spec = read_vehicle(hull).apply(VehicleSpec("v"))
+    assert build_scene([spec]).params[0].rigid.thruster_arm_m == pytest.approx(0.25, abs=1e-12)
+    cmds = tmp_path / "c.csv"
+    cmds.write_text("t_s,thrust_port_n,thrust_stbd_n\n0,5,-5\n40,5,-5\n")
+    out = tmp_path / "t.csv"
+    assert main(["--quiet", "replay", str(cmds), "--out", str(out), "--vehicle", str(hull)]) == 0
+    r = np.loadtxt(out, delimiter=",", skiprows=1)[-1, 6]
+    h = HydroParams()
+    d_l, d_q = -h.n_r_kgm2ps, -h.n_rr_kgm2
+    expect = (-d_l + math.sqrt(d_l**2 + 4 * d_q * 2 * 0.25 * 5.0)) / (2 * d_q)
+    assert r == pytest.approx(expect, abs=1e-3)

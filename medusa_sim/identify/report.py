@@ -66,9 +66,7 @@ def vehicle_file_text(ident: Identification) -> str:
               + (f"Not identified, written at the prior's value (no standard error): {', '.join(missing)}.\n"
                  if missing else "")
               + "Signs and units as HydroParams (SNAME: every derivative <= 0).")
-    rigid = None
-    if prior is not None and (prior.mass_kg is not None or prior.iz_kgm2 is not None):
-        rigid = {k: v for k, v in (("mass_kg", prior.mass_kg), ("iz_kgm2", prior.iz_kgm2)) if v is not None}
+    rigid = None if prior is None else prior.rigid
     thruster = None if prior is None else {k: getattr(prior.thruster, k) for k in vars(prior.thruster)}
     if ident.thruster is not None:
         thruster = {**(thruster or {}), "lag_pole_radps": ident.thruster.lag_pole_radps,

@@ -47,6 +47,9 @@ class VehicleSpec:
         mass_kg: override of the MJCF mass; the geometry's inertia scales with it.
         iz_kgm2: override of the yaw inertia I_z the geometry gives (after ``mass_kg``) [kg m^2];
             the difference is put on the yaw hinge, which is all the planar model sees of it.
+        thruster_arm_m: override of l, each thruster's distance from the centreline [m] (the
+            MJCF's sites and ducts move).
+        thruster_x_m: override of the thrusters' longitudinal position [m] (negative: aft).
     """
 
     name: str
@@ -58,6 +61,8 @@ class VehicleSpec:
     thruster: ThrusterParams = field(default_factory=ThrusterParams)
     mass_kg: float | None = None
     iz_kgm2: float | None = None
+    thruster_arm_m: float | None = None
+    thruster_x_m: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
@@ -76,8 +81,12 @@ class VehicleSpec:
                 raise ConfigError(f"{where}: {label} = {vec!r} must be three finite numbers")
         if self.mass_kg is not None and not (math.isfinite(self.mass_kg) and self.mass_kg > 0):
             raise ConfigError(f"{where}: mass_kg = {self.mass_kg} must be a finite number > 0")
-        if self.iz_kgm2 is not None and not (math.isfinite(self.iz_kgm2) and self.iz_kgm2 > 0):
-            raise ConfigError(f"{where}: iz_kgm2 = {self.iz_kgm2} must be a finite number > 0")
+        for name in ("iz_kgm2", "thruster_arm_m"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"{where}: {name} = {value} must be a finite number > 0")
+        if self.thruster_x_m is not None and not math.isfinite(self.thruster_x_m):
+            raise ConfigError(f"{where}: thruster_x_m = {self.thruster_x_m} must be finite")
 
 
 @dataclass
@@ -121,6 +130,12 @@ def _vehicle(spec: VehicleSpec, armature: np.ndarray) -> mjcf.RootElement:
         total = sum(float(g.mass) for g in geoms)
         for g in geoms:
             g.mass = float(g.mass) * spec.mass_kg / total
+    if spec.thruster_arm_m is not None or spec.thruster_x_m is not None:
+        for side, sign in (("port", 1.0), ("stbd", -1.0)):  # body y is port
+            for element in (veh.find("site", f"thruster_{side}"), veh.find("geom", f"thruster_{side}_duct")):
+                x, y, z = (float(c) for c in element.pos)
+                element.pos = [x if spec.thruster_x_m is None else spec.thruster_x_m,
+                               y if spec.thruster_arm_m is None else sign * spec.thruster_arm_m, z]
     for k, (jname, axis) in enumerate(frames.JOINT_AXES.items()):
         hull.insert("joint", position=k, name=jname, type="slide" if jname != "psi" else "hinge",
                     axis=axis, armature=float(armature[k]))

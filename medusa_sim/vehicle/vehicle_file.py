@@ -11,6 +11,8 @@ Format (TOML; every table optional, every field left out keeps MEDUSA's value fr
     [rigid]                  # optional overrides of the MJCF's rigid body
     mass_kg = 19.0           # the geometry's inertia scales with it
     iz_kgm2 = 1.9            # yaw inertia (after mass_kg)
+    thruster_arm_m = 0.2     # each thruster's distance from the centreline
+    thruster_x_m = -0.3      # the thrusters' longitudinal position (negative: aft)
     [thruster]               # ThrusterParams' fields
     delay_s = 0.3
 
@@ -31,7 +33,7 @@ from medusa_sim.errors import ConfigError
 from medusa_sim.vehicle.params import HydroParams, ThrusterParams
 
 TABLES = ("hydro", "hydro_stderr", "rigid", "thruster")
-RIGID_FIELDS = ("mass_kg", "iz_kgm2")
+RIGID_FIELDS = ("mass_kg", "iz_kgm2", "thruster_arm_m", "thruster_x_m")
 HYDRO_FIELDS = tuple(f.name for f in fields(HydroParams))
 THRUSTER_FIELDS = tuple(f.name for f in fields(ThrusterParams))
 
@@ -46,6 +48,8 @@ class VehicleFile:
         thruster: the thruster model (MEDUSA's where the file is silent).
         mass_kg: the rigid mass, or None for the MJCF's [kg].
         iz_kgm2: the yaw inertia, or None for the geometry's [kg m^2].
+        thruster_arm_m: l, or None for the MJCF's [m].
+        thruster_x_m: the thrusters' longitudinal position, or None for the MJCF's [m].
         hydro_stderr: standard errors of the estimates the file gives, by field name.
     """
 
@@ -55,10 +59,18 @@ class VehicleFile:
     mass_kg: float | None = None
     iz_kgm2: float | None = None
     hydro_stderr: dict[str, float] = field(default_factory=dict)
+    thruster_arm_m: float | None = None
+    thruster_x_m: float | None = None
 
     def apply(self, spec):
         """A :class:`medusa_sim.vehicle.scene.VehicleSpec` with this vehicle's parameters."""
-        return replace(spec, hydro=self.hydro, thruster=self.thruster, mass_kg=self.mass_kg, iz_kgm2=self.iz_kgm2)
+        return replace(spec, hydro=self.hydro, thruster=self.thruster, mass_kg=self.mass_kg, iz_kgm2=self.iz_kgm2,
+                       thruster_arm_m=self.thruster_arm_m, thruster_x_m=self.thruster_x_m)
+
+    @property
+    def rigid(self) -> dict[str, float]:
+        """The [rigid] overrides it gives, by field name."""
+        return {k: getattr(self, k) for k in RIGID_FIELDS if getattr(self, k) is not None}
 
 
 def _numbers(where: str, table: Any, allowed: tuple[str, ...]) -> dict[str, float]:
@@ -102,13 +114,14 @@ def read_vehicle(path: str | os.PathLike) -> VehicleFile:
         if value < 0.0:
             raise ConfigError(f"{where}.hydro_stderr.{key} = {value}: a standard error is >= 0")
     for key, value in rigid.items():
-        if value <= 0.0:
+        if value <= 0.0 and key != "thruster_x_m":
             raise ConfigError(f"{where}.rigid.{key} = {value} must be > 0")
     try:
         hydro_params, thruster_params = HydroParams(**hydro), ThrusterParams(**thruster)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
-    return VehicleFile(str(path), hydro_params, thruster_params, rigid.get("mass_kg"), rigid.get("iz_kgm2"), stderr)
+    return VehicleFile(str(path), hydro_params, thruster_params, rigid.get("mass_kg"), rigid.get("iz_kgm2"), stderr,
+                       rigid.get("thruster_arm_m"), rigid.get("thruster_x_m"))
 
 
 def vehicle_text(hydro: dict[str, float], hydro_stderr: dict[str, float] | None = None,
@@ -121,7 +134,7 @@ def vehicle_text(hydro: dict[str, float], hydro_stderr: dict[str, float] | None 
         hydro_stderr: their standard errors.
         thruster: ThrusterParams fields to write.
         header: comment lines put at the top (without the '#').
-        rigid: [rigid] fields to write (mass_kg, iz_kgm2).
+        rigid: [rigid] fields to write (RIGID_FIELDS).
 
     Returns:
         TOML text that :func:`read_vehicle` reads back to the same numbers.
