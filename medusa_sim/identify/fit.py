@@ -76,6 +76,9 @@ EXCITATION_SNR = 3.0
 UPPER_FACTOR = 20.0
 #: Largest current magnitude a fit may find [m/s].
 MAX_CURRENT_MPS = 3.0
+#: IPOPT solves of a fit that drops no parameter: the reweighting rounds, and one refit when
+#: some are fixed (a progress bar's length).
+SOLVES = REWEIGHT_ROUNDS + 2
 #: IPOPT's statuses of a finished solve.
 CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: Ridge added to J^T J before inverting it, relative to its largest diagonal entry.
@@ -350,12 +353,13 @@ class _Nlp:
         return np.asarray(self.raw_fn(w))
 
 
-def fit(logs: list[VehicleLog], options: FitOptions) -> FitResult:
+def fit(logs: list[VehicleLog], options: FitOptions, progress=None) -> FitResult:
     """Identify the derivatives (and the current) from gap-free logs (see the module docstring).
 
     Args:
         logs: gap-free pieces of logs (:func:`medusa_sim.identify.logs.pieces`).
         options: what to fit.
+        progress: a progress bar stepped once per IPOPT solve, or None.
 
     Returns:
         Estimates, standard errors, correlations and fit statistics.
@@ -380,6 +384,8 @@ def fit(logs: list[VehicleLog], options: FitOptions) -> FitResult:
     unfinished = None  # the first status of a solve IPOPT did not finish
     for round_ in range(REWEIGHT_ROUNDS + 1):
         theta, raw = stage.solve(theta, weights, mask)
+        if progress is not None:
+            progress.step()
         unfinished = unfinished or (None if stage.converged else stage.status)
         noise = _channel_std(raw, mask)
         if round_ == REWEIGHT_ROUNDS - 1:  # outliers judged on weights the residuals have set
@@ -395,6 +401,8 @@ def fit(logs: list[VehicleLog], options: FitOptions) -> FitResult:
         theta[newly] = z_prior[newly]
         fixed += [estimates[i] for i in newly]
         theta, raw = stage.solve(theta, weights, mask)
+        if progress is not None:
+            progress.step()
         unfinished = unfinished or (None if stage.converged else stage.status)
         estimates, cov = stage.estimates(weights, mask, fixed)
     identified = [i for i, e in enumerate(estimates) if e.identified]

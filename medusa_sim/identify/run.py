@@ -16,9 +16,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from medusa_sim.errors import ConfigError
-from medusa_sim.identify.fit import FitOptions, FitResult, fit, simulate, start_state
+from medusa_sim.identify.fit import SOLVES, FitOptions, FitResult, fit, simulate, start_state
 from medusa_sim.identify.logs import VehicleLog, median_step, nodes, pieces, read_log
 from medusa_sim.identify.thruster import ThrusterFit, fit_thruster, with_model_impulse
+from medusa_sim.sim.progress import Progress
 from medusa_sim.vehicle.params import HydroParams, RigidBody
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 from medusa_sim.vehicle.vehicle_file import VehicleFile
@@ -152,6 +153,12 @@ def identify_logs(logs: list[VehicleLog], options: IdentifyOptions) -> Identific
         if median_step(log) > options.period_s * 1.0001:
             raise ConfigError(f"{log.name}: logged every {median_step(log):g} s, slower than the fit's period "
                               f"{options.period_s:g} s; give --period {median_step(log):g} or more")
+    with Progress(2 + SOLVES, "identifying", "steps") as bar:
+        return _identify(logs, options, bar)
+
+
+def _identify(logs: list[VehicleLog], options: IdentifyOptions, bar: Progress) -> Identification:
+    """:func:`identify_logs`'s work, a progress bar stepped through its phases."""
     spec = VehicleSpec("medusa") if options.prior is None else options.prior.apply(VehicleSpec("medusa"))
     params = build_scene([spec]).params[0]
     fit_options = FitOptions(params.rigid, params.hydro, params.thruster, options.fit_current, options.current_ned,
@@ -166,8 +173,10 @@ def identify_logs(logs: list[VehicleLog], options: IdentifyOptions) -> Identific
             notes.append(f"lag and delay not identified ({exc}); the thrust inside an interval is the log's")
         else:  # on the whole logs, so that the held-out stretch keeps its command history
             fitted, held = _split([_with_impulse(log, params.thruster, thruster) for log in logs], options.holdout_s)
-    result = fit([p for log in fitted for p in pieces(log) if len(p.t_s) > 1], fit_options)
+    bar.step()
+    result = fit([p for log in fitted for p in pieces(log) if len(p.t_s) > 1], fit_options, bar)
     holdout = _holdout(held, result, fit_options) if held is not None else None
+    bar.step()
     if held is not None and holdout is None:
         notes.append("the held-out stretch has no gap-free run of positions long enough to predict")
     summaries = tuple(LogSummary(log.name, len(log.t_s), float(log.t_s[-1] - log.t_s[0]), median_step(log),
