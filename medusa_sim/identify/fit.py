@@ -41,15 +41,15 @@ from scipy import sparse
 from scipy.sparse import linalg as splinalg
 
 from medusa_sim.errors import ConfigError
-from medusa_sim.identify.logs import Node, VehicleLog, nodes
+from medusa_sim.identify.logs import STATE_COLUMNS, Node, VehicleLog, nodes
 from medusa_sim.vehicle.params import HydroParams, RigidBody, ThrusterParams
 from medusa_sim.vehicle.reference import hull_dynamics
 
 #: The nine derivatives, in the fit's order (HydroParams' field names, SNAME signs).
 HYDRO_NAMES = tuple(f.name for f in fields(HydroParams))
 CURRENT_NAMES = ("current_north_mps", "current_east_mps")
-#: Residual channels, in state order.
-CHANNELS = ("x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps")
+#: Residual channels, in state order (the log's state columns).
+CHANNELS = STATE_COLUMNS
 #: First-guess noise std of each channel, before the residuals tell [m, m, rad, m/s, m/s, rad/s].
 FIRST_NOISE_STD = (0.1, 0.1, 0.02, 0.05, 0.05, 0.02)
 #: Time between shooting nodes [s]: short enough that a node's start, noisy or not yet fitted,
@@ -148,7 +148,7 @@ class FitResult:
         correlated: the identified parameters' names, the order of ``correlation``.
         noise_std: each channel's estimated noise std (its residual RMS over the fitted
             samples), by CHANNELS name.
-        samples: samples fitted; outliers: left out as outliers; segments: shooting nodes.
+        samples: samples fitted; outliers: left out as outliers; nodes: shooting nodes.
         ipopt_status: IPOPT's return status: of the first solve it did not finish, or of the last.
         wall_s: time taken [s].
     """
@@ -159,7 +159,7 @@ class FitResult:
     noise_std: dict[str, float]
     samples: int
     outliers: int
-    segments: int
+    nodes: int
     ipopt_status: str
     wall_s: float
 
@@ -521,7 +521,7 @@ def _estimates(nlp: _Nlp, w: np.ndarray, weights: np.ndarray, mask: np.ndarray, 
         if name in fixed_by_name:
             out.append(fixed_by_name[name])
             continue
-        value = -w[i] * scale[i]
+        value = float(-w[i] * scale[i])
         se = math.sqrt(max(cov_phys[i, i], 0.0))
         at_bound = w[i] <= lbw[i] + 1e-6 or w[i] >= ubw[i] - 1e-6
         rel = se / abs(value) if value != 0.0 else math.inf

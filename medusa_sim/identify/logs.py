@@ -16,7 +16,6 @@ What a log may and may not hold:
 
 from __future__ import annotations
 
-import csv
 import itertools
 import math
 import os
@@ -26,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from medusa_sim.errors import ConfigError
+from medusa_sim.files import number_cell, read_csv
 from medusa_sim.vehicle.replay import TRAJECTORY_COLUMNS
 
 #: The required columns: time, pose, velocity, delivered thrust.
@@ -33,7 +33,6 @@ LOG_COLUMNS = TRAJECTORY_COLUMNS[:9]
 
 #: The measured channels, in the fit's state order.
 STATE_COLUMNS = ("x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps")
-THRUST_COLUMNS = ("thrust_port_n", "thrust_stbd_n")
 #: Optional command columns: newtons after the static map, or percent.
 COMMAND_COLUMNS = {"n": ("cmd_port_n", "cmd_stbd_n"), "pct": ("port_pct", "stbd_pct")}
 #: Cells that may be empty: the GPS position (a dropout).
@@ -91,24 +90,12 @@ def read_log(path: str | os.PathLike) -> VehicleLog:
             (as a spreadsheet counts them: the header is row 1) and the column.
     """
     path = Path(path)
-    try:
-        with path.open(newline="", encoding="utf-8-sig") as fh:  # a spreadsheet's byte-order mark too
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the log ({exc.strerror})") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text ({exc.reason})") from None
-    except csv.Error as exc:
-        raise ConfigError(f"{path}: not a CSV file ({exc})") from None
-    if not rows:
-        raise ConfigError(f"{path}: empty file, expected a header row")
-    header = [h.strip() for h in rows[0]]
+    header, body = read_csv(path, "the log")
     missing = [c for c in LOG_COLUMNS if c not in header]
     if missing:
         raise ConfigError(f"{path}: missing column(s) {missing}; a log has {list(LOG_COLUMNS)}")
     unit = next((u for u, cols in COMMAND_COLUMNS.items() if set(cols) <= set(header)), None)
     wanted = list(LOG_COLUMNS) + (list(COMMAND_COLUMNS[unit]) if unit else [])
-    body = [(i + 2, r) for i, r in enumerate(rows[1:]) if any(cell.strip() for cell in r)]
     if len(body) < 2:
         raise ConfigError(f"{path}: fewer than two rows of data after the header")
     data = np.empty((len(body), len(wanted)))
@@ -133,14 +120,7 @@ def _cell(path: Path, row_no: int, name: str, row: list[str], col: int) -> float
         if name in DROPOUT_COLUMNS:
             return math.nan
         raise ConfigError(f"{path}: row {row_no}, column {name}: empty (only x_m and y_m may be, a GPS dropout)")
-    try:
-        value = float(text)
-    except ValueError:
-        raise ConfigError(f"{path}: row {row_no}, column {name} = {text!r}: not a number") from None
-    if not math.isfinite(value):
-        raise ConfigError(f"{path}: row {row_no}, column {name} = {text}: not finite (leave x_m, y_m empty "
-                          "for a GPS dropout)")
-    return value
+    return number_cell(path, row_no, name, text)
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,7 @@ def as_dict(ident: Identification) -> dict:
         "estimates": {e.name: {"value": e.value, "stderr": e.stderr, "ci95": None if e.ci95 is None else list(e.ci95),
                                "identified": e.identified, "reason": e.reason or None} for e in f.estimates},
         "correlation": {"parameters": list(f.correlated), "matrix": f.correlation.round(6).tolist()},
-        "noise_std": f.noise_std, "samples": f.samples, "outliers_left_out": f.outliers, "shooting_nodes": f.segments,
+        "noise_std": f.noise_std, "samples": f.samples, "outliers_left_out": f.outliers, "shooting_nodes": f.nodes,
         "ipopt_status": f.ipopt_status, "wall_s": f.wall_s,
         "rigid": {"mass_kg": ident.fit_options.rigid.mass_kg, "iz_kgm2": ident.fit_options.rigid.iz_kgm2,
                   "thruster_arm_m": ident.fit_options.rigid.thruster_arm_m},
@@ -92,7 +92,7 @@ def markdown(ident: Identification) -> str:
     for name, row in zip(f.correlated, f.correlation, strict=True):
         lines.append(f"| `{name}` | " + " | ".join(f"{v:+.2f}" for v in row) + " |")
     lines += ["", "Noise of each channel (residual RMS): " + ", ".join(f"{c} {f.noise_std[c]:.3g}" for c in CHANNELS)
-              + f"; {f.samples} samples fitted, {f.outliers} outliers left out, {f.segments} shooting nodes, "
+              + f"; {f.samples} samples fitted, {f.outliers} outliers left out, {f.nodes} shooting nodes, "
               f"IPOPT {f.ipopt_status}, {f.wall_s:.1f} s.", ""]
     th = ident.thruster
     if th is not None:

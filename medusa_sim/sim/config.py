@@ -125,7 +125,6 @@ unknown one is an error naming it. Units are in the names; angles are in degrees
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import MISSING, Field, fields, is_dataclass, replace
 from pathlib import Path as FilePath
 from typing import Any
@@ -138,6 +137,7 @@ from controllers.formation import CMFCSetup, FilterSetup, FormationSetup
 from controllers.kinematics import TurnRateLimit
 from controllers.paths import Arc, CompositePath, Lemniscate, Line, Path, circle, lawn_mower
 from controllers.pf import LapierreParams, LawSpec
+from medusa_sim.files import read_toml
 from medusa_sim.sim.dynamic import DynamicSetup
 from medusa_sim.sim.profiles import FilterProfile, filters_for, sensors_for
 from medusa_sim.sim.scenario import Scenario
@@ -603,18 +603,7 @@ def read_table(path: str | FilePath) -> dict:
     Raises:
         ConfigError: unreadable file or not TOML.
     """
-    path = FilePath(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the scenario file ({exc.strerror})") from exc
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text ({exc.reason})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from exc
-    except RecursionError:
-        raise ConfigError(f"{path}: nested too deeply to be a scenario") from None
-    return data
+    return read_toml(path, "the scenario file")
 
 
 def apply_overrides(sc: Scenario, *, where: str = "--", duration_s: float | None = None, seed: int | None = None,

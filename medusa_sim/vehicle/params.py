@@ -9,21 +9,23 @@ with their units and sources, in the model folder's ``models/medusa/vehicle.toml
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from medusa_sim.errors import ConfigError, require_finite
+from medusa_sim.files import read_toml
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models" / "medusa"
 #: MEDUSA's own parameter file (the format of every vehicle file, :mod:`vehicle_file`).
 MEDUSA_VEHICLE_TOML = MODELS_DIR / "vehicle.toml"
 
 
+_MEDUSA = read_toml(MEDUSA_VEHICLE_TOML, "MEDUSA's vehicle file")
+
+
 def _model_table(section: str, names: tuple[str, ...]) -> dict[str, float]:
     """One table of MEDUSA's vehicle file, checked to hold exactly ``names`` as numbers."""
-    with MEDUSA_VEHICLE_TOML.open("rb") as fh:
-        table = tomllib.load(fh).get(section, {})
+    table = _MEDUSA.get(section, {})
     if set(table) != set(names) or not all(isinstance(v, float | int) for v in table.values()):
         raise RuntimeError(f"{MEDUSA_VEHICLE_TOML} [{section}] must give exactly {names} as numbers")
     return {k: float(v) for k, v in table.items()}

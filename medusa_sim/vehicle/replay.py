@@ -6,7 +6,6 @@ commands, compare the trajectory.
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 from dataclasses import dataclass, replace
@@ -15,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from medusa_sim.errors import ConfigError
+from medusa_sim.files import number_cell, read_csv
 from medusa_sim.vehicle.currents import Current
 from medusa_sim.vehicle.plant import MujocoPlant
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
@@ -86,44 +86,25 @@ def read_commands(path: str | os.PathLike) -> CommandTable:
             are negative or not strictly increasing; the message names the row and column.
     """
     path = Path(path)
-    try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read commands ({exc.strerror})") from exc
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text ({exc.reason})") from None
-    except csv.Error as exc:
-        raise ConfigError(f"{path}: not a CSV file ({exc})") from None
-    if not rows:
-        raise ConfigError(f"{path}: empty file, expected a header row")
-    header = [h.strip() for h in rows[0]]
+    header, body = read_csv(path, "commands")
     unit = next((u for u, cols in COMMAND_COLUMNS.items() if set(cols[1:]) <= set(header)), None)
     if unit is None or "t_s" not in header:
         raise ConfigError(
             f"{path}: missing columns; header is {header}, expected "
             f"{list(COMMAND_COLUMNS['n'])} or {list(COMMAND_COLUMNS['pct'])}")
     idx = [header.index(c) for c in COMMAND_COLUMNS[unit]]
-    body = [r for r in rows[1:] if any(cell.strip() for cell in r)]
     if not body:
         raise ConfigError(f"{path}: no command rows after the header")
     data = np.empty((len(body), 3))
-    for i, row in enumerate(body):
-        for j, col in enumerate(idx):
-            name = COMMAND_COLUMNS[unit][j]
-            try:
-                value = float(row[col])
-            except (IndexError, ValueError):
-                raise ConfigError(f"{path}: row {i + 2}, column {name}: not a number") from None
-            if not math.isfinite(value):
-                raise ConfigError(f"{path}: row {i + 2}, column {name} = {value}: not finite")
-            data[i, j] = value
+    for i, (row_no, row) in enumerate(body):
+        for j, (name, col) in enumerate(zip(COMMAND_COLUMNS[unit], idx, strict=True)):
+            data[i, j] = number_cell(path, row_no, name, row[col].strip() if col < len(row) else "")
     t = data[:, 0]
     if t[0] < 0.0:
-        raise ConfigError(f"{path}: row 2, column t_s = {t[0]}: times must be >= 0")
+        raise ConfigError(f"{path}: row {body[0][0]}, column t_s = {t[0]}: times must be >= 0")
     bad = np.flatnonzero(np.diff(t) <= 0.0)
     if bad.size:
-        r = int(bad[0]) + 3
+        r = body[int(bad[0]) + 1][0]
         raise ConfigError(f"{path}: row {r}, column t_s = {t[bad[0] + 1]}: time is not increasing")
     return CommandTable(t.copy(), data[:, 1:].copy(), unit)
 

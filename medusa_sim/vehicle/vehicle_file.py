@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 from medusa_sim.errors import ConfigError
+from medusa_sim.files import read_toml
 from medusa_sim.vehicle.params import HydroParams, ThrusterParams
 
 TABLES = ("hydro", "hydro_stderr", "rigid", "thruster")
@@ -95,14 +95,7 @@ def read_vehicle(path: str | os.PathLike) -> VehicleFile:
     """
     path = Path(path)
     where = path.name
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the vehicle file ({exc.strerror})") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text ({exc.reason})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "the vehicle file")
     unknown = sorted(set(data) - set(TABLES))
     if unknown:
         raise ConfigError(f"{where}: unknown table(s) {unknown}; a vehicle file has {list(TABLES)}")

@@ -1,0 +1,80 @@
+"""Reading the files a user gives (CSV tables, TOML documents): one place for what can go wrong
+with them, each failure a ConfigError that names the file (and the row and column)."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import tomllib
+from pathlib import Path
+
+from medusa_sim.errors import ConfigError
+
+
+def read_csv(path: str | os.PathLike, what: str) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """A CSV file's header and its non-blank rows.
+
+    Args:
+        path: the file (UTF-8; a spreadsheet's byte-order mark is accepted).
+        what: what the file is, for messages ("commands", "the log").
+
+    Returns:
+        (the header's cells, stripped; (row number as a spreadsheet counts it, the header being
+        row 1, cells) for each row that is not blank).
+
+    Raises:
+        ConfigError: unreadable, not UTF-8, not CSV, or empty.
+    """
+    path = Path(path)
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read {what} ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text ({exc.reason})") from None
+    except csv.Error as exc:
+        raise ConfigError(f"{path}: not a CSV file ({exc})") from None
+    if not rows:
+        raise ConfigError(f"{path}: empty file, expected a header row")
+    body = [(i + 2, r) for i, r in enumerate(rows[1:]) if any(cell.strip() for cell in r)]
+    return [h.strip() for h in rows[0]], body
+
+
+def number_cell(path: str | os.PathLike, row_no: int, name: str, text: str) -> float:
+    """One CSV cell as a finite number.
+
+    Raises:
+        ConfigError: not a number or not finite, naming the file, row and column.
+    """
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigError(f"{path}: row {row_no}, column {name}: not a number ({text!r})") from None
+    if not math.isfinite(value):
+        raise ConfigError(f"{path}: row {row_no}, column {name} = {text}: not finite")
+    return value
+
+
+def read_toml(path: str | os.PathLike, what: str) -> dict:
+    """A TOML document.
+
+    Args:
+        path: the file.
+        what: what the file is, for messages ("the scenario file", "the vehicle file").
+
+    Raises:
+        ConfigError: unreadable, not UTF-8, not TOML, or nested too deeply.
+    """
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read {what} ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text ({exc.reason})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: nested too deeply to be {what}") from None
