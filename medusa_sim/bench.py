@@ -1,11 +1,16 @@
-"""Benchmark (not a test): cost of the hydrodynamics against bare ``mj_step``, in one run.
+"""Benchmark (not a test): cost of the hydrodynamics against bare ``mj_step``, and fidelity, in one run.
 
 Run: ``python -m medusa_sim.bench [--sim-seconds 100]``. Prints, for 1 and 5 vehicles, the wall
-time per simulated second of bare ``mj_step`` on the same compiled model, of the full plant step
-(hydrodynamics, thruster delay line, current) in a constant and a Gauss-Markov current, their
-ratios to bare ``mj_step``, and the cost of one evaluation of the hydrodynamics for all vehicles,
-in the readable numpy form and in the compiled kernel the plant steps with. Each figure
-is the best of three repeats, since this machine is noisy; compare ratios, not seconds.
+time per simulated second of bare ``mj_step`` on the same compiled model, of the plant
+(hydrodynamics in MuJoCo's passive callback, thruster delay line, current; a new command every
+0.1 s control period, ten physics steps per ``advance``) in a constant and a Gauss-Markov
+current, their ratios to bare ``mj_step``, and the cost of one evaluation of the hydrodynamics
+for all vehicles, in the readable numpy form and in the compiled kernel. Each figure is the best
+of three repeats, since this machine is noisy; compare ratios, not seconds.
+
+Then the replay's error against the CasADi/CVODES reference over the 120 s manoeuvre of
+tests/test_reference.py in a 0.2 m/s current, at three physics steps, and the convergence order
+between them (RK4: 4).
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ import numpy as np
 
 from medusa_sim.vehicle.currents import ConstantCurrent, GaussMarkov, GaussMarkovCurrent
 from medusa_sim.vehicle.hydro import applied_force_ned
-from medusa_sim.vehicle.hydro_kernel import applied_force_ned_kernel
+from medusa_sim.vehicle.hydro_kernel import add_hydro_force, coefficient_block
 from medusa_sim.vehicle.plant import MujocoPlant
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 
@@ -63,8 +68,13 @@ def bench(n_vehicles: int, sim_s: float) -> dict[str, float]:
 
     def plant_run(current):
         plant = MujocoPlant(scene, current=current)
-        plant.command_percent(cmd)
-        return lambda: [plant.step() for _ in range(steps)]
+        period = 10
+
+        def run():
+            for k in range(steps // period):
+                plant.command_percent(cmd + k % 2)  # a new command every control period
+                plant.advance(period)
+        return run
 
     const = _best(plant_run(ConstantCurrent.from_degrees(0.3, 45.0))) / sim_s
     gm = _best(plant_run(_gm())) / sim_s
@@ -74,9 +84,10 @@ def bench(n_vehicles: int, sim_s: float) -> dict[str, float]:
     n_eval = 20000
     hydro = _best(lambda: [applied_force_ned(pose, vel, None, vc, None, scene.coeffs)
                            for _ in range(n_eval)]) / n_eval
-    c, out = scene.coeffs, np.empty((n_vehicles, 3))
-    kernel = _best(lambda: [applied_force_ned_kernel(pose, vel, vc[0], vc[1], c.added_mass, c.lin_damping,
-                                                     c.quad_damping, c.axis_scale, out)
+    block = coefficient_block(scene.coeffs, np.array([p.rigid.thruster_arm_m for p in scene.params]))
+    act, gain = np.zeros((n_vehicles, 2)), np.ones((2 * n_vehicles, 10))
+    out, zero = np.zeros((n_vehicles, 3)), np.zeros(2)
+    kernel = _best(lambda: [add_hydro_force(pose, vel, act, gain, vc, zero, block, out)
                             for _ in range(n_eval)]) / n_eval
     return {"bare": bare, "const": const, "gm": gm, "hydro_us": hydro * 1e6, "kernel_us": kernel * 1e6,
             "steps_per_s": steps / sim_s}
@@ -96,6 +107,41 @@ def main() -> None:
         print(f"{n:>8} {1e3 * r['bare']:>14.2f} {1e3 * r['const']:>14.2f} "
               f"{r['const'] / r['bare']:>6.2f} {1e3 * r['gm']:>12.2f} {r['gm'] / r['bare']:>6.2f} "
               f"{r['hydro_us']:>12.1f} {r['kernel_us']:>8.2f} {1000 * r['const']:>11.2f}")
+    print("\nreplay against CVODES, 120 s manoeuvre, 0.2 m/s current")
+    print(f"{'step [s]':>9} {'position [m]':>13} {'heading [rad]':>14} {'order (pos, psi)':>17}")
+    previous = None
+    for dt, pos, psi in fidelity():
+        order = "" if previous is None else (f"{math.log(previous[1] / pos, previous[0] / dt):.1f}, "
+                                             f"{math.log(previous[2] / psi, previous[0] / dt):.1f}")
+        print(f"{dt:>9} {pos:>13.2e} {psi:>14.2e} {order:>17}")
+        previous = (dt, pos, psi)
+
+
+def fidelity(steps_s: tuple[float, ...] = (0.04, 0.02, 0.01)) -> list[tuple[float, float, float]]:
+    """Replay error against CVODES (tolerance 1e-13) over the reference manoeuvre, 0.2 m/s current.
+
+    Args:
+        steps_s: physics steps [s].
+
+    Returns:
+        (step [s], max position error [m], max heading error [rad]) per step.
+    """
+    from medusa_sim.vehicle.reference import simulate_reference
+    from medusa_sim.vehicle.replay import CommandTable, replay
+
+    times = np.array([0.0, 15.0, 30.0, 45.0, 60.0, 80.0, 90.0, 100.0, 110.0, 120.0])
+    thrust = np.array([(10, 10), (20, 5), (5, 20), (15, 15), (-12, -12), (-8, 4), (12, 0), (2, 14), (8, 8),
+                       (8, 8)], dtype=float)
+    current = ConstantCurrent.from_degrees(0.2, 60.0)
+    rows = []
+    for dt in steps_s:
+        traj = replay(CommandTable(times, thrust, "n"), current=current, timestep_s=dt)
+        t_s, pose = traj.column("t_s"), traj.table[:, 1:4]
+        ref = simulate_reference(build_scene([VehicleSpec("medusa")]).params[0], times, thrust, t_s,
+                                 current=current, tol=1e-13)
+        pos = float(np.hypot(*(pose[:, :2] - ref.pose_ned[:, :2]).T).max())
+        rows.append((dt, pos, float(np.abs(pose[:, 2] - ref.pose_ned[:, 2]).max())))
+    return rows
 
 
 if __name__ == "__main__":

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
 from medusa_sim.vehicle.currents import ConstantCurrent, GaussMarkov, GaussMarkovCurrent
 from medusa_sim.vehicle.reference import simulate_reference, vehicle_ode
+from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 
 from .conftest import run_schedule
 
@@ -22,11 +24,11 @@ MANOEUVRE = np.array([
 T_END = 120.0
 
 
-def _errors(one_vehicle, current, dt):
+def _errors(one_vehicle, current, dt, tol=1e-13):
     plant = one_vehicle(current=current, timestep_s=dt)
     t, pose = run_schedule(plant, MANOEUVRE[:, 0], MANOEUVRE[:, 1:], T_END)
     ref = simulate_reference(plant.scene.params[0], MANOEUVRE[:, 0], MANOEUVRE[:, 1:], t,
-                             current=current)
+                             current=current, tol=tol)
     pos = np.hypot(*(pose[:, :2] - ref.pose_ned[:, :2]).T).max()
     psi = np.abs(pose[:, 2] - ref.pose_ned[:, 2]).max()
     return pos, psi, ref
@@ -43,21 +45,27 @@ CURRENTS = {
 
 
 @pytest.mark.parametrize("name", list(CURRENTS))
-def test_mujoco_matches_cvodes_and_converges(one_vehicle, name):
-    """1 cm / 1e-3 rad over 120 s at the default step, and second-order convergence.
+def test_mujoco_matches_cvodes_and_converges_at_fourth_order(one_vehicle, name):
+    """Within 0.3 mm / 5e-5 rad of CVODES over 120 s at the default step, and fourth order.
 
-    The plant holds the hydrodynamic force over each step at its Adams-Bashforth midpoint value,
-    so the global error is O(dt^2): halving the step must shrink it by about 4; we require at
-    least 2.5 (the error also carries CVODES's 1e-11 tolerance and rounding, far below).
+    MuJoCo's RK4 integrates the whole model (the hydrodynamic force is its passive callback,
+    evaluated at every stage) and the plant cuts steps at the delayed command switches and the
+    current's breakpoints, so the global error is O(dt^4). Measured: about 4e-8 m / 5e-9 rad at
+    0.01 s; from 0.04 s to 0.02 s the error falls 14-24x (order 3.8-4.6). The order is taken
+    there because at 0.01 s the error is within 2x of the floor that CVODES (tolerance 1e-13)
+    and rounding over 12 000 steps leave, ~5e-8 m; we require an order above 3.5 in position
+    and heading (a second-order scheme gives 2).
     """
     current = CURRENTS[name]
     pos_1, psi_1, ref = _errors(one_vehicle, current, None)
     assert np.abs(ref.nu_body[:, 0]).max() > 0.9, "manoeuvre must reach speeds > 0.75 m/s"
     assert ref.nu_body[:, 0].min() < -0.3, "manoeuvre must reverse through u = 0"
-    assert pos_1 < 0.01, f"position error {pos_1:.3e} m"
-    assert psi_1 < 1e-3, f"heading error {psi_1:.3e} rad"
-    pos_2, psi_2, _ = _errors(one_vehicle, current, 0.005)
-    assert pos_1 / pos_2 > 2.5 and psi_1 / psi_2 > 2.5, (pos_1, pos_2, psi_1, psi_2)
+    assert pos_1 < 3e-4, f"position error {pos_1:.3e} m"
+    assert psi_1 < 5e-5, f"heading error {psi_1:.3e} rad"
+    pos_coarse, psi_coarse, _ = _errors(one_vehicle, current, 0.04)
+    pos_fine, psi_fine, _ = _errors(one_vehicle, current, 0.02)
+    order_pos, order_psi = math.log2(pos_coarse / pos_fine), math.log2(psi_coarse / psi_fine)
+    assert order_pos > 3.5 and order_psi > 3.5, (order_pos, order_psi, pos_coarse, pos_fine)
 
 
 def test_instantaneous_acceleration_equals_reference_model(one_vehicle):
@@ -88,22 +96,121 @@ def test_instantaneous_acceleration_equals_reference_model(one_vehicle):
         np.testing.assert_allclose(got, expected, rtol=1e-3, atol=1e-4)
 
 
-def test_compiled_kernel_equals_the_numpy_force():
-    """The numba kernel the plant steps with gives the numpy applied_force_ned to 1e-12
-    (relative), at random states of 7 vehicles with different parameters, in a current."""
-    from medusa_sim.vehicle.hydro import HydroCoefficients, applied_force_ned
-    from medusa_sim.vehicle.hydro_kernel import applied_force_ned_kernel
-    from medusa_sim.vehicle.params import HydroParams, RigidBody, VehicleParams
+def _seven_hulls():
+    """Seven vehicles with different parameters; the odd ones have X_udot below Y_vdot, so their
+    surge added mass does not fit MuJoCo's isotropic armature (S_u != 1) and the thrust
+    correction (S - 1) tau is exercised."""
+    from medusa_sim.vehicle.params import HydroParams
 
+    return [VehicleSpec(f"v{k}", start_pose=(3.0 * k, 0.0, 0.0), mass_kg=17.0 + k,
+                        hydro=HydroParams(x_udot_kg=-20.0 - 30 * (k % 2), y_vdot_kg=-30.0 - 2 * k,
+                                          x_uu_kgpm=-25.0 + k)) for k in range(7)]
+
+
+def _random_state(rng, n):
+    pose = rng.normal(size=(n, 3)) * [10, 10, 3]
+    vel = rng.normal(size=(n, 3)) * [0.8, 0.8, 0.3]
+    thrust = rng.uniform(-30.0, 30.0, size=(n, 2))
+    return pose, vel, thrust
+
+
+def _tau(thrust, arm):
+    return np.stack([thrust[:, 0] + thrust[:, 1], np.zeros(len(arm)), arm * (thrust[:, 0] - thrust[:, 1])], axis=1)
+
+
+def test_compiled_kernel_equals_the_numpy_force():
+    """The numba kernel gives the numpy applied_force_ned to 1e-12 (relative), at random states
+    of 7 vehicles with different parameters (S_u != 1 for some), with thrust and a current
+    that accelerates."""
+    from medusa_sim.vehicle.hydro import applied_force_ned
+    from medusa_sim.vehicle.hydro_kernel import add_hydro_force, coefficient_block
+
+    scene = build_scene(_seven_hulls())
+    coeffs = scene.coeffs
+    assert not coeffs.thrust_exact
+    arm = np.array([p.rigid.thruster_arm_m for p in scene.params])
     rng = np.random.default_rng(11)
-    params = [VehicleParams(RigidBody(17.0 + k, 1.5 + 0.1 * k, 0.15, -0.25),
-                            HydroParams(y_vdot_kg=-30.0 - 2 * k, x_uu_kgpm=-25.0 + k)) for k in range(7)]
-    coeffs = HydroCoefficients.from_params(params)
-    pose = rng.normal(size=(7, 3)) * [10, 10, 3]
-    vel = rng.normal(size=(7, 3)) * [0.8, 0.8, 0.3]
-    vc = np.array([0.12, -0.07])
-    want = applied_force_ned(pose, vel, None, vc, None, coeffs)
-    got = np.empty((7, 3))
-    applied_force_ned_kernel(pose, vel, vc[0], vc[1], coeffs.added_mass, coeffs.lin_damping,
-                             coeffs.quad_damping, coeffs.axis_scale, got)
-    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    pose, vel, thrust = _random_state(rng, 7)
+    vc, vc_dot = np.array([0.12, -0.07]), np.array([0.003, 0.002])
+    want = applied_force_ned(pose, vel, _tau(thrust, arm), vc, vc_dot, coeffs)
+    got = np.full((7, 3), 0.5)
+    add_hydro_force(pose, vel, thrust, np.ones((14, 10)), vc, vc_dot, coefficient_block(coeffs, arm), got)
+    np.testing.assert_allclose(got - 0.5, want, rtol=1e-12, atol=1e-12)
+
+
+def test_passive_callback_force_equals_the_numpy_force():
+    """What MuJoCo's passive callback adds to qfrc_passive equals the numpy applied_force_ned at
+    random states (1e-12 relative): the state, the delivered thrust (gain * lag state) and the
+    current at the data's time are read through the registration's pointers."""
+    from medusa_sim.vehicle.hydro import applied_force_ned
+    from medusa_sim.vehicle.plant import MujocoPlant
+
+    current = GaussMarkovCurrent(speed=GaussMarkov(0.3, 0.1, 5.0, 0.0, 0.6),
+                                 direction=GaussMarkov(1.0, 0.5, 5.0, -2.0, 4.0), period_s=0.5, seed=4)
+    plant = MujocoPlant(build_scene(_seven_hulls()), current=current)
+    arm = np.array([p.rigid.thruster_arm_m for p in plant.scene.params])
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        pose, vel, thrust = _random_state(rng, 7)
+        plant.run_until(plant.t_s + float(rng.uniform(0.05, 0.5)))  # a time inside a current piece
+        t = plant.t_s
+        plant.data.qpos[:] = pose.ravel()
+        plant.data.qvel[:] = vel.ravel()
+        plant.data.act[:] = thrust.ravel()
+        plant._registration.current[:] = [t, *current.sample(t)[0], *current.sample(t)[1]]
+        plant._forward()
+        vc, vc_dot = current.sample(t)
+        want = applied_force_ned(pose, vel, _tau(thrust, arm), vc, vc_dot, plant.scene.coeffs)
+        np.testing.assert_allclose(plant.data.qfrc_passive.reshape(7, 3), want, rtol=1e-12, atol=1e-12)
+
+
+def test_two_plants_step_in_turn_and_a_plain_model_sees_no_force(one_vehicle):
+    """Two plants with different hulls, stepped in turn a control period at a time, give what each
+    gives alone (bit for bit): each finds its own row of the callback's table. A plain MuJoCo
+    model stepped between them has its own Python callback called (four RK4 stages a step) and
+    never the plants'; stepped while the compiled callback is installed (as another thread
+    would see it while a plant steps) it gets no force (free coasting: velocity unchanged to the
+    bit). The user's callback is in place again at the end."""
+    from medusa_sim.vehicle import passive
+    from medusa_sim.vehicle.params import HydroParams
+
+    def make(k):
+        hull = HydroParams(x_u_kgps=-0.2 - 3.0 * k, n_r_kgm2ps=-4.0 - k)
+        return one_vehicle(hydro=hull)
+
+    def drive(plant, periods):
+        for _ in range(periods):
+            plant.command_thrust(np.array([[20.0, 12.0]]))
+            plant.advance(10)
+
+    alone = []
+    for k in range(2):
+        plant = make(k)
+        drive(plant, 300)
+        alone.append(plant.pose_ned)
+    a, b = make(0), make(1)
+    plain = mujoco.MjModel.from_xml_string(
+        "<mujoco><option gravity='0 0 0' integrator='RK4'/><worldbody><body><joint name='x' type='slide'"
+        " axis='1 0 0'/><geom size='0.1' mass='1'/></body></worldbody></mujoco>")
+    plain_data = mujoco.MjData(plain)
+    plain_data.qvel[0] = 0.5
+    calls = []
+
+    def users_callback(model, data):
+        calls.append(model.nq)
+
+    mujoco.set_mjcb_passive(users_callback)
+    try:
+        for _ in range(300):
+            drive(a, 1)
+            mujoco.mj_step(plain, plain_data, 10)
+            drive(b, 1)
+        assert mujoco.get_mjcb_passive() is users_callback
+        assert calls == [1] * 4 * 3000
+        with passive.installed():
+            mujoco.mj_step(plain, plain_data, 100)
+    finally:
+        mujoco.set_mjcb_passive(None)
+    assert np.array_equal(a.pose_ned, alone[0]) and np.array_equal(b.pose_ned, alone[1])
+    assert not np.array_equal(alone[0], alone[1])
+    assert plain_data.qvel[0] == 0.5 and plain_data.qpos[0] == pytest.approx(0.5 * 3100 * plain.opt.timestep, rel=1e-12)

@@ -65,14 +65,28 @@ def test_dead_zone_and_saturation_in_the_plant(one_vehicle):
     assert plant.thrust_n[0, 1] == pytest.approx(TP.max_thrust_n, rel=1e-6)
 
 
-def test_delay_line_averages_a_switch_inside_a_step():
-    """A switch from 0 to 1 at 0.3 s, delayed 0.345 s, lands at 0.645 s: the step [0.64, 0.65]
-    averages to 0.5, its neighbours to 0 and 1."""
+def test_delay_line_switch_times_and_output():
+    """A switch from 0 to 1 at 0.3 s, delayed 0.345 s, shows at 0.645 s, and only there."""
     line = DelayLine(0.345, 1)
     line.push(0.3, np.array([1.0]))
-    assert line.average(0.63, 0.64)[0] == 0.0
-    assert line.average(0.64, 0.65)[0] == pytest.approx(0.5)
-    assert line.average(0.65, 0.66)[0] == 1.0
+    assert line.switch_times(0.6, 0.7) == [pytest.approx(0.645)]
+    assert line.switch_times(0.65, 0.7) == []
+    assert line.output(0.64)[0] == 0.0
+    assert line.output(0.65)[0] == 1.0
+
+
+def test_plant_steps_exactly_to_a_delayed_switch_inside_a_step(one_vehicle):
+    """A 10 N command at 0.3 s reaches the lag at 0.645 s, inside the step [0.64, 0.65]: the
+    plant cuts that step there, so the delivered thrust is the first-order response
+    F (1 - exp(-pole (t - 0.645))) to RK4's accuracy (local error (pole dt)^5 / 120 ~ 2e-8
+    relative, so 1e-6 over the 35 steps to 1 s). Averaging the command over the step instead
+    would be off by about (pole dt)^2 / 8 ~ 6e-4."""
+    plant = one_vehicle()
+    plant.run_until(0.3)
+    plant.command_thrust(np.array([[10.0, 10.0]]))
+    plant.run_until(1.0)
+    expected = 10.0 * (1.0 - math.exp(-TP.lag_pole_radps * (1.0 - 0.645)))
+    np.testing.assert_allclose(plant.thrust_n[0], [expected, expected], rtol=1e-6)
 
 
 def test_loss_fault_scales_and_stuck_fault_freezes(one_vehicle):

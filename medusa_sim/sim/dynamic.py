@@ -247,8 +247,7 @@ class MujocoAdapter:
         current = p.current.sample(t)[0][:2]
         record = PlantStep(pose, r_ref, current, nu_r, p.nu_body, f, saturated, power)
         p.command_thrust(thrust)
-        for _ in range(self.sub):
-            p.step()
+        p.advance(self.sub)
         self._sample()
         self._velocity = p.vel_ned[:, :2]
         return record

@@ -1,40 +1,85 @@
-"""The per-step hydrodynamic force compiled with numba: the hot path of every dynamic run.
+"""The hydrodynamic force compiled with numba: what MuJoCo's passive callback evaluates.
 
-Same equations as :func:`medusa_sim.vehicle.hydro.applied_force_ned` (the readable numpy form, which
-the tests hold this against to 1e-12), for the case the plant uses, where MuJoCo's mass matrix is
-exact on surge and yaw (``HydroCoefficients.thrust_exact``). One loop over the vehicles in
-machine code instead of ~40 numpy calls on five-element arrays: about 1 us per step instead of
-~20 us, which is most of the plant's cost beyond ``mj_step`` itself.
+Same equations as :func:`medusa_sim.vehicle.hydro.applied_force_ned` (the readable numpy form,
+which the tests hold this against to 1e-12), in the general form: any ratio S of MuJoCo's
+body-axis inertia to the model's, the current's acceleration, and the thrust correction
+(S - 1) tau, which is zero for MEDUSA (S_u = S_r = 1). One loop over the vehicles in machine code;
+:mod:`medusa_sim.vehicle.passive` calls it at every RK4 stage of every physics step.
+
+The coefficients come as one (N, COEFF_COLUMNS) block per plant (:func:`coefficient_block`).
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
+
+from medusa_sim.vehicle.hydro import HydroCoefficients
+
+#: Columns of a coefficient block: added mass (3), linear damping (3), quadratic damping (3),
+#: axis scale S (3), thruster arm l [m] (1); the (N, 3) arrays in HydroCoefficients' sign
+#: convention (damping >= 0).
+ADDED, LINEAR, QUADRATIC, SCALE, ARM = 0, 3, 6, 9, 12
+COEFF_COLUMNS = 13
+
+#: Column of a MuJoCo actuator's gain in ``actuator_gainprm`` (delivered thrust = gain * act).
+GAIN = 0
+
+
+def coefficient_block(coeffs: HydroCoefficients, arm_m: np.ndarray) -> np.ndarray:
+    """The kernel's (N, COEFF_COLUMNS) array of the stacked coefficients.
+
+    Args:
+        coeffs: stacked parameters.
+        arm_m: (N,) lateral arm l of each vehicle's thrusters [m].
+
+    Returns:
+        A new C-contiguous float array.
+    """
+    return np.ascontiguousarray(np.column_stack(
+        [coeffs.added_mass, coeffs.lin_damping, coeffs.quad_damping, coeffs.axis_scale, arm_m]))
 
 
 @njit(cache=True, fastmath=False)
-def applied_force_ned_kernel(pose, vel, vcx, vcy, added, lin, quad, scale, out):  # pragma: no cover
-    """Write the generalised hydrodynamic force of every vehicle into out (N, 3).
+def add_hydro_force(pose, vel, act, gainprm, vc, vc_dot, coeffs, out):  # pragma: no cover
+    """Add the generalised hydrodynamic force of every vehicle to out (N, 3).
+
+    F = S (G + tau) - tau per body axis, rotated to the joints (x_ned, y_ned, psi), with
+    G_u = (m_a,v - m_a,u) r v_r + m_a,u (R^T V_c_dot)_x - d_u(u_r) u_r,
+    G_v = (m_a,v - m_a,u) r u_r + m_a,v (R^T V_c_dot)_y - d_v(v_r) v_r,
+    G_r = -(m_a,v - m_a,u) u_r v_r - d_r(r) r and tau = (F_p + F_s, 0, l (F_p - F_s)).
 
     Args:
-        pose: (N, 3) x, y, psi. vel: (N, 3) x_dot, y_dot, r. vcx, vcy: uniform current [m/s].
-        added, lin, quad, scale: (N, 3) HydroCoefficients arrays. out: (N, 3) output.
+        pose: (N, 3) x, y, psi. vel: (N, 3) x_dot, y_dot, r.
+        act: (N, 2) thruster lag states (port, starboard). gainprm: (2 N, k) actuator gains;
+            the delivered thrust is gainprm[:, GAIN] * act.
+        vc, vc_dot: (2,) uniform current [m/s] and its time derivative [m/s^2], NED.
+        coeffs: (N, COEFF_COLUMNS) block. out: (N, 3), added to.
     """
     for k in range(pose.shape[0]):
         c = math.cos(pose[k, 2])
         s = math.sin(pose[k, 2])
-        dx = vel[k, 0] - vcx
-        dy = vel[k, 1] - vcy
+        dx = vel[k, 0] - vc[0]
+        dy = vel[k, 1] - vc[1]
         ur = c * dx + s * dy
         vr = c * dy - s * dx
         r = vel[k, 2]
-        dm = added[k, 1] - added[k, 0]
-        f_u = scale[k, 0] * (dm * r * vr - (lin[k, 0] + quad[k, 0] * abs(ur)) * ur)
-        f_v = scale[k, 1] * (dm * r * ur - (lin[k, 1] + quad[k, 1] * abs(vr)) * vr)
-        f_r = scale[k, 2] * (-dm * ur * vr - (lin[k, 2] + quad[k, 2] * abs(r)) * r)
-        out[k, 0] = c * f_u - s * f_v
-        out[k, 1] = s * f_u + c * f_v
-        out[k, 2] = f_r
-
+        acc_u = c * vc_dot[0] + s * vc_dot[1]
+        acc_v = c * vc_dot[1] - s * vc_dot[0]
+        added_u, added_v = coeffs[k, ADDED], coeffs[k, ADDED + 1]
+        dm = added_v - added_u
+        g_u = dm * r * vr + added_u * acc_u - (coeffs[k, LINEAR] + coeffs[k, QUADRATIC] * abs(ur)) * ur
+        g_v = dm * r * ur + added_v * acc_v - (coeffs[k, LINEAR + 1] + coeffs[k, QUADRATIC + 1] * abs(vr)) * vr
+        g_r = -dm * ur * vr - (coeffs[k, LINEAR + 2] + coeffs[k, QUADRATIC + 2] * abs(r)) * r
+        port = gainprm[2 * k, GAIN] * act[k, 0]
+        stbd = gainprm[2 * k + 1, GAIN] * act[k, 1]
+        tau_u = port + stbd
+        tau_r = coeffs[k, ARM] * (port - stbd)
+        f_u = coeffs[k, SCALE] * g_u + (coeffs[k, SCALE] - 1.0) * tau_u
+        f_v = coeffs[k, SCALE + 1] * g_v
+        f_r = coeffs[k, SCALE + 2] * g_r + (coeffs[k, SCALE + 2] - 1.0) * tau_r
+        out[k, 0] += c * f_u - s * f_v
+        out[k, 1] += s * f_u + c * f_v
+        out[k, 2] += f_r

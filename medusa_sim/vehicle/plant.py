@@ -1,17 +1,17 @@
 """The MuJoCo plant: the one adapter between medusa-sim's NED world and MuJoCo's data.
 
-Per physics step (all vehicles at once, one evaluation of the hydrodynamics):
+MuJoCo integrates the whole model with its own RK4: the hull (the added mass that fits the joint
+space is armature), the thruster lag (filter actuators) and the hydrodynamic force, which the
+compiled passive callback of :mod:`medusa_sim.vehicle.passive` evaluates at every RK4 stage. The
+force's readable numpy form is :func:`medusa_sim.vehicle.hydro.applied_force_ned`; the tests hold
+the compiled one to it.
 
-1. the thruster commands, delayed, are averaged over the step and written to ``ctrl``; MuJoCo's
-   filter actuators integrate the thruster lag inside RK4;
-2. the hydrodynamic force of :func:`medusa_sim.vehicle.hydro.applied_force_ned` (compiled as
-   :func:`medusa_sim.vehicle.hydro_kernel.applied_force_ned_kernel`) is evaluated at the step's start
-   and extrapolated to its midpoint from the previous step's value (second-order
-   Adams-Bashforth), then written to ``qfrc_applied``, which MuJoCo holds over the RK4 stages;
-3. ``mj_step``, then a check that every velocity is finite.
-
-The mass matrix carries the added mass as armature, so no force depends on an acceleration and
-the scheme is stable for any added-to-rigid mass ratio; its global error is O(dt^2).
+:meth:`MujocoPlant.advance` runs the physics steps of a control period in as few
+``mj_step(model, data, nstep)`` calls as the inputs allow. What MuJoCo cannot see changes only at
+known times: the delayed thrust commands at their switch times, the current's slope at its
+breakpoints, the faults on their steps. Between those times whole steps run in one call; a step
+that a switch or a breakpoint falls inside is cut there into two shorter RK4 steps. Every input
+is therefore exact and the scheme keeps RK4's fourth order.
 """
 
 from __future__ import annotations
@@ -29,8 +29,9 @@ from medusa_sim.errors import ConfigError, DivergenceError
 from medusa_sim.vehicle import frames
 from medusa_sim.vehicle.currents import ConstantCurrent, Current
 from medusa_sim.vehicle.frames import ned_to_body_velocity
-from medusa_sim.vehicle.hydro import applied_force_ned, current_accel_force_ned, relative_body_velocity
-from medusa_sim.vehicle.hydro_kernel import applied_force_ned_kernel
+from medusa_sim.vehicle.hydro import relative_body_velocity
+from medusa_sim.vehicle.hydro_kernel import coefficient_block
+from medusa_sim.vehicle.passive import Registration, installed
 from medusa_sim.vehicle.scene import Scene
 from medusa_sim.vehicle.thrusters import (
     THRUSTERS,
@@ -42,6 +43,10 @@ from medusa_sim.vehicle.thrusters import (
 
 #: The MJCF sensors (models/medusa/medusa.xml) the simulator's sensors read.
 SENSORS = ("gps_position", "dvl_velocity", "imu_gyro")
+
+#: Input changes within this fraction of a physics step of a step boundary are taken at the
+#: boundary (times are floats: 1.5 s is not exactly 150 steps of 0.01 s).
+SNAP_STEPS = 1e-6
 
 
 class SensorData(NamedTuple):
@@ -88,17 +93,14 @@ class MujocoPlant:
         self.model = copy.copy(scene.model) if faults else scene.model
         self.data = mujoco.MjData(self.model)
         self.current = current if current is not None else ConstantCurrent()
-        self._still_current = self.current.is_constant
         self.dt = float(self.model.opt.timestep)
         self.names = scene.names
         n = len(self.names)
         self._n = n
-        self._coeffs = scene.coeffs
-        self._thrust_exact = scene.coeffs.thrust_exact
         self._arm = np.array([p.rigid.thruster_arm_m for p in scene.params])
+        self._registration = Registration(self.model, self.data, coefficient_block(scene.coeffs, self._arm))
         self._pose = self.data.qpos.reshape(n, 3)
         self._vel = self.data.qvel.reshape(n, 3)
-        self._qfrc = self.data.qfrc_applied.reshape(n, 3)
         self._ctrl = self.data.ctrl.reshape(n, 2)
         self._act = self.data.act.reshape(n, 2)
         self._gain = self.model.actuator_gainprm[:, 0].reshape(n, 2)
@@ -146,16 +148,13 @@ class MujocoPlant:
         self._stuck_value = np.zeros((self._n, 2))
         self._next_event = 0
         self._held_n: dict[int, float] = {}  # a stuck fault's thrust, fixed when it starts
-        self._f_prev: np.ndarray | None = None
-        self._f_buf = (np.zeros((self._n, 3)), np.zeros((self._n, 3)))  # alternate: now / previous
-        self._f_idx = 0
         for line, _ in self._delay_groups:
             line.reset()
         self._cmd = np.zeros((self._n, 2))
-        mujoco.mj_forward(self.model, self.data)
+        self._forward()
 
     def set_state(self, pose_ned: np.ndarray, nu_body: np.ndarray) -> None:
-        """Overwrite the vehicles' pose and body velocity (restarts the force extrapolation).
+        """Overwrite the vehicles' pose and body velocity.
 
         Args:
             pose_ned: (N, 3) x, y [m], psi [rad].
@@ -168,8 +167,7 @@ class MujocoPlant:
         self._vel[:, 0] = c * nu[:, 0] - s * nu[:, 1]
         self._vel[:, 1] = s * nu[:, 0] + c * nu[:, 1]
         self._vel[:, 2] = nu[:, 2]
-        self._f_prev = None
-        mujoco.mj_forward(self.model, self.data)
+        self._forward()
 
     def set_thrust_state(self, thrust_n: np.ndarray) -> None:
         """Start from thrusters that have delivered these forces for ever (steady commands).
@@ -185,7 +183,7 @@ class MujocoPlant:
         self._cmd = f.copy()
         for line, ix in self._delay_groups:
             line.reset(f[ix].ravel())
-        mujoco.mj_forward(self.model, self.data)
+        self._forward()
 
     @property
     def t_s(self) -> float:
@@ -227,7 +225,7 @@ class MujocoPlant:
         """
         # mj_step leaves sensordata at the start of the last step: evaluate it at the state now
         # (a pure function of the state; the next step recomputes everything it uses)
-        mujoco.mj_forward(self.model, self.data)
+        self._forward()
         data = self.data.sensordata
         return SensorData(frames.world_to_ned(data[self._gps_adr]), frames.flu_to_frd(data[self._dvl_adr]),
                           frames.flu_to_frd(data[self._gyro_adr]))
@@ -293,52 +291,100 @@ class MujocoPlant:
     # ----------------------------------------------------------------------------------------
     # stepping
     def step(self) -> None:
-        """Advance one physics step.
+        """Advance one physics step (see :meth:`advance`).
 
         Raises:
-            DivergenceError: a state became non-finite or MuJoCo reported a divergence.
+            DivergenceError: a state became non-finite.
         """
-        t = float(self.data.time)
-        if self._next_event < len(self._fault_events):  # a fault starts or ends on its nearest step
-            k, passed = round(t / self.dt), self._next_event
-            while self._next_event < len(self._fault_events) and self._fault_events[self._next_event] <= k:
-                self._next_event += 1
-            if self._next_event > passed:
-                self._apply_faults(k)
+        self.advance(1)
+
+    def advance(self, n_steps: int) -> None:
+        """Advance n physics steps: whole steps between input changes in one ``mj_step`` call each,
+        the steps that an input changes inside cut at the change (module docstring).
+
+        Args:
+            n_steps: physics steps (>= 0).
+
+        Raises:
+            DivergenceError: a state became non-finite (the time given is the end of the call in
+                which it did).
+        """
+        k0 = round(self.data.time / self.dt)
+        with installed():
+            for start, length in self._plan(n_steps):
+                self._run(k0, start, length)
+
+    def _plan(self, n_steps: int) -> list[tuple[float, float]]:
+        """The calls of an advance: (start, length) in steps from now, each either a whole number
+        of whole steps or a piece of one step, in order and covering [0, n_steps]."""
+        t0, dt = float(self.data.time), self.dt
+        cuts = [(e - t0) / dt for e in self._input_changes(t0, t0 + n_steps * dt)]
+        pieces, done = [], 0.0
+        for cut in sorted({round(c) if abs(c - round(c)) < SNAP_STEPS else c for c in cuts} | {float(n_steps)}):
+            if cut <= done:
+                continue
+            if done != math.floor(done):  # finish the step we are inside, or cut it again
+                end = min(cut, math.floor(done) + 1.0)
+                pieces.append((done, end - done))
+                done = end
+            whole = math.floor(cut) - done
+            if whole > 0:
+                pieces.append((done, float(whole)))
+                done += whole
+            if cut > done:
+                pieces.append((done, cut - done))
+                done = cut
+        return pieces
+
+    def _input_changes(self, t0_s: float, t1_s: float) -> list[float]:
+        """Times in (t0, t1) where an input MuJoCo cannot see changes: a delayed command, the
+        current's slope, a fault (on its step)."""
+        times = [t for line, _ in self._delay_groups for t in line.switch_times(t0_s, t1_s)]
+        times.extend(float(t) for t in self.current.breakpoints(t0_s, t1_s))
+        times.extend(k * self.dt for k in self._fault_events if t0_s < k * self.dt < t1_s)
+        return times
+
+    def _run(self, k0: int, start: float, length: float) -> None:
+        """One ``mj_step`` call: ``length`` whole steps, or one step of ``length`` times dt, from
+        ``start`` steps after step k0, with the inputs held at the piece's values."""
+        dt = self.dt
+        t_start = (k0 + start) * dt
+        t_mid = t_start + 0.5 * length * dt
+        self._sync_faults(math.floor(k0 + start + SNAP_STEPS))
         for line, ix in self._delay_groups:
-            self._ctrl[ix] = line.average(t, t + self.dt).reshape(-1, 2)
+            self._ctrl[ix] = line.output(t_mid).reshape(-1, 2)
         if self._any_stuck:
             self._ctrl[self._stuck] = self._stuck_value[self._stuck]
-        vc, _ = self.current.sample(t)
-        if self._thrust_exact:
-            force = self._f_buf[self._f_idx]
-            self._f_idx ^= 1
-            c = self._coeffs
-            applied_force_ned_kernel(self._pose, self._vel, float(vc[0]), float(vc[1]), c.added_mass,
-                                     c.lin_damping, c.quad_damping, c.axis_scale, force)
+        vc, vc_dot = self.current.sample(t_mid)
+        piece = self._registration.current
+        piece[0], piece[1:3], piece[3:5] = t_mid, vc, vc_dot
+        self.data.time = t_start
+        if length == math.floor(length):
+            mujoco.mj_step(self.model, self.data, int(length))
         else:
-            force = applied_force_ned(self._pose, self._vel, self._thrust_wrench(), vc, None, self._coeffs)
-        if self._f_prev is None:
-            self._qfrc[:] = force
-        else:
-            np.subtract(1.5 * force, 0.5 * self._f_prev, out=self._qfrc)
-        self._f_prev = force
-        if not self._still_current:
-            # V_c_dot is a known function of time: use its exact mean over the step, rotated at
-            # the step's midpoint heading, instead of extrapolating across its jumps.
-            psi_mid = self._pose[:, 2] + 0.5 * self.dt * self._vel[:, 2]
-            self._qfrc += current_accel_force_ned(
-                psi_mid, self.current.mean_accel(t, t + self.dt), self._coeffs)
-        mujoco.mj_step(self.model, self.data)
+            self.model.opt.timestep = length * dt
+            try:
+                mujoco.mj_step(self.model, self.data)
+            finally:
+                self.model.opt.timestep = dt
+        self.data.time = (k0 + start + length) * dt
         # scene.xml disables MuJoCo's auto-reset, so a non-finite state or force (an overflow
         # in the damping, say) stays visible here.
         if not np.isfinite(self._vel).all():
             self._diverged(self._vel, "non-finite velocity after the physics step")
 
-    def _thrust_wrench(self) -> np.ndarray:
-        f = self.thrust_n
-        return np.stack([f[:, 0] + f[:, 1], np.zeros(self._n), self._arm * (f[:, 0] - f[:, 1])],
-                        axis=1)
+    def _sync_faults(self, k: int) -> None:
+        """Apply the faults' starts and ends up to physics step k (each on its nearest step)."""
+        passed = self._next_event
+        while self._next_event < len(self._fault_events) and self._fault_events[self._next_event] <= k:
+            self._next_event += 1
+        if self._next_event > passed:
+            self._apply_faults(k)
+
+    def _forward(self) -> None:
+        """mj_forward with the hydrodynamic force (so qacc and qfrc_passive are the model's)."""
+        with installed():
+            mujoco.mj_forward(self.model, self.data)
 
     def _diverged(self, values: np.ndarray, detail: str) -> None:
         """Name the first vehicle whose (N, 3) values are not finite and stop."""
@@ -374,5 +420,4 @@ class MujocoPlant:
             t_end_s: end time [s].
         """
         n = int(math.floor((t_end_s - self.t_s) / self.dt + 0.5))
-        for _ in range(max(n, 0)):
-            self.step()
+        self.advance(max(n, 0))

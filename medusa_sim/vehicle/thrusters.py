@@ -164,11 +164,12 @@ class ThrusterFault:
 
 
 class DelayLine:
-    """Transport delay of a zero-order-held vector signal, read as averages over physics steps.
+    """Transport delay of a zero-order-held vector signal.
 
-    The signal u(t) is piecewise constant, changing at the times it is pushed. ``average(t0, t1)``
-    returns the mean of u(t - delay) over [t0, t1], so a delay that is not a multiple of the
-    physics step is honoured to second order by the linear lag that follows it.
+    The signal u(t) is piecewise constant, changing at the times it is pushed; the line's output
+    is u(t - delay). The plant reads the output's switch times within each control period and
+    steps MuJoCo exactly to them, so a delay that is not a multiple of the physics step costs
+    nothing in accuracy.
 
     Attributes:
         delay_s: the transport delay [s].
@@ -208,26 +209,30 @@ class DelayLine:
         self._times.append(float(t_s))
         self._values.append(np.array(value, dtype=float))
 
-    def average(self, t0_s: float, t1_s: float) -> np.ndarray:
-        """Mean of the delayed input over [t0, t1] (t0 non-decreasing between calls).
+    def output(self, t_s: float) -> np.ndarray:
+        """The delayed input u(t - delay) (t non-decreasing between calls; older input is
+        forgotten).
 
         Args:
-            t0_s: start of the window [s].
-            t1_s: end of the window [s] (> t0).
+            t_s: time [s].
 
         Returns:
-            The averaged delayed input.
+            The output vector (do not modify it).
         """
-        a, b = t0_s - self.delay_s, t1_s - self.delay_s
+        a = t_s - self.delay_s
         times, values = self._times, self._values
         while len(times) > 1 and times[1] <= a:
             del times[0], values[0]
-        if len(times) == 1 or times[1] >= b:
-            return values[0]
-        acc = np.zeros_like(values[0])
-        for k, start in enumerate(times):
-            if start >= b:
-                break
-            end = times[k + 1] if k + 1 < len(times) else math.inf
-            acc += values[k] * (min(end, b) - max(start, a))
-        return acc / (b - a)
+        return values[0]
+
+    def switch_times(self, t0_s: float, t1_s: float) -> list[float]:
+        """Times in (t0, t1) at which the output changes (the pushes, delayed).
+
+        Args:
+            t0_s: start [s].
+            t1_s: end [s].
+
+        Returns:
+            Sorted times [s].
+        """
+        return [t + self.delay_s for t in self._times[1:] if t0_s < t + self.delay_s < t1_s]

@@ -175,6 +175,5 @@ def track(profile: Profile, duration_s: float, current: Current | None = None,
         nu_r[k], pose[k], vel[k], thrust[k] = meas[0], plant.pose_ned[0], plant.vel_ned[0], plant.thrust_n[0]
         sat[k] = bool(np.any(np.abs(cmd) >= f_max - 1e-9))
         plant.command_thrust(cmd)
-        for _ in range(sub):
-            plant.step()
+        plant.advance(sub)
     return TrackingResult(rows["t"], rows["u"], rows["r"], rows["psi"], nu_r, pose, vel, thrust, sat)

@@ -1,0 +1,245 @@
+"""The hydrodynamic force as MuJoCo's passive-force callback, compiled: exact at every RK4 stage.
+
+MuJoCo calls ``mjcb_passive`` whenever it evaluates the forces, that is at each of the four
+stages of every RK4 step, with the stage's state and time in ``mjData``. A plant registers its
+``mjData`` here with pointers to what the force needs (the state, the thruster lag states and
+gains, its coefficient block and the current's linear piece); the callback adds
+:func:`medusa_sim.vehicle.hydro_kernel.add_hydro_force` to ``qfrc_passive``. MuJoCo's RK4 then
+integrates the whole model, hull, thruster lag and hydrodynamics, with no extrapolation, and
+``mj_step(model, data, nstep)`` runs many steps without returning to Python.
+
+Callbacks are global to the process, so three rules keep this correct next to other code:
+
+* the callback is installed only while a plant steps (:func:`installed`), and whatever callback
+  was there before is put back afterwards;
+* it dispatches on the address of the ``mjData`` it is called with: a data that no plant
+  registered (a plain model stepped by other code, in this thread or another) gets no force;
+* each registration owns a row of the table until its plant is released; several plants with
+  different vehicles in one process each find their own row.
+
+The table's address is compiled into the callback, so the callback is compiled once per process
+(about half a second, on the first plant); the force kernel it calls is cached on disk. Worker
+processes forked after that inherit both.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import threading
+import weakref
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import mujoco
+import numpy as np
+from numba import carray, cfunc, njit, types
+from numba.extending import intrinsic
+
+from medusa_sim.errors import ConfigError
+from medusa_sim.vehicle.hydro_kernel import COEFF_COLUMNS, add_hydro_force
+
+#: Rows of the registration table: plants alive at once in one process.
+CAPACITY = 256
+
+# Columns of a table row (int64 each; addresses as integers).
+DATA, N_VEHICLES, QPOS, QVEL, ACT, QFRC_PASSIVE, GAINPRM, GAIN_COLUMNS, COEFFS, CURRENT, TIME = range(11)
+ROW = 11
+
+#: The current's linear piece a registration points to: t_ref [s], V_c(t_ref) (2) [m/s],
+#: V_c_dot (2) [m/s^2]; the callback evaluates V_c(t) = V_c(t_ref) + V_c_dot (t - t_ref).
+CURRENT_FIELDS = 5
+
+_TABLE = np.zeros((CAPACITY, ROW), dtype=np.int64)
+_LOCK = threading.Lock()
+_CALLBACK: list = []  # the compiled callback and its ctypes pointer, made on first use
+
+
+@intrinsic
+def _float64_pointer(typingctx, address):  # pragma: no cover (compiled)
+    """An int64 address as a float64 pointer (for numba.carray)."""
+    sig = types.CPointer(types.float64)(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
+
+    return sig, codegen
+
+
+@intrinsic
+def _int64_pointer(typingctx, address):  # pragma: no cover (compiled)
+    """An int64 address as an int64 pointer (for numba.carray)."""
+    sig = types.CPointer(types.int64)(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int64)))
+
+    return sig, codegen
+
+
+@intrinsic
+def _address_of(typingctx, pointer):  # pragma: no cover (compiled)
+    """A void pointer's address as an int64."""
+    sig = types.int64(types.voidptr)
+
+    def codegen(context, builder, signature, args):
+        return builder.ptrtoint(args[0], context.get_value_type(types.int64))
+
+    return sig, codegen
+
+
+@njit(cache=True)
+def _apply(row):  # pragma: no cover (compiled)
+    """Add the hydrodynamic force of one registered plant to its qfrc_passive."""
+    n = row[N_VEHICLES]
+    pose = carray(_float64_pointer(row[QPOS]), (n, 3))
+    vel = carray(_float64_pointer(row[QVEL]), (n, 3))
+    act = carray(_float64_pointer(row[ACT]), (n, 2))
+    gainprm = carray(_float64_pointer(row[GAINPRM]), (2 * n, row[GAIN_COLUMNS]))
+    coeffs = carray(_float64_pointer(row[COEFFS]), (n, COEFF_COLUMNS))
+    current = carray(_float64_pointer(row[CURRENT]), (CURRENT_FIELDS,))
+    time = carray(_float64_pointer(row[TIME]), (1,))[0]
+    out = carray(_float64_pointer(row[QFRC_PASSIVE]), (n, 3))
+    elapsed = time - current[0]
+    vc = np.empty(2)
+    vc[0] = current[1] + current[3] * elapsed
+    vc[1] = current[2] + current[4] * elapsed
+    add_hydro_force(pose, vel, act, gainprm, vc, current[3:5], coeffs, out)
+
+
+def _compile(table_address: int):
+    """The callback, void(const mjModel*, mjData*), with the table's address built in."""
+
+    @cfunc(types.void(types.voidptr, types.voidptr))
+    def passive(model, data):  # pragma: no cover (compiled)
+        table = carray(_int64_pointer(table_address), (CAPACITY, ROW))
+        address = _address_of(data)
+        for slot in range(CAPACITY):
+            if table[slot, DATA] == address:
+                _apply(table[slot])
+                return
+
+    return passive
+
+
+def callback_pointer() -> ctypes._CFuncPtr:
+    """The compiled callback as a ctypes function pointer (compiled on the first call)."""
+    with _LOCK:
+        if not _CALLBACK:
+            compiled = _compile(_TABLE.ctypes.data)
+            pointer = ctypes.cast(compiled.address, ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p))
+            _CALLBACK.extend([compiled, pointer])
+        return _CALLBACK[1]
+
+
+def _time_offset() -> int:
+    """Byte offset of ``time`` in mjData, found by writing two sentinels into a scratch data and
+    reading them back from the struct's memory (the bindings expose the address, not the
+    layout); ``time`` lies before the ``qpos`` pointer, where the search stops."""
+    model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><body><freejoint/><geom size='1'/>"
+                                           "</body></worldbody></mujoco>")
+    data = mujoco.MjData(model)
+    qpos_address = data.qpos.ctypes.data
+    found = []
+    for sentinel in (1234.5678901234567, -8765.4321098765432):
+        data.time = sentinel
+        words = _words_before(data._address, qpos_address)
+        found.append({i for i, w in enumerate(words.view(np.float64)) if w == sentinel})
+    offsets = found[0] & found[1]
+    if len(offsets) != 1:
+        raise ConfigError(f"mujoco {mujoco.__version__}: cannot locate mjData.time for the passive callback")
+    return 8 * offsets.pop()
+
+
+def _words_before(struct_address: int, pointer_value: int, chunk_words: int = 64) -> np.ndarray:
+    """The struct's 8-byte words up to the first one equal to pointer_value."""
+    words = np.empty(0, dtype=np.int64)
+    while len(words) < 1 << 17:
+        more = np.frombuffer(ctypes.string_at(struct_address + 8 * len(words), 8 * chunk_words), dtype=np.int64)
+        hit = np.flatnonzero(more == pointer_value)
+        if hit.size:
+            return np.concatenate([words, more[:hit[0]]])
+        words = np.concatenate([words, more])
+    raise ConfigError(f"mujoco {mujoco.__version__}: mjData layout not recognised for the passive callback")
+
+
+_TIME_OFFSET: list[int] = []
+
+
+class Registration:
+    """One plant's row in the callback's table, held until released or garbage collected.
+
+    Attributes:
+        slot: the table row.
+        current: (CURRENT_FIELDS,) the current's linear piece the callback reads (write it in
+            place before each step).
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, coeffs: np.ndarray) -> None:
+        """Register a plant's data.
+
+        Args:
+            model: its model (the actuator gains are read from it).
+            data: its data; every degree of freedom is a vehicle's (x, y, psi), two actuators each.
+            coeffs: (N, COEFF_COLUMNS) block, C-contiguous; kept alive here.
+        """
+        n = model.nv // 3
+        if model.nv != 3 * n or model.nu != 2 * n or model.na != 2 * n or coeffs.shape != (n, COEFF_COLUMNS):
+            raise ConfigError("passive callback: expected 3 joints and 2 filtered thrusters per vehicle")
+        callback_pointer()
+        with _LOCK:
+            if not _TIME_OFFSET:
+                _TIME_OFFSET.append(_time_offset())
+            free = np.flatnonzero(_TABLE[:, DATA] == 0)
+            if not free.size:
+                raise ConfigError(f"more than {CAPACITY} MuJoCo plants alive in one process")
+            self.slot = int(free[0])
+            self._keep = (model, data, np.ascontiguousarray(coeffs))
+            self.current = np.zeros(CURRENT_FIELDS)
+            gainprm = model.actuator_gainprm
+            row = np.zeros(ROW, dtype=np.int64)
+            row[N_VEHICLES] = n
+            row[QPOS], row[QVEL] = data.qpos.ctypes.data, data.qvel.ctypes.data
+            row[ACT], row[QFRC_PASSIVE] = data.act.ctypes.data, data.qfrc_passive.ctypes.data
+            row[GAINPRM], row[GAIN_COLUMNS] = gainprm.ctypes.data, gainprm.shape[1]
+            row[COEFFS], row[CURRENT] = self._keep[2].ctypes.data, self.current.ctypes.data
+            row[TIME] = data._address + _TIME_OFFSET[0]
+            row[DATA] = data._address  # last: the row is live from here on
+            _TABLE[self.slot] = row
+        self._finalizer = weakref.finalize(self, _free_row, self.slot, data._address)
+
+    def release(self) -> None:
+        """Free the row (idempotent; also done when the registration is garbage collected)."""
+        self._finalizer()
+        self.slot = -1
+
+
+def _free_row(slot: int, data_address: int) -> None:
+    with _LOCK:
+        if _TABLE[slot, DATA] == data_address:
+            _TABLE[slot] = 0
+
+
+_USERS = [0, None]  # plants stepping now (all threads), and the callback that was there before
+
+
+@contextmanager
+def installed() -> Iterator[None]:
+    """MuJoCo's passive callback set to the compiled one for the duration, then restored.
+
+    Reference-counted over threads: the first plant to start stepping saves the callback that
+    was there and installs this one; the last to finish puts the saved one back.
+    """
+    pointer = callback_pointer()
+    with _LOCK:
+        if _USERS[0] == 0:
+            _USERS[1] = mujoco.get_mjcb_passive()
+            mujoco.set_mjcb_passive(pointer)
+        _USERS[0] += 1
+    try:
+        yield
+    finally:
+        with _LOCK:
+            _USERS[0] -= 1
+            if _USERS[0] == 0:
+                mujoco.set_mjcb_passive(_USERS[1])
+                _USERS[1] = None
