@@ -200,9 +200,7 @@ def _validate(args: argparse.Namespace) -> None:
 
 
 def _sweep(args: argparse.Namespace) -> None:
-    from medusa_sim.output.sweep import Param, grid_scenarios, parse_param, sweep
-    from medusa_sim.sim.config import from_table, read_table
-    from medusa_sim.sim.scenarios import get
+    from medusa_sim.output.sweep import Param, parse_param, sweep
 
     params = [parse_param(p) for p in args.param]
     if args.current_speeds is not None:
@@ -214,6 +212,18 @@ def _sweep(args: argparse.Namespace) -> None:
         raise ConfigError("sweep: give at least one --param NAME=V1,V2,... (or --current-speeds / "
                           "--current-directions)")
     _no_clash(args, params)
+    tasks = _grid(args, params)
+    for p in sweep(tasks, params, args.out, args.mode, args.jobs, title=f"{args.scenario} ({args.mode})",
+                   polar_metric=args.metric):
+        print(f"wrote {p}")
+
+
+def _grid(args: argparse.Namespace, params) -> list:
+    """A sweep's or campaign's grid points, each scenario built (and checked) with the overrides."""
+    from medusa_sim.output.sweep import grid_scenarios
+    from medusa_sim.sim.config import from_table, read_table
+    from medusa_sim.sim.scenarios import get
+
     if args.scenario.endswith(".toml"):
         table, where = read_table(args.scenario), args.scenario
     else:
@@ -227,10 +237,45 @@ def _sweep(args: argparse.Namespace) -> None:
         given = {} if args.current_direction is None else {"direction_deg": args.current_direction}
         table = {**table, "current": {**current, **table.get("current", {}), **given}}
     with_current = not any(p.name.startswith("current.") for p in params)  # else the grid carries them
-    tasks = grid_scenarios(table, params, where, finish=lambda sc: _overrides(args, sc, with_current))
-    for p in sweep(tasks, params, args.out, args.mode, args.jobs, title=f"{args.scenario} ({args.mode})",
-                   polar_metric=args.metric):
+    return grid_scenarios(table, params, where, finish=lambda sc: _overrides(args, sc, with_current))
+
+
+#: The override options a campaign's definition records (what --resume compares).
+OVERRIDE_OPTIONS = ("duration", "current_speed", "current_direction", "current_model", "loss", "delay",
+                    "range_std", "dvl_std", "gps_std", "pf_law", "profile", "pf_feedback",
+                    "latency_compensation", "vehicle", "fault")
+
+
+def _campaign(args: argparse.Namespace) -> int:
+    from medusa_sim.output.campaign import Campaign, execute, parse_seeds
+    from medusa_sim.output.sweep import parse_param
+    from medusa_sim.sim.progress import Progress
+
+    params = [parse_param(p) for p in args.param]
+    seeds = parse_seeds(args.seeds)
+    if args.seed is not None or any(p.name == "seed" for p in params):
+        raise ConfigError("campaign: seeds are given with --seeds A:B (seeds A to B-1), not --seed or --param seed")
+    if args.timeout is not None and not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise ConfigError(f"--timeout {args.timeout}: expected a number of seconds > 0")
+    _no_clash(args, params)
+    options = {k: getattr(args, k) for k in OVERRIDE_OPTIONS if getattr(args, k) not in (None, [])}
+    campaign = Campaign(args.scenario, args.mode, {p.name: list(p.values) for p in params}, seeds, options,
+                        args.timeout, _grid(args, params))
+    with Progress(campaign.size, f"campaign {args.scenario} ({args.mode})", "runs") as bar:
+        rows, paths = execute(campaign, args.out, executor=args.executor, jobs=args.jobs, address=args.address,
+                              resume=args.resume, progress=bar)
+    failed = [r for r in rows if r["status"] != "ok"]
+    verdicts: dict[str, int] = {}
+    for r in rows:
+        verdicts[r["verdict"] or r["status"]] = verdicts.get(r["verdict"] or r["status"], 0) + 1
+    wall = sum(r["wall_s"] for r in rows)
+    print(f"campaign {args.scenario} ({args.mode}): {len(rows)} of {campaign.size} runs, {len(failed)} failed; "
+          f"{', '.join(f'{k} {v}' for k, v in sorted(verdicts.items()))}; {wall / max(len(rows), 1):.2f} s a run")
+    for r in failed[:5]:
+        print(f"  failed: point {r['point']} {r['key']}: {r['error']}")
+    for p in paths:
         print(f"wrote {p}")
+    return 1 if failed else 0
 
 
 #: Command-line overrides and the scenario-file keys they set: a sweep may not vary what an
@@ -358,6 +403,27 @@ def _parser() -> argparse.ArgumentParser:
     swp.add_argument("--jobs", type=int, default=2, help="worker processes (at most one per grid point)")
     swp.add_argument("--out", required=True)
     _add_overrides(swp)
+    cmp = sub.add_parser("campaign", parents=[quiet], help="many runs over parameters and seeds, on the local "
+                         "cores or a Ray cluster, streamed to Parquet")
+    cmp.add_argument("scenario", help="registry name or scenario .toml file")
+    cmp.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...",
+                     help="a scenario-file key and its values, as sweep's (repeat for a grid)")
+    cmp.add_argument("--seeds", default="0:1", metavar="A:B",
+                     help="seeds A to B-1 for every grid point (or a list S1,S2,...; default 0:1)")
+    cmp.add_argument("--mode", choices=("kinematic", "dynamic"), default="dynamic")
+    cmp.add_argument("--executor", choices=("local", "ray"), default="local",
+                     help="local: a process pool on this machine; ray: Ray tasks (pip install -e '.[cluster]')")
+    cmp.add_argument("--jobs", type=int, default=None,
+                     help="local worker processes, or the CPUs of a local Ray cluster (default: all cores)")
+    cmp.add_argument("--address", default=None, help="an existing Ray cluster (e.g. ray://head:10001 or auto); "
+                     "default: start a local one")
+    cmp.add_argument("--timeout", type=float, default=None, metavar="S",
+                     help="wall-time limit of one run; a run past it is a row with status timeout")
+    cmp.add_argument("--resume", action="store_true", help="finish the campaign in --out: run only the points "
+                     "it has no row for")
+    cmp.add_argument("--out", required=True, help="campaign folder (campaign.json, runs/, campaign.parquet, "
+                     "campaign.md, campaign.png)")
+    _add_overrides(cmp)
     exc = sub.add_parser("excite", parents=[quiet], help="write a thruster command sequence that excites every "
                          "hydrodynamic parameter (for identify)")
     exc.add_argument("--out", required=True, help="command CSV to write (replay's input format)")
@@ -485,7 +551,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     progress.QUIET = args.quiet
     try:
         status = {"replay": _replay, "run": _run, "validate": _validate, "sweep": _sweep,
-                  "video": _video, "excite": _excite, "identify": _identify}[args.command](args)
+                  "campaign": _campaign, "video": _video, "excite": _excite, "identify": _identify}[args.command](args)
     except MedusaSimError as exc:
         print(f"medusa-sim: error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line
         return 2

@@ -1,0 +1,398 @@
+"""Campaigns: a parameter grid times a range of seeds, thousands of runs, on the local cores or Ray.
+
+A campaign's points are a sweep's grid (``--param NAME=V1,V2,...``, the keys of a scenario file;
+:mod:`medusa_sim.output.sweep`) times its seeds (``--seeds A:B``: seeds A to B-1), each run with
+the command line's overrides (duration, current, loss, delay, faults, ...). Every grid point's
+scenario is built, and so checked, before anything runs; a seed only changes the draws.
+
+Each point runs in a worker (:func:`run_point`): a local process pool by default, or Ray tasks on
+a cluster (``executor="ray"``). A point that raises, or that runs past its timeout, is a row
+with its error. Rows stream to ``DIR/runs/part-NNNNN.parquet`` as they finish (a part every
+:data:`FLUSH_S` seconds or :data:`FLUSH_ROWS` rows, each written to a temporary name and renamed,
+so a part is whole or absent), so a campaign that is interrupted or killed keeps what it
+finished, and ``resume`` runs only the points without a row. The definition is in
+``DIR/campaign.json``; resuming checks that it is the same campaign.
+
+When the campaign ends (or is interrupted), ``DIR/campaign.parquet`` holds every row in point
+order, and ``campaign.md`` / ``campaign.png`` summarise it (:mod:`medusa_sim.output.campaign_report`).
+
+One row per run: ``point`` (its index in grid order), ``key`` (its parameters and seed as JSON),
+``param.NAME`` per parameter, ``seed``, ``status`` (ok, failed, timeout), ``error``, ``verdict``
+(the worst vehicle's), ``wall_s``, the worst vehicle's, network's and filter's headline figures
+(:data:`HEADLINES`), and every metric of ``metrics.json`` flattened to dotted names
+(``vehicles.auv0.cross_track_rms_last_quarter_m``); lists are JSON text. Everything but
+``wall_s``, ``run.wall_s`` and ``run.realtime_factor`` (:data:`WALL_CLOCK_COLUMNS`) depends only
+on the point, never on the executor or the order in which points finish.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+import traceback
+from collections.abc import Iterable, Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from medusa_sim.errors import ConfigError, MedusaSimError
+from medusa_sim.sim.scenario import Scenario
+
+#: A part file is written at least this often while runs finish [s] ...
+FLUSH_S = 5.0
+#: ... or when this many rows wait.
+FLUSH_ROWS = 64
+#: Columns that measure the machine, not the run (they differ between executors and repeats).
+WALL_CLOCK_COLUMNS = ("wall_s", "run.wall_s", "run.realtime_factor")
+#: Headline figures of a row: the worst vehicle's cross-track RMS, the worst network's
+#: coordination error and the worst filter's mean position error over the last half.
+HEADLINES = {
+    "cross_track_rms_last_quarter_m": ("vehicles", "cross_track_rms_last_quarter_m"),
+    "coordination_error_final": ("networks", "coordination_error_final"),
+    "filter_error_mean_last_half_m": ("filters", "position_error_mean_last_half_m"),
+}
+EXECUTORS = ("local", "ray")
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """What a campaign runs: its definition (``campaign.json``) and its points' scenarios.
+
+    Attributes:
+        scenario: the registry name or scenario file it started from.
+        mode: "kinematic" or "dynamic".
+        params: {name: values} of the grid, in grid order (the first varies slowest).
+        seeds: the seeds, in order (every grid point runs each).
+        options: the command line's overrides, as given (part of the definition).
+        timeout_s: a run's wall-time limit [s] (None: none).
+        grid: [(parameter values, scenario)] from :func:`medusa_sim.output.sweep.grid_scenarios`.
+    """
+
+    scenario: str
+    mode: str
+    params: dict[str, list[Any]]
+    seeds: list[int]
+    options: dict[str, Any] = field(default_factory=dict)
+    timeout_s: float | None = None
+    grid: list[tuple[dict, Scenario]] = field(default_factory=list, repr=False, compare=False)
+
+    @property
+    def definition(self) -> dict[str, Any]:
+        """The JSON-able definition (what ``resume`` compares)."""
+        d = asdict(self)
+        d.pop("grid")
+        return d
+
+    def points(self) -> Iterator[tuple[int, str, dict, int, Scenario]]:
+        """(index, key, parameter values, seed, scenario) of every point, in grid order."""
+        index = 0
+        for values, scenario in self.grid:
+            for seed in self.seeds:
+                key = json.dumps({**values, "seed": seed}, sort_keys=True)
+                yield index, key, values, seed, scenario
+                index += 1
+
+    @property
+    def size(self) -> int:
+        """Number of points."""
+        return len(self.grid) * len(self.seeds)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``A:B`` -> seeds A to B-1; ``S`` -> [S]; ``A,B,C`` -> those.
+
+    Raises:
+        ConfigError: not that form, a negative seed or an empty range.
+    """
+    try:
+        if ":" in text:
+            start, _, stop = text.partition(":")
+            seeds = list(range(int(start), int(stop)))
+        else:
+            seeds = [int(s) for s in text.split(",")]
+    except ValueError:
+        raise ConfigError(f"--seeds {text!r}: expected A:B (seeds A to B-1), e.g. 0:100, or a list 1,5,9") from None
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"--seeds {text!r}: need at least one seed, all >= 0 and distinct")
+    return seeds
+
+
+class PointTimeoutError(MedusaSimError):
+    """A run went past its campaign's timeout."""
+
+
+class _Deadline:
+    """A progress hook (``update(t_s)``, called every control step) that stops a run at a wall time."""
+
+    def __init__(self, timeout_s: float | None) -> None:
+        self.timeout_s = timeout_s
+        self.end = math.inf if timeout_s is None else time.perf_counter() + timeout_s
+
+    def update(self, t_s: float) -> None:
+        if time.perf_counter() > self.end:
+            raise PointTimeoutError(f"run stopped at t = {t_s:.1f} s: past the campaign's {self.timeout_s:g} s timeout")
+
+
+def flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
+    """Nested metrics as dotted names; lists as JSON text (a Parquet cell holds a scalar)."""
+    out: dict[str, Any] = {}
+    for k, v in tree.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out |= flatten(v, name + ".")
+        elif isinstance(v, (list, tuple)):
+            out[name] = json.dumps(v)
+        else:
+            out[name] = v
+    return out
+
+
+def _headlines(metrics: dict) -> dict[str, float | None]:
+    """The worst figure of each kind over the vehicles, networks and filters that have it."""
+    out = {}
+    for name, (group, key) in HEADLINES.items():
+        values = [v[key] for v in metrics.get(group, {}).values() if v.get(key) is not None]
+        out[name] = max(values) if values else None
+    return out
+
+
+def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None]) -> dict[str, Any]:
+    """Run one point and return its row (never raises for the run's own failure).
+
+    Args:
+        task: (index, key, parameter values, seed, scenario, mode, timeout [s] or None).
+
+    Returns:
+        The row (module docstring).
+    """
+    from medusa_sim.output.metrics import compute
+    from medusa_sim.output.sweep import _worst
+    from medusa_sim.sim.config import apply_overrides
+    from medusa_sim.sim.scenario import simulate
+
+    index, key, values, seed, scenario, mode, timeout_s = task
+    row: dict[str, Any] = {"point": index, "key": key, **{f"param.{k}": _cell(v) for k, v in values.items()},
+                           "seed": seed, "status": "ok", "error": None, "verdict": None}
+    wall = time.perf_counter()
+    try:
+        metrics = compute(simulate(apply_overrides(scenario, seed=seed), mode, progress=_Deadline(timeout_s)))
+    except PointTimeoutError as exc:
+        row |= {"status": "timeout", "error": str(exc)}
+    except Exception as exc:  # a failed run is a row with its reason, not a lost campaign
+        row |= {"status": "failed", "error": f"{type(exc).__name__}: {exc}",
+                "trace": traceback.format_exc(limit=4)}
+    else:
+        row["verdict"] = _worst([v["verdict"] for v in metrics["vehicles"].values()])
+        row |= _headlines(metrics) | flatten(metrics)
+    row["wall_s"] = time.perf_counter() - wall
+    return row
+
+
+def _cell(value: Any) -> Any:
+    """A parameter value as a Parquet cell (arrays and tables as JSON text)."""
+    return json.dumps(value) if isinstance(value, (list, dict)) else value
+
+
+# ----------------------------------------------------------------------------------------------
+# the results folder
+def runs_folder(out_dir: Path) -> Path:
+    """Where the part files are."""
+    return out_dir / "runs"
+
+
+def read_rows(out_dir: Path) -> list[dict[str, Any]]:
+    """Every row the part files hold (in no particular order)."""
+    import pyarrow.parquet as pq
+
+    rows = []
+    for part in sorted(runs_folder(out_dir).glob("part-*.parquet")):
+        rows.extend(pq.read_table(part).to_pylist())
+    return rows
+
+
+class PartWriter:
+    """Buffers finished rows and writes them as numbered Parquet parts (each whole or absent)."""
+
+    def __init__(self, out_dir: Path) -> None:
+        self.folder = runs_folder(out_dir)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        taken = [int(p.stem.split("-")[1]) for p in self.folder.glob("part-*.parquet")]
+        self.next = max(taken, default=-1) + 1
+        self.buffer: list[dict[str, Any]] = []
+        self.last = time.monotonic()
+
+    def add(self, row: dict[str, Any]) -> None:
+        """Keep a row; write a part when enough wait or enough time passed."""
+        self.buffer.append(row)
+        if len(self.buffer) >= FLUSH_ROWS or time.monotonic() - self.last >= FLUSH_S:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write what waits as one part (temporary name, then rename)."""
+        import pyarrow.parquet as pq
+
+        self.last = time.monotonic()
+        if not self.buffer:
+            return
+        path = self.folder / f"part-{self.next:05d}.parquet"
+        tmp = path.with_suffix(".tmp")
+        pq.write_table(_arrow(self.buffer), tmp)
+        os.replace(tmp, path)
+        self.next += 1
+        self.buffer = []
+
+
+def write_table(rows: list[dict[str, Any]], path: Path) -> None:
+    """All rows as one Parquet table in point order (columns: the union over the rows)."""
+    import pyarrow.parquet as pq
+
+    tmp = path.with_suffix(".tmp")
+    pq.write_table(_arrow(sorted(rows, key=lambda r: r["point"])), tmp)
+    os.replace(tmp, path)
+
+
+def _arrow(rows: list[dict[str, Any]]):
+    """Rows as an Arrow table whose columns are the union of their keys (a failed run's row
+    lacks the metrics; pyarrow would take the first row's keys as the schema)."""
+    import pyarrow as pa
+
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    return pa.Table.from_pylist([{c: r.get(c) for c in columns} for r in rows])
+
+
+def prepare_folder(campaign: Campaign, out_dir: str | os.PathLike, resume: bool) -> tuple[Path, set[str]]:
+    """Check the output folder and return it with the keys of the points already finished.
+
+    Raises:
+        ConfigError: a new campaign into a folder that holds files, a resume of a folder that
+            holds no campaign, or of a different one (naming what differs).
+    """
+    out = Path(out_dir)
+    definition_file = out / "campaign.json"
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: is a file, not a folder")
+    if not resume:
+        if out.exists() and any(out.iterdir()):
+            what = "a campaign; add --resume to finish it" if definition_file.exists() else "files"
+            raise ConfigError(f"--out {out}: already holds {what} (or choose an empty folder)")
+        out.mkdir(parents=True, exist_ok=True)
+        tmp = definition_file.with_suffix(".tmp")
+        tmp.write_text(json.dumps(campaign.definition, indent=2, default=str) + "\n")
+        os.replace(tmp, definition_file)
+        return out, set()
+    if not definition_file.exists():
+        raise ConfigError(f"--resume: {out} holds no campaign (no campaign.json)")
+    saved = json.loads(definition_file.read_text())
+    current = json.loads(json.dumps(campaign.definition, default=str))
+    differ = sorted(k for k in set(saved) | set(current) if saved.get(k) != current.get(k))
+    if differ:
+        raise ConfigError(f"--resume: {out} holds a different campaign ({', '.join(differ)} differ: "
+                          f"{', '.join(f'{k}={saved.get(k)!r}' for k in differ)})")
+    return out, {r["key"] for r in read_rows(out)}
+
+
+# ----------------------------------------------------------------------------------------------
+# executors
+def _local(tasks: list[tuple], jobs: int) -> Iterator[dict[str, Any]]:
+    """Rows as they finish, from a pool of ``jobs`` processes (in this process for one job)."""
+    if jobs <= 1:
+        for t in tasks:
+            yield run_point(t)
+        return
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)))
+    try:
+        futures = [pool.submit(run_point, t) for t in tasks]
+        for f in as_completed(futures):
+            yield f.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _ray(tasks: list[tuple], jobs: int, address: str | None) -> Iterator[dict[str, Any]]:
+    """Rows as they finish, from Ray tasks (at most twice the cluster's CPUs in flight)."""
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError("--executor ray: Ray is not installed (pip install -e '.[cluster]')") from None
+    started = not ray.is_initialized()
+    if started:
+        if address is None:
+            ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    pending: list = []
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_point)
+        in_flight = max(2 * int(ray.cluster_resources().get("CPU", jobs)), 1)
+        queue = list(reversed(tasks))
+        while queue or pending:
+            while queue and len(pending) < in_flight:
+                pending.append(remote.remote(queue.pop()))
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                yield ray.get(ref)
+    finally:
+        for ref in pending:  # interrupted: stop what still runs
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
+
+
+def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "local", jobs: int | None = None,
+            address: str | None = None, resume: bool = False, progress=None) -> tuple[list[dict[str, Any]], list[Path]]:
+    """Run the points without a row, streaming rows to the folder; then write the table and summary.
+
+    Args:
+        campaign: what to run.
+        out_dir: the campaign's folder.
+        executor: "local" (a process pool) or "ray".
+        jobs: local worker processes, or the CPUs of a local Ray cluster (default: this machine's).
+        address: an existing Ray cluster's address (None: start a local one).
+        resume: continue the campaign in out_dir.
+        progress: a bar (``update(n)``, ``step()``) over the points, or None.
+
+    Returns:
+        (every row in point order, the files written: campaign.parquet, campaign.md, campaign.png).
+
+    Raises:
+        ConfigError: a bad executor or jobs, or the folder checks of :func:`prepare_folder`.
+        KeyboardInterrupt: after the finished rows are written (table and summary included).
+    """
+    if executor not in EXECUTORS:
+        raise ConfigError(f"--executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
+    if jobs is None:
+        jobs = os.cpu_count() or 1
+    if jobs < 1:
+        raise ConfigError(f"--jobs {jobs}: need at least 1")
+    out, finished = prepare_folder(campaign, out_dir, resume)
+    tasks = [(i, key, values, seed, sc, campaign.mode, campaign.timeout_s)
+             for i, key, values, seed, sc in campaign.points() if key not in finished]
+    writer = PartWriter(out)
+    if progress is not None:
+        progress.update(campaign.size - len(tasks))
+    source: Iterable[dict[str, Any]] = ([] if not tasks else _local(tasks, jobs) if executor == "local"
+                                        else _ray(tasks, jobs, address))
+    try:
+        for row in source:
+            writer.add(row)
+            if progress is not None:
+                progress.step()
+    finally:
+        writer.flush()
+        rows = read_rows(out)
+        paths = _summarise(campaign, rows, out)
+    return sorted(rows, key=lambda r: r["point"]), paths
+
+
+def _summarise(campaign: Campaign, rows: list[dict[str, Any]], out: Path) -> list[Path]:
+    from medusa_sim.output.campaign_report import write_summary
+
+    if not rows:
+        return []
+    table = out / "campaign.parquet"
+    write_table(rows, table)
+    return [table, *write_summary(campaign, rows, out)]
