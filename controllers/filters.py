@@ -13,13 +13,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import StrEnum
+from functools import cache
+from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
-from filterpy.kalman import update as kalman_update
-from scipy.stats import chi2
 
 from controllers.errors import ConfigError
+
+if TYPE_CHECKING:
+    from filterpy.kalman import KalmanFilter
 
 #: State size of both filters: (x, y, v_x, v_y) for the EKF, (x, y, v_c,x, v_c,y) for the CKF.
 STATE_DIM = 4
@@ -65,6 +68,30 @@ def check_covariance(name: str, cov: np.ndarray, size: int) -> np.ndarray:
     return c
 
 
+def _kalman() -> ModuleType:
+    """filterpy.kalman, imported when a filter is first made or corrected: it pulls in
+    scipy.stats (about half a second), which runs without filters never need."""
+    import filterpy.kalman
+
+    return filterpy.kalman
+
+
+@cache
+def chi2_quantile(probability: float, dof: int) -> float:
+    """The chi-square distribution's quantile (scipy.stats, imported on the first gate).
+
+    Args:
+        probability: in (0, 1).
+        dof: degrees of freedom.
+
+    Returns:
+        The value a chi-square variable stays below with that probability.
+    """
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(probability, dof))
+
+
 class _FilterState:
     """The estimate and covariance of a filterpy filter held in ``self.kf``.
 
@@ -77,7 +104,7 @@ class _FilterState:
     def _correct(self, z: np.ndarray, r: np.ndarray, h: np.ndarray) -> None:
         """Linear Kalman update with measurement z (M, 1), noise R and matrix H (filterpy's
         functional update: K = P H^T S^-1, Joseph-form P), in place."""
-        x, p = kalman_update(self.kf.x, self.kf.P, z, r, h)
+        x, p = _kalman().update(self.kf.x, self.kf.P, z, r, h)
         self.kf.x[...] = x
         self.kf.P[...] = p
 
@@ -159,7 +186,7 @@ class EKFGuard:
         """The NIS gate of a set of n ranges (inf without a gate)."""
         if not self.gate:
             return math.inf
-        return float(chi2.ppf(self.gate_probability, n_ranges))
+        return chi2_quantile(self.gate_probability, n_ranges)
 
 
 def range_model(p_xy: np.ndarray, trackers_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -284,7 +311,7 @@ class RangeEKF(_FilterState):
         """
         if not (math.isfinite(dt) and dt > 0):
             raise ConfigError(f"ekf: dt = {dt} must be > 0")
-        self.kf = ExtendedKalmanFilter(dim_x=STATE_DIM, dim_z=1)
+        self.kf = _kalman().ExtendedKalmanFilter(dim_x=STATE_DIM, dim_z=1)
         self.kf.x = np.asarray(x0, dtype=float).reshape(4, 1).copy()
         self.kf.F = np.block([[np.eye(2), dt * np.eye(2)], [np.zeros((2, 2)), np.eye(2)]])
         self.kf.Q = check_covariance("ekf.Q", q, 4)
@@ -338,7 +365,7 @@ class RangeEKF(_FilterState):
         if nis_m > gate or self.mirror_llr < -limit:  # the ranges rule the mirror out
             self.mirror = None
             return False
-        x, p = kalman_update(x, p, innov + hm @ x, r, hm)
+        x, p = _kalman().update(x, p, innov + hm @ x, r, hm)
         if nis <= gate and self.mirror_llr <= limit:
             self.mirror = (x, p)
             return False
@@ -490,7 +517,7 @@ class ComplementaryKF(_FilterState):
             raise ConfigError(f"ckf: dt = {dt} must be > 0")
         a = np.block([[np.zeros((2, 2)), np.eye(2)], [np.zeros((2, 2)), np.zeros((2, 2))]])
         b = np.vstack([np.eye(2), np.zeros((2, 2))])
-        self.kf = KalmanFilter(dim_x=STATE_DIM, dim_z=2, dim_u=2)
+        self.kf = _kalman().KalmanFilter(dim_x=STATE_DIM, dim_z=2, dim_u=2)
         self.kf.x = np.asarray(x0, dtype=float).reshape(4, 1).copy()
         self.kf.F = np.eye(4) + dt * a
         self.kf.B = dt * b
@@ -579,7 +606,7 @@ class FilterBank:
         self.filters = list(filters)
         kf0 = self.filters[0].kf
         self.F, self.Q = kf0.F, kf0.Q
-        self.B = kf0.B if isinstance(kf0, KalmanFilter) else None
+        self.B = kf0.B if isinstance(kf0, _kalman().KalmanFilter) else None
         for f in self.filters:
             if not (np.array_equal(f.kf.F, self.F) and np.array_equal(f.kf.Q, self.Q)):
                 raise ConfigError("filter bank: the filters must share F and Q")

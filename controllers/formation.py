@@ -15,7 +15,6 @@ from enum import StrEnum
 from typing import NamedTuple
 
 import numpy as np
-from scipy.stats import chi2
 
 from controllers.cmfc import VirtualCircle, elected_target_speed, scpf_speed, tracker_speed
 from controllers.cpf import ContinuousCPF, CPFParams, Graph
@@ -29,6 +28,7 @@ from controllers.filters import (
     FilterBank,
     RangeEKF,
     check_covariance,
+    chi2_quantile,
     white_acceleration_q,
 )
 from controllers.interface import Commands, Measurements, Role, Steering, VehicleInfo
@@ -484,7 +484,7 @@ class FormationController:
                      for i in range(na)]
         self.fix_every = self.setup.period_steps(f.fix_period_s, "fix_period_s", self.dt)
         p_gate = f.ckf_fix_gate_probability
-        self.fix_gate = math.inf if p_gate is None else float(chi2.ppf(p_gate, 2))
+        self.fix_gate = math.inf if p_gate is None else chi2_quantile(p_gate, 2)
         if f.ckf:
             if f.dvl_variance_m2ps2 is None:
                 raise ConfigError(f"{self.setup.name}: filters.dvl_variance_m2ps2 is not set (the "

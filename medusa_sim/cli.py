@@ -13,10 +13,8 @@ import numpy as np
 
 from medusa_sim.errors import ConfigError, Interrupted, MedusaSimError, require_finite
 from medusa_sim.identify.excite import DEFAULT_DURATION_S
-from medusa_sim.identify.run import IdentifyOptions
+from medusa_sim.identify.options import IdentifyOptions
 from medusa_sim.vehicle.currents import ConstantCurrent
-from medusa_sim.vehicle.replay import check_output_file, read_commands, replay, write_trajectory
-from medusa_sim.vehicle.scene import VehicleSpec
 from medusa_sim.vehicle.vehicle_file import read_vehicle
 
 #: The --fault option's syntax.
@@ -456,6 +454,9 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _replay(args: argparse.Namespace) -> None:
+    from medusa_sim.vehicle.replay import check_output_file, read_commands, replay, write_trajectory
+    from medusa_sim.vehicle.scene import VehicleSpec
+
     check_output_file(args.out)
     _finite(args, ("current_speed", "current_direction"))  # ConstantCurrent refuses a negative speed
     commands = read_commands(args.commands)
@@ -481,6 +482,7 @@ def _replay(args: argparse.Namespace) -> None:
 def _excite(args: argparse.Namespace) -> None:
     from medusa_sim.identify.excite import as_percent, excite
     from medusa_sim.output.outputs import staged_folder
+    from medusa_sim.vehicle.replay import check_output_file
 
     path = check_output_file(args.out)
     _finite(args, ("duration",))

@@ -13,7 +13,7 @@ from controllers.interface import Commands
 from medusa_sim.output.metrics import compute
 from medusa_sim.output.verdict import CONVERGED_M, classify
 from medusa_sim.sim.config import apply_overrides
-from medusa_sim.sim.dynamic import PFFeedback
+from medusa_sim.sim.dynamic_setup import PFFeedback
 from medusa_sim.sim.margins import SPEC_FORM, frequency_margins, scenario_margins
 from medusa_sim.sim.scenario import simulate
 from medusa_sim.sim.scenarios import get
@@ -157,7 +157,7 @@ def test_pose_predictor_matches_the_hull_on_a_step():
     and 0.2 deg of where the hull is 0.5 s later (the control grid's nearest instant); a predictor
     without the references (the hull's present yaw rate held) is 0.9 deg off, so the references
     are what it uses."""
-    from medusa_sim.sim.dynamic import DynamicSetup
+    from medusa_sim.sim.dynamic_setup import DynamicSetup
 
     sc = get("pf_line").with_overrides(duration_s=30.0)
     sc = replace(sc, dynamics=DynamicSetup(pf_feedback="heading", latency_compensation=True))

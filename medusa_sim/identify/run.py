@@ -18,18 +18,14 @@ import numpy as np
 from medusa_sim.errors import ConfigError
 from medusa_sim.identify.fit import SOLVES, FitOptions, FitResult, fit, simulate, start_state
 from medusa_sim.identify.logs import VehicleLog, median_step, nodes, pieces, read_log
+from medusa_sim.identify.options import IdentifyOptions
 from medusa_sim.identify.thruster import ThrusterFit, fit_thruster, with_model_impulse
 from medusa_sim.sim.progress import Progress
 from medusa_sim.vehicle.params import HydroParams, RigidBody
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
-from medusa_sim.vehicle.vehicle_file import VehicleFile
 
-#: Default held-out stretch at the end of the last log [s].
-DEFAULT_HOLDOUT_S = 60.0
 #: The held-out stretch's start is fitted on its first seconds [s] (the identified model fixed).
 HOLDOUT_START_S = 5.0
-#: A held-out position RMS above this is a bad fit [m] (the model cannot explain the logs).
-BAD_FIT_HOLDOUT_RMS_M = 1.0
 #: |r| below this is running straight [rad/s].
 STRAIGHT_RADPS = 0.05
 #: A held-out stretch with this much straight running above the directional-stability limit
@@ -37,28 +33,6 @@ STRAIGHT_RADPS = 0.05
 UNSTABLE_STRAIGHT_S = 10.0
 #: Least fitted log left after the hold-out [s].
 MIN_FIT_S = 30.0
-
-
-@dataclass(frozen=True)
-class IdentifyOptions:
-    """What ``identify`` does.
-
-    Attributes:
-        fit_current: estimate a constant current (else ``current_ned`` is assumed).
-        current_ned: the assumed current, NED [m/s].
-        holdout_s: held-out stretch at the end of the last log [s] (0: none).
-        period_s: the fit's sample period [s].
-        prior: the vehicle file whose rigid body is used and whose derivatives start the fit
-            and stand where the logs do not identify them (None: MEDUSA's).
-        bad_fit_rms_m: the held-out position RMS above which the fit is bad [m].
-    """
-
-    fit_current: bool = False
-    current_ned: tuple[float, float] = (0.0, 0.0)
-    holdout_s: float = DEFAULT_HOLDOUT_S
-    period_s: float = 0.1
-    prior: VehicleFile | None = None
-    bad_fit_rms_m: float = BAD_FIT_HOLDOUT_RMS_M
 
 
 @dataclass(frozen=True)

@@ -34,9 +34,8 @@ from medusa_sim.output.colours import NETWORK_COLOURS, unit_rgb, vehicle_colour
 from medusa_sim.output.metrics import compute, cross_track_series, filter_errors, network_coordination
 from medusa_sim.output.outputs import check_writable, staged_folder, write_files
 from medusa_sim.output.verdict import Verdict
-from medusa_sim.sim.dynamic import DYNAMIC_CONTROL_PERIOD_S
+from medusa_sim.sim.dynamic_setup import DYNAMIC_CONTROL_PERIOD_S
 from medusa_sim.sim.loop import RunResult
-from medusa_sim.sim.margins import MARGINAL_DEG, SMALL_MARGIN_DEG, scenario_margins
 from medusa_sim.sim.scenario import Scenario, simulate
 
 SECTIONS = ("vehicles", "networks", "filters", "run")
@@ -386,6 +385,7 @@ def _markdown(sc: Scenario, rows: list[dict], mk: dict, md: dict) -> str:
 
 def _html(sc: Scenario, rows: list[dict], plots: list[tuple[str, str, Path]], params: dict) -> str:
     """The report page; each plot is embedded as a base64 PNG with id ``plot-NAME``."""
+    from medusa_sim.sim.margins import MARGINAL_DEG, SMALL_MARGIN_DEG  # python-control: validate only
     head = "".join(f"<th>{html.escape(h)}</th>" for h in VERDICT_HEADER)
     body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in verdict_cells(r)) + "</tr>" for r in rows)
     figures = []
@@ -423,6 +423,8 @@ def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
         The files written.
     """
     import matplotlib
+
+    from medusa_sim.sim.margins import scenario_margins  # python-control (1 s of imports): validate only
 
     matplotlib.use("Agg")
 

@@ -29,7 +29,7 @@ from PIL import Image, ImageDraw, ImageFont
 from medusa_sim.errors import ConfigError
 from medusa_sim.output.colours import vehicle_colour
 from medusa_sim.output.outputs import staged_folder
-from medusa_sim.sim.dynamic import AUV_DEPTH_M
+from medusa_sim.sim.dynamic_setup import AUV_DEPTH_M
 from medusa_sim.sim.loop import RunResult
 from medusa_sim.vehicle import frames
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene

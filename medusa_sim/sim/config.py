@@ -138,7 +138,7 @@ from controllers.kinematics import TurnRateLimit
 from controllers.paths import Arc, CompositePath, Lemniscate, Line, Path, circle, lawn_mower
 from controllers.pf import LapierreParams, LawSpec
 from medusa_sim.files import read_toml
-from medusa_sim.sim.dynamic import DynamicSetup
+from medusa_sim.sim.dynamic_setup import DynamicSetup
 from medusa_sim.sim.profiles import FilterProfile, filters_for, sensors_for
 from medusa_sim.sim.scenario import Scenario
 from medusa_sim.sim.scenarios import get

@@ -8,124 +8,23 @@ the physics steps, and the vehicles' sensors are read from MuJoCo's ``sensordata
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, replace
-from enum import StrEnum
-
 import numpy as np
 
 from controllers.angles import wrap
-from controllers.errors import ConfigError
 from controllers.interface import Commands, Measurements, Role, Steering, VehicleInfo
 from controllers.kinematics import TurnRateLimit
-from inner_loops.design import LoopGains, design
-from inner_loops.loops import LoopSettings
-from inner_loops.model import LoopModel
 from inner_loops.predictor import PosePredictor
+from medusa_sim.rows import row_index
+from medusa_sim.sim.dynamic_setup import AUV_DEPTH_M, COURSE_MIN_SPEED_MPS, DynamicSetup, PFFeedback
 from medusa_sim.sim.loop import PlantStep
 from medusa_sim.sim.sensors import SensorSuite, SensorTruth
 from medusa_sim.vehicle.currents import Current
 from medusa_sim.vehicle.frames import body_to_ned_velocity
-from medusa_sim.vehicle.plant import MujocoPlant, row_index
+from medusa_sim.vehicle.plant import MujocoPlant
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 from medusa_sim.vehicle.thrusters import ThrusterFault, common_differential
 from medusa_sim.vehicle.tracking import control_substeps, default_loops, loop_model
 from medusa_sim.vehicle.vehicle_file import VehicleFile
-
-#: Control period of the dynamic mode: the real vehicles' 10 Hz (SPEC 3) [s].
-DYNAMIC_CONTROL_PERIOD_S = 0.1
-#: Depth of the AUVs in the dynamic scene [m] (the planar model does not depend on it).
-AUV_DEPTH_M = 4.0
-#: Below this speed through the water the sideslip is undefined and the course is the heading [m/s].
-COURSE_MIN_SPEED_MPS = 0.05
-
-
-class PFFeedback(StrEnum):
-    """The angle the controllers are fed as the vehicle's theta in dynamic runs.
-
-    ``heading``: the hull's yaw psi (what the real MEDUSA stack feeds; the default).
-    ``course-water``: psi + atan2(v_r, u_r), the direction of motion through the water (the
-    kinematic model's theta, Eq. 2.24): the hull skids outward when the yaw rate steps, and the
-    course lags the heading by (0.2 s + 1) / (0.94 s + 1), which costs the cross-track loop some
-    28 degrees of phase at its crossover (SPEC section 8).
-    ``course-ground``: atan2 of the velocity over the ground (the current included).
-    """
-
-    HEADING = "heading"
-    COURSE_WATER = "course-water"
-    COURSE_GROUND = "course-ground"
-
-    @classmethod
-    def parse(cls, value: str, where: str = "dynamics.pf_feedback") -> PFFeedback:
-        """The feedback named ``value``.
-
-        Raises:
-            ConfigError: an unknown name, naming ``where``.
-        """
-        try:
-            return cls(value)
-        except ValueError:
-            raise ConfigError(f"{where} = {value!r}: expected one of {[m.value for m in cls]}") from None
-
-
-@dataclass(frozen=True)
-class DynamicSetup:
-    """What a dynamic run feeds its controllers (kinematic runs ignore it).
-
-    Attributes:
-        pf_feedback: the angle fed as theta (:class:`PFFeedback`).
-        latency_compensation: feed the pose predicted at the time a command takes effect (one
-            thruster delay plus lag ahead; :class:`inner_loops.predictor.PosePredictor`).
-        assumed_delay_s: the thruster delay the predictor assumes [s] (None: the vehicle's, from
-            the MJCF); set it off the truth to test the predictor's robustness.
-        inner_gains: the inner loops' PI gains (K_p,u [N s/m], K_i,u [N/m], K_p,r [N m s],
-            K_i,r [N m]) instead of :func:`inner_loops.design.design`'s (None).
-        r_max_radps, min_turn_radius_m, surge_ref_max_mps, yaw_error_clamp_radps,
-            yaw_moment_limit_nm: the inner loops' limits (:class:`inner_loops.loops.LoopSettings`).
-    """
-
-    pf_feedback: str = "heading"
-    latency_compensation: bool = False
-    assumed_delay_s: float | None = None
-    inner_gains: tuple[float, float, float, float] | None = None
-    r_max_radps: float = 0.4
-    min_turn_radius_m: float | None = None
-    surge_ref_max_mps: float | None = None
-    yaw_error_clamp_radps: float | None = None
-    yaw_moment_limit_nm: float | None = None
-
-    def loop_settings(self, period_s: float) -> LoopSettings:
-        """The inner loops' settings at a control period."""
-        return LoopSettings(period_s=period_s, r_max=self.r_max_radps, min_turn_radius_m=self.min_turn_radius_m,
-                            surge_ref_max_mps=self.surge_ref_max_mps, yaw_error_clamp_radps=self.yaw_error_clamp_radps,
-                            yaw_moment_limit_nm=self.yaw_moment_limit_nm)
-
-    def gains(self, model: LoopModel, period_s: float) -> LoopGains:
-        """The inner loops' gains: the design's, with ``inner_gains`` in place of its PIs."""
-        designed = design(model, period_s=period_s)
-        if self.inner_gains is None:
-            return designed
-        kp_u, ki_u, kp_r, ki_r = self.inner_gains
-        return replace(designed, kp_u=kp_u, ki_u=ki_u, kp_r=kp_r, ki_r=ki_r)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "pf_feedback", PFFeedback.parse(self.pf_feedback))  # parsed once, here
-        if not isinstance(self.latency_compensation, bool):
-            raise ConfigError(f"dynamics.latency_compensation = {self.latency_compensation!r} must be true or false")
-        if self.inner_gains is not None and (len(self.inner_gains) != 4 or not all(
-                math.isfinite(g) and g >= 0 for g in self.inner_gains)):
-            raise ConfigError(f"dynamics.inner_gains = {self.inner_gains!r}: four finite gains >= 0")
-        for name in ("r_max_radps", "min_turn_radius_m", "surge_ref_max_mps", "yaw_error_clamp_radps",
-                     "yaw_moment_limit_nm"):
-            v = getattr(self, name)
-            optional = name != "r_max_radps"
-            if (v is None and optional) or (not isinstance(v, bool) and isinstance(v, (int, float))
-                                            and math.isfinite(v) and v > 0):
-                continue
-            raise ConfigError(f"dynamics.{name} = {v!r} must be a finite number > 0{' (or unset)' if optional else ''}")
-        d = self.assumed_delay_s
-        if d is not None and (isinstance(d, bool) or not (isinstance(d, (int, float)) and math.isfinite(d) and d >= 0)):
-            raise ConfigError(f"dynamics.assumed_delay_s = {d!r} must be a finite number >= 0 (or unset)")
 
 
 def vehicle_specs(vehicles: tuple[VehicleInfo, ...], start_poses: np.ndarray | None = None,

@@ -61,7 +61,7 @@ from controllers.pf import LapierreParams, LawSpec
 from inner_loops.design import LoopGains, design
 from inner_loops.loops import reference_lag_steps
 from inner_loops.model import LoopModel
-from medusa_sim.sim.dynamic import DYNAMIC_CONTROL_PERIOD_S, PFFeedback
+from medusa_sim.sim.dynamic_setup import DYNAMIC_CONTROL_PERIOD_S, PFFeedback
 from medusa_sim.sim.loop import Mode
 
 #: Within this phase margin of zero the model cannot call the verdict [deg]: the simulated

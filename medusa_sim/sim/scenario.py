@@ -22,7 +22,7 @@ from controllers.errors import ConfigError
 from controllers.formation import FormationController, FormationSetup
 from controllers.interface import Controller, Role
 from controllers.kinematics import TurnRateLimit
-from medusa_sim.sim.dynamic import DYNAMIC_CONTROL_PERIOD_S, DynamicSetup, MujocoAdapter
+from medusa_sim.sim.dynamic_setup import DYNAMIC_CONTROL_PERIOD_S, DynamicSetup
 from medusa_sim.sim.kinematic import KinematicAdapter
 from medusa_sim.sim.loop import Mode, RunResult, run_loop
 from medusa_sim.sim.profiles import FilterProfile, filters_for, profile_of, sensors_for
@@ -183,6 +183,8 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
     if mode is Mode.KINEMATIC:
         plant = KinematicAdapter(vehicles, starts, limits, dt, setup.method, current, sensors, scenario.faults)
     else:
+        from medusa_sim.sim.dynamic import MujocoAdapter  # MuJoCo is imported when a dynamic run starts
+
         plant = MujocoAdapter(vehicles, starts, limits, dt, current, sensors, scenario.faults, scenario.dynamics,
                               scenario.vehicle)
     ctl = controller if controller is not None else scenario.default_controller()

@@ -19,7 +19,7 @@ from controllers.formation import CMFCSetup, FilterSetup, FormationSetup
 from controllers.kinematics import TurnRateLimit
 from controllers.paths import Line, circle, lawn_mower
 from controllers.pf import LapierreParams, LawName, LawSpec
-from medusa_sim.sim.dynamic import DynamicSetup
+from medusa_sim.sim.dynamic_setup import DynamicSetup
 from medusa_sim.sim.scenario import Scenario
 from medusa_sim.sim.sensors import SensorSetup
 from medusa_sim.vehicle.currents import ConstantCurrent

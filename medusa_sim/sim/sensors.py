@@ -21,8 +21,8 @@ import numpy as np
 
 from controllers.errors import ConfigError
 from controllers.interface import RangeFix
+from medusa_sim.rows import row_index
 from medusa_sim.vehicle.frames import body_to_ned_velocity
-from medusa_sim.vehicle.plant import row_index
 
 
 @dataclass(frozen=True)

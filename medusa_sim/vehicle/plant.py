@@ -26,6 +26,7 @@ import mujoco
 import numpy as np
 
 from medusa_sim.errors import ConfigError, DivergenceError
+from medusa_sim.rows import row_index
 from medusa_sim.vehicle import frames
 from medusa_sim.vehicle.currents import ConstantCurrent, Current
 from medusa_sim.vehicle.frames import ned_to_body_velocity
@@ -47,6 +48,8 @@ SENSORS = ("gps_position", "dvl_velocity", "imu_gyro")
 #: Input changes within this fraction of a physics step of a step boundary are taken at the
 #: boundary (times are floats: 1.5 s is not exactly 150 steps of 0.01 s).
 SNAP_STEPS = 1e-6
+#: What a multi-step call saves to find the step a divergence happened on (time, state, controls).
+STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 class SensorData(NamedTuple):
@@ -55,14 +58,6 @@ class SensorData(NamedTuple):
     gps_position: np.ndarray
     dvl_velocity: np.ndarray
     gyro: np.ndarray
-
-
-def row_index(rows: list[int]) -> slice | np.ndarray:
-    """Rows of per-vehicle arrays: a slice when they are consecutive (the usual case: one delay
-    for every vehicle, the AUVs first), so that reading them is a view and writing a plain copy."""
-    if rows and rows == list(range(rows[0], rows[-1] + 1)):
-        return slice(rows[0], rows[-1] + 1)
-    return np.array(rows)
 
 
 class MujocoPlant:
@@ -98,6 +93,7 @@ class MujocoPlant:
         n = len(self.names)
         self._n = n
         self._arm = np.array([p.rigid.thruster_arm_m for p in scene.params])
+        self._saved = np.empty(mujoco.mj_stateSize(self.model, STATE))
         self._registration = Registration(self.model, self.data, coefficient_block(scene.coeffs, self._arm))
         self._pose = self.data.qpos.reshape(n, 3)
         self._vel = self.data.qvel.reshape(n, 3)
@@ -359,7 +355,9 @@ class MujocoPlant:
         piece = self._registration.current
         piece[0], piece[1:3], piece[3:5] = t_mid, vc, vc_dot
         self.data.time = t_start
-        if length == math.floor(length):
+        whole = length == math.floor(length)
+        if whole:
+            mujoco.mj_getState(self.model, self.data, self._saved, STATE)
             mujoco.mj_step(self.model, self.data, int(length))
         else:
             self.model.opt.timestep = length * dt
@@ -367,11 +365,15 @@ class MujocoPlant:
                 mujoco.mj_step(self.model, self.data)
             finally:
                 self.model.opt.timestep = dt
-        self.data.time = (k0 + start + length) * dt
         # scene.xml disables MuJoCo's auto-reset, so a non-finite state or force (an overflow
         # in the damping, say) stays visible here.
         if not np.isfinite(self._vel).all():
+            if whole:  # the inputs were constant over the call: replay it step by step to the step
+                mujoco.mj_setState(self.model, self.data, self._saved, STATE)
+                while np.isfinite(self._vel).all():
+                    mujoco.mj_step(self.model, self.data)
             self._diverged(self._vel, "non-finite velocity after the physics step")
+        self.data.time = (k0 + start + length) * dt
 
     def _sync_faults(self, k: int) -> None:
         """Apply the faults' starts and ends up to physics step k (each on its nearest step)."""

@@ -27,10 +27,10 @@ COMMAND_COLUMNS = {
 TRAJECTORY_COLUMNS = ("t_s", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps",
                       "thrust_port_n", "thrust_stbd_n", "cmd_port_n", "cmd_stbd_n")
 #: Largest physics step a replay takes [s]. Measured on examples/turn_in_current.csv (100 s,
-#: 0.2 m/s current) against a 1 ms reference: 1.2 mm / 1e-4 rad at 0.01 s, 31 mm / 3e-3 rad at
-#: 0.05 s, 0.47 m / 0.04 rad at 0.2 s (second order: the hydrodynamic force is held over the
-#: step), and the thruster lag (tau 0.14 s, integrated by RK4) diverges beyond 2.78 tau = 0.39 s,
-#: where delivered thrust overshot its limit. Below the bound the lag's RK4 step is a convex
+#: 0.2 m/s current towards 60 deg) against a 1 ms replay: 2e-8 m / 3e-9 rad at 0.01 s, 6e-8 m at
+#: 0.02 s, 2.3e-6 m / 5e-7 rad at 0.05 s (RK4 integrates the whole model, fourth order). The bound
+#: is the thruster lag's (tau 0.14 s, integrated by RK4), which diverges beyond 2.78 tau = 0.39 s
+#: and overshoots the thrust limit well before; below the bound the lag's RK4 step is a convex
 #: blend of the old thrust and the command, so delivered thrust never exceeds the limit.
 MAX_TIMESTEP_S = 0.05
 #: Smallest physics step [s] (below it the step count, not accuracy, is what grows).
