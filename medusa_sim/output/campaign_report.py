@@ -112,6 +112,8 @@ def _figure(campaign, rows: list[dict[str, Any]], path: Path) -> Path:
                 ax.boxplot([d if d.size else [np.nan] for d in data], tick_labels=labels, showfliers=True)
             else:
                 ax.text(0.5, 0.5, "not in this scenario", ha="center", va="center", transform=ax.transAxes)
+                ax.set_xticks([])
+                ax.set_yticks([])
             ax.set_title(title, fontsize=9)
             ax.set_xlabel(name)
             ax.tick_params(axis="x", labelrotation=30, labelsize=8)

@@ -18,7 +18,7 @@ Callbacks are global to the process, so three rules keep this correct next to ot
   different vehicles in one process each find their own row.
 
 The table's address is compiled into the callback, so the callback is compiled once per process
-(about half a second, on the first plant); the force kernel it calls is cached on disk. Worker
+(about 0.4 s, on the first plant); the force kernel it calls is cached on disk. Worker
 processes forked after that inherit both.
 """
 
