@@ -257,8 +257,9 @@ def reference_lag_steps(model: LoopModel, period_s: float) -> int:
 class InnerLoops:
     """The three loops and the allocation for N vehicles: commands in, thrusts out.
 
-    Call :meth:`surge_yaw_rate` (PF/CPF/CMFC commands) or :meth:`surge_heading` (LOS, MPF) once
-    per control period; the result is held by the caller until the next period.
+    Call :meth:`surge_yaw_rate` (PF/CPF/CMFC commands), :meth:`surge_heading` (LOS, MPF) or, for
+    a mixed fleet in one batch, :meth:`surge_steered` once per control period; the result is held
+    by the caller until the next period.
 
     Two degrees of freedom: the feedforward acts on the (rate-limited) reference at once, and the
     PI feedback compares the measurement with the reference as it was one thruster delay plus
@@ -313,6 +314,32 @@ class InnerLoops:
         nu_r = check_finite("velocity measurement", nu_r, t_s).reshape(self.n, 3)
         r_ref = self.heading.yaw_rate_ref(psi_ref, psi, nu_r[:, 0], self.settings.period_s)
         return self._run(u_ref, r_ref, nu_r)
+
+    def surge_steered(self, u_ref: np.ndarray, r_ref: np.ndarray, psi_ref: np.ndarray, psi: np.ndarray,
+                      nu_r: np.ndarray, by_heading: np.ndarray, t_s: float | None = None) -> np.ndarray:
+        """Thrusts for vehicles steered either way, in one batch: where ``by_heading`` the heading
+        reference goes through the heading loop (:meth:`surge_heading`), elsewhere the yaw-rate
+        reference is tracked (:meth:`surge_yaw_rate`). Row by row the same equations as those two.
+
+        Args:
+            u_ref: (N,) surge speed through the water [m/s].
+            r_ref: (N,) yaw rate [rad/s] (used where not ``by_heading``).
+            psi_ref: (N,) heading [rad] (used where ``by_heading``; NaN elsewhere is fine).
+            psi: (N,) measured heading [rad].
+            nu_r: (N, 3) measured u_r, v_r [m/s], r [rad/s].
+            by_heading: (N,) bool, the heading-steered rows.
+            t_s: time, for error messages.
+
+        Returns:
+            (N, 2) port and starboard thrust commands [N].
+        """
+        u_ref = check_finite("surge command", u_ref, t_s, self.n)
+        psi = check_finite("heading measurement", psi, t_s, self.n)
+        r_ref = check_finite("yaw-rate command", np.where(by_heading, 0.0, r_ref), t_s, self.n)
+        psi_ref = check_finite("heading command", np.where(by_heading, psi_ref, psi), t_s, self.n)
+        nu_r = check_finite("velocity measurement", nu_r, t_s).reshape(self.n, 3)
+        r_from_heading = self.heading.yaw_rate_ref(psi_ref, psi, nu_r[:, 0], self.settings.period_s)
+        return self._run(u_ref, np.where(by_heading, r_from_heading, r_ref), nu_r)
 
     def _run(self, u_ref: np.ndarray, r_ref: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
         dt, s = self.settings.period_s, self.settings

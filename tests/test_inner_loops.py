@@ -181,3 +181,22 @@ def test_bad_input_is_refused():
         control_substeps(0.015, 0.01)
     with pytest.raises(ConfigError, match="r_max"):
         InnerLoops(MODEL, design(MODEL), 1, LoopSettings(r_max=-1.0))
+
+
+def test_one_batch_for_a_mixed_fleet_equals_the_two_kinds_of_loop():
+    """surge_steered on 4 vehicles, two steered by yaw rate and two by heading, gives bit for bit
+    what surge_yaw_rate and surge_heading give on those rows alone, over 50 periods of random
+    references and measurements (every operation is row by row, so batching changes nothing)."""
+    gains = design(MODEL)
+    batch, rate, heading = InnerLoops(MODEL, gains, 4), InnerLoops(MODEL, gains, 2), InnerLoops(MODEL, gains, 2)
+    by_heading = np.array([False, True, False, True])
+    rng = np.random.default_rng(8)
+    for k in range(50):
+        u_ref, r_ref = rng.uniform(0.2, 1.0, 4), rng.uniform(-0.3, 0.3, 4)
+        psi_ref, psi = rng.uniform(-3, 3, 4), rng.uniform(-3, 3, 4)
+        nu_r = np.column_stack([rng.uniform(0, 1, 4), rng.uniform(-0.1, 0.1, 4), rng.uniform(-0.3, 0.3, 4)])
+        got = batch.surge_steered(u_ref, r_ref, np.where(by_heading, psi_ref, np.nan), psi, nu_r, by_heading, k)
+        want_rate = rate.surge_yaw_rate(u_ref[~by_heading], r_ref[~by_heading], nu_r[~by_heading], k)
+        want_heading = heading.surge_heading(u_ref[by_heading], psi_ref[by_heading], psi[by_heading],
+                                             nu_r[by_heading], k)
+        assert np.array_equal(got[~by_heading], want_rate) and np.array_equal(got[by_heading], want_heading)

@@ -69,17 +69,15 @@ class MujocoAdapter:
         settings = self.setup.loop_settings(dt_s)
         gains = self.setup.gains(loop_model(self.plant.scene.params[0]), dt_s)
         self._rate_rows = [j for j, v in enumerate(vehicles) if v.steering is Steering.YAW_RATE]
-        self._heading_rows = [j for j, v in enumerate(vehicles) if v.steering is Steering.HEADING]
-        first = default_loops(self.plant, settings, gains, n=max(len(self._rate_rows), 1))
-        self._rate_loops = first if self._rate_rows else None
-        self._heading_loops = (default_loops(self.plant, settings, first.gains, n=len(self._heading_rows))
-                               if self._heading_rows else None)
+        self._by_heading = np.array([v.steering is Steering.HEADING for v in vehicles])
+        # one batch of loops for every vehicle, whichever way it is steered
+        self._loops = default_loops(self.plant, settings, gains, n=len(vehicles))
         self._rate_limits = [limits[j] for j in self._rate_rows]
-        self._rate_index, self._heading_index = row_index(self._rate_rows), row_index(self._heading_rows)
-        self.predictor = (PosePredictor(first.model, dt_s, self.setup.assumed_delay_s)
+        self._rate_index = row_index(self._rate_rows)
+        self.predictor = (PosePredictor(self._loops.model, dt_s, self.setup.assumed_delay_s)
                           if self.setup.latency_compensation else None)
-        self._f_max = first.model.max_thrust_n
-        self._arm = first.model.arm_m
+        self._f_max = self._loops.model.max_thrust_n
+        self._arm = self._loops.model.arm_m
         self._velocity = self.plant.vel_ned[:, :2]  # the ground velocity at the last sample
         self._sample()
 
@@ -123,20 +121,15 @@ class MujocoAdapter:
         """Inner loops once, then the physics steps of one control period."""
         p = self.plant
         nu_r, pose, t = self._nu_r, self._pose, p.t_s
-        n = len(self.vehicles)
-        thrust = np.empty((n, 2))
-        r_ref, u_ref = np.empty(n), np.empty(n)
-        if self._rate_rows:
-            rows = self._rate_index
-            requested = commands.yaw_rate_radps[rows].tolist()
-            w = np.array([lim.apply_scalar(w) for lim, w in zip(self._rate_limits, requested, strict=True)])
-            thrust[rows] = self._rate_loops.surge_yaw_rate(commands.surge_mps[rows], w, nu_r[rows], t)
-            u_ref[rows], r_ref[rows] = self._rate_loops.last_refs
-        if self._heading_rows:
-            rows = self._heading_index
-            thrust[rows] = self._heading_loops.surge_heading(commands.surge_mps[rows], commands.heading_rad[rows],
-                                                             pose[rows, 2], nu_r[rows], t)
-            u_ref[rows], r_ref[rows] = self._heading_loops.last_refs
+        yaw_rate = commands.yaw_rate_radps
+        if self._rate_rows:  # the turn-rate limits of the yaw-rate-steered vehicles
+            yaw_rate = yaw_rate.copy()
+            requested = yaw_rate[self._rate_index].tolist()
+            yaw_rate[self._rate_index] = [lim.apply_scalar(w) for lim, w in zip(self._rate_limits, requested,
+                                                                               strict=True)]
+        thrust = self._loops.surge_steered(commands.surge_mps, yaw_rate, commands.heading_rad, pose[:, 2], nu_r,
+                                           self._by_heading, t)
+        u_ref, r_ref = self._loops.last_refs
         if self.predictor is not None:
             self.predictor.record(u_ref, r_ref)
         f = p.thrust_n
