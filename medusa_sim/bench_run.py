@@ -7,7 +7,10 @@ run's cost as a multiple of bare ``mj_step`` over the same number of physics ste
 five-vehicle model (measured in the same process, since these machines are noisy). The kinematic rows are the best
 of ``--repeats`` runs (the usual benchmark statistic: noise only ever adds time) with the median
 beside it; a 5 s warm-up run first takes the imports and first calls out of the figures. Targets
-(issue 6): dynamic with logging under 10 s for 1000 s (100x real time), kinematic under 2 s.
+(issue 6): dynamic with logging under 10 s for 1000 s (100x real time), kinematic under 2 s;
+(issue 15) dynamic at most 2.0x bare ``mj_step``. Last, where the dynamic run's time goes: one
+more run with timers around its phases (the plant, the inner loops, the hulls' sensors, the
+control stack), each as a multiple of bare ``mj_step``.
 """
 
 from __future__ import annotations
@@ -80,7 +83,59 @@ def main() -> None:
     kin, kin10 = rows[0][1][0], rows[1][1][0]
     print(f"targets: dynamic with logging < 10 s: {'met' if dyn_log < 10 else 'NOT met'}; "
           f"kinematic < 2 s at the thesis grid (20 Hz): {'met' if kin < 2 else 'NOT met'}, "
-          f"at the vehicles' 10 Hz: {'met' if kin10 < 2 else 'NOT met'}")
+          f"at the vehicles' 10 Hz: {'met' if kin10 < 2 else 'NOT met'}; "
+          f"dynamic at most 2.0x bare mj_step (issue 15): {'met' if dyn_wall / bare <= 2.0 else 'NOT met'}")
+    parts, wall = dynamic_breakdown(scenario)
+    print(f"where the dynamic run's {wall:.2f} s go (timed again, with timers on; x bare mj_step):")
+    for label, seconds in parts:
+        print(f"  {label:<52} {seconds:>6.2f} s {seconds / bare:>5.2f}x")
+
+
+#: The dynamic run's phases, timed by wrapping these methods (class path, method, label).
+PHASES = (
+    ("medusa_sim.vehicle.plant.MujocoPlant", "advance", "plant: physics steps (mj_step + scheduling)"),
+    ("inner_loops.loops.InnerLoops", "surge_steered", "inner loops (one batch for the fleet)"),
+    ("medusa_sim.sim.dynamic.MujocoAdapter", "measure", "hull sensors and navigation (measure)"),
+    ("medusa_sim.sim.dynamic.MujocoAdapter", "advance", "adapter's advance (contains the two above it)"),
+    ("controllers.formation.FormationController", "step", "control stack (the formation controller)"),
+)
+
+
+def dynamic_breakdown(scenario) -> tuple[list[tuple[str, float]], float]:
+    """Time one dynamic run with timers around the phases of :data:`PHASES`.
+
+    Returns:
+        ([(label, seconds)] with the adapter's own bookkeeping and the loop's rest added, the
+        run's wall time).
+    """
+    import importlib
+
+    spent: dict[str, float] = {}
+    originals = []
+    for path, name, label in PHASES:
+        module, cls_name = path.rsplit(".", 1)
+        cls = getattr(importlib.import_module(module), cls_name)
+        original = getattr(cls, name)
+        originals.append((cls, name, original))
+
+        def timed(*args, _original=original, _label=label, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return _original(*args, **kwargs)
+            finally:
+                spent[_label] = spent.get(_label, 0.0) + time.perf_counter() - t0
+
+        setattr(cls, name, timed)
+    try:
+        res = simulate(scenario, "dynamic")
+    finally:
+        for cls, name, original in originals:
+            setattr(cls, name, original)
+    plant, loops, measure, advance, control = (spent.get(label, 0.0) for _, _, label in PHASES)
+    rest = res.wall_s - measure - advance - control
+    return ([(PHASES[0][2], plant), (PHASES[1][2], loops), (PHASES[2][2], measure),
+             ("adapter's own bookkeeping (records, power, commands)", advance - plant - loops),
+             (PHASES[4][2], control), ("the loop's rest (records, command checks)", rest)], res.wall_s)
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import hashlib
 import math
 import sys
 import time
@@ -257,8 +258,10 @@ def _campaign(args: argparse.Namespace) -> int:
         raise ConfigError(f"--timeout {args.timeout}: expected a number of seconds > 0")
     _no_clash(args, params)
     options = {k: getattr(args, k) for k in OVERRIDE_OPTIONS if getattr(args, k) not in (None, [])}
+    grid = _grid(args, params)  # reads (and checks) the scenario file first
+    digest = hashlib.sha256(Path(args.scenario).read_bytes()).hexdigest() if args.scenario.endswith(".toml") else None
     campaign = Campaign(args.scenario, args.mode, {p.name: list(p.values) for p in params}, seeds, options,
-                        args.timeout, _grid(args, params))
+                        args.timeout, grid, digest)
     with Progress(campaign.size, f"campaign {args.scenario} ({args.mode})", "runs") as bar:
         rows, paths = execute(campaign, args.out, executor=args.executor, jobs=args.jobs, address=args.address,
                               resume=args.resume, progress=bar)
@@ -533,6 +536,13 @@ def _identify(args: argparse.Namespace) -> int:
     return 1 if ident.verdict == "bad" else 0
 
 
+def _kept(args: argparse.Namespace) -> str:
+    """What an interrupted command leaves: a campaign its finished runs, the others nothing."""
+    if args.command == "campaign":
+        return f"the finished runs are in {args.out} (add --resume to run the rest)"
+    return "no output written"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script.
 
@@ -541,7 +551,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Returns:
         Process exit status: 0 on success, 1 when ``identify`` judges its fit bad (its outputs
-        are written), 2 on bad input or a failed run, 130 on SIGINT and
+        are written) or a campaign has failed runs (rows with their errors), 2 on bad input, a
+        failed run or a campaign's lost workers, 130 on SIGINT and
         143 on SIGTERM (an output folder being built is then removed, the old one kept).
     """
     try:
@@ -558,10 +569,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"medusa-sim: error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line
         return 2
     except KeyboardInterrupt:
-        print("medusa-sim: interrupted (SIGINT); no output written", file=sys.stderr)
+        print(f"medusa-sim: interrupted (SIGINT); {_kept(args)}", file=sys.stderr)
         return 130
     except Interrupted:
-        print("medusa-sim: terminated (SIGTERM); no output written", file=sys.stderr)
+        print(f"medusa-sim: terminated (SIGTERM); {_kept(args)}", file=sys.stderr)
         return 143
     return status or 0
 

@@ -129,3 +129,67 @@ def test_campaign_refuses_bad_input_before_running(tmp_path, capsys):
     assert main(["--quiet", "campaign", "cpf", "--seeds", "0:1", "--duration", "6", "--mode", "kinematic",
                  "--resume", "--out", str(out)]) == 2
     assert "options differ" in capsys.readouterr().err
+
+
+def test_mixed_parameter_kinds_resume_text_and_a_changed_file(tmp_path, capsys):
+    """A parameter swept over values of different kinds (``false,0.3``: unset, then a number) is
+    one column of JSON text; resuming with 0.0 where the campaign said 0 is a different campaign
+    (its points' keys differ), and so is resuming after the scenario file changed."""
+    out = tmp_path / "mixed"
+    base = ["--quiet", "campaign", "cpf", "--param", "dynamics.assumed_delay_s=false,0.3", "--seeds", "0:1",
+            "--duration", "5", "--mode", "kinematic", "--jobs", "1"]
+    assert main([*base, "--out", str(out)]) == 0
+    rows = pq.read_table(out / "campaign.parquet").to_pylist()
+    assert [r["param.dynamics.assumed_delay_s"] for r in rows] == ["false", "0.3"]
+    loss = tmp_path / "loss"
+    args = ["--quiet", "campaign", "cpf_etc", "--seeds", "0:1", "--duration", "5", "--mode", "kinematic"]
+    assert main([*args, "--param", "comms.loss=0,0.2", "--out", str(loss)]) == 0
+    assert main([*args, "--param", "comms.loss=0.0,0.2", "--resume", "--out", str(loss)]) == 2
+    assert "params differ" in capsys.readouterr().err
+    toml = tmp_path / "s.toml"
+    toml.write_text('base = "cpf"\nduration_s = 5.0\n')
+    edited = tmp_path / "edited"
+    file_args = ["--quiet", "campaign", str(toml), "--seeds", "0:1", "--mode", "kinematic", "--out", str(edited)]
+    assert main(file_args) == 0
+    toml.write_text('base = "cpf"\nduration_s = 6.0\n')
+    assert main([*file_args, "--resume"]) == 2
+    assert "scenario_sha256 differ" in capsys.readouterr().err
+
+
+def test_seeds_redraw_a_gauss_markov_current_and_faulty_runs_carry_their_plan(tmp_path):
+    """A campaign's seed redraws everything random, the Gauss-Markov current included (as
+    ``run --seed`` does); a run with a fault carries its progress against the fault-free plan."""
+    out = tmp_path / "gm"
+    assert main(["--quiet", "campaign", "cpf", "--seeds", "0:2", "--duration", "60", "--mode", "dynamic",
+                 "--current-speed", "0.2", "--current-model", "gauss_markov", "--fault", "auv0:both:10-20:loss",
+                 "--jobs", "1", "--out", str(out)]) == 0
+    rows = pq.read_table(out / "campaign.parquet").to_pylist()
+    assert rows[0]["cross_track_rms_last_quarter_m"] != rows[1]["cross_track_rms_last_quarter_m"]
+    assert all(0.0 < r["vehicles.auv0.progress"] < 1.0 for r in rows)
+
+
+def test_a_dead_worker_loses_only_its_runs_and_resume_runs_them(tmp_path, monkeypatch, capsys):
+    """A worker process that dies (here made to exit, as an out-of-memory kill would) breaks the
+    pool: the runs it took have no row, the campaign exits 2 naming what was lost, the finished
+    rows are kept, and --resume runs the rest."""
+    import os
+
+    from medusa_sim.output import campaign
+
+    real = campaign.run_point
+
+    def dying(task):
+        if task[3] == 2:
+            os._exit(9)
+        return real(task)
+
+    monkeypatch.setattr(campaign, "run_point", dying)  # forked workers inherit it
+    out = tmp_path / "dead"
+    args = ["--quiet", "campaign", "cpf", "--seeds", "0:4", "--duration", "5", "--mode", "kinematic", "--jobs", "2"]
+    assert main([*args, "--out", str(out)]) == 2
+    assert "lost with their worker process" in capsys.readouterr().err
+    kept = {r["seed"] for r in read_rows(out)}
+    assert 2 not in kept
+    monkeypatch.undo()
+    assert main([*args, "--resume", "--out", str(out)]) == 0
+    assert sorted(r["seed"] for r in read_rows(out)) == [0, 1, 2, 3]

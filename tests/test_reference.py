@@ -214,3 +214,38 @@ def test_two_plants_step_in_turn_and_a_plain_model_sees_no_force(one_vehicle):
     assert np.array_equal(a.pose_ned, alone[0]) and np.array_equal(b.pose_ned, alone[1])
     assert not np.array_equal(alone[0], alone[1])
     assert plain_data.qvel[0] == 0.5 and plain_data.qpos[0] == pytest.approx(0.5 * 3100 * plain.opt.timestep, rel=1e-12)
+
+
+def test_plants_sharing_a_scene_step_correctly_in_threads():
+    """Two plants built from one scene, stepped at once in two threads (mj_step releases the GIL),
+    give bit for bit what one gives alone: each plant steps its own copy of the model, so the
+    cut steps' changed timestep never reaches the other. A 0.03 s step and a current sampled every
+    0.1 s put breakpoints inside steps."""
+    import threading
+
+    def gauss_markov():
+        return GaussMarkovCurrent(speed=GaussMarkov(0.2, 0.08, 20.0, 0.0, 0.4),
+                                  direction=GaussMarkov(1.0, 0.5, 30.0, -1.0, 3.0), period_s=0.1, seed=7)
+
+    def drive(plant):
+        for k in range(400):
+            plant.command_thrust(np.array([[10 + 5 * math.sin(0.1 * k), 8 + 5 * math.cos(0.07 * k)]]))
+            plant.advance(7)
+        return plant.pose_ned
+
+    from medusa_sim.vehicle.plant import MujocoPlant
+
+    scene = build_scene([VehicleSpec("medusa")], timestep_s=0.03)
+    alone = drive(MujocoPlant(scene, current=gauss_markov()))
+    got = {}
+
+    def work(i):
+        got[i] = drive(MujocoPlant(scene, current=gauss_markov()))
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(2)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert np.array_equal(got[0], alone) and np.array_equal(got[1], alone)
+    assert scene.model.opt.timestep == 0.03

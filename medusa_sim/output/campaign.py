@@ -30,9 +30,11 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import time
 import traceback
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterator
+from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -68,6 +70,8 @@ class Campaign:
         options: the command line's overrides, as given (part of the definition).
         timeout_s: a run's wall-time limit [s] (None: none).
         grid: [(parameter values, scenario)] from :func:`medusa_sim.output.sweep.grid_scenarios`.
+        scenario_sha256: the scenario file's digest (None for a registry scenario), so that a
+            resume after the file changed is refused.
     """
 
     scenario: str
@@ -77,6 +81,7 @@ class Campaign:
     options: dict[str, Any] = field(default_factory=dict)
     timeout_s: float | None = None
     grid: list[tuple[dict, Scenario]] = field(default_factory=list, repr=False, compare=False)
+    scenario_sha256: str | None = None
 
     @property
     def definition(self) -> dict[str, Any]:
@@ -170,14 +175,18 @@ def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None]) -> 
     from medusa_sim.output.metrics import compute
     from medusa_sim.output.sweep import _worst
     from medusa_sim.sim.config import apply_overrides
-    from medusa_sim.sim.scenario import simulate
+    from medusa_sim.sim.scenario import simulate, with_fault_free_plan
 
     index, key, values, seed, scenario, mode, timeout_s = task
     row: dict[str, Any] = {"point": index, "key": key, **{f"param.{k}": _cell(v) for k, v in values.items()},
                            "seed": seed, "status": "ok", "error": None, "verdict": None}
     wall = time.perf_counter()
+    deadline = _Deadline(timeout_s)
     try:
-        metrics = compute(simulate(apply_overrides(scenario, seed=seed), mode, progress=_Deadline(timeout_s)))
+        res = simulate(apply_overrides(scenario, seed=seed), mode, progress=deadline)
+        if res.scenario.faults:  # the plan a faulty run's progress is measured against, as run's
+            res = with_fault_free_plan(res, progress=deadline)
+        metrics = compute(res)
     except PointTimeoutError as exc:
         row |= {"status": "timeout", "error": str(exc)}
     except Exception as exc:  # a failed run is a row with its reason, not a lost campaign
@@ -223,9 +232,10 @@ class PartWriter:
         self.buffer: list[dict[str, Any]] = []
         self.last = time.monotonic()
 
-    def add(self, row: dict[str, Any]) -> None:
-        """Keep a row; write a part when enough wait or enough time passed."""
-        self.buffer.append(row)
+    def add(self, row: dict[str, Any] | None) -> None:
+        """Keep a row (None: none, a tick); write a part when enough wait or enough time passed."""
+        if row is not None:
+            self.buffer.append(row)
         if len(self.buffer) >= FLUSH_ROWS or time.monotonic() - self.last >= FLUSH_S:
             self.flush()
 
@@ -259,7 +269,16 @@ def _arrow(rows: list[dict[str, Any]]):
     import pyarrow as pa
 
     columns = list(dict.fromkeys(k for r in rows for k in r))
-    return pa.Table.from_pylist([{c: r.get(c) for c in columns} for r in rows])
+    return pa.table({c: _column([r.get(c) for r in rows]) for c in columns})
+
+
+def _column(values: list[Any]) -> list[Any]:
+    """A column's cells as one Arrow type: numbers (ints and floats together are floats), or, when
+    the kinds are mixed (a parameter swept over ``false,0.3``, say), every cell as JSON text."""
+    kinds = {type(v) for v in values if v is not None}
+    if len(kinds) <= 1 or kinds <= {int, float}:
+        return values
+    return [None if v is None else json.dumps(v) for v in values]
 
 
 def prepare_folder(campaign: Campaign, out_dir: str | os.PathLike, resume: bool) -> tuple[Path, set[str]]:
@@ -286,58 +305,99 @@ def prepare_folder(campaign: Campaign, out_dir: str | os.PathLike, resume: bool)
         raise ConfigError(f"--resume: {out} holds no campaign (no campaign.json)")
     saved = json.loads(definition_file.read_text())
     current = json.loads(json.dumps(campaign.definition, default=str))
-    differ = sorted(k for k in set(saved) | set(current) if saved.get(k) != current.get(k))
+    differ = sorted(k for k in set(saved) | set(current)  # as text: 0 and 0.0 are different points
+                    if json.dumps(saved.get(k), sort_keys=True) != json.dumps(current.get(k), sort_keys=True))
     if differ:
         raise ConfigError(f"--resume: {out} holds a different campaign ({', '.join(differ)} differ: "
                           f"{', '.join(f'{k}={saved.get(k)!r}' for k in differ)})")
-    return out, {r["key"] for r in read_rows(out)}
+    keys = {key for _, key, *_ in campaign.points()}
+    return out, {r["key"] for r in read_rows(out)} & keys
 
 
 # ----------------------------------------------------------------------------------------------
-# executors
-def _local(tasks: list[tuple], jobs: int) -> Iterator[dict[str, Any]]:
-    """Rows as they finish, from a pool of ``jobs`` processes (in this process for one job)."""
+# executors: each yields finished rows, and None at least every FLUSH_S (so that rows waiting in
+# the writer's buffer reach a part file while a long run goes on)
+class WorkerLostError(MedusaSimError):
+    """Worker processes died (killed, out of memory, a crash in native code): their runs have no row."""
+
+
+def _local(tasks: list[tuple], jobs: int, lost: list[int]) -> Iterator[dict[str, Any] | None]:
+    """Rows as they finish, from a pool of ``jobs`` processes (in this process for one job); the
+    points whose worker died go to ``lost``."""
     if jobs <= 1:
         for t in tasks:
             yield run_point(t)
         return
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)))
     try:
-        futures = [pool.submit(run_point, t) for t in tasks]
-        for f in as_completed(futures):
-            yield f.result()
+        pending = {pool.submit(run_point, t): t[0] for t in tasks}
+        while pending:
+            done, _ = wait(pending, timeout=FLUSH_S, return_when=FIRST_COMPLETED)
+            for f in done:
+                point = pending.pop(f)
+                try:
+                    yield f.result()
+                except Exception:  # the worker died (BrokenProcessPool): no row, resume reruns it
+                    lost.append(point)
+            if not done:
+                yield None
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _ray(tasks: list[tuple], jobs: int, address: str | None) -> Iterator[dict[str, Any]]:
-    """Rows as they finish, from Ray tasks (at most twice the cluster's CPUs in flight)."""
+def _ray(tasks: list[tuple], jobs: int, lost: list[int]) -> Iterator[dict[str, Any] | None]:
+    """Rows as they finish, from Ray tasks on the connected cluster (at most twice its CPUs in
+    flight); the points whose worker died go to ``lost``."""
+    import ray
+
+    remote = ray.remote(num_cpus=1, max_retries=0)(run_point)
+    in_flight = max(2 * int(ray.cluster_resources().get("CPU", jobs)), 1)
+    queue, pending = list(reversed(tasks)), {}
+    try:
+        while queue or pending:
+            while queue and len(pending) < in_flight:
+                task = queue.pop()
+                pending[remote.remote(task)] = task[0]
+            done, _ = ray.wait(list(pending), num_returns=1, timeout=FLUSH_S)
+            for ref in done:
+                point = pending.pop(ref)
+                try:
+                    yield ray.get(ref)
+                except Exception:  # a worker crash (run_point itself never raises)
+                    lost.append(point)
+            if not done:
+                yield None
+    finally:
+        for ref in pending:  # interrupted: stop what still runs
+            ray.cancel(ref, force=True)
+
+
+@contextmanager
+def _ray_session(jobs: int, address: str | None) -> Iterator[None]:
+    """Connected to a Ray cluster for the block (a local one without ``address``).
+
+    Raises:
+        ConfigError: Ray is not installed, or the cluster cannot be reached.
+    """
     try:
         import ray
     except ImportError:
         raise ConfigError("--executor ray: Ray is not installed (pip install -e '.[cluster]')") from None
     started = not ray.is_initialized()
     if started:
-        if address is None:
-            ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False)
-        else:
-            ray.init(address=address, log_to_driver=False)
-    pending: list = []
+        try:
+            if address is None:
+                ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False)
+            else:
+                ray.init(address=address, log_to_driver=False)
+        except Exception as exc:  # ConnectionError, a bad address, a version mismatch ...
+            raise ConfigError(f"--executor ray{'' if address is None else f' --address {address}'}: "
+                              f"cannot start or reach the cluster: {exc}") from None
     try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(run_point)
-        in_flight = max(2 * int(ray.cluster_resources().get("CPU", jobs)), 1)
-        queue = list(reversed(tasks))
-        while queue or pending:
-            while queue and len(pending) < in_flight:
-                pending.append(remote.remote(queue.pop()))
-            done, pending = ray.wait(pending, num_returns=1)
-            for ref in done:
-                yield ray.get(ref)
+        yield
     finally:
-        for ref in pending:  # interrupted: stop what still runs
-            ray.cancel(ref, force=True)
         if started:
             ray.shutdown()
 
@@ -359,32 +419,44 @@ def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "
         (every row in point order, the files written: campaign.parquet, campaign.md, campaign.png).
 
     Raises:
-        ConfigError: a bad executor or jobs, or the folder checks of :func:`prepare_folder`.
-        KeyboardInterrupt: after the finished rows are written (table and summary included).
+        ConfigError: a bad executor or jobs, an unreachable Ray cluster, or the folder checks of
+            :func:`prepare_folder` (all before anything is written).
+        WorkerLostError: worker processes died; the other rows are written.
+        KeyboardInterrupt, Interrupted: SIGINT or SIGTERM, after the finished rows are written
+            (table and summary included).
     """
+    from medusa_sim.output.outputs import _raise_on_sigterm
+
     if executor not in EXECUTORS:
         raise ConfigError(f"--executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
     if jobs is None:
         jobs = os.cpu_count() or 1
     if jobs < 1:
         raise ConfigError(f"--jobs {jobs}: need at least 1")
-    out, finished = prepare_folder(campaign, out_dir, resume)
-    tasks = [(i, key, values, seed, sc, campaign.mode, campaign.timeout_s)
-             for i, key, values, seed, sc in campaign.points() if key not in finished]
-    writer = PartWriter(out)
-    if progress is not None:
-        progress.update(campaign.size - len(tasks))
-    source: Iterable[dict[str, Any]] = ([] if not tasks else _local(tasks, jobs) if executor == "local"
-                                        else _ray(tasks, jobs, address))
-    try:
-        for row in source:
-            writer.add(row)
-            if progress is not None:
-                progress.step()
-    finally:
-        writer.flush()
-        rows = read_rows(out)
-        paths = _summarise(campaign, rows, out)
+    with _ray_session(jobs, address) if executor == "ray" else nullcontext():
+        out, finished = prepare_folder(campaign, out_dir, resume)
+        tasks = [(i, key, values, seed, sc, campaign.mode, campaign.timeout_s)
+                 for i, key, values, seed, sc in campaign.points() if key not in finished]
+        writer, lost = PartWriter(out), []
+        if progress is not None:
+            progress.update(campaign.size - len(tasks))
+        previous = _raise_on_sigterm()
+        try:
+            source = [] if not tasks else (_local if executor == "local" else _ray)(tasks, jobs, lost)
+            for row in source:
+                writer.add(row)
+                if row is not None and progress is not None:
+                    progress.step()
+        finally:
+            writer.flush()
+            rows = read_rows(out)
+            paths = _summarise(campaign, rows, out)
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+    if lost:
+        raise WorkerLostError(f"campaign: {len(lost)} run(s) lost with their worker process (killed, out of memory "
+                              f"or a native crash), e.g. point {sorted(lost)[0]}; the {len(rows)} finished are in "
+                              f"{out} (--resume runs the rest)")
     return sorted(rows, key=lambda r: r["point"]), paths
 
 

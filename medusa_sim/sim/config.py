@@ -645,6 +645,8 @@ def apply_overrides(sc: Scenario, *, where: str = "--", duration_s: float | None
     out = sc.with_overrides(**ch) if ch else sc
     if current:
         out = replace(out, current=make_current(where, current, out.formation.seed))
+    elif seed is not None and isinstance(out.current, GaussMarkovCurrent):  # a new seed redraws the current too
+        out = replace(out, current=replace(out.current, seed=out.formation.seed))
     if faults:
         out = replace(out, faults=tuple(_fault(where, i, spec) for i, spec in enumerate(faults)))
     if vehicle is not None:

@@ -47,7 +47,10 @@ class Current:
         return (self.sample(t1_s)[0] - self.sample(t0_s)[0]) / (t1_s - t0_s)
 
     def breakpoints(self, t0_s: float, t1_s: float) -> np.ndarray:
-        """Times in (t0, t1) where V_c_dot jumps (for the reference integrator).
+        """Times in (t0, t1) where V_c_dot jumps. The MuJoCo plant cuts its steps there and takes
+        V_c as linear in between (exact for both currents here; a subclass whose current curves
+        between breakpoints is linearised over each control period); the reference integrator
+        integrates piece by piece.
 
         Args:
             t0_s: start of the interval [s].

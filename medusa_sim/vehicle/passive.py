@@ -151,9 +151,14 @@ def _time_offset() -> int:
 
 
 def _words_before(struct_address: int, pointer_value: int, chunk_words: int = 64) -> np.ndarray:
-    """The struct's 8-byte words up to the first one equal to pointer_value."""
+    """The struct's 8-byte words up to the first one equal to pointer_value.
+
+    Reads 512 bytes at a time, so it never reads more than that past the pointer (mjData has
+    hundreds of fields after qpos); in mujoco 4.0.1 qpos is 160 KB in (after the solver's
+    statistics). Gives up at 512 KB.
+    """
     words = np.empty(0, dtype=np.int64)
-    while len(words) < 1 << 17:
+    while len(words) < 1 << 16:
         more = np.frombuffer(ctypes.string_at(struct_address + 8 * len(words), 8 * chunk_words), dtype=np.int64)
         hit = np.flatnonzero(more == pointer_value)
         if hit.size:
@@ -203,8 +208,8 @@ class Registration:
             row[GAINPRM], row[GAIN_COLUMNS] = gainprm.ctypes.data, gainprm.shape[1]
             row[COEFFS], row[CURRENT] = self._keep[2].ctypes.data, self.current.ctypes.data
             row[TIME] = data._address + _TIME_OFFSET[0]
-            row[DATA] = data._address  # last: the row is live from here on
-            _TABLE[self.slot] = row
+            _TABLE[self.slot, 1:] = row[1:]
+            _TABLE[self.slot, DATA] = data._address  # last: the row is live from here on
         self._finalizer = weakref.finalize(self, _free_row, self.slot, data._address)
 
     def release(self) -> None:

@@ -65,7 +65,7 @@ class MujocoPlant:
 
     Attributes:
         scene: the compiled scene.
-        model: the MjModel (a private copy when faults change it).
+        model: the MjModel (the plant's own copy of the scene's).
         data: the MjData.
         current: the current field.
         dt: physics step [s].
@@ -85,7 +85,9 @@ class MujocoPlant:
             faults: thruster faults to inject.
         """
         self.scene = scene
-        self.model = copy.copy(scene.model) if faults else scene.model
+        # a copy of its own: faults change the gains, and a cut step changes opt.timestep (plants
+        # sharing a scene may step in other threads)
+        self.model = copy.copy(scene.model)
         self.data = mujoco.MjData(self.model)
         self.current = current if current is not None else ConstantCurrent()
         self.dt = float(self.model.opt.timestep)
@@ -302,8 +304,7 @@ class MujocoPlant:
             n_steps: physics steps (>= 0).
 
         Raises:
-            DivergenceError: a state became non-finite (the time given is the end of the call in
-                which it did).
+            DivergenceError: a state became non-finite (naming the vehicle and the step's time).
         """
         k0 = round(self.data.time / self.dt)
         with installed():
@@ -370,8 +371,10 @@ class MujocoPlant:
         if not np.isfinite(self._vel).all():
             if whole:  # the inputs were constant over the call: replay it step by step to the step
                 mujoco.mj_setState(self.model, self.data, self._saved, STATE)
-                while np.isfinite(self._vel).all():
+                for _ in range(int(length)):
                     mujoco.mj_step(self.model, self.data)
+                    if not np.isfinite(self._vel).all():
+                        break
             self._diverged(self._vel, "non-finite velocity after the physics step")
         self.data.time = (k0 + start + length) * dt
 
