@@ -254,6 +254,8 @@ def _campaign(args: argparse.Namespace) -> int:
     seeds = parse_seeds(args.seeds)
     if args.seed is not None or any(p.name == "seed" for p in params):
         raise ConfigError("campaign: seeds are given with --seeds A:B (seeds A to B-1), not --seed or --param seed")
+    if args.retry_failed and not args.resume:
+        raise ConfigError("--retry-failed goes with --resume (it reruns a campaign's failed points)")
     if args.timeout is not None and not (math.isfinite(args.timeout) and args.timeout > 0):
         raise ConfigError(f"--timeout {args.timeout}: expected a number of seconds > 0")
     _no_clash(args, params)
@@ -264,7 +266,7 @@ def _campaign(args: argparse.Namespace) -> int:
                         args.timeout, grid, digest)
     with Progress(campaign.size, f"campaign {args.scenario} ({args.mode})", "runs") as bar:
         rows, paths = execute(campaign, args.out, executor=args.executor, jobs=args.jobs, address=args.address,
-                              resume=args.resume, progress=bar)
+                              resume=args.resume, retry_failed=args.retry_failed, progress=bar)
     failed = [r for r in rows if r["status"] != "ok"]
     verdicts: dict[str, int] = {}
     for r in rows:
@@ -422,6 +424,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="wall-time limit of one run; a run past it is a row with status timeout")
     cmp.add_argument("--resume", action="store_true", help="finish the campaign in --out: run only the points "
                      "it has no row for")
+    cmp.add_argument("--retry-failed", action="store_true", help="with --resume: run the failed and timed-out "
+                     "points again too (a new --timeout is allowed)")
     cmp.add_argument("--out", required=True, help="campaign folder (campaign.json, runs/, campaign.parquet, "
                      "campaign.md, campaign.png)")
     _add_overrides(cmp)

@@ -193,3 +193,16 @@ def test_a_dead_worker_loses_only_its_runs_and_resume_runs_them(tmp_path, monkey
     monkeypatch.undo()
     assert main([*args, "--resume", "--out", str(out)]) == 0
     assert sorted(r["seed"] for r in read_rows(out)) == [0, 1, 2, 3]
+
+
+def test_retry_failed_reruns_timed_out_points_with_a_new_timeout(tmp_path):
+    """Timed out under --timeout 1e-6, the points run again with --resume --retry-failed and a
+    timeout that lets them finish: their new rows replace the old, one row per point."""
+    out = tmp_path / "retry"
+    args = ["--quiet", "campaign", "cpf", "--seeds", "0:2", "--duration", "5", "--mode", "kinematic", "--jobs", "1",
+            "--out", str(out)]
+    assert main([*args, "--timeout", "1e-6"]) == 1
+    assert main([*args, "--timeout", "1e-6", "--resume"]) == 1  # nothing left to run: still failed
+    assert main([*args, "--timeout", "600", "--resume", "--retry-failed"]) == 0
+    rows = pq.read_table(out / "campaign.parquet").to_pylist()
+    assert [(r["seed"], r["status"]) for r in rows] == [(0, "ok"), (1, "ok")]

@@ -10,8 +10,9 @@ a cluster (``executor="ray"``). A point that raises, or that runs past its timeo
 with its error. Rows stream to ``DIR/runs/part-NNNNN.parquet`` as they finish (a part every
 :data:`FLUSH_S` seconds or :data:`FLUSH_ROWS` rows, each written to a temporary name and renamed,
 so a part is whole or absent), so a campaign that is interrupted or killed keeps what it
-finished, and ``resume`` runs only the points without a row. The definition is in
-``DIR/campaign.json``; resuming checks that it is the same campaign.
+finished, and ``resume`` runs only the points without a row (``retry_failed``: and those whose
+run failed or timed out, the new row replacing the old). The definition is in
+``DIR/campaign.json``; resuming checks that it is the same campaign (the timeout may change).
 
 When the campaign ends (or is interrupted), ``DIR/campaign.parquet`` holds every row in point
 order, and ``campaign.md`` / ``campaign.png`` summarise it (:mod:`medusa_sim.output.campaign_report`).
@@ -212,13 +213,15 @@ def runs_folder(out_dir: Path) -> Path:
 
 
 def read_rows(out_dir: Path) -> list[dict[str, Any]]:
-    """Every row the part files hold (in no particular order)."""
+    """The rows the part files hold, one per point: a point run again (``retry_failed``) is
+    its latest row (parts are numbered in the order they were written)."""
     import pyarrow.parquet as pq
 
-    rows = []
+    latest: dict[str, dict[str, Any]] = {}
     for part in sorted(runs_folder(out_dir).glob("part-*.parquet")):
-        rows.extend(pq.read_table(part).to_pylist())
-    return rows
+        for row in pq.read_table(part).to_pylist():
+            latest[row["key"]] = row
+    return list(latest.values())
 
 
 class PartWriter:
@@ -281,8 +284,14 @@ def _column(values: list[Any]) -> list[Any]:
     return [None if v is None else json.dumps(v) for v in values]
 
 
-def prepare_folder(campaign: Campaign, out_dir: str | os.PathLike, resume: bool) -> tuple[Path, set[str]]:
-    """Check the output folder and return it with the keys of the points already finished.
+#: Definition fields a resume may change: they decide whether a run finishes, not what it gives.
+RESUME_MAY_CHANGE = ("timeout_s",)
+
+
+def prepare_folder(campaign: Campaign, out_dir: str | os.PathLike, resume: bool,
+                   retry_failed: bool = False) -> tuple[Path, set[str]]:
+    """Check the output folder and return it with the keys of the points already finished
+    (``retry_failed``: only those that finished ok, so failed and timed-out points run again).
 
     Raises:
         ConfigError: a new campaign into a folder that holds files, a resume of a folder that
@@ -306,12 +315,13 @@ def prepare_folder(campaign: Campaign, out_dir: str | os.PathLike, resume: bool)
     saved = json.loads(definition_file.read_text())
     current = json.loads(json.dumps(campaign.definition, default=str))
     differ = sorted(k for k in set(saved) | set(current)  # as text: 0 and 0.0 are different points
-                    if json.dumps(saved.get(k), sort_keys=True) != json.dumps(current.get(k), sort_keys=True))
+                    if k not in RESUME_MAY_CHANGE
+                    and json.dumps(saved.get(k), sort_keys=True) != json.dumps(current.get(k), sort_keys=True))
     if differ:
         raise ConfigError(f"--resume: {out} holds a different campaign ({', '.join(differ)} differ: "
                           f"{', '.join(f'{k}={saved.get(k)!r}' for k in differ)})")
     keys = {key for _, key, *_ in campaign.points()}
-    return out, {r["key"] for r in read_rows(out)} & keys
+    return out, {r["key"] for r in read_rows(out) if not (retry_failed and r["status"] != "ok")} & keys
 
 
 # ----------------------------------------------------------------------------------------------
@@ -403,7 +413,8 @@ def _ray_session(jobs: int, address: str | None) -> Iterator[None]:
 
 
 def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "local", jobs: int | None = None,
-            address: str | None = None, resume: bool = False, progress=None) -> tuple[list[dict[str, Any]], list[Path]]:
+            address: str | None = None, resume: bool = False, retry_failed: bool = False,
+            progress=None) -> tuple[list[dict[str, Any]], list[Path]]:
     """Run the points without a row, streaming rows to the folder; then write the table and summary.
 
     Args:
@@ -413,6 +424,8 @@ def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "
         jobs: local worker processes, or the CPUs of a local Ray cluster (default: this machine's).
         address: an existing Ray cluster's address (None: start a local one).
         resume: continue the campaign in out_dir.
+        retry_failed: with ``resume``, run the failed and timed-out points again too (their new
+            rows replace the old; the timeout may be changed for it).
         progress: a bar (``update(n)``, ``step()``) over the points, or None.
 
     Returns:
@@ -434,7 +447,7 @@ def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "
     if jobs < 1:
         raise ConfigError(f"--jobs {jobs}: need at least 1")
     with _ray_session(jobs, address) if executor == "ray" else nullcontext():
-        out, finished = prepare_folder(campaign, out_dir, resume)
+        out, finished = prepare_folder(campaign, out_dir, resume, retry_failed)
         tasks = [(i, key, values, seed, sc, campaign.mode, campaign.timeout_s)
                  for i, key, values, seed, sc in campaign.points() if key not in finished]
         writer, lost = PartWriter(out), []
