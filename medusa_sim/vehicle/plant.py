@@ -149,6 +149,7 @@ class MujocoPlant:
         for line, _ in self._delay_groups:
             line.reset()
         self._cmd = np.zeros((self._n, 2))
+        self._write_current_piece(0.0)
         self._forward()
 
     def set_state(self, pose_ned: np.ndarray, nu_body: np.ndarray) -> None:
@@ -347,18 +348,19 @@ class MujocoPlant:
         dt = self.dt
         t_start = (k0 + start) * dt
         t_mid = t_start + 0.5 * length * dt
-        self._sync_faults(math.floor(k0 + start + SNAP_STEPS))
+        if self._fault_events:
+            self._sync_faults(math.floor(k0 + start + SNAP_STEPS))
         for line, ix in self._delay_groups:
             self._ctrl[ix] = line.output(t_mid).reshape(-1, 2)
         if self._any_stuck:
             self._ctrl[self._stuck] = self._stuck_value[self._stuck]
-        vc, vc_dot = self.current.sample(t_mid)
-        piece = self._registration.current
-        piece[0], piece[1:3], piece[3:5] = t_mid, vc, vc_dot
+        if not self.current.is_constant:  # a constant current's piece is written once (reset)
+            self._write_current_piece(t_mid)
         self.data.time = t_start
         whole = length == math.floor(length)
         if whole:
-            mujoco.mj_getState(self.model, self.data, self._saved, STATE)
+            if length > 1:  # saved to find the step a divergence happens on
+                mujoco.mj_getState(self.model, self.data, self._saved, STATE)
             mujoco.mj_step(self.model, self.data, int(length))
         else:
             self.model.opt.timestep = length * dt
@@ -369,7 +371,7 @@ class MujocoPlant:
         # scene.xml disables MuJoCo's auto-reset, so a non-finite state or force (an overflow
         # in the damping, say) stays visible here.
         if not np.isfinite(self._vel).all():
-            if whole:  # the inputs were constant over the call: replay it step by step to the step
+            if whole and length > 1:  # the inputs were constant over the call: replay it step by step
                 mujoco.mj_setState(self.model, self.data, self._saved, STATE)
                 for _ in range(int(length)):
                     mujoco.mj_step(self.model, self.data)
@@ -377,6 +379,12 @@ class MujocoPlant:
                         break
             self._diverged(self._vel, "non-finite velocity after the physics step")
         self.data.time = (k0 + start + length) * dt
+
+    def _write_current_piece(self, t_s: float) -> None:
+        """The current's linear piece about t that the callback evaluates at each stage."""
+        vc, vc_dot = self.current.sample(t_s)
+        piece = self._registration.current
+        piece[0], piece[1:3], piece[3:5] = t_s, vc, vc_dot
 
     def _sync_faults(self, k: int) -> None:
         """Apply the faults' starts and ends up to physics step k (each on its nearest step)."""
