@@ -54,26 +54,23 @@ _LOCK = threading.Lock()
 _CALLBACK: list = []  # the compiled callback and its ctypes pointer, made on first use
 
 
-@intrinsic
-def _float64_pointer(typingctx, address):  # pragma: no cover (compiled)
-    """An int64 address as a float64 pointer (for numba.carray)."""
-    sig = types.CPointer(types.float64)(types.int64)
+def _pointer_cast(element):
+    """An intrinsic that reads an int64 address as a pointer to ``element`` (for numba.carray)."""
 
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
+    @intrinsic
+    def cast(typingctx, address):  # pragma: no cover (compiled)
+        pointer = types.CPointer(element)
 
-    return sig, codegen
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(pointer))
+
+        return pointer(types.int64), codegen
+
+    return cast
 
 
-@intrinsic
-def _int64_pointer(typingctx, address):  # pragma: no cover (compiled)
-    """An int64 address as an int64 pointer (for numba.carray)."""
-    sig = types.CPointer(types.int64)(types.int64)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int64)))
-
-    return sig, codegen
+_float64_pointer = _pointer_cast(types.float64)
+_int64_pointer = _pointer_cast(types.int64)
 
 
 @intrinsic
