@@ -7,6 +7,8 @@ import csv
 import math
 import os
 import tomllib
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from medusa_sim.errors import ConfigError
@@ -27,15 +29,12 @@ def read_csv(path: str | os.PathLike, what: str) -> tuple[list[str], list[tuple[
         ConfigError: unreadable, not UTF-8, not CSV, or empty.
     """
     path = Path(path)
-    try:
-        with path.open(newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read {what} ({exc.strerror})") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text ({exc.reason})") from None
-    except csv.Error as exc:
-        raise ConfigError(f"{path}: not a CSV file ({exc})") from None
+    with _reading(path, what):
+        try:
+            with path.open(newline="", encoding="utf-8-sig") as fh:
+                rows = list(csv.reader(fh))
+        except csv.Error as exc:
+            raise ConfigError(f"{path}: not a CSV file ({exc})") from None
     if not rows:
         raise ConfigError(f"{path}: empty file, expected a header row")
     body = [(i + 2, r) for i, r in enumerate(rows[1:]) if any(cell.strip() for cell in r)]
@@ -68,13 +67,22 @@ def read_toml(path: str | os.PathLike, what: str) -> dict:
         ConfigError: unreadable, not UTF-8, not TOML, or nested too deeply.
     """
     path = Path(path)
+    with _reading(path, what):
+        text = path.read_text(encoding="utf-8")
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read {what} ({exc.strerror})") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text ({exc.reason})") from None
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
     except RecursionError:
         raise ConfigError(f"{path}: nested too deeply to be {what}") from None
+
+
+@contextmanager
+def _reading(path: Path, what: str) -> Iterator[None]:
+    """A file that cannot be read, or is not UTF-8, as a ConfigError naming it."""
+    try:
+        yield
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read {what} ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text ({exc.reason})") from None
