@@ -34,18 +34,6 @@ class Current:
         """True when V_c_dot is zero at all times (lets the plant skip that term)."""
         return False
 
-    def mean_accel(self, t0_s: float, t1_s: float) -> np.ndarray:
-        """Mean of V_c_dot over [t0, t1] (the velocity change over the interval / its length).
-
-        Args:
-            t0_s: start [s].
-            t1_s: end [s] (> t0).
-
-        Returns:
-            NED acceleration [m/s^2], shape (2,).
-        """
-        return (self.sample(t1_s)[0] - self.sample(t0_s)[0]) / (t1_s - t0_s)
-
     def breakpoints(self, t0_s: float, t1_s: float) -> np.ndarray:
         """Times in (t0, t1) where V_c_dot jumps. The MuJoCo plant cuts its steps there and takes
         V_c as linear in between (exact for both currents here; a subclass whose current curves
@@ -203,12 +191,6 @@ class GaussMarkovCurrent(Current):
         k = self._index(t_s)
         slope = self._slope[k]
         return self._vel[k] + slope * (t_s - k * self.period_s), slope
-
-    def mean_accel(self, t0_s: float, t1_s: float) -> np.ndarray:
-        k = self._index(t0_s)
-        if t1_s <= (k + 1) * self.period_s:
-            return self._slope[k]
-        return super().mean_accel(t0_s, t1_s)
 
     def breakpoints(self, t0_s: float, t1_s: float) -> np.ndarray:
         k0 = math.floor(t0_s / self.period_s) + 1

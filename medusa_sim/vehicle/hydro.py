@@ -189,14 +189,13 @@ def applied_force_ned(
         G_v = (m_a,v - m_a,u) r u_r + m_a,v (R^T V_c_dot)_y - d_v(v_r) v_r
         G_r = -(m_a,v - m_a,u) u_r v_r - d_r(r) r,
 
-    which depends on the relative velocity only (and on V_c_dot, which the plant adds through
-    :func:`current_accel_force_ned` evaluated at the step's midpoint). MuJoCo then needs
+    which depends on the relative velocity (and the known V_c_dot) only. MuJoCo then needs
     F = S (G + tau) - tau with S = M_mj (M_RB + M_A)^-1 per body axis.
     For MEDUSA S_u = S_r = 1 and the thrusters give no sway force, so F = (G_u, S_v G_v, G_r).
 
-    The general form, for any S and any thrust wrench; the plant steps MEDUSA (S_u = S_r = 1,
-    no sway thrust) with :func:`medusa_sim.vehicle.hydro_kernel.applied_force_ned_kernel`, which the tests
-    hold to this function. Planar vectors are complex numbers (x + i y, rotated by exp(-i psi)
+    The general form, for any S and any thrust wrench; MuJoCo's passive callback evaluates the
+    same force compiled (:func:`medusa_sim.vehicle.hydro_kernel.add_hydro_force`), which the
+    tests hold to this function. Planar vectors are complex numbers (x + i y, rotated by exp(-i psi)
     into the body frame); :func:`body_acceleration` is the readable form this is tested against.
 
     Args:
@@ -239,24 +238,3 @@ def applied_force_ned(
         out[:, 1] += extra_ned.imag
         out[:, 2] += extra[:, 2]
     return out
-
-
-def current_accel_force_ned(
-    psi: np.ndarray, current_accel_ned: np.ndarray, coeffs: HydroCoefficients
-) -> np.ndarray:
-    """The V_c_dot part of :func:`applied_force_ned`: S M_A R(psi)^T V_c_dot, in joint space.
-
-    Args:
-        psi: (N,) heading [rad].
-        current_accel_ned: (2,) current acceleration V_c_dot [m/s^2].
-        coeffs: stacked parameters.
-
-    Returns:
-        (N, 3) generalised force on the joints (the yaw entry is zero).
-    """
-    n = len(psi)
-    rot = np.exp(-1j * psi)
-    acc = ((current_accel_ned[0] + 1j * current_accel_ned[1]) * rot).view(np.float64).reshape(n, 2)
-    f = (coeffs.axis_scale[:, :2] * coeffs.added_mass[:, :2] * acc).copy().view(np.complex128)
-    f_ned = f[:, 0] * np.conj(rot)
-    return np.stack([f_ned.real, f_ned.imag, np.zeros(n)], axis=1)
