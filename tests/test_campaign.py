@@ -141,6 +141,8 @@ def test_mixed_parameter_kinds_resume_text_and_a_changed_file(tmp_path, capsys):
     assert main([*base, "--out", str(out)]) == 0
     rows = pq.read_table(out / "campaign.parquet").to_pylist()
     assert [r["param.dynamics.assumed_delay_s"] for r in rows] == ["false", "0.3"]
+    summary = (out / "campaign.md").read_text()
+    assert "| False | 1 |" in summary and "| 0.3 | 1 |" in summary, summary  # each value's run found
     loss = tmp_path / "loss"
     args = ["--quiet", "campaign", "cpf_etc", "--seeds", "0:1", "--duration", "5", "--mode", "kinematic"]
     assert main([*args, "--param", "comms.loss=0,0.2", "--out", str(loss)]) == 0

@@ -174,7 +174,7 @@ def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None]) -> 
         The row (module docstring).
     """
     from medusa_sim.output.metrics import compute
-    from medusa_sim.output.sweep import _worst
+    from medusa_sim.output.sweep import worst_verdict
     from medusa_sim.sim.config import apply_overrides
     from medusa_sim.sim.scenario import simulate, with_fault_free_plan
 
@@ -194,7 +194,7 @@ def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None]) -> 
         row |= {"status": "failed", "error": f"{type(exc).__name__}: {exc}",
                 "trace": traceback.format_exc(limit=4)}
     else:
-        row["verdict"] = _worst([v["verdict"] for v in metrics["vehicles"].values()])
+        row["verdict"] = worst_verdict([v["verdict"] for v in metrics["vehicles"].values()])
         row |= _headlines(metrics) | flatten(metrics)
     row["wall_s"] = time.perf_counter() - wall
     return row

@@ -9,11 +9,13 @@ timed out). A campaign without parameters (seeds only) is one group.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from medusa_sim.output.sweep import VERDICT_COLOURS
 from medusa_sim.output.verdict import VERDICTS
 
 #: Labels of the headline figures, in the tables and panels.
@@ -21,21 +23,27 @@ LABELS = {"cross_track_rms_last_quarter_m": "cross-track RMS, last quarter [m]",
           "coordination_error_final": "coordination error, final",
           "filter_error_mean_last_half_m": "filter error, mean over last half [m]"}
 OUTCOMES = (*VERDICTS, "failed")
-COLOURS = {"converged": "#2ca02c", "offset": "#bcbd22", "limit_cycle": "#ff7f0e", "diverged": "#d62728",
-           "failed": "#7f7f7f"}
 
 
 def groups(campaign, rows: list[dict[str, Any]]) -> list[tuple[str, list[tuple[str, list[dict]]]]]:
-    """[(parameter name, [(value label, rows)])]; one group "all runs" without parameters."""
-    from medusa_sim.output.campaign import _cell
+    """[(parameter name, [(value label, rows)])]; one group "all runs" without parameters.
 
+    A row's parameter values are read from its ``key`` (the point's values as given), not from
+    its ``param.NAME`` cells, which may hold JSON text (a column of mixed kinds).
+    """
     if not campaign.params:
         return [("all runs", [("all", rows)])]
+    points = [json.loads(r["key"]) for r in rows]
     out = []
     for name, values in campaign.params.items():
-        column = f"param.{name}"
-        out.append((name, [(str(v), [r for r in rows if r.get(column) == _cell(v)]) for v in values]))
+        out.append((name, [(str(v), [r for r, p in zip(rows, points, strict=True) if _same(p[name], v)])
+                           for v in values]))
     return out
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal as the point's key writes them (0 and 0.0 are different points; JSON text)."""
+    return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
 
 
 def outcome(row: dict[str, Any]) -> str:
@@ -121,7 +129,7 @@ def _figure(campaign, rows: list[dict[str, Any]], path: Path) -> Path:
         bottom = np.zeros(len(members))
         for o in OUTCOMES:
             frac = np.array([sum(outcome(r) == o for r in m) / max(len(m), 1) for _, m in members])
-            ax.bar(range(len(members)), frac, bottom=bottom, color=COLOURS[o], label=o)
+            ax.bar(range(len(members)), frac, bottom=bottom, color=VERDICT_COLOURS[o], label=o)
             bottom += frac
         ax.set_xticks(range(len(members)), labels, rotation=30, fontsize=8)
         ax.set_ylim(0, 1)

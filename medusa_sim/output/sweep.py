@@ -155,7 +155,8 @@ def grid_scenarios(base_table: dict, params: list[Param], where: str, finish=Non
     return out
 
 
-def _worst(verdicts: list[str | None]) -> str | None:
+def worst_verdict(verdicts: list[str | None]) -> str | None:
+    """The worst of the verdicts (converged < offset < limit_cycle < diverged); None if none."""
     ranked = [v for v in verdicts if v is not None]
     return max(ranked, key=VERDICTS.index) if ranked else None
 
@@ -170,7 +171,7 @@ def _run_one(task: tuple[dict, Scenario, str]) -> dict:
         row["trace"] = traceback.format_exc(limit=3)
         return row
     vehicles = m["vehicles"]
-    row |= {"ok": True, "verdict": _worst([v["verdict"] for v in vehicles.values()]),
+    row |= {"ok": True, "verdict": worst_verdict([v["verdict"] for v in vehicles.values()]),
             "verdicts": {k: v["verdict"] for k, v in vehicles.items()}, "metrics": m}
     for key in ROW_METRICS:
         values = [v[key] for v in vehicles.values() if v[key] is not None]
@@ -233,7 +234,7 @@ def _map(rows: list[dict], params: list[Param], title: str, path: Path) -> None:
         for j, b in enumerate(p1.values):
             group = cells.get((a, b), [])  # several rows when more than two parameters vary
             ok = [r for r in group if r["ok"]]
-            verdict = _worst([r["verdict"] for r in ok]) if len(ok) == len(group) and ok else "failed"
+            verdict = worst_verdict([r["verdict"] for r in ok]) if len(ok) == len(group) and ok else "failed"
             worst = max((r[metric] for r in ok if r[metric] is not None), default=math.nan)
             err[j, i] = worst
             ax_v.add_patch(plt.Rectangle((i - 0.5, j - 0.5), 1, 1, color=VERDICT_COLOURS[verdict or "failed"]))
