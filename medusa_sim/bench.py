@@ -126,12 +126,12 @@ def fidelity(steps_s: tuple[float, ...] = (0.04, 0.02, 0.01)) -> list[tuple[floa
     Returns:
         (step [s], max position error [m], max heading error [rad]) per step.
     """
-    from medusa_sim.vehicle.reference import simulate_reference
+    from medusa_sim.vehicle.reference import MANOEUVRE, MANOEUVRE_END_S, simulate_reference
     from medusa_sim.vehicle.replay import CommandTable, replay
 
-    times = np.array([0.0, 15.0, 30.0, 45.0, 60.0, 80.0, 90.0, 100.0, 110.0, 120.0])
-    thrust = np.array([(10, 10), (20, 5), (5, 20), (15, 15), (-12, -12), (-8, 4), (12, 0), (2, 14), (8, 8),
-                       (8, 8)], dtype=float)
+    last = np.array([[MANOEUVRE_END_S, *MANOEUVRE[-1, 1:]]])  # a replay lasts to its last row's time
+    table = np.vstack([MANOEUVRE, last])
+    times, thrust = table[:, 0], table[:, 1:]
     current = ConstantCurrent.from_degrees(0.2, 60.0)
     rows = []
     for dt in steps_s:

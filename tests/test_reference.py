@@ -9,19 +9,12 @@ import numpy as np
 import pytest
 
 from medusa_sim.vehicle.currents import ConstantCurrent, GaussMarkov, GaussMarkovCurrent
-from medusa_sim.vehicle.reference import simulate_reference, vehicle_ode
+from medusa_sim.vehicle.reference import MANOEUVRE, MANOEUVRE_END_S, simulate_reference, vehicle_ode
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 
 from .conftest import run_schedule
 
-# A 120 s manoeuvre: thrust steps, differential turns both ways, a reversal through u = 0 and
-# a differential turn at low speed. Commands in newtons (port, starboard).
-MANOEUVRE = np.array([
-    (0.0, 10.0, 10.0), (15.0, 20.0, 5.0), (30.0, 5.0, 20.0), (45.0, 15.0, 15.0),
-    (60.0, -12.0, -12.0), (80.0, -8.0, 4.0), (90.0, 12.0, 0.0), (100.0, 2.0, 14.0),
-    (110.0, 8.0, 8.0),
-])
-T_END = 120.0
+T_END = MANOEUVRE_END_S
 
 
 def _errors(one_vehicle, current, dt, tol=1e-13):

@@ -26,6 +26,17 @@ import numpy as np
 from medusa_sim.vehicle.currents import ConstantCurrent, Current
 from medusa_sim.vehicle.params import RigidBody, VehicleParams
 
+#: The fidelity manoeuvre (tests/test_reference.py, python -m medusa_sim.bench): 120 s of thrust
+#: steps, differential turns both ways, a reversal through u = 0 and a differential turn at low
+#: speed. Rows: command time [s], port and starboard thrust [N], each held until the next.
+MANOEUVRE = np.array([
+    (0.0, 10.0, 10.0), (15.0, 20.0, 5.0), (30.0, 5.0, 20.0), (45.0, 15.0, 15.0),
+    (60.0, -12.0, -12.0), (80.0, -8.0, 4.0), (90.0, 12.0, 0.0), (100.0, 2.0, 14.0),
+    (110.0, 8.0, 8.0),
+])
+#: Its end [s].
+MANOEUVRE_END_S = 120.0
+
 
 def _rot(psi: ca.SX) -> ca.SX:
     return ca.vertcat(ca.horzcat(ca.cos(psi), -ca.sin(psi)), ca.horzcat(ca.sin(psi), ca.cos(psi)))
