@@ -7,6 +7,7 @@ import hashlib
 import math
 import sys
 import time
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -239,14 +240,9 @@ def _grid(args: argparse.Namespace, params) -> list:
     return grid_scenarios(table, params, where, finish=lambda sc: _overrides(args, sc, with_current))
 
 
-#: The override options a campaign's definition records (what --resume compares).
-OVERRIDE_OPTIONS = ("duration", "current_speed", "current_direction", "current_model", "loss", "delay",
-                    "range_std", "dvl_std", "gps_std", "pf_law", "profile", "pf_feedback",
-                    "latency_compensation", "vehicle", "fault")
-
-
 def _campaign(args: argparse.Namespace) -> int:
     from medusa_sim.output.campaign import Campaign, execute, parse_seeds
+    from medusa_sim.output.campaign_report import outcome
     from medusa_sim.output.sweep import parse_param
     from medusa_sim.sim.progress import Progress
 
@@ -259,7 +255,9 @@ def _campaign(args: argparse.Namespace) -> int:
     if args.timeout is not None and not (math.isfinite(args.timeout) and args.timeout > 0):
         raise ConfigError(f"--timeout {args.timeout}: expected a number of seconds > 0")
     _no_clash(args, params)
-    options = {k: getattr(args, k) for k in OVERRIDE_OPTIONS if getattr(args, k) not in (None, [])}
+    # the overrides as given: the definition --resume compares
+    given = (*OPTION_KEYS, "current_direction", "current_model")
+    options = {k: getattr(args, k) for k in given if getattr(args, k) not in (None, [])}
     grid = _grid(args, params)  # reads (and checks) the scenario file first
     digest = hashlib.sha256(Path(args.scenario).read_bytes()).hexdigest() if args.scenario.endswith(".toml") else None
     campaign = Campaign(args.scenario, args.mode, {p.name: list(p.values) for p in params}, seeds, options,
@@ -268,9 +266,7 @@ def _campaign(args: argparse.Namespace) -> int:
         rows, paths = execute(campaign, args.out, executor=args.executor, jobs=args.jobs, address=args.address,
                               resume=args.resume, retry_failed=args.retry_failed, progress=bar)
     failed = [r for r in rows if r["status"] != "ok"]
-    verdicts: dict[str, int] = {}
-    for r in rows:
-        verdicts[r["verdict"] or r["status"]] = verdicts.get(r["verdict"] or r["status"], 0) + 1
+    verdicts = Counter(outcome(r) for r in rows)
     wall = sum(r["wall_s"] for r in rows)
     print(f"campaign {args.scenario} ({args.mode}): {len(rows)} of {campaign.size} runs, {len(failed)} failed; "
           f"{', '.join(f'{k} {v}' for k, v in sorted(verdicts.items()))}; {wall / max(len(rows), 1):.2f} s a run")

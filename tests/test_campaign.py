@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
@@ -167,6 +169,13 @@ def test_seeds_redraw_a_gauss_markov_current_and_faulty_runs_carry_their_plan(tm
                  "--jobs", "1", "--out", str(out)]) == 0
     rows = pq.read_table(out / "campaign.parquet").to_pylist()
     assert rows[0]["cross_track_rms_last_quarter_m"] != rows[1]["cross_track_rms_last_quarter_m"]
+    from medusa_sim.sim.config import apply_overrides
+    from medusa_sim.sim.scenarios import get
+    from medusa_sim.vehicle.currents import GaussMarkov, GaussMarkovCurrent
+
+    drawn = GaussMarkovCurrent(GaussMarkov(0.2, 0.05, 60.0, 0.0, 0.4), GaussMarkov(1.0, 0.3, 60.0, 0.0, 2.0))
+    reseeded = apply_overrides(replace(get("cpf"), current=drawn), seed=5).current
+    assert reseeded.seed == 5 and not np.array_equal(reseeded.sample(50.0)[0], drawn.sample(50.0)[0])
     assert all(0.0 < r["vehicles.auv0.progress"] < 1.0 for r in rows)
 
 
