@@ -55,6 +55,22 @@ class AUVComm(StrEnum):
     NONE = "none"
 
 
+class InitialEstimates(StrEnum):
+    """Where the event-triggered networks' estimators start (Eqs. 4.9-4.11 leave it open).
+
+    ``TRUE_STATES``: every vehicle knows the others' initial coordination states a priori (the
+    mission plan gives them), so its estimates start there. ``ZERO``: every estimate starts at
+    0 whatever the start, as in the thesis code (``CPFDiscreteControllerETC`` sets
+    ``gamma_hat = 0`` and its initial conditions set only the inputs); with cmfc_filters'
+    start at gamma 0.125 this costs each AUV one broadcast less (its error runs from -0.125
+    to 0.125 instead of 0 to 0.25 as its virtual target first runs back) and the circle one
+    broadcast more (measured: AUV network 29 instead of 32, formation link 42 instead of 43).
+    """
+
+    TRUE_STATES = "true_states"
+    ZERO = "zero"
+
+
 def thesis_step(duration_s: float) -> tuple[float, int]:
     """The thesis code's time grid: numpy.linspace(0, T, 20 T) gives dt = T / (20 T - 1).
 
@@ -253,6 +269,7 @@ class FormationSetup:
     method: str = "euler"
     seed: int = 0
     error_units: str = "metres"
+    initial_estimates: InitialEstimates = InitialEstimates.TRUE_STATES
 
     def __post_init__(self) -> None:
         na, ns = len(self.auv_paths), len(self.asv_starts)
@@ -261,7 +278,7 @@ class FormationSetup:
         if len(self.asv_start_angles) != ns or len(self.asv_speeds) != ns or len(self.asv_gains) != ns:
             raise ConfigError(f"{self.name}: asv_start_angles has {len(self.asv_start_angles)} entries, "
                               f"but there are {ns} trackers (one phase per tracker)")
-        for name, kind in (("auv_comm", AUVComm), ("frame", FrameSource)):
+        for name, kind in (("auv_comm", AUVComm), ("frame", FrameSource), ("initial_estimates", InitialEstimates)):
             try:
                 object.__setattr__(self, name, kind(getattr(self, name)))
             except ValueError:
@@ -505,6 +522,8 @@ class FormationController:
     def _network(self, adj, vp, gains, lengths, gamma0, seed_offset, trigger=None, delay=0.0,
                  loss=0.0) -> EventTriggeredCPF:
         params = CPFParams(tuple(vp), tuple(gains), tuple(lengths), self.setup.error_units)
+        if self.setup.initial_estimates is InitialEstimates.ZERO:
+            gamma0 = np.zeros(len(vp))
         chan = Channel(len(vp), delay, loss, seed=self.setup.seed + seed_offset)
         trig = trigger if trigger is not None else self.setup.trigger
         return EventTriggeredCPF(Graph(adj), params, trig, chan, gamma0)

@@ -36,32 +36,45 @@ def _broadcasts(res) -> tuple[int, int, int]:
 def test_thesis_code_profile_reproduces_the_filter_figures(seed):
     """--profile thesis-code, kinematic cmfc_filters: each EKF's mean position error over the last
     half within 20 % of the code's 0.015-0.021 m (measured 0.015-0.021 m), each CKF's within 20 %
-    of 0.035-0.049 m (measured 0.031-0.037 m), the AUVs' true path-following RMS over the last half
-    within 20 % of 0.035-0.050 m (measured 0.033-0.040 m). Broadcasts: the ASVs' 398 against the
-    code's 300 is the tracker factor's clip (next test); the AUVs' 32 and the link's 43 against 28
-    and 39 are within 15 % (the cause of the AUVs' excess is not found: noted in the README)."""
+    of 0.035-0.049 m (measured 0.030-0.037 m), the AUVs' true path-following RMS over the last half
+    within 20 % of 0.035-0.050 m (measured 0.032-0.040 m), and the broadcasts within 10 % of the
+    code's 28 / 300 / 39 (AUVs / ASVs / link; measured 28 / 312 / 39 in each seed)."""
     res = simulate(scenarios.get("cmfc_filters", seed=seed).with_profile("thesis-code"))
     assert np.all((_late_mean(res, "ekf") > 0.8 * 0.015) & (_late_mean(res, "ekf") < 1.2 * 0.021))
     assert np.all((_late_mean(res, "ckf") > 0.8 * 0.035) & (_late_mean(res, "ckf") < 1.2 * 0.049))
     half = res.t_s >= 0.5 * res.t_s[-1]
     pf_rms = np.sqrt(np.mean(res.control["pf_error_m"][half, :3] ** 2, axis=0))
     assert np.all((pf_rms > 0.8 * 0.035) & (pf_rms < 1.2 * 0.050))
-    auv, asv, link = _broadcasts(res)
-    assert abs(asv - 398) <= 4
-    assert abs(auv - 28) <= 0.15 * 28 and abs(link - 39) <= 0.15 * 39
+    for count, code in zip(_broadcasts(res), (28, 300, 39), strict=True):
+        assert abs(count - code) <= 0.1 * code, (count, code)
 
 
-def test_asv_broadcast_excess_is_the_tracker_factor_clip():
-    """The trackers start ~100 m from the moving circle; with Eq. 7.10's factor capped at 1 they
-    approach at v_p and their gammas run behind their estimators for ~350 s (a broadcast every
-    ~2 s each): 398 broadcasts. Unclipped, as the thesis code, a far tracker hurries (up to 2 v_p):
-    within 10 % of the code's 300 (measured 312, every seed)."""
-    base = scenarios.get("cmfc_filters").with_profile("thesis-code")
-    clipped = simulate(base)
-    cm = base.formation.cmfc
-    unclipped = simulate(base.with_overrides(cmfc=replace(cm, clip_tracker_factor=False)))
-    assert abs(_broadcasts(clipped)[1] - 398) <= 4
-    assert abs(_broadcasts(unclipped)[1] - 300) <= 30
+def test_broadcast_counts_are_the_initial_estimates_and_the_tracker_factor():
+    """Item 3's causes, one at a time on thesis-code (seed 0). The AUVs start at gamma 0.125, 57-85 m
+    behind their virtual targets, whose s_dot = v cos(theta) + k1 s1 runs them back by 0.25 in the
+    first 3 s. With estimates that start at the true 0.125 (this project's default), each AUV's
+    error grows from 0 to 0.25 and beats the decaying threshold 0.01 + 0.5 exp(-t) at 1.1, 2.45 and
+    5.4 s. With the code's estimates at 0, the error runs from -0.125 through 0 to 0.125 and fires
+    at 1.75 and 3.5 s only; the circle's estimate, also at 0 against its true 0.125, fires once at
+    1.5 s. Measured with the factor capped: 32 / 398 / 43 (AUVs / ASVs / link) with known estimates,
+    29 / 398 / 42 with zeros. Eq. 7.10's tracker factor capped at 1 (the default) makes the trackers
+    approach at v_p, their gammas behind their estimators for ~350 s: 398 ASV broadcasts against
+    312 unclipped, as the code (its 300). Both as the code: 28 / 312 / 39. (Unclipped with known
+    estimates, the memoryless EKF flips to the mirror solution in this seed: 463 AUV broadcasts.)"""
+    code = scenarios.get("cmfc_filters").with_profile("thesis-code")
+    capped = code.with_overrides(cmfc=replace(code.formation.cmfc, clip_tracker_factor=True))
+    known = simulate(capped.with_overrides(initial_estimates="true_states"))
+    zeros = simulate(capped)
+    res = simulate(code)
+    assert _broadcasts(known) == (32, 398, 43)
+    assert _broadcasts(zeros) == (29, 398, 42)
+    assert _broadcasts(res) == (28, 312, 39)
+    t = res.t_s
+    for i in range(3):
+        first_known = t[np.flatnonzero(known.control["broadcasts_auv"][:, i])[:2]]
+        first_code = t[np.flatnonzero(zeros.control["broadcasts_auv"][:, i])[:2]]
+        np.testing.assert_allclose(first_known, [1.1, 2.45], atol=0.06)
+        np.testing.assert_allclose(first_code, [1.75, 3.5], atol=0.06)
 
 
 @pytest.mark.parametrize("seed", range(10))
@@ -157,6 +170,13 @@ def test_profile_from_toml_and_command_line():
     assert back.sensors.dvl_noise_axes == "ned" and back.profile == FilterProfile.DEFAULT
     assert scenarios.get("cmfc_filters").with_profile("thesis-code").profile == FilterProfile.THESIS_CODE
     assert scenarios.get("cmfc").profile == "none"
+    code_cmfc = scenarios.get("cmfc").with_profile("thesis-code")  # no filters: the networks' fields
+    assert code_cmfc.profile == FilterProfile.THESIS_CODE and code_cmfc.formation.initial_estimates == "zero"
+    assert not code_cmfc.formation.cmfc.clip_tracker_factor
+    assert from_table({"base": "cmfc_filters", "auv_network": {"initial_estimates": "zero"}},
+                      "s.toml").formation.initial_estimates == "zero"
+    with pytest.raises(ConfigError, match="initial_estimates = 'zer'"):
+        from_table({"base": "cmfc_filters", "auv_network": {"initial_estimates": "zer"}}, "s.toml")
     with pytest.raises(ConfigError, match=r"s\.toml\.profile"):
         from_table({"base": "cmfc_filters", "profile": "thesis"}, "s.toml")
     unclipped = from_table({"base": "cmfc_filters", "cmfc": {"clip_tracker_factor": False}}, "s.toml")

@@ -51,6 +51,8 @@ unknown one is an error naming it. Units are in the names; angles are in degrees
     adjacency = [[0, 1, 1], [1, 0, 1], [1, 1, 0]]
     trigger = {kind = "time", c0 = 0.01, c1 = 0.5, c2 = 1.0}   # or {kind = "state", l, k, ...}
     error_units = "metres"         # or "normalised" (Eq. 4.12 as printed)
+    initial_estimates = "true_states"   # or "zero": every network's estimates start at 0
+                                   # (the thesis code; controllers.formation.InitialEstimates)
     [asv_network]
     adjacency = [[0, 1], [1, 0]]
     [cmfc]                         # Chapter 7 (needs trackers)
@@ -139,7 +141,7 @@ from controllers.paths import Arc, CompositePath, Lemniscate, Line, Path, circle
 from controllers.pf import LapierreParams, LawSpec
 from medusa_sim.files import read_toml
 from medusa_sim.sim.dynamic_setup import DynamicSetup
-from medusa_sim.sim.profiles import FilterProfile, filters_for, sensors_for
+from medusa_sim.sim.profiles import PROFILE_FORMATION_FIELDS, FilterProfile, cmfc_values, filters_for, sensors_for
 from medusa_sim.sim.scenario import Scenario
 from medusa_sim.sim.scenarios import get
 from medusa_sim.sim.sensors import SensorSetup
@@ -496,7 +498,8 @@ def from_table(data: dict, where: str, folder: FilePath | None = None) -> Scenar
     n_asv = len(ch.get("asv_starts", setup.asv_starts if setup is not None else ()))
     if "auv_network" in data:
         net = _no_unknown(f"{where}.auv_network", data["auv_network"],
-                          {"comm", "adjacency", "trigger", "error_units", "delay_s", "loss"})
+                          {"comm", "adjacency", "trigger", "error_units", "delay_s", "loss",
+                           "initial_estimates"})
         if "comm" in net:
             ch["auv_comm"] = net["comm"]
         if "adjacency" in net:
@@ -505,6 +508,8 @@ def from_table(data: dict, where: str, folder: FilePath | None = None) -> Scenar
             ch["trigger"] = _trigger(f"{where}.auv_network.trigger", net["trigger"])
         if "error_units" in net:
             ch["error_units"] = net["error_units"]
+        if "initial_estimates" in net:
+            ch["initial_estimates"] = net["initial_estimates"]  # checked by FormationSetup, by name
         if "delay_s" in net:
             ch["auv_delay_s"] = _number(f"{where}.auv_network.delay_s", net["delay_s"])
         if "loss" in net:
@@ -535,7 +540,8 @@ def from_table(data: dict, where: str, folder: FilePath | None = None) -> Scenar
         if base_c is not None:
             ch["cmfc"] = replace(base_c, **values)
         else:
-            ch["cmfc"] = CMFCSetup(**{"gamma0": 0.0, "speed_profile": 0.2, **values})
+            ch["cmfc"] = CMFCSetup(**{"gamma0": 0.0, "speed_profile": 0.2,
+                                      **(cmfc_values(profile) if profile is not None else {}), **values})
     if "filters" in data:
         base_f = setup.filters if setup is not None and setup.filters is not None else FilterSetup()
         if profile is not None:
@@ -554,6 +560,8 @@ def from_table(data: dict, where: str, folder: FilePath | None = None) -> Scenar
         if setup is None:
             for key in ("asv_starts", "asv_speeds", "asv_gains", "asv_start_angles"):
                 ch.setdefault(key, ())
+            if profile is FilterProfile.THESIS_CODE:  # the profile's network fields, under the file's
+                ch = {**PROFILE_FORMATION_FIELDS, **ch}
             ch.setdefault("asv_radius", 1.0)
             ch.setdefault("name", FilePath(where).stem)
             formation = FormationSetup(**ch)

@@ -14,11 +14,17 @@
     Q = 10 exp(-6) diag(10, 10, 1, 1) per step and P0 = Q (``ekf_p0`` unset); the DVL noise drawn on the speed along
     the heading (std 0.1 m/s) while the CKF assumes N = 0.1 I; the CKF's process noise adds the
     printed N term twice; a fix fused every 5.05 s at any step (the EKF's prediction between
-    range sets); no gate and no consistency check (the code has neither).
+    range sets); no gate and no consistency check (the code has neither). Beyond the filters,
+    the two choices of the code that set its broadcast figures: every coordination estimate
+    starts at 0 (:class:`controllers.formation.InitialEstimates`), and Eq. 7.10's tracker
+    factor is not capped (``CMFCSetup.clip_tracker_factor``). Measured on cmfc_filters, seeds
+    0-2: 28 / 312 / 39 broadcasts (AUVs / ASVs / link) against the code's 28 / 300 / 39; with the
+    default's estimates and cap, 32 / 398 / 43.
 
-A profile sets exactly the fields listed in :data:`PROFILE_FILTER_FIELDS` and
-:data:`PROFILE_SENSOR_FIELDS`; what a scenario chooses beyond them (which filters, navigation
-on the CKF, t_h, the range period, the initial offset) is left as it is.
+A profile sets exactly the fields listed in :data:`PROFILE_FILTER_FIELDS`,
+:data:`PROFILE_SENSOR_FIELDS`, :data:`PROFILE_FORMATION_FIELDS` and :data:`PROFILE_CMFC_FIELDS`;
+what a scenario chooses beyond them (which filters, navigation on the CKF, t_h, the range
+period, the initial offset) is left as it is.
 """
 
 from __future__ import annotations
@@ -31,7 +37,7 @@ import numpy as np
 
 from controllers.errors import ConfigError
 from controllers.filters import EKFGuard
-from controllers.formation import FilterSetup
+from controllers.formation import CMFCSetup, FilterSetup, FormationSetup, InitialEstimates
 from medusa_sim.sim.sensors import SensorSetup
 
 
@@ -84,6 +90,39 @@ PROFILE_SENSOR_FIELDS: dict[str, object] = {
 }
 
 
+#: FormationSetup fields (beyond the filters) a profile sets, and their thesis-code values.
+PROFILE_FORMATION_FIELDS: dict[str, object] = {
+    "initial_estimates": InitialEstimates.ZERO,
+}
+#: CMFCSetup fields a profile sets, and their thesis-code values.
+PROFILE_CMFC_FIELDS: dict[str, object] = {
+    "clip_tracker_factor": False,
+}
+
+
+def _profile_values(fields: dict[str, object], defaults: object, profile: FilterProfile) -> dict[str, object]:
+    """``fields`` for thesis-code, else their values on ``defaults`` (a dataclass's defaults)."""
+    if profile is FilterProfile.THESIS_CODE:
+        return dict(fields)
+    return {k: getattr(defaults, k) for k in fields}
+
+
+def formation_for(setup: FormationSetup, profile: FilterProfile) -> FormationSetup:
+    """``setup`` with the profile's fields set: its filters' (when it has filters), the
+    networks' initial estimates and, with CMFC, the tracker factor's cap."""
+    changes = _profile_values(PROFILE_FORMATION_FIELDS, FormationSetup, profile)
+    if setup.filters is not None:
+        changes["filters"] = filters_for(setup.filters, profile)
+    if setup.cmfc is not None:
+        changes["cmfc"] = replace(setup.cmfc, **cmfc_values(profile))
+    return replace(setup, **changes)
+
+
+def cmfc_values(profile: FilterProfile) -> dict[str, object]:
+    """The CMFCSetup fields the profile sets."""
+    return _profile_values(PROFILE_CMFC_FIELDS, CMFCSetup, profile)
+
+
 def filters_for(setup: FilterSetup, profile: FilterProfile) -> FilterSetup:
     """``setup`` with the profile's fields set."""
     if profile is FilterProfile.THESIS_CODE:
@@ -100,16 +139,16 @@ def sensors_for(setup: SensorSetup, profile: FilterProfile) -> SensorSetup:
     return replace(setup, dvl_noise_axes=SensorSetup().dvl_noise_axes)
 
 
-def profile_of(filters: FilterSetup | None, sensors: SensorSetup) -> str:
-    """The profile a scenario's filters and sensors are in: ``"default"`` or ``"thesis-code"``
-    when every field a profile sets has that profile's value, ``"custom"`` otherwise (a profile
-    and then a changed field), ``"none"`` without filters. Derived, so it cannot go stale."""
-    if filters is None:
-        return "none"
+def profile_of(formation: FormationSetup, sensors: SensorSetup) -> str:
+    """The profile a scenario's filters, sensors and networks are in: ``"default"`` or
+    ``"thesis-code"`` when every field a profile sets has that profile's value, ``"custom"``
+    otherwise (a profile and then a changed field); ``"none"`` without filters and with the
+    default's networks. Derived, so it cannot go stale."""
     for profile in FilterProfile:
-        f, s = filters_for(filters, profile), sensors_for(sensors, profile)
-        same_sensors = all(getattr(s, k) == getattr(sensors, k) for k in ("dvl_noise_axes", *(
-            PROFILE_SENSOR_FIELDS if profile is FilterProfile.THESIS_CODE else ())))
-        if f == filters and same_sensors:
-            return profile.value
+        s = sensors_for(sensors, profile)
+        same_sensors = formation.filters is None or all(
+            getattr(s, k) == getattr(sensors, k)
+            for k in ("dvl_noise_axes", *(PROFILE_SENSOR_FIELDS if profile is FilterProfile.THESIS_CODE else ())))
+        if formation_for(formation, profile) == formation and same_sensors:
+            return "none" if formation.filters is None and profile is FilterProfile.DEFAULT else profile.value
     return "custom"

@@ -25,7 +25,7 @@ from controllers.kinematics import TurnRateLimit
 from medusa_sim.sim.dynamic_setup import DYNAMIC_CONTROL_PERIOD_S, DynamicSetup
 from medusa_sim.sim.kinematic import KinematicAdapter
 from medusa_sim.sim.loop import Mode, RunResult, run_loop
-from medusa_sim.sim.profiles import FilterProfile, filters_for, profile_of, sensors_for
+from medusa_sim.sim.profiles import FilterProfile, formation_for, profile_of, sensors_for
 from medusa_sim.sim.sensors import SensorSetup, SensorSuite
 from medusa_sim.vehicle.currents import ConstantCurrent, Current
 from medusa_sim.vehicle.thrusters import ThrusterFault
@@ -80,21 +80,20 @@ class Scenario:
                                       "stops a unicycle, other faults need --mode dynamic")
 
     def with_profile(self, profile: FilterProfile | str, where: str = "profile") -> Scenario:
-        """A copy with a filter profile's fields set on its filters and sensors
+        """A copy with a filter profile's fields set on its filters, sensors and networks
         (:mod:`medusa_sim.sim.profiles`).
 
         Raises:
             ConfigError: an unknown profile, naming ``where``.
         """
         profile = FilterProfile.parse(profile, where)
-        f = self.formation.filters
-        formation = self.formation if f is None else replace(self.formation, filters=filters_for(f, profile))
-        return replace(self, formation=formation, sensors=sensors_for(self.sensors, profile))
+        return replace(self, formation=formation_for(self.formation, profile),
+                       sensors=sensors_for(self.sensors, profile))
 
     @property
     def profile(self) -> str:
-        """The filter profile its filters and sensors are in (:func:`profiles.profile_of`)."""
-        return profile_of(self.formation.filters, self.sensors)
+        """The filter profile its filters, sensors and networks are in (:func:`profiles.profile_of`)."""
+        return profile_of(self.formation, self.sensors)
 
     @property
     def name(self) -> str:
