@@ -1,16 +1,21 @@
 """Benchmark (not a test): frames per second of the video renderer, against bare MuJoCo drawing.
 
-Run: ``python -m medusa_sim.bench_video [--frames 60] [--size 1280x720]``. Renders the README
-main job's run (dynamic ``cmfc_filters``, 1000 s) to an MP4 with every decoration and overlay, and
-times, on the same scene and frame size, ``mujoco.Renderer`` drawing the bare scene with shadows
-and reflections and without them (the part no implementation escapes). Prints frames per second
-and the renderer's ratio to the bare draw without shadows; compare ratios, not seconds (these
-machines are noisy). The README's video (900 frames) takes about frames / fps seconds.
+Run: ``python -m medusa_sim.bench_video [--frames 900] [--size 1280x720]``. Renders the README
+main job's run (dynamic ``cmfc_filters``, 1000 s) to an MP4 with every decoration and overlay,
+drawn in one process and in the default number of worker processes, and times, on the same
+scene and frame size, ``mujoco.Renderer`` drawing the bare scene as ``scene.xml`` has it (a
+perspective camera, the translucent surface over the checkered seabed, the sky, 4x MSAA) with
+shadows and reflections and without them (on at most 120 frames: a steady rate). Prints frames
+per second and the video's ratio to the bare draw without shadows; compare ratios, not seconds
+(these machines are noisy). The renderer before issue 17's speed-up drew 0.52x that bare draw
+(8.5 against 16.2 frames/s on two cores; the issue measured 10.5 frames/s, 85 s for the
+README's 900 frames). The video's rate includes starting its workers (about a second).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -18,7 +23,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from medusa_sim.output.video import render, scene_specs, video_data
+from medusa_sim.output.video import MAX_VIDEO_WORKERS, render, scene_specs, video_data
 from medusa_sim.sim.config import apply_overrides
 from medusa_sim.sim.scenario import simulate
 from medusa_sim.sim.scenarios import get
@@ -50,23 +55,32 @@ def bare_fps(data, width: int, height: int, frames: int, shadows: bool) -> float
 def main(argv: list[str] | None = None) -> int:
     """Command line (module docstring)."""
     p = argparse.ArgumentParser(prog="python -m medusa_sim.bench_video")
-    p.add_argument("--frames", type=int, default=60)
+    p.add_argument("--frames", type=int, default=900, help="video frames (the README's video: 900) [900]")
     p.add_argument("--size", default="1280x720")
     args = p.parse_args(argv)
     width, height = (int(v) for v in args.size.split("x"))
     sc = apply_overrides(get("cmfc_filters"), current={"speed_mps": 0.05, "direction_deg": 45.0})
     data = video_data(simulate(sc, "dynamic"))
-    with_shadows = bare_fps(data, width, height, args.frames, shadows=True)
-    without = bare_fps(data, width, height, args.frames, shadows=False)
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        render(data, Path(tmp) / "v.mp4", width=width, height=height, fps=15, video_s=args.frames / 15.0)
-        ours = args.frames / (time.perf_counter() - t0)
-    print(f"{width}x{height}, {args.frames} frames of the main job")
+    with_shadows = bare_fps(data, width, height, min(args.frames, 120), shadows=True)
+    without = bare_fps(data, width, height, min(args.frames, 120), shadows=False)
+    fps = {}
+    for label, workers in (("one process", 1), ("worker processes", None)):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            render(data, Path(tmp) / "v.mp4", width=width, height=height, fps=15, video_s=args.frames / 15.0,
+                   workers=workers)
+            fps[label] = args.frames / (time.perf_counter() - t0)
+    workers = min(os.cpu_count() or 1, MAX_VIDEO_WORKERS)
+    print(f"{width}x{height}, {args.frames} frames of the main job (the README's video: 900), {os.cpu_count()} cores")
     print(f"  mujoco.Renderer, bare scene, shadows and reflections: {with_shadows:6.1f} frames/s")
     print(f"  mujoco.Renderer, bare scene, without them:            {without:6.1f} frames/s")
-    print(f"  medusa-sim video (decorations, overlays, H.264):      {ours:6.1f} frames/s "
-          f"({ours / without:.2f}x the bare draw; the README's 900 frames in {900 / ours:.0f} s)")
+    for label, value in fps.items():
+        n = 1 if label == "one process" else workers
+        print(f"  medusa-sim video, {n} drawing process(es), H.264:    {value:6.1f} frames/s "
+              f"({value / without:.2f}x the bare draw; was 0.52x)")
+    best = max(fps.values())
+    print(f"  the README's 900 frames in about {900 / best:.0f} s; {best / 10.5:.1f}x the issue's 10.5 frames/s "
+          "(target 3x)")
     return 0
 
 

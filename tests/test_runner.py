@@ -134,10 +134,10 @@ def test_video_frames_size_and_content(tmp_path):
 
     Frames differ because the formation moves: below the time stamp's band (which changes on
     every frame by itself) the mean absolute difference of consecutive frames is several grey
-    levels for this run and under 0.01 for the same run with the poses frozen, so 0.5 separates
-    the two. Each frame shows each AUV in its own colour (the dashboard's: orange, green, red),
-    which the water (0.10, 0.45, 0.70) and the white paths do not have: within 70 levels of it,
-    98-168 pixels measured for the AUVs seen through the water at 320 x 176, so at least 30 (an
+    levels for this run (4.8 at least) and under 0.01 for the same run with the poses frozen, so
+    0.5 separates the two. Each frame shows each AUV in its own colour (the dashboard's: orange,
+    green, red), which the water (drawn (36, 126, 178)), its grid and the white paths do not have:
+    within 70 levels of it, 57-293 pixels measured for the AUVs at 320 x 176, so at least 30 (an
     empty sea has none)."""
     import imageio_ffmpeg
 
@@ -160,6 +160,17 @@ def test_video_frames_size_and_content(tmp_path):
             assert near[below_stamp].sum() >= 30, j
 
 
+def test_video_drawn_in_workers_is_the_one_drawn_here(tmp_path):
+    """Frames drawn in two worker processes come back in order and equal those drawn in this
+    process: the two MP4 files are identical byte for byte (the encoder is deterministic)."""
+    from medusa_sim.output.video import render, video_data
+
+    data = video_data(simulate(get("cmpf", duration_s=30.0), "kinematic"))
+    for workers in (1, 2):
+        render(data, tmp_path / f"w{workers}.mp4", width=320, height=176, fps=4, video_s=3.0, workers=workers)
+    assert (tmp_path / "w1.mp4").read_bytes() == (tmp_path / "w2.mp4").read_bytes()
+
+
 def _frames(path) -> list[np.ndarray]:
     import imageio_ffmpeg
 
@@ -172,10 +183,9 @@ def _frames(path) -> list[np.ndarray]:
 def test_video_of_a_toml_run_folder_draws_its_paths_and_explains_itself(tmp_path):
     """`video DIR` on the run folder of a TOML scenario with lawn-mower paths draws those paths:
     it reads the folder's scenario.json, not the registry (rendered again with the paths removed
-    from scenario.json, the last frame loses 1466 of its 1942 near-white pixels at 640 x 360; at
-    least 400 asked). The time
-    stamp's text is at least 2 % of the frame's height (its font is 4.5 %; the digits' white
-    measured 3.1 % after encoding)."""
+    from scenario.json, the last frame loses 1403 of its 2014 near-white pixels at 640 x 360; at
+    least 400 asked). The time stamp's text is at least 2 % of the frame's height (its font is
+    4.5 %; the digits' white measured 3.1 % after encoding)."""
     import shutil
     from importlib import resources
 
@@ -463,9 +473,9 @@ def test_progress_shows_on_a_terminal_and_not_when_piped(tmp_path):
 def test_video_overlay_sits_on_the_hulls():
     """The overlay's NED-to-pixel map (labels, trails, scale bar) agrees with where MuJoCo draws
     each hull marker: the median pixel of an AUV's and an ASV's colour lies within 6 px of the
-    map's pixel for the vehicle, at two zooms (the stern thrusters and the label, in the same
-    colour, move it by 3-5 px; the markers are drawn on the surface: drawn 4 m deep, an AUV's
-    was 10-18 px off)."""
+    map's pixel for the vehicle, at two zooms (measured 0.8-1.2 px one way and 2.6-4.7 px the
+    other: the stern thrusters and the label, in the same colour, move it; the camera is
+    orthographic, so the AUVs' markers below the ASVs' land on the same map)."""
     from medusa_sim.output.colours import vehicle_colour
     from medusa_sim.output.video import _FrameDrawer, video_data
 

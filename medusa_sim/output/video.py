@@ -1,14 +1,17 @@
 """Offscreen MP4 of a run: a top-down view that follows the formation.
 
 The recorded poses are replayed in the MuJoCo scene of the run's vehicles (so kinematic runs get
-the same picture), the paths and the moving circle are drawn as scene decorations, each hull as
-a scaled-up MEDUSA silhouette along its heading in its vehicle's colour (the dashboard's and the
-validate plots'), and every frame explains itself: the time (4.5 % of the frame's height), a scale
-bar in metres that follows the zoom, a north arrow, the current as an arrow with its speed, a
-legend and a label per vehicle, 60 s trails, and the EKF (o) and CKF (x) estimates beside the
-AUVs. By default the video lasts about a minute whatever the run's length
-(a 1000 s run at 15 frames/s is sampled every 1.1 s). Frames are encoded to H.264 by the ffmpeg
-binary that imageio-ffmpeg ships; ``MUJOCO_GL=egl`` is chosen when unset (medusa_sim/__init__).
+the same picture), seen by an orthographic camera straight down over flat water with a metric
+grid; each hull is drawn as a scaled-up MEDUSA silhouette along its heading in its vehicle's
+colour (the dashboard's and the validate plots'), and every frame explains itself: the paths and
+the moving circle, the time (4.5 % of the frame's height), a scale bar in metres that follows the
+zoom (the grid's spacing), a north arrow, the current as an arrow with its speed, a legend and a
+label per vehicle, 60 s trails, and the EKF (o) and CKF (x) estimates beside the AUVs. By default
+the video lasts about a minute whatever the run's length (a 1000 s run at 15 frames/s is sampled
+every 1.1 s). Frames are drawn in worker processes, one per core, and encoded to H.264 by the
+ffmpeg binary that imageio-ffmpeg ships as they come; ``MUJOCO_GL=egl`` is chosen when unset
+(medusa_sim/__init__). A script that calls :func:`render` with workers needs the usual
+``if __name__ == "__main__":`` guard (they are spawned processes).
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ import mujoco
 import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pa_csv
-from PIL import Image, ImageDraw, ImageFont
+from PIL import Image, ImageDraw, ImageFilter, ImageFont
 
 from medusa_sim.errors import ConfigError
 from medusa_sim.output.colours import vehicle_colour
@@ -37,6 +40,31 @@ from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 PATH_RGB = (230, 230, 230)
 CURRENT_RGB = (255, 255, 255)
 CIRCLE_RGB = (255, 255, 77)
+
+#: The video's water: one opaque, flat surface under every hull marker. From straight above, the
+#: scene's translucent surface over its checkered seabed showed as one blue with a faint checker,
+#: at the price of two full-frame passes of software GL (and a third for the sky behind them); a
+#: metric grid on the water now gives the motion and the scale the checker gave.
+WATER_RGBA = np.array([0.09, 0.32, 0.45, 1.0], dtype=np.float32)
+GRID_RGBA = np.array([0.22, 0.58, 0.80, 1.0], dtype=np.float32)
+#: World heights of what the video draws over the water (z = 0) [m]: the grid, then the AUVs'
+#: hull markers, then the ASVs' (above the AUVs where they cross). The hulls themselves sit at
+#: their depths, under the opaque water for the AUVs; the orthographic camera draws every height
+#: at the same pixel.
+GRID_Z_M, AUV_MARKER_Z_M, ASV_MARKER_Z_M = 0.05, 0.2, 0.3
+#: The view's height per metre of formation extent: the framing of the earlier perspective camera
+#: (45 degrees of vertical field of view, 2 tan(22.5 deg) of height per unit of distance).
+ORTHO_HEIGHT_PER_EXTENT = 2.0 * math.tan(math.radians(22.5))
+#: Height of the orthographic camera above the water [m] (above everything drawn; it sets no scale).
+CAMERA_HEIGHT_M = 100.0
+#: MSAA samples of the video's offscreen buffer. Software GL shades every sample: 4x (what
+#: llvmpipe gives for any request above 1) took 4x the time of none at 1280 x 720.
+VIDEO_SAMPLES = 0
+#: A grey-level step above which a pixel is on a marker's edge (:func:`_smooth_edges`).
+EDGE_LEVEL = 24
+#: The H.264 encoder's preset: "veryfast" encodes the main job's frames 5x faster than libx264's
+#: default "medium", and its files were no larger (flat water, thin lines).
+X264_PRESET = "veryfast"
 
 
 def _add_connector(scn: mujoco.MjvScene, kind: mujoco.mjtGeom, a: np.ndarray, b: np.ndarray, width: float,
@@ -150,6 +178,24 @@ def _font(px: int):
     return ImageFont.load_default(size=max(px, 8))
 
 
+@functools.lru_cache(maxsize=256)
+def _text_sprite(text: str, px: int, rgb: tuple[int, int, int]) -> tuple[Image.Image, int, int]:
+    """``text`` in Pillow's font at px pixels, outlined in black (2 px), as an RGBA sprite and the
+    offset of its top-left from the text's anchor: drawn once per text, pasted on every frame."""
+    font = _font(px)
+    left, top, right, bottom = font.getbbox(text, stroke_width=2)
+    sprite = Image.new("RGBA", (max(right - left, 1), max(bottom - top, 1)), (0, 0, 0, 0))
+    ImageDraw.Draw(sprite).text((-left, -top), text, fill=(*rgb, 255), font=font, stroke_width=2,
+                                stroke_fill=(0, 0, 0, 255))
+    return sprite, left, top
+
+
+def _text(img: Image.Image, xy: tuple[float, float], text: str, px: int, rgb: tuple[int, int, int]) -> None:
+    """Outlined text at xy (its anchor, as ``ImageDraw.text``'s), from the sprite cache."""
+    sprite, left, top = _text_sprite(text, px, tuple(rgb))
+    img.paste(sprite, (int(round(xy[0])) + left, int(round(xy[1])) + top), sprite)
+
+
 def _nice_length(span_m: float) -> float:
     """A round length near a fifth of span_m: 1, 2 or 5 times a power of ten [m]."""
     raw = max(span_m / 5.0, 1e-3)
@@ -158,13 +204,13 @@ def _nice_length(span_m: float) -> float:
 
 
 class _Camera:
-    """The top-down camera of a frame and its NED-to-pixel map on the water's surface (z = 0,
-    where the hull markers are drawn; checked against rendered markers in the tests): image
-    right is East, image up is North."""
+    """The orthographic top-down camera of a frame and its NED-to-pixel map (exact at any depth):
+    image right is East, image up is North, ``px_per_m`` pixels per metre."""
 
-    def __init__(self, centre_ne: np.ndarray, distance_m: float, fovy_deg: float, width: int, height: int):
+    def __init__(self, centre_ne: np.ndarray, view_height_m: float, width: int, height: int):
         self.centre, self.width, self.height = centre_ne, width, height
-        self.px_per_m = 0.5 * height / (distance_m * math.tan(math.radians(0.5 * fovy_deg)))
+        self.view_height_m = view_height_m
+        self.px_per_m = height / view_height_m
 
     def pixel(self, ne: np.ndarray) -> np.ndarray:
         """(..., 2) NED (North, East) -> (..., 2) pixel (x right, y down)."""
@@ -173,12 +219,25 @@ class _Camera:
                          0.5 * self.height - d[..., 0] * self.px_per_m], axis=-1)
 
 
+def _smooth_edges(img: Image.Image, centres_px: np.ndarray, half_px: int) -> None:
+    """Anti-alias the hull markers' edges in place: about each marker, the pixels on an edge take
+    the 3 x 3 smoothed image's value. (The frame is drawn without multisampling, which software GL
+    pays for on every pixel; the markers are the only geometry with edges on the flat water.)"""
+    for x, y in np.round(centres_px).astype(int).tolist():
+        box = (max(x - half_px, 0), max(y - half_px, 0), min(x + half_px, img.width), min(y + half_px, img.height))
+        if box[0] >= box[2] or box[1] >= box[3]:
+            continue  # off the frame
+        crop = img.crop(box)
+        edges = crop.convert("L").filter(ImageFilter.FIND_EDGES).point(lambda v: 255 if v > EDGE_LEVEL else 0)
+        img.paste(crop.filter(ImageFilter.SMOOTH_MORE), box, edges)
+
+
 def _overlay(img: Image.Image, cam: _Camera, data: VideoData, k: int, k_trail: int) -> None:
     """What the picture needs to explain itself: trails, estimates, labels, time, scale bar,
     north arrow, current, legend."""
     draw = ImageDraw.Draw(img)
     h, w = img.height, img.width
-    font, small = _font(int(0.045 * h)), _font(int(0.024 * h))
+    big_px, small_px = int(0.045 * h), int(0.024 * h)
     line = max(1, h // 360)
     for path in data.paths.values():  # drawn here, not as MuJoCo geoms: crisp, and cheaper to draw
         draw.line([tuple(p) for p in cam.pixel(path)], fill=PATH_RGB, width=max(2, h // 300))
@@ -193,7 +252,7 @@ def _overlay(img: Image.Image, cam: _Camera, data: VideoData, k: int, k_trail: i
         if len(trail) > 1:
             draw.line([tuple(p) for p in trail], fill=colour, width=max(1, h // 360))
         x, y = cam.pixel(data.poses[k, j, :2])
-        draw.text((x + 0.012 * h, y - 0.03 * h), name, fill=colour, font=small, stroke_width=2, stroke_fill=(0, 0, 0))
+        _text(img, (x + 0.012 * h, y - 0.03 * h), name, small_px, colour)
     auv_cols = [j for j, r in enumerate(data.roles) if r == "auv"]
     for kind, est in data.estimates.items():
         r = 0.006 * h if kind == "ekf" else 0.004 * h
@@ -205,22 +264,20 @@ def _overlay(img: Image.Image, cam: _Camera, data: VideoData, k: int, k_trail: i
             else:
                 draw.line((x - r, y - r, x + r, y + r), fill=colour, width=max(1, h // 360))
                 draw.line((x - r, y + r, x + r, y - r), fill=colour, width=max(1, h // 360))
-    draw.text((0.015 * w, 0.015 * h), f"t = {data.t_s[k]:7.1f} s", fill=(255, 255, 255), font=font,
-              stroke_width=2, stroke_fill=(0, 0, 0))
+    draw.text((0.015 * w, 0.015 * h), f"t = {data.t_s[k]:7.1f} s", fill=(255, 255, 255), font=_font(big_px),
+              stroke_width=2, stroke_fill=(0, 0, 0))  # new on every frame: drawn, not cached
     length = _nice_length(w / cam.px_per_m)  # the scale bar, bottom left
     x0, y0 = 0.03 * w, 0.94 * h
     x1 = x0 + length * cam.px_per_m
     draw.line((x0, y0, x1, y0), fill=(255, 255, 255), width=max(2, h // 240))
     for x in (x0, x1):
         draw.line((x, y0 - 0.012 * h, x, y0 + 0.012 * h), fill=(255, 255, 255), width=max(2, h // 240))
-    draw.text((x0, y0 - 0.05 * h), f"{length:g} m", fill=(255, 255, 255), font=small, stroke_width=2,
-              stroke_fill=(0, 0, 0))
+    _text(img, (x0, y0 - 0.05 * h), f"{length:g} m", small_px, (255, 255, 255))
     nx, ny, nl = 0.95 * w, 0.12 * h, 0.06 * h  # the north arrow, top right
     draw.line((nx, ny + nl, nx, ny), fill=(255, 255, 255), width=max(2, h // 240))
     draw.polygon([(nx, ny - 0.01 * h), (nx - 0.012 * h, ny + 0.015 * h), (nx + 0.012 * h, ny + 0.015 * h)],
                  fill=(255, 255, 255))
-    draw.text((nx - 0.012 * h, ny - 0.06 * h), "N", fill=(255, 255, 255), font=small, stroke_width=2,
-              stroke_fill=(0, 0, 0))
+    _text(img, (nx - 0.012 * h, ny - 0.06 * h), "N", small_px, (255, 255, 255))
     vc = data.current_ned[k]  # the current, bottom right: 0.1 m/s draws 6 % of h, capped at 10 %
     speed = float(np.hypot(*vc))
     cx, cy = 0.9 * w, 0.86 * h
@@ -232,19 +289,17 @@ def _overlay(img: Image.Image, cam: _Camera, data: VideoData, k: int, k_trail: i
         draw.line((cx, cy, *tip), fill=CURRENT_RGB, width=max(2, h // 240))
         draw.polygon([tip, (tip[0] - head * (ux - 0.5 * uy), tip[1] - head * (uy + 0.5 * ux)),
                       (tip[0] - head * (ux + 0.5 * uy), tip[1] - head * (uy - 0.5 * ux))], fill=CURRENT_RGB)
-    draw.text((cx - 0.08 * w, cy + 0.05 * h), f"current {speed:.2f} m/s", fill=CURRENT_RGB, font=small,
-              stroke_width=2, stroke_fill=(0, 0, 0))
+    _text(img, (cx - 0.08 * w, cy + 0.05 * h), f"current {speed:.2f} m/s", small_px, CURRENT_RGB)
     ly = 0.075 * h  # the legend, under the time
     for j, name in enumerate(data.names):
         colour = vehicle_colour(j)
         draw.rectangle((0.015 * w, ly + 0.006 * h, 0.015 * w + 0.02 * h, ly + 0.026 * h), fill=colour)
-        draw.text((0.015 * w + 0.03 * h, ly), f"{name} ({data.roles[j].upper()})", fill=(255, 255, 255),
-                  font=small, stroke_width=2, stroke_fill=(0, 0, 0))
+        _text(img, (0.015 * w + 0.03 * h, ly), f"{name} ({data.roles[j].upper()})", small_px, (255, 255, 255))
         ly += 0.035 * h
     keys = [k for k in ("ekf", "ckf") if k in data.estimates]
     if keys:
         text = "   ".join({"ekf": "o EKF", "ckf": "x CKF"}[k] for k in keys)
-        draw.text((0.015 * w, ly), text, fill=(255, 255, 255), font=small, stroke_width=2, stroke_fill=(0, 0, 0))
+        _text(img, (0.015 * w, ly), text, small_px, (255, 255, 255))
 
 
 def scene_specs(data: VideoData) -> list[VehicleSpec]:
@@ -254,51 +309,82 @@ def scene_specs(data: VideoData) -> list[VehicleSpec]:
 
 
 class _FrameDrawer:
-    """The renderer of a run's frames: the MuJoCo scene of its vehicles, a camera that follows the
-    formation, the hulls and the overlay."""
+    """The renderer of a run's frames: the MuJoCo scene of its vehicles seen by an orthographic
+    camera straight down that follows the formation, on flat water with a metric grid, the hulls
+    and the overlay."""
 
     def __init__(self, data: VideoData, width: int, height: int, trail_s: float) -> None:
         self.data, self.width, self.height = data, width, height
         self.model = build_scene(scene_specs(data)).model
         self.model.vis.global_.offwidth, self.model.vis.global_.offheight = max(width, 64), max(height, 64)
-        self.model.vis.quality.offsamples = 2  # light multisampling: software GL renders every sample
+        self.model.vis.quality.offsamples = VIDEO_SAMPLES
+        water = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "water_surface")
+        mat = self.model.geom_matid[water]  # flat, opaque, matte
+        self.model.mat_rgba[mat] = WATER_RGBA
+        self.model.mat_specular[mat] = self.model.mat_shininess[mat] = self.model.mat_reflectance[mat] = 0.0
+        self.option = mujoco.MjvOption()
+        seabed = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "seabed")
+        self.option.geomgroup[self.model.geom_group[seabed]] = 0  # hidden under opaque water
+        hull = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"{data.names[0]}/upper_tube")
+        self.option.geomgroup[self.model.geom_group[hull]] = 0  # the hulls: under their markers (or the water)
         self.mj = mujoco.MjData(self.model)
         self.renderer = mujoco.Renderer(self.model, height, width, max_geom=2000)
         self.cam = mujoco.MjvCamera()
         self.cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         self.cam.elevation, self.cam.azimuth = -90.0, 90.0
+        self.cam.orthographic = 1
         pos_all = data.poses[:, :, :2].reshape(-1, 2)
         self.spread = float(np.ptp(pos_all, axis=0).max()) if len(pos_all) else 10.0
         self.trail_steps = int(round(trail_s / (data.t_s[1] - data.t_s[0])))
         self.colours = [np.array([*(np.array(vehicle_colour(j)) / 255.0), 0.95], dtype=np.float32)
                         for j in range(len(data.names))]
 
+    def _view(self, k: int) -> _Camera:
+        """The frame's view: centred on the formation (and the moving circle), 1.2 times its
+        extent plus 20 m across the height, at least 30 m and a quarter of the run's spread."""
+        data, pts = self.data, self.data.poses[k, :, :2]
+        if data.circle_xy is not None and np.isfinite(data.circle_xy[k]).all():
+            pts = np.vstack([pts, data.circle_xy[k] + data.circle_radius_m * np.array([[1, 1], [-1, -1]])])
+        centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        extent = max(float(np.ptp(pts, axis=0).max()) + 20.0, 0.25 * self.spread, 30.0)
+        return _Camera(centre, 1.2 * extent * ORTHO_HEIGHT_PER_EXTENT, self.width, self.height)
+
+    def _add_grid(self, scn: mujoco.MjvScene, view: _Camera) -> None:
+        """Grid lines every scale-bar length, fixed to the ground, under the hulls."""
+        spacing = _nice_length(view.width / view.px_per_m)
+        half_n, half_e = 0.5 * view.height / view.px_per_m, 0.5 * view.width / view.px_per_m
+        north, east = view.centre
+        n_lines = np.arange(math.floor((north - half_n) / spacing), math.ceil((north + half_n) / spacing) + 1)
+        e_lines = np.arange(math.floor((east - half_e) / spacing), math.ceil((east + half_e) / spacing) + 1)
+        for n in n_lines * spacing:
+            a, b = (frames.ned_to_world(np.array([n, e, -GRID_Z_M])) for e in (east - half_e, east + half_e))
+            _add_connector(scn, mujoco.mjtGeom.mjGEOM_LINE, a, b, 1.0, GRID_RGBA)
+        for e in e_lines * spacing:
+            a, b = (frames.ned_to_world(np.array([n, e, -GRID_Z_M])) for n in (north - half_n, north + half_n))
+            _add_connector(scn, mujoco.mjtGeom.mjGEOM_LINE, a, b, 1.0, GRID_RGBA)
+
     def frame(self, k: int) -> np.ndarray:
         """(H, W, 3) uint8 frame of step k."""
         data, poses, cam = self.data, self.data.poses, self.cam
         self.mj.qpos[:] = poses[k].ravel()
         mujoco.mj_forward(self.model, self.mj)
-        pts = poses[k, :, :2]
-        circle_xy = data.circle_xy
-        if circle_xy is not None and np.isfinite(circle_xy[k]).all():
-            pts = np.vstack([pts, circle_xy[k] + data.circle_radius_m * np.array([[1, 1], [-1, -1]])])
-        centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-        extent = max(float(np.ptp(pts, axis=0).max()) + 20.0, 0.25 * self.spread, 30.0)
-        cam.lookat[:] = frames.ned_to_world(np.array([centre[0], centre[1], 0.0]))
-        cam.distance = 1.2 * extent
-        self.renderer.update_scene(self.mj, camera=cam)
+        view = self._view(k)
+        cam.lookat[:] = frames.ned_to_world(np.array([view.centre[0], view.centre[1], 0.0]))
+        cam.distance = CAMERA_HEIGHT_M
+        self.model.vis.global_.fovy = view.view_height_m  # an orthographic camera's height [m]
+        self.renderer.update_scene(self.mj, camera=cam, scene_option=self.option)
         scn = self.renderer.scene
-        scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0  # a top-down view needs neither
-        scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-        marker = 0.02 * extent
+        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+                     mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_FOG, mujoco.mjtRndFlag.mjRND_HAZE):
+            scn.flags[flag] = 0  # none shows from straight above over opaque water
+        self._add_grid(scn, view)
+        marker = 0.02 * view.view_height_m / (1.2 * ORTHO_HEIGHT_PER_EXTENT)
         for j, role in enumerate(data.roles):
-            # the markers sit on the overlay's plane (z = 0): the perspective camera would draw a
-            # hull 4 m deep 10-18 px toward the centre of where its label and trail are
-            z = -0.2 if role == "auv" else 0.3
+            z = AUV_MARKER_Z_M if role == "auv" else ASV_MARKER_Z_M
             c = frames.ned_to_world(np.array([poses[k, j, 0], poses[k, j, 1], -z]))
             _add_hull_marker(scn, c, float(poses[k, j, 2]), 5.0 * marker, self.colours[j])
         img = Image.fromarray(self.renderer.render())
-        view = _Camera(centre, cam.distance, float(self.model.vis.global_.fovy), self.width, self.height)
+        _smooth_edges(img, view.pixel(poses[k, :, :2]), int(3.0 * marker * view.px_per_m) + 4)
         self.last_view = view
         _overlay(img, view, data, k, max(0, k - self.trail_steps))
         return np.ascontiguousarray(np.asarray(img))
@@ -308,11 +394,65 @@ class _FrameDrawer:
         self.renderer.close()
 
 
+#: The most processes that draw a video's frames (beside the encoder's): two cores drew the main
+#: job's frames 1.9x as fast with two as with one (``python -m medusa_sim.bench_video``).
+MAX_VIDEO_WORKERS = 4
+#: Frames in flight per worker (drawn and waiting for the encoder): bounds the memory to a few
+#: frames (2.7 MB each at 1280 x 720) whatever the encoder's pace.
+FRAMES_AHEAD_PER_WORKER = 3
+
+_worker_drawer: _FrameDrawer | None = None
+
+
+def _start_worker(data: VideoData, width: int, height: int, trail_s: float) -> None:
+    """A drawing process's own renderer (its own GL context), on one rasterizer thread: the
+    processes are the parallelism (llvmpipe's threads drew one frame no faster on two cores)."""
+    global _worker_drawer
+    os.environ.setdefault("LP_NUM_THREADS", "1")
+    _worker_drawer = _FrameDrawer(data, width, height, trail_s)
+
+
+def _draw(k: int) -> bytes:
+    """Step k's frame, drawn in a worker, as the encoder's rgb24 bytes."""
+    return _worker_drawer.frame(k).tobytes()
+
+
+def _frames(data: VideoData, idx: list[int], width: int, height: int, trail_s: float, workers: int):
+    """The frames of steps ``idx``, in order: drawn here with one worker, else by ``workers``
+    processes (spawned: a GL context does not survive a fork) with at most
+    FRAMES_AHEAD_PER_WORKER frames each in flight."""
+    if workers <= 1:
+        drawer = _FrameDrawer(data, width, height, trail_s)
+        try:
+            for k in idx:
+                yield drawer.frame(k).tobytes()
+        finally:
+            drawer.close()
+        return
+    import multiprocessing
+    from collections import deque
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(workers, multiprocessing.get_context("spawn"), initializer=_start_worker,
+                             initargs=(data, width, height, trail_s)) as pool:
+        pending, ahead = deque(), FRAMES_AHEAD_PER_WORKER * workers
+        try:
+            for k in idx:
+                pending.append(pool.submit(_draw, k))
+                if len(pending) >= ahead:
+                    yield pending.popleft().result()
+            while pending:
+                yield pending.popleft().result()
+        finally:
+            for f in pending:
+                f.cancel()
+
+
 def render(data: VideoData, out_path: Path, width: int = 1280, height: int = 720, fps: int = 15,
-           video_s: float = 60.0, trail_s: float = 60.0) -> int:
-    """Render a run (:class:`VideoData`) to an MP4, the frames encoded by ffmpeg (its own process)
-    as they are drawn. (Drawing in two worker processes was measured no faster on two cores: the
-    encoder takes the second.)
+           video_s: float = 60.0, trail_s: float = 60.0, workers: int | None = None) -> int:
+    """Render a run (:class:`VideoData`) to an MP4: frames drawn in ``workers`` processes (default:
+    one per core, at most MAX_VIDEO_WORKERS; 1 draws here) and encoded by ffmpeg (its own process)
+    as they come, in order.
 
     Returns:
         The number of frames written.
@@ -326,19 +466,17 @@ def render(data: VideoData, out_path: Path, width: int = 1280, height: int = 720
         raise ConfigError("video: the run has fewer than two samples")
     n_frames = max(2, int(round(video_s * fps)))
     idx = np.clip(np.searchsorted(t, np.linspace(t[0], t[-1], n_frames)), 0, len(t) - 1).tolist()
+    if workers is None:
+        workers = min(os.cpu_count() or 1, MAX_VIDEO_WORKERS)
     writer = imageio_ffmpeg.write_frames(str(out_path), (width, height), fps=fps, codec="libx264",
                                          pix_fmt_out="yuv420p", macro_block_size=8, quality=6,
-                                         ffmpeg_log_level="error")
+                                         ffmpeg_log_level="error", output_params=["-preset", X264_PRESET])
     writer.send(None)
     bar = Progress(n_frames, "rendering", "frames")
     try:
-        drawer = _FrameDrawer(data, width, height, trail_s)
-        try:
-            for k in idx:
-                writer.send(drawer.frame(k))
-                bar.step()
-        finally:
-            drawer.close()
+        for frame in _frames(data, idx, width, height, trail_s, min(workers, n_frames)):
+            writer.send(frame)
+            bar.step()
     finally:
         bar.close()
         writer.close()
