@@ -135,8 +135,12 @@ class FilterSetup:
             0.18 m/s over tens of seconds, v^2 / R of 1e-3 m/s^2 on the circles). The text's Q
             allows 0.006 m/s and leaves the EKFs overconfident while the speeds change.
         ekf_p0: (4, 4) EKF initial covariance [m^2, m^2/s^2] (None: Q, the thesis's). The default
-            is 1 m^2 in position (the EKF starts at the AUV's known start) and 0.25 m^2/s^2 in
-            velocity (it starts at zero, the AUV moving at up to 0.5 m/s).
+            is 1 m^2 in position (the EKF starts at the AUV's known start) and 0.04 m^2/s^2 per
+            axis in velocity: it starts at zero, and an AUV at speed v in an unknown direction has
+            v^2 / 2 per axis, so this covers v = 0.28 m/s, above the Chapter 7 AUVs' 0.16-0.24 m/s.
+            (With 0.25, an AUV moving at 0.5 m/s, the EKF could put the across-track speed it
+            cannot observe while the trackers approach in line with the target at 0.8 m/s and
+            come out on the mirror solution: cmfc_filters seed 9 lost two EKFs from 80 to 268 s.)
         ekf_initial_offset: (2,) offset of the EKFs' initial position from the truth [m].
         ekf_guard: the EKFs' NIS gate and re-acquisition (:class:`controllers.filters.EKFGuard`,
             its fields and units; ``gate = false`` fuses every set, the thesis code).
@@ -172,7 +176,7 @@ class FilterSetup:
     ekf_q: tuple[tuple[float, ...], ...] | None = None
     ekf_acceleration_psd_m2ps3: float = 3e-4
     ekf_p0: tuple[tuple[float, ...], ...] | None = ((1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0),
-                                                     (0.0, 0.0, 0.25, 0.0), (0.0, 0.0, 0.0, 0.25))
+                                                     (0.0, 0.0, 0.04, 0.0), (0.0, 0.0, 0.0, 0.04))
     ekf_initial_offset: tuple[float, float] = (0.0, 0.0)
     ekf_guard: EKFGuard = field(default_factory=EKFGuard)
     pre_estimation_s: float = 0.0

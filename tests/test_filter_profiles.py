@@ -80,18 +80,19 @@ def test_broadcast_counts_are_the_initial_estimates_and_the_tracker_factor():
 @pytest.mark.parametrize("seed", range(10))
 def test_default_profile_never_loses_a_filter(seed):
     """Default profile, kinematic cmfc_filters: every EKF's and CKF's error stays under 1 m over the
-    last half (measured max 0.65 m) and no filter is lost (> 5 m) after 300 s. After 200 s none is
-    lost either, but in seed 9, where the EKFs of AUVs 1 and 2 slide to the mirror solution while
-    the two trackers approach nearly side by side (bearings within 1-3 degrees for the first 80 s:
-    the position across them is unobservable) and stay on it until the trackers' baseline turns
-    (re-acquired at 268 s; measured 68 s lost after 200 s). Every re-acquisition happens on an
-    estimate already off by more than 1 m (measured 3.2 m at least): the guard never resets a
-    correct estimate."""
+    last half (measured max 0.65 m), no filter is lost (> 5 m) after 200 s (the trackers' approach)
+    and none is above 5 m after 300 s (measured 0.87 m at most). Seed 9 is the hard one: the
+    trackers approach nearly in line with AUVs 1 and 2 (bearings within 1-3 degrees for the first
+    80 s), so the position across them is unobservable; with the EKF's initial velocity variance
+    at 0.25 m^2/s^2 the filters put 0.8 m/s there, came out on the mirror solution and stayed on it
+    until 268 s; at 0.04 (an AUV's speed, :class:`FilterSetup`) they stay on the truth. Every
+    re-acquisition happens on an estimate already off by more than 1 m (measured 3.2 m at least):
+    the guard never resets a correct estimate."""
     res = simulate(scenarios.get("cmfc_filters", seed=seed))
     m = compute(res)["filters"]
     for name, f in m.items():
         assert f["position_error_max_last_half_m"] < 1.0, name
-        assert f["lost_after_200s_s"] == 0.0 or (seed == 9 and f["lost_after_200s_s"] < 70.0), name
+        assert f["lost_after_200s_s"] == 0.0, name
     for kind in ("ekf", "ckf"):
         e = filter_errors(res, kind)
         assert (e[res.t_s >= 300.0] < 5.0).all()
@@ -104,7 +105,7 @@ def test_default_profile_never_loses_a_filter(seed):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_default_profile_dynamic(seed):
     """Default profile, dynamic cmfc_filters: no filter lost after 200 s, EKF max over the last half
-    under 1 m (measured 0.86 m at most)."""
+    under 1 m (measured 0.88 m at most)."""
     res = simulate(scenarios.get("cmfc_filters", seed=seed), "dynamic")
     for name, f in compute(res)["filters"].items():
         assert f["lost_after_200s_s"] == 0.0, name

@@ -71,7 +71,7 @@ unknown one is an error naming it. Units are in the names; angles are in degrees
     range_variance_m2 = 0.01       # R; default: sensors.range_std_m squared
     ekf_q = [[...4 rows of 4...]]  # EKF Q per control step [m^2, m^2/s^2]; default: white
     ekf_acceleration_psd_m2ps3 = 3e-4   # acceleration of this PSD at the run's step
-    ekf_p0 = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0.25, 0], [0, 0, 0, 0.25]]
+    ekf_p0 = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0.04, 0], [0, 0, 0, 0.04]]
     ekf_initial_offset = [0.0, 0.0]      # EKF start minus the truth [m]
     ekf_guard = {gate = true, gate_probability = 0.9999, max_rejections = 3,
                  reset_position_variance_m2 = 100.0, reset_velocity_variance_m2ps2 = 0.25,
