@@ -155,7 +155,9 @@ class EventTriggeredCPF:
 
     def __init__(self, graph: Graph, params: CPFParams, trigger: TimeTrigger | StateTrigger,
                  channel: Channel | None = None, gamma0: np.ndarray | None = None) -> None:
-        """Start with every estimate equal to the initial coordination states (known a priori).
+        """Start with every estimate at ``gamma0`` (zeros when None): the initial coordination
+        states when they are known a priori, or 0 as the thesis code
+        (:class:`controllers.formation.InitialEstimates`).
 
         Raises:
             ConfigError: disconnected graph or mismatched sizes.

@@ -23,7 +23,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from medusa_sim.output.video import MAX_VIDEO_WORKERS, render, scene_specs, video_data
+from medusa_sim.output.video import default_workers, render, scene_specs, video_data
 from medusa_sim.sim.config import apply_overrides
 from medusa_sim.sim.scenario import simulate
 from medusa_sim.sim.scenarios import get
@@ -64,13 +64,13 @@ def main(argv: list[str] | None = None) -> int:
     with_shadows = bare_fps(data, width, height, min(args.frames, 120), shadows=True)
     without = bare_fps(data, width, height, min(args.frames, 120), shadows=False)
     fps = {}
-    for label, workers in (("one process", 1), ("worker processes", None)):
+    workers = default_workers()
+    for label, n in (("one process", 1), ("worker processes", workers)):
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             render(data, Path(tmp) / "v.mp4", width=width, height=height, fps=15, video_s=args.frames / 15.0,
-                   workers=workers)
+                   workers=n)
             fps[label] = args.frames / (time.perf_counter() - t0)
-    workers = min(os.cpu_count() or 1, MAX_VIDEO_WORKERS)
     print(f"{width}x{height}, {args.frames} frames of the main job (the README's video: 900), {os.cpu_count()} cores")
     print(f"  mujoco.Renderer, bare scene, shadows and reflections: {with_shadows:6.1f} frames/s")
     print(f"  mujoco.Renderer, bare scene, without them:            {without:6.1f} frames/s")
@@ -84,5 +84,5 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == "__main__":  # the guard the spawned drawing processes need
     raise SystemExit(main())

@@ -325,6 +325,8 @@ def _add_video_options(p: argparse.ArgumentParser) -> None:
                    help="length of the time-lapsed video (default 60)")
     p.add_argument("--fps", type=int, default=15)
     p.add_argument("--size", default="1280x720", metavar="WxH")
+    p.add_argument("--video-workers", type=int, default=None, metavar="N",
+                   help="processes that draw the frames (default: one per core, at most 4; 1 draws in this one)")
 
 
 def _video_options(args: argparse.Namespace) -> dict:
@@ -334,7 +336,12 @@ def _video_options(args: argparse.Namespace) -> dict:
         raise ConfigError(f"--size {args.size!r}: expected WIDTHxHEIGHT, e.g. 1280x720") from None
     if w < 16 or h < 16 or args.fps < 1 or not args.video_seconds > 0:
         raise ConfigError("video: size must be at least 16x16, fps >= 1 and --video-seconds > 0")
-    return {"width": w, "height": h, "fps": args.fps, "video_s": args.video_seconds}
+    from medusa_sim.output.video import default_workers
+
+    workers = default_workers() if args.video_workers is None else args.video_workers
+    if workers < 1:
+        raise ConfigError(f"--video-workers {workers}: at least 1")
+    return {"width": w, "height": h, "fps": args.fps, "video_s": args.video_seconds, "workers": workers}
 
 
 class _Parser(argparse.ArgumentParser):

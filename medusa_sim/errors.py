@@ -5,6 +5,10 @@ interruption of an output folder being built."""
 from controllers.errors import ConfigError, DivergenceError, MedusaSimError, require_finite
 
 
+class RenderError(MedusaSimError, RuntimeError):
+    """A video could not be drawn (a drawing process died; :mod:`medusa_sim.output.video`)."""
+
+
 class Interrupted(BaseException):
     """SIGTERM while an output folder was being built (raised from the signal handler of
     :func:`medusa_sim.output.outputs.staged_folder`, so that every ``finally`` on the way out runs
@@ -12,4 +16,4 @@ class Interrupted(BaseException):
     Exception`` swallows it."""
 
 
-__all__ = ["ConfigError", "DivergenceError", "Interrupted", "MedusaSimError", "require_finite"]
+__all__ = ["ConfigError", "DivergenceError", "Interrupted", "MedusaSimError", "RenderError", "require_finite"]

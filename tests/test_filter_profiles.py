@@ -7,7 +7,9 @@ The thesis code's figures are SPEC section 7's: kinematic cmfc_filters, 1000 s, 
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import replace
+from importlib import resources
 
 import numpy as np
 import pytest
@@ -60,7 +62,8 @@ def test_broadcast_counts_are_the_initial_estimates_and_the_tracker_factor():
     29 / 398 / 42 with zeros. Eq. 7.10's tracker factor capped at 1 (the default) makes the trackers
     approach at v_p, their gammas behind their estimators for ~350 s: 398 ASV broadcasts against
     312 unclipped, as the code (its 300). Both as the code: 28 / 312 / 39. (Unclipped with known
-    estimates, the memoryless EKF flips to the mirror solution in this seed: 463 AUV broadcasts.)"""
+    estimates, the memoryless EKF flips to the mirror solution in this seed: 463 AUV broadcasts.)
+    The counts are exact: a seed's run is bit-identical from run to run."""
     code = scenarios.get("cmfc_filters").with_profile("thesis-code")
     capped = code.with_overrides(cmfc=replace(code.formation.cmfc, clip_tracker_factor=True))
     known = simulate(capped.with_overrides(initial_estimates="true_states"))
@@ -176,8 +179,14 @@ def test_profile_from_toml_and_command_line():
     assert not code_cmfc.formation.cmfc.clip_tracker_factor
     assert from_table({"base": "cmfc_filters", "auv_network": {"initial_estimates": "zero"}},
                       "s.toml").formation.initial_estimates == "zero"
-    with pytest.raises(ConfigError, match="initial_estimates = 'zer'"):
+    with pytest.raises(ConfigError, match=r"s\.toml\.auv_network\.initial_estimates = 'zer'"):
         from_table({"base": "cmfc_filters", "auv_network": {"initial_estimates": "zer"}}, "s.toml")
+    survey = tomllib.loads((resources.files("medusa_sim.examples") / "survey.toml").read_text())
+    coded = from_table({**survey, "profile": "thesis-code"}, "survey.toml")  # no base: the file's own
+    assert coded.formation.initial_estimates == "zero" and coded.formation.filters.ekf_q == THESIS_CODE_EKF_Q
+    kept = from_table({**survey, "profile": "thesis-code", "auv_network": {"initial_estimates": "true_states"}},
+                      "survey.toml")  # the file's own value over the profile's
+    assert kept.formation.initial_estimates == "true_states"
     with pytest.raises(ConfigError, match=r"s\.toml\.profile"):
         from_table({"base": "cmfc_filters", "profile": "thesis"}, "s.toml")
     unclipped = from_table({"base": "cmfc_filters", "cmfc": {"clip_tracker_factor": False}}, "s.toml")

@@ -171,6 +171,18 @@ def test_video_drawn_in_workers_is_the_one_drawn_here(tmp_path):
     assert (tmp_path / "w1.mp4").read_bytes() == (tmp_path / "w2.mp4").read_bytes()
 
 
+def test_video_worker_that_dies_is_a_clear_error(tmp_path, monkeypatch):
+    """A drawing process that cannot start (here: no such GL backend in its environment) is a
+    RenderError that says what to check, not a broken pool's traceback; no frames are written."""
+    from medusa_sim.errors import RenderError
+    from medusa_sim.output.video import render, video_data
+
+    data = video_data(simulate(get("cmpf", duration_s=10.0), "kinematic"))
+    monkeypatch.setenv("MUJOCO_GL", "no-such-backend")  # read by the spawned workers only
+    with pytest.raises(RenderError, match="drawing process died"):
+        render(data, tmp_path / "v.mp4", width=64, height=64, fps=2, video_s=2.0, workers=2)
+
+
 def _frames(path) -> list[np.ndarray]:
     import imageio_ffmpeg
 

@@ -8,14 +8,16 @@ the moving circle, the time (4.5 % of the frame's height), a scale bar in metres
 zoom (the grid's spacing), a north arrow, the current as an arrow with its speed, a legend and a
 label per vehicle, 60 s trails, and the EKF (o) and CKF (x) estimates beside the AUVs. By default
 the video lasts about a minute whatever the run's length (a 1000 s run at 15 frames/s is sampled
-every 1.1 s). Frames are drawn in worker processes, one per core, and encoded to H.264 by the
-ffmpeg binary that imageio-ffmpeg ships as they come; ``MUJOCO_GL=egl`` is chosen when unset
-(medusa_sim/__init__). A script that calls :func:`render` with workers needs the usual
-``if __name__ == "__main__":`` guard (they are spawned processes).
+every 1.1 s). Frames are drawn here or in worker processes (the command line uses one per core:
+:func:`default_workers`) and encoded to H.264 by the ffmpeg binary that imageio-ffmpeg ships as
+they come; ``MUJOCO_GL=egl`` is chosen when unset (medusa_sim/__init__). A script that calls
+:func:`render` with ``workers > 1`` needs the usual ``if __name__ == "__main__":`` guard: the
+workers are spawned processes, which import the script again.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import math
@@ -29,7 +31,7 @@ import pyarrow as pa
 import pyarrow.csv as pa_csv
 from PIL import Image, ImageDraw, ImageFilter, ImageFont
 
-from medusa_sim.errors import ConfigError
+from medusa_sim.errors import ConfigError, RenderError
 from medusa_sim.output.colours import vehicle_colour
 from medusa_sim.output.outputs import staged_folder
 from medusa_sim.sim.dynamic_setup import AUV_DEPTH_M
@@ -116,6 +118,14 @@ class VideoData:
     circle_radius_m: float
     current_ned: np.ndarray
     estimates: dict[str, np.ndarray]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of its arrays (what each drawing process copies)."""
+        arrays = [self.t_s, self.poses, self.current_ned, *self.paths.values(), *self.estimates.values()]
+        if self.circle_xy is not None:
+            arrays.append(self.circle_xy)
+        return sum(np.asarray(a).nbytes for a in arrays)
 
 
 def video_data(res: RunResult) -> VideoData:
@@ -325,8 +335,9 @@ class _FrameDrawer:
         self.option = mujoco.MjvOption()
         seabed = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "seabed")
         self.option.geomgroup[self.model.geom_group[seabed]] = 0  # hidden under opaque water
-        hull = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"{data.names[0]}/upper_tube")
-        self.option.geomgroup[self.model.geom_group[hull]] = 0  # the hulls: under their markers (or the water)
+        for group in {int(g) for g, body in zip(self.model.geom_group, self.model.geom_bodyid, strict=True) if body}:
+            self.option.geomgroup[group] = 0  # the vehicles' own geoms: under their markers (or the water)
+        self.model.geom_size[water, :2] = 0.0  # drawn without edges: the view may leave the 500 m square
         self.mj = mujoco.MjData(self.model)
         self.renderer = mujoco.Renderer(self.model, height, width, max_geom=2000)
         self.cam = mujoco.MjvCamera()
@@ -377,12 +388,12 @@ class _FrameDrawer:
         for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                      mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_FOG, mujoco.mjtRndFlag.mjRND_HAZE):
             scn.flags[flag] = 0  # none shows from straight above over opaque water
-        self._add_grid(scn, view)
         marker = 0.02 * view.view_height_m / (1.2 * ORTHO_HEIGHT_PER_EXTENT)
         for j, role in enumerate(data.roles):
             z = AUV_MARKER_Z_M if role == "auv" else ASV_MARKER_Z_M
             c = frames.ned_to_world(np.array([poses[k, j, 0], poses[k, j, 1], -z]))
             _add_hull_marker(scn, c, float(poses[k, j, 2]), 5.0 * marker, self.colours[j])
+        self._add_grid(scn, view)  # after the markers: a full scene drops grid lines, not hulls
         img = Image.fromarray(self.renderer.render())
         _smooth_edges(img, view.pixel(poses[k, :, :2]), int(3.0 * marker * view.px_per_m) + 4)
         self.last_view = view
@@ -395,13 +406,26 @@ class _FrameDrawer:
 
 
 #: The most processes that draw a video's frames (beside the encoder's): two cores drew the main
-#: job's frames 1.9x as fast with two as with one (``python -m medusa_sim.bench_video``).
+#: job's 900 frames 1.5x as fast with two as with one (``python -m medusa_sim.bench_video``).
 MAX_VIDEO_WORKERS = 4
 #: Frames in flight per worker (drawn and waiting for the encoder): bounds the memory to a few
 #: frames (2.7 MB each at 1280 x 720) whatever the encoder's pace.
 FRAMES_AHEAD_PER_WORKER = 3
+#: The most memory the workers' copies of a run's video data may take together [bytes]: each
+#: worker holds one (a 100 000 s run at 10 Hz with filters holds about 0.25 GB), so long runs get
+#: fewer workers.
+MAX_WORKER_COPIES_BYTES = 2**30
 
 _worker_drawer: _FrameDrawer | None = None
+
+
+def default_workers() -> int:
+    """One drawing process per core this process may use, at most MAX_VIDEO_WORKERS."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, MAX_VIDEO_WORKERS))
 
 
 def _start_worker(data: VideoData, width: int, height: int, trail_s: float) -> None:
@@ -420,7 +444,11 @@ def _draw(k: int) -> bytes:
 def _frames(data: VideoData, idx: list[int], width: int, height: int, trail_s: float, workers: int):
     """The frames of steps ``idx``, in order: drawn here with one worker, else by ``workers``
     processes (spawned: a GL context does not survive a fork) with at most
-    FRAMES_AHEAD_PER_WORKER frames each in flight."""
+    FRAMES_AHEAD_PER_WORKER frames each in flight.
+
+    Raises:
+        RenderError: a worker died (its own error is in its log lines above).
+    """
     if workers <= 1:
         drawer = _FrameDrawer(data, width, height, trail_s)
         try:
@@ -432,6 +460,7 @@ def _frames(data: VideoData, idx: list[int], width: int, height: int, trail_s: f
     import multiprocessing
     from collections import deque
     from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
 
     with ProcessPoolExecutor(workers, multiprocessing.get_context("spawn"), initializer=_start_worker,
                              initargs=(data, width, height, trail_s)) as pool:
@@ -443,19 +472,38 @@ def _frames(data: VideoData, idx: list[int], width: int, height: int, trail_s: f
                     yield pending.popleft().result()
             while pending:
                 yield pending.popleft().result()
+        except BrokenProcessPool as exc:
+            raise RenderError(
+                f"video: a drawing process died ({exc}); its own error is printed above. A script that "
+                "renders with workers > 1 needs `if __name__ == '__main__':` around its top level "
+                "(the workers are spawned and import it again); workers=1 draws in this process") from None
         finally:
             for f in pending:
                 f.cancel()
 
 
 def render(data: VideoData, out_path: Path, width: int = 1280, height: int = 720, fps: int = 15,
-           video_s: float = 60.0, trail_s: float = 60.0, workers: int | None = None) -> int:
-    """Render a run (:class:`VideoData`) to an MP4: frames drawn in ``workers`` processes (default:
-    one per core, at most MAX_VIDEO_WORKERS; 1 draws here) and encoded by ffmpeg (its own process)
-    as they come, in order.
+           video_s: float = 60.0, trail_s: float = 60.0, workers: int = 1) -> int:
+    """Render a run to an MP4, the frames encoded by ffmpeg (its own process) as they come.
+
+    Args:
+        data: what the video draws (:func:`video_data`, or a run folder's via :func:`render_dir`).
+        out_path: the MP4 to write.
+        width: frame width [px].
+        height: frame height [px].
+        fps: frames per second of the video.
+        video_s: its length [s] (the run is time-lapsed to it).
+        trail_s: the trails' length [s of the run].
+        workers: processes that draw the frames (1: this one; :func:`default_workers` is what
+            the command line uses); fewer when their copies of ``data`` would exceed
+            MAX_WORKER_COPIES_BYTES.
 
     Returns:
         The number of frames written.
+
+    Raises:
+        ConfigError: a run of fewer than two samples, or workers < 1.
+        RenderError: a drawing process died.
     """
     import imageio_ffmpeg
 
@@ -464,19 +512,21 @@ def render(data: VideoData, out_path: Path, width: int = 1280, height: int = 720
     t = data.t_s
     if len(t) < 2:
         raise ConfigError("video: the run has fewer than two samples")
+    if workers < 1:
+        raise ConfigError(f"video: workers = {workers}, at least 1")
     n_frames = max(2, int(round(video_s * fps)))
     idx = np.clip(np.searchsorted(t, np.linspace(t[0], t[-1], n_frames)), 0, len(t) - 1).tolist()
-    if workers is None:
-        workers = min(os.cpu_count() or 1, MAX_VIDEO_WORKERS)
+    workers = min(workers, n_frames, max(1, MAX_WORKER_COPIES_BYTES // max(data.nbytes, 1)))
     writer = imageio_ffmpeg.write_frames(str(out_path), (width, height), fps=fps, codec="libx264",
                                          pix_fmt_out="yuv420p", macro_block_size=8, quality=6,
                                          ffmpeg_log_level="error", output_params=["-preset", X264_PRESET])
     writer.send(None)
     bar = Progress(n_frames, "rendering", "frames")
     try:
-        for frame in _frames(data, idx, width, height, trail_s, min(workers, n_frames)):
-            writer.send(frame)
-            bar.step()
+        with contextlib.closing(_frames(data, idx, width, height, trail_s, workers)) as frames_drawn:
+            for frame in frames_drawn:
+                writer.send(frame)
+                bar.step()
     finally:
         bar.close()
         writer.close()

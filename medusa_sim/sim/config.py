@@ -135,7 +135,7 @@ import numpy as np
 
 from controllers.errors import ConfigError, require_finite
 from controllers.etc import StateTrigger, TimeTrigger
-from controllers.formation import CMFCSetup, FilterSetup, FormationSetup
+from controllers.formation import CMFCSetup, FilterSetup, FormationSetup, InitialEstimates
 from controllers.kinematics import TurnRateLimit
 from controllers.paths import Arc, CompositePath, Lemniscate, Line, Path, circle, lawn_mower
 from controllers.pf import LapierreParams, LawSpec
@@ -509,7 +509,11 @@ def from_table(data: dict, where: str, folder: FilePath | None = None) -> Scenar
         if "error_units" in net:
             ch["error_units"] = net["error_units"]
         if "initial_estimates" in net:
-            ch["initial_estimates"] = net["initial_estimates"]  # checked by FormationSetup, by name
+            value = net["initial_estimates"]
+            if value not in [m.value for m in InitialEstimates]:
+                raise ConfigError(f"{where}.auv_network.initial_estimates = {value!r}: expected one of "
+                                  f"{[m.value for m in InitialEstimates]}")
+            ch["initial_estimates"] = InitialEstimates(value)
         if "delay_s" in net:
             ch["auv_delay_s"] = _number(f"{where}.auv_network.delay_s", net["delay_s"])
         if "loss" in net:
