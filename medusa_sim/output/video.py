@@ -1,9 +1,10 @@
 """Offscreen MP4 of a run: a top-down view that follows the formation.
 
-The recorded poses are replayed in the MuJoCo scene of the run's vehicles (so kinematic runs get
-the same picture), seen by an orthographic camera straight down over flat water with a metric
-grid; each hull is drawn as a scaled-up MEDUSA silhouette along its heading in its vehicle's
-colour (the dashboard's and the validate plots'), and every frame explains itself: the paths and
+The recorded poses are drawn in MuJoCo (so kinematic runs get the same picture), seen by an
+orthographic camera straight down over flat water with a metric grid; each vehicle is a
+scaled-up MEDUSA silhouette along its heading in its vehicle's colour (the dashboard's and the
+validate plots'; the hulls themselves, a metre long, would be a few pixels under it, and are not
+drawn), and every frame explains itself: the paths and
 the moving circle, the time (4.5 % of the frame's height), a scale bar in metres that follows the
 zoom (the grid's spacing), a north arrow, the current as an arrow with its speed, a legend and a
 label per vehicle, 60 s trails, and the EKF (o) and CKF (x) estimates beside the AUVs. By default
@@ -50,9 +51,8 @@ CIRCLE_RGB = (255, 255, 77)
 WATER_RGBA = np.array([0.09, 0.32, 0.45, 1.0], dtype=np.float32)
 GRID_RGBA = np.array([0.22, 0.58, 0.80, 1.0], dtype=np.float32)
 #: World heights of what the video draws over the water (z = 0) [m]: the grid, then the AUVs'
-#: hull markers, then the ASVs' (above the AUVs where they cross). The hulls themselves sit at
-#: their depths, under the opaque water for the AUVs; the orthographic camera draws every height
-#: at the same pixel.
+#: hull markers, then the ASVs' (above the AUVs where they cross); the orthographic camera draws
+#: every height at the same pixel.
 GRID_Z_M, AUV_MARKER_Z_M, ASV_MARKER_Z_M = 0.05, 0.2, 0.3
 #: The view's height per metre of formation extent: the framing of the earlier perspective camera
 #: (45 degrees of vertical field of view, 2 tan(22.5 deg) of height per unit of distance).
@@ -64,6 +64,8 @@ CAMERA_HEIGHT_M = 100.0
 VIDEO_SAMPLES = 0
 #: A grey-level step above which a pixel is on a marker's edge (:func:`_smooth_edges`).
 EDGE_LEVEL = 24
+#: A hull marker's length per metre of the formation's extent (the view's framing, :meth:`_FrameDrawer._view`).
+MARKER_PER_EXTENT = 0.1
 #: The H.264 encoder's preset: "veryfast" encodes the main job's frames 5x faster than libx264's
 #: default "medium", and its files were no larger (flat water, thin lines).
 X264_PRESET = "veryfast"
@@ -217,10 +219,14 @@ class _Camera:
     """The orthographic top-down camera of a frame and its NED-to-pixel map (exact at any depth):
     image right is East, image up is North, ``px_per_m`` pixels per metre."""
 
-    def __init__(self, centre_ne: np.ndarray, view_height_m: float, width: int, height: int):
-        self.centre, self.width, self.height = centre_ne, width, height
-        self.view_height_m = view_height_m
-        self.px_per_m = height / view_height_m
+    def __init__(self, centre_ne: np.ndarray, extent_m: float, width: int, height: int):
+        """The view of a formation ``extent_m`` across, centred on ``centre_ne``: 1.2 times the
+        extent across the frame's height at the earlier perspective camera's framing."""
+        self.centre, self.width, self.height, self.extent_m = centre_ne, width, height, extent_m
+        self.view_height_m = 1.2 * extent_m * ORTHO_HEIGHT_PER_EXTENT
+        self.px_per_m = height / self.view_height_m
+        #: the scale bar's length and the grid's spacing [m]
+        self.scale_m = _nice_length(width / self.px_per_m)
 
     def pixel(self, ne: np.ndarray) -> np.ndarray:
         """(..., 2) NED (North, East) -> (..., 2) pixel (x right, y down)."""
@@ -276,7 +282,7 @@ def _overlay(img: Image.Image, cam: _Camera, data: VideoData, k: int, k_trail: i
                 draw.line((x - r, y + r, x + r, y - r), fill=colour, width=max(1, h // 360))
     draw.text((0.015 * w, 0.015 * h), f"t = {data.t_s[k]:7.1f} s", fill=(255, 255, 255), font=_font(big_px),
               stroke_width=2, stroke_fill=(0, 0, 0))  # new on every frame: drawn, not cached
-    length = _nice_length(w / cam.px_per_m)  # the scale bar, bottom left
+    length = cam.scale_m  # the scale bar, bottom left
     x0, y0 = 0.03 * w, 0.94 * h
     x1 = x0 + length * cam.px_per_m
     draw.line((x0, y0, x1, y0), fill=(255, 255, 255), width=max(2, h // 240))
@@ -339,6 +345,7 @@ class _FrameDrawer:
             self.option.geomgroup[group] = 0  # the vehicles' own geoms: under their markers (or the water)
         self.model.geom_size[water, :2] = 0.0  # drawn without edges: the view may leave the 500 m square
         self.mj = mujoco.MjData(self.model)
+        mujoco.mj_forward(self.model, self.mj)  # the water's pose, once: the vehicles' geoms are hidden
         self.renderer = mujoco.Renderer(self.model, height, width, max_geom=2000)
         self.cam = mujoco.MjvCamera()
         self.cam.type = mujoco.mjtCamera.mjCAMERA_FREE
@@ -358,11 +365,11 @@ class _FrameDrawer:
             pts = np.vstack([pts, data.circle_xy[k] + data.circle_radius_m * np.array([[1, 1], [-1, -1]])])
         centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
         extent = max(float(np.ptp(pts, axis=0).max()) + 20.0, 0.25 * self.spread, 30.0)
-        return _Camera(centre, 1.2 * extent * ORTHO_HEIGHT_PER_EXTENT, self.width, self.height)
+        return _Camera(centre, extent, self.width, self.height)
 
     def _add_grid(self, scn: mujoco.MjvScene, view: _Camera) -> None:
         """Grid lines every scale-bar length, fixed to the ground, under the hulls."""
-        spacing = _nice_length(view.width / view.px_per_m)
+        spacing = view.scale_m
         half_n, half_e = 0.5 * view.height / view.px_per_m, 0.5 * view.width / view.px_per_m
         north, east = view.centre
         n_lines = np.arange(math.floor((north - half_n) / spacing), math.ceil((north + half_n) / spacing) + 1)
@@ -377,8 +384,6 @@ class _FrameDrawer:
     def frame(self, k: int) -> np.ndarray:
         """(H, W, 3) uint8 frame of step k."""
         data, poses, cam = self.data, self.data.poses, self.cam
-        self.mj.qpos[:] = poses[k].ravel()
-        mujoco.mj_forward(self.model, self.mj)
         view = self._view(k)
         cam.lookat[:] = frames.ned_to_world(np.array([view.centre[0], view.centre[1], 0.0]))
         cam.distance = CAMERA_HEIGHT_M
@@ -388,14 +393,15 @@ class _FrameDrawer:
         for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                      mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_FOG, mujoco.mjtRndFlag.mjRND_HAZE):
             scn.flags[flag] = 0  # none shows from straight above over opaque water
-        marker = 0.02 * view.view_height_m / (1.2 * ORTHO_HEIGHT_PER_EXTENT)
+        marker_m = MARKER_PER_EXTENT * view.extent_m
         for j, role in enumerate(data.roles):
             z = AUV_MARKER_Z_M if role == "auv" else ASV_MARKER_Z_M
             c = frames.ned_to_world(np.array([poses[k, j, 0], poses[k, j, 1], -z]))
-            _add_hull_marker(scn, c, float(poses[k, j, 2]), 5.0 * marker, self.colours[j])
+            _add_hull_marker(scn, c, float(poses[k, j, 2]), marker_m, self.colours[j])
         self._add_grid(scn, view)  # after the markers: a full scene drops grid lines, not hulls
         img = Image.fromarray(self.renderer.render())
-        _smooth_edges(img, view.pixel(poses[k, :, :2]), int(3.0 * marker * view.px_per_m) + 4)
+        # a box of 0.6 marker lengths about each centre holds the marker (0.5 of it) and its thrusters
+        _smooth_edges(img, view.pixel(poses[k, :, :2]), int(0.6 * marker_m * view.px_per_m) + 4)
         self.last_view = view
         _overlay(img, view, data, k, max(0, k - self.trail_steps))
         return np.ascontiguousarray(np.asarray(img))
