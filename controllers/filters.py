@@ -142,7 +142,9 @@ class EKFGuard:
         gate_probability: chi-square quantile of the NIS gate (0 < p < 1).
         max_rejections: consecutive rejected sets before the filter re-acquires.
         reset_position_variance_m2: position variance added when no fix can be made [m^2].
-        reset_velocity_variance_m2ps2: velocity variance after a re-acquisition [m^2/s^2].
+        reset_velocity_variance_m2ps2: velocity variance after a re-acquisition [m^2/s^2]. Wider
+            than the start's (``FilterSetup.ekf_p0``, an AUV's speed): the filter was just lost,
+            the target may have been manoeuvring, and the fix's geometry is known to be good.
         settle_updates: accepted sets after a re-acquisition before the estimate is trusted
             again (a CKF fuses only trusted fixes).
         trusted_position_std_m: largest position standard deviation (the covariance's major

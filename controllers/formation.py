@@ -138,11 +138,11 @@ class FilterSetup:
             is 1 m^2 in position (the EKF starts at the AUV's known start) and 0.04 m^2/s^2 per
             axis in velocity: it starts at zero, and an AUV at speed v in an unknown direction has
             v^2 / 2 per axis, so this covers v = 0.28 m/s, above the Chapter 7 AUVs' 0.16-0.24 m/s
-            (the survey's run at 0.5 m/s; their EKFs did no worse with it, seeds 0-1; a scenario
-            with faster targets states its own).
-            (With 0.25, an AUV moving at 0.5 m/s, the EKF could put the across-track speed it
-            cannot observe while the trackers approach in line with the target at 0.8 m/s and
-            come out on the mirror solution: cmfc_filters seed 9 lost two EKFs from 80 to 268 s.)
+            (a scenario with faster targets can state its own; the survey's 0.5 m/s AUVs did no
+            worse with it). With 0.25 (an AUV at 0.5 m/s) the EKFs of cmfc_filters seed 9, whose
+            trackers approach nearly in line with the AUVs, put 0.8 m/s into the across-bearing
+            velocity they cannot observe, came out on the mirror solution and stayed on it from
+            80 to 268 s.
         ekf_initial_offset: (2,) offset of the EKFs' initial position from the truth [m].
         ekf_guard: the EKFs' NIS gate and re-acquisition (:class:`controllers.filters.EKFGuard`,
             its fields and units; ``gate = false`` fuses every set, the thesis code).

@@ -141,7 +141,7 @@ from controllers.paths import Arc, CompositePath, Lemniscate, Line, Path, circle
 from controllers.pf import LapierreParams, LawSpec
 from medusa_sim.files import read_toml
 from medusa_sim.sim.dynamic_setup import DynamicSetup
-from medusa_sim.sim.profiles import PROFILE_FORMATION_FIELDS, FilterProfile, cmfc_values, filters_for, sensors_for
+from medusa_sim.sim.profiles import FilterProfile, cmfc_values, filters_for, formation_values, sensors_for
 from medusa_sim.sim.scenario import Scenario
 from medusa_sim.sim.scenarios import get
 from medusa_sim.sim.sensors import SensorSetup
@@ -564,8 +564,8 @@ def from_table(data: dict, where: str, folder: FilePath | None = None) -> Scenar
         if setup is None:
             for key in ("asv_starts", "asv_speeds", "asv_gains", "asv_start_angles"):
                 ch.setdefault(key, ())
-            if profile is FilterProfile.THESIS_CODE:  # the profile's network fields, under the file's
-                ch = {**PROFILE_FORMATION_FIELDS, **ch}
+            if profile is not None:  # the profile's network fields, under the file's
+                ch = {**formation_values(profile), **ch}
             ch.setdefault("asv_radius", 1.0)
             ch.setdefault("name", FilePath(where).stem)
             formation = FormationSetup(**ch)

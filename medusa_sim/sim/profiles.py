@@ -101,21 +101,16 @@ PROFILE_CMFC_FIELDS: dict[str, object] = {
 
 
 def _profile_values(fields: dict[str, object], defaults: object, profile: FilterProfile) -> dict[str, object]:
-    """``fields`` for thesis-code, else their values on ``defaults`` (a dataclass's defaults)."""
+    """``fields`` for thesis-code, else their values on ``defaults`` (an instance with the
+    dataclass's defaults, or the class itself where every such field has a plain default)."""
     if profile is FilterProfile.THESIS_CODE:
         return dict(fields)
     return {k: getattr(defaults, k) for k in fields}
 
 
-def formation_for(setup: FormationSetup, profile: FilterProfile) -> FormationSetup:
-    """``setup`` with the profile's fields set: its filters' (when it has filters), the
-    networks' initial estimates and, with CMFC, the tracker factor's cap."""
-    changes = _profile_values(PROFILE_FORMATION_FIELDS, FormationSetup, profile)
-    if setup.filters is not None:
-        changes["filters"] = filters_for(setup.filters, profile)
-    if setup.cmfc is not None:
-        changes["cmfc"] = replace(setup.cmfc, **cmfc_values(profile))
-    return replace(setup, **changes)
+def formation_values(profile: FilterProfile) -> dict[str, object]:
+    """The FormationSetup fields (beyond the filters) the profile sets."""
+    return _profile_values(PROFILE_FORMATION_FIELDS, FormationSetup, profile)
 
 
 def cmfc_values(profile: FilterProfile) -> dict[str, object]:
@@ -123,12 +118,20 @@ def cmfc_values(profile: FilterProfile) -> dict[str, object]:
     return _profile_values(PROFILE_CMFC_FIELDS, CMFCSetup, profile)
 
 
+def formation_for(setup: FormationSetup, profile: FilterProfile) -> FormationSetup:
+    """``setup`` with the profile's fields set: its filters' (when it has filters), the
+    networks' initial estimates and, with CMFC, the tracker factor's cap."""
+    changes = formation_values(profile)
+    if setup.filters is not None:
+        changes["filters"] = filters_for(setup.filters, profile)
+    if setup.cmfc is not None:
+        changes["cmfc"] = replace(setup.cmfc, **cmfc_values(profile))
+    return replace(setup, **changes)
+
+
 def filters_for(setup: FilterSetup, profile: FilterProfile) -> FilterSetup:
     """``setup`` with the profile's fields set."""
-    if profile is FilterProfile.THESIS_CODE:
-        return replace(setup, **PROFILE_FILTER_FIELDS)
-    defaults = FilterSetup()
-    return replace(setup, **{k: getattr(defaults, k) for k in PROFILE_FILTER_FIELDS})
+    return replace(setup, **_profile_values(PROFILE_FILTER_FIELDS, FilterSetup(), profile))
 
 
 def sensors_for(setup: SensorSetup, profile: FilterProfile) -> SensorSetup:
@@ -145,10 +148,7 @@ def profile_of(formation: FormationSetup, sensors: SensorSetup) -> str:
     otherwise (a profile and then a changed field); ``"none"`` without filters and with the
     default's networks. Derived, so it cannot go stale."""
     for profile in FilterProfile:
-        s = sensors_for(sensors, profile)
-        same_sensors = formation.filters is None or all(
-            getattr(s, k) == getattr(sensors, k)
-            for k in ("dvl_noise_axes", *(PROFILE_SENSOR_FIELDS if profile is FilterProfile.THESIS_CODE else ())))
+        same_sensors = formation.filters is None or sensors_for(sensors, profile) == sensors
         if formation_for(formation, profile) == formation and same_sensors:
             return "none" if formation.filters is None and profile is FilterProfile.DEFAULT else profile.value
     return "custom"
