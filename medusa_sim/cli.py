@@ -35,9 +35,9 @@ def _initial_state(text: str) -> tuple[tuple[float, float, float], tuple[float, 
     return (x, y, math.radians(psi_deg)), (u, v, r)
 
 
-def _add_overrides(p: argparse.ArgumentParser) -> None:
+def _add_overrides(p: argparse.ArgumentParser, seed: bool = True) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated time")
-    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--seed", type=int, default=None, help=None if seed else argparse.SUPPRESS)
     p.add_argument("--current-speed", type=float, default=None, metavar="MPS")
     p.add_argument("--current-direction", type=float, default=None, metavar="DEG",
                    help="where the current flows to, degrees from North (default 0)")
@@ -289,7 +289,7 @@ OPTION_KEYS = {"duration": ("duration_s",), "seed": ("seed",), "current_speed": 
 
 
 def _no_clash(args: argparse.Namespace, params) -> None:
-    """A sweep's parameter and a command-line option may not set the same field.
+    """A sweep's or campaign's parameter and a command-line option may not set the same field.
 
     Raises:
         ConfigError: naming both.
@@ -300,7 +300,7 @@ def _no_clash(args: argparse.Namespace, params) -> None:
             continue
         for p in params:
             if any(p.name == k or p.name.startswith(k + ".") for k in keys):
-                raise ConfigError(f"sweep: --{option.replace('_', '-')} and --param {p.name}=... both set "
+                raise ConfigError(f"{args.command}: --{option.replace('_', '-')} and --param {p.name}=... both set "
                                   f"{p.name}; vary it with --param only")
 
 
@@ -431,7 +431,7 @@ def _parser() -> argparse.ArgumentParser:
                      "points again too (a new --timeout is allowed)")
     cmp.add_argument("--out", required=True, help="campaign folder (campaign.json, runs/, campaign.parquet, "
                      "campaign.md, campaign.png)")
-    _add_overrides(cmp)
+    _add_overrides(cmp, seed=False)  # its seeds are --seeds A:B
     exc = sub.add_parser("excite", parents=[quiet], help="write a thruster command sequence that excites every "
                          "hydrodynamic parameter (for identify)")
     exc.add_argument("--out", required=True, help="command CSV to write (replay's input format)")

@@ -1,9 +1,10 @@
-"""Reading the files a user gives (CSV tables, TOML documents): one place for what can go wrong
+"""Reading the files a user gives (CSV tables, TOML and JSON documents): one place for what can go wrong
 with them, each failure a ConfigError that names the file (and the row and column)."""
 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import tomllib
@@ -75,6 +76,25 @@ def read_toml(path: str | os.PathLike, what: str) -> dict:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
     except RecursionError:
         raise ConfigError(f"{path}: nested too deeply to be {what}") from None
+
+
+def read_json(path: str | os.PathLike, what: str):
+    """A JSON document.
+
+    Args:
+        path: the file.
+        what: what the file is, for messages.
+
+    Raises:
+        ConfigError: unreadable, not UTF-8 or not JSON.
+    """
+    path = Path(path)
+    with _reading(path, what):
+        text = path.read_text(encoding="utf-8")
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{path}: not valid JSON, expected {what} ({exc})") from None
 
 
 @contextmanager

@@ -162,15 +162,23 @@ def test_mixed_parameter_kinds_resume_text_and_a_changed_file(tmp_path, capsys):
 
 def test_seeds_redraw_a_gauss_markov_current_and_faulty_runs_carry_their_plan(tmp_path):
     """A campaign's seed redraws everything random, the Gauss-Markov current included (as
-    ``run --seed`` does); a run with a fault carries its progress against the fault-free plan."""
+    ``run --seed`` does); a run with a fault carries its progress against the fault-free plan.
+    cpf draws nothing else (no ranges, no DVL, noiseless GPS and gyro): with a constant current
+    two seeds give the same run, so the rows can differ only through the current."""
     out = tmp_path / "gm"
     assert main(["--quiet", "campaign", "cpf", "--seeds", "0:2", "--duration", "60", "--mode", "dynamic",
                  "--current-speed", "0.2", "--current-model", "gauss_markov", "--fault", "auv0:both:10-20:loss",
                  "--jobs", "1", "--out", str(out)]) == 0
     rows = pq.read_table(out / "campaign.parquet").to_pylist()
     assert rows[0]["cross_track_rms_last_quarter_m"] != rows[1]["cross_track_rms_last_quarter_m"]
+    from medusa_sim.output.metrics import compute
     from medusa_sim.sim.config import apply_overrides
+    from medusa_sim.sim.scenario import simulate
     from medusa_sim.sim.scenarios import get
+
+    constant = [compute(simulate(apply_overrides(get("cpf", duration_s=30.0), seed=s, current={"speed_mps": 0.2})))
+                for s in (0, 1)]
+    assert constant[0]["vehicles"] == constant[1]["vehicles"]  # the seed changes nothing else
     from medusa_sim.vehicle.currents import GaussMarkov, GaussMarkovCurrent
 
     drawn = GaussMarkovCurrent(GaussMarkov(0.2, 0.05, 60.0, 0.0, 0.4), GaussMarkov(1.0, 0.3, 60.0, 0.0, 2.0))
@@ -217,3 +225,14 @@ def test_retry_failed_reruns_timed_out_points_with_a_new_timeout(tmp_path):
     assert main([*args, "--timeout", "600", "--resume", "--retry-failed"]) == 0
     rows = pq.read_table(out / "campaign.parquet").to_pylist()
     assert [(r["seed"], r["status"]) for r in rows] == [(0, "ok"), (1, "ok")]
+
+
+def test_resume_of_a_corrupt_definition_is_a_clear_error(tmp_path, capsys):
+    """--resume on a folder whose campaign.json is not JSON names the file, no traceback."""
+    out = tmp_path / "c"
+    out.mkdir()
+    (out / "campaign.json").write_text("{not json")
+    assert main(["--quiet", "campaign", "cpf", "--seeds", "0:1", "--duration", "2", "--out", str(out),
+                 "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "campaign.json: not valid JSON" in err and "Traceback" not in err

@@ -31,7 +31,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import signal
 import time
 import traceback
 from collections.abc import Iterator
@@ -41,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from medusa_sim.errors import ConfigError, MedusaSimError
+from medusa_sim.files import read_json
 from medusa_sim.sim.scenario import Scenario
 
 #: A part file is written at least this often while runs finish [s] ...
@@ -157,11 +157,9 @@ def flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
 
 def _headlines(metrics: dict) -> dict[str, float | None]:
     """The worst figure of each kind over the vehicles, networks and filters that have it."""
-    out = {}
-    for name, (group, key) in HEADLINES.items():
-        values = [v[key] for v in metrics.get(group, {}).values() if v.get(key) is not None]
-        out[name] = max(values) if values else None
-    return out
+    from medusa_sim.output.sweep import worst_of
+
+    return {name: worst_of(metrics, group, key) for name, (group, key) in HEADLINES.items()}
 
 
 def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None]) -> dict[str, Any]:
@@ -185,9 +183,7 @@ def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None]) -> 
     deadline = _Deadline(timeout_s)
     try:
         res = simulate(apply_overrides(scenario, seed=seed), mode, progress=deadline)
-        if res.scenario.faults:  # the plan a faulty run's progress is measured against, as run's
-            res = with_fault_free_plan(res, progress=deadline)
-        metrics = compute(res)
+        metrics = compute(with_fault_free_plan(res, progress=deadline))  # a faulty run's plan, as run's
     except PointTimeoutError as exc:
         row |= {"status": "timeout", "error": str(exc)}
     except Exception as exc:  # a failed run is a row with its reason, not a lost campaign
@@ -312,7 +308,7 @@ def prepare_folder(campaign: Campaign, out_dir: str | os.PathLike, resume: bool,
         return out, set()
     if not definition_file.exists():
         raise ConfigError(f"--resume: {out} holds no campaign (no campaign.json)")
-    saved = json.loads(definition_file.read_text())
+    saved = read_json(definition_file, "a campaign's definition")
     current = json.loads(json.dumps(campaign.definition, default=str))
     differ = sorted(k for k in set(saved) | set(current)  # as text: 0 and 0.0 are different points
                     if k not in RESUME_MAY_CHANGE
@@ -438,7 +434,7 @@ def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "
         KeyboardInterrupt, Interrupted: SIGINT or SIGTERM, after the finished rows are written
             (table and summary included).
     """
-    from medusa_sim.output.outputs import _raise_on_sigterm
+    from medusa_sim.output.outputs import sigterm_raises
 
     if executor not in EXECUTORS:
         raise ConfigError(f"--executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
@@ -453,19 +449,17 @@ def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "
         writer, lost = PartWriter(out), []
         if progress is not None:
             progress.update(campaign.size - len(tasks))
-        previous = _raise_on_sigterm()
-        try:
-            source = [] if not tasks else (_local if executor == "local" else _ray)(tasks, jobs, lost)
-            for row in source:
-                writer.add(row)
-                if row is not None and progress is not None:
-                    progress.step()
-        finally:
-            writer.flush()
-            rows = read_rows(out)
-            paths = _summarise(campaign, rows, out)
-            if previous is not None:
-                signal.signal(signal.SIGTERM, previous)
+        with sigterm_raises():
+            try:
+                source = [] if not tasks else (_local if executor == "local" else _ray)(tasks, jobs, lost)
+                for row in source:
+                    writer.add(row)
+                    if row is not None and progress is not None:
+                        progress.step()
+            finally:
+                writer.flush()
+                rows = read_rows(out)
+                paths = _summarise(campaign, rows, out)
     if lost:
         raise WorkerLostError(f"campaign: {len(lost)} run(s) lost with their worker process (killed, out of memory "
                               f"or a native crash), e.g. point {sorted(lost)[0]}; the {len(rows)} finished are in "

@@ -67,17 +67,28 @@ def staged_folder(out_dir: str | os.PathLike, replace_all: bool = True) -> Itera
     umask = os.umask(0)
     os.umask(umask)
     stage.chmod(0o777 & ~umask)  # a folder as mkdir would make it (mkdtemp's is private)
-    previous = _raise_on_sigterm()
     try:
-        yield stage
-        with _signals_held():
-            if replace_all:
-                _replace_folder(stage, out)
-            else:
-                for path in stage.iterdir():
-                    os.replace(path, out / path.name)
+        with sigterm_raises():
+            yield stage
+            with _signals_held():
+                if replace_all:
+                    _replace_folder(stage, out)
+                else:
+                    for path in stage.iterdir():
+                        os.replace(path, out / path.name)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+@contextmanager
+def sigterm_raises() -> Iterator[None]:
+    """SIGTERM raises :class:`Interrupted` inside the block (in the main thread; elsewhere
+    nothing changes), so that every ``finally`` on the way out runs; the previous handler is put
+    back after it."""
+    previous = _raise_on_sigterm()
+    try:
+        yield
+    finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 

@@ -41,7 +41,7 @@ from medusa_sim.output.metrics import compute
 from medusa_sim.output.outputs import check_writable, staged_folder, write_files
 from medusa_sim.output.verdict import VERDICTS
 from medusa_sim.sim.loop import Mode
-from medusa_sim.sim.scenario import Scenario, simulate
+from medusa_sim.sim.scenario import Scenario, simulate, with_fault_free_plan
 
 #: The worst-vehicle figures each row carries.
 ROW_METRICS = ("cross_track_rms_last_quarter_m", "pf_error_rms_last_quarter_m", "cross_track_max_last_quarter_m")
@@ -161,11 +161,18 @@ def worst_verdict(verdicts: list[str | None]) -> str | None:
     return max(ranked, key=VERDICTS.index) if ranked else None
 
 
+def worst_of(metrics: dict, group: str, key: str) -> float | None:
+    """The largest ``key`` over the members of ``metrics[group]`` ("vehicles", "networks",
+    "filters") that have it; None if none does."""
+    values = [v[key] for v in metrics.get(group, {}).values() if v.get(key) is not None]
+    return max(values) if values else None
+
+
 def _run_one(task: tuple[dict, Scenario, str]) -> dict:
     point, scenario, mode = task
     row: dict[str, Any] = {"params": point, "ok": False, "error": None}
-    try:
-        m = compute(simulate(scenario, mode))
+    try:  # a faulty run's progress is measured against its fault-free plan, as run's and campaign's
+        m = compute(with_fault_free_plan(simulate(scenario, mode)))
     except Exception as exc:  # a failed run is reported with its reason, not lost
         row["error"] = f"{type(exc).__name__}: {exc}"
         row["trace"] = traceback.format_exc(limit=3)
@@ -174,8 +181,7 @@ def _run_one(task: tuple[dict, Scenario, str]) -> dict:
     row |= {"ok": True, "verdict": worst_verdict([v["verdict"] for v in vehicles.values()]),
             "verdicts": {k: v["verdict"] for k, v in vehicles.items()}, "metrics": m}
     for key in ROW_METRICS:
-        values = [v[key] for v in vehicles.values() if v[key] is not None]
-        row[key] = max(values) if values else None
+        row[key] = worst_of(m, "vehicles", key)
     return row
 
 
