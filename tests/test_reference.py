@@ -47,7 +47,9 @@ def test_mujoco_matches_cvodes_and_converges_at_fourth_order(one_vehicle, name):
     0.01 s; from 0.04 s to 0.02 s the error falls 14-24x (order 3.8-4.6). The order is taken
     there because at 0.01 s the error is within 2x of the floor that CVODES (tolerance 1e-13)
     and rounding over 12 000 steps leave, ~5e-8 m; we require an order above 3.5 in position
-    and heading (a second-order scheme gives 2).
+    and heading (a second-order scheme gives 2). The 0.3 mm / 5e-5 rad are issue 15's target;
+    the scheme is also held to 1e-6 m / 1e-7 rad, 20x that floor, which the earlier second-order
+    scheme (0.6 mm) missed by three orders of magnitude.
     """
     current = CURRENTS[name]
     pos_1, psi_1, ref = _errors(one_vehicle, current, None)
@@ -55,6 +57,7 @@ def test_mujoco_matches_cvodes_and_converges_at_fourth_order(one_vehicle, name):
     assert ref.nu_body[:, 0].min() < -0.3, "manoeuvre must reverse through u = 0"
     assert pos_1 < 3e-4, f"position error {pos_1:.3e} m"
     assert psi_1 < 5e-5, f"heading error {psi_1:.3e} rad"
+    assert pos_1 < 1e-6 and psi_1 < 1e-7, (pos_1, psi_1)
     pos_coarse, psi_coarse, _ = _errors(one_vehicle, current, 0.04)
     pos_fine, psi_fine, _ = _errors(one_vehicle, current, 0.02)
     order_pos, order_psi = math.log2(pos_coarse / pos_fine), math.log2(psi_coarse / psi_fine)
