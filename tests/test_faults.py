@@ -127,3 +127,18 @@ def test_progress_shows_the_stalled_mission(motor_loss_dynamic) -> None:
     for v in list(compute(itself)["vehicles"].values())[:3]:
         assert v["progress"] == 1.0 and v["mission_time_lost_s"] == 0.0
     assert compute(simulate(get("cmfc_filters", duration_s=20.0), "kinematic"))["vehicles"]["auv0"]["progress"] is None
+
+
+def test_sweep_of_a_faulty_scenario_measures_progress_against_its_plan(tmp_path):
+    """Each sweep point with a fault carries its progress against the fault-free plan, as run and
+    campaign do (sweep ran no plan, so its progress was null): auv0's motors off for 20 of 80 s
+    leave it between 0 and 1 of its plan (measured 0.60-0.65 kinematic, 0.80-0.84 dynamic)."""
+    import json
+
+    from medusa_sim.cli import main
+
+    out = tmp_path / "sweep"
+    assert main(["--quiet", "sweep", "cpf", "--param", "pf.gamma=0.3,0.5", "--mode", "kinematic", "--duration", "80",
+                 "--fault", "auv0:both:10-30:loss", "--out", str(out)]) == 0
+    rows = json.loads((out / "sweep.json").read_text())
+    assert all(0.0 < r["metrics"]["vehicles"]["auv0"]["progress"] < 1.0 for r in rows)
