@@ -215,12 +215,12 @@ class EventTriggeredCPF:
         if self.channel.pending:
             self._deliver(t)
         n, tau, rate, base, trig = self._n, self._tau, self._rate, self._base, self.trigger
-        g = as_floats(gamma)
+        g = as_floats(gamma, n, "event-triggered CPF: gamma")
         if self._time_trigger:  # one threshold for all vehicles at this time
             thr = trig.c0 + trig.c1 * math.exp(-trig.c2 * t)
             hits = []
-            for i, (row, r, gi) in enumerate(zip(base, rate, g, strict=True)):
-                if abs(row[i] + r * tau - gi) - thr > 0:  # |gamma_hat_ii - gamma_i| above the threshold
+            for i in range(n):
+                if abs(base[i][i] + rate[i] * tau - g[i]) - thr > 0:  # |gamma_hat_ii - gamma_i| above the threshold
                     hits.append(i)
         else:
             hat_np = self.gamma_hat
@@ -248,13 +248,13 @@ class EventTriggeredCPF:
         Returns:
             (v_d [m/s], eps in the law's unit), each a list of N floats.
         """
-        tau = self._tau
+        g = as_floats(gamma, self._n, "event-triggered CPF: gamma")
+        tau, base_sum, rate_sum, inv_degree = self._tau, self._base_sum, self._rate_sum, self._inv_degree
         v_d, eps = [], []
-        for g, b, r, inv, sc, vp, k in zip(as_floats(gamma), self._base_sum, self._rate_sum, self._inv_degree,
-                                           self._scale, self._vp, self._k, strict=True):
-            e = (g - (b + r * tau) * inv) * sc
+        for i in range(self._n):
+            e = (g[i] - (base_sum[i] + rate_sum[i] * tau) * inv_degree[i]) * self._scale[i]
             eps.append(e)
-            v_d.append(vp - k * math.tanh(e))
+            v_d.append(self._vp[i] - self._k[i] * math.tanh(e))
         return v_d, eps
 
     def propagate(self, dt: float) -> None:

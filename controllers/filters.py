@@ -18,7 +18,9 @@ from types import ModuleType
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import njit
 
+from controllers._lists import all_finite
 from controllers.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -400,7 +402,7 @@ class RangeEKF(_FilterState):
         """
         z = np.asarray(ranges_m, dtype=float).reshape(-1, 1)
         q = np.asarray(trackers_xy, dtype=float).reshape(-1, 2)
-        if not (np.isfinite(z).all() and np.isfinite(q).all()):
+        if not (all_finite(z) and all_finite(q)):
             raise ConfigError("ekf: range or tracker position is not finite")
         var = np.broadcast_to(np.asarray(variance_m2, dtype=float), (len(z),))
         r = np.diag(var)
@@ -591,10 +593,9 @@ class FilterBank:
 
     The bank stores every filter's estimate and covariance side by side, one row per filter,
     ``rows[i] = [x_i | vec(P_i)]`` (vec row-major), and each filter's ``kf.x`` and ``kf.P`` are
-    views into its row. Since vec(F P F^T) = (F kron F) vec(P), the prediction of the whole bank
-    is one product with the block-diagonal matrix diag(F^T, (F kron F)^T) plus [0 | vec Q] (and
-    the inputs through [B^T | 0]); the filters' own corrections, which write in place, land in the
-    bank.
+    views into its row. The prediction of the whole bank is one compiled call,
+    :func:`_bank_predict_kernel` (held to filterpy's ``KalmanFilter.predict`` by the tests); the
+    filters' own corrections, which write in place, land in the bank.
 
     Attributes:
         filters: the filters (RangeEKF or ComplementaryKF).
@@ -616,14 +617,11 @@ class FilterBank:
         self.rows = np.empty((n, self.row_width(d)))
         self.x, self.P = self.rows[:, :d].reshape(n, d, 1), self.rows[:, d:].reshape(n, d, d)
         assert np.shares_memory(self.x, self.rows) and np.shares_memory(self.P, self.rows)  # views
-        m = np.zeros((d + d * d, d + d * d))
-        m[:d, :d], m[d:, d:] = self.F.T, np.kron(self.F, self.F).T
-        self._m = m
-        self._q_row = np.concatenate([np.zeros(d), self.Q.ravel()])
-        self._b_rows = None
-        if self.B is not None:  # (dim_u, d + d^2): u -> [B u | 0]
-            self._b_rows = np.hstack([self.B.T, np.zeros((self.B.shape[1], d * d))])
-        self._tmp = np.empty_like(self.rows)
+        # the kernel's operands: contiguous float arrays, and no inputs as a (d, 0) B and (n, 0) u
+        self._f, self._q = np.ascontiguousarray(self.F, dtype=float), np.ascontiguousarray(self.Q, dtype=float)
+        self._b = np.zeros((d, 0)) if self.B is None else np.ascontiguousarray(self.B, dtype=float)
+        self._no_inputs = np.zeros((n, 0))
+        self._fp = np.empty((d, d))  # the kernel's scratch: F P, then the new x
         for f, x, p in zip(self.filters, self.x, self.P, strict=True):
             x[...], p[...] = f.kf.x, f.kf.P
             f.kf.x, f.kf.P = x, p
@@ -645,13 +643,44 @@ class FilterBank:
         Args:
             inputs: (n, dim_u) inputs u (the DVL velocities of a CKF bank), or None.
         """
-        # np.dot: on these small 2-D operands it skips matmul's gufunc set-up
-        np.dot(self.rows, self._m, out=self._tmp)
         if inputs is None:
-            np.add(self._tmp, self._q_row, out=self.rows)
-            return
-        u = np.asarray(inputs, dtype=float)
-        if not math.isfinite(u.sum()):  # NaN or inf anywhere makes the sum non-finite
-            raise ConfigError("ckf: DVL velocity is not finite")
-        np.add(self._tmp, self._q_row, out=self._tmp)
-        np.add(self._tmp, np.dot(u, self._b_rows), out=self.rows)
+            if self._b.shape[1]:
+                raise ConfigError("filter bank: this bank's filters need inputs u")
+            u = self._no_inputs
+        else:
+            u = np.ascontiguousarray(inputs, dtype=float)
+            if u.shape != (len(self.rows), self._b.shape[1]):
+                raise ConfigError(f"filter bank: inputs of shape {u.shape}, expected "
+                                  f"({len(self.rows)}, {self._b.shape[1]})")
+            if not all_finite(u):
+                raise ConfigError("ckf: DVL velocity is not finite")
+        _bank_predict_kernel(self.rows, self._f, self._q, self._b, u, self._fp)
+
+
+@njit(cache=True)
+def _bank_predict_kernel(rows, f, q, b, u, scratch):  # pragma: no cover (compiled)
+    """x <- F x + B u, P <- F P F^T + Q (Eqs. 6.7 / 6.14) for every bank row [x | vec P] (vec
+    row-major), in place; ``scratch`` is a (d, d) work array. Callers check the shapes."""
+    d = f.shape[0]
+    for i in range(rows.shape[0]):
+        for a in range(d):  # F x + B u, held in scratch's first row until x is no longer read
+            acc = 0.0
+            for c in range(d):
+                acc += f[a, c] * rows[i, c]
+            for c in range(b.shape[1]):
+                acc += b[a, c] * u[i, c]
+            scratch[0, a] = acc
+        for a in range(d):
+            rows[i, a] = scratch[0, a]
+        for a in range(d):  # F P
+            for c in range(d):
+                acc = 0.0
+                for e in range(d):
+                    acc += f[a, e] * rows[i, d + e * d + c]
+                scratch[a, c] = acc
+        for a in range(d):  # (F P) F^T + Q
+            for c in range(d):
+                acc = q[a, c]
+                for e in range(d):
+                    acc += scratch[a, e] * f[c, e]
+                rows[i, d + a * d + c] = acc

@@ -603,12 +603,12 @@ class FormationController:
         nav_l = self.nav_position(auv_pose).tolist() if on_ckf else auv_l  # x, y (, psi) per AUV
         vp_a = self.auv_vp
         g_a, ref_a, e_f_a, e_true_a = [], [], [], []
-        for law, length, nav, pose in zip(self.auv_laws, self.auv_len, nav_l, auv_l, strict=True):
-            g_a.append(law.s / length)
-            ref = law.reference(nav[0], nav[1])
+        for i, law in enumerate(self.auv_laws):  # one row of nav_l and auv_l per AUV
+            g_a.append(law.s / self.auv_len[i])
+            ref = law.reference(nav_l[i][0], nav_l[i][1])
             ref_a.append(ref)
             e_f_a.append(ref.distance)
-            e_true_a.append(ref.distance_from(pose[0], pose[1]) if on_ckf else ref.distance)
+            e_true_a.append(ref.distance_from(auv_l[i][0], auv_l[i][1]) if on_ckf else ref.distance)
         fired_a = self._no_fire_auv
         v_a = vp_a
         if self.net_auv is not None:
@@ -624,7 +624,7 @@ class FormationController:
             v_f = self.net_f.command(g_f)[0]
             vp_f = self.net_f.params.speed_profiles
             v_cf = (v_f[0] - vp_f[0], v_f[1] - vp_f[1])
-            speed_a = [scpf_speed(vp, v - vp, e, cm.k_s) for vp, v, e in zip(vp_a, v_a, e_f_a, strict=True)]
+            speed_a = [scpf_speed(vp_a[i], v_a[i] - vp_a[i], e_f_a[i], cm.k_s) for i in range(self.na)]
             i = s.frame_auv
             speed_a[i] = elected_target_speed(vp_a[i], v_a[i] - vp_a[i], v_cf[1], e_f_a[i], cm.k_s)
         else:
@@ -632,8 +632,8 @@ class FormationController:
         if pre_estimation:
             speed_a = [0.0] * self.na
         omega_a = []
-        for law, v, nav, pose, ref in zip(self.auv_laws, speed_a, nav_l, auv_l, ref_a, strict=True):
-            omega_a.append(law.step(nav[0], nav[1], pose[2], v, dt, reference=ref).omega)
+        for i, law in enumerate(self.auv_laws):
+            omega_a.append(law.step(nav_l[i][0], nav_l[i][1], auv_l[i][2], speed_a[i], dt, reference=ref_a[i]).omega)
         return speed_a, omega_a, g_a, e_true_a, fired_a, fired_f, v_cf
 
     def _asv_layers(self, t: float, asv_pose: np.ndarray, frame: FrameState, v_cf: tuple[float, float],
@@ -645,11 +645,11 @@ class FormationController:
         asv_l = asv_pose.tolist()
         vp_s = self.asv_vp
         g_s, tgt_s, e_f_s = [], [], []
-        for tr, length, pose in zip(self.trackers, self.asv_len, asv_l, strict=True):
-            g_s.append(tr.law.s / length)
+        for i, tr in enumerate(self.trackers):  # one row of asv_l per tracker
+            g_s.append(tr.law.s / self.asv_len[i])
             tp = tr.law.target()
             tgt_s.append(tp)
-            xr, yr = frame.to_frame(pose[0], pose[1])
+            xr, yr = frame.to_frame(asv_l[i][0], asv_l[i][1])
             s1, y1, _, _ = frenet_at(tp, xr, yr)
             e_f_s.append(math.hypot(s1, y1))
         fired_s = self._no_fire_asv
@@ -660,15 +660,16 @@ class FormationController:
         gamma_err = 0.0
         if cm is not None:
             gamma_err = self.circle.gamma - self.net_f.estimate(0, 1)
-            speed_s = [tracker_speed(vp, v - vp, gamma_err, e, cm.k_g, cm.k_s, cm.clip_tracker_factor)
-                       for vp, v, e in zip(vp_s, v_s, e_f_s, strict=True)]
+            speed_s = [tracker_speed(vp_s[i], v_s[i] - vp_s[i], gamma_err, e_f_s[i], cm.k_g, cm.k_s,
+                                     cm.clip_tracker_factor) for i in range(self.ns)]
         else:
             speed_s = list(v_s)
         if pre_estimation:
             speed_s = list(vp_s)
         u_s, r_s, psi_s = [], [], []
-        for tr, pose, v, tp in zip(self.trackers, asv_l, speed_s, tgt_s, strict=True):
-            c = tr.step(frame, pose[0], pose[1], pose[2], v, dt, self._asv_turn_clip, tp)
+        for i, tr in enumerate(self.trackers):
+            x, y, heading = asv_l[i]
+            c = tr.step(frame, x, y, heading, speed_s[i], dt, self._asv_turn_clip, tgt_s[i])
             u_s.append(c.speed)
             r_s.append(c.yaw_rate)
             psi_s.append(c.heading)

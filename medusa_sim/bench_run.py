@@ -10,7 +10,9 @@ beside it; a 5 s warm-up run first takes the imports and first calls out of the 
 (issue 6): dynamic with logging under 10 s for 1000 s (100x real time), kinematic under 2 s;
 (issue 15) dynamic at most 2.0x bare ``mj_step``. Last, where the dynamic run's time goes: one
 more run with timers around its phases (the plant, the inner loops, the hulls' sensors, the
-control stack), each as a multiple of bare ``mj_step``.
+control stack), each as a multiple of bare ``mj_step``. With ``--baseline REV`` (issue 11:
+``--baseline 1b4a465``, the tree before the simulation loop), first the same figures for this tree
+and REV in fresh interpreters taking turns, and their ratio (:mod:`medusa_sim.bench_baseline`).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from pathlib import Path
 
 import mujoco
 
+from medusa_sim.bench_baseline import PRE_LOOP_REV, compare
 from medusa_sim.output.rerun_log import write_rrd
 from medusa_sim.sim.dynamic import vehicle_specs
 from medusa_sim.sim.scenario import simulate
@@ -50,7 +53,12 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=1000.0)
     parser.add_argument("--repeats", type=int, default=3,
                         help="runs per kinematic row (best and median printed) [3]")
+    parser.add_argument("--baseline", metavar="REV", default=None,
+                        help="also time kinematic and dynamic cmfc_filters against revision REV, in fresh "
+                             f"interpreters taking turns (medusa_sim.bench_baseline; issue 11: {PRE_LOOP_REV})")
     args = parser.parse_args()
+    if args.baseline is not None:
+        compare(args.baseline, repeats=args.repeats, duration=args.duration)
     current = ConstantCurrent.from_degrees(0.05, 45.0)
     scenario = replace(get("cmfc_filters", duration_s=args.duration), current=current)
     simulate(scenario.with_overrides(duration_s=5.0), "kinematic")  # imports and first calls

@@ -1,7 +1,7 @@
 """The per-step fast forms held against independent references.
 
 The kinematic runs spend their time in a few per-step operations that are written for speed:
-the batched filter prediction (Kronecker form), the EKF range update (filterpy's functional
+the batched filter prediction (one compiled call for the bank), the EKF range update (filterpy's functional
 update on the linearised measurement), the ETC estimators in closed form, and the scalar
 unicycle plant. Each is compared here with a plain reference: filterpy's own filter objects, a
 numpy Euler propagation of the estimators as Eqs. 4.13 / 4.15 read, and Eq. 2.24 in numpy.
@@ -17,6 +17,7 @@ import pytest
 from filterpy.kalman import ExtendedKalmanFilter
 
 from controllers.cpf import CPFParams, Graph
+from controllers.errors import ConfigError
 from controllers.etc import Channel, EventTriggeredCPF, TimeTrigger
 from controllers.filters import ComplementaryKF, FilterBank, RangeEKF
 from controllers.kinematics import TurnRateLimit
@@ -65,6 +66,27 @@ def test_bank_prediction_equals_filterpy_predict():
             ref.predict()
     for i, ref in enumerate(refs):
         np.testing.assert_allclose(bank.P[i], ref.P, rtol=1e-12)
+
+
+def test_bank_prediction_refuses_inputs_it_cannot_use():
+    """The compiled prediction does not check bounds, so the bank does: inputs of the wrong shape,
+    a CKF bank without its DVL inputs, an EKF bank given inputs, or a NaN or infinite input
+    (including +inf and -inf together, whose sum is NaN) are refused with a message, the bank's
+    rows untouched."""
+    rng = np.random.default_rng(4)
+    ckf_bank = FilterBank([ComplementaryKF(rng.normal(size=4), DT) for _ in range(3)])
+    ekf_bank = FilterBank([RangeEKF(rng.normal(size=4), DT) for _ in range(2)])
+    before = ckf_bank.rows.copy()
+    for bad, match in ((np.zeros((2, 2)), r"shape \(2, 2\), expected \(3, 2\)"),
+                       (np.zeros(6), r"shape \(6,\)"),
+                       (None, "need inputs"),
+                       (np.array([[0.1, np.nan], [0, 0], [0, 0]]), "DVL velocity is not finite"),
+                       (np.array([[np.inf, -np.inf], [0, 0], [0, 0]]), "DVL velocity is not finite")):
+        with pytest.raises(ConfigError, match=match):
+            ckf_bank.predict(bad)
+    np.testing.assert_array_equal(ckf_bank.rows, before)
+    with pytest.raises(ConfigError, match=r"shape \(2, 2\), expected \(2, 0\)"):
+        ekf_bank.predict(np.zeros((2, 2)))
 
 
 @pytest.mark.parametrize("n_ranges", [1, 2])

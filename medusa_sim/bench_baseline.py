@@ -1,0 +1,144 @@
+"""Benchmark (not a test): cmfc_filters on this tree against an earlier revision, in the same run.
+
+Run: ``python -m medusa_sim.bench_baseline [--rev 1b4a465] [--rounds 3] [--repeats 3]`` (or
+``python -m medusa_sim.bench_run --baseline REV``). Checks the revision out into a temporary git
+worktree and times, in fresh interpreters taking turns (this tree, the revision, this tree, ...),
+the loop of kinematic ``cmfc_filters`` (1000 s at the thesis code's 20 Hz grid, in the 0.05 m/s
+current of ``bench_run``) and one dynamic run as a multiple of bare ``mj_step`` of its own
+model. The kinematic figure of each tree is the best of its ``rounds * repeats`` runs (noise only
+ever adds time), with the median beside it; the ratio of the bests is the figure. Issue 11's
+target: this tree within 10 % of ``1b4a465``, the tree before the simulation loop (the tree
+the issue measured 1.5 s on).
+
+Needs git and the revision in this checkout's history (a full clone). Each interpreter imports
+its tree's packages first on ``sys.path`` (checked), with this environment's libraries.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+#: The tree before the simulation loop of issue 11 (``medusa_sim`` grouped into layers, the
+#: formation run still closed over its own loop).
+PRE_LOOP_REV = "1b4a465"
+
+#: What each interpreter runs: {root} is the tree, {duration}, {repeats}, {dynamic} the options.
+#: Prints one JSON line: the kinematic loop times and the dynamic run's multiple of bare mj_step.
+_TIMER = r'''
+import json, sys, time
+from dataclasses import replace
+sys.path.insert(0, {root!r})
+import medusa_sim
+assert medusa_sim.__file__.startswith({root!r}), medusa_sim.__file__
+import mujoco
+from medusa_sim.vehicle.currents import ConstantCurrent
+current = ConstantCurrent.from_degrees(0.05, 45.0)
+try:  # the simulation loop (issue 11 and later)
+    from medusa_sim.sim.scenario import simulate
+    from medusa_sim.sim.scenarios import get
+    scenario = replace(get("cmfc_filters", duration_s={duration}), current=current)
+    def run(mode, duration_s):
+        return simulate(scenario.with_overrides(duration_s=duration_s), mode)
+    def dynamic_model(res):
+        from medusa_sim.sim.dynamic import vehicle_specs
+        from medusa_sim.vehicle.scene import build_scene
+        return build_scene(vehicle_specs(res.vehicles)).model
+except ImportError:  # the formation run with its own loop (before issue 11)
+    from controllers import formation_scenarios
+    from medusa_sim.sim.runner import run_scenario
+    setup = formation_scenarios.get("cmfc_filters", duration_s={duration})
+    def run(mode, duration_s):
+        return run_scenario(replace(setup, duration_s=duration_s), mode, current)
+    def dynamic_model(res):
+        return res.dynamic.plant.model
+run("kinematic", 5.0)  # imports and first calls
+kinematic = [run("kinematic", {duration}).wall_s for _ in range({repeats})]
+dynamic = None
+if {dynamic}:
+    run("dynamic", 5.0)  # the first dynamic plant compiles its callback
+    res = run("dynamic", {duration})
+    model = dynamic_model(res)
+    data = mujoco.MjData(model)
+    data.ctrl[:] = 10.0
+    t0 = time.perf_counter()
+    mujoco.mj_step(model, data, int(round({duration} / model.opt.timestep)))
+    dynamic = res.wall_s / (time.perf_counter() - t0)
+print(json.dumps({{"kinematic": kinematic, "dynamic_x_bare": dynamic}}))
+'''
+
+
+def _worktree(rev: str, into: Path) -> Path:
+    """Check ``rev`` out into ``into`` (a detached git worktree of this checkout).
+
+    Raises:
+        SystemExit: git failed (no git, or the revision is not in this checkout's history).
+    """
+    repo = Path(__file__).resolve().parents[1]
+    done = subprocess.run(["git", "-C", str(repo), "worktree", "add", "--detach", str(into), rev],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"bench_baseline: cannot check out {rev!r}: {done.stderr.strip()}")
+    return into
+
+
+def _time_tree(root: Path, duration: float, repeats: int, dynamic: bool) -> dict:
+    code = _TIMER.format(root=str(root), duration=duration, repeats=repeats, dynamic=dynamic)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root)
+    if done.returncode != 0:
+        raise SystemExit(f"bench_baseline: the run in {root} failed:\n{done.stderr[-2000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def compare(rev: str = PRE_LOOP_REV, rounds: int = 3, repeats: int = 3, duration: float = 1000.0) -> dict:
+    """Time this tree and ``rev`` in turns; print and return the figures.
+
+    Returns:
+        {"this": ..., rev: ...}: each {"kinematic": [wall times, s], "dynamic_x_bare": [...]}.
+    """
+    this = Path(__file__).resolve().parents[1]
+    walls: dict[str, dict[str, list]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        base = _worktree(rev, Path(tmp) / "baseline")
+        try:
+            for k in range(rounds):
+                for label, root in (("this", this), (rev, base)):
+                    got = _time_tree(root, duration, repeats, dynamic=k == 0)
+                    row = walls.setdefault(label, {"kinematic": [], "dynamic_x_bare": []})
+                    row["kinematic"] += got["kinematic"]
+                    if got["dynamic_x_bare"] is not None:
+                        row["dynamic_x_bare"].append(got["dynamic_x_bare"])
+        finally:
+            subprocess.run(["git", "-C", str(this), "worktree", "remove", "--force", str(base)],
+                           capture_output=True)
+    best = {label: min(row["kinematic"]) for label, row in walls.items()}
+    print(f"cmfc_filters {duration:.0f} s, kinematic at 20 Hz, loop wall time: best of {rounds * repeats} "
+          f"runs (median), fresh interpreters taking turns")
+    for label, row in walls.items():
+        print(f"  {label:>10}: {best[label]:.2f} s ({statistics.median(row['kinematic']):.2f} s); "
+              f"dynamic {row['dynamic_x_bare'][0]:.1f}x bare mj_step")
+    ratio = best["this"] / best[rev]
+    print(f"this tree / {rev}: kinematic {ratio:.3f} (issue 11's target: at most 1.10, "
+          f"{'met' if ratio <= 1.10 else 'NOT met'}); dynamic "
+          f"{walls['this']['dynamic_x_bare'][0] / walls[rev]['dynamic_x_bare'][0]:.3f}")
+    return walls
+
+
+def main() -> None:
+    """Parse the options and print the comparison."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rev", default=PRE_LOOP_REV, help=f"the revision to compare with [{PRE_LOOP_REV}]")
+    parser.add_argument("--rounds", type=int, default=3, help="turns of each tree [3]")
+    parser.add_argument("--repeats", type=int, default=3, help="kinematic runs per turn [3]")
+    parser.add_argument("--duration", type=float, default=1000.0, help="simulated seconds [1000]")
+    args = parser.parse_args()
+    compare(args.rev, args.rounds, args.repeats, args.duration)
+
+
+if __name__ == "__main__":
+    main()
