@@ -11,16 +11,17 @@ from controllers.errors import ConfigError
 
 
 def all_finite(values) -> bool:
-    """True when no value is NaN or infinite (one Python sum over the values: NaN or inf anywhere,
-    or +inf and -inf together, make it non-finite). For the handful of values checked every control
-    step, 4x cheaper than ``np.isfinite(a).all()`` or ``math.isfinite(a.sum())``.
+    """True when no value is NaN or infinite. For the handful of values checked every control step,
+    3-4x cheaper than ``np.isfinite(a).all()`` or ``math.isfinite(a.sum())``: one Python sum, which
+    NaN or inf anywhere (or +inf and -inf together) makes non-finite; only when it is, are the values
+    tested one by one (finite values can overflow the sum).
 
     Args:
         values: an array (any shape) or a flat sequence of numbers.
     """
     if isinstance(values, np.ndarray):
         values = values.ravel().tolist()
-    return math.isfinite(sum(values))
+    return math.isfinite(sum(values)) or all(map(math.isfinite, values))
 
 
 def as_floats(values, n: int | None = None, name: str = "values") -> list[float]:

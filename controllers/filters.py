@@ -621,7 +621,7 @@ class FilterBank:
         self._f, self._q = np.ascontiguousarray(self.F, dtype=float), np.ascontiguousarray(self.Q, dtype=float)
         self._b = np.zeros((d, 0)) if self.B is None else np.ascontiguousarray(self.B, dtype=float)
         self._no_inputs = np.zeros((n, 0))
-        self._fp = np.empty((d, d))  # the kernel's scratch: F P, then the new x
+        self._fp = np.empty((d, d))  # the kernel's scratch: the new x, then F P
         for f, x, p in zip(self.filters, self.x, self.P, strict=True):
             x[...], p[...] = f.kf.x, f.kf.P
             f.kf.x, f.kf.P = x, p
@@ -653,7 +653,9 @@ class FilterBank:
                 raise ConfigError(f"filter bank: inputs of shape {u.shape}, expected "
                                   f"({len(self.rows)}, {self._b.shape[1]})")
             if not all_finite(u):
-                raise ConfigError("ckf: DVL velocity is not finite")
+                bad = int(np.flatnonzero(~np.isfinite(u).all(axis=1))[0])
+                raise ConfigError(f"ckf: the DVL velocity of filter {bad} (its row in the bank) is not finite: "
+                                  f"{u[bad].tolist()}")
         _bank_predict_kernel(self.rows, self._f, self._q, self._b, u, self._fp)
 
 

@@ -570,7 +570,13 @@ class FormationController:
 
         Returns:
             The commands for this control period, AUVs then ASVs.
+
+        Raises:
+            ConfigError: measurements for another number of vehicles (naming the time).
         """
+        if measurements.pose_ned.shape != (self.na + self.ns, 3):
+            raise ConfigError(f"{self.setup.name} at t = {t_s:.3f} s: pose_ned has shape "
+                              f"{measurements.pose_ned.shape}, expected ({self.na + self.ns}, 3)")
         if self.steps_taken > 0:
             self.sense(measurements)
         self.steps_taken += 1

@@ -1,14 +1,16 @@
 """Benchmark (not a test): cmfc_filters on this tree against an earlier revision, in the same run.
 
 Run: ``python -m medusa_sim.bench_baseline [--rev 1b4a465] [--rounds 3] [--repeats 3]`` (or
-``python -m medusa_sim.bench_run --baseline REV``). Checks the revision out into a temporary git
-worktree and times, in fresh interpreters taking turns (this tree, the revision, this tree, ...),
-the loop of kinematic ``cmfc_filters`` (1000 s at the thesis code's 20 Hz grid, in the 0.05 m/s
-current of ``bench_run``) and one dynamic run as a multiple of bare ``mj_step`` of its own
-model. The kinematic figure of each tree is the best of its ``rounds * repeats`` runs (noise only
-ever adds time), with the median beside it; the ratio of the bests is the figure. Issue 11's
-target: this tree within 10 % of ``1b4a465``, the tree before the simulation loop (the tree
-the issue measured 1.5 s on).
+``python -m medusa_sim.bench_run --baseline REV``). Unpacks the revision into a temporary folder
+(``git archive``: no git state is left behind) and times, in fresh interpreters taking turns (this
+tree, the revision, this tree, ...), whole runs of ``cmfc_filters`` (``simulate`` here,
+``run_scenario`` there: each tree's setting up of its plant and controller, and its loop): 1000 s
+kinematic at the thesis code's 20 Hz grid, in the 0.05 m/s current of ``bench_run``, and in the
+last round one dynamic run as a multiple of bare ``mj_step`` of its own model. The kinematic
+figure of each tree is the best of its ``rounds * repeats`` runs (noise only ever adds time),
+with the median beside it; the ratio of the bests is the figure. Issue 11's target: this tree
+within 10 % of ``1b4a465``, the tree before the simulation loop (the tree the issue measured
+1.5 s on).
 
 Needs git and the revision in this checkout's history (a full clone). Each interpreter imports
 its tree's packages first on ``sys.path`` (checked), with this environment's libraries.
@@ -17,10 +19,12 @@ its tree's packages first on ``sys.path`` (checked), with this environment's lib
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import statistics
 import subprocess
 import sys
+import tarfile
 import tempfile
 from pathlib import Path
 
@@ -29,7 +33,7 @@ from pathlib import Path
 PRE_LOOP_REV = "1b4a465"
 
 #: What each interpreter runs: {root} is the tree, {duration}, {repeats}, {dynamic} the options.
-#: Prints one JSON line: the kinematic loop times and the dynamic run's multiple of bare mj_step.
+#: Prints one JSON line: the kinematic run times and the dynamic run's multiple of bare mj_step.
 _TIMER = r'''
 import json, sys, time
 from dataclasses import replace
@@ -57,33 +61,39 @@ except ImportError:  # the formation run with its own loop (before issue 11)
         return run_scenario(replace(setup, duration_s=duration_s), mode, current)
     def dynamic_model(res):
         return res.dynamic.plant.model
+def timed(mode):
+    t0 = time.perf_counter()
+    res = run(mode, {duration})
+    return res, time.perf_counter() - t0
 run("kinematic", 5.0)  # imports and first calls
-kinematic = [run("kinematic", {duration}).wall_s for _ in range({repeats})]
+kinematic = [timed("kinematic")[1] for _ in range({repeats})]
 dynamic = None
 if {dynamic}:
     run("dynamic", 5.0)  # the first dynamic plant compiles its callback
-    res = run("dynamic", {duration})
+    res, wall_s = timed("dynamic")
     model = dynamic_model(res)
     data = mujoco.MjData(model)
     data.ctrl[:] = 10.0
     t0 = time.perf_counter()
     mujoco.mj_step(model, data, int(round({duration} / model.opt.timestep)))
-    dynamic = res.wall_s / (time.perf_counter() - t0)
+    dynamic = wall_s / (time.perf_counter() - t0)
 print(json.dumps({{"kinematic": kinematic, "dynamic_x_bare": dynamic}}))
 '''
 
 
-def _worktree(rev: str, into: Path) -> Path:
-    """Check ``rev`` out into ``into`` (a detached git worktree of this checkout).
+def _unpack(rev: str, into: Path) -> Path:
+    """The tree of ``rev`` unpacked into ``into`` (``git archive``, no worktree registered).
 
     Raises:
         SystemExit: git failed (no git, or the revision is not in this checkout's history).
     """
     repo = Path(__file__).resolve().parents[1]
-    done = subprocess.run(["git", "-C", str(repo), "worktree", "add", "--detach", str(into), rev],
-                          capture_output=True, text=True)
-    if done.returncode != 0:
-        raise SystemExit(f"bench_baseline: cannot check out {rev!r}: {done.stderr.strip()}")
+    into.mkdir(parents=True)
+    archive = subprocess.run(["git", "-C", str(repo), "archive", "--format=tar", rev], capture_output=True)
+    if archive.returncode != 0:
+        raise SystemExit(f"bench_baseline: cannot read revision {rev!r}: {archive.stderr.decode().strip()}")
+    with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
+        tar.extractall(into, filter="data")
     return into
 
 
@@ -101,24 +111,22 @@ def compare(rev: str = PRE_LOOP_REV, rounds: int = 3, repeats: int = 3, duration
     Returns:
         {"this": ..., rev: ...}: each {"kinematic": [wall times, s], "dynamic_x_bare": [...]}.
     """
+    if rounds < 1 or repeats < 1:
+        raise SystemExit(f"bench_baseline: need at least one round and one repeat (got {rounds}, {repeats})")
     this = Path(__file__).resolve().parents[1]
     walls: dict[str, dict[str, list]] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        base = _worktree(rev, Path(tmp) / "baseline")
-        try:
-            for k in range(rounds):
-                for label, root in (("this", this), (rev, base)):
-                    got = _time_tree(root, duration, repeats, dynamic=k == 0)
-                    row = walls.setdefault(label, {"kinematic": [], "dynamic_x_bare": []})
-                    row["kinematic"] += got["kinematic"]
-                    if got["dynamic_x_bare"] is not None:
-                        row["dynamic_x_bare"].append(got["dynamic_x_bare"])
-        finally:
-            subprocess.run(["git", "-C", str(this), "worktree", "remove", "--force", str(base)],
-                           capture_output=True)
+        base = _unpack(rev, Path(tmp) / "baseline")
+        for k in range(rounds):
+            for label, root in (("this", this), (rev, base)):
+                got = _time_tree(root, duration, repeats, dynamic=k == rounds - 1)
+                row = walls.setdefault(label, {"kinematic": [], "dynamic_x_bare": []})
+                row["kinematic"] += got["kinematic"]
+                if got["dynamic_x_bare"] is not None:
+                    row["dynamic_x_bare"].append(got["dynamic_x_bare"])
     best = {label: min(row["kinematic"]) for label, row in walls.items()}
-    print(f"cmfc_filters {duration:.0f} s, kinematic at 20 Hz, loop wall time: best of {rounds * repeats} "
-          f"runs (median), fresh interpreters taking turns")
+    print(f"cmfc_filters {duration:.0f} s, kinematic at 20 Hz, wall time of a whole run: best of "
+          f"{rounds * repeats} runs (median), fresh interpreters taking turns")
     for label, row in walls.items():
         print(f"  {label:>10}: {best[label]:.2f} s ({statistics.median(row['kinematic']):.2f} s); "
               f"dynamic {row['dynamic_x_bare'][0]:.1f}x bare mj_step")

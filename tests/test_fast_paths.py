@@ -71,8 +71,8 @@ def test_bank_prediction_equals_filterpy_predict():
 def test_bank_prediction_refuses_inputs_it_cannot_use():
     """The compiled prediction does not check bounds, so the bank does: inputs of the wrong shape,
     a CKF bank without its DVL inputs, an EKF bank given inputs, or a NaN or infinite input
-    (including +inf and -inf together, whose sum is NaN) are refused with a message, the bank's
-    rows untouched."""
+    (including +inf and -inf together, whose sum is NaN) are refused with a message naming the
+    filter, the bank's rows untouched; finite inputs whose sum overflows are not refused."""
     rng = np.random.default_rng(4)
     ckf_bank = FilterBank([ComplementaryKF(rng.normal(size=4), DT) for _ in range(3)])
     ekf_bank = FilterBank([RangeEKF(rng.normal(size=4), DT) for _ in range(2)])
@@ -80,11 +80,13 @@ def test_bank_prediction_refuses_inputs_it_cannot_use():
     for bad, match in ((np.zeros((2, 2)), r"shape \(2, 2\), expected \(3, 2\)"),
                        (np.zeros(6), r"shape \(6,\)"),
                        (None, "need inputs"),
-                       (np.array([[0.1, np.nan], [0, 0], [0, 0]]), "DVL velocity is not finite"),
-                       (np.array([[np.inf, -np.inf], [0, 0], [0, 0]]), "DVL velocity is not finite")):
+                       (np.array([[0, 0], [0.1, np.nan], [0, 0]]), r"DVL velocity of filter 1 .* \[0\.1, nan\]"),
+                       (np.array([[np.inf, -np.inf], [0, 0], [0, 0]]), "DVL velocity of filter 0 .* not finite")):
         with pytest.raises(ConfigError, match=match):
             ckf_bank.predict(bad)
     np.testing.assert_array_equal(ckf_bank.rows, before)
+    ckf_bank.predict(np.full((3, 2), 1e308))  # finite inputs whose sum overflows are accepted
+    assert np.isfinite(ckf_bank.rows).all()  # x + dt u = 5e306: still finite
     with pytest.raises(ConfigError, match=r"shape \(2, 2\), expected \(2, 0\)"):
         ekf_bank.predict(np.zeros((2, 2)))
 

@@ -54,6 +54,24 @@ def test_kinematic_runner_equals_the_controllers_own_run():
         assert mine.dtype == theirs.dtype and mine.tobytes() == theirs.tobytes(), name
 
 
+@pytest.mark.parametrize("extra_rows", [1, -1])
+def test_formation_controller_refuses_measurements_for_another_fleet(extra_rows):
+    """The per-step laws index their per-vehicle lists (no zip), so the controller checks the
+    measurements' shape once: a row too many or too few is a ConfigError naming the scenario and
+    the time, not a silently ignored vehicle or an IndexError."""
+    setup = get("cmfc", duration_s=10.0).formation
+    n, dt = len(setup.auv_paths) + len(setup.asv_starts), setup.grid()[0]
+    poses = np.array(setup.auv_starts + setup.asv_starts, dtype=float)
+    ctl = FormationController(setup)
+    ctl.reset(setup.vehicles(), dt, Measurements(poses, np.zeros((n, 2)), np.zeros(n), None, None))
+    ctl.step(0.0, Measurements(poses, np.zeros((n, 2)), np.zeros(n), None, None))
+    wrong = np.vstack([poses, poses[:1]]) if extra_rows > 0 else poses[:-1]
+    m = len(wrong)
+    with pytest.raises(ConfigError, match=rf"cmfc at t = 0\.050 s: pose_ned has shape \({m}, 3\), "
+                                          rf"expected \({n}, 3\)"):
+        ctl.step(dt, Measurements(wrong, np.zeros((m, 2)), np.zeros(m), None, None))
+
+
 def test_dynamic_pf_converges_and_a_cross_current_degrades_it():
     """Dynamic pf (R 25 m circle at 0.8 m/s) with the Lapierre cross-track weight gamma = 0.3,
     fed the course through the water: in still water the PF error stays below 0.1 m after 60 s
