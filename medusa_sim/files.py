@@ -67,15 +67,7 @@ def read_toml(path: str | os.PathLike, what: str) -> dict:
     Raises:
         ConfigError: unreadable, not UTF-8, not TOML, or nested too deeply.
     """
-    path = Path(path)
-    with _reading(path, what):
-        text = path.read_text(encoding="utf-8")
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
-    except RecursionError:
-        raise ConfigError(f"{path}: nested too deeply to be {what}") from None
+    return _read_document(path, what, "TOML", tomllib.loads, tomllib.TOMLDecodeError)
 
 
 def read_json(path: str | os.PathLike, what: str):
@@ -86,15 +78,23 @@ def read_json(path: str | os.PathLike, what: str):
         what: what the file is, for messages.
 
     Raises:
-        ConfigError: unreadable, not UTF-8 or not JSON.
+        ConfigError: unreadable, not UTF-8, not JSON, or nested too deeply.
     """
+    return _read_document(path, what, "JSON", json.loads, json.JSONDecodeError)
+
+
+def _read_document(path: str | os.PathLike, what: str, kind: str, loads, decode_error: type[Exception]):
+    """``loads`` of the file's text, every failure a ConfigError naming the file (``kind``: the
+    format's name, for messages; ``decode_error``: the exception ``loads`` raises on bad text)."""
     path = Path(path)
     with _reading(path, what):
         text = path.read_text(encoding="utf-8")
     try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"{path}: not valid JSON, expected {what} ({exc})") from None
+        return loads(text)
+    except decode_error as exc:
+        raise ConfigError(f"{path}: not valid {kind}, expected {what} ({exc})") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: nested too deeply to be {what}") from None
 
 
 @contextmanager

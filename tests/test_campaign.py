@@ -228,7 +228,8 @@ def test_retry_failed_reruns_timed_out_points_with_a_new_timeout(tmp_path):
 
 
 def test_resume_of_a_corrupt_definition_is_a_clear_error(tmp_path, capsys):
-    """--resume on a folder whose campaign.json is not JSON names the file, no traceback."""
+    """--resume on a folder whose campaign.json is not JSON, or nested beyond the parser's recursion
+    limit, names the file, no traceback."""
     out = tmp_path / "c"
     out.mkdir()
     (out / "campaign.json").write_text("{not json")
@@ -236,3 +237,8 @@ def test_resume_of_a_corrupt_definition_is_a_clear_error(tmp_path, capsys):
                  "--resume"]) == 2
     err = capsys.readouterr().err
     assert "campaign.json: not valid JSON" in err and "Traceback" not in err
+    (out / "campaign.json").write_text("[" * 100_000)  # json.loads recurses: a RecursionError
+    assert main(["--quiet", "campaign", "cpf", "--seeds", "0:1", "--duration", "2", "--out", str(out),
+                 "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "campaign.json: nested too deeply" in err and "Traceback" not in err
