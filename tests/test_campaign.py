@@ -87,6 +87,32 @@ def test_an_interrupted_campaign_keeps_its_rows_and_resume_runs_only_the_rest(tm
     assert _table(out) == _table(whole)
 
 
+def test_an_interrupt_says_what_it_kept(tmp_path, monkeypatch, capsys):
+    """Ctrl-C after the folder is made says where the finished runs are; before it (here, while
+    the folder is checked) it says that nothing was written, and there is no folder."""
+    from medusa_sim.output import campaign
+
+    args = ["--quiet", *EIGHT[:4], "--seeds", "0:2", "--duration", "2", "--mode", "kinematic", "--jobs", "1"]
+    real = campaign.PartWriter.add
+
+    def interrupting(self, row):
+        real(self, row)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(campaign.PartWriter, "add", interrupting)
+    assert main([*args, "--out", str(tmp_path / "made")]) == 130
+    assert f"the finished runs are in {tmp_path / 'made'}" in capsys.readouterr().err
+
+    def not_yet(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(campaign, "prepare_folder", not_yet)
+    assert main([*args, "--out", str(tmp_path / "never")]) == 130
+    err = capsys.readouterr().err
+    assert "no output written" in err and "finished runs" not in err
+    assert not (tmp_path / "never").exists()
+
+
 def test_failed_and_timed_out_runs_are_rows_and_the_exit_code_says_so(tmp_path, monkeypatch):
     """A run that raises is a row with status failed and its error; past --timeout, status
     timeout. The others run; the exit code is 1 when any failed."""
