@@ -608,20 +608,19 @@ class FilterBank:
             raise ConfigError("filter bank: no filters")
         self.filters = list(filters)
         kf0 = self.filters[0].kf
-        self.F, self.Q = kf0.F, kf0.Q
-        self.B = kf0.B if isinstance(kf0, _kalman().KalmanFilter) else None
+        # F, Q and B as the compiled prediction takes them: contiguous floats; no inputs, a (d, 0) B
+        self.F, self.Q = np.ascontiguousarray(kf0.F, dtype=float), np.ascontiguousarray(kf0.Q, dtype=float)
         for f in self.filters:
             if not (np.array_equal(f.kf.F, self.F) and np.array_equal(f.kf.Q, self.Q)):
                 raise ConfigError("filter bank: the filters must share F and Q")
         n, d = len(self.filters), self.F.shape[0]
+        b = kf0.B if isinstance(kf0, _kalman().KalmanFilter) else None
+        self.B = np.zeros((d, 0)) if b is None else np.ascontiguousarray(b, dtype=float)
+        self._no_inputs = np.zeros((n, 0))  # the u of a bank without inputs
         self.rows = np.empty((n, self.row_width(d)))
         self.x, self.P = self.rows[:, :d].reshape(n, d, 1), self.rows[:, d:].reshape(n, d, d)
         assert np.shares_memory(self.x, self.rows) and np.shares_memory(self.P, self.rows)  # views
-        # the kernel's operands: contiguous float arrays, and no inputs as a (d, 0) B and (n, 0) u
-        self._f, self._q = np.ascontiguousarray(self.F, dtype=float), np.ascontiguousarray(self.Q, dtype=float)
-        self._b = np.zeros((d, 0)) if self.B is None else np.ascontiguousarray(self.B, dtype=float)
-        self._no_inputs = np.zeros((n, 0))
-        self._fp = np.empty((d, d))  # the kernel's scratch: the new x, then F P
+        self._x_new, self._fp = np.empty(d), np.empty((d, d))  # the kernel's scratch: F x + B u, F P
         for f, x, p in zip(self.filters, self.x, self.P, strict=True):
             x[...], p[...] = f.kf.x, f.kf.P
             f.kf.x, f.kf.P = x, p
@@ -643,46 +642,45 @@ class FilterBank:
         Args:
             inputs: (n, dim_u) inputs u (the DVL velocities of a CKF bank), or None.
         """
+        dim_u = self.B.shape[1]
         if inputs is None:
-            if self._b.shape[1]:
+            if dim_u:
                 raise ConfigError("filter bank: this bank's filters need inputs u")
             u = self._no_inputs
         else:
             u = np.ascontiguousarray(inputs, dtype=float)
-            if u.shape != (len(self.rows), self._b.shape[1]):
-                raise ConfigError(f"filter bank: inputs of shape {u.shape}, expected "
-                                  f"({len(self.rows)}, {self._b.shape[1]})")
+            if u.shape != (len(self.rows), dim_u):
+                raise ConfigError(f"filter bank: inputs of shape {u.shape}, expected ({len(self.rows)}, {dim_u})")
             if not all_finite(u):
                 bad = int(np.flatnonzero(~np.isfinite(u).all(axis=1))[0])
                 raise ConfigError(f"ckf: the DVL velocity of filter {bad} (its row in the bank) is not finite: "
                                   f"{u[bad].tolist()}")
-        _bank_predict_kernel(self.rows, self._f, self._q, self._b, u, self._fp)
+        _bank_predict_kernel(self.rows, self.F, self.Q, self.B, u, self._x_new, self._fp)
 
 
 @njit(cache=True)
-def _bank_predict_kernel(rows, f, q, b, u, scratch):  # pragma: no cover (compiled)
+def _bank_predict_kernel(rows, f, q, b, u, x_new, fp):  # pragma: no cover (compiled)
     """x <- F x + B u, P <- F P F^T + Q (Eqs. 6.7 / 6.14) for every bank row [x | vec P] (vec
-    row-major), in place; ``scratch`` is a (d, d) work array. Callers check the shapes."""
+    row-major), in place; ``x_new`` (d,) and ``fp`` (d, d) are work arrays. Callers check the shapes."""
     d = f.shape[0]
     for i in range(rows.shape[0]):
-        for a in range(d):  # F x + B u, held in scratch's first row until x is no longer read
+        for a in range(d):  # F x + B u (x is read until every entry is made)
             acc = 0.0
             for c in range(d):
                 acc += f[a, c] * rows[i, c]
             for c in range(b.shape[1]):
                 acc += b[a, c] * u[i, c]
-            scratch[0, a] = acc
-        for a in range(d):
-            rows[i, a] = scratch[0, a]
+            x_new[a] = acc
+        rows[i, :d] = x_new
         for a in range(d):  # F P
             for c in range(d):
                 acc = 0.0
                 for e in range(d):
                     acc += f[a, e] * rows[i, d + e * d + c]
-                scratch[a, c] = acc
+                fp[a, c] = acc
         for a in range(d):  # (F P) F^T + Q
             for c in range(d):
                 acc = q[a, c]
                 for e in range(d):
-                    acc += scratch[a, e] * f[c, e]
+                    acc += fp[a, e] * f[c, e]
                 rows[i, d + a * d + c] = acc

@@ -24,6 +24,7 @@ from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
+from controllers._lists import all_finite
 from controllers.errors import ConfigError
 
 
@@ -126,9 +127,8 @@ class Commands(NamedTuple):
         n = len(vehicles)
         if self.surge_mps.shape == self.yaw_rate_radps.shape == self.heading_rad.shape == (n,):
             psi = self.heading_rad.tolist()
-            used = sum(self.surge_mps.tolist()) + sum(self.yaw_rate_radps.tolist())
-            if math.isfinite(used + sum([psi[j] for j in heading_rows])):
-                return  # every used command finite (a NaN or inf anywhere makes the sum non-finite)
+            if all_finite(self.surge_mps.tolist() + self.yaw_rate_radps.tolist() + [psi[j] for j in heading_rows]):
+                return  # every used command finite
         for name in ("surge_mps", "yaw_rate_radps", "heading_rad"):
             if getattr(self, name).shape != (n,):
                 raise ConfigError(f"controller at t = {t_s:.3f} s: {name} has shape "

@@ -32,7 +32,11 @@ from pathlib import Path
 #: formation run still closed over its own loop).
 PRE_LOOP_REV = "1b4a465"
 
-#: What each interpreter runs: {root} is the tree, {duration}, {repeats}, {dynamic} the options.
+#: The current of both benchmarks' cmfc_filters runs: (speed [m/s], direction it flows to [deg from
+#: North]), as ``ConstantCurrent.from_degrees`` takes them (both trees have it).
+BENCH_CURRENT = (0.05, 45.0)
+
+#: What each interpreter runs: {root} is the tree, {duration}, {repeats}, {dynamic}, {current} the options.
 #: Prints one JSON line: the kinematic run times and the dynamic run's multiple of bare mj_step.
 _TIMER = r'''
 import json, sys, time
@@ -42,7 +46,7 @@ import medusa_sim
 assert medusa_sim.__file__.startswith({root!r}), medusa_sim.__file__
 import mujoco
 from medusa_sim.vehicle.currents import ConstantCurrent
-current = ConstantCurrent.from_degrees(0.05, 45.0)
+current = ConstantCurrent.from_degrees(*{current!r})
 try:  # the simulation loop (issue 11 and later)
     from medusa_sim.sim.scenario import simulate
     from medusa_sim.sim.scenarios import get
@@ -98,7 +102,8 @@ def _unpack(rev: str, into: Path) -> Path:
 
 
 def _time_tree(root: Path, duration: float, repeats: int, dynamic: bool) -> dict:
-    code = _TIMER.format(root=str(root), duration=duration, repeats=repeats, dynamic=dynamic)
+    code = _TIMER.format(root=str(root), duration=duration, repeats=repeats, dynamic=dynamic,
+                         current=BENCH_CURRENT)
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root)
     if done.returncode != 0:
         raise SystemExit(f"bench_baseline: the run in {root} failed:\n{done.stderr[-2000:]}")

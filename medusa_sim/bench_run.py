@@ -25,7 +25,7 @@ from pathlib import Path
 
 import mujoco
 
-from medusa_sim.bench_baseline import PRE_LOOP_REV, compare
+from medusa_sim.bench_baseline import BENCH_CURRENT, PRE_LOOP_REV, compare
 from medusa_sim.output.rerun_log import write_rrd
 from medusa_sim.sim.dynamic import vehicle_specs
 from medusa_sim.sim.scenario import simulate
@@ -59,7 +59,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.baseline is not None:
         compare(args.baseline, repeats=args.repeats, duration=args.duration)
-    current = ConstantCurrent.from_degrees(0.05, 45.0)
+    current = ConstantCurrent.from_degrees(*BENCH_CURRENT)
     scenario = replace(get("cmfc_filters", duration_s=args.duration), current=current)
     simulate(scenario.with_overrides(duration_s=5.0), "kinematic")  # imports and first calls
     rows = []

@@ -544,10 +544,11 @@ def _identify(args: argparse.Namespace) -> int:
 
 
 def _kept(args: argparse.Namespace) -> str:
-    """What an interrupted command leaves: a campaign its finished runs, the others nothing."""
+    """What an interrupted command leaves: a campaign that made its folder its finished runs; the
+    others, and a campaign interrupted before that, nothing."""
     if args.command == "campaign" and (Path(args.out) / "campaign.json").is_file():
         return f"the finished runs are in {args.out} (add --resume to run the rest)"
-    return "no output written"  # (a campaign interrupted before its folder was made)
+    return "no output written"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -181,7 +181,6 @@ class KinematicAdapter:
         self.vehicles, self.dt_s = vehicles, dt_s
         self.outages = motor_outages(vehicles, faults, dt_s)
         self.current, self.sensors = current, sensors
-        self._current_is_constant = current.is_constant
         self.plant = KinematicPlant(start_poses, limits, current.sample(0.0)[0], method)
         self._velocity = np.zeros((len(vehicles), 2))  # over ground, over the last step
         self._yaw_rate = np.zeros(len(vehicles))
@@ -202,7 +201,7 @@ class KinematicAdapter:
         t = self._k * self.dt_s
         start = self._start if self._start is not None else self.plant.pose.copy()
         self._start = None
-        if self._k == 0 or not self._current_is_constant:
+        if not self.current.is_constant or self._k == 0:
             self.plant.current_ned = np.asarray(self.current.sample(t)[0], dtype=float)
         current = self.plant.current_ned
         surge, yaw_rate = commands.surge_mps, commands.yaw_rate_radps
