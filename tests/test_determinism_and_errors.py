@@ -100,3 +100,41 @@ def test_diverging_run_names_vehicle_and_time():
     with pytest.raises(DivergenceError, match=r"vehicle 'wild': state became non-finite at t = 0"):
         plant.run_until(1.0)
     assert math.isfinite(plant.t_s)
+
+
+def test_diverging_period_on_the_thread_names_vehicle_and_its_step():
+    """On the plant's thread the velocity is checked after every step: the divergence is named
+    with the vehicle and the time of the very step (the first, 0.01 s), raised by wait(); the
+    plant can be read again after it."""
+    scene = build_scene([VehicleSpec("calm"), VehicleSpec("wild", start_velocity=(1e200, 0, 0))])
+    plant = MujocoPlant(scene)
+    plant.start(100)
+    with pytest.raises(DivergenceError, match=r"vehicle 'wild': state became non-finite at t = 0.010 s"):
+        plant.wait()
+    assert not plant.in_flight and plant.t_s == pytest.approx(0.01, abs=1e-12)
+
+
+def test_dynamic_run_is_the_same_on_the_thread_here_and_in_python(monkeypatch):
+    """A dynamic cmfc_filters run (five hulls, filters, event-triggered networks, Gauss-Markov
+    current) gives the same bits with each period's physics on the plant's thread while the
+    controller computes (the default), in the caller's thread, and in Python: the thread changes
+    when the physics runs, never what it computes."""
+    from dataclasses import replace
+
+    from medusa_sim.sim import scenarios
+    from medusa_sim.sim.scenario import simulate
+    from medusa_sim.vehicle import plant as plant_module
+
+    scenario = replace(scenarios.get("cmfc_filters", duration_s=20.0), current=_gm_current(3))
+
+    def run():
+        res = simulate(scenario, "dynamic")
+        return np.concatenate([res.pose_ned.ravel(), res.thrust_n.ravel(), res.nu_r_body.ravel(),
+                               *(np.asarray(v, dtype=float).ravel() for v in res.control.values())])
+
+    threaded = run()
+    monkeypatch.setattr(plant_module, "threads_available", lambda: False)
+    here = run()
+    monkeypatch.setattr(MujocoPlant, "compiled", False)
+    python = run()
+    assert np.array_equal(threaded, here, equal_nan=True) and np.array_equal(threaded, python, equal_nan=True)

@@ -245,3 +245,89 @@ def test_plants_sharing_a_scene_step_correctly_in_threads():
         th.join()
     assert np.array_equal(got[0], alone) and np.array_equal(got[1], alone)
     assert scene.model.opt.timestep == 0.03
+
+
+def _fleet_plant(current):
+    from medusa_sim.vehicle.plant import MujocoPlant
+
+    specs = [VehicleSpec(f"v{i}", "auv" if i < 3 else "asv", 2.0 if i < 3 else 0.0, (5.0 * i, 0.0, 0.3 * i))
+             for i in range(5)]
+    return MujocoPlant(build_scene(specs), current=current)
+
+
+def _drive_fleet(plant, overlapped, periods=200, seed=3):
+    """Random thrust commands each 0.1 s period (10 steps); the full state after each period."""
+    rng = np.random.default_rng(seed)
+    states = np.empty((periods, 3 * 15 + 10 + 1))
+    for k in range(periods):
+        command, t = rng.uniform(-25.0, 35.0, (5, 2)), plant.t_s
+        if overlapped:
+            plant.start(10)
+            plant.command_thrust(command, at_s=t)  # acts 0.345 s later: after the running period
+            plant.wait()
+        else:
+            plant.command_thrust(command)
+            plant.advance(10)
+        d = plant.data
+        states[k] = np.concatenate([d.qpos, d.qvel, d.qacc, d.act, [d.time]])
+    return states
+
+
+@pytest.mark.parametrize("name", ["constant", "gauss_markov"])
+def test_compiled_and_threaded_advance_equal_the_python_advance(name):
+    """The compiled advance (native_step.run_pieces) and the same on the plant's thread make the
+    same mj_step calls on the same inputs as the Python advance, so five hulls under random
+    commands agree to the bit (state, accelerations, thruster states, time) over 20 s; the
+    0.345 s delay cuts a step every period and the Gauss-Markov current (1 s pieces) more."""
+    from medusa_sim.vehicle.plant import MujocoPlant
+
+    python = _fleet_plant(CURRENTS[name])
+    python.compiled = False
+    want = _drive_fleet(python, overlapped=False)
+    compiled = _drive_fleet(_fleet_plant(CURRENTS[name]), overlapped=False)
+    threaded_plant = _fleet_plant(CURRENTS[name])
+    threaded = _drive_fleet(threaded_plant, overlapped=True)
+    assert threaded_plant._thread is not None and threaded_plant._thread.alive  # it did run on the thread
+    threaded_plant.close()
+    assert np.array_equal(compiled, want) and np.array_equal(threaded, want)
+    assert np.abs(want[-1, :10]).max() > 1.0 and MujocoPlant.compiled
+
+
+def test_a_started_period_refuses_what_would_change_it(one_vehicle):
+    """While a period runs on the thread, the plant refuses a second start or advance, a command
+    before the period's start, and one that would act inside the running period (0.5 s of steps
+    against the 0.345 s delay); the user's passive callback is back once the period is waited
+    for, and a plant collected in flight ends its thread and gives the callback back."""
+    import gc
+
+    from medusa_sim.errors import ConfigError
+
+    def users_callback(model, data):
+        pass
+
+    plant = one_vehicle()
+    mujoco.set_mjcb_passive(users_callback)
+    try:
+        plant.start(50)
+        try:
+            with pytest.raises(RuntimeError, match="still running"):
+                plant.advance(1)
+            with pytest.raises(RuntimeError, match="still running"):
+                plant.start(1)
+            with pytest.raises(ConfigError, match="before the plant time"):
+                plant.command_thrust(np.array([[5.0, 5.0]]), at_s=-0.1)
+            with pytest.raises(ConfigError, match="inside the period running"):
+                plant.command_thrust(np.array([[5.0, 5.0]]), at_s=0.0)
+            plant.command_thrust(np.array([[5.0, 5.0]]), at_s=0.2)  # acts at 0.545 s: after it
+        finally:
+            plant.wait()
+        assert mujoco.get_mjcb_passive() is users_callback
+        assert plant.t_s == pytest.approx(0.5, abs=1e-12)
+        thread = plant._thread._thread
+        plant.start(10)
+        del plant
+        gc.collect()
+        thread.join(timeout=10.0)
+        assert not thread.is_alive() and mujoco.get_mjcb_passive() is users_callback
+    finally:
+        mujoco.set_mjcb_passive(None)

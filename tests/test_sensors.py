@@ -28,13 +28,15 @@ def test_dynamic_sensor_readings_are_the_plant_state_plus_the_drawn_noise() -> N
     cmd = Commands.of([0.3, 0.5, 0.5], [0.05, 0.0, 0.0], [np.nan, 0.3, -0.2])
     for _ in range(30):
         plant.advance(cmd)
-    m = plant.measure(30)
-    rng = np.random.default_rng(5)
-    pose = plant.plant.pose_ned
+    pose = plant.plant.pose_ned  # the state measure() reads (it then starts the next period's physics)
     vel = plant.plant.vel_ned
+    t_s = plant.plant.t_s
+    m = plant.measure(30)
+    assert plant.plant.in_flight == plant.overlapped
+    rng = np.random.default_rng(5)
     d = np.hypot(pose[0, 0] - pose[1:, 0], pose[0, 1] - pose[1:, 1])
     expected_ranges = d + 0.3 * rng.standard_normal(2)
-    expected_dvl = vel[0, :2] - sc.current_field().sample(plant.plant.t_s)[0][:2] + 0.07 * rng.standard_normal(2)
+    expected_dvl = vel[0, :2] - sc.current_field().sample(t_s)[0][:2] + 0.07 * rng.standard_normal(2)
     np.testing.assert_allclose(m.ranges.ranges_m[0], expected_ranges, atol=1e-9)
     np.testing.assert_allclose(m.ranges.trackers_ned, pose[1:, :2], atol=1e-9)
     np.testing.assert_allclose(m.dvl_water_ned[0], expected_dvl, atol=1e-9)

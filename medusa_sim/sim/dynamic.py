@@ -79,16 +79,25 @@ class MujocoAdapter:
         self._f_max = self._loops.model.max_thrust_n
         self._arm = self._loops.model.arm_m
         self._velocity = self.plant.vel_ned[:, :2]  # the ground velocity at the last sample
+        # the physics of a period cannot depend on its own commands when they act only after
+        # the thrusters' delay: measure() then starts it on the plant's thread, advance() waits
+        self.overlapped = self.plant.min_delay_s >= self.sub * self.plant.dt
         self._sample()
 
     def _sample(self) -> None:
-        """The plant's pose and velocity through the water at this control instant."""
-        self._pose, self._nu_r = self.plant.pose_ned, self.plant.nu_r_body
+        """What the period's start holds (read before the physics moves on): time, pose, body
+        velocities through the water and over ground, and the thrust delivered."""
+        p = self.plant
+        self._t, self._pose, self._nu_r = p.t_s, p.pose_ned, p.nu_r_body
+        self._nu_body, self._thrust = p.nu_body, p.thrust_n
 
     def measure(self, k: int) -> Measurements:
         """Navigation (x, y, the fed angle), the last period's ground velocity, and the MJCF
         sensors: GPS antenna position, DVL velocimeter (water track: the current the hull sits in
         removed, rotated to NED with the heading), gyro."""
+        data = self.plant.read_sensors()
+        if self.overlapped:  # the period's physics runs while the controller computes its commands
+            self.plant.start(self.sub)
         if self.predictor is None:
             nav = self._pose.copy()
             nav[:, 2] = self._fed_angle(self._pose[:, 2], self._nu_r, self._velocity)
@@ -97,9 +106,8 @@ class MujocoAdapter:
             drift = self._velocity - body_to_ned_velocity(self._pose[:, 2], self._nu_r)[:, :2]
             ground_p = body_to_ned_velocity(nav[:, 2], nu_p)[:, :2] + drift
             nav[:, 2] = self._fed_angle(nav[:, 2], nu_p, ground_p)
-        data = self.plant.read_sensors()
         ground_ned = body_to_ned_velocity(self._pose[:, 2], data.dvl_velocity)[:, :2]
-        water_ned = ground_ned - self.plant.current.sample(self.plant.t_s)[0][:2]
+        water_ned = ground_ned - self.plant.current.sample(self._t)[0][:2]
         truth = SensorTruth(data.gps_position[:, :2], water_ned, data.gyro[:, 2], self._pose[:, 2])
         readings = self.sensors.read(k, truth)
         return Measurements(nav, self._velocity, readings.yaw_rate_radps, readings.dvl_water_ned,
@@ -120,7 +128,7 @@ class MujocoAdapter:
     def advance(self, commands: Commands) -> PlantStep:
         """Inner loops once, then the physics steps of one control period."""
         p = self.plant
-        nu_r, pose, t = self._nu_r, self._pose, p.t_s
+        nu_r, pose, t = self._nu_r, self._pose, self._t
         yaw_rate = commands.yaw_rate_radps
         if self._rate_rows:  # the turn-rate limits of the yaw-rate-steered vehicles
             yaw_rate = yaw_rate.copy()
@@ -132,14 +140,17 @@ class MujocoAdapter:
         u_ref, r_ref = self._loops.last_refs
         if self.predictor is not None:
             self.predictor.record(u_ref, r_ref)
-        f = p.thrust_n
+        f = self._thrust
         saturated = np.any(np.abs(thrust) >= self._f_max - 1e-9, axis=1)
         tau_u, tau_r = common_differential(f[:, 0], f[:, 1], self._arm)
         power = np.abs(tau_u * nu_r[:, 0]) + np.abs(tau_r * nu_r[:, 2])
         current = p.current.sample(t)[0][:2]
-        record = PlantStep(pose, r_ref, current, nu_r, p.nu_body, f, saturated, power)
-        p.command_thrust(thrust)
-        p.advance(self.sub)
+        record = PlantStep(pose, r_ref, current, nu_r, self._nu_body, f, saturated, power)
+        p.command_thrust(thrust, at_s=t)
+        if p.in_flight:  # started by measure()
+            p.wait()
+        else:
+            p.advance(self.sub)
         self._sample()
         self._velocity = p.vel_ned[:, :2]
         return record

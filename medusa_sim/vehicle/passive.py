@@ -69,7 +69,7 @@ def _pointer_cast(element):
     return cast
 
 
-_float64_pointer = _pointer_cast(types.float64)
+float64_pointer = _pointer_cast(types.float64)
 _int64_pointer = _pointer_cast(types.int64)
 
 
@@ -88,14 +88,14 @@ def _address_of(typingctx, pointer):  # pragma: no cover (compiled)
 def _apply(row):  # pragma: no cover (compiled)
     """Add the hydrodynamic force of one registered plant to its qfrc_passive."""
     n = row[N_VEHICLES]
-    pose = carray(_float64_pointer(row[QPOS]), (n, 3))
-    vel = carray(_float64_pointer(row[QVEL]), (n, 3))
-    act = carray(_float64_pointer(row[ACT]), (n, 2))
-    gainprm = carray(_float64_pointer(row[GAINPRM]), (2 * n, row[GAIN_COLUMNS]))
-    coeffs = carray(_float64_pointer(row[COEFFS]), (n, COEFF_COLUMNS))
-    current = carray(_float64_pointer(row[CURRENT]), (CURRENT_FIELDS,))
-    time = carray(_float64_pointer(row[TIME]), (1,))[0]
-    out = carray(_float64_pointer(row[QFRC_PASSIVE]), (n, 3))
+    pose = carray(float64_pointer(row[QPOS]), (n, 3))
+    vel = carray(float64_pointer(row[QVEL]), (n, 3))
+    act = carray(float64_pointer(row[ACT]), (n, 2))
+    gainprm = carray(float64_pointer(row[GAINPRM]), (2 * n, row[GAIN_COLUMNS]))
+    coeffs = carray(float64_pointer(row[COEFFS]), (n, COEFF_COLUMNS))
+    current = carray(float64_pointer(row[CURRENT]), (CURRENT_FIELDS,))
+    time = carray(float64_pointer(row[TIME]), (1,))[0]
+    out = carray(float64_pointer(row[QFRC_PASSIVE]), (n, 3))
     elapsed = time - current[0]
     vc = np.empty(2)
     vc[0] = current[1] + current[3] * elapsed
@@ -128,23 +128,50 @@ def callback_pointer() -> ctypes._CFuncPtr:
         return _CALLBACK[1]
 
 
-def _time_offset() -> int:
-    """Byte offset of ``time`` in mjData, found by writing two sentinels into a scratch data and
-    reading them back from the struct's memory (the bindings expose the address, not the
-    layout); ``time`` lies before the ``qpos`` pointer, where the search stops."""
+def _scratch() -> tuple[mujoco.MjModel, mujoco.MjData]:
     model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><body><freejoint/><geom size='1'/>"
                                            "</body></worldbody></mujoco>")
-    data = mujoco.MjData(model)
-    qpos_address = data.qpos.ctypes.data
-    found = []
-    for sentinel in (1234.5678901234567, -8765.4321098765432):
-        data.time = sentinel
-        words = _words_before(data._address, qpos_address)
-        found.append({i for i, w in enumerate(words.view(np.float64)) if w == sentinel})
-    offsets = found[0] & found[1]
-    if len(offsets) != 1:
-        raise ConfigError(f"mujoco {mujoco.__version__}: cannot locate mjData.time for the passive callback")
-    return 8 * offsets.pop()
+    return model, mujoco.MjData(model)
+
+
+def _set_time(model: mujoco.MjModel, data: mujoco.MjData, value: float) -> tuple[int, int]:
+    data.time = value
+    return data._address, data.qpos.ctypes.data
+
+
+def _set_timestep(model: mujoco.MjModel, data: mujoco.MjData, value: float) -> tuple[int, int]:
+    model.opt.timestep = value
+    return model._address, model.qpos0.ctypes.data
+
+
+#: The float64 fields compiled code writes, each found in a scratch model: how to set it, and the
+#: struct and the first array pointer after the field (where the search stops).
+_FIELDS = {"mjData.time": _set_time, "mjModel.opt.timestep": _set_timestep}
+_OFFSETS: dict[str, int] = {}
+
+
+def double_offset(field: str) -> int:
+    """Byte offset of a float64 field in its MuJoCo struct (one of ``_FIELDS``).
+
+    Found by writing two sentinels into the field of a scratch model and reading them back from
+    the struct's memory (the bindings expose the struct's address, not its layout); the field
+    lies before the struct's first array pointer, where the search stops.
+    """
+    with _OFFSET_LOCK:
+        if field not in _OFFSETS:
+            model, data = _scratch()
+            found = []
+            for sentinel in (1234.5678901234567, -8765.4321098765432):
+                words = _words_before(*_FIELDS[field](model, data, sentinel))
+                found.append({i for i, w in enumerate(words.view(np.float64)) if w == sentinel})
+            offsets = found[0] & found[1]
+            if len(offsets) != 1:
+                raise ConfigError(f"mujoco {mujoco.__version__}: cannot locate {field} for compiled stepping")
+            _OFFSETS[field] = 8 * offsets.pop()
+        return _OFFSETS[field]
+
+
+_OFFSET_LOCK = threading.Lock()
 
 
 def _words_before(struct_address: int, pointer_value: int, chunk_words: int = 64) -> np.ndarray:
@@ -162,9 +189,6 @@ def _words_before(struct_address: int, pointer_value: int, chunk_words: int = 64
             return np.concatenate([words, more[:hit[0]]])
         words = np.concatenate([words, more])
     raise ConfigError(f"mujoco {mujoco.__version__}: mjData layout not recognised for the passive callback")
-
-
-_TIME_OFFSET: list[int] = []
 
 
 class Registration:
@@ -188,9 +212,8 @@ class Registration:
         if model.nv != 3 * n or model.nu != 2 * n or model.na != 2 * n or coeffs.shape != (n, COEFF_COLUMNS):
             raise ConfigError("passive callback: expected 3 joints and 2 filtered thrusters per vehicle")
         callback_pointer()
+        time_offset = double_offset("mjData.time")
         with _LOCK:
-            if not _TIME_OFFSET:
-                _TIME_OFFSET.append(_time_offset())
             free = np.flatnonzero(_TABLE[:, DATA] == 0)
             if not free.size:
                 raise ConfigError(f"more than {CAPACITY} MuJoCo plants alive in one process")
@@ -204,7 +227,7 @@ class Registration:
             row[ACT], row[QFRC_PASSIVE] = data.act.ctypes.data, data.qfrc_passive.ctypes.data
             row[GAINPRM], row[GAIN_COLUMNS] = gainprm.ctypes.data, gainprm.shape[1]
             row[COEFFS], row[CURRENT] = self._keep[2].ctypes.data, self.current.ctypes.data
-            row[TIME] = data._address + _TIME_OFFSET[0]
+            row[TIME] = data._address + time_offset
             _TABLE[self.slot, 1:] = row[1:]
             _TABLE[self.slot, DATA] = data._address  # last: the row is live from here on
         self._finalizer = weakref.finalize(self, _free_row, self.slot, data._address)

@@ -32,7 +32,19 @@ from medusa_sim.vehicle.currents import ConstantCurrent, Current
 from medusa_sim.vehicle.frames import ned_to_body_velocity
 from medusa_sim.vehicle.hydro import relative_body_velocity
 from medusa_sim.vehicle.hydro_kernel import coefficient_block
-from medusa_sim.vehicle.passive import Registration, installed
+from medusa_sim.vehicle.native_step import (
+    FINITE,
+    PIECE_COLUMNS,
+    STEPS,
+    T_END,
+    T_START,
+    TIMESTEP,
+    PhysicsThread,
+    addresses_of,
+    run_pieces,
+    threads_available,
+)
+from medusa_sim.vehicle.passive import CURRENT_FIELDS, Registration, installed
 from medusa_sim.vehicle.scene import Scene
 from medusa_sim.vehicle.thrusters import (
     THRUSTERS,
@@ -48,6 +60,8 @@ SENSORS = ("gps_position", "dvl_velocity", "imu_gyro")
 #: Input changes within this fraction of a physics step of a step boundary are taken at the
 #: boundary (times are floats: 1.5 s is not exactly 150 steps of 0.01 s).
 SNAP_STEPS = 1e-6
+#: Most pieces a compiled advance takes (a control period has four; more runs in Python).
+MAX_PIECES = 64
 #: What a multi-step call saves to find the step a divergence happened on (time, state, controls).
 STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
@@ -69,7 +83,11 @@ class MujocoPlant:
         data: the MjData.
         current: the current field.
         dt: physics step [s].
+        compiled: advance in compiled code where it can (False: always in Python, the readable
+            form the tests hold the compiled one to).
     """
+
+    compiled: bool = True
 
     def __init__(
         self,
@@ -115,6 +133,13 @@ class MujocoPlant:
             groups.setdefault(tp.delay_s, []).append(k)
         self._delay_groups = [(DelayLine(d, 2 * len(ix)), row_index(ix)) for d, ix in groups.items()]
         self._gps_adr, self._dvl_adr, self._gyro_adr = (self._sensor_rows(s) for s in SENSORS)
+        # the compiled advance's plan and inputs (native_step), and its thread once one is asked for
+        self._pieces = np.zeros((MAX_PIECES, PIECE_COLUMNS))
+        self._piece_ctrl = np.zeros((MAX_PIECES, 2 * n))
+        self._piece_current = np.zeros((MAX_PIECES, CURRENT_FIELDS))
+        self._addresses = addresses_of(self.model, self.data, self._registration.current)
+        self._thread: PhysicsThread | None = None
+        self._flight: tuple[float, float] | None = None  # the period running on the thread: [t0, t1) [s]
         self.reset()
 
     def _sensor_rows(self, sensor: str) -> np.ndarray:
@@ -138,6 +163,7 @@ class MujocoPlant:
     # state
     def reset(self) -> None:
         """Return to the scene's start keyframe, idle thrusters, no fault active yet."""
+        self._refuse_in_flight("reset")
         key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, "start")
         mujoco.mj_resetDataKeyframe(self.model, self.data, key)
         self._gain[:] = 1.0
@@ -159,6 +185,7 @@ class MujocoPlant:
             pose_ned: (N, 3) x, y [m], psi [rad].
             nu_body: (N, 3) u, v [m/s], r [rad/s] (ground velocity in the body frame).
         """
+        self._refuse_in_flight("set_state")
         pose = np.asarray(pose_ned, dtype=float).reshape(self._n, 3)
         nu = np.asarray(nu_body, dtype=float).reshape(self._n, 3)
         self._pose[:] = pose
@@ -177,12 +204,23 @@ class MujocoPlant:
         Args:
             thrust_n: (N, 2) port and starboard thrust [N], within the thruster limits.
         """
+        self._refuse_in_flight("set_thrust_state")
         f = self._checked(thrust_n, "n")
         self._act[:] = f
         self._cmd = f.copy()
         for line, ix in self._delay_groups:
             line.reset(f[ix].ravel())
         self._forward()
+
+    @property
+    def in_flight(self) -> bool:
+        """A period begun by :meth:`start` has not been waited for."""
+        return self._flight is not None
+
+    @property
+    def min_delay_s(self) -> float:
+        """The shortest thruster delay [s]: a command acts no earlier than this after it is given."""
+        return min(line.delay_s for line, _ in self._delay_groups)
 
     @property
     def t_s(self) -> float:
@@ -192,26 +230,31 @@ class MujocoPlant:
     @property
     def pose_ned(self) -> np.ndarray:
         """(N, 3) x, y [m], psi [rad] (a copy)."""
+        self._refuse_in_flight("pose_ned")
         return self._pose.copy()
 
     @property
     def vel_ned(self) -> np.ndarray:
         """(N, 3) ground velocity x_dot, y_dot [m/s] and r [rad/s] (a copy)."""
+        self._refuse_in_flight("vel_ned")
         return self._vel.copy()
 
     @property
     def nu_body(self) -> np.ndarray:
         """(N, 3) body velocity over ground u, v [m/s], r [rad/s]."""
+        self._refuse_in_flight("nu_body")
         return ned_to_body_velocity(self._pose[:, 2], self._vel)
 
     @property
     def nu_r_body(self) -> np.ndarray:
         """(N, 3) body velocity relative to the water u_r, v_r [m/s], r [rad/s]."""
+        self._refuse_in_flight("nu_r_body")
         return relative_body_velocity(self._pose, self._vel, self.current.sample(self.t_s)[0])
 
     @property
     def thrust_n(self) -> np.ndarray:
         """(N, 2) thrust delivered now by the port and starboard thrusters [N]."""
+        self._refuse_in_flight("thrust_n")
         return self._gain * self._act
 
     def read_sensors(self) -> SensorData:
@@ -222,6 +265,7 @@ class MujocoPlant:
             velocimeter at the IMU site, body frame forward-starboard-down, over ground [m/s];
             gyro (N, 3) body angular rate, forward-starboard-down [rad/s] (z: the yaw rate r).
         """
+        self._refuse_in_flight("read_sensors")
         # mj_step leaves sensordata at the start of the last step: evaluate it at the state now
         # (a pure function of the state; the next step recomputes everything it uses)
         self._forward()
@@ -280,9 +324,13 @@ class MujocoPlant:
         return arr
 
     def _push(self, cmd: np.ndarray, at_s: float | None) -> None:
-        t = self.t_s if at_s is None else float(at_s)
-        if not t >= self.t_s:
-            raise ConfigError(f"thruster command at t = {t} s is before the plant time {self.t_s} s")
+        now = self.t_s if self._flight is None else self._flight[0]
+        t = now if at_s is None else float(at_s)
+        if not t >= now:
+            raise ConfigError(f"thruster command at t = {t} s is before the plant time {now} s")
+        if self._flight is not None and t + self.min_delay_s < self._flight[1] - SNAP_STEPS * self.dt:
+            raise ConfigError(f"thruster command at t = {t} s would act at {t + self.min_delay_s} s, inside the "
+                              f"period running on the plant's thread (until {self._flight[1]} s)")
         self._cmd = cmd
         for line, ix in self._delay_groups:
             line.push(t, cmd[ix].ravel())
@@ -299,7 +347,9 @@ class MujocoPlant:
 
     def advance(self, n_steps: int) -> None:
         """Advance n physics steps: whole steps between input changes in one ``mj_step`` call each,
-        the steps that an input changes inside cut at the change (module docstring).
+        the steps that an input changes inside cut at the change (module docstring). Without
+        faults the calls run in compiled code (:func:`medusa_sim.vehicle.native_step.run_pieces`),
+        with them (their stuck thrust is read from the state as they start) in Python.
 
         Args:
             n_steps: physics steps (>= 0).
@@ -307,10 +357,102 @@ class MujocoPlant:
         Raises:
             DivergenceError: a state became non-finite (naming the vehicle and the step's time).
         """
+        self._refuse_in_flight("advance")
+        self._advance_here(n_steps)
+
+    def _advance_here(self, n_steps: int) -> None:
         k0 = round(self.data.time / self.dt)
+        plan = self._plan(n_steps)
+        if not self._compilable(plan):
+            with installed():
+                for start, length in plan:
+                    self._run(k0, start, length)
+            return
+        self._write_plan(k0, plan)
         with installed():
-            for start, length in self._plan(n_steps):
-                self._run(k0, start, length)
+            result = run_pieces(self._addresses, self._pieces, self._piece_ctrl, self._piece_current, len(plan))
+        self._finish_plan(result)
+
+    def start(self, n_steps: int) -> None:
+        """Begin advancing n physics steps on the plant's own thread (:meth:`wait` ends it).
+
+        Until :meth:`wait` returns, nothing of the plant may be read or changed except commands
+        given at the period's start or later (``at_s``) whose delayed effect falls after the
+        period. A plant with faults, or where the system has no thread support, advances here and
+        now instead (with the same rules until :meth:`wait`).
+
+        Args:
+            n_steps: physics steps (>= 0).
+
+        Raises:
+            DivergenceError: (advancing here) a state became non-finite.
+        """
+        self._refuse_in_flight("start")
+        k0 = round(self.data.time / self.dt)
+        plan = self._plan(n_steps)
+        window = (self.t_s, self.t_s + n_steps * self.dt)
+        if not (self._compilable(plan) and threads_available()):
+            self._advance_here(n_steps)
+            self._flight = window
+            return
+        if self._thread is None or not self._thread.alive:
+            self._thread = PhysicsThread(self._addresses, self._pieces, self._piece_ctrl, self._piece_current,
+                                         keep=(self.model, self.data, self._registration))
+        self._write_plan(k0, plan)
+        self._flight = window
+        self._thread.start(len(plan))
+
+    def wait(self) -> None:
+        """End the advance :meth:`start` began (a no-op if none runs).
+
+        Raises:
+            DivergenceError: a state became non-finite (naming the vehicle and the step's time).
+        """
+        if self._flight is None:
+            return
+        self._flight = None
+        if self._thread is not None:  # (a period advanced in start() has nothing to wait for)
+            self._finish_plan(self._thread.wait())
+
+    def close(self) -> None:
+        """End the plant's thread, if it has one (also done when the plant is collected)."""
+        self.wait()
+        if self._thread is not None:
+            self._thread.close()
+            self._thread = None
+
+    def _refuse_in_flight(self, what: str) -> None:
+        """The state is moving on the plant's thread: reading or changing it now would race."""
+        if self._flight is not None:
+            raise RuntimeError(f"MujocoPlant.{what}: a period started with start() is still running (call wait())")
+
+    def _compilable(self, plan: list[tuple[float, float]]) -> bool:
+        return self.compiled and not self._faults and len(plan) <= MAX_PIECES
+
+    def _write_plan(self, k0: int, plan: list[tuple[float, float]]) -> None:
+        """The compiled advance's rows: each piece's times, steps and inputs (as :meth:`_run` sets them)."""
+        dt = self.dt
+        for row, (start, length) in enumerate(plan):
+            t_start = (k0 + start) * dt
+            t_mid = t_start + 0.5 * length * dt
+            whole = length == math.floor(length)
+            piece = self._pieces[row]
+            piece[T_START], piece[T_END] = t_start, (k0 + start + length) * dt
+            piece[STEPS], piece[TIMESTEP] = (length, dt) if whole else (0.0, length * dt)
+            ctrl = self._piece_ctrl[row].reshape(self._n, 2)
+            for line, ix in self._delay_groups:
+                ctrl[ix] = line.output(t_mid).reshape(-1, 2)
+            if self.current.is_constant:  # written once at reset
+                self._piece_current[row] = self._registration.current
+            else:
+                vc, vc_dot = self.current.sample(t_mid)
+                current = self._piece_current[row]
+                current[0], current[1:3], current[3:5] = t_mid, vc, vc_dot
+
+    def _finish_plan(self, result: int) -> None:
+        """After a compiled advance: stop on a divergence (data.time is the diverged step's end)."""
+        if result != FINITE:
+            self._diverged(self._vel, "non-finite velocity after the physics step")
 
     def _plan(self, n_steps: int) -> list[tuple[float, float]]:
         """The calls of an advance: (start, length) in steps from now, each either a whole number

@@ -1,0 +1,279 @@
+"""A control period's physics steps in one compiled call, and on a thread of their own.
+
+:class:`medusa_sim.vehicle.plant.MujocoPlant` plans a period as pieces (whole steps between
+input changes, and steps cut at a change), each with the thruster commands and the current's
+linear piece it holds. :func:`run_pieces` runs the pieces with MuJoCo's C ``mj_step``, called
+from compiled code without the interpreter: the inputs written into ``mjData``, the cut steps'
+``opt.timestep`` set and put back, and the velocity checked after every step, so a divergence is
+found on its step.
+
+:class:`PhysicsThread` runs :func:`run_pieces` on a thread that waits inside compiled code on a
+POSIX semaphore, so it needs the interpreter lock neither to start a period nor to finish it.
+A plant whose next period's inputs are all known (its thrusters' delay is at least the control
+period) hands the period to the thread and the controller computes its commands meanwhile, on
+the other core: the physics of [t, t + dt) cannot depend on the commands of step t, which act
+only after the delay. The results are the same bits as stepping in the caller's thread: the same
+calls on the same data, in the same order.
+
+The thread needs ``sem_init`` (Linux and most POSIX systems; macOS lacks unnamed semaphores):
+where it fails, :func:`threads_available` is False and plants step in the caller's thread.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import threading
+import weakref
+from contextlib import ExitStack
+
+import mujoco
+import numpy as np
+from llvmlite import ir
+from numba import carray, njit, types
+from numba.extending import intrinsic
+
+from medusa_sim.vehicle.passive import double_offset, float64_pointer, installed
+
+#: Columns of the plan's rows: t_start [s], t_end [s], steps (whole steps; 0: one cut step),
+#: timestep [s] of a cut step.
+T_START, T_END, STEPS, TIMESTEP = range(4)
+PIECE_COLUMNS = 4
+
+# Entries of the address vector the kernel gets (int64 each).
+MODEL, DATA, TIME, OPT_TIMESTEP, CTRL, CURRENT, QVEL = range(7)
+MJ_STEP_FUNCTION = 7
+ADDRESSES = 8
+
+#: The kernel's result when every step stayed finite.
+FINITE = -1
+
+
+def _library() -> ctypes.CDLL:
+    """MuJoCo's shared library, the one the bindings load (next to them in the package)."""
+    folder = os.path.dirname(mujoco.__file__)
+    names = sorted(f for f in os.listdir(folder) if f.startswith("libmujoco") and (".so" in f or f.endswith(".dylib")))
+    if not names:
+        raise ImportError(f"mujoco {mujoco.__version__}: no libmujoco in {folder}")
+    return ctypes.CDLL(os.path.join(folder, names[0]))
+
+
+def _address_of_function(library: ctypes.CDLL, name: str) -> int:
+    """A C function's address (0 if the library has none by that name)."""
+    function = getattr(library, name, None)
+    return 0 if function is None else ctypes.cast(function, ctypes.c_void_p).value
+
+
+@intrinsic
+def _call(typingctx, function, first, second):  # pragma: no cover (compiled)
+    """int function(void*, void*) called at an address: the compiled code keeps no address, so
+    numba can cache it (a ctypes function object would be baked in, and refuse the cache)."""
+    sig = types.int64(types.int64, types.int64, types.int64)
+
+    def codegen(context, builder, signature, args):
+        pointer = ir.IntType(8).as_pointer()
+        c_int = ir.IntType(32)
+        fn = builder.inttoptr(args[0], ir.FunctionType(c_int, [pointer, pointer]).as_pointer())
+        result = builder.call(fn, [builder.inttoptr(args[1], pointer), builder.inttoptr(args[2], pointer)])
+        return builder.sext(result, ir.IntType(64))
+
+    return sig, codegen
+
+
+#: mj_step(const mjModel*, mjData*) (void: the int the call reads back is ignored).
+MJ_STEP = _address_of_function(_library(), "mj_step")
+
+
+@njit(nogil=True, cache=True)
+def run_pieces(addresses, pieces, ctrl, current, n_pieces):  # pragma: no cover (compiled)
+    """Run a period's pieces on one plant (what :meth:`MujocoPlant._run` does, piece by piece).
+
+    Args:
+        addresses: (ADDRESSES,) int64: mjModel, mjData, data.time, model.opt.timestep,
+            data.ctrl, the callback's current piece, data.qvel, and the function mj_step.
+        pieces: (P, PIECE_COLUMNS) the plan.
+        ctrl: (P, nu) the thruster commands each piece holds [N].
+        current: (P, 5) the current's linear piece each piece holds.
+        n_pieces: how many rows of the plan to run.
+
+    Returns:
+        FINITE, or the row of the piece after whose step the velocity was not finite (data.time
+        is then that step's end).
+    """
+    time = carray(float64_pointer(addresses[TIME]), (1,))
+    timestep = carray(float64_pointer(addresses[OPT_TIMESTEP]), (1,))
+    ctrl_out = carray(float64_pointer(addresses[CTRL]), (ctrl.shape[1],))
+    current_out = carray(float64_pointer(addresses[CURRENT]), (current.shape[1],))
+    qvel = carray(float64_pointer(addresses[QVEL]), (3 * (ctrl.shape[1] // 2),))
+    dt = timestep[0]
+    for p in range(n_pieces):
+        ctrl_out[:] = ctrl[p]
+        current_out[:] = current[p]
+        time[0] = pieces[p, T_START]
+        steps = int(pieces[p, STEPS])
+        if steps == 0:
+            timestep[0] = pieces[p, TIMESTEP]
+            _call(addresses[MJ_STEP_FUNCTION], addresses[MODEL], addresses[DATA])
+            timestep[0] = dt
+            if not np.isfinite(qvel.sum()):
+                return p
+        for _ in range(steps):
+            _call(addresses[MJ_STEP_FUNCTION], addresses[MODEL], addresses[DATA])
+            if not np.isfinite(qvel.sum()):
+                return p
+        time[0] = pieces[p, T_END]
+    return FINITE
+
+
+def addresses_of(model: mujoco.MjModel, data: mujoco.MjData, current: np.ndarray) -> np.ndarray:
+    """The kernel's address vector for a plant (``current``: its registration's piece)."""
+    out = np.zeros(ADDRESSES, dtype=np.int64)
+    out[MODEL], out[DATA] = model._address, data._address
+    out[TIME] = data._address + double_offset("mjData.time")
+    out[OPT_TIMESTEP] = model._address + double_offset("mjModel.opt.timestep")
+    out[CTRL], out[CURRENT], out[QVEL] = data.ctrl.ctypes.data, current.ctypes.data, data.qvel.ctypes.data
+    out[MJ_STEP_FUNCTION] = MJ_STEP
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the thread
+_LIBC = ctypes.CDLL(None, use_errno=True)
+#: Bytes kept for a sem_t (glibc: 32 on 64-bit machines).
+SEM_BYTES = 64
+# Header of a thread's job: what to do, the pieces to run, and the kernel's result.
+COMMAND, N_PIECES, RESULT = range(3)
+RUN, EXIT = 0, 1
+
+
+def _libc_function(name: str, argtypes: list, restype=ctypes.c_int):
+    function = getattr(_LIBC, name, None)
+    if function is not None:
+        function.argtypes, function.restype = argtypes, restype
+    return function
+
+
+#: sem_wait and sem_post for the compiled thread, called through :func:`_call` (second argument unused).
+SEM_FUNCTIONS = np.array([_address_of_function(_LIBC, "sem_wait"), _address_of_function(_LIBC, "sem_post")],
+                         dtype=np.int64)
+WAIT, POST = range(2)
+
+
+_sem_init = _libc_function("sem_init", [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint])
+_sem_destroy = _libc_function("sem_destroy", [ctypes.c_void_p])
+_sem_wait = _libc_function("sem_wait", [ctypes.c_void_p])
+_sem_post = _libc_function("sem_post", [ctypes.c_void_p])
+
+
+def threads_available() -> bool:
+    """Whether this system has unnamed POSIX semaphores (tried once on a scratch one)."""
+    if not _AVAILABLE:
+        ok = None not in (_sem_init, _sem_destroy, _sem_wait, _sem_post)
+        if ok:
+            scratch = np.zeros(SEM_BYTES, dtype=np.uint8)
+            ok = _sem_init(scratch.ctypes.data, 0, 0) == 0 and _sem_destroy(scratch.ctypes.data) == 0
+        _AVAILABLE.append(ok)
+    return _AVAILABLE[0]
+
+
+_AVAILABLE: list[bool] = []
+
+
+@njit(nogil=True, cache=True)
+def _serve(semaphores, go, done, header, addresses, pieces, ctrl, current):  # pragma: no cover (compiled)
+    """The thread's whole life: wait for a job, run it, say it is done; until told to exit."""
+    while True:
+        while _call(semaphores[WAIT], go, 0) != 0:  # interrupted by a signal: wait again
+            pass
+        if header[COMMAND] == EXIT:
+            _call(semaphores[POST], done, 0)
+            return
+        header[RESULT] = run_pieces(addresses, pieces, ctrl, current, header[N_PIECES])
+        _call(semaphores[POST], done, 0)
+
+
+class PhysicsThread:
+    """A thread that runs one plant's periods (:func:`run_pieces`) while the caller goes on.
+
+    The caller fills the plan's buffers (the plant's own, shared with the thread), calls
+    :meth:`start`, must not touch the plant's model or data until :meth:`wait` returns, and calls
+    :meth:`close` (or lets the object be collected) when done. While a period runs, the thread
+    holds the passive callback installed (:func:`medusa_sim.vehicle.passive.installed`).
+    """
+
+    def __init__(self, addresses: np.ndarray, pieces: np.ndarray, ctrl: np.ndarray, current: np.ndarray,
+                 keep: tuple = ()) -> None:
+        """Start the thread.
+
+        Args:
+            addresses, pieces, ctrl, current: the kernel's operands (:func:`run_pieces`).
+            keep: what the addresses point into (model, data, the callback's registration): held
+                until the thread has ended, so a plant collected in flight is not freed under it.
+        """
+        self._semaphores = np.zeros(2 * SEM_BYTES, dtype=np.uint8)
+        self._go = self._semaphores.ctypes.data
+        self._done = self._go + SEM_BYTES
+        if _sem_init(self._go, 0, 0) != 0 or _sem_init(self._done, 0, 0) != 0:
+            raise OSError(ctypes.get_errno(), "sem_init failed")
+        self.header = np.zeros(3, dtype=np.int64)
+        self._held: list[ExitStack] = []  # the callback, held while a period runs
+        self._pid = os.getpid()
+        self._thread = threading.Thread(target=_serve, name="medusa-physics", daemon=True,
+                                        args=(SEM_FUNCTIONS, self._go, self._done, self.header, addresses, pieces,
+                                              ctrl, current))
+        self._thread.start()
+        self._finalizer = weakref.finalize(self, _stop, self._thread, self._done, self._go, self.header,
+                                           self._held, (self._semaphores, keep))
+
+    @property
+    def alive(self) -> bool:
+        """The thread runs in this process (a forked child has the object but not the thread)."""
+        return self._pid == os.getpid() and self._thread.is_alive()
+
+    def start(self, n_pieces: int) -> None:
+        """Run the first n_pieces of the plan, in the background."""
+        if self._held:
+            raise RuntimeError("physics thread: a period is already running")
+        held = ExitStack()
+        held.enter_context(installed())
+        self._held.append(held)
+        self.header[COMMAND], self.header[N_PIECES] = RUN, n_pieces
+        _sem_post(self._go)
+
+    def wait(self) -> int:
+        """Wait for the period to end (a no-op if none runs).
+
+        Returns:
+            The kernel's result (FINITE, or the row where the velocity stopped being finite).
+        """
+        return int(self.header[RESULT]) if _finish(self._done, self._held) else FINITE
+
+    def close(self) -> None:
+        """Finish the running period, if any, and end the thread."""
+        self._finalizer()
+
+
+def _finish(done: int, held: list[ExitStack]) -> bool:
+    """Wait for the running period, if any, and release the callback it held (True: one ran)."""
+    if not held:
+        return False
+    while _sem_wait(done) != 0:  # a signal: its Python handler runs here, then wait again
+        pass
+    held.pop().close()
+    return True
+
+
+def _stop(thread: threading.Thread, done: int, go: int, header: np.ndarray, held: list[ExitStack],
+          owned: tuple) -> None:
+    """End the thread and free its semaphores (``owned``: their memory and what the thread
+    steps, alive until then)."""
+    _finish(done, held)
+    if thread.is_alive():
+        header[COMMAND] = EXIT
+        _sem_post(go)
+        while _sem_wait(done) != 0:
+            pass
+        thread.join()
+    _sem_destroy(go)
+    _sem_destroy(done)
+    del owned
