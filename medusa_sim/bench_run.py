@@ -101,10 +101,12 @@ def main() -> None:
 
 #: The dynamic run's phases, timed by wrapping these methods (class path, method, label).
 PHASES = (
-    ("medusa_sim.vehicle.plant.MujocoPlant", "advance", "plant: physics steps (mj_step + scheduling)"),
-    ("inner_loops.loops.InnerLoops", "surge_steered", "inner loops (one batch for the fleet)"),
+    ("medusa_sim.vehicle.plant.MujocoPlant", "start", "plant: planning a period, starting its thread"),
+    ("medusa_sim.vehicle.plant.MujocoPlant", "wait", "plant: waiting for the thread (physics not hidden)"),
+    ("medusa_sim.vehicle.plant.MujocoPlant", "advance", "plant: physics in the caller's thread"),
+    ("inner_loops.compiled.CompiledInnerLoops", "surge_steered", "inner loops (one compiled call for the fleet)"),
     ("medusa_sim.sim.dynamic.MujocoAdapter", "measure", "hull sensors and navigation (measure)"),
-    ("medusa_sim.sim.dynamic.MujocoAdapter", "advance", "adapter's advance (contains the two above it)"),
+    ("medusa_sim.sim.dynamic.MujocoAdapter", "advance", "adapter's advance"),
     ("controllers.formation.FormationController", "step", "control stack (the formation controller)"),
 )
 
@@ -113,8 +115,8 @@ def dynamic_breakdown(scenario) -> tuple[list[tuple[str, float]], float]:
     """Time one dynamic run with timers around the phases of :data:`PHASES`.
 
     Returns:
-        ([(label, seconds)] with the adapter's own bookkeeping and the loop's rest added, the
-        run's wall time).
+        ([(label, seconds)] of the run's main thread: each phase without the phases it calls, and
+        the loop's rest; the run's wall time).
     """
     import importlib
 
@@ -139,11 +141,12 @@ def dynamic_breakdown(scenario) -> tuple[list[tuple[str, float]], float]:
     finally:
         for cls, name, original in originals:
             setattr(cls, name, original)
-    plant, loops, measure, advance, control = (spent.get(label, 0.0) for _, _, label in PHASES)
+    start, wait, here, loops, measure, advance, control = (spent.get(label, 0.0) for _, _, label in PHASES)
     rest = res.wall_s - measure - advance - control
-    return ([(PHASES[0][2], plant), (PHASES[1][2], loops), (PHASES[2][2], measure),
-             ("adapter's own bookkeeping (records, power, commands)", advance - plant - loops),
-             (PHASES[4][2], control), ("the loop's rest (records, command checks)", rest)], res.wall_s)
+    return ([(PHASES[0][2], start), (PHASES[1][2], wait), (PHASES[2][2], here), (PHASES[3][2], loops),
+             ("hull sensors and navigation (measure, without start)", measure - start),
+             ("adapter's own bookkeeping (records, power, commands)", advance - wait - here - loops),
+             (PHASES[6][2], control), ("the loop's rest (records, command checks)", rest)], res.wall_s)
 
 
 if __name__ == "__main__":

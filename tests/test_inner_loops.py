@@ -200,3 +200,66 @@ def test_one_batch_for_a_mixed_fleet_equals_the_two_kinds_of_loop():
         want_heading = heading.surge_heading(u_ref[by_heading], psi_ref[by_heading], psi[by_heading],
                                              nu_r[by_heading], k)
         assert np.array_equal(got[~by_heading], want_rate) and np.array_equal(got[by_heading], want_heading)
+
+
+SETTINGS_CASES = {
+    "defaults": LoopSettings(),
+    "every option": LoopSettings(surge_accel_limit=0.3, yaw_accel_limit=0.7, r_max=0.3, min_turn_radius_m=4.0,
+                                 surge_ref_max_mps=0.7, yaw_error_clamp_radps=0.05, yaw_moment_limit_nm=14.0),
+    "no rate limits": LoopSettings(surge_accel_limit=None, yaw_accel_limit=None, period_s=0.05),
+}
+
+
+@pytest.mark.parametrize("name", list(SETTINGS_CASES))
+def test_compiled_loops_equal_the_readable_loops_bit_for_bit(name):
+    """CompiledInnerLoops runs InnerLoops.surge_steered's equations row by row in one kernel: the
+    same IEEE operations in the same order, so over 400 periods of random commands (steps big
+    enough to saturate the thrusters and freeze the integrators, two heading-steered rows with
+    NaN yaw-rate commands, two yaw-rate rows with NaN heading commands) the thrusts and the
+    references agree to the bit, for the defaults, every option on, and no rate limits."""
+    from inner_loops.compiled import CompiledInnerLoops
+
+    settings = SETTINGS_CASES[name]
+    model = MODEL
+    gains = design(model, period_s=settings.period_s)
+    readable, compiled = InnerLoops(model, gains, 4, settings), CompiledInnerLoops(model, gains, 4, settings)
+    by_heading = np.array([True, False, True, False])
+    rng = np.random.default_rng(11)
+    saturated = 0
+    for k in range(400):
+        u_ref = rng.uniform(-0.3, 2.5, 4)
+        r_ref = np.where(by_heading, np.nan, rng.uniform(-1.0, 1.0, 4))
+        psi_ref = np.where(by_heading, rng.uniform(-7.0, 7.0, 4), np.nan)
+        psi = rng.uniform(-4.0, 4.0, 4)
+        nu_r = rng.normal(0.0, [0.8, 0.2, 0.3], (4, 3))
+        want = readable.surge_steered(u_ref, r_ref, psi_ref, psi, nu_r, by_heading, 0.1 * k)
+        got = compiled.surge_steered(u_ref, r_ref, psi_ref, psi, nu_r, by_heading, 0.1 * k)
+        assert np.array_equal(got, want), k
+        assert all(np.array_equal(a, b) for a, b in zip(compiled.last_refs, readable.last_refs, strict=True)), k
+        saturated += int(np.any(np.abs(want) >= model.max_thrust_n - 1e-9))
+    assert saturated > 20  # the limits and the anti-windup were exercised
+    assert np.array_equal(compiled._state[2], readable.surge.state.integral)
+    assert np.array_equal(compiled._state[3], readable.yaw.state.integral)
+
+
+def test_compiled_loops_refuse_what_the_readable_loops_refuse():
+    """The compiled loops name a non-finite input as the readable ones do, and change no state:
+    a NaN yaw-rate command on a yaw-rate row, a NaN heading on a heading row, a NaN velocity;
+    NaN where a row does not use the value is fine."""
+    from inner_loops.compiled import CompiledInnerLoops
+
+    model = MODEL
+    gains = design(model)
+    by_heading = np.array([True, False])
+    good = (np.array([1.0, 1.0]), np.array([np.nan, 0.1]), np.array([0.3, np.nan]), np.zeros(2), np.zeros((2, 3)))
+    for index, name in ((1, "yaw-rate command"), (2, "heading command"), (4, "velocity measurement")):
+        args = [a.copy() for a in good]
+        args[index][1 if index == 1 else 0] = np.nan
+        loops = CompiledInnerLoops(model, gains, 2)
+        with pytest.raises(ConfigError, match=f"inner loops: {name} is not finite at t = 2.500 s"):
+            loops.surge_steered(*args, by_heading, 2.5)
+        with pytest.raises(ConfigError, match=f"inner loops: {name} is not finite"):
+            InnerLoops(model, gains, 2).surge_steered(*args, by_heading, 2.5)
+        assert loops._counters[0] == 0 and not loops._state[:4].any()
+    readable, compiled = InnerLoops(model, gains, 2), CompiledInnerLoops(model, gains, 2)
+    assert np.array_equal(compiled.surge_steered(*good, by_heading), readable.surge_steered(*good, by_heading))

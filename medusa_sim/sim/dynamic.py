@@ -71,7 +71,7 @@ class MujocoAdapter:
         self._rate_rows = [j for j, v in enumerate(vehicles) if v.steering is Steering.YAW_RATE]
         self._by_heading = np.array([v.steering is Steering.HEADING for v in vehicles])
         # one batch of loops for every vehicle, whichever way it is steered
-        self._loops = default_loops(self.plant, settings, gains, n=len(vehicles))
+        self._loops = default_loops(self.plant, settings, gains, n=len(vehicles), compiled=True)
         self._rate_limits = [limits[j] for j in self._rate_rows]
         self._rate_index = row_index(self._rate_rows)
         self.predictor = (PosePredictor(self._loops.model, dt_s, self.setup.assumed_delay_s)

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from inner_loops.compiled import CompiledInnerLoops
 from inner_loops.design import LoopGains, design
 from inner_loops.loops import InnerLoops, LoopSettings
 from inner_loops.model import LoopModel
@@ -114,13 +115,16 @@ def loop_model(p: VehicleParams) -> LoopModel:
 
 
 def default_loops(plant: MujocoPlant, settings: LoopSettings | None = None,
-                  gains: LoopGains | None = None, n: int | None = None) -> InnerLoops:
+                  gains: LoopGains | None = None, n: int | None = None,
+                  compiled: bool = False) -> InnerLoops | CompiledInnerLoops:
     """Loops designed for the plant's first vehicle (all vehicles share its model), for n
-    vehicles (default: all of the plant's)."""
+    vehicles (default: all of the plant's); ``compiled``: their one-kernel form
+    (:class:`inner_loops.compiled.CompiledInnerLoops`, surge_steered only, the same bits)."""
     settings = settings if settings is not None else LoopSettings()
     model = loop_model(plant.scene.params[0])
     gains = gains if gains is not None else design(model, period_s=settings.period_s)
-    return InnerLoops(model, gains, len(plant.names) if n is None else n, settings)
+    loops = CompiledInnerLoops if compiled else InnerLoops
+    return loops(model, gains, len(plant.names) if n is None else n, settings)
 
 
 def track(profile: Profile, duration_s: float, current: Current | None = None,
