@@ -42,8 +42,8 @@ PIECE_COLUMNS = 4
 
 # Entries of the address vector the kernel gets (int64 each).
 MODEL, DATA, TIME, OPT_TIMESTEP, CTRL, CURRENT, QVEL = range(7)
-MJ_STEP_FUNCTION = 7
-ADDRESSES = 8
+MJ_STEP_FUNCTION, MJ_FORWARD_FUNCTION = 7, 8
+ADDRESSES = 9
 
 #: The kernel's result when every step stayed finite.
 FINITE = -1
@@ -80,8 +80,10 @@ def _call(typingctx, function, first, second):  # pragma: no cover (compiled)
     return sig, codegen
 
 
-#: mj_step(const mjModel*, mjData*) (void: the int the call reads back is ignored).
-MJ_STEP = _address_of_function(_library(), "mj_step")
+_MUJOCO = _library()
+#: mj_step and mj_forward(const mjModel*, mjData*) (void: the int the call reads back is ignored).
+MJ_STEP = _address_of_function(_MUJOCO, "mj_step")
+MJ_FORWARD = _address_of_function(_MUJOCO, "mj_forward")
 
 
 @njit(nogil=True, cache=True)
@@ -90,15 +92,17 @@ def run_pieces(addresses, pieces, ctrl, current, n_pieces):  # pragma: no cover 
 
     Args:
         addresses: (ADDRESSES,) int64: mjModel, mjData, data.time, model.opt.timestep,
-            data.ctrl, the callback's current piece, data.qvel, and the function mj_step.
+            data.ctrl, the callback's current piece, data.qvel, and the functions mj_step and
+            mj_forward.
         pieces: (P, PIECE_COLUMNS) the plan.
         ctrl: (P, nu) the thruster commands each piece holds [N].
         current: (P, 5) the current's linear piece each piece holds.
         n_pieces: how many rows of the plan to run.
 
     Returns:
-        FINITE, or the row of the piece after whose step the velocity was not finite (data.time
-        is then that step's end).
+        FINITE (and mj_forward has evaluated the end state: its sensordata are current), or the
+        row of the piece after whose step the velocity was not finite (data.time is then that
+        step's end).
     """
     time = carray(float64_pointer(addresses[TIME]), (1,))
     timestep = carray(float64_pointer(addresses[OPT_TIMESTEP]), (1,))
@@ -122,6 +126,7 @@ def run_pieces(addresses, pieces, ctrl, current, n_pieces):  # pragma: no cover 
             if not np.isfinite(qvel.sum()):
                 return p
         time[0] = pieces[p, T_END]
+    _call(addresses[MJ_FORWARD_FUNCTION], addresses[MODEL], addresses[DATA])
     return FINITE
 
 
@@ -132,7 +137,7 @@ def addresses_of(model: mujoco.MjModel, data: mujoco.MjData, current: np.ndarray
     out[TIME] = data._address + double_offset("mjData.time")
     out[OPT_TIMESTEP] = model._address + double_offset("mjModel.opt.timestep")
     out[CTRL], out[CURRENT], out[QVEL] = data.ctrl.ctypes.data, current.ctypes.data, data.qvel.ctypes.data
-    out[MJ_STEP_FUNCTION] = MJ_STEP
+    out[MJ_STEP_FUNCTION], out[MJ_FORWARD_FUNCTION] = MJ_STEP, MJ_FORWARD
     return out
 
 

@@ -139,6 +139,7 @@ class MujocoPlant:
         self._piece_current = np.zeros((MAX_PIECES, CURRENT_FIELDS))
         self._addresses = addresses_of(self.model, self.data, self._registration.current)
         self._thread: PhysicsThread | None = None
+        self._forwarded = False  # mj_forward has evaluated the state as it is now (sensordata current)
         self._flight: tuple[float, float] | None = None  # the period running on the thread: [t0, t1) [s]
         self.reset()
 
@@ -267,8 +268,10 @@ class MujocoPlant:
         """
         self._refuse_in_flight("read_sensors")
         # mj_step leaves sensordata at the start of the last step: evaluate it at the state now
-        # (a pure function of the state; the next step recomputes everything it uses)
-        self._forward()
+        # (a pure function of the state; the next step recomputes everything it uses), unless a
+        # compiled advance just did
+        if not self._forwarded:
+            self._forward()
         data = self.data.sensordata
         return SensorData(frames.world_to_ned(data[self._gps_adr]), frames.flu_to_frd(data[self._dvl_adr]),
                           frames.flu_to_frd(data[self._gyro_adr]))
@@ -361,12 +364,14 @@ class MujocoPlant:
         self._advance_here(n_steps)
 
     def _advance_here(self, n_steps: int) -> None:
+        self._forwarded = False
         k0 = round(self.data.time / self.dt)
         plan = self._plan(n_steps)
         if not self._compilable(plan):
             with installed():
                 for start, length in plan:
                     self._run(k0, start, length)
+            self._forward()  # as the compiled advance ends: the data evaluated at the end state
             return
         self._write_plan(k0, plan)
         with installed():
@@ -391,6 +396,7 @@ class MujocoPlant:
         k0 = round(self.data.time / self.dt)
         plan = self._plan(n_steps)
         window = (self.t_s, self.t_s + n_steps * self.dt)
+        self._forwarded = False
         if not (self._compilable(plan) and threads_available()):
             self._advance_here(n_steps)
             self._flight = window
@@ -451,6 +457,7 @@ class MujocoPlant:
 
     def _finish_plan(self, result: int) -> None:
         """After a compiled advance: stop on a divergence (data.time is the diverged step's end)."""
+        self._forwarded = result == FINITE
         if result != FINITE:
             self._diverged(self._vel, "non-finite velocity after the physics step")
 
@@ -540,6 +547,7 @@ class MujocoPlant:
         """mj_forward with the hydrodynamic force (so qacc and qfrc_passive are the model's)."""
         with installed():
             mujoco.mj_forward(self.model, self.data)
+        self._forwarded = True
 
     def _diverged(self, values: np.ndarray, detail: str) -> None:
         """Name the first vehicle whose (N, 3) values are not finite and stop."""
