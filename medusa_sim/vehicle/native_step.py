@@ -64,24 +64,41 @@ def _address_of_function(library: ctypes.CDLL, name: str) -> int:
     return 0 if function is None else ctypes.cast(function, ctypes.c_void_p).value
 
 
-@intrinsic
-def _call(typingctx, function, first, second):  # pragma: no cover (compiled)
-    """int function(void*, void*) called at an address: the compiled code keeps no address, so
-    numba can cache it (a ctypes function object would be baked in, and refuse the cache)."""
-    sig = types.int64(types.int64, types.int64, types.int64)
+def _function_call(returns_int: bool):
+    """An intrinsic that calls ``function(void*, void*)`` at an address given as an int64,
+    returning its int (sign-extended) or nothing. The compiled code keeps no address, so numba
+    can cache it (a ctypes function object would be baked in, and refuse the cache)."""
 
-    def codegen(context, builder, signature, args):
-        pointer = ir.IntType(8).as_pointer()
-        c_int = ir.IntType(32)
-        fn = builder.inttoptr(args[0], ir.FunctionType(c_int, [pointer, pointer]).as_pointer())
-        result = builder.call(fn, [builder.inttoptr(args[1], pointer), builder.inttoptr(args[2], pointer)])
-        return builder.sext(result, ir.IntType(64))
+    @intrinsic
+    def call(typingctx, function, first, second):  # pragma: no cover (compiled)
+        sig = (types.int64 if returns_int else types.void)(types.int64, types.int64, types.int64)
 
-    return sig, codegen
+        def codegen(context, builder, signature, args):
+            pointer = ir.IntType(8).as_pointer()
+            result_type = ir.IntType(32) if returns_int else ir.VoidType()
+            fn = builder.inttoptr(args[0], ir.FunctionType(result_type, [pointer, pointer]).as_pointer())
+            result = builder.call(fn, [builder.inttoptr(args[1], pointer), builder.inttoptr(args[2], pointer)])
+            return builder.sext(result, ir.IntType(64)) if returns_int else context.get_dummy_value()
+
+        return sig, codegen
+
+    return call
+
+
+_call_void = _function_call(returns_int=False)
+_call_int = _function_call(returns_int=True)
+
+
+@njit(cache=True)
+def _all_finite(values):  # pragma: no cover (compiled)
+    for value in values:
+        if not np.isfinite(value):
+            return False
+    return True
 
 
 _MUJOCO = _library()
-#: mj_step and mj_forward(const mjModel*, mjData*) (void: the int the call reads back is ignored).
+#: void mj_step(const mjModel*, mjData*) and mj_forward (the same signature).
 MJ_STEP = _address_of_function(_MUJOCO, "mj_step")
 MJ_FORWARD = _address_of_function(_MUJOCO, "mj_forward")
 
@@ -117,16 +134,16 @@ def run_pieces(addresses, pieces, ctrl, current, n_pieces):  # pragma: no cover 
         steps = int(pieces[p, STEPS])
         if steps == 0:
             timestep[0] = pieces[p, TIMESTEP]
-            _call(addresses[MJ_STEP_FUNCTION], addresses[MODEL], addresses[DATA])
+            _call_void(addresses[MJ_STEP_FUNCTION], addresses[MODEL], addresses[DATA])
             timestep[0] = dt
-            if not np.isfinite(qvel.sum()):
+            if not _all_finite(qvel):
                 return p
         for _ in range(steps):
-            _call(addresses[MJ_STEP_FUNCTION], addresses[MODEL], addresses[DATA])
-            if not np.isfinite(qvel.sum()):
+            _call_void(addresses[MJ_STEP_FUNCTION], addresses[MODEL], addresses[DATA])
+            if not _all_finite(qvel):
                 return p
         time[0] = pieces[p, T_END]
-    _call(addresses[MJ_FORWARD_FUNCTION], addresses[MODEL], addresses[DATA])
+    _call_void(addresses[MJ_FORWARD_FUNCTION], addresses[MODEL], addresses[DATA])
     return FINITE
 
 
@@ -158,7 +175,7 @@ def _libc_function(name: str, argtypes: list, restype=ctypes.c_int):
     return function
 
 
-#: sem_wait and sem_post for the compiled thread, called through :func:`_call` (second argument unused).
+#: sem_wait and sem_post for the compiled thread, called through ``_call_int`` (second argument unused).
 SEM_FUNCTIONS = np.array([_address_of_function(_LIBC, "sem_wait"), _address_of_function(_LIBC, "sem_post")],
                          dtype=np.int64)
 WAIT, POST = range(2)
@@ -188,13 +205,13 @@ _AVAILABLE: list[bool] = []
 def _serve(semaphores, go, done, header, addresses, pieces, ctrl, current):  # pragma: no cover (compiled)
     """The thread's whole life: wait for a job, run it, say it is done; until told to exit."""
     while True:
-        while _call(semaphores[WAIT], go, 0) != 0:  # interrupted by a signal: wait again
+        while _call_int(semaphores[WAIT], go, 0) != 0:  # interrupted by a signal: wait again
             pass
         if header[COMMAND] == EXIT:
-            _call(semaphores[POST], done, 0)
+            _call_int(semaphores[POST], done, 0)
             return
         header[RESULT] = run_pieces(addresses, pieces, ctrl, current, header[N_PIECES])
-        _call(semaphores[POST], done, 0)
+        _call_int(semaphores[POST], done, 0)
 
 
 class PhysicsThread:
