@@ -331,3 +331,17 @@ def test_a_started_period_refuses_what_would_change_it(one_vehicle):
         assert not thread.is_alive() and mujoco.get_mjcb_passive() is users_callback
     finally:
         mujoco.set_mjcb_passive(None)
+
+
+def test_one_core_per_run_steps_in_the_callers_thread(monkeypatch):
+    """A campaign or sweep worker (one_core_per_run) starts no thread: start() advances at once
+    in the caller's thread, with the same rules until wait() and the same bits."""
+    from medusa_sim.vehicle.plant import MujocoPlant, one_core_per_run
+
+    want = _drive_fleet(_fleet_plant(CURRENTS["constant"]), overlapped=False, periods=50)
+    monkeypatch.setattr(MujocoPlant, "threaded", True)  # restored after the test
+    one_core_per_run()
+    assert MujocoPlant.threaded is False
+    plant = _fleet_plant(CURRENTS["constant"])
+    got = _drive_fleet(plant, overlapped=True, periods=50)
+    assert plant._thread is None and np.array_equal(got, want)

@@ -196,6 +196,15 @@ def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None]) -> 
     return row
 
 
+def run_point_on_one_core(task: tuple) -> dict[str, Any]:
+    """:func:`run_point` in a worker that has one core (a Ray task's ``num_cpus=1``): the plant
+    steps in the run's own thread (:func:`medusa_sim.vehicle.plant.one_core_per_run`)."""
+    from medusa_sim.vehicle.plant import one_core_per_run
+
+    one_core_per_run()
+    return run_point(task)
+
+
 def _cell(value: Any) -> Any:
     """A parameter value as a Parquet cell (arrays and tables as JSON text)."""
     return json.dumps(value) if isinstance(value, (list, dict)) else value
@@ -336,7 +345,9 @@ def _local(tasks: list[tuple], jobs: int, lost: list[int]) -> Iterator[dict[str,
         return
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)))
+    from medusa_sim.vehicle.plant import one_core_per_run
+
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), initializer=one_core_per_run)
     try:
         pending = {pool.submit(run_point, t): t[0] for t in tasks}
         while pending:
@@ -358,7 +369,7 @@ def _ray(tasks: list[tuple], jobs: int, lost: list[int]) -> Iterator[dict[str, A
     flight); the points whose worker died go to ``lost``."""
     import ray
 
-    remote = ray.remote(num_cpus=1, max_retries=0)(run_point)
+    remote = ray.remote(num_cpus=1, max_retries=0)(run_point_on_one_core)
     in_flight = max(2 * int(ray.cluster_resources().get("CPU", jobs)), 1)
     queue, pending = list(reversed(tasks)), {}
     try:

@@ -175,10 +175,16 @@ def _libc_function(name: str, argtypes: list, restype=ctypes.c_int):
     return function
 
 
-#: sem_wait and sem_post for the compiled thread, called through ``_call_int`` (second argument unused).
-SEM_FUNCTIONS = np.array([_address_of_function(_LIBC, "sem_wait"), _address_of_function(_LIBC, "sem_post")],
+#: sem_wait, sem_post and sem_trywait for compiled code, called through ``_call_int`` (second
+#: argument unused).
+SEM_FUNCTIONS = np.array([_address_of_function(_LIBC, name) for name in ("sem_wait", "sem_post", "sem_trywait")],
                          dtype=np.int64)
-WAIT, POST = range(2)
+WAIT, POST, TRY = range(3)
+#: How many times a waiting side tries the semaphore before it sleeps (about a millisecond here):
+#: a control period's Python takes some 0.3-0.5 ms, and a core that went to sleep takes some
+#: 0.1 ms to wake on a virtual machine (measured: a start-and-wait round trip cost 0.2 ms a
+#: period more than stepping in place), so both sides stay awake between periods.
+SPIN_TRIES = 400_000
 
 
 _sem_init = _libc_function("sem_init", [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint])
@@ -202,11 +208,21 @@ _AVAILABLE: list[bool] = []
 
 
 @njit(nogil=True, cache=True)
+def _spin(semaphores, semaphore, tries):  # pragma: no cover (compiled)
+    """Take the semaphore if it is posted within ``tries`` tries (True), without sleeping."""
+    for _ in range(tries):
+        if _call_int(semaphores[TRY], semaphore, 0) == 0:
+            return True
+    return False
+
+
+@njit(nogil=True, cache=True)
 def _serve(semaphores, go, done, header, addresses, pieces, ctrl, current):  # pragma: no cover (compiled)
     """The thread's whole life: wait for a job, run it, say it is done; until told to exit."""
     while True:
-        while _call_int(semaphores[WAIT], go, 0) != 0:  # interrupted by a signal: wait again
-            pass
+        if not _spin(semaphores, go, SPIN_TRIES):
+            while _call_int(semaphores[WAIT], go, 0) != 0:  # interrupted by a signal: wait again
+                pass
         if header[COMMAND] == EXIT:
             _call_int(semaphores[POST], done, 0)
             return
@@ -279,8 +295,9 @@ def _finish(done: int, held: list[ExitStack]) -> bool:
     """Wait for the running period, if any, and release the callback it held (True: one ran)."""
     if not held:
         return False
-    while _sem_wait(done) != 0:  # a signal: its Python handler runs here, then wait again
-        pass
+    if not _spin(SEM_FUNCTIONS, done, SPIN_TRIES):
+        while _sem_wait(done) != 0:  # a signal: its Python handler runs here, then wait again
+            pass
     held.pop().close()
     return True
 

@@ -66,6 +66,12 @@ MAX_PIECES = 64
 STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
+def one_core_per_run() -> None:
+    """Make this process's plants step in the caller's thread (a worker process of a pool that
+    runs one run per core: the plant's thread would take a second core from the next worker)."""
+    MujocoPlant.threaded = False
+
+
 class SensorData(NamedTuple):
     """What the MJCF sensors read, in NED (see :meth:`MujocoPlant.read_sensors`)."""
 
@@ -85,9 +91,14 @@ class MujocoPlant:
         dt: physics step [s].
         compiled: advance in compiled code where it can (False: always in Python, the readable
             form the tests hold the compiled one to).
+        threaded: run a period begun with :meth:`start` on the plant's own thread (False: in
+            the caller's, at once). Its thread keeps a core busy while a run goes on, so worker
+            processes that share the machine's cores with other runs (campaigns, sweeps) turn
+            it off with :func:`one_core_per_run`.
     """
 
     compiled: bool = True
+    threaded: bool = True
 
     def __init__(
         self,
@@ -397,7 +408,7 @@ class MujocoPlant:
         plan = self._plan(n_steps)
         window = (self.t_s, self.t_s + n_steps * self.dt)
         self._forwarded = False
-        if not (self._compilable(plan) and threads_available()):
+        if not (self._compilable(plan) and self.threaded and threads_available()):
             self._advance_here(n_steps)
             self._flight = window
             return
