@@ -345,3 +345,25 @@ def test_one_core_per_run_steps_in_the_callers_thread(monkeypatch):
     plant = _fleet_plant(CURRENTS["constant"])
     got = _drive_fleet(plant, overlapped=True, periods=50)
     assert plant._thread is None and np.array_equal(got, want)
+
+
+def test_the_state_the_compiled_advance_evaluates_is_the_python_properties():
+    """After a compiled advance the plant answers nu_body, nu_r_body, thrust_n and read_sensors
+    from what the kernel evaluated at the end state (native_step._sample); computed again in
+    Python from the same state they agree: to the bit where the two do the same multiplications
+    (thrust, the sensors' axis swaps), within 1e-15 for the rotations (numpy's and the C
+    library's cos and sin may differ in the last bit), under a Gauss-Markov current."""
+    plant = _fleet_plant(CURRENTS["gauss_markov"])
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        plant.command_thrust(rng.uniform(-25.0, 35.0, (5, 2)))
+        plant.advance(10)
+    assert plant._sampled
+    got = plant.nu_body, plant.nu_r_body, plant.thrust_n, plant.read_sensors()
+    plant._sampled = False  # the Python properties, from the same data
+    want = plant.nu_body, plant.nu_r_body, plant.thrust_n, plant.read_sensors()
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-15, atol=1e-15)
+    np.testing.assert_allclose(got[1], want[1], rtol=1e-15, atol=1e-15)
+    assert np.array_equal(got[2], want[2])
+    assert all(np.array_equal(a, b) for a, b in zip(got[3], want[3], strict=True))
+    assert np.abs(want[1] - want[0]).max() > 0.05  # the current is in nu_r_body

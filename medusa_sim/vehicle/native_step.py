@@ -41,9 +41,16 @@ T_START, T_END, STEPS, TIMESTEP = range(4)
 PIECE_COLUMNS = 4
 
 # Entries of the address vector the kernel gets (int64 each).
-MODEL, DATA, TIME, OPT_TIMESTEP, CTRL, CURRENT, QVEL = range(7)
-MJ_STEP_FUNCTION, MJ_FORWARD_FUNCTION = 7, 8
-ADDRESSES = 9
+MODEL, DATA, TIME, OPT_TIMESTEP, CTRL, CURRENT, QVEL, QPOS, ACT, GAINPRM, GAIN_COLUMNS, SENSORDATA = range(12)
+MJ_STEP_FUNCTION, MJ_FORWARD_FUNCTION = 12, 13
+ADDRESSES = 14
+
+#: Columns of the end state the kernel evaluates (N rows), as the plant's properties give it:
+#: nu_body (3), nu_r_body (3), thrust_n (2), and the sensors in NED: GPS position (3), DVL
+#: velocity (3), gyro (3).
+NU_BODY, NU_R_BODY, THRUST, GPS, DVL, GYRO = (slice(0, 3), slice(3, 6), slice(6, 8), slice(8, 11),
+                                              slice(11, 14), slice(14, 17))
+SAMPLE_COLUMNS = 17
 
 #: The kernel's result when every step stayed finite.
 FINITE = -1
@@ -103,8 +110,33 @@ MJ_STEP = _address_of_function(_MUJOCO, "mj_step")
 MJ_FORWARD = _address_of_function(_MUJOCO, "mj_forward")
 
 
+@njit(cache=True)
+def _sample(addresses, sensor_rows, current_end, sample):  # pragma: no cover (compiled)
+    """The end state as the plant's properties compute it (same operations, same order):
+    ``nu_body`` and ``nu_r_body`` (frames.ned_to_body_velocity of the ground velocity and of it
+    less the current ``current_end``), ``thrust_n`` (gain x lag state) and ``read_sensors``
+    (frames.world_to_ned of the GPS site, frames.flu_to_frd of the velocimeter and the gyro)."""
+    n = sample.shape[0]
+    pose = carray(float64_pointer(addresses[QPOS]), (n, 3))
+    vel = carray(float64_pointer(addresses[QVEL]), (n, 3))
+    act = carray(float64_pointer(addresses[ACT]), (n, 2))
+    gainprm = carray(float64_pointer(addresses[GAINPRM]), (2 * n, addresses[GAIN_COLUMNS]))
+    sensordata = carray(float64_pointer(addresses[SENSORDATA]), (sensor_rows.max() + 1,))
+    for j in range(n):
+        c, s = np.cos(pose[j, 2]), np.sin(pose[j, 2])
+        xd, yd, r = vel[j, 0], vel[j, 1], vel[j, 2]
+        sample[j, 0], sample[j, 1], sample[j, 2] = c * xd + s * yd, -s * xd + c * yd, r
+        xr, yr = xd - current_end[0], yd - current_end[1]
+        sample[j, 3], sample[j, 4], sample[j, 5] = c * xr + s * yr, -s * xr + c * yr, r
+        sample[j, 6], sample[j, 7] = gainprm[2 * j, 0] * act[j, 0], gainprm[2 * j + 1, 0] * act[j, 1]
+        gps, dvl, gyro = sensor_rows[j, 0:3], sensor_rows[j, 3:6], sensor_rows[j, 6:9]
+        sample[j, 8], sample[j, 9], sample[j, 10] = sensordata[gps[1]], sensordata[gps[0]], -sensordata[gps[2]]
+        sample[j, 11], sample[j, 12], sample[j, 13] = sensordata[dvl[0]], -sensordata[dvl[1]], -sensordata[dvl[2]]
+        sample[j, 14], sample[j, 15], sample[j, 16] = sensordata[gyro[0]], -sensordata[gyro[1]], -sensordata[gyro[2]]
+
+
 @njit(nogil=True, cache=True)
-def run_pieces(addresses, pieces, ctrl, current, n_pieces):  # pragma: no cover (compiled)
+def run_pieces(addresses, pieces, ctrl, current, n_pieces, sensor_rows, current_end, sample):  # pragma: no cover
     """Run a period's pieces on one plant (what :meth:`MujocoPlant._run` does, piece by piece).
 
     Args:
@@ -115,11 +147,14 @@ def run_pieces(addresses, pieces, ctrl, current, n_pieces):  # pragma: no cover 
         ctrl: (P, nu) the thruster commands each piece holds [N].
         current: (P, 5) the current's linear piece each piece holds.
         n_pieces: how many rows of the plan to run.
+        sensor_rows: (N, 9) int64: each vehicle's sensordata rows of the GPS, DVL and gyro.
+        current_end: (2,) the current at the end time [m/s] (for nu_r_body).
+        sample: (N, SAMPLE_COLUMNS) out: the end state (:func:`_sample`).
 
     Returns:
-        FINITE (and mj_forward has evaluated the end state: its sensordata are current), or the
-        row of the piece after whose step the velocity was not finite (data.time is then that
-        step's end).
+        FINITE (and mj_forward has evaluated the end state: sensordata and ``sample`` are
+        current), or the row of the piece after whose step the velocity was not finite
+        (data.time is then that step's end).
     """
     time = carray(float64_pointer(addresses[TIME]), (1,))
     timestep = carray(float64_pointer(addresses[OPT_TIMESTEP]), (1,))
@@ -144,16 +179,20 @@ def run_pieces(addresses, pieces, ctrl, current, n_pieces):  # pragma: no cover 
                 return p
         time[0] = pieces[p, T_END]
     _call_void(addresses[MJ_FORWARD_FUNCTION], addresses[MODEL], addresses[DATA])
+    _sample(addresses, sensor_rows, current_end, sample)
     return FINITE
 
 
 def addresses_of(model: mujoco.MjModel, data: mujoco.MjData, current: np.ndarray) -> np.ndarray:
-    """The kernel's address vector for a plant (``current``: its registration's piece)."""
+    """The kernel's address vector for a plant (``current``: its registration's piece; every
+    degree of freedom a vehicle's, two actuators each)."""
     out = np.zeros(ADDRESSES, dtype=np.int64)
     out[MODEL], out[DATA] = model._address, data._address
     out[TIME] = data._address + double_offset("mjData.time")
     out[OPT_TIMESTEP] = model._address + double_offset("mjModel.opt.timestep")
     out[CTRL], out[CURRENT], out[QVEL] = data.ctrl.ctypes.data, current.ctypes.data, data.qvel.ctypes.data
+    out[QPOS], out[ACT], out[SENSORDATA] = data.qpos.ctypes.data, data.act.ctypes.data, data.sensordata.ctypes.data
+    out[GAINPRM], out[GAIN_COLUMNS] = model.actuator_gainprm.ctypes.data, model.actuator_gainprm.shape[1]
     out[MJ_STEP_FUNCTION], out[MJ_FORWARD_FUNCTION] = MJ_STEP, MJ_FORWARD
     return out
 
@@ -180,7 +219,7 @@ def _libc_function(name: str, argtypes: list, restype=ctypes.c_int):
 SEM_FUNCTIONS = np.array([_address_of_function(_LIBC, name) for name in ("sem_wait", "sem_post", "sem_trywait")],
                          dtype=np.int64)
 WAIT, POST, TRY = range(3)
-#: How many times a waiting side tries the semaphore before it sleeps (about a millisecond here):
+#: How many times a waiting side tries the semaphore before it sleeps (about 2 ms here):
 #: a control period's Python takes some 0.3-0.5 ms, and a core that went to sleep takes some
 #: 0.1 ms to wake on a virtual machine (measured: a start-and-wait round trip cost 0.2 ms a
 #: period more than stepping in place), so both sides stay awake between periods.
@@ -217,7 +256,8 @@ def _spin(semaphores, semaphore, tries):  # pragma: no cover (compiled)
 
 
 @njit(nogil=True, cache=True)
-def _serve(semaphores, go, done, header, addresses, pieces, ctrl, current):  # pragma: no cover (compiled)
+def _serve(semaphores, go, done, header, addresses, pieces, ctrl, current, sensor_rows, current_end,
+           sample):  # pragma: no cover (compiled)
     """The thread's whole life: wait for a job, run it, say it is done; until told to exit."""
     while True:
         if not _spin(semaphores, go, SPIN_TRIES):
@@ -226,7 +266,8 @@ def _serve(semaphores, go, done, header, addresses, pieces, ctrl, current):  # p
         if header[COMMAND] == EXIT:
             _call_int(semaphores[POST], done, 0)
             return
-        header[RESULT] = run_pieces(addresses, pieces, ctrl, current, header[N_PIECES])
+        header[RESULT] = run_pieces(addresses, pieces, ctrl, current, header[N_PIECES], sensor_rows, current_end,
+                                    sample)
         _call_int(semaphores[POST], done, 0)
 
 
@@ -239,12 +280,12 @@ class PhysicsThread:
     holds the passive callback installed (:func:`medusa_sim.vehicle.passive.installed`).
     """
 
-    def __init__(self, addresses: np.ndarray, pieces: np.ndarray, ctrl: np.ndarray, current: np.ndarray,
-                 keep: tuple = ()) -> None:
+    def __init__(self, operands: tuple, keep: tuple = ()) -> None:
         """Start the thread.
 
         Args:
-            addresses, pieces, ctrl, current: the kernel's operands (:func:`run_pieces`).
+            operands: :func:`run_pieces`'s arguments but n_pieces, in order (arrays the caller
+                fills before each :meth:`start`).
             keep: what the addresses point into (model, data, the callback's registration): held
                 until the thread has ended, so a plant collected in flight is not freed under it.
         """
@@ -257,8 +298,7 @@ class PhysicsThread:
         self._held: list[ExitStack] = []  # the callback, held while a period runs
         self._pid = os.getpid()
         self._thread = threading.Thread(target=_serve, name="medusa-physics", daemon=True,
-                                        args=(SEM_FUNCTIONS, self._go, self._done, self.header, addresses, pieces,
-                                              ctrl, current))
+                                        args=(SEM_FUNCTIONS, self._go, self._done, self.header, *operands))
         self._thread.start()
         self._finalizer = weakref.finalize(self, _stop, self._thread, self._done, self._go, self.header,
                                            self._held, (self._semaphores, keep))

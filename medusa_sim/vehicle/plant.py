@@ -33,11 +33,18 @@ from medusa_sim.vehicle.frames import ned_to_body_velocity
 from medusa_sim.vehicle.hydro import relative_body_velocity
 from medusa_sim.vehicle.hydro_kernel import coefficient_block
 from medusa_sim.vehicle.native_step import (
+    DVL,
     FINITE,
+    GPS,
+    GYRO,
+    NU_BODY,
+    NU_R_BODY,
     PIECE_COLUMNS,
+    SAMPLE_COLUMNS,
     STEPS,
     T_END,
     T_START,
+    THRUST,
     TIMESTEP,
     PhysicsThread,
     addresses_of,
@@ -149,8 +156,12 @@ class MujocoPlant:
         self._piece_ctrl = np.zeros((MAX_PIECES, 2 * n))
         self._piece_current = np.zeros((MAX_PIECES, CURRENT_FIELDS))
         self._addresses = addresses_of(self.model, self.data, self._registration.current)
+        self._sample = np.zeros((n, SAMPLE_COLUMNS))  # the end state, as the kernel evaluates it
+        self._sensor_rows = np.hstack([self._gps_adr, self._dvl_adr, self._gyro_adr])
+        self._current_end = np.zeros(2)  # the current at the advance's end time, for its nu_r_body
         self._thread: PhysicsThread | None = None
         self._forwarded = False  # mj_forward has evaluated the state as it is now (sensordata current)
+        self._sampled = False  # and a compiled advance has filled _sample from it
         self._flight: tuple[float, float] | None = None  # the period running on the thread: [t0, t1) [s]
         self.reset()
 
@@ -255,18 +266,24 @@ class MujocoPlant:
     def nu_body(self) -> np.ndarray:
         """(N, 3) body velocity over ground u, v [m/s], r [rad/s]."""
         self._refuse_in_flight("nu_body")
+        if self._sampled:
+            return self._sample[:, NU_BODY].copy()
         return ned_to_body_velocity(self._pose[:, 2], self._vel)
 
     @property
     def nu_r_body(self) -> np.ndarray:
         """(N, 3) body velocity relative to the water u_r, v_r [m/s], r [rad/s]."""
         self._refuse_in_flight("nu_r_body")
+        if self._sampled:
+            return self._sample[:, NU_R_BODY].copy()
         return relative_body_velocity(self._pose, self._vel, self.current.sample(self.t_s)[0])
 
     @property
     def thrust_n(self) -> np.ndarray:
         """(N, 2) thrust delivered now by the port and starboard thrusters [N]."""
         self._refuse_in_flight("thrust_n")
+        if self._sampled:
+            return self._sample[:, THRUST].copy()
         return self._gain * self._act
 
     def read_sensors(self) -> SensorData:
@@ -278,9 +295,12 @@ class MujocoPlant:
             gyro (N, 3) body angular rate, forward-starboard-down [rad/s] (z: the yaw rate r).
         """
         self._refuse_in_flight("read_sensors")
+        if self._sampled:  # a compiled advance evaluated them at its end, in the same operations
+            sample = self._sample
+            return SensorData(sample[:, GPS].copy(), sample[:, DVL].copy(), sample[:, GYRO].copy())
         # mj_step leaves sensordata at the start of the last step: evaluate it at the state now
-        # (a pure function of the state; the next step recomputes everything it uses), unless a
-        # compiled advance just did
+        # (a pure function of the state; the next step recomputes everything it uses), unless an
+        # advance just did
         if not self._forwarded:
             self._forward()
         data = self.data.sensordata
@@ -375,7 +395,7 @@ class MujocoPlant:
         self._advance_here(n_steps)
 
     def _advance_here(self, n_steps: int) -> None:
-        self._forwarded = False
+        self._forwarded = self._sampled = False
         k0 = round(self.data.time / self.dt)
         plan = self._plan(n_steps)
         if not self._compilable(plan):
@@ -386,7 +406,8 @@ class MujocoPlant:
             return
         self._write_plan(k0, plan)
         with installed():
-            result = run_pieces(self._addresses, self._pieces, self._piece_ctrl, self._piece_current, len(plan))
+            result = run_pieces(self._addresses, self._pieces, self._piece_ctrl, self._piece_current, len(plan),
+                                self._sensor_rows, self._current_end, self._sample)
         self._finish_plan(result)
 
     def start(self, n_steps: int) -> None:
@@ -407,14 +428,15 @@ class MujocoPlant:
         k0 = round(self.data.time / self.dt)
         plan = self._plan(n_steps)
         window = (self.t_s, self.t_s + n_steps * self.dt)
-        self._forwarded = False
+        self._forwarded = self._sampled = False
         if not (self._compilable(plan) and self.threaded and threads_available()):
             self._advance_here(n_steps)
             self._flight = window
             return
         if self._thread is None or not self._thread.alive:
-            self._thread = PhysicsThread(self._addresses, self._pieces, self._piece_ctrl, self._piece_current,
-                                         keep=(self.model, self.data, self._registration))
+            operands = (self._addresses, self._pieces, self._piece_ctrl, self._piece_current, self._sensor_rows,
+                        self._current_end, self._sample)
+            self._thread = PhysicsThread(operands, keep=(self.model, self.data, self._registration))
         self._write_plan(k0, plan)
         self._flight = window
         self._thread.start(len(plan))
@@ -447,8 +469,11 @@ class MujocoPlant:
         return self.compiled and not self._faults and len(plan) <= MAX_PIECES
 
     def _write_plan(self, k0: int, plan: list[tuple[float, float]]) -> None:
-        """The compiled advance's rows: each piece's times, steps and inputs (as :meth:`_run` sets them)."""
+        """The compiled advance's rows: each piece's times, steps and inputs (as :meth:`_run` sets
+        them), and the current at the end time (what nu_r_body will subtract)."""
         dt = self.dt
+        t_end = (k0 + plan[-1][0] + plan[-1][1]) * dt if plan else self.t_s  # data.time after the advance
+        self._current_end[:] = self.current.sample(t_end)[0][:2]
         for row, (start, length) in enumerate(plan):
             t_start = (k0 + start) * dt
             t_mid = t_start + 0.5 * length * dt
@@ -468,7 +493,7 @@ class MujocoPlant:
 
     def _finish_plan(self, result: int) -> None:
         """After a compiled advance: stop on a divergence (data.time is the diverged step's end)."""
-        self._forwarded = result == FINITE
+        self._forwarded = self._sampled = result == FINITE
         if result != FINITE:
             self._diverged(self._vel, "non-finite velocity after the physics step")
 
@@ -558,7 +583,7 @@ class MujocoPlant:
         """mj_forward with the hydrodynamic force (so qacc and qfrc_passive are the model's)."""
         with installed():
             mujoco.mj_forward(self.model, self.data)
-        self._forwarded = True
+        self._forwarded, self._sampled = True, False
 
     def _diverged(self, values: np.ndarray, detail: str) -> None:
         """Name the first vehicle whose (N, 3) values are not finite and stop."""
