@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import mujoco
 import numpy as np
@@ -367,3 +368,22 @@ def test_the_state_the_compiled_advance_evaluates_is_the_python_properties():
     assert np.array_equal(got[2], want[2])
     assert all(np.array_equal(a, b) for a, b in zip(got[3], want[3], strict=True))
     assert np.abs(want[1] - want[0]).max() > 0.05  # the current is in nu_r_body
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2,
+                    reason="needs two cores and CPU affinity (Linux) to take one away")
+def test_no_physics_thread_on_one_core():
+    """Confined to one core, a plant starts no thread (it would wait for time slices with the
+    caller): start() advances at once, with the same bits."""
+    from medusa_sim.vehicle.native_step import threads_available
+
+    want = _drive_fleet(_fleet_plant(CURRENTS["constant"]), overlapped=False, periods=30)
+    cores = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {min(cores)})
+    try:
+        assert not threads_available()
+        plant = _fleet_plant(CURRENTS["constant"])
+        got = _drive_fleet(plant, overlapped=True, periods=30)
+    finally:
+        os.sched_setaffinity(0, cores)
+    assert plant._thread is None and np.array_equal(got, want) and threads_available()
