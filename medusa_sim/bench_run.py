@@ -4,9 +4,10 @@ Run: ``python -m medusa_sim.bench_run [--duration 1000] [--repeats 3]``. Prints 
 of cmfc_filters in kinematic mode (at the thesis code's 20 Hz grid and at the vehicles' 10 Hz)
 and dynamic mode, without and with the Rerun log, and the dynamic
 run's cost as a multiple of bare ``mj_step`` over the same number of physics steps on the same
-five-vehicle model (measured in the same process, since these machines are noisy). The kinematic rows are the best
-of ``--repeats`` runs (the usual benchmark statistic: noise only ever adds time) with the median
-beside it; a 5 s warm-up run first takes the imports and first calls out of the figures. Targets
+five-vehicle model (measured in the same process, since these machines are noisy). Every row, and
+bare ``mj_step``, is the best of ``--repeats`` runs (the usual benchmark statistic: noise only ever
+adds time) with the median beside it; a 5 s warm-up run first takes the imports and first calls out
+of the figures. Targets
 (issue 6): dynamic with logging under 10 s for 1000 s (100x real time), kinematic under 2 s;
 (issue 15) dynamic at most 2.0x bare ``mj_step``. Last, where the dynamic run's time goes: one
 more run with timers around its phases (the plant, the inner loops, the hulls' sensors, the
@@ -47,6 +48,15 @@ def _timed(scenario, mode: str, dt: float | None, repeats: int) -> tuple[list[fl
     return sorted(walls), log_s, res
 
 
+def _bare_seconds(model: mujoco.MjModel, steps: int) -> float:
+    """Seconds of ``mj_step(model, data, steps)`` from the model's start, thrusters at 10 N."""
+    data = mujoco.MjData(model)
+    data.ctrl[:] = 10.0
+    t0 = time.perf_counter()
+    mujoco.mj_step(model, data, steps)
+    return time.perf_counter() - t0
+
+
 def main() -> None:
     """Print the table."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -65,21 +75,17 @@ def main() -> None:
     rows = []
     for label, mode, dt, repeats in (("kinematic", "kinematic", None, args.repeats),
                                      ("kin. 10 Hz", "kinematic", 0.1, args.repeats),
-                                     ("dynamic", "dynamic", None, 1)):
+                                     ("dynamic", "dynamic", None, args.repeats)):
         walls, log_s, res = _timed(scenario, mode, dt, repeats)
         rows.append((label, walls, log_s, res))
     specs = vehicle_specs(rows[2][3].vehicles)
     model = build_scene(specs).model  # the same five-vehicle model, bare
-    data = mujoco.MjData(model)
-    data.ctrl[:] = 10.0
     steps = int(round(args.duration / model.opt.timestep))
-    t0 = time.perf_counter()
-    mujoco.mj_step(model, data, steps)
-    bare = time.perf_counter() - t0
+    bare = min(_bare_seconds(model, steps) for _ in range(args.repeats))
     sim = args.duration
     print(f"cmfc_filters, {sim:.0f} s simulated, {len(specs)} vehicles, "
-          f"{steps} physics steps of {model.opt.timestep} s; kinematic rows: best of {args.repeats} "
-          f"(median in brackets)")
+          f"{steps} physics steps of {model.opt.timestep} s; every row and bare mj_step: best of "
+          f"{args.repeats} (median in brackets)")
     print(f"{'mode':>10} {'wall [s]':>16} {'RTF':>6} {'+ Rerun log [s]':>16} {'RTF':>6}")
     for label, walls, log_s, _ in rows:
         best, med = walls[0], walls[len(walls) // 2]

@@ -141,7 +141,7 @@ class MujocoAdapter:
         if self.predictor is not None:
             self.predictor.record(u_ref, r_ref)
         f = self._thrust
-        saturated = np.any(np.abs(thrust) >= self._f_max - 1e-9, axis=1)
+        saturated = np.abs(thrust).max(axis=1) >= self._f_max - 1e-9
         tau_u, tau_r = common_differential(f[:, 0], f[:, 1], self._arm)
         power = np.abs(tau_u * nu_r[:, 0]) + np.abs(tau_r * nu_r[:, 2])
         current = p.current.sample(t)[0][:2]

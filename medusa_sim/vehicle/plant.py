@@ -25,6 +25,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from controllers._lists import all_finite
 from medusa_sim.errors import ConfigError, DivergenceError
 from medusa_sim.rows import row_index
 from medusa_sim.vehicle import frames
@@ -96,6 +97,8 @@ class MujocoPlant:
         data: the MjData.
         current: the current field.
         dt: physics step [s].
+        min_delay_s: the shortest thruster delay [s]: a command acts no earlier than this after
+            it is given.
         compiled: advance in compiled code where it can (False: always in Python, the readable
             form the tests hold the compiled one to).
         threaded: run a period begun with :meth:`start` on the plant's own thread (False: in
@@ -150,6 +153,7 @@ class MujocoPlant:
         for k, tp in enumerate(self._thr):
             groups.setdefault(tp.delay_s, []).append(k)
         self._delay_groups = [(DelayLine(d, 2 * len(ix)), row_index(ix)) for d, ix in groups.items()]
+        self.min_delay_s = min(groups)
         self._gps_adr, self._dvl_adr, self._gyro_adr = (self._sensor_rows(s) for s in SENSORS)
         # the compiled advance's plan and inputs (native_step), and its thread once one is asked for
         self._pieces = np.zeros((MAX_PIECES, PIECE_COLUMNS))
@@ -240,10 +244,6 @@ class MujocoPlant:
         """A period begun by :meth:`start` has not been waited for."""
         return self._flight is not None
 
-    @property
-    def min_delay_s(self) -> float:
-        """The shortest thruster delay [s]: a command acts no earlier than this after it is given."""
-        return min(line.delay_s for line, _ in self._delay_groups)
 
     @property
     def t_s(self) -> float:
@@ -349,9 +349,8 @@ class MujocoPlant:
         arr = np.asarray(value, dtype=float)
         if arr.shape != (self._n, 2):
             raise ConfigError(f"thruster command: expected shape ({self._n}, 2), got {arr.shape}")
-        bad = ~np.isfinite(arr)
-        if bad.any():
-            k, j = np.argwhere(bad)[0]
+        if not all_finite(arr):
+            k, j = np.argwhere(~np.isfinite(arr))[0]
             raise ConfigError(
                 f"thrust_{THRUSTERS[j]}_{unit} of vehicle {self.names[k]!r} at t = {self.t_s:.3f} s "
                 f"is {arr[k, j]}: commands must be finite")
