@@ -25,7 +25,6 @@ import ctypes
 import os
 import threading
 import weakref
-from contextlib import ExitStack
 
 import mujoco
 import numpy as np
@@ -33,7 +32,8 @@ from llvmlite import ir
 from numba import carray, njit, types
 from numba.extending import intrinsic
 
-from medusa_sim.vehicle.passive import double_offset, float64_pointer, installed
+from medusa_sim.vehicle import passive
+from medusa_sim.vehicle.passive import double_offset, float64_pointer
 
 #: Columns of the plan's rows: t_start [s], t_end [s], steps (whole steps; 0: one cut step),
 #: timestep [s] of a cut step.
@@ -286,7 +286,7 @@ class PhysicsThread:
     The caller fills the plan's buffers (the plant's own, shared with the thread), calls
     :meth:`start`, must not touch the plant's model or data until :meth:`wait` returns, and calls
     :meth:`close` (or lets the object be collected) when done. While a period runs, the thread
-    holds the passive callback installed (:func:`medusa_sim.vehicle.passive.installed`).
+    holds the passive callback installed (:func:`medusa_sim.vehicle.passive.acquire`).
     """
 
     def __init__(self, operands: tuple, keep: tuple = ()) -> None:
@@ -304,7 +304,7 @@ class PhysicsThread:
         if _sem_init(self._go, 0, 0) != 0 or _sem_init(self._done, 0, 0) != 0:
             raise OSError(ctypes.get_errno(), "sem_init failed")
         self.header = np.zeros(3, dtype=np.int64)
-        self._held: list[ExitStack] = []  # the callback, held while a period runs
+        self._held: list[bool] = []  # [True] while a period runs (and holds the callback installed)
         self._pid = os.getpid()
         self._thread = threading.Thread(target=_serve, name="medusa-physics", daemon=True,
                                         args=(SEM_FUNCTIONS, self._go, self._done, self.header, *operands))
@@ -321,9 +321,8 @@ class PhysicsThread:
         """Run the first n_pieces of the plan, in the background."""
         if self._held:
             raise RuntimeError("physics thread: a period is already running")
-        held = ExitStack()
-        held.enter_context(installed())
-        self._held.append(held)
+        passive.acquire()
+        self._held.append(True)
         self.header[COMMAND], self.header[N_PIECES] = RUN, n_pieces
         _sem_post(self._go)
 
@@ -340,18 +339,19 @@ class PhysicsThread:
         self._finalizer()
 
 
-def _finish(done: int, held: list[ExitStack]) -> bool:
+def _finish(done: int, held: list[bool]) -> bool:
     """Wait for the running period, if any, and release the callback it held (True: one ran)."""
     if not held:
         return False
     if not _spin(SEM_FUNCTIONS, done, SPIN_TRIES):
         while _sem_wait(done) != 0:  # a signal: its Python handler runs here, then wait again
             pass
-    held.pop().close()
+    held.pop()
+    passive.release()
     return True
 
 
-def _stop(thread: threading.Thread, done: int, go: int, header: np.ndarray, held: list[ExitStack],
+def _stop(thread: threading.Thread, done: int, go: int, header: np.ndarray, held: list[bool],
           owned: tuple) -> None:
     """End the thread and free its semaphores (``owned``: their memory and what the thread
     steps, alive until then)."""

@@ -247,24 +247,35 @@ def _free_row(slot: int, data_address: int) -> None:
 _USERS = [0, None]  # plants stepping now (all threads), and the callback that was there before
 
 
-@contextmanager
-def installed() -> Iterator[None]:
-    """MuJoCo's passive callback set to the compiled one for the duration, then restored.
-
-    Reference-counted over threads: the first plant to start stepping saves the callback that
-    was there and installs this one; the last to finish puts the saved one back.
-    """
+def acquire() -> None:
+    """Install the compiled callback for one more user (the first saves what was there)."""
     pointer = callback_pointer()
     with _LOCK:
         if _USERS[0] == 0:
             _USERS[1] = mujoco.get_mjcb_passive()
             mujoco.set_mjcb_passive(pointer)
         _USERS[0] += 1
+
+
+def release() -> None:
+    """One user fewer; the last puts back the callback that was there before."""
+    with _LOCK:
+        _USERS[0] -= 1
+        if _USERS[0] == 0:
+            mujoco.set_mjcb_passive(_USERS[1])
+            _USERS[1] = None
+
+
+@contextmanager
+def installed() -> Iterator[None]:
+    """MuJoCo's passive callback set to the compiled one for the duration, then restored.
+
+    Reference-counted over threads (:func:`acquire`, :func:`release`): the first plant to start
+    stepping saves the callback that was there and installs this one; the last to finish puts the
+    saved one back.
+    """
+    acquire()
     try:
         yield
     finally:
-        with _LOCK:
-            _USERS[0] -= 1
-            if _USERS[0] == 0:
-                mujoco.set_mjcb_passive(_USERS[1])
-                _USERS[1] = None
+        release()
