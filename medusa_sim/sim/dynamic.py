@@ -4,6 +4,12 @@ Every vehicle is a MEDUSA in one MuJoCo scene (AUVs submerged, ASVs at the surfa
 control period the commands go through the inner loops (surge and yaw rate, or surge and heading,
 per the vehicle's :class:`controllers.interface.Steering`), the resulting thrusts are held over
 the physics steps, and the vehicles' sensors are read from MuJoCo's ``sensordata``.
+
+When the thrusters' delay is at least the control period (MEDUSA: 0.345 s against 0.1 s), the
+physics of [t, t + dt) cannot depend on step t's commands: :meth:`MujocoAdapter.measure` starts
+it on the plant's thread once the sensors are read, and :meth:`MujocoAdapter.advance` waits for
+it after the inner loops have pushed the commands (:meth:`MujocoPlant.start`). Same bits as
+stepping in turn.
 """
 
 from __future__ import annotations

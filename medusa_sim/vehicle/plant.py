@@ -6,12 +6,16 @@ compiled passive callback of :mod:`medusa_sim.vehicle.passive` evaluates at ever
 force's readable numpy form is :func:`medusa_sim.vehicle.hydro.applied_force_ned`; the tests hold
 the compiled one to it.
 
-:meth:`MujocoPlant.advance` runs the physics steps of a control period in as few
-``mj_step(model, data, nstep)`` calls as the inputs allow. What MuJoCo cannot see changes only at
-known times: the delayed thrust commands at their switch times, the current's slope at its
-breakpoints, the faults on their steps. Between those times whole steps run in one call; a step
-that a switch or a breakpoint falls inside is cut there into two shorter RK4 steps. Every input
-is therefore exact and the scheme keeps RK4's fourth order.
+:meth:`MujocoPlant.advance` plans the physics steps of a control period as pieces. What MuJoCo
+cannot see changes only at known times: the delayed thrust commands at their switch times, the
+current's slope at its breakpoints, the faults on their steps. Between those times whole steps run
+in one piece; a step that a switch or a breakpoint falls inside is cut there into two shorter RK4
+steps. Every input is therefore exact and the scheme keeps RK4's fourth order. The pieces run in
+one compiled call (:mod:`medusa_sim.vehicle.native_step`), or in Python for a plant with faults
+(and with ``compiled = False``: the readable form, and the reference of the compiled one).
+:meth:`MujocoPlant.start` and :meth:`MujocoPlant.wait` run a period on the plant's own thread
+while the caller goes on (the dynamic adapter computes the period's commands meanwhile: they act
+only after the thrusters' delay).
 """
 
 from __future__ import annotations
