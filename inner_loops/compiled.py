@@ -42,9 +42,10 @@ INPUT_NAMES = ("surge command", "heading measurement", "yaw-rate command", "head
 
 def _clip(x, lo, hi):
     """:func:`inner_loops.loops.clip` for one value: np.maximum then np.minimum, which keep their
-    first argument on a tie (so a -0.0 stays -0.0, as in the batch)."""
-    y = x if x >= lo else lo
-    return y if y <= hi else hi
+    first argument on a tie (so a -0.0 stays -0.0, as in the batch) and pass a NaN on (the
+    plant then refuses the thrust by name)."""
+    y = x if (x >= lo or math.isnan(x)) else lo
+    return y if (y <= hi or math.isnan(y)) else hi
 
 
 _clip_compiled = njit(cache=True)(_clip)
@@ -226,5 +227,6 @@ class CompiledInnerLoops:
             u, r, h, psi_m = inputs
             value = {0: u, 1: psi_m, 2: np.where(by_heading, 0.0, r), 3: np.where(by_heading, h, psi_m), 4: nu_r}[bad]
             check_finite(INPUT_NAMES[bad], value, t_s)
+            raise AssertionError(f"the kernel found {INPUT_NAMES[bad]} not finite, check_finite did not")
         self.last_refs = (self._refs[0].copy(), self._refs[1].copy())
         return self._thrust.copy()

@@ -137,4 +137,35 @@ def test_dynamic_run_is_the_same_on_the_thread_here_and_in_python(monkeypatch):
     here = run()
     monkeypatch.setattr(MujocoPlant, "compiled", False)
     python = run()
-    assert np.array_equal(threaded, here, equal_nan=True) and np.array_equal(threaded, python, equal_nan=True)
+    assert np.array_equal(threaded, here, equal_nan=True)
+    # the Python leg computes the body velocities with numpy's cos and sin, the compiled one with
+    # the C library's: equal on this machine (so equal bits), a last-bit difference elsewhere,
+    # which a 20 s closed loop keeps far below 1e-9
+    np.testing.assert_allclose(python, threaded, rtol=0, atol=1e-9)
+
+
+def test_a_run_stopped_by_its_controller_leaves_no_period_running(monkeypatch):
+    """A controller that raises in the middle of a dynamic run (its period's physics already on
+    the thread) stops the run with its own error, and the loop ends the plant's thread: MuJoCo's
+    passive callback is back to what it was (none) and no physics thread is left."""
+    import threading
+
+    import mujoco
+
+    from controllers.formation import FormationController
+    from medusa_sim.sim import scenarios
+    from medusa_sim.sim.scenario import simulate
+
+    original = FormationController.step
+
+    def failing(self, t, m):
+        if t >= 1.0:
+            raise ValueError("controller failed at 1 s")
+        return original(self, t, m)
+
+    monkeypatch.setattr(FormationController, "step", failing)
+    assert mujoco.get_mjcb_passive() is None
+    with pytest.raises(ValueError, match="controller failed at 1 s"):
+        simulate(scenarios.get("cpf_etc", duration_s=5.0), "dynamic")
+    assert mujoco.get_mjcb_passive() is None
+    assert not [t for t in threading.enumerate() if t.name == "medusa-physics"]

@@ -337,7 +337,8 @@ def test_a_started_period_refuses_what_would_change_it(one_vehicle):
 def test_one_core_per_run_steps_in_the_callers_thread(monkeypatch):
     """A campaign or sweep worker (one_core_per_run) starts no thread: start() advances at once
     in the caller's thread, with the same rules until wait() and the same bits."""
-    from medusa_sim.vehicle.plant import MujocoPlant, one_core_per_run
+    from medusa_sim.vehicle.plant import MujocoPlant
+    from medusa_sim.vehicle.workers import one_core_per_run
 
     want = _drive_fleet(_fleet_plant(CURRENTS["constant"]), overlapped=False, periods=50)
     monkeypatch.setattr(MujocoPlant, "threaded", True)  # restored after the test
@@ -387,3 +388,57 @@ def test_no_physics_thread_on_one_core():
     finally:
         os.sched_setaffinity(0, cores)
     assert plant._thread is None and np.array_equal(got, want) and threads_available()
+
+
+def test_an_interrupted_wait_leaves_the_period_to_be_waited_for():
+    """Ctrl-C (SIGINT) 0.05 s into the caller's wait for a long period on the thread (10 000
+    steps: 0.1 s at least on any machine) raises KeyboardInterrupt there and leaves the period
+    running and counted: the plant still refuses reads, the next wait takes the end (the state is
+    the whole period's, as without the signal), the user's callback is back, and the thread ends
+    on close."""
+    import signal
+    import threading
+
+    def users_callback(model, data):
+        pass
+
+    want = _fleet_plant(CURRENTS["constant"])
+    want.advance(10_000)
+    plant = _fleet_plant(CURRENTS["constant"])
+    mujoco.set_mjcb_passive(users_callback)
+    timer = threading.Timer(0.05, signal.raise_signal, args=(signal.SIGINT,))
+    try:
+        plant.start(10_000)
+        timer.start()
+        with pytest.raises(KeyboardInterrupt):
+            plant.wait()
+        assert plant.in_flight
+        with pytest.raises(RuntimeError, match="still running"):
+            _ = plant.pose_ned
+        plant.wait()
+        assert np.array_equal(plant.data.qpos, want.data.qpos) and plant.t_s == want.t_s
+        assert mujoco.get_mjcb_passive() is users_callback
+        thread = plant._thread._thread
+        plant.close()
+        assert not thread.is_alive()
+    finally:
+        timer.cancel()
+        mujoco.set_mjcb_passive(None)
+
+
+def test_a_period_that_start_advances_at_once_keeps_its_own_sample():
+    """A period too long to compile in one plan (more than MAX_PIECES pieces) is advanced by
+    start() at once, in Python, even on a plant that has a thread: the values read after wait()
+    are that period's, not the last threaded period's."""
+    plant = _fleet_plant(CURRENTS["constant"])
+    plant.command_thrust(np.full((5, 2), 20.0))
+    plant.start(10)
+    plant.wait()  # a threaded period: its sample is filled
+    for k in range(70):  # 70 command switches inside the next period: 141 pieces
+        plant.command_thrust(np.full((5, 2), 5.0 + k % 7), at_s=plant.t_s + 0.01 * k + 0.005)
+    plant.start(100)
+    plant.wait()
+    got = plant.nu_body, plant.thrust_n
+    plant._forward()  # the Python properties of the same state
+    want = plant.nu_body, plant.thrust_n
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])

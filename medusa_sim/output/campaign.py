@@ -198,8 +198,8 @@ def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None]) -> 
 
 def run_point_on_one_core(task: tuple) -> dict[str, Any]:
     """:func:`run_point` in a worker that has one core (a Ray task's ``num_cpus=1``): the plant
-    steps in the run's own thread (:func:`medusa_sim.vehicle.plant.one_core_per_run`)."""
-    from medusa_sim.vehicle.plant import one_core_per_run
+    steps in the run's own thread (:func:`medusa_sim.vehicle.workers.one_core_per_run`)."""
+    from medusa_sim.vehicle.workers import one_core_per_run
 
     one_core_per_run()
     return run_point(task)
@@ -345,7 +345,7 @@ def _local(tasks: list[tuple], jobs: int, lost: list[int]) -> Iterator[dict[str,
         return
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    from medusa_sim.vehicle.plant import one_core_per_run
+    from medusa_sim.vehicle.workers import one_core_per_run
 
     pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), initializer=one_core_per_run)
     try:

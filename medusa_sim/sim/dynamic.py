@@ -164,3 +164,7 @@ class MujocoAdapter:
     def finish(self, series: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The hulls report everything per step."""
         return series
+
+    def close(self) -> None:
+        """End the plant's physics thread (waiting for a period left running on it)."""
+        self.plant.close()

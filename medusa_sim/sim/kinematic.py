@@ -232,6 +232,9 @@ class KinematicAdapter:
         return {**series, "nu_r_body": nu_r, "nu_body": nu, "thrust_n": np.full((k, n, 2), math.nan),
                 "saturated": np.zeros((k, n), dtype=bool), "power_w": np.full((k, n), math.nan)}
 
+    def close(self) -> None:
+        """Nothing to release: the unicycle holds no thread."""
+
 
 def motor_outages(vehicles: tuple[VehicleInfo, ...], faults: tuple[ThrusterFault, ...],
                   dt_s: float) -> list[tuple[int, int, int]]:

@@ -13,6 +13,7 @@ the Rerun log, the video and validate all read it, whichever plant and controlle
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -96,6 +97,10 @@ class Plant(Protocol):
 
     def finish(self, series: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The run's (K, ...) series with every :class:`PlantStep` field the plant left None."""
+
+    def close(self) -> None:
+        """Release what stepping held (the MuJoCo plant's physics thread and a period left running
+        on it when the run stopped early); the loop calls it when the run ends, however it ends."""
 
 
 @dataclass(frozen=True)
@@ -244,21 +249,27 @@ def run_loop(plant: Plant, controller: Controller, n_steps: int, progress=None) 
     budget = _Budget(n_steps, dt)
     plant_rec, ctl_rec = _Recorder(n_steps, budget), _Recorder(n_steps, budget)
     cmd_rec = _Recorder(n_steps, budget, COMMAND_SERIES)
-    first = plant.measure(0)
-    controller.reset(vehicles, dt, first)
-    m = first
-    for k in range(n_steps):
-        t = k * dt
-        if k > 0:
-            m = plant.measure(k)
-        cmd = controller.step(t, m)
-        cmd.check(vehicles, t, steered_by_heading)
-        cmd_rec.write(k, cmd)
-        telemetry = getattr(controller, "telemetry", None)
-        if telemetry is not None:
-            ctl_rec.write(k, telemetry)
-        plant_rec.write(k, plant.advance(cmd))
-        if progress is not None:
-            progress.update(t + dt)
+    try:
+        first = plant.measure(0)
+        controller.reset(vehicles, dt, first)
+        m = first
+        for k in range(n_steps):
+            t = k * dt
+            if k > 0:
+                m = plant.measure(k)
+            cmd = controller.step(t, m)
+            cmd.check(vehicles, t, steered_by_heading)
+            cmd_rec.write(k, cmd)
+            telemetry = getattr(controller, "telemetry", None)
+            if telemetry is not None:
+                ctl_rec.write(k, telemetry)
+            plant_rec.write(k, plant.advance(cmd))
+            if progress is not None:
+                progress.update(t + dt)
+    except BaseException:
+        with contextlib.suppress(Exception):  # the run's own error is the one to report
+            plant.close()
+        raise
+    plant.close()
     wall = time.perf_counter() - wall
     return plant.finish({**plant_rec.series, **cmd_rec.series}), ctl_rec.series, wall

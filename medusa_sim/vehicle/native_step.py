@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import signal
 import threading
 import weakref
 
@@ -56,18 +57,20 @@ SAMPLE_COLUMNS = 17
 FINITE = -1
 
 
-def _library() -> ctypes.CDLL:
-    """MuJoCo's shared library, the one the bindings load (next to them in the package)."""
+def _library() -> ctypes.CDLL | None:
+    """MuJoCo's shared library, the one the bindings load (next to them in the package), or None."""
     folder = os.path.dirname(mujoco.__file__)
-    names = sorted(f for f in os.listdir(folder) if f.startswith("libmujoco") and (".so" in f or f.endswith(".dylib")))
-    if not names:
-        raise ImportError(f"mujoco {mujoco.__version__}: no libmujoco in {folder}")
-    return ctypes.CDLL(os.path.join(folder, names[0]))
+    names = sorted(f for f in os.listdir(folder)
+                   if f.startswith(("libmujoco", "mujoco")) and (".so" in f or f.endswith((".dylib", ".dll"))))
+    try:
+        return ctypes.CDLL(os.path.join(folder, names[0])) if names else None
+    except OSError:
+        return None
 
 
-def _address_of_function(library: ctypes.CDLL, name: str) -> int:
+def _address_of_function(library: ctypes.CDLL | None, name: str) -> int:
     """A C function's address (0 if the library has none by that name)."""
-    function = getattr(library, name, None)
+    function = None if library is None else getattr(library, name, None)
     return 0 if function is None else ctypes.cast(function, ctypes.c_void_p).value
 
 
@@ -108,6 +111,11 @@ _MUJOCO = _library()
 #: void mj_step(const mjModel*, mjData*) and mj_forward (the same signature).
 MJ_STEP = _address_of_function(_MUJOCO, "mj_step")
 MJ_FORWARD = _address_of_function(_MUJOCO, "mj_forward")
+
+
+def compiled_available() -> bool:
+    """MuJoCo's library and its mj_step and mj_forward were found (else plants step in Python)."""
+    return MJ_STEP != 0 and MJ_FORWARD != 0
 
 
 @njit(cache=True)
@@ -202,8 +210,11 @@ def addresses_of(model: mujoco.MjModel, data: mujoco.MjData, current: np.ndarray
 _LIBC = ctypes.CDLL(None, use_errno=True)
 #: Bytes kept for a sem_t (glibc: 32 on 64-bit machines).
 SEM_BYTES = 64
-# Header of a thread's job: what to do, the pieces to run, and the kernel's result.
-COMMAND, N_PIECES, RESULT = range(3)
+# Header of a thread's job: what to do, the pieces to run, the kernel's result, and two counters
+# that only compiled code changes (so a signal handled between two Python lines cannot split a
+# post from its count): periods posted to the thread, periods whose end the caller has taken.
+COMMAND, N_PIECES, RESULT, POSTED, TAKEN = range(5)
+HEADER = 5
 RUN, EXIT = 0, 1
 
 
@@ -228,17 +239,16 @@ SPIN_TRIES = 400_000
 
 _sem_init = _libc_function("sem_init", [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint])
 _sem_destroy = _libc_function("sem_destroy", [ctypes.c_void_p])
-_sem_wait = _libc_function("sem_wait", [ctypes.c_void_p])
-_sem_post = _libc_function("sem_post", [ctypes.c_void_p])
 
 
 def threads_available() -> bool:
-    """Whether a physics thread can help here: the system has unnamed POSIX semaphores (tried
-    once on a scratch one) and this process may run on two cores at least (a thread that shares
-    the caller's only core makes each period wait for a time slice: 2 ms instead of 0.3 ms,
-    measured with both pinned to one core)."""
+    """Whether a physics thread can help here: MuJoCo's functions were found, the system has
+    unnamed POSIX semaphores (tried once on a scratch one), and this process may run on two
+    cores at least (a thread that shares the caller's only core makes each period wait for a
+    time slice: 2 ms instead of 0.3 ms, measured with both pinned to one core). A CPU quota
+    (a container's ``--cpus``) is not seen here."""
     if not _AVAILABLE:
-        ok = None not in (_sem_init, _sem_destroy, _sem_wait, _sem_post) and 0 not in SEM_FUNCTIONS
+        ok = compiled_available() and None not in (_sem_init, _sem_destroy) and 0 not in SEM_FUNCTIONS
         if ok:
             scratch = np.zeros(SEM_BYTES, dtype=np.uint8)
             ok = _sem_init(scratch.ctypes.data, 0, 0) == 0 and _sem_destroy(scratch.ctypes.data) == 0
@@ -256,12 +266,38 @@ _AVAILABLE: list[bool] = []
 
 
 @njit(nogil=True, cache=True)
-def _spin(semaphores, semaphore, tries):  # pragma: no cover (compiled)
-    """Take the semaphore if it is posted within ``tries`` tries (True), without sleeping."""
+def _take(semaphores, semaphore, tries):  # pragma: no cover (compiled)
+    """Take the semaphore: ``tries`` tries without sleeping, then one wait. False: a signal
+    interrupted the wait (nothing taken)."""
     for _ in range(tries):
         if _call_int(semaphores[TRY], semaphore, 0) == 0:
             return True
-    return False
+    return _call_int(semaphores[WAIT], semaphore, 0) == 0
+
+
+@njit(cache=True)
+def _post_period(semaphores, go, header, n_pieces):  # pragma: no cover (compiled)
+    """Hand the thread a period: its size, the count, the post (one call: no signal between)."""
+    header[COMMAND], header[N_PIECES] = RUN, n_pieces
+    header[POSTED] += 1
+    _call_int(semaphores[POST], go, 0)
+
+
+@njit(cache=True)
+def _post_exit(semaphores, go, header):  # pragma: no cover (compiled)
+    """Tell the thread to end."""
+    header[COMMAND] = EXIT
+    _call_int(semaphores[POST], go, 0)
+
+
+@njit(nogil=True, cache=True)
+def _take_end(semaphores, done, header, tries):  # pragma: no cover (compiled)
+    """Wait for the running period's end and count it taken. False: a signal interrupted the
+    wait, and the period still runs."""
+    if not _take(semaphores, done, tries):
+        return False
+    header[TAKEN] += 1
+    return True
 
 
 @njit(nogil=True, cache=True)
@@ -269,9 +305,8 @@ def _serve(semaphores, go, done, header, addresses, pieces, ctrl, current, senso
            sample):  # pragma: no cover (compiled)
     """The thread's whole life: wait for a job, run it, say it is done; until told to exit."""
     while True:
-        if not _spin(semaphores, go, SPIN_TRIES):
-            while _call_int(semaphores[WAIT], go, 0) != 0:  # interrupted by a signal: wait again
-                pass
+        while not _take(semaphores, go, SPIN_TRIES):  # interrupted by a signal: wait again
+            pass
         if header[COMMAND] == EXIT:
             _call_int(semaphores[POST], done, 0)
             return
@@ -280,13 +315,22 @@ def _serve(semaphores, go, done, header, addresses, pieces, ctrl, current, senso
         _call_int(semaphores[POST], done, 0)
 
 
+def _serve_without_signals(*args) -> None:
+    """The thread's body: SIGINT and SIGTERM are left to the main thread (where Python handles
+    them, and where the command line holds them off while it writes outputs)."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    _serve(*args)
+
+
 class PhysicsThread:
     """A thread that runs one plant's periods (:func:`run_pieces`) while the caller goes on.
 
     The caller fills the plan's buffers (the plant's own, shared with the thread), calls
     :meth:`start`, must not touch the plant's model or data until :meth:`wait` returns, and calls
     :meth:`close` (or lets the object be collected) when done. While a period runs, the thread
-    holds the passive callback installed (:func:`medusa_sim.vehicle.passive.acquire`).
+    holds the passive callback installed (:func:`medusa_sim.vehicle.passive.acquire`). A signal
+    (Ctrl-C) during :meth:`wait` leaves the period running and counted: the next wait, or the
+    close, takes its end.
     """
 
     def __init__(self, operands: tuple, keep: tuple = ()) -> None:
@@ -303,10 +347,11 @@ class PhysicsThread:
         self._done = self._go + SEM_BYTES
         if _sem_init(self._go, 0, 0) != 0 or _sem_init(self._done, 0, 0) != 0:
             raise OSError(ctypes.get_errno(), "sem_init failed")
-        self.header = np.zeros(3, dtype=np.int64)
-        self._held: list[bool] = []  # [True] while a period runs (and holds the callback installed)
+        self.header = np.zeros(HEADER, dtype=np.int64)
+        self.header[RESULT] = FINITE
+        self._held: list[bool] = []  # [True] while this object holds the passive callback
         self._pid = os.getpid()
-        self._thread = threading.Thread(target=_serve, name="medusa-physics", daemon=True,
+        self._thread = threading.Thread(target=_serve_without_signals, name="medusa-physics", daemon=True,
                                         args=(SEM_FUNCTIONS, self._go, self._done, self.header, *operands))
         self._thread.start()
         self._finalizer = weakref.finalize(self, _stop, self._thread, self._done, self._go, self.header,
@@ -317,51 +362,52 @@ class PhysicsThread:
         """The thread runs in this process (a forked child has the object but not the thread)."""
         return self._pid == os.getpid() and self._thread.is_alive()
 
+    @property
+    def running(self) -> bool:
+        """A period was handed to the thread and its end not yet taken."""
+        return bool(self.header[POSTED] > self.header[TAKEN])
+
     def start(self, n_pieces: int) -> None:
         """Run the first n_pieces of the plan, in the background."""
-        if self._held:
+        if self.running:
             raise RuntimeError("physics thread: a period is already running")
-        passive.acquire()
-        self._held.append(True)
-        self.header[COMMAND], self.header[N_PIECES] = RUN, n_pieces
-        _sem_post(self._go)
+        if not self._held:
+            passive.acquire()
+            self._held.append(True)
+        _post_period(SEM_FUNCTIONS, self._go, self.header, n_pieces)
 
     def wait(self) -> int:
         """Wait for the period to end (a no-op if none runs).
 
         Returns:
-            The kernel's result (FINITE, or the row where the velocity stopped being finite).
+            The last period's result (FINITE, or the row where the velocity stopped being finite).
         """
-        return int(self.header[RESULT]) if _finish(self._done, self._held) else FINITE
+        _finish(self._done, self.header, self._held)
+        return int(self.header[RESULT])
 
     def close(self) -> None:
         """Finish the running period, if any, and end the thread."""
         self._finalizer()
 
 
-def _finish(done: int, held: list[bool]) -> bool:
-    """Wait for the running period, if any, and release the callback it held (True: one ran)."""
-    if not held:
-        return False
-    if not _spin(SEM_FUNCTIONS, done, SPIN_TRIES):
-        while _sem_wait(done) != 0:  # a signal: its Python handler runs here, then wait again
-            pass
-    held.pop()
-    passive.release()
-    return True
+def _finish(done: int, header: np.ndarray, held: list[bool]) -> None:
+    """Take the running period's end, if one runs, and release the callback."""
+    while header[POSTED] > header[TAKEN]:
+        _take_end(SEM_FUNCTIONS, done, header, SPIN_TRIES)  # interrupted: the signal's handler runs here
+    if held:
+        held.pop()
+        passive.release()
 
 
 def _stop(thread: threading.Thread, done: int, go: int, header: np.ndarray, held: list[bool],
           owned: tuple) -> None:
-    """End the thread and free its semaphores (``owned``: their memory and what the thread
-    steps, alive until then)."""
-    _finish(done, held)
+    """End the thread and free its semaphores (``owned``, their memory and what the thread
+    steps, is kept alive by this call's arguments until then)."""
+    _finish(done, header, held)
     if thread.is_alive():
-        header[COMMAND] = EXIT
-        _sem_post(go)
-        while _sem_wait(done) != 0:
+        _post_exit(SEM_FUNCTIONS, go, header)
+        while not _take(SEM_FUNCTIONS, done, 0):
             pass
         thread.join()
     _sem_destroy(go)
     _sem_destroy(done)
-    del owned

@@ -188,7 +188,8 @@ def _words_before(struct_address: int, pointer_value: int, chunk_words: int = 64
         if hit.size:
             return np.concatenate([words, more[:hit[0]]])
         words = np.concatenate([words, more])
-    raise ConfigError(f"mujoco {mujoco.__version__}: mjData layout not recognised for the passive callback")
+    raise ConfigError(f"mujoco {mujoco.__version__}: struct layout not recognised (no array pointer in its "
+                      "first 512 KB) for compiled stepping")
 
 
 class Registration:

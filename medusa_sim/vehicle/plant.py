@@ -78,12 +78,6 @@ MAX_PIECES = 64
 STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
-def one_core_per_run() -> None:
-    """Make this process's plants step in the caller's thread (a worker process of a pool that
-    runs one run per core: the plant's thread would take a second core from the next worker)."""
-    MujocoPlant.threaded = False
-
-
 class SensorData(NamedTuple):
     """What the MJCF sensors read, in NED (see :meth:`MujocoPlant.read_sensors`)."""
 
@@ -108,7 +102,7 @@ class MujocoPlant:
         threaded: run a period begun with :meth:`start` on the plant's own thread (False: in
             the caller's, at once). Its thread keeps a core busy while a run goes on, so worker
             processes that share the machine's cores with other runs (campaigns, sweeps) turn
-            it off with :func:`one_core_per_run`.
+            it off with :func:`medusa_sim.vehicle.workers.one_core_per_run`.
     """
 
     compiled: bool = True
@@ -165,12 +159,13 @@ class MujocoPlant:
         self._piece_current = np.zeros((MAX_PIECES, CURRENT_FIELDS))
         self._addresses = addresses_of(self.model, self.data, self._registration.current)
         self._sample = np.zeros((n, SAMPLE_COLUMNS))  # the end state, as the kernel evaluates it
-        self._sensor_rows = np.hstack([self._gps_adr, self._dvl_adr, self._gyro_adr])
+        self._sensordata_rows = np.hstack([self._gps_adr, self._dvl_adr, self._gyro_adr])
         self._current_end = np.zeros(2)  # the current at the advance's end time, for its nu_r_body
         self._thread: PhysicsThread | None = None
         self._forwarded = False  # mj_forward has evaluated the state as it is now (sensordata current)
         self._sampled = False  # and a compiled advance has filled _sample from it
-        self._flight: tuple[float, float] | None = None  # the period running on the thread: [t0, t1) [s]
+        # the period begun by start(): (t0 [s], t1 [s], whether it runs on the thread)
+        self._flight: tuple[float, float, bool] | None = None
         self.reset()
 
     def _sensor_rows(self, sensor: str) -> np.ndarray:
@@ -252,6 +247,7 @@ class MujocoPlant:
     @property
     def t_s(self) -> float:
         """Simulation time [s]."""
+        self._refuse_in_flight("t_s")
         return float(self.data.time)
 
     @property
@@ -356,12 +352,16 @@ class MujocoPlant:
         if not all_finite(arr):
             k, j = np.argwhere(~np.isfinite(arr))[0]
             raise ConfigError(
-                f"thrust_{THRUSTERS[j]}_{unit} of vehicle {self.names[k]!r} at t = {self.t_s:.3f} s "
+                f"thrust_{THRUSTERS[j]}_{unit} of vehicle {self.names[k]!r} at t = {self._now():.3f} s "
                 f"is {arr[k, j]}: commands must be finite")
         return arr
 
+    def _now(self) -> float:
+        """The plant's time, or the start of the period running on the thread."""
+        return float(self.data.time) if self._flight is None else self._flight[0]
+
     def _push(self, cmd: np.ndarray, at_s: float | None) -> None:
-        now = self.t_s if self._flight is None else self._flight[0]
+        now = self._now()
         t = now if at_s is None else float(at_s)
         if not t >= now:
             raise ConfigError(f"thruster command at t = {t} s is before the plant time {now} s")
@@ -395,12 +395,11 @@ class MujocoPlant:
             DivergenceError: a state became non-finite (naming the vehicle and the step's time).
         """
         self._refuse_in_flight("advance")
-        self._advance_here(n_steps)
+        self._advance_here(round(self.data.time / self.dt), self._plan(n_steps))
 
-    def _advance_here(self, n_steps: int) -> None:
+    def _advance_here(self, k0: int, plan: list[tuple[float, float]]) -> None:
+        """Run the plan in this thread: compiled, or in Python (faults, ``compiled`` off)."""
         self._forwarded = self._sampled = False
-        k0 = round(self.data.time / self.dt)
-        plan = self._plan(n_steps)
         if not self._compilable(plan):
             with installed():
                 for start, length in plan:
@@ -410,7 +409,7 @@ class MujocoPlant:
         self._write_plan(k0, plan)
         with installed():
             result = run_pieces(self._addresses, self._pieces, self._piece_ctrl, self._piece_current, len(plan),
-                                self._sensor_rows, self._current_end, self._sample)
+                                self._sensordata_rows, self._current_end, self._sample)
         self._finish_plan(result)
 
     def start(self, n_steps: int) -> None:
@@ -430,18 +429,18 @@ class MujocoPlant:
         self._refuse_in_flight("start")
         k0 = round(self.data.time / self.dt)
         plan = self._plan(n_steps)
-        window = (self.t_s, self.t_s + n_steps * self.dt)
-        self._forwarded = self._sampled = False
+        t0 = self.t_s
         if not (self._compilable(plan) and self.threaded and threads_available()):
-            self._advance_here(n_steps)
-            self._flight = window
+            self._advance_here(k0, plan)
+            self._flight = (t0, t0 + n_steps * self.dt, False)
             return
         if self._thread is None or not self._thread.alive:
-            operands = (self._addresses, self._pieces, self._piece_ctrl, self._piece_current, self._sensor_rows,
+            operands = (self._addresses, self._pieces, self._piece_ctrl, self._piece_current, self._sensordata_rows,
                         self._current_end, self._sample)
             self._thread = PhysicsThread(operands, keep=(self.model, self.data, self._registration))
+        self._forwarded = self._sampled = False
         self._write_plan(k0, plan)
-        self._flight = window
+        self._flight = (t0, t0 + n_steps * self.dt, True)
         self._thread.start(len(plan))
 
     def wait(self) -> None:
@@ -452,16 +451,22 @@ class MujocoPlant:
         """
         if self._flight is None:
             return
+        if not self._flight[2]:  # start() advanced it at once
+            self._flight = None
+            return
+        result = self._thread.wait()  # a signal here leaves the period in flight, to be waited for again
         self._flight = None
-        if self._thread is not None:  # (a period advanced in start() has nothing to wait for)
-            self._finish_plan(self._thread.wait())
+        self._finish_plan(result)
 
     def close(self) -> None:
         """End the plant's thread, if it has one (also done when the plant is collected)."""
-        self.wait()
-        if self._thread is not None:
-            self._thread.close()
-            self._thread = None
+        try:
+            self.wait()
+        finally:
+            if self._thread is not None:
+                self._thread.close()
+                self._thread = None
+            self._flight = None
 
     def _refuse_in_flight(self, what: str) -> None:
         """The state is moving on the plant's thread: reading or changing it now would race."""
@@ -478,15 +483,12 @@ class MujocoPlant:
         t_end = (k0 + plan[-1][0] + plan[-1][1]) * dt if plan else self.t_s  # data.time after the advance
         self._current_end[:] = self.current.sample(t_end)[0][:2]
         for row, (start, length) in enumerate(plan):
-            t_start = (k0 + start) * dt
-            t_mid = t_start + 0.5 * length * dt
+            t_start, t_mid, t_end = self._piece_times(k0, start, length)
             whole = length == math.floor(length)
             piece = self._pieces[row]
-            piece[T_START], piece[T_END] = t_start, (k0 + start + length) * dt
+            piece[T_START], piece[T_END] = t_start, t_end
             piece[STEPS], piece[TIMESTEP] = (length, dt) if whole else (0.0, length * dt)
-            ctrl = self._piece_ctrl[row].reshape(self._n, 2)
-            for line, ix in self._delay_groups:
-                ctrl[ix] = line.output(t_mid).reshape(-1, 2)
+            self._delayed_commands(t_mid, self._piece_ctrl[row].reshape(self._n, 2))
             if self.current.is_constant:  # written once at reset
                 self._piece_current[row] = self._registration.current
             else:
@@ -534,12 +536,10 @@ class MujocoPlant:
         """One ``mj_step`` call: ``length`` whole steps, or one step of ``length`` times dt, from
         ``start`` steps after step k0, with the inputs held at the piece's values."""
         dt = self.dt
-        t_start = (k0 + start) * dt
-        t_mid = t_start + 0.5 * length * dt
+        t_start, t_mid, t_end = self._piece_times(k0, start, length)
         if self._fault_events:
             self._sync_faults(math.floor(k0 + start + SNAP_STEPS))
-        for line, ix in self._delay_groups:
-            self._ctrl[ix] = line.output(t_mid).reshape(-1, 2)
+        self._delayed_commands(t_mid, self._ctrl)
         if self._any_stuck:
             self._ctrl[self._stuck] = self._stuck_value[self._stuck]
         if not self.current.is_constant:  # a constant current's piece is written once (reset)
@@ -566,7 +566,17 @@ class MujocoPlant:
                     if not np.isfinite(self._vel).all():
                         break
             self._diverged(self._vel, "non-finite velocity after the physics step")
-        self.data.time = (k0 + start + length) * dt
+        self.data.time = t_end
+
+    def _piece_times(self, k0: int, start: float, length: float) -> tuple[float, float, float]:
+        """A piece's start, middle (where its inputs are read) and end times [s]."""
+        t_start = (k0 + start) * self.dt
+        return t_start, t_start + 0.5 * length * self.dt, (k0 + start + length) * self.dt
+
+    def _delayed_commands(self, t_s: float, out: np.ndarray) -> None:
+        """(N, 2) out: the thrust commands the delay lines deliver at t [N]."""
+        for line, ix in self._delay_groups:
+            out[ix] = line.output(t_s).reshape(-1, 2)
 
     def _write_current_piece(self, t_s: float) -> None:
         """The current's linear piece about t that the callback evaluates at each stage."""
