@@ -163,6 +163,10 @@ def run_pieces(addresses, pieces, ctrl, current, n_pieces, sensor_rows, current_
         FINITE (and mj_forward has evaluated the end state: sensordata and ``sample`` are
         current), or the row of the piece after whose step the velocity was not finite
         (data.time is then that step's end).
+
+    A MuJoCo error (``mju_error``) inside these calls cannot become the bindings'
+    ``mujoco.FatalError``: MuJoCo's default handler ends the process. The plant's model raises
+    none in stepping (no contacts, no solver limits); a non-finite state is caught above instead.
     """
     time = carray(float64_pointer(addresses[TIME]), (1,))
     timestep = carray(float64_pointer(addresses[OPT_TIMESTEP]), (1,))
