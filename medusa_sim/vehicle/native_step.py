@@ -165,8 +165,9 @@ def run_pieces(addresses, pieces, ctrl, current, n_pieces, sensor_rows, current_
         (data.time is then that step's end).
 
     A MuJoCo error (``mju_error``) inside these calls cannot become the bindings'
-    ``mujoco.FatalError``: MuJoCo's default handler ends the process. The plant's model raises
-    none in stepping (no contacts, no solver limits); a non-finite state is caught above instead.
+    ``mujoco.FatalError``: the exception their handler throws cannot cross the compiled frames,
+    and the process ends. The plant's model raises none in stepping (no contacts, no solver
+    limits); a non-finite state is caught above instead.
     """
     time = carray(float64_pointer(addresses[TIME]), (1,))
     timestep = carray(float64_pointer(addresses[OPT_TIMESTEP]), (1,))
