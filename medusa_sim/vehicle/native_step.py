@@ -230,16 +230,18 @@ def _libc_function(name: str, argtypes: list, restype=ctypes.c_int):
     return function
 
 
-#: sem_wait, sem_post and sem_trywait for compiled code, called through ``_call_int`` (second
-#: argument unused).
-SEM_FUNCTIONS = np.array([_address_of_function(_LIBC, name) for name in ("sem_wait", "sem_post", "sem_trywait")],
-                         dtype=np.int64)
-WAIT, POST, TRY = range(3)
-#: How many times a waiting side tries the semaphore before it sleeps (about 2 ms here):
-#: a control period's Python takes some 0.3-0.5 ms, and a core that went to sleep takes some
-#: 0.1 ms to wake on a virtual machine (measured: a start-and-wait round trip cost 0.2 ms a
-#: period more than stepping in place), so both sides stay awake between periods.
-SPIN_TRIES = 400_000
+#: sem_wait, sem_post, sem_trywait and sched_yield for compiled code, called through
+#: ``_call_int`` (arguments a function does not take are ignored).
+SEM_FUNCTIONS = np.array([_address_of_function(_LIBC, name)
+                          for name in ("sem_wait", "sem_post", "sem_trywait", "sched_yield")], dtype=np.int64)
+WAIT, POST, TRY, YIELD = range(4)
+#: How many times a waiting side tries the semaphore, yielding the core between tries, before it
+#: sleeps (about 2 ms here): a control period's Python takes some 0.3-0.5 ms, and a core that went
+#: to sleep takes some 0.1 ms to wake on a virtual machine (measured: a start-and-wait round trip
+#: cost 0.2 ms a period more than stepping in place), so both sides stay awake between periods.
+#: Yielding, not a bare loop of tries: with a bare loop the 300 s run took 1.98-2.22 s, yielding
+#: 1.48-1.95 s (three of each, taking turns), the spinning side slowing the other's physics.
+SPIN_TRIES = 1_500
 
 
 _sem_init = _libc_function("sem_init", [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint])
@@ -272,11 +274,12 @@ _AVAILABLE: list[bool] = []
 
 @njit(nogil=True, cache=True)
 def _take(semaphores, semaphore, tries):  # pragma: no cover (compiled)
-    """Take the semaphore: ``tries`` tries without sleeping, then one wait. False: a signal
-    interrupted the wait (nothing taken)."""
+    """Take the semaphore: ``tries`` tries without sleeping (the core yielded between them), then
+    one wait. False: a signal interrupted the wait (nothing taken)."""
     for _ in range(tries):
         if _call_int(semaphores[TRY], semaphore, 0) == 0:
             return True
+        _call_int(semaphores[YIELD], 0, 0)
     return _call_int(semaphores[WAIT], semaphore, 0) == 0
 
 
