@@ -85,6 +85,15 @@ def _limit(r_ref, u, p):  # pragma: no cover (compiled)
 
 
 @njit(cache=True)
+def _rate_limited(target, value, max_rate, dt):  # pragma: no cover (compiled)
+    """RateLimiter.step for one row: (output, its rate); no limit (NaN): the target, rate 0."""
+    if math.isnan(max_rate):
+        return target, 0.0
+    change = _clip_compiled(target - value, -max_rate * dt, max_rate * dt)
+    return value + change, change / dt
+
+
+@njit(cache=True)
 def _integrate(integral, ki, error, commanded, achieved, dt):  # pragma: no cover (compiled)
     """PIState.integrate for one row (the integrator holds while saturated the error's way)."""
     shortfall = commanded - achieved
@@ -123,20 +132,9 @@ def _surge_steered(u_ref, r_ref, psi_ref, psi, nu_r, by_heading, p, state, histo
         if counters[STARTED] == 0:
             state[U_LIMITER, j] = u
             state[R_LIMITER, j] = r
-        if math.isnan(p[U_RATE]):
-            u_c, u_c_dot = u_cmd, 0.0
-        else:
-            change = _clip_compiled(u_cmd - state[U_LIMITER, j], -p[U_RATE] * dt, p[U_RATE] * dt)
-            u_c = state[U_LIMITER, j] + change
-            u_c_dot = change / dt
-            state[U_LIMITER, j] = u_c
-        if math.isnan(p[R_RATE]):
-            r_c, r_c_dot = r_cmd, 0.0
-        else:
-            change = _clip_compiled(r_cmd - state[R_LIMITER, j], -p[R_RATE] * dt, p[R_RATE] * dt)
-            r_c = state[R_LIMITER, j] + change
-            r_c_dot = change / dt
-            state[R_LIMITER, j] = r_c
+        u_c, u_c_dot = _rate_limited(u_cmd, state[U_LIMITER, j], p[U_RATE], dt)
+        r_c, r_c_dot = _rate_limited(r_cmd, state[R_LIMITER, j], p[R_RATE], dt)
+        state[U_LIMITER, j], state[R_LIMITER, j] = u_c, r_c
         # the feedback's reference, one thruster delay plus lag ago
         history[row, j], history[depth + row, j] = u_c, r_c
         u_exp, r_exp = history[oldest, j], history[depth + oldest, j]
