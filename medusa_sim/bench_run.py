@@ -107,7 +107,8 @@ def main() -> None:
 
 #: The dynamic run's phases, timed by wrapping these methods (class path, method, label).
 PHASES = (
-    ("medusa_sim.vehicle.plant.MujocoPlant", "start", "plant: planning a period, starting its thread"),
+    ("medusa_sim.vehicle.plant.MujocoPlant", "start", "plant: starting a period on its thread"),
+    ("medusa_sim.vehicle.plant.MujocoPlant", "prepare", "plant: planning the next period (physics running)"),
     ("medusa_sim.vehicle.plant.MujocoPlant", "wait", "plant: waiting for the thread (physics not hidden)"),
     ("medusa_sim.vehicle.plant.MujocoPlant", "advance", "plant: physics in the caller's thread"),
     ("inner_loops.compiled.CompiledInnerLoops", "surge_steered", "inner loops (one compiled call for the fleet)"),
@@ -147,12 +148,12 @@ def dynamic_breakdown(scenario) -> tuple[list[tuple[str, float]], float]:
     finally:
         for cls, name, original in originals:
             setattr(cls, name, original)
-    start, wait, here, loops, measure, advance, control = (spent.get(label, 0.0) for _, _, label in PHASES)
+    start, prepare, wait, here, loops, measure, advance, control = (spent.get(label, 0.0) for _, _, label in PHASES)
     rest = res.wall_s - measure - advance - control
-    return ([(PHASES[0][2], start), (PHASES[1][2], wait), (PHASES[2][2], here), (PHASES[3][2], loops),
-             ("hull sensors and navigation (measure, without start)", measure - start),
-             ("adapter's own bookkeeping (records, power, commands)", advance - wait - here - loops),
-             (PHASES[6][2], control), ("the loop's rest (records, command checks)", rest)], res.wall_s)
+    return ([(PHASES[0][2], start), (PHASES[1][2], prepare), (PHASES[2][2], wait), (PHASES[3][2], here),
+             (PHASES[4][2], loops), ("hull sensors and navigation (measure, without start)", measure - start),
+             ("adapter's own bookkeeping (records, power, commands)", advance - prepare - wait - here - loops),
+             (PHASES[7][2], control), ("the loop's rest (records, command checks)", rest)], res.wall_s)
 
 
 if __name__ == "__main__":

@@ -256,8 +256,13 @@ def _fleet_plant(current):
     return MujocoPlant(build_scene(specs), current=current)
 
 
-def _drive_fleet(plant, overlapped, periods=200, seed=3):
-    """Random thrust commands each 0.1 s period (10 steps); the full state after each period."""
+def _drive_fleet(plant, overlapped, periods=200, seed=3, prepare=None):
+    """Random thrust commands each 0.1 s period (10 steps); the full state after each period.
+
+    ``prepare``: None, or "used" (the next period planned while one runs, as the dynamic adapter
+    does), or "dropped" (planned for 20 steps instead, and the command given again after the
+    wait: the plan no longer holds, and start plans again, from earlier times than the dropped
+    plan read the delay line at)."""
     rng = np.random.default_rng(seed)
     states = np.empty((periods, 3 * 15 + 10 + 1))
     for k in range(periods):
@@ -265,7 +270,11 @@ def _drive_fleet(plant, overlapped, periods=200, seed=3):
         if overlapped:
             plant.start(10)
             plant.command_thrust(command, at_s=t)  # acts 0.345 s later: after the running period
+            if prepare is not None:
+                plant.prepare(10 if prepare == "used" else 20)
             plant.wait()
+            if prepare == "dropped":
+                plant.command_thrust(command, at_s=plant.t_s)  # the same command: the inputs are unchanged
         else:
             plant.command_thrust(command)
             plant.advance(10)
@@ -292,6 +301,25 @@ def test_compiled_and_threaded_advance_equal_the_python_advance(name):
     threaded_plant.close()
     assert np.array_equal(compiled, want) and np.array_equal(threaded, want)
     assert np.abs(want[-1, :10]).max() > 1.0 and MujocoPlant.compiled
+
+
+@pytest.mark.parametrize("name", ["constant", "gauss_markov"])
+@pytest.mark.parametrize("prepare", ["used", "dropped"])
+def test_a_period_planned_while_the_last_runs_gives_the_same_bits(name, prepare):
+    """MujocoPlant.prepare plans the next period while one runs on the thread, into the other
+    plan buffer. Used (no command given between), or dropped because a command was given after
+    it (start then plans again, reading the delay line at times before those the dropped plan
+    read): the same bits as advancing in turn, over 20 s of random commands."""
+    want = _drive_fleet(_fleet_plant(CURRENTS[name]), overlapped=False)
+    plant = _fleet_plant(CURRENTS[name])
+    planned, plan = [], plant._plan
+    plant._plan = lambda *args: planned.append(args) or plan(*args)
+    got = _drive_fleet(plant, overlapped=True, prepare=prepare)
+    assert plant._thread is not None
+    plant.close()
+    assert np.array_equal(got, want)
+    # used: the first period is planned at its start, every other one only by prepare
+    assert len(planned) == (1 + 200 if prepare == "used" else 1 + 2 * 200 - 1)
 
 
 def test_a_started_period_refuses_what_would_change_it(one_vehicle):

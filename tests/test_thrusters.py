@@ -75,6 +75,21 @@ def test_delay_line_switch_times_and_output():
     assert line.output(0.65)[0] == 1.0
 
 
+def test_delay_line_looks_ahead_and_back_until_it_forgets():
+    """The plant plans a period ahead, and may plan it again from its start: the line answers
+    for any time, in any order, until it is told that no output before t will be asked for; then
+    it keeps only what outputs from t on can give, and refuses to answer before t - delay."""
+    line = DelayLine(0.345, 1)
+    for k in range(1, 6):
+        line.push(0.1 * k, np.array([float(k)]))
+    assert line.output(0.9)[0] == 5.0 and line.output(0.5)[0] == 1.0 and line.output(0.3)[0] == 0.0
+    line.forget(0.6)  # outputs from 0.6 s on read the inputs pushed from 0.2 s (the one then held)
+    assert line.output(0.6)[0] == 2.0 and line.output(0.95)[0] == 5.0
+    assert len(line._times) == 4  # 0.2, 0.3, 0.4, 0.5 s
+    with pytest.raises(ValueError, match="forgotten"):
+        line.output(0.5)
+
+
 def test_plant_steps_exactly_to_a_delayed_switch_inside_a_step(one_vehicle):
     """A 10 N command at 0.3 s reaches the lag at 0.645 s, inside the step [0.64, 0.65]: the
     plant cuts that step there, so the delivered thrust is the first-order response

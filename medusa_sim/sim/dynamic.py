@@ -8,8 +8,8 @@ the physics steps, and the vehicles' sensors are read from MuJoCo's ``sensordata
 When the thrusters' delay is at least the control period (MEDUSA: 0.345 s against 0.1 s), the
 physics of [t, t + dt) cannot depend on step t's commands: :meth:`MujocoAdapter.measure` starts
 it on the plant's thread once the sensors are read, and :meth:`MujocoAdapter.advance` waits for
-it after the inner loops have pushed the commands (:meth:`MujocoPlant.start`). Same bits as
-stepping in turn.
+it after the inner loops have pushed the commands (:meth:`MujocoPlant.start`), having planned
+the next period meanwhile (:meth:`MujocoPlant.prepare`). Same bits as stepping in turn.
 """
 
 from __future__ import annotations
@@ -153,7 +153,8 @@ class MujocoAdapter:
         current = p.current.sample(t)[0][:2]
         record = PlantStep(pose, r_ref, current, nu_r, self._nu_body, f, saturated, power)
         p.command_thrust(thrust, at_s=t)
-        if p.in_flight:  # started by measure()
+        if p.in_flight:  # started by measure(); the next period's inputs are all given now
+            p.prepare(self.sub)
             p.wait()
         else:
             p.advance(self.sub)

@@ -215,11 +215,15 @@ def addresses_of(model: mujoco.MjModel, data: mujoco.MjData, current: np.ndarray
 _LIBC = ctypes.CDLL(None, use_errno=True)
 #: Bytes kept for a sem_t (glibc: 32 on 64-bit machines).
 SEM_BYTES = 64
-# Header of a thread's job: what to do, the pieces to run, the kernel's result, and two counters
-# that only compiled code changes (so a signal handled between two Python lines cannot split a
-# post from its count): periods posted to the thread, periods whose end the caller has taken.
-COMMAND, N_PIECES, RESULT, POSTED, TAKEN = range(5)
-HEADER = 5
+# Header of a thread's job: what to do, the pieces to run and the plan buffer they are in, the
+# kernel's result, and two counters that only compiled code changes (so a signal handled between
+# two Python lines cannot split a post from its count): periods posted to the thread, periods
+# whose end the caller has taken.
+COMMAND, N_PIECES, BUFFER, RESULT, POSTED, TAKEN = range(6)
+HEADER = 6
+#: Plan buffers a plant keeps: the thread runs one while the caller writes the next period's in
+#: the other.
+PLAN_BUFFERS = 2
 RUN, EXIT = 0, 1
 
 
@@ -284,9 +288,10 @@ def _take(semaphores, semaphore, tries):  # pragma: no cover (compiled)
 
 
 @njit(cache=True)
-def _post_period(semaphores, go, header, n_pieces):  # pragma: no cover (compiled)
-    """Hand the thread a period: its size, the count, the post (one call: no signal between)."""
-    header[COMMAND], header[N_PIECES] = RUN, n_pieces
+def _post_period(semaphores, go, header, n_pieces, buffer):  # pragma: no cover (compiled)
+    """Hand the thread a period: its size and buffer, the count, the post (one call: no signal
+    between)."""
+    header[COMMAND], header[N_PIECES], header[BUFFER] = RUN, n_pieces, buffer
     header[POSTED] += 1
     _call_int(semaphores[POST], go, 0)
 
@@ -311,15 +316,17 @@ def _take_end(semaphores, done, header, tries):  # pragma: no cover (compiled)
 @njit(nogil=True, cache=True)
 def _serve(semaphores, go, done, header, addresses, pieces, ctrl, current, sensor_rows, current_end,
            sample):  # pragma: no cover (compiled)
-    """The thread's whole life: wait for a job, run it, say it is done; until told to exit."""
+    """The thread's whole life: wait for a job, run it, say it is done; until told to exit.
+    ``pieces``, ``ctrl``, ``current`` and ``current_end`` hold PLAN_BUFFERS plans (first index)."""
     while True:
         while not _take(semaphores, go, SPIN_TRIES):  # interrupted by a signal: wait again
             pass
         if header[COMMAND] == EXIT:
             _call_int(semaphores[POST], done, 0)
             return
-        header[RESULT] = run_pieces(addresses, pieces, ctrl, current, header[N_PIECES], sensor_rows, current_end,
-                                    sample)
+        b = header[BUFFER]
+        header[RESULT] = run_pieces(addresses, pieces[b], ctrl[b], current[b], header[N_PIECES], sensor_rows,
+                                    current_end[b], sample)
         _call_int(semaphores[POST], done, 0)
 
 
@@ -333,8 +340,9 @@ def _serve_without_signals(*args) -> None:
 class PhysicsThread:
     """A thread that runs one plant's periods (:func:`run_pieces`) while the caller goes on.
 
-    The caller fills the plan's buffers (the plant's own, shared with the thread), calls
-    :meth:`start`, must not touch the plant's model or data until :meth:`wait` returns, and calls
+    The caller fills a plan buffer (the plant's own, shared with the thread), calls
+    :meth:`start` with it, must not touch the plant's model or data, nor that buffer, until
+    :meth:`wait` returns (it may fill the other buffer meanwhile), and calls
     :meth:`close` (or lets the object be collected) when done. While a period runs, the thread
     holds the passive callback installed (:func:`medusa_sim.vehicle.passive.acquire`). A signal
     (Ctrl-C) during :meth:`wait` leaves the period running and counted: the next wait, or the
@@ -346,7 +354,8 @@ class PhysicsThread:
 
         Args:
             operands: :func:`run_pieces`'s arguments but n_pieces, in order (arrays the caller
-                fills before each :meth:`start`).
+                fills before each :meth:`start`), with PLAN_BUFFERS plans in ``pieces``, ``ctrl``,
+                ``current`` and ``current_end`` (first index: the buffer).
             keep: what the addresses point into (model, data, the callback's registration): held
                 until the thread has ended, so a plant collected in flight is not freed under it.
         """
@@ -375,14 +384,14 @@ class PhysicsThread:
         """A period was handed to the thread and its end not yet taken."""
         return bool(self.header[POSTED] > self.header[TAKEN])
 
-    def start(self, n_pieces: int) -> None:
-        """Run the first n_pieces of the plan, in the background."""
+    def start(self, n_pieces: int, buffer: int) -> None:
+        """Run the first n_pieces of a plan buffer, in the background."""
         if self.running:
             raise RuntimeError("physics thread: a period is already running")
         if not self._held:
             passive.acquire()
             self._held.append(True)
-        _post_period(SEM_FUNCTIONS, self._go, self.header, n_pieces)
+        _post_period(SEM_FUNCTIONS, self._go, self.header, n_pieces, buffer)
 
     def wait(self) -> int:
         """Wait for the period to end (a no-op if none runs).

@@ -45,6 +45,7 @@ from medusa_sim.vehicle.native_step import (
     NU_BODY,
     NU_R_BODY,
     PIECE_COLUMNS,
+    PLAN_BUFFERS,
     SAMPLE_COLUMNS,
     STEPS,
     T_END,
@@ -76,6 +77,15 @@ SNAP_STEPS = 1e-6
 MAX_PIECES = 64
 #: What a multi-step call saves to find the step a divergence happened on (time, state, controls).
 STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+class _Plan(NamedTuple):
+    """A period's compiled plan as written: its buffer, its pieces, and the end time [s]
+    (``data.time`` after it, as the last piece sets it)."""
+
+    buffer: int
+    n_pieces: int
+    t_end_s: float
 
 
 class SensorData(NamedTuple):
@@ -122,11 +132,12 @@ class MujocoPlant:
             faults: thruster faults to inject.
         """
         self.scene = scene
+        self._inputs_version = 0  # counts what can change a plan: commands, resets, the current
         # a copy of its own: faults change the gains, and a cut step changes opt.timestep (plants
         # sharing a scene may step in other threads)
         self.model = copy.copy(scene.model)
         self.data = mujoco.MjData(self.model)
-        self.current = current if current is not None else ConstantCurrent()
+        self._current = current if current is not None else ConstantCurrent()
         self.dt = float(self.model.opt.timestep)
         self.names = scene.names
         n = len(self.names)
@@ -146,6 +157,7 @@ class MujocoPlant:
         self._fault_events = sorted({k for window in self._fault_steps for k in window if k < sys.maxsize})
         self._thr = [p.thruster for p in scene.params]
         self._max_n = np.array([[tp.max_thrust_n] for tp in self._thr])
+        self._min_n = -self._max_n
         self._dead_n = np.array([[float(percent_to_thrust(np.array(tp.dead_zone_pct), tp))] for tp in self._thr])
         groups: dict[float, list[int]] = {}
         for k, tp in enumerate(self._thr):
@@ -153,14 +165,18 @@ class MujocoPlant:
         self._delay_groups = [(DelayLine(d, 2 * len(ix)), row_index(ix)) for d, ix in groups.items()]
         self.min_delay_s = min(groups)
         self._gps_adr, self._dvl_adr, self._gyro_adr = (self._sensor_rows(s) for s in SENSORS)
-        # the compiled advance's plan and inputs (native_step), and its thread once one is asked for
-        self._pieces = np.zeros((MAX_PIECES, PIECE_COLUMNS))
-        self._piece_ctrl = np.zeros((MAX_PIECES, 2 * n))
-        self._piece_current = np.zeros((MAX_PIECES, CURRENT_FIELDS))
+        # the compiled advance's plans and inputs (native_step), two buffers: the thread runs one
+        # while the next period is written in the other (prepare); and its thread once one is asked for
+        self._pieces = np.zeros((PLAN_BUFFERS, MAX_PIECES, PIECE_COLUMNS))
+        self._piece_ctrl = np.zeros((PLAN_BUFFERS, MAX_PIECES, 2 * n))
+        self._piece_current = np.zeros((PLAN_BUFFERS, MAX_PIECES, CURRENT_FIELDS))
+        self._current_end = np.zeros((PLAN_BUFFERS, 2))  # the current at each plan's end time (nu_r_body)
+        self._buffer = 0  # the buffer of the plan last run (or running)
+        # prepare()'s plan, with what it holds for: (t0 [s], n_steps, _inputs_version, _Plan)
+        self._prepared: tuple[float, int, int, _Plan] | None = None
         self._addresses = addresses_of(self.model, self.data, self._registration.current)
         self._sample = np.zeros((n, SAMPLE_COLUMNS))  # the end state, as the kernel evaluates it
         self._sensordata_rows = np.hstack([self._gps_adr, self._dvl_adr, self._gyro_adr])
-        self._current_end = np.zeros(2)  # the current at the advance's end time, for its nu_r_body
         self._thread: PhysicsThread | None = None
         self._forwarded = False  # mj_forward has evaluated the state as it is now (sensordata current)
         self._sampled = False  # and a compiled advance has filled _sample from it
@@ -201,6 +217,7 @@ class MujocoPlant:
         for line, _ in self._delay_groups:
             line.reset()
         self._cmd = np.zeros((self._n, 2))
+        self._inputs_version += 1
         self._write_current_piece(0.0)
         self._forward()
 
@@ -236,13 +253,26 @@ class MujocoPlant:
         self._cmd = f.copy()
         for line, ix in self._delay_groups:
             line.reset(f[ix].ravel())
+        self._inputs_version += 1
         self._forward()
+
+    @property
+    def current(self) -> Current:
+        """The current field (replacing it drops a prepared plan)."""
+        return self._current
+
+    @current.setter
+    def current(self, current: Current) -> None:
+        self._refuse_in_flight("current")
+        self._current = current
+        self._inputs_version += 1
+        self._write_current_piece(float(self.data.time))
+        self._forwarded = self._sampled = False
 
     @property
     def in_flight(self) -> bool:
         """A period begun by :meth:`start` has not been waited for."""
         return self._flight is not None
-
 
     @property
     def t_s(self) -> float:
@@ -330,7 +360,7 @@ class MujocoPlant:
             at_s: time the command is issued [s], not before the current time; None: now.
         """
         f = self._checked(thrust_n, "n")
-        clipped = np.minimum(np.maximum(f, -self._max_n), self._max_n)
+        clipped = np.minimum(np.maximum(f, self._min_n), self._max_n)
         self._push(np.where(np.abs(clipped) < self._dead_n, 0.0, clipped), at_s)
 
     def command_modes(self, tau_u_n: np.ndarray, tau_r_nm: np.ndarray,
@@ -371,6 +401,7 @@ class MujocoPlant:
         self._cmd = cmd
         for line, ix in self._delay_groups:
             line.push(t, cmd[ix].ravel())
+        self._inputs_version += 1
 
     # ----------------------------------------------------------------------------------------
     # stepping
@@ -395,30 +426,34 @@ class MujocoPlant:
             DivergenceError: a state became non-finite (naming the vehicle and the step's time).
         """
         self._refuse_in_flight("advance")
-        self._advance_here(round(self.data.time / self.dt), self._plan(n_steps))
+        self._begin(n_steps, use_thread=False)
 
-    def _advance_here(self, k0: int, plan: list[tuple[float, float]]) -> None:
-        """Run the plan in this thread: compiled, or in Python (faults, ``compiled`` off)."""
-        self._forwarded = self._sampled = False
-        if not self._compilable(plan):
-            with installed():
-                for start, length in plan:
-                    self._run(k0, start, length)
-            self._forward()  # as the compiled advance ends: the data evaluated at the end state
-            return
-        self._write_plan(k0, plan)
-        with installed():
-            result = run_pieces(self._addresses, self._pieces, self._piece_ctrl, self._piece_current, len(plan),
-                                self._sensordata_rows, self._current_end, self._sample)
-        self._finish_plan(result)
+    def prepare(self, n_steps: int) -> None:
+        """Plan the next period of n physics steps now, while the running one goes on, so that
+        :meth:`start` has only to hand it to the thread.
+
+        The next period begins where the one in flight ends (or now, if none is). The plan holds
+        for that period as long as no command is given, and nothing reset or replaced, before it
+        starts; :meth:`start` and :meth:`advance` plan again otherwise. A plant that advances in
+        Python (faults, ``compiled`` off) prepares nothing.
+
+        Args:
+            n_steps: physics steps (>= 0).
+        """
+        t0 = float(self.data.time) if self._flight is None else self._flight[1]
+        self._prepared = None
+        plan = self._plan(t0, n_steps)
+        if self._compilable(plan):
+            written = self._write_plan(1 - self._buffer, t0, plan)
+            self._prepared = (t0, n_steps, self._inputs_version, written)
 
     def start(self, n_steps: int) -> None:
         """Begin advancing n physics steps on the plant's own thread (:meth:`wait` ends it).
 
         Until :meth:`wait` returns, nothing of the plant may be read or changed except commands
         given at the period's start or later (``at_s``) whose delayed effect falls after the
-        period. A plant with faults, or where the system has no thread support, advances here and
-        now instead (with the same rules until :meth:`wait`).
+        period, and :meth:`prepare`. A plant with faults, or where the system has no thread
+        support, advances here and now instead (with the same rules until :meth:`wait`).
 
         Args:
             n_steps: physics steps (>= 0).
@@ -427,21 +462,66 @@ class MujocoPlant:
             DivergenceError: (advancing here) a state became non-finite.
         """
         self._refuse_in_flight("start")
-        k0 = round(self.data.time / self.dt)
-        plan = self._plan(n_steps)
-        t0 = self.t_s
-        if not (self._compilable(plan) and self.threaded and threads_available()):
-            self._advance_here(k0, plan)
-            self._flight = (t0, t0 + n_steps * self.dt, False)
-            return
-        if self._thread is None or not self._thread.alive:
-            operands = (self._addresses, self._pieces, self._piece_ctrl, self._piece_current, self._sensordata_rows,
-                        self._current_end, self._sample)
-            self._thread = PhysicsThread(operands, keep=(self.model, self.data, self._registration))
+        t0 = float(self.data.time)
+        t_end, on_thread = self._begin(n_steps, use_thread=self.threaded)
+        self._flight = (t0, t_end, on_thread)
+
+    def _begin(self, n_steps: int, use_thread: bool) -> tuple[float, bool]:
+        """Advance n steps here, or begin them on the thread (if asked and one can run the plan):
+        with the plan :meth:`prepare` wrote if it still holds, else one planned now.
+
+        Returns:
+            The period's end time [s] (data.time after it), and whether it runs on the thread.
+        """
+        t0 = float(self.data.time)
+        for line, _ in self._delay_groups:  # no later period asks for the commands before t0's
+            line.forget(t0)
+        written = self._prepared_for(t0, n_steps)
+        self._prepared = None
+        if written is None:  # not prepared (or no longer right): plan now
+            plan = self._plan(t0, n_steps)
+            if not self._compilable(plan):
+                self._advance_in_python(t0, plan)
+                return float(self.data.time), False
+            written = self._write_plan(1 - self._buffer, t0, plan)
+        self._buffer = b = written.buffer
         self._forwarded = self._sampled = False
-        self._write_plan(k0, plan)
-        self._flight = (t0, t0 + n_steps * self.dt, True)
-        self._thread.start(len(plan))
+        if use_thread and self._thread_ready():
+            self._thread.start(written.n_pieces, b)
+            return written.t_end_s, True
+        with installed():
+            result = run_pieces(self._addresses, self._pieces[b], self._piece_ctrl[b], self._piece_current[b],
+                                written.n_pieces, self._sensordata_rows, self._current_end[b], self._sample)
+        self._finish_plan(result)
+        return written.t_end_s, False
+
+    def _prepared_for(self, t0_s: float, n_steps: int) -> _Plan | None:
+        """prepare()'s plan if it is the one of this period, with the inputs as they are now."""
+        if (self._prepared is None or self._prepared[:3] != (t0_s, n_steps, self._inputs_version)
+                or not self.compiled):
+            return None
+        return self._prepared[3]
+
+    def _thread_ready(self) -> bool:
+        """The plant has its thread, started now if it had none and one can help here (two cores
+        and semaphores, :func:`native_step.threads_available`: looked at when it is started)."""
+        if self._thread is not None and self._thread.alive:
+            return True
+        if not threads_available():
+            return False
+        operands = (self._addresses, self._pieces, self._piece_ctrl, self._piece_current, self._sensordata_rows,
+                    self._current_end, self._sample)
+        self._thread = PhysicsThread(operands, keep=(self.model, self.data, self._registration))
+        return True
+
+    def _advance_in_python(self, t0_s: float, plan: list[tuple[float, float]]) -> None:
+        """Run the plan one ``mj_step`` call at a time (faults, ``compiled`` off)."""
+        self._forwarded = self._sampled = False
+        k0 = round(t0_s / self.dt)
+        with installed():
+            for start, length in plan:
+                self._run(k0, start, length)
+        self._forward()  # as the compiled advance ends: the data evaluated at the end state
 
     def wait(self) -> None:
         """End the advance :meth:`start` began (a no-op if none runs).
@@ -476,25 +556,27 @@ class MujocoPlant:
     def _compilable(self, plan: list[tuple[float, float]]) -> bool:
         return self.compiled and not self._faults and len(plan) <= MAX_PIECES
 
-    def _write_plan(self, k0: int, plan: list[tuple[float, float]]) -> None:
-        """The compiled advance's rows: each piece's times, steps and inputs (as :meth:`_run` sets
-        them), and the current at the end time (what nu_r_body will subtract)."""
+    def _write_plan(self, buffer: int, t0_s: float, plan: list[tuple[float, float]]) -> _Plan:
+        """The compiled advance's rows in a plan buffer: each piece's times, steps and inputs (as
+        :meth:`_run` sets them), and the current at the end time (what nu_r_body will subtract)."""
         dt = self.dt
-        t_end = (k0 + plan[-1][0] + plan[-1][1]) * dt if plan else self.t_s  # data.time after the advance
-        self._current_end[:] = self.current.sample(t_end)[0][:2]
+        k0 = round(t0_s / dt)
+        t_end = (k0 + plan[-1][0] + plan[-1][1]) * dt if plan else t0_s  # data.time after the advance
+        self._current_end[buffer] = self.current.sample(t_end)[0][:2]
+        constant = self.current.is_constant  # then every piece holds the one piece (_write_current_piece)
+        if constant:
+            self._piece_current[buffer, :len(plan)] = self._constant_piece
         for row, (start, length) in enumerate(plan):
-            t_start, t_mid, t_end = self._piece_times(k0, start, length)
-            whole = length == math.floor(length)
-            piece = self._pieces[row]
-            piece[T_START], piece[T_END] = t_start, t_end
-            piece[STEPS], piece[TIMESTEP] = (length, dt) if whole else (0.0, length * dt)
-            self._delayed_commands(t_mid, self._piece_ctrl[row].reshape(self._n, 2))
-            if self.current.is_constant:  # written once at reset
-                self._piece_current[row] = self._registration.current
-            else:
+            t_start, t_mid, t_piece_end = self._piece_times(k0, start, length)
+            piece = self._pieces[buffer, row]
+            piece[T_START], piece[T_END] = t_start, t_piece_end
+            piece[STEPS], piece[TIMESTEP] = (length, dt) if length == math.floor(length) else (0.0, length * dt)
+            self._delayed_commands(t_mid, self._piece_ctrl[buffer, row].reshape(self._n, 2))
+            if not constant:
                 vc, vc_dot = self.current.sample(t_mid)
-                current = self._piece_current[row]
+                current = self._piece_current[buffer, row]
                 current[0], current[1:3], current[3:5] = t_mid, vc, vc_dot
+        return _Plan(buffer, len(plan), t_end)
 
     def _finish_plan(self, result: int) -> None:
         """After a compiled advance: stop on a divergence (data.time is the diverged step's end)."""
@@ -502,10 +584,10 @@ class MujocoPlant:
         if result != FINITE:
             self._diverged(self._vel, "non-finite velocity after the physics step")
 
-    def _plan(self, n_steps: int) -> list[tuple[float, float]]:
-        """The calls of an advance: (start, length) in steps from now, each either a whole number
-        of whole steps or a piece of one step, in order and covering [0, n_steps]."""
-        t0, dt = float(self.data.time), self.dt
+    def _plan(self, t0_s: float, n_steps: int) -> list[tuple[float, float]]:
+        """The calls of an advance from t0: (start, length) in steps from t0, each either a whole
+        number of whole steps or a piece of one step, in order and covering [0, n_steps]."""
+        t0, dt = t0_s, self.dt
         cuts = [(e - t0) / dt for e in self._input_changes(t0, t0 + n_steps * dt)]
         pieces, done = [], 0.0
         for cut in sorted({round(c) if abs(c - round(c)) < SNAP_STEPS else c for c in cuts} | {float(n_steps)}):
@@ -579,10 +661,12 @@ class MujocoPlant:
             out[ix] = line.output(t_s).reshape(-1, 2)
 
     def _write_current_piece(self, t_s: float) -> None:
-        """The current's linear piece about t that the callback evaluates at each stage."""
+        """The current's linear piece about t that the callback evaluates at each stage (and, of a
+        constant current, the piece every plan holds)."""
         vc, vc_dot = self.current.sample(t_s)
         piece = self._registration.current
         piece[0], piece[1:3], piece[3:5] = t_s, vc, vc_dot
+        self._constant_piece = piece.copy()
 
     def _sync_faults(self, k: int) -> None:
         """Apply the faults' starts and ends up to physics step k (each on its nearest step)."""

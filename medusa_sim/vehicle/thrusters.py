@@ -8,6 +8,7 @@ actuator dynamics (``dyntype="filter"``), so the RK4 integrator integrates it wi
 
 from __future__ import annotations
 
+import bisect
 import math
 import sys
 from dataclasses import dataclass
@@ -211,8 +212,7 @@ class DelayLine:
         self._values.append(np.array(value, dtype=float))
 
     def output(self, t_s: float) -> np.ndarray:
-        """The delayed input u(t - delay) (t non-decreasing between calls; older input is
-        forgotten).
+        """The delayed input u(t - delay), at any t not before the last :meth:`forget`.
 
         Args:
             t_s: time [s].
@@ -220,11 +220,21 @@ class DelayLine:
         Returns:
             The output vector (do not modify it).
         """
+        k = bisect.bisect_right(self._times, t_s - self.delay_s) - 1
+        if k < 0:
+            raise ValueError(f"delay line: output at t = {t_s} s, before the inputs forgotten")
+        return self._values[k]
+
+    def forget(self, t_s: float) -> None:
+        """Drop the inputs that no output at t or later gives (those replaced by t - delay).
+
+        Args:
+            t_s: the earliest time [s] an output will be asked for from now on.
+        """
         a = t_s - self.delay_s
         times, values = self._times, self._values
         while len(times) > 1 and times[1] <= a:
             del times[0], values[0]
-        return values[0]
 
     def switch_times(self, t0_s: float, t1_s: float) -> list[float]:
         """Times in (t0, t1) at which the output changes (the pushes, delayed).
