@@ -92,8 +92,8 @@ def main() -> None:
         wall = f"{best:.2f} ({med:.2f})" if len(walls) > 1 else f"{best:.2f}"
         print(f"{label:>10} {wall:>16} {sim / best:>6.0f} {best + log_s:>16.2f} {sim / (best + log_s):>6.0f}")
     dyn_wall, dyn_log = rows[2][1][0], rows[2][1][0] + rows[2][2]
-    print(f"bare mj_step for the same {steps} steps: {bare:.2f} s; dynamic run = {dyn_wall / bare:.1f}x "
-          f"bare mj_step (with logging {dyn_log / bare:.1f}x)")
+    print(f"bare mj_step for the same {steps} steps: {bare:.2f} s; dynamic run = {dyn_wall / bare:.2f}x "
+          f"bare mj_step (with logging {dyn_log / bare:.2f}x; median {rows[2][1][len(rows[2][1]) // 2] / bare:.2f}x)")
     kin, kin10 = rows[0][1][0], rows[1][1][0]
     print(f"targets: dynamic with logging < 10 s: {'met' if dyn_log < 10 else 'NOT met'}; "
           f"kinematic < 2 s at the thesis grid (20 Hz): {'met' if kin < 2 else 'NOT met'}, "
