@@ -91,9 +91,10 @@ def main() -> None:
         best, med = walls[0], walls[len(walls) // 2]
         wall = f"{best:.2f} ({med:.2f})" if len(walls) > 1 else f"{best:.2f}"
         print(f"{label:>10} {wall:>16} {sim / best:>6.0f} {best + log_s:>16.2f} {sim / (best + log_s):>6.0f}")
-    dyn_wall, dyn_log = rows[2][1][0], rows[2][1][0] + rows[2][2]
+    dyn_walls = rows[2][1]
+    dyn_wall, dyn_median, dyn_log = dyn_walls[0], dyn_walls[len(dyn_walls) // 2], dyn_walls[0] + rows[2][2]
     print(f"bare mj_step for the same {steps} steps: {bare:.2f} s; dynamic run = {dyn_wall / bare:.2f}x "
-          f"bare mj_step (with logging {dyn_log / bare:.2f}x; median {rows[2][1][len(rows[2][1]) // 2] / bare:.2f}x)")
+          f"bare mj_step (with logging {dyn_log / bare:.2f}x; its median run {dyn_median / bare:.2f}x the best bare)")
     kin, kin10 = rows[0][1][0], rows[1][1][0]
     print(f"targets: dynamic with logging < 10 s: {'met' if dyn_log < 10 else 'NOT met'}; "
           f"kinematic < 2 s at the thesis grid (20 Hz): {'met' if kin < 2 else 'NOT met'}, "
@@ -107,7 +108,7 @@ def main() -> None:
 
 #: The dynamic run's phases, timed by wrapping these methods (class path, method, label).
 PHASES = (
-    ("medusa_sim.vehicle.plant.MujocoPlant", "start", "plant: starting a period on its thread"),
+    ("medusa_sim.vehicle.plant.MujocoPlant", "start", "plant: starting a period (prepared: a hand-over)"),
     ("medusa_sim.vehicle.plant.MujocoPlant", "prepare", "plant: planning the next period (physics running)"),
     ("medusa_sim.vehicle.plant.MujocoPlant", "wait", "plant: waiting for the thread (physics not hidden)"),
     ("medusa_sim.vehicle.plant.MujocoPlant", "advance", "plant: physics in the caller's thread"),

@@ -260,9 +260,8 @@ def _drive_fleet(plant, overlapped, periods=200, seed=3, prepare=None):
     """Random thrust commands each 0.1 s period (10 steps); the full state after each period.
 
     ``prepare``: None, or "used" (the next period planned while one runs, as the dynamic adapter
-    does), or "dropped" (planned for 20 steps instead, and the command given again after the
-    wait: the plan no longer holds, and start plans again, from earlier times than the dropped
-    plan read the delay line at)."""
+    does), or "dropped" (planned for 20 steps instead: start plans its 10 again, reading the
+    delay line at times before those the dropped plan read it at)."""
     rng = np.random.default_rng(seed)
     states = np.empty((periods, 3 * 15 + 10 + 1))
     for k in range(periods):
@@ -273,8 +272,6 @@ def _drive_fleet(plant, overlapped, periods=200, seed=3, prepare=None):
             if prepare is not None:
                 plant.prepare(10 if prepare == "used" else 20)
             plant.wait()
-            if prepare == "dropped":
-                plant.command_thrust(command, at_s=plant.t_s)  # the same command: the inputs are unchanged
         else:
             plant.command_thrust(command)
             plant.advance(10)
@@ -307,9 +304,9 @@ def test_compiled_and_threaded_advance_equal_the_python_advance(name):
 @pytest.mark.parametrize("prepare", ["used", "dropped"])
 def test_a_period_planned_while_the_last_runs_gives_the_same_bits(name, prepare):
     """MujocoPlant.prepare plans the next period while one runs on the thread, into the other
-    plan buffer. Used (no command given between), or dropped because a command was given after
-    it (start then plans again, reading the delay line at times before those the dropped plan
-    read): the same bits as advancing in turn, over 20 s of random commands."""
+    plan buffer. Used, or dropped because start asks for another number of steps (it then plans
+    again, reading the delay line at times before those the dropped plan read): the same bits as
+    advancing in turn, over 20 s of random commands."""
     want = _drive_fleet(_fleet_plant(CURRENTS[name]), overlapped=False)
     plant = _fleet_plant(CURRENTS[name])
     planned, plan = [], plant._plan
@@ -320,6 +317,62 @@ def test_a_period_planned_while_the_last_runs_gives_the_same_bits(name, prepare)
     assert np.array_equal(got, want)
     # used: the first period is planned at its start, every other one only by prepare
     assert len(planned) == (1 + 200 if prepare == "used" else 1 + 2 * 200 - 1)
+
+
+#: What goes into a plan, changed between prepare and the advance: a command acting inside the
+#: prepared steps (0.345 s into 0.5 s), the delay line rewritten, everything reset.
+INPUT_CHANGES = {
+    "command": lambda plant: plant.command_thrust(np.full((5, 2), 20.0)),
+    "set_thrust_state": lambda plant: plant.set_thrust_state(np.full((5, 2), -10.0)),
+    "reset": lambda plant: plant.reset(),
+}
+
+
+@pytest.mark.parametrize("change", INPUT_CHANGES)
+def test_a_prepared_plan_is_dropped_when_what_it_read_changes(change):
+    """A plan prepared for the next 50 steps, then a command, set_thrust_state or reset: the
+    advance plans again (the prepared plan would have delivered the 30 N given before), with the
+    same bits as a plant that never prepared; the plant keeps no prepared plan after."""
+    plants = [_fleet_plant(CURRENTS["gauss_markov"]) for _ in range(2)]
+    for plant, prepared in zip(plants, (False, True), strict=True):
+        plant.command_thrust(np.full((5, 2), 30.0))
+        if prepared:
+            plant.prepare(50)
+            assert plant._prepared is not None
+        INPUT_CHANGES[change](plant)
+        plant.advance(50)
+    states = [np.concatenate([p.data.qpos, p.data.qvel, p.data.qacc, p.data.act, [p.data.time]]) for p in plants]
+    assert np.array_equal(states[0], states[1]) and plants[1]._prepared is None
+    assert np.abs(plants[1].thrust_n - 30.0).min() > 1.0  # not what the dropped plan held
+
+
+def test_a_current_replaced_between_periods_acts_from_then_on():
+    """Replacing plant.current between periods drops the period planned meanwhile and gives the
+    callback the new current: on the thread, with each next period prepared, the same bits as
+    the Python advance given the same replacement; with the thrusters idle, 60 s later the hulls
+    drift with the new current: within 0.05 m/s of it (the quadratic damping leaves a relative
+    speed that decays as 1/t, 0.02 m/s after 60 s here), where the old one is 0.49 m/s away."""
+    from medusa_sim.vehicle.plant import MujocoPlant
+
+    python, threaded = _fleet_plant(CURRENTS["constant"]), _fleet_plant(CURRENTS["constant"])
+    python.compiled = False
+    for plant, overlapped in ((python, False), (threaded, True)):
+        _drive_fleet(plant, overlapped=overlapped, periods=30, prepare="used" if overlapped else None)
+        plant.current = ConstantCurrent.from_degrees(0.3, -90.0)  # flowing West
+        plant.command_thrust(np.zeros((5, 2)))
+        for _ in range(600):
+            if overlapped:
+                plant.start(10)
+                plant.prepare(10)
+                plant.wait()
+            else:
+                plant.advance(10)
+    threaded.close()
+    assert np.array_equal(python.data.qpos, threaded.data.qpos) and np.array_equal(python.data.qvel, threaded.data.qvel)
+    drift = threaded.vel_ned[:, :2]
+    assert np.abs(drift - threaded.current.velocity_ned).max() < 0.05
+    assert np.linalg.norm(drift - CURRENTS["constant"].velocity_ned, axis=1).min() > 0.4
+    assert MujocoPlant.compiled
 
 
 def test_a_started_period_refuses_what_would_change_it(one_vehicle):

@@ -78,7 +78,9 @@ def test_delay_line_switch_times_and_output():
 def test_delay_line_looks_ahead_and_back_until_it_forgets():
     """The plant plans a period ahead, and may plan it again from its start: the line answers
     for any time, in any order, until it is told that no output before t will be asked for; then
-    it keeps only what outputs from t on can give, and refuses to answer before t - delay."""
+    it keeps only what outputs from t on can give (the input held at t - delay and the later
+    ones, whose switch times it still gives), and refuses to answer before the oldest kept
+    input's delayed time."""
     line = DelayLine(0.345, 1)
     for k in range(1, 6):
         line.push(0.1 * k, np.array([float(k)]))
@@ -86,6 +88,8 @@ def test_delay_line_looks_ahead_and_back_until_it_forgets():
     line.forget(0.6)  # outputs from 0.6 s on read the inputs pushed from 0.2 s (the one then held)
     assert line.output(0.6)[0] == 2.0 and line.output(0.95)[0] == 5.0
     assert len(line._times) == 4  # 0.2, 0.3, 0.4, 0.5 s
+    assert line.switch_times(0.6, 0.9) == [pytest.approx(0.645), pytest.approx(0.745), pytest.approx(0.845)]
+    assert line.output(0.55)[0] == 2.0  # before t, but still given by a kept input
     with pytest.raises(ValueError, match="forgotten"):
         line.output(0.5)
 

@@ -88,6 +88,16 @@ class _Plan(NamedTuple):
     t_end_s: float
 
 
+class _Prepared(NamedTuple):
+    """A plan :meth:`MujocoPlant.prepare` wrote, and what it holds for: the period's start time
+    [s] and steps, and the plant's inputs version when it was written."""
+
+    t0_s: float
+    n_steps: int
+    inputs_version: int
+    plan: _Plan
+
+
 class SensorData(NamedTuple):
     """What the MJCF sensors read, in NED (see :meth:`MujocoPlant.read_sensors`)."""
 
@@ -172,8 +182,7 @@ class MujocoPlant:
         self._piece_current = np.zeros((PLAN_BUFFERS, MAX_PIECES, CURRENT_FIELDS))
         self._current_end = np.zeros((PLAN_BUFFERS, 2))  # the current at each plan's end time (nu_r_body)
         self._buffer = 0  # the buffer of the plan last run (or running)
-        # prepare()'s plan, with what it holds for: (t0 [s], n_steps, _inputs_version, _Plan)
-        self._prepared: tuple[float, int, int, _Plan] | None = None
+        self._prepared: _Prepared | None = None  # the next period's plan, written by prepare()
         self._addresses = addresses_of(self.model, self.data, self._registration.current)
         self._sample = np.zeros((n, SAMPLE_COLUMNS))  # the end state, as the kernel evaluates it
         self._sensordata_rows = np.hstack([self._gps_adr, self._dvl_adr, self._gyro_adr])
@@ -218,7 +227,7 @@ class MujocoPlant:
             line.reset()
         self._cmd = np.zeros((self._n, 2))
         self._inputs_version += 1
-        self._write_current_piece(0.0)
+        self._new_current_piece(0.0)
         self._forward()
 
     def set_state(self, pose_ned: np.ndarray, nu_body: np.ndarray) -> None:
@@ -266,7 +275,7 @@ class MujocoPlant:
         self._refuse_in_flight("current")
         self._current = current
         self._inputs_version += 1
-        self._write_current_piece(float(self.data.time))
+        self._new_current_piece(float(self.data.time))
         self._forwarded = self._sampled = False
 
     @property
@@ -426,26 +435,30 @@ class MujocoPlant:
             DivergenceError: a state became non-finite (naming the vehicle and the step's time).
         """
         self._refuse_in_flight("advance")
-        self._begin(n_steps, use_thread=False)
+        self._begin(n_steps, in_flight=False)
 
     def prepare(self, n_steps: int) -> None:
         """Plan the next period of n physics steps now, while the running one goes on, so that
         :meth:`start` has only to hand it to the thread.
 
-        The next period begins where the one in flight ends (or now, if none is). The plan holds
-        for that period as long as no command is given, and nothing reset or replaced, before it
-        starts; :meth:`start` and :meth:`advance` plan again otherwise. A plant that advances in
-        Python (faults, ``compiled`` off) prepares nothing.
+        The next period begins where the one in flight ends (or now, if none is). :meth:`start`
+        and :meth:`advance` use the plan if they advance that many steps from that time and
+        nothing that goes into a plan has changed since: no command given, no reset or
+        ``set_thrust_state``, the current not replaced (a current changed in place is not seen:
+        replace it instead). Otherwise they plan again. A plant that advances in Python (faults,
+        ``compiled`` off) prepares nothing.
 
         Args:
             n_steps: physics steps (>= 0).
         """
-        t0 = float(self.data.time) if self._flight is None else self._flight[1]
         self._prepared = None
+        if not self.compiled or self._faults:
+            return
+        t0 = float(self.data.time) if self._flight is None else self._flight[1]
         plan = self._plan(t0, n_steps)
         if self._compilable(plan):
             written = self._write_plan(1 - self._buffer, t0, plan)
-            self._prepared = (t0, n_steps, self._inputs_version, written)
+            self._prepared = _Prepared(t0, n_steps, self._inputs_version, written)
 
     def start(self, n_steps: int) -> None:
         """Begin advancing n physics steps on the plant's own thread (:meth:`wait` ends it).
@@ -462,19 +475,16 @@ class MujocoPlant:
             DivergenceError: (advancing here) a state became non-finite.
         """
         self._refuse_in_flight("start")
-        t0 = float(self.data.time)
-        t_end, on_thread = self._begin(n_steps, use_thread=self.threaded)
-        self._flight = (t0, t_end, on_thread)
+        self._begin(n_steps, in_flight=True)
 
-    def _begin(self, n_steps: int, use_thread: bool) -> tuple[float, bool]:
-        """Advance n steps here, or begin them on the thread (if asked and one can run the plan):
-        with the plan :meth:`prepare` wrote if it still holds, else one planned now.
-
-        Returns:
-            The period's end time [s] (data.time after it), and whether it runs on the thread.
-        """
+    def _begin(self, n_steps: int, in_flight: bool) -> None:
+        """Advance n steps from now: with the plan :meth:`prepare` wrote if it still holds, else
+        one planned now; on the thread if ``in_flight`` (start) and it can run the plan, else
+        here. With ``in_flight``, the period is then in flight (:meth:`wait` ends it) even when
+        it ran here; it is set in flight before the thread is handed it, so that nothing reads or
+        changes the state while the thread runs, even after a signal."""
         t0 = float(self.data.time)
-        for line, _ in self._delay_groups:  # no later period asks for the commands before t0's
+        for line, _ in self._delay_groups:  # outputs from now on are at t0 or later
             line.forget(t0)
         written = self._prepared_for(t0, n_steps)
         self._prepared = None
@@ -482,25 +492,27 @@ class MujocoPlant:
             plan = self._plan(t0, n_steps)
             if not self._compilable(plan):
                 self._advance_in_python(t0, plan)
-                return float(self.data.time), False
+                self._flight = (t0, float(self.data.time), False) if in_flight else None
+                return
             written = self._write_plan(1 - self._buffer, t0, plan)
         self._buffer = b = written.buffer
         self._forwarded = self._sampled = False
-        if use_thread and self._thread_ready():
+        if in_flight and self.threaded and self._thread_ready():
+            self._flight = (t0, written.t_end_s, True)
             self._thread.start(written.n_pieces, b)
-            return written.t_end_s, True
+            return
         with installed():
             result = run_pieces(self._addresses, self._pieces[b], self._piece_ctrl[b], self._piece_current[b],
                                 written.n_pieces, self._sensordata_rows, self._current_end[b], self._sample)
         self._finish_plan(result)
-        return written.t_end_s, False
+        self._flight = (t0, written.t_end_s, False) if in_flight else None
 
     def _prepared_for(self, t0_s: float, n_steps: int) -> _Plan | None:
         """prepare()'s plan if it is the one of this period, with the inputs as they are now."""
-        if (self._prepared is None or self._prepared[:3] != (t0_s, n_steps, self._inputs_version)
-                or not self.compiled):
+        p = self._prepared
+        if p is None or (p.t0_s, p.n_steps, p.inputs_version) != (t0_s, n_steps, self._inputs_version):
             return None
-        return self._prepared[3]
+        return p.plan if self.compiled else None
 
     def _thread_ready(self) -> bool:
         """The plant has its thread, started now if it had none and one can help here (two cores
@@ -563,7 +575,7 @@ class MujocoPlant:
         k0 = round(t0_s / dt)
         t_end = (k0 + plan[-1][0] + plan[-1][1]) * dt if plan else t0_s  # data.time after the advance
         self._current_end[buffer] = self.current.sample(t_end)[0][:2]
-        constant = self.current.is_constant  # then every piece holds the one piece (_write_current_piece)
+        constant = self.current.is_constant  # then every piece holds the one piece (_new_current_piece)
         if constant:
             self._piece_current[buffer, :len(plan)] = self._constant_piece
         for row, (start, length) in enumerate(plan):
@@ -582,6 +594,7 @@ class MujocoPlant:
         """After a compiled advance: stop on a divergence (data.time is the diverged step's end)."""
         self._forwarded = self._sampled = result == FINITE
         if result != FINITE:
+            self._prepared = None
             self._diverged(self._vel, "non-finite velocity after the physics step")
 
     def _plan(self, t0_s: float, n_steps: int) -> list[tuple[float, float]]:
@@ -661,12 +674,16 @@ class MujocoPlant:
             out[ix] = line.output(t_s).reshape(-1, 2)
 
     def _write_current_piece(self, t_s: float) -> None:
-        """The current's linear piece about t that the callback evaluates at each stage (and, of a
-        constant current, the piece every plan holds)."""
+        """The current's linear piece about t that the callback evaluates at each stage."""
         vc, vc_dot = self.current.sample(t_s)
         piece = self._registration.current
         piece[0], piece[1:3], piece[3:5] = t_s, vc, vc_dot
-        self._constant_piece = piece.copy()
+
+    def _new_current_piece(self, t_s: float) -> None:
+        """The current's piece at t for the callback (at a reset, or for a new current), kept too
+        as the piece every compiled plan holds when the current is constant."""
+        self._write_current_piece(t_s)
+        self._constant_piece = self._registration.current.copy()
 
     def _sync_faults(self, k: int) -> None:
         """Apply the faults' starts and ends up to physics step k (each on its nearest step)."""
