@@ -111,10 +111,23 @@ def test_failure_at_each_phase_keeps_the_previous_folder(good_run, monkeypatch, 
     assert leftovers(good_run.parent) == []
 
 
+def _staged_video(parent: Path) -> bool:
+    """A staging folder beside the output folder holds the video being encoded."""
+    return any((stage / "video.mp4").exists() for stage in parent.glob("*.staging-*"))
+
+
+def _sigint_as_a_terminal_gives_it() -> None:
+    """In the child: SIGINT at its default, so Python makes it KeyboardInterrupt (a shell's
+    background job, CI's perhaps, starts its children with SIGINT ignored, and Python then
+    leaves it ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_an_interrupted_run_leaves_no_staging_folder(good_run, tmp_path, sig, code) -> None:
-    """SIGTERM or SIGINT while the outputs (here a video, the longest phase) are being built: the
-    process exits 143 / 130, removes its staging folder and leaves the old folder as it was."""
+    """SIGTERM or SIGINT while the outputs are being built, here once the video (the last and
+    longest file: some 5 s of encoding on two cores) has begun: the process exits 143 / 130,
+    removes its staging folder and leaves the old folder as it was."""
     out = tmp_path / "D"
     import shutil
 
@@ -122,12 +135,12 @@ def test_an_interrupted_run_leaves_no_staging_folder(good_run, tmp_path, sig, co
     before = snapshot(out)
     proc = subprocess.Popen([sys.executable, "-m", "medusa_sim.cli", "--quiet", "run", "cpf", "--duration", "60",
                              "--no-rrd", "--video", "--video-seconds", "30", "--size", "320x240", "--out", str(out)],
-                            stderr=subprocess.PIPE, text=True, env={**os.environ, "MUJOCO_GL": "egl"})
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "MUJOCO_GL": "egl"},
+                            preexec_fn=_sigint_as_a_terminal_gives_it)
     deadline = time.monotonic() + 120
-    while not leftovers(tmp_path) and proc.poll() is None and time.monotonic() < deadline:
+    while not _staged_video(tmp_path) and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.01)
-    assert leftovers(tmp_path), "the run finished before a staging folder appeared"
-    time.sleep(0.5)  # inside the writing phase
+    assert proc.poll() is None and leftovers(tmp_path), "the run finished before its video was being written"
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == code, err

@@ -472,11 +472,12 @@ def test_no_physics_thread_on_one_core():
 
 
 def test_an_interrupted_wait_leaves_the_period_to_be_waited_for():
-    """Ctrl-C (SIGINT) 0.05 s into the caller's wait for a long period on the thread (10 000
-    steps: 0.1 s at least on any machine) raises KeyboardInterrupt there and leaves the period
-    running and counted: the plant still refuses reads, the next wait takes the end (the state is
-    the whole period's, as without the signal), the user's callback is back, and the thread ends
-    on close."""
+    """Ctrl-C (SIGINT, to the main thread) 0.05 s into the caller's wait for a long period on
+    the thread (50 000 steps: about 1 s here) raises KeyboardInterrupt there and leaves the
+    period running and counted, its end not taken: the plant still refuses reads, the next wait
+    takes the end (the state is the whole period's, as without the signal), the user's callback
+    is back, and the thread ends on close. SIGINT is made KeyboardInterrupt for the test, as in a
+    terminal (a background job starts with it ignored)."""
     import signal
     import threading
 
@@ -484,16 +485,17 @@ def test_an_interrupted_wait_leaves_the_period_to_be_waited_for():
         pass
 
     want = _fleet_plant(CURRENTS["constant"])
-    want.advance(10_000)
+    want.advance(50_000)
     plant = _fleet_plant(CURRENTS["constant"])
     mujoco.set_mjcb_passive(users_callback)
-    timer = threading.Timer(0.05, signal.raise_signal, args=(signal.SIGINT,))
+    interrupt = threading.Timer(0.05, signal.pthread_kill, args=(threading.main_thread().ident, signal.SIGINT))
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        plant.start(10_000)
-        timer.start()
+        plant.start(50_000)
+        interrupt.start()
         with pytest.raises(KeyboardInterrupt):
             plant.wait()
-        assert plant.in_flight
+        assert plant.in_flight and plant._thread.running  # the period's end is not taken yet
         with pytest.raises(RuntimeError, match="still running"):
             _ = plant.pose_ned
         plant.wait()
@@ -503,7 +505,8 @@ def test_an_interrupted_wait_leaves_the_period_to_be_waited_for():
         plant.close()
         assert not thread.is_alive()
     finally:
-        timer.cancel()
+        interrupt.cancel()
+        signal.signal(signal.SIGINT, previous)
         mujoco.set_mjcb_passive(None)
 
 
