@@ -4,7 +4,8 @@ Run: ``python -m medusa_sim.bench_run [--duration 1000] [--repeats 3]``. Prints 
 of cmfc_filters in kinematic mode (at the thesis code's 20 Hz grid and at the vehicles' 10 Hz)
 and dynamic mode, without and with the Rerun log, and the dynamic
 run's cost as a multiple of bare ``mj_step`` over the same number of physics steps on the same
-five-vehicle model (measured in the same process, since these machines are noisy). Every row, and
+five-vehicle model (measured in the same process, since these machines are noisy: one bare run
+after each dynamic run, taking turns, so both meet the same minutes' noise). Every row, and
 bare ``mj_step``, is the best of ``--repeats`` runs (the usual benchmark statistic: noise only ever
 adds time) with the median beside it; a 5 s warm-up run first takes the imports and first calls out
 of the figures. Targets
@@ -22,6 +23,7 @@ import argparse
 import tempfile
 import time
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import mujoco
@@ -35,17 +37,27 @@ from medusa_sim.vehicle.currents import ConstantCurrent
 from medusa_sim.vehicle.scene import build_scene
 
 
-def _timed(scenario, mode: str, dt: float | None, repeats: int) -> tuple[list[float], float, object]:
-    """Wall times of `repeats` runs (sorted), the Rerun-log time of the last, and its result."""
-    walls = []
+def _timed(scenario, mode: str, dt: float | None, repeats: int,
+           between=None) -> tuple[list[float], float, object, list[float]]:
+    """Wall times of `repeats` runs (sorted), the Rerun-log time of the last, its result, and
+    what ``between(result)`` (if given) returned after each run, taking turns with them."""
+    walls, turns = [], []
     for _ in range(repeats):
         res = simulate(scenario, mode, control_period_s=dt)
         walls.append(res.wall_s)
+        if between is not None:
+            turns.append(between(res))
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         write_rrd(res, Path(tmp) / "run.rrd")
         log_s = time.perf_counter() - t0
-    return sorted(walls), log_s, res
+    return sorted(walls), log_s, res, turns
+
+
+def _bare_of(res, duration_s: float) -> float:
+    """Seconds of bare ``mj_step`` over duration_s of physics steps, on the run's own model."""
+    model = build_scene(vehicle_specs(res.vehicles)).model
+    return _bare_seconds(model, int(round(duration_s / model.opt.timestep)))
 
 
 def _bare_seconds(model: mujoco.MjModel, steps: int) -> float:
@@ -72,16 +84,19 @@ def main() -> None:
     current = ConstantCurrent.from_degrees(*BENCH_CURRENT)
     scenario = replace(get("cmfc_filters", duration_s=args.duration), current=current)
     simulate(scenario.with_overrides(duration_s=5.0), "kinematic")  # imports and first calls
-    rows = []
+    rows, bares = [], []
     for label, mode, dt, repeats in (("kinematic", "kinematic", None, args.repeats),
                                      ("kin. 10 Hz", "kinematic", 0.1, args.repeats),
                                      ("dynamic", "dynamic", None, args.repeats)):
-        walls, log_s, res = _timed(scenario, mode, dt, repeats)
+        # bare mj_step taking turns with the dynamic runs: both meet the same minutes' noise
+        bare_turn = partial(_bare_of, duration_s=args.duration) if mode == "dynamic" else None
+        walls, log_s, res, turns = _timed(scenario, mode, dt, repeats, bare_turn)
         rows.append((label, walls, log_s, res))
+        bares += turns
     specs = vehicle_specs(rows[2][3].vehicles)
     model = build_scene(specs).model  # the same five-vehicle model, bare
     steps = int(round(args.duration / model.opt.timestep))
-    bare = min(_bare_seconds(model, steps) for _ in range(args.repeats))
+    bare = min(bares)
     sim = args.duration
     print(f"cmfc_filters, {sim:.0f} s simulated, {len(specs)} vehicles, "
           f"{steps} physics steps of {model.opt.timestep} s; every row and bare mj_step: best of "
