@@ -436,14 +436,16 @@ def test_the_state_the_compiled_advance_evaluates_is_the_python_properties():
     Python from the same state they agree: to the bit where the two do the same multiplications
     (thrust, the sensors' axis swaps), within 1e-15 for the rotations (numpy's and the C
     library's cos and sin may differ in the last bit), under a Gauss-Markov current."""
+    from medusa_sim.vehicle import plant as plant_module
+
     plant = _fleet_plant(CURRENTS["gauss_markov"])
     rng = np.random.default_rng(8)
     for _ in range(20):
         plant.command_thrust(rng.uniform(-25.0, 35.0, (5, 2)))
         plant.advance(10)
-    assert plant._sampled
+    assert plant._evaluated is plant_module._Evaluated.SAMPLE
     got = plant.nu_body, plant.nu_r_body, plant.thrust_n, plant.read_sensors()
-    plant._sampled = False  # the Python properties, from the same data
+    plant._evaluated = plant_module._Evaluated.FORWARD  # the Python properties, from the same data
     want = plant.nu_body, plant.nu_r_body, plant.thrust_n, plant.read_sensors()
     np.testing.assert_allclose(got[0], want[0], rtol=1e-15, atol=1e-15)
     np.testing.assert_allclose(got[1], want[1], rtol=1e-15, atol=1e-15)

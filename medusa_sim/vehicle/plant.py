@@ -21,6 +21,7 @@ only after the thrusters' delay).
 from __future__ import annotations
 
 import copy
+import enum
 import math
 import sys
 from collections.abc import Sequence
@@ -86,6 +87,25 @@ class _Plan(NamedTuple):
     buffer: int
     n_pieces: int
     t_end_s: float
+
+
+class _Evaluated(enum.Enum):
+    """What has been evaluated at the state as it is now: nothing (STALE), ``mj_forward``
+    (FORWARD: sensordata current), or mj_forward and the compiled advance's end-state sample the
+    properties answer from (SAMPLE)."""
+
+    STALE = 0
+    FORWARD = 1
+    SAMPLE = 2
+
+
+class _Flight(NamedTuple):
+    """The period :meth:`MujocoPlant.start` began: from t0 to t1 [s] (data.time after it), and
+    whether it runs on the thread (else it ran at once, in start)."""
+
+    t0_s: float
+    t1_s: float
+    on_thread: bool
 
 
 class _Prepared(NamedTuple):
@@ -187,10 +207,8 @@ class MujocoPlant:
         self._sample = np.zeros((n, SAMPLE_COLUMNS))  # the end state, as the kernel evaluates it
         self._sensordata_rows = np.hstack([self._gps_adr, self._dvl_adr, self._gyro_adr])
         self._thread: PhysicsThread | None = None
-        self._forwarded = False  # mj_forward has evaluated the state as it is now (sensordata current)
-        self._sampled = False  # and a compiled advance has filled _sample from it
-        # the period begun by start(): (t0 [s], t1 [s], whether it runs on the thread)
-        self._flight: tuple[float, float, bool] | None = None
+        self._evaluated = _Evaluated.STALE
+        self._flight: _Flight | None = None  # the period begun by start(), until wait()
         self.reset()
 
     def _sensor_rows(self, sensor: str) -> np.ndarray:
@@ -276,7 +294,7 @@ class MujocoPlant:
         self._current = current
         self._inputs_version += 1
         self._new_current_piece(float(self.data.time))
-        self._forwarded = self._sampled = False
+        self._evaluated = _Evaluated.STALE
 
     @property
     def in_flight(self) -> bool:
@@ -305,7 +323,7 @@ class MujocoPlant:
     def nu_body(self) -> np.ndarray:
         """(N, 3) body velocity over ground u, v [m/s], r [rad/s]."""
         self._refuse_in_flight("nu_body")
-        if self._sampled:
+        if self._evaluated is _Evaluated.SAMPLE:
             return self._sample[:, NU_BODY].copy()
         return ned_to_body_velocity(self._pose[:, 2], self._vel)
 
@@ -313,7 +331,7 @@ class MujocoPlant:
     def nu_r_body(self) -> np.ndarray:
         """(N, 3) body velocity relative to the water u_r, v_r [m/s], r [rad/s]."""
         self._refuse_in_flight("nu_r_body")
-        if self._sampled:
+        if self._evaluated is _Evaluated.SAMPLE:
             return self._sample[:, NU_R_BODY].copy()
         return relative_body_velocity(self._pose, self._vel, self.current.sample(self.t_s)[0])
 
@@ -321,7 +339,7 @@ class MujocoPlant:
     def thrust_n(self) -> np.ndarray:
         """(N, 2) thrust delivered now by the port and starboard thrusters [N]."""
         self._refuse_in_flight("thrust_n")
-        if self._sampled:
+        if self._evaluated is _Evaluated.SAMPLE:
             return self._sample[:, THRUST].copy()
         return self._gain * self._act
 
@@ -334,13 +352,13 @@ class MujocoPlant:
             gyro (N, 3) body angular rate, forward-starboard-down [rad/s] (z: the yaw rate r).
         """
         self._refuse_in_flight("read_sensors")
-        if self._sampled:  # a compiled advance evaluated them at its end, in the same operations
+        if self._evaluated is _Evaluated.SAMPLE:  # a compiled advance evaluated them at its end, in the same operations
             sample = self._sample
             return SensorData(sample[:, GPS].copy(), sample[:, DVL].copy(), sample[:, GYRO].copy())
         # mj_step leaves sensordata at the start of the last step: evaluate it at the state now
         # (a pure function of the state; the next step recomputes everything it uses), unless an
         # advance just did
-        if not self._forwarded:
+        if self._evaluated is _Evaluated.STALE:
             self._forward()
         data = self.data.sensordata
         return SensorData(frames.world_to_ned(data[self._gps_adr]), frames.flu_to_frd(data[self._dvl_adr]),
@@ -397,16 +415,16 @@ class MujocoPlant:
 
     def _now(self) -> float:
         """The plant's time, or the start of the period running on the thread."""
-        return float(self.data.time) if self._flight is None else self._flight[0]
+        return float(self.data.time) if self._flight is None else self._flight.t0_s
 
     def _push(self, cmd: np.ndarray, at_s: float | None) -> None:
         now = self._now()
         t = now if at_s is None else float(at_s)
         if not t >= now:
             raise ConfigError(f"thruster command at t = {t} s is before the plant time {now} s")
-        if self._flight is not None and t + self.min_delay_s < self._flight[1] - SNAP_STEPS * self.dt:
+        if self._flight is not None and t + self.min_delay_s < self._flight.t1_s - SNAP_STEPS * self.dt:
             raise ConfigError(f"thruster command at t = {t} s would act at {t + self.min_delay_s} s, inside the "
-                              f"period running on the plant's thread (until {self._flight[1]} s)")
+                              f"period running on the plant's thread (until {self._flight.t1_s} s)")
         self._cmd = cmd
         for line, ix in self._delay_groups:
             line.push(t, cmd[ix].ravel())
@@ -454,7 +472,7 @@ class MujocoPlant:
         self._prepared = None
         if not self.compiled or self._faults:
             return
-        t0 = float(self.data.time) if self._flight is None else self._flight[1]
+        t0 = float(self.data.time) if self._flight is None else self._flight.t1_s
         plan = self._plan(t0, n_steps)
         if self._compilable(plan):
             written = self._write_plan(1 - self._buffer, t0, plan)
@@ -492,20 +510,20 @@ class MujocoPlant:
             plan = self._plan(t0, n_steps)
             if not self._compilable(plan):
                 self._advance_in_python(t0, plan)
-                self._flight = (t0, float(self.data.time), False) if in_flight else None
+                self._flight = _Flight(t0, float(self.data.time), False) if in_flight else None
                 return
             written = self._write_plan(1 - self._buffer, t0, plan)
         self._buffer = b = written.buffer
-        self._forwarded = self._sampled = False
+        self._evaluated = _Evaluated.STALE
         if in_flight and self.threaded and self._thread_ready():
-            self._flight = (t0, written.t_end_s, True)
+            self._flight = _Flight(t0, written.t_end_s, True)
             self._thread.start(written.n_pieces, b)
             return
         with installed():
             result = run_pieces(self._addresses, self._pieces[b], self._piece_ctrl[b], self._piece_current[b],
                                 written.n_pieces, self._sensordata_rows, self._current_end[b], self._sample)
         self._finish_plan(result)
-        self._flight = (t0, written.t_end_s, False) if in_flight else None
+        self._flight = _Flight(t0, written.t_end_s, False) if in_flight else None
 
     def _prepared_for(self, t0_s: float, n_steps: int) -> _Plan | None:
         """prepare()'s plan if it is the one of this period, with the inputs as they are now."""
@@ -528,7 +546,7 @@ class MujocoPlant:
 
     def _advance_in_python(self, t0_s: float, plan: list[tuple[float, float]]) -> None:
         """Run the plan one ``mj_step`` call at a time (faults, ``compiled`` off)."""
-        self._forwarded = self._sampled = False
+        self._evaluated = _Evaluated.STALE
         k0 = round(t0_s / self.dt)
         with installed():
             for start, length in plan:
@@ -543,7 +561,7 @@ class MujocoPlant:
         """
         if self._flight is None:
             return
-        if not self._flight[2]:  # start() advanced it at once
+        if not self._flight.on_thread:  # start() advanced it at once
             self._flight = None
             return
         result = self._thread.wait()  # a signal here leaves the period in flight, to be waited for again
@@ -575,9 +593,7 @@ class MujocoPlant:
         k0 = round(t0_s / dt)
         t_end = (k0 + plan[-1][0] + plan[-1][1]) * dt if plan else t0_s  # data.time after the advance
         self._current_end[buffer] = self.current.sample(t_end)[0][:2]
-        constant = self.current.is_constant  # then every piece holds the one piece (_new_current_piece)
-        if constant:
-            self._piece_current[buffer, :len(plan)] = self._constant_piece
+        constant = self.current.is_constant  # then every row holds its one piece already (_new_current_piece)
         for row, (start, length) in enumerate(plan):
             t_start, t_mid, t_piece_end = self._piece_times(k0, start, length)
             piece = self._pieces[buffer, row]
@@ -592,7 +608,7 @@ class MujocoPlant:
 
     def _finish_plan(self, result: int) -> None:
         """After a compiled advance: stop on a divergence (data.time is the diverged step's end)."""
-        self._forwarded = self._sampled = result == FINITE
+        self._evaluated = _Evaluated.SAMPLE if result == FINITE else _Evaluated.STALE
         if result != FINITE:
             self._prepared = None
             self._diverged(self._vel, "non-finite velocity after the physics step")
@@ -680,10 +696,11 @@ class MujocoPlant:
         piece[0], piece[1:3], piece[3:5] = t_s, vc, vc_dot
 
     def _new_current_piece(self, t_s: float) -> None:
-        """The current's piece at t for the callback (at a reset, or for a new current), kept too
-        as the piece every compiled plan holds when the current is constant."""
+        """The current's piece at t for the callback (at a reset, or for a new current), written
+        too in every row of both plan buffers: what a compiled plan holds when the current is
+        constant (a varying current's plans write their own rows)."""
         self._write_current_piece(t_s)
-        self._constant_piece = self._registration.current.copy()
+        self._piece_current[:] = self._registration.current
 
     def _sync_faults(self, k: int) -> None:
         """Apply the faults' starts and ends up to physics step k (each on its nearest step)."""
@@ -697,7 +714,7 @@ class MujocoPlant:
         """mj_forward with the hydrodynamic force (so qacc and qfrc_passive are the model's)."""
         with installed():
             mujoco.mj_forward(self.model, self.data)
-        self._forwarded, self._sampled = True, False
+        self._evaluated = _Evaluated.FORWARD
 
     def _diverged(self, values: np.ndarray, detail: str) -> None:
         """Name the first vehicle whose (N, 3) values are not finite and stop."""
