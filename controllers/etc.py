@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
 from controllers._lists import as_floats
 from controllers.cpf import CPFParams, Graph
 from controllers.errors import ConfigError
+from controllers.fields import param
 
 
 @dataclass(frozen=True)
@@ -30,9 +32,11 @@ class TimeTrigger:
         c2: its decay rate [1/s].
     """
 
-    c0: float = 0.01
-    c1: float = 0.5
-    c2: float = 1.0
+    kind: ClassVar[str] = "time"
+    tag_key: ClassVar[str] = "kind"
+    c0: float = param(0.01, doc="floor of the threshold", unit="1", ge=0.0)
+    c1: float = param(0.5, doc="initial extra threshold", unit="1", ge=0.0)
+    c2: float = param(1.0, doc="its decay rate", unit="1/s", ge=0.0)
 
     def __post_init__(self) -> None:
         for name in ("c0", "c1", "c2"):
@@ -60,11 +64,13 @@ class StateTrigger:
         theta: theta.
     """
 
-    l: float = 1.0  # noqa: E741
-    k: float = 1.1584
-    epsilon: float = 0.1
-    epsilon0: float = 1e-4
-    theta: float = 0.99
+    kind: ClassVar[str] = "state"
+    tag_key: ClassVar[str] = "kind"
+    l: float = param(1.0, doc="l", gt=0.0)  # noqa: E741
+    k: float = param(1.1584, doc="k", gt=0.0)
+    epsilon: float = param(0.1, doc="epsilon", gt=0.0, lt=1.0)
+    epsilon0: float = param(1e-4, doc="eps0, the threshold's floor", ge=0.0)
+    theta: float = param(0.99, doc="theta", ge=0.0)
 
     def value(self, t: float, i: int, error: float, gamma_hat: np.ndarray, graph: Graph) -> float:
         """h_i; the vehicle broadcasts when h > 0."""

@@ -10,16 +10,18 @@ AUVs) and turns measurements into speed and turn-rate commands once per control 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import StrEnum
-from typing import NamedTuple
+from functools import cached_property
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from controllers.cmfc import VirtualCircle, elected_target_speed, scpf_speed, tracker_speed
 from controllers.cpf import ContinuousCPF, CPFParams, Graph
 from controllers.errors import ConfigError
-from controllers.etc import Channel, EventTriggeredCPF, TimeTrigger
+from controllers.etc import Channel, EventTriggeredCPF, StateTrigger, TimeTrigger
+from controllers.fields import coerce_enums, param
 from controllers.filters import (
     CKF_W,
     ComplementaryKF,
@@ -34,8 +36,9 @@ from controllers.filters import (
 from controllers.interface import Commands, Measurements, Role, Steering, VehicleInfo
 from controllers.kinematics import TurnRateLimit
 from controllers.mpf import FrameState, MovingPathTracker
+from controllers.path_specs import PathSpec
 from controllers.paths import Path, circle
-from controllers.pf import LapierreParams, LawSpec, frenet_at
+from controllers.pf import LapierreParams, LawSpec, PathFollowingLaw, frenet_at
 
 
 class FrameSource(StrEnum):
@@ -71,49 +74,38 @@ class InitialEstimates(StrEnum):
     ZERO = "zero"
 
 
-def thesis_step(duration_s: float) -> tuple[float, int]:
-    """The thesis code's time grid: numpy.linspace(0, T, 20 T) gives dt = T / (20 T - 1).
-
-    Returns:
-        (dt [s], number of updates).
-    """
-    n = int(round(20 * duration_s))
-    return duration_s / (n - 1), n
-
-
 NO_FRAME = FrameState(0.0, 0.0)  # placeholder when a scenario has no trackers
 
 
 @dataclass(frozen=True)
 class CMFCSetup:
-    """Chapter 7 parameters (Table 7.4).
+    """Chapter 7 parameters (Table 7.4): the virtual circle the trackers ride and its link to
+    the elected AUV.
 
-    Attributes:
-        path: the path the virtual circle's centre rides.
-        gamma0: the centre's initial coordination state.
-        speed_profile: the centre's v_p [m/s].
-        k_xi_circle: k_xi_f of the circle [m/s].
-        k_xi_target: k_xi_f of the elected AUV [m/s].
-        k_f: circle slow-down gain on the trackers' mean distance [1/m].
-        k_g: trackers' wait-for-alignment gain.
-        k_s: SCPF gain [1/m].
-        clip_tracker_factor: cap Eq. 7.10's first factor at 1 (see
-            :func:`controllers.cmfc.tracker_speed`). The thesis code does not, and false
-            reproduces its ASV broadcast count (312 against its 300; 398 clipped), but its
-            trackers then reach the circle while AUV 2 crosses the line through them, where the
-            thesis code's memoryless EKF (``--profile thesis-code``) flips to the mirror
-            solution in 5 of 10 seeds (the thesis's 3 seeds did not): clipped by default.
+    ``clip_tracker_factor`` caps Eq. 7.10's first factor at 1 (see
+    :func:`controllers.cmfc.tracker_speed`). The thesis code does not, and false reproduces its
+    ASV broadcast count (312 against its 300; 398 clipped), but its trackers then reach the circle
+    while AUV 2 crosses the line through them, where the thesis code's memoryless EKF
+    (``--profile thesis-code``) flips to the mirror solution in 5 of 10 seeds (the thesis's 3
+    seeds did not): clipped by default.
     """
 
-    path: Path
-    gamma0: float
-    speed_profile: float
-    k_xi_circle: float = 0.1
-    k_xi_target: float = 0.1
-    k_f: float = 1.0
-    k_g: float = 1.0
-    k_s: float = 0.01
-    clip_tracker_factor: bool = True
+    path: PathSpec = param(doc="the path the virtual circle's centre rides (a path table)")
+    gamma0: float = param(0.0, doc="the centre's initial coordination state", unit="1")
+    speed_mps: float = param(0.2, doc="the centre's speed v_p along its path", unit="m/s", ge=0.0, le=5.0)
+    k_xi_circle: float = param(0.1, doc="k_xi_f of the circle", unit="m/s", ge=0.0)
+    k_xi_target: float = param(0.1, doc="k_xi_f of the elected AUV", unit="m/s", ge=0.0)
+    k_f: float = param(1.0, doc="circle slow-down gain on the trackers' mean distance", unit="1/m", ge=0.0)
+    k_g: float = param(1.0, doc="trackers' wait-for-alignment gain", unit="1", ge=0.0)
+    k_s: float = param(0.01, doc="SCPF gain", unit="1/m", ge=0.0)
+    trigger: TimeTrigger | StateTrigger | None = param(None, doc="the formation link's trigger (false: the AUV "
+                                                       "network's)")
+    clip_tracker_factor: bool = param(True, doc="cap Eq. 7.10's first factor at 1 (false: the thesis code)")
+
+    @cached_property
+    def geometry(self) -> Path:
+        """The centre's path, built once."""
+        return self.path.build()
 
 
 @dataclass(frozen=True)
@@ -174,28 +166,42 @@ class FilterSetup:
         t_h: that threshold (Section 7.2.2).
     """
 
-    range_variance_m2: float | None = None
-    ekf_q: tuple[tuple[float, ...], ...] | None = None
-    ekf_acceleration_psd_m2ps3: float = 3e-4
-    ekf_p0: tuple[tuple[float, ...], ...] | None = ((1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0),
-                                                     (0.0, 0.0, 0.04, 0.0), (0.0, 0.0, 0.0, 0.04))
-    ekf_initial_offset: tuple[float, float] = (0.0, 0.0)
-    ekf_guard: EKFGuard = field(default_factory=EKFGuard)
-    pre_estimation_s: float = 0.0
-    ckf: bool = False
-    ckf_w: tuple[tuple[float, ...], ...] | None = None
-    ckf_p0: tuple[tuple[float, ...], ...] | None = ((1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0),
-                                                     (0.0, 0.0, 0.04, 0.0), (0.0, 0.0, 0.0, 0.04))
-    dvl_variance_m2ps2: float | None = None
-    dvl_noise: str = "input"
-    fix_period_s: float = 5.0
-    fix_on_range_steps: bool = True
-    fix_needs_trusted_ekf: bool = True
-    ckf_fix_gate_probability: float | None = 0.9999
-    ckf_max_gated: int = 3
-    navigate_on_ckf: bool = False
-    fixes_only_within_th: bool = False
-    t_h: float = 0.05
+    range_variance_m2: float | None = param(None, doc="R, the range noise variance the EKFs assume (false: the "
+                                              "range sensor's std squared)", unit="m^2", gt=0.0)
+    ekf_q: tuple[tuple[float, ...], ...] | None = param(None, doc="EKF process noise per control step, Eq. 6.9 "
+                                                        "(false: white acceleration of ekf_acceleration_psd_m2ps3)",
+                                                        unit="m^2, m^2/s^2")
+    ekf_acceleration_psd_m2ps3: float = param(3e-4, doc="PSD q of the EKFs' white-acceleration process noise",
+                                              unit="m^2/s^3", ge=0.0)
+    ekf_p0: tuple[tuple[float, ...], ...] | None = param(((1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0),
+                                                          (0.0, 0.0, 0.04, 0.0), (0.0, 0.0, 0.0, 0.04)),
+                                                         doc="EKF initial covariance (false: Q, the thesis's)",
+                                                         unit="m^2, m^2/s^2")
+    ekf_initial_offset: tuple[float, float] = param((0.0, 0.0), doc="EKFs' initial position minus the truth",
+                                                    unit="m")
+    ekf_guard: EKFGuard = param(default_factory=EKFGuard, doc="the EKFs' NIS gate and re-acquisition")
+    pre_estimation_s: float = param(0.0, doc="time the AUVs hold still while the ASVs circle them (6.1.1)",
+                                    unit="s", ge=0.0)
+    ckf: bool = param(False, doc="run a CKF on every AUV")
+    ckf_w: tuple[tuple[float, ...], ...] | None = param(None, doc="CKF process noise W, Eq. 6.17 (false: "
+                                                        "1e-6 diag(10, 10, 1, 1))", unit="m^2, m^2/s^2")
+    ckf_p0: tuple[tuple[float, ...], ...] | None = param(((1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0),
+                                                          (0.0, 0.0, 0.04, 0.0), (0.0, 0.0, 0.0, 0.04)),
+                                                         doc="CKF initial covariance (false: W_nu, the thesis's)",
+                                                         unit="m^2, m^2/s^2")
+    dvl_variance_m2ps2: float | None = param(None, doc="N, the DVL noise variance per axis the CKFs assume "
+                                             "(false: the DVL's std squared)", unit="m^2/s^2", gt=0.0)
+    dvl_noise: str = param("input", doc='how W_nu carries N: "input", "printed" or "code"')
+    fix_period_s: float = param(5.0, doc="minimum time between two fixes fused by a CKF", unit="s", ge=0.0)
+    fix_on_range_steps: bool = param(True, doc="fuse fixes only at the EKF's range instants (false: any step, "
+                                     "the thesis code)")
+    fix_needs_trusted_ekf: bool = param(True, doc="a CKF refuses a fix whose EKF is not trusted")
+    ckf_fix_gate_probability: float | None = param(0.9999, doc="chi-square quantile of a CKF's gate on fixes "
+                                                   "(false: none, the thesis)", gt=0.0, lt=1.0)
+    ckf_max_gated: int = param(3, doc="gated fixes in a row before a CKF re-acquires", ge=1)
+    navigate_on_ckf: bool = param(False, doc="the AUVs follow their paths on their CKF position")
+    fixes_only_within_th: bool = param(False, doc="fixes sent only while |gamma_circle - gamma_elected| < t_h")
+    t_h: float = param(0.05, doc="that threshold (7.2.2)", ge=0.0)
 
     def __post_init__(self) -> None:
         if not isinstance(self.ekf_guard, EKFGuard):
@@ -222,107 +228,167 @@ class FilterSetup:
                 check_covariance(f"filters.{name}", np.array(getattr(self, name), dtype=float), 4)
 
 
-#: The most control steps a run records (its (K, ...) arrays are allocated up front: about
-#: 1 kB per step for five vehicles with filters, so 2.5 million steps take some 2.5 GB; a
-#: 100 000 s run at 20 Hz is 2 million).
-MAX_CONTROL_STEPS = 2_500_000
+@dataclass(frozen=True)
+class AUVSetup:
+    """One AUV: its path, start, speed, coordination gain and path-following law."""
+
+    path: PathSpec = param(doc="the path it follows (a path table: type = line, circle, arc, lawn_mower, "
+                           "lemniscate or composite)")
+    start: tuple[float, float, float] = param(doc="start pose [x North, y East, heading from North]",
+                                              unit="m, m, deg")
+    speed_mps: float = param(doc="nominal speed along its path", unit="m/s", gt=0.0, le=5.0)
+    k_xi: float = param(0.0, doc="CPF coordination gain", unit="m/s", ge=0.0, le=5.0)
+    s0_m: float = param(0.0, doc="initial arc length of its virtual target", unit="m", ge=0.0)
+    law: str = param("lapierre", doc="its path-following law: a built-in name (medusa-sim list laws) or a plug-in "
+                     "spec, path/to/file.py:Class or package.module:Class")
+    law_args: dict[str, Any] = param(default_factory=dict, doc="the law's gains or constructor arguments, by "
+                                     "name")
+
+    @cached_property
+    def geometry(self) -> Path:
+        """The path, built once."""
+        return self.path.build()
+
+    @property
+    def pose_rad(self) -> tuple[float, float, float]:
+        """The start pose with the heading in radians."""
+        return self.start[0], self.start[1], math.radians(self.start[2])
+
+    @property
+    def builtin_law(self) -> bool:
+        """True when :attr:`law` names a built-in law (not a plug-in spec)."""
+        return ":" not in self.law
+
+    def law_spec(self) -> LawSpec:
+        """The built-in law and its gains.
+
+        Raises:
+            ConfigError: an unknown law or gain, naming it.
+        """
+        return LawSpec.of(self.law, where="law", **self.law_args)
+
+
+@dataclass(frozen=True)
+class ASVSetup:
+    """One ASV (a tracker): its start, speed, coordination gain and place on the moving circle."""
+
+    start: tuple[float, float, float] = param(doc="start pose [x North, y East, heading from North]",
+                                              unit="m, m, deg")
+    speed_mps: float = param(doc="nominal speed along its circle", unit="m/s", gt=0.0, le=5.0)
+    k_xi: float = param(0.0, doc="CPF coordination gain of the trackers' network", unit="m/s", ge=0.0, le=5.0)
+    start_angle_deg: float = param(-90.0, doc="polar angle of s = 0 on its circle about the moving frame",
+                                   unit="deg")
+
+    @property
+    def pose_rad(self) -> tuple[float, float, float]:
+        """The start pose with the heading in radians."""
+        return self.start[0], self.start[1], math.radians(self.start[2])
+
+
+@dataclass(frozen=True)
+class TrackerSetup:
+    """The trackers' moving circle (Chapter 5)."""
+
+    radius_m: float = param(1.0, doc="radius of the trackers' circles", unit="m", gt=0.0)
+    frame: FrameSource = param(FrameSource.AUV_VIRTUAL_TARGET, doc="what the moving frame rides")
+    frame_auv: int = param(0, doc="the AUV it rides (and CMFC's elected AUV)", ge=0)
+    rotating: bool = param(False, doc="the frame turns with that AUV")
+
+    def __post_init__(self) -> None:
+        coerce_enums(self)
+
+
+@dataclass(frozen=True)
+class TurnLimits:
+    """Turn-rate saturations of the AUVs and the ASVs."""
+
+    auv: TurnRateLimit = param(default_factory=TurnRateLimit, doc="the AUVs' turn-rate limit")
+    asv: TurnRateLimit = param(default_factory=TurnRateLimit, doc="the ASVs' turn-rate limit")
+
+
+@dataclass(frozen=True)
+class AUVNetwork:
+    """How the AUVs coordinate (Chapter 4)."""
+
+    comm: AUVComm = param(AUVComm.ETC, doc="event-triggered messages, continuous CPF, or none")
+    adjacency: np.ndarray | None = param(None, doc="who hears whom, Na x Na (false: complete)")
+    trigger: TimeTrigger | StateTrigger = param(default_factory=TimeTrigger, doc="the event trigger, "
+                                                "kind = \"time\" (Eq. 4.16) or \"state\" (Eq. 4.17)")
+    error_units: str = param("metres", doc='the coordination error in "metres" or "normalised" (Eq. 4.12 as '
+                             "printed)")
+    initial_estimates: InitialEstimates = param(InitialEstimates.TRUE_STATES, doc="where the estimators start")
+
+    def __post_init__(self) -> None:
+        coerce_enums(self)
+        if self.error_units not in ("metres", "normalised"):
+            raise ConfigError(f"error_units = {self.error_units!r}: expected 'metres' or 'normalised'")
+
+
+@dataclass(frozen=True)
+class ASVNetwork:
+    """The trackers' network (WiFi, Section 7.2)."""
+
+    adjacency: np.ndarray | None = param(None, doc="who hears whom, Ns x Ns (false: complete)")
+
+
+@dataclass(frozen=True)
+class Comms:
+    """The acoustic links: the AUV network and the circle-elected AUV link."""
+
+    loss: float = param(0.0, doc="probability that a message is lost", unit="1", ge=0.0, le=1.0)
+    delay_s: float = param(0.0, doc="delay of every message", unit="s", ge=0.0, le=3600.0)
 
 
 @dataclass(frozen=True)
 class FormationSetup:
-    """One formation scenario (the registry's are in ``medusa_sim.sim.scenarios``).
-
-    Attributes mirror the thesis code's setups; lengths in m, speeds in m/s, angles in rad.
-    ``asv_start_angles`` are the polar angles of s = 0 of each tracker's circle about the frame
-    origin, so equal gammas keep the trackers that far apart in phase. ``auv_delay_s`` and
-    ``auv_loss`` apply to the acoustic links: the AUV network and the circle-elected AUV link (the
-    ASVs talk over WiFi, Section 7.2). ``auv_laws`` gives each AUV its path-following law and
-    gains (empty: Lapierre with ``pf`` for all); the trackers' MPF law is Lapierre with ``pf``.
-    ``auv_paths`` may be any paths (a lawn-mower for a survey); CMFC's circle rides
-    ``cmfc.path``.
+    """One formation: the vehicles, their laws, the networks, CMFC and the filters (the
+    registry's are in ``medusa_sim.sim.scenarios``). What the simulator adds (duration, control
+    period, seed, current, faults, sensors, hull) is the scenario's, not the controller's.
     """
 
-    name: str
-    auv_paths: tuple[Path, ...]
-    auv_starts: tuple[tuple[float, float, float], ...]
-    auv_speeds: tuple[float, ...]
-    auv_gains: tuple[float, ...]
-    asv_radius: float
-    asv_start_angles: tuple[float, ...]
-    asv_starts: tuple[tuple[float, float, float], ...]
-    asv_speeds: tuple[float, ...]
-    asv_gains: tuple[float, ...]
-    frame: FrameSource = FrameSource.AUV_VIRTUAL_TARGET
-    frame_auv: int = 0
-    auv_comm: AUVComm = AUVComm.ETC
-    auv_delay_s: float = 0.0
-    auv_loss: float = 0.0
-    rotating: bool = False
-    auv_s0: tuple[float, ...] = ()
-    auv_adjacency: np.ndarray | None = None
-    asv_adjacency: np.ndarray | None = None
-    trigger: TimeTrigger = field(default_factory=TimeTrigger)
-    cmfc_trigger: TimeTrigger | None = None
-    auv_limit: TurnRateLimit = field(default_factory=TurnRateLimit)
-    asv_limit: TurnRateLimit = field(default_factory=TurnRateLimit)
-    pf: LapierreParams = field(default_factory=lambda: LapierreParams(delta_form="code"))
-    auv_laws: tuple[LawSpec, ...] = ()
-    cmfc: CMFCSetup | None = None
-    filters: FilterSetup | None = None
-    current_ned: tuple[float, float] = (0.0, 0.0)
-    duration_s: float = 100.0
-    dt: float | None = None
-    method: str = "euler"
-    seed: int = 0
-    error_units: str = "metres"
-    initial_estimates: InitialEstimates = InitialEstimates.TRUE_STATES
+    name: str = param(doc="the scenario's name (a label)")
+    auv: tuple[AUVSetup, ...] = param(doc="the AUVs, in order ([[auv]] tables; named auv0, auv1, ...)")
+    asv: tuple[ASVSetup, ...] = param((), doc="the trackers, in order ([[asv]] tables; named asv0, ...)")
+    trackers: TrackerSetup = param(default_factory=TrackerSetup, doc="the trackers' moving circle")
+    turn_limits: TurnLimits = param(default_factory=TurnLimits, doc="turn-rate limits")
+    auv_network: AUVNetwork = param(default_factory=AUVNetwork, doc="the AUVs' coordination")
+    asv_network: ASVNetwork = param(default_factory=ASVNetwork, doc="the trackers' network")
+    comms: Comms = param(default_factory=Comms, doc="the acoustic links' loss and delay")
+    pf: LapierreParams = param(default_factory=LapierreParams, doc="Lapierre's gains (Table 3.1), AUVs and "
+                               "trackers")
+    cmfc: CMFCSetup | None = param(None, doc="Chapter 7's coordination of the two formations (false: none)")
+    filters: FilterSetup | None = param(None, doc="Chapter 6's filters, what they assume (false: none)")
 
     def __post_init__(self) -> None:
-        na, ns = len(self.auv_paths), len(self.asv_starts)
-        if na == 0 or len(self.auv_starts) != na or len(self.auv_speeds) != na or len(self.auv_gains) != na:
-            raise ConfigError(f"{self.name}: AUV paths, starts, speeds and gains must match")
-        if len(self.asv_start_angles) != ns or len(self.asv_speeds) != ns or len(self.asv_gains) != ns:
-            raise ConfigError(f"{self.name}: asv_start_angles has {len(self.asv_start_angles)} entries, "
-                              f"but there are {ns} trackers (one phase per tracker)")
-        for name, kind in (("auv_comm", AUVComm), ("frame", FrameSource), ("initial_estimates", InitialEstimates)):
-            try:
-                object.__setattr__(self, name, kind(getattr(self, name)))
-            except ValueError:
-                raise ConfigError(f"{self.name}: {name} = {getattr(self, name)!r}, expected one of "
-                                  f"{[m.value for m in kind]}") from None
-        if self.auv_laws and len(self.auv_laws) != na:
-            raise ConfigError(f"{self.name}: auv_laws has {len(self.auv_laws)} entries for {na} AUVs")
+        na, ns = len(self.auv), len(self.asv)
+        if na == 0:
+            raise ConfigError(f"{self.name}: a scenario needs at least one AUV ([[auv]])")
         if self.cmfc is not None and ns == 0:
             raise ConfigError(f"{self.name}: CMFC needs at least one tracker")
-        if not 0 <= self.frame_auv < na:
-            raise ConfigError(f"{self.name}: elected / framed AUV {self.frame_auv} does not exist "
-                              f"(there are {na} AUVs)")
-        if self.frame is FrameSource.VIRTUAL_CIRCLE and self.cmfc is None:
+        if not 0 <= self.trackers.frame_auv < na:
+            raise ConfigError(f"{self.name}: trackers.frame_auv = {self.trackers.frame_auv}: there are {na} AUVs")
+        if self.trackers.frame is FrameSource.VIRTUAL_CIRCLE and self.cmfc is None:
             raise ConfigError(f"{self.name}: a virtual-circle frame needs the cmfc parameters")
-        if self.frame is FrameSource.EKF and self.filters is None:
+        if self.trackers.frame is FrameSource.EKF and self.filters is None:
             raise ConfigError(f"{self.name}: an EKF frame needs the filter parameters")
-        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
-            raise ConfigError(f"{self.name}: duration_s must be > 0")
-        loss, delay = np.asarray(self.auv_loss, dtype=float), np.asarray(self.auv_delay_s, dtype=float)
-        if not (np.isfinite(loss).all() and ((loss >= 0.0) & (loss <= 1.0)).all()):
-            raise ConfigError(f"{self.name}: auv_loss = {self.auv_loss!r}: a probability (or a matrix of them, "
-                              "per link), in [0, 1]")
-        if not (np.isfinite(delay).all() and (delay >= 0.0).all()):
-            raise ConfigError(f"{self.name}: auv_delay_s = {self.auv_delay_s!r} must be finite and >= 0")
-        if not (self.has_auv_network or self.cmfc is not None) and (loss.any() or delay.any()):
-            raise ConfigError(f"{self.name}: auv_loss / auv_delay_s (--loss, --delay) apply to acoustic links, and "
-                              "this scenario has none (they are the event-triggered AUV network and the CMFC link)")
+        for key, adjacency, n in (("auv_network", self.auv_network.adjacency, na),
+                                  ("asv_network", self.asv_network.adjacency, ns)):
+            if adjacency is not None and np.shape(adjacency) != (n, n):
+                raise ConfigError(f"{self.name}: {key}.adjacency must be {n} x {n}")
+        if not (self.has_auv_network or self.cmfc is not None) and (self.comms.loss or self.comms.delay_s):
+            raise ConfigError(f"{self.name}: comms.loss / comms.delay_s (--loss, --delay) apply to acoustic links, "
+                              "and this scenario has none (they are the event-triggered AUV network and the CMFC "
+                              "link)")
 
     @property
     def has_auv_network(self) -> bool:
         """The AUVs talk over an acoustic, event-triggered network (at least two AUVs, ETC); with
-        the CMFC link, the links that ``auv_loss`` and ``auv_delay_s`` apply to."""
-        return len(self.auv_paths) > 1 and self.auv_comm is AUVComm.ETC
+        the CMFC link, the links that ``comms`` applies to."""
+        return len(self.auv) > 1 and self.auv_network.comm is AUVComm.ETC
 
     def vehicle_names(self) -> tuple[list[str], list[str]]:
         """Names of the AUVs (auv0..) and the ASVs (asv0..), in the scenario's order."""
-        return ([f"auv{i}" for i in range(len(self.auv_paths))],
-                [f"asv{k}" for k in range(len(self.asv_starts))])
+        return [f"auv{i}" for i in range(len(self.auv))], [f"asv{k}" for k in range(len(self.asv))]
 
     def vehicles(self) -> tuple[VehicleInfo, ...]:
         """Every vehicle, AUVs first: AUVs steer by yaw rate, ASVs by heading (the thesis)."""
@@ -330,43 +396,29 @@ class FormationSetup:
         return (tuple(VehicleInfo(n, Role.AUV, Steering.YAW_RATE) for n in auv)
                 + tuple(VehicleInfo(n, Role.ASV, Steering.HEADING) for n in asv))
 
-    def laws(self) -> tuple[LawSpec, ...]:
-        """Each AUV's law (Lapierre with ``pf`` where none is given)."""
-        return self.auv_laws if self.auv_laws else (LawSpec(),) * len(self.auv_paths)
+    def auv_paths(self) -> tuple[Path, ...]:
+        """The AUVs' paths."""
+        return tuple(a.geometry for a in self.auv)
 
     def asv_paths(self) -> tuple[Path, ...]:
         """The trackers' circles in the moving frame's coordinates."""
-        return tuple(circle((0.0, 0.0), self.asv_radius, a) for a in self.asv_start_angles)
+        return tuple(circle((0.0, 0.0), self.trackers.radius_m, math.radians(a.start_angle_deg)) for a in self.asv)
 
-    def grid(self) -> tuple[float, int]:
-        """(dt, number of updates).
+    def starts_rad(self) -> list[tuple[float, float, float]]:
+        """Every vehicle's start pose (heading in radians), AUVs first."""
+        return [v.pose_rad for v in self.auv] + [v.pose_rad for v in self.asv]
 
-        Raises:
-            ConfigError: fewer than two updates, or more than MAX_CONTROL_STEPS (the records of a
-                run are allocated up front), naming the duration.
-        """
-        if self.duration_s < 2.0 * (self.dt or 0.05):
-            raise ConfigError(f"{self.name}: duration_s = {self.duration_s} s gives fewer than two control steps "
-                              f"of {self.dt or 0.05} s")
-        if self.dt is None:
-            dt, n = thesis_step(self.duration_s)
-        else:
-            dt, n = self.dt, int(round(self.duration_s / self.dt)) + 1
-        if n > MAX_CONTROL_STEPS:
-            raise ConfigError(f"{self.name}: duration_s = {self.duration_s:g} s is {n} control steps of {dt:g} s; "
-                              f"at most {MAX_CONTROL_STEPS} ({MAX_CONTROL_STEPS * dt:g} s) fit in memory")
-        return dt, n
 
-    def period_steps(self, period_s: float, what: str, dt: float) -> int:
-        """Control steps of dt per period (the period is rounded to whole steps, >= 1).
+def period_steps(owner: str, period_s: float, what: str, dt: float) -> int:
+    """Control steps of dt per period (the period is rounded to whole steps, >= 1).
 
-        Raises:
-            ConfigError: the period cannot be sampled at dt.
-        """
-        n = max(1, int(round(period_s / dt)))
-        if abs(n * dt - period_s) > 0.5 * dt + 1e-9:
-            raise ConfigError(f"{self.name}: {what} = {period_s} s cannot be sampled at dt = {dt} s")
-        return n
+    Raises:
+        ConfigError: the period cannot be sampled at dt, naming ``owner`` and ``what``.
+    """
+    n = max(1, int(round(period_s / dt)))
+    if abs(n * dt - period_s) > 0.5 * dt + 1e-9:
+        raise ConfigError(f"{owner}: {what} = {period_s} s cannot be sampled at dt = {dt} s")
+    return n
 
 
 class FormationTelemetry(NamedTuple):
@@ -424,9 +476,18 @@ class FormationController:
         telemetry: what the last step computed (None before the first).
     """
 
-    def __init__(self, setup: FormationSetup) -> None:
+    def __init__(self, setup: FormationSetup, seed: int = 0, laws: list[PathFollowingLaw] | None = None) -> None:
+        """Args:
+            setup: the formation.
+            seed: the seed of the networks' message losses (each network draws from seed + its
+                offset).
+            laws: one path-following law per AUV instead of those its setup names (plug-in laws,
+                built by the simulator); each is located at its AUV's start in :meth:`reset`.
+        """
         self.setup = setup
-        self.na, self.ns = len(setup.auv_paths), len(setup.asv_starts)
+        self.seed = seed
+        self._given_laws = laws
+        self.na, self.ns = len(setup.auv), len(setup.asv)
         self.telemetry: FormationTelemetry | None = None
 
     # ------------------------------------------------------------------------------------------
@@ -442,39 +503,45 @@ class FormationController:
                               f"not {[v.name for v in vehicles]}")
         self.dt = dt_s
         auv_pose, asv_pose = first.pose_ned[:na], first.pose_ned[na:]
-        s0 = np.array(s.auv_s0 if s.auv_s0 else [0.0] * na, dtype=float)
-        self.auv_len = [float(p.length) for p in s.auv_paths]
-        self.auv_vp = [float(v) for v in s.auv_speeds]
-        self.auv_laws = [spec.build(p, v, float(x), s.pf)
-                         for spec, p, v, x in zip(s.laws(), s.auv_paths, self.auv_vp, s0, strict=True)]
+        s0 = np.array([a.s0_m for a in s.auv], dtype=float)
+        paths = s.auv_paths()
+        self.auv_len = [float(p.length) for p in paths]
+        self.auv_vp = [float(a.speed_mps) for a in s.auv]
+        auv_gains = [a.k_xi for a in s.auv]
+        if self._given_laws is not None:
+            self.auv_laws = list(self._given_laws)
+        else:
+            self.auv_laws = [a.law_spec().build(p, v, float(x), s.pf)
+                             for a, p, v, x in zip(s.auv, paths, self.auv_vp, s0, strict=True)]
         for law, pose in zip(self.auv_laws, auv_pose.tolist(), strict=True):
             law.locate(pose[0], pose[1])
-        adj_a = _graph(s.auv_adjacency, na).adjacency
+        adj_a = _graph(s.auv_network.adjacency, na).adjacency
         self.net_auv = self.cont_auv = None
         if s.has_auv_network:
-            self.net_auv = self._network(adj_a, self.auv_vp, s.auv_gains, self.auv_len, s0 / self.auv_len,
-                                         1, delay=s.auv_delay_s, loss=s.auv_loss)
-        elif na > 1 and s.auv_comm is AUVComm.CONTINUOUS:
+            self.net_auv = self._network(adj_a, self.auv_vp, auv_gains, self.auv_len, s0 / self.auv_len,
+                                         1, delay=s.comms.delay_s, loss=s.comms.loss)
+        elif na > 1 and s.auv_network.comm is AUVComm.CONTINUOUS:
             self.cont_auv = ContinuousCPF(Graph(adj_a), CPFParams(
-                tuple(self.auv_vp), tuple(s.auv_gains), tuple(self.auv_len), s.error_units))
+                tuple(self.auv_vp), tuple(auv_gains), tuple(self.auv_len), s.auv_network.error_units))
         asv_paths = s.asv_paths()
         self.asv_len = [float(p.length) for p in asv_paths]
-        self.asv_vp = [float(v) for v in s.asv_speeds]
-        self.trackers = [MovingPathTracker(p, s.rotating, s.pf) for p in asv_paths]
-        self.net_asv = self._network(_graph(s.asv_adjacency, ns).adjacency, self.asv_vp, s.asv_gains,
-                                     self.asv_len, np.zeros(ns), 2) if ns > 1 else None
+        self.asv_vp = [float(a.speed_mps) for a in s.asv]
+        self.trackers = [MovingPathTracker(p, s.trackers.rotating, s.pf) for p in asv_paths]
+        self.net_asv = self._network(_graph(s.asv_network.adjacency, ns).adjacency, self.asv_vp,
+                                     [a.k_xi for a in s.asv], self.asv_len, np.zeros(ns), 2) if ns > 1 else None
         # the trackers' relative turn-rate clip (the thesis's ASV limit); a tanh limit has none
-        self._asv_turn_clip = s.asv_limit.limit_radps if s.asv_limit.kind == "clip" else math.inf
+        asv_limit = s.turn_limits.asv
+        self._asv_turn_clip = asv_limit.limit_radps if asv_limit.kind == "clip" else math.inf
         self.circle = self.net_f = None
         if s.cmfc is not None:
-            c = s.cmfc
-            self.circle = VirtualCircle(c.path, c.speed_profile, c.k_f, c.gamma0)
-            lengths = np.array([c.path.length, s.auv_paths[s.frame_auv].length])
-            g0 = np.array([c.gamma0, s0[s.frame_auv] / lengths[1]])
+            c, k = s.cmfc, s.trackers.frame_auv
+            self.circle = VirtualCircle(c.geometry, c.speed_mps, c.k_f, c.gamma0)
+            lengths = np.array([c.geometry.length, paths[k].length])
+            g0 = np.array([c.gamma0, s0[k] / lengths[1]])
             self.net_f = self._network(np.array([[0.0, 1.0], [1.0, 0.0]]),
-                                       np.array([c.speed_profile, self.auv_vp[s.frame_auv]]),
+                                       np.array([c.speed_mps, self.auv_vp[k]]),
                                        (c.k_xi_circle, c.k_xi_target), lengths, g0, 3,
-                                       s.cmfc_trigger, delay=s.auv_delay_s, loss=s.auv_loss)
+                                       c.trigger, delay=s.comms.delay_s, loss=s.comms.loss)
         self._reset_filters(auv_pose)
         self.last_auv_omega = [0.0] * na  # the AUVs' last turn-rate commands (a rotating frame's rate)
         self._networks = [n for n in (self.net_auv, self.net_asv, self.net_f) if n is not None]
@@ -505,7 +572,7 @@ class FormationController:
         p0 = None if f.ekf_p0 is None else np.array(f.ekf_p0, dtype=float)
         self.ekfs = [RangeEKF(np.r_[auv_pose[i, :2] + off, 0.0, 0.0], self.dt, q, p0, f.ekf_guard)
                      for i in range(na)]
-        self.fix_every = self.setup.period_steps(f.fix_period_s, "fix_period_s", self.dt)
+        self.fix_every = period_steps(self.setup.name, f.fix_period_s, "filters.fix_period_s", self.dt)
         p_gate = f.ckf_fix_gate_probability
         self.fix_gate = math.inf if p_gate is None else chi2_quantile(p_gate, 2)
         if f.ckf:
@@ -527,11 +594,12 @@ class FormationController:
 
     def _network(self, adj, vp, gains, lengths, gamma0, seed_offset, trigger=None, delay=0.0,
                  loss=0.0) -> EventTriggeredCPF:
-        params = CPFParams(tuple(vp), tuple(gains), tuple(lengths), self.setup.error_units)
-        if self.setup.initial_estimates is InitialEstimates.ZERO:
+        net = self.setup.auv_network
+        params = CPFParams(tuple(vp), tuple(gains), tuple(lengths), net.error_units)
+        if net.initial_estimates is InitialEstimates.ZERO:
             gamma0 = np.zeros(len(vp))
-        chan = Channel(len(vp), delay, loss, seed=self.setup.seed + seed_offset)
-        trig = trigger if trigger is not None else self.setup.trigger
+        chan = Channel(len(vp), delay, loss, seed=self.seed + seed_offset)
+        trig = trigger if trigger is not None else net.trigger
         return EventTriggeredCPF(Graph(adj), params, trig, chan, gamma0)
 
     # ------------------------------------------------------------------------------------------
@@ -543,7 +611,7 @@ class FormationController:
 
     def frame(self, auv_pose: np.ndarray, auv_vel: np.ndarray) -> FrameState:
         """The trackers' moving frame now."""
-        s, k = self.setup, self.setup.frame_auv
+        s, k = self.setup.trackers, self.setup.trackers.frame_auv
         if s.frame is FrameSource.VIRTUAL_CIRCLE:
             return self.circle.frame()
         if s.frame is FrameSource.EKF:
@@ -625,13 +693,13 @@ class FormationController:
         fired_f = self._no_fire_f
         v_cf = (0.0, 0.0)
         if cm is not None:
-            g_f = [self.circle.gamma, g_a[s.frame_auv]]
+            g_f = [self.circle.gamma, g_a[s.trackers.frame_auv]]
             fired_f = self.net_f.communicate(t, g_f)
             v_f = self.net_f.command(g_f)[0]
             vp_f = self.net_f.params.speed_profiles
             v_cf = (v_f[0] - vp_f[0], v_f[1] - vp_f[1])
             speed_a = [scpf_speed(vp_a[i], v_a[i] - vp_a[i], e_f_a[i], cm.k_s) for i in range(self.na)]
-            i = s.frame_auv
+            i = s.trackers.frame_auv
             speed_a[i] = elected_target_speed(vp_a[i], v_a[i] - vp_a[i], v_cf[1], e_f_a[i], cm.k_s)
         else:
             speed_a = list(v_a)
@@ -710,7 +778,7 @@ class FormationController:
         if f.fix_on_range_steps and m.ranges is None:  # fixes are made of the EKF's range updates
             return
         if f.fixes_only_within_th and self.circle is not None:  # fixes sent only while aligned
-            k = self.setup.frame_auv
+            k = self.setup.trackers.frame_auv
             if abs(self.circle.gamma - self.auv_laws[k].s / self.auv_len[k]) >= f.t_h:
                 return
         for i, ckf in enumerate(self.ckfs):

@@ -11,6 +11,7 @@ import numpy as np
 
 from controllers._lists import as_floats
 from controllers.errors import ConfigError
+from controllers.fields import param
 
 SATURATIONS = ("none", "clip", "tanh")
 
@@ -25,8 +26,8 @@ class TurnRateLimit:
         limit_radps: the limit [rad/s] (> 0 unless kind is "none").
     """
 
-    kind: str = "none"
-    limit_radps: float = math.inf
+    kind: str = param("none", doc='"none", "clip" (to +-limit) or "tanh" (limit tanh(omega))')
+    limit_radps: float = param(math.inf, doc="the limit", unit="rad/s", gt=0.0, allow_inf=True)
 
     def __post_init__(self) -> None:
         if self.kind not in SATURATIONS:

@@ -16,6 +16,7 @@ from typing import NamedTuple, Protocol, runtime_checkable
 
 from controllers.angles import wrap
 from controllers.errors import ConfigError
+from controllers.fields import param
 from controllers.paths import Path
 
 
@@ -152,12 +153,13 @@ class LapierreParams:
             "code": delta = -theta_a tanh(k_delta y1 v), the thesis code's form (SPEC errata 7).
     """
 
-    gamma: float = 1.0
-    k1: float = 1.0
-    k2: float = 0.3
-    k_delta: float = 0.5
-    theta_a: float = 0.8
-    delta_form: str = "text"
+    gamma: float = param(1.0, doc="Lyapunov weight gamma of Eq. 3.66", gt=0.0)
+    k1: float = param(1.0, doc="virtual-target gain of Eq. 3.68", unit="1/s", ge=0.0)
+    k2: float = param(0.3, doc="heading-error gain of Eq. 3.68", unit="1/s", ge=0.0)
+    k_delta: float = param(0.5, doc="approach-angle gain ([1/m] text form, [s/m^2] code form)", ge=0.0)
+    theta_a: float = param(0.8, doc="maximum approach angle", unit="rad", ge=0.0, lt=math.pi)
+    delta_form: str = param("code", doc='"code": delta = -theta_a tanh(k_delta y1 v), the thesis code\'s form; '
+                            '"text": -sign(v) theta_a tanh(k_delta y1), Eqs. 3.50-3.51')
 
     def __post_init__(self) -> None:
         _check_gains("lapierre", gamma=self.gamma, k1=self.k1, k2=self.k2, k_delta=self.k_delta,

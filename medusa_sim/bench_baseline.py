@@ -50,7 +50,13 @@ current = ConstantCurrent.from_degrees(*{current!r})
 try:  # the simulation loop (issue 11 and later)
     from medusa_sim.sim.scenario import simulate
     from medusa_sim.sim.scenarios import get
-    scenario = replace(get("cmfc_filters", duration_s={duration}), current=current)
+    try:  # the current as a scenario record (the typed schema)
+        from medusa_sim.sim.run_settings import CurrentSetup
+        speed, direction = {current!r}
+        scenario = get("cmfc_filters", duration_s={duration}).with_overrides(
+            current=CurrentSetup(speed_mps=speed, direction_deg=direction))
+    except ImportError:  # the current as a field object of the scenario
+        scenario = replace(get("cmfc_filters", duration_s={duration}), current=current)
     def run(mode, duration_s):
         return simulate(scenario.with_overrides(duration_s=duration_s), mode)
     def dynamic_model(res):

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
-from dataclasses import replace
 from functools import partial
 from pathlib import Path
 
@@ -31,9 +30,9 @@ import mujoco
 from medusa_sim.bench_baseline import BENCH_CURRENT, PRE_LOOP_REV, compare
 from medusa_sim.output.rerun_log import write_rrd
 from medusa_sim.sim.dynamic import vehicle_specs
+from medusa_sim.sim.run_settings import CurrentSetup
 from medusa_sim.sim.scenario import simulate
 from medusa_sim.sim.scenarios import get
-from medusa_sim.vehicle.currents import ConstantCurrent
 from medusa_sim.vehicle.scene import build_scene
 
 
@@ -81,8 +80,9 @@ def main() -> None:
     args = parser.parse_args()
     if args.baseline is not None:
         compare(args.baseline, repeats=args.repeats, duration=args.duration)
-    current = ConstantCurrent.from_degrees(*BENCH_CURRENT)
-    scenario = replace(get("cmfc_filters", duration_s=args.duration), current=current)
+    speed_mps, direction_deg = BENCH_CURRENT
+    scenario = get("cmfc_filters", duration_s=args.duration).with_overrides(
+        current=CurrentSetup(speed_mps=speed_mps, direction_deg=direction_deg))
     simulate(scenario.with_overrides(duration_s=5.0), "kinematic")  # imports and first calls
     rows, bares = [], []
     for label, mode, dt, repeats in (("kinematic", "kinematic", None, args.repeats),

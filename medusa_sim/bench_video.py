@@ -24,7 +24,7 @@ import mujoco
 import numpy as np
 
 from medusa_sim.output.video import default_workers, render, scene_specs, video_data
-from medusa_sim.sim.config import apply_overrides
+from medusa_sim.sim.run_settings import CurrentSetup
 from medusa_sim.sim.scenario import simulate
 from medusa_sim.sim.scenarios import get
 from medusa_sim.vehicle.scene import build_scene
@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--size", default="1280x720")
     args = p.parse_args(argv)
     width, height = (int(v) for v in args.size.split("x"))
-    sc = apply_overrides(get("cmfc_filters"), current={"speed_mps": 0.05, "direction_deg": 45.0})
+    sc = get("cmfc_filters").with_overrides(current=CurrentSetup(speed_mps=0.05, direction_deg=45.0))
     data = video_data(simulate(sc, "dynamic"))
     with_shadows = bare_fps(data, width, height, min(args.frames, 120), shadows=True)
     without = bare_fps(data, width, height, min(args.frames, 120), shadows=False)

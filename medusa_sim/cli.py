@@ -62,6 +62,9 @@ def _add_overrides(p: argparse.ArgumentParser, seed: bool = True) -> None:
     p.add_argument("--vehicle", default=None, metavar="FILE",
                    help="every vehicle's parameters from a vehicle file ([hydro], [rigid], [thruster]; "
                         "what identify writes); dynamic runs")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="set any scenario-file key (repeatable; docs/scenario-file.md): e.g. "
+                        "auv[1].speed_mps=0.4, pf.gamma=0.5, current.direction_deg=90")
     p.add_argument("--fault", action="append", default=[], metavar=FAULT_SYNTAX,
                    help="thruster fault (repeatable): THRUSTER port, stbd or both; KIND loss (VALUE the "
                         "lost fraction, default 1) or stuck (VALUE the held thrust in N); e.g. "
@@ -89,34 +92,49 @@ def _fault_arg(text: str) -> dict:
     return spec
 
 
-def _overrides(args: argparse.Namespace, sc, with_current: bool = True):
-    """The command line's overrides on top of a scenario (``with_current`` False: a sweep's grid
-    carries the current options itself)."""
+def _overrides(args: argparse.Namespace, sc):
+    """The command line's overrides on top of a scenario: the options, then each ``--set``."""
     from medusa_sim.sim.config import apply_overrides
 
     _finite(args, ("duration", "current_speed", "current_direction", "loss", "delay", "range_std", "dvl_std",
                    "gps_std"))
-    current = _current_override(args) if with_current else None
-    return apply_overrides(sc, duration_s=args.duration, seed=args.seed, current=current,
-                           loss=args.loss, delay_s=args.delay, range_std_m=args.range_std,
-                           dvl_std_mps=args.dvl_std, gps_std_m=args.gps_std,
-                           faults=[_fault_arg(f) for f in args.fault], pf_law=args.pf_law,
-                           profile=args.profile, pf_feedback=args.pf_feedback,
-                           latency_compensation=args.latency_compensation, vehicle=args.vehicle)
+    sc = apply_overrides(sc, duration_s=args.duration, seed=args.seed, current=_current_override(args),
+                         loss=args.loss, delay_s=args.delay, range_std_m=args.range_std,
+                         dvl_std_mps=args.dvl_std, gps_std_m=args.gps_std,
+                         faults=[_fault_arg(f) for f in args.fault], pf_law=args.pf_law,
+                         profile=args.profile, pf_feedback=args.pf_feedback,
+                         latency_compensation=args.latency_compensation, vehicle=args.vehicle)
+    settings = _set_options(args)
+    return sc.with_keys(settings, "--set") if settings else sc
 
 
-def _current_override(args: argparse.Namespace) -> dict | None:
-    """The current table the options describe (None without --current-speed).
+def _set_options(args: argparse.Namespace) -> dict:
+    """The ``--set KEY=VALUE`` options as {key: value} (values are TOML literals, a bare word a
+    string).
 
     Raises:
-        ConfigError: --current-direction or --current-model without --current-speed.
+        ConfigError: one without ``=``, or a key given twice.
     """
-    if args.current_speed is not None:
-        return {"model": args.current_model or "constant", "speed_mps": args.current_speed,
-                "direction_deg": 0.0 if args.current_direction is None else args.current_direction}
-    if args.current_direction is not None or args.current_model is not None:
-        raise ConfigError("--current-direction and --current-model need --current-speed (the current they describe)")
-    return None
+    from medusa_sim.sim.schema import parse_key, parse_literal
+
+    out: dict = {}
+    for text in args.set:
+        key, sep, value = text.partition("=")
+        key = key.strip()
+        if not sep or not key or not value.strip():
+            raise ConfigError(f"--set {text!r}: expected KEY=VALUE (e.g. auv[1].speed_mps=0.4)")
+        parse_key(key)
+        if key in out:
+            raise ConfigError(f"--set {key}: given twice")
+        out[key] = parse_literal(value)
+    return out
+
+
+def _current_override(args: argparse.Namespace) -> dict:
+    """The current's fields the options set (each option sets its own field; the rest stay as
+    the scenario has them)."""
+    return {name: value for name, value in (("model", args.current_model), ("speed_mps", args.current_speed),
+                                            ("direction_deg", args.current_direction)) if value is not None}
 
 
 def _selection(args: argparse.Namespace):
@@ -149,10 +167,10 @@ def _run(args: argparse.Namespace) -> None:
     sc = _selection(args)
     video = _video_options(args) if args.video else None  # checked before the run, as everything
     check_writable(args.out)
-    with Progress(sc.formation.duration_s, f"{sc.name} ({args.mode})") as bar:
+    with Progress(sc.run.duration_s, f"{sc.name} ({args.mode})") as bar:
         res = simulate(sc, args.mode, progress=bar)
     if sc.faults:  # the plan its progress is measured against
-        with Progress(sc.formation.duration_s, f"{sc.name} ({args.mode}, fault-free plan)") as bar:
+        with Progress(sc.run.duration_s, f"{sc.name} ({args.mode}, fault-free plan)") as bar:
             res = with_fault_free_plan(res, progress=bar)
     m = compute(res)
     paths = write_run(res, args.out, rrd=not args.no_rrd, metrics=m, video=video)
@@ -221,23 +239,9 @@ def _sweep(args: argparse.Namespace) -> None:
 def _grid(args: argparse.Namespace, params) -> list:
     """A sweep's or campaign's grid points, each scenario built (and checked) with the overrides."""
     from medusa_sim.output.sweep import grid_scenarios
-    from medusa_sim.sim.config import from_table, read_table
-    from medusa_sim.sim.scenarios import get
+    from medusa_sim.sim.config import load
 
-    if args.scenario.endswith(".toml"):
-        table, where = read_table(args.scenario), args.scenario
-    else:
-        get(args.scenario)  # an unknown name fails here, by name
-        table, where = {"base": args.scenario}, args.scenario
-    if any(p.name.startswith("current.") for p in params):
-        base = from_table(table, where, Path(where).parent).current_field()
-        current = {"model": args.current_model or "constant"}
-        if hasattr(base, "speed_mps"):  # a constant current: the grid starts from its speed and direction
-            current |= {"speed_mps": base.speed_mps, "direction_deg": math.degrees(base.direction_rad)}
-        given = {} if args.current_direction is None else {"direction_deg": args.current_direction}
-        table = {**table, "current": {**current, **table.get("current", {}), **given}}
-    with_current = not any(p.name.startswith("current.") for p in params)  # else the grid carries them
-    return grid_scenarios(table, params, where, finish=lambda sc: _overrides(args, sc, with_current))
+    return grid_scenarios(load(args.scenario), params, args.scenario, finish=lambda sc: _overrides(args, sc))
 
 
 def _campaign(args: argparse.Namespace) -> int:
@@ -256,7 +260,7 @@ def _campaign(args: argparse.Namespace) -> int:
         raise ConfigError(f"--timeout {args.timeout}: expected a number of seconds > 0")
     _no_clash(args, params)
     # the overrides as given: the definition --resume compares
-    given = (*OPTION_KEYS, "current_direction", "current_model")
+    given = tuple(_OPTION_OF_ARG)
     options = {k: getattr(args, k) for k in given if getattr(args, k) not in (None, [])}
     grid = _grid(args, params)  # reads (and checks) the scenario file first
     digest = hashlib.sha256(Path(args.scenario).read_bytes()).hexdigest() if args.scenario.endswith(".toml") else None
@@ -277,31 +281,38 @@ def _campaign(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-#: Command-line overrides and the scenario-file keys they set: a sweep may not vary what an
-#: option fixes for every run.
-OPTION_KEYS = {"duration": ("duration_s",), "seed": ("seed",), "current_speed": ("current",),
-               "loss": ("comms.loss", "auv_network.loss"), "delay": ("comms.delay_s", "auv_network.delay_s"),
-               "range_std": ("sensors.range_std_m",), "dvl_std": ("sensors.dvl_std_mps",),
-               "gps_std": ("sensors.gps_std_m",), "pf_law": ("law", "law_gains", "auv"),
-               "profile": ("profile", "filters", "sensors"), "pf_feedback": ("dynamics.pf_feedback",),
-               "latency_compensation": ("dynamics.latency_compensation",), "fault": ("faults",),
-               "vehicle": ("vehicle",)}
+#: Each command-line option and the :data:`medusa_sim.sim.config.OPTION_KEYS` entry it gives.
+_OPTION_OF_ARG = {"duration": "duration_s", "seed": "seed", "current_speed": "current_speed",
+                  "current_direction": "current_direction", "current_model": "current_model", "loss": "loss",
+                  "delay": "delay_s", "range_std": "range_std_m", "dvl_std": "dvl_std_mps", "gps_std": "gps_std_m",
+                  "pf_law": "pf_law", "profile": "profile", "pf_feedback": "pf_feedback",
+                  "latency_compensation": "latency_compensation", "fault": "faults", "vehicle": "vehicle",
+                  "set": None}
 
 
 def _no_clash(args: argparse.Namespace, params) -> None:
-    """A sweep's or campaign's parameter and a command-line option may not set the same field.
+    """A sweep's or campaign's parameter and a command-line option may not set the same key.
 
     Raises:
         ConfigError: naming both.
     """
-    for option, keys in OPTION_KEYS.items():
-        value = getattr(args, option)
-        if value is None or value == []:
+    from medusa_sim.sim.config import OPTION_KEYS
+    from medusa_sim.sim.schema import keys_overlap
+
+    for key in _set_options(args):
+        for p in params:
+            if keys_overlap(key, p.name):
+                raise ConfigError(f"{args.command}: --set {key}=... and --param {p.name}=... both set {key}; "
+                                  "vary it with --param only")
+    for arg, option in _OPTION_OF_ARG.items():
+        value = getattr(args, arg)
+        if option is None or value is None or value == []:
             continue
         for p in params:
-            if any(p.name == k or p.name.startswith(k + ".") for k in keys):
-                raise ConfigError(f"{args.command}: --{option.replace('_', '-')} and --param {p.name}=... both set "
-                                  f"{p.name}; vary it with --param only")
+            hit = next((k for k in OPTION_KEYS[option] if keys_overlap(k, p.name)), None)
+            if hit is not None:
+                raise ConfigError(f"{args.command}: --{arg.replace('_', '-')} and --param {p.name}=... both set "
+                                  f"{hit}; vary it with --param only")
 
 
 def _number_list(option: str, text: str) -> list[float]:

@@ -67,7 +67,7 @@ def rows() -> list[tuple[str, str, str]]:
         ckf += _filters(m, "ckf", "position_error_mean_last_half_m")
         ekf_max += _filters(m, "ekf", "position_error_max_m")
         half = res.t_s >= 0.5 * res.t_s[-1]
-        na = len(res.scenario.formation.auv_paths)
+        na = len(res.scenario.formation.auv)
         pf += np.sqrt(np.mean(res.control["pf_error_m"][half, :na] ** 2, axis=0)).tolist()
         bc.append((_broadcasts(m, "auv"), _broadcasts(m, "asv"), _broadcasts(m, "cmfc")))
     out += [("cmfc_filters", "EKF error mean (last half) 0.015-0.021 m", f"{_span(ekf)} m"),

@@ -431,7 +431,7 @@ def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
     from medusa_sim.sim.progress import Progress
 
     check_writable(out_dir)
-    duration = sel.formation.duration_s
+    duration = sel.run.duration_s
     with Progress(duration, f"{sel.name} (kinematic)") as bar:
         motors_off = tuple(f for f in sel.faults if f.motors_off)  # the only faults a unicycle has
         kin = simulate(sel.with_overrides(faults=motors_off), "kinematic", progress=bar,

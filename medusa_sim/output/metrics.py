@@ -58,6 +58,7 @@ import math
 import numpy as np
 
 from controllers.cpf import Graph
+from controllers.formation import AUVComm
 from controllers.interface import Role
 from medusa_sim.output.verdict import LOST_M, verdict_of_run
 from medusa_sim.sim.loop import Mode, RunResult
@@ -195,14 +196,14 @@ def network_coordination(res: RunResult) -> dict[str, np.ndarray]:
     c, setup = res.control, res.scenario.formation
     if "gamma" not in c:
         return {}
-    na, g = len(setup.auv_paths), c["gamma"]
+    na, g = len(setup.auv), c["gamma"]
     out = {}
-    if na > 1 and setup.auv_comm != "none":
-        out["auv"] = np.abs(coordination_error(g[:, :na], setup.auv_adjacency)).max(axis=1)
-    if len(setup.asv_starts) > 1:
-        out["asv"] = np.abs(coordination_error(g[:, na:], setup.asv_adjacency)).max(axis=1)
+    if na > 1 and setup.auv_network.comm is not AUVComm.NONE:
+        out["auv"] = np.abs(coordination_error(g[:, :na], setup.auv_network.adjacency)).max(axis=1)
+    if len(setup.asv) > 1:
+        out["asv"] = np.abs(coordination_error(g[:, na:], setup.asv_network.adjacency)).max(axis=1)
     if setup.cmfc is not None:
-        out["cmfc"] = np.abs(c["circle_gamma"] - g[:, setup.frame_auv])
+        out["cmfc"] = np.abs(c["circle_gamma"] - g[:, setup.trackers.frame_auv])
     return out
 
 
@@ -210,7 +211,7 @@ def _network_metrics(res: RunResult) -> dict:
     c, setup = res.control, res.scenario.formation
     auv, asv = setup.vehicle_names()
     members = {"auv": (c.get("broadcasts_auv"), auv), "asv": (c.get("broadcasts_asv"), asv),
-               "cmfc": (c.get("broadcasts_cmfc"), ["circle", auv[setup.frame_auv]] if auv else [])}
+               "cmfc": (c.get("broadcasts_cmfc"), ["circle", auv[setup.trackers.frame_auv]] if auv else [])}
     networks = {}
     for net, eps in network_coordination(res).items():
         fired, names = members[net]
@@ -267,7 +268,7 @@ def compute(res: RunResult) -> dict:
     sim_s = float(t[-1] + dt) if len(t) else 0.0
     cur = res.scenario.current_field()
     setup = res.scenario.formation
-    laws = {name: spec.name.value for name, spec in zip(setup.vehicle_names()[0], setup.laws(), strict=True)}
+    laws = {name: auv.law for name, auv in zip(setup.vehicle_names()[0], setup.auv, strict=True)}
     return {"scenario": res.scenario.name, "mode": res.mode.value,
             "current": {"kind": type(cur).__name__, "velocity_ned_at_0": [float(x) for x in cur.sample(0.0)[0]]},
             "laws": laws, "profile": res.scenario.profile,

@@ -80,8 +80,8 @@ def scene_bounds(res: RunResult, pad: float = 0.12) -> tuple[list[float], list[f
     starts stays off-screen; zoom out to see it)."""
     pts = [p.sample(200) for p in res.paths if p is not None] + [res.pose_ned[-1, :, :2]]
     c, setup = res.control, res.scenario.formation
-    if len(setup.asv_starts) and "frame_xy" in c:
-        pts.append(c["frame_xy"][-1] + setup.asv_radius * np.array([[1, 1], [-1, -1]]))
+    if len(setup.asv) and "frame_xy" in c:
+        pts.append(c["frame_xy"][-1] + setup.trackers.radius_m * np.array([[1, 1], [-1, -1]]))
     xy = _display(*np.concatenate(pts).T)
     lo, hi = xy.min(axis=0), xy.max(axis=0)
     margin = pad * float(np.max(hi - lo)) + 5.0
@@ -184,9 +184,9 @@ def _log_world(rec: rr.RecordingStream, res: RunResult, t: np.ndarray, slow: np.
         rec.log(f"world/trails/{name}", rr.LineStrips2D.from_fields(colors=[[*colour, 160]], radii=[0.12]),
                 static=True)
     c, setup = res.control, res.scenario.formation
-    if len(setup.asv_starts) and "frame_xy" in c:
+    if len(setup.asv) and "frame_xy" in c:
         a = np.linspace(0.0, 2 * math.pi, CIRCLE_POINTS)
-        ring = setup.asv_radius * np.stack([np.cos(a), np.sin(a)], axis=1)
+        ring = setup.trackers.radius_m * np.stack([np.cos(a), np.sin(a)], axis=1)
         strips = [_display(*(c["frame_xy"][k] + ring).T) for k in slow]
         _send(rec, "world/circle", t[slow], lambda w: _strips(strips[w]), RRD_CHUNK_STRIPS)
         rec.log("world/circle", rr.LineStrips2D.from_fields(colors=[CIRCLE_COLOUR], radii=[0.15],
@@ -301,7 +301,7 @@ def logged_plots(res: RunResult) -> list[tuple[str, str]]:
     dynamic = res.mode is Mode.DYNAMIC
     c, s = res.control, res.scenario.formation
     fired = any(np.any(c.get(key, 0)) for key in ("broadcasts_auv", "broadcasts_asv", "broadcasts_cmfc"))
-    has = {"cross_track": any(p is not None for p in res.paths) or len(s.asv_starts) > 0,
+    has = {"cross_track": any(p is not None for p in res.paths) or len(s.asv) > 0,
            "pf_error": "pf_error_m" in c, "yaw_rate": True, "surge": True, "gamma": "gamma" in c,
            "coordination": bool(network_coordination(res)),
            "broadcasts": "broadcasts_auv" in c and bool(fired),
@@ -321,8 +321,7 @@ def write_rrd(res: RunResult, path: str | os.PathLike) -> Path:
         The path written.
     """
     path = Path(path)
-    s = res.scenario.formation
-    rid = f"{res.scenario.name}-{res.mode.value}-seed{s.seed}"
+    rid = f"{res.scenario.name}-{res.mode.value}-seed{res.scenario.run.seed}"
     rec = rr.RecordingStream("medusa-sim", recording_id=rid)
     rec.save(str(path))
     t = res.t_s

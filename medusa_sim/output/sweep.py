@@ -1,11 +1,12 @@
 """Sweeps over any scenario parameter: one dynamic (or kinematic) run per grid point.
 
-A parameter is named as in a scenario file (``medusa_sim.sim.config``), dotted into its table:
-``pf.gamma``, ``pf.k_delta``, ``law``, ``seed``, ``duration_s``, ``comms.loss``,
-``comms.delay_s``, ``current.speed_mps``, ``current.direction_deg``, ``dynamics.pf_feedback``,
-``dynamics.latency_compensation``, ``filters.t_h``, ``sensors.range_std_m``, ... Each grid point
-is the base scenario with those keys set, built through the file reader, so every value is
-checked (and every error names its field) before any run starts. Values are TOML literals
+A parameter is named by its scenario-file key (docs/scenario-file.md): ``pf.gamma``,
+``seed``, ``duration_s``, ``comms.loss``, ``current.speed_mps``, ``current.direction_deg``,
+``dynamics.pf_feedback``, ``filters.t_h``, ``sensors.range_std_m``, one vehicle's field by its
+index (``auv[1].speed_mps``, also written ``auv.1.speed_mps``) or every vehicle's
+(``auv[*].law``). Each grid point is the base scenario with those keys set, read back through
+the scenario records, so every value is checked (and every error names its key) before any run
+starts. Values are TOML literals
 (``0.3``, ``true``, ``"text"``), a bare word being a string (``course-water``, ``ilos``).
 
 Outputs (written together, or not at all):
@@ -14,8 +15,8 @@ Outputs (written together, or not at all):
   verdict (converged < offset < limit_cycle < diverged) and each vehicle's, and the worst
   vehicle's cross-track RMS, PF-error RMS and cross-track maximum over the last quarter;
 - ``sweep.json``: the same with each run's full metrics;
-- ``sweep.png``: the verdicts and the cross-track RMS over the first two parameters (a line over
-  one parameter);
+- ``sweep.png``: the verdicts and the cross-track RMS over the first two parameters with more
+  than one value (a line over one; a one-value parameter is named in the title);
 - ``heatmap.png``: with the current's speed and direction as the two parameters, the polar map
   of the worst vehicle's metric, each wedge spanning its own direction bin.
 """
@@ -27,7 +28,6 @@ import itertools
 import json
 import math
 import os
-import tomllib
 import traceback
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -40,6 +40,7 @@ from controllers.errors import ConfigError
 from medusa_sim.output.metrics import compute
 from medusa_sim.output.outputs import check_writable, staged_folder, write_files
 from medusa_sim.output.verdict import VERDICTS
+from medusa_sim.sim import schema
 from medusa_sim.sim.loop import Mode
 from medusa_sim.sim.scenario import Scenario, simulate, with_fault_free_plan
 
@@ -61,14 +62,6 @@ class Param:
 
     name: str
     values: tuple[Any, ...]
-
-
-def _literal(text: str) -> Any:
-    """A TOML literal, or the bare word as a string."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text.strip()
 
 
 def _split_values(text: str) -> list[str]:
@@ -102,31 +95,16 @@ def parse_param(text: str) -> Param:
     parts = _split_values(values)
     if not sep or not name or not all(p.strip() for p in parts):
         raise ConfigError(f"--param {text!r}: expected NAME=V1,V2,... (e.g. pf.gamma=0.3,0.5,1)")
-    return Param(name, tuple(_literal(v) for v in parts))
+    return Param(name, tuple(schema.parse_literal(v) for v in parts))
 
 
-def _nest(name: str, value: Any) -> dict:
-    """``"pf.gamma", 0.3`` -> ``{"pf": {"gamma": 0.3}}``."""
-    out: Any = value
-    for key in reversed(name.split(".")):
-        out = {key: out}
-    return out
-
-
-def _merge(into: dict, extra: dict) -> dict:
-    """Deep-merge tables (extra's values win)."""
-    out = dict(into)
-    for k, v in extra.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
-def grid_scenarios(base_table: dict, params: list[Param], where: str, finish=None) -> list[tuple[dict, Scenario]]:
+def grid_scenarios(base: Scenario, params: list[Param], where: str, finish=None) -> list[tuple[dict, Scenario]]:
     """Every grid point's scenario, built (and so checked) before anything runs.
 
     Args:
-        base_table: the scenario as a file's table (``{"base": NAME}`` for a registry scenario).
-        params: the swept parameters (the grid is their product, the first varying slowest).
+        base: the scenario the grid starts from.
+        params: the swept parameters, by scenario-file key (``auv[1].speed_mps``; the grid is
+            their product, the first varying slowest).
         where: how errors name the source.
         finish: applied to each scenario after its parameters (the command line's overrides).
 
@@ -134,21 +112,20 @@ def grid_scenarios(base_table: dict, params: list[Param], where: str, finish=Non
         [(parameter values, scenario)] in grid order.
 
     Raises:
-        ConfigError: a bad name or value, naming the parameter.
+        ConfigError: a bad key or value, naming the parameter.
     """
-    from medusa_sim.sim.config import from_table
-
     names = [p.name for p in params]
     if len(set(names)) != len(names):
         raise ConfigError(f"--param: {sorted({n for n in names if names.count(n) > 1})} given twice")
+    table = base.to_table()
     out = []
     for values in itertools.product(*(p.values for p in params)):
-        table = base_table
-        for name, value in zip(names, values, strict=True):
-            table = _merge(table, _nest(name, value))
         point = dict(zip(names, values, strict=True))
         try:
-            sc = from_table(table, where, Path(where).parent)
+            point_table = table
+            for name, value in point.items():
+                point_table = schema.set_key(point_table, name, value)
+            sc = base.with_table(point_table, where)
         except ConfigError as exc:
             raise ConfigError(f"--param {', '.join(f'{k}={v!r}' for k, v in point.items())}: {exc}") from None
         out.append((point, finish(sc) if finish is not None else sc))
@@ -219,6 +196,18 @@ def _table(rows: list[dict], params: list[Param], vehicles: list[str], path: Pat
 
 def _label(value: Any) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def map_axes(params: list[Param]) -> list[Param]:
+    """The parameters the map's axes show: those with more than one value (a one-value
+    parameter is the same for every point, so it goes in the title, not on an axis)."""
+    return [p for p in params if len(p.values) > 1] or params[:1]
+
+
+def _fixed_title(title: str, params: list[Param]) -> str:
+    """The title with the one-value parameters it holds fixed."""
+    fixed = [f"{p.name} = {_label(p.values[0])}" for p in params if len(p.values) == 1]
+    return f"{title} ({', '.join(fixed)})" if fixed and len(params) > 1 else title
 
 
 def _map(rows: list[dict], params: list[Param], title: str, path: Path) -> None:
@@ -349,10 +338,11 @@ def sweep(tasks: list[tuple[dict, Scenario]], params: list[Param], out_dir: str 
     if not any(r["ok"] for r in rows):
         raise ConfigError(f"sweep: all {len(rows)} runs failed; the first with {rows[0]['params']}: {rows[0]['error']}")
     vehicles = sorted({v for r in rows for v in (r.get("verdicts") or {})})
+    axes = map_axes(params)
     files = {
         "sweep.csv": lambda p: _table(rows, params, vehicles, p),
         "sweep.json": lambda p: p.write_text(json.dumps(rows, indent=2) + "\n"),
-        "sweep.png": lambda p: _map(rows, params, title, p),
+        "sweep.png": lambda p: _map(rows, axes, _fixed_title(title, params), p),
     }
     names = [p.name for p in params]
     if sorted(names) == ["current.direction_deg", "current.speed_mps"]:

@@ -137,7 +137,7 @@ def video_data(res: RunResult) -> VideoData:
     circle = res.control.get("frame_xy") if "asv" in roles else None
     estimates = {k: res.control[k][:, :, :2] for k in ("ekf", "ckf") if res.control.get(k) is not None}
     return VideoData(res.t_s, res.pose_ned, list(res.names), roles, paths, circle,
-                     res.scenario.formation.asv_radius, res.current_ned, estimates)
+                     res.scenario.formation.trackers.radius_m, res.current_ned, estimates)
 
 
 #: Rows of an array written to scenario.json at a time (bounds the text held in memory).

@@ -268,15 +268,20 @@ def scenario_margins(scenario, mode: str, model: LoopModel | None = None,
     if dynamic and model is None:
         model = medusa_loop_model(scenario.vehicle)
     feedback = scenario.dynamics.pf_feedback if dynamic else PFFeedback.HEADING
-    period = period_s if period_s is not None else DYNAMIC_CONTROL_PERIOD_S if dynamic else setup.grid()[0]
+    if period_s is not None:
+        period = period_s
+    else:
+        period = DYNAMIC_CONTROL_PERIOD_S if dynamic else scenario.run.grid(scenario.name)[0]
     if form is None:
         form = LoopForm(latency_compensated=dynamic and scenario.dynamics.latency_compensation)
     gains = scenario.dynamics.gains(model, period) if dynamic else None
     out = {}
     names = setup.vehicle_names()[0]
-    for name, spec, speed in zip(names, setup.laws(), setup.auv_speeds, strict=True):
-        k_theta, k_y = linearise_law(spec, speed, setup.pf)
-        out[name] = margins(k_theta, k_y, speed, period, model if dynamic else None, feedback, form, gains)
+    for name, auv in zip(names, setup.auv, strict=True):
+        if not auv.builtin_law:
+            continue
+        k_theta, k_y = linearise_law(auv.law_spec(), auv.speed_mps, setup.pf)
+        out[name] = margins(k_theta, k_y, auv.speed_mps, period, model if dynamic else None, feedback, form, gains)
     return out
 
 

@@ -21,23 +21,23 @@
     0-2: 28 / 312 / 39 broadcasts (AUVs / ASVs / link) against the code's 28 / 300 / 39; with the
     default's estimates and cap, 32 / 398 / 43.
 
-A profile sets exactly the fields listed in :data:`PROFILE_FILTER_FIELDS`,
-:data:`PROFILE_SENSOR_FIELDS`, :data:`PROFILE_FORMATION_FIELDS` and :data:`PROFILE_CMFC_FIELDS`;
-what a scenario chooses beyond them (which filters, navigation on the CKF, t_h, the range
-period, the initial offset) is left as it is.
+A profile is a set of scenario-file keys and their values (:data:`THESIS_CODE_KEYS`; the
+default profile sets the same keys to the records' own defaults), applied through the schema
+(:mod:`medusa_sim.sim.schema`) as any override is. What a scenario chooses beyond them (which
+filters, navigation on the CKF, t_h, the range period, the initial offset) is left as it is.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from enum import StrEnum
+from typing import Any
 
 import numpy as np
 
 from controllers.errors import ConfigError
-from controllers.filters import EKFGuard
-from controllers.formation import CMFCSetup, FilterSetup, FormationSetup, InitialEstimates
+from controllers.formation import AUVNetwork, CMFCSetup, FilterSetup
+from medusa_sim.sim.schema import get_key, plain, set_key
 from medusa_sim.sim.sensors import SensorSetup
 
 
@@ -64,91 +64,102 @@ def _matrix(m: np.ndarray) -> tuple[tuple[float, ...], ...]:
     return tuple(tuple(float(x) for x in row) for row in m)
 
 
-#: The thesis code's EKF process noise per step, 10 * exp(-6) * diag(10, 10, 1, 1) (SPEC 7.2;
-#: evidently meant as 1e-6, but it is what produced the figures) [m^2, m^2/s^2].
+#: The thesis code's EKF process noise per step, 10 * exp(-6) * diag(10, 10, 1, 1) (evidently
+#: meant as 1e-6, but it is what produced the figures) [m^2, m^2/s^2].
 THESIS_CODE_EKF_Q = _matrix(10.0 * math.exp(-6.0) * np.diag([10.0, 10.0, 1.0, 1.0]))
 
-#: FilterSetup fields a profile sets, and their thesis-code values.
-PROFILE_FILTER_FIELDS: dict[str, object] = {
-    "range_variance_m2": 0.01,
-    "ekf_q": THESIS_CODE_EKF_Q,
-    "ekf_p0": None,  # P0 = Q
-    "ekf_guard": EKFGuard(gate=False),
-    "ckf_p0": None,  # P0 = W_nu
-    "dvl_variance_m2ps2": 0.1,
-    "dvl_noise": "code",
-    "fix_period_s": 5.05,
-    "fix_on_range_steps": False,
-    "fix_needs_trusted_ekf": False,
-    "ckf_fix_gate_probability": None,
+#: The keys the thesis-code profile sets, and its values (``false``: the field unset).
+THESIS_CODE_KEYS: dict[str, Any] = {
+    "filters.range_variance_m2": 0.01,
+    "filters.ekf_q": plain(THESIS_CODE_EKF_Q),
+    "filters.ekf_p0": False,  # P0 = Q
+    "filters.ekf_guard": {"gate": False},
+    "filters.ckf_p0": False,  # P0 = W_nu
+    "filters.dvl_variance_m2ps2": 0.1,
+    "filters.dvl_noise": "code",
+    "filters.fix_period_s": 5.05,
+    "filters.fix_on_range_steps": False,
+    "filters.fix_needs_trusted_ekf": False,
+    "filters.ckf_fix_gate_probability": False,
+    "sensors.range_std_m": 0.01,
+    "sensors.dvl_std_mps": 0.1,
+    "sensors.dvl_noise_axes": "surge",
+    "auv_network.initial_estimates": "zero",
+    "cmfc.clip_tracker_factor": False,
 }
-#: SensorSetup fields a profile sets, and their thesis-code values.
-PROFILE_SENSOR_FIELDS: dict[str, object] = {
-    "range_std_m": 0.01,
-    "dvl_std_mps": 0.1,
-    "dvl_noise_axes": "surge",
-}
+#: Of those, the keys the default profile leaves to the scenario (the noise its sensors draw).
+SCENARIO_OWNED = ("sensors.range_std_m", "sensors.dvl_std_mps")
+#: The record defaults the default profile's values come from, by section.
+_DEFAULTS = {"filters": FilterSetup(), "sensors": SensorSetup(), "auv_network": AUVNetwork()}
 
 
-#: FormationSetup fields (beyond the filters) a profile sets, and their thesis-code values.
-PROFILE_FORMATION_FIELDS: dict[str, object] = {
-    "initial_estimates": InitialEstimates.ZERO,
-}
-#: CMFCSetup fields a profile sets, and their thesis-code values.
-PROFILE_CMFC_FIELDS: dict[str, object] = {
-    "clip_tracker_factor": False,
-}
-
-
-def _profile_values(fields: dict[str, object], defaults: object, profile: FilterProfile) -> dict[str, object]:
-    """``fields`` for thesis-code, else their values on ``defaults`` (an instance with the
-    dataclass's defaults, or the class itself where every such field has a plain default)."""
+def profile_keys(profile: FilterProfile) -> dict[str, Any]:
+    """The keys a profile sets and its values."""
     if profile is FilterProfile.THESIS_CODE:
-        return dict(fields)
-    return {k: getattr(defaults, k) for k in fields}
+        return dict(THESIS_CODE_KEYS)
+    out = {}
+    for key in THESIS_CODE_KEYS:
+        if key in SCENARIO_OWNED:
+            continue
+        section, name = key.split(".", 1)
+        default = (CMFCSetup.__dataclass_fields__["clip_tracker_factor"].default if section == "cmfc"
+                   else getattr(_DEFAULTS[section], name))
+        out[key] = plain(default)
+    return out
 
 
-def formation_values(profile: FilterProfile) -> dict[str, object]:
-    """The FormationSetup fields (beyond the filters) the profile sets."""
-    return _profile_values(PROFILE_FORMATION_FIELDS, FormationSetup, profile)
+def _applies(table: dict, key: str) -> bool:
+    """A profile's key applies where its section is in the scenario (filters and CMFC may not be)."""
+    section = key.split(".", 1)[0]
+    return section not in ("filters", "cmfc") or table.get(section) not in (None, False)
 
 
-def cmfc_values(profile: FilterProfile) -> dict[str, object]:
-    """The CMFCSetup fields the profile sets."""
-    return _profile_values(PROFILE_CMFC_FIELDS, CMFCSetup, profile)
+def _has(table: dict, key: str) -> bool:
+    try:
+        get_key(table, key)
+    except ConfigError:
+        return False
+    return True
 
 
-def formation_for(setup: FormationSetup, profile: FilterProfile) -> FormationSetup:
-    """``setup`` with the profile's fields set: its filters' (when it has filters), the
-    networks' initial estimates and, with CMFC, the tracker factor's cap."""
-    changes = formation_values(profile)
-    if setup.filters is not None:
-        changes["filters"] = filters_for(setup.filters, profile)
-    if setup.cmfc is not None:
-        changes["cmfc"] = replace(setup.cmfc, **cmfc_values(profile))
-    return replace(setup, **changes)
+def apply_profile(table: dict, profile: FilterProfile, keep: dict | None = None) -> dict:
+    """A scenario table with a profile's keys set.
+
+    Args:
+        table: the scenario as a table (:func:`medusa_sim.sim.schema.to_table`).
+        profile: the profile.
+        keep: a table whose own keys win over the profile's (a scenario file's, which states a
+            profile and then changes some of its fields).
+
+    Returns:
+        The new table.
+    """
+    for key, value in profile_keys(profile).items():
+        if _applies(table, key) and not (keep is not None and _has(keep, key)):
+            table = set_key(table, key, value)
+    return table
 
 
-def filters_for(setup: FilterSetup, profile: FilterProfile) -> FilterSetup:
-    """``setup`` with the profile's fields set."""
-    return replace(setup, **_profile_values(PROFILE_FILTER_FIELDS, FilterSetup(), profile))
+def _value_at(table: dict, key: str) -> Any:
+    value = get_key(table, key)
+    return {**plain(_DEFAULTS["filters"].ekf_guard), **value} if key == "filters.ekf_guard" else value
 
 
-def sensors_for(setup: SensorSetup, profile: FilterProfile) -> SensorSetup:
-    """``setup`` with the profile's fields set (the default profile keeps the scenario's drawn
-    noise and draws the DVL's per NED axis)."""
-    if profile is FilterProfile.THESIS_CODE:
-        return replace(setup, **PROFILE_SENSOR_FIELDS)
-    return replace(setup, dvl_noise_axes=SensorSetup().dvl_noise_axes)
-
-
-def profile_of(formation: FormationSetup, sensors: SensorSetup) -> str:
+def profile_of(table: dict) -> str:
     """The profile a scenario's filters, sensors and networks are in: ``"default"`` or
-    ``"thesis-code"`` when every field a profile sets has that profile's value, ``"custom"``
+    ``"thesis-code"`` when every key a profile sets has that profile's value, ``"custom"``
     otherwise (a profile and then a changed field); ``"none"`` without filters and with the
-    default's networks. Derived, so it cannot go stale."""
+    default's networks. Derived, so it cannot go stale.
+
+    Args:
+        table: the scenario as a table.
+    """
+    has_filters = table.get("filters") not in (None, False)
     for profile in FilterProfile:
-        same_sensors = formation.filters is None or sensors_for(sensors, profile) == sensors
-        if formation_for(formation, profile) == formation and same_sensors:
-            return "none" if formation.filters is None and profile is FilterProfile.DEFAULT else profile.value
+        wanted = profile_keys(profile)
+        if not has_filters:
+            wanted = {k: v for k, v in wanted.items() if not k.startswith("sensors.")}
+        if all(_value_at(table, k) == _value_at(set_key(table, k, v), k) for k, v in wanted.items()
+               if _applies(table, k)):
+            return "none" if not has_filters and profile is FilterProfile.DEFAULT else profile.value
     return "custom"

@@ -13,45 +13,50 @@ thing (:mod:`medusa_sim.sim.config`).
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
 from controllers.errors import ConfigError
+from controllers.fields import param
 from controllers.formation import FormationController, FormationSetup
 from controllers.interface import Controller, Role
 from controllers.kinematics import TurnRateLimit
+from medusa_sim.sim import schema
 from medusa_sim.sim.dynamic_setup import DYNAMIC_CONTROL_PERIOD_S, DynamicSetup
 from medusa_sim.sim.kinematic import KinematicAdapter
 from medusa_sim.sim.loop import Mode, RunResult, run_loop
-from medusa_sim.sim.profiles import FilterProfile, formation_for, profile_of, sensors_for
+from medusa_sim.sim.profiles import FilterProfile, apply_profile, profile_of
+from medusa_sim.sim.run_settings import CurrentSetup, RunSettings
 from medusa_sim.sim.sensors import SensorSetup, SensorSuite
-from medusa_sim.vehicle.currents import ConstantCurrent, Current
+from medusa_sim.vehicle.currents import Current
 from medusa_sim.vehicle.thrusters import ThrusterFault
-from medusa_sim.vehicle.vehicle_file import VehicleFile
+from medusa_sim.vehicle.vehicle_file import VehicleFile, read_vehicle
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """Everything a run needs but the plant (see the module docstring).
+    """Everything a run needs but the plant (see the module docstring). Its fields, and theirs,
+    are the scenario file's keys (:mod:`medusa_sim.sim.config`); the formation's and the run
+    settings' sit at the file's top level.
 
     Attributes:
         formation: vehicles, paths, laws, networks and filters.
+        run: duration, control period, seed, current and thruster faults.
         sensors: the sensors fitted and the noise they draw.
-        current: the current (None: the constant ``formation.current_ned``).
-        faults: thruster faults (dynamic mode; a kinematic run takes motors-off faults only).
-        dynamics: what a dynamic run feeds the controllers (the angle, latency compensation).
-        vehicle: the hull every vehicle of a dynamic run has (a vehicle file,
-            :mod:`medusa_sim.vehicle.vehicle_file`); None for MEDUSA's.
+        dynamics: what a dynamic run feeds the controllers (the angle, latency compensation) and
+            its inner loops.
+        vehicle: the vehicle file every hull of a dynamic run has
+            (:mod:`medusa_sim.vehicle.vehicle_file`); None for MEDUSA's.
     """
 
-    formation: FormationSetup
-    sensors: SensorSetup = field(default_factory=SensorSetup)
-    current: Current | None = None
-    faults: tuple[ThrusterFault, ...] = ()
-    dynamics: DynamicSetup = field(default_factory=DynamicSetup)
-    vehicle: VehicleFile | None = None
+    formation: FormationSetup = param(doc="the formation", flatten=True)
+    run: RunSettings = param(default_factory=RunSettings, doc="the run's settings", flatten=True)
+    sensors: SensorSetup = param(default_factory=SensorSetup, doc="the sensors fitted and the noise they draw")
+    dynamics: DynamicSetup = param(default_factory=DynamicSetup, doc="what dynamic runs feed the controllers, "
+                                   "and their inner loops")
+    vehicle: str | None = param(None, doc="a vehicle file: every hull's parameters (relative to the scenario "
+                                "file; false: MEDUSA's)")
 
     def __post_init__(self) -> None:
         f, s = self.formation.filters, self.sensors
@@ -60,10 +65,28 @@ class Scenario:
         if f is not None and f.ckf and not s.dvl:
             raise ConfigError(f"{self.name}: the CKFs need a DVL on every AUV (sensors.dvl = true)")
         names = [v.name for v in self.formation.vehicles()]
-        for fault in self.faults:
+        for fault in self.run.faults:
             if fault.vehicle not in names:
                 raise ConfigError(f"{self.name}: fault on vehicle {fault.vehicle!r}, which is not in the "
                                   f"scenario {names}")
+
+    @property
+    def faults(self) -> tuple[ThrusterFault, ...]:
+        """The run's thruster faults."""
+        return self.run.faults
+
+    @property
+    def current(self) -> CurrentSetup:
+        """The run's current, as stated."""
+        return self.run.current
+
+    def hull(self) -> VehicleFile | None:
+        """The vehicle file's parameters (None: MEDUSA's).
+
+        Raises:
+            ConfigError: an unreadable or malformed vehicle file, naming it.
+        """
+        return None if self.vehicle is None else read_vehicle(self.vehicle)
 
     def check_mode(self, mode: Mode) -> None:
         """Refuse what the plant of ``mode`` cannot run, before anything runs.
@@ -80,20 +103,44 @@ class Scenario:
                                       "stops a unicycle, other faults need --mode dynamic")
 
     def with_profile(self, profile: FilterProfile | str, where: str = "profile") -> Scenario:
-        """A copy with a filter profile's fields set on its filters, sensors and networks
+        """A copy with a filter profile's keys set on its filters, sensors and networks
         (:mod:`medusa_sim.sim.profiles`).
 
         Raises:
             ConfigError: an unknown profile, naming ``where``.
         """
-        profile = FilterProfile.parse(profile, where)
-        return replace(self, formation=formation_for(self.formation, profile),
-                       sensors=sensors_for(self.sensors, profile))
+        return self.with_table(apply_profile(self.to_table(), FilterProfile.parse(profile, where)))
 
     @property
     def profile(self) -> str:
         """The filter profile its filters, sensors and networks are in (:func:`profiles.profile_of`)."""
-        return profile_of(self.formation, self.sensors)
+        return profile_of(self.to_table())
+
+    def to_table(self) -> dict:
+        """The scenario as a scenario file's table (every key, the defaults' included)."""
+        return schema.to_table(self)
+
+    def with_table(self, table: dict, where: str = "") -> Scenario:
+        """The scenario a table describes (:meth:`to_table`'s inverse; every value checked).
+
+        Raises:
+            ConfigError: a bad key or value, naming it (prefixed by ``where``).
+        """
+        try:
+            return schema.read(Scenario, table, "")
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}" if where else str(exc)) from None
+
+    def with_keys(self, values: dict[str, object], where: str = "") -> Scenario:
+        """A copy with scenario-file keys set (``{"auv[1].speed_mps": 0.3, "current.direction_deg": 90}``).
+
+        Raises:
+            ConfigError: an unknown key or a bad value, naming it.
+        """
+        table = self.to_table()
+        for key, value in values.items():
+            table = schema.set_key(table, key, value)
+        return self.with_table(table, where)
 
     @property
     def name(self) -> str:
@@ -101,27 +148,25 @@ class Scenario:
         return self.formation.name
 
     def current_field(self) -> Current:
-        """The current the run uses."""
-        if self.current is not None:
-            return self.current
-        vc = self.formation.current_ned
-        return ConstantCurrent(math.hypot(*vc), math.atan2(vc[1], vc[0]))
+        """The current the run uses (a Gauss-Markov current draws from the run's seed)."""
+        return self.run.current.build(self.run.seed)
 
     def with_overrides(self, **changes) -> Scenario:
-        """A copy with fields of the formation (``duration_s``, ``seed``, ``auv_laws``, ...) or of
-        the scenario itself (``sensors``, ``current``, ``faults``) replaced.
+        """A copy with fields of the scenario (``sensors``, ``dynamics``, ``vehicle``), of its run
+        settings (``duration_s``, ``seed``, ``current``, ``faults``, ...) or of its formation
+        (``auv``, ``pf``, ``comms``, ...) replaced.
 
         Raises:
             ConfigError: an unknown field, naming it.
         """
-        own = {f.name for f in fields(Scenario)} - {"formation"}
-        known = {f.name for f in fields(FormationSetup)}
-        bad = sorted(set(changes) - own - known)
+        groups = {"": {f.name for f in fields(Scenario)} - {"formation", "run"},
+                  "run": {f.name for f in fields(RunSettings)}, "formation": {f.name for f in fields(FormationSetup)}}
+        bad = sorted(set(changes) - set().union(*groups.values()))
         if bad:
             raise ConfigError(f"scenario {self.name!r}: unknown field(s) {bad}")
-        mine = {k: v for k, v in changes.items() if k in own}
-        formation = replace(self.formation, **{k: v for k, v in changes.items() if k not in own})
-        return replace(self, formation=formation, **mine)
+        part = {g: {k: v for k, v in changes.items() if k in names} for g, names in groups.items()}
+        return replace(self, formation=replace(self.formation, **part["formation"]),
+                       run=replace(self.run, **part["run"]), **part[""])
 
     def default_controller(self) -> FormationController:
         """The thesis's layered controller with this scenario's parameters; each filter's assumed
@@ -133,15 +178,16 @@ class Scenario:
                         dvl_variance_m2ps2=(s.dvl_std_mps**2 if f.dvl_variance_m2ps2 is None
                                             else f.dvl_variance_m2ps2))
             setup = replace(setup, filters=f)
-        return FormationController(setup)
+        return FormationController(setup, seed=self.run.seed)
 
 
-def control_grid(scenario: Scenario, mode: Mode) -> tuple[float, int]:
-    """(control period [s], number of control steps) of a run: the scenario's grid kinematic
-    (the thesis code's by default), the vehicles' 10 Hz dynamic."""
-    if mode is Mode.DYNAMIC:
-        return replace(scenario.formation, dt=DYNAMIC_CONTROL_PERIOD_S).grid()
-    return scenario.formation.grid()
+def control_grid(scenario: Scenario, mode: Mode, control_period_s: float | None = None) -> tuple[float, int]:
+    """(control period [s], number of control steps) of a run: ``control_period_s`` where given,
+    else the scenario's grid kinematic (the thesis code's by default), the vehicles' 10 Hz
+    dynamic."""
+    if control_period_s is None and mode is Mode.DYNAMIC:
+        control_period_s = DYNAMIC_CONTROL_PERIOD_S
+    return scenario.run.grid(scenario.name, control_period_s)
 
 
 def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: Controller | None = None,
@@ -166,32 +212,29 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
     """
     mode = Mode.parse(mode)
     scenario.check_mode(mode)
-    if control_period_s is not None:
-        scenario = scenario.with_overrides(dt=control_period_s)
-        dt, n_steps = scenario.formation.grid()
-    else:
-        dt, n_steps = control_grid(scenario, mode)
-    setup = scenario.formation
+    dt, n_steps = control_grid(scenario, mode, control_period_s)
+    setup, run = scenario.formation, scenario.run
     vehicles = setup.vehicles()
     auv_rows = [j for j, v in enumerate(vehicles) if v.role is Role.AUV]
     asv_rows = [j for j, v in enumerate(vehicles) if v.role is Role.ASV]
-    sensors = SensorSuite(scenario.sensors, auv_rows, asv_rows, dt, setup.seed)
-    starts = np.array(list(setup.auv_starts) + list(setup.asv_starts), dtype=float)
-    limits: list[TurnRateLimit] = [setup.auv_limit] * len(auv_rows) + [setup.asv_limit] * len(asv_rows)
+    sensors = SensorSuite(scenario.sensors, auv_rows, asv_rows, dt, run.seed)
+    starts = np.array(setup.starts_rad(), dtype=float)
+    limits: list[TurnRateLimit] = ([setup.turn_limits.auv] * len(auv_rows)
+                                   + [setup.turn_limits.asv] * len(asv_rows))
     current = scenario.current_field()
     if mode is Mode.KINEMATIC:
-        plant = KinematicAdapter(vehicles, starts, limits, dt, setup.method, current, sensors, scenario.faults)
+        plant = KinematicAdapter(vehicles, starts, limits, dt, run.method, current, sensors, run.faults)
     else:
         from medusa_sim.sim.dynamic import MujocoAdapter  # MuJoCo is imported when a dynamic run starts
 
-        plant = MujocoAdapter(vehicles, starts, limits, dt, current, sensors, scenario.faults, scenario.dynamics,
-                              scenario.vehicle)
+        plant = MujocoAdapter(vehicles, starts, limits, dt, current, sensors, run.faults, scenario.dynamics,
+                              scenario.hull())
     ctl = controller if controller is not None else scenario.default_controller()
     series, control, wall = run_loop(plant, ctl, n_steps, progress)
     events = {}
     if hasattr(ctl, "deliveries"):
         events["deliveries_auv"] = ctl.deliveries()
-    paths = tuple(setup.auv_paths) + (None,) * len(asv_rows)
+    paths = setup.auv_paths() + (None,) * len(asv_rows)
     return RunResult(scenario, mode, vehicles, paths, np.arange(n_steps) * dt, control=control,
                      events=events, wall_s=wall, **series)
 
@@ -208,7 +251,7 @@ def with_fault_free_plan(res: RunResult, progress=None) -> RunResult:
     """
     if not res.scenario.faults or "gamma" not in res.control:
         return res
-    fault_free = replace(res.scenario, faults=())
+    fault_free = res.scenario.with_overrides(faults=())
     dt, n = control_grid(fault_free, res.mode)
     period = None if (dt, n) == (res.dt_s, len(res.t_s)) else res.dt_s  # the run's own grid either way
     plan = simulate(fault_free, res.mode, progress=progress, control_period_s=period)

@@ -15,14 +15,24 @@ from dataclasses import replace
 
 from controllers.errors import ConfigError
 from controllers.filters import EKF_R_M2
-from controllers.formation import CMFCSetup, FilterSetup, FormationSetup
+from controllers.formation import (
+    ASVSetup,
+    AUVNetwork,
+    AUVSetup,
+    CMFCSetup,
+    FilterSetup,
+    FormationSetup,
+    FrameSource,
+    TrackerSetup,
+    TurnLimits,
+)
 from controllers.kinematics import TurnRateLimit
-from controllers.paths import Line, circle, lawn_mower
+from controllers.path_specs import CircleSpec, LawnMowerSpec, LineSpec, PathSpec
 from controllers.pf import LapierreParams, LawName, LawSpec
 from medusa_sim.sim.dynamic_setup import DynamicSetup
+from medusa_sim.sim.run_settings import CurrentSetup, RunSettings
 from medusa_sim.sim.scenario import Scenario
 from medusa_sim.sim.sensors import SensorSetup
-from medusa_sim.vehicle.currents import ConstantCurrent
 from medusa_sim.vehicle.thrusters import ThrusterFault
 
 SCENARIOS: dict[str, Callable[..., Scenario]] = {}
@@ -83,23 +93,23 @@ def pf_law(name: str) -> LawSpec:
     return LawSpec.of(name, where="--pf-law")
 
 
-def _auv_only(name: str, paths, starts, speeds, gains, **kw) -> FormationSetup:
-    return FormationSetup(name=name, auv_paths=paths, auv_starts=starts, auv_speeds=speeds,
-                          auv_gains=gains, asv_radius=1.0, asv_start_angles=(), asv_starts=(),
-                          asv_speeds=(), asv_gains=(), **kw)
+def _auv_only(name: str, auvs: tuple[AUVSetup, ...], **kw) -> FormationSetup:
+    return FormationSetup(name=name, auv=auvs, **kw)
 
 
-def _single(name: str, path, start, duration_s: float, law: str) -> Scenario:
-    laws = () if law == "lapierre" else (pf_law(law),)
-    return Scenario(_auv_only(name, (path,), (start,), (0.8,), (0.0,), auv_comm="none",
-                              auv_limit=TurnRateLimit("clip", 1.5), duration_s=duration_s, auv_laws=laws))
+def _single(name: str, path: PathSpec, start, duration_s: float, law: str) -> Scenario:
+    spec = pf_law(law)
+    auv = AUVSetup(path, start, 0.8, law=spec.name.value, law_args=dict(spec.gains))
+    return Scenario(_auv_only(name, (auv,), auv_network=AUVNetwork(comm="none"),
+                              turn_limits=TurnLimits(auv=TurnRateLimit("clip", 1.5))),
+                    RunSettings(duration_s=duration_s))
 
 
 @register("pf")
 def pf(law: str = "lapierre") -> Scenario:
     """3.2.3: one vehicle on R 25 about (10, 5) from (5, 0), 0.8 m/s, turn rate clipped to
     1.5 rad/s, 200 s (no trackers); ``law`` names the law (with its bench gains)."""
-    return _single("pf", circle((10.0, 5.0), 25.0), (5.0, 0.0, 0.0), 200.0, law)
+    return _single("pf", CircleSpec((10.0, 5.0), 25.0), (5.0, 0.0, 0.0), 200.0, law)
 
 
 #: The real MEDUSA stack's path following (DSOR's farol, farol_bringup control.yaml of the
@@ -124,42 +134,43 @@ def pf_farol() -> Scenario:
     """The pf circle (R 25 m about (10, 5) from (5, 0), 200 s) with the real MEDUSA stack's law,
     gains and inner loops (:data:`FAROL_LAPIERRE`, :data:`FAROL_DYNAMICS`); 0.7 m/s, the
     stack's surge cap."""
-    base = _single("pf_farol", circle((10.0, 5.0), 25.0), (5.0, 0.0, 0.0), 200.0, "lapierre")
-    return replace(base.with_overrides(pf=FAROL_LAPIERRE, auv_speeds=(0.7,)), dynamics=FAROL_DYNAMICS)
+    base = _single("pf_farol", CircleSpec((10.0, 5.0), 25.0), (5.0, 0.0, 0.0), 200.0, "lapierre")
+    auv = replace(base.formation.auv[0], speed_mps=0.7)
+    return base.with_overrides(pf=FAROL_LAPIERRE, auv=(auv,), dynamics=FAROL_DYNAMICS)
 
 
 @register("pf_line")
 def pf_line(law: str = "lapierre") -> Scenario:
     """One vehicle on a 300 m line heading North from the origin, starting 5 m to port of it
     at 30 degrees, 0.8 m/s, 200 s."""
-    return _single("pf_line", Line((0.0, 0.0), 0.0, 300.0), (0.0, -5.0, math.radians(30.0)), 200.0, law)
+    return _single("pf_line", LineSpec((0.0, 0.0), 300.0), (0.0, -5.0, 30.0), 200.0, law)
 
 
 @register("pf_lawn_mower")
 def pf_lawn_mower(law: str = "lapierre") -> Scenario:
     """One vehicle on a lawn-mower (4 legs of 100 m North-South, 20 m apart) from 3 m off its
     start, 0.8 m/s, 500 s (the whole survey is 400 m of legs and 94 m of turns)."""
-    return _single("pf_lawn_mower", lawn_mower((0.0, 0.0), 100.0, 20.0, 4), (-2.0, -3.0, 0.0), 500.0, law)
+    return _single("pf_lawn_mower", LawnMowerSpec((0.0, 0.0), 100.0, 20.0, 4), (-2.0, -3.0, 0.0), 500.0, law)
 
 
 @register("cpf")
 def cpf() -> Scenario:
     """4.1.3: two vehicles on R 25 and R 20 about the origin, continuous communication,
     0.5 and 0.4 m/s, k_xi 0.1, from (-10, -14) and (-10, -9), 200 s."""
-    p0, p1 = circle((0.0, 0.0), 25.0), circle((0.0, 0.0), 20.0)
-    return Scenario(_auv_only("cpf", (p0, p1), ((-10.0, -14.0, 0.0), (-10.0, -9.0, 0.0)),
-                              (0.5, 0.5 * p1.length / p0.length), (0.1, 0.1), auv_comm="continuous",
-                              duration_s=200.0))
+    p0, p1 = CircleSpec((0.0, 0.0), 25.0), CircleSpec((0.0, 0.0), 20.0)
+    v1 = 0.5 * p1.build().length / p0.build().length
+    auvs = (AUVSetup(p0, (-10.0, -14.0, 0.0), 0.5, 0.1), AUVSetup(p1, (-10.0, -9.0, 0.0), v1, 0.1))
+    return Scenario(_auv_only("cpf", auvs, auv_network=AUVNetwork(comm="continuous")), RunSettings(duration_s=200.0))
 
 
 @register("cpf_etc")
 def cpf_etc() -> Scenario:
     """4.2.2: R 25 and R 20, 0.5 and 0.4 m/s, k_xi 0.4 and 0.32, both from (0, 0), time trigger
     (Table 4.1), no turn limit, 300 s. The thesis reports 107 broadcasts."""
-    p0, p1 = circle((0.0, 0.0), 25.0), circle((0.0, 0.0), 20.0)
-    ratio = p1.length / p0.length
-    return Scenario(_auv_only("cpf_etc", (p0, p1), ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), (0.5, 0.5 * ratio),
-                              (0.4, 0.4 * ratio), auv_comm="etc", duration_s=300.0))
+    p0, p1 = CircleSpec((0.0, 0.0), 25.0), CircleSpec((0.0, 0.0), 20.0)
+    ratio = p1.build().length / p0.build().length
+    auvs = (AUVSetup(p0, (0.0, 0.0, 0.0), 0.5, 0.4), AUVSetup(p1, (0.0, 0.0, 0.0), 0.5 * ratio, 0.4 * ratio))
+    return Scenario(_auv_only("cpf_etc", auvs), RunSettings(duration_s=300.0))
 
 
 @register("mpf")
@@ -167,10 +178,9 @@ def mpf() -> Scenario:
     """5.3.1: one tracker (R 10, 0.7 m/s) on a circle moving with one target (R 25, 0.2 m/s)
     that it starts next to, at (-10, -10); 500 s."""
     return Scenario(FormationSetup(
-        name="mpf", auv_paths=(circle((0.0, 0.0), 25.0),), auv_starts=((-10.0, -10.0, 0.0),),
-        auv_speeds=(0.2,), auv_gains=(0.0,), asv_radius=10.0, asv_start_angles=(-math.pi / 2,),
-        asv_starts=((-10.0, -10.0, 0.0),), asv_speeds=(0.7,), asv_gains=(0.0,),
-        frame="auv_position", duration_s=500.0))
+        name="mpf", auv=(AUVSetup(CircleSpec((0.0, 0.0), 25.0), (-10.0, -10.0, 0.0), 0.2),),
+        asv=(ASVSetup((-10.0, -10.0, 0.0), 0.7, 0.0, -90.0),),
+        trackers=TrackerSetup(10.0, FrameSource.AUV_POSITION)), RunSettings(duration_s=500.0))
 
 
 @register("cmpf")
@@ -179,22 +189,21 @@ def cmpf() -> Scenario:
     graph, from (-4, -5), (-4, -10), (-4, -15); ASVs on R 7.5 circles (start angles -pi/2 and 0)
     moving with AUV 1's virtual target, non-rotating, 0.8 m/s, k_xi 0.5, from (0, -12), (5, -13);
     time trigger; 400 s. The thesis reports 46 AUV and 54 ASV broadcasts."""
-    speeds = (0.12, 0.16, 0.20)
-    return Scenario(FormationSetup(
-        name="cmpf", auv_paths=tuple(circle((0.0, 0.0), r) for r in (15.0, 20.0, 25.0)),
-        auv_starts=((-4.0, -5.0, 0.0), (-4.0, -10.0, 0.0), (-4.0, -15.0, 0.0)),
-        auv_speeds=speeds, auv_gains=speeds, asv_radius=7.5,
-        asv_start_angles=(-math.pi / 2, 0.0), asv_starts=((0.0, -12.0, 0.0), (5.0, -13.0, 0.0)),
-        asv_speeds=(0.8, 0.8), asv_gains=(0.5, 0.5), frame="auv_virtual_target", frame_auv=1,
-        duration_s=400.0))
+    auvs = tuple(AUVSetup(CircleSpec((0.0, 0.0), r), (-4.0, y, 0.0), v, v)
+                 for r, y, v in ((15.0, -5.0, 0.12), (20.0, -10.0, 0.16), (25.0, -15.0, 0.20)))
+    asvs = (ASVSetup((0.0, -12.0, 0.0), 0.8, 0.5, -90.0), ASVSetup((5.0, -13.0, 0.0), 0.8, 0.5, 0.0))
+    return Scenario(FormationSetup(name="cmpf", auv=auvs, asv=asvs,
+                                   trackers=TrackerSetup(7.5, FrameSource.AUV_VIRTUAL_TARGET, 1)),
+                    RunSettings(duration_s=400.0))
 
 
-def _ekf_setup(**kw) -> FormationSetup:
-    base = dict(name="ekf", auv_paths=(circle((0.0, 0.0), 25.0),), auv_starts=((-2.0, -10.0, 0.0),),
-                auv_speeds=(0.2,), auv_gains=(0.0,), asv_radius=7.0, asv_start_angles=(-math.pi / 2, 0.0),
-                asv_starts=((0.0, -12.0, 0.0), (-1.0, -14.0, 0.0)), asv_speeds=(0.6, 0.6),
-                asv_gains=(0.5, 0.5), frame="ekf", filters=FilterSetup(), duration_s=500.0)
-    return FormationSetup(**{**base, **kw})
+def _ekf_setup(name: str = "ekf", radius_m: float = 25.0, auv_speed_mps: float = 0.2,
+               asv_speed_mps: float = 0.6, filters: FilterSetup | None = None) -> FormationSetup:
+    auv = AUVSetup(CircleSpec((0.0, 0.0), radius_m), (-2.0, -10.0, 0.0), auv_speed_mps)
+    asvs = (ASVSetup((0.0, -12.0, 0.0), asv_speed_mps, 0.5, -90.0),
+            ASVSetup((-1.0, -14.0, 0.0), asv_speed_mps, 0.5, 0.0))
+    return FormationSetup(name=name, auv=(auv,), asv=asvs, trackers=TrackerSetup(7.0, FrameSource.EKF),
+                          filters=filters if filters is not None else FilterSetup())
 
 
 @register("ekf")
@@ -202,7 +211,7 @@ def ekf() -> Scenario:
     """6.1.1: a target on R 25 at 0.2 m/s from (-2, -10); ASVs on R 7 circles about the EKF
     estimate, 0.6 m/s, k_xi 0.5, from (0, -12), (-1, -14); ranges from both every 2 s; the EKF
     starts at the true position with zero velocity; 500 s."""
-    return Scenario(_ekf_setup(), THESIS_RANGES)
+    return Scenario(_ekf_setup(), RunSettings(duration_s=500.0), THESIS_RANGES)
 
 
 @register("ckf")
@@ -210,23 +219,21 @@ def ckf() -> Scenario:
     """6.2.1: a target on R 20 at 0.16 m/s navigating on its CKF estimate; DVL noise std 0.1 every
     step; an EKF fix fused at most every 5 s; ASVs on R 7 circles about the EKF estimate at
     0.7 m/s; 600 s."""
-    setup = _ekf_setup(name="ckf", auv_paths=(circle((0.0, 0.0), 20.0),), auv_speeds=(0.16,),
-                       asv_speeds=(0.7, 0.7), duration_s=600.0,
-                       filters=FilterSetup(ckf=True, navigate_on_ckf=True))
-    return Scenario(setup, SensorSetup(**{**THESIS_RANGES.__dict__, "dvl": True, "dvl_std_mps": 0.1}))
+    setup = _ekf_setup("ckf", 20.0, 0.16, 0.7, FilterSetup(ckf=True, navigate_on_ckf=True))
+    return Scenario(setup, RunSettings(duration_s=600.0), replace(THESIS_RANGES, dvl=True, dvl_std_mps=0.1))
 
 
-def _cmfc_setup(**kw) -> FormationSetup:
-    paths = tuple(circle((0.0, 0.0), r) for r in (40.0, 50.0, 60.0))
-    base = dict(
-        name="cmfc", auv_paths=paths, auv_starts=((-40.0, -40.0, 0.0), (-50.0, -50.0, 0.0), (-60.0, -60.0, 0.0)),
-        auv_speeds=(0.16, 0.20, 0.24), auv_gains=(0.12, 0.15, 0.18),
-        auv_s0=tuple(0.125 * p.length for p in paths), asv_radius=14.0,
-        asv_start_angles=(0.0, -math.pi / 2), asv_starts=((-99.0, -99.0, 0.0), (-100.0, -100.0, 0.0)),
-        asv_speeds=(0.6, 0.6), asv_gains=(0.5, 0.5), frame="virtual_circle", frame_auv=1,
-        cmfc=CMFCSetup(paths[1], 0.125, 0.2, 0.1, 0.1, 1.0, 1.0, 0.01),
-        auv_limit=TurnRateLimit("tanh", QUARTER), asv_limit=TurnRateLimit("clip", QUARTER), duration_s=1000.0)
-    return FormationSetup(**{**base, **kw})
+def _cmfc_setup(name: str = "cmfc", radius_m: float = 14.0, asv_speed_mps: float = 0.6, asv_k_xi: float = 0.5,
+                filters: FilterSetup | None = None) -> FormationSetup:
+    paths = tuple(CircleSpec((0.0, 0.0), r) for r in (40.0, 50.0, 60.0))
+    auvs = tuple(AUVSetup(p, (-r, -r, 0.0), v, k, 0.125 * p.build().length)
+                 for p, r, v, k in zip(paths, (40.0, 50.0, 60.0), (0.16, 0.20, 0.24), (0.12, 0.15, 0.18), strict=True))
+    asvs = (ASVSetup((-99.0, -99.0, 0.0), asv_speed_mps, asv_k_xi, 0.0),
+            ASVSetup((-100.0, -100.0, 0.0), asv_speed_mps, asv_k_xi, -90.0))
+    return FormationSetup(
+        name=name, auv=auvs, asv=asvs, trackers=TrackerSetup(radius_m, FrameSource.VIRTUAL_CIRCLE, 1),
+        cmfc=CMFCSetup(paths[1], 0.125, 0.2, 0.1, 0.1, 1.0, 1.0, 0.01), filters=filters,
+        turn_limits=TurnLimits(TurnRateLimit("tanh", QUARTER), TurnRateLimit("clip", QUARTER)))
 
 
 @register("cmfc")
@@ -236,7 +243,7 @@ def cmfc() -> Scenario:
     k_xi 0.5, from (-99, -99), (-100, -100); the virtual centre rides the R 50 circle from
     gamma 0.125 at 0.2 m/s, k_xi_f 0.1, k_f = k_g = 1, k_s 0.01; AUVs fully connected, the ASVs a
     pair, one link circle - AUV 1 (elected); turn rate limit pi/4 rad/s for all; 1000 s."""
-    return Scenario(_cmfc_setup())
+    return Scenario(_cmfc_setup(), RunSettings(duration_s=1000.0))
 
 
 @register("cmfc_filters")
@@ -244,9 +251,9 @@ def cmfc_filters() -> Scenario:
     """7.2.2: as cmfc but ASVs on R 18 circles at 0.5 m/s, k_xi 0.4; one EKF per AUV with ranges
     from both ASVs every 2 s; one CKF per AUV, fixes fused at most every 5 s and only while the
     circle and AUV 1 are within t_h = 0.05 in gamma; the AUVs navigate on their CKF estimates."""
-    setup = _cmfc_setup(name="cmfc_filters", asv_radius=18.0, asv_speeds=(0.5, 0.5), asv_gains=(0.4, 0.4),
-                        filters=FilterSetup(ckf=True, navigate_on_ckf=True, fixes_only_within_th=True))
-    return Scenario(setup, SensorSetup(**{**THESIS_RANGES.__dict__, "dvl": True, "dvl_std_mps": 0.1}))
+    setup = _cmfc_setup("cmfc_filters", 18.0, 0.5, 0.4,
+                        FilterSetup(ckf=True, navigate_on_ckf=True, fixes_only_within_th=True))
+    return Scenario(setup, RunSettings(duration_s=1000.0), replace(THESIS_RANGES, dvl=True, dvl_std_mps=0.1))
 
 
 @register("cmfc_filters_motor_loss")
@@ -258,10 +265,10 @@ def cmfc_filters_motor_loss() -> Scenario:
     measures the vehicle, and the formation, the filters and the stalled AUV recover after 700 s.
     1000 s, as cmfc_filters."""
     base = cmfc_filters()
-    setup = replace(base.formation, name="cmfc_filters_motor_loss", asv_radius=20.0,
-                    filters=replace(base.formation.filters, t_h=0.01))
+    setup = replace(base.formation, name="cmfc_filters_motor_loss", trackers=replace(base.formation.trackers,
+                    radius_m=20.0), filters=replace(base.formation.filters, t_h=0.01))
     motors_off = ThrusterFault("auv1", "both", 500.0, "loss", 1.0, t_end_s=700.0)
-    return replace(base, formation=setup, faults=(motors_off,))
+    return replace(base, formation=setup).with_overrides(faults=(motors_off,))
 
 
 @register("survey")
@@ -281,14 +288,13 @@ def survey() -> Scenario:
     path of its own, so on a lawn-mower its role is taken by the elected AUV's target here.
     """
     legs, spacing, n_legs = 120.0, 20.0, 4
-    paths = tuple(lawn_mower((0.0, 60.0 * k), legs, spacing, n_legs) for k in range(3))
-    starts = tuple((-5.0, 60.0 * k - 3.0, 0.0) for k in range(3))
+    auvs = tuple(AUVSetup(LawnMowerSpec((0.0, 60.0 * k), legs, spacing, n_legs), (-5.0, 60.0 * k - 3.0, 0.0), 0.5, 0.2)
+                 for k in range(3))
+    asvs = (ASVSetup((-15.0, 60.0, 0.0), 0.9, 0.5, -90.0), ASVSetup((0.0, 75.0, 0.0), 0.9, 0.5, 0.0))
     setup = FormationSetup(
-        name="survey", auv_paths=paths, auv_starts=starts, auv_speeds=(0.5, 0.5, 0.5), auv_gains=(0.2, 0.2, 0.2),
-        asv_radius=15.0, asv_start_angles=(-math.pi / 2, 0.0),
-        asv_starts=((-15.0, 60.0, 0.0), (0.0, 75.0, 0.0)), asv_speeds=(0.9, 0.9), asv_gains=(0.5, 0.5),
-        frame="auv_virtual_target", frame_auv=1, auv_comm="etc",
-        auv_limit=TurnRateLimit("clip", QUARTER), asv_limit=TurnRateLimit("clip", QUARTER),
-        filters=FilterSetup(ckf=True, navigate_on_ckf=True), duration_s=1100.0)
+        name="survey", auv=auvs, asv=asvs, trackers=TrackerSetup(15.0, FrameSource.AUV_VIRTUAL_TARGET, 1),
+        turn_limits=TurnLimits(TurnRateLimit("clip", QUARTER), TurnRateLimit("clip", QUARTER)),
+        filters=FilterSetup(ckf=True, navigate_on_ckf=True))
     sensors = SensorSetup(ranges=True, range_period_s=2.0, range_std_m=0.1, dvl=True, dvl_std_mps=0.05)
-    return Scenario(setup, sensors, ConstantCurrent.from_degrees(0.1, 90.0))
+    return Scenario(setup, RunSettings(duration_s=1100.0, current=CurrentSetup(speed_mps=0.1, direction_deg=90.0)),
+                    sensors)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.fields import param
 from medusa_sim.errors import ConfigError
 from medusa_sim.vehicle.params import ThrusterParams
 
@@ -124,13 +125,15 @@ class ThrusterFault:
         stuck_thrust_n: thrust a stuck thruster settles to [N]; None holds the current one.
     """
 
-    vehicle: str
-    thruster: str
-    t_start_s: float
-    kind: str = "loss"
-    fraction: float = 1.0
-    stuck_thrust_n: float | None = None
-    t_end_s: float = math.inf
+    vehicle: str = param(doc="the vehicle's name (auv0, asv1, ...)")
+    thruster: str = param(doc='"port", "stbd" or "both"')
+    t_start_s: float = param(doc="time the fault appears", unit="s", ge=0.0)
+    kind: str = param("loss", doc='"loss" (a fraction of the thrust lost) or "stuck" (the thrust held)')
+    fraction: float = param(1.0, doc="lost fraction of thrust (kind = loss)", unit="1", ge=0.0, le=1.0)
+    stuck_thrust_n: float | None = param(None, doc="thrust a stuck thruster settles to (false: the one it gives "
+                                         "then)", unit="N", ge=-1000.0, le=1000.0)
+    t_end_s: float = param(math.inf, doc="time it ends (the thruster heals; inf: never)", unit="s", gt=0.0,
+                           allow_inf=True)
 
     def __post_init__(self) -> None:
         if self.thruster not in (*THRUSTERS, "both"):

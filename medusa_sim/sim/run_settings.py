@@ -1,0 +1,118 @@
+"""What the simulator adds to a formation: how long it runs, on which time grid, with which seed,
+in which current and with which thruster faults (:class:`RunSettings`)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
+from controllers.errors import ConfigError
+from controllers.fields import coerce_enums, param
+from medusa_sim.vehicle.currents import ConstantCurrent, Current, GaussMarkov, GaussMarkovCurrent
+from medusa_sim.vehicle.thrusters import ThrusterFault
+
+#: The most control steps a run records (its (K, ...) arrays are allocated up front: about
+#: 1 kB per step for five vehicles with filters, so 2.5 million steps take some 2.5 GB; a
+#: 100 000 s run at 20 Hz is 2 million).
+MAX_CONTROL_STEPS = 2_500_000
+#: The largest seed (seeds are drawn into numpy's 64-bit generators and stored in Parquet's int64).
+MAX_SEED = 2**63 - 1
+
+
+class CurrentModel(StrEnum):
+    """How the current varies in time."""
+
+    CONSTANT = "constant"
+    GAUSS_MARKOV = "gauss_markov"
+
+
+class Integration(StrEnum):
+    """How the kinematic plant integrates the unicycle over a control step."""
+
+    EULER = "euler"
+    EXACT = "exact"
+
+
+@dataclass(frozen=True)
+class CurrentSetup:
+    """The ocean current: uniform in space, constant or a bounded Gauss-Markov process in time
+    (speed and direction each, drawn from the run's seed)."""
+
+    model: CurrentModel = param(CurrentModel.CONSTANT, doc="constant or gauss_markov")
+    speed_mps: float = param(0.0, doc="its speed (the mean speed of a Gauss-Markov current)", unit="m/s",
+                             ge=0.0, le=3.0)
+    direction_deg: float = param(0.0, doc="where it flows to, from North towards East", unit="deg",
+                                 ge=-3600.0, le=3600.0)
+    speed_std_mps: float = param(0.05, doc="Gauss-Markov: stationary std of the speed", unit="m/s", ge=0.0,
+                                 le=1.0)
+    direction_std_deg: float = param(10.0, doc="Gauss-Markov: stationary std of the direction", unit="deg",
+                                     ge=0.0, le=180.0)
+    tau_s: float = param(60.0, doc="Gauss-Markov: correlation time", unit="s", gt=0.0, le=1e6)
+
+    def __post_init__(self) -> None:
+        coerce_enums(self)
+
+    def build(self, seed: int) -> Current:
+        """The current field of a run with ``seed``."""
+        if self.model is CurrentModel.CONSTANT:
+            return ConstantCurrent.from_degrees(self.speed_mps, self.direction_deg)
+        s_std, d0, d_std = self.speed_std_mps, math.radians(self.direction_deg), math.radians(self.direction_std_deg)
+        return GaussMarkovCurrent(GaussMarkov(self.speed_mps, s_std, self.tau_s, 0.0, self.speed_mps + 3 * s_std),
+                                  GaussMarkov(d0, d_std, self.tau_s, d0 - 3 * d_std, d0 + 3 * d_std), seed=seed)
+
+
+def thesis_step(duration_s: float) -> tuple[float, int]:
+    """The thesis code's time grid: numpy.linspace(0, T, 20 T) gives dt = T / (20 T - 1).
+
+    Returns:
+        (dt [s], number of updates).
+    """
+    n = int(round(20 * duration_s))
+    return duration_s / (n - 1), n
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """How a scenario runs: duration, control period, seed, current and faults."""
+
+    duration_s: float = param(100.0, doc="simulated time", unit="s", gt=0.0, le=1e7)
+    dt_s: float | None = param(None, doc="kinematic control period (false: the thesis code's grid, "
+                               "T / (20 T - 1)); dynamic runs use the vehicles' 10 Hz", unit="s", gt=0.0, le=10.0)
+    seed: int = param(0, doc="seed of every random draw (sensor noise, message loss, current)", ge=0,
+                      le=MAX_SEED)
+    method: Integration = param(Integration.EULER, doc="the kinematic plant's integration: euler or exact")
+    current: CurrentSetup = param(default_factory=CurrentSetup, doc="the ocean current")
+    faults: tuple[ThrusterFault, ...] = param((), doc="thruster faults ([[faults]] tables; a kinematic run "
+                                              "takes only motors off: thruster both, loss, fraction 1)")
+
+    def __post_init__(self) -> None:
+        coerce_enums(self)
+        for f in self.faults:
+            if f.t_start_s >= self.duration_s:
+                raise ConfigError(f"faults: the fault on {f.vehicle} starts at {f.t_start_s:g} s, after the run "
+                                  f"ends (duration_s = {self.duration_s:g} s)")
+
+    def grid(self, name: str, dt_s: float | None = None) -> tuple[float, int]:
+        """(control period [s], number of control steps).
+
+        Args:
+            name: the scenario's name, for messages.
+            dt_s: the control period instead of :attr:`dt_s` (the dynamic plant's).
+
+        Raises:
+            ConfigError: fewer than two steps, or more than MAX_CONTROL_STEPS (the records of a
+                run are allocated up front), naming the duration.
+        """
+        dt = self.dt_s if dt_s is None else dt_s
+        if self.duration_s < 2.0 * (dt or 0.05):
+            raise ConfigError(f"{name}: duration_s = {self.duration_s} s gives fewer than two control steps "
+                              f"of {dt or 0.05} s")
+        if dt is None:
+            dt, n = thesis_step(self.duration_s)
+        else:
+            n = int(round(self.duration_s / dt)) + 1
+        if n > MAX_CONTROL_STEPS:
+            raise ConfigError(f"{name}: duration_s = {self.duration_s:g} s is {n} control steps of {dt:g} s; "
+                              f"at most {MAX_CONTROL_STEPS} ({MAX_CONTROL_STEPS * dt:g} s) fit in memory")
+        return dt, n
