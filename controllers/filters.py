@@ -22,6 +22,7 @@ from numba import njit
 
 from controllers._lists import all_finite
 from controllers.errors import ConfigError
+from controllers.fields import param
 
 if TYPE_CHECKING:
     from filterpy.kalman import KalmanFilter
@@ -134,9 +135,8 @@ class EKFGuard:
     an unknown velocity (zero, variance ``reset_velocity_variance_m2ps2``); with one tracker, or
     trackers in line with the target (no fix), the whole state's covariance is inflated (position
     by ``reset_position_variance_m2``, velocity by ``reset_velocity_variance_m2ps2``,
-    correlations dropped) so that the next ranges pull position *and* velocity back. The previous
-    guard inflated only the position and kept a wrong velocity with a small covariance, and lost
-    its targets (issue 12).
+    correlations dropped) so that the next ranges pull position *and* velocity back (inflating
+    the position alone would keep a wrong velocity with a small covariance, and lose the target).
 
     Attributes:
         gate: gate each range set (false: every set is fused and nothing re-acquires, the thesis
@@ -156,14 +156,19 @@ class EKFGuard:
             likelihood ratio of 10^4 (:meth:`RangeEKF._check_mirror`).
     """
 
-    gate: bool = True
-    gate_probability: float = 0.9999
-    max_rejections: int = 3
-    reset_position_variance_m2: float = 100.0
-    reset_velocity_variance_m2ps2: float = 0.25
-    settle_updates: int = 3
-    trusted_position_std_m: float = 1.0
-    mirror_decision_nis: float = 2.0 * math.log(1e4)
+    gate: bool = param(True, doc="gate each range set on its NIS (false: fuse every set, the thesis code)")
+    gate_probability: float = param(0.9999, doc="chi-square quantile of the NIS gate", unit="1", gt=0.0, lt=1.0)
+    max_rejections: int = param(3, doc="rejected sets in a row before the filter re-acquires", ge=1)
+    reset_position_variance_m2: float = param(100.0, doc="position variance added when no fix can be made",
+                                              unit="m^2", gt=0.0)
+    reset_velocity_variance_m2ps2: float = param(0.25, doc="velocity variance after a re-acquisition",
+                                                 unit="m^2/s^2", gt=0.0)
+    settle_updates: int = param(3, doc="accepted sets after a re-acquisition before the estimate is trusted",
+                                ge=0)
+    trusted_position_std_m: float = param(1.0, doc="largest position std (major semi-axis) of a trusted "
+                                          "estimate", unit="m", gt=0.0)
+    mirror_decision_nis: float = param(2.0 * math.log(1e4), doc="the fix-or-mirror test decides when its summed "
+                                       "NIS differences pass +-this (2 ln 1e4: a likelihood ratio of 1e4)", gt=0.0)
 
     #: how errors name the guard (its place in a scenario's filters)
     WHERE = "filters.ekf_guard"

@@ -16,11 +16,12 @@ from pathlib import Path
 
 from medusa_sim.output.campaign import Campaign, execute
 from medusa_sim.output.sweep import grid_scenarios
+from medusa_sim.sim.scenarios import get
 
 
 def campaign_wall_s(runs: int, duration_s: float, workers: int, executor: str, out: Path) -> tuple[float, int]:
     """(wall seconds, failed runs) of one campaign."""
-    grid = grid_scenarios({"base": "cpf_etc", "duration_s": duration_s}, [], "cpf_etc")
+    grid = grid_scenarios(get("cpf_etc", duration_s=duration_s), [], "cpf_etc")
     campaign = Campaign("cpf_etc", "dynamic", {}, list(range(runs)), {"duration": duration_s}, None, grid)
     t0 = time.perf_counter()
     rows, _ = execute(campaign, out, executor=executor, jobs=workers)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -78,7 +77,7 @@ def test_an_interrupted_campaign_keeps_its_rows_and_resume_runs_only_the_rest(tm
     real = scenario.simulate
 
     def counting(sc, *a, **k):
-        started.append(sc.formation.seed)
+        started.append(sc.run.seed)
         return real(sc, *a, **k)
 
     monkeypatch.setattr(scenario, "simulate", counting)
@@ -121,7 +120,7 @@ def test_failed_and_timed_out_runs_are_rows_and_the_exit_code_says_so(tmp_path, 
     real = scenario.simulate
 
     def flaky(sc, *a, **k):
-        if sc.formation.seed == 1:
+        if sc.run.seed == 1:
             raise ValueError("made to fail")
         return real(sc, *a, **k)
 
@@ -205,11 +204,11 @@ def test_seeds_redraw_a_gauss_markov_current_and_faulty_runs_carry_their_plan(tm
     constant = [compute(simulate(apply_overrides(get("cpf", duration_s=30.0), seed=s, current={"speed_mps": 0.2})))
                 for s in (0, 1)]
     assert constant[0]["vehicles"] == constant[1]["vehicles"]  # the seed changes nothing else
-    from medusa_sim.vehicle.currents import GaussMarkov, GaussMarkovCurrent
+    from medusa_sim.sim.run_settings import CurrentModel, CurrentSetup
 
-    drawn = GaussMarkovCurrent(GaussMarkov(0.2, 0.05, 60.0, 0.0, 0.4), GaussMarkov(1.0, 0.3, 60.0, 0.0, 2.0))
-    reseeded = apply_overrides(replace(get("cpf"), current=drawn), seed=5).current
-    assert reseeded.seed == 5 and not np.array_equal(reseeded.sample(50.0)[0], drawn.sample(50.0)[0])
+    drawn = get("cpf").with_overrides(current=CurrentSetup(CurrentModel.GAUSS_MARKOV, 0.2, 45.0))
+    reseeded = apply_overrides(drawn, seed=5).current_field()
+    assert reseeded.seed == 5 and not np.array_equal(reseeded.sample(50.0)[0], drawn.current_field().sample(50.0)[0])
     assert all(0.0 < r["vehicles.auv0.progress"] < 1.0 for r in rows)
 
 

@@ -9,19 +9,20 @@ import pytest
 
 from controllers.cpf import ContinuousCPF, CPFParams, Graph
 from controllers.etc import Channel, TimeTrigger
-from controllers.formation import FormationSetup
-from controllers.paths import circle, lawn_mower
+from controllers.formation import AUVComm, AUVNetwork, AUVSetup, FormationSetup
+from controllers.path_specs import CircleSpec, LawnMowerSpec
 from medusa_sim.errors import ConfigError
 from medusa_sim.output.metrics import coordination_error
 from medusa_sim.sim import scenarios as sc
 from medusa_sim.sim.loop import RunResult
+from medusa_sim.sim.run_settings import Integration, RunSettings
 from medusa_sim.sim.scenario import Scenario, simulate
 
 TRIANGLE = np.ones((3, 3)) - np.eye(3)
 
 
 def _na(r: RunResult) -> int:
-    return len(r.scenario.formation.auv_paths)
+    return len(r.scenario.formation.auv)
 
 
 def _auv_gamma(r: RunResult) -> np.ndarray:
@@ -41,22 +42,21 @@ def _auv_speed(r: RunResult) -> np.ndarray:
 
 def _auv_coordination_error(r: RunResult) -> np.ndarray:
     """(K, Na) true coordination error L_D gamma of the AUV network (gamma units)."""
-    return coordination_error(_auv_gamma(r), r.scenario.formation.auv_adjacency)
+    return coordination_error(_auv_gamma(r), r.scenario.formation.auv_network.adjacency)
 
 
-def _three(**overrides):
+def _three(network: AUVNetwork | None = None, duration_s: float = 250.0):
     """Three vehicles on paths of different lengths (circles R 15 and 25, a lawn-mower), all at
-    the same nominal rate gamma_dot = 0.003 /s, from different starts."""
-    paths = (circle((0.0, 0.0), 15.0), circle((0.0, 0.0), 25.0), lawn_mower((-60, -40), 80, 20, 3))
+    the same nominal rate gamma_dot = 0.003 /s, from different starts, on a complete graph
+    (continuous CPF unless ``network`` says otherwise)."""
+    paths = (CircleSpec((0.0, 0.0), 15.0), CircleSpec((0.0, 0.0), 25.0), LawnMowerSpec((-60, -40), 80, 20, 3))
+    starts = ((-5.0, -20.0, 0.0), (10.0, -30.0, math.degrees(1.0)), (-70.0, -30.0, math.degrees(0.5)))
     rate = 0.003
-    base = dict(
-        name="three", auv_paths=paths,
-        auv_starts=((-5.0, -20.0, 0.0), (10.0, -30.0, 1.0), (-70.0, -30.0, 0.5)),
-        auv_speeds=tuple(rate * p.length for p in paths), auv_gains=(0.15, 0.15, 0.15),
-        auv_adjacency=TRIANGLE, auv_comm="continuous", duration_s=250.0, dt=0.05, method="exact",
-        auv_s0=(0.0, 20.0, 5.0), asv_radius=1.0, asv_start_angles=(), asv_starts=(), asv_speeds=(),
-        asv_gains=())
-    return simulate(Scenario(FormationSetup(**{**base, **overrides})))
+    auvs = tuple(AUVSetup(p, start, rate * p.build().length, 0.15, s0_m=s0)
+                 for p, start, s0 in zip(paths, starts, (0.0, 20.0, 5.0), strict=True))
+    network = network or AUVNetwork(comm=AUVComm.CONTINUOUS, adjacency=TRIANGLE)
+    return simulate(Scenario(FormationSetup(name="three", auv=auvs, auv_network=network),
+                             RunSettings(duration_s=duration_s, dt_s=0.05, method=Integration.EXACT)))
 
 
 def test_graph_matrices_of_eq_4_1():
@@ -72,7 +72,7 @@ def test_continuous_cpf_three_vehicles_coordinate():
     before the end, with every vehicle on its path."""
     r = _three()
     assert r.settle_time(_auv_coordination_error(r), 1e-3) < 200.0
-    vp = np.array(r.scenario.formation.auv_speeds)
+    vp = np.array([a.speed_mps for a in r.scenario.formation.auv])
     assert np.abs(_auv_speed(r)[-1] - vp).max() < 1e-3
     assert _auv_pf_error(r)[-1].max() < 0.05
 
@@ -82,11 +82,12 @@ def test_disconnected_graph_refuses_to_start():
     with pytest.raises(ConfigError, match="disconnected"):
         ContinuousCPF(Graph(np.array([[0, 1, 0], [1, 0, 0], [0, 0, 0]])), params)
     with pytest.raises(ConfigError, match="disconnected"):
-        _three(auv_adjacency=np.array([[0, 1, 0], [1, 0, 0], [0, 0, 0.0]]))
+        _three(AUVNetwork(comm=AUVComm.CONTINUOUS, adjacency=np.array([[0, 1, 0], [1, 0, 0], [0, 0, 0.0]])))
 
 
-def _etc(**overrides):
-    return _three(auv_comm="etc", trigger=TimeTrigger(0.002, 0.5, 1.0), duration_s=300.0, **overrides)
+def _etc():
+    return _three(AUVNetwork(comm=AUVComm.ETC, adjacency=TRIANGLE, trigger=TimeTrigger(0.002, 0.5, 1.0)),
+                  duration_s=300.0)
 
 
 def test_etc_coordinates_with_few_broadcasts():
@@ -127,8 +128,9 @@ def test_etc_dead_link_vehicles_follow_paths_on_estimates():
 def test_gamma_wrap_on_a_closed_path_gives_no_error_spike():
     """Two coordinated vehicles on circles run past gamma = 1: gamma stays unwrapped and the
     coordination error never jumps (|eps| stays at its converged value)."""
-    r = simulate(sc.get("cpf", auv_starts=((0.0, -25.0, 0.0), (0.0, -20.0, 0.0)), duration_s=400.0,
-                    method="exact"))
+    cpf = sc.get("cpf")
+    r = simulate(cpf.with_keys({"auv[0].start": [0.0, -25.0, 0.0], "auv[1].start": [0.0, -20.0, 0.0],
+                                "duration_s": 400.0, "method": "exact"}))
     assert _auv_gamma(r)[-1].min() > 1.1
     assert np.abs(_auv_coordination_error(r)).max() < 1e-3
     assert np.abs(np.diff(_auv_coordination_error(r), axis=0)).max() < 1e-4
@@ -137,7 +139,7 @@ def test_gamma_wrap_on_a_closed_path_gives_no_error_spike():
 def test_reproduction_pf_thesis_setup():
     """Section 3.2.3 with the thesis code's step and Euler integration: converges."""
     r = simulate(sc.get("pf"))
-    assert r.scenario.formation.grid() == pytest.approx((200 / 3999, 4000))
+    assert r.scenario.run.grid("pf") == pytest.approx((200 / 3999, 4000))
     assert r.settle_time(_auv_pf_error(r), 0.05) < 100.0
     assert _auv_pf_error(r)[-1, 0] < 1e-3
 
@@ -151,7 +153,7 @@ def test_reproduction_cpf_etc_broadcasts():
     assert abs(total - 107) <= 0.15 * 107, r.control["broadcasts_auv"].sum(axis=0)
     assert _auv_pf_error(r)[-1].max() < 0.01
     assert np.abs(_auv_coordination_error(r)[len(r.t_s) // 2:]).max() < 0.01
-    np.testing.assert_allclose(_auv_speed(r)[-1], r.scenario.formation.auv_speeds, atol=1e-3)
+    np.testing.assert_allclose(_auv_speed(r)[-1], [a.speed_mps for a in r.scenario.formation.auv], atol=1e-3)
 
 
 @pytest.mark.parametrize(("make", "message"), [

@@ -95,7 +95,7 @@ def test_every_view_of_every_scenario_shows_data(tmp_path, scenario, mode):
         expected |= {"/plots/thrust", "/plots/sideslip", "/plots/inner_loop_error"}
     if f.filters is not None:
         expected.add("/plots/filter_error")
-    if (len(f.auv_paths) > 1 and f.auv_comm != "none") or len(f.asv_starts) > 1 or f.cmfc is not None:
+    if (len(f.auv) > 1 and f.auv_network.comm != "none") or len(f.asv) > 1 or f.cmfc is not None:
         expected.add("/plots/coordination")
     origins = {o for o, _ in views}
     assert expected <= origins <= expected | {"/plots/broadcasts"}, (scenario, mode, origins ^ expected)

@@ -119,13 +119,13 @@ def test_dynamic_run_is_the_same_on_the_thread_here_and_in_python(monkeypatch):
     current) gives the same bits with each period's physics on the plant's thread while the
     controller computes (the default), in the caller's thread, and in Python: the thread changes
     when the physics runs, never what it computes."""
-    from dataclasses import replace
-
     from medusa_sim.sim import scenarios
+    from medusa_sim.sim.run_settings import CurrentModel, CurrentSetup
     from medusa_sim.sim.scenario import simulate
     from medusa_sim.vehicle import plant as plant_module
 
-    scenario = replace(scenarios.get("cmfc_filters", duration_s=20.0), current=_gm_current(3))
+    current = CurrentSetup(CurrentModel.GAUSS_MARKOV, 0.2, 60.0, speed_std_mps=0.1, direction_std_deg=25.0, tau_s=10.0)
+    scenario = scenarios.get("cmfc_filters", duration_s=20.0, seed=3).with_overrides(current=current)
 
     def run():
         res = simulate(scenario, "dynamic")

@@ -18,7 +18,7 @@ from controllers.errors import ConfigError
 from controllers.filters import EKFGuard, RangeEKF, position_fix
 from medusa_sim.output.metrics import compute, filter_errors
 from medusa_sim.sim import scenarios
-from medusa_sim.sim.config import apply_overrides, from_table
+from medusa_sim.sim.config import apply_overrides, from_document
 from medusa_sim.sim.profiles import THESIS_CODE_EKF_Q, FilterProfile
 from medusa_sim.sim.scenario import simulate
 from medusa_sim.sim.sensors import SensorSetup, SensorSuite, SensorTruth
@@ -66,7 +66,7 @@ def test_broadcast_counts_are_the_initial_estimates_and_the_tracker_factor():
     The counts are exact: a seed's run is bit-identical from run to run."""
     code = scenarios.get("cmfc_filters").with_profile("thesis-code")
     capped = code.with_overrides(cmfc=replace(code.formation.cmfc, clip_tracker_factor=True))
-    known = simulate(capped.with_overrides(initial_estimates="true_states"))
+    known = simulate(capped.with_keys({"auv_network.initial_estimates": "true_states"}))
     zeros = simulate(capped)
     res = simulate(code)
     assert _broadcasts(known) == (32, 398, 43)
@@ -165,7 +165,7 @@ def test_reacquisition_inflates_the_whole_state_without_a_fix():
 def test_profile_from_toml_and_command_line():
     """A TOML ``profile`` applies before its own [filters] table; --profile applies on top of a file;
     an unknown profile is an error naming the field."""
-    sc = from_table({"base": "cmfc_filters", "profile": "thesis-code", "filters": {"fix_period_s": 6.0}}, "s.toml")
+    sc = from_document({"base": "cmfc_filters", "profile": "thesis-code", "filters": {"fix_period_s": 6.0}}, "s.toml")
     f = sc.formation.filters
     assert sc.profile == "custom" and f.ekf_q == THESIS_CODE_EKF_Q and f.fix_period_s == 6.0
     assert sc.sensors.range_std_m == 0.01 and sc.sensors.dvl_noise_axes == "surge" and not f.ekf_guard.gate
@@ -175,25 +175,27 @@ def test_profile_from_toml_and_command_line():
     assert scenarios.get("cmfc_filters").with_profile("thesis-code").profile == FilterProfile.THESIS_CODE
     assert scenarios.get("cmfc").profile == "none"
     code_cmfc = scenarios.get("cmfc").with_profile("thesis-code")  # no filters: the networks' fields
-    assert code_cmfc.profile == FilterProfile.THESIS_CODE and code_cmfc.formation.initial_estimates == "zero"
+    assert code_cmfc.profile == FilterProfile.THESIS_CODE
+    assert code_cmfc.formation.auv_network.initial_estimates == "zero"
     assert not code_cmfc.formation.cmfc.clip_tracker_factor
-    assert from_table({"base": "cmfc_filters", "auv_network": {"initial_estimates": "zero"}},
-                      "s.toml").formation.initial_estimates == "zero"
-    with pytest.raises(ConfigError, match=r"s\.toml\.auv_network\.initial_estimates = 'zer'"):
-        from_table({"base": "cmfc_filters", "auv_network": {"initial_estimates": "zer"}}, "s.toml")
+    assert from_document({"base": "cmfc_filters", "auv_network": {"initial_estimates": "zero"}},
+                      "s.toml").formation.auv_network.initial_estimates == "zero"
+    with pytest.raises(ConfigError, match=r"s\.toml: auv_network\.initial_estimates = \"zer\""):
+        from_document({"base": "cmfc_filters", "auv_network": {"initial_estimates": "zer"}}, "s.toml")
     survey = tomllib.loads((resources.files("medusa_sim.examples") / "survey.toml").read_text())
-    coded = from_table({**survey, "profile": "thesis-code"}, "survey.toml")  # no base: the file's own
-    assert coded.formation.initial_estimates == "zero" and coded.formation.filters.ekf_q == THESIS_CODE_EKF_Q
-    kept = from_table({**survey, "profile": "thesis-code", "auv_network": {"initial_estimates": "true_states"}},
+    coded = from_document({**survey, "profile": "thesis-code"}, "survey.toml")  # no base: the file's own
+    assert coded.formation.auv_network.initial_estimates == "zero"
+    assert coded.formation.filters.ekf_q == THESIS_CODE_EKF_Q
+    kept = from_document({**survey, "profile": "thesis-code", "auv_network": {"initial_estimates": "true_states"}},
                       "survey.toml")  # the file's own value over the profile's
-    assert kept.formation.initial_estimates == "true_states"
-    with pytest.raises(ConfigError, match=r"s\.toml\.profile"):
-        from_table({"base": "cmfc_filters", "profile": "thesis"}, "s.toml")
-    unclipped = from_table({"base": "cmfc_filters", "cmfc": {"clip_tracker_factor": False}}, "s.toml")
+    assert kept.formation.auv_network.initial_estimates == "true_states"
+    with pytest.raises(ConfigError, match=r"s\.toml: profile = \"thesis\""):
+        from_document({"base": "cmfc_filters", "profile": "thesis"}, "s.toml")
+    unclipped = from_document({"base": "cmfc_filters", "cmfc": {"clip_tracker_factor": False}}, "s.toml")
     assert not unclipped.formation.cmfc.clip_tracker_factor
-    assert unclipped.formation.cmfc.path.length == pytest.approx(2 * math.pi * 50.0)  # the base's R 50 circle
+    assert unclipped.formation.cmfc.geometry.length == pytest.approx(2 * math.pi * 50.0)  # the base's R 50 circle
     with pytest.raises(ConfigError, match=r"filters\.ekf_guard\.max_rejections"):
-        from_table({"base": "ekf", "filters": {"ekf_guard": {"max_rejections": 0}}}, "s.toml")
+        from_document({"base": "ekf", "filters": {"ekf_guard": {"max_rejections": 0}}}, "s.toml")
 
 
 def test_dvl_noise_on_the_surge_alone():

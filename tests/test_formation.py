@@ -11,24 +11,25 @@ import pytest
 from controllers.cmfc import tracker_speed
 from controllers.etc import TimeTrigger
 from controllers.filters import STATE_DIM, ComplementaryKF, FilterBank, RangeEKF, check_covariance
-from controllers.formation import FilterSetup, FormationSetup
-from controllers.paths import Line, circle
+from controllers.formation import ASVSetup, AUVSetup, FilterSetup, FormationSetup, TrackerSetup
+from controllers.path_specs import CircleSpec, LineSpec
 from medusa_sim.errors import ConfigError
 from medusa_sim.output.metrics import filter_errors
 from medusa_sim.sim import scenarios as fsc
 from medusa_sim.sim.loop import RunResult
+from medusa_sim.sim.run_settings import CurrentSetup, Integration, RunSettings
 from medusa_sim.sim.scenario import Scenario, simulate
 
 
 def _split(r: RunResult) -> tuple[int, np.ndarray, np.ndarray]:
     """(Na, AUV poses (K, Na, 3), ASV poses (K, Ns, 3))."""
-    na = len(r.scenario.formation.auv_paths)
+    na = len(r.scenario.formation.auv)
     return na, r.pose_ned[:, :na], r.pose_ned[:, na:]
 
 
 def _gamma(r: RunResult) -> tuple[np.ndarray, np.ndarray]:
     """The AUVs' (K, Na) and the ASVs' (K, Ns) coordination states."""
-    na = len(r.scenario.formation.auv_paths)
+    na = len(r.scenario.formation.auv)
     return r.control["gamma"][:, :na], r.control["gamma"][:, na:]
 
 
@@ -40,11 +41,10 @@ def _filter(r: RunResult, kind: str) -> tuple[np.ndarray, np.ndarray]:
 def _mpf(target_path, rotating):
     """One tracker on a R 14 m circle about a target at 0.3 m/s; exact plant, dt 0.05 s."""
     return simulate(Scenario(FormationSetup(
-        name="mpf_test", auv_paths=(target_path,), auv_starts=((0.0, 0.0, 0.0),), auv_speeds=(0.3,),
-        auv_gains=(0.0,), asv_radius=14.0, asv_start_angles=(-math.pi / 2,),
-        asv_starts=((-20.0, 10.0, 1.0),), asv_speeds=(1.0,), asv_gains=(0.0,), frame="auv_position",
-        rotating=rotating, duration_s=400.0, dt=0.05, method="exact",
-        auv_s0=(0.0,))))
+        name="mpf_test", auv=(AUVSetup(target_path, (0.0, 0.0, 0.0), 0.3),),
+        asv=(ASVSetup((-20.0, 10.0, math.degrees(1.0)), 1.0),),
+        trackers=TrackerSetup(radius_m=14.0, frame="auv_position", rotating=rotating)),
+        RunSettings(duration_s=400.0, dt_s=0.05, method=Integration.EXACT)))
 
 
 @pytest.mark.parametrize("rotating", [False, True])
@@ -52,7 +52,7 @@ def _mpf(target_path, rotating):
 def test_mpf_tracker_converges_to_the_moving_circle(target, rotating):
     """The tracker's distance to its virtual target on the R 14 m circle that moves (and, rotating,
     turns) with the target falls below 0.1 m and stays; it is then 14 m from the target."""
-    path = Line((0.0, 0.0), 0.5, 1000.0) if target == "line" else circle((0.0, 30.0), 30.0)
+    path = LineSpec((0.0, 0.0), 1000.0, math.degrees(0.5)) if target == "line" else CircleSpec((0.0, 30.0), 30.0)
     r = _mpf(path, rotating)
     na, auv_pose, asv_pose = _split(r)
     assert r.settle_time(r.control["pf_error_m"][:, na:], 0.1) < 300.0
@@ -113,7 +113,8 @@ def test_ckf_learns_the_current_and_stays_bounded():
     within 0.02 m/s of the truth from 100 s on, and the position error stays under 0.5 m between
     fixes (measured max 0.29 m)."""
     vc = np.array([0.05, -0.03])
-    r = simulate(fsc.get("ckf", current_ned=tuple(vc)))
+    speed, direction = float(np.hypot(*vc)), math.degrees(math.atan2(vc[1], vc[0]))
+    r = simulate(fsc.get("ckf", current=CurrentSetup(speed_mps=speed, direction_deg=direction)))
     k = r.t_s > 100.0
     ckf_x = _filter(r, "ckf")[0]
     assert np.hypot(*(ckf_x[k, 0, 2:] - vc).T).max() < 0.02
@@ -126,12 +127,13 @@ def test_cmfc_coordinates_and_trackers_wait_for_alignment():
     coordination error falls below 1e-3, all AUV speeds return to their profiles, and the trackers
     make less than a quarter lap on their moving circle before the formations are aligned
     (|gamma_error| < 0.05) and several laps after."""
-    r = simulate(fsc.get("cmfc", cmfc_trigger=TimeTrigger(1e-4, 0.5, 1.0)))
+    cmfc = fsc.get("cmfc")
+    r = simulate(cmfc.with_overrides(cmfc=replace(cmfc.formation.cmfc, trigger=TimeTrigger(1e-4, 0.5, 1.0))))
     auv_gamma, asv_gamma = _gamma(r)
     err = r.control["circle_gamma"] - auv_gamma[:, 1]
     assert r.settle_time(err, 1e-3) < 800.0
     na = auv_gamma.shape[1]
-    np.testing.assert_allclose(r.surge_cmd_mps[-1, :na], r.scenario.formation.auv_speeds, atol=2e-3)
+    np.testing.assert_allclose(r.surge_cmd_mps[-1, :na], [a.speed_mps for a in r.scenario.formation.auv], atol=2e-3)
     aligned = int(np.flatnonzero(np.abs(r.control["gamma_error"]) >= 0.05)[-1]) + 1
     progress_before = asv_gamma[aligned] - asv_gamma[0]
     assert np.all(progress_before < 0.25)
@@ -159,10 +161,8 @@ def test_tracker_speed_factor_is_clipped():
 
 
 def test_bad_input():
-    with pytest.raises(ConfigError, match="one phase per tracker"):
-        fsc.get("cmpf", asv_start_angles=(0.0,))
-    with pytest.raises(ConfigError, match="does not exist"):
-        fsc.get("cmfc", frame_auv=7)
+    with pytest.raises(ConfigError, match=r"trackers\.frame_auv = 7: there are 3 AUVs"):
+        fsc.get("cmfc").with_keys({"trackers.frame_auv": 7})
     with pytest.raises(ConfigError, match="not symmetric"):
         check_covariance("ekf.Q", np.array([[1.0, 0.1], [0.0, 1.0]]), 2)
     with pytest.raises(ConfigError, match="singular"):

@@ -143,8 +143,8 @@ VALUES = st.recursive(SCALARS, lambda inner: st.one_of(st.lists(inner, max_size=
                                                             "vehicle", "thruster", "kind", "t_start_s", "t_end_s",
                                                             "ranges", "dvl", "range_std_m", "x"]), inner, max_size=4)),
                       max_leaves=12)
-KEYS = ["name", "seed", "dt_s", "law", "law_gains", "current", "sensors", "filters", "faults", "comms",
-        "dynamics", "auv", "asv", "pf", "profile", "method", "nosuch"]
+KEYS = ["name", "seed", "dt_s", "current", "sensors", "filters", "faults", "comms",
+        "dynamics", "auv", "asv", "pf", "profile", "method", "trackers", "auv_network", "nosuch"]
 
 
 def toml_value(v) -> str:

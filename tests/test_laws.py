@@ -17,9 +17,9 @@ import pytest
 from controllers.pf import LawName
 from medusa_sim.output.metrics import compute
 from medusa_sim.sim.config import apply_overrides
+from medusa_sim.sim.run_settings import CurrentSetup
 from medusa_sim.sim.scenario import simulate
 from medusa_sim.sim.scenarios import get
-from medusa_sim.vehicle.currents import ConstantCurrent
 
 LAWS = [m.value for m in LawName]
 PATHS = ["pf_line", "pf", "pf_lawn_mower"]
@@ -34,7 +34,7 @@ def _cross_track(scenario, mode) -> float:
 def test_every_law_converges_kinematic(law: str, path: str) -> None:
     """--pf-law NAME on a line, a circle and a lawn-mower: cross-track RMS (last quarter) < 0.05 m."""
     sc = apply_overrides(get(path), pf_law=law)
-    assert sc.formation.laws()[0].name.value == law
+    assert sc.formation.auv[0].law == law
     assert _cross_track(sc, "kinematic") < 0.05
 
 
@@ -55,9 +55,9 @@ def test_every_law_converges_dynamic(law: str, path: str) -> None:
 
     sc = apply_overrides(get(path), pf_law="lapierre_dynamic" if law == "lapierre" else law)
     assert _cross_track(apply_overrides(sc, pf_feedback="course-water"), "dynamic") < 0.05
-    speed, model = sc.formation.auv_speeds[0], medusa_loop_model()
-    k_theta, k_y = linearise_law(sc.formation.laws()[0], speed, sc.formation.pf)
-    beta = model.m_u * speed * sc.formation.auv_paths[0].max_curvature / model.d_v_lin
+    auv, model = sc.formation.auv[0], medusa_loop_model()
+    k_theta, k_y = linearise_law(auv.law_spec(), auv.speed_mps, sc.formation.pf)
+    beta = model.m_u * auv.speed_mps * auv.geometry.max_curvature / model.d_v_lin
     bound = 1.1 * k_theta * beta / k_y if path != "pf_line" else 0.01
     assert _cross_track(sc, "dynamic") < bound
 
@@ -68,8 +68,7 @@ def test_ilos_rejects_a_cross_current(mode: str) -> None:
     settles at the offset where its aim angle cancels the drift, atan(e / Delta) = asin(0.25),
     about 1.5 m for Delta = 6 m; Maurya's integral LOS crabs into the current and removes it
     (below 0.05 m kinematic, 0.2 m on the hulls)."""
-    east = ConstantCurrent.from_degrees(0.2, 90.0)
-    base = get("pf_line", duration_s=300.0, current=east)
+    base = get("pf_line", duration_s=300.0, current=CurrentSetup(speed_mps=0.2, direction_deg=90.0))
     plain = _cross_track(apply_overrides(base, pf_law="los_lookahead"), mode)
     ilos = _cross_track(apply_overrides(base, pf_law="ilos"), mode)
     assert plain > 1.0

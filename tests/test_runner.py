@@ -28,11 +28,12 @@ def test_kinematic_runner_equals_the_controllers_own_run():
     scenario = get("cmpf", duration_s=120.0)
     a = simulate(scenario, "kinematic")
     setup = scenario.formation
-    dt, n_t = setup.grid()
-    na, ns = len(setup.auv_paths), len(setup.asv_starts)
-    plant = KinematicPlant(np.array(setup.auv_starts + setup.asv_starts), [setup.auv_limit] * na
-                           + [setup.asv_limit] * ns, setup.current_ned, setup.method)
-    ctl = FormationController(setup)
+    dt, n_t = scenario.run.grid(scenario.name)
+    na, ns = len(setup.auv), len(setup.asv)
+    current = scenario.current_field().sample(0.0)[0]
+    plant = KinematicPlant(np.array(setup.starts_rad()), [setup.turn_limits.auv] * na
+                           + [setup.turn_limits.asv] * ns, tuple(current), scenario.run.method)
+    ctl = FormationController(setup, seed=scenario.run.seed)
     vel, yaw_rate = np.zeros((na + ns, 2)), np.zeros(na + ns)
     ctl.reset(setup.vehicles(), dt, Measurements(plant.pose, vel, yaw_rate, None, None))
     b = {name: [] for name in ("pose_ned", "gamma", "broadcasts_auv", "broadcasts_asv")}
@@ -59,9 +60,10 @@ def test_formation_controller_refuses_measurements_for_another_fleet(extra_rows)
     """The per-step laws index their per-vehicle lists (no zip), so the controller checks the
     measurements' shape once: a row too many or too few is a ConfigError naming the scenario and
     the time, not a silently ignored vehicle or an IndexError."""
-    setup = get("cmfc", duration_s=10.0).formation
-    n, dt = len(setup.auv_paths) + len(setup.asv_starts), setup.grid()[0]
-    poses = np.array(setup.auv_starts + setup.asv_starts, dtype=float)
+    scenario = get("cmfc", duration_s=10.0)
+    setup = scenario.formation
+    n, dt = len(setup.auv) + len(setup.asv), scenario.run.grid(scenario.name)[0]
+    poses = np.array(setup.starts_rad(), dtype=float)
     ctl = FormationController(setup)
     ctl.reset(setup.vehicles(), dt, Measurements(poses, np.zeros((n, 2)), np.zeros(n), None, None))
     ctl.step(0.0, Measurements(poses, np.zeros((n, 2)), np.zeros(n), None, None))
@@ -106,11 +108,12 @@ def test_heading_fed_lapierre_keeps_the_sideslip_offset_on_a_circle():
     pf = get("pf")
     pf = pf.with_overrides(pf=replace(pf.formation.pf, gamma=0.3))
     res = simulate(pf, "dynamic")
-    k_theta, k_y = linearise_law(pf.formation.laws()[0], 0.8, pf.formation.pf)
+    auv = pf.formation.auv[0]
+    k_theta, k_y = linearise_law(auv.law_spec(), 0.8, pf.formation.pf)
     model = medusa_loop_model()
-    beta = model.m_u * (0.8 * pf.formation.auv_paths[0].max_curvature) / model.d_v_lin
+    beta = model.m_u * (0.8 * auv.geometry.max_curvature) / model.d_v_lin
     late = res.t_s >= 0.75 * res.t_s[-1]
-    offset = float(np.mean(pf.formation.auv_paths[0].distance(res.pose_ned[late, 0, :2])))
+    offset = float(np.mean(auv.geometry.distance(res.pose_ned[late, 0, :2])))
     assert offset == pytest.approx(k_theta * beta / k_y, rel=0.1)
 
 
@@ -340,7 +343,7 @@ def test_sweep_reports_a_failed_run_with_its_reason(tmp_path, monkeypatch):
     real = sweep_module.simulate
 
     def flaky(sc, mode):
-        if sc.formation.seed == 1:
+        if sc.run.seed == 1:
             raise ValueError("made to fail, with a comma")
         return real(sc, mode)
 

@@ -34,7 +34,7 @@ def test_every_registered_scenario_runs_shortened(name: str, mode: str) -> None:
     assert math.isclose(res.dt_s, dt, rel_tol=1e-12)
     assert np.isfinite(res.pose_ned).all()
     setup = res.scenario.formation
-    nominal = np.array(setup.auv_speeds + setup.asv_speeds) * 30.0
+    nominal = np.array([v.speed_mps for v in setup.auv + setup.asv]) * 30.0
     travelled = np.sum(np.hypot(*np.diff(res.pose_ned[:, :, :2], axis=0).transpose(2, 0, 1)), axis=0)
     assert np.all(travelled > 0.1 * nominal), travelled / nominal
 
@@ -62,9 +62,9 @@ def test_toml_file_defines_a_whole_scenario() -> None:
     """The worked survey file: its lawn-mower paths and per-AUV laws are what runs, and the
     vehicles follow their paths (cross-track RMS over the last quarter below 0.5 m)."""
     sc = load_file(SURVEY_TOML)
-    laws = [spec.name.value for spec in sc.formation.laws()]
+    laws = [auv.law for auv in sc.formation.auv]
     assert laws == ["lapierre", "ilos"]
-    assert sc.formation.auv_paths[0].length == pytest.approx(3 * 100.0 + 2 * math.pi * 10.0)
+    assert sc.formation.auv[0].geometry.length == pytest.approx(3 * 100.0 + 2 * math.pi * 10.0)
     m = compute(simulate(sc.with_overrides(duration_s=300.0), "kinematic"))
     assert m["laws"] == {"auv0": "lapierre", "auv1": "ilos"}
     for name in ("auv0", "auv1"):

@@ -22,8 +22,9 @@ def test_dynamic_sensor_readings_are_the_plant_state_plus_the_drawn_noise() -> N
     vehicles = setup.vehicles()
     sensors = SensorSetup(ranges=True, range_period_s=0.1, range_std_m=0.3, dvl=True, dvl_std_mps=0.07)
     suite = SensorSuite(sensors, [0], [1, 2], 0.1, seed=5)
-    starts = np.array(list(setup.auv_starts) + list(setup.asv_starts))
-    plant = MujocoAdapter(vehicles, starts, [setup.auv_limit, setup.asv_limit, setup.asv_limit], 0.1,
+    starts = np.array(setup.starts_rad())
+    limits = setup.turn_limits
+    plant = MujocoAdapter(vehicles, starts, [limits.auv, limits.asv, limits.asv], 0.1,
                           sc.current_field(), suite)
     cmd = Commands.of([0.3, 0.5, 0.5], [0.05, 0.0, 0.0], [np.nan, 0.3, -0.2])
     for _ in range(30):

@@ -83,7 +83,7 @@ def test_margins_of_table_3_1_at_0_8_mps():
     within the marginal band (the run limit-cycles: tests/test_runner.py's sweep of gamma and the
     fed angle)."""
     pf = get("pf")
-    no_hold = scenario_margins(pf.with_overrides(dt=1e-4), "kinematic")["auv0"]
+    no_hold = scenario_margins(pf.with_overrides(dt_s=1e-4), "kinematic")["auv0"]
     assert no_hold.phase_margin_deg == pytest.approx(36.2, abs=0.3)
     assert no_hold.crossover_radps == pytest.approx(0.94, abs=0.01)
     assert scenario_margins(pf, "kinematic")["auv0"].phase_margin_deg == pytest.approx(34.8, abs=0.3)
@@ -102,13 +102,13 @@ def test_predicted_verdict_agrees_with_the_simulated_one_over_a_gain_grid():
     simulated verdict is the predicted one (converged / limit_cycle; measured: all agree). Both
     verdicts occur, so the test can fail either way."""
     base = get("pf_line")
-    x, y, theta = base.formation.auv_paths[0].frame(0.0)[:3]
+    x, y, theta = base.formation.auv[0].geometry.frame(0.0)[:3]
     called, kinds = 0, set()
     for feedback in ("heading", "course-water"):
         for gamma in (0.3, 1.0, 2.0):
             for k_delta in (0.25, 0.5, 1.0):
-                sc = base.with_overrides(auv_starts=((x, y + 0.2, theta),), duration_s=200.0,
-                                         pf=replace(base.formation.pf, gamma=gamma, k_delta=k_delta))
+                sc = base.with_keys({"auv[0].start": [x, y + 0.2, math.degrees(theta)], "duration_s": 200.0,
+                                     "pf.gamma": gamma, "pf.k_delta": k_delta})
                 sc = apply_overrides(sc, pf_feedback=feedback)
                 predicted = scenario_margins(sc, "dynamic")["auv0"].predicted
                 if predicted == "marginal":
@@ -144,9 +144,10 @@ def test_latency_compensation_makes_the_thesis_gains_converge():
     heading = apply_overrides(get("pf"), pf_feedback="heading", latency_compensation=True)
     h = compute(simulate(heading, "dynamic"))["vehicles"]["auv0"]
     setup, model = heading.formation, medusa_loop_model()
-    k_theta, k_y = linearise_law(setup.laws()[0], setup.auv_speeds[0], setup.pf)
-    radius = 1.0 / setup.auv_paths[0].max_curvature  # pf's circle
-    beta = model.m_u * (setup.auv_speeds[0] / radius) / model.d_v_lin
+    auv = setup.auv[0]
+    k_theta, k_y = linearise_law(auv.law_spec(), auv.speed_mps, setup.pf)
+    radius = 1.0 / auv.geometry.max_curvature  # pf's circle
+    beta = model.m_u * (auv.speed_mps / radius) / model.d_v_lin
     assert h["cross_track_rms_last_quarter_m"] == pytest.approx(k_theta * beta / k_y, rel=0.2)
 
 
@@ -199,10 +200,10 @@ def test_pf_farol_converges_on_the_hulls():
     sc = get("pf_farol")
     v = compute(simulate(sc, "dynamic"))["vehicles"]["auv0"]
     assert v["verdict"] == "converged" and v["cross_track_rms_last_quarter_m"] < 0.1
-    k_theta, k_y = linearise_law(sc.formation.laws()[0], 0.7, sc.formation.pf)
+    k_theta, k_y = linearise_law(sc.formation.auv[0].law_spec(), 0.7, sc.formation.pf)
     model = medusa_loop_model()
     assert v["cross_track_rms_last_quarter_m"] == pytest.approx(
-        k_theta * model.m_u * 0.7 * sc.formation.auv_paths[0].max_curvature / model.d_v_lin / k_y, rel=0.15)
+        k_theta * model.m_u * 0.7 * sc.formation.auv[0].geometry.max_curvature / model.d_v_lin / k_y, rel=0.15)
     assert scenario_margins(sc, "dynamic")["auv0"].phase_margin_deg > 20.0
 
 
@@ -215,7 +216,7 @@ def test_farol_gains_are_this_projects_lapierre():
     from medusa_sim.sim.scenarios import FAROL_LAPIERRE
 
     f_k1, f_k2, f_k3, f_theta, f_kd = 1.0, 0.3, 0.3, 0.8, 1.0
-    spec = get("pf_farol").formation.laws()[0]
+    spec = get("pf_farol").formation.auv[0].law_spec()
     u_d = 0.7
     for y1, psi_e, s1 in ((0.5, 0.1, 0.0), (-2.0, 0.4, 0.3), (1.0, -0.2, -0.5)):
         law = spec.build(Line((0.0, 0.0), 0.0, 1000.0), u_d, 500.0, FAROL_LAPIERRE)

@@ -174,10 +174,21 @@ def write_trajectory(res: RunResult, path: Path) -> None:
             pa_csv.write_csv(pa.table(columns, names=list(TRAJECTORY_COLUMNS)), fh, options)
 
 
+def write_scenario_toml(scenario, path: Path) -> None:
+    """The scenario as a scenario file: every key, the command line's overrides included, so
+    that running the file gives the same run."""
+    import tomli_w
+
+    header = (f"# The scenario {scenario.name!r} as run (every key; docs/scenario-file.md).\n"
+              "# `medusa-sim run THIS_FILE` runs it again, with the same seed.\n")
+    path.write_text(header + tomli_w.dumps(scenario.to_table()))
+
+
 def write_run(res: RunResult, out_dir: str | os.PathLike, rrd: bool = True,
               metrics: dict | None = None, video: dict | None = None) -> list[Path]:
-    """run.rrd, metrics.json, trajectory.csv, summary.png and scenario.json (what ``video DIR``
-    draws) of a run, and video.mp4 if ``video`` (options of
+    """run.rrd, metrics.json, trajectory.csv, summary.png, scenario.json (what ``video DIR``
+    draws) and scenario.toml (the scenario as run: ``medusa-sim run DIR/scenario.toml`` runs it
+    again) of a run, and video.mp4 if ``video`` (options of
     :func:`medusa_sim.output.video.render`) is given: a new folder, all or nothing
     (:func:`staged_folder`).
 
@@ -202,6 +213,7 @@ def write_run(res: RunResult, out_dir: str | os.PathLike, rrd: bool = True,
         "trajectory.csv": lambda p: write_trajectory(res, p),
         "summary.png": lambda p: summary_figure(res, p),
         "scenario.json": lambda p: write_scenario_json(drawn, p),
+        "scenario.toml": lambda p: write_scenario_toml(res.scenario, p),
     }
     if rrd:
         writers["run.rrd"] = lambda p: write_rrd(res, p)

@@ -183,17 +183,31 @@ def apply_overrides(sc: Scenario, *, where: str = "--", profile: str | None = No
 def reference_page() -> str:
     """The scenario file's reference (Markdown): every key, its type, unit, range, default and
     meaning, written from the records."""
-    rows = schema.reference(Scenario)
+    ref = schema.reference(Scenario)
     lines = ["# Scenario file reference", "",
-             "Generated from the scenario records by `python -m medusa_sim.sim.config --reference`; every key is",
-             "also a `--set KEY=VALUE` override and a sweep or campaign `--param KEY=V1,V2,...`. A vehicle's key",
-             "takes its index (`auv[1].speed_mps`, `auv[*].law` for every AUV). `false` unsets an optional field.",
-             "", "Besides these, `base = \"NAME\"` starts from a registry scenario and `profile = \"thesis-code\"`",
-             "sets a filter profile's keys before the file's own.", "",
-             "| key | type | unit | range | meaning |", "|---|---|---|---|---|"]
+             "Generated from the scenario records by `python -m medusa_sim.sim.config --reference "
+             "docs/scenario-file.md`.",
+             "Every key is also a `--set KEY=VALUE` override and a sweep or campaign `--param KEY=V1,V2,...`.",
+             "A vehicle's key takes its index (`auv[1].speed_mps`, also written `auv.1.speed_mps`), or `*`",
+             "for every vehicle (`auv[*].law`). `false` unsets an optional field. Angles are in degrees,",
+             "from North towards East (NED); positions are (x North, y East) in metres.", "",
+             "Besides these keys, `base = \"NAME\"` starts from a registry scenario (`medusa-sim list",
+             "scenarios`) and `profile = \"thesis-code\"` sets a filter profile's keys before the file's",
+             "own. A table in the file merges into the base's; a list (`[[auv]]`, `faults`) replaces it.", "",
+             *_table(ref.rows)]
+    for name, members in ref.unions.items():
+        lines += ["", f"## {name} tables", "",
+                  f"A {name} table is one of these, chosen by its first key.", ""]
+        for tag, rows in members:
+            lines += [f"### `{tag}`", "", *_table(rows), ""]
+    return "\n".join(lines).rstrip("\n") + "\n"
+
+
+def _table(rows: list[tuple[str, str, str, str, str]]) -> list[str]:
+    out = ["| key | type | unit | range | meaning |", "|---|---|---|---|---|"]
     for key, tp, unit, rng, doc in rows:
-        lines.append(f"| `{key}` | {tp} | {unit} | {rng.replace('|', '/')} | {doc.replace('|', '/')} |")
-    return "\n".join(lines) + "\n"
+        out.append(f"| `{key}` | {tp.replace('|', 'or')} | {unit} | {rng} | {doc.replace('|', '/')} |")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,6 +11,7 @@ from dataclasses import dataclass, replace
 from enum import StrEnum
 
 from controllers.errors import ConfigError
+from controllers.fields import param
 from inner_loops.design import LoopGains, design
 from inner_loops.loops import LoopSettings
 from inner_loops.model import LoopModel
@@ -67,15 +68,23 @@ class DynamicSetup:
             yaw_moment_limit_nm: the inner loops' limits (:class:`inner_loops.loops.LoopSettings`).
     """
 
-    pf_feedback: str = "heading"
-    latency_compensation: bool = False
-    assumed_delay_s: float | None = None
-    inner_gains: tuple[float, float, float, float] | None = None
-    r_max_radps: float = 0.4
-    min_turn_radius_m: float | None = None
-    surge_ref_max_mps: float | None = None
-    yaw_error_clamp_radps: float | None = None
-    yaw_moment_limit_nm: float | None = None
+    pf_feedback: str = param("heading", doc='the angle fed to the laws as theta: "heading", "course-water" or '
+                             '"course-ground"')
+    latency_compensation: bool = param(False, doc="feed the pose predicted one thruster delay plus lag ahead")
+    assumed_delay_s: float | None = param(None, doc="the thruster delay the predictor assumes (false: the "
+                                          "vehicle's, from the MJCF)", unit="s", ge=0.0, le=60.0)
+    inner_gains: tuple[float, float, float, float] | None = param(
+        None, doc="the inner loops' PI gains K_p,u, K_i,u, K_p,r, K_i,r (false: designed from the hull)",
+        unit="N s/m, N/m, N m s, N m")
+    r_max_radps: float = param(0.4, doc="largest yaw-rate reference", unit="rad/s", gt=0.0, le=10.0)
+    min_turn_radius_m: float | None = param(None, doc="smallest turning radius the references ask (false: none)",
+                                            unit="m", gt=0.0)
+    surge_ref_max_mps: float | None = param(None, doc="cap on the surge reference (false: none)", unit="m/s",
+                                            gt=0.0, le=10.0)
+    yaw_error_clamp_radps: float | None = param(None, doc="clamp on the yaw-rate error the PI sees (false: "
+                                                "none)", unit="rad/s", gt=0.0)
+    yaw_moment_limit_nm: float | None = param(None, doc="limit on the yaw moment asked (false: none)", unit="N m",
+                                              gt=0.0)
 
     def loop_settings(self, period_s: float) -> LoopSettings:
         """The inner loops' settings at a control period."""

@@ -138,8 +138,11 @@ class Scenario:
             ConfigError: an unknown key or a bad value, naming it.
         """
         table = self.to_table()
-        for key, value in values.items():
-            table = schema.set_key(table, key, value)
+        try:
+            for key, value in values.items():
+                table = schema.set_key(table, key, value)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}" if where else str(exc)) from None
         return self.with_table(table, where)
 
     @property

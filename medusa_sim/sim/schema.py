@@ -73,9 +73,23 @@ def _default(f: Field) -> Any:
 
 
 def _show(value: Any) -> str:
-    """A value as the user wrote it (short: a number keeps its repr, long lists are cut)."""
-    text = repr(value)
+    """A plain value as a scenario file writes it (TOML; a long list is cut)."""
+    text = _toml(value)
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _toml(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, float) and math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + "}"
+    return repr(value)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -378,28 +392,106 @@ def keys_overlap(key_a: str, key_b: str) -> bool:
 
 # ---------------------------------------------------------------------------------------------
 # the reference page
-def reference(cls: type, prefix: str = "", seen: frozenset[type] = frozenset()) -> list[tuple[str, str, str, str, str]]:
-    """Rows (key, type, unit, range, default and description) of every key under ``cls``.
+class Reference(typing.NamedTuple):
+    """The scenario file described: its keys, and each tagged union (a path table, a trigger
+    table) described once.
 
-    Args:
-        cls: the record.
-        prefix: its key (``""`` at the top level).
-        seen: records already being described (a recursive union, such as a composite path's
-            sections, is described once).
+    Attributes:
+        rows: (key, type, unit, range, meaning) of every key, in the records' order.
+        unions: {name: [(tag line, rows relative to the union's table)]}.
     """
+
+    rows: list[tuple[str, str, str, str, str]]
+    unions: dict[str, list[tuple[str, list[tuple[str, str, str, str, str]]]]]
+
+
+def reference(cls: type) -> Reference:
+    """Every key under ``cls`` (see :class:`Reference`)."""
+    unions: dict[str, list] = {}
+    rows = _reference_rows(cls, "", unions, {})
+    return Reference(rows, unions)
+
+
+def _reference_rows(cls: type, prefix: str, unions: dict[str, list],
+                    names: dict[tuple[type, ...], str]) -> list[tuple[str, str, str, str, str]]:
     rows: list[tuple[str, str, str, str, str]] = []
     for f in schema_fields(cls):
         meta, tp = meta_of(f), hints(cls)[f.name]
         if meta.flatten:
-            rows += reference(tp, prefix, seen)
+            rows += _reference_rows(tp, prefix, unions, names)
             continue
         key = _join(prefix, f.name)
-        rows.append((key, _type_name(tp), meta.unit, meta.range_text(f.name) if meta.bounded else "",
-                     _describe(meta, f)))
-        for sub, sub_key in _records_in(tp, key):
-            if sub not in seen:
-                rows += reference(sub, sub_key, seen | {sub})
+        union = _tagged_union(tp)
+        type_name = _type_name(tp)
+        if union is not None:
+            name = _union_name(union, f.name, unions, names)
+            type_name = type_name.replace("table", f"{name} table")
+        rows.append((key, type_name, meta.unit, interval(meta), _describe(meta, f)))
+        inner, inner_key = _element(tp, key)
+        if union is None and is_dataclass(inner):
+            rows += _reference_rows(inner, inner_key, unions, names)
     return rows
+
+
+def _element(tp: Any, key: str) -> tuple[Any, str]:
+    """The record a field holds (through Optional and tuple[X, ...]) and its key."""
+    options = _union_args(tp)
+    if options is not None:
+        rest = [o for o in options if o is not NoneType]
+        return _element(rest[0], key) if len(rest) == 1 else (None, key)
+    if typing.get_origin(tp) is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return _element(args[0], f"{key}[i]")
+    return tp, key
+
+
+def _tagged_union(tp: Any) -> tuple[type, ...] | None:
+    """The members of the tagged union a field holds (through Optional and tuple[X, ...])."""
+    if typing.get_origin(tp) is tuple:
+        args = typing.get_args(tp)
+        return _tagged_union(args[0]) if len(args) == 2 and args[1] is Ellipsis else None
+    options = _union_args(tp)
+    if options is None:
+        return None
+    rest = tuple(o for o in options if o is not NoneType)
+    if len(rest) > 1 and _tagged(rest):
+        return rest
+    return _tagged_union(rest[0]) if len(rest) == 1 else None
+
+
+def _union_name(members: tuple[type, ...], field_name: str, unions: dict[str, list],
+                names: dict[tuple[type, ...], str]) -> str:
+    """The name a tagged union is described under (the first field that holds it, a composite's
+    ``sections`` being paths), describing its members the first time it is met."""
+    if members in names:
+        return names[members]
+    name = "path" if field_name == "sections" else field_name
+    names[members] = name  # before the members: a member may hold the union again (a composite)
+    unions[name] = [(tag, _reference_rows(member, "", unions, names))
+                    for tag, member in zip(_tags(members), members, strict=True)]
+    return name
+
+
+def _tags(members: tuple[type, ...]) -> list[str]:
+    return [f'{tag_key(members)} = "{m.kind}"' for m in members]
+
+
+def interval(meta: Meta) -> str:
+    """A field's physical range as an interval (``(0, 5]``, ``>= 0``; empty when unbounded)."""
+    low = (f"[{_g(meta.ge)}" if meta.ge is not None else f"({_g(meta.gt)}" if meta.gt is not None else None)
+    high = (f"{_g(meta.le)}]" if meta.le is not None else f"{_g(meta.lt)})" if meta.lt is not None else None)
+    if low is None and high is None:
+        return ""
+    if high is None:
+        return (">= " if low.startswith("[") else "> ") + low[1:]
+    if low is None:
+        return ("<= " if high.endswith("]") else "< ") + high[:-1]
+    return f"{low}, {high}"
+
+
+def _g(x: float) -> str:
+    return f"{x:g}"
 
 
 def _describe(meta: Meta, f: Field) -> str:
@@ -409,23 +501,6 @@ def _describe(meta: Meta, f: Field) -> str:
     if is_dataclass(default) or (isinstance(default, (tuple, list)) and len(default) > 4):
         return meta.doc
     return f"{meta.doc} (default {_show(plain(default))})"
-
-
-def _records_in(tp: Any, key: str) -> list[tuple[type, str]]:
-    options = _union_args(tp)
-    if options is not None:
-        rest = [o for o in options if o is not NoneType]
-        if len(rest) > 1 and _tagged(tuple(rest)):
-            return [(o, f"{key} ({tag_key(tuple(rest))} = \"{o.kind}\")") for o in rest]
-        return _records_in(rest[0], key) if rest else []
-    if typing.get_origin(tp) is tuple:
-        args = typing.get_args(tp)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return _records_in(args[0], f"{key}[i]")
-        return []
-    if is_dataclass(tp):
-        return [(tp, key)]
-    return []
 
 
 def _type_name(tp: Any) -> str:

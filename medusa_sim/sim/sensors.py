@@ -20,6 +20,7 @@ from typing import NamedTuple
 import numpy as np
 
 from controllers.errors import ConfigError
+from controllers.fields import param
 from controllers.interface import RangeFix
 from medusa_sim.rows import row_index
 from medusa_sim.vehicle.frames import body_to_ned_velocity
@@ -44,15 +45,20 @@ class SensorSetup:
         gyro_std_radps: std of the gyro noise drawn every control step [rad/s].
     """
 
-    ranges: bool = False
-    range_period_s: float = 2.0
-    range_std_m: float = 0.1
-    ranging_asvs: tuple[int, ...] = (0, 1)
-    dvl: bool = False
-    dvl_std_mps: float = 0.1
-    dvl_noise_axes: str = "ned"
-    gps_std_m: float = 0.0
-    gyro_std_radps: float = 0.0
+    ranges: bool = param(False, doc="acoustic ranges from the ranging ASVs to every AUV")
+    range_period_s: float = param(2.0, doc="time between two range sets (2 s in the thesis code)", unit="s",
+                                  gt=0.0, le=3600.0)
+    range_std_m: float = param(0.1, doc="std of the range noise drawn", unit="m", ge=0.0, le=1000.0)
+    ranging_asvs: tuple[int, ...] = param((0, 1), doc="indices (among the ASVs) of the vehicles that range")
+    dvl: bool = param(False, doc="a DVL (water track) on every AUV, sampled every control step")
+    dvl_std_mps: float = param(0.1, doc="std of the DVL noise drawn, per NED axis or on the surge "
+                               "(dvl_noise_axes)", unit="m/s", ge=0.0, le=10.0)
+    dvl_noise_axes: str = param("ned", doc='"ned" (independent noise on North and East) or "surge" (one draw '
+                                "along the heading, the thesis code)")
+    gps_std_m: float = param(0.0, doc="std of the ASVs' GPS noise drawn at each range set", unit="m", ge=0.0,
+                             le=1000.0)
+    gyro_std_radps: float = param(0.0, doc="std of the gyro noise drawn every control step", unit="rad/s",
+                                  ge=0.0, le=10.0)
 
     def __post_init__(self) -> None:
         for name in ("range_period_s", "range_std_m", "dvl_std_mps", "gps_std_m", "gyro_std_radps"):
