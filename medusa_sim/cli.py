@@ -49,9 +49,15 @@ def _add_overrides(p: argparse.ArgumentParser, seed: bool = True) -> None:
     p.add_argument("--range-std", type=float, default=None, metavar="M")
     p.add_argument("--dvl-std", type=float, default=None, metavar="MPS")
     p.add_argument("--gps-std", type=float, default=None, metavar="M", help="ASV GPS noise seen by the EKFs")
-    p.add_argument("--pf-law", default=None, metavar="NAME",
-                   help="every AUV's path-following law, with the registry's bench gains: lapierre, "
-                        "los_enclosure, los_lookahead, los_circular, ilos, micaelli_samson")
+    p.add_argument("--pf-law", default=None, metavar="NAME|SPEC",
+                   help="every AUV's path-following law: a built-in one with the registry's bench gains "
+                        "(lapierre, los_enclosure, los_lookahead, los_circular, ilos, micaelli_samson) or your "
+                        "own, FILE.py:Class or package.module:Class, built as Class(path, speed_mps=, s0_m=)")
+    p.add_argument("--controller", default=None, metavar="SPEC",
+                   help="your own controller instead of the thesis's stack, driving every vehicle: "
+                        "FILE.py:Class or package.module:Class, built as Class(**args)")
+    p.add_argument("--controller-arg", action="append", default=[], metavar="NAME=VALUE",
+                   help="a keyword argument of --controller's class (repeatable; a TOML literal)")
     p.add_argument("--profile", default=None, choices=("default", "thesis-code"),
                    help="filter profile: default (drawn noise = assumed noise, the guard) or thesis-code "
                         "(what produced the thesis's figures; SPEC section 7)")
@@ -103,9 +109,23 @@ def _overrides(args: argparse.Namespace, sc):
                          dvl_std_mps=args.dvl_std, gps_std_m=args.gps_std,
                          faults=[_fault_arg(f) for f in args.fault], pf_law=args.pf_law,
                          profile=args.profile, pf_feedback=args.pf_feedback,
-                         latency_compensation=args.latency_compensation, vehicle=args.vehicle)
+                         latency_compensation=args.latency_compensation, vehicle=args.vehicle,
+                         controller=args.controller, controller_args=_controller_args(args))
     settings = _set_options(args)
     return sc.with_keys(settings, "--set") if settings else sc
+
+
+def _controller_args(args: argparse.Namespace) -> dict:
+    """``--controller-arg NAME=VALUE`` options as {name: value} (TOML literals)."""
+    from medusa_sim.sim.schema import parse_literal
+
+    out: dict = {}
+    for text in args.controller_arg:
+        name, sep, value = text.partition("=")
+        if not sep or not name.strip().isidentifier() or not value.strip():
+            raise ConfigError(f"--controller-arg {text!r}: expected NAME=VALUE (e.g. lookahead_m=4)")
+        out[name.strip()] = parse_literal(value)
+    return out
 
 
 def _set_options(args: argparse.Namespace) -> dict:
@@ -237,11 +257,13 @@ def _sweep(args: argparse.Namespace) -> None:
 
 
 def _grid(args: argparse.Namespace, params) -> list:
-    """A sweep's or campaign's grid points, each scenario built (and checked) with the overrides."""
+    """A sweep's or campaign's grid points: the scenario with the command line's overrides, then
+    each point's parameters (the two set different keys: :func:`_no_clash`), each point built and
+    so checked before anything runs."""
     from medusa_sim.output.sweep import grid_scenarios
     from medusa_sim.sim.config import load
 
-    return grid_scenarios(load(args.scenario), params, args.scenario, finish=lambda sc: _overrides(args, sc))
+    return grid_scenarios(_overrides(args, load(args.scenario)), params, args.scenario)
 
 
 def _campaign(args: argparse.Namespace) -> int:
@@ -264,8 +286,9 @@ def _campaign(args: argparse.Namespace) -> int:
     options = {k: getattr(args, k) for k in given if getattr(args, k) not in (None, [])}
     grid = _grid(args, params)  # reads (and checks) the scenario file first
     digest = hashlib.sha256(Path(args.scenario).read_bytes()).hexdigest() if args.scenario.endswith(".toml") else None
+    plugins = {origin["spec"]: origin for _, sc in grid for origin in sc.plugin_origins().values()}
     campaign = Campaign(args.scenario, args.mode, {p.name: list(p.values) for p in params}, seeds, options,
-                        args.timeout, grid, digest)
+                        args.timeout, grid, digest, plugins)
     with Progress(campaign.size, f"campaign {args.scenario} ({args.mode})", "runs") as bar:
         rows, paths = execute(campaign, args.out, executor=args.executor, jobs=args.jobs, address=args.address,
                               resume=args.resume, retry_failed=args.retry_failed, progress=bar)
@@ -287,7 +310,7 @@ _OPTION_OF_ARG = {"duration": "duration_s", "seed": "seed", "current_speed": "cu
                   "delay": "delay_s", "range_std": "range_std_m", "dvl_std": "dvl_std_mps", "gps_std": "gps_std_m",
                   "pf_law": "pf_law", "profile": "profile", "pf_feedback": "pf_feedback",
                   "latency_compensation": "latency_compensation", "fault": "faults", "vehicle": "vehicle",
-                  "set": None}
+                  "controller": "controller", "controller_arg": None, "set": None}
 
 
 def _no_clash(args: argparse.Namespace, params) -> None:
@@ -299,10 +322,10 @@ def _no_clash(args: argparse.Namespace, params) -> None:
     from medusa_sim.sim.config import OPTION_KEYS
     from medusa_sim.sim.schema import keys_overlap
 
-    for key in _set_options(args):
+    for key in [*_set_options(args), *(f"controller.args.{name}" for name in _controller_args(args))]:
         for p in params:
             if keys_overlap(key, p.name):
-                raise ConfigError(f"{args.command}: --set {key}=... and --param {p.name}=... both set {key}; "
+                raise ConfigError(f"{args.command}: an option and --param {p.name}=... both set {key}; "
                                   "vary it with --param only")
     for arg, option in _OPTION_OF_ARG.items():
         value = getattr(args, arg)

@@ -73,6 +73,8 @@ class Campaign:
         grid: [(parameter values, scenario)] from :func:`medusa_sim.output.sweep.grid_scenarios`.
         scenario_sha256: the scenario file's digest (None for a registry scenario), so that a
             resume after the file changed is refused.
+        plugins: the plug-ins its runs use, by spec, each with its file's SHA-256
+            (:meth:`Scenario.plugin_origins`), so that a resume after one changed is refused.
     """
 
     scenario: str
@@ -83,6 +85,7 @@ class Campaign:
     timeout_s: float | None = None
     grid: list[tuple[dict, Scenario]] = field(default_factory=list, repr=False, compare=False)
     scenario_sha256: str | None = None
+    plugins: dict[str, dict] = field(default_factory=dict)
 
     @property
     def definition(self) -> dict[str, Any]:

@@ -2,7 +2,13 @@
 
 metrics.json::
 
-    {"scenario": str, "mode": "kinematic" | "dynamic", "current": {...}, "laws": {NAME: law},
+    {"scenario": str, "mode": "kinematic" | "dynamic", "current": {...},
+     "controller": "formation" (the thesis's layered controller) | a plug-in's spec | the class
+         of a controller given to simulate,
+     "plugins": {"controller" | AUV: {"spec", "file", "sha256"}} for the plug-ins the scenario
+         names,
+     "laws": {NAME: law} (a built-in law's name or a plug-in's spec; empty when another
+         controller drove),
      "vehicles": {NAME: {
          "pf_error_stays_below_0.5m_s": first time after which the distance to the virtual
              target stays below 0.5 m (null if it never does) [s],
@@ -268,8 +274,10 @@ def compute(res: RunResult) -> dict:
     sim_s = float(t[-1] + dt) if len(t) else 0.0
     cur = res.scenario.current_field()
     setup = res.scenario.formation
-    laws = {name: auv.law for name, auv in zip(setup.vehicle_names()[0], setup.auv, strict=True)}
-    return {"scenario": res.scenario.name, "mode": res.mode.value,
+    laws = ({name: auv.law for name, auv in zip(setup.vehicle_names()[0], setup.auv, strict=True)}
+            if res.controller == "formation" else {})  # another controller: the stack's laws did not run
+    return {"scenario": res.scenario.name, "mode": res.mode.value, "controller": res.controller,
+            "plugins": res.scenario.plugin_origins(),
             "current": {"kind": type(cur).__name__, "velocity_ned_at_0": [float(x) for x in cur.sample(0.0)[0]]},
             "laws": laws, "profile": res.scenario.profile,
             "vehicle_file": None if res.scenario.vehicle is None else res.scenario.vehicle.path,

@@ -17,7 +17,8 @@ Two keys are the loader's own:
   before the file's own, which win.
 
 Without ``base`` the file defines the whole scenario (then ``[[auv]]`` is required; ``name``
-defaults to the file's stem). ``vehicle`` is relative to the file.
+defaults to the file's stem). ``vehicle``, and the ``.py`` files of plug-in specs (an AUV's
+``law``, ``controller.spec``; :mod:`medusa_sim.sim.plugins`), are relative to the file.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from typing import Any
 
 from controllers.errors import ConfigError
 from medusa_sim.files import read_toml
-from medusa_sim.sim import schema
+from medusa_sim.sim import plugins, schema
 from medusa_sim.sim.profiles import FilterProfile, apply_profile
 from medusa_sim.sim.scenario import Scenario
 from medusa_sim.sim.scenarios import get, pf_law
@@ -73,10 +74,23 @@ def from_document(data: dict, where: str, folder: FilePath | None = None) -> Sce
             raise ConfigError(f"{where}: profile = {data['profile']!r}: expected a profile's name")
         table = apply_profile(table, FilterProfile.parse(data["profile"], f"{where}: profile"), keep=own)
     if isinstance(own.get("vehicle"), str):
-        table["vehicle"] = str((folder or FilePath()) / own["vehicle"])
+        table["vehicle"] = str(((folder or FilePath()) / own["vehicle"]).resolve())
+    _resolve_specs(table, own, folder)
     sc = _read(table, where)
     sc.hull()  # a bad vehicle file fails here, before anything runs
     return sc
+
+
+def _resolve_specs(table: dict, own: dict, folder: FilePath | None) -> None:
+    """The file's own plug-in specs with their ``.py`` files made absolute (relative to the
+    file's folder when the file is there, else to the working folder)."""
+    controller = table.get("controller")
+    if isinstance(own.get("controller"), dict) and isinstance(controller.get("spec"), str):
+        table["controller"] = {**controller, "spec": plugins.resolve(controller["spec"], folder)}
+    if isinstance(own.get("auv"), list):
+        table["auv"] = [{**auv, "law": plugins.resolve(auv["law"], folder)}
+                        if isinstance(auv, dict) and isinstance(auv.get("law"), str) else auv
+                        for auv in table["auv"]]
 
 
 def _read(table: dict, where: str) -> Scenario:
@@ -119,6 +133,7 @@ OPTION_KEYS: dict[str, tuple[str, ...]] = {
     "pf_feedback": ("dynamics.pf_feedback",), "latency_compensation": ("dynamics.latency_compensation",),
     "faults": ("faults",), "vehicle": ("vehicle",), "current_speed": ("current.speed_mps",),
     "current_direction": ("current.direction_deg",), "current_model": ("current.model",),
+    "controller": ("controller.spec",),
 }
 
 
@@ -127,7 +142,8 @@ def override_keys(sc: Scenario, *, duration_s: float | None = None, seed: int | 
                   range_std_m: float | None = None, dvl_std_mps: float | None = None,
                   gps_std_m: float | None = None, faults: list[dict[str, Any]] | None = None,
                   pf_law: str | None = None, pf_feedback: str | None = None,
-                  latency_compensation: bool | None = None, vehicle: str | None = None) -> dict[str, Any]:
+                  latency_compensation: bool | None = None, vehicle: str | None = None,
+                  controller: str | None = None, controller_args: dict[str, Any] | None = None) -> dict[str, Any]:
     """The scenario-file keys the command line's overrides set (see :data:`OPTION_KEYS`).
 
     Raises:
@@ -149,14 +165,20 @@ def override_keys(sc: Scenario, *, duration_s: float | None = None, seed: int | 
         keys["faults"] = list(faults)
     if pf_law is not None:
         keys |= law_keys(pf_law)
+    if controller is not None:
+        keys["controller.spec"] = plugins.resolve(controller, None)
+    if controller_args:
+        if controller is None and sc.controller is None:
+            raise ConfigError("--controller-arg: the scenario has no plug-in controller (give --controller SPEC)")
+        keys |= {f"controller.args.{name}": value for name, value in controller_args.items()}
     return keys
 
 
 def law_keys(name: str) -> dict[str, Any]:
     """The keys that give every AUV the law ``name`` (a built-in law with its bench gains, or a
     plug-in spec with no arguments)."""
-    if ":" in name:
-        return {"auv[*].law": name, "auv[*].law_args": {}}
+    if plugins.is_spec(name):
+        return {"auv[*].law": plugins.resolve(name, None), "auv[*].law_args": {}}
     spec = pf_law(name)
     return {"auv[*].law": spec.name.value, "auv[*].law_args": dict(spec.gains)}
 

@@ -121,6 +121,8 @@ class RunResult:
             (empty for a controller without one).
         events: per-run tables the controller reports at the end (e.g. ``deliveries_auv``).
         wall_s: wall-clock time of the loop [s].
+        controller: what drove the vehicles: "formation" (the thesis's layered controller), a
+            plug-in's spec, or the class of a controller passed to ``simulate``.
     """
 
     scenario: Scenario
@@ -142,6 +144,7 @@ class RunResult:
     control: dict[str, np.ndarray] = field(default_factory=dict)
     events: dict[str, np.ndarray] = field(default_factory=dict)
     wall_s: float = math.nan
+    controller: str = "formation"
 
     @property
     def names(self) -> list[str]:

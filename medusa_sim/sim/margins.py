@@ -51,16 +51,18 @@ is stable (the ``pf`` scenario from its 20 m start).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import control
 import numpy as np
 
-from controllers.paths import Line
-from controllers.pf import LapierreParams, LawSpec
+from controllers.paths import Line, Path
+from controllers.pf import LapierreParams, LawSpec, PathFollowingLaw
 from inner_loops.design import LoopGains, design
 from inner_loops.loops import reference_lag_steps
 from inner_loops.model import LoopModel
+from medusa_sim.sim import plugins
 from medusa_sim.sim.dynamic_setup import DYNAMIC_CONTROL_PERIOD_S, PFFeedback
 from medusa_sim.sim.loop import Mode
 
@@ -122,9 +124,23 @@ def linearise_law(spec: LawSpec, speed_mps: float, lapierre: LapierreParams | No
     Returns:
         (k_theta [1/s], k_y [1/(m s)]).
     """
+    return linearise(lambda path: spec.build(path, speed_mps, 500.0, lapierre), speed_mps, eps)
+
+
+def linearise(make_law: Callable[[Path], PathFollowingLaw], speed_mps: float, eps: float = 1e-4) -> tuple[float, float]:
+    """(k_theta, k_y) of any law (a plug-in's too), as :func:`linearise_law` computes them.
+
+    Args:
+        make_law: a fresh law on a given path, its reference point 500 m along it.
+        speed_mps: the vehicle's speed v [m/s].
+        eps: the perturbation [m, rad].
+
+    Returns:
+        (k_theta [1/s], k_y [1/(m s)]).
+    """
     def omega(y1: float, theta: float) -> float:
-        path = Line((0.0, 0.0), 0.0, 1000.0)
-        law = spec.build(path, speed_mps, 500.0, lapierre)
+        law = make_law(Line((0.0, 0.0), 0.0, 1000.0))
+        law.locate(500.0, 0.0)
         return float(law.step(500.0, y1, theta, speed_mps, 1e-9)[0])
 
     k_y = -(omega(eps, 0.0) - omega(-eps, 0.0)) / (2 * eps)
@@ -278,9 +294,11 @@ def scenario_margins(scenario, mode: str, model: LoopModel | None = None,
     out = {}
     names = setup.vehicle_names()[0]
     for name, auv in zip(names, setup.auv, strict=True):
-        if not auv.builtin_law:
-            continue
-        k_theta, k_y = linearise_law(auv.law_spec(), auv.speed_mps, setup.pf)
+        if auv.builtin_law:
+            k_theta, k_y = linearise_law(auv.law_spec(), auv.speed_mps, setup.pf)
+        else:
+            k_theta, k_y = linearise(lambda path, auv=auv: plugins.build(
+                auv.law, "law", path, speed_mps=auv.speed_mps, s0_m=500.0, **auv.law_args)[0], auv.speed_mps)
         out[name] = margins(k_theta, k_y, auv.speed_mps, period, model if dynamic else None, feedback, form, gains)
     return out
 

@@ -22,10 +22,11 @@ from controllers.fields import param
 from controllers.formation import FormationController, FormationSetup
 from controllers.interface import Controller, Role
 from controllers.kinematics import TurnRateLimit
-from medusa_sim.sim import schema
+from medusa_sim.sim import plugins, schema
 from medusa_sim.sim.dynamic_setup import DYNAMIC_CONTROL_PERIOD_S, DynamicSetup
 from medusa_sim.sim.kinematic import KinematicAdapter
 from medusa_sim.sim.loop import Mode, RunResult, run_loop
+from medusa_sim.sim.plugins import ControllerSetup
 from medusa_sim.sim.profiles import FilterProfile, apply_profile, profile_of
 from medusa_sim.sim.run_settings import CurrentSetup, RunSettings
 from medusa_sim.sim.sensors import SensorSetup, SensorSuite
@@ -48,6 +49,8 @@ class Scenario:
             its inner loops.
         vehicle: the vehicle file every hull of a dynamic run has
             (:mod:`medusa_sim.vehicle.vehicle_file`); None for MEDUSA's.
+        controller: a plug-in controller (:mod:`medusa_sim.sim.plugins`); None for the thesis's
+            layered controller.
     """
 
     formation: FormationSetup = param(doc="the formation", flatten=True)
@@ -57,6 +60,8 @@ class Scenario:
                                    "and their inner loops")
     vehicle: str | None = param(None, doc="a vehicle file: every hull's parameters (relative to the scenario "
                                 "file; false: MEDUSA's)")
+    controller: ControllerSetup | None = param(None, doc="a plug-in controller that drives every vehicle "
+                                               "instead of the thesis's stack (false: the stack)")
 
     def __post_init__(self) -> None:
         f, s = self.formation.filters, self.sensors
@@ -171,9 +176,17 @@ class Scenario:
         return replace(self, formation=replace(self.formation, **part["formation"]),
                        run=replace(self.run, **part["run"]), **part[""])
 
-    def default_controller(self) -> FormationController:
-        """The thesis's layered controller with this scenario's parameters; each filter's assumed
-        noise left unset equals the noise its sensor draws."""
+    def default_controller(self) -> Controller:
+        """The controller the scenario names: its plug-in controller, or the thesis's layered
+        controller with this scenario's parameters and laws (each AUV's built-in law or plug-in
+        law; each filter's assumed noise left unset equals the noise its sensor draws).
+
+        Raises:
+            PluginError: a plug-in that cannot be loaded or built, naming its spec.
+        """
+        if self.controller is not None:
+            inner, origin = plugins.build(self.controller.spec, "controller", **self.controller.args)
+            return plugins.GuardedController(inner, origin)
         f, s = self.formation.filters, self.sensors
         setup = self.formation
         if f is not None:
@@ -181,7 +194,40 @@ class Scenario:
                         dvl_variance_m2ps2=(s.dvl_std_mps**2 if f.dvl_variance_m2ps2 is None
                                             else f.dvl_variance_m2ps2))
             setup = replace(setup, filters=f)
-        return FormationController(setup, seed=self.run.seed)
+        laws = self.auv_laws() if any(not a.builtin_law for a in setup.auv) else None
+        return FormationController(setup, seed=self.run.seed, laws=laws)
+
+    def auv_laws(self) -> list:
+        """Each AUV's path-following law, built: a built-in law with its gains, or a plug-in
+        ``Class(path, speed_mps=..., s0_m=..., **law_args)`` (:mod:`medusa_sim.sim.plugins`).
+
+        Raises:
+            PluginError: a plug-in law that cannot be loaded or built, naming its spec and AUV.
+        """
+        laws = []
+        for name, auv in zip(self.formation.vehicle_names()[0], self.formation.auv, strict=True):
+            if auv.builtin_law:
+                laws.append(auv.law_spec().build(auv.geometry, auv.speed_mps, auv.s0_m, self.formation.pf))
+                continue
+            inner, origin = plugins.build(auv.law, "law", auv.geometry, speed_mps=auv.speed_mps, s0_m=auv.s0_m,
+                                          **auv.law_args)
+            laws.append(plugins.GuardedLaw(inner, origin, name))
+        return laws
+
+    def plugin_origins(self) -> dict[str, dict]:
+        """Where each plug-in the scenario names comes from ({"controller" | AUV name: its
+        :meth:`plugins.PluginOrigin.record`}); empty without plug-ins.
+
+        Raises:
+            PluginError: one that cannot be loaded.
+        """
+        out = {}
+        if self.controller is not None:
+            out["controller"] = plugins.load_class(self.controller.spec, "controller")[1].record()
+        for name, auv in zip(self.formation.vehicle_names()[0], self.formation.auv, strict=True):
+            if not auv.builtin_law:
+                out[name] = plugins.load_class(auv.law, "law")[1].record()
+        return out
 
 
 def control_grid(scenario: Scenario, mode: Mode, control_period_s: float | None = None) -> tuple[float, int]:
@@ -234,12 +280,18 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
                               scenario.hull())
     ctl = controller if controller is not None else scenario.default_controller()
     series, control, wall = run_loop(plant, ctl, n_steps, progress)
+    if isinstance(ctl, FormationController):
+        driver = "formation"
+    elif isinstance(ctl, plugins.GuardedController):
+        driver = ctl.origin.spec
+    else:
+        driver = f"{type(ctl).__module__}:{type(ctl).__qualname__}"
     events = {}
     if hasattr(ctl, "deliveries"):
         events["deliveries_auv"] = ctl.deliveries()
     paths = setup.auv_paths() + (None,) * len(asv_rows)
     return RunResult(scenario, mode, vehicles, paths, np.arange(n_steps) * dt, control=control,
-                     events=events, wall_s=wall, **series)
+                     events=events, wall_s=wall, controller=driver, **series)
 
 
 def with_fault_free_plan(res: RunResult, progress=None) -> RunResult:

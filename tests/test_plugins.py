@@ -1,0 +1,131 @@
+"""A researcher's own law or controller, named by a spec, through the commands and the records."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import pytest
+
+from controllers.paths import Line
+from medusa_sim.cli import main
+from medusa_sim.errors import ConfigError
+from medusa_sim.output.metrics import compute
+from medusa_sim.sim import plugins
+from medusa_sim.sim.config import apply_overrides, load_file
+from medusa_sim.sim.margins import linearise, linearise_law, scenario_margins
+from medusa_sim.sim.scenario import simulate
+from medusa_sim.sim.scenarios import get
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "medusa_sim" / "examples"
+LAW = f"{EXAMPLES / 'my_law.py'}:CourseLOS"
+CONTROLLER = f"{EXAMPLES / 'own_controller.py'}:WaypointLOS"
+
+
+def test_a_plug_in_law_follows_the_path_in_the_thesis_stack():
+    """--pf-law FILE.py:Class puts the user's law on every AUV: on pf_line (5 m off, heading 30
+    deg) CourseLOS (lookahead LOS, Eq. 3.9, with a proportional course loop) converges, its
+    cross-track distance over the last quarter below 2 cm, and the metrics name it."""
+    plug = apply_overrides(get("pf_line", duration_s=120.0), pf_law=LAW)
+    assert [a.law for a in plug.formation.auv] == [LAW]
+    m = compute(simulate(plug))
+    assert m["laws"] == {"auv0": LAW} and m["plugins"]["auv0"]["file"] == str(EXAMPLES / "my_law.py")
+    mine = m["vehicles"]["auv0"]
+    assert mine["verdict"] == "converged" and mine["cross_track_rms_last_quarter_m"] < 0.02
+
+
+def test_margins_of_a_plug_in_law_come_from_its_own_step():
+    """The numerical linearisation reads the law's step, whatever it is: CourseLOS's command
+    near the path is omega = k (atan(-y1/Delta) - theta), so k_theta = k and k_y = k / Delta,
+    to the central difference's O(eps^2); its scenario margins are computed like a built-in's."""
+    from medusa_sim.examples.my_law import CourseLOS
+
+    k_theta, k_y = linearise(lambda path: CourseLOS(path, 0.8, 500.0, lookahead_m=4.0, k=0.7), 0.8)
+    assert k_theta == pytest.approx(0.7, rel=1e-6) and k_y == pytest.approx(0.7 / 4.0, rel=1e-6)
+    plug = apply_overrides(get("pf_line"), pf_law=LAW)
+    assert math.isfinite(scenario_margins(plug, "dynamic")["auv0"].phase_margin_deg)
+
+
+def test_linearising_a_built_in_law_is_unchanged_by_the_plug_in_door():
+    """Table 3.1's Lapierre at 0.8 m/s: the same (k_theta, k_y) through both functions."""
+    from controllers.pf import LawSpec
+
+    spec = LawSpec.of("lapierre")
+    direct = linearise_law(spec, 0.8)
+    assert linearise(lambda path: spec.build(path, 0.8, 500.0), 0.8) == direct
+
+
+def test_a_plug_in_controller_runs_from_the_command_line_and_is_named_in_the_records(tmp_path):
+    """--controller SPEC with --controller-arg: the run's metrics name the spec and its file's
+    SHA-256, the laws of the stack it replaced are not claimed, and the scenario file written
+    beside the run holds the controller and reruns it."""
+    out = tmp_path / "run"
+    assert main(["--quiet", "run", "pf_line", "--duration", "40", "--no-rrd", "--controller", CONTROLLER,
+                 "--controller-arg", "a=[0, 0]", "--controller-arg", "b=[300, 0]", "--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["controller"] == CONTROLLER and m["laws"] == {}
+    assert m["plugins"]["controller"]["sha256"] == plugins.load_class(CONTROLLER, "controller")[1].sha256
+    assert load_file(out / "scenario.toml").controller.args == {"a": [0, 0], "b": [300, 0]}
+
+
+def test_a_scenario_file_names_its_plug_ins_relative_to_itself(tmp_path, monkeypatch):
+    """A file's ``law = "my_law.py:CourseLOS"`` is found next to the file, whatever the working
+    folder; the law's arguments reach its constructor."""
+    shutil.copy(EXAMPLES / "my_law.py", tmp_path / "my_law.py")
+    (tmp_path / "s.toml").write_text('base = "pf_line"\nduration_s = 60\n[[auv]]\nstart = [0.0, -5.0, 0.0]\n'
+                                     'speed_mps = 0.8\nlaw = "my_law.py:CourseLOS"\nlaw_args = { lookahead_m = 3.0 }\n'
+                                     'path = { type = "line", start = [0.0, 0.0], length_m = 300.0 }\n')
+    monkeypatch.chdir(EXAMPLES.parent)
+    sc = load_file(tmp_path / "s.toml")
+    assert sc.formation.auv[0].law == f"{tmp_path / 'my_law.py'}:CourseLOS"
+    law = sc.auv_laws()[0]
+    assert law.lookahead_m == 3.0 and law.path.length == 300.0
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--pf-law", "nosuch.py:X"], "no file"),
+    (["--pf-law", f"{EXAMPLES / 'my_law.py'}:Nope"], "has no class 'Nope'"),
+    (["--pf-law", "json:JSONDecoder"], "TypeError"),  # a class that is not a law: its constructor refuses the path
+    (["--set", "auv[0].law_args={k = -1}", "--pf-law", LAW], "must be > 0"),
+    (["--controller", "not.a.module:X"], "importing not.a.module failed"),
+    (["--controller-arg", "a=1"], "no plug-in controller"),
+])
+def test_a_bad_plug_in_is_one_line_naming_it_and_writes_nothing(tmp_path, capsys, argv, message):
+    out = tmp_path / "o"
+    assert main(["run", "pf_line", "--duration", "5", "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_a_step_that_raises_names_the_plug_in_and_the_time(tmp_path):
+    """A controller whose step raises at 2 s: a PluginError naming the spec and t = 2.000 s."""
+    (tmp_path / "bad.py").write_text(
+        "from controllers.interface import Commands\n"
+        "class Bad:\n"
+        "    def reset(self, vehicles, dt_s, first):\n        self.n = len(vehicles)\n"
+        "    def step(self, t_s, m):\n"
+        "        if t_s >= 2.0:\n            raise RuntimeError('lost the plot')\n"
+        "        return Commands.of([0.5] * self.n, [0.0] * self.n)\n")
+    sc = get("pf_line", duration_s=5.0).with_keys({"controller.spec": f"{tmp_path / 'bad.py'}:Bad"})
+    with pytest.raises(ConfigError, match=r"bad\.py:Bad' at t = 2\.0\d\d s: step raised RuntimeError: lost the plot"):
+        simulate(sc, "kinematic", control_period_s=0.1)
+
+
+def test_sweeps_reach_a_plug_in_law_arguments():
+    """``--param auv[*].law_args.lookahead_m=2,6`` builds each point with its lookahead."""
+    from medusa_sim.output.sweep import grid_scenarios, parse_param
+
+    base = apply_overrides(get("pf_line"), pf_law=LAW)
+    grid = grid_scenarios(base, [parse_param("auv[*].law_args.lookahead_m=2,6")], "pf_line")
+    assert [sc.auv_laws()[0].lookahead_m for _, sc in grid] == [2, 6]
+
+
+def test_a_law_on_a_line_is_built_with_the_path_and_speed():
+    from medusa_sim.examples.my_law import CourseLOS
+
+    law, origin = plugins.build(LAW, "law", Line((0.0, 0.0), 0.0, 100.0), speed_mps=0.5, s0_m=0.0)
+    assert type(law).__name__ == CourseLOS.__name__ and law.path.length == 100.0  # the file's own module
+    assert origin.file == str(EXAMPLES / "my_law.py") and len(origin.sha256) == 64
