@@ -442,8 +442,8 @@ class RangeEKF(_FilterState):
         With two trackers the fix has a mirror point across their baseline that fits this set
         equally well; the history picks one, but a few seconds of tracker motion do not always
         tell them apart, and a filter restarted on the mirror is consistent with its ranges, so
-        trusted, while tens of metres off (a CKF that fused its fixes learnt a current of 0.9 m/s,
-        issue 13). So the mirror is carried as a second hypothesis, predicted and updated with the
+        trusted, while tens of metres off (a CKF that fused its fixes would learn a current of
+        0.9 m/s). So the mirror is carried as a second hypothesis, predicted and updated with the
         same sets, and the filter is not trusted until the ranges rule it out (its NIS beyond the
         gate); if the ranges rule the filter out first, the mirror becomes the filter."""
         g, kf = self.guard, self.kf
@@ -549,8 +549,8 @@ class ComplementaryKF(_FilterState):
 
         A fix from an EKF that re-acquired on the mirror point (consistent with its own ranges,
         so trusted) is tens of metres off; fused, it teaches the CKF a current of the order of
-        the error over the fix period, and the AUV dead-reckons away (issue 13's main-job
-        regression: 0.9 m/s learnt from one 35 m fix). A CKF that fused such a fix before its
+        the error over the fix period, and the AUV dead-reckons away (in the main job, 0.9 m/s
+        learnt from one 35 m fix). A CKF that fused such a fix before its
         gate could tell (at the start, its covariance still wide) is itself wrong and
         overconfident, and would gate every true fix after it (the dynamic survey: 42 m off
         after 270 s). So after ``max_gated`` gated fixes in a row the CKF re-acquires

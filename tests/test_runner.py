@@ -397,8 +397,8 @@ def test_current_sweep_polar_map_tiles_the_directions(tmp_path):
     (["run", "pf", "--duration", "0.05", "--out", "X"], "fewer than two control steps"),
     (["run", "pf", "--mode", "dynamic", "--duration", "0.15", "--out", "X"], "fewer than two control steps"),
     (["run", "pf", "--duration", "1e7", "--out", "X"], "fit in memory"),
-    (["run", "pf", "--loss", "1.5", "--out", "X"], "auv_loss = 1.5"),
-    (["run", "pf", "--delay", "-2", "--out", "X"], "auv_delay_s = -2"),
+    (["run", "pf", "--loss", "1.5", "--out", "X"], "comms.loss = 1.5: expected 0 <= loss <= 1"),
+    (["run", "pf", "--delay", "-2", "--out", "X"], "comms.delay_s = -2.0: expected 0 <= delay_s"),
     (["run", "pf", "--out", ""], "--out ''"),
 ])
 def test_bad_input_gives_a_clear_error_and_no_output(tmp_path, capsys, argv, message):

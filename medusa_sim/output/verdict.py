@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-#: Below this cross-track peak the vehicle is on its path [m] (issue 13: "converges, below 0.1 m").
+#: Below this cross-track peak the vehicle is on its path [m] ("converges, below 0.1 m").
 CONVERGED_M = 0.1
 #: A distance beyond which a vehicle, or a filter's estimate of it, is lost [m] (the filters'
 #: "time lost" in metrics.json, and the verdict's drift threshold).
