@@ -24,7 +24,7 @@ import html
 import json
 import math
 import os
-from dataclasses import fields, is_dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -71,25 +71,9 @@ def colour(j: int) -> tuple[float, float, float]:
     return unit_rgb(vehicle_colour(j))
 
 
-def _plain(value: Any) -> Any:
-    """A scenario's parameters as JSON: dataclasses as tables, arrays as lists, paths by name."""
-    if is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (bool, int, float, str)) or value is None:
-        return value
-    return repr(value)
-
-
 def scenario_parameters(sc: Scenario) -> dict:
-    """The scenario's parameters, as plain data."""
-    return {"formation": _plain(sc.formation), "sensors": _plain(sc.sensors), "dynamics": _plain(sc.dynamics),
-            "current": repr(sc.current_field()), "faults": _plain(list(sc.faults))}
+    """The scenario's parameters, as plain data: its scenario-file keys (docs/scenario-file.md)."""
+    return sc.to_table()
 
 
 def verdict_table(mk: dict, md: dict, margins: dict[str, dict]) -> list[dict]:
@@ -416,6 +400,83 @@ the README's "Reading a validation".</p>
 """
 
 
+@dataclass(frozen=True)
+class Validation:
+    """A scenario run on both plants, judged: the runs, their metrics and the loop margins, as
+    plain data (what ``validate`` writes, and what the pytest plugin asserts on).
+
+    Attributes:
+        scenario: the scenario.
+        runs: {"kinematic" | "dynamic": the run} (the kinematic one at the dynamic control
+            period, with only the faults a unicycle has: motors off).
+        metrics: {mode: :func:`medusa_sim.output.metrics.compute` of its run}.
+        margins: {mode: {AUV: :class:`medusa_sim.sim.margins.LoopMargins`}}.
+    """
+
+    scenario: Scenario
+    runs: dict[str, RunResult]
+    metrics: dict[str, dict]
+    margins: dict[str, dict]
+
+    @property
+    def rows(self) -> list[dict]:
+        """One row per vehicle: both verdicts with their figures and the margins."""
+        return verdict_table(self.metrics["kinematic"], self.metrics["dynamic"], self.margins)
+
+    def verdict(self, vehicle: str, mode: str = "dynamic") -> str:
+        """A vehicle's verdict in a mode."""
+        return self.metrics[mode]["vehicles"][vehicle]["verdict"]
+
+    def explain(self) -> str:
+        """Every vehicle's verdicts and margins, one line each (as ``validate`` prints them)."""
+        return "\n".join(" | ".join(verdict_cells(row)) for row in self.rows)
+
+    def assert_verdict(self, expected: str, mode: str = "dynamic", vehicles: list[str] | None = None) -> None:
+        """Every (or each named) vehicle's verdict in ``mode`` is ``expected``.
+
+        Raises:
+            AssertionError: naming the vehicles that are not, with every verdict and margin.
+        """
+        names = vehicles or list(self.metrics[mode]["vehicles"])
+        bad = [f"{n}: {self.verdict(n, mode)}" for n in names if self.verdict(n, mode) != expected]
+        if bad:
+            raise AssertionError(f"{self.scenario.name} ({mode}): expected {expected}, got {', '.join(bad)}\n"
+                                 f"{' | '.join(VERDICT_HEADER)}\n{self.explain()}")
+
+    def assert_margin_deg(self, min: float, mode: str = "dynamic", vehicles: list[str] | None = None) -> None:
+        """Every (or each named) AUV's phase margin in ``mode`` is at least ``min`` [deg].
+
+        Raises:
+            AssertionError: naming the AUVs below it (or without a margin), with every margin.
+        """
+        margins = self.margins[mode]
+        names = vehicles or list(margins)
+        bad = [f"{n}: {margins[n].phase_margin_deg:.1f} deg" if n in margins else f"{n}: no margin"
+               for n in names if n not in margins or margins[n].phase_margin_deg < min]
+        if bad or not names:
+            raise AssertionError(f"{self.scenario.name} ({mode}): phase margin below {min} deg: "
+                                 f"{', '.join(bad) or 'no AUV has a margin'}\n{self.explain()}")
+
+
+def validation(sel: Scenario) -> Validation:
+    """Run the scenario on both plants and judge it (see :class:`Validation`; progress bars on
+    a terminal)."""
+    from medusa_sim.sim.margins import scenario_margins  # python-control (1 s of imports): validate only
+    from medusa_sim.sim.progress import Progress
+
+    duration = sel.run.duration_s
+    with Progress(duration, f"{sel.name} (kinematic)") as bar:
+        motors_off = tuple(f for f in sel.faults if f.motors_off)  # the only faults a unicycle has
+        kin = simulate(sel.with_overrides(faults=motors_off), "kinematic", progress=bar,
+                       control_period_s=DYNAMIC_CONTROL_PERIOD_S)
+    with Progress(duration, f"{sel.name} (dynamic)") as bar:
+        dyn = simulate(sel, "dynamic", progress=bar)
+    margins = {"kinematic": scenario_margins(sel, "kinematic", period_s=DYNAMIC_CONTROL_PERIOD_S),
+               "dynamic": scenario_margins(sel, "dynamic")}
+    return Validation(sel, {"kinematic": kin, "dynamic": dyn}, {"kinematic": compute(kin), "dynamic": compute(dyn)},
+                      margins)
+
+
 def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
     """Run the scenario on both plants and write the report (module docstring).
 
@@ -424,25 +485,12 @@ def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
     """
     import matplotlib
 
-    from medusa_sim.sim.margins import scenario_margins  # python-control (1 s of imports): validate only
-
     matplotlib.use("Agg")
-
-    from medusa_sim.sim.progress import Progress
-
     check_writable(out_dir)
-    duration = sel.run.duration_s
-    with Progress(duration, f"{sel.name} (kinematic)") as bar:
-        motors_off = tuple(f for f in sel.faults if f.motors_off)  # the only faults a unicycle has
-        kin = simulate(sel.with_overrides(faults=motors_off), "kinematic", progress=bar,
-                       control_period_s=DYNAMIC_CONTROL_PERIOD_S)
-    with Progress(duration, f"{sel.name} (dynamic)") as bar:
-        dyn = simulate(sel, "dynamic", progress=bar)
-    runs = {"kinematic": kin, "dynamic": dyn}
-    mk, md = compute(kin), compute(dyn)
-    margins = {"kinematic": scenario_margins(sel, "kinematic", period_s=DYNAMIC_CONTROL_PERIOD_S),
-               "dynamic": scenario_margins(sel, "dynamic")}
-    rows = verdict_table(mk, md, margins)
+    v = validation(sel)
+    runs, mk, md, margins = v.runs, v.metrics["kinematic"], v.metrics["dynamic"], v.margins
+    dyn = runs["dynamic"]
+    rows = v.rows
     params = scenario_parameters(sel)
     table = {"scenario": sel.name, "control_period_s": DYNAMIC_CONTROL_PERIOD_S, "verdicts": rows,
              "margins": {mode: {k: v.as_dict() for k, v in m.items()} for mode, m in margins.items()},
