@@ -154,24 +154,34 @@ def write_metrics(metrics: dict, path: Path) -> None:
 CSV_CHUNK_STEPS = 8_192
 
 
+def trajectory_arrow(res: RunResult, k0: int = 0, k1: int | None = None):
+    """The run as an Arrow table: trajectory.csv's columns (metrics.TRAJECTORY_COLUMNS), one row
+    per control step and vehicle, control steps k0 to k1 (default: all); non-finite values null.
+
+    Returns:
+        A ``pyarrow.Table`` (``.to_pandas()`` where pandas is installed).
+    """
+    import pyarrow as pa
+
+    chunk = trajectory_table(res, k0, len(res.t_s) if k1 is None else k1)
+    blank = ~np.isfinite(chunk)
+    columns = [pa.array(chunk[:, j], mask=blank[:, j]) for j in range(chunk.shape[1])]
+    columns.insert(1, pa.array(np.tile(np.asarray(res.names), len(chunk) // max(len(res.names), 1))))
+    return pa.table(columns, names=list(TRAJECTORY_COLUMNS))
+
+
 def write_trajectory(res: RunResult, path: Path) -> None:
     """trajectory.csv: one row per control step and vehicle (columns of metrics.TRAJECTORY_COLUMNS),
     numbers in their shortest form that reads back exactly (Arrow's CSV writer), non-finite
     values as empty cells; made and written CSV_CHUNK_STEPS control steps at a time, so the
     memory it takes stays bounded whatever the duration."""
-    import pyarrow as pa
     import pyarrow.csv as pa_csv
 
     options = pa_csv.WriteOptions(include_header=False, quoting_style="none")
-    names = np.asarray(res.names)
     with path.open("wb") as fh:
         fh.write((",".join(TRAJECTORY_COLUMNS) + "\n").encode())
         for k0 in range(0, len(res.t_s), CSV_CHUNK_STEPS):
-            chunk = trajectory_table(res, k0, k0 + CSV_CHUNK_STEPS)
-            blank = ~np.isfinite(chunk)
-            columns = [pa.array(chunk[:, j], mask=blank[:, j]) for j in range(chunk.shape[1])]
-            columns.insert(1, pa.array(np.tile(names, len(chunk) // len(names))))
-            pa_csv.write_csv(pa.table(columns, names=list(TRAJECTORY_COLUMNS)), fh, options)
+            pa_csv.write_csv(trajectory_arrow(res, k0, k0 + CSV_CHUNK_STEPS), fh, options)
 
 
 def write_scenario_toml(scenario, path: Path) -> None:

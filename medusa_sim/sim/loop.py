@@ -146,6 +146,13 @@ class RunResult:
     wall_s: float = math.nan
     controller: str = "formation"
 
+    def to_arrow(self):
+        """The run as an Arrow table, trajectory.csv's columns
+        (:func:`medusa_sim.output.outputs.trajectory_arrow`; ``.to_pandas()`` for pandas)."""
+        from medusa_sim.output.outputs import trajectory_arrow
+
+        return trajectory_arrow(self)
+
     @property
     def names(self) -> list[str]:
         """Vehicle names in column order."""
