@@ -81,8 +81,8 @@ def test_a_rerun_replaces_the_whole_folder(tmp_path) -> None:
     assert main(["--quiet", "run", "cpf", "--duration", "5", "--no-rrd", "--out", str(out)]) == 0
     (out / "video.mp4").write_bytes(b"an older run's video")
     assert main(["--quiet", "run", "cpf", "--duration", "6", "--no-rrd", "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "scenario.json", "summary.png",
-                                                     "trajectory.csv"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "scenario.json", "scenario.toml",
+                                                     "summary.png", "trajectory.csv"]
     umask = os.umask(0)
     os.umask(umask)
     assert out.stat().st_mode & 0o777 == 0o777 & ~umask  # a folder as mkdir makes it, not mkdtemp's 0700

@@ -9,7 +9,7 @@ import pytest
 
 from controllers.cpf import ContinuousCPF, CPFParams, Graph
 from controllers.etc import Channel, TimeTrigger
-from controllers.formation import AUVComm, AUVNetwork, AUVSetup, FormationSetup
+from controllers.formation import AUVComm, AUVNetwork, AUVSetup, Comms, FormationSetup
 from controllers.path_specs import CircleSpec, LawnMowerSpec
 from medusa_sim.errors import ConfigError
 from medusa_sim.output.metrics import coordination_error
@@ -45,7 +45,8 @@ def _auv_coordination_error(r: RunResult) -> np.ndarray:
     return coordination_error(_auv_gamma(r), r.scenario.formation.auv_network.adjacency)
 
 
-def _three(network: AUVNetwork | None = None, duration_s: float = 250.0):
+def _three(network: AUVNetwork | None = None, duration_s: float = 250.0, comms: Comms | None = None,
+           seed: int = 0):
     """Three vehicles on paths of different lengths (circles R 15 and 25, a lawn-mower), all at
     the same nominal rate gamma_dot = 0.003 /s, from different starts, on a complete graph
     (continuous CPF unless ``network`` says otherwise)."""
@@ -55,8 +56,8 @@ def _three(network: AUVNetwork | None = None, duration_s: float = 250.0):
     auvs = tuple(AUVSetup(p, start, rate * p.build().length, 0.15, s0_m=s0)
                  for p, start, s0 in zip(paths, starts, (0.0, 20.0, 5.0), strict=True))
     network = network or AUVNetwork(comm=AUVComm.CONTINUOUS, adjacency=TRIANGLE)
-    return simulate(Scenario(FormationSetup(name="three", auv=auvs, auv_network=network),
-                             RunSettings(duration_s=duration_s, dt_s=0.05, method=Integration.EXACT)))
+    return simulate(Scenario(FormationSetup(name="three", auv=auvs, auv_network=network, comms=comms or Comms()),
+                             RunSettings(duration_s=duration_s, dt_s=0.05, method=Integration.EXACT, seed=seed)))
 
 
 def test_graph_matrices_of_eq_4_1():
@@ -85,9 +86,9 @@ def test_disconnected_graph_refuses_to_start():
         _three(AUVNetwork(comm=AUVComm.CONTINUOUS, adjacency=np.array([[0, 1, 0], [1, 0, 0], [0, 0, 0.0]])))
 
 
-def _etc():
+def _etc(**run):
     return _three(AUVNetwork(comm=AUVComm.ETC, adjacency=TRIANGLE, trigger=TimeTrigger(0.002, 0.5, 1.0)),
-                  duration_s=300.0)
+                  duration_s=300.0, **run)
 
 
 def test_etc_coordinates_with_few_broadcasts():
@@ -170,8 +171,8 @@ def test_bad_input_names_the_field(make, message):
 
 
 def test_same_seed_same_run():
-    a = _etc(auv_loss=0.3, seed=5)
-    b = _etc(auv_loss=0.3, seed=5)
+    a = _etc(comms=Comms(loss=0.3), seed=5)
+    b = _etc(comms=Comms(loss=0.3), seed=5)
     na = _na(a)
     assert a.pose_ned[:, :na].tobytes() == b.pose_ned[:, :na].tobytes()
     assert np.array_equal(a.control["broadcasts_auv"], b.control["broadcasts_auv"])

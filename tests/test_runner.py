@@ -125,8 +125,8 @@ def test_run_outputs_and_rerun_read_back(tmp_path):
 
     out = tmp_path / "run"
     assert main(["run", "cmpf", "--mode", "kinematic", "--duration", "40", "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "run.rrd", "scenario.json", "summary.png",
-                                                     "trajectory.csv"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "run.rrd", "scenario.json", "scenario.toml",
+                                                     "summary.png", "trajectory.csv"]
     table = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True, dtype=None, encoding="utf8")
     reader = RrdReader(out / "run.rrd")
     assert reader.blueprints(), "no blueprint in the recording"

@@ -279,7 +279,7 @@ def _log_plots(rec: rr.RecordingStream, res: RunResult, t: np.ndarray) -> None:
     auv, asv = s.vehicle_names()
     nets = {"auv": (c["broadcasts_auv"], auv), "asv": (c.get("broadcasts_asv"), asv)}
     if s.cmfc is not None:
-        nets["cmfc"] = (c["broadcasts_cmfc"], ["circle", auv[s.frame_auv]])
+        nets["cmfc"] = (c["broadcasts_cmfc"], ["circle", auv[s.trackers.frame_auv]])
     for net, (fired, members) in nets.items():
         if fired is None:
             continue

@@ -137,6 +137,14 @@ OPTION_KEYS: dict[str, tuple[str, ...]] = {
 }
 
 
+#: The command-line option of each override, as messages name it.
+OPTION_FLAGS = {"duration_s": "--duration", "seed": "--seed", "current": "--current-speed/-direction/-model",
+                "loss": "--loss", "delay_s": "--delay", "range_std_m": "--range-std", "dvl_std_mps": "--dvl-std",
+                "gps_std_m": "--gps-std", "faults": "--fault", "pf_law": "--pf-law", "pf_feedback": "--pf-feedback",
+                "latency_compensation": "--latency-compensation", "vehicle": "--vehicle",
+                "controller": "--controller", "controller_args": "--controller-arg"}
+
+
 def override_keys(sc: Scenario, *, duration_s: float | None = None, seed: int | None = None,
                   current: dict[str, Any] | None = None, loss: float | None = None, delay_s: float | None = None,
                   range_std_m: float | None = None, dvl_std_mps: float | None = None,
@@ -198,8 +206,14 @@ def apply_overrides(sc: Scenario, *, where: str = "--", profile: str | None = No
     """
     if profile is not None:
         sc = sc.with_profile(profile, f"{where}profile")
-    keys = override_keys(sc, **options)
-    return sc.with_keys(keys, where.rstrip("-") or "the command line") if keys else sc
+    for name in OPTION_FLAGS:  # one option at a time, so that a message names the option
+        value = options.pop(name, None)
+        keys = override_keys(sc, **{name: value}) if value not in (None, [], {}) else {}
+        if keys:
+            sc = sc.with_keys(keys, OPTION_FLAGS[name] if where == "--" else where)
+    if options:
+        raise TypeError(f"apply_overrides: unknown options {sorted(options)}")
+    return sc
 
 
 def reference_page() -> str:
