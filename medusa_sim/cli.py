@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from medusa_sim import listing
 from medusa_sim.errors import ConfigError, Interrupted, MedusaSimError, require_finite
 from medusa_sim.identify.excite import DEFAULT_DURATION_S
 from medusa_sim.identify.options import IdentifyOptions
@@ -363,6 +364,7 @@ def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="medusa-sim", description=__doc__)
     parser.add_argument("--quiet", action="store_true", help="no progress bars (none either when stderr is not "
                                                             "a terminal)")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {listing.version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     quiet = _Parser(add_help=False)  # --quiet after the subcommand too
     quiet.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress bars")
@@ -460,6 +462,7 @@ def _parser() -> argparse.ArgumentParser:
     vid = sub.add_parser("video", parents=[quiet], help="render DIR/video.mp4 from a run folder")
     vid.add_argument("dir")
     _add_video_options(vid)
+    listing.add_parser(sub, [quiet])
     return parser
 
 
@@ -572,7 +575,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     progress.QUIET = args.quiet
     try:
         status = {"replay": _replay, "run": _run, "validate": _validate, "sweep": _sweep,
-                  "campaign": _campaign, "video": _video, "excite": _excite, "identify": _identify}[args.command](args)
+                  "campaign": _campaign, "video": _video, "excite": _excite, "identify": _identify,
+                  "list": listing.run}[args.command](args)
     except MedusaSimError as exc:
         print(f"medusa-sim: error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line
         return 2

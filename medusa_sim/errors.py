@@ -9,6 +9,11 @@ class RenderError(MedusaSimError, RuntimeError):
     """A video could not be drawn (a drawing process died; :mod:`medusa_sim.output.video`)."""
 
 
+class ResourceError(MedusaSimError, RuntimeError):
+    """A file medusa-sim ships (the vehicle model, an example) is missing or unreadable: the
+    installation is broken (:mod:`medusa_sim.resources`); the message names the file."""
+
+
 class Interrupted(BaseException):
     """SIGTERM while an output folder was being built (raised from the signal handler of
     :func:`medusa_sim.output.outputs.staged_folder`, so that every ``finally`` on the way out runs
@@ -16,4 +21,5 @@ class Interrupted(BaseException):
     Exception`` swallows it."""
 
 
-__all__ = ["ConfigError", "DivergenceError", "Interrupted", "MedusaSimError", "RenderError", "require_finite"]
+__all__ = ["ConfigError", "DivergenceError", "Interrupted", "MedusaSimError", "RenderError", "ResourceError",
+           "require_finite"]

@@ -1,33 +1,32 @@
 """Vehicle parameters: the one typed place for every hydrodynamic and thruster number.
 
 Rigid-body facts (mass, yaw inertia, thruster positions) come from the MJCF geometry
-(``models/medusa/medusa.xml``) and are read back from the compiled model by
+(the ``medusa`` model's ``medusa.xml``, :mod:`medusa_sim.resources`) and are read back from the compiled model by
 :func:`medusa_sim.vehicle.scene.rigid_body_from_model`. The hydrodynamic and thruster numbers live,
-with their units and sources, in the model folder's ``models/medusa/vehicle.toml``; the defaults of
+with their units and sources, in the model folder's ``vehicle.toml``; the defaults of
 :class:`HydroParams` and :class:`ThrusterParams` are read from it here.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
-from pathlib import Path
 
-from medusa_sim.errors import ConfigError, require_finite
-from medusa_sim.files import read_toml
+from medusa_sim import resources
+from medusa_sim.errors import ConfigError, ResourceError, require_finite
 
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models" / "medusa"
 #: MEDUSA's own parameter file (the format of every vehicle file, :mod:`vehicle_file`).
-MEDUSA_VEHICLE_TOML = MODELS_DIR / "vehicle.toml"
+MEDUSA_VEHICLE_TOML = resources.model_file("vehicle.toml")
 
 
-_MEDUSA = read_toml(MEDUSA_VEHICLE_TOML, "MEDUSA's vehicle file")
+_MEDUSA = resources.read_toml(MEDUSA_VEHICLE_TOML)
 
 
 def _model_table(section: str, names: tuple[str, ...]) -> dict[str, float]:
     """One table of MEDUSA's vehicle file, checked to hold exactly ``names`` as numbers."""
     table = _MEDUSA.get(section, {})
     if set(table) != set(names) or not all(isinstance(v, float | int) for v in table.values()):
-        raise RuntimeError(f"{MEDUSA_VEHICLE_TOML} [{section}] must give exactly {names} as numbers")
+        raise ResourceError(f"packaged file {MEDUSA_VEHICLE_TOML}: [{section}] must give exactly {names} as numbers; "
+                            f"{resources.REINSTALL}")
     return {k: float(v) for k, v in table.items()}
 
 
@@ -40,7 +39,7 @@ _THRUSTER = _model_table("thruster", ("dead_zone_pct", "max_pct", "rpm_per_pct",
 @dataclass(frozen=True)
 class HydroParams:
     """Table 2.2 of the thesis (SNAME notation: every derivative is <= 0); the defaults are
-    MEDUSA's, read from ``models/medusa/vehicle.toml``.
+    MEDUSA's, read from the model's ``vehicle.toml``.
 
     Attributes:
         x_udot_kg: surge added mass derivative X_udot [kg].
@@ -84,7 +83,7 @@ class HydroParams:
 @dataclass(frozen=True)
 class ThrusterParams:
     """DSOR MEDUSA thruster model (SPEC section 3, from DSOR's vehicle configurations); the
-    defaults are read from ``models/medusa/vehicle.toml``.
+    defaults are read from the model's ``vehicle.toml``.
 
     Command in percent -> saturation -> dead zone -> RPM = rpm_per_pct * pct ->
     force = thrust_coeff * RPM |RPM| -> transport delay -> first-order lag on the force.

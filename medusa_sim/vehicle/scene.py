@@ -1,7 +1,7 @@
 """Scene assembly for N MEDUSA vehicles with dm_control's ``mjcf``.
 
-``models/medusa/scene.xml`` (without its ``<include>`` of the vehicle) is the environment; each
-vehicle is a fresh copy of ``models/medusa/medusa.xml`` attached under its own name, given the
+The ``medusa`` model's ``scene.xml`` (without its ``<include>`` of the vehicle) is the environment;
+each vehicle is a fresh copy of its ``medusa.xml`` attached under its own name, given the
 planar joints of :mod:`medusa_sim.vehicle.frames`, its added-mass armature and its thruster dynamics
 from :mod:`medusa_sim.vehicle.params`.
 """
@@ -21,13 +21,15 @@ import mujoco
 import numpy as np
 from dm_control import mjcf
 
+from medusa_sim import resources
 from medusa_sim.errors import ConfigError
 from medusa_sim.vehicle import frames
 from medusa_sim.vehicle.hydro import HydroCoefficients
-from medusa_sim.vehicle.params import MODELS_DIR, HydroParams, RigidBody, ThrusterParams, VehicleParams
+from medusa_sim.vehicle.params import HydroParams, RigidBody, ThrusterParams, VehicleParams
 
-VEHICLE_XML = MODELS_DIR / "medusa.xml"
-SCENE_XML = MODELS_DIR / "scene.xml"
+#: The vehicle alone and its environment (package data, :mod:`medusa_sim.resources`).
+VEHICLE_XML = resources.model_file("medusa.xml")
+SCENE_XML = resources.model_file("scene.xml")
 ROLES = ("asv", "auv")
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_\-]*$")
 
@@ -114,15 +116,14 @@ class Scene:
 
 
 def _environment() -> mjcf.RootElement:
-    tree = ET.parse(SCENE_XML)
-    top = tree.getroot()
+    top = ET.fromstring(resources.read_text(SCENE_XML))
     for inc in top.findall("include"):
         top.remove(inc)
-    return mjcf.from_xml_string(ET.tostring(top, encoding="unicode"), model_dir=str(MODELS_DIR))
+    return mjcf.from_xml_string(ET.tostring(top, encoding="unicode"), model_dir=str(SCENE_XML.parent))
 
 
 def _vehicle(spec: VehicleSpec, armature: np.ndarray) -> mjcf.RootElement:
-    veh = mjcf.from_path(str(VEHICLE_XML))
+    veh = mjcf.from_xml_string(resources.read_text(VEHICLE_XML), model_dir=str(VEHICLE_XML.parent))
     veh.model = spec.name
     hull = veh.find("body", "hull")
     if spec.mass_kg is not None:

@@ -1,0 +1,140 @@
+"""What an installed package needs: its packaged files found through importlib.resources (and a
+missing one reported on one line), ``--version`` and ``list``. Building and installing the wheel
+itself is the CI's wheel check (``.ci/wheel-check``), not a test."""
+
+from __future__ import annotations
+
+import fnmatch
+import os
+import subprocess
+import sys
+import tomllib
+from importlib import metadata, resources
+from pathlib import Path
+
+import pytest
+
+from controllers.pf import LawName
+from medusa_sim import listing
+from medusa_sim import resources as packaged
+from medusa_sim.cli import main
+from medusa_sim.errors import ResourceError
+from medusa_sim.sim import scenarios
+from medusa_sim.sim.profiles import FilterProfile
+from medusa_sim.vehicle.params import MEDUSA_VEHICLE_TOML
+from medusa_sim.vehicle.scene import SCENE_XML, VEHICLE_XML
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_model_files_are_found_as_package_data():
+    """The vehicle file and both MJCF files are files of the ``models`` package, and the code
+    uses those (not a path of its own)."""
+    folder = Path(str(resources.files(packaged.MODELS_PACKAGE))) / packaged.MEDUSA_MODEL
+    for name in ("vehicle.toml", "medusa.xml", "scene.xml", "README.md", "LICENSE"):
+        assert packaged.model_file(name) == folder / name
+        assert packaged.model_file(name).is_file()
+    assert (MEDUSA_VEHICLE_TOML, VEHICLE_XML, SCENE_XML) == tuple(
+        packaged.model_file(n) for n in ("vehicle.toml", "medusa.xml", "scene.xml"))
+    assert "[hydro]" in packaged.read_text(MEDUSA_VEHICLE_TOML)
+    assert packaged.read_toml(MEDUSA_VEHICLE_TOML)["hydro"]["x_udot_kg"] == -20.0
+    assert packaged.example_file("survey.toml").is_file()
+
+
+def test_every_model_file_is_in_the_package_data():
+    """Every file of every model folder matches a package-data pattern of pyproject.toml, so the
+    wheel carries it (a new kind of file would otherwise be left out of the wheel silently)."""
+    patterns = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["models"]
+    files = [p.relative_to(ROOT / "models").as_posix() for p in (ROOT / "models").rglob("*")
+             if p.is_file() and "__pycache__" not in p.parts and p.name != "__init__.py"]
+    assert "medusa/vehicle.toml" in files
+    assert [f for f in files if not any(fnmatch.fnmatch(f, pat) for pat in patterns)] == []
+
+
+def test_a_missing_packaged_file_names_it():
+    """A file the package does not have, or a broken install (the models' folder empty), is a
+    ResourceError naming the file, on one line."""
+    with pytest.raises(ResourceError, match=r"packaged file .*medusa[/\\]no_such\.xml is missing; .*reinstall"):
+        packaged.model_file("no_such.xml")
+    with pytest.raises(ResourceError, match=r"package 'no_such_package' not found"):
+        packaged.packaged_file("no_such_package", "vehicle.toml")
+
+
+def test_a_broken_install_names_the_file(monkeypatch, tmp_path):
+    """The models' package found empty (a broken install) or its file unreadable: a ResourceError
+    naming the file."""
+    monkeypatch.setattr(packaged.resources, "files", lambda package: tmp_path)
+    with pytest.raises(ResourceError) as err:
+        packaged.model_file("vehicle.toml")
+    assert str(tmp_path / "medusa" / "vehicle.toml") in str(err.value) and "\n" not in str(err.value)
+    (tmp_path / "medusa").mkdir()
+    (tmp_path / "medusa" / "vehicle.toml").write_text("[hydro]\n")
+
+    def refuse(self, *args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(Path, "read_text", refuse)
+    with pytest.raises(ResourceError, match=r"vehicle\.toml cannot be read \(Permission denied\)"):
+        packaged.read_toml(packaged.model_file("vehicle.toml"))
+
+
+def test_the_command_line_reports_a_broken_install_on_one_line(tmp_path):
+    """The console script's entry with an empty ``models`` package first on the path (what a
+    wheel without its models gives): one line naming the vehicle file, status 2, no traceback."""
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "__init__.py").write_text("")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
+    proc = subprocess.run([sys.executable, "-c", "import sys; from medusa_sim.__main__ import main; "
+                           "sys.exit(main(['list', 'laws']))"], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stdout == ""
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr
+    assert lines[0].startswith("medusa-sim: error: packaged file ")
+    assert str(tmp_path / "models" / "medusa" / "vehicle.toml") in lines[0]
+
+
+def test_version_is_the_distributions(capsys):
+    """``--version`` prints the installed distribution's version, from its metadata."""
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out == f"medusa-sim {metadata.version('medusa-sim')}\n"
+
+
+@pytest.mark.parametrize(("kind", "names"), [
+    ("scenarios", scenarios.names()),
+    ("laws", sorted(m.value for m in LawName)),
+    ("profiles", sorted(m.value for m in FilterProfile)),
+])
+def test_list_gives_every_entry_one_line_from_its_docstring(capsys, kind, names):
+    """``list KIND``: one line per registered entry, its name then its docstring's first sentence
+    (no reStructuredText markup, never empty)."""
+    assert main(["list", kind]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in lines] == names
+    for line, (name, text) in zip(lines, listing.entries(kind), strict=True):
+        assert text and line.split(None, 1)[1] == text, name
+        assert "``" not in text and ":class:`" not in text and ":data:`" not in text
+
+
+def test_list_without_a_kind_gives_every_kind(capsys):
+    """``list``: every kind under its heading."""
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert [line for line in out.splitlines() if not line.startswith(" ")] == [f"{k}:" for k in listing.KINDS]
+    assert "\n  lapierre " in out and "\n  pf_line " in out and "\n  thesis-code " in out
+
+
+def test_a_kind_is_one_entry_of_kinds(capsys, monkeypatch):
+    """A new kind needs one entry of listing.KINDS: the parser and the listing follow."""
+    monkeypatch.setitem(listing.KINDS, "things", lambda: {"b": "The second.\n\nMore.", "a": "The first one. Then."})
+    assert main(["list", "things"]) == 0
+    assert capsys.readouterr().out == "a  The first one.\nb  The second.\n"
+
+
+def test_summary_is_the_first_sentence_without_markup():
+    """The description: the first paragraph's first sentence, roles and literals unwrapped,
+    decimal points and 'Eqs. 3.1' kept."""
+    doc = "Enclosure LOS (Eqs. 3.1-3.7): see :class:`~x.Y` and ``law``,\n0.8 m/s. Second sentence.\n\nBody."
+    assert listing.summary(doc) == "Enclosure LOS (Eqs. 3.1-3.7): see x.Y and law, 0.8 m/s."
+    assert listing.summary("") == ""
