@@ -44,11 +44,16 @@ def test_model_files_are_found_as_package_data():
 def test_every_model_file_is_in_the_package_data():
     """Every file of every model folder matches a package-data pattern of pyproject.toml, so the
     wheel carries it (a new kind of file would otherwise be left out of the wheel silently)."""
-    patterns = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["models"]
-    files = [p.relative_to(ROOT / "models").as_posix() for p in (ROOT / "models").rglob("*")
-             if p.is_file() and "__pycache__" not in p.parts and p.name != "__init__.py"]
-    assert "medusa/vehicle.toml" in files
-    assert [f for f in files if not any(fnmatch.fnmatch(f, pat) for pat in patterns)] == []
+    setuptools = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    files = [p for p in (ROOT / "models").rglob("*") if p.is_file() and p.suffix not in (".py", ".pyc")]
+    assert ROOT / "models" / "medusa" / "vehicle.toml" in files
+
+    def packaged(path: Path) -> bool:
+        package = ".".join(path.parent.relative_to(ROOT).parts)
+        return package in setuptools["packages"] and any(
+            fnmatch.fnmatch(path.name, pattern) for pattern in setuptools["package-data"].get(package, ()))
+
+    assert [str(f) for f in files if not packaged(f)] == []
 
 
 def test_a_missing_packaged_file_names_it():
