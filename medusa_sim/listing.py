@@ -1,4 +1,5 @@
-"""``medusa-sim list`` and ``medusa-sim --version``: what the registries hold, one line each, the
+"""``medusa-sim list`` and ``medusa-sim --version``: what can be named on the command line and in a
+scenario file (scenarios, path-following laws, controllers, filter profiles), one line each, the
 line drawn from the entry's own docstring (its first sentence), and the installed version.
 
 A kind of entry is one line of :data:`KINDS`: its name and a function that returns each entry's
@@ -46,6 +47,24 @@ def _laws() -> dict[str, str]:
     return _docs({law.value: type(LawSpec(law).build(probe, 1.0)) for law in LawName})
 
 
+#: The controllers a scenario composes, by the name the thesis and the scenario file give each layer:
+#: module and class of each (imported only when listed).
+CONTROLLERS = {
+    "cpf": ("controllers.cpf", "ContinuousCPF"),
+    "etc": ("controllers.etc", "EventTriggeredCPF"),
+    "mpf": ("controllers.mpf", "MovingPathTracker"),
+    "cmfc": ("controllers.cmfc", "VirtualCircle"),
+    "ekf": ("controllers.filters", "RangeEKF"),
+    "ckf": ("controllers.filters", "ComplementaryKF"),
+    "formation": ("controllers.formation", "FormationController"),
+}
+
+
+def _controllers() -> dict[str, str]:
+    """The controllers of :data:`CONTROLLERS`: each class's docstring."""
+    return _docs({name: getattr(importlib.import_module(module), cls) for name, (module, cls) in CONTROLLERS.items()})
+
+
 def _profiles() -> dict[str, str]:
     """The filter profiles (:class:`medusa_sim.sim.profiles.FilterProfile`): each one's entry in
     the module docstring's list (a line ````name```` and the paragraph indented under it)."""
@@ -67,6 +86,7 @@ def _profiles() -> dict[str, str]:
 KINDS: dict[str, Callable[[], dict[str, str]]] = {
     "scenarios": _scenarios,
     "laws": _laws,
+    "controllers": _controllers,
     "profiles": _profiles,
 }
 
@@ -89,8 +109,8 @@ def entries(kind: str) -> list[tuple[str, str]]:
 
 def add_parser(sub: argparse._SubParsersAction, parents: list[argparse.ArgumentParser]) -> None:
     """The ``list`` subcommand, on the command line's subparsers."""
-    cmd = sub.add_parser("list", parents=parents, help=f"what the registries hold ({', '.join(KINDS)}), "
-                         "one line each")
+    cmd = sub.add_parser("list", parents=parents, help=f"what can be named ({', '.join(KINDS)}), one line "
+                         "each")
     cmd.add_argument("kind", nargs="?", choices=tuple(KINDS), default=None, help="one kind (default: all)")
 
 

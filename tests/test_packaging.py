@@ -109,6 +109,7 @@ def test_version_is_the_distributions(capsys):
 @pytest.mark.parametrize(("kind", "names"), [
     ("scenarios", scenarios.names()),
     ("laws", sorted(m.value for m in LawName)),
+    ("controllers", sorted(listing.CONTROLLERS)),
     ("profiles", sorted(m.value for m in FilterProfile)),
 ])
 def test_list_gives_every_entry_one_line_from_its_docstring(capsys, kind, names):
@@ -127,7 +128,18 @@ def test_list_without_a_kind_gives_every_kind(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     assert [line for line in out.splitlines() if not line.startswith(" ")] == [f"{k}:" for k in listing.KINDS]
-    assert "\n  lapierre " in out and "\n  pf_line " in out and "\n  thesis-code " in out
+    assert "\n  lapierre " in out and "\n  pf_line " in out and "\n  thesis-code " in out and "\n  ekf " in out
+
+
+def test_every_listed_controller_is_a_controller_class():
+    """``list controllers`` names classes of the controllers package, the formation among them
+    (the one the simulator runs, a controllers.interface.Controller)."""
+    from controllers.interface import Controller
+
+    classes = {name: getattr(__import__(module, fromlist=[cls]), cls)
+               for name, (module, cls) in listing.CONTROLLERS.items()}
+    assert all(c.__module__.startswith("controllers.") for c in classes.values())
+    assert issubclass(classes["formation"], Controller)
 
 
 def test_a_kind_is_one_entry_of_kinds(capsys, monkeypatch):
