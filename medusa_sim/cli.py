@@ -420,7 +420,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="seeds A to B-1 for every grid point (or a list S1,S2,...; default 0:1)")
     cmp.add_argument("--mode", choices=("kinematic", "dynamic"), default="dynamic")
     cmp.add_argument("--executor", choices=("local", "ray"), default="local",
-                     help="local: a process pool on this machine; ray: Ray tasks (pip install -e '.[cluster]')")
+                     help="local: a process pool on this machine; ray: Ray tasks (pip install 'medusa-sim[cluster]')")
     cmp.add_argument("--jobs", type=int, default=None,
                      help="local worker processes, or the CPUs of a local Ray cluster (default: all cores)")
     cmp.add_argument("--address", default=None, help="an existing Ray cluster (e.g. ray://head:10001 or auto); "

@@ -155,3 +155,12 @@ def test_summary_is_the_first_sentence_without_markup():
     doc = "Enclosure LOS (Eqs. 3.1-3.7): see :class:`~x.Y` and ``law``,\n0.8 m/s. Second sentence.\n\nBody."
     assert listing.summary(doc) == "Enclosure LOS (Eqs. 3.1-3.7): see x.Y and law, 0.8 m/s."
     assert listing.summary("") == ""
+
+
+def test_the_wheel_check_script_parses():
+    """``.ci/wheel-check`` (too slow for the suite: it builds and installs into a fresh virtual
+    environment) is at least valid bash, and executable."""
+    script = ROOT / ".ci" / "wheel-check"
+    assert os.access(script, os.X_OK)
+    proc = subprocess.run(["bash", "-n", str(script)], capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 0, proc.stderr

@@ -401,7 +401,7 @@ def _ray_session(jobs: int, address: str | None) -> Iterator[None]:
     try:
         import ray
     except ImportError:
-        raise ConfigError("--executor ray: Ray is not installed (pip install -e '.[cluster]')") from None
+        raise ConfigError("--executor ray: Ray is not installed (pip install 'medusa-sim[cluster]')") from None
     started = not ray.is_initialized()
     if started:
         try:
