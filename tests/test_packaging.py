@@ -164,3 +164,10 @@ def test_the_wheel_check_script_parses():
     assert os.access(script, os.X_OK)
     proc = subprocess.run(["bash", "-n", str(script)], capture_output=True, text=True, timeout=30)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_the_citation_carries_the_packages_version():
+    """CITATION.cff cites the version pyproject.toml builds (a release bumps both)."""
+    version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    lines = (ROOT / "CITATION.cff").read_text(encoding="utf-8").splitlines()
+    assert f"version: {version}" in lines
