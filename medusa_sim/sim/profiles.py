@@ -9,8 +9,8 @@
     :class:`controllers.formation.FilterSetup`'s and :class:`SensorSetup`'s own defaults.
 
 ``thesis-code``
-    What produced the thesis's Chapter 7 figures (the thesis code at commit 89d3823; SPEC
-    section 7): ranges drawn with std 0.01 m while the EKF assumes R = 0.01 m^2; EKF
+    What produced the thesis's Chapter 7 figures (the thesis's own simulation code, as delivered
+    with the thesis): ranges drawn with std 0.01 m while the EKF assumes R = 0.01 m^2; EKF
     Q = 10 exp(-6) diag(10, 10, 1, 1) per step and P0 = Q (``ekf_p0`` unset); the DVL noise drawn on the speed along
     the heading (std 0.1 m/s) while the CKF assumes N = 0.1 I; the CKF's process noise adds the
     printed N term twice; a fix fused every 5.05 s at any step (the EKF's prediction between

@@ -251,7 +251,7 @@ def cmfc_filters() -> Scenario:
 
 @register("cmfc_filters_motor_loss")
 def cmfc_filters_motor_loss() -> Scenario:
-    """The thesis code's extreme case ("Extreme cases" commits, SPEC section 7): cmfc_filters with
+    """The extreme case of the thesis's own simulation code: cmfc_filters with
     the trackers on R 20 circles, t_h = 0.01, and AUV 1's motors off from 500 to 700 s (both
     thrusters, total loss; a kinematic run stops the unicycle). The thesis code's DVL kept
     reporting the commanded speed while the AUV stood still, so its CKF diverged; here the DVL
