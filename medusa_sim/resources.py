@@ -15,6 +15,7 @@ A file that is missing or cannot be read is a :class:`~medusa_sim.errors.Resourc
 from __future__ import annotations
 
 import os
+import sys
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -46,16 +47,36 @@ def packaged_file(package: str, *parts: str) -> Path:
     try:
         root = resources.files(package)
     except (ImportError, TypeError) as exc:  # TypeError: a module of that name, not a package
-        raise ResourceError(f"packaged file {where}: package {package!r} not found ({exc}); {REINSTALL}") from None
+        top = sys.modules.get(package.split(".")[0])
+        found = getattr(top, "__file__", None)
+        why = _missing_because(package, Path(found)) if found else REINSTALL
+        raise ResourceError(f"packaged file {where}: package {package!r} not found ({exc}); {why}") from None
     target = root.joinpath(*parts)
     if not isinstance(target, Path):
         raise ResourceError(f"packaged file {where}: {package!r} is not installed as files on disk "
                             f"({type(target).__name__}); install medusa-sim unpacked")
     if not target.is_file():
-        raise ResourceError(f"packaged file {target} is missing; {REINSTALL}")
+        raise ResourceError(f"packaged file {target} is missing; {_missing_because(package, root)}")
     if not os.access(target, os.R_OK):
         raise ResourceError(f"packaged file {target} cannot be read (permission denied); {REINSTALL}")
     return target
+
+
+def _missing_because(package: str, found: Path) -> str:
+    """Why ``package``'s file is missing, ``found`` being where the package (its folder) or a
+    module of its top-level name (its file) was found: a broken install, or, where that top-level
+    package or module is not installed beside :mod:`medusa_sim` (a folder or module of the same
+    name, such as a project's own ``models``, earlier on ``sys.path``), it shadowing medusa-sim's."""
+    import medusa_sim
+
+    depth = package.count(".")
+    top = found if found.is_file() or depth == 0 else found.parents[depth - 1]
+    ours = Path(medusa_sim.__file__).resolve().parent.parent
+    if top.resolve().parent != ours:
+        name = package.split(".")[0]
+        return (f"the {name!r} imported is {top}, not medusa-sim's (in {ours}): a folder or module "
+                f"named {name!r} earlier on sys.path (the current folder's, or PYTHONPATH's) shadows it")
+    return REINSTALL
 
 
 def model_file(name: str, model: str = MEDUSA_MODEL) -> Path:

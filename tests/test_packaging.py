@@ -83,9 +83,34 @@ def test_a_broken_install_names_the_file(monkeypatch, tmp_path):
         packaged.read_toml(packaged.model_file("vehicle.toml"))
 
 
+def test_a_shadowing_package_is_named_as_such(monkeypatch, tmp_path):
+    """A ``models`` package that is not medusa-sim's (a project's own, earlier on sys.path) is
+    reported as shadowing it, with both places, not as a broken install."""
+    (tmp_path / "models").mkdir()
+    monkeypatch.setattr(packaged.resources, "files", lambda package: tmp_path / "models")
+    with pytest.raises(ResourceError) as err:
+        packaged.model_file("vehicle.toml")
+    message = str(err.value)
+    assert f"packaged file {tmp_path / 'models' / 'medusa' / 'vehicle.toml'} is missing" in message
+    assert f"the 'models' imported is {tmp_path / 'models'}, not medusa-sim's (in {ROOT})" in message
+    assert "shadows it" in message and "reinstall" not in message and "\n" not in message
+
+
+def test_a_shadowing_module_is_named_as_such(tmp_path):
+    """A module ``models.py`` in the current folder of ``python -m medusa_sim`` (first on
+    sys.path) is reported as shadowing medusa-sim's models, naming the module's file."""
+    (tmp_path / "models.py").write_text("")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, "-m", "medusa_sim", "list", "laws"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    assert f"the 'models' imported is {tmp_path / 'models.py'}, not medusa-sim's" in proc.stderr
+
+
 def test_the_command_line_reports_a_broken_install_on_one_line(tmp_path):
-    """The console script's entry with an empty ``models`` package first on the path (what a
-    wheel without its models gives): one line naming the vehicle file, status 2, no traceback."""
+    """The console script's entry with an empty ``models`` package first on the path (one that
+    shadows medusa-sim's): one line naming the vehicle file, status 2, no traceback."""
     (tmp_path / "models").mkdir()
     (tmp_path / "models" / "__init__.py").write_text("")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
