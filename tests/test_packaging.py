@@ -125,6 +125,17 @@ def test_the_command_line_reports_a_broken_install_on_one_line(tmp_path):
     assert str(tmp_path / "models" / "medusa" / "vehicle.toml") in lines[0]
 
 
+def test_a_closed_output_pipe_ends_the_command_quietly():
+    """``medusa-sim list | head -1``: standard output's reader gone before the listing is
+    written ends the command with SIGPIPE's status and nothing on stderr (no traceback)."""
+    proc = subprocess.Popen([sys.executable, "-m", "medusa_sim", "list"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    proc.stdout.close()  # the reader goes before anything is written
+    stderr = proc.stderr.read()
+    assert proc.wait(timeout=120) == 141, stderr
+    assert stderr == ""
+
+
 def test_version_is_the_distributions(capsys):
     """``--version`` prints the installed distribution's version, from its metadata."""
     assert main(["--version"]) == 0
