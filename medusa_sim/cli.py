@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from medusa_sim import listing
 from medusa_sim.errors import ConfigError, Interrupted, MedusaSimError, require_finite
 from medusa_sim.identify.excite import DEFAULT_DURATION_S
 from medusa_sim.identify.options import IdentifyOptions
@@ -397,6 +398,7 @@ def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="medusa-sim", description=__doc__)
     parser.add_argument("--quiet", action="store_true", help="no progress bars (none either when stderr is not "
                                                             "a terminal)")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {listing.version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     quiet = _Parser(add_help=False)  # --quiet after the subcommand too
     quiet.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress bars")
@@ -452,7 +454,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="seeds A to B-1 for every grid point (or a list S1,S2,...; default 0:1)")
     cmp.add_argument("--mode", choices=("kinematic", "dynamic"), default="dynamic")
     cmp.add_argument("--executor", choices=("local", "ray"), default="local",
-                     help="local: a process pool on this machine; ray: Ray tasks (pip install -e '.[cluster]')")
+                     help="local: a process pool on this machine; ray: Ray tasks (pip install 'medusa-sim[cluster]')")
     cmp.add_argument("--jobs", type=int, default=None,
                      help="local worker processes, or the CPUs of a local Ray cluster (default: all cores)")
     cmp.add_argument("--address", default=None, help="an existing Ray cluster (e.g. ray://head:10001 or auto); "
@@ -494,6 +496,7 @@ def _parser() -> argparse.ArgumentParser:
     vid = sub.add_parser("video", parents=[quiet], help="render DIR/video.mp4 from a run folder")
     vid.add_argument("dir")
     _add_video_options(vid)
+    listing.add_parser(sub, [quiet])
     return parser
 
 
@@ -606,7 +609,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     progress.QUIET = args.quiet
     try:
         status = {"replay": _replay, "run": _run, "validate": _validate, "sweep": _sweep,
-                  "campaign": _campaign, "video": _video, "excite": _excite, "identify": _identify}[args.command](args)
+                  "campaign": _campaign, "video": _video, "excite": _excite, "identify": _identify,
+                  "list": listing.run}[args.command](args)
     except MedusaSimError as exc:
         print(f"medusa-sim: error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line
         return 2
