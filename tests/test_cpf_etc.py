@@ -105,7 +105,7 @@ def test_etc_coordinates_with_few_broadcasts():
 def test_etc_with_loss_and_delay_still_coordinates_slower():
     """30 % message loss and a 2 s delay on every link: coordination still settles, later."""
     clean = _etc()
-    lossy = _etc(auv_loss=0.3, auv_delay_s=2.0, seed=11)
+    lossy = _etc(comms=Comms(loss=0.3, delay_s=2.0), seed=11)
     t_clean = clean.settle_time(_auv_coordination_error(clean), 0.005)
     t_lossy = lossy.settle_time(_auv_coordination_error(lossy), 0.005)
     assert t_lossy < 290.0 and t_lossy >= t_clean
@@ -120,7 +120,7 @@ def test_etc_dead_link_vehicles_follow_paths_on_estimates():
     the two connected vehicles still coordinate with each other, and 2 keeps its estimates."""
     loss = np.zeros((3, 3))
     loss[:, 2] = loss[2, :] = 1.0
-    r = _etc(auv_loss=loss)
+    r = _etc(comms=Comms(loss=loss))
     assert _auv_pf_error(r)[-1].max() < 0.05
     pair = _auv_gamma(r)[:, 0] - _auv_gamma(r)[:, 1]
     assert abs(pair[-1]) < 0.01
