@@ -38,31 +38,36 @@ def _scenarios() -> dict[str, str]:
 
 
 def _laws() -> dict[str, str]:
-    """The path-following laws (:class:`controllers.pf.LawName`): the docstring of the class
-    :meth:`controllers.pf.LawSpec.build` makes of each."""
+    """The path-following laws: the built-in ones (:class:`controllers.pf.LawName`, the docstring
+    of the class :meth:`controllers.pf.LawSpec.build` makes of each) and those installed packages
+    register (entry-point group ``medusa_sim.laws``; :mod:`medusa_sim.sim.plugins`)."""
     from controllers.paths import Line
     from controllers.pf import LawName, LawSpec
 
     probe = Line((0.0, 0.0), 0.0, 1.0)
-    return _docs({law.value: type(LawSpec(law).build(probe, 1.0)) for law in LawName})
-
-
-#: The controllers a scenario composes, by the name the thesis and the scenario file give each layer:
-#: module and class of each (imported only when listed).
-CONTROLLERS = {
-    "cpf": ("controllers.cpf", "ContinuousCPF"),
-    "etc": ("controllers.etc", "EventTriggeredCPF"),
-    "mpf": ("controllers.mpf", "MovingPathTracker"),
-    "cmfc": ("controllers.cmfc", "VirtualCircle"),
-    "ekf": ("controllers.filters", "RangeEKF"),
-    "ckf": ("controllers.filters", "ComplementaryKF"),
-    "formation": ("controllers.formation", "FormationController"),
-}
+    return _docs({law.value: type(LawSpec(law).build(probe, 1.0)) for law in LawName}) | _registered("law")
 
 
 def _controllers() -> dict[str, str]:
-    """The controllers of :data:`CONTROLLERS`: each class's docstring."""
-    return _docs({name: getattr(importlib.import_module(module), cls) for name, (module, cls) in CONTROLLERS.items()})
+    """The controllers that can drive a run: ``formation``, the thesis's layered stack (its
+    layers, CPF, ETC, MPF, CMFC and the filters, are set by the scenario), and those installed
+    packages register (entry-point group ``medusa_sim.controllers``)."""
+    from controllers.formation import FormationController
+
+    return _docs({"formation": FormationController}) | _registered("controller")
+
+
+def _registered(kind: str) -> dict[str, str]:
+    """The plug-ins of ``kind`` installed packages register: name -> its class's docstring."""
+    from medusa_sim.sim import plugins
+
+    out = {}
+    for name in plugins.registered(kind):
+        try:
+            out[name] = plugins.load_class(name, kind)[0].__doc__ or ""
+        except plugins.PluginError as exc:
+            out[name] = f"(cannot be loaded: {exc})"
+    return out
 
 
 def _profiles() -> dict[str, str]:

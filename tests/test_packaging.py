@@ -145,7 +145,7 @@ def test_version_is_the_distributions(capsys):
 @pytest.mark.parametrize(("kind", "names"), [
     ("scenarios", scenarios.names()),
     ("laws", sorted(m.value for m in LawName)),
-    ("controllers", sorted(listing.CONTROLLERS)),
+    ("controllers", ["formation"]),
     ("profiles", sorted(m.value for m in FilterProfile)),
 ])
 def test_list_gives_every_entry_one_line_from_its_docstring(capsys, kind, names):
@@ -164,18 +164,24 @@ def test_list_without_a_kind_gives_every_kind(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     assert [line for line in out.splitlines() if not line.startswith(" ")] == [f"{k}:" for k in listing.KINDS]
-    assert "\n  lapierre " in out and "\n  pf_line " in out and "\n  thesis-code " in out and "\n  ekf " in out
+    assert "\n  lapierre " in out and "\n  pf_line " in out and "\n  thesis-code " in out and "\n  formation " in out
 
 
-def test_every_listed_controller_is_a_controller_class():
-    """``list controllers`` names classes of the controllers package, the formation among them
-    (the one the simulator runs, a controllers.interface.Controller)."""
-    from controllers.interface import Controller
+def test_a_registered_plug_in_is_listed_and_named_by_its_name(capsys, monkeypatch):
+    """A controller an installed package registers (entry-point group medusa_sim.controllers) is
+    listed with its docstring beside the formation, and --controller takes its name."""
+    from importlib.metadata import EntryPoint
 
-    classes = {name: getattr(__import__(module, fromlist=[cls]), cls)
-               for name, (module, cls) in listing.CONTROLLERS.items()}
-    assert all(c.__module__.startswith("controllers.") for c in classes.values())
-    assert issubclass(classes["formation"], Controller)
+    from medusa_sim.sim import plugins
+
+    registered = [EntryPoint("waypoints", "medusa_sim.examples.own_controller:WaypointLOS", "medusa_sim.controllers")]
+    monkeypatch.setattr(plugins, "entry_points", lambda group: registered if group == "medusa_sim.controllers" else [])
+    assert main(["list", "controllers"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in lines] == ["formation", "waypoints"]
+    assert lines[1].split(None, 1)[1].startswith("Steer along the segment")
+    cls, origin = plugins.load_class("waypoints", "controller")
+    assert cls.__name__ == "WaypointLOS" and origin.file.endswith("own_controller.py")
 
 
 def test_a_kind_is_one_entry_of_kinds(capsys, monkeypatch):

@@ -21,7 +21,7 @@ def test_every_python_block_of_the_api_page_runs(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     namespace: dict = {}
     for i, block in enumerate(blocks):
-        exec(compile(block, f"{PAGE.name} block {i + 1}", "exec"), namespace)  # noqa: S102 - the page's own code
+        exec(compile(block, f"{PAGE.name} block {i + 1}", "exec"), namespace)
     assert (tmp_path / "out" / "my_line" / "scenario.toml").is_file()
     assert (tmp_path / "out" / "my_sweep" / "sweep.csv").is_file()
     out = capsys.readouterr().out
