@@ -83,8 +83,10 @@ def resolve(origin: str, expressions: list[str], entities: set[str]) -> set[str]
 def test_every_view_of_every_scenario_shows_data(tmp_path, scenario, mode):
     """Each registered scenario (60 s), both plants: every view of the stored blueprint resolves,
     by the rules above, to at least one entity with logged data (the first wave's
-    ``/vehicles/*/...`` queries matched nothing: Rerun has no ``*``)."""
-    sc = get(scenario, duration_s=60.0)
+    ``/vehicles/*/...`` queries matched nothing: Rerun has no ``*``). A fault that would start
+    after the 60 s is dropped (a scenario refuses one that never acts)."""
+    sc = get(scenario)
+    sc = sc.with_overrides(duration_s=60.0, faults=tuple(f for f in sc.faults if f.t_start_s < 60.0))
     res = simulate(sc, mode)
     rrd = write_rrd(res, tmp_path / "run.rrd")
     entities = _entities_with_data(rrd)
