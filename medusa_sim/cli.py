@@ -8,7 +8,8 @@ import math
 import sys
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -551,6 +552,27 @@ def _kept(args: argparse.Namespace) -> str:
     return "no output written"
 
 
+#: The commands that write a folder, and the argument naming it.
+FOLDER_WRITERS = {"run": "out", "validate": "out", "sweep": "out", "campaign": "out", "identify": "out",
+                  "video": "dir"}
+
+
+@contextmanager
+def _one_writer(args: argparse.Namespace) -> Iterator[None]:
+    """A command that writes a folder holds its lock from the start (a second command writing it
+    is refused before it computes anything; :func:`medusa_sim.output.folders.exclusive`), with
+    SIGTERM raising, so that the lock, and any parent folder made for it, go however it ends."""
+    name = FOLDER_WRITERS.get(args.command)
+    if name is None:
+        yield
+        return
+    from medusa_sim.output.folders import exclusive
+    from medusa_sim.output.outputs import sigterm_raises
+
+    with sigterm_raises(), exclusive(getattr(args, name)):
+        yield
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script.
 
@@ -571,8 +593,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     progress.QUIET = args.quiet
     try:
-        status = {"replay": _replay, "run": _run, "validate": _validate, "sweep": _sweep,
-                  "campaign": _campaign, "video": _video, "excite": _excite, "identify": _identify}[args.command](args)
+        with _one_writer(args):
+            status = {"replay": _replay, "run": _run, "validate": _validate, "sweep": _sweep, "campaign": _campaign,
+                      "video": _video, "excite": _excite, "identify": _identify}[args.command](args)
     except MedusaSimError as exc:
         print(f"medusa-sim: error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line
         return 2

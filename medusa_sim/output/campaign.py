@@ -345,9 +345,9 @@ def _local(tasks: list[tuple], jobs: int, lost: list[int]) -> Iterator[dict[str,
         return
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    from medusa_sim.vehicle.workers import one_core_per_run
+    from medusa_sim.vehicle.workers import pool_worker
 
-    pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), initializer=one_core_per_run)
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), initializer=pool_worker, initargs=(os.getpid(),))
     try:
         pending = {pool.submit(run_point, t): t[0] for t in tasks}
         while pending:
@@ -439,7 +439,9 @@ def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "
         (every row in point order, the files written: campaign.parquet, campaign.md, campaign.png).
 
     Raises:
-        ConfigError: a bad executor or jobs, an unreachable Ray cluster, or the folder checks of
+        ConfigError: a bad executor or jobs, an unreachable Ray cluster, another process
+            writing the folder (:func:`medusa_sim.output.folders.exclusive`: two resumes of one
+            campaign would run its points twice), or the folder checks of
             :func:`prepare_folder` (all before anything is written).
         WorkerLostError: worker processes died; the other rows are written.
         KeyboardInterrupt, Interrupted: SIGINT or SIGTERM, after the finished rows are written
@@ -453,7 +455,9 @@ def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "
         jobs = os.cpu_count() or 1
     if jobs < 1:
         raise ConfigError(f"--jobs {jobs}: need at least 1")
-    with _ray_session(jobs, address) if executor == "ray" else nullcontext():
+    from medusa_sim.output.folders import exclusive
+
+    with exclusive(out_dir), _ray_session(jobs, address) if executor == "ray" else nullcontext():
         out, finished = prepare_folder(campaign, out_dir, resume, retry_failed)
         tasks = [(i, key, values, seed, sc, campaign.mode, campaign.timeout_s)
                  for i, key, values, seed, sc in campaign.points() if key not in finished]

@@ -49,7 +49,13 @@ def staged_folder(out_dir: str | os.PathLike, replace_all: bool = True) -> Itera
     beside the output folder, replaces it whole (no file of an older run survives); otherwise
     (a video added to a run folder, a replay's trajectory) the staging folder is inside it and
     its files are moved in, replacing only same-named ones. On an error, SIGINT or SIGTERM the
-    staging folder is removed and the folder is left exactly as it was.
+    staging folder is removed and the folder is left exactly as it was. The whole folder is
+    replaced in one atomic exchange (:func:`medusa_sim.output.folders.replace_folder`); the
+    block holds the folder's lock (:func:`medusa_sim.output.folders.exclusive`: a second writer
+    is refused, a killed run's leftovers are cleaned up, new parents go if nothing is written);
+    files added to a folder take no lock (the command that adds them takes the folder's if it
+    needs one: ``video DIR`` does, a command writing one file into a folder needs none, the
+    file's replacement being one rename).
 
     Args:
         out_dir: the output folder (created with its parents if needed).
@@ -59,25 +65,34 @@ def staged_folder(out_dir: str | os.PathLike, replace_all: bool = True) -> Itera
         The staging folder to write into.
 
     Raises:
-        ConfigError: the folder cannot be written. Interrupted: SIGTERM during the block.
+        ConfigError: the folder cannot be written, or another process is writing it.
+        Interrupted: SIGTERM during the block.
     """
-    out = check_writable(out_dir).absolute()
-    (out.parent if replace_all else out).mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(dir=out.parent if replace_all else out, prefix=f".{out.name}.staging-"))
-    umask = os.umask(0)
-    os.umask(umask)
-    stage.chmod(0o777 & ~umask)  # a folder as mkdir would make it (mkdtemp's is private)
-    try:
-        with sigterm_raises():
+    from medusa_sim.output.folders import exclusive, replace_folder
+
+    with sigterm_raises(), exclusive(out_dir) if replace_all else _made(out_dir) as out:
+        stage = Path(tempfile.mkdtemp(dir=out.parent if replace_all else out, prefix=f".{out.name}.staging-"))
+        umask = os.umask(0)
+        os.umask(umask)
+        stage.chmod(0o777 & ~umask)  # a folder as mkdir would make it (mkdtemp's is private)
+        try:
             yield stage
             with _signals_held():
                 if replace_all:
-                    _replace_folder(stage, out)
+                    replace_folder(stage, out)  # the old folder, if any, is now at stage
                 else:
                     for path in stage.iterdir():
                         os.replace(path, out / path.name)
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        finally:
+            shutil.rmtree(stage, ignore_errors=True)
+
+
+@contextmanager
+def _made(out_dir: str | os.PathLike) -> Iterator[Path]:
+    """The folder, checked and created with its parents (files are added to it)."""
+    out = check_writable(out_dir).absolute()
+    out.mkdir(parents=True, exist_ok=True)
+    yield out
 
 
 @contextmanager
@@ -101,17 +116,6 @@ def _signals_held() -> Iterator[None]:
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
-def _replace_folder(stage: Path, out: Path) -> None:
-    """Move the staging folder to out, the old folder (if any) aside first and removed after."""
-    if out.exists():
-        aside = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-        os.replace(out, aside / out.name)
-        os.replace(stage, out)
-        shutil.rmtree(aside, ignore_errors=True)
-    else:
-        os.replace(stage, out)
 
 
 def _raise_on_sigterm():

@@ -197,9 +197,10 @@ def run_grid(tasks: list[tuple[dict, Scenario]], mode: str, jobs: int) -> list[d
                 rows.append(_run_one(t))
                 bar.step()
             return rows
-        from medusa_sim.vehicle.workers import one_core_per_run
+        from medusa_sim.vehicle.workers import pool_worker
 
-        with ProcessPoolExecutor(max_workers=min(jobs, len(work)), initializer=one_core_per_run) as pool:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(work)), initializer=pool_worker,
+                                 initargs=(os.getpid(),)) as pool:
             for row in pool.map(_run_one, work):  # in grid order, as they finish
                 rows.append(row)
                 bar.step()

@@ -434,10 +434,14 @@ def default_workers() -> int:
     return max(1, min(cores, MAX_VIDEO_WORKERS))
 
 
-def _start_worker(data: VideoData, width: int, height: int, trail_s: float) -> None:
+def _start_worker(data: VideoData, width: int, height: int, trail_s: float, parent_pid: int) -> None:
     """A drawing process's own renderer (its own GL context), on one rasterizer thread: the
-    processes are the parallelism (llvmpipe's threads drew one frame no faster on two cores)."""
+    processes are the parallelism (llvmpipe's threads drew one frame no faster on two cores).
+    It dies with the process that started it (:func:`medusa_sim.vehicle.workers.die_with_parent`)."""
+    from medusa_sim.vehicle.workers import die_with_parent
+
     global _worker_drawer
+    die_with_parent(parent_pid)
     os.environ.setdefault("LP_NUM_THREADS", "1")
     _worker_drawer = _FrameDrawer(data, width, height, trail_s)
 
@@ -469,7 +473,7 @@ def _frames(data: VideoData, idx: list[int], width: int, height: int, trail_s: f
     from concurrent.futures.process import BrokenProcessPool
 
     with ProcessPoolExecutor(workers, multiprocessing.get_context("spawn"), initializer=_start_worker,
-                             initargs=(data, width, height, trail_s)) as pool:
+                             initargs=(data, width, height, trail_s, os.getpid())) as pool:
         pending, ahead = deque(), FRAMES_AHEAD_PER_WORKER * workers
         try:
             for k in idx:
@@ -546,7 +550,18 @@ def render_dir(run_dir: str | os.PathLike, **kw) -> Path:
     Raises:
         ConfigError: the folder lacks a run's files or they are malformed.
     """
+    from medusa_sim.output.folders import exclusive
+
     d = Path(run_dir)
+    with exclusive(d):  # one writer of the run folder at a time
+        data = _read_run_folder(d)
+        with staged_folder(d, replace_all=False) as stage:  # the run folder keeps its files
+            render(data, stage / "video.mp4", **kw)
+    return d / "video.mp4"
+
+
+def _read_run_folder(d: Path) -> VideoData:
+    """What the video of a run folder draws (:func:`render_dir`)."""
     try:
         geo = json.loads((d / "scenario.json").read_text())
         names, roles = list(geo["names"]), list(geo["roles"])
@@ -562,6 +577,4 @@ def render_dir(run_dir: str | os.PathLike, **kw) -> Path:
                          {k: np.array(v) for k, v in geo["estimates"].items()})
     except (OSError, ValueError, KeyError, TypeError, pa.ArrowException) as exc:
         raise ConfigError(f"{d}: not a run folder (needs scenario.json and trajectory.csv from `run`): {exc}") from exc
-    with staged_folder(d, replace_all=False) as stage:  # the run folder keeps its files
-        render(data, stage / "video.mp4", **kw)
-    return d / "video.mp4"
+    return data
