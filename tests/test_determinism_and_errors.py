@@ -169,3 +169,55 @@ def test_a_run_stopped_by_its_controller_leaves_no_period_running(monkeypatch):
         simulate(scenarios.get("cpf_etc", duration_s=5.0), "dynamic")
     assert mujoco.get_mjcb_passive() is None
     assert not [t for t in threading.enumerate() if t.name == "medusa-physics"]
+
+
+def test_runs_and_plants_ended_any_way_give_mujocos_callback_back(monkeypatch):
+    """However a dynamic run or a plant ends (KeyboardInterrupt as in a notebook, or an error,
+    from the controller at different points of the run, the physics of its period on the thread
+    or not; a plant dropped in the middle of a period and collected), MuJoCo's process-wide
+    passive callback is the user's again after each, with no physics thread left; then, the
+    user's callback taken away, a clean run and a model compilation work (a callback left
+    installed made every later compilation fail)."""
+    import ctypes
+    import gc
+    import threading
+
+    import mujoco
+
+    from controllers.formation import FormationController
+    from medusa_sim.sim import scenarios
+    from medusa_sim.sim.scenario import simulate
+
+    original = FormationController.step
+    stop_at: list = [None, None]  # the time and the exception the controller raises there
+
+    def stopping(self, t, m):
+        if t >= stop_at[0]:
+            raise stop_at[1]
+        return original(self, t, m)
+
+    # the user's own callback, a C one (a Python callback makes MuJoCo's model compiler fail,
+    # so no scene could be built under it)
+    users_callback = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)(lambda model, data: None)
+    monkeypatch.setattr(FormationController, "step", stopping)
+    mujoco.set_mjcb_passive(users_callback)
+    try:
+        for when, exc in [(0.0, KeyboardInterrupt()), (0.3, KeyboardInterrupt()), (0.75, ValueError("stop")),
+                          (1.2, KeyboardInterrupt()), (1.9, RuntimeError("stop"))]:
+            stop_at[:] = when, exc
+            with pytest.raises(type(exc)):
+                simulate(scenarios.get("cpf_etc", duration_s=3.0), "dynamic")
+            assert mujoco.get_mjcb_passive() is users_callback, f"stopped at {when} s"
+            assert not [t for t in threading.enumerate() if t.name == "medusa-physics"], f"stopped at {when} s"
+        for _ in range(3):  # a plant dropped with its period in flight
+            plant = MujocoPlant(build_scene([VehicleSpec("a"), VehicleSpec("b")]))
+            plant.start(500)
+            del plant
+            gc.collect()
+            assert mujoco.get_mjcb_passive() is users_callback
+    finally:
+        mujoco.set_mjcb_passive(None)
+    monkeypatch.setattr(FormationController, "step", original)
+    res = simulate(scenarios.get("cpf_etc", duration_s=3.0), "dynamic")
+    assert res.t_s[-1] == pytest.approx(3.0) and mujoco.get_mjcb_passive() is None
+    mujoco.MjModel.from_xml_string("<mujoco><worldbody><body><freejoint/><geom size='.1'/></body></worldbody></mujoco>")

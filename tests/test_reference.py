@@ -473,33 +473,71 @@ def test_no_physics_thread_on_one_core():
     assert plant._thread is None and np.array_equal(got, want) and threads_available()
 
 
-def test_an_interrupted_wait_leaves_the_period_to_be_waited_for():
-    """Ctrl-C (SIGINT, to the main thread) 0.05 s into the caller's wait for a long period on
-    the thread (50 000 steps: about 1 s here) raises KeyboardInterrupt there and leaves the
-    period running and counted, its end not taken: the plant still refuses reads, the next wait
-    takes the end (the state is the whole period's, as without the signal), the user's callback
-    is back, and the thread ends on close. SIGINT is made KeyboardInterrupt for the test, as in a
-    terminal (a background job starts with it ignored)."""
+def test_an_interrupted_wait_leaves_the_period_to_be_waited_for(monkeypatch):
+    """Ctrl-C (SIGINT, to the main thread) during the caller's wait for a period on the thread
+    raises KeyboardInterrupt there and leaves the period running and counted, its end not taken:
+    the plant still refuses reads, the next wait takes the end (the state is the whole period's,
+    as without the signal), the user's callback is back, and the thread ends on close.
+
+    Nothing here depends on how fast the machine is: the period is handed to the thread only
+    once the interrupt has been taken (until then the thread has nothing to finish), the signal
+    is sent once the caller is inside its wait, and sent again until the handler has run (one
+    that lands between the wait's tries and its sleep is taken by the handler's flag, not by the
+    sleep, which the next one cuts). SIGINT's handler is the test's own: a terminal's
+    KeyboardInterrupt, raised once (a background job starts with SIGINT ignored)."""
+    import ctypes
     import signal
     import threading
+
+    from medusa_sim.vehicle import native_step
 
     def users_callback(model, data):
         pass
 
     want = _fleet_plant(CURRENTS["constant"])
-    want.advance(50_000)
+    want.advance(2_000)
     plant = _fleet_plant(CURRENTS["constant"])
+    held_back, in_wait, interrupted = [], threading.Event(), threading.Event()
+
+    def post_later(semaphores, go, header, n_pieces, buffer):  # counted as posted, the thread not woken
+        header[native_step.COMMAND], header[native_step.N_PIECES] = native_step.RUN, n_pieces
+        header[native_step.BUFFER] = buffer
+        header[native_step.POSTED] += 1
+        held_back.append(go)
+
+    real_take_end = native_step._take_end
+
+    def take_end(*args):
+        in_wait.set()
+        return real_take_end(*args)
+
+    def handler(signum, frame):
+        if not interrupted.is_set():
+            interrupted.set()
+            raise KeyboardInterrupt
+
+    def interrupt():
+        in_wait.wait()
+        while not interrupted.is_set():
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
+            interrupted.wait(0.01)  # the resend's pace, not a synchronisation
+
+    monkeypatch.setattr(native_step, "_post_period", post_later)
+    monkeypatch.setattr(native_step, "_take_end", take_end)
+    sender = threading.Thread(target=interrupt, daemon=True)
     mujoco.set_mjcb_passive(users_callback)
-    interrupt = threading.Timer(0.05, signal.pthread_kill, args=(threading.main_thread().ident, signal.SIGINT))
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    previous = signal.signal(signal.SIGINT, handler)
     try:
-        plant.start(50_000)
-        interrupt.start()
+        plant.start(2_000)
+        assert plant._thread is not None and held_back, "the period did not go to the thread: nothing tested"
+        sender.start()
         with pytest.raises(KeyboardInterrupt):
             plant.wait()
+        sender.join()
         assert plant.in_flight and plant._thread.running  # the period's end is not taken yet
         with pytest.raises(RuntimeError, match="still running"):
             _ = plant.pose_ned
+        ctypes.CDLL(None).sem_post(ctypes.c_void_p(held_back.pop()))  # the thread runs the period now
         plant.wait()
         assert np.array_equal(plant.data.qpos, want.data.qpos) and plant.t_s == want.t_s
         assert mujoco.get_mjcb_passive() is users_callback
@@ -507,7 +545,10 @@ def test_an_interrupted_wait_leaves_the_period_to_be_waited_for():
         plant.close()
         assert not thread.is_alive()
     finally:
-        interrupt.cancel()
+        interrupted.set()
+        in_wait.set()
+        if held_back:  # a failure before the period was let go: let it go, or closing would wait for ever
+            ctypes.CDLL(None).sem_post(ctypes.c_void_p(held_back.pop()))
         signal.signal(signal.SIGINT, previous)
         mujoco.set_mjcb_passive(None)
 
