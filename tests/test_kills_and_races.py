@@ -60,6 +60,15 @@ def _until(condition, proc: subprocess.Popen | None, what: str):
         time.sleep(0.01)
 
 
+def _holds_lock(folder: Path, proc: subprocess.Popen) -> bool:
+    """The process holds the folder's lock: its id is in the lock file (written once the lock is
+    taken; the file alone may be there a moment before)."""
+    try:
+        return lock_path(folder).read_text().strip() == str(proc.pid)
+    except OSError:
+        return False
+
+
 def _stat(pid: int) -> tuple[int, int, str] | None:
     """(parent pid, start time, state) of a live process, None if gone (zombies count as gone)."""
     try:
@@ -215,6 +224,26 @@ def test_a_second_writer_of_a_folder_is_refused_for_every_command(tmp_path) -> N
     assert main(["--quiet", "run", "cpf", "--duration", "2", "--no-rrd", "--out", str(d)]) == 0
 
 
+def test_a_campaign_resumed_while_it_runs_is_refused_and_the_run_goes_on(tmp_path) -> None:
+    """Two processes, as two terminals would: a `campaign --resume` of a campaign folder that a
+    campaign is writing is refused (exit 2, naming the writer's process) and leaves the folder
+    alone (it would run the remaining points a second time, the part files of the two
+    overwriting each other); the writer goes on and keeps its finished runs when stopped."""
+    c = tmp_path / "C"
+    argv = ["campaign", "cpf", "--mode", "kinematic", "--duration", "400", "--jobs", "1", "--seeds", "0:40",
+            "--out", str(c)]
+    first = _cli(*argv)
+    _until(lambda: _holds_lock(c, first) and (c / "campaign.json").exists(), first, "the campaign folder written")
+    second = subprocess.run([sys.executable, "-m", "medusa_sim.cli", "--quiet", *argv, "--resume"], env=_env(),
+                            capture_output=True, text=True, timeout=DEADLINE_S)
+    assert second.returncode == 2, second.stderr
+    assert f"another medusa-sim (process {first.pid}) is writing this folder" in second.stderr, second.stderr
+    assert first.poll() is None and _holds_lock(c, first), "the first campaign was disturbed"
+    first.send_signal(signal.SIGTERM)
+    assert first.wait(timeout=DEADLINE_S) == 143, _stderr(first)
+    assert "add --resume to run the rest" in _stderr(first) and not lock_path(c).exists()
+
+
 def test_a_lock_is_not_stale_after_its_holder_is_killed(tmp_path) -> None:
     """The kernel drops a killed holder's lock: its lock file stays but does not refuse the next
     writer, which removes it on the way out."""
@@ -248,10 +277,35 @@ def test_a_failed_or_interrupted_run_leaves_no_parent_it_made(tmp_path, monkeypa
     assert main(["--quiet", "run", "cpf", "--out", str(tmp_path / "kept" / "nest" / "a" / "b" / "out")]) == 2
     assert sorted(p.name for p in tmp_path.rglob("*")) == ["kept"]
     proc = _cli("run", "cpf", "--duration", "20000", "--out", str(tmp_path / "nest" / "a" / "b" / "out"))
-    _until(lambda: lock_path(tmp_path / "nest" / "a" / "b" / "out").exists(), proc, "the lock taken")
+    _until(lambda: _holds_lock(tmp_path / "nest" / "a" / "b" / "out", proc), proc, "the lock taken")
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=DEADLINE_S) == 143, _stderr(proc)
     assert sorted(p.name for p in tmp_path.rglob("*")) == ["kept"]
+
+
+def test_an_out_that_cannot_be_written_is_refused_before_the_simulation(tmp_path, monkeypatch, capsys) -> None:
+    """--out in /proc (no file can be made there), or a symbolic link to nothing: exit 2 with one
+    line naming the folder, before any simulation (it ran whole and then failed with a
+    traceback); nothing is left. A link to a folder writes that folder and keeps the link."""
+    def never(*args, **kwargs):
+        raise AssertionError("the simulation ran")
+
+    monkeypatch.setattr("medusa_sim.sim.scenario.simulate", never)
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+    for out, needle in [("/proc/medusa-x", "cannot write there"),
+                        (str(tmp_path / "dangling"), "a symbolic link to nothing")]:
+        assert main(["--quiet", "run", "cpf", "--out", out]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0] and out in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling"]
+    monkeypatch.undo()
+    (tmp_path / "real").mkdir()
+    (tmp_path / "real" / "stale.txt").write_text("from an older run")
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    assert main(["--quiet", "run", "cpf", "--duration", "2", "--no-rrd", "--out", str(tmp_path / "link")]) == 0
+    assert (tmp_path / "link").is_symlink() and (tmp_path / "link").resolve() == tmp_path / "real"
+    assert (tmp_path / "real" / "metrics.json").exists() and not (tmp_path / "real" / "stale.txt").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling", "link", "real"]
 
 
 # ----------------------------------------------------------------------------------------------

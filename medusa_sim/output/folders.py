@@ -196,7 +196,9 @@ def _take(path: Path, out_dir: str | os.PathLike) -> int:
         try:
             fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
         except FileNotFoundError:
-            raise
+            if not path.parent.is_dir():
+                raise
+            raise ConfigError(f"--out {out_dir}: cannot write there (no file can be made in {path.parent})") from None
         except OSError as exc:
             raise ConfigError(f"--out {out_dir}: cannot write there ({exc.strerror}: {path})") from None
         try:
@@ -251,28 +253,33 @@ def exclusive(out_dir: str | os.PathLike) -> Iterator[Path]:
             with _HELD_LOCK:
                 held[1] -= 1
         return
-    created: list[Path] = []
+    from medusa_sim.output.outputs import signals_held
+
+    created: list[Path] = []  # deepest first
+    taken: list[int] = []  # the lock file's descriptor, once held
     path = lock_path(out)
     try:
-        while True:
-            created = _make_parents(out.parent) + created  # deepest first
-            try:
-                fd = _take(path, out_dir)
-                break
-            except FileNotFoundError:  # the parent went between the two: make it again
-                continue
-        with _HELD_LOCK:
-            _HELD[key] = [me, 1]
-        try:
-            note = recover(out)
-            if note:
-                print(note, file=sys.stderr)
-            yield out
-        finally:
+        with signals_held():  # a SIGINT or SIGTERM now would lose track of a parent made or the lock taken
+            for tries_left in range(100, 0, -1):
+                created[:0] = _make_parents(out.parent)
+                try:
+                    taken.append(_take(path, out_dir))
+                    break
+                except FileNotFoundError:  # the parent went between the two (another writer's): make it again
+                    if tries_left == 1:
+                        raise ConfigError(f"--out {out_dir}: its folder {out.parent} keeps disappearing") from None
             with _HELD_LOCK:
-                _HELD.pop(key, None)
+                _HELD[key] = [me, 1]
+        note = recover(out)
+        if note:
+            print(note, file=sys.stderr)
+        yield out
+    finally:
+        with _HELD_LOCK:
+            if _HELD.get(key, [None])[0] == me:
+                _HELD.pop(key)
+        if taken:
             with contextlib.suppress(OSError):
                 os.unlink(path)  # before the unlock: a process that opened it meanwhile sees it is gone
-            os.close(fd)
-    finally:
+            os.close(taken[0])
         _remove_empty(created)

@@ -24,12 +24,21 @@ def check_writable(out_dir: str | os.PathLike) -> Path:
     """Fail early, before a long run, if the output folder could not be written (nothing is
     created: a run that fails leaves no folder behind).
 
+    Returns:
+        The folder to write: ``out_dir``, or where it points if it is a symbolic link (replacing
+        the link itself would leave the folder it named as it was).
+
     Raises:
         ConfigError: naming the folder and the reason.
     """
     if not str(out_dir).strip():
         raise ConfigError("--out '': give an output folder (an empty name would write into the current one)")
     out = Path(out_dir)
+    if out.is_symlink():  # the folder the link names is written, the link kept
+        if not out.exists():
+            raise ConfigError(f"--out {out}: a symbolic link to nothing ({os.readlink(out)}); remove it, "
+                              "or give a folder")
+        out = out.resolve()
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: cannot write there (it exists and is not a folder)")
     if out.exists():
@@ -77,7 +86,7 @@ def staged_folder(out_dir: str | os.PathLike, replace_all: bool = True) -> Itera
         stage.chmod(0o777 & ~umask)  # a folder as mkdir would make it (mkdtemp's is private)
         try:
             yield stage
-            with _signals_held():
+            with signals_held():
                 if replace_all:
                     replace_folder(stage, out)  # the old folder, if any, is now at stage
                 else:
@@ -109,8 +118,9 @@ def sigterm_raises() -> Iterator[None]:
 
 
 @contextmanager
-def _signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM held off (delivered after the block), so that a move is never cut."""
+def signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held off (delivered after the block), so that a move, or the taking of
+    a folder's lock, is never cut."""
     old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
         yield
