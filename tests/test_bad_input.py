@@ -66,6 +66,21 @@ def test_toml_scenario_takes_the_command_line_overrides(tmp_path, capsys) -> Non
     assert json.loads((out / "metrics.json").read_text())["run"]["sim_s"] == pytest.approx(8.0, abs=0.06)
 
 
+def test_a_name_is_a_label_in_every_figure(tmp_path) -> None:
+    """A scenario named with matplotlib's mathematics markers (`bad $\\x{$ n`: bad mathematics
+    to matplotlib) is drawn as written: run and validate write their figures and exit 0 (a figure
+    that failed would lose the simulation before it)."""
+    import json
+
+    toml = tmp_path / "s.toml"
+    toml.write_text('base = "cpf"\nname = "bad $\\\\x{$ n"\nduration_s = 4.0\n')
+    assert main(["--quiet", "run", str(toml), "--no-rrd", "--out", str(tmp_path / "r")]) == 0
+    assert json.loads((tmp_path / "r" / "metrics.json").read_text())["scenario"] == "bad $\\x{$ n"
+    assert (tmp_path / "r" / "summary.png").stat().st_size > 0
+    assert main(["--quiet", "validate", str(toml), "--out", str(tmp_path / "v")]) == 0
+    assert list((tmp_path / "v").glob("*.png"))
+
+
 def test_a_failed_rerun_leaves_the_previous_folder_exactly_as_it_was(good_run, capsys) -> None:
     """`run cpf --duration 5 --video --fps 0 --out D` after a good run: the video options are
     checked before anything runs, and D is untouched."""
@@ -137,12 +152,12 @@ def test_an_interrupted_run_leaves_no_staging_folder(good_run, tmp_path, sig, co
                              "--no-rrd", "--video", "--video-seconds", "30", "--size", "320x240", "--out", str(out)],
                             stderr=subprocess.PIPE, text=True, env={**os.environ, "MUJOCO_GL": "egl"},
                             preexec_fn=_sigint_as_a_terminal_gives_it)
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 600  # bounds a failure only (some 20 s on two idle cores)
     while not _staged_video(tmp_path) and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.01)
     assert proc.poll() is None and leftovers(tmp_path), "the run finished before its video was being written"
     proc.send_signal(sig)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=600)
     assert proc.returncode == code, err
     assert leftovers(tmp_path) == []
     assert snapshot(out) == before

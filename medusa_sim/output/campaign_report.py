@@ -72,7 +72,10 @@ def write_summary(campaign, rows: list[dict[str, Any]], out: Path) -> list[Path]
     Returns:
         The two paths.
     """
-    return [_markdown(campaign, rows, out / "campaign.md"), _figure(campaign, rows, out / "campaign.png")]
+    from medusa_sim.output.outputs import labels_as_written
+
+    with labels_as_written():
+        return [_markdown(campaign, rows, out / "campaign.md"), _figure(campaign, rows, out / "campaign.png")]
 
 
 def _markdown(campaign, rows: list[dict[str, Any]], path: Path) -> Path:

@@ -139,19 +139,32 @@ def _raise_on_sigterm():
     return signal.signal(signal.SIGTERM, handler)
 
 
+@contextmanager
+def labels_as_written() -> Iterator[None]:
+    """Figures drawn in the block show their text as written: names are labels, and matplotlib
+    would read a ``$`` in one as the start of mathematics (a name such as ``bad $\\x{$ n`` would
+    fail the plot, after the simulation). Only for the block: the process's settings are left
+    alone."""
+    import matplotlib
+
+    with matplotlib.rc_context({"text.parse_math": False}):
+        yield
+
+
 def write_files(folder: Path, writers: dict[str, Callable[[Path], None]]) -> list[str]:
     """Write files into a (staging) folder, a progress bar over them.
 
     Args:
         folder: the folder.
-        writers: file name -> function writing that file at the path it is given.
+        writers: file name -> function writing that file at the path it is given (figures with
+            their text as written: :func:`labels_as_written`).
 
     Returns:
         The names written.
     """
     from medusa_sim.sim.progress import Progress
 
-    with Progress(len(writers), "writing", "files") as bar:
+    with Progress(len(writers), "writing", "files") as bar, labels_as_written():
         for name, write in writers.items():
             bar.bar.set_postfix_str(name)
             write(folder / name)
