@@ -81,6 +81,18 @@ def test_a_name_is_a_label_in_every_figure(tmp_path) -> None:
     assert list((tmp_path / "v").glob("*.png"))
 
 
+@pytest.mark.parametrize("name, shown", [("red \\u001b[31m n", "'\\x1b' at 4"), ("two\\nlines", "'\\n' at 3"),
+                                         ("tab\\there", "'\\t' at 3")])
+def test_a_name_with_a_control_character_is_refused(tmp_path, capsys, name, shown) -> None:
+    """A name is printed (terminal, tables, figures): an ESC would act on the terminal, a newline
+    break a line of a table; refused in one line naming the character and where, before anything
+    runs or is written."""
+    toml = tmp_path / "s.toml"
+    toml.write_text(f'base = "cpf"\nname = "{name}"\nduration_s = 4.0\n')
+    fails(capsys, ["run", str(toml), "--out", str(tmp_path / "o")], "scenario name", "control character", shown)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
+
+
 def test_a_failed_rerun_leaves_the_previous_folder_exactly_as_it_was(good_run, capsys) -> None:
     """`run cpf --duration 5 --video --fps 0 --out D` after a good run: the video options are
     checked before anything runs, and D is untouched."""

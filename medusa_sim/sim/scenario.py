@@ -14,6 +14,7 @@ thing (:mod:`medusa_sim.sim.config`).
 from __future__ import annotations
 
 import math
+import unicodedata
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
@@ -30,6 +31,20 @@ from medusa_sim.sim.sensors import SensorSetup, SensorSuite
 from medusa_sim.vehicle.currents import ConstantCurrent, Current
 from medusa_sim.vehicle.thrusters import ThrusterFault
 from medusa_sim.vehicle.vehicle_file import VehicleFile
+
+
+def _check_label(what: str, text: str) -> None:
+    """A name is a label printed on terminals, in files and figures: a control character in it
+    (ESC, a newline, a tab) would act there (colour or clear a terminal, break a line of a table)
+    rather than show.
+
+    Raises:
+        ConfigError: naming the character and where it is.
+    """
+    bad = next(((i, c) for i, c in enumerate(text) if unicodedata.category(c) == "Cc"), None)
+    if bad is not None:
+        raise ConfigError(f"{what} {text!r}: control character {bad[1]!r} at {bad[0]}; a name is printed, "
+                          "so it may hold no control characters (ESC, newline, tab)")
 
 
 @dataclass(frozen=True)
@@ -54,6 +69,7 @@ class Scenario:
     vehicle: VehicleFile | None = None
 
     def __post_init__(self) -> None:
+        _check_label("scenario name", self.name)
         f, s = self.formation.filters, self.sensors
         if f is not None and not s.ranges:
             raise ConfigError(f"{self.name}: the EKFs need range sensors (sensors.ranges = true)")
