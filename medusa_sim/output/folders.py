@@ -44,7 +44,7 @@ from medusa_sim.errors import ConfigError
 RENAME_EXCHANGE = 2
 AT_FDCWD = -100
 
-_HELD: dict[str, list] = {}  # folder -> [owning thread's ident, depth] of the locks this process holds
+_HELD: dict[str, int] = {}  # folder -> the thread (ident) of this process that holds its lock
 _HELD_LOCK = threading.Lock()
 
 
@@ -241,17 +241,11 @@ def exclusive(out_dir: str | os.PathLike) -> Iterator[Path]:
     key = str(out)
     me = threading.get_ident()
     with _HELD_LOCK:
-        held = _HELD.get(key)
-        if held is not None and held[0] != me:
-            raise ConfigError(f"--out {out_dir}: another thread of this process is writing this folder")
-        if held is not None:
-            held[1] += 1
-    if held is not None:
-        try:
-            yield out
-        finally:
-            with _HELD_LOCK:
-                held[1] -= 1
+        holder = _HELD.get(key)
+    if holder is not None and holder != me:
+        raise ConfigError(f"--out {out_dir}: another thread of this process is writing this folder")
+    if holder == me:  # taken by an outer block of this thread (the command's, then the writer's)
+        yield out
         return
     from medusa_sim.output.outputs import signals_held
 
@@ -269,15 +263,15 @@ def exclusive(out_dir: str | os.PathLike) -> Iterator[Path]:
                     if tries_left == 1:
                         raise ConfigError(f"--out {out_dir}: its folder {out.parent} keeps disappearing") from None
             with _HELD_LOCK:
-                _HELD[key] = [me, 1]
+                _HELD[key] = me
         note = recover(out)
         if note:
             print(note, file=sys.stderr)
         yield out
     finally:
         with _HELD_LOCK:
-            if _HELD.get(key, [None])[0] == me:
-                _HELD.pop(key)
+            if _HELD.get(key) == me:
+                del _HELD[key]
         if taken:
             with contextlib.suppress(OSError):
                 os.unlink(path)  # before the unlock: a process that opened it meanwhile sees it is gone
