@@ -7,12 +7,20 @@ import csv
 import json
 import math
 import os
+import stat
 import tomllib
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 from medusa_sim.errors import ConfigError
+
+#: The largest TOML or JSON document read [bytes]: a scenario, vehicle or campaign file is a few
+#: kB; this bounds what a wrong path costs (a device such as /dev/zero is refused as not a file).
+MAX_DOCUMENT_BYTES = 64 * 2**20
+#: The largest CSV table read [bytes] (a command file or a log; read whole into lists of cells,
+#: some ten times its size in memory).
+MAX_CSV_BYTES = 512 * 2**20
 
 
 def read_csv(path: str | os.PathLike, what: str) -> tuple[list[str], list[tuple[int, list[str]]]]:
@@ -31,6 +39,7 @@ def read_csv(path: str | os.PathLike, what: str) -> tuple[list[str], list[tuple[
     """
     path = Path(path)
     with _reading(path, what):
+        _check_file(path, what, MAX_CSV_BYTES)
         try:
             with path.open(newline="", encoding="utf-8-sig") as fh:
                 rows = list(csv.reader(fh))
@@ -88,13 +97,33 @@ def _read_document(path: str | os.PathLike, what: str, kind: str, loads, decode_
     format's name, for messages; ``decode_error``: the exception ``loads`` raises on bad text)."""
     path = Path(path)
     with _reading(path, what):
-        text = path.read_text(encoding="utf-8")
+        _check_file(path, what, MAX_DOCUMENT_BYTES)
+        with path.open("rb") as fh:
+            data = fh.read(MAX_DOCUMENT_BYTES + 1)  # a file that grew since it was looked at
+        if len(data) > MAX_DOCUMENT_BYTES:
+            raise ConfigError(f"{path}: larger than {MAX_DOCUMENT_BYTES} bytes, too large for {what}")
+        text = data.decode("utf-8")
     try:
         return loads(text)
     except decode_error as exc:
         raise ConfigError(f"{path}: not valid {kind}, expected {what} ({exc})") from None
     except RecursionError:
         raise ConfigError(f"{path}: nested too deeply to be {what}") from None
+
+
+def _check_file(path: Path, what: str, limit: int) -> None:
+    """Only a regular file of at most ``limit`` bytes is read: a device (/dev/zero), a pipe or a
+    folder given by mistake would be read for ever or fail obscurely, a huge file fill the memory.
+
+    Raises:
+        ConfigError: naming the file and what it is. OSError: it cannot be looked at.
+    """
+    st = os.stat(path)
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a folder" if stat.S_ISDIR(st.st_mode) else "a device, pipe or socket"
+        raise ConfigError(f"{path}: {kind}, not a file; expected {what}")
+    if st.st_size > limit:
+        raise ConfigError(f"{path}: {st.st_size} bytes, more than the {limit} bytes read for {what}")
 
 
 @contextmanager

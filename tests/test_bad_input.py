@@ -93,6 +93,31 @@ def test_a_name_with_a_control_character_is_refused(tmp_path, capsys, name, show
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
 
 
+@pytest.mark.parametrize("where", ["vehicle_in_scenario", "vehicle_option", "commands", "scenario_folder"])
+def test_only_regular_files_of_bounded_size_are_read(tmp_path, capsys, monkeypatch, where) -> None:
+    """A device (/dev/zero: read until the memory ran out), a folder or a file larger than the
+    limit, given as a vehicle file (in a scenario or with --vehicle), a replay's commands or a
+    scenario file: refused in one line naming the file and what it is, before it is read."""
+    from medusa_sim import files
+
+    toml = tmp_path / "s.toml"
+    toml.write_text('base = "cpf"\nvehicle = "/dev/zero"\nduration_s = 4.0\n')
+    argv, needle = {
+        "vehicle_in_scenario": (["run", str(toml), "--mode", "dynamic", "--out", str(tmp_path / "o")],
+                                "/dev/zero: a device, pipe or socket, not a file"),
+        "vehicle_option": (["replay", str(tmp_path / "c.csv"), "--vehicle", "/dev/zero", "--out",
+                            str(tmp_path / "o.csv")], "/dev/zero: a device, pipe or socket, not a file"),
+        "commands": (["replay", str(tmp_path / "c.csv"), "--out", str(tmp_path / "o.csv")], "bytes, more than"),
+        "scenario_folder": (["run", str(tmp_path / "d.toml"), "--out", str(tmp_path / "o")], "a folder, not a file"),
+    }[where]
+    (tmp_path / "c.csv").write_text("t_s,thrust_port_n,thrust_stbd_n\n0,1,1\n1,1,1\n")
+    (tmp_path / "d.toml").mkdir()
+    if where == "commands":
+        monkeypatch.setattr(files, "MAX_CSV_BYTES", 10)  # c.csv is larger
+    fails(capsys, argv, needle)
+    assert not (tmp_path / "o").exists() and not (tmp_path / "o.csv").exists()
+
+
 def test_a_failed_rerun_leaves_the_previous_folder_exactly_as_it_was(good_run, capsys) -> None:
     """`run cpf --duration 5 --video --fps 0 --out D` after a good run: the video options are
     checked before anything runs, and D is untouched."""
