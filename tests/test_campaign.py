@@ -32,6 +32,13 @@ def test_parse_seeds():
     for bad in ("3:3", "-1:2", "a:b", "1,1"):
         with pytest.raises(ConfigError, match="--seeds"):
             parse_seeds(bad)
+    # a seed the results table cannot store (it ran, then every write and resume crashed), and
+    # more seeds than can be listed, refused before a list is made
+    assert parse_seeds(f"{2**63 - 1}") == [2**63 - 1]
+    for bad, needle in [("1180591620717411303424", "0 <= seed < 2\\*\\*63"), (f"{2**63 - 1}:{2**63 + 1}", "2\\*\\*63"),
+                        ("0:1000000000000", "at most 1000000"), (f"0:{10**30}", "at most")]:
+        with pytest.raises(ConfigError, match=needle):
+            parse_seeds(bad)
 
 
 def test_eight_points_locally_and_on_ray_give_identical_tables(tmp_path):

@@ -106,23 +106,36 @@ class Campaign:
         return len(self.grid) * len(self.seeds)
 
 
+#: Seeds are below this: the results table (Parquet) stores them as signed 64-bit integers.
+SEED_LIMIT = 2**63
+#: The most seeds one --seeds gives (checked before they are listed: 0:10**12 would fill the memory).
+MAX_SEEDS = 1_000_000
+
+
 def parse_seeds(text: str) -> list[int]:
     """``A:B`` -> seeds A to B-1; ``S`` -> [S]; ``A,B,C`` -> those.
 
     Raises:
-        ConfigError: not that form, a negative seed or an empty range.
+        ConfigError: not that form, a seed outside 0 <= seed < 2**63, more than MAX_SEEDS seeds,
+            a repeated seed or an empty range.
     """
     try:
         if ":" in text:
             start, _, stop = text.partition(":")
-            seeds = list(range(int(start), int(stop)))
+            seeds = range(int(start), int(stop))
         else:
             seeds = [int(s) for s in text.split(",")]
     except ValueError:
         raise ConfigError(f"--seeds {text!r}: expected A:B (seeds A to B-1), e.g. 0:100, or a list 1,5,9") from None
-    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+    count = max(0, seeds.stop - seeds.start) if isinstance(seeds, range) else len(seeds)  # len() overflows
+    if count > MAX_SEEDS:
+        raise ConfigError(f"--seeds {text!r}: {count} seeds, at most {MAX_SEEDS}")
+    if seeds and (min(seeds) < 0 or max(seeds) >= SEED_LIMIT):
+        raise ConfigError(f"--seeds {text!r}: seeds are 0 <= seed < 2**63 (the results table stores them as "
+                          "64-bit integers)")
+    if not seeds or len(set(seeds)) != len(seeds):
         raise ConfigError(f"--seeds {text!r}: need at least one seed, all >= 0 and distinct")
-    return seeds
+    return list(seeds)
 
 
 class PointTimeoutError(MedusaSimError):
