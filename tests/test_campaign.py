@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from dataclasses import replace
 
@@ -46,7 +47,8 @@ def test_eight_points_locally_and_on_ray_give_identical_tables(tmp_path):
     (2 CPUs) gives the same table, bit for bit apart from the wall-clock columns: a row depends
     only on its point (scenario, parameters, seed), not on the executor or the finishing order.
     The rows are in grid order (loss slowest, then seed) and each run's seed is its own."""
-    pytest.importorskip("ray", reason="Ray comes with the cluster extra, which .ci/run installs")
+    if importlib.util.find_spec("ray") is None:  # not imported here: importing Ray sets variables in os.environ
+        pytest.skip("Ray comes with the cluster extra, which .ci/run installs")
     local, on_ray = tmp_path / "local", tmp_path / "ray"
     assert main(["--quiet", *EIGHT, "--jobs", "2", "--out", str(local)]) == 0
     assert main(["--quiet", *EIGHT, "--executor", "ray", "--jobs", "2", "--out", str(on_ray)]) == 0

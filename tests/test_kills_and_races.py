@@ -5,6 +5,7 @@ file or a process appearing or going), with a deadline that only bounds a failur
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import signal
 import subprocess
@@ -341,3 +342,35 @@ def test_a_killed_pool_takes_its_workers_with_it(tmp_path, command) -> None:
 
     children = _until(ready, proc, "two pool workers")
     _kill_and_check_children_die(proc, children)
+
+
+def test_a_killed_ray_campaign_takes_its_local_cluster_with_it(tmp_path) -> None:
+    """SIGKILL of a campaign on a local Ray cluster while its two workers run points: every
+    process of the cluster ends, Ray's agents (DashboardAgent, RuntimeEnvAgent: they lived on
+    for ever) included, and the watchdog that ended them too. The kill comes once the watchdog
+    has taken the agents into watch (its log lists them)."""
+    if importlib.util.find_spec("ray") is None:  # not imported here: importing Ray sets variables in os.environ
+        pytest.skip("Ray comes with the cluster extra, which .ci/run installs")
+    log = tmp_path / "reaper.log"
+    err = tempfile.TemporaryFile(mode="w+")
+    proc = subprocess.Popen([sys.executable, "-m", "medusa_sim.cli", "--quiet", "campaign", "cpf", "--mode",
+                             "kinematic", "--duration", "400", "--jobs", "2", "--seeds", "0:40", "--executor", "ray",
+                             "--out", str(tmp_path / "C")], env={**_env(), "MEDUSA_SIM_REAPER_LOG": str(log)},
+                            stdout=subprocess.DEVNULL, stderr=err, text=True, start_new_session=True)
+    proc.err_file = err
+
+    def watched() -> set[int]:
+        try:
+            return {int(line.split()[0]) for line in log.read_text().splitlines()}
+        except OSError:
+            return set()
+
+    def ready():
+        found = _descendants(proc.pid)
+        agents = {p for p, (_, c) in found.items() if c.startswith(("ray::DashboardAgent", "ray::RuntimeEnvAgent"))}
+        workers = [p for p, (_, c) in found.items() if c.startswith("ray::run_point")]
+        return found if len(agents) == 2 and len(workers) == 2 and agents <= watched() else None
+
+    children = _until(ready, proc, "Ray's two agents watched and two workers running points")
+    _kill_and_check_children_die(proc, children)
+

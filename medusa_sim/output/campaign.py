@@ -406,30 +406,61 @@ def _ray(tasks: list[tuple], jobs: int, lost: list[int]) -> Iterator[dict[str, A
 
 @contextmanager
 def _ray_session(jobs: int, address: str | None) -> Iterator[None]:
-    """Connected to a Ray cluster for the block (a local one without ``address``).
+    """Connected to a Ray cluster for the block (a local one without ``address``). A cluster
+    started here is shut down after it, its processes ended if this one dies first
+    (:func:`_start_reaper`), and the environment variables Ray set are taken back.
 
     Raises:
         ConfigError: Ray is not installed, or the cluster cannot be reached.
     """
+    environment = dict(os.environ)  # Ray's import and init set variables (PYTHONBREAKPOINT: Ray's debugger)
     try:
         import ray
     except ImportError:
         raise ConfigError("--executor ray: Ray is not installed (pip install -e '.[cluster]')") from None
     started = not ray.is_initialized()
-    if started:
-        try:
-            if address is None:
-                ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False)
-            else:
-                ray.init(address=address, log_to_driver=False)
-        except Exception as exc:  # ConnectionError, a bad address, a version mismatch ...
-            raise ConfigError(f"--executor ray{'' if address is None else f' --address {address}'}: "
-                              f"cannot start or reach the cluster: {exc}") from None
+    reaper = _start_reaper() if started and address is None else None
     try:
-        yield
-    finally:
         if started:
-            ray.shutdown()
+            try:
+                if address is None:
+                    ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False)
+                else:
+                    ray.init(address=address, log_to_driver=False)
+            except Exception as exc:  # ConnectionError, a bad address, a version mismatch ...
+                raise ConfigError(f"--executor ray{'' if address is None else f' --address {address}'}: "
+                                  f"cannot start or reach the cluster: {exc}") from None
+            if reaper is not None:
+                reaper.stdin.write(b"\n")  # Ray's processes are up: look at them now
+                reaper.stdin.flush()
+        try:
+            yield
+        finally:
+            if started:
+                ray.shutdown()
+    finally:
+        if reaper is not None:
+            reaper.stdin.close()  # Ray is shut down: the watchdog exits, killing nothing
+            reaper.wait()
+        if started:  # the process's environment as it was (a breakpoint() would have gone to Ray's debugger)
+            for name in set(os.environ) - set(environment):
+                del os.environ[name]
+            os.environ.update(environment)
+
+
+def _start_reaper():
+    """The watchdog that ends the local cluster's processes if this process dies before it shuts
+    the cluster down (:mod:`medusa_sim.output.reaper`: Ray's agents outlive a killed driver); a
+    Popen whose stdin this process holds, or None where there is no /proc to watch."""
+    if not os.path.isdir("/proc/self"):
+        return None
+    import subprocess
+    import sys
+
+    from medusa_sim.output import reaper
+
+    return subprocess.Popen([sys.executable, "-I", reaper.__file__, str(os.getpid())], stdin=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "local", jobs: int | None = None,
