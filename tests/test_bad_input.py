@@ -178,7 +178,7 @@ def _sigint_as_a_terminal_gives_it() -> None:
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_an_interrupted_run_leaves_no_staging_folder(good_run, tmp_path, sig, code) -> None:
     """SIGTERM or SIGINT while the outputs are being built, here once the video (the last and
-    longest file: some 5 s of encoding on two cores) has begun: the process exits 143 / 130,
+    longest file: some 20 s of encoding on two cores) has begun: the process exits 143 / 130,
     removes its staging folder and leaves the old folder as it was."""
     out = tmp_path / "D"
     import shutil
@@ -186,7 +186,7 @@ def test_an_interrupted_run_leaves_no_staging_folder(good_run, tmp_path, sig, co
     shutil.copytree(good_run, out)
     before = snapshot(out)
     proc = subprocess.Popen([sys.executable, "-m", "medusa_sim.cli", "--quiet", "run", "cpf", "--duration", "60",
-                             "--no-rrd", "--video", "--video-seconds", "30", "--size", "320x240", "--out", str(out)],
+                             "--no-rrd", "--video", "--video-seconds", "120", "--size", "320x240", "--out", str(out)],
                             stderr=subprocess.PIPE, text=True, env={**os.environ, "MUJOCO_GL": "egl"},
                             preexec_fn=_sigint_as_a_terminal_gives_it)
     deadline = time.monotonic() + 600  # bounds a failure only (some 20 s on two idle cores)

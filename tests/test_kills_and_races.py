@@ -184,7 +184,7 @@ def test_a_run_killed_while_writing_keeps_the_old_folder_and_its_leftovers_go_at
     out = tmp_path / "D"
     assert main(["--quiet", "run", "cpf", "--duration", "5", "--no-rrd", "--out", str(out)]) == 0
     before = sorted(p.name for p in out.iterdir())
-    proc = _cli("run", "cpf", "--duration", "60", "--no-rrd", "--video", "--video-seconds", "60", "--size",
+    proc = _cli("run", "cpf", "--duration", "60", "--no-rrd", "--video", "--video-seconds", "300", "--size",
                 "160x120", "--video-workers", "1", "--out", str(out))
     _until(lambda: any((s / "video.mp4").exists() for s in tmp_path.glob(".D.staging-*")), proc,
            "the video being encoded")
@@ -314,7 +314,7 @@ def test_an_out_that_cannot_be_written_is_refused_before_the_simulation(tmp_path
 def test_a_killed_video_takes_its_drawing_workers_the_resource_tracker_and_ffmpeg_with_it(tmp_path) -> None:
     """SIGKILL of a run while its two drawing processes draw: they, multiprocessing's resource
     tracker and the ffmpeg encoder all end (they lived on for ever, 320 MB a drawing process)."""
-    proc = _cli("run", "cpf", "--duration", "60", "--no-rrd", "--video", "--video-seconds", "120", "--size",
+    proc = _cli("run", "cpf", "--duration", "60", "--no-rrd", "--video", "--video-seconds", "600", "--size",
                 "160x120", "--video-workers", "2", "--out", str(tmp_path / "D"))
 
     def ready():
