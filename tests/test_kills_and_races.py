@@ -225,6 +225,37 @@ def test_a_second_writer_of_a_folder_is_refused_for_every_command(tmp_path) -> N
     assert main(["--quiet", "run", "cpf", "--duration", "2", "--no-rrd", "--out", str(d)]) == 0
 
 
+def test_validate_and_sweep_called_from_python_are_refused_before_they_compute(tmp_path, monkeypatch) -> None:
+    """The library's validate() and sweep() hold the folder's lock for the whole call, as the
+    command line does: while another process writes the folder they are refused at once, without
+    a simulation (they computed everything and were refused only when writing)."""
+    from medusa_sim.errors import ConfigError
+    from medusa_sim.output.compare import validate
+    from medusa_sim.output.sweep import sweep
+    from medusa_sim.sim import scenarios
+
+    def never(*args, **kwargs):
+        raise AssertionError("a simulation ran")
+
+    monkeypatch.setattr("medusa_sim.output.compare.simulate", never)
+    monkeypatch.setattr("medusa_sim.output.sweep.simulate", never)
+    d = tmp_path / "D"
+    holder = subprocess.Popen([sys.executable, "-c", "import sys; from medusa_sim.output.folders import exclusive; "
+                               f"cm = exclusive({str(d)!r}); cm.__enter__(); print('held', flush=True); "
+                               "sys.stdin.read()"], env=_env(), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                              text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        sc = scenarios.get("cpf", duration_s=2.0)
+        with pytest.raises(ConfigError, match=f"process {holder.pid}"):
+            validate(sc, d)
+        with pytest.raises(ConfigError, match=f"process {holder.pid}"):
+            sweep([({}, sc)], [], d, "kinematic")
+    finally:
+        holder.communicate("")
+    assert not d.exists()
+
+
 def test_a_campaign_resumed_while_it_runs_is_refused_and_the_run_goes_on(tmp_path) -> None:
     """Two processes, as two terminals would: a `campaign --resume` of a campaign folder that a
     campaign is writing is refused (exit 2, naming the writer's process) and leaves the folder

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from medusa_sim.output.colours import NETWORK_COLOURS, unit_rgb, vehicle_colour
+from medusa_sim.output.folders import writes_folder
 from medusa_sim.output.metrics import compute, cross_track_series, filter_errors, network_coordination
 from medusa_sim.output.outputs import check_writable, staged_folder, write_files
 from medusa_sim.output.verdict import Verdict
@@ -416,6 +417,7 @@ the README's "Reading a validation".</p>
 """
 
 
+@writes_folder("out_dir")
 def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
     """Run the scenario on both plants and write the report (module docstring).
 

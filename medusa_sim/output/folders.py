@@ -28,12 +28,14 @@ import contextlib
 import ctypes
 import errno
 import fcntl
+import functools
+import inspect
 import os
 import re
 import shutil
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -277,3 +279,25 @@ def exclusive(out_dir: str | os.PathLike) -> Iterator[Path]:
                 os.unlink(path)  # before the unlock: a process that opened it meanwhile sees it is gone
             os.close(taken[0])
         _remove_empty(created)
+
+
+def writes_folder(parameter: str) -> Callable:
+    """Decorate a function that computes and then writes an output folder (validate, sweep): it
+    holds the folder's lock (:func:`exclusive`) for the whole call, so that a second writer is
+    refused before it computes anything rather than after.
+
+    Args:
+        parameter: the name of the function's argument that is the folder.
+    """
+    def decorate(function: Callable) -> Callable:
+        signature = inspect.signature(function)
+
+        @functools.wraps(function)
+        def holding(*args, **kwargs):
+            with exclusive(signature.bind(*args, **kwargs).arguments[parameter]):
+                return function(*args, **kwargs)
+
+        return holding
+
+    return decorate
+

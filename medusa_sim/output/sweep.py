@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from controllers.errors import ConfigError
+from medusa_sim.output.folders import writes_folder
 from medusa_sim.output.metrics import compute
 from medusa_sim.output.outputs import check_writable, staged_folder, write_files
 from medusa_sim.output.verdict import VERDICTS
@@ -327,6 +328,7 @@ def _polar(rows: list[dict], speeds: list[float], directions: list[float], metri
     plt.close(fig)
 
 
+@writes_folder("out_dir")
 def sweep(tasks: list[tuple[dict, Scenario]], params: list[Param], out_dir: str | os.PathLike,
           mode: str = "dynamic", jobs: int = 2, title: str = "",
           polar_metric: str = "pf_error_rms_last_quarter_m") -> list[Path]:
