@@ -66,6 +66,58 @@ def test_toml_scenario_takes_the_command_line_overrides(tmp_path, capsys) -> Non
     assert json.loads((out / "metrics.json").read_text())["run"]["sim_s"] == pytest.approx(8.0, abs=0.06)
 
 
+def test_a_name_is_a_label_in_every_figure(tmp_path) -> None:
+    """A scenario named with matplotlib's mathematics markers (`bad $\\x{$ n`: bad mathematics
+    to matplotlib) is drawn as written: run and validate write their figures and exit 0 (a figure
+    that failed would lose the simulation before it)."""
+    import json
+
+    toml = tmp_path / "s.toml"
+    toml.write_text('base = "cpf"\nname = "bad $\\\\x{$ n"\nduration_s = 4.0\n')
+    assert main(["--quiet", "run", str(toml), "--no-rrd", "--out", str(tmp_path / "r")]) == 0
+    assert json.loads((tmp_path / "r" / "metrics.json").read_text())["scenario"] == "bad $\\x{$ n"
+    assert (tmp_path / "r" / "summary.png").stat().st_size > 0
+    assert main(["--quiet", "validate", str(toml), "--out", str(tmp_path / "v")]) == 0
+    assert list((tmp_path / "v").glob("*.png"))
+
+
+@pytest.mark.parametrize("name, shown", [("red \\u001b[31m n", "'\\x1b' at 4"), ("two\\nlines", "'\\n' at 3"),
+                                         ("tab\\there", "'\\t' at 3")])
+def test_a_name_with_a_control_character_is_refused(tmp_path, capsys, name, shown) -> None:
+    """A name is printed (terminal, tables, figures): an ESC would act on the terminal, a newline
+    break a line of a table; refused in one line naming the character and where, before anything
+    runs or is written."""
+    toml = tmp_path / "s.toml"
+    toml.write_text(f'base = "cpf"\nname = "{name}"\nduration_s = 4.0\n')
+    fails(capsys, ["run", str(toml), "--out", str(tmp_path / "o")], "scenario name", "control character", shown)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
+
+
+@pytest.mark.parametrize("where", ["vehicle_in_scenario", "vehicle_option", "commands", "scenario_folder"])
+def test_only_regular_files_of_bounded_size_are_read(tmp_path, capsys, monkeypatch, where) -> None:
+    """A device (/dev/zero: read until the memory ran out), a folder or a file larger than the
+    limit, given as a vehicle file (in a scenario or with --vehicle), a replay's commands or a
+    scenario file: refused in one line naming the file and what it is, before it is read."""
+    from medusa_sim import files
+
+    toml = tmp_path / "s.toml"
+    toml.write_text('base = "cpf"\nvehicle = "/dev/zero"\nduration_s = 4.0\n')
+    argv, needle = {
+        "vehicle_in_scenario": (["run", str(toml), "--mode", "dynamic", "--out", str(tmp_path / "o")],
+                                "/dev/zero: a device, pipe or socket, not a file"),
+        "vehicle_option": (["replay", str(tmp_path / "c.csv"), "--vehicle", "/dev/zero", "--out",
+                            str(tmp_path / "o.csv")], "/dev/zero: a device, pipe or socket, not a file"),
+        "commands": (["replay", str(tmp_path / "c.csv"), "--out", str(tmp_path / "o.csv")], "bytes, more than"),
+        "scenario_folder": (["run", str(tmp_path / "d.toml"), "--out", str(tmp_path / "o")], "a folder, not a file"),
+    }[where]
+    (tmp_path / "c.csv").write_text("t_s,thrust_port_n,thrust_stbd_n\n0,1,1\n1,1,1\n")
+    (tmp_path / "d.toml").mkdir()
+    if where == "commands":
+        monkeypatch.setattr(files, "MAX_CSV_BYTES", 10)  # c.csv is larger
+    fails(capsys, argv, needle)
+    assert not (tmp_path / "o").exists() and not (tmp_path / "o.csv").exists()
+
+
 def test_a_failed_rerun_leaves_the_previous_folder_exactly_as_it_was(good_run, capsys) -> None:
     """`run cpf --duration 5 --video --fps 0 --out D` after a good run: the video options are
     checked before anything runs, and D is untouched."""
@@ -126,7 +178,7 @@ def _sigint_as_a_terminal_gives_it() -> None:
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_an_interrupted_run_leaves_no_staging_folder(good_run, tmp_path, sig, code) -> None:
     """SIGTERM or SIGINT while the outputs are being built, here once the video (the last and
-    longest file: some 5 s of encoding on two cores) has begun: the process exits 143 / 130,
+    longest file: some 20 s of encoding on two cores) has begun: the process exits 143 / 130,
     removes its staging folder and leaves the old folder as it was."""
     out = tmp_path / "D"
     import shutil
@@ -134,15 +186,15 @@ def test_an_interrupted_run_leaves_no_staging_folder(good_run, tmp_path, sig, co
     shutil.copytree(good_run, out)
     before = snapshot(out)
     proc = subprocess.Popen([sys.executable, "-m", "medusa_sim.cli", "--quiet", "run", "cpf", "--duration", "60",
-                             "--no-rrd", "--video", "--video-seconds", "30", "--size", "320x240", "--out", str(out)],
+                             "--no-rrd", "--video", "--video-seconds", "120", "--size", "320x240", "--out", str(out)],
                             stderr=subprocess.PIPE, text=True, env={**os.environ, "MUJOCO_GL": "egl"},
                             preexec_fn=_sigint_as_a_terminal_gives_it)
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 600  # bounds a failure only (some 20 s on two idle cores)
     while not _staged_video(tmp_path) and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.01)
     assert proc.poll() is None and leftovers(tmp_path), "the run finished before its video was being written"
     proc.send_signal(sig)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=600)
     assert proc.returncode == code, err
     assert leftovers(tmp_path) == []
     assert snapshot(out) == before

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 
 import numpy as np
@@ -31,6 +32,13 @@ def test_parse_seeds():
     for bad in ("3:3", "-1:2", "a:b", "1,1"):
         with pytest.raises(ConfigError, match="--seeds"):
             parse_seeds(bad)
+    # a seed the results table cannot store (it ran, then every write and resume crashed), and
+    # more seeds than can be listed, refused before a list is made
+    assert parse_seeds(f"{2**63 - 1}") == [2**63 - 1]
+    for bad, needle in [("1180591620717411303424", "0 <= seed < 2\\*\\*63"), (f"{2**63 - 1}:{2**63 + 1}", "2\\*\\*63"),
+                        ("0:1000000000000", "at most 1000000"), (f"0:{10**30}", "at most")]:
+        with pytest.raises(ConfigError, match=needle):
+            parse_seeds(bad)
 
 
 def test_eight_points_locally_and_on_ray_give_identical_tables(tmp_path):
@@ -38,7 +46,8 @@ def test_eight_points_locally_and_on_ray_give_identical_tables(tmp_path):
     (2 CPUs) gives the same table, bit for bit apart from the wall-clock columns: a row depends
     only on its point (scenario, parameters, seed), not on the executor or the finishing order.
     The rows are in grid order (loss slowest, then seed) and each run's seed is its own."""
-    pytest.importorskip("ray", reason="Ray comes with the cluster extra, which .ci/run installs")
+    if importlib.util.find_spec("ray") is None:  # not imported here: importing Ray sets variables in os.environ
+        pytest.skip("Ray comes with the cluster extra, which .ci/run installs")
     local, on_ray = tmp_path / "local", tmp_path / "ray"
     assert main(["--quiet", *EIGHT, "--jobs", "2", "--out", str(local)]) == 0
     assert main(["--quiet", *EIGHT, "--executor", "ray", "--jobs", "2", "--out", str(on_ray)]) == 0

@@ -109,23 +109,36 @@ class Campaign:
         return len(self.grid) * len(self.seeds)
 
 
+#: Seeds are below this: the results table (Parquet) stores them as signed 64-bit integers.
+SEED_LIMIT = 2**63
+#: The most seeds one --seeds gives (checked before they are listed: 0:10**12 would fill the memory).
+MAX_SEEDS = 1_000_000
+
+
 def parse_seeds(text: str) -> list[int]:
     """``A:B`` -> seeds A to B-1; ``S`` -> [S]; ``A,B,C`` -> those.
 
     Raises:
-        ConfigError: not that form, a negative seed or an empty range.
+        ConfigError: not that form, a seed outside 0 <= seed < 2**63, more than MAX_SEEDS seeds,
+            a repeated seed or an empty range.
     """
     try:
         if ":" in text:
             start, _, stop = text.partition(":")
-            seeds = list(range(int(start), int(stop)))
+            seeds = range(int(start), int(stop))
         else:
             seeds = [int(s) for s in text.split(",")]
     except ValueError:
         raise ConfigError(f"--seeds {text!r}: expected A:B (seeds A to B-1), e.g. 0:100, or a list 1,5,9") from None
-    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+    count = max(0, seeds.stop - seeds.start) if isinstance(seeds, range) else len(seeds)  # len() overflows
+    if count > MAX_SEEDS:
+        raise ConfigError(f"--seeds {text!r}: {count} seeds, at most {MAX_SEEDS}")
+    if seeds and (min(seeds) < 0 or max(seeds) >= SEED_LIMIT):
+        raise ConfigError(f"--seeds {text!r}: seeds are 0 <= seed < 2**63 (the results table stores them as "
+                          "64-bit integers)")
+    if not seeds or len(set(seeds)) != len(seeds):
         raise ConfigError(f"--seeds {text!r}: need at least one seed, all >= 0 and distinct")
-    return seeds
+    return list(seeds)
 
 
 class PointTimeoutError(MedusaSimError):
@@ -348,9 +361,9 @@ def _local(tasks: list[tuple], jobs: int, lost: list[int]) -> Iterator[dict[str,
         return
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    from medusa_sim.vehicle.workers import one_core_per_run
+    from medusa_sim.vehicle.workers import pool_worker
 
-    pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), initializer=one_core_per_run)
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), initializer=pool_worker, initargs=(os.getpid(),))
     try:
         pending = {pool.submit(run_point, t): t[0] for t in tasks}
         while pending:
@@ -396,30 +409,61 @@ def _ray(tasks: list[tuple], jobs: int, lost: list[int]) -> Iterator[dict[str, A
 
 @contextmanager
 def _ray_session(jobs: int, address: str | None) -> Iterator[None]:
-    """Connected to a Ray cluster for the block (a local one without ``address``).
+    """Connected to a Ray cluster for the block (a local one without ``address``). A cluster
+    started here is shut down after it, its processes ended if this one dies first
+    (:func:`_start_reaper`), and the environment variables Ray set are taken back.
 
     Raises:
         ConfigError: Ray is not installed, or the cluster cannot be reached.
     """
+    environment = dict(os.environ)  # Ray's import and init set variables (PYTHONBREAKPOINT: Ray's debugger)
     try:
         import ray
     except ImportError:
         raise ConfigError("--executor ray: Ray is not installed (pip install 'medusa-sim[cluster]')") from None
     started = not ray.is_initialized()
-    if started:
-        try:
-            if address is None:
-                ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False)
-            else:
-                ray.init(address=address, log_to_driver=False)
-        except Exception as exc:  # ConnectionError, a bad address, a version mismatch ...
-            raise ConfigError(f"--executor ray{'' if address is None else f' --address {address}'}: "
-                              f"cannot start or reach the cluster: {exc}") from None
+    reaper = _start_reaper() if started and address is None else None
     try:
-        yield
-    finally:
         if started:
-            ray.shutdown()
+            try:
+                if address is None:
+                    ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False)
+                else:
+                    ray.init(address=address, log_to_driver=False)
+            except Exception as exc:  # ConnectionError, a bad address, a version mismatch ...
+                raise ConfigError(f"--executor ray{'' if address is None else f' --address {address}'}: "
+                                  f"cannot start or reach the cluster: {exc}") from None
+            if reaper is not None:
+                reaper.stdin.write(b"\n")  # Ray's processes are up: look at them now
+                reaper.stdin.flush()
+        try:
+            yield
+        finally:
+            if started:
+                ray.shutdown()
+    finally:
+        if reaper is not None:
+            reaper.stdin.close()  # Ray is shut down: the watchdog exits, killing nothing
+            reaper.wait()
+        if started:  # the process's environment as it was (a breakpoint() would have gone to Ray's debugger)
+            for name in set(os.environ) - set(environment):
+                del os.environ[name]
+            os.environ.update(environment)
+
+
+def _start_reaper():
+    """The watchdog that ends the local cluster's processes if this process dies before it shuts
+    the cluster down (:mod:`medusa_sim.output.reaper`: Ray's agents outlive a killed driver); a
+    Popen whose stdin this process holds, or None where there is no /proc to watch."""
+    if not os.path.isdir("/proc/self"):
+        return None
+    import subprocess
+    import sys
+
+    from medusa_sim.output import reaper
+
+    return subprocess.Popen([sys.executable, "-I", reaper.__file__, str(os.getpid())], stdin=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "local", jobs: int | None = None,
@@ -442,7 +486,9 @@ def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "
         (every row in point order, the files written: campaign.parquet, campaign.md, campaign.png).
 
     Raises:
-        ConfigError: a bad executor or jobs, an unreachable Ray cluster, or the folder checks of
+        ConfigError: a bad executor or jobs, an unreachable Ray cluster, another process
+            writing the folder (:func:`medusa_sim.output.folders.exclusive`: two resumes of one
+            campaign would run its points twice), or the folder checks of
             :func:`prepare_folder` (all before anything is written).
         WorkerLostError: worker processes died; the other rows are written.
         KeyboardInterrupt, Interrupted: SIGINT or SIGTERM, after the finished rows are written
@@ -456,7 +502,9 @@ def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "
         jobs = os.cpu_count() or 1
     if jobs < 1:
         raise ConfigError(f"--jobs {jobs}: need at least 1")
-    with _ray_session(jobs, address) if executor == "ray" else nullcontext():
+    from medusa_sim.output.folders import exclusive
+
+    with exclusive(out_dir), _ray_session(jobs, address) if executor == "ray" else nullcontext():
         out, finished = prepare_folder(campaign, out_dir, resume, retry_failed)
         tasks = [(i, key, values, seed, sc, campaign.mode, campaign.timeout_s)
                  for i, key, values, seed, sc in campaign.points() if key not in finished]

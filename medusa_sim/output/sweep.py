@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from controllers.errors import ConfigError
+from medusa_sim.output.folders import writes_folder
 from medusa_sim.output.metrics import compute
 from medusa_sim.output.outputs import check_writable, staged_folder, write_files
 from medusa_sim.output.verdict import VERDICTS
@@ -174,9 +175,10 @@ def run_grid(tasks: list[tuple[dict, Scenario]], mode: str, jobs: int) -> list[d
                 rows.append(_run_one(t))
                 bar.step()
             return rows
-        from medusa_sim.vehicle.workers import one_core_per_run
+        from medusa_sim.vehicle.workers import pool_worker
 
-        with ProcessPoolExecutor(max_workers=min(jobs, len(work)), initializer=one_core_per_run) as pool:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(work)), initializer=pool_worker,
+                                 initargs=(os.getpid(),)) as pool:
             for row in pool.map(_run_one, work):  # in grid order, as they finish
                 rows.append(row)
                 bar.step()
@@ -315,6 +317,7 @@ def _polar(rows: list[dict], speeds: list[float], directions: list[float], metri
     plt.close(fig)
 
 
+@writes_folder("out_dir")
 def sweep(tasks: list[tuple[dict, Scenario]], params: list[Param], out_dir: str | os.PathLike,
           mode: str = "dynamic", jobs: int = 2, title: str = "",
           polar_metric: str = "pf_error_rms_last_quarter_m") -> list[Path]:
