@@ -1,4 +1,4 @@
-"""Identification of the 3-DOF hydrodynamic model from logs: nonlinear least squares in CasADi.
+"""Identification of the 3-DOF hydrodynamic model from logs: output-error least squares.
 
 The model is :func:`medusa_sim.vehicle.reference.hull_dynamics`, the reference's own equations,
 with the nine Table 2.2 derivatives (and optionally a constant current) as unknowns and the
@@ -9,14 +9,22 @@ into continuous trajectories of :data:`SEGMENT_S`; each node's state (x, y, psi,
 free variable, the model is integrated from it over the node by RK4 at the fit's sample period
 (the delivered thrust at the start, middle and end of each interval, see
 :class:`medusa_sim.identify.logs.Node`), each node's end must meet the next node's start
-(equality constraints), and the weighted residuals of every measured sample are minimised by
-IPOPT with the parameters bounded to physical values (added masses and damping >= 0)::
+(equality constraints), and the weighted residuals of every measured sample are minimised with
+the parameters bounded to physical values (added masses and damping >= 0)::
 
     min_{theta, c, s_1..s_N}  1/2 sum_n sum_k || W (x_nk(theta, c, s_n) - y_nk) ||^2
     s.t.  x_nK(theta, c, s_n) = s_{n+1}  within a segment
 
-on the Gauss-Newton Hessian (constrained Gauss-Newton). Single shooting over long segments
-failed where the hull is directionally unstable (at speed): the noise in a segment's start grew.
+by constrained Gauss-Newton. Single shooting over long segments failed where the hull is
+directionally unstable (at speed): the noise in a segment's start grew.
+
+The start is the equation-error estimate (:mod:`medusa_sim.identify.equation_error`: the model
+is linear in the derivatives given the states, a least-squares solve of milliseconds), which
+leaves the output-error fit a few iterations. Two solvers minimise the same problem: the
+default, a sparse Gauss-Newton written for its structure (:mod:`medusa_sim.identify.gauss_newton`,
+seconds), and the readable reference, IPOPT on the whole problem as one CasADi graph with the
+Gauss-Newton Hessian (``FitOptions.solver = "ipopt"``, some ten times slower), which the fast one
+is tested against.
 
 The weights W are 1 / (each channel's noise std), estimated from the residuals and refitted
 (:data:`REWEIGHT_ROUNDS`); samples whose residual exceeds :data:`OUTLIER_SIGMA` stds (GPS
@@ -41,6 +49,8 @@ from scipy import sparse
 from scipy.sparse import linalg as splinalg
 
 from medusa_sim.errors import ConfigError
+from medusa_sim.identify.equation_error import equation_error
+from medusa_sim.identify.gauss_newton import GaussNewton
 from medusa_sim.identify.logs import STATE_COLUMNS, Node, VehicleLog, nodes
 from medusa_sim.vehicle.params import HydroParams, RigidBody, ThrusterParams
 from medusa_sim.vehicle.reference import hull_dynamics
@@ -76,14 +86,14 @@ EXCITATION_SNR = 3.0
 UPPER_FACTOR = 20.0
 #: Largest current magnitude a fit may find [m/s].
 MAX_CURRENT_MPS = 3.0
-#: IPOPT solves of a fit that drops no parameter: the reweighting rounds, and one refit when
+#: Solves of a fit that drops no parameter: the reweighting rounds, and one refit when
 #: some are fixed (a progress bar's length).
 SOLVES = REWEIGHT_ROUNDS + 2
-#: IPOPT's statuses of a finished solve.
+#: Statuses of a finished solve (IPOPT's names; the Gauss-Newton solver uses them too).
 CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: Ridge added to J^T J before inverting it, relative to its largest diagonal entry.
 RIDGE = 1e-12
-#: IPOPT's options (quiet; the tolerance on the scaled gradient).
+#: The reference solver's IPOPT options (quiet; the tolerance on the scaled gradient).
 IPOPT_OPTIONS = {"print_level": 0, "sb": "yes", "tol": 1e-8}
 #: 95 % two-sided normal quantile.
 Z95 = 1.959963984540054
@@ -100,7 +110,8 @@ class FitOptions:
         fit_current: estimate a constant current (else ``current_ned`` is assumed).
         current_ned: the assumed current, NED [m/s].
         period_s: the fit's sample period [s].
-        max_iter: IPOPT's iteration limit per solve.
+        max_iter: the solver's iteration limit per solve.
+        solver: "gauss-newton" (the fast solver) or "ipopt" (the reference).
     """
 
     rigid: RigidBody
@@ -110,6 +121,7 @@ class FitOptions:
     current_ned: tuple[float, float] = (0.0, 0.0)
     period_s: float = 0.1
     max_iter: int = 200
+    solver: str = "gauss-newton"
 
 
 @dataclass(frozen=True)
@@ -149,7 +161,8 @@ class FitResult:
         noise_std: each channel's estimated noise std (its residual RMS over the fitted
             samples), by CHANNELS name.
         samples: samples fitted; outliers: left out as outliers; nodes: shooting nodes.
-        ipopt_status: IPOPT's return status: of the first solve it did not finish, or of the last.
+        ipopt_status: the solver's return status, in IPOPT's names: of the first solve it did
+            not finish, or of the last.
         wall_s: time taken [s].
     """
 
@@ -165,7 +178,7 @@ class FitResult:
 
     @property
     def converged(self) -> bool:
-        """Whether every IPOPT solve finished."""
+        """Whether every solve finished."""
         return self.ipopt_status in CONVERGED
 
     def hydro(self) -> HydroParams:
@@ -295,7 +308,9 @@ def _first_finite(values: np.ndarray) -> float:
 
 
 class _Nlp:
-    """The least-squares NLP over the nodes (continuity as equality constraints), built once."""
+    """The least-squares NLP over the nodes (continuity as equality constraints), built once and
+    solved by IPOPT: the reference solver (:class:`medusa_sim.identify.gauss_newton.GaussNewton`
+    is the fast one, on the same problem)."""
 
     def __init__(self, problem: _Problem, rigid: RigidBody, scale: np.ndarray, max_iter: int) -> None:
         self.problem, self.scale = problem, scale
@@ -359,13 +374,13 @@ def fit(logs: list[VehicleLog], options: FitOptions, progress=None) -> FitResult
     Args:
         logs: gap-free pieces of logs (:func:`medusa_sim.identify.logs.pieces`).
         options: what to fit.
-        progress: a progress bar stepped once per IPOPT solve, or None.
+        progress: a progress bar stepped once per solve, or None.
 
     Returns:
         Estimates, standard errors, correlations and fit statistics.
 
     Raises:
-        ConfigError: no log long enough, or a fit IPOPT cannot solve.
+        ConfigError: no log long enough, or a fit that ends on a non-finite iterate.
     """
     wall = time.perf_counter()
     prior = np.array([-getattr(options.prior, n) for n in HYDRO_NAMES])
@@ -379,9 +394,13 @@ def fit(logs: list[VehicleLog], options: FitOptions, progress=None) -> FitResult
     stage = _Stage(all_nodes, options, scale)
     weights = 1.0 / np.asarray(FIRST_NOISE_STD)
     theta = np.concatenate([z_prior, np.asarray(options.current_ned, dtype=float)])
+    if options.solver != "ipopt":  # the reference starts at the prior, as a check of the start's role
+        start, current = equation_error(logs, options.period_s, options.rigid, options.prior, options.current_ned,
+                                        options.fit_current)
+        theta = np.concatenate([[-getattr(start, n) / s for n, s in zip(HYDRO_NAMES, scale, strict=True)], current])
     mask = stage.problem.mask
     outlier = np.zeros(mask.shape[1], dtype=bool)
-    unfinished = None  # the first status of a solve IPOPT did not finish
+    unfinished = None  # the first status of a solve that did not finish
     for round_ in range(REWEIGHT_ROUNDS + 1):
         theta, raw = stage.solve(theta, weights, mask)
         if progress is not None:
@@ -420,7 +439,12 @@ class _Stage:
     def __init__(self, all_nodes: list[Node], options: FitOptions, scale: np.ndarray) -> None:
         self.options, self.scale = options, scale
         self.problem = _stack(all_nodes)
-        self.nlp = _Nlp(self.problem, options.rigid, scale, options.max_iter)
+        if options.solver == "ipopt":
+            self.nlp = _Nlp(self.problem, options.rigid, scale, options.max_iter)
+        elif options.solver == "gauss-newton":
+            self.nlp = GaussNewton(self.problem, options.rigid, scale, options.max_iter)
+        else:
+            raise ConfigError(f"identify: solver {options.solver!r}: expected 'gauss-newton' or 'ipopt'")
         n_states = 6 * self.problem.n_nodes
         self.lbw = np.concatenate([np.zeros(9), [-MAX_CURRENT_MPS] * 2, np.full(n_states, -np.inf)])
         self.ubw = np.concatenate([np.full(9, UPPER_FACTOR), [MAX_CURRENT_MPS] * 2, np.full(n_states, np.inf)])
@@ -438,7 +462,7 @@ class _Stage:
 
     def solve(self, theta: np.ndarray, weights: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Solve from the parameters ``theta`` (scaled derivatives, current) and the last node
-        states; returns the new parameters and the raw residuals. A solve IPOPT does not finish
+        states; returns the new parameters and the raw residuals. A solve that does not finish
         leaves its last iterate and its status (:attr:`converged` False): a model that cannot
         explain the logs is a result to report, not an error.
 
@@ -448,13 +472,13 @@ class _Stage:
         self.w[:11] = np.clip(theta, self.lbw[:11], self.ubw[:11])
         self.w, self.status = self.nlp.solve(self.w, self.lbw, self.ubw, weights, mask)
         if not np.all(np.isfinite(self.w)):
-            raise ConfigError(f"identify: IPOPT ended on a non-finite iterate ({self.status}); the logs do not "
+            raise ConfigError(f"identify: the fit ended on a non-finite iterate ({self.status}); the logs do not "
                               "fit the model at all (check the units and the rigid mass)")
         return self.w[:11].copy(), self.nlp.raw_residuals(self.w)
 
     @property
     def converged(self) -> bool:
-        """Whether IPOPT's last solve finished."""
+        """Whether the last solve finished."""
         return self.status in CONVERGED
 
     def estimates(self, weights: np.ndarray, mask: np.ndarray,
@@ -488,7 +512,7 @@ def _channel_std(raw: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.maximum(np.sqrt(np.sum((raw * mask) ** 2, axis=1) / n), 1e-9)
 
 
-def _estimates(nlp: _Nlp, w: np.ndarray, weights: np.ndarray, mask: np.ndarray, scale: np.ndarray,
+def _estimates(nlp: _Nlp | GaussNewton, w: np.ndarray, weights: np.ndarray, mask: np.ndarray, scale: np.ndarray,
                free: np.ndarray, lbw: np.ndarray, ubw: np.ndarray, options: FitOptions,
                fixed: list[Estimate] | None = None) -> tuple[list[Estimate], np.ndarray]:
     """Estimates and the parameters' covariance (physical units) from the Gauss-Newton Hessian

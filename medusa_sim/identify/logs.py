@@ -167,6 +167,20 @@ def pieces(log: VehicleLog) -> list[VehicleLog]:
     return [log._rows(slice(a, b)) for a, b in itertools.pairwise(bounds)]
 
 
+def fit_rows(log: VehicleLog, period_s: float) -> np.ndarray:
+    """The rows a fit at ``period_s`` reads: every one, or every n-th when the log is faster."""
+    return np.arange(0, len(log.t_s), max(1, round(period_s / median_step(log))))
+
+
+def thrust_impulse(log: VehicleLog) -> np.ndarray:
+    """(K, 2) the thrust's time integral from the first row [N s]: the thruster model's
+    (``impulse_n_s``) when set, else the trapezoid of the logged rows."""
+    if log.impulse_n_s is not None:
+        return log.impulse_n_s
+    return np.concatenate([np.zeros((1, 2)), np.cumsum(0.5 * (log.thrust_n[1:] + log.thrust_n[:-1])
+                                                       * np.diff(log.t_s)[:, None], axis=0)])
+
+
 def nodes(log: VehicleLog, period_s: float, intervals: int, per_segment: int) -> list[Node]:
     """Cut a gap-free log into shooting nodes of ``intervals`` sample intervals (the last one may
     be shorter), sampled every ``period_s`` (the log's own rows, every n-th when the log is
@@ -181,12 +195,8 @@ def nodes(log: VehicleLog, period_s: float, intervals: int, per_segment: int) ->
     Returns:
         The nodes in time order.
     """
-    stride = max(1, round(period_s / median_step(log)))
-    rows = np.arange(0, len(log.t_s), stride)
-    impulse = log.impulse_n_s
-    if impulse is None:  # the trapezoid of the logged rows
-        impulse = np.concatenate([np.zeros((1, 2)), np.cumsum(0.5 * (log.thrust_n[1:] + log.thrust_n[:-1])
-                                                              * np.diff(log.t_s)[:, None], axis=0)])
+    rows = fit_rows(log, period_s)
+    impulse = thrust_impulse(log)
     out = []
     for n, start in enumerate(range(0, len(rows) - 1, intervals)):
         idx = rows[start:start + intervals + 1]
