@@ -4,6 +4,11 @@ Every log here is the MuJoCo plant's own (``replay``), so the truth is known: a 
 Table 2.2 derivatives are changed by up to +-40 %. The fit's model is the CasADi reference's
 equations (:mod:`medusa_sim.vehicle.reference`), which share nothing with the MuJoCo path but
 the parameter dataclasses: a recovery is an agreement of two independent implementations.
+
+The logs are as long as the assertions need: the recovery to 10 % and within the 95 % intervals
+needs the excitation's full 600 s (its turns and reversals come late), the other cases a few
+minutes; the fast solver is checked against the IPOPT reference on 90 s, where both take
+seconds.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from medusa_sim.identify.logs import LOG_COLUMNS
 from medusa_sim.vehicle.currents import ConstantCurrent
 from medusa_sim.vehicle.params import HydroParams, ThrusterParams
 from medusa_sim.vehicle.replay import TRAJECTORY_COLUMNS, CommandTable, Trajectory, read_commands, replay
-from medusa_sim.vehicle.scene import VehicleSpec
+from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 from medusa_sim.vehicle.thrusters import percent_to_thrust
 from medusa_sim.vehicle.vehicle_file import read_vehicle
 
@@ -38,14 +43,23 @@ def _changed_vehicle(seed: int) -> HydroParams:
     return HydroParams(**{n: getattr(base, n) * f for n, f in zip(HYDRO_NAMES, factors, strict=True)})
 
 
-def _log(path, hydro: HydroParams, seed: int, duration_s: float = 600.0, current: ConstantCurrent | None = None,
-         thrust_n: np.ndarray | None = None) -> np.ndarray:
-    """Replay the excitation (or ``thrust_n``) on the vehicle, add noise, write the log CSV."""
+def _noisy(hydro: HydroParams, seed: int, duration_s: float, current: ConstantCurrent | None = None,
+           thrust_n: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Replay the excitation (or ``thrust_n``) on the vehicle; (the clean table, the table with
+    noise), at the plant's 100 Hz."""
     t, thrust, _ = excite(duration_s)
     traj = replay(CommandTable(t, thrust if thrust_n is None else thrust_n, "n"),
                   spec=VehicleSpec("medusa", hydro=hydro), current=current)
-    table = traj.table.copy()
-    table[:, 1:7] += np.random.default_rng(seed + 100).normal(size=(len(table), 6)) * NOISE_STD
+    noisy = traj.table.copy()
+    noisy[:, 1:7] += np.random.default_rng(seed + 100).normal(size=(len(noisy), 6)) * NOISE_STD
+    return traj.table, noisy
+
+
+def _log(path, hydro: HydroParams, seed: int, duration_s: float = 600.0, current: ConstantCurrent | None = None,
+         thrust_n: np.ndarray | None = None, stride: int = 10) -> np.ndarray:
+    """Replay the excitation (or ``thrust_n``) on the vehicle, add noise, write every
+    ``stride``-th row as the log CSV (10: a 10 Hz log, the fit's period)."""
+    table = _noisy(hydro, seed, duration_s, current, thrust_n)[1][::stride]
     np.savetxt(path, table, delimiter=",", header=",".join(TRAJECTORY_COLUMNS), comments="", fmt="%.10g")
     return table
 
@@ -61,12 +75,21 @@ def _write_table(path, table: np.ndarray, blank_xy: np.ndarray | None = None) ->
 
 
 @pytest.fixture(scope="module")
-def recovered(tmp_path_factory):
-    """excite -> replay on a changed vehicle (600 s at the plant's 100 Hz) with noise, ten 5 m GPS
-    outliers, 20 s of GPS dropout and a 5 s logging gap -> identify through the command line."""
-    tmp = tmp_path_factory.mktemp("identify")
+def changed_log():
+    """600 s of the excitation replayed on a changed vehicle at the plant's 100 Hz: (truth,
+    clean, noisy)."""
     truth = _changed_vehicle(7)
-    table = _log(tmp / "clean.csv", truth, seed=7)
+    clean, noisy = _noisy(truth, 7, 600.0)
+    return truth, clean, noisy
+
+
+@pytest.fixture(scope="module")
+def recovered(tmp_path_factory, changed_log):
+    """The 100 Hz log of ``changed_log`` with noise, ten 5 m GPS outliers, 20 s of GPS dropout
+    and a 5 s logging gap -> identify through the command line."""
+    tmp = tmp_path_factory.mktemp("identify")
+    truth, _, table = changed_log
+    table = table.copy()
     rng = np.random.default_rng(8)
     spikes = 10 * rng.choice(np.arange(100, 1900), 10, replace=False)  # rows the 10 Hz fit reads
     table[spikes, 1] += 5.0
@@ -178,7 +201,7 @@ def test_directional_stability_limit_is_where_an_eigenvalue_crosses_zero():
 
     from medusa_sim.identify.run import directional_stability_limit
     from medusa_sim.vehicle.reference import hull_dynamics
-    from medusa_sim.vehicle.scene import build_scene
+
 
     rigid = build_scene([VehicleSpec("m")]).params[0].rigid
     hydro = _changed_vehicle(11)
@@ -280,3 +303,113 @@ def test_percent_command_columns_give_the_same_lag_and_delay(tmp_path):
     assert read_log(tmp_path / "pct.csv").command_unit == "pct"
     assert fits[1].lag_pole_radps == pytest.approx(fits[0].lag_pole_radps, rel=1e-9)
     assert fits[1].delay_s == pytest.approx(fits[0].delay_s, abs=1e-9)
+
+
+def test_equation_error_start_recovers_a_noise_free_vehicle(changed_log):
+    """On the noise-free 10 Hz log the equation-error estimate (the output-error fit's start, a
+    linear least squares) is within 5 % of every derivative the excitation moves (the trapezoid
+    over 5 s intervals at 10 Hz is its only error: X_u, the smallest term, is the worst, some
+    3 %); Y_|v|v (1e-4 of the sway damping at these speeds) is not checked."""
+    from medusa_sim.identify.equation_error import equation_error
+    from medusa_sim.identify.logs import VehicleLog, pieces
+
+    truth, clean, _ = changed_log
+    rigid = build_scene([VehicleSpec("m")]).params[0].rigid
+    clean = clean[::10]
+    log = VehicleLog("clean", clean[:, 0], clean[:, 1:7], clean[:, 7:9])
+    start, current = equation_error(pieces(log), 0.1, rigid, HydroParams(), (0.0, 0.0), False)
+    assert current == (0.0, 0.0)
+    for name in HYDRO_NAMES:
+        if name != "y_vv_kgpm":
+            assert getattr(start, name) == pytest.approx(getattr(truth, name), rel=0.05), name
+
+
+def test_sensitivities_agree_with_the_casadi_step():
+    """The numpy RK4 and its forward sensitivities (the fast solver's) against the CasADi step
+    (the reference's) and CasADi's Jacobian of ten steps, at random states, parameters, thrusts
+    and a current, with a zero-length padding step: the same arithmetic, so agreement to
+    rounding (1e-12 m on the states, 1e-12 of the largest sensitivity)."""
+    import casadi as ca
+
+    from medusa_sim.identify.fit import rk4_step
+    from medusa_sim.identify.sensitivity import integrate
+
+    rigid = build_scene([VehicleSpec("m")]).params[0].rigid
+    rng = np.random.default_rng(0)
+    n, k = 5, 10
+    x0 = rng.normal(size=(6, n)) * np.array([[5.0], [5.0], [1.0], [0.8], [0.2], [0.3]])
+    theta = np.concatenate([np.abs(rng.normal(size=9)) * 5.0, [0.1, -0.05]])
+    inputs = np.concatenate([rng.normal(size=(6, n, k)) * 10.0, np.full((1, n, k), 0.1)])
+    inputs[6, 0, -1] = 0.0
+    states, sens = integrate(x0, theta, inputs, rigid, sensitivities=True)
+    plain, _ = integrate(x0, theta, inputs, rigid, sensitivities=False)
+    np.testing.assert_array_equal(states, plain)
+    steps = rk4_step(rigid).mapaccum("steps", k)
+    xs, th = ca.SX.sym("x", 6), ca.SX.sym("theta", 11)
+    for i in range(n):
+        ref = np.asarray(steps(x0[:, i], np.vstack([np.repeat(theta[:, None], k, axis=1), inputs[:, i, :]])))
+        np.testing.assert_allclose(states[:, i, :], ref, rtol=0, atol=1e-12)
+        end = steps(xs, ca.vertcat(ca.repmat(th, 1, k), ca.DM(inputs[:, i, :])))[:, -1]
+        jac = np.asarray(ca.Function("j", [xs, th], [ca.jacobian(end, ca.vertcat(xs, th))])(x0[:, i], theta))
+        np.testing.assert_allclose(sens[i, -1], jac, rtol=0, atol=1e-12 * np.abs(jac).max())
+
+
+@pytest.fixture(scope="module")
+def short_fit(changed_log):
+    """The first 90 s of the noisy log at 10 Hz, identified by both solvers (rigid body and prior
+    MEDUSA's)."""
+    from medusa_sim.identify.fit import FitOptions, fit
+    from medusa_sim.identify.logs import VehicleLog, pieces
+
+    _, _, noisy = changed_log
+    rows = noisy[::10][noisy[::10, 0] < 90.0]
+    logs = pieces(VehicleLog("short", rows[:, 0], rows[:, 1:7], rows[:, 7:9]))
+    rigid = build_scene([VehicleSpec("m")]).params[0].rigid
+    return {solver: fit(logs, FitOptions(rigid, solver=solver)) for solver in ("gauss-newton", "ipopt")}
+
+
+def test_fast_solver_finds_the_reference_minimum(short_fit):
+    """The sparse Gauss-Newton solver and IPOPT (the reference) on the same problem from the same
+    start: both converge, identify the same derivatives, agree on each estimate to 0.01 of its
+    standard error (both stop within some 1e-3 standard errors of the minimum) and on its
+    standard error to 1e-3, and on the noise they read from the residuals to 1e-4."""
+    fast, ref = short_fit["gauss-newton"], short_fit["ipopt"]
+    assert fast.converged and ref.converged
+    assert [e.identified for e in fast.estimates] == [e.identified for e in ref.estimates]
+    assert any(e.identified for e in fast.estimates)
+    for a, b in zip(fast.estimates, ref.estimates, strict=True):
+        if a.identified:
+            assert abs(a.value - b.value) <= 0.01 * b.stderr, (a, b)
+            assert a.stderr == pytest.approx(b.stderr, rel=1e-3), (a, b)
+        else:
+            assert a.value == b.value
+    for channel, std in ref.noise_std.items():
+        assert fast.noise_std[channel] == pytest.approx(std, rel=1e-4), channel
+
+
+def test_banded_covariance_agrees_with_the_sparse_lu(changed_log):
+    """The parameters' covariance block by the banded Schur complement (the fast path) against a
+    sparse LU of the whole KKT system (the reference), with the current and one derivative held
+    and a GPS dropout (nodes whose positions only the continuity fixes): the same matrix
+    inverted two ways, so agreement to 1e-8 (its conditioning, not its noise)."""
+    from medusa_sim.identify.fit import FIRST_NOISE_STD, NODE_S, FitOptions, _parameter_block, _Stage
+    from medusa_sim.identify.logs import VehicleLog, nodes, pieces
+
+    _, _, noisy = changed_log
+    rows = noisy[::10][noisy[::10, 0] < 90.0].copy()
+    rows[(rows[:, 0] > 30.0) & (rows[:, 0] < 40.0), 1:3] = np.nan
+    log = VehicleLog("short", rows[:, 0], rows[:, 1:7], rows[:, 7:9])
+    options = FitOptions(build_scene([VehicleSpec("m")]).params[0].rigid)
+    all_nodes = [nd for p in pieces(log) for nd in nodes(p, 0.1, round(NODE_S / 0.1), 30)]
+    scale = np.array([-getattr(options.prior, n) for n in HYDRO_NAMES])
+    stage = _Stage(all_nodes, options, scale)
+    w = np.zeros(stage.nlp.n_w)
+    w[:9] = 1.0
+    weights, mask = 1.0 / np.asarray(FIRST_NOISE_STD), stage.problem.mask
+    varying = np.ones(11, dtype=bool)
+    varying[[4, 9, 10]] = False
+    fast, res_fast = stage.nlp.parameter_inverse(w, weights, mask, varying)
+    ref, res_ref = _parameter_block(stage.nlp, w, weights, mask, varying)
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-8 * np.abs(ref).max())
+    np.testing.assert_allclose(np.diag(fast), np.diag(ref), rtol=1e-8)
+    np.testing.assert_array_equal(res_fast, res_ref)

@@ -393,11 +393,9 @@ def fit(logs: list[VehicleLog], options: FitOptions, progress=None) -> FitResult
         raise ConfigError("identify: no stretch of log long enough to fit (two samples without a gap)")
     stage = _Stage(all_nodes, options, scale)
     weights = 1.0 / np.asarray(FIRST_NOISE_STD)
-    theta = np.concatenate([z_prior, np.asarray(options.current_ned, dtype=float)])
-    if options.solver != "ipopt":  # the reference starts at the prior, as a check of the start's role
-        start, current = equation_error(logs, options.period_s, options.rigid, options.prior, options.current_ned,
-                                        options.fit_current)
-        theta = np.concatenate([[-getattr(start, n) / s for n, s in zip(HYDRO_NAMES, scale, strict=True)], current])
+    start, current = equation_error(logs, options.period_s, options.rigid, options.prior, options.current_ned,
+                                    options.fit_current)
+    theta = np.concatenate([[-getattr(start, n) / s for n, s in zip(HYDRO_NAMES, scale, strict=True)], current])
     mask = stage.problem.mask
     outlier = np.zeros(mask.shape[1], dtype=bool)
     unfinished = None  # the first status of a solve that did not finish
@@ -512,28 +510,53 @@ def _channel_std(raw: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.maximum(np.sqrt(np.sum((raw * mask) ** 2, axis=1) / n), 1e-9)
 
 
+def _parameter_block(nlp: _Nlp | GaussNewton, w: np.ndarray, weights: np.ndarray, mask: np.ndarray,
+                     varying: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The parameters' block of [[J^T J, G^T], [G, 0]]^-1 by a sparse LU of the whole system,
+    the node states all varying (the readable reference of
+    :meth:`medusa_sim.identify.gauss_newton.GaussNewton.parameter_inverse`).
+
+    Args:
+        nlp: either solver (its residual and gap Jacobians).
+        w: the solution.
+        weights, mask: the channel weights and the fitted samples.
+        varying: (11,) the parameters that vary.
+
+    Returns:
+        (the block, scaled units; the weighted residuals).
+    """
+    jac, res, gap_jac = nlp.jacobian(w, weights, mask)
+    cols = np.concatenate([varying, np.ones(nlp.n_w - len(varying), dtype=bool)])
+    jv, gv = sparse.csc_matrix(jac)[:, cols], sparse.csc_matrix(gap_jac)[:, cols]
+    h = (jv.T @ jv).tocsc()
+    n_par_v = int(varying.sum())
+    # A direction the logs do not excite (a parameter, or the position of a stretch without
+    # GPS) has a zero eigenvalue: a tiny ridge turns it into a huge variance (flagged by the
+    # caller) instead of a singular system.
+    h = h + sparse.identity(h.shape[0]) * (RIDGE * max(float(h.diagonal().max()), 1e-300))
+    kkt = sparse.bmat([[h, gv.T], [gv, None]], format="csc")
+    rhs = np.zeros((kkt.shape[0], n_par_v))
+    rhs[np.arange(n_par_v), np.arange(n_par_v)] = 1.0
+    block = splinalg.splu(kkt).solve(rhs)[:n_par_v] if n_par_v else np.zeros((0, 0))
+    return block, res
+
+
 def _estimates(nlp: _Nlp | GaussNewton, w: np.ndarray, weights: np.ndarray, mask: np.ndarray, scale: np.ndarray,
                free: np.ndarray, lbw: np.ndarray, ubw: np.ndarray, options: FitOptions,
                fixed: list[Estimate] | None = None) -> tuple[list[Estimate], np.ndarray]:
     """Estimates and the parameters' covariance (physical units) from the Gauss-Newton Hessian
     under the continuity constraints: the top-left block of [[J^T J, G^T], [G, 0]]^-1, times the
     reduced chi-square."""
-    jac, res, gap_jac = nlp.jacobian(w, weights, mask)
     n_par = 11
-    varying = np.concatenate([free, [options.fit_current] * 2, np.ones(nlp.n_w - n_par, dtype=bool)])
-    jv, gv = sparse.csc_matrix(jac)[:, varying], sparse.csc_matrix(gap_jac)[:, varying]
-    h = (jv.T @ jv).tocsc()
-    n_par_v = int(varying[:n_par].sum())
-    # A direction the logs do not excite (a parameter, or the position of a stretch without
-    # GPS) has a zero eigenvalue: a tiny ridge turns it into a huge variance (flagged below)
-    # instead of a singular system.
-    h = h + sparse.identity(h.shape[0]) * (RIDGE * max(float(h.diagonal().max()), 1e-300))
-    kkt = sparse.bmat([[h, gv.T], [gv, None]], format="csc")
-    rhs = np.zeros((kkt.shape[0], n_par_v))
-    rhs[np.arange(n_par_v), np.arange(n_par_v)] = 1.0
-    dof = max(int(mask.sum()) - int(varying.sum()) + gv.shape[0], 1)
+    varying = np.concatenate([free, [options.fit_current] * 2])
+    n_par_v = int(varying.sum())
+    if isinstance(nlp, GaussNewton):
+        block, res = nlp.parameter_inverse(w, weights, mask, varying)
+    else:
+        block, res = _parameter_block(nlp, w, weights, mask, varying)
+    dof = max(int(mask.sum()) - n_par_v - 6 * nlp.problem.n_nodes + 6 * len(nlp.problem.links), 1)
     chi2 = float(res @ res) / dof
-    cov_v = splinalg.splu(kkt).solve(rhs)[:n_par_v] * chi2 if n_par_v else np.zeros((0, 0))
+    cov_v = block * chi2
     cov = np.zeros((n_par, n_par))
     idx = np.flatnonzero(varying[:n_par])
     cov[np.ix_(idx, idx)] = cov_v

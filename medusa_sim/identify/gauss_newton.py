@@ -21,8 +21,9 @@ banded plus the same columns. Each iteration
    is under :data:`NEGLIGIBLE_GAP` (near the solution a full step opens gaps of second order
    that the merit's large mu would refuse).
 
-It stops when the step's predicted decrease of the merit falls under :data:`DECREASE_TOL` with
-the gaps closed to :data:`GAP_TOL`: the objective is half the weighted chi-square, so this is
+It stops when the step's predicted decrease of the objective falls under :data:`DECREASE_TOL`
+with the gaps closed to :data:`GAP_TOL` (or one full step after it fell under
+:data:`LAST_STEP_DECREASE`): the objective is half the weighted chi-square, so this is
 the minimiser IPOPT finds to some 1e-3 standard errors.
 
 Statuses use IPOPT's names for the same outcomes (``Solve_Succeeded``,
@@ -43,6 +44,12 @@ N_PARAMS = 11
 #: the weighted chi-square, so a parameter d standard errors from the minimum raises it by about
 #: d^2 / 2: 1e-6 is a distance of some 1e-3 standard errors.
 DECREASE_TOL = 1e-6
+#: Also converged after a full step whose predicted decrease was under this (a step of some 0.14
+#: standard errors) and which left the gaps closed to :data:`GAP_TOL`: Gauss-Newton contracts
+#: here by a factor of 1e-4 or less a step (the next step's predicted decrease to this one's, on
+#: the benchmark's logs), so what is left is under :data:`DECREASE_TOL`, and the linearisation
+#: that would only confirm it is saved.
+LAST_STEP_DECREASE = 1e-2
 #: A step whose line search finds no decrease (the objective's rounding) still converged when
 #: its predicted decrease is under this (some 0.01 standard errors).
 ACCEPTABLE_DECREASE = 1e-4
@@ -140,6 +147,24 @@ class GaussNewton:
         """(6, N K) model minus measurement at every sample (0 where not measured)."""
         return self._trajectory(w)[0] - self.problem.y
 
+    def parameter_inverse(self, w: np.ndarray, weights: np.ndarray, mask: np.ndarray,
+                          varying: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The parameters' block of [[J^T J, G^T], [G, 0]]^-1 (the covariance before the reduced
+        chi-square), from the banded elimination of :meth:`_step`: the inverse of the Schur
+        complement on the parameters.
+
+        Args:
+            w: the solution.
+            weights, mask: as for :meth:`solve`.
+            varying: (11,) the parameters that vary (the node states always do).
+
+        Returns:
+            (the block, (n_varying, n_varying) in scaled units; the weighted residuals).
+        """
+        lin = self._linearise(w, weights, mask)
+        schur = self._reduce(lin, np.asarray(varying, dtype=bool))[0]
+        return np.linalg.inv(schur) if schur.size else schur, lin[0].ravel()
+
     def jacobian(self, w: np.ndarray, weights: np.ndarray, mask: np.ndarray):
         """(J of the weighted residuals, the residuals, J of the continuity gaps), J on all of w,
         in the order of ``vec`` of the (6, N K) residuals and (6, L) gaps."""
@@ -198,7 +223,7 @@ class GaussNewton:
             mu = max(mu, 2.0 * float(np.max(np.abs(lam), initial=0.0)))
             model = 0.5 * float(np.sum((lin[0] + self._apply(lin, dw)) ** 2))
             predicted = f - model + mu * viol
-            if predicted <= DECREASE_TOL and float(np.max(np.abs(lin[3]), initial=0.0)) <= GAP_TOL:
+            if f - model <= DECREASE_TOL and float(np.max(np.abs(lin[3]), initial=0.0)) <= GAP_TOL:
                 return w, SUCCEEDED
             step = dw[:N_PARAMS]
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -218,8 +243,10 @@ class GaussNewton:
                     break  # gaps the noise cannot see: the objective alone judges the step
                 alpha *= 0.5
             else:  # no decrease left to find above the rounding of the objective
-                return w, (ACCEPTABLE if predicted <= ACCEPTABLE_DECREASE else TOO_SMALL)
+                return w, (ACCEPTABLE if f - model <= ACCEPTABLE_DECREASE else TOO_SMALL)
             w = trial
+            if alpha == 1.0 and f - model <= LAST_STEP_DECREASE and np.max(np.abs(g_t), initial=0.0) <= GAP_TOL:
+                return w, SUCCEEDED
             if alpha == alpha_max < 1.0:
                 hit = int(np.argmin(to_bound))
                 w[hit] = lb[hit] if dw[hit] < 0.0 else ub[hit]
@@ -243,6 +270,29 @@ class GaussNewton:
         [C, b] by one banded LU (partial pivoting: K is indefinite), then the parameters'
         (H_pp - C^T X) dp = b_p - C^T x, and the nodes' x - X dp. A general sparse LU of the
         whole system filled in to 25 times its size.
+        """
+        res, jd, jp, _, _, gp = lin
+        n = jd.shape[0]
+        schur, border, solved, grad_p, pos_d, pos_lam = self._reduce(lin, free)
+        nf = schur.shape[0]
+        dp = np.linalg.solve(schur, -grad_p[free] - border.T @ solved[:, nf]) if nf else np.zeros(0)
+        sol = solved[:, nf] - solved[:, :nf] @ dp
+        dw = np.zeros(N_PARAMS + 6 * n)
+        dw[N_PARAMS:] = sol[pos_d.ravel()]
+        dw[:N_PARAMS][free] = dp
+        lam = sol[pos_lam.ravel()]
+        # the Lagrangian's gradient on the parameters: J_p^T (r + J dw) + G_p^T lam
+        after = (res + self._apply(lin, dw)).ravel()
+        grad = jp.reshape(-1, N_PARAMS).T @ after + gp.reshape(-1, N_PARAMS).T @ lam
+        return dw, lam, grad
+
+    def _reduce(self, lin, free: np.ndarray):
+        """The KKT system of :meth:`_step` with the node part eliminated.
+
+        Returns:
+            (schur, border, solved, grad_p, pos_d, pos_lam): the Schur complement H_pp + ridge -
+            C^T K^-1 C on the free parameters, the border C, K^-1 [C, b], the objective's gradient
+            on all parameters, and the node states' and multipliers' positions in K.
         """
         res, jd, jp, gap, gd, gp = lin
         n, k = jd.shape[0], jd.shape[1]
@@ -290,13 +340,4 @@ class GaussNewton:
         rhs[pos_lam.ravel()] = -gap.ravel()
         solved = linalg.solve_banded((lower, upper), band, np.column_stack([border, rhs]), check_finite=False)
         schur = h_pp + ridge * np.eye(nf) - border.T @ solved[:, :nf]
-        dp = np.linalg.solve(schur, -grad_p[free] - border.T @ solved[:, nf]) if nf else np.zeros(0)
-        sol = solved[:, nf] - solved[:, :nf] @ dp
-        dw = np.zeros(N_PARAMS + 6 * n)
-        dw[N_PARAMS:] = sol[pos_d.ravel()]
-        dw[:N_PARAMS][free] = dp
-        lam = sol[pos_lam.ravel()]
-        # the Lagrangian's gradient on the parameters: J_p^T (r + J dw) + G_p^T lam
-        after = (res + self._apply(lin, dw)).ravel()
-        grad = jp.reshape(-1, N_PARAMS).T @ after + gp.reshape(-1, N_PARAMS).T @ lam
-        return dw, lam, grad
+        return schur, border, solved, grad_p, pos_d, pos_lam

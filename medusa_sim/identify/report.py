@@ -93,7 +93,7 @@ def markdown(ident: Identification) -> str:
         lines.append(f"| `{name}` | " + " | ".join(f"{v:+.2f}" for v in row) + " |")
     lines += ["", "Noise of each channel (residual RMS): " + ", ".join(f"{c} {f.noise_std[c]:.3g}" for c in CHANNELS)
               + f"; {f.samples} samples fitted, {f.outliers} outliers left out, {f.nodes} shooting nodes, "
-              f"IPOPT {f.ipopt_status}, {f.wall_s:.1f} s.", ""]
+              f"solver status {f.ipopt_status}, {f.wall_s:.1f} s.", ""]
     th = ident.thruster
     if th is not None:
         lines += [f"Thruster (from the logged commands): lag pole {th.lag_pole_radps:.5g} +- {th.lag_pole_stderr:.2g} "

@@ -78,8 +78,8 @@ class Identification:
         fit_options: what the fit assumed (rigid body, prior).
         logs: what was read.
         holdout: the held-out comparison (None without one).
-        verdict: "good", "bad" (the model cannot explain the held-out stretch, or IPOPT did not
-            finish), "unstable" (the held-out stretch runs straight above the hull's
+        verdict: "good", "bad" (the model cannot explain the held-out stretch, or the solver did
+            not finish), "unstable" (the held-out stretch runs straight above the hull's
             directional-stability limit, where an open-loop prediction cannot judge the fit) or
             "unchecked" (no held-out stretch).
         reason: why, in a sentence.
@@ -106,7 +106,7 @@ def identify(paths: list[str | os.PathLike], options: IdentifyOptions) -> Identi
 
     Raises:
         ConfigError: a bad log (naming its row and column), too little log or a bad option (a
-            fit IPOPT does not finish is the verdict "bad", not an error).
+            fit the solver does not finish is the verdict "bad", not an error).
     """
     if not paths:
         raise ConfigError("identify: give at least one log")
@@ -227,7 +227,7 @@ def _verdict(holdout: Holdout | None, options: IdentifyOptions, u_crit: float, r
     hint = ("a current the fit did not model (try --fit-current)" if not options.fit_current
             else "a current that is not constant, a wrong rigid mass, or a disturbance")
     if not result.converged:
-        return "bad", (f"IPOPT did not finish the fit ({result.ipopt_status}): the model cannot explain the logs; "
+        return "bad", (f"the solver did not finish the fit ({result.ipopt_status}): the model cannot explain the logs; "
                        f"likely {hint}")
     if holdout is None:
         return "unchecked", "no held-out stretch was predicted: nothing judged the fit beyond its residuals"

@@ -28,6 +28,50 @@ from medusa_sim.vehicle.params import RigidBody
 N_DIRECTIONS = 17
 
 
+class Param:
+    """A parameter shared by every node, or an affine combination of them: a number and its
+    few nonzero derivatives (a product with a :class:`Dual` then adds one column instead of
+    multiplying two (N, D) arrays).
+
+    Args:
+        value: the value.
+        coeffs: {direction: derivative}.
+    """
+
+    __slots__ = ("coeffs", "value")
+
+    def __init__(self, value: float, coeffs: dict[int, float]) -> None:
+        self.value, self.coeffs = value, coeffs
+
+    def __add__(self, other):
+        if isinstance(other, Param):
+            coeffs = dict(self.coeffs)
+            for j, c in other.coeffs.items():
+                coeffs[j] = coeffs.get(j, 0.0) + c
+            return Param(self.value + other.value, coeffs)
+        if isinstance(other, Dual):
+            return other + self
+        return Param(self.value + other, self.coeffs)
+
+    __radd__ = __add__
+
+    def __neg__(self) -> Param:
+        return Param(-self.value, {j: -c for j, c in self.coeffs.items()})
+
+    def __sub__(self, other):
+        return self + (-other)
+
+    def __rsub__(self, other):
+        return (-self) + other
+
+    def __mul__(self, other):
+        if isinstance(other, Dual):
+            return other * self
+        return Param(self.value * other, {j: c * other for j, c in self.coeffs.items()})
+
+    __rmul__ = __mul__
+
+
 class Dual:
     """Numbers with their derivatives: value (N,) and grad (N, D), one row per node.
 
@@ -45,6 +89,11 @@ class Dual:
     def __add__(self, other):
         if isinstance(other, Dual):
             return Dual(self.value + other.value, self.grad + other.grad)
+        if isinstance(other, Param):
+            grad = self.grad.copy()
+            for j, c in other.coeffs.items():
+                grad[:, j] += c
+            return Dual(self.value + other.value, grad)
         return Dual(self.value + other, self.grad)
 
     __radd__ = __add__
@@ -55,15 +104,20 @@ class Dual:
     def __sub__(self, other):
         if isinstance(other, Dual):
             return Dual(self.value - other.value, self.grad - other.grad)
-        return Dual(self.value - other, self.grad)
+        return self + (-other)
 
     def __rsub__(self, other):
-        return Dual(other - self.value, -self.grad)
+        return (-self) + other
 
     def __mul__(self, other):
         if isinstance(other, Dual):
             return Dual(self.value * other.value,
                         self.grad * other.value[:, None] + other.grad * self.value[:, None])
+        if isinstance(other, Param):
+            grad = self.grad * other.value
+            for j, c in other.coeffs.items():
+                grad[:, j] += c * self.value
+            return Dual(self.value * other.value, grad)
         other = np.asarray(other)
         return Dual(self.value * other, self.grad * (other[:, None] if other.ndim else other))
 
@@ -73,6 +127,12 @@ class Dual:
         if isinstance(other, Dual):
             q = self.value / other.value
             return Dual(q, (self.grad - other.grad * q[:, None]) / other.value[:, None])
+        if isinstance(other, Param):
+            q = self.value / other.value
+            grad = self.grad / other.value
+            for j, c in other.coeffs.items():
+                grad[:, j] -= c * q / other.value
+            return Dual(q, grad)
         return self * (1.0 / np.asarray(other))
 
 
@@ -165,7 +225,7 @@ def integrate(x0: np.ndarray, theta: np.ndarray, inputs: np.ndarray, rigid: Rigi
     if sensitivities:
         eye = np.eye(N_DIRECTIONS)
         state = tuple(Dual(x0[i].copy(), np.broadcast_to(eye[i], (n, N_DIRECTIONS))) for i in range(6))
-        params = tuple(Dual(np.full(n, theta[j]), np.broadcast_to(eye[6 + j], (n, N_DIRECTIONS))) for j in range(11))
+        params = tuple(Param(float(theta[j]), {6 + j: 1.0}) for j in range(11))
     else:
         state, params = tuple(x0[i].copy() for i in range(6)), tuple(float(t) for t in theta)
     states = np.empty((6, n, k))
