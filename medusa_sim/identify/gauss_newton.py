@@ -19,7 +19,7 @@ banded plus the same columns. Each iteration
 4. takes the step, or a fraction of it, where the l1 merit 1/2 |r|^2 + mu |g|_1 falls
    (backtracking; mu above the largest multiplier), or where the objective falls and every gap
    is under :data:`NEGLIGIBLE_GAP` (near the solution a full step opens gaps of second order
-   that the merit's large mu would refuse).
+   that the merit's large mu would refuse), though never two such steps in a row.
 
 It stops when the step's predicted decrease of the objective falls under :data:`DECREASE_TOL`
 with the gaps closed to :data:`GAP_TOL` (or one full step after it fell under
@@ -44,12 +44,13 @@ N_PARAMS = 11
 #: the weighted chi-square, so a parameter d standard errors from the minimum raises it by about
 #: d^2 / 2: 1e-6 is a distance of some 1e-3 standard errors.
 DECREASE_TOL = 1e-6
-#: Also converged after a full step whose predicted decrease was under this (a step of some 0.14
+#: Also converged after a full step whose predicted decrease was under this (a step of some 0.045
 #: standard errors) and which left the gaps closed to :data:`GAP_TOL`: Gauss-Newton contracts
-#: here by a factor of 1e-4 or less a step (the next step's predicted decrease to this one's, on
-#: the benchmark's logs), so what is left is under :data:`DECREASE_TOL`, and the linearisation
-#: that would only confirm it is saved.
-LAST_STEP_DECREASE = 1e-2
+#: by a factor of 1e-4 or less a step on the benchmark's logs (the next step's predicted
+#: decrease to this one's) and 0.1 on a log the model cannot explain, so what is left is
+#: 1e-4 at most (0.014 standard errors), and the linearisation that would only confirm it is
+#: saved.
+LAST_STEP_DECREASE = 1e-3
 #: A step whose line search finds no decrease (the objective's rounding) still converged when
 #: its predicted decrease is under this (some 0.01 standard errors).
 ACCEPTABLE_DECREASE = 1e-4
@@ -57,8 +58,9 @@ ACCEPTABLE_DECREASE = 1e-4
 #: Gauss-Newton step opens gaps of second order, which the l1 merit's large weight would
 #: refuse, shortening the steps near the solution to a crawl) [state units].
 NEGLIGIBLE_GAP = 1e-5
-#: Continuity gaps closed to this [state units: m, rad, m/s, rad/s].
-GAP_TOL = 1e-8
+#: Continuity gaps closed to this [state units: m, rad, m/s, rad/s]: 1e-4 of the smallest noise
+#: std (IPOPT's own constraint tolerance is 1e-4).
+GAP_TOL = 1e-6
 #: Backtracking: the step is halved until the merit falls by this fraction of the predicted
 #: decrease, at most :data:`MAX_HALVINGS` times.
 ARMIJO = 1e-4
@@ -210,6 +212,7 @@ class GaussNewton:
         fixed = lb >= ub
         active = ~fixed & ((w[:N_PARAMS] <= lb) | (w[:N_PARAMS] >= ub))
         mu = 0.0
+        by_objective = False  # whether the last step was let through on the objective alone
         for _ in range(self.max_iter):
             lin = self._linearise(w, weights, mask)
             f = 0.5 * float(np.sum(lin[0] ** 2))
@@ -238,12 +241,15 @@ class GaussNewton:
                 f_t, g_t = self._objective(trial, weights, mask)
                 if f_t + mu * float(np.sum(np.abs(g_t))) <= merit0 - ARMIJO * alpha * predicted:
                     break
-                if (float(np.max(np.abs(g_t), initial=0.0)) <= NEGLIGIBLE_GAP and f - model > 0.0
-                        and f_t <= f - ARMIJO * alpha * (f - model)):
+                if (not by_objective and float(np.max(np.abs(g_t), initial=0.0)) <= NEGLIGIBLE_GAP
+                        and f - model > 0.0 and f_t <= f - ARMIJO * alpha * (f - model)):
                     break  # gaps the noise cannot see: the objective alone judges the step
                 alpha *= 0.5
             else:  # no decrease left to find above the rounding of the objective
                 return w, (ACCEPTABLE if f - model <= ACCEPTABLE_DECREASE else TOO_SMALL)
+            # the next step must lower the merit: objective-only steps alone could let the gaps
+            # creep up while the objective falls, and cycle (a model that cannot fit the log)
+            by_objective = f_t + mu * float(np.sum(np.abs(g_t))) > merit0 - ARMIJO * alpha * predicted
             w = trial
             if alpha == 1.0 and f - model <= LAST_STEP_DECREASE and np.max(np.abs(g_t), initial=0.0) <= GAP_TOL:
                 return w, SUCCEEDED
