@@ -7,7 +7,7 @@ the parameter dataclasses: a recovery is an agreement of two independent impleme
 
 The logs are as long as the assertions need: the recovery to 10 % and within the 95 % intervals
 needs the excitation's full 600 s (its turns and reversals come late), the other cases a few
-minutes; the fast solver is checked against the IPOPT reference on 90 s, where both take
+minutes; the fast solver is checked against the IPOPT reference on 60 s, where both take
 seconds.
 """
 
@@ -161,7 +161,7 @@ def test_current_identified_and_a_wrong_current_is_a_bad_fit(tmp_path):
     bound); identified as if in still water, the same log is a bad fit (exit 1, verdict bad):
     the model cannot carry the vehicle with the water, and the held-out stretch drifts metres."""
     current = ConstantCurrent.from_degrees(0.1, 30.0)
-    _log(tmp_path / "log.csv", _changed_vehicle(3), seed=3, duration_s=400.0, current=current)
+    _log(tmp_path / "log.csv", _changed_vehicle(3), seed=3, duration_s=300.0, current=current)
     assert main(["--quiet", "identify", str(tmp_path / "log.csv"), "--out", str(tmp_path / "fit"),
                  "--fit-current"]) == 0
     fitted = json.loads((tmp_path / "fit" / "identification.json").read_text())["current"]["ned_mps"]
@@ -356,13 +356,13 @@ def test_sensitivities_agree_with_the_casadi_step():
 
 @pytest.fixture(scope="module")
 def short_fit(changed_log):
-    """The first 90 s of the noisy log at 10 Hz, identified by both solvers (rigid body and prior
-    MEDUSA's)."""
+    """60 s of the noisy log at 10 Hz where the excitation turns both ways (from 130 s: every
+    axis moves), identified by both solvers (rigid body and prior MEDUSA's)."""
     from medusa_sim.identify.fit import FitOptions, fit
     from medusa_sim.identify.logs import VehicleLog, pieces
 
     _, _, noisy = changed_log
-    rows = noisy[::10][noisy[::10, 0] < 90.0]
+    rows = noisy[::10][(noisy[::10, 0] >= 130.0) & (noisy[::10, 0] < 190.0)]
     logs = pieces(VehicleLog("short", rows[:, 0], rows[:, 1:7], rows[:, 7:9]))
     rigid = build_scene([VehicleSpec("m")]).params[0].rigid
     return {solver: fit(logs, FitOptions(rigid, solver=solver)) for solver in ("gauss-newton", "ipopt")}

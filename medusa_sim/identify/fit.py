@@ -23,8 +23,8 @@ is linear in the derivatives given the states, a least-squares solve of millisec
 leaves the output-error fit a few iterations. Two solvers minimise the same problem: the
 default, a sparse Gauss-Newton written for its structure (:mod:`medusa_sim.identify.gauss_newton`,
 seconds), and the readable reference, IPOPT on the whole problem as one CasADi graph with the
-Gauss-Newton Hessian (``FitOptions.solver = "ipopt"``, some ten times slower), which the fast one
-is tested against.
+Gauss-Newton Hessian (``FitOptions.solver = "ipopt"``; a 600 s log takes it minutes), which the
+fast one is tested against.
 
 The weights W are 1 / (each channel's noise std), estimated from the residuals and refitted
 (:data:`REWEIGHT_ROUNDS`); samples whose residual exceeds :data:`OUTLIER_SIGMA` stds (GPS

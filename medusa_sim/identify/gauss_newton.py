@@ -81,7 +81,7 @@ class GaussNewton:
 
     Args:
         problem: the nodes as arrays.
-        step: one RK4 step, step(x[6], p[18]) -> x_next[6] (:func:`medusa_sim.identify.fit.rk4_step`).
+        rigid: the rigid body (the model's mass, yaw inertia and thruster arm).
         scale: (9,) the derivatives' scale (a derivative's magnitude is z * scale).
         max_iter: iteration limit per solve.
     """
@@ -102,6 +102,7 @@ class GaussNewton:
         return np.concatenate([w[:9] * self.scale, w[9:N_PARAMS]])
 
     def _x0(self, w: np.ndarray) -> np.ndarray:
+        """(6, N) each node's start state: its first measurement plus its offset."""
         return self.problem.y0 + w[N_PARAMS:].reshape(-1, 6).T  # (6, N)
 
     def _trajectory(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -123,9 +124,11 @@ class GaussNewton:
         return before, after[:, :, k - 1], sens_before, sens_after[:, k - 1]
 
     def _gaps(self, x0: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        """The continuity gaps, node n's end minus node n + 1's start, as vec of (6, L)."""
         return (ends[:, self._links] - x0[:, self._links + 1]).ravel(order="F")
 
     def _objective(self, w: np.ndarray, weights: np.ndarray, mask: np.ndarray) -> tuple[float, np.ndarray]:
+        """(1/2 |W (x - y)|^2, the gaps) at w, without sensitivities (the line search's)."""
         pred, ends = self._trajectory(w)
         res = mask * (pred - self.problem.y) * weights[:, None]
         return 0.5 * float(np.sum(res * res)), self._gaps(self._x0(w), ends)

@@ -12,9 +12,10 @@ so the solve is three divisions::
 with (u_c, v_c) = R(psi)^T V_c the current in the body frame, (u_r, v_r) = (u - u_c, v - v_c),
 and the pose's rates R(psi) (u_r, v_r) + V_c, r. The functions take plain arrays, or
 :class:`Dual` numbers carrying the derivatives with respect to a node's start state and the
-parameters (forward-mode differentiation: one pass gives the state and its 6 x 17 sensitivity
-matrix, for every node at once). Evaluating CasADi's Jacobian of the step at every sample was
-ten times slower (its symbolic 3 x 3 solve does not know the matrix is diagonal).
+parameters (:class:`Param`, shared by the nodes): forward-mode differentiation, one pass gives
+the state and its 6 x 17 sensitivity matrix, for every node at once. CasADi's Jacobian of the
+step (5 500 instructions: its symbolic 3 x 3 solve does not know the matrix is diagonal),
+evaluated at every sample, took several times as long.
 """
 
 from __future__ import annotations
@@ -160,7 +161,7 @@ def hull_rates(state: tuple, theta: tuple, thrust_n: tuple, rigid: RigidBody) ->
     Args:
         state: (x, y [m], psi [rad], u, v [m/s], r [rad/s]), arrays (N,) or Duals.
         theta: the nine derivatives' magnitudes in HydroParams' field order, then the current
-            north and east [m/s]: numbers, arrays (N,) or Duals.
+            north and east [m/s]: numbers, or Params (with the states as Duals).
         thrust_n: (port, stbd) delivered thrust [N], arrays (N,).
         rigid: mass, yaw inertia, thruster arm.
 
