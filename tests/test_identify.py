@@ -272,7 +272,8 @@ def test_lag_and_delay_identified_from_commands(tmp_path):
     """With replay's command columns in the log, a thruster of pole 5 rad/s and delay 0.30 s
     (MEDUSA's: 7.21 and 0.345) is recovered: the pole within 1 % and the delay within 5 ms (half
     the plant's physics step: its delay line and RK4 lag are what the exact recursion is held
-    to), and vehicle.toml carries them."""
+    to), and vehicle.toml carries them. 300 s of log: from the first 150 s the pole came out
+    1.2 % off."""
     tp = ThrusterParams(delay_s=0.3, lag_pole_radps=5.0)
     t, thrust, _ = excite(300.0)
     traj = replay(CommandTable(t, thrust, "n"), spec=VehicleSpec("medusa", thruster=tp))
