@@ -189,7 +189,7 @@ def test_profile_from_toml_and_command_line():
     kept = from_document({**survey, "profile": "thesis-code", "auv_network": {"initial_estimates": "true_states"}},
                       "survey.toml")  # the file's own value over the profile's
     assert kept.formation.auv_network.initial_estimates == "true_states"
-    with pytest.raises(ConfigError, match=r"s\.toml: profile = \"thesis\""):
+    with pytest.raises(ConfigError, match=r"s\.toml: profile = 'thesis'"):
         from_document({"base": "cmfc_filters", "profile": "thesis"}, "s.toml")
     unclipped = from_document({"base": "cmfc_filters", "cmfc": {"clip_tracker_factor": False}}, "s.toml")
     assert not unclipped.formation.cmfc.clip_tracker_factor

@@ -414,7 +414,7 @@ def test_malformed_scenario_files(tmp_path):
     with pytest.raises(ConfigError, match=r"a\.toml: unknown field\(s\) \['curent'\]"):
         load_file(bad)
     bad.write_text('base = "cmfc"\n[current]\nspeed_mps = "fast"\n')
-    with pytest.raises(ConfigError, match=r"a\.toml\.current\.speed_mps"):
+    with pytest.raises(ConfigError, match=r"a\.toml: current\.speed_mps = \"fast\": expected a number"):
         load_file(bad)
     bad.write_text("base = [")
     with pytest.raises(ConfigError, match="not valid TOML"):

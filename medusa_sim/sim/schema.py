@@ -114,7 +114,7 @@ def read(cls: type, table: Any, where: str) -> Any:
     known = _keys_of(cls)
     bad = sorted(set(table) - known)
     if bad:
-        raise ConfigError(f"{where or 'the scenario'}: unknown field(s) {bad}; allowed: {sorted(known)}")
+        raise ConfigError(_prefixed(where, f"unknown field(s) {bad}; allowed: {sorted(known)}"))
     values = _field_values(cls, table, where)
     try:
         return cls(**values)
@@ -136,7 +136,7 @@ def _field_values(cls: type, table: dict, where: str) -> dict[str, Any]:
         elif f.name in table:
             values[f.name] = value_of(tp, table[f.name], _join(where, f.name), meta)
         elif f.default is MISSING and f.default_factory is MISSING:
-            raise ConfigError(f"{where or 'the scenario'}: missing field {f.name!r}")
+            raise ConfigError(_prefixed(where, f"missing field {f.name!r}"))
     return values
 
 
