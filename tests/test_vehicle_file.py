@@ -102,7 +102,7 @@ def test_scenario_file_vehicle_relative_to_the_file(tmp_path):
     scen = tmp_path / "s.toml"
     scen.write_text('base = "pf"\nvehicle = "hull.toml"\nduration_s = 5.0\n')
     sc = load_file(scen)
-    specs = vehicle_specs(sc.formation.vehicles(), hull=sc.vehicle)
+    specs = vehicle_specs(sc.formation.vehicles(), hull=sc.hull())
     assert all(s.hydro.n_r_kgm2ps == -6.0 for s in specs)
     (tmp_path / "s2.toml").write_text('base = "pf"\nvehicle = "missing.toml"\n')
     with pytest.raises(ConfigError, match=r"missing\.toml"):
