@@ -244,6 +244,10 @@ class AUVSetup:
     law_args: dict[str, Any] = param(default_factory=dict, doc="the law's gains or constructor arguments, by "
                                      "name")
 
+    def __post_init__(self) -> None:
+        if self.builtin_law:
+            self.law_spec()  # an unknown law or gain fails here, naming it, not when the run starts
+
     @cached_property
     def geometry(self) -> Path:
         """The path, built once."""

@@ -84,9 +84,8 @@ def test_every_view_of_every_scenario_shows_data(tmp_path, scenario, mode):
     """Each registered scenario (60 s), both plants: every view of the stored blueprint resolves,
     by the rules above, to at least one entity with logged data (the first wave's
     ``/vehicles/*/...`` queries matched nothing: Rerun has no ``*``). A fault that would start
-    after the 60 s is dropped (a scenario refuses one that never acts)."""
-    sc = get(scenario)
-    sc = sc.with_overrides(duration_s=60.0, faults=tuple(f for f in sc.faults if f.t_start_s < 60.0))
+    after the 60 s goes (Scenario.shortened)."""
+    sc = get(scenario).shortened(60.0)
     res = simulate(sc, mode)
     rrd = write_rrd(res, tmp_path / "run.rrd")
     entities = _entities_with_data(rrd)
@@ -146,12 +145,15 @@ def test_a_real_browser_draws_every_panel(tmp_path):
     headless Chromium: after the viewer has loaded, every time-series panel of the dashboard has
     drawn curves: in each, at least 8 % of the pixel columns hold a series' colour (measured
     0.21-0.86 with the dashboard's plots; a panel whose query matches nothing measures 0.00,
-    a legend's dots alone a few percent)."""
+    a legend's dots alone a few percent). The picture is taken once every panel has ink, within
+    a deadline of 5 minutes (the wasm viewer loads in 10-40 s, longer on a loaded machine): the
+    test waits for the drawing, not for a time."""
     from medusa_sim.output.rerun_log import logged_plots
     from medusa_sim.tools.screenshot import panel_ink, screenshot
 
     res = simulate(get("cmfc_filters", duration_s=300.0), "kinematic")
     rrd = write_rrd(res, tmp_path / "run.rrd")
-    png = screenshot(rrd, tmp_path / "dashboard.png", wait_s=30.0)
-    ink = panel_ink(png, len(logged_plots(res)))
+    n = len(logged_plots(res))
+    png = screenshot(rrd, tmp_path / "dashboard.png", wait_s=300.0, until=lambda p: min(panel_ink(p, n)) >= 0.08)
+    ink = panel_ink(png, n)
     assert len(ink) == 8 and min(ink) >= 0.08, ink

@@ -27,8 +27,9 @@ def test_every_registered_scenario_runs_shortened(name: str, mode: str) -> None:
     """30 s of each scenario in each mode, one row per control step (the thesis grid kinematic,
     10 Hz dynamic), finite, and every vehicle driven: each covers at least a tenth of the distance
     its nominal speed would in 30 s (CPF and CMFC speed vehicles up and slow them down: measured
-    0.15 to 2 times; a vehicle the controller does not drive, or the hull at rest, stays near 0)."""
-    res = simulate(get(name, duration_s=30.0), mode)
+    0.15 to 2 times; a vehicle the controller does not drive, or the hull at rest, stays near 0).
+    A fault that would start after the 30 s goes (Scenario.shortened)."""
+    res = simulate(get(name).shortened(30.0), mode)
     dt = 0.1 if mode == "dynamic" else 30.0 / (20 * 30.0 - 1)
     assert res.pose_ned.shape[0] == len(res.t_s)
     assert math.isclose(res.dt_s, dt, rel_tol=1e-12)
@@ -86,7 +87,11 @@ def test_cli_overrides_apply_on_top_of_a_toml_file(tmp_path) -> None:
 def test_unknown_law_and_path_fields_are_clear_errors(tmp_path) -> None:
     """A TOML typo names the field."""
     bad = tmp_path / "bad.toml"
-    bad.write_text('base = "pf"\nlaw = "pure_pursuit"\n')
+    bad.write_text('base = "pf"\nlaw = "pure_pursuit"\n')  # the law is an AUV's: auv[0].law
+    with pytest.raises(ConfigError, match=r"bad\.toml: unknown field\(s\) \['law'\]"):
+        load_file(bad)
+    bad.write_text('base = "pf"\n[[auv]]\nstart = [0, 0, 0]\nspeed_mps = 0.5\nlaw = "pure_pursuit"\n'
+                   'path = {type = "line", start = [0, 0], length_m = 10}\n')
     with pytest.raises(ConfigError, match="pure_pursuit"):
         load_file(bad)
     bad.write_text('[[auv]]\nstart = [0, 0, 0]\nspeed_mps = 0.5\npath = {type = "line", start = [0, 0], '

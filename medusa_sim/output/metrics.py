@@ -280,7 +280,7 @@ def compute(res: RunResult) -> dict:
             "plugins": res.scenario.plugin_origins(),
             "current": {"kind": type(cur).__name__, "velocity_ned_at_0": [float(x) for x in cur.sample(0.0)[0]]},
             "laws": laws, "profile": res.scenario.profile,
-            "vehicle_file": None if res.scenario.vehicle is None else res.scenario.vehicle.path,
+            "vehicle_file": res.scenario.vehicle,
             "vehicles": _vehicle_metrics(res), "networks": _network_metrics(res),
             "filters": _filter_metrics(res),
             "run": {"sim_s": sim_s, "wall_s": res.wall_s, "realtime_factor": sim_s / max(res.wall_s, 1e-9),

@@ -166,6 +166,16 @@ class Scenario:
             raise ConfigError(f"{where}: {exc}" if where else str(exc)) from None
         return self.with_table(table, where)
 
+    def shortened(self, duration_s: float) -> Scenario:
+        """The scenario cut to ``duration_s``, without the faults that would start after it (a
+        preview; a scenario refuses a fault that never acts).
+
+        Raises:
+            ConfigError: a bad duration.
+        """
+        kept = tuple(f for f in self.run.faults if f.t_start_s < duration_s)
+        return self.with_overrides(duration_s=duration_s, faults=kept)
+
     @property
     def name(self) -> str:
         """The scenario's name."""

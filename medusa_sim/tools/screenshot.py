@@ -31,12 +31,15 @@ import sys
 import tempfile
 import time
 import urllib.request
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from medusa_sim.output.rerun_log import GRID_COLUMNS
 
+#: Time between two pictures while waiting for the viewer to draw [s].
+POLL_S = 2.0
 #: The plots' share of the window's width (the blueprint's column shares 2 : 3).
 GRID_SHARE = 3.0 / 5.0
 #: The viewer's top bar and bottom time panel, and a panel's title bar [px at 1000 px high].
@@ -58,7 +61,8 @@ def _wait_for(predicate, timeout_s: float, what: str) -> None:
     raise RuntimeError(f"screenshot: {what} did not come up within {timeout_s:.0f} s")
 
 
-async def _capture(cdp_port: int, url: str, wait_s: float, width: int, height: int) -> bytes:
+async def _capture(cdp_port: int, url: str, wait_s: float, width: int, height: int,
+                   until: Callable[[bytes], bool] | None = None) -> bytes:
     import websockets
 
     tabs = json.load(urllib.request.urlopen(f"http://127.0.0.1:{cdp_port}/json"))
@@ -77,9 +81,16 @@ async def _capture(cdp_port: int, url: str, wait_s: float, width: int, height: i
 
         await call("Emulation.setDeviceMetricsOverride", width=width, height=height, deviceScaleFactor=1, mobile=False)
         await call("Page.navigate", url=url)
-        await asyncio.sleep(wait_s)  # the wasm viewer loads and draws in real time
-        shot = await call("Page.captureScreenshot", format="png")
-        return base64.b64decode(shot["result"]["data"])
+        if until is None:
+            await asyncio.sleep(wait_s)  # the wasm viewer loads and draws in real time
+            shot = await call("Page.captureScreenshot", format="png")
+            return base64.b64decode(shot["result"]["data"])
+        end = time.monotonic() + wait_s  # a deadline only: the picture is taken once it is ready
+        while True:
+            await asyncio.sleep(POLL_S)
+            png = base64.b64decode((await call("Page.captureScreenshot", format="png"))["result"]["data"])
+            if until(png) or time.monotonic() > end:
+                return png
 
 
 def _end(procs: list[subprocess.Popen]) -> None:
@@ -97,8 +108,19 @@ def _end(procs: list[subprocess.Popen]) -> None:
             p.wait(timeout=10)
 
 
-def screenshot(rrd: str | Path, out: str | Path, wait_s: float = 40.0, size: tuple[int, int] = (1600, 1000)) -> Path:
+def screenshot(rrd: str | Path, out: str | Path, wait_s: float = 40.0, size: tuple[int, int] = (1600, 1000),
+               until: Callable[[bytes], bool] | None = None) -> Path:
     """Serve ``rrd`` with Rerun's web viewer, open it in headless Chromium, save a PNG.
+
+    Args:
+        rrd: the log.
+        out: the PNG to write.
+        wait_s: how long the viewer is given to load and draw [s]; with ``until``, the most
+            it is given (a deadline, however loaded the machine: the picture is taken as soon
+            as ``until`` holds).
+        size: the window (width, height) [px].
+        until: a test of a picture (PNG bytes) that says the viewer has drawn what is awaited;
+            pictures are taken every ``POLL_S`` until it holds.
 
     Raises:
         RuntimeError: Chromium or the viewer is missing or does not start.
@@ -136,7 +158,7 @@ def screenshot(rrd: str | Path, out: str | Path, wait_s: float = 40.0, size: tup
 
             _wait_for(devtools_up, 60, "Chromium's DevTools port")
             url = f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy"
-            png = asyncio.run(_capture(cdp, url, wait_s, *size))
+            png = asyncio.run(_capture(cdp, url, wait_s, *size, until=until))
         finally:
             _end(procs)
     out = Path(out)
@@ -144,12 +166,14 @@ def screenshot(rrd: str | Path, out: str | Path, wait_s: float = 40.0, size: tup
     return out
 
 
-def panel_ink(png: str | Path, n_panels: int, columns: int = GRID_COLUMNS) -> list[float]:
+def panel_ink(png: str | Path | bytes, n_panels: int, columns: int = GRID_COLUMNS) -> list[float]:
     """Per plot panel (row by row), the fraction of its pixel columns holding a saturated colour
-    (module docstring)."""
+    (module docstring); ``png`` a file or its bytes."""
+    import io
+
     from PIL import Image
 
-    im = np.asarray(Image.open(png).convert("RGB")).astype(float) / 255.0
+    im = np.asarray(Image.open(io.BytesIO(png) if isinstance(png, bytes) else png).convert("RGB")).astype(float) / 255.0
     hi, lo = im.max(axis=2), im.min(axis=2)
     vivid = ((hi - lo) / np.maximum(hi, 1e-6) > 0.45) & (hi > 0.35)
     h, w = vivid.shape
