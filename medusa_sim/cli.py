@@ -88,6 +88,10 @@ def _fault_arg(text: str) -> dict:
         raise ConfigError(f"--fault {text!r}: expected {FAULT_SYNTAX}, e.g. auv1:both:500-700:loss")
     vehicle, thruster, window, kind = parts[:4]
     spec: dict = {"vehicle": vehicle, "thruster": thruster, "kind": kind}
+    if window.startswith("-"):
+        start_text = "-" + window[1:].split("-")[0]
+        raise ConfigError(f"--fault {text!r}: START = {start_text} s is negative: a fault starts at a time >= 0 "
+                          "(e.g. auv1:both:500-700:loss)")
     start, _, end = window.partition("-")
     try:
         spec["t_start_s"] = float(start)
@@ -370,9 +374,15 @@ def _video_options(args: argparse.Namespace) -> dict:
         w, h = (int(x) for x in args.size.lower().split("x"))
     except ValueError:
         raise ConfigError(f"--size {args.size!r}: expected WIDTHxHEIGHT, e.g. 1280x720") from None
-    if w < 16 or h < 16 or args.fps < 1 or not args.video_seconds > 0:
-        raise ConfigError("video: size must be at least 16x16, fps >= 1 and --video-seconds > 0")
-    from medusa_sim.output.video import default_workers
+    from medusa_sim.output.video import MAX_FPS, MAX_SIZE_PX, MAX_VIDEO_S, default_workers
+
+    if not (16 <= w <= MAX_SIZE_PX[0] and 16 <= h <= MAX_SIZE_PX[1]):
+        raise ConfigError(f"--size {args.size}: expected 16x16 to {MAX_SIZE_PX[0]}x{MAX_SIZE_PX[1]}")
+    if not 1 <= args.fps <= MAX_FPS:
+        raise ConfigError(f"--fps {args.fps}: expected 1 to {MAX_FPS} frames/s")
+    if not 0 < args.video_seconds <= MAX_VIDEO_S:  # NaN fails too
+        raise ConfigError(f"--video-seconds {args.video_seconds:g}: expected more than 0 and at most "
+                          f"{MAX_VIDEO_S:g} s of video")
 
     workers = default_workers() if args.video_workers is None else args.video_workers
     if workers < 1:

@@ -269,6 +269,15 @@ def test_bad_scenario_files_fail_in_one_line(tmp_path, capsys, name) -> None:
     (["sweep", "cpf", "--mode", "kinematic", "--current-speeds", "0,0.1", "--metric", "nosuch"], "--metric"),
     (["sweep", "cpf", "--mode", "kinematic", "--current-speeds", "0", "--jobs", "0"], "--jobs"),
     (["video", "NOSUCH_FOLDER"], "not a run folder"),
+    # counts bounded before they allocate (inf and 1e9 s of video were a 112 GiB allocation)
+    (["run", "pf", "--duration", "5", "--video", "--video-seconds", "inf"], "--video-seconds inf: expected"),
+    (["run", "pf", "--duration", "5", "--video", "--video-seconds", "1e9"], "at most 3600 s of video"),
+    (["run", "pf", "--duration", "5", "--video", "--fps", "1000"], "--fps 1000: expected 1 to 120"),
+    (["excite", "--duration", "1e12"], "expected 10 to 86400 s"),
+    (["excite", "--seed", "-1"], "excite --seed = -1: expected 0 <= seed"),
+    (["run", "pf", "--duration", "1e308"], "duration_s = 1e+308: expected 0 < duration_s <= 1e+07 s"),
+    # a negative start is said to be negative, not "not a number"
+    (["run", "pf", "--fault", "auv0:port:-5:loss"], "START = -5 s is negative"),
 ])
 def test_bad_options_fail_in_one_line_before_anything_is_written(tmp_path, capsys, argv, needle) -> None:
     """Tracebacks and silent acceptance of the issue's campaign, each now one line naming the field."""

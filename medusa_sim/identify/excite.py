@@ -41,6 +41,9 @@ RANDOM_COMMON = (-0.1, 0.6)
 RANDOM_DIFFERENTIAL = (-0.3, 0.3)
 #: Default length of the whole sequence [s].
 DEFAULT_DURATION_S = 600.0
+#: The longest excitation [s]: a day at ROW_PERIOD_S is some 10^6 rows (a bound that stops a
+#: typo such as 1e12 before it allocates, not a use).
+MAX_DURATION_S = 86_400.0
 #: Command period of the written table [s] (each row held until the next).
 ROW_PERIOD_S = 0.1
 
@@ -59,10 +62,12 @@ def excite(duration_s: float = DEFAULT_DURATION_S, seed: int = 0,
         (t_s (K,), thrust_n (K, 2) port and starboard, phase label per row).
 
     Raises:
-        ConfigError: a duration under 10 s.
+        ConfigError: a duration outside 10 s to MAX_DURATION_S, a negative seed.
     """
-    if not duration_s >= 10.0:
-        raise ConfigError(f"excite --duration = {duration_s}: at least 10 s")
+    if not 10.0 <= duration_s <= MAX_DURATION_S:  # NaN fails too
+        raise ConfigError(f"excite --duration = {duration_s:g}: expected 10 to {MAX_DURATION_S:g} s")
+    if isinstance(seed, bool) or not 0 <= seed < 2**63:
+        raise ConfigError(f"excite --seed = {seed}: expected 0 <= seed < 2^63")
     full = (thruster or ThrusterParams()).max_thrust_n
     rng = np.random.default_rng(seed)
     steps: list[tuple[float, float, float, str]] = list(PHASES)

@@ -414,6 +414,9 @@ class _FrameDrawer:
 #: The most processes that draw a video's frames (beside the encoder's): two cores drew the main
 #: job's 900 frames 1.5x as fast with two as with one (``python -m medusa_sim.bench_video``).
 MAX_VIDEO_WORKERS = 4
+#: The longest video, the highest frame rate and the largest frame a command may ask for (an
+#: hour at 60 frames/s in 8K is already 216 000 frames: bounds that stop a typo, not a use).
+MAX_VIDEO_S, MAX_FPS, MAX_SIZE_PX = 3600.0, 120, (7680, 4320)
 #: Frames in flight per worker (drawn and waiting for the encoder): bounds the memory to a few
 #: frames (2.7 MB each at 1280 x 720) whatever the encoder's pace.
 FRAMES_AHEAD_PER_WORKER = 3
