@@ -98,6 +98,28 @@ def meta_of(f: Field) -> Meta:
     return f.metadata.get("meta", Meta(""))
 
 
+def check_ranges(record: Any, prefix: str) -> None:
+    """Check every numeric field of a dataclass record against its :class:`Meta` range (for
+    records built in Python or read outside the scenario schema, as the vehicle file's).
+
+    Args:
+        record: a dataclass instance whose fields are declared with :func:`param`.
+        prefix: the table the fields sit in, for the message (``"thruster"``).
+
+    Raises:
+        ConfigError: a value that is not finite or outside its range, e.g.
+            ``thruster.delay_s = 20: expected 0 <= delay_s <= 10 s``.
+    """
+    for f in fields(record):
+        meta, value = meta_of(f), getattr(record, f.name)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            continue
+        if not math.isfinite(value) and not (meta.allow_inf and not meta.violates(value)):
+            raise ConfigError(f"{prefix}.{f.name} = {value!r}: expected a finite number")
+        if meta.violates(value):
+            raise ConfigError(f"{prefix}.{f.name} = {value!r}: expected {meta.range_text(f.name)}")
+
+
 def coerce_enums(record: Any) -> None:
     """Turn the string given for each enum-typed field of a frozen dataclass into its member
     (``AUVNetwork(comm="continuous")`` holds ``AUVComm.CONTINUOUS``), so that code comparing

@@ -214,6 +214,10 @@ def test_replay_timestep_is_bounded_and_thrust_never_exceeds_its_limit(tmp_path,
     for step in ("0.5", "1000", "0", "-0.01", "nan"):
         fails(capsys, ["replay", str(cmd), "--timestep", step, "--out", str(tmp_path / "r.csv")], "--timestep")
     assert not (tmp_path / "r.csv").exists()
+    late = tmp_path / "late.csv"  # a last time of 1e308 s: a count of steps no integer holds
+    late.write_text("t_s,port_pct,stbd_pct\n0,50,50\n1e308,0,0\n")
+    fails(capsys, ["replay", str(late), "--out", str(tmp_path / "r.csv")], "the commands last 1e+308 s")
+    assert not (tmp_path / "r.csv").exists()
     limit = ThrusterParams().max_thrust_n
     for dt in (MAX_TIMESTEP_S, 0.02, 0.01):
         thrust = replay(read_commands(cmd), timestep_s=dt).table[:, 7:9]

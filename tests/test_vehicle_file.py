@@ -64,6 +64,14 @@ def test_rigid_overrides_reach_mujoco(tmp_path):
     ("[hydro_stderr]\ny_v_kgps = -1.0\n", "y_v_kgps"),     # negative standard error
     ("[rigid]\nmass_kg = 0\n", "mass_kg"),
     ("[thruster]\nlag_pole_radps = -2\n", "lag_pole_radps"),
+    # outside the physical ranges (MuJoCo refused 1e-300 kg with a ValueError after the run began;
+    # a 1000 rad/s lag is beyond what RK4 follows at the largest physics step)
+    ("[rigid]\nmass_kg = 1e-300\n", r"mass_kg = 1e-300: expected 0.1 <= mass_kg <= 100000 kg"),
+    ("[rigid]\niz_kgm2 = 1e300\n", r"iz_kgm2 = 1e\+300: expected"),
+    ("[rigid]\nthruster_x_m = -1e6\n", r"thruster_x_m = -1000000.0: expected -50 <= thruster_x_m <= 50 m"),
+    ("[thruster]\nlag_pole_radps = 1000\n", r"lag_pole_radps = 1000.0: expected 0 < lag_pole_radps <= 50 rad/s"),
+    ("[thruster]\ndelay_s = 1e308\n", r"delay_s = 1e\+308: expected 0 <= delay_s <= 10 s"),
+    ("[hydro]\nn_r_kgm2ps = -1e300\n", r"n_r_kgm2ps = -1e\+300: expected"),
     ("hydro = 3\n", "hydro"),
     ("[hydro\n", "not valid TOML"),
 ])

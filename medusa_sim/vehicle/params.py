@@ -9,10 +9,11 @@ with their units and sources, in the model folder's ``vehicle.toml``; the defaul
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
+from controllers.fields import check_ranges, param
 from medusa_sim import resources
-from medusa_sim.errors import ConfigError, ResourceError, require_finite
+from medusa_sim.errors import ConfigError, ResourceError
 
 #: MEDUSA's own parameter file (the format of every vehicle file, :mod:`vehicle_file`).
 MEDUSA_VEHICLE_TOML = resources.model_file("vehicle.toml")
@@ -36,6 +37,14 @@ _THRUSTER = _model_table("thruster", ("dead_zone_pct", "max_pct", "rpm_per_pct",
                                       "lag_pole_radps", "delay_s"))
 
 
+#: Each parameter's physical range, wide enough for any vehicle from a 1 kg model to a 100 t
+#: surface vessel and narrow enough that MuJoCo's model compiles and its integrator stays stable
+#: (a mass of 1e-300 kg is below MuJoCo's smallest; a lag pole above 50 rad/s is faster than the
+#: largest physics step, 0.05 s, lets RK4 follow: its factor for z = -dt p leaves (0, 1) at 2.78).
+HYDRO_MIN = -1.0e6
+LAG_POLE_MAX_RADPS = 50.0
+
+
 @dataclass(frozen=True)
 class HydroParams:
     """Table 2.2 of the thesis (SNAME notation: every derivative is <= 0); the defaults are
@@ -49,30 +58,29 @@ class HydroParams:
         y_v_kgps: linear sway damping Y_v [kg/s].
         n_r_kgm2ps: linear yaw damping N_r [kg m^2/s] (printed kg m/s in Table 2.2).
         x_uu_kgpm: quadratic surge damping X_|u|u [kg/m].
-        y_vv_kgpm: quadratic sway damping Y_|v|v [kg/m]; Table 2.2 prints +0.01,
-            SPEC errata 5 and DSOR's source model give -0.01 (negligible either way).
+        y_vv_kgpm: quadratic sway damping Y_|v|v [kg/m]; Table 2.2 prints +0.01, a
+            misprint: DSOR's source model gives -0.01 (negligible either way).
         n_rr_kgm2: quadratic yaw damping N_|r|r [kg m^2].
     """
 
-    x_udot_kg: float = _HYDRO["x_udot_kg"]
-    y_vdot_kg: float = _HYDRO["y_vdot_kg"]
-    n_rdot_kgm2: float = _HYDRO["n_rdot_kgm2"]
-    x_u_kgps: float = _HYDRO["x_u_kgps"]
-    y_v_kgps: float = _HYDRO["y_v_kgps"]
-    n_r_kgm2ps: float = _HYDRO["n_r_kgm2ps"]
-    x_uu_kgpm: float = _HYDRO["x_uu_kgpm"]
-    y_vv_kgpm: float = _HYDRO["y_vv_kgpm"]
-    n_rr_kgm2: float = _HYDRO["n_rr_kgm2"]
+    x_udot_kg: float = param(_HYDRO["x_udot_kg"], unit="kg", ge=HYDRO_MIN, le=0.0,
+                             doc="surge added mass derivative X_udot")
+    y_vdot_kg: float = param(_HYDRO["y_vdot_kg"], unit="kg", ge=HYDRO_MIN, le=0.0,
+                             doc="sway added mass derivative Y_vdot")
+    n_rdot_kgm2: float = param(_HYDRO["n_rdot_kgm2"], unit="kg m^2", ge=HYDRO_MIN, le=0.0,
+                               doc="yaw added inertia derivative N_rdot")
+    x_u_kgps: float = param(_HYDRO["x_u_kgps"], doc="linear surge damping X_u", unit="kg/s", ge=HYDRO_MIN, le=0.0)
+    y_v_kgps: float = param(_HYDRO["y_v_kgps"], doc="linear sway damping Y_v", unit="kg/s", ge=HYDRO_MIN, le=0.0)
+    n_r_kgm2ps: float = param(_HYDRO["n_r_kgm2ps"], doc="linear yaw damping N_r", unit="kg m^2/s", ge=HYDRO_MIN, le=0.0)
+    x_uu_kgpm: float = param(_HYDRO["x_uu_kgpm"], unit="kg/m", ge=HYDRO_MIN, le=0.0,
+                             doc="quadratic surge damping X_|u|u")
+    y_vv_kgpm: float = param(_HYDRO["y_vv_kgpm"], unit="kg/m", ge=HYDRO_MIN, le=0.0,
+                             doc="quadratic sway damping Y_|v|v")
+    n_rr_kgm2: float = param(_HYDRO["n_rr_kgm2"], unit="kg m^2", ge=HYDRO_MIN, le=0.0,
+                             doc="quadratic yaw damping N_|r|r")
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            require_finite(f"hydro.{f.name}", value)
-            if value > 0.0:
-                raise ConfigError(
-                    f"hydro.{f.name} = {value}: SNAME derivatives must be <= 0; a positive value "
-                    "is a negative added mass or damping coefficient"
-                )
+        check_ranges(self, "hydro")  # SNAME: every derivative <= 0 (a positive one is a negative mass or damping)
 
     @property
     def added_mass(self) -> tuple[float, float, float]:
@@ -82,7 +90,7 @@ class HydroParams:
 
 @dataclass(frozen=True)
 class ThrusterParams:
-    """DSOR MEDUSA thruster model (SPEC section 3, from DSOR's vehicle configurations); the
+    """DSOR MEDUSA thruster model (from DSOR's vehicle configurations); the
     defaults are read from the model's ``vehicle.toml``.
 
     Command in percent -> saturation -> dead zone -> RPM = rpm_per_pct * pct ->
@@ -97,22 +105,20 @@ class ThrusterParams:
         delay_s: transport delay between command and propeller [s].
     """
 
-    dead_zone_pct: float = _THRUSTER["dead_zone_pct"]
-    max_pct: float = _THRUSTER["max_pct"]
-    rpm_per_pct: float = _THRUSTER["rpm_per_pct"]
-    thrust_coeff_n_per_rpm2: float = _THRUSTER["thrust_coeff_n_per_rpm2"]
-    lag_pole_radps: float = _THRUSTER["lag_pole_radps"]
-    delay_s: float = _THRUSTER["delay_s"]
+    dead_zone_pct: float = param(_THRUSTER["dead_zone_pct"], unit="%", ge=0.0, lt=100.0,
+                                 doc="commands below it give no thrust")
+    max_pct: float = param(_THRUSTER["max_pct"], doc="command saturation", unit="%", gt=0.0, le=100.0)
+    rpm_per_pct: float = param(_THRUSTER["rpm_per_pct"], unit="rpm/%", gt=0.0, le=1.0e4,
+                               doc="RPM per percent of command")
+    thrust_coeff_n_per_rpm2: float = param(_THRUSTER["thrust_coeff_n_per_rpm2"], unit="N/rpm^2", gt=0.0, le=1.0,
+                                           doc="force per RPM^2")
+    lag_pole_radps: float = param(_THRUSTER["lag_pole_radps"], unit="rad/s", gt=0.0, le=LAG_POLE_MAX_RADPS,
+                                  doc="pole of the first-order lag on the force")
+    delay_s: float = param(_THRUSTER["delay_s"], unit="s", ge=0.0, le=10.0,
+                           doc="transport delay between command and propeller")
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            require_finite(f"thruster.{f.name}", value)
-            if value < 0.0:
-                raise ConfigError(f"thruster.{f.name} = {value} must be >= 0")
-        for name in ("max_pct", "rpm_per_pct", "thrust_coeff_n_per_rpm2", "lag_pole_radps"):
-            if getattr(self, name) == 0.0:
-                raise ConfigError(f"thruster.{name} must be > 0")
+        check_ranges(self, "thruster")
         if self.dead_zone_pct >= self.max_pct:
             raise ConfigError("thruster.dead_zone_pct must be below thruster.max_pct")
 
@@ -139,17 +145,15 @@ class RigidBody:
         thruster_x_m: longitudinal position of the thrusters (negative: aft of the CoM) [m].
     """
 
-    mass_kg: float
-    iz_kgm2: float
-    thruster_arm_m: float
-    thruster_x_m: float
+    mass_kg: float = param(doc="total mass m", unit="kg", ge=0.1, le=1.0e5)
+    iz_kgm2: float = param(doc="yaw inertia about the centre of mass I_z", unit="kg m^2", ge=1.0e-4, le=1.0e7)
+    thruster_arm_m: float = param(unit="m", ge=0.01, le=20.0,
+                                  doc="lateral distance of each thruster from the centreline")
+    thruster_x_m: float = param(unit="m", ge=-50.0, le=50.0,
+                                doc="longitudinal position of the thrusters (negative: aft)")
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            require_finite(f"rigid.{f.name}", getattr(self, f.name))
-        for name in ("mass_kg", "iz_kgm2", "thruster_arm_m"):
-            if getattr(self, name) <= 0.0:
-                raise ConfigError(f"rigid.{name} = {getattr(self, name)} must be > 0")
+        check_ranges(self, "rigid")
 
 
 @dataclass(frozen=True)

@@ -142,10 +142,11 @@ def replay(
     spec = replace(base, start_pose=tuple(initial_pose), start_velocity=tuple(initial_nu))
     plant = MujocoPlant(build_scene([spec], timestep_s=timestep_s), current=current)
     dt = plant.dt
-    n_steps = int(math.ceil(commands.t_s[-1] / dt - 1e-9))
-    if n_steps > MAX_REPLAY_STEPS:
-        raise ConfigError(f"replay: the commands last {commands.t_s[-1]:g} s, {n_steps} physics steps of {dt:g} s; "
-                          f"at most {MAX_REPLAY_STEPS} ({MAX_REPLAY_STEPS * dt:g} s) fit in memory")
+    steps = commands.t_s[-1] / dt  # a float: a last time of 1e308 s has no integer step count
+    if steps > MAX_REPLAY_STEPS:
+        raise ConfigError(f"replay: the commands last {commands.t_s[-1]:g} s, more than {MAX_REPLAY_STEPS} physics "
+                          f"steps of {dt:g} s; at most {MAX_REPLAY_STEPS * dt:g} s fit in memory")
+    n_steps = math.ceil(steps - 1e-9)
     out = np.empty((n_steps + 1, len(TRAJECTORY_COLUMNS)))
     send = plant.command_thrust if commands.unit == "n" else plant.command_percent
     j, n_cmd = 0, len(commands.t_s)

@@ -28,9 +28,10 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from controllers.fields import meta_of
 from medusa_sim.errors import ConfigError
 from medusa_sim.files import read_toml
-from medusa_sim.vehicle.params import HydroParams, ThrusterParams
+from medusa_sim.vehicle.params import HydroParams, RigidBody, ThrusterParams
 
 TABLES = ("hydro", "hydro_stderr", "rigid", "thruster")
 RIGID_FIELDS = ("mass_kg", "iz_kgm2", "thruster_arm_m", "thruster_x_m")
@@ -106,9 +107,10 @@ def read_vehicle(path: str | os.PathLike) -> VehicleFile:
     for key, value in stderr.items():
         if value < 0.0:
             raise ConfigError(f"{where}.hydro_stderr.{key} = {value}: a standard error is >= 0")
+    rigid_meta = {f.name: meta_of(f) for f in fields(RigidBody)}
     for key, value in rigid.items():
-        if value <= 0.0 and key != "thruster_x_m":
-            raise ConfigError(f"{where}.rigid.{key} = {value} must be > 0")
+        if rigid_meta[key].violates(value):
+            raise ConfigError(f"{where}.rigid.{key} = {value!r}: expected {rigid_meta[key].range_text(key)}")
     try:
         hydro_params, thruster_params = HydroParams(**hydro), ThrusterParams(**thruster)
     except ConfigError as exc:
