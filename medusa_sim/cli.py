@@ -276,6 +276,7 @@ def _campaign(args: argparse.Namespace) -> int:
     from medusa_sim.output.campaign import Campaign, execute, parse_seeds
     from medusa_sim.output.campaign_report import outcome
     from medusa_sim.output.sweep import parse_param
+    from medusa_sim.sim.config import OPTIONS
     from medusa_sim.sim.progress import Progress
 
     params = [parse_param(p) for p in args.param]
@@ -288,7 +289,7 @@ def _campaign(args: argparse.Namespace) -> int:
         raise ConfigError(f"--timeout {args.timeout}: expected a number of seconds > 0")
     _no_clash(args, params)
     # the overrides as given: the definition --resume compares
-    given = tuple(_OPTION_OF_ARG)
+    given = (*(o.dest for o in OPTIONS), "set")
     options = {k: getattr(args, k) for k in given if getattr(args, k) not in (None, [])}
     grid = _grid(args, params)  # reads (and checks) the scenario file first
     digest = hashlib.sha256(Path(args.scenario).read_bytes()).hexdigest() if args.scenario.endswith(".toml") else None
@@ -310,22 +311,13 @@ def _campaign(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-#: Each command-line option and the :data:`medusa_sim.sim.config.OPTION_KEYS` entry it gives.
-_OPTION_OF_ARG = {"duration": "duration_s", "seed": "seed", "current_speed": "current_speed",
-                  "current_direction": "current_direction", "current_model": "current_model", "loss": "loss",
-                  "delay": "delay_s", "range_std": "range_std_m", "dvl_std": "dvl_std_mps", "gps_std": "gps_std_m",
-                  "pf_law": "pf_law", "profile": "profile", "pf_feedback": "pf_feedback",
-                  "latency_compensation": "latency_compensation", "fault": "faults", "vehicle": "vehicle",
-                  "controller": "controller", "controller_arg": None, "set": None}
-
-
 def _no_clash(args: argparse.Namespace, params) -> None:
     """A sweep's or campaign's parameter and a command-line option may not set the same key.
 
     Raises:
         ConfigError: naming both.
     """
-    from medusa_sim.sim.config import OPTION_KEYS
+    from medusa_sim.sim.config import OPTIONS
     from medusa_sim.sim.schema import keys_overlap
 
     for key in [*_set_options(args), *(f"controller.args.{name}" for name in _controller_args(args))]:
@@ -333,14 +325,13 @@ def _no_clash(args: argparse.Namespace, params) -> None:
             if keys_overlap(key, p.name):
                 raise ConfigError(f"{args.command}: an option and --param {p.name}=... both set {key}; "
                                   "vary it with --param only")
-    for arg, option in _OPTION_OF_ARG.items():
-        value = getattr(args, arg)
-        if option is None or value is None or value == []:
+    for option in OPTIONS:
+        if getattr(args, option.dest) in (None, []):
             continue
         for p in params:
-            hit = next((k for k in OPTION_KEYS[option] if keys_overlap(k, p.name)), None)
+            hit = next((k for k in option.keys if keys_overlap(k, p.name)), None)
             if hit is not None:
-                raise ConfigError(f"{args.command}: --{arg.replace('_', '-')} and --param {p.name}=... both set "
+                raise ConfigError(f"{args.command}: {option.flag} and --param {p.name}=... both set "
                                   f"{hit}; vary it with --param only")
 
 

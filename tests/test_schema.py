@@ -175,3 +175,19 @@ def test_set_option_reaches_the_run_and_its_scenario_file_reruns_it(tmp_path):
     assert (again / "trajectory.csv").read_bytes() == (out / "trajectory.csv").read_bytes()
     assert main(["--quiet", "run", "cpf", "--set", "pf.gama=0.5", "--out", str(tmp_path / "bad")]) == 2
     assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.parametrize("command", [["run", "cpf"], ["sweep", "cpf"], ["campaign", "cpf"], ["validate", "cpf"]])
+def test_the_option_table_is_the_command_line(command):
+    """config.OPTIONS is the one table of overriding options: each row's dest is an option of
+    every scenario command, its flag is how argparse spells it, and each key it claims is a key
+    of the scenario file (a typo would let a sweep vary a key an option also fixes)."""
+    from medusa_sim.cli import _parser
+
+    args = _parser().parse_args([*command, "--out", "o"])
+    keys = {row[0].replace("[i]", "[*]") for row in schema.reference(Scenario).rows}
+    for option in config.OPTIONS:
+        assert hasattr(args, option.dest), (command, option.flag)
+        for key in option.keys:
+            assert key in keys, (option.flag, key)
+    assert config.option_flags("current") == "--current-speed/--current-direction/--current-model"

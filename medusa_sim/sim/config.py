@@ -24,6 +24,7 @@ defaults to the file's stem). ``vehicle``, and the ``.py`` files of plug-in spec
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass
 from pathlib import Path as FilePath
 from typing import Any
 
@@ -123,26 +124,58 @@ def load(spec: str) -> Scenario:
     return load_file(spec) if spec.endswith(".toml") else get(spec)
 
 
-#: The command line's overrides and the scenario-file keys each sets (a sweep or a campaign may
-#: not vary a key an option fixes for every run).
-OPTION_KEYS: dict[str, tuple[str, ...]] = {
-    "duration_s": ("duration_s",), "seed": ("seed",), "loss": ("comms.loss",), "delay_s": ("comms.delay_s",),
-    "range_std_m": ("sensors.range_std_m",), "dvl_std_mps": ("sensors.dvl_std_mps",),
-    "gps_std_m": ("sensors.gps_std_m",), "pf_law": ("auv[*].law", "auv[*].law_args"),
-    "profile": ("filters", "sensors", "auv_network.initial_estimates", "cmfc.clip_tracker_factor"),
-    "pf_feedback": ("dynamics.pf_feedback",), "latency_compensation": ("dynamics.latency_compensation",),
-    "faults": ("faults",), "vehicle": ("vehicle",), "current_speed": ("current.speed_mps",),
-    "current_direction": ("current.direction_deg",), "current_model": ("current.model",),
-    "controller": ("controller.spec",),
-}
+@dataclass(frozen=True)
+class Option:
+    """One command-line option that overrides the scenario (the one table of them: the CLI,
+    :func:`apply_overrides`, the messages and the sweep's and campaign's clash checks read it).
+
+    Attributes:
+        dest: its argparse destination; the flag is ``--`` and the dest with dashes.
+        override: the keyword of :func:`apply_overrides` it feeds (the three current options feed
+            one, ``current``).
+        keys: the scenario-file keys it sets (a sweep or a campaign may not vary a key an option
+            fixes for every run); ``--controller-arg NAME=...`` sets ``controller.args.NAME``.
+    """
+
+    dest: str
+    override: str
+    keys: tuple[str, ...]
+
+    @property
+    def flag(self) -> str:
+        """The option as typed, e.g. ``--current-speed``."""
+        return "--" + self.dest.replace("_", "-")
 
 
-#: The command-line option of each override, as messages name it.
-OPTION_FLAGS = {"duration_s": "--duration", "seed": "--seed", "current": "--current-speed/-direction/-model",
-                "loss": "--loss", "delay_s": "--delay", "range_std_m": "--range-std", "dvl_std_mps": "--dvl-std",
-                "gps_std_m": "--gps-std", "faults": "--fault", "pf_law": "--pf-law", "pf_feedback": "--pf-feedback",
-                "latency_compensation": "--latency-compensation", "vehicle": "--vehicle",
-                "controller": "--controller", "controller_args": "--controller-arg"}
+OPTIONS = (
+    Option("duration", "duration_s", ("duration_s",)),
+    Option("seed", "seed", ("seed",)),
+    Option("current_speed", "current", ("current.speed_mps",)),
+    Option("current_direction", "current", ("current.direction_deg",)),
+    Option("current_model", "current", ("current.model",)),
+    Option("loss", "loss", ("comms.loss",)),
+    Option("delay", "delay_s", ("comms.delay_s",)),
+    Option("range_std", "range_std_m", ("sensors.range_std_m",)),
+    Option("dvl_std", "dvl_std_mps", ("sensors.dvl_std_mps",)),
+    Option("gps_std", "gps_std_m", ("sensors.gps_std_m",)),
+    Option("pf_law", "pf_law", ("auv[*].law", "auv[*].law_args")),
+    Option("profile", "profile", ("filters", "sensors", "auv_network.initial_estimates", "cmfc.clip_tracker_factor")),
+    Option("pf_feedback", "pf_feedback", ("dynamics.pf_feedback",)),
+    Option("latency_compensation", "latency_compensation", ("dynamics.latency_compensation",)),
+    Option("fault", "faults", ("faults",)),
+    Option("vehicle", "vehicle", ("vehicle",)),
+    Option("controller", "controller", ("controller.spec",)),
+    Option("controller_arg", "controller_args", ()),
+)
+
+#: The keywords of :func:`override_keys` whose value is the one key's value as given.
+_DIRECT = ("duration_s", "seed", "loss", "delay_s", "range_std_m", "dvl_std_mps", "gps_std_m", "pf_feedback",
+           "latency_compensation", "vehicle")
+
+
+def option_flags(override: str) -> str:
+    """How a message names the options of one override, e.g. ``--current-speed/--current-direction/...``."""
+    return "/".join(o.flag for o in OPTIONS if o.override == override)
 
 
 def override_keys(sc: Scenario, *, duration_s: float | None = None, seed: int | None = None,
@@ -152,19 +185,16 @@ def override_keys(sc: Scenario, *, duration_s: float | None = None, seed: int | 
                   pf_law: str | None = None, pf_feedback: str | None = None,
                   latency_compensation: bool | None = None, vehicle: str | None = None,
                   controller: str | None = None, controller_args: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The scenario-file keys the command line's overrides set (see :data:`OPTION_KEYS`).
+    """The scenario-file keys the command line's overrides set (see :data:`OPTIONS`).
 
     Raises:
         ConfigError: noise for sensors the scenario does not fit.
     """
-    keys: dict[str, Any] = {}
-    for key, value in (("duration_s", duration_s), ("seed", seed), ("comms.loss", loss),
-                       ("comms.delay_s", delay_s), ("sensors.range_std_m", range_std_m),
-                       ("sensors.dvl_std_mps", dvl_std_mps), ("sensors.gps_std_m", gps_std_m),
-                       ("dynamics.pf_feedback", pf_feedback),
-                       ("dynamics.latency_compensation", latency_compensation), ("vehicle", vehicle)):
-        if value is not None:
-            keys[key] = value
+    given = {"duration_s": duration_s, "seed": seed, "loss": loss, "delay_s": delay_s, "range_std_m": range_std_m,
+             "dvl_std_mps": dvl_std_mps, "gps_std_m": gps_std_m, "pf_feedback": pf_feedback,
+             "latency_compensation": latency_compensation, "vehicle": vehicle}
+    key_of = {o.override: o.keys[0] for o in OPTIONS if o.override in _DIRECT}
+    keys: dict[str, Any] = {key_of[name]: value for name, value in given.items() if value is not None}
     if any(v is not None for v in (range_std_m, dvl_std_mps, gps_std_m)) and not (sc.sensors.ranges or sc.sensors.dvl):
         raise ConfigError(f"--range-std/--dvl-std/--gps-std: scenario {sc.name!r} has no sensors to add noise to")
     for name, value in (current or {}).items():
@@ -206,11 +236,11 @@ def apply_overrides(sc: Scenario, *, where: str = "--", profile: str | None = No
     """
     if profile is not None:
         sc = sc.with_profile(profile, f"{where}profile")
-    for name in OPTION_FLAGS:  # one option at a time, so that a message names the option
-        value = options.pop(name, None)
+    for name in dict.fromkeys(o.override for o in OPTIONS if o.override != "profile"):
+        value = options.pop(name, None)  # one option at a time, so that a message names the option
         keys = override_keys(sc, **{name: value}) if value not in (None, [], {}) else {}
         if keys:
-            sc = sc.with_keys(keys, OPTION_FLAGS[name] if where == "--" else where)
+            sc = sc.with_keys(keys, option_flags(name) if where == "--" else where)
     if options:
         raise TypeError(f"apply_overrides: unknown options {sorted(options)}")
     return sc
