@@ -412,7 +412,7 @@ class _FrameDrawer:
 
 
 #: The most processes that draw a video's frames (beside the encoder's): two cores drew the main
-#: job's 900 frames 1.5x as fast with two as with one (``python -m medusa_sim.bench_video``).
+#: job's 900 frames 1.5x as fast with two as with one (``python -m medusa_sim.benchmarks video``).
 MAX_VIDEO_WORKERS = 4
 #: The longest video, the highest frame rate and the largest frame a command may ask for (an
 #: hour at 60 frames/s in 8K is already 216 000 frames: bounds that stop a typo, not a use).

@@ -26,7 +26,7 @@ import numpy as np
 from medusa_sim.vehicle.currents import ConstantCurrent, Current
 from medusa_sim.vehicle.params import RigidBody, VehicleParams
 
-#: The fidelity manoeuvre (tests/test_reference.py, python -m medusa_sim.bench): 120 s of thrust
+#: The fidelity manoeuvre (tests/test_reference.py, python -m medusa_sim.benchmarks plant): 120 s of thrust
 #: steps, differential turns both ways, a reversal through u = 0 and a differential turn at low
 #: speed. Rows: command time [s], port and starboard thrust [N], each held until the next.
 MANOEUVRE = np.array([

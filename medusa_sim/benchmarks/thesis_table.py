@@ -1,15 +1,19 @@
-"""The README's table of the thesis's scenarios: the thesis code's figures beside this project's
-under ``--profile thesis-code``, kinematic, regenerated from runs.
+"""The table of the thesis's scenarios: the thesis code's figures beside this project's under
+``--profile thesis-code``, kinematic, regenerated from runs.
 
-    .venv/bin/python -m medusa_sim.thesis_table        # prints the Markdown table (about 30 s)
+    python -m medusa_sim.benchmarks thesis_table        # prints the Markdown table (about 30 s)
 
-The thesis code's figures are SPEC sections 6 and 7 (cmfc_filters: 3 seeds, 1000 s).
+The thesis code's figures are those its published runs print and plot (cmfc_filters: 3 seeds,
+1000 s).
 """
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
+from medusa_sim.benchmarks import run_benchmark
 from medusa_sim.output.metrics import compute
 from medusa_sim.sim import scenarios
 from medusa_sim.sim.scenario import simulate
@@ -79,13 +83,17 @@ def rows() -> list[tuple[str, str, str]]:
     return out
 
 
-def main() -> None:
-    """Print the table (Markdown)."""
+def main(argv: list[str] | None = None) -> dict:
+    """Print the table (Markdown); return its rows (it takes no options)."""
+    if argv:
+        raise SystemExit(f"thesis_table takes no options (got {argv})")
+    table = rows()
     print("| scenario | thesis code | medusa-sim, `--profile thesis-code`, kinematic |")
     print("|---|---|---|")
-    for name, theirs, ours in rows():
+    for name, theirs, ours in table:
         print(f"| {name} | {theirs} | {ours} |")
+    return {"rows": [{"scenario": n, "thesis_code": t, "medusa_sim": o} for n, t, o in table]}
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_benchmark("thesis_table", sys.argv[1:]))

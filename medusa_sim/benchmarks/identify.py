@@ -1,7 +1,7 @@
 """Benchmark (not a test): identification wall time and accuracy from 600 s of log, against a
 baseline tree in the same run.
 
-Run: ``python -m medusa_sim.bench_identify [--baseline-tree DIR] [--duration 600] [--seed 1]
+Run: ``python -m medusa_sim.benchmarks identify [--baseline-tree DIR] [--duration 600] [--seed 1]
 [--repeat 1] [--logs 10hz]``. The excitation of ``medusa-sim excite`` is replayed on a vehicle
 whose Table 2.2 derivatives are changed by up to +-40 %; noise (position 0.05 m, heading 0.01
 rad, u and v 0.02 m/s, r 0.01 rad/s) is added. The logs (``--logs``, comma-separated): ``10hz``,
@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+import medusa_sim
+from medusa_sim.benchmarks import run_benchmark
 from medusa_sim.identify.excite import excite
 from medusa_sim.identify.fit import HYDRO_NAMES
 from medusa_sim.vehicle.params import HydroParams
@@ -67,15 +69,15 @@ def identify_in(tree: Path, log_file: Path) -> dict:
     return json.loads(out.strip().splitlines()[-1])
 
 
-def main() -> None:
-    """Print the table."""
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> dict:
+    """Print the table; return its figures (each log's runs per tree, and the truth)."""
+    ap = argparse.ArgumentParser(prog="python -m medusa_sim.benchmarks identify", description=__doc__.splitlines()[0])
     ap.add_argument("--baseline-tree", type=Path, default=None, help="a checkout to compare with (its root)")
     ap.add_argument("--duration", type=float, default=600.0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--repeat", type=int, default=1, help="turns of each tree; the best time is kept")
     ap.add_argument("--logs", default="10hz", help=f"comma-separated, of {', '.join(LOGS)}")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     base = HydroParams()
     truth = HydroParams(**{n: getattr(base, n) * f for n, f in zip(HYDRO_NAMES, 1 + rng.uniform(-0.4, 0.4, 9),
@@ -83,9 +85,11 @@ def main() -> None:
     t, thrust, _ = excite(args.duration)
     table = replay(CommandTable(t, thrust, "n"), spec=VehicleSpec("medusa", hydro=truth)).table
     table[:, 1:7] += rng.normal(size=(len(table), 6)) * NOISE_STD
-    trees = {"this": Path(__file__).resolve().parent.parent}
+    trees = {"this": Path(medusa_sim.__file__).resolve().parent.parent}
     if args.baseline_tree is not None:
         trees["baseline"] = args.baseline_tree.resolve()
+    figures: dict = {"duration_s": args.duration, "seed": args.seed,
+                     "truth": {n: getattr(truth, n) for n in HYDRO_NAMES}, "logs": {}}
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.logs.split(","):
             stride, commands = LOGS[name]
@@ -98,6 +102,8 @@ def main() -> None:
                     if tree_name not in runs or got["wall_s"] < runs[tree_name]["wall_s"]:
                         runs[tree_name] = got
             _print(name, args.duration, runs, truth, trees)
+            figures["logs"][name] = runs
+    return figures
 
 
 def _print(name: str, duration_s: float, runs: dict[str, dict], truth: HydroParams, trees: dict[str, Path]) -> None:
@@ -131,4 +137,4 @@ def _print(name: str, duration_s: float, runs: dict[str, dict], truth: HydroPara
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_benchmark("identify", sys.argv[1:]))

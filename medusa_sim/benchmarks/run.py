@@ -1,6 +1,6 @@
 """Benchmark (not a test): the whole closed loop on cmfc_filters, in one run.
 
-Run: ``python -m medusa_sim.bench_run [--duration 1000] [--repeats 3]``. Prints wall time and real-time factor
+Run: ``python -m medusa_sim.benchmarks run [--duration 1000] [--repeats 3]``. Prints wall time and real-time factor
 of cmfc_filters in kinematic mode (at the thesis code's 20 Hz grid and at the vehicles' 10 Hz)
 and dynamic mode, without and with the Rerun log, and the dynamic
 run's cost as a multiple of bare ``mj_step`` over the same number of physics steps on the same
@@ -8,18 +8,19 @@ five-vehicle model (measured in the same process, since these machines are noisy
 after each dynamic run, taking turns, so both meet the same minutes' noise). Every row, and
 bare ``mj_step``, is the best of ``--repeats`` runs (the usual benchmark statistic: noise only ever
 adds time) with the median beside it; a 5 s warm-up run first takes the imports and first calls out
-of the figures. Targets
-(issue 6): dynamic with logging under 10 s for 1000 s (100x real time), kinematic under 2 s;
-(issue 15) dynamic at most 2.0x bare ``mj_step``. Last, where the dynamic run's time goes: one
+of the figures. Targets: dynamic with logging under 10 s for 1000 s (100x real time),
+kinematic under 2 s; dynamic at most 2.0x bare ``mj_step``. Last, where the dynamic run's time goes: one
 more run with timers around its phases (the plant, the inner loops, the hulls' sensors, the
-control stack), each as a multiple of bare ``mj_step``. With ``--baseline REV`` (issue 11:
-``--baseline 1b4a465``, the tree before the simulation loop), first the same figures for this tree
-and REV in fresh interpreters taking turns, and their ratio (:mod:`medusa_sim.bench_baseline`).
+control stack), each as a multiple of bare ``mj_step``. With ``--baseline REV`` (e.g. the
+tree before the simulation loop, :data:`~medusa_sim.benchmarks.baseline.PRE_LOOP_REV`), first the
+same figures for this tree and REV in fresh interpreters taking turns, and their ratio
+(:mod:`medusa_sim.benchmarks.baseline`).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from functools import partial
@@ -27,7 +28,8 @@ from pathlib import Path
 
 import mujoco
 
-from medusa_sim.bench_baseline import BENCH_CURRENT, PRE_LOOP_REV, compare
+from medusa_sim.benchmarks import run_benchmark
+from medusa_sim.benchmarks.baseline import BENCH_CURRENT, PRE_LOOP_REV, compare
 from medusa_sim.output.rerun_log import write_rrd
 from medusa_sim.sim.dynamic import vehicle_specs
 from medusa_sim.sim.run_settings import CurrentSetup
@@ -68,18 +70,19 @@ def _bare_seconds(model: mujoco.MjModel, steps: int) -> float:
     return time.perf_counter() - t0
 
 
-def main() -> None:
-    """Print the table."""
-    parser = argparse.ArgumentParser(description=__doc__)
+def main(argv: list[str] | None = None) -> dict:
+    """Print the table; return its figures."""
+    parser = argparse.ArgumentParser(prog="python -m medusa_sim.benchmarks run", description=__doc__)
     parser.add_argument("--duration", type=float, default=1000.0)
     parser.add_argument("--repeats", type=int, default=3,
                         help="runs per kinematic row (best and median printed) [3]")
     parser.add_argument("--baseline", metavar="REV", default=None,
                         help="also time kinematic and dynamic cmfc_filters against revision REV, in fresh "
-                             f"interpreters taking turns (medusa_sim.bench_baseline; issue 11: {PRE_LOOP_REV})")
-    args = parser.parse_args()
+                             f"interpreters taking turns (e.g. {PRE_LOOP_REV}, before the simulation loop)")
+    args = parser.parse_args(argv)
+    figures: dict = {"duration_s": args.duration, "repeats": args.repeats}
     if args.baseline is not None:
-        compare(args.baseline, repeats=args.repeats, duration=args.duration)
+        figures["baseline"] = compare(args.baseline, repeats=args.repeats, duration=args.duration)
     speed_mps, direction_deg = BENCH_CURRENT
     scenario = get("cmfc_filters", duration_s=args.duration).with_overrides(
         current=CurrentSetup(speed_mps=speed_mps, direction_deg=direction_deg))
@@ -106,6 +109,8 @@ def main() -> None:
         best, med = walls[0], walls[len(walls) // 2]
         wall = f"{best:.2f} ({med:.2f})" if len(walls) > 1 else f"{best:.2f}"
         print(f"{label:>10} {wall:>16} {sim / best:>6.0f} {best + log_s:>16.2f} {sim / (best + log_s):>6.0f}")
+        figures[label.replace(". ", "_").replace(" ", "_")] = {"best_wall_s": best, "median_wall_s": med,
+                                                              "rerun_log_s": log_s, "real_time_factor": sim / best}
     dyn_walls = rows[2][1]
     dyn_wall, dyn_median, dyn_log = dyn_walls[0], dyn_walls[len(dyn_walls) // 2], dyn_walls[0] + rows[2][2]
     print(f"bare mj_step for the same {steps} steps: {bare:.2f} s; dynamic run = {dyn_wall / bare:.2f}x "
@@ -114,11 +119,15 @@ def main() -> None:
     print(f"targets: dynamic with logging < 10 s: {'met' if dyn_log < 10 else 'NOT met'}; "
           f"kinematic < 2 s at the thesis grid (20 Hz): {'met' if kin < 2 else 'NOT met'}, "
           f"at the vehicles' 10 Hz: {'met' if kin10 < 2 else 'NOT met'}; "
-          f"dynamic at most 2.0x bare mj_step (issue 15): {'met' if dyn_wall / bare <= 2.0 else 'NOT met'}")
+          f"dynamic at most 2.0x bare mj_step: {'met' if dyn_wall / bare <= 2.0 else 'NOT met'}")
+    figures |= {"bare_mj_step_s": bare, "physics_steps": steps, "dynamic_x_bare": dyn_wall / bare,
+                "dynamic_with_log_x_bare": dyn_log / bare}
     parts, wall = dynamic_breakdown(scenario)
     print(f"where the dynamic run's {wall:.2f} s go (timed again, with timers on; x bare mj_step):")
     for label, seconds in parts:
         print(f"  {label:<52} {seconds:>6.2f} s {seconds / bare:>5.2f}x")
+    figures["dynamic_breakdown_s"] = dict(parts)
+    return figures
 
 
 #: The dynamic run's phases, timed by wrapping these methods (class path, method, label).
@@ -173,4 +182,4 @@ def dynamic_breakdown(scenario) -> tuple[list[tuple[str, float]], float]:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_benchmark("run", sys.argv[1:]))

@@ -1,6 +1,6 @@
 """Benchmark (not a test): cost of the hydrodynamics against bare ``mj_step``, and fidelity, in one run.
 
-Run: ``python -m medusa_sim.bench [--sim-seconds 100]``. Prints, for 1 and 5 vehicles, the wall
+Run: ``python -m medusa_sim.benchmarks plant [--sim-seconds 100]``. Prints, for 1 and 5 vehicles, the wall
 time per simulated second of bare ``mj_step`` on the same compiled model, of the plant
 (hydrodynamics in MuJoCo's passive callback, thruster delay line, current; a new command every
 0.1 s control period, ten physics steps per ``advance``) in a constant and a Gauss-Markov
@@ -17,11 +17,13 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 
 import mujoco
 import numpy as np
 
+from medusa_sim.benchmarks import run_benchmark
 from medusa_sim.vehicle.currents import ConstantCurrent, GaussMarkov, GaussMarkovCurrent
 from medusa_sim.vehicle.hydro import applied_force_ned
 from medusa_sim.vehicle.hydro_kernel import add_hydro_force, coefficient_block
@@ -93,17 +95,22 @@ def bench(n_vehicles: int, sim_s: float) -> dict[str, float]:
             "steps_per_s": steps / sim_s}
 
 
-def main() -> None:
-    """Print the table."""
-    parser = argparse.ArgumentParser(description=__doc__)
+def main(argv: list[str] | None = None) -> dict:
+    """Print the table; return its figures."""
+    parser = argparse.ArgumentParser(prog="python -m medusa_sim.benchmarks plant", description=__doc__)
     parser.add_argument("--sim-seconds", type=float, default=100.0)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    figures: dict = {"sim_seconds": args.sim_seconds, "vehicles": {}, "replay_vs_cvodes": []}
     print(f"{'vehicles':>8} {'bare mj_step':>14} {'plant, const':>14} {'ratio':>6} "
           f"{'plant, GM':>12} {'ratio':>6} {'numpy hydro':>12} {'kernel':>8} {'1000 s run':>11}")
     print(f"{'':>8} {'[ms/sim s]':>14} {'[ms/sim s]':>14} {'':>6} {'[ms/sim s]':>12} {'':>6} "
           f"{'[us/step]':>12} {'[us]':>8} {'[s, const]':>11}")
     for n in (1, 5):
         r = bench(n, args.sim_seconds)
+        figures["vehicles"][str(n)] = {
+            "bare_s_per_sim_s": r["bare"], "plant_constant_s_per_sim_s": r["const"],
+            "plant_gauss_markov_s_per_sim_s": r["gm"], "ratio_constant": r["const"] / r["bare"],
+            "ratio_gauss_markov": r["gm"] / r["bare"], "numpy_hydro_us": r["hydro_us"], "kernel_us": r["kernel_us"]}
         print(f"{n:>8} {1e3 * r['bare']:>14.2f} {1e3 * r['const']:>14.2f} "
               f"{r['const'] / r['bare']:>6.2f} {1e3 * r['gm']:>12.2f} {r['gm'] / r['bare']:>6.2f} "
               f"{r['hydro_us']:>12.1f} {r['kernel_us']:>8.2f} {1000 * r['const']:>11.2f}")
@@ -115,6 +122,8 @@ def main() -> None:
                                              f"{math.log(previous[2] / psi, previous[0] / dt):.1f}")
         print(f"{dt:>9} {pos:>13.2e} {psi:>14.2e} {order:>17}")
         previous = (dt, pos, psi)
+        figures["replay_vs_cvodes"].append({"step_s": dt, "position_error_m": pos, "heading_error_rad": psi})
+    return figures
 
 
 def fidelity(steps_s: tuple[float, ...] = (0.04, 0.02, 0.01)) -> list[tuple[float, float, float]]:
@@ -145,4 +154,4 @@ def fidelity(steps_s: tuple[float, ...] = (0.04, 0.02, 0.01)) -> list[tuple[floa
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_benchmark("plant", sys.argv[1:]))

@@ -1,16 +1,15 @@
 """Benchmark (not a test): cmfc_filters on this tree against an earlier revision, in the same run.
 
-Run: ``python -m medusa_sim.bench_baseline [--rev 1b4a465] [--rounds 3] [--repeats 3]`` (or
-``python -m medusa_sim.bench_run --baseline REV``). Unpacks the revision into a temporary folder
+Run: ``python -m medusa_sim.benchmarks baseline [--rev 1b4a465] [--rounds 3] [--repeats 3]`` (or
+``python -m medusa_sim.benchmarks run --baseline REV``). Unpacks the revision into a temporary folder
 (``git archive``: no git state is left behind) and times, in fresh interpreters taking turns (this
 tree, the revision, this tree, ...), whole runs of ``cmfc_filters`` (``simulate`` here,
 ``run_scenario`` there: each tree's setting up of its plant and controller, and its loop): 1000 s
-kinematic at the thesis code's 20 Hz grid, in the 0.05 m/s current of ``bench_run``, and in the
+kinematic at the thesis code's 20 Hz grid, in the 0.05 m/s current of the ``run`` benchmark, and in the
 last round one dynamic run as a multiple of bare ``mj_step`` of its own model. The kinematic
 figure of each tree is the best of its ``rounds * repeats`` runs (noise only ever adds time),
-with the median beside it; the ratio of the bests is the figure. Issue 11's target: this tree
-within 10 % of ``1b4a465``, the tree before the simulation loop (the tree the issue measured
-1.5 s on).
+with the median beside it; the ratio of the bests is the figure. Target: this tree within 10 % of
+``1b4a465``, the tree before the simulation loop.
 
 Needs git and the revision in this checkout's history (a full clone). Each interpreter imports
 its tree's packages first on ``sys.path`` (checked), with this environment's libraries.
@@ -28,7 +27,13 @@ import tarfile
 import tempfile
 from pathlib import Path
 
-#: The tree before the simulation loop of issue 11 (``medusa_sim`` grouped into layers, the
+import medusa_sim
+from medusa_sim.benchmarks import run_benchmark
+
+#: This tree: the folder that holds the ``medusa_sim`` package.
+TREE = Path(medusa_sim.__file__).resolve().parent.parent
+
+#: The tree before the simulation loop (``medusa_sim`` grouped into layers, the
 #: formation run still closed over its own loop).
 PRE_LOOP_REV = "1b4a465"
 
@@ -47,7 +52,7 @@ assert medusa_sim.__file__.startswith({root!r}), medusa_sim.__file__
 import mujoco
 from medusa_sim.vehicle.currents import ConstantCurrent
 current = ConstantCurrent.from_degrees(*{current!r})
-try:  # the simulation loop (issue 11 and later)
+try:  # the simulation loop
     from medusa_sim.sim.scenario import simulate
     from medusa_sim.sim.scenarios import get
     try:  # the current as a scenario record (the typed schema)
@@ -63,7 +68,7 @@ try:  # the simulation loop (issue 11 and later)
         from medusa_sim.sim.dynamic import vehicle_specs
         from medusa_sim.vehicle.scene import build_scene
         return build_scene(vehicle_specs(res.vehicles)).model
-except ImportError:  # the formation run with its own loop (before issue 11)
+except ImportError:  # the formation run with its own loop (before the simulation loop)
     from controllers import formation_scenarios
     from medusa_sim.sim.runner import run_scenario
     setup = formation_scenarios.get("cmfc_filters", duration_s={duration})
@@ -97,11 +102,11 @@ def _unpack(rev: str, into: Path) -> Path:
     Raises:
         SystemExit: git failed (no git, or the revision is not in this checkout's history).
     """
-    repo = Path(__file__).resolve().parents[1]
+    repo = TREE
     into.mkdir(parents=True)
     archive = subprocess.run(["git", "-C", str(repo), "archive", "--format=tar", rev], capture_output=True)
     if archive.returncode != 0:
-        raise SystemExit(f"bench_baseline: cannot read revision {rev!r}: {archive.stderr.decode().strip()}")
+        raise SystemExit(f"baseline: cannot read revision {rev!r}: {archive.stderr.decode().strip()}")
     with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
         tar.extractall(into, filter="data")
     return into
@@ -112,7 +117,7 @@ def _time_tree(root: Path, duration: float, repeats: int, dynamic: bool) -> dict
                          current=BENCH_CURRENT)
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root)
     if done.returncode != 0:
-        raise SystemExit(f"bench_baseline: the run in {root} failed:\n{done.stderr[-2000:]}")
+        raise SystemExit(f"baseline: the run in {root} failed:\n{done.stderr[-2000:]}")
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
@@ -123,8 +128,8 @@ def compare(rev: str = PRE_LOOP_REV, rounds: int = 3, repeats: int = 3, duration
         {"this": ..., rev: ...}: each {"kinematic": [wall times, s], "dynamic_x_bare": [...]}.
     """
     if rounds < 1 or repeats < 1:
-        raise SystemExit(f"bench_baseline: need at least one round and one repeat (got {rounds}, {repeats})")
-    this = Path(__file__).resolve().parents[1]
+        raise SystemExit(f"baseline: need at least one round and one repeat (got {rounds}, {repeats})")
+    this = TREE
     walls: dict[str, dict[str, list]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         base = _unpack(rev, Path(tmp) / "baseline")
@@ -142,22 +147,23 @@ def compare(rev: str = PRE_LOOP_REV, rounds: int = 3, repeats: int = 3, duration
         print(f"  {label:>10}: {best[label]:.2f} s ({statistics.median(row['kinematic']):.2f} s); "
               f"dynamic {row['dynamic_x_bare'][0]:.1f}x bare mj_step")
     ratio = best["this"] / best[rev]
-    print(f"this tree / {rev}: kinematic {ratio:.3f} (issue 11's target: at most 1.10, "
+    print(f"this tree / {rev}: kinematic {ratio:.3f} (target: at most 1.10, "
           f"{'met' if ratio <= 1.10 else 'NOT met'}); dynamic "
           f"{walls['this']['dynamic_x_bare'][0] / walls[rev]['dynamic_x_bare'][0]:.3f}")
     return walls
 
 
-def main() -> None:
-    """Parse the options and print the comparison."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def main(argv: list[str] | None = None) -> dict:
+    """Parse the options, print the comparison and return its figures."""
+    parser = argparse.ArgumentParser(prog="python -m medusa_sim.benchmarks baseline", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rev", default=PRE_LOOP_REV, help=f"the revision to compare with [{PRE_LOOP_REV}]")
     parser.add_argument("--rounds", type=int, default=3, help="turns of each tree [3]")
     parser.add_argument("--repeats", type=int, default=3, help="kinematic runs per turn [3]")
     parser.add_argument("--duration", type=float, default=1000.0, help="simulated seconds [1000]")
-    args = parser.parse_args()
-    compare(args.rev, args.rounds, args.repeats, args.duration)
+    args = parser.parse_args(argv)
+    return compare(args.rev, args.rounds, args.repeats, args.duration)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_benchmark("baseline", sys.argv[1:]))

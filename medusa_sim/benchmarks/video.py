@@ -1,21 +1,22 @@
 """Benchmark (not a test): frames per second of the video renderer, against bare MuJoCo drawing.
 
-Run: ``python -m medusa_sim.bench_video [--frames 900] [--size 1280x720]``. Renders the README
+Run: ``python -m medusa_sim.benchmarks video [--frames 900] [--size 1280x720]``. Renders the README
 main job's run (dynamic ``cmfc_filters``, 1000 s) to an MP4 with every decoration and overlay,
 drawn in one process and in the default number of worker processes, and times, on the same
 scene and frame size, ``mujoco.Renderer`` drawing the bare scene as ``scene.xml`` has it (a
 perspective camera, the translucent surface over the checkered seabed, the sky, 4x MSAA) with
 shadows and reflections and without them (on at most 120 frames: a steady rate). Prints frames
 per second and the video's ratio to the bare draw without shadows; compare ratios, not seconds
-(these machines are noisy). The renderer before issue 17's speed-up drew 0.52x that bare draw
-(8.5 against 16.2 frames/s on two cores; the issue measured 10.5 frames/s, 85 s for the
-README's 900 frames). The video's rate includes starting its workers (about a second).
+(these machines are noisy). An earlier renderer drew 0.52x that bare draw (8.5 against 16.2
+frames/s on two cores, 10.5 frames/s for the main job's video). The video's rate includes
+starting its workers (about a second).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -23,6 +24,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from medusa_sim.benchmarks import run_benchmark
 from medusa_sim.output.video import default_workers, render, scene_specs, video_data
 from medusa_sim.sim.run_settings import CurrentSetup
 from medusa_sim.sim.scenario import simulate
@@ -52,9 +54,9 @@ def bare_fps(data, width: int, height: int, frames: int, shadows: bool) -> float
     return frames / (time.perf_counter() - t0)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Command line (module docstring)."""
-    p = argparse.ArgumentParser(prog="python -m medusa_sim.bench_video")
+def main(argv: list[str] | None = None) -> dict:
+    """Print the table (module docstring); return its figures."""
+    p = argparse.ArgumentParser(prog="python -m medusa_sim.benchmarks video", description=__doc__)
     p.add_argument("--frames", type=int, default=900, help="video frames (the README's video: 900) [900]")
     p.add_argument("--size", default="1280x720")
     args = p.parse_args(argv)
@@ -77,12 +79,13 @@ def main(argv: list[str] | None = None) -> int:
     for label, value in fps.items():
         n = 1 if label == "one process" else workers
         print(f"  medusa-sim video, {n} drawing process(es), H.264:    {value:6.1f} frames/s "
-              f"({value / without:.2f}x the bare draw; was 0.52x)")
+              f"({value / without:.2f}x the bare draw; an earlier renderer: 0.52x)")
     best = max(fps.values())
-    print(f"  the README's 900 frames in about {900 / best:.0f} s; {best / 10.5:.1f}x the issue's 10.5 frames/s "
+    print(f"  the main job's 900 frames in about {900 / best:.0f} s; {best / 10.5:.1f}x the earlier 10.5 frames/s "
           "(target 3x)")
-    return 0
+    return {"size": args.size, "frames": args.frames, "bare_fps_shadows": with_shadows, "bare_fps": without,
+            "video_fps": {("1" if label == "one process" else str(workers)): v for label, v in fps.items()}}
 
 
 if __name__ == "__main__":  # the guard the spawned drawing processes need
-    raise SystemExit(main())
+    raise SystemExit(run_benchmark("video", sys.argv[1:]))

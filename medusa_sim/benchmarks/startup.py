@@ -1,11 +1,11 @@
 """Benchmark (not a test): how long ``medusa-sim run`` spends before its first control step.
 
-Run: ``python -m medusa_sim.bench_startup [--repeats 3]``. Starts ``medusa-sim run cpf`` in a fresh
+Run: ``python -m medusa_sim.benchmarks startup [--repeats 3]``. Starts ``medusa-sim run cpf`` in a fresh
 interpreter per repeat, kinematic and dynamic, and prints the time from the interpreter's first
 line to the end of the first control step (imports, scenario building, numba's cached kernels,
 and for the dynamic mode the MuJoCo scene and the passive callback's compilation), best and
 median of the repeats, and the whole command's wall time. The first repeat warms numba's cache;
-the issue's target is the kinematic figure on a warm cache, under 1 s.
+the target is the kinematic figure on a warm cache, under 1 s.
 """
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ import subprocess
 import sys
 import tempfile
 import time
+
+from medusa_sim.benchmarks import run_benchmark
 
 #: The child: marks the first progress update (made after the first control step) and runs the CLI.
 CHILD = """
@@ -44,11 +46,12 @@ def first_step_s(mode: str, out: str) -> tuple[float, float]:
     return float(line.split()[1]), wall
 
 
-def main() -> None:
-    """Print the table."""
-    parser = argparse.ArgumentParser(description=__doc__)
+def main(argv: list[str] | None = None) -> dict:
+    """Print the table; return its figures."""
+    parser = argparse.ArgumentParser(prog="python -m medusa_sim.benchmarks startup", description=__doc__)
     parser.add_argument("--repeats", type=int, default=3)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    figures: dict = {"repeats": args.repeats}
     print(f"{'mode':>10} {'to first step [s]':>20} {'whole command [s]':>18}   (best, median of {args.repeats}; "
           "after one warm-up run)")
     with tempfile.TemporaryDirectory() as tmp:
@@ -58,8 +61,11 @@ def main() -> None:
             walls = sorted(w for _, w in runs)
             mid = len(runs) // 2
             print(f"{mode:>10} {runs[0][0]:>10.2f} ({runs[mid][0]:.2f}) {walls[0]:>11.2f} ({walls[mid]:.2f})")
-    print("target (issue 15): kinematic under 1 s to the first step on a warm cache")
+            figures[mode] = {"first_step_best_s": runs[0][0], "first_step_median_s": runs[mid][0],
+                             "command_best_s": walls[0], "command_median_s": walls[mid]}
+    print("target: kinematic under 1 s to the first step on a warm cache")
+    return figures
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_benchmark("startup", sys.argv[1:]))
