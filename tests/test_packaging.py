@@ -213,3 +213,14 @@ def test_the_citation_carries_the_packages_version():
     version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
     lines = (ROOT / "CITATION.cff").read_text(encoding="utf-8").splitlines()
     assert f"version: {version}" in lines
+
+
+def test_every_python_package_of_the_tree_is_in_the_wheel():
+    """pyproject's package list is explicit: a new package folder left out of it installs
+    nothing (the benchmarks package was missing once). Every folder with an ``__init__.py``
+    under the three code packages and models/ must be listed."""
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(init.parent.relative_to(ROOT).parts)
+             for top in ("medusa_sim", "controllers", "inner_loops", "models")
+             for init in (ROOT / top).rglob("__init__.py")}
+    assert found <= listed, sorted(found - listed)
