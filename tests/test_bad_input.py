@@ -81,6 +81,27 @@ def test_a_name_is_a_label_in_every_figure(tmp_path) -> None:
     assert list((tmp_path / "v").glob("*.png"))
 
 
+def test_figures_show_no_mathematics_markup(tmp_path, monkeypatch) -> None:
+    """With mathematics off in the figures (names are labels), matplotlib's default log-axis
+    labels showed as ``$\\mathdefault{10^{0}}$`` in every summary figure: every text of every
+    figure a run writes (ticks, titles, legends) is now plain, checked on the drawn canvas."""
+    from matplotlib.figure import Figure
+    from matplotlib.text import Text
+
+    texts: list[str] = []
+    save = Figure.savefig
+
+    def checked(fig, *args, **kwargs):
+        fig.canvas.draw()
+        texts.extend(t.get_text() for t in fig.findobj(Text))
+        return save(fig, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", checked)
+    assert main(["--quiet", "run", "cmfc_filters", "--duration", "10", "--no-rrd", "--out", str(tmp_path / "r")]) == 0
+    assert any(t == "1" or t == "0.01" for t in texts), "the log axes' labels were not seen"
+    assert not [t for t in texts if "$" in t or "mathdefault" in t]
+
+
 @pytest.mark.parametrize("name, shown", [("red \\u001b[31m n", "'\\x1b' at 4"), ("two\\nlines", "'\\n' at 3"),
                                          ("tab\\there", "'\\t' at 3")])
 def test_a_name_with_a_control_character_is_refused(tmp_path, capsys, name, shown) -> None:

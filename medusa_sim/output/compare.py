@@ -268,6 +268,18 @@ def _thinned(xy: np.ndarray, max_points: int = 5 * MAX_PLOT_POINTS) -> np.ndarra
 NETWORK_LABELS = {"auv": "AUVs", "asv": "ASVs", "cmfc": "circle - elected"}
 
 
+def log_axis(ax, **scale) -> None:
+    """A log (or symlog, with ``scale``'s ``linthresh``) y axis whose tick labels are plain numbers
+    ("0.01", "1", "1e-06"): the figures are drawn with mathematics off (names are labels,
+    :func:`medusa_sim.output.outputs.labels_as_written`), where matplotlib's default log labels,
+    written in its mathematics markup, would show as ``$\\mathdefault{10^{0}}$``."""
+    from matplotlib.ticker import FuncFormatter, NullFormatter
+
+    ax.set_yscale("symlog" if scale else "log", **scale)
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+    ax.yaxis.set_minor_formatter(NullFormatter())
+
+
 def draw_tracks(ax, res: RunResult, style: str = "-", suffix: str = "") -> None:
     """Each vehicle's track (North up, East right), thinned to at most 5 MAX_PLOT_POINTS points."""
     for j, name in enumerate(res.names):
@@ -281,7 +293,7 @@ def draw_cross_track(ax, res: RunResult, style: str = "-", suffix: str = "") -> 
     for j, name in enumerate(res.names):
         if np.isfinite(cross[:, j]).any():
             ax.plot(*envelope(res.t_s, cross[:, j]), style, color=colour(j), lw=1, label=f"{name}{suffix}")
-    ax.set_yscale("symlog", linthresh=0.01)
+    log_axis(ax, linthresh=0.01)
 
 
 def draw_coordination(ax, res: RunResult, style: str = "-", suffix: str = "") -> None:
@@ -289,7 +301,7 @@ def draw_coordination(ax, res: RunResult, style: str = "-", suffix: str = "") ->
     for net, eps in network_coordination(res).items():
         ax.plot(*envelope(res.t_s, eps), style, color=unit_rgb(NETWORK_COLOURS[net]), lw=1,
                 label=f"{NETWORK_LABELS[net]}{suffix}")
-    ax.set_yscale("log")
+    log_axis(ax)
     ax.set_ylim(bottom=COORDINATION_FLOOR)
 
 
@@ -299,7 +311,7 @@ def draw_filter_errors(ax, res: RunResult, kind: str, style: str = "-", suffix: 
     if e is not None:
         for i in range(e.shape[1]):
             ax.plot(*envelope(res.t_s, e[:, i]), style, color=colour(i), lw=1, label=f"{prefix}auv{i}{suffix}")
-    ax.set_yscale("log")
+    log_axis(ax)
 
 
 def summary_figure(res: RunResult, path: Path) -> None:
