@@ -191,3 +191,4 @@ def test_the_option_table_is_the_command_line(command):
         for key in option.keys:
             assert key in keys, (option.flag, key)
     assert config.option_flags("current") == "--current-speed/--current-direction/--current-model"
+    assert config.option_flags("current", {"direction_deg": 90.0}) == "--current-direction"

@@ -173,9 +173,14 @@ _DIRECT = ("duration_s", "seed", "loss", "delay_s", "range_std_m", "dvl_std_mps"
            "latency_compensation", "vehicle")
 
 
-def option_flags(override: str) -> str:
-    """How a message names the options of one override, e.g. ``--current-speed/--current-direction/...``."""
-    return "/".join(o.flag for o in OPTIONS if o.override == override)
+def option_flags(override: str, value: Any = None) -> str:
+    """How a message names the options of one override: those of its options that ``value``
+    sets when it is a table of several (the current's ``{"speed_mps": 0.2}``: ``--current-speed``),
+    else all of them."""
+    options = [o for o in OPTIONS if o.override == override]
+    if isinstance(value, dict) and len(options) > 1:
+        options = [o for o in options if o.keys[0].rpartition(".")[2] in value] or options
+    return "/".join(o.flag for o in options)
 
 
 def override_keys(sc: Scenario, *, duration_s: float | None = None, seed: int | None = None,
@@ -240,7 +245,7 @@ def apply_overrides(sc: Scenario, *, where: str = "--", profile: str | None = No
         value = options.pop(name, None)  # one option at a time, so that a message names the option
         keys = override_keys(sc, **{name: value}) if value not in (None, [], {}) else {}
         if keys:
-            sc = sc.with_keys(keys, option_flags(name) if where == "--" else where)
+            sc = sc.with_keys(keys, option_flags(name, value) if where == "--" else where)
     if options:
         raise TypeError(f"apply_overrides: unknown options {sorted(options)}")
     return sc
