@@ -207,7 +207,7 @@ def _run(args: argparse.Namespace) -> None:
         pf = v["pf_error_rms_last_quarter_m"]
         pf_text = "-" if pf is None else f"{pf:.3f} m"
         law = m["laws"].get(name, "")
-        verdict = "" if v["verdict"] is None else f"{Verdict(**v['verdict_figures']).summary()}; "
+        verdict = "" if v["verdict"] is None else f"{Verdict.from_dict(v['verdict_figures']).summary()}; "
         progress = ("" if v["progress"] is None else
                     f", progress {v['progress']:.2f} of the fault-free plan ({v['mission_time_lost_s']:.0f} s lost)")
         print(f"  {name}{f' ({law})' if law else ''}: {verdict}cross-track RMS (last quarter) "

@@ -93,7 +93,7 @@ def verdict_table(mk: dict, md: dict, margins: dict[str, dict]) -> list[dict]:
 
 
 def _verdict_text(figures: dict | None) -> str:
-    return "-" if figures is None else Verdict(**figures).summary()
+    return "-" if figures is None else Verdict.from_dict(figures).summary()
 
 
 def _margin_text(m: dict | None) -> str:

@@ -21,9 +21,14 @@ metrics.json::
          "thruster_saturation_fraction": fraction of control steps with a thruster commanded at
              its limit (null kinematic),
          "energy_j": propulsive work int |tau_u u_r| + |tau_r r| dt (null kinematic) [J],
-         "verdict": "converged" | "offset" | "limit_cycle" | "diverged" (null without a path),
+         "verdict": "converged" | "undecided" | "offset" | "limit_cycle" | "diverged" (null
+             without a path),
          "verdict_figures": {cross_track_peak_m, offset_m, amplitude_m, period_s,
-             yaw_rate_amplitude_radps} (medusa_sim.output.verdict),
+             yaw_rate_amplitude_radps, reason, decide_after_s (undecided: why, and the run
+             length that would decide [s]), decay_rate_per_s, offset_parts: {current_m,
+             current_mps, integral_action, steady_peak_m, sideslip_m, navigation_m} (an AUV of
+             the formation: its law's steady offset in the run's current, the sideslip's and
+             the navigation's parts; medusa_sim.output.offsets)} (medusa_sim.output.verdict),
          "progress": runs with faults: the path parameter gained over the run divided by what
              the fault-free plan (the same scenario and seed without its faults) gained: 1 on
              plan, < 1 behind (null without faults or a path parameter),
@@ -60,13 +65,15 @@ reported them (a controller of one's own gets the plant's metrics and the cross-
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from controllers.cpf import Graph
 from controllers.formation import AUVComm
 from controllers.interface import Role
-from medusa_sim.output.verdict import LOST_M, verdict_of_run
+from medusa_sim.output.offsets import offset_parts
+from medusa_sim.output.verdict import LOST_M, SlowMode, Verdict, verdict_of_run
 from medusa_sim.sim.loop import Mode, RunResult
 
 TRAJECTORY_COLUMNS = ("t_s", "vehicle", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps",
@@ -133,10 +140,30 @@ def sideslip(res: RunResult) -> np.ndarray | None:
     return np.where(nu[..., 0] > 0.1, slip, np.nan)
 
 
-def _vehicle_metrics(res: RunResult) -> dict:
+def vehicle_verdicts(res: RunResult, slowest_modes: dict[str, SlowMode] | None = None) -> list[Verdict | None]:
+    """Every vehicle's verdict over the last quarter (None without a path), an AUV of the
+    formation's judged against its law's steady distance in the run's current and carrying its
+    offset's parts (:func:`medusa_sim.output.offsets.offset_parts`).
+
+    Args:
+        res: the run.
+        slowest_modes: {vehicle: its predicted slowest closed-loop mode}, where known.
+    """
+    k0 = 3 * len(res.t_s) // 4
+    parts = offset_parts(res, k0)
+    modes = [(slowest_modes or {}).get(name) for name in res.names]
+    verdicts = verdict_of_run(res.t_s, cross_track_series(res, k0), res.nu_body[..., 2],
+                              expected_m=[None if p is None else p[1] for p in parts],
+                              steady_peak_m=[None if p is None else p[0].steady_peak_m for p in parts],
+                              slowest_modes=modes)
+    return [v if v is None or p is None else replace(v, offset_parts=p[0])
+            for v, p in zip(verdicts, parts, strict=True)]
+
+
+def _vehicle_metrics(res: RunResult, slowest_modes: dict[str, SlowMode] | None = None) -> dict:
     err, slip = pf_errors(res), sideslip(res)
     cross = cross_track_last_quarter(res)
-    verdicts = verdict_of_run(res.t_s, cross, res.nu_body[..., 2])
+    verdicts = vehicle_verdicts(res, slowest_modes)
     dt = res.dt_s if len(res.t_s) > 1 else 0.0
     progress = mission_progress(res)
     vehicles = {}
@@ -267,8 +294,14 @@ def _filter_metrics(res: RunResult) -> dict:
     return filters
 
 
-def compute(res: RunResult) -> dict:
-    """The metrics dictionary of a run (see the module docstring)."""
+def compute(res: RunResult, slowest_modes: dict[str, SlowMode] | None = None) -> dict:
+    """The metrics dictionary of a run (see the module docstring).
+
+    Args:
+        res: the run.
+        slowest_modes: {vehicle: its predicted slowest closed-loop mode} for the verdicts'
+            length rule (:func:`medusa_sim.output.verdict.classify`); None: what the run shows.
+    """
     t = res.t_s
     dt = res.dt_s if len(t) > 1 else 0.0
     sim_s = float(t[-1] + dt) if len(t) else 0.0
@@ -281,7 +314,7 @@ def compute(res: RunResult) -> dict:
             "current": {"kind": type(cur).__name__, "velocity_ned_at_0": [float(x) for x in cur.sample(0.0)[0]]},
             "laws": laws, "profile": res.scenario.profile,
             "vehicle_file": res.scenario.vehicle,
-            "vehicles": _vehicle_metrics(res), "networks": _network_metrics(res),
+            "vehicles": _vehicle_metrics(res, slowest_modes), "networks": _network_metrics(res),
             "filters": _filter_metrics(res),
             "run": {"sim_s": sim_s, "wall_s": res.wall_s, "realtime_factor": sim_s / max(res.wall_s, 1e-9),
                     "control_steps": len(t)}}
