@@ -296,24 +296,25 @@ def test_validate_writes_the_report_with_every_plot_and_the_verdict_table(tmp_pa
 
 
 def test_validate_pf_fed_the_course_says_limit_cycle_and_why(tmp_path):
-    """validate pf with the thesis gains fed the course (issue 13): the dynamic verdict is a limit
-    cycle, the predicted phase margin is negative, the kinematic run converges with a positive
-    margin."""
+    """validate pf with the thesis gains fed the course, 260 s (three periods of its 20 s cycle in
+    the last quarter; 200 s reads undecided): the dynamic verdict is a limit cycle, the predicted
+    phase margin is negative, the kinematic run converges with a positive margin."""
     out = tmp_path / "val"
-    assert main(["validate", "pf", "--pf-feedback", "course-water", "--out", str(out)]) == 0
+    assert main(["validate", "pf", "--pf-feedback", "course-water", "--duration", "260", "--out", str(out)]) == 0
     row = json.loads((out / "comparison.json").read_text())["verdicts"][0]
     assert row["dynamic"] == "limit_cycle" and row["dynamic_margins"]["phase_margin_deg"] < 0
     assert row["kinematic"] == "converged" and row["kinematic_margins"]["phase_margin_deg"] > 20
 
 
 def test_sweep_over_two_gains_writes_a_row_per_point_with_its_verdict(tmp_path):
-    """sweep pf over gamma x feedback (2 x 2, 200 s on the hulls): four rows, in grid order, each
-    with its parameters and a verdict; Table 3.1's gamma = 1 limit-cycles fed either angle and
-    gamma = 0.3 does not (test_validation's margins: -1.4 / -17 deg against 33 / 15 deg at 0.3),
-    and the map is written."""
+    """sweep pf over gamma x feedback (2 x 2, 260 s on the hulls: three periods of the 20 s cycle
+    fed the course in the last quarter): four rows, in grid order, each with its parameters and a
+    verdict; Table 3.1's gamma = 1 limit-cycles fed either angle and gamma = 0.3 does not
+    (test_validation's margins: -1.4 / -17 deg against 33 / 15 deg at 0.3), and the map is
+    written."""
     out = tmp_path / "sw"
     assert main(["sweep", "pf", "--param", "pf.gamma=0.3,1", "--param", "dynamics.pf_feedback=heading,course-water",
-                 "--jobs", "2", "--out", str(out)]) == 0
+                 "--duration", "260", "--jobs", "2", "--out", str(out)]) == 0
     with (out / "sweep.csv").open(newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert [(r["pf.gamma"], r["dynamics.pf_feedback"]) for r in rows] == [

@@ -30,25 +30,27 @@ T = np.arange(0.0, 100.0, 0.1)
      "diverged"),
     ("drifting away", 40.0 + 0.2 * T, 0.0 * T, "diverged"),
     ("far and steady", 40.0 + 0.0 * T, 0.0 * T, "offset"),
-    ("closing in", 60.0 - 0.4 * T, 0.0 * T, "offset"),
+    ("closing in", 60.0 - 0.4 * T, 0.0 * T, "undecided"),
     ("chatter over an offset", 0.3 + 0.001 * np.sin(8.0 * T), 0.02 * np.sin(8.0 * T), "offset"),
     ("irregular kicks", 0.3 + 0.2 * np.abs(np.sin(0.4 * T)),
      0.05 * np.sin(0.4 * T + 3.0 * np.sin(0.13 * T) ** 2 * T / 10.0), "offset"),
 ])
 def test_verdict_on_synthetic_signals(name, d, r, expected):
-    """Four last quarters (100 s at 10 Hz): an oscillation decaying with a 10 s time constant
-    ends below CONVERGED_M; a steady 0.3 m with a steady turn rate is an offset of 0.3 m; a
-    sustained +-2 m oscillation at 0.4 rad/s is a limit cycle of 2 m and 2 pi / 0.4 = 15.7 s
-    (to the sampling and the crossings' spacing, 2 %); one growing e-fold every 15 s diverges, and
-    so does one 40 m off drifting away at 0.2 m/s; one steady 40 m off, or 60 m off closing in at
-    0.4 m/s, is an offset (its size the distance); a yaw rate that crosses its trend at irregular
-    intervals (a chirp whose half-periods vary by more than REGULARITY_CV) under a swinging d is
-    no limit cycle (with the regularity rule off it would read as one), nor
-    is a 0.02 rad/s inner-loop chatter over a steady 0.3 m offset (d swings 1 mm)."""
+    """Last quarters of 100 s at 10 Hz: an oscillation decaying with a 10 s time constant ends
+    below CONVERGED_M; a steady 0.3 m with a steady turn rate is an offset of 0.3 m (the mean
+    over the window); a sustained +-2 m oscillation at 0.4 rad/s is a limit cycle of 2 m and
+    2 pi / 0.4 = 15.7 s (6.4 periods in the window; to the sampling and the crossings' spacing,
+    2 %); one growing e-fold every 15 s diverges, and so does one 40 m off drifting away at
+    0.2 m/s; one steady 40 m off is an offset (its size the distance), one 60 m off closing in
+    at 0.4 m/s is undecided (where it ends depends on the run's length); a yaw rate that crosses
+    its trend at irregular intervals (a chirp whose half-periods vary by more than
+    REGULARITY_CV) under a swinging d is no limit cycle (with the regularity rule off it would
+    read as one), nor is a 0.02 rad/s inner-loop chatter over a steady 0.3 m offset (d swings
+    1 mm)."""
     v = classify(T, d, r)
     assert v.verdict == expected
     if expected == "offset":
-        assert v.offset_m == pytest.approx(float(np.mean(d[len(d) // 2:])))
+        assert v.offset_m == pytest.approx(float(np.mean(d)))
     if expected == "limit_cycle":
         assert v.amplitude_m == pytest.approx(2.0, rel=0.01)
         assert v.period_s == pytest.approx(2 * math.pi / 0.4, rel=0.02)
@@ -100,10 +102,12 @@ def test_predicted_verdict_agrees_with_the_simulated_one_over_a_gain_grid():
     of), 200 s, over gamma in {0.3, 1, 2} x k_delta in {0.25, 0.5, 1} x heading / course fed:
     wherever the model calls it (|PM| > 3 deg: 17 of the 18 points, PM from -44 to +45 deg), the
     simulated verdict is the predicted one (converged / limit_cycle; measured: all agree). Both
-    verdicts occur, so the test can fail either way."""
+    verdicts occur, so the test can fail either way. The limit cycles of gamma >= 1 have periods
+    of 17-26 s, fewer than three in the 50 s window: those runs read undecided and are rerun at
+    the length their verdict names (210-320 s), which decides them (measured: 9 reruns)."""
     base = get("pf_line")
     x, y, theta = base.formation.auv[0].geometry.frame(0.0)[:3]
-    called, kinds = 0, set()
+    called, reran, kinds = 0, 0, set()
     for feedback in ("heading", "course-water"):
         for gamma in (0.3, 1.0, 2.0):
             for k_delta in (0.25, 0.5, 1.0):
@@ -113,17 +117,22 @@ def test_predicted_verdict_agrees_with_the_simulated_one_over_a_gain_grid():
                 predicted = scenario_margins(sc, "dynamic")["auv0"].predicted
                 if predicted == "marginal":
                     continue
-                simulated = compute(simulate(sc, "dynamic"))["vehicles"]["auv0"]["verdict"]
-                assert simulated == predicted, (feedback, gamma, k_delta)
+                v = compute(simulate(sc, "dynamic"))["vehicles"]["auv0"]
+                if v["verdict"] == "undecided":  # too few periods of a slow cycle: the run it names
+                    longer = sc.with_keys({"duration_s": v["verdict_figures"]["decide_after_s"]})
+                    v = compute(simulate(longer, "dynamic"))["vehicles"]["auv0"]
+                    reran += 1
+                assert v["verdict"] == predicted, (feedback, gamma, k_delta)
                 called += 1
                 kinds.add(predicted)
-    assert called == 17 and kinds == {"converged", "limit_cycle"}
+    assert called == 17 and kinds == {"converged", "limit_cycle"} and reran <= 10
 
 
 def test_pf_fed_the_course_limit_cycles_and_its_margin_says_so():
-    """validate pf's dynamic half with the thesis gains fed the course: the run's verdict is a
-    limit cycle (measured 3.0 m, 20 s) and the predicted phase margin is negative."""
-    sc = apply_overrides(get("pf"), pf_feedback="course-water")
+    """validate pf's dynamic half with the thesis gains fed the course, 260 s (three periods of
+    the 20 s cycle in the last quarter): the run's verdict is a limit cycle (measured 3.0 m,
+    20 s) and the predicted phase margin is negative."""
+    sc = apply_overrides(get("pf"), pf_feedback="course-water", duration_s=260.0)
     v = compute(simulate(sc, "dynamic"))["vehicles"]["auv0"]
     assert v["verdict"] == "limit_cycle"
     assert v["verdict_figures"]["amplitude_m"] > 1.0

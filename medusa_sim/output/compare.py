@@ -34,7 +34,7 @@ from medusa_sim.output.colours import NETWORK_COLOURS, unit_rgb, vehicle_colour
 from medusa_sim.output.folders import writes_folder
 from medusa_sim.output.metrics import compute, cross_track_series, filter_errors, network_coordination
 from medusa_sim.output.outputs import check_writable, staged_folder, write_files
-from medusa_sim.output.verdict import Verdict
+from medusa_sim.output.verdict import VERDICTS, Verdict
 from medusa_sim.sim.dynamic_setup import DYNAMIC_CONTROL_PERIOD_S
 from medusa_sim.sim.loop import RunResult
 from medusa_sim.sim.scenario import Scenario, simulate
@@ -387,10 +387,12 @@ pre{{background:#f4f4f4;padding:8px;overflow:auto}}</style>
 <h1>{html.escape(sc.name)}: kinematic against dynamic</h1>
 <p>Both plants at the {DYNAMIC_CONTROL_PERIOD_S} s control step; the dynamic laws are fed the
 {html.escape(sc.dynamics.pf_feedback)}{', latency-compensated' if sc.dynamics.latency_compensation else ''}.
-Verdicts from the late cross-track error and yaw rate; margins of the linearised cross-track loop
+Verdicts from the late cross-track error and yaw rate, an offset with its parts (the law's own
+steady offset in the current, the sideslip's, the navigation's), an undecided one with the run
+length that would decide; margins of the linearised cross-track loop
 (negative: the small-signal loop is unstable; "marginal": within {MARGINAL_DEG:g} deg of zero;
 "fragile": under {SMALL_MARGIN_DEG:g} deg). How to read them:
-the README's "Reading a validation".</p>
+docs/reading-a-validation.md.</p>
 <h2>Verdicts and margins</h2>
 <table id="verdicts"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>
 <h2>Plots</h2>
@@ -436,12 +438,23 @@ class Validation:
         """Every (or each named) vehicle's verdict in ``mode`` is ``expected``.
 
         Raises:
-            AssertionError: naming the vehicles that are not, with every verdict and margin.
+            ValueError: ``expected`` is no verdict.
+            AssertionError: naming the vehicles that are not, each with its verdict's figures
+                (an undecided one with the run length that would decide), then every verdict
+                and margin.
         """
-        names = vehicles or list(self.metrics[mode]["vehicles"])
-        bad = [f"{n}: {self.verdict(n, mode)}" for n in names if self.verdict(n, mode) != expected]
+        if expected not in VERDICTS:
+            raise ValueError(f"assert_verdict: expected = {expected!r}: one of {list(VERDICTS)}")
+        vehicles_m = self.metrics[mode]["vehicles"]
+        names = vehicles or list(vehicles_m)
+        bad = [f"{n}: {_verdict_text(vehicles_m[n]['verdict_figures'])}" for n in names
+               if self.verdict(n, mode) != expected]
         if bad:
-            raise AssertionError(f"{self.scenario.name} ({mode}): expected {expected}, got {', '.join(bad)}\n"
+            longer = [vehicles_m[n]["verdict_figures"]["decide_after_s"] for n in names
+                      if self.verdict(n, mode) == "undecided"]
+            hint = (f"\n(undecided: a run of at least {max(longer):.0f} s would decide: duration_s = "
+                    f"{max(longer):.0f} in the scenario, or --duration {max(longer):.0f})" if longer else "")
+            raise AssertionError(f"{self.scenario.name} ({mode}): expected {expected}, got {'; '.join(bad)}{hint}\n"
                                  f"{' | '.join(VERDICT_HEADER)}\n{self.explain()}")
 
     def assert_margin_deg(self, min: float, mode: str = "dynamic", vehicles: list[str] | None = None) -> None:

@@ -12,7 +12,9 @@ starts. Values are TOML literals
 Outputs (written together, or not at all):
 
 - ``sweep.csv``: one row per run: its parameters, ``ok`` / ``error``, the worst vehicle's
-  verdict (converged < offset < limit_cycle < diverged) and each vehicle's, and the worst
+  verdict (converged < undecided < offset < limit_cycle < diverged: an undecided vehicle keeps
+  a run from reading converged, and any finding off the path outranks it) and each vehicle's,
+  and the worst
   vehicle's cross-track RMS, PF-error RMS and cross-track maximum over the last quarter;
 - ``sweep.json``: the same with each run's full metrics;
 - ``sweep.png``: the verdicts and the cross-track RMS over the first two parameters with more
@@ -48,8 +50,8 @@ from medusa_sim.sim.scenario import Scenario, simulate, with_fault_free_plan
 #: The worst-vehicle figures each row carries.
 ROW_METRICS = ("cross_track_rms_last_quarter_m", "pf_error_rms_last_quarter_m", "cross_track_max_last_quarter_m")
 #: Verdict colours in the map.
-VERDICT_COLOURS = {"converged": "#2ca02c", "offset": "#bcbd22", "limit_cycle": "#ff7f0e", "diverged": "#d62728",
-                   "failed": "#7f7f7f"}
+VERDICT_COLOURS = {"converged": "#2ca02c", "undecided": "#9edae5", "offset": "#bcbd22", "limit_cycle": "#ff7f0e",
+                   "diverged": "#d62728", "failed": "#7f7f7f"}
 
 
 @dataclass(frozen=True)
@@ -134,7 +136,8 @@ def grid_scenarios(base: Scenario, params: list[Param], where: str, finish=None)
 
 
 def worst_verdict(verdicts: list[str | None]) -> str | None:
-    """The worst of the verdicts (converged < offset < limit_cycle < diverged); None if none."""
+    """The worst of the verdicts (:data:`medusa_sim.output.verdict.VERDICTS`' order: converged <
+    undecided < offset < limit_cycle < diverged); None if none."""
     ranked = [v for v in verdicts if v is not None]
     return max(ranked, key=VERDICTS.index) if ranked else None
 
@@ -237,7 +240,7 @@ def _map(rows: list[dict], params: list[Param], title: str, path: Path) -> None:
             worst = max((r[metric] for r in ok if r[metric] is not None), default=math.nan)
             err[j, i] = worst
             ax_v.add_patch(plt.Rectangle((i - 0.5, j - 0.5), 1, 1, color=VERDICT_COLOURS[verdict or "failed"]))
-            ax_v.text(i, j, f"{verdict}\n{worst:.3g} m" if math.isfinite(worst) else verdict,
+            ax_v.text(i, j, f"{verdict}\nRMS {worst:.3g} m" if math.isfinite(worst) else verdict,
                       ha="center", va="center", fontsize=8)
     for ax in (ax_v, ax_e):
         ax.set_xticks(range(len(p0.values)), [_label(v) for v in p0.values])

@@ -276,7 +276,7 @@ def classify(t_s: np.ndarray, cross_track_m: np.ndarray, yaw_rate_radps: np.ndar
     e = np.abs(d - (0.0 if expected_m is None else np.asarray(expected_m, dtype=float)))
     swinging = _amplitude(e[half:]) >= RIPPLE_M
     amp_early, amp_late = _amplitude(wobble[:half]), _amplitude(wobble[half:])
-    chunk = min(max(0.5 * (seen_period or 0.0), window_s / 10.0), window_s / 3.0)
+    chunk = min(max(seen_period or 0.0, window_s / 10.0), window_s / 3.0)
     fit = envelope_decay(t, e, chunk)
     rate = None if fit is None else fit[0]
     # the run lengths that would decide, by rule
@@ -293,7 +293,7 @@ def classify(t_s: np.ndarray, cross_track_m: np.ndarray, yaw_rate_radps: np.ndar
     for period, what, applies in ((seen_period, "the oscillation seen", cycling),
                                   (predicted, "the slowest mode", swinging)):
         if applies and period is not None and math.isfinite(period) and window_s < MIN_PERIODS * period:
-            decide.append((4.0 * MIN_PERIODS * period, f"window {window_s:.0f} s holds {window_s / period:.1f} "
+            decide.append((4.0 * MIN_PERIODS * period, f"window {window_s:.0f} s holds {window_s / period:.2f} "
                            f"periods of {period:.1f} s ({what}), fewer than {MIN_PERIODS}"))
     if decide:
         after, why = max(decide)
