@@ -224,7 +224,8 @@ def test_assert_verdict_names_the_run_that_would_decide():
     metrics = {"kinematic": {"vehicles": {"auv0": {"verdict": "converged", "verdict_figures": converged}}},
                "dynamic": {"vehicles": vehicle}}
     val = Validation(get("pf"), {}, metrics, {"kinematic": {}, "dynamic": {}})
-    with pytest.raises(AssertionError, match=r"(?s)undecided \(envelope still decaying; run >= 270 s\).*at least 270 s"):
+    message = r"(?s)undecided \(envelope still decaying; run >= 270 s\).*at least 270 s"
+    with pytest.raises(AssertionError, match=message):
         val.assert_verdict("converged")
     with pytest.raises(ValueError, match="one of"):
         val.assert_verdict("fine")

@@ -111,7 +111,8 @@ def steady_offset(make_law: MakeLaw, path: Path, s_m: float, speed_mps: float, c
         return None
     course = -math.asin(current_n_mps / speed_mps)
     kappa = path.curvature(s_m)
-    reach = SEARCH_M if kappa == 0 else min(SEARCH_M, 0.9 / abs(kappa))
+    tube = path.max_curvature  # Micaelli-Samson's projection, and 1 - kappa y1, need |y1| < 1 / it
+    reach = SEARCH_M if tube == 0 else min(SEARCH_M, 0.9 / tube)
 
     def residual(y1: float) -> float:
         need = kappa * (speed_mps * math.cos(course) + current_t_mps) / (1.0 - kappa * y1)
@@ -207,32 +208,42 @@ def offset_parts(res: RunResult, k0: int) -> list[tuple[OffsetParts, np.ndarray]
         make = _law_maker(res, i, speed) if path is not None and speed > 0 else None
         if make is None:
             continue
-        beta = 0.0
-        if fed_heading:
-            nu = res.nu_r_body[k0:, j]
-            moving = nu[:, 0] > 0.1
-            beta = float(np.mean(np.arctan2(nu[moving, 1], nu[moving, 0]))) if moving.any() else 0.0
-        integral = has_integral_action(make, speed)
-        s_all = gamma[k0:, j] * path.length
-        picks = np.unique(np.linspace(0, len(s_all) - 1, WINDOW_POINTS).round().astype(int))
-        with_slip, no_slip = [], []
-        for k in picks:
-            c_t, c_n = _components(path, float(s_all[k]), current[k])
-            with_slip.append(steady_offset(make, path, float(s_all[k]), speed, c_t, c_n, beta))
-            no_slip.append(steady_offset(make, path, float(s_all[k]), speed, c_t, c_n) if beta else with_slip[-1])
-        a, b = _abs_series(with_slip), _abs_series(no_slip)
-        mean_current = current.mean(axis=0)
-        peak = [steady_offset(make, path, float(s), speed, *_components(path, float(s), mean_current), beta)
-                for s in np.linspace(0.0, path.length, PATH_POINTS, endpoint=not path.closed)]
-        steady_peak = max((abs(p) for p in peak if p is not None), default=math.inf)
-        if integral:
-            a, b, steady_peak = np.zeros_like(a), np.zeros_like(b), 0.0
-        expected = np.interp(np.arange(len(s_all)), picks, a)
-        parts = OffsetParts(current_m=float(np.mean(b)), current_mps=float(np.mean(np.hypot(*current.T))),
-                            integral_action=integral, steady_peak_m=float(steady_peak),
-                            sideslip_m=float(np.mean(a) - np.mean(b)), navigation_m=nav[i])
-        out[j] = (parts, expected)
+        try:
+            out[j] = _vehicle_parts(res, j, k0, path, speed, make, fed_heading, current, nav[i])
+        except Exception:  # a law that cannot be evaluated off its run: that vehicle is judged on d alone
+            out[j] = None
     return out
+
+
+def _vehicle_parts(res: RunResult, j: int, k0: int, path: Path, speed: float, make: MakeLaw, fed_heading: bool,
+                   current: np.ndarray, navigation_m: float) -> tuple[OffsetParts, np.ndarray]:
+    """One AUV's :func:`offset_parts`."""
+    gamma = res.control["gamma"]
+    beta = 0.0
+    if fed_heading:
+        nu = res.nu_r_body[k0:, j]
+        moving = nu[:, 0] > 0.1
+        beta = float(np.mean(np.arctan2(nu[moving, 1], nu[moving, 0]))) if moving.any() else 0.0
+    integral = has_integral_action(make, speed)
+    s_all = gamma[k0:, j] * path.length
+    picks = np.unique(np.linspace(0, len(s_all) - 1, WINDOW_POINTS).round().astype(int))
+    with_slip, no_slip = [], []
+    for k in picks:
+        c_t, c_n = _components(path, float(s_all[k]), current[k])
+        with_slip.append(steady_offset(make, path, float(s_all[k]), speed, c_t, c_n, beta))
+        no_slip.append(steady_offset(make, path, float(s_all[k]), speed, c_t, c_n) if beta else with_slip[-1])
+    a, b = _abs_series(with_slip), _abs_series(no_slip)
+    mean_current = current.mean(axis=0)
+    peak = [steady_offset(make, path, float(s), speed, *_components(path, float(s), mean_current), beta)
+            for s in np.linspace(0.0, path.length, PATH_POINTS, endpoint=not path.closed)]
+    steady_peak = max((abs(p) for p in peak if p is not None), default=math.inf)
+    if integral:
+        a, b, steady_peak = np.zeros_like(a), np.zeros_like(b), 0.0
+    expected = np.interp(np.arange(len(s_all)), picks, a)
+    parts = OffsetParts(current_m=float(np.mean(b)), current_mps=float(np.mean(np.hypot(*current.T))),
+                        integral_action=integral, steady_peak_m=float(steady_peak),
+                        sideslip_m=float(np.mean(a) - np.mean(b)), navigation_m=navigation_m)
+    return parts, expected
 
 
 def _abs_series(values: list[float | None]) -> np.ndarray:

@@ -17,20 +17,23 @@ the steady distance, e = |d - expected_m| (e = d without one).
   (a circle in a current whose window happens to hold the arc where the current runs along the
   path is not converged: the law settles ``steady_peak_m`` off where it crosses);
 - ``undecided``: the run does not show what the vehicle settles to, for one of two reasons, each
-  with the run length that would decide (``decide_after_s``, rounded up to 10 s):
+  with the run length that would decide (``decide_after_s``, rounded up to 10 s; the longest
+  where both apply):
 
   * the transient's envelope is still decaying: the maxima of e over chunks of the window (one
-    oscillation period each, at least W / 10) fitted by a decaying exponential shrink by more
-    than 1 - ``DECAY_RATIO`` across W and still stand above ``RIPPLE_M`` at its end. Such a
-    window can read as a limit cycle (a decaying oscillation) or an offset (a vehicle still
-    closing in); the run that decides is the one whose fitted envelope
-    has fallen to ``RIPPLE_M`` at its end (the fit extrapolated; with a predicted slowest mode,
-    its decay rate instead of the fit's): there the window no longer shows a decay that matters;
-  * d swings (half its peak-to-peak over L at least ``RIPPLE_M``) but W holds fewer than
-    ``MIN_PERIODS`` periods of the oscillation seen (twice the mean spacing of the yaw rate's
-    crossings of its trend) or of the predicted slowest closed-loop mode (``slowest_mode``):
-    too few to tell a sustained oscillation from a decaying one; the run that decides is
-    4 x ``MIN_PERIODS`` periods long;
+    period of the oscillation seen each, within W / 10 to W / 3) fitted by a decaying
+    exponential shrink by more than 1 - ``DECAY_RATIO`` across W, the largest of the last
+    third's chunks is below ``DECAY_RATIO`` x the largest of the first third's (a noisy
+    envelope's fit alone can tilt), and the fit still stands above ``RIPPLE_M`` at the window's
+    end. Such a window can read as a limit cycle (a decaying oscillation) or an offset (a
+    vehicle still closing in); the run that decides is the one at whose end the envelope has
+    fallen to ``RIPPLE_M`` (the fit extrapolated; with a predicted slowest mode, its decay rate
+    instead of the fit's);
+  * too few periods: the window would call a limit cycle (the rule below) but holds fewer than
+    ``MIN_PERIODS`` periods of it, too few to tell a sustained oscillation from a decaying one;
+    or, with a predicted slowest closed-loop mode (``slowest_mode``), e swings (half its
+    peak-to-peak over L at least ``RIPPLE_M``) and W holds fewer than ``MIN_PERIODS`` of its
+    periods. The run that decides is 4 x ``MIN_PERIODS`` periods long (the window is a quarter);
 - ``limit_cycle``: otherwise, if the yaw rate oscillates regularly about its trend (the path's
   curvature times the speed): at least ``MIN_CROSSINGS`` zero crossings of r minus its linear
   fit over W, evenly spaced (the half-periods' coefficient of variation below
@@ -103,6 +106,12 @@ class SlowMode:
 
     decay_rate_per_s: float
     period_s: float = math.inf
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.decay_rate_per_s) and self.decay_rate_per_s >= 0):
+            raise ValueError(f"SlowMode.decay_rate_per_s = {self.decay_rate_per_s!r}: a finite rate >= 0 [1/s]")
+        if not self.period_s > 0:
+            raise ValueError(f"SlowMode.period_s = {self.period_s!r}: a period > 0 [s] (inf for a real pole)")
 
 
 @dataclass(frozen=True)
