@@ -33,7 +33,16 @@ from controllers.filters import (
     chi2_quantile,
     white_acceleration_q,
 )
-from controllers.interface import Commands, Measurements, Role, Steering, VehicleInfo
+from controllers.interface import (
+    ChannelSpec,
+    Commands,
+    Measurements,
+    Role,
+    Steering,
+    VehicleInfo,
+    check_channels,
+    declared_channels,
+)
 from controllers.kinematics import TurnRateLimit
 from controllers.mpf import FrameState, MovingPathTracker
 from controllers.path_specs import PathSpec
@@ -478,6 +487,8 @@ class FormationController:
     Attributes:
         setup: the formation's parameters.
         telemetry: what the last step computed (None before the first).
+        channels: the telemetry channels its AUVs' laws declare, each with the AUVs that have it
+            (known after :meth:`reset`); their values go with each step's commands.
     """
 
     def __init__(self, setup: FormationSetup, seed: int = 0, laws: list[PathFollowingLaw] | None = None) -> None:
@@ -493,6 +504,8 @@ class FormationController:
         self._given_laws = laws
         self.na, self.ns = len(setup.auv), len(setup.asv)
         self.telemetry: FormationTelemetry | None = None
+        self.channels: tuple[ChannelSpec, ...] = ()
+        self._law_channels: dict[int, tuple[str, tuple[ChannelSpec, ...]]] = {}
 
     # ------------------------------------------------------------------------------------------
     def reset(self, vehicles: tuple[VehicleInfo, ...], dt_s: float, first: Measurements) -> None:
@@ -519,6 +532,7 @@ class FormationController:
                              for a, p, v, x in zip(s.auv, paths, self.auv_vp, s0, strict=True)]
         for law, pose in zip(self.auv_laws, auv_pose.tolist(), strict=True):
             law.locate(pose[0], pose[1])
+        self._declare_law_channels(vehicles)
         adj_a = _graph(s.auv_network.adjacency, na).adjacency
         self.net_auv = self.cont_auv = None
         if s.has_auv_network:
@@ -558,6 +572,44 @@ class FormationController:
                 tr.start(frame0, float(asv_pose[k, 0]), float(asv_pose[k, 1]), float(asv_pose[k, 2]))
         self.steps_taken = 0
         self.telemetry = None
+
+    def _declare_law_channels(self, vehicles: tuple[VehicleInfo, ...]) -> None:
+        """The channels the AUVs' laws declare (their ``channels``), merged by name.
+
+        Raises:
+            ConfigError: a malformed declaration, or one name with two units, naming the laws.
+        """
+        self._law_channels, merged = {}, {}
+        for i, law in enumerate(self.auv_laws):
+            declared = getattr(law, "channels", ())
+            if not declared:
+                continue
+            origin = getattr(law, "origin", None)
+            owner = f"law {origin.spec if origin is not None else type(law).__name__!r} of {vehicles[i].name}"
+            specs = declared_channels(declared, owner, [vehicles[i].name])
+            self._law_channels[i] = (owner, tuple(ChannelSpec(c.name, c.unit) for c in specs))
+            for c in specs:
+                unit, names = merged.setdefault(c.name, (c.unit, []))
+                if unit != c.unit:
+                    raise ConfigError(f"{owner}: channel {c.name!r} in {c.unit!r}, but {names[0]}'s law gives it "
+                                      f"in {unit!r}")
+                names.append(vehicles[i].name)
+        self.channels = tuple(ChannelSpec(name, unit, tuple(names)) for name, (unit, names) in merged.items())
+        self._vehicles = vehicles
+
+    def _channel_values(self, t_s: float, outputs: list) -> dict[str, np.ndarray]:
+        """This step's channel values, one (N,) row per channel (NaN for the vehicles without it).
+
+        Raises:
+            ConfigError: a law's channel undeclared, missing or not finite, naming the law, its
+                AUV, the channel and the time.
+        """
+        rows = {c.name: np.full(len(self._vehicles), math.nan) for c in self.channels}
+        for i, (owner, specs) in self._law_channels.items():
+            values = check_channels(getattr(outputs[i], "channels", None), specs, (self._vehicles[i],), t_s, owner)
+            for spec, value in zip(specs, values, strict=True):
+                rows[spec.name][i] = value[0]
+        return rows
 
     def _reset_filters(self, auv_pose: np.ndarray) -> None:
         f, na = self.setup.filters, self.na
@@ -656,7 +708,7 @@ class FormationController:
         auv_pose, asv_pose = measurements.pose_ned[:na], measurements.pose_ned[na:]
         circle_gamma = self.circle.gamma if self.circle is not None else math.nan  # before it moves
         pre = self.setup.filters is not None and t_s < self.setup.filters.pre_estimation_s
-        speed_a, omega_a, g_a, e_true_a, fired_a, fired_f, v_cf = self._auv_layers(t_s, auv_pose, pre)
+        speed_a, omega_a, g_a, e_true_a, fired_a, fired_f, v_cf, law_out = self._auv_layers(t_s, auv_pose, pre)
         frame = self.frame(auv_pose, measurements.velocity_ned[:na]) if self.ns else NO_FRAME
         self.last_auv_omega = omega_a
         u_s, r_s, psi_s, g_s, e_f_s, fired_s, gamma_err = self._asv_layers(t_s, asv_pose, frame, v_cf, pre)
@@ -670,7 +722,8 @@ class FormationController:
             self.ekf_bank.rows if self.ekf_bank is not None else None,
             self.ckf_bank.rows if self.ckf_bank is not None else None,
             self.filter_counts if self.setup.filters is not None else None)
-        return Commands.of(speed_a + u_s, omega_a + r_s, [math.nan] * na + psi_s)
+        channels = self._channel_values(t_s, law_out) if self._law_channels else None
+        return Commands.of(speed_a + u_s, omega_a + r_s, [math.nan] * na + psi_s, channels)
 
     def _auv_layers(self, t: float, auv_pose: np.ndarray, pre_estimation: bool):
         """The AUVs: coordination states, distances to the reference points, CPF / SCPF speeds,
@@ -709,10 +762,12 @@ class FormationController:
             speed_a = list(v_a)
         if pre_estimation:
             speed_a = [0.0] * self.na
-        omega_a = []
+        omega_a, law_out = [], []
         for i, law in enumerate(self.auv_laws):
-            omega_a.append(law.step(nav_l[i][0], nav_l[i][1], auv_l[i][2], speed_a[i], dt, reference=ref_a[i]).omega)
-        return speed_a, omega_a, g_a, e_true_a, fired_a, fired_f, v_cf
+            out = law.step(nav_l[i][0], nav_l[i][1], auv_l[i][2], speed_a[i], dt, reference=ref_a[i])
+            omega_a.append(out.omega)
+            law_out.append(out)
+        return speed_a, omega_a, g_a, e_true_a, fired_a, fired_f, v_cf, law_out
 
     def _asv_layers(self, t: float, asv_pose: np.ndarray, frame: FrameState, v_cf: tuple[float, float],
                     pre_estimation: bool):

@@ -10,6 +10,7 @@ these run once per vehicle per control step.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import NamedTuple, Protocol, runtime_checkable
@@ -54,6 +55,8 @@ class PFOutput(NamedTuple):
         y1: cross-track error in the path frame [m].
         heading_ref: desired heading / course [rad] (heading laws; NaN for turn-rate laws).
         lyapunov: the law's Lyapunov function value (NaN where none is defined).
+        channels: the step's values of the law's declared telemetry channels (its ``channels``
+            attribute: ``(name, unit)`` pairs), name -> float; None for a law without any.
     """
 
     omega: float
@@ -63,6 +66,7 @@ class PFOutput(NamedTuple):
     y1: float
     heading_ref: float = math.nan
     lyapunov: float = math.nan
+    channels: Mapping[str, float] | None = None
 
     @property
     def distance(self) -> float:
@@ -537,6 +541,10 @@ class MicaelliSamson(_ProjectionLaw):
 @runtime_checkable
 class PathFollowingLaw(Protocol):
     """What every law of Section 3.1 offers the layers above it (CPF, ETC, CMFC, the simulator).
+
+    A law may also declare telemetry channels, a ``channels`` attribute of ``(name, unit)``
+    pairs, and return their values with each step (:attr:`PFOutput.channels`); the simulator
+    records them for its AUV (:mod:`controllers.interface`).
 
     Attributes:
         path: the path it follows.

@@ -9,9 +9,12 @@ _os.environ.setdefault("MUJOCO_GL", "egl")
 #: The public API by the module that defines it, imported on first use (PEP 562), so that a light
 #: module of the package (the command line's entry point, the errors) imports no simulator.
 _LAZY = {"Mode": "medusa_sim.sim.loop", "RunResult": "medusa_sim.sim.loop", "Scenario": "medusa_sim.sim.scenario",
-         "simulate": "medusa_sim.sim.scenario", "scenarios": "medusa_sim.sim.scenarios"}
+         "simulate": "medusa_sim.sim.scenario", "scenarios": "medusa_sim.sim.scenarios",
+         "write_run": "medusa_sim.output.outputs", "load_run": "medusa_sim.output.outputs",
+         "validate": "medusa_sim.api", "sweep": "medusa_sim.api", "campaign": "medusa_sim.api"}
 
-__all__ = ["Mode", "RunResult", "Scenario", "scenarios", "simulate"]
+__all__ = ["Mode", "RunResult", "Scenario", "campaign", "load_run", "scenarios", "simulate", "sweep", "validate",
+           "write_run"]
 
 
 def __getattr__(name: str):

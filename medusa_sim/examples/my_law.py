@@ -14,6 +14,12 @@ Give it to one AUV or to all, from the command line or a scenario file::
         --set 'auv[1].law_args={lookahead_m = 4.0}' --out out/my_law1
 
 The simulator builds it as ``CourseLOS(path, speed_mps=..., s0_m=..., **law_args)``.
+
+It declares two telemetry channels (``channels``) and returns their values with every step
+(``PFOutput.channels``): the line-of-sight correction ``atan(-y1 / lookahead_m)`` and the course
+error it steers on. They land in trajectory.csv (columns ``los_angle_rad`` and
+``course_error_rad`` on its AUV's rows), in the Rerun log's "Telemetry" panel and in
+metrics.json's ``telemetry``.
 """
 
 from __future__ import annotations
@@ -33,7 +39,10 @@ class CourseLOS:
         lookahead_m: Delta [m].
         k: course gain [1/s].
         max_rate_radps: turn-rate clip [rad/s].
+        channels: the telemetry channels each step returns, (name, unit).
     """
+
+    channels = (("los_angle_rad", "rad"), ("course_error_rad", "rad"))
 
     def __init__(self, path: Path, speed_mps: float, s0_m: float = 0.0, lookahead_m: float = 5.0,
                  k: float = 1.0, max_rate_radps: float = 0.5) -> None:
@@ -65,7 +74,9 @@ class CourseLOS:
         """The desired course and the turn rate towards it."""
         ref = self.reference(x, y) if reference is None else reference
         self.s = ref.s
-        chi = ref.theta_c + math.atan(-ref.y1 / self.lookahead_m)
+        los = math.atan(-ref.y1 / self.lookahead_m)
+        chi = ref.theta_c + los
         error = math.remainder(chi - theta_m, 2 * math.pi)
         omega = max(-self.max_rate_radps, min(self.max_rate_radps, self.k * error))
-        return PFOutput(omega, ref.s, v, 0.0, ref.y1, heading_ref=chi)
+        return PFOutput(omega, ref.s, v, 0.0, ref.y1, heading_ref=chi,
+                        channels={"los_angle_rad": los, "course_error_rad": error})

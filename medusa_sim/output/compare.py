@@ -479,8 +479,13 @@ def validation(sel: Scenario) -> Validation:
 
 
 @writes_folder("out_dir")
-def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
+def validate(sel: Scenario, out_dir: str | os.PathLike, result: Validation | None = None) -> list[Path]:
     """Run the scenario on both plants and write the report (module docstring).
+
+    Args:
+        sel: the scenario.
+        out_dir: the report's folder (replaced whole).
+        result: its :func:`validation`, if the caller has it (else it is run here).
 
     Returns:
         The files written.
@@ -489,7 +494,7 @@ def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
 
     matplotlib.use("Agg")
     check_writable(out_dir)
-    v = validation(sel)
+    v = validation(sel) if result is None else result
     runs, mk, md, margins = v.runs, v.metrics["kinematic"], v.metrics["dynamic"], v.margins
     dyn = runs["dynamic"]
     rows = v.rows

@@ -49,6 +49,9 @@ metrics.json::
          CKF only: "fixes_fused", "fixes_refused" (fixes whose EKF was not trusted),
          "fixes_gated" (fixes outside the CKF's own gate), "reacquisitions" (after
          ckf_max_gated gated fixes in a row)}},
+     "telemetry": {CHANNEL: {"unit": its unit, "vehicles": {VEHICLE: {"mean", "min", "max",
+         "final"}}}}: the channels the controller or a plug-in law declared, over the whole run,
+         for the vehicles that have each (empty without any),
      "run": {"sim_s": ..., "wall_s": ..., "realtime_factor": ..., "control_steps": ...}}
 
 The ASVs' distance is to their virtual target on the moving circle. AUV names are auv0.., ASV
@@ -71,6 +74,12 @@ from medusa_sim.sim.loop import Mode, RunResult
 
 TRAJECTORY_COLUMNS = ("t_s", "vehicle", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps",
                       "thrust_port_n", "thrust_stbd_n", "gamma", "surge_cmd_mps", "yaw_rate_cmd_radps")
+
+
+def trajectory_columns(res: RunResult) -> tuple[str, ...]:
+    """trajectory.csv's columns for this run: :data:`TRAJECTORY_COLUMNS`, then one per declared
+    telemetry channel (its name; empty on the rows of vehicles without it)."""
+    return TRAJECTORY_COLUMNS + tuple(res.channels)
 
 
 def _num(x: float) -> float | None:
@@ -267,6 +276,21 @@ def _filter_metrics(res: RunResult) -> dict:
     return filters
 
 
+def telemetry_metrics(res: RunResult) -> dict:
+    """Each declared channel's unit and, per vehicle that has it, its mean, minimum, maximum and
+    final value over the run (metrics.json's ``telemetry``)."""
+    out = {}
+    for name, values in res.channels.items():
+        per_vehicle = {}
+        for j, vehicle in enumerate(res.names):
+            v = values[:, j]
+            if len(v) and np.isfinite(v).all():  # a vehicle with the channel has a value every step
+                per_vehicle[vehicle] = {"mean": float(np.mean(v)), "min": float(np.min(v)),
+                                        "max": float(np.max(v)), "final": float(v[-1])}
+        out[name] = {"unit": res.channel_units.get(name, ""), "vehicles": per_vehicle}
+    return out
+
+
 def compute(res: RunResult) -> dict:
     """The metrics dictionary of a run (see the module docstring)."""
     t = res.t_s
@@ -282,17 +306,18 @@ def compute(res: RunResult) -> dict:
             "laws": laws, "profile": res.scenario.profile,
             "vehicle_file": res.scenario.vehicle,
             "vehicles": _vehicle_metrics(res), "networks": _network_metrics(res),
-            "filters": _filter_metrics(res),
+            "filters": _filter_metrics(res), "telemetry": telemetry_metrics(res),
             "run": {"sim_s": sim_s, "wall_s": res.wall_s, "realtime_factor": sim_s / max(res.wall_s, 1e-9),
                     "control_steps": len(t)}}
 
 
 def trajectory_table(res: RunResult, k0: int = 0, k1: int | None = None) -> np.ndarray:
     """Rows of trajectory.csv for control steps k0 to k1 (time-major, then vehicle; row i is
-    vehicle i mod N's, names in ``res.names``), every column but ``vehicle``.
+    vehicle i mod N's, names in ``res.names``), every column of :func:`trajectory_columns` but
+    ``vehicle``.
 
     Returns:
-        A numeric ((k1 - k0) * N, 12) array.
+        A numeric ((k1 - k0) * N, 12 + channels) array.
     """
     window = slice(k0, k1)
     t, pose = res.t_s[window], res.pose_ned[window]
@@ -301,5 +326,5 @@ def trajectory_table(res: RunResult, k0: int = 0, k1: int | None = None) -> np.n
     nu, thrust = res.nu_body[window], res.thrust_n[window]
     cols = [np.repeat(t[:, None], n, axis=1), pose[..., 0], pose[..., 1], pose[..., 2], nu[..., 0],
             nu[..., 1], nu[..., 2], thrust[..., 0], thrust[..., 1], gamma, res.surge_cmd_mps[window],
-            res.yaw_rate_cmd_radps[window]]
+            res.yaw_rate_cmd_radps[window]] + [values[window] for values in res.channels.values()]
     return np.stack([c.reshape(-1) for c in cols], axis=1)

@@ -4,6 +4,7 @@ it and replaces it whole only once every file (the video included) is complete."
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import signal
@@ -16,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from medusa_sim.errors import ConfigError, Interrupted
-from medusa_sim.output.metrics import TRAJECTORY_COLUMNS, compute, trajectory_table
+from medusa_sim.output.metrics import compute, trajectory_columns, trajectory_table
 from medusa_sim.sim.loop import RunResult
 
 
@@ -182,8 +183,9 @@ CSV_CHUNK_STEPS = 8_192
 
 
 def trajectory_arrow(res: RunResult, k0: int = 0, k1: int | None = None):
-    """The run as an Arrow table: trajectory.csv's columns (metrics.TRAJECTORY_COLUMNS), one row
-    per control step and vehicle, control steps k0 to k1 (default: all); non-finite values null.
+    """The run as an Arrow table: trajectory.csv's columns (:func:`metrics.trajectory_columns`: the
+    vehicles' and the declared telemetry channels'), one row per control step and vehicle,
+    control steps k0 to k1 (default: all); non-finite values null.
 
     Returns:
         A ``pyarrow.Table`` (``.to_pandas()`` where pandas is installed).
@@ -194,11 +196,11 @@ def trajectory_arrow(res: RunResult, k0: int = 0, k1: int | None = None):
     blank = ~np.isfinite(chunk)
     columns = [pa.array(chunk[:, j], mask=blank[:, j]) for j in range(chunk.shape[1])]
     columns.insert(1, pa.array(np.tile(np.asarray(res.names), len(chunk) // max(len(res.names), 1))))
-    return pa.table(columns, names=list(TRAJECTORY_COLUMNS))
+    return pa.table(columns, names=list(trajectory_columns(res)))
 
 
 def write_trajectory(res: RunResult, path: Path) -> None:
-    """trajectory.csv: one row per control step and vehicle (columns of metrics.TRAJECTORY_COLUMNS),
+    """trajectory.csv: one row per control step and vehicle (columns of metrics.trajectory_columns),
     numbers in their shortest form that reads back exactly (Arrow's CSV writer), non-finite
     values as empty cells; made and written CSV_CHUNK_STEPS control steps at a time, so the
     memory it takes stays bounded whatever the duration."""
@@ -206,7 +208,7 @@ def write_trajectory(res: RunResult, path: Path) -> None:
 
     options = pa_csv.WriteOptions(include_header=False, quoting_style="none")
     with path.open("wb") as fh:
-        fh.write((",".join(TRAJECTORY_COLUMNS) + "\n").encode())
+        fh.write((",".join(trajectory_columns(res)) + "\n").encode())
         for k0 in range(0, len(res.t_s), CSV_CHUNK_STEPS):
             pa_csv.write_csv(trajectory_arrow(res, k0, k0 + CSV_CHUNK_STEPS), fh, options)
 
@@ -221,20 +223,25 @@ def write_scenario_toml(scenario, path: Path) -> None:
     path.write_text(header + tomli_w.dumps(scenario.to_table()))
 
 
+#: The run folder's format, in metrics.json's ``run_format``: :func:`load_run` reads folders of
+#: this format and older (a folder without the key is of format 1).
+RUN_FORMAT = 1
+
+
 def write_run(res: RunResult, out_dir: str | os.PathLike, rrd: bool = True,
-              metrics: dict | None = None, video: dict | None = None) -> list[Path]:
+              metrics: dict | None = None, video: dict | bool | None = None) -> list[Path]:
     """run.rrd, metrics.json, trajectory.csv, summary.png, scenario.json (what ``video DIR``
     draws) and scenario.toml (the scenario as run: ``medusa-sim run DIR/scenario.toml`` runs it
-    again) of a run, and video.mp4 if ``video`` (options of
-    :func:`medusa_sim.output.video.render`) is given: a new folder, all or nothing
-    (:func:`staged_folder`).
+    again) of a run, and video.mp4 if ``video`` is given: a new folder, all or nothing
+    (:func:`staged_folder`); :func:`load_run` reads it back.
 
     Args:
         res: the run.
         out_dir: the output folder (replaced whole).
         rrd: write the Rerun log.
         metrics: the run's :func:`medusa_sim.output.metrics.compute`, if the caller has it.
-        video: video options, or None for no video.
+        video: True (the default options), options of :func:`medusa_sim.output.video.render`,
+            or None / False for no video.
 
     Returns:
         The paths written.
@@ -244,9 +251,10 @@ def write_run(res: RunResult, out_dir: str | os.PathLike, rrd: bool = True,
     from medusa_sim.output.video import render, video_data, write_scenario_json
 
     m = metrics if metrics is not None else compute(res)
+    video = {} if video is True else (None if video is False else video)
     drawn = video_data(res)
     writers: dict[str, Callable[[Path], None]] = {
-        "metrics.json": lambda p: write_metrics(m, p),
+        "metrics.json": lambda p: write_metrics({"run_format": RUN_FORMAT, **m}, p),
         "trajectory.csv": lambda p: write_trajectory(res, p),
         "summary.png": lambda p: summary_figure(res, p),
         "scenario.json": lambda p: write_scenario_json(drawn, p),
@@ -259,3 +267,84 @@ def write_run(res: RunResult, out_dir: str | os.PathLike, rrd: bool = True,
     with staged_folder(out_dir) as stage:
         names = write_files(stage, writers)
     return [Path(out_dir) / name for name in names]
+
+
+def load_run(run_dir: str | os.PathLike) -> RunResult:
+    """A run folder (:func:`write_run`, ``medusa-sim run``) read back as a :class:`RunResult`.
+
+    What the folder stores comes back bit for bit: the times, poses, body velocities over ground,
+    thrusts, gamma, the surge and yaw-rate commands and the telemetry channels (trajectory.csv,
+    written in the shortest form that reads back exactly), the scenario (scenario.toml), the mode,
+    the controller and the wall time (metrics.json). What it does not store is NaN (the yaw-rate
+    references, the current, the velocities through the water, the power, the heading commands;
+    ``saturated`` False), and of the controller's telemetry only ``gamma`` is kept: the run's
+    metrics are metrics.json's, not :func:`medusa_sim.output.metrics.compute` of this result.
+
+    Args:
+        run_dir: the run folder.
+
+    Returns:
+        The run.
+
+    Raises:
+        ConfigError: the folder is not a run folder (a file missing or malformed) or is of a
+            newer format than this medusa-sim reads, naming the folder and the file.
+    """
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+
+    from medusa_sim.files import read_json
+    from medusa_sim.output.metrics import TRAJECTORY_COLUMNS
+    from medusa_sim.sim.config import load_file
+    from medusa_sim.sim.loop import Mode
+
+    d = Path(run_dir)
+    if not d.is_dir():
+        raise ConfigError(f"{d}: not a run folder (no such folder)")
+    missing = [name for name in ("metrics.json", "trajectory.csv", "scenario.toml") if not (d / name).is_file()]
+    if missing:
+        raise ConfigError(f"{d}: not a run folder (no {', '.join(missing)}; `medusa-sim run` and write_run make one)")
+    metrics = read_json(d / "metrics.json", "the run's metrics")
+    if not isinstance(metrics, dict) or not {"mode", "controller", "run"} <= set(metrics):
+        raise ConfigError(f"{d}/metrics.json: not a run's metrics (no mode, controller and run)")
+    fmt = metrics.get("run_format", 1)
+    if not isinstance(fmt, int) or fmt > RUN_FORMAT:
+        raise ConfigError(f"{d}: a run folder of format {fmt!r}, newer than this medusa-sim reads (up to "
+                          f"{RUN_FORMAT}); upgrade medusa-sim to read it")
+    scenario = load_file(d / "scenario.toml")
+    mode = Mode.parse(metrics["mode"])
+    vehicles = scenario.formation.vehicles()
+    names = [v.name for v in vehicles]
+    n = len(names)
+    try:
+        header = (d / "trajectory.csv").open().readline().strip().split(",")
+        channels = header[len(TRAJECTORY_COLUMNS):]
+        if tuple(header[:len(TRAJECTORY_COLUMNS)]) != TRAJECTORY_COLUMNS:
+            raise ValueError(f"its columns {header[:len(TRAJECTORY_COLUMNS)]} are not {list(TRAJECTORY_COLUMNS)}")
+        types = {c: pa.float64() for c in header} | {"vehicle": pa.string()}
+        table = pa_csv.read_csv(d / "trajectory.csv", convert_options=pa_csv.ConvertOptions(column_types=types))
+    except (OSError, UnicodeDecodeError, ValueError, pa.ArrowException) as exc:
+        raise ConfigError(f"{d}/trajectory.csv: not a run's trajectory ({exc})") from None
+    if table.num_rows % max(n, 1) or table.column("vehicle").to_pylist() != names * (table.num_rows // max(n, 1)):
+        raise ConfigError(f"{d}/trajectory.csv: its rows are not those of the vehicles {names} of scenario.toml, "
+                          "one per vehicle and control step")
+
+    def column(name: str) -> np.ndarray:
+        return table.column(name).to_numpy(zero_copy_only=False).astype(float).reshape(-1, n)
+
+    k = table.num_rows // n
+    nan = np.full((k, n), np.nan)
+    units = {c: (metrics.get("telemetry", {}).get(c) or {}).get("unit", "") for c in channels}
+    gamma = column("gamma")
+    setup = scenario.formation
+    return RunResult(
+        scenario, mode, vehicles, setup.auv_paths() + (None,) * len(setup.asv), column("t_s")[:, 0].copy(),
+        pose_ned=np.stack([column(c) for c in ("x_m", "y_m", "psi_rad")], axis=2),
+        yaw_rate_ref_radps=nan.copy(), current_ned=np.full((k, 2), np.nan), nu_r_body=np.full((k, n, 3), np.nan),
+        nu_body=np.stack([column(c) for c in ("u_mps", "v_mps", "r_radps")], axis=2),
+        thrust_n=np.stack([column(c) for c in ("thrust_port_n", "thrust_stbd_n")], axis=2),
+        saturated=np.zeros((k, n), dtype=bool), power_w=nan.copy(), surge_cmd_mps=column("surge_cmd_mps"),
+        yaw_rate_cmd_radps=column("yaw_rate_cmd_radps"), heading_cmd_rad=nan.copy(),
+        control={"gamma": gamma} if np.isfinite(gamma).any() else {},
+        wall_s=float(metrics["run"].get("wall_s", math.nan)), controller=str(metrics["controller"]),
+        channels={c: column(c) for c in channels}, channel_units=units)

@@ -24,6 +24,9 @@ point is logged at (East, -North), Rerun's 2D y axis pointing down). Each vehicl
   ``plots/broadcasts/NETWORK/NAME`` (1 at each broadcast), ``plots/filter_error/{ekf, ckf}/NAME``;
   dynamic: ``plots/thrust/NAME/{port, stbd}``, ``plots/sideslip/NAME``,
   ``plots/inner_loop_error/NAME/{surge, yaw_rate}``;
+- ``plots/telemetry/CHANNEL/NAME``: the telemetry channels the controller or a plug-in law
+  declared (:mod:`controllers.interface`), one line per channel and vehicle in one "Telemetry"
+  view, each named with its unit;
 - ``vehicles/NAME/{x_m, y_m, psi_rad}``: the raw pose (in no view).
 """
 
@@ -68,6 +71,8 @@ PLOTS = (("cross_track", "Cross-track error [m]"), ("pf_error", "Virtual-target 
 #: The plots of dynamic runs only.
 DYNAMIC_PLOTS = (("thrust", "Thrusts [N]"), ("sideslip", "Sideslip [rad]"),
                  ("inner_loop_error", "Inner-loop tracking errors"))
+#: The plot of the channels a controller or law declares (last in the grid, after the run's).
+TELEMETRY_PLOTS = (("telemetry", "Telemetry (the controller's channels)"),)
 
 
 def _display(north: np.ndarray, east: np.ndarray) -> np.ndarray:
@@ -296,6 +301,25 @@ def _log_plots(rec: rr.RecordingStream, res: RunResult, t: np.ndarray) -> None:
         _scalars(rec, t, f"plots/coordination/{net}", values, list(NETWORK_COLOURS[net]))
 
 
+#: Line styles of a vehicle's second, third, ... channel in the telemetry view (the first is solid
+#: and widest): a vehicle keeps its colour, its channels differ in width.
+CHANNEL_WIDTHS = (1.5, 0.8, 2.5, 0.5)
+
+
+def _log_channels(rec: rr.RecordingStream, res: RunResult, t: np.ndarray) -> None:
+    """The declared telemetry channels: one series per channel and vehicle that has it, named
+    ``VEHICLE CHANNEL [UNIT]`` in the view's legend."""
+    for c, (name, values) in enumerate(res.channels.items()):
+        unit = res.channel_units.get(name, "")
+        for j, vehicle in enumerate(res.names):
+            if not np.isfinite(values[:, j]).any():
+                continue
+            path = f"plots/telemetry/{name}/{vehicle}"
+            _send(rec, path, t, lambda w, v=values[:, j]: rr.Scalars.columns(scalars=v[w]))
+            rec.log(path, rr.SeriesLines(colors=[list(vehicle_colour(j))], widths=[CHANNEL_WIDTHS[c % len(
+                CHANNEL_WIDTHS)]], names=[f"{vehicle} {name} [{unit}]"]), static=True)
+
+
 def logged_plots(res: RunResult) -> list[tuple[str, str]]:
     """The plots this run has data for (a view for an empty quantity would be a blank panel)."""
     dynamic = res.mode is Mode.DYNAMIC
@@ -306,8 +330,8 @@ def logged_plots(res: RunResult) -> list[tuple[str, str]]:
            "coordination": bool(network_coordination(res)),
            "broadcasts": "broadcasts_auv" in c and bool(fired),
            "filter_error": c.get("ekf") is not None,
-           "thrust": dynamic, "sideslip": dynamic, "inner_loop_error": dynamic}
-    return [(k, title) for k, title in PLOTS + (DYNAMIC_PLOTS if dynamic else ()) if has[k]]
+           "thrust": dynamic, "sideslip": dynamic, "inner_loop_error": dynamic, "telemetry": bool(res.channels)}
+    return [(k, title) for k, title in PLOTS + (DYNAMIC_PLOTS if dynamic else ()) + TELEMETRY_PLOTS if has[k]]
 
 
 def write_rrd(res: RunResult, path: str | os.PathLike) -> Path:
@@ -330,6 +354,7 @@ def write_rrd(res: RunResult, path: str | os.PathLike) -> Path:
     _log_world(rec, res, t, slow)
     _log_filters(rec, res, t, slow)
     _log_plots(rec, res, t)
+    _log_channels(rec, res, t)
     rec.send_blueprint(blueprint(res.mode is Mode.DYNAMIC, logged_plots(res), scene_bounds(res)))
     rec.flush()
     del rec

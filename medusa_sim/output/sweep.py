@@ -332,14 +332,33 @@ def sweep(tasks: list[tuple[dict, Scenario]], params: list[Param], out_dir: str 
     """
     if polar_metric not in ROW_METRICS:
         raise ConfigError(f"sweep: --metric {polar_metric!r}: expected one of {list(ROW_METRICS)}")
-    if jobs < 1:
-        raise ConfigError(f"sweep: --jobs {jobs}: at least 1")
-    for _, scenario in tasks:  # what the plant cannot run fails here, before any run
-        scenario.check_mode(Mode.parse(mode))
+    check_grid(tasks, mode, jobs)
     check_writable(out_dir)
     rows = run_grid(tasks, mode, jobs)
     if not any(r["ok"] for r in rows):
         raise ConfigError(f"sweep: all {len(rows)} runs failed; the first with {rows[0]['params']}: {rows[0]['error']}")
+    return write_sweep(rows, params, out_dir, title, polar_metric)
+
+
+def check_grid(tasks: list[tuple[dict, Scenario]], mode: str, jobs: int) -> None:
+    """Refuse, before any run, jobs below 1 and a point the plant of ``mode`` cannot run.
+
+    Raises:
+        ConfigError: naming the option or the point's scenario.
+    """
+    if jobs < 1:
+        raise ConfigError(f"sweep: --jobs {jobs}: at least 1")
+    for _, scenario in tasks:
+        scenario.check_mode(Mode.parse(mode))
+
+
+def write_sweep(rows: list[dict], params: list[Param], out_dir: str | os.PathLike, title: str = "",
+                polar_metric: str = "pf_error_rms_last_quarter_m") -> list[Path]:
+    """A sweep's outputs (module docstring) from its rows (:func:`run_grid`), all or nothing.
+
+    Returns:
+        The files written.
+    """
     vehicles = sorted({v for r in rows for v in (r.get("verdicts") or {})})
     axes = map_axes(params)
     files = {

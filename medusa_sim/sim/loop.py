@@ -6,9 +6,10 @@ Per control step k (t = k dt)::
     cmd = controller.step(t, m)       # the controller's commands for [t, t + dt)
     s   = plant.advance(cmd)          # inner loops and physics over one control period
 
-and the step's record (the :class:`PlantStep`, the commands and the controller's telemetry) is
-written into arrays allocated at the first step. The result, :class:`RunResult`, is plain data: metrics,
-the Rerun log, the video and validate all read it, whichever plant and controller made it.
+and the step's record (the :class:`PlantStep`, the commands, the controller's telemetry and its
+declared channels) is written into arrays allocated at the first step. The result,
+:class:`RunResult`, is plain data: metrics, the Rerun log, the video and validate all read it,
+whichever plant and controller made it.
 """
 
 from __future__ import annotations
@@ -23,7 +24,16 @@ from typing import TYPE_CHECKING, NamedTuple, Protocol
 import numpy as np
 
 from controllers.errors import ConfigError
-from controllers.interface import Commands, Controller, Measurements, VehicleInfo, heading_rows
+from controllers.interface import (
+    ChannelSpec,
+    Commands,
+    Controller,
+    Measurements,
+    VehicleInfo,
+    check_channels,
+    declared_channels,
+    heading_rows,
+)
 from controllers.paths import Path
 
 if TYPE_CHECKING:  # the scenario module builds on this one
@@ -120,6 +130,9 @@ class RunResult:
         control: the controller's telemetry, one (K, ...) array per field of its ``telemetry``
             (empty for a controller without one).
         events: per-run tables the controller reports at the end (e.g. ``deliveries_auv``).
+        channels: the telemetry channels the controller (or a plug-in law) declared, one (K, N)
+            array each (NaN on the vehicles it has no value for), in declared order.
+        channel_units: each channel's unit.
         wall_s: wall-clock time of the loop [s].
         controller: what drove the vehicles: "formation" (the thesis's layered controller), a
             plug-in's spec, or the class of a controller passed to ``simulate``.
@@ -145,13 +158,28 @@ class RunResult:
     events: dict[str, np.ndarray] = field(default_factory=dict)
     wall_s: float = math.nan
     controller: str = "formation"
+    channels: dict[str, np.ndarray] = field(default_factory=dict)
+    channel_units: dict[str, str] = field(default_factory=dict)
 
     def to_arrow(self):
-        """The run as an Arrow table, trajectory.csv's columns
-        (:func:`medusa_sim.output.outputs.trajectory_arrow`; ``.to_pandas()`` for pandas)."""
+        """The run as an Arrow table, trajectory.csv's columns and its channels'
+        (:func:`medusa_sim.output.outputs.trajectory_arrow`)."""
         from medusa_sim.output.outputs import trajectory_arrow
 
         return trajectory_arrow(self)
+
+    def to_pandas(self):
+        """The run as a pandas DataFrame, trajectory.csv's columns (:meth:`to_arrow`'s table).
+
+        Raises:
+            ImportError: pandas is not installed (medusa-sim does not depend on it).
+        """
+        try:
+            import pandas  # noqa: F401
+        except ImportError:
+            raise ImportError("RunResult.to_pandas() needs pandas, which medusa-sim does not install: "
+                              "pip install pandas (or use to_arrow())") from None
+        return self.to_arrow().to_pandas()
 
     @property
     def names(self) -> list[str]:
@@ -236,7 +264,39 @@ class _Recorder:
 COMMAND_SERIES = ("surge_cmd_mps", "yaw_rate_cmd_radps", "heading_cmd_rad")
 
 
-def run_loop(plant: Plant, controller: Controller, n_steps: int, progress=None) -> tuple[dict, dict, float]:
+class LoopRecords(NamedTuple):
+    """What :func:`run_loop` recorded.
+
+    Attributes:
+        series: the plant's and the commands' (K, ...) series (RunResult's names).
+        control: the controller's ``telemetry`` fields, (K, ...) each.
+        channels: its declared channels, (K, N) each.
+        channel_units: their units.
+        wall_s: wall-clock time of the loop [s].
+    """
+
+    series: dict[str, np.ndarray]
+    control: dict[str, np.ndarray]
+    channels: dict[str, np.ndarray]
+    channel_units: dict[str, str]
+    wall_s: float
+
+
+def controller_channels(controller: Controller, vehicles: tuple[VehicleInfo, ...],
+                        owner: str = "controller") -> tuple[ChannelSpec, ...]:
+    """The telemetry channels a (reset) controller declares (its ``channels``; none without one).
+
+    Raises:
+        ConfigError: a malformed declaration, or a name of trajectory.csv's own columns.
+    """
+    from medusa_sim.output.metrics import TRAJECTORY_COLUMNS  # the columns a channel may not replace
+
+    return declared_channels(getattr(controller, "channels", ()), owner, [v.name for v in vehicles],
+                             frozenset(TRAJECTORY_COLUMNS))
+
+
+def run_loop(plant: Plant, controller: Controller, n_steps: int, progress=None,
+             owner: str = "controller") -> LoopRecords:
     """Run the controller on the plant for n_steps control periods.
 
     Args:
@@ -244,13 +304,15 @@ def run_loop(plant: Plant, controller: Controller, n_steps: int, progress=None) 
         controller: the controller (reset here from the first measurements).
         n_steps: number of control steps.
         progress: an object with ``update(t_s)``, or None.
+        owner: how messages about the controller's channels name it.
 
     Returns:
-        (plant and command series, controller telemetry series, wall-clock seconds).
+        The records.
 
     Raises:
-        ConfigError: a command of the wrong shape or not finite, naming the vehicle and time; or
-            records that would take more than MAX_RECORD_BYTES (at the first step).
+        ConfigError: a command of the wrong shape or not finite, or a channel value undeclared,
+            missing or not finite, naming the vehicle, the channel and the time; or records that
+            would take more than MAX_RECORD_BYTES (at the first step).
     """
     dt = plant.dt_s
     vehicles = plant.vehicles
@@ -262,6 +324,8 @@ def run_loop(plant: Plant, controller: Controller, n_steps: int, progress=None) 
     try:
         first = plant.measure(0)
         controller.reset(vehicles, dt, first)
+        specs = controller_channels(controller, vehicles, owner)
+        chan_rec = _Recorder(n_steps, budget, tuple(c.name for c in specs))
         m = first
         for k in range(n_steps):
             t = k * dt
@@ -269,7 +333,9 @@ def run_loop(plant: Plant, controller: Controller, n_steps: int, progress=None) 
                 m = plant.measure(k)
             cmd = controller.step(t, m)
             cmd.check(vehicles, t, steered_by_heading)
-            cmd_rec.write(k, cmd)
+            cmd_rec.write(k, cmd[:3])
+            if specs or cmd.channels is not None:
+                chan_rec.write(k, check_channels(cmd.channels, specs, vehicles, t, owner))
             telemetry = getattr(controller, "telemetry", None)
             if telemetry is not None:
                 ctl_rec.write(k, telemetry)
@@ -282,4 +348,5 @@ def run_loop(plant: Plant, controller: Controller, n_steps: int, progress=None) 
         raise
     plant.close()
     wall = time.perf_counter() - wall
-    return plant.finish({**plant_rec.series, **cmd_rec.series}), ctl_rec.series, wall
+    return LoopRecords(plant.finish({**plant_rec.series, **cmd_rec.series}), ctl_rec.series, chan_rec.series,
+                       {c.name: c.unit for c in specs}, wall)

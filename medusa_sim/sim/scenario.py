@@ -305,19 +305,21 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
         plant = MujocoAdapter(vehicles, starts, limits, dt, current, sensors, run.faults, scenario.dynamics,
                               scenario.hull())
     ctl = controller if controller is not None else scenario.default_controller()
-    series, control, wall = run_loop(plant, ctl, n_steps, progress)
     if isinstance(ctl, FormationController):
         driver = "formation"
     elif isinstance(ctl, plugins.GuardedController):
         driver = ctl.origin.spec
     else:
         driver = f"{type(ctl).__module__}:{type(ctl).__qualname__}"
+    rec = run_loop(plant, ctl, n_steps, progress, owner="formation" if driver == "formation"
+                   else f"controller {driver!r}")
     events = {}
     if hasattr(ctl, "deliveries"):
         events["deliveries_auv"] = ctl.deliveries()
     paths = setup.auv_paths() + (None,) * len(asv_rows)
-    return RunResult(scenario, mode, vehicles, paths, np.arange(n_steps) * dt, control=control,
-                     events=events, wall_s=wall, controller=driver, **series)
+    return RunResult(scenario, mode, vehicles, paths, np.arange(n_steps) * dt, control=rec.control,
+                     events=events, wall_s=rec.wall_s, controller=driver, channels=rec.channels,
+                     channel_units=rec.channel_units, **rec.series)
 
 
 def with_fault_free_plan(res: RunResult, progress=None) -> RunResult:
