@@ -213,6 +213,10 @@ def _run(args: argparse.Namespace) -> None:
         print(f"  {name}{f' ({law})' if law else ''}: {verdict}cross-track RMS (last quarter) "
               f"{v['cross_track_rms_last_quarter_m']:.3f} m, PF error RMS {pf_text}, "
               f"below 0.5 m from {'never' if t05 is None else f'{t05:.0f} s'}{progress}")
+    for channel, c in m["telemetry"].items():
+        for name, v in c["vehicles"].items():
+            print(f"  {name} {channel} [{c['unit']}]: mean {v['mean']:.4g}, min {v['min']:.4g}, max {v['max']:.4g}, "
+                  f"final {v['final']:.4g}")
     for net, v in m["networks"].items():
         print(f"  network {net}: broadcasts {v['broadcasts']}, final coordination error "
               f"{v['coordination_error_final']:.2e}")
