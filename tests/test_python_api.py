@@ -3,6 +3,7 @@ folder (the page promises it; a block that stops working fails here)."""
 
 from __future__ import annotations
 
+import math
 import re
 import shutil
 from pathlib import Path
@@ -24,5 +25,12 @@ def test_every_python_block_of_the_api_page_runs(tmp_path, monkeypatch, capsys):
         exec(compile(block, f"{PAGE.name} block {i + 1}", "exec"), namespace)
     assert (tmp_path / "out" / "my_line" / "scenario.toml").is_file()
     assert (tmp_path / "out" / "my_sweep" / "sweep.csv").is_file()
+    assert (tmp_path / "out" / "my_campaign" / "campaign.parquet").is_file()
+    assert namespace["back"].channels == {} and namespace["circling"].channel_units == {"range_from_start_m": "m"}
+    # the page's circler: surge 0.5 m/s at 0.05 rad/s is a circle of 10 m; after 60 s it has turned
+    # 3 rad, its chord from the start 2 R sin(1.5) = 19.95 m (0.1 m: the Euler steps and the last
+    # sample's 0.5 m/s x one control period)
+    away = namespace["circling"].channels["range_from_start_m"]
+    assert abs(away.max() - 20.0 * math.sin(1.5)) < 0.1, away.max()
     out = capsys.readouterr().out
     assert "PM " in out and "CourseLOS" in out

@@ -126,3 +126,24 @@ def test_thruster_arm_override_sets_the_spin_rate(tmp_path):
     d_l, d_q = -h.n_r_kgm2ps, -h.n_rr_kgm2
     expect = (-d_l + math.sqrt(d_l**2 + 4 * d_q * 2 * 0.25 * 5.0)) / (2 * d_q)
     assert r == pytest.approx(expect, abs=1e-3)
+
+
+def test_margins_with_medusas_own_vehicle_file_are_medusas(tmp_path):
+    """validate's dynamic margins read the vehicle file's hull: MEDUSA's own file gives MEDUSA's
+    loop, so the margins are those without a file (the same parameters through the same model,
+    1e-9), and a thruster delay twice MEDUSA's 0.345 s (phase lag at the crossover) lowers the
+    phase margin by more than a degree."""
+    from medusa_sim.sim.margins import scenario_margins
+    from medusa_sim.sim.scenarios import get
+
+    sc = get("pf_line")
+    plain = scenario_margins(sc, "dynamic")["auv0"]
+    own = scenario_margins(sc.with_overrides(vehicle=str(MEDUSA_VEHICLE_TOML)), "dynamic")["auv0"]
+    assert math.isclose(own.phase_margin_deg, plain.phase_margin_deg, rel_tol=0, abs_tol=1e-9)
+    assert math.isclose(own.crossover_radps, plain.crossover_radps, rel_tol=0, abs_tol=1e-9)
+    text = MEDUSA_VEHICLE_TOML.read_text()
+    slow = tmp_path / "slow.toml"
+    slow.write_text(text.replace("delay_s = 0.345 ", "delay_s = 0.690 "))
+    assert slow.read_text() != text
+    late = scenario_margins(sc.with_overrides(vehicle=str(slow)), "dynamic")["auv0"]
+    assert late.phase_margin_deg < plain.phase_margin_deg - 1.0, (late, plain)

@@ -215,12 +215,23 @@ def write_trajectory(res: RunResult, path: Path) -> None:
 
 def write_scenario_toml(scenario, path: Path) -> None:
     """The scenario as a scenario file: every key, the command line's overrides included, so
-    that running the file gives the same run."""
+    that running the file gives the same run. A vehicle file or a plug-in file given by a
+    relative path (a scenario built in Python names them relative to the working folder, where
+    the run found them) is written absolute, so that the file finds them from its own folder."""
     import tomli_w
 
+    from medusa_sim.sim.plugins import resolve
+
+    table = scenario.to_table()
+    if isinstance(table.get("vehicle"), str):
+        table["vehicle"] = str(Path(table["vehicle"]).expanduser().resolve())
+    for auv in table.get("auv", []):
+        auv["law"] = resolve(auv["law"], None)
+    if isinstance(table.get("controller"), dict):
+        table["controller"]["spec"] = resolve(table["controller"]["spec"], None)
     header = (f"# The scenario {scenario.name!r} as run (every key; docs/scenario-file.md).\n"
               "# `medusa-sim run THIS_FILE` runs it again, with the same seed.\n")
-    path.write_text(header + tomli_w.dumps(scenario.to_table()))
+    path.write_text(header + tomli_w.dumps(table))
 
 
 #: The run folder's format, in metrics.json's ``run_format``: :func:`load_run` reads folders of

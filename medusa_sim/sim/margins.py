@@ -282,7 +282,7 @@ def scenario_margins(scenario, mode: str, model: LoopModel | None = None,
     setup = scenario.formation
     dynamic = Mode.parse(mode) is Mode.DYNAMIC
     if dynamic and model is None:
-        model = medusa_loop_model(scenario.vehicle)
+        model = medusa_loop_model(scenario.hull())  # the vehicle file read (None: MEDUSA's)
     feedback = scenario.dynamics.pf_feedback if dynamic else PFFeedback.HEADING
     if period_s is not None:
         period = period_s
