@@ -62,7 +62,7 @@ def _add_overrides(p: argparse.ArgumentParser, seed: bool = True) -> None:
                    help="a keyword argument of --controller's class (repeatable; a TOML literal)")
     p.add_argument("--profile", default=None, choices=("default", "thesis-code"),
                    help="filter profile: default (drawn noise = assumed noise, the guard) or thesis-code "
-                        "(what produced the thesis's figures; SPEC section 7)")
+                        "(what produced the thesis's figures)")
     p.add_argument("--pf-feedback", default=None, choices=("heading", "course-water", "course-ground"),
                    help="dynamic runs: the angle the laws are fed (default: the scenario's, heading)")
     p.add_argument("--latency-compensation", action="store_const", const=True, default=None,

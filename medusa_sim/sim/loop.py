@@ -107,6 +107,10 @@ class Plant(Protocol):
 class RunResult:
     """A finished run, as plain data (no live plant or controller inside).
 
+    The plant's (K, ...) records ``pose_ned``, ``yaw_rate_ref_radps``, ``current_ned``,
+    ``nu_r_body``, ``nu_body``, ``thrust_n``, ``saturated`` and ``power_w`` are those of
+    :class:`PlantStep`, one row per control instant.
+
     Attributes:
         scenario: the scenario that was run (``medusa_sim.sim.scenario.Scenario``).
         mode: the plant.
@@ -114,8 +118,6 @@ class RunResult:
         paths: each vehicle's path (NED, fixed), or None (a tracker's circle moves: see
             ``control["frame_xy"]`` and ``scenario.formation.asv_paths()``).
         t_s: (K,) control instants [s].
-        pose_ned, yaw_rate_ref_radps, current_ned, nu_r_body, nu_body, thrust_n, saturated,
-            power_w: the plant's (K, ...) records (see :class:`PlantStep`).
         surge_cmd_mps, yaw_rate_cmd_radps, heading_cmd_rad: (K, N) the controller's commands.
         control: the controller's telemetry, one (K, ...) array per field of its ``telemetry``
             (empty for a controller without one).

@@ -1,0 +1,77 @@
+# The documentation site: `mkdocs build --strict` writes it to site/, `mkdocs serve` serves it on
+# 127.0.0.1:8000. Pages are docs/*.md; the API reference is read from the code by mkdocstrings.
+site_name: medusa-sim
+site_description: A physics testbed for cooperative control of MEDUSA-class marine vehicles
+docs_dir: docs
+site_dir: site
+strict: true
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.top
+    - content.code.copy
+    - toc.follow
+  palette:
+    - scheme: default
+      primary: indigo
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+  - pymdownx.highlight
+  - pymdownx.inlinehilite
+  - pymdownx.details
+
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: google
+            # The docstrings name no types: the signatures' annotations carry them.
+            docstring_options:
+              warn_missing_types: false
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            heading_level: 2
+            members_order: source
+            show_signature_annotations: true
+            separate_signature: true
+            merge_init_into_class: true
+            filters: ["!^_"]
+
+validation:
+  links:
+    not_found: warn
+    anchors: warn
+    absolute_links: warn
+    unrecognized_links: warn
+
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Installation: installation.md
+  - Concepts: concepts.md
+  - Scenarios: scenarios.md
+  - Your own design: your-own-design.md
+  - The Python API: python-api.md
+  - Reading a validation: reading-a-validation.md
+  - Current disturbance tests: currents.md
+  - Faults: faults.md
+  - Campaigns: campaigns.md
+  - Identifying a vehicle: identification.md
+  - The thesis and its code: thesis.md
+  - Benchmarks: benchmarks.md
+  - Reference:
+      - Python API: api.md
+      - Command line: cli.md
+      - Scenario-file keys: scenario-file.md
