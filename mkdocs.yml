@@ -28,6 +28,10 @@ markdown_extensions:
   - pymdownx.inlinehilite
   - pymdownx.details
 
+# The docstrings' Sphinx roles (:class:`X`) shown as plain code.
+hooks:
+  - medusa_sim/tools/docs_hooks.py
+
 plugins:
   - search
   - mkdocstrings:

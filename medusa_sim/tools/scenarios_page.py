@@ -67,6 +67,13 @@ def _facts(name: str) -> list[tuple[str, str]]:
     return rows
 
 
+def _markdown_of(obj: object) -> str:
+    """An object's docstring as Markdown: reST roles (``:data:`X```) and double backquotes
+    become plain code spans."""
+    doc = inspect.getdoc(obj) or ""
+    return re.sub(r"``([^`]+)``", r"`\1`", re.sub(r":\w+:`([^`]+)`", r"`\1`", doc))
+
+
 def sc_duration(name: str) -> str:
     """A registered scenario's duration [s], as the page writes it."""
     from medusa_sim.sim.scenarios import get
@@ -75,15 +82,17 @@ def sc_duration(name: str) -> str:
 
 
 def markdown() -> str:
-    """The Scenarios page: an introduction, then one section per registered scenario."""
-    from medusa_sim.sim.scenarios import SCENARIOS, names
+    """The Scenarios page: an introduction, then one section per registered scenario, in the
+    registry's order."""
+    from medusa_sim.sim.scenarios import SCENARIOS
 
     lines = [
         "# Scenarios",
         "",
         f"Generated from the scenario registry by `{_COMMAND}`; the pictures with `--pictures`",
         "added to that command (a kinematic run of each scenario, its full duration, seed 0).",
-        "`medusa-sim list scenarios` gives the same names, one line each. Each scenario runs as",
+        "`medusa-sim list scenarios` gives the same names, one line each, in alphabetical order. Each",
+        "scenario runs as",
         "`medusa-sim run NAME --mode kinematic|dynamic --out DIR`, with any override",
         "([Concepts](concepts.md#scenarios-and-scenario-files)); a scenario file starts from one with",
         '`base = "NAME"`. Section numbers are the thesis\'s',
@@ -92,10 +101,10 @@ def markdown() -> str:
         "each vehicle's distance to its path (linear below 1 cm, logarithmic above).",
         "",
     ]
-    for name in names():
-        doc = re.sub(r"^(\d+(?:\.\d+)+): ", r"Section \1 of the thesis: ", inspect.getdoc(SCENARIOS[name]) or "")
-        lines += [f"## `{name}`", "", doc, "", "| | |", "| --- | --- |"]
-        lines += [f"| {what} | {value} |" for what, value in _facts(name)]
+    for name in SCENARIOS:  # the registry's order: the thesis's chapters, then the benches
+        doc = re.sub(r"^(\d+(?:\.\d+)+): ", r"Section \1 of the thesis: ", _markdown_of(SCENARIOS[name]))
+        lines += [f"## `{name}`", "", doc, ""]
+        lines += [f"- **{what}**: {value}" for what, value in _facts(name)]
         skip = f'<!-- skip: next "a full {sc_duration(name)} s dynamic run" -->'
         lines += ["", skip, "```sh", f"medusa-sim run {name} --mode dynamic --out out/{name}", "```", "",
                   f"![{name}, kinematic]({PICTURES}/{name}.png)", ""]
