@@ -32,6 +32,7 @@ each other), and mktestdocs has no per-block skip; both would add a second colle
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import stat
 import subprocess
@@ -121,6 +122,9 @@ def test_every_block_of_the_page_runs(page, tmp_path, monkeypatch, capsys):
     assert ran or left_out, f"{page.name}: no block found"
     for line, reason in left_out:
         assert reason.strip() and reason != "True", f"{page.name} line {line}: a block is left out without a reason"
+    # Sybil skips a block under a directive without a reason silently: every directive names one.
+    for directive in re.finditer(r"<!--\s*skip:\s*(?:next|start)\b(.*?)-->", page.read_text(encoding="utf-8")):
+        assert directive.group(1).strip().startswith('"'), f"{page.name}: {directive.group(0)!r} gives no reason"
     for name in WRITES.get(page.name, ()):
         assert (work / name).is_file(), f"{page.name}: its blocks did not write {name}"
     out = capsys.readouterr().out
@@ -165,8 +169,6 @@ def test_every_scenario_has_its_picture():
 def test_pages_carry_no_development_history():
     """What users read names no internal reference document, issue, commit or measurement date
     (the metavar SPEC, a plug-in's spec, is the one upper-case SPEC a page may show)."""
-    import re
-
     for page in [*DOCS.glob("*.md"), ROOT / "README.md"]:
         text = page.read_text(encoding="utf-8").replace("NAME|SPEC", "").replace("--controller SPEC", "")
         assert "SPEC" not in text, page.name
