@@ -31,7 +31,7 @@ def elected_target_speed(v_p: float, v_c: float, v_cf: float, e_f: float, k_s: f
 
 def tracker_speed(v_p: float, v_c: float, gamma_error: float, e_f: float, k_g: float,
                   k_s: float, clip_factor: bool = True) -> float:
-    """Tracker (Eq. 7.10, read as SPEC errata 6):
+    """Tracker (Eq. 7.10, read as the thesis's erratum 6):
 
     v = f v_p + (1 - tanh(k_s e_f)) v_c,  f = 1 - tanh(k_g |gamma_error|) + tanh(k_s e_f).
 

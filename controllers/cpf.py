@@ -2,7 +2,7 @@
 
 Coordination state gamma_i = s_i / L_i (Eq. 4.2), kept unwrapped on closed paths so that a lap
 is never mistaken for an error. The correction v_c,i = -k_xi,i tanh(eps_i) uses the
-coordination error in one of two units (SPEC errata 7):
+coordination error in one of two units (the thesis code's and the text's):
 
 - ``"metres"`` (the default): eps_i = L_i (gamma_i - mean_j gamma_j), a distance along vehicle
   i's own path. This is what the thesis's code does and what its figures show; it makes k_xi a

@@ -1,7 +1,7 @@
 """Event-triggered communications (Section 4.2): estimators, triggers and an acoustic channel.
 
 Each vehicle i keeps estimates gamma_hat^[i]_j of every vehicle j, itself included, which run
-open loop between messages (SPEC errata 3, the missing Eqs. 4.13 and 4.15):
+open loop between messages (the thesis's erratum 3, the missing Eqs. 4.13 and 4.15):
 gamma_hat_dot = v_p,j / L_j. Vehicle i broadcasts when its trigger h_i >= 0, with
 e_i = gamma_hat^[i]_i - gamma_i (4.14); it then resets its self-estimate to gamma_i. A message
 from j sent at t_k and delivered at t_d sets gamma_hat^[i]_j = gamma_j(t_k) + (t_d - t_k) v_p,j / L_j

@@ -3,7 +3,7 @@
 - :class:`RangeEKF` (Eqs. 6.1-6.9): on an ASV, a constant-velocity model of one AUV,
   x = (x, y, v_x, v_y), F = [[I, Ts I], [0, I]], updated with ranges from one or more trackers,
   h_j(x) = || p - q_j ||.
-- :class:`ComplementaryKF` (Eqs. 6.10-6.17, SPEC errata 4): on an AUV, x = (x, y, v_c,x, v_c,y),
+- :class:`ComplementaryKF` (Eqs. 6.10-6.17, with the thesis's erratum 4): on an AUV, x = (x, y, v_c,x, v_c,y),
   the DVL velocity through the water as input, F = I + Ts A, E = Ts B, and the EKF's position fix
   with the EKF's covariance as the measurement noise.
 """
@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 
 #: State size of both filters: (x, y, v_x, v_y) for the EKF, (x, y, v_c,x, v_c,y) for the CKF.
 STATE_DIM = 4
-#: SPEC 5 / Eq. 6.9: the text's EKF process noise per step, and its range variance.
+#: Eq. 6.9: the text's EKF process noise per step, and its range variance.
 EKF_Q = 1e-6 * np.diag([10.0, 10.0, 1.0, 1.0])
 EKF_R_M2 = 0.01
 #: Eq. 6.17: CKF process noise and DVL noise covariance.
@@ -499,7 +499,7 @@ class ComplementaryKF(_FilterState):
     ``"printed"`` uses Eq. 6.13 literally, W + blkdiag(N, 0), which treats N [m^2/s^2] as a
     position variance per step and makes the filter distrust its own dead reckoning by a factor
     1 / Ts^2 (400 at 20 Hz), so the current is learnt very slowly; ``"code"`` is the thesis
-    code's, which adds that printed term twice, W + 2 blkdiag(N, 0) (SPEC section 7, item 4).
+    code's, which adds that printed term twice, W + 2 blkdiag(N, 0) (docs/thesis.md).
 
     Attributes:
         kf: the filterpy filter; ``x`` is (x, y, v_c,x, v_c,y).

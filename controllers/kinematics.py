@@ -18,7 +18,7 @@ SATURATIONS = ("none", "clip", "tanh")
 
 @dataclass(frozen=True)
 class TurnRateLimit:
-    """Turn-rate saturation (SPEC 5: the thesis code's two options).
+    """Turn-rate saturation (the thesis code's two options).
 
     Attributes:
         kind: "none"; "clip" (omega clipped to +-limit, the thesis's ASVs); "tanh"

@@ -1,4 +1,4 @@
-"""Planar paths with known curvature, parameterised by arc length s (SPEC 5, thesis Section 2.6.2).
+"""Planar paths with known curvature, parameterised by arc length s (thesis Section 2.6.2).
 
 Conventions: the plane is the NED horizontal plane (x North, y East); the tangent angle
 theta_c is measured from x towards y (the heading convention psi); the curvature is signed,
@@ -223,7 +223,7 @@ def circle(centre: tuple[float, float], radius: float, start_angle_rad: float = 
     Args:
         centre: (x, y) [m].
         radius: [m].
-        start_angle_rad: polar angle of s = 0 [rad] (SPEC 6: -pi/2).
+        start_angle_rad: polar angle of s = 0 [rad] (the thesis code's: -pi/2).
         clockwise: True runs from x towards y (clockwise seen from above in NED, turning to
             starboard); False the other way.
 

@@ -108,7 +108,7 @@ def approach_angle(y1: float, v: float, theta_a: float, k_delta: float,
     """The approach angle delta(y1, v) and its partial derivatives.
 
     "text": delta = -sign(v) theta_a tanh(k_delta y1) (Eqs. 3.50-3.51); "code": delta =
-    -theta_a tanh(k_delta y1 v), the thesis code's form (SPEC errata 7).
+    -theta_a tanh(k_delta y1 v), the thesis code's form (docs/thesis.md).
 
     Returns:
         (delta [rad], d delta / d y1 [rad/m], d delta / d v [rad s/m]).
@@ -150,7 +150,7 @@ class LapierreParams:
         k_delta: approach-angle gain [1/m] ("text") or [s/m^2] ("code").
         theta_a: maximum approach angle [rad], in [0, pi).
         delta_form: "text": delta = -sign(v) theta_a tanh(k_delta y1) (Eqs. 3.50-3.51);
-            "code": delta = -theta_a tanh(k_delta y1 v), the thesis code's form (SPEC errata 7).
+            "code": delta = -theta_a tanh(k_delta y1 v), the thesis code's form (docs/thesis.md).
     """
 
     gamma: float = param(1.0, doc="Lyapunov weight gamma of Eq. 3.66", gt=0.0)

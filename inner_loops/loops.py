@@ -218,7 +218,7 @@ class LoopSettings:
     """Options of the inner loops.
 
     Attributes:
-        period_s: control period [s] (SPEC 3: 10 Hz on the real vehicles).
+        period_s: control period [s] (10 Hz on the real vehicles).
         surge_accel_limit: max |du_ref/dt| [m/s^2] (None: no limit).
         yaw_accel_limit: max |dr_ref/dt| [rad/s^2] (None: no limit).
         r_max: yaw-rate reference limit [rad/s], applied to every yaw-rate reference (from the

@@ -1,7 +1,7 @@
 """Latency compensation: the pose a vehicle will have when the command computed now takes effect.
 
 A command computed at t reaches the hull through the thrusters' transport delay tau_d and lag
-tau_l (SPEC section 3), so a law fed the pose at t acts on a pose that is some tau_d + tau_l old
+tau_l (DSOR's thruster model), so a law fed the pose at t acts on a pose that is some tau_d + tau_l old
 by then; on the MEDUSA that costs the cross-track loop about 25 deg of phase (see
 ``medusa_sim.sim.margins``). The predictor integrates the vehicle's own model over that horizon
 from the measured state, with the references the inner loops were sent (a reference sent at t'

@@ -3,7 +3,7 @@ under ``--profile thesis-code``, kinematic, regenerated from runs.
 
     .venv/bin/python -m medusa_sim.thesis_table        # prints the Markdown table (about 30 s)
 
-The thesis code's figures are SPEC sections 6 and 7 (cmfc_filters: 3 seeds, 1000 s).
+The thesis code's figures are those measured with it (cmfc_filters: 3 seeds, 1000 s; docs/thesis.md).
 """
 
 from __future__ import annotations

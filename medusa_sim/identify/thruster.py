@@ -1,6 +1,6 @@
 """The thruster's lag and transport delay, from logged commands and delivered thrusts.
 
-Model (SPEC section 3; :mod:`medusa_sim.vehicle.thrusters`): the command, held between log rows
+Model (docs/thesis.md, "The vehicle"; :mod:`medusa_sim.vehicle.thrusters`): the command, held between log rows
 and after the static map, reaches the propeller ``delay`` later and the delivered force follows
 it through a first-order lag, F_dot = p (F_cmd(t - delay) - F). On a uniform log step h, with
 delay = (j + phi) h, this is exactly the recursion

@@ -16,7 +16,7 @@ from inner_loops.design import LoopGains, design
 from inner_loops.loops import LoopSettings
 from inner_loops.model import LoopModel
 
-#: Control period of the dynamic mode: the real vehicles' 10 Hz (SPEC 3) [s].
+#: Control period of the dynamic mode: the real vehicles' 10 Hz [s].
 DYNAMIC_CONTROL_PERIOD_S = 0.1
 #: Depth of the AUVs in the dynamic scene [m] (the planar model does not depend on it).
 AUV_DEPTH_M = 4.0
@@ -31,7 +31,7 @@ class PFFeedback(StrEnum):
     ``course-water``: psi + atan2(v_r, u_r), the direction of motion through the water (the
     kinematic model's theta, Eq. 2.24): the hull skids outward when the yaw rate steps, and the
     course lags the heading by (0.2 s + 1) / (0.94 s + 1), which costs the cross-track loop some
-    28 degrees of phase at its crossover (SPEC section 8).
+    28 degrees of phase at its crossover (docs/thesis.md).
     ``course-ground``: atan2 of the velocity over the ground (the current included).
     """
 

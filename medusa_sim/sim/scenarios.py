@@ -1,6 +1,6 @@
 """The scenario registry (``register``, ``get``, ``names``) and its scenarios: the nine thesis
-setups of SPEC section 6, single-vehicle path-following benches on a line and a lawn-mower, and a
-cooperative survey.
+setups (each with its section of the thesis), single-vehicle path-following benches on a line and
+a lawn-mower, and a cooperative survey.
 
 Defaults of the thesis scenarios are the thesis code's setups (its time grid, Euler steps, delta
 with the extra v, metre-scaled CPF error). Each factory returns a :class:`Scenario`; override any
@@ -113,14 +113,14 @@ def pf(law: str = "lapierre") -> Scenario:
 
 
 #: The real MEDUSA stack's path following (DSOR's farol, farol_bringup control.yaml of the
-#: MEDUSA vehicles; SPEC section 8). Its Lapierre form
+#: MEDUSA vehicles). Its Lapierre form
 #:     r = c_c u_P + delta_dot - k1 psi~ - k2 y1 u_d (sin psi_e - sin delta) / psi~,
 #:     u_P = u_d cos psi_e + k3 s1,   delta = -theta tanh(k_delta y1),   psi~ = psi_e - delta,
 #: is this project's (Eqs. 3.56-3.70, delta in the text's form) term by term:
 #:     farol k1 (heading error) = our k2,   farol k2 (Lyapunov weight) = our gamma,
 #:     farol k3 (virtual target) = our k1,  farol theta = our theta_a,  k_delta = k_delta.
 FAROL_LAPIERRE = LapierreParams(gamma=0.3, k1=0.3, k2=1.0, k_delta=1.0, theta_a=0.8, delta_form="text")
-#: farol's inner loops (SPEC 8), in SI units: yaw-rate PI 0.16 and 0.0444 N m per deg/s
+#: farol's inner loops, in SI units: yaw-rate PI 0.16 and 0.0444 N m per deg/s
 #: (x 180 / pi), error clamped to +-3 deg/s, moment +-14 N m; surge PI 6.03 N s/m and
 #: 0.997 N/m; surge reference capped at 0.7 m/s; minimum turning radius 5 m; fed the yaw.
 FAROL_DYNAMICS = DynamicSetup(

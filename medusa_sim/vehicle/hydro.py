@@ -1,6 +1,6 @@
 """Hydrodynamics of the 3-DOF MEDUSA model as pure, vectorised functions of state and parameters.
 
-The model (SPEC section 3, Fossen's form with relative velocity nu_r = nu - nu_c)::
+The model (the thesis's Section 2.4 and Table 2.2 in Fossen's form with relative velocity nu_r = nu - nu_c)::
 
     M_RB nu_dot + C_RB(nu) nu + M_A nu_r_dot + C_A(nu_r) nu_r + D(nu_r) nu_r = tau
 

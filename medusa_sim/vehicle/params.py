@@ -50,7 +50,7 @@ class HydroParams:
         n_r_kgm2ps: linear yaw damping N_r [kg m^2/s] (printed kg m/s in Table 2.2).
         x_uu_kgpm: quadratic surge damping X_|u|u [kg/m].
         y_vv_kgpm: quadratic sway damping Y_|v|v [kg/m]; Table 2.2 prints +0.01,
-            SPEC errata 5 and DSOR's source model give -0.01 (negligible either way).
+            the thesis's erratum 5 (docs/thesis.md) and DSOR's source model give -0.01 (negligible either way).
         n_rr_kgm2: quadratic yaw damping N_|r|r [kg m^2].
     """
 
@@ -82,7 +82,7 @@ class HydroParams:
 
 @dataclass(frozen=True)
 class ThrusterParams:
-    """DSOR MEDUSA thruster model (SPEC section 3, from DSOR's vehicle configurations); the
+    """DSOR MEDUSA thruster model (from DSOR's vehicle configurations; docs/thesis.md); the
     defaults are read from the model's ``vehicle.toml``.
 
     Command in percent -> saturation -> dead zone -> RPM = rpm_per_pct * pct ->

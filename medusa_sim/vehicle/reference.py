@@ -1,4 +1,4 @@
-"""An independent reference of one MEDUSA: the SPEC section 3 equations in CasADi, with CVODES.
+"""An independent reference of one MEDUSA: the thesis's Section 2.4 with a current in CasADi, with CVODES.
 
 The equations are written as printed, matrices and all, and solved for nu_dot symbolically:
 

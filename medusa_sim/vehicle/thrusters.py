@@ -1,6 +1,6 @@
 """The DSOR thruster model, the common/differential mode mapping (Eq. 2.18) and faults.
 
-Chain, per thruster (SPEC section 3): command [%] -> saturation at +-max_pct -> dead zone ->
+Chain, per thruster (DSOR's MEDUSA configurations): command [%] -> saturation at +-max_pct -> dead zone ->
 RPM = 45 pct -> force = K RPM |RPM| [N] -> transport delay -> first-order lag on the force.
 The static part and the delay are here (vectorised over all thrusters); the lag is MuJoCo's own
 actuator dynamics (``dyntype="filter"``), so the RK4 integrator integrates it with the hull.
