@@ -176,3 +176,13 @@ def test_pages_carry_no_development_history():
         assert not re.search(r"\b20\d\d-\d\d-\d\d\b", text), page.name
         hashes = [w for w in re.findall(r"\b[0-9a-f]{7,40}\b", text) if re.search(r"\d", w) and re.search("[a-f]", w)]
         assert not hashes, (page.name, hashes)
+
+
+def test_the_readmes_links_lead_somewhere():
+    """Every relative link and picture of the README names a file of the repository (the site's
+    own links are checked by mkdocs build --strict)."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    targets = [t.split("#")[0] for t in re.findall(r"\]\(([^)\s]+)\)", text) if "://" not in t]
+    assert len(targets) >= 10
+    for target in targets:
+        assert (ROOT / target).is_file(), target
