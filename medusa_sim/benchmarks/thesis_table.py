@@ -3,8 +3,7 @@
 
     python -m medusa_sim.benchmarks thesis_table        # prints the Markdown table (about 30 s)
 
-The thesis code's figures are those its published runs print and plot (cmfc_filters: 3 seeds,
-1000 s).
+The thesis code's figures are those measured with it (cmfc_filters: 3 seeds, 1000 s; docs/thesis.md).
 """
 
 from __future__ import annotations
