@@ -1,4 +1,41 @@
-"""Loop margins of a path-following design, from its linearisation about the path (python-control).
+"""Loop margins of a path-following design, and a probe that checks them against the plant.
+
+The answer (:func:`scenario_margins`, what ``validate`` prints) comes from the exact sampled-data
+model of :mod:`medusa_sim.sim.sampled_loop`: the law, linearised numerically as a discrete system
+at the control period (any law, a plug-in's too, with its memory), the turn-rate limit's slope,
+the pose predictor where the scenario has one, the yaw-rate loop as built (its backward-
+difference and Munk feedforward, the reference lag, the forward-Euler integrator), the
+thrusters' delay split into whole periods plus the fraction, their lag, and the hull's sway-yaw
+dynamics, all on a straight path at the vehicle's nominal speed. From it, per vehicle:
+
+- phase and gain margins and the gain crossover, off L(e^{j w T}) broken at the yaw-rate command;
+- the closed loop's dominant pole s = ln(z) / T (the one decaying slowest or growing fastest):
+  its rate [1/s], time constant, frequency and damping ratio;
+- ``ill_conditioned``: the loop's phase stays within ILL_PHASE_DEG of -180 deg over a decade
+  about the crossover, so that a degree of model error flips the margin's sign; the dominant
+  pole's rate then decides the predicted verdict.
+
+:func:`probe` runs each AUV from 0.2 m off a straight path at its nominal speed on the plant,
+fits the cross-track envelope's rate and puts it beside the dominant pole's.
+
+What the continuous model below leaves out. Table 3.1's Lapierre at 0.8 m/s, fed the heading:
+the continuous model says -1.4 deg, the exact one +2.2 deg at 0.79 rad/s with dominant poles
+-0.016 +/- 0.79j (an e-fold decay in 64 s), and a run from 0.2 m off the line decays at that rate
+(``validate pf_line --probe``: -0.0157 1/s predicted, -0.016 fitted). The difference is the
+yaw-rate loop in sampled time. Its feedforward m_r (r_c,k - r_c,k-1) / T is a moment held over
+one period, so the hull's yaw rate ramps to each new reference over that period: an extra half
+period of lag on the feedforward path that the continuous T(s) (feedforward m_r s + d_r) does not
+have; without the PI this alone puts the yaw response 2.5 deg behind the continuous one at the
+crossover. With it, the rate arrives after the delay, the lag and that half period (0.53 s), while
+the PI compares it with the reference 5 periods (0.50 s) old: the PI sees a derivative-like
+error and adds lead. Net, the yaw response is 2.9 deg ahead of the continuous model's and 7 %
+stronger at the crossover (psi / r_c: 1.457 at -106.0 deg exact, 1.356 at -108.9 deg continuous;
+the 7 % is the gain a run measured, 1.14 against the continuous 1.07). Fed the course the two
+agree better (-15.9 deg exact, -17.0 continuous) as the margin there is far from zero.
+
+The continuous model (:func:`margins`, :func:`loop_response`) is kept as the readable reference
+of the effects (``LoopForm`` switches them off one by one) and is what
+:func:`scenario_margins` computes only when a ``form`` is given. It reads:
 
 The cross-track loop of one vehicle on a straight path at speed v, broken at the yaw-rate
 command omega (small errors: y1 the cross-track error, theta the heading error):
@@ -42,10 +79,11 @@ poles for comparison.
 
 The predicted verdict is the small-signal one: ``converged`` with a phase margin above
 ``MARGINAL_DEG``, ``limit_cycle`` below -``MARGINAL_DEG`` (the yaw-rate and yaw-acceleration
-limits bound the growth), ``marginal`` in between.
-A small positive margin (under ``SMALL_MARGIN_DEG``) is reported as such: large errors drive the
-yaw rate into its limits, whose lag then sustains a limit cycle although the small-signal loop
-is stable (the ``pf`` scenario from its 20 m start).
+limits bound the growth), ``marginal`` in between; where the margin is ill-conditioned the
+dominant pole's rate decides (``converged`` if it decays, ``limit_cycle`` if it grows).
+A small positive margin (under ``SMALL_MARGIN_DEG``) is reported as fragile: large errors drive
+the yaw rate into its limits, whose lag then sustains a limit cycle although the small-signal
+loop is stable (the ``pf`` scenario from its 20 m start).
 """
 
 from __future__ import annotations
@@ -62,7 +100,7 @@ from controllers.pf import LapierreParams, LawSpec, PathFollowingLaw
 from inner_loops.design import LoopGains, design
 from inner_loops.loops import reference_lag_steps
 from inner_loops.model import LoopModel
-from medusa_sim.sim import plugins
+from medusa_sim.sim import plugins, sampled_loop
 from medusa_sim.sim.dynamic_setup import DYNAMIC_CONTROL_PERIOD_S, PFFeedback
 from medusa_sim.sim.loop import Mode
 
@@ -74,6 +112,11 @@ MARGINAL_DEG = 3.0
 SMALL_MARGIN_DEG = 15.0
 #: Frequencies of the response [rad/s].
 OMEGA_RADPS = np.logspace(-3, 2, 20001)
+#: A loop whose phase stays within this of -180 deg over a decade about its crossover has an
+#: ill-conditioned margin (its sign turns on a degree of model error) [deg].
+ILL_PHASE_DEG = 10.0
+#: Frequencies of the sampled model's response per decade (up to the Nyquist frequency).
+SAMPLED_POINTS_PER_DECADE = 300
 
 
 @dataclass(frozen=True)
@@ -88,8 +131,17 @@ class LoopMargins:
         predicted: "converged", "marginal" or "limit_cycle" (small-signal; module docstring).
         fragile: a stable loop with less than SMALL_MARGIN_DEG of phase margin (large errors may
             limit-cycle on the yaw-rate limits).
-        k_theta: the law's linearised heading-error gain [1/s].
+        k_theta: the law's linearised heading-error gain [1/s] (its instantaneous part).
         k_y: its cross-track gain [1/(m s)].
+        pole_rate_per_s: real part of the closed loop's dominant pole [1/s] (negative: errors
+            decay at this rate; positive: they grow; NaN for the continuous model).
+        pole_freq_radps: its imaginary part, >= 0 [rad/s] (0: a real pole).
+        damping_ratio: its damping ratio -Re(s) / |s|.
+        time_constant_s: 1 / |pole_rate_per_s| [s] (the e-fold time of the decay or growth).
+        ill_conditioned: the loop's phase stays within ILL_PHASE_DEG of -180 deg over a decade
+            about the crossover; the dominant pole decides the predicted verdict.
+        model: "sampled" (the exact sampled-data model, the answer) or "continuous" (the
+            readable reference, computed only for an explicit ``form``).
     """
 
     phase_margin_deg: float
@@ -100,6 +152,21 @@ class LoopMargins:
     fragile: bool
     k_theta: float
     k_y: float
+    pole_rate_per_s: float = math.nan
+    pole_freq_radps: float = math.nan
+    damping_ratio: float = math.nan
+    time_constant_s: float = math.nan
+    ill_conditioned: bool = False
+    model: str = "continuous"
+
+    def pole_text(self) -> str:
+        """The dominant pole in a few words, e.g. "poles -0.016 +/- 0.79j 1/s (e-fold 64 s)"."""
+        if not math.isfinite(self.pole_rate_per_s):
+            return ""
+        pair = f" +/- {self.pole_freq_radps:.2f}j" if self.pole_freq_radps > 0 else ""
+        way = "decay" if self.pole_rate_per_s < 0 else "growth"
+        return (f"pole{'s' if pair else ''} {self.pole_rate_per_s:.3f}{pair} 1/s "
+                f"({way}, e-fold {self.time_constant_s:.0f} s)")
 
     def as_dict(self) -> dict:
         """JSON-safe (inf and NaN as None)."""
@@ -175,8 +242,8 @@ def yaw_rate_response(model: LoopModel, gains: LoopGains, speed_mps: float, peri
 
 @dataclass(frozen=True)
 class LoopForm:
-    """Which effects the dynamic loop model carries (all by default; SPEC section 8's figures,
-    7 deg heading-fed and -21 deg course-fed, are those of the form without either).
+    """Which effects the continuous loop model carries (all by default; the form without the
+    first two gives 7 deg heading-fed and -21 deg course-fed for Table 3.1's Lapierre).
 
     Attributes:
         sideslip_on_cross_track: the cross-track error integrates the course (y1_dot = v chi),
@@ -192,7 +259,7 @@ class LoopForm:
     latency_compensated: bool = False
 
 
-#: SPEC section 8's simplified form.
+#: The simplified form: the thrusters' delay and lag alone, the sideslip only in the fed angle.
 SPEC_FORM = LoopForm(sideslip_on_cross_track=False, munk_residue=False)
 
 
@@ -265,31 +332,155 @@ def margins(k_theta: float, k_y: float, speed_mps: float, period_s: float, model
     return LoopMargins(pm, gm_db, w_gc, w_pc, predicted, MARGINAL_DEG < pm < SMALL_MARGIN_DEG, k_theta, k_y)
 
 
-def scenario_margins(scenario, mode: str, model: LoopModel | None = None,
-                     form: LoopForm | None = None, period_s: float | None = None) -> dict[str, LoopMargins]:
-    """Every AUV's cross-track loop margins in a scenario and mode.
+def dominant_pole(poles_z: np.ndarray, period_s: float) -> complex:
+    """The closed loop's dominant pole in the s plane, ln(z) / T of the eigenvalue decaying
+    slowest (or growing fastest); poles at z = 0 (pure delays) are left out.
+
+    Args:
+        poles_z: eigenvalues in the z plane.
+        period_s: T [s].
+
+    Returns:
+        s [1/s] with Im(s) >= 0.
+    """
+    z = np.asarray(poles_z, dtype=complex)
+    z = z[np.abs(z) > 1e-9]
+    s = np.log(z) / period_s
+    best = s[np.argmax(s.real)]
+    return complex(best.real, abs(best.imag))
+
+
+def ill_conditioned(response: np.ndarray, omega: np.ndarray, crossover_radps: float) -> bool:
+    """The phase of L stays within ILL_PHASE_DEG of -180 deg (mod 360) over a band of at least a
+    decade that holds the crossover w_c (False without a crossover).
+
+    Args:
+        response: (K,) L on the increasing frequencies ``omega``.
+        omega: (K,) [rad/s].
+        crossover_radps: w_c [rad/s].
+    """
+    if not math.isfinite(crossover_radps):
+        return False
+    phase = np.degrees(np.unwrap(np.angle(response)))
+    near = np.abs((phase + 360.0) % 360.0 - 180.0) <= ILL_PHASE_DEG  # within the band of -180 (mod 360)
+    k = int(np.searchsorted(omega, crossover_radps))
+    k = min(max(k, 0), len(omega) - 1)
+    if not near[k]:
+        return False
+    lo, hi = k, k
+    while lo > 0 and near[lo - 1]:
+        lo -= 1
+    while hi < len(omega) - 1 and near[hi + 1]:
+        hi += 1
+    return bool(omega[hi] / omega[lo] >= 10.0)
+
+
+def sampled_margins(loop: sampled_loop.Loop, k_theta: float = math.nan, k_y: float = math.nan) -> LoopMargins:
+    """Margins, dominant pole and verdict of an assembled sampled-data loop (module docstring).
+
+    Args:
+        loop: the loop (:func:`medusa_sim.sim.sampled_loop.assemble`).
+        k_theta, k_y: the law's instantaneous gains, reported as they are.
+
+    Returns:
+        The margins (model "sampled").
+    """
+    t = loop.period_s
+    top = math.log10(math.pi / t) - 1e-9
+    omega = np.logspace(-3, top, int((top + 3) * SAMPLED_POINTS_PER_DECADE))
+    resp = loop.response(omega)
+    pm, gm_db, w_gc, w_pc = frequency_margins(resp, omega)
+    pole = dominant_pole(loop.closed_loop_poles(), t)
+    rate, freq = pole.real, pole.imag
+    ill = ill_conditioned(resp, omega, w_gc)
+    if ill:
+        predicted = "converged" if rate < 0 else "limit_cycle"
+    else:
+        predicted = "marginal" if abs(pm) <= MARGINAL_DEG else "converged" if pm > 0 else "limit_cycle"
+    fragile = predicted == "converged" and pm < SMALL_MARGIN_DEG
+    damping = -rate / abs(pole) if abs(pole) > 0 else 1.0
+    return LoopMargins(pm, gm_db, w_gc, w_pc, predicted, fragile, k_theta, k_y, rate, freq, damping,
+                       1.0 / abs(rate) if rate != 0 else math.inf, ill, "sampled")
+
+
+def _law_maker(auv, setup) -> Callable[[Path], PathFollowingLaw]:
+    """A fresh law of one AUV on a given path (a built-in's or a plug-in's)."""
+    if auv.builtin_law:
+        spec = auv.law_spec()
+        return lambda path: spec.build(path, auv.speed_mps, sampled_loop.LAW_S0_M, setup.pf)
+    return lambda path: plugins.build(auv.law, "law", path, speed_mps=auv.speed_mps, s0_m=sampled_loop.LAW_S0_M,
+                                      **auv.law_args)[0]
+
+
+def vehicle_loops(scenario, mode: str, model: LoopModel | None = None,
+                  period_s: float | None = None) -> dict[str, tuple[sampled_loop.Loop, float, float]]:
+    """Every AUV's exact sampled-data loop in a scenario and mode (:mod:`sampled_loop`), with the
+    law's instantaneous gains.
 
     Args:
         scenario: a :class:`medusa_sim.sim.scenario.Scenario`.
         mode: "kinematic" or "dynamic".
-        model: the vehicle's loop model (default: the MEDUSA's, from the MJCF's parameters).
-        form: the effects modelled (default: all, the latency compensation as the scenario's).
+        model: the vehicle's loop model (default: the scenario's hull).
+        period_s: the control period (default: the mode's).
+
+    Returns:
+        AUV name -> (loop, k_theta [1/s], k_y [1/(m s)]).
+    """
+    setup = scenario.formation
+    dynamic = Mode.parse(mode) is Mode.DYNAMIC
+    period = period_s if period_s is not None else (
+        DYNAMIC_CONTROL_PERIOD_S if dynamic else scenario.run.grid(scenario.name)[0])
+    dyn = scenario.dynamics
+    if dynamic and model is None:
+        model = medusa_loop_model(scenario.hull())
+    gains = dyn.gains(model, period) if dynamic else None
+    fed = sampled_loop.FedAngle(0.0 if not dynamic or dyn.pf_feedback is PFFeedback.HEADING else 1.0)
+    limit = setup.turn_limits.auv
+    turn_slope = (limit.apply_scalar(1e-6) - limit.apply_scalar(-1e-6)) / 2e-6
+    out = {}
+    for name, auv in zip(setup.vehicle_names()[0], setup.auv, strict=True):
+        make = _law_maker(auv, setup)
+        k_theta, k_y = linearise(make, auv.speed_mps)
+        law = sampled_loop.law_state_space(make, auv.speed_mps, period)
+        hull_speed = auv.speed_mps
+        if dynamic and dyn.surge_ref_max_mps is not None:
+            hull_speed = min(hull_speed, dyn.surge_ref_max_mps)
+        predictor = (sampled_loop.predictor_jacobian(model, period, hull_speed, dyn.assumed_delay_s)
+                     if dynamic and dyn.latency_compensation else None)
+        loop = sampled_loop.assemble(law, hull_speed, period, model if dynamic else None, gains, fed, turn_slope,
+                                     predictor, euler=not dynamic and scenario.run.method == "euler")
+        out[name] = (loop, k_theta, k_y)
+    return out
+
+
+def scenario_margins(scenario, mode: str, model: LoopModel | None = None,
+                     form: LoopForm | None = None, period_s: float | None = None) -> dict[str, LoopMargins]:
+    """Every AUV's cross-track loop margins in a scenario and mode: the exact sampled-data
+    model's (module docstring), or, given a ``form``, the continuous reference model's.
+
+    Args:
+        scenario: a :class:`medusa_sim.sim.scenario.Scenario`.
+        mode: "kinematic" or "dynamic".
+        model: the vehicle's loop model (default: the scenario's hull, from the MJCF's parameters).
+        form: None for the exact model (the answer); a :class:`LoopForm` for the continuous
+            model with those effects.
         period_s: the control period (default: the mode's).
 
     Returns:
         AUV name -> margins.
     """
+    if form is None:
+        return {name: sampled_margins(loop, k_theta, k_y)
+                for name, (loop, k_theta, k_y) in vehicle_loops(scenario, mode, model, period_s).items()}
     setup = scenario.formation
     dynamic = Mode.parse(mode) is Mode.DYNAMIC
     if dynamic and model is None:
-        model = medusa_loop_model(scenario.vehicle)
+        model = medusa_loop_model(scenario.hull())
     feedback = scenario.dynamics.pf_feedback if dynamic else PFFeedback.HEADING
     if period_s is not None:
         period = period_s
     else:
         period = DYNAMIC_CONTROL_PERIOD_S if dynamic else scenario.run.grid(scenario.name)[0]
-    if form is None:
-        form = LoopForm(latency_compensated=dynamic and scenario.dynamics.latency_compensation)
     gains = scenario.dynamics.gains(model, period) if dynamic else None
     out = {}
     names = setup.vehicle_names()[0]
