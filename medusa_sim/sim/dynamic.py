@@ -90,6 +90,25 @@ class MujocoAdapter:
         self.overlapped = self.plant.min_delay_s >= self.sub * self.plant.dt
         self._sample()
 
+    def start_moving(self, speed_mps: np.ndarray) -> None:
+        """Start every vehicle in steady straight motion at its speed through the water, the
+        thrusters having delivered the thrust that holds it for ever (before the first step).
+
+        Args:
+            speed_mps: (N,) surge speeds through the water [m/s].
+        """
+        p = self.plant
+        u = np.asarray(speed_mps, dtype=float).reshape(len(self.vehicles))
+        vc = p.current.sample(0.0)[0]
+        psi = p.pose_ned[:, 2]
+        c, s = np.cos(psi), np.sin(psi)
+        nu_ground = np.stack([u + c * vc[0] + s * vc[1], -s * vc[0] + c * vc[1], np.zeros_like(u)], axis=1)
+        p.set_state(p.pose_ned, nu_ground)
+        f = self._loops.model.surge_damping_force(u) / 2.0
+        p.set_thrust_state(np.stack([f, f], axis=1))
+        self._velocity = p.vel_ned[:, :2]
+        self._sample()
+
     def _sample(self) -> None:
         """What the period's start holds (read before the physics moves on): time, pose, body
         velocities through the water and over ground, and the thrust delivered."""

@@ -95,6 +95,7 @@ from dataclasses import asdict, dataclass
 import control
 import numpy as np
 
+from controllers.errors import ConfigError
 from controllers.paths import Line, Path
 from controllers.pf import LapierreParams, LawSpec, PathFollowingLaw
 from inner_loops.design import LoopGains, design
@@ -491,6 +492,259 @@ def scenario_margins(scenario, mode: str, model: LoopModel | None = None,
             k_theta, k_y = linearise(lambda path, auv=auv: plugins.build(
                 auv.law, "law", path, speed_mps=auv.speed_mps, s0_m=500.0, **auv.law_args)[0], auv.speed_mps)
         out[name] = margins(k_theta, k_y, auv.speed_mps, period, model if dynamic else None, feedback, form, gains)
+    return out
+
+
+#: The probe's start: this far to starboard of its path, heading along it [m].
+PROBE_OFFSET_M = 0.2
+#: The probe's paths: parallel lines North, this far apart [m].
+PROBE_SPACING_M = 20.0
+#: The fit stops where the envelope has grown past this [m] (the limits bound the growth beyond).
+PROBE_MAX_ENVELOPE_M = 1.0
+#: ... or decayed below this [m] (where the nonlinear terms are some 1e-14 m, and seven orders
+#: of magnitude above the floating-point floor of positions some 100 m from the origin).
+PROBE_MIN_ENVELOPE_M = 1e-7
+#: The fit window spans this many predicted time constants, within PROBE_WINDOW_S.
+PROBE_TIME_CONSTANTS = 3.0
+#: Shortest and longest fit window [s].
+PROBE_WINDOW_S = (20.0, 150.0)
+#: The fit starts this late, past the start's large-signal transient (or at a quarter of the
+#: time the envelope takes to leave its bounds, if sooner) [s].
+PROBE_START_S = 10.0
+#: ... and, for a decaying error, once its envelope stays below this fraction of the offset.
+PROBE_SETTLED_FRACTION = 0.5
+#: The window spans at least this many periods of an oscillating dominant pole.
+PROBE_PERIODS = 3.0
+#: The matrix pencil keeps singular values above this fraction of the largest, at most
+#: PENCIL_MAX_MODES of them, and fits at most PENCIL_MAX_SAMPLES samples (the run decimated).
+PENCIL_TOL = 1e-6
+PENCIL_MAX_MODES = 10
+PENCIL_MAX_SAMPLES = 600
+#: A fitted mode counts if its amplitude at the window's start is at least this fraction of the
+#: largest one's (the rest is the nonlinear terms' and the decimation's residue).
+PENCIL_MIN_SHARE = 0.01
+#: The probe agrees with the prediction within this fraction of it, or within PROBE_ABS_TOL_PER_S.
+PROBE_REL_TOL = 0.2
+#: [1/s].
+PROBE_ABS_TOL_PER_S = 0.005
+
+
+@dataclass(frozen=True)
+class ProbeResult:
+    """One AUV's probe: the fitted rate of its cross-track envelope beside the predicted one.
+
+    Attributes:
+        predicted_rate_per_s: the dominant closed-loop pole's real part [1/s].
+        fitted_rate_per_s: the real part of the slowest mode fitted to the run's cross-track
+            error (:func:`dominant_mode_fit`), the rate of its envelope [1/s] (negative: decay).
+        fitted_freq_radps: that mode's frequency [rad/s] (0: a real mode).
+        envelope_rate_per_s: a line through the logarithms of the peaks of |y1| (of |y1|
+            itself for a real dominant pole) over the same window (:func:`envelope_rate`) [1/s]:
+            the same figure where one mode dominates, a blend where two decay alike.
+        ratio: fitted over predicted.
+        window_s: (start, end) of the fit [s].
+        agrees: within PROBE_REL_TOL of the prediction or PROBE_ABS_TOL_PER_S.
+        margins: the AUV's predicted margins.
+    """
+
+    predicted_rate_per_s: float
+    fitted_rate_per_s: float
+    fitted_freq_radps: float
+    envelope_rate_per_s: float
+    ratio: float
+    window_s: tuple[float, float]
+    agrees: bool
+    margins: LoopMargins
+
+    def as_dict(self) -> dict:
+        """JSON-safe (inf and NaN as None)."""
+        out = {k: getattr(self, k) for k in ("predicted_rate_per_s", "fitted_rate_per_s", "fitted_freq_radps",
+                                             "envelope_rate_per_s", "ratio", "agrees")}
+        out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
+        return {**out, "window_s": list(self.window_s), "margins": self.margins.as_dict()}
+
+    def summary(self) -> str:
+        """One line: predicted and fitted rates, their ratio and the verdict of the comparison."""
+        return (f"predicted {self.predicted_rate_per_s:+.4f} 1/s, probe {self.fitted_rate_per_s:+.4f} 1/s "
+                f"(ratio {self.ratio:.2f}; envelope {self.envelope_rate_per_s:+.4f} 1/s; "
+                f"{self.window_s[0]:.0f}-{self.window_s[1]:.0f} s): {'agrees' if self.agrees else 'DISAGREES'}")
+
+
+def envelope_rate(t_s: np.ndarray, y_m: np.ndarray, t0_s: float, t1_s: float,
+                  oscillating: bool = True) -> tuple[float, int, tuple[float, float]]:
+    """The growth or decay rate of |y|'s envelope over [t0, t1], cut where it leaves
+    [PROBE_MIN_ENVELOPE_M, PROBE_MAX_ENVELOPE_M]: a least-squares line through the logarithms of
+    the peaks of |y| where it oscillates and has at least four, else through log |y| itself
+    (a real dominant pole).
+
+    Args:
+        t_s: (K,) times [s].
+        y_m: (K,) cross-track error [m].
+        t0_s, t1_s: the window [s].
+        oscillating: the dominant pole is complex (fit the peaks).
+
+    Returns:
+        (rate [1/s], peaks used (0: log-linear), the window actually fitted [s]).
+
+    Raises:
+        ConfigError: fewer than three samples in the window.
+    """
+    a = np.abs(np.asarray(y_m, dtype=float))
+    sel = (t_s >= t0_s) & (t_s <= t1_s)
+    grown = np.flatnonzero(sel & (a > PROBE_MAX_ENVELOPE_M))
+    if grown.size:
+        sel &= t_s < t_s[grown[0]]
+    idx = np.flatnonzero(sel)
+    k = idx[1:-1]
+    peaks = k[(a[k] >= a[k - 1]) & (a[k] > a[k + 1])]
+    # the envelope: the peaks of an oscillating error, the samples of a monotonic one, until the floor
+    by_peaks = oscillating and peaks.size >= 4
+    env = peaks if by_peaks else idx
+    low = np.flatnonzero(a[env] < PROBE_MIN_ENVELOPE_M)
+    if low.size:
+        env = env[:low[0]]
+    if env.size < 3:
+        raise ConfigError(f"probe: fewer than three points of the cross-track envelope in {t0_s:.1f}-{t1_s:.1f} s "
+                          f"between {PROBE_MIN_ENVELOPE_M:g} and {PROBE_MAX_ENVELOPE_M:g} m")
+    tp, ap, n = t_s[env], a[env], int(env.size) if by_peaks else 0
+    rate = float(np.polyfit(tp, np.log(ap), 1)[0])
+    return rate, n, (float(tp[0]), float(tp[-1]))
+
+
+def dominant_mode_fit(t_s: np.ndarray, y_m: np.ndarray) -> tuple[complex, np.ndarray, np.ndarray]:
+    """The modes of a sampled free response, y(t) = sum_i c_i exp(s_i t), by the matrix pencil
+    method (from the data alone: no model), and the slowest of those that carry at least
+    PENCIL_MIN_SHARE of the largest amplitude.
+
+    Args:
+        t_s: (K,) uniformly spaced times [s].
+        y_m: (K,) the response [m].
+
+    Returns:
+        (the dominant mode s [1/s] with Im(s) >= 0, every mode s_i, their amplitudes |c_i| at
+        t_s[0]).
+
+    Raises:
+        ConfigError: too few samples (fewer than 12).
+    """
+    step = max(1, math.ceil(len(t_s) / PENCIL_MAX_SAMPLES))
+    t, y = np.asarray(t_s, dtype=float)[::step], np.asarray(y_m, dtype=float)[::step]
+    if len(y) < 12:
+        raise ConfigError(f"probe: {len(y)} samples of the cross-track error are too few to fit its modes")
+    n = len(y)
+    lag = n // 3
+    hank = np.array([y[i:i + lag + 1] for i in range(n - lag)])
+    _, sv, vt = np.linalg.svd(hank, full_matrices=False)
+    order = max(1, min(int(np.sum(sv > PENCIL_TOL * sv[0])), PENCIL_MAX_MODES))
+    v = vt[:order].T
+    z = np.linalg.eigvals(np.linalg.pinv(v[:-1]) @ v[1:]).astype(complex)
+    z = z[np.abs(z) > 1e-12]
+    modes = np.log(z) / (t[1] - t[0])
+    basis = np.exp(np.outer(t - t[0], modes))
+    amps = np.abs(np.linalg.lstsq(basis, y.astype(complex), rcond=None)[0])
+    strong = amps >= PENCIL_MIN_SHARE * amps.max()
+    best = modes[strong][np.argmax(modes[strong].real)]
+    return complex(best.real, abs(best.imag)), modes, amps
+
+
+def _probe_scenario(scenario, duration_s: float):
+    """Every AUV of the scenario on its own straight line North, PROBE_OFFSET_M to starboard of
+    it at its nominal speed, with its law, gains, turn-rate limit and the scenario's dynamics and
+    hull; no current, no trackers, no coordination."""
+    from dataclasses import replace
+
+    from controllers.formation import AUVComm, AUVNetwork, FormationSetup
+    from controllers.path_specs import LineSpec
+    from medusa_sim.sim.run_settings import RunSettings
+    from medusa_sim.sim.scenario import Scenario
+
+    setup = scenario.formation
+    length = 2.0 * max(a.speed_mps for a in setup.auv) * duration_s + 100.0
+    auvs = tuple(replace(a, path=LineSpec((0.0, i * PROBE_SPACING_M), length), s0_m=0.0, k_xi=0.0,
+                         start=(0.0, i * PROBE_SPACING_M + PROBE_OFFSET_M, 0.0)) for i, a in enumerate(setup.auv))
+    formation = FormationSetup(name=f"{setup.name}_probe", auv=auvs, turn_limits=setup.turn_limits, pf=setup.pf,
+                               auv_network=AUVNetwork(comm=AUVComm.NONE))
+    run = RunSettings(duration_s=duration_s, dt_s=scenario.run.dt_s, method=scenario.run.method)
+    return Scenario(formation, run, dynamics=scenario.dynamics, vehicle=scenario.vehicle)
+
+
+def _run_probe(sc, mode: Mode, period_s: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """(t (K,), pose (K, N, 3)) of the probe scenario, the hulls started at their speeds."""
+    from medusa_sim.sim.scenario import simulate
+
+    if mode is Mode.KINEMATIC:
+        res = simulate(sc, mode, control_period_s=period_s)
+        return res.t_s, res.pose_ned
+    from medusa_sim.sim.dynamic import MujocoAdapter
+    from medusa_sim.sim.loop import run_loop
+    from medusa_sim.sim.scenario import control_grid
+    from medusa_sim.sim.sensors import SensorSuite
+
+    dt, n_steps = control_grid(sc, mode, period_s)
+    vehicles = sc.formation.vehicles()
+    sensors = SensorSuite(sc.sensors, list(range(len(vehicles))), [], dt, sc.run.seed)
+    limits = [sc.formation.turn_limits.auv] * len(vehicles)
+    plant = MujocoAdapter(vehicles, np.array(sc.formation.starts_rad(), dtype=float), limits, dt, sc.current_field(),
+                          sensors, (), sc.dynamics, sc.hull())
+    speeds = np.array([a.speed_mps for a in sc.formation.auv])
+    if sc.dynamics.surge_ref_max_mps is not None:
+        speeds = np.minimum(speeds, sc.dynamics.surge_ref_max_mps)
+    plant.start_moving(speeds)
+    series, _, _ = run_loop(plant, sc.default_controller(), n_steps)
+    return np.arange(n_steps) * dt, series["pose_ned"]
+
+
+def probe(scenario, mode: str = "dynamic", period_s: float | None = None) -> dict[str, ProbeResult]:
+    """Check every AUV's predicted dominant pole on the plant: each starts PROBE_OFFSET_M off a
+    straight path at its nominal speed (its own law and gains, no current; all in one run), and
+    the rate of its cross-track error's slowest mode is fitted (:func:`dominant_mode_fit`, from
+    the run alone) beside the prediction. The fit window starts at PROBE_START_S (for a
+    decaying error, not before its envelope stays under PROBE_SETTLED_FRACTION of the offset:
+    past the large-signal part, where the nonlinear terms slow a thin-margin loop) and spans
+    PROBE_TIME_CONSTANTS predicted time constants (and PROBE_PERIODS periods), within
+    PROBE_WINDOW_S and before the envelope leaves its bounds; the run lasts until the slowest
+    AUV's window closes.
+
+    Args:
+        scenario: a :class:`medusa_sim.sim.scenario.Scenario`.
+        mode: "dynamic" (the MuJoCo hulls) or "kinematic".
+        period_s: the control period (default: the mode's).
+
+    Returns:
+        AUV name -> the probe.
+    """
+    run_mode = Mode.parse(mode)
+    loops = vehicle_loops(scenario, run_mode.value, period_s=period_s)
+    plans = {}
+    for name, (loop, k_theta, k_y) in loops.items():
+        m = sampled_margins(loop, k_theta, k_y)
+        rate = m.pole_rate_per_s
+        # the envelope leaves its bounds about this late: the window ends there at the latest
+        bound = PROBE_MAX_ENVELOPE_M if rate > 0 else PROBE_MIN_ENVELOPE_M
+        leaves = math.log(bound / PROBE_OFFSET_M) / rate if rate else math.inf
+        start = min(PROBE_START_S, 0.25 * leaves)
+        periods = 2 * math.pi / m.pole_freq_radps * PROBE_PERIODS if m.pole_freq_radps > 0 else 0.0
+        window = min(max(PROBE_TIME_CONSTANTS * m.time_constant_s, periods, PROBE_WINDOW_S[0]), PROBE_WINDOW_S[1])
+        # a decaying error is fitted once it has halved (out of the large-signal regime): about
+        # ln 2 / |rate| in, twice that allowed for
+        settle = 2.0 * math.log(1.0 / PROBE_SETTLED_FRACTION) / -rate if rate < 0 else 0.0
+        plans[name] = (m, start, window, min(start + settle + window, leaves))
+    duration = math.ceil(max(plan[-1] for plan in plans.values())) + 1.0
+    t, pose = _run_probe(_probe_scenario(scenario, duration), run_mode, period_s)
+    out = {}
+    for i, (name, (m, start, window_s, _)) in enumerate(plans.items()):
+        y1 = pose[:, i, 1] - i * PROBE_SPACING_M
+        if m.pole_rate_per_s < 0:
+            big = np.flatnonzero(np.abs(y1) > PROBE_SETTLED_FRACTION * PROBE_OFFSET_M)
+            if big.size and big[-1] + 1 < len(t):
+                start = max(start, float(t[big[-1] + 1]))
+        env, _, window = envelope_rate(t, y1, start, start + window_s, oscillating=m.pole_freq_radps > 0)
+        sel = (t >= window[0]) & (t <= window[1])
+        mode_s, _, _ = dominant_mode_fit(t[sel], y1[sel])
+        predicted = m.pole_rate_per_s
+        agrees = abs(mode_s.real - predicted) <= max(PROBE_REL_TOL * abs(predicted), PROBE_ABS_TOL_PER_S)
+        out[name] = ProbeResult(predicted, mode_s.real, mode_s.imag, env,
+                                mode_s.real / predicted if predicted else math.nan, window, agrees, m)
     return out
 
 
