@@ -233,12 +233,17 @@ def _validate(args: argparse.Namespace) -> None:
     from medusa_sim.output.compare import validate, verdict_cells
 
     sel = _selection(args)
-    paths = validate(sel, args.out)
+    paths = validate(sel, args.out, probe=args.probe)
     table = json.loads(next(p for p in paths if p.name == "comparison.json").read_text())
     print(f"{sel.name}: kinematic vs dynamic (fed the {sel.dynamics.pf_feedback}"
           f"{', latency-compensated' if sel.dynamics.latency_compensation else ''})")
     for row in table["verdicts"]:
         print("  " + " | ".join(verdict_cells(row)))
+    for name, p in table.get("probes", {}).items():
+        ratio = "-" if p["ratio"] is None else f"{p['ratio']:.2f}"
+        print(f"  probe {name}: predicted {p['predicted_rate_per_s']:+.4f} 1/s, fitted {p['fitted_rate_per_s']:+.4f} "
+              f"1/s (ratio {ratio}, {p['window_s'][0]:.0f}-{p['window_s'][1]:.0f} s): "
+              f"{'agrees' if p['agrees'] else 'DISAGREES'}")
     for p in paths:
         print(f"wrote {p}")
 
@@ -438,6 +443,9 @@ def _parser() -> argparse.ArgumentParser:
     val = sub.add_parser("validate", parents=[quiet], help="run both modes and compare them")
     val.add_argument("scenario")
     val.add_argument("--out", required=True)
+    val.add_argument("--probe", action="store_true",
+                     help="also start each AUV 0.2 m off a straight path at its speed on the hulls and fit its "
+                          "cross-track decay or growth rate beside the predicted dominant pole's")
     _add_overrides(val)
     swp = sub.add_parser("sweep", parents=[quiet], help="runs over a grid of any scenario parameters")
     swp.add_argument("scenario")

@@ -101,8 +101,17 @@ def _margin_text(m: dict | None) -> str:
         return "-"
     gm = "inf" if m["gain_margin_db"] is None else f"{m['gain_margin_db']:.1f}"
     fragile = ", fragile" if m["fragile"] else ""
-    return (f"PM {m['phase_margin_deg']:.1f} deg at {m['crossover_radps']:.2f} rad/s, GM {gm} dB"
+    ill = " (ill-conditioned: the poles decide)" if m.get("ill_conditioned") else ""
+    rate, freq = m.get("pole_rate_per_s"), m.get("pole_freq_radps")
+    poles = "" if rate is None else f", poles {rate:.3f}{f' +/- {freq:.2f}j' if freq else ''} 1/s"
+    return (f"PM {m['phase_margin_deg']:.1f} deg at {m['crossover_radps']:.2f} rad/s{ill}, GM {gm} dB{poles}"
             f" -> {m['predicted']}{fragile}")
+
+
+def probe_lines(probes: dict | None) -> list[str]:
+    """``validate --probe``'s lines: per AUV, the predicted and fitted rates
+    (:class:`medusa_sim.sim.margins.ProbeResult`)."""
+    return [] if not probes else [f"probe {name}: {p.summary()}" for name, p in probes.items()]
 
 
 VERDICT_HEADER = ["vehicle", "kinematic verdict", "kinematic margin (predicted)", "dynamic verdict",
@@ -356,19 +365,21 @@ def summary_figure(res: RunResult, path: Path) -> None:
     plt.close(fig)
 
 
-def _markdown(sc: Scenario, rows: list[dict], mk: dict, md: dict) -> str:
+def _markdown(sc: Scenario, rows: list[dict], mk: dict, md: dict, probes: list[str] = ()) -> str:
     fk, fd = (_flat({s: m[s] for s in SECTIONS}) for m in (mk, md))
     lines = [f"# {sc.name}: kinematic vs dynamic", "", f"Control step {DYNAMIC_CONTROL_PERIOD_S} s in both modes; "
              f"dynamic runs fed the {sc.dynamics.pf_feedback}"
              f"{', latency-compensated' if sc.dynamics.latency_compensation else ''}.", "",
              "| " + " | ".join(VERDICT_HEADER) + " |", "|" + "---|" * len(VERDICT_HEADER)]
     lines += ["| " + " | ".join(verdict_cells(r)) + " |" for r in rows]
+    lines += (["", *(f"- {line}" for line in probes)] if probes else [])
     lines += ["", "| metric | kinematic | dynamic |", "|---|---|---|"]
     lines += [f"| {k} | {_cell(fk.get(k))} | {_cell(fd.get(k))} |" for k in fk]
     return "\n".join(lines) + "\n"
 
 
-def _html(sc: Scenario, rows: list[dict], plots: list[tuple[str, str, Path]], params: dict) -> str:
+def _html(sc: Scenario, rows: list[dict], plots: list[tuple[str, str, Path]], params: dict,
+          probes: list[str] = ()) -> str:
     """The report page; each plot is embedded as a base64 PNG with id ``plot-NAME``."""
     from medusa_sim.sim.margins import MARGINAL_DEG, SMALL_MARGIN_DEG  # python-control: validate only
     head = "".join(f"<th>{html.escape(h)}</th>" for h in VERDICT_HEADER)
@@ -393,6 +404,7 @@ Verdicts from the late cross-track error and yaw rate; margins of the linearised
 the README's "Reading a validation".</p>
 <h2>Verdicts and margins</h2>
 <table id="verdicts"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>
+{''.join(f'<p class="probe">{html.escape(line)}</p>' for line in probes)}
 <h2>Plots</h2>
 {''.join(figures)}
 <h2>Parameters</h2>
@@ -412,12 +424,15 @@ class Validation:
             period, with only the faults a unicycle has: motors off).
         metrics: {mode: :func:`medusa_sim.output.metrics.compute` of its run}.
         margins: {mode: {AUV: :class:`medusa_sim.sim.margins.LoopMargins`}}.
+        probes: {AUV: :class:`medusa_sim.sim.margins.ProbeResult`} on the dynamic plant, or
+            None (not asked for).
     """
 
     scenario: Scenario
     runs: dict[str, RunResult]
     metrics: dict[str, dict]
     margins: dict[str, dict]
+    probes: dict | None = None
 
     @property
     def rows(self) -> list[dict]:
@@ -459,9 +474,11 @@ class Validation:
                                  f"{', '.join(bad) or 'no AUV has a margin'}\n{self.explain()}")
 
 
-def validation(sel: Scenario) -> Validation:
+def validation(sel: Scenario, probe: bool = False) -> Validation:
     """Run the scenario on both plants and judge it (see :class:`Validation`; progress bars on
-    a terminal)."""
+    a terminal); ``probe``: also check each AUV's predicted dominant pole on the dynamic plant
+    (:func:`medusa_sim.sim.margins.probe`)."""
+    from medusa_sim.sim import margins as loop_margins
     from medusa_sim.sim.margins import scenario_margins  # python-control (1 s of imports): validate only
     from medusa_sim.sim.progress import Progress
 
@@ -474,13 +491,15 @@ def validation(sel: Scenario) -> Validation:
         dyn = simulate(sel, "dynamic", progress=bar)
     margins = {"kinematic": scenario_margins(sel, "kinematic", period_s=DYNAMIC_CONTROL_PERIOD_S),
                "dynamic": scenario_margins(sel, "dynamic")}
+    probes = loop_margins.probe(sel, "dynamic") if probe else None
     return Validation(sel, {"kinematic": kin, "dynamic": dyn}, {"kinematic": compute(kin), "dynamic": compute(dyn)},
-                      margins)
+                      margins, probes)
 
 
 @writes_folder("out_dir")
-def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
-    """Run the scenario on both plants and write the report (module docstring).
+def validate(sel: Scenario, out_dir: str | os.PathLike, probe: bool = False) -> list[Path]:
+    """Run the scenario on both plants and write the report (module docstring); ``probe``: with
+    each AUV's probe (:func:`validation`) in the tables and ``comparison.json``'s "probes".
 
     Returns:
         The files written.
@@ -489,14 +508,17 @@ def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
 
     matplotlib.use("Agg")
     check_writable(out_dir)
-    v = validation(sel)
+    v = validation(sel, probe)
     runs, mk, md, margins = v.runs, v.metrics["kinematic"], v.metrics["dynamic"], v.margins
+    probes = probe_lines(v.probes)
     dyn = runs["dynamic"]
     rows = v.rows
     params = scenario_parameters(sel)
     table = {"scenario": sel.name, "control_period_s": DYNAMIC_CONTROL_PERIOD_S, "verdicts": rows,
              "margins": {mode: {k: v.as_dict() for k, v in m.items()} for mode, m in margins.items()},
              "kinematic": mk, "dynamic": md, "parameters": params}
+    if v.probes is not None:
+        table["probes"] = {name: p.as_dict() for name, p in v.probes.items()}
     plots: list[tuple[str, str, Path]] = []
 
     def plot(name: str, caption: str, draw) -> tuple[str, Any]:
@@ -521,8 +543,8 @@ def validate(sel: Scenario, out_dir: str | os.PathLike) -> list[Path]:
         entries.append(plot("filters", "EKF and CKF position errors", lambda p: _figure_filters(runs, p)))
     files = dict(entries)
     files["comparison.json"] = lambda p: p.write_text(json.dumps(table, indent=2) + "\n")
-    files["comparison.md"] = lambda p: p.write_text(_markdown(sel, rows, mk, md))
-    files["report.html"] = lambda p: p.write_text(_html(sel, rows, plots, params))  # after the PNGs
+    files["comparison.md"] = lambda p: p.write_text(_markdown(sel, rows, mk, md, probes))
+    files["report.html"] = lambda p: p.write_text(_html(sel, rows, plots, params, probes))  # after the PNGs
     with staged_folder(out_dir) as stage:
         written = write_files(stage, files)
     return [Path(out_dir) / name for name in written]
