@@ -536,13 +536,17 @@ class ProbeResult:
     Attributes:
         predicted_rate_per_s: the dominant closed-loop pole's real part [1/s].
         fitted_rate_per_s: the real part of the slowest mode fitted to the run's cross-track
-            error (:func:`dominant_mode_fit`), the rate of its envelope [1/s] (negative: decay).
-        fitted_freq_radps: that mode's frequency [rad/s] (0: a real mode).
+            error (:func:`dominant_mode_fit`), the rate of its envelope [1/s] (negative: decay);
+            where the window is shorter than PROBE_PERIODS periods or PROBE_WINDOW_S[0] (a growing
+            error leaves the small-signal range within a few periods), the envelope's rate.
+        fitted_freq_radps: that mode's frequency [rad/s] (0: a real mode; the predicted one for
+            the envelope's fit).
         envelope_rate_per_s: a line through the logarithms of the peaks of |y1| (of |y1|
             itself for a real dominant pole) over the same window (:func:`envelope_rate`) [1/s]:
             the same figure where one mode dominates, a blend where two decay alike.
         ratio: fitted over predicted.
         window_s: (start, end) of the fit [s].
+        method: "pencil" (the modes fitted) or "envelope" (the window too short for them).
         agrees: within PROBE_REL_TOL of the prediction or PROBE_ABS_TOL_PER_S.
         margins: the AUV's predicted margins.
     """
@@ -553,20 +557,21 @@ class ProbeResult:
     envelope_rate_per_s: float
     ratio: float
     window_s: tuple[float, float]
+    method: str
     agrees: bool
     margins: LoopMargins
 
     def as_dict(self) -> dict:
         """JSON-safe (inf and NaN as None)."""
         out = {k: getattr(self, k) for k in ("predicted_rate_per_s", "fitted_rate_per_s", "fitted_freq_radps",
-                                             "envelope_rate_per_s", "ratio", "agrees")}
+                                             "envelope_rate_per_s", "ratio", "method", "agrees")}
         out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
         return {**out, "window_s": list(self.window_s), "margins": self.margins.as_dict()}
 
     def summary(self) -> str:
         """One line: predicted and fitted rates, their ratio and the verdict of the comparison."""
         return (f"predicted {self.predicted_rate_per_s:+.4f} 1/s, probe {self.fitted_rate_per_s:+.4f} 1/s "
-                f"(ratio {self.ratio:.2f}; envelope {self.envelope_rate_per_s:+.4f} 1/s; "
+                f"({self.method}, ratio {self.ratio:.2f}; envelope {self.envelope_rate_per_s:+.4f} 1/s; "
                 f"{self.window_s[0]:.0f}-{self.window_s[1]:.0f} s): {'agrees' if self.agrees else 'DISAGREES'}")
 
 
@@ -574,7 +579,7 @@ def envelope_rate(t_s: np.ndarray, y_m: np.ndarray, t0_s: float, t1_s: float,
                   oscillating: bool = True) -> tuple[float, int, tuple[float, float]]:
     """The growth or decay rate of |y|'s envelope over [t0, t1], cut where it leaves
     [PROBE_MIN_ENVELOPE_M, PROBE_MAX_ENVELOPE_M]: a least-squares line through the logarithms of
-    the peaks of |y| where it oscillates and has at least four, else through log |y| itself
+    the peaks of |y| where it oscillates and has at least three, else through log |y| itself
     (a real dominant pole).
 
     Args:
@@ -598,7 +603,7 @@ def envelope_rate(t_s: np.ndarray, y_m: np.ndarray, t0_s: float, t1_s: float,
     k = idx[1:-1]
     peaks = k[(a[k] >= a[k - 1]) & (a[k] > a[k + 1])]
     # the envelope: the peaks of an oscillating error, the samples of a monotonic one, until the floor
-    by_peaks = oscillating and peaks.size >= 4
+    by_peaks = oscillating and peaks.size >= 3
     env = peaks if by_peaks else idx
     low = np.flatnonzero(a[env] < PROBE_MIN_ENVELOPE_M)
     if low.size:
@@ -740,11 +745,16 @@ def probe(scenario, mode: str = "dynamic", period_s: float | None = None) -> dic
                 start = max(start, float(t[big[-1] + 1]))
         env, _, window = envelope_rate(t, y1, start, start + window_s, oscillating=m.pole_freq_radps > 0)
         sel = (t >= window[0]) & (t <= window[1])
-        mode_s, _, _ = dominant_mode_fit(t[sel], y1[sel])
+        periods = PROBE_PERIODS * 2 * math.pi / m.pole_freq_radps if m.pole_freq_radps > 0 else 0.0
+        if window[1] - window[0] >= 0.8 * max(periods, PROBE_WINDOW_S[0]):  # 0.8: the peaks' span, not the plan's
+            mode_s = dominant_mode_fit(t[sel], y1[sel])[0]
+            rate, freq, method = mode_s.real, mode_s.imag, "pencil"
+        else:  # too short for the modes to separate (a growing error soon leaves the small-signal range)
+            rate, freq, method = env, m.pole_freq_radps, "envelope"
         predicted = m.pole_rate_per_s
-        agrees = abs(mode_s.real - predicted) <= max(PROBE_REL_TOL * abs(predicted), PROBE_ABS_TOL_PER_S)
-        out[name] = ProbeResult(predicted, mode_s.real, mode_s.imag, env,
-                                mode_s.real / predicted if predicted else math.nan, window, agrees, m)
+        agrees = abs(rate - predicted) <= max(PROBE_REL_TOL * abs(predicted), PROBE_ABS_TOL_PER_S)
+        out[name] = ProbeResult(predicted, rate, freq, env, rate / predicted if predicted else math.nan, window,
+                                method, agrees, m)
     return out
 
 
