@@ -15,6 +15,7 @@ from medusa_sim.output.verdict import CONVERGED_M, classify
 from medusa_sim.sim.config import apply_overrides
 from medusa_sim.sim.dynamic_setup import PFFeedback
 from medusa_sim.sim.margins import SPEC_FORM, frequency_margins, scenario_margins
+from medusa_sim.sim.run_settings import Integration
 from medusa_sim.sim.scenario import simulate
 from medusa_sim.sim.scenarios import get
 
@@ -75,24 +76,30 @@ def test_margins_of_an_integrator_with_a_delay():
 def test_margins_of_table_3_1_at_0_8_mps():
     """pf's Lapierre (Table 3.1, delta in the code's form) at 0.8 m/s. Kinematic, no hold: the
     linearised law omega = -(0.556 theta + 0.896 y1) gives 36.2 deg at 0.94 rad/s by hand
-    (SPEC 8: about 36 deg at 0.9); with the 20 Hz hold 34.8 deg. SPEC 8's dynamic figures are the
-    loop without the sideslip on the cross-track and with T = the thrusters' delay and lag:
-    7.4 deg fed the heading (SPEC: about 7), -21.0 deg fed the course (SPEC: -21), each within
-    1.5 deg. The full model (the cross-track integrates the course, and the inner loop's late
-    Munk cancellation) is -17 deg fed the course, still unstable, and -1.4 deg fed the heading,
-    within the marginal band (the run limit-cycles: tests/test_runner.py's sweep of gamma and the
-    fed angle)."""
+    (SPEC 8: about 36 deg at 0.9); sampled at 20 Hz on the exact arc 34.8 deg (SPEC 9's audit:
+    34.8), on the thesis code's explicit Euler step (pf's kinematic plant, whose y1 update reads
+    the heading before the turn: half a period more lag) 33.8 deg. SPEC 8's dynamic figures are
+    the continuous loop without the sideslip on the cross-track and with T = the thrusters' delay
+    and lag: 7.4 deg fed the heading (SPEC: about 7), -21.0 deg fed the course (SPEC: -21), each
+    within 1.5 deg. The exact sampled-data model (tests/test_sampled_loop.py checks its figures
+    against the audit's) is -15.9 deg fed the course, unstable; fed the heading +2.2 deg with the
+    phase within 10 deg of -180 over more than a decade: ill-conditioned, so the dominant poles
+    (-0.016 +/- 0.79j, a slow decay) decide, "converged"."""
     pf = get("pf")
     no_hold = scenario_margins(pf.with_overrides(dt_s=1e-4), "kinematic")["auv0"]
     assert no_hold.phase_margin_deg == pytest.approx(36.2, abs=0.3)
     assert no_hold.crossover_radps == pytest.approx(0.94, abs=0.01)
-    assert scenario_margins(pf, "kinematic")["auv0"].phase_margin_deg == pytest.approx(34.8, abs=0.3)
+    exact_arc = pf.with_overrides(method=Integration.EXACT)
+    assert scenario_margins(exact_arc, "kinematic")["auv0"].phase_margin_deg == pytest.approx(34.8, abs=0.3)
+    assert scenario_margins(pf, "kinematic")["auv0"].phase_margin_deg == pytest.approx(33.8, abs=0.3)
     heading, course = (apply_overrides(pf, pf_feedback=f.value) for f in (PFFeedback.HEADING, PFFeedback.COURSE_WATER))
     assert scenario_margins(heading, "dynamic", form=SPEC_FORM)["auv0"].phase_margin_deg == pytest.approx(7.0, abs=1.5)
     assert scenario_margins(course, "dynamic", form=SPEC_FORM)["auv0"].phase_margin_deg == pytest.approx(-21.0, abs=1.5)
     full_course = scenario_margins(course, "dynamic")["auv0"]
     assert full_course.phase_margin_deg < -10 and full_course.predicted == "limit_cycle"
-    assert scenario_margins(heading, "dynamic")["auv0"].predicted == "marginal"
+    full_heading = scenario_margins(heading, "dynamic")["auv0"]
+    assert full_heading.ill_conditioned and full_heading.pole_rate_per_s < 0
+    assert full_heading.predicted == "converged" and full_heading.fragile
 
 
 def test_predicted_verdict_agrees_with_the_simulated_one_over_a_gain_grid():

@@ -768,3 +768,76 @@ def medusa_loop_model(hull=None) -> LoopModel:
 
     probe = (VehicleInfo("auv0", Role.AUV, Steering.YAW_RATE),)
     return loop_model(build_scene(vehicle_specs(probe, hull=hull)).params[0])
+
+
+def probe_cases() -> dict[str, object]:
+    """The designs the probe is held to (tests/test_probe.py) and that the probe table lists, one
+    scenario each: every built-in law (:class:`controllers.pf.LawName`) with its bench gains on
+    ``pf_line`` (fed the heading), the example plug-in law (``medusa_sim/examples/my_law.py``'s
+    CourseLOS, its default gains), farol's Lapierre and inner loops (``pf_farol``), and Table
+    3.1's Lapierre fed the course (a growing error).
+
+    Returns:
+        case name -> :class:`medusa_sim.sim.scenario.Scenario`.
+    """
+    from pathlib import Path as FilePath
+
+    from controllers.pf import LawName
+    from medusa_sim import examples
+    from medusa_sim.sim.config import apply_overrides
+    from medusa_sim.sim.scenarios import get
+
+    line = get("pf_line")
+    cases: dict[str, object] = {law.value: apply_overrides(line, pf_law=law.value) for law in LawName}
+    cases["CourseLOS (example)"] = apply_overrides(
+        line, pf_law=f"{FilePath(examples.__file__).parent / 'my_law.py'}:CourseLOS")
+    cases["pf_farol"] = get("pf_farol")
+    cases["lapierre fed the course"] = apply_overrides(line, pf_feedback=PFFeedback.COURSE_WATER.value)
+    return cases
+
+
+PROBE_TABLE_HEADER = ("case", "fed", "PM [deg]", "crossover [rad/s]", "ill-cond.", "predicted pole [1/s]",
+                      "probe rate [1/s]", "method", "ratio", "envelope [1/s]", "window [s]", "agrees")
+
+
+def probe_rows(cases: dict[str, object] | None = None) -> list[tuple[str, str, ProbeResult]]:
+    """(case, fed angle, its AUV's probe) for each case (default: :func:`probe_cases`), on the
+    dynamic plant."""
+    cases = probe_cases() if cases is None else cases
+    rows = []
+    for name, sc in cases.items():
+        for p in probe(sc, "dynamic").values():
+            rows.append((name, str(sc.dynamics.pf_feedback), p))
+    return rows
+
+
+def probe_table(rows: list[tuple[str, str, ProbeResult]]) -> str:
+    """The probe-vs-prediction table (Markdown) of :func:`probe_rows`."""
+    lines = ["| " + " | ".join(PROBE_TABLE_HEADER) + " |", "|" + "---|" * len(PROBE_TABLE_HEADER)]
+    for name, fed, p in rows:
+        m = p.margins
+        pole = f"{m.pole_rate_per_s:+.4f}" + (f" +/- {m.pole_freq_radps:.3f}j" if m.pole_freq_radps > 0 else "")
+        ill = "yes" if m.ill_conditioned else "no"
+        cells = (name, fed, f"{m.phase_margin_deg:+.1f}", f"{m.crossover_radps:.3f}", ill, pole,
+                 f"{p.fitted_rate_per_s:+.4f}", p.method, f"{p.ratio:.2f}", f"{p.envelope_rate_per_s:+.4f}",
+                 f"{p.window_s[0]:.0f}-{p.window_s[1]:.0f}", "yes" if p.agrees else "NO")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m medusa_sim.sim.margins --probe-table``: probe every case of :func:`probe_cases`
+    on the hulls and print the probe-vs-prediction table; exit 1 if one disagrees."""
+    import sys
+
+    args = sys.argv[1:] if argv is None else argv
+    if args != ["--probe-table"]:
+        print("usage: python -m medusa_sim.sim.margins --probe-table", file=sys.stderr)
+        return 2
+    rows = probe_rows()
+    print(probe_table(rows), end="")
+    return 0 if all(p.agrees for _, _, p in rows) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
