@@ -105,9 +105,10 @@ def test_margins_of_table_3_1_at_0_8_mps():
 def test_predicted_verdict_agrees_with_the_simulated_one_over_a_gain_grid():
     """pf_line on the hulls from 0.2 m off the path (the small-signal regime the margins speak
     of), 200 s, over gamma in {0.3, 1, 2} x k_delta in {0.25, 0.5, 1} x heading / course fed:
-    wherever the model calls it (|PM| > 3 deg: 17 of the 18 points, PM from -44 to +45 deg), the
-    simulated verdict is the predicted one (converged / limit_cycle; measured: all agree). Both
-    verdicts occur, so the test can fail either way."""
+    wherever the model calls it (every point, PM from -44 to +45 deg: the one within 3 deg,
+    Table 3.1's gamma 1 and k_delta 0.5 fed the heading at +2.2 deg, is ill-conditioned and its
+    decaying poles call it converged), the simulated verdict is the predicted one (converged /
+    limit_cycle; measured: all 18 agree). Both verdicts occur, so the test can fail either way."""
     base = get("pf_line")
     x, y, theta = base.formation.auv[0].geometry.frame(0.0)[:3]
     called, kinds = 0, set()
@@ -124,7 +125,7 @@ def test_predicted_verdict_agrees_with_the_simulated_one_over_a_gain_grid():
                 assert simulated == predicted, (feedback, gamma, k_delta)
                 called += 1
                 kinds.add(predicted)
-    assert called == 17 and kinds == {"converged", "limit_cycle"}
+    assert called == 18 and kinds == {"converged", "limit_cycle"}
 
 
 def test_pf_fed_the_course_limit_cycles_and_its_margin_says_so():
@@ -201,7 +202,9 @@ def test_pf_farol_converges_on_the_hulls():
     dynamic verdict is converged with the cross-track RMS over the last quarter below 0.1 m
     (measured 0.032 m), which is the sideslip offset k_theta beta / k_y with farol's gains
     (k_theta = 1.56, k_y = 1.01 from the linearisation; beta = m_u (v / R) / d_v) within 15 %;
-    its predicted margin is comfortable (measured 31 deg, against Table 3.1's -1.4 deg)."""
+    its predicted margin is sound though below the continuous model's 31 deg: the exact model
+    gives 19.5 deg at 1.69 rad/s (not fragile), its crossover pair -0.28 +/- 1.91j (damping
+    0.14), which the run itself shows (tests/test_probe.py fits it)."""
     from medusa_sim.sim.margins import linearise_law, medusa_loop_model
 
     sc = get("pf_farol")
@@ -211,7 +214,8 @@ def test_pf_farol_converges_on_the_hulls():
     model = medusa_loop_model()
     assert v["cross_track_rms_last_quarter_m"] == pytest.approx(
         k_theta * model.m_u * 0.7 * sc.formation.auv[0].geometry.max_curvature / model.d_v_lin / k_y, rel=0.15)
-    assert scenario_margins(sc, "dynamic")["auv0"].phase_margin_deg > 20.0
+    m = scenario_margins(sc, "dynamic")["auv0"]
+    assert m.phase_margin_deg > 15.0 and not m.fragile and m.predicted == "converged"
 
 
 def test_farol_gains_are_this_projects_lapierre():
