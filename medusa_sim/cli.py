@@ -242,7 +242,7 @@ def _validate(args: argparse.Namespace) -> None:
     for name, p in table.get("probes", {}).items():
         ratio = "-" if p["ratio"] is None else f"{p['ratio']:.2f}"
         print(f"  probe {name}: predicted {p['predicted_rate_per_s']:+.4f} 1/s, fitted {p['fitted_rate_per_s']:+.4f} "
-              f"1/s (ratio {ratio}, {p['window_s'][0]:.0f}-{p['window_s'][1]:.0f} s): "
+              f"1/s ({p['method']}, ratio {ratio}, {p['window_s'][0]:.0f}-{p['window_s'][1]:.0f} s): "
               f"{'agrees' if p['agrees'] else 'DISAGREES'}")
     for p in paths:
         print(f"wrote {p}")

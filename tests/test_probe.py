@@ -115,3 +115,23 @@ def test_farols_crossover_pair_is_in_the_run():
         assert pole.imag == pytest.approx(freq, abs=0.001)
         found = modes[np.argmin(np.abs(modes - pole))]
         assert found.real == pytest.approx(pole.real, rel=0.03) and found.imag == pytest.approx(pole.imag, rel=0.01)
+
+
+def test_validate_probe_prints_and_records_the_probes(tmp_path, capsys):
+    """``medusa-sim validate pf_line --pf-law los_lookahead --probe`` (a fast decay: a 31 s probe):
+    a line per AUV with the predicted and fitted rates, the method and the comparison's verdict;
+    comparison.json's "probes" and comparison.md carry the same (the probe plans its own run,
+    whatever --duration gives the main runs)."""
+    from medusa_sim.cli import main
+
+    out = tmp_path / "val"
+    assert main(["--quiet", "validate", "pf_line", "--pf-law", "los_lookahead", "--duration", "20", "--out", str(out),
+                 "--probe"]) == 0
+    printed = capsys.readouterr().out
+    line = next(ln for ln in printed.splitlines() if ln.strip().startswith("probe auv0:"))
+    assert "predicted -0.1478 1/s" in line and "(pencil, ratio 1.00" in line and line.endswith("agrees")
+    table = json.loads((out / "comparison.json").read_text())
+    p = table["probes"]["auv0"]
+    assert p["agrees"] and p["method"] == "pencil"
+    assert p["predicted_rate_per_s"] == pytest.approx(table["margins"]["dynamic"]["auv0"]["pole_rate_per_s"])
+    assert "probe auv0:" in (out / "comparison.md").read_text()
