@@ -69,6 +69,7 @@ nav:
   - Your own design: your-own-design.md
   - The Python API: python-api.md
   - Reading a validation: reading-a-validation.md
+  - Loop margins and the probe: margins.md
   - Current disturbance tests: currents.md
   - Faults: faults.md
   - Campaigns: campaigns.md

@@ -62,6 +62,13 @@ def test_the_tutorial_runs_as_written(tmp_path):
     assert metrics["telemetry"]["los_angle_rad"]["unit"] == "rad"
     assert metrics["vehicles"]["auv0"]["verdict"] == "converged"
 
+    # the probe the page shows: the decay fitted on the hulls is the predicted dominant pole's,
+    # within the probe's own rule (20 %, or 0.005 1/s for a slow pole)
+    probe = json.loads((work / "out/my_design_validated/comparison.json").read_text())["probes"]["auv0"]
+    predicted, fitted = probe["predicted_rate_per_s"], probe["fitted_rate_per_s"]
+    assert predicted < 0 and abs(fitted - predicted) <= max(0.2 * abs(predicted), 0.005), probe
+    assert f"{predicted:.3f}" in text  # the rate the page quotes
+
     # the sweep's offsets: a heading-fed LOS in a cross current c at surge U settles where its
     # line-of-sight angle atan(y1 / lookahead) equals the crab angle asin(c / U) that cancels the
     # drift, so y1 = lookahead tan(asin(0.3 / 0.8)) (0.40 lookahead, as the page says). Within 3 %

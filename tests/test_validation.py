@@ -15,6 +15,7 @@ from medusa_sim.output.verdict import CONVERGED_M, classify
 from medusa_sim.sim.config import apply_overrides
 from medusa_sim.sim.dynamic_setup import PFFeedback
 from medusa_sim.sim.margins import SPEC_FORM, frequency_margins, scenario_margins
+from medusa_sim.sim.run_settings import Integration
 from medusa_sim.sim.scenario import simulate
 from medusa_sim.sim.scenarios import get
 
@@ -77,34 +78,42 @@ def test_margins_of_an_integrator_with_a_delay():
 def test_margins_of_table_3_1_at_0_8_mps():
     """pf's Lapierre (Table 3.1, delta in the code's form) at 0.8 m/s. Kinematic, no hold: the
     linearised law omega = -(0.556 theta + 0.896 y1) gives 36.2 deg at 0.94 rad/s by hand
-    (SPEC 8: about 36 deg at 0.9); with the 20 Hz hold 34.8 deg. SPEC 8's dynamic figures are the
-    loop without the sideslip on the cross-track and with T = the thrusters' delay and lag:
-    7.4 deg fed the heading (SPEC: about 7), -21.0 deg fed the course (SPEC: -21), each within
-    1.5 deg. The full model (the cross-track integrates the course, and the inner loop's late
-    Munk cancellation) is -17 deg fed the course, still unstable, and -1.4 deg fed the heading,
-    within the marginal band (the run limit-cycles: tests/test_runner.py's sweep of gamma and the
-    fed angle)."""
+    (SPEC 8: about 36 deg at 0.9); sampled at 20 Hz on the exact arc 34.8 deg (SPEC 9's audit:
+    34.8), on the thesis code's explicit Euler step (pf's kinematic plant, whose y1 update reads
+    the heading before the turn: half a period more lag) 33.8 deg. SPEC 8's dynamic figures are
+    the continuous loop without the sideslip on the cross-track and with T = the thrusters' delay
+    and lag: 7.4 deg fed the heading (SPEC: about 7), -21.0 deg fed the course (SPEC: -21), each
+    within 1.5 deg. The exact sampled-data model (tests/test_sampled_loop.py checks its figures
+    against the audit's) is -15.9 deg fed the course, unstable; fed the heading +2.2 deg with the
+    phase within 10 deg of -180 over more than a decade: ill-conditioned, so the dominant poles
+    (-0.016 +/- 0.79j, a slow decay) decide, "converged"."""
     pf = get("pf")
     no_hold = scenario_margins(pf.with_overrides(dt_s=1e-4), "kinematic")["auv0"]
     assert no_hold.phase_margin_deg == pytest.approx(36.2, abs=0.3)
     assert no_hold.crossover_radps == pytest.approx(0.94, abs=0.01)
-    assert scenario_margins(pf, "kinematic")["auv0"].phase_margin_deg == pytest.approx(34.8, abs=0.3)
+    exact_arc = pf.with_overrides(method=Integration.EXACT)
+    assert scenario_margins(exact_arc, "kinematic")["auv0"].phase_margin_deg == pytest.approx(34.8, abs=0.3)
+    assert scenario_margins(pf, "kinematic")["auv0"].phase_margin_deg == pytest.approx(33.8, abs=0.3)
     heading, course = (apply_overrides(pf, pf_feedback=f.value) for f in (PFFeedback.HEADING, PFFeedback.COURSE_WATER))
     assert scenario_margins(heading, "dynamic", form=SPEC_FORM)["auv0"].phase_margin_deg == pytest.approx(7.0, abs=1.5)
     assert scenario_margins(course, "dynamic", form=SPEC_FORM)["auv0"].phase_margin_deg == pytest.approx(-21.0, abs=1.5)
     full_course = scenario_margins(course, "dynamic")["auv0"]
     assert full_course.phase_margin_deg < -10 and full_course.predicted == "limit_cycle"
-    assert scenario_margins(heading, "dynamic")["auv0"].predicted == "marginal"
+    full_heading = scenario_margins(heading, "dynamic")["auv0"]
+    assert full_heading.ill_conditioned and full_heading.pole_rate_per_s < 0
+    assert full_heading.predicted == "converged" and full_heading.fragile
 
 
 def test_predicted_verdict_agrees_with_the_simulated_one_over_a_gain_grid():
     """pf_line on the hulls from 0.2 m off the path (the small-signal regime the margins speak
     of), 200 s, over gamma in {0.3, 1, 2} x k_delta in {0.25, 0.5, 1} x heading / course fed:
-    wherever the model calls it (|PM| > 3 deg: 17 of the 18 points, PM from -44 to +45 deg), the
-    simulated verdict is the predicted one (converged / limit_cycle; measured: all agree). Both
-    verdicts occur, so the test can fail either way. The limit cycles of gamma >= 1 have periods
-    of 17-26 s, fewer than three in the 50 s window: those runs read undecided and are rerun at
-    the length their verdict names (210-320 s), which decides them (measured: 9 reruns)."""
+    wherever the model calls it (every point, PM from -44 to +45 deg: the one within 3 deg,
+    Table 3.1's gamma 1 and k_delta 0.5 fed the heading at +2.2 deg, is ill-conditioned and its
+    decaying poles call it converged), the simulated verdict is the predicted one (converged /
+    limit_cycle; measured: all 18 agree). Both verdicts occur, so the test can fail either way.
+    The limit cycles of gamma >= 1 have periods of 17-26 s, fewer than three in the 50 s window:
+    those runs read undecided and are rerun at the length their verdict names (210-320 s), which
+    decides them (measured: 9 reruns)."""
     base = get("pf_line")
     x, y, theta = base.formation.auv[0].geometry.frame(0.0)[:3]
     called, reran, kinds = 0, 0, set()
@@ -125,7 +134,7 @@ def test_predicted_verdict_agrees_with_the_simulated_one_over_a_gain_grid():
                 assert v["verdict"] == predicted, (feedback, gamma, k_delta)
                 called += 1
                 kinds.add(predicted)
-    assert called == 17 and kinds == {"converged", "limit_cycle"} and reran <= 10
+    assert called == 18 and kinds == {"converged", "limit_cycle"} and reran <= 10
 
 
 def test_pf_fed_the_course_limit_cycles_and_its_margin_says_so():
@@ -203,7 +212,9 @@ def test_pf_farol_converges_on_the_hulls():
     dynamic verdict is converged with the cross-track RMS over the last quarter below 0.1 m
     (measured 0.032 m), which is the sideslip offset k_theta beta / k_y with farol's gains
     (k_theta = 1.56, k_y = 1.01 from the linearisation; beta = m_u (v / R) / d_v) within 15 %;
-    its predicted margin is comfortable (measured 31 deg, against Table 3.1's -1.4 deg)."""
+    its predicted margin is sound though below the continuous model's 31 deg: the exact model
+    gives 19.5 deg at 1.69 rad/s (not fragile), its crossover pair -0.28 +/- 1.91j (damping
+    0.14), which the run itself shows (tests/test_probe.py fits it)."""
     from medusa_sim.sim.margins import linearise_law, medusa_loop_model
 
     sc = get("pf_farol")
@@ -213,7 +224,8 @@ def test_pf_farol_converges_on_the_hulls():
     model = medusa_loop_model()
     assert v["cross_track_rms_last_quarter_m"] == pytest.approx(
         k_theta * model.m_u * 0.7 * sc.formation.auv[0].geometry.max_curvature / model.d_v_lin / k_y, rel=0.15)
-    assert scenario_margins(sc, "dynamic")["auv0"].phase_margin_deg > 20.0
+    m = scenario_margins(sc, "dynamic")["auv0"]
+    assert m.phase_margin_deg > 15.0 and not m.fragile and m.predicted == "converged"
 
 
 def test_farol_gains_are_this_projects_lapierre():
