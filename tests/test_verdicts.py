@@ -229,3 +229,21 @@ def test_assert_verdict_names_the_run_that_would_decide():
         val.assert_verdict("converged")
     with pytest.raises(ValueError, match="one of"):
         val.assert_verdict("fine")
+
+
+def test_a_validation_judges_with_each_vehicles_predicted_slowest_mode():
+    """validate hands each vehicle's dominant decaying pole to its verdict: Table 3.1's Lapierre
+    fed the heading on the hulls has poles -0.0157 +/- 0.788j (docs/margins.md), a mode of period
+    2 pi / 0.788 = 7.97 s decaying at 0.0157 1/s; a growing pole (fed the course, +0.128 1/s)
+    predicts a limit cycle whose period the nonlinearity sets, so it is handed nothing. Checked
+    on the margins themselves (the same objects validation() computes), to the printed digits."""
+    from medusa_sim.output.compare import slowest_modes
+    from medusa_sim.sim.margins import scenario_margins
+
+    base = get("pf_line")
+    heading = scenario_margins(base, "dynamic")
+    course = scenario_margins(apply_overrides(base, pf_feedback="course-water"), "dynamic")
+    modes = slowest_modes({"heading": heading["auv0"], "course": course["auv0"]})
+    assert set(modes) == {"heading"}
+    assert modes["heading"].decay_rate_per_s == pytest.approx(0.0157, abs=5e-4)
+    assert modes["heading"].period_s == pytest.approx(2 * math.pi / 0.788, rel=0.01)
