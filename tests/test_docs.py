@@ -62,7 +62,7 @@ WRITES = {
                           "out/cpf_identified/metrics.json", "turn.csv"),
     "installation.md": ("pf_line/metrics.json", "my_survey/metrics.json"),
     "README.md": ("out/pf_line/metrics.json", "out/val_pf_line/report.html", "out/sweep/sweep.csv",
-                  "out/mc/campaign.parquet"),
+                  "out/mc/campaign.parquet", "out/mine/report.html"),
 }
 #: What a page's blocks must have printed (Python blocks in this process).
 PRINTS: dict[str, tuple[str, ...]] = {}
