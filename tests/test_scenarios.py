@@ -61,16 +61,18 @@ def test_survey_coordinates_in_a_current(mode: str) -> None:
 
 def test_toml_file_defines_a_whole_scenario() -> None:
     """The worked survey file: its lawn-mower paths and per-AUV laws are what runs, and the
-    vehicles follow their paths (cross-track RMS over the last quarter below 0.5 m)."""
+    vehicles follow their paths (cross-track RMS over the last quarter below 0.5 m), and both
+    ASVs range (one EKF per AUV)."""
     sc = load_file(SURVEY_TOML)
     laws = [auv.law for auv in sc.formation.auv]
     assert laws == ["lapierre", "ilos"]
-    assert sc.formation.auv[0].geometry.length == pytest.approx(3 * 100.0 + 2 * math.pi * 10.0)
+    assert sc.formation.auv[0].geometry.length == pytest.approx(3 * 100.0 + 2 * math.pi * 20.0)  # turns of R 20
     m = compute(simulate(sc.with_overrides(duration_s=300.0), "kinematic"))
     assert m["laws"] == {"auv0": "lapierre", "auv1": "ilos"}
     for name in ("auv0", "auv1"):
         assert m["vehicles"][name]["cross_track_rms_last_quarter_m"] < 0.5
-    assert "ekf/auv1" in m["filters"]
+    assert "ekf/auv1" in m["filters"] and "ckf/auv1" in m["filters"]
+    assert sc.sensors.ranging_asvs == (0, 1)
 
 
 def test_cli_overrides_apply_on_top_of_a_toml_file(tmp_path) -> None:
