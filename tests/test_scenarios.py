@@ -43,12 +43,12 @@ def test_every_registered_scenario_runs_shortened(name: str, mode: str) -> None:
 @pytest.mark.parametrize("mode", ["kinematic", "dynamic"])
 def test_survey_coordinates_in_a_current(mode: str) -> None:
     """The survey in its 0.1 m/s cross current, the AUVs navigating on their CKFs: the three AUVs'
-    final coordination error (gamma units) below 0.01 (measured 7e-4 kinematic, 4e-4 dynamic), the
-    trackers' network below 0.01 too (measured 0.0026, 0.0011), each AUV within 0.5 m of its
-    lawn-mower over the last quarter (measured 0.18-0.35 m: Lapierre has no integral action, so
+    final coordination error (gamma units) below 0.01 (measured 5e-4 kinematic, 3e-4 dynamic), the
+    trackers' network below 0.01 too (measured 0.0058, 0.0056), each AUV within 0.5 m of its
+    lawn-mower over the last quarter (measured 0.15-0.18 m: Lapierre has no integral action, so
     the cross current leaves a steady offset, and the AUVs steer on estimates), and no CKF ever
-    lost (error < 5 m; measured max 3.5 m kinematic, 4.6 m dynamic): the EKFs' constant-velocity
-    model falls behind in the U-turns (re-acquired 3-27 times), and the CKFs refuse those fixes."""
+    lost (error < 5 m; measured max 2.2 m kinematic, 2.8 m dynamic). tests/test_survey.py holds
+    the filters to the example's criterion."""
     sc = get("survey")
     assert math.isclose(np.hypot(*sc.current_field().sample(0.0)[0][:2]), 0.1)
     m = compute(simulate(sc, mode))

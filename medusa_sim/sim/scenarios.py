@@ -273,26 +273,33 @@ def cmfc_filters_motor_loss() -> Scenario:
 
 @register("survey")
 def survey() -> Scenario:
-    """A cooperative seismic survey: three AUVs on parallel lawn-mowers (4 legs of 120 m running
-    North-South, legs 20 m apart, the three interleaved 60 m apart so they sweep side by side),
-    coordinated by event-triggered CPF (time trigger, Table 4.1) at 0.5 m/s, k_xi 0.2; two ASVs on
-    R 15 circles about the middle AUV's virtual target (MPF, non-rotating, 0.9 m/s, k_xi 0.5) that
-    range the AUVs every 2 s for one EKF each; each AUV navigates on its CKF (DVL std 0.05 m/s,
-    fixes every 5 s). The EKF's constant-velocity model (Eq. 6.3) falls metres behind in the
-    lawn-mower's U-turns; its guard re-acquires from the ranges and the CKFs refuse the fixes it
-    cannot stand behind, dead-reckoning on the DVL meanwhile. In a 0.1 m/s current towards the
-    East; 1100 s (the legs and turns are 574 m long).
+    """A cooperative seismic survey laid out as the thesis's application (Chapter 7): three AUVs on
+    interleaved lawn-mowers (3 legs of 120 m running North-South, each AUV's legs 60 m apart, the
+    three shifted 20 m East of one another, so that together they sweep nine lines 20 m apart),
+    coordinated by event-triggered CPF (time trigger, Table 4.1) at 0.5 m/s, k_xi 0.2; two ASVs
+    90 degrees apart on an R 40 circle about the middle AUV's virtual target (MPF, non-rotating,
+    0.6 m/s, k_xi 0.5) range them every 2 s for one EKF each; each AUV navigates on its CKF (DVL
+    std 0.05 m/s, fixes every 5 s). In a 0.1 m/s current towards the East; 1100 s (the legs and
+    turns are 549 m long).
+
+    The radius is set by the ranging geometry: the two range circles cross at the angle the
+    trackers subtend at the AUV, which reaches 180 degrees (no fix across the baseline, and the
+    fix's mirror image merges with it) on the chord joining them, 0.71 R from the centre. The
+    outer AUVs ride 20 m off the centre: on R 30 (chord 21.2 m) they came within 6.5 degrees of
+    it and the EKFs of seeds 0-9 were lost 6-124 s after 200 s; on R 40 (chord 28.3 m) the
+    crossing angle stays above 33 degrees (docs/survey-example.md).
 
     What of CMFC carries over: the moving frame rides the elected AUV's virtual target along any
     path, so MPF, the EKFs and the CKFs need no circle; the virtual circle of Chapter 7 rides a
     path of its own, so on a lawn-mower its role is taken by the elected AUV's target here.
     """
-    legs, spacing, n_legs = 120.0, 20.0, 4
-    auvs = tuple(AUVSetup(LawnMowerSpec((0.0, 60.0 * k), legs, spacing, n_legs), (-5.0, 60.0 * k - 3.0, 0.0), 0.5, 0.2)
-                 for k in range(3))
-    asvs = (ASVSetup((-15.0, 60.0, 0.0), 0.9, 0.5, -90.0), ASVSetup((0.0, 75.0, 0.0), 0.9, 0.5, 0.0))
+    legs, spacing, n_legs, shift = 120.0, 60.0, 3, 20.0
+    auvs = tuple(AUVSetup(LawnMowerSpec((0.0, shift * k), legs, spacing, n_legs), (-5.0, shift * k - 3.0, 0.0), 0.5,
+                          0.2) for k in range(3))
+    radius = 40.0  # [m] the outer AUVs, 20 m off the centre, stay 8.3 m inside the trackers' chord
+    asvs = (ASVSetup((0.0, shift - radius, 0.0), 0.6, 0.5, -90.0), ASVSetup((radius, shift, 0.0), 0.6, 0.5, 0.0))
     setup = FormationSetup(
-        name="survey", auv=auvs, asv=asvs, trackers=TrackerSetup(15.0, FrameSource.AUV_VIRTUAL_TARGET, 1),
+        name="survey", auv=auvs, asv=asvs, trackers=TrackerSetup(radius, FrameSource.AUV_VIRTUAL_TARGET, 1),
         turn_limits=TurnLimits(TurnRateLimit("clip", QUARTER), TurnRateLimit("clip", QUARTER)),
         filters=FilterSetup(ckf=True, navigate_on_ckf=True))
     sensors = SensorSetup(ranges=True, range_period_s=2.0, range_std_m=0.1, dvl=True, dvl_std_mps=0.05)
