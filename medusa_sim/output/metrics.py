@@ -69,6 +69,10 @@ from controllers.interface import Role
 from medusa_sim.output.verdict import LOST_M, verdict_of_run
 from medusa_sim.sim.loop import Mode, RunResult
 
+#: A filter's time lost is also counted after this instant alone (``lost_after_200s_s``): the
+#: approach of the cmfc scenarios' trackers, and the start transient of the survey's EKFs [s].
+LOST_AFTER_S = 200.0
+
 TRAJECTORY_COLUMNS = ("t_s", "vehicle", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps",
                       "thrust_port_n", "thrust_stbd_n", "gamma", "surge_cmd_mps", "yaw_rate_cmd_radps")
 
@@ -254,7 +258,7 @@ def _filter_metrics(res: RunResult) -> dict:
                  "position_error_rms_m": _num(np.sqrt(np.mean(ei**2))),
                  "position_error_max_m": _num(np.max(ei)),
                  "lost_s": float(np.count_nonzero(ei > LOST_M) * dt),
-                 "lost_after_200s_s": float(np.count_nonzero(ei[t >= 200.0] > LOST_M) * dt)}
+                 "lost_after_200s_s": float(np.count_nonzero(ei[t >= LOST_AFTER_S] > LOST_M) * dt)}
             if counts is not None:
                 final = counts[-1, i]
                 if kind == "ekf":
