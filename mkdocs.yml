@@ -66,6 +66,7 @@ nav:
   - Installation: installation.md
   - Concepts: concepts.md
   - Scenarios: scenarios.md
+  - The survey example: survey-example.md
   - Your own design: your-own-design.md
   - The Python API: python-api.md
   - Reading a validation: reading-a-validation.md

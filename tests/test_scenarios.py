@@ -43,12 +43,12 @@ def test_every_registered_scenario_runs_shortened(name: str, mode: str) -> None:
 @pytest.mark.parametrize("mode", ["kinematic", "dynamic"])
 def test_survey_coordinates_in_a_current(mode: str) -> None:
     """The survey in its 0.1 m/s cross current, the AUVs navigating on their CKFs: the three AUVs'
-    final coordination error (gamma units) below 0.01 (measured 7e-4 kinematic, 4e-4 dynamic), the
-    trackers' network below 0.01 too (measured 0.0026, 0.0011), each AUV within 0.5 m of its
-    lawn-mower over the last quarter (measured 0.18-0.35 m: Lapierre has no integral action, so
+    final coordination error (gamma units) below 0.01 (measured 5e-4 kinematic, 3e-4 dynamic), the
+    trackers' network below 0.01 too (measured 0.0058, 0.0056), each AUV within 0.5 m of its
+    lawn-mower over the last quarter (measured 0.15-0.18 m: Lapierre has no integral action, so
     the cross current leaves a steady offset, and the AUVs steer on estimates), and no CKF ever
-    lost (error < 5 m; measured max 3.5 m kinematic, 4.6 m dynamic): the EKFs' constant-velocity
-    model falls behind in the U-turns (re-acquired 3-27 times), and the CKFs refuse those fixes."""
+    lost (error < 5 m; measured max 2.2 m kinematic, 2.8 m dynamic). tests/test_survey.py holds
+    the filters to the example's criterion."""
     sc = get("survey")
     assert math.isclose(np.hypot(*sc.current_field().sample(0.0)[0][:2]), 0.1)
     m = compute(simulate(sc, mode))
@@ -61,16 +61,18 @@ def test_survey_coordinates_in_a_current(mode: str) -> None:
 
 def test_toml_file_defines_a_whole_scenario() -> None:
     """The worked survey file: its lawn-mower paths and per-AUV laws are what runs, and the
-    vehicles follow their paths (cross-track RMS over the last quarter below 0.5 m)."""
+    vehicles follow their paths (cross-track RMS over the last quarter below 0.5 m), and both
+    ASVs range (one EKF per AUV)."""
     sc = load_file(SURVEY_TOML)
     laws = [auv.law for auv in sc.formation.auv]
     assert laws == ["lapierre", "ilos"]
-    assert sc.formation.auv[0].geometry.length == pytest.approx(3 * 100.0 + 2 * math.pi * 10.0)
+    assert sc.formation.auv[0].geometry.length == pytest.approx(3 * 100.0 + 2 * math.pi * 20.0)  # turns of R 20
     m = compute(simulate(sc.with_overrides(duration_s=300.0), "kinematic"))
     assert m["laws"] == {"auv0": "lapierre", "auv1": "ilos"}
     for name in ("auv0", "auv1"):
         assert m["vehicles"][name]["cross_track_rms_last_quarter_m"] < 0.5
-    assert "ekf/auv1" in m["filters"]
+    assert "ekf/auv1" in m["filters"] and "ckf/auv1" in m["filters"]
+    assert sc.sensors.ranging_asvs == (0, 1)
 
 
 def test_cli_overrides_apply_on_top_of_a_toml_file(tmp_path) -> None:
