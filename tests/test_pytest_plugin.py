@@ -33,4 +33,4 @@ def test_a_users_suite_guards_their_law_and_a_failure_explains_itself(pytester):
     result = pytester.runpytest_subprocess("-q")  # the plugin loads by its pytest11 entry point
     result.assert_outcomes(passed=1, failed=1)
     result.stdout.fnmatch_lines(["*pf_line (dynamic): phase margin below 90 deg: auv0: * deg*",
-                                 "*auv0 | converged | PM * deg at * rad/s*"])
+                                 "*auv0 | converged (peak * m) | PM * deg at * rad/s*"])
