@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import StrEnum
+from enum import IntEnum, StrEnum
 from functools import cached_property
 from typing import Any, NamedTuple
 
@@ -434,6 +434,20 @@ def period_steps(owner: str, period_s: float, what: str, dt: float) -> int:
     return n
 
 
+class FilterCount(IntEnum):
+    """The columns of :attr:`FormationTelemetry.filter_counts`, one per AUV row: what each AUV's
+    filters have done so far (the writer, :meth:`FormationController`, and every reader, the
+    metrics and the run summary, index by these names)."""
+
+    EKF_REJECTED_RANGE_SETS = 0  #: range sets the EKF's guard rejected
+    EKF_REACQUISITIONS = 1  #: the EKF's re-acquisitions from the ranges
+    CKF_FIXES_FUSED = 2  #: fixes the CKF fused
+    CKF_FIXES_REFUSED = 3  #: fixes refused because the EKF could not stand behind them
+    CKF_FIXES_GATED = 4  #: fixes the CKF's gate rejected (they disagreed with its prediction)
+    CKF_REACQUISITIONS = 5  #: the CKF's re-acquisitions
+    EKF_MIRROR_SWITCHES = 6  #: the EKF's switches to the mirror hypothesis of a re-acquisition
+
+
 class FormationTelemetry(NamedTuple):
     """What the formation controller reports after each step (the simulator records it).
 
@@ -450,10 +464,8 @@ class FormationTelemetry(NamedTuple):
         gamma_error: gamma_circle - the trackers' estimate of the elected AUV's gamma.
         ekf: (Na, 20) the EKF bank's rows [x | vec P] (None without filters).
         ckf: (Na, 20) the CKF bank's rows (None without CKFs).
-        filter_counts: (Na, 7) so far, per AUV: EKF range sets rejected by the guard, EKF
-            re-acquisitions, CKF fixes fused, CKF fixes refused (EKF not trusted), CKF fixes
-            rejected by the CKF's gate, CKF re-acquisitions, EKF switches to the mirror
-            hypothesis of a re-acquisition (None without filters).
+        filter_counts: (Na, len(FilterCount)) so far, per AUV, its columns named by
+            :class:`FilterCount` (None without filters).
     """
 
     gamma: list[float]
@@ -618,7 +630,7 @@ class FormationController:
         self.ekf_bank = self.ckf_bank = None
         #: per AUV: EKF range sets rejected, EKF re-acquisitions, CKF fixes fused, refused, gated,
         #: CKF re-acquisitions, EKF switches to the mirror hypothesis
-        self.filter_counts = np.zeros((na, 7), dtype=np.int32)
+        self.filter_counts = np.zeros((na, len(FilterCount)), dtype=np.int32)
         if f is None:
             self.navigate_on_ckf = False
             return
@@ -824,8 +836,9 @@ class FormationController:
         if m.ranges is not None:
             for i, ekf in enumerate(self.ekfs):
                 ekf.update(m.ranges.ranges_m[i], m.ranges.trackers_ned, f.range_variance_m2)
-                self.filter_counts[i, :2] = ekf.rejections, ekf.resets
-                self.filter_counts[i, 6] = ekf.mirror_switches
+                self.filter_counts[i, FilterCount.EKF_REJECTED_RANGE_SETS] = ekf.rejections
+                self.filter_counts[i, FilterCount.EKF_REACQUISITIONS] = ekf.resets
+                self.filter_counts[i, FilterCount.EKF_MIRROR_SWITCHES] = ekf.mirror_switches
         if self.steps_taken * self.dt < f.pre_estimation_s:
             for ekf in self.ekfs:  # the targets are known to hold still: a static-target filter
                 ekf.hold_still()
@@ -844,15 +857,15 @@ class FormationController:
             if self.steps_taken - self.last_fix_step[i] >= self.fix_every:
                 ekf = self.ekfs[i]
                 if f.fix_needs_trusted_ekf and not ekf.trusted():
-                    self.filter_counts[i, 3] += 1  # a fix the EKF cannot stand behind
+                    self.filter_counts[i, FilterCount.CKF_FIXES_REFUSED] += 1  # a fix the EKF cannot stand behind
                     continue
                 fused = ckf.update(ekf.x[:2], ekf.P[:2, :2], self.fix_gate, f.ckf_max_gated)
-                self.filter_counts[i, 5] = ckf.resets
+                self.filter_counts[i, FilterCount.CKF_REACQUISITIONS] = ckf.resets
                 if not fused:
-                    self.filter_counts[i, 4] += 1  # a fix that disagrees with the CKF's prediction
+                    self.filter_counts[i, FilterCount.CKF_FIXES_GATED] += 1  # disagrees with the CKF's prediction
                     continue
                 self.last_fix_step[i] = self.steps_taken
-                self.filter_counts[i, 2] += 1
+                self.filter_counts[i, FilterCount.CKF_FIXES_FUSED] += 1
 
     def deliveries(self) -> np.ndarray:
         """(M, 5) the AUV network's messages so far: t_sent, t_delivered (NaN if lost), sender,

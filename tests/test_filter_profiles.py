@@ -16,6 +16,7 @@ import pytest
 
 from controllers.errors import ConfigError
 from controllers.filters import EKFGuard, RangeEKF, position_fix
+from controllers.formation import FilterCount
 from medusa_sim.output.metrics import compute, filter_errors
 from medusa_sim.sim import scenarios
 from medusa_sim.sim.config import apply_overrides, from_document
@@ -101,7 +102,7 @@ def test_default_profile_never_loses_a_filter(seed):
         assert (e[res.t_s >= 300.0] < 5.0).all()
     counts, e = res.control["filter_counts"], filter_errors(res, "ekf")
     for i in range(counts.shape[1]):
-        steps = np.flatnonzero(np.diff(counts[:, i, 1]) > 0) + 1
+        steps = np.flatnonzero(np.diff(counts[:, i, FilterCount.EKF_REACQUISITIONS]) > 0) + 1
         assert np.all(e[steps - 1, i] > 1.0), (i, res.t_s[steps])
 
 
@@ -125,7 +126,7 @@ def test_guard_reacquires_a_target_30_m_off(seed):
     e = filter_errors(res, "ekf")
     assert e[0, 0] == pytest.approx(30.0)
     assert res.settle_time(e, 0.5) < 90.0
-    assert res.control["filter_counts"][-1, 0, 1] >= 1
+    assert res.control["filter_counts"][-1, 0, FilterCount.EKF_REACQUISITIONS] >= 1
 
 
 def test_position_fix_resolves_the_mirror_with_history():

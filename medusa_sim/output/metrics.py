@@ -73,7 +73,7 @@ from dataclasses import replace
 import numpy as np
 
 from controllers.cpf import Graph
-from controllers.formation import AUVComm
+from controllers.formation import AUVComm, FilterCount
 from controllers.interface import Role
 from medusa_sim.output.offsets import offset_parts
 from medusa_sim.output.verdict import LOST_M, SlowMode, Verdict, verdict_of_run
@@ -276,6 +276,15 @@ def filter_errors(res: RunResult, kind: str) -> np.ndarray | None:
     return np.hypot(*(rows[:, :, :2] - res.pose_ned[:, auv, :2]).transpose(2, 0, 1))
 
 
+#: metrics.json's count keys per filter kind, and the column of the controller's filter counts each reads.
+FILTER_COUNT_KEYS = {
+    "ekf": {"rejected_range_sets": FilterCount.EKF_REJECTED_RANGE_SETS,
+            "reacquisitions": FilterCount.EKF_REACQUISITIONS, "mirror_switches": FilterCount.EKF_MIRROR_SWITCHES},
+    "ckf": {"fixes_fused": FilterCount.CKF_FIXES_FUSED, "fixes_refused": FilterCount.CKF_FIXES_REFUSED,
+            "fixes_gated": FilterCount.CKF_FIXES_GATED, "reacquisitions": FilterCount.CKF_REACQUISITIONS},
+}
+
+
 def _filter_metrics(res: RunResult) -> dict:
     filters = {}
     auv = [v.name for v in res.vehicles if v.role is Role.AUV]
@@ -296,13 +305,7 @@ def _filter_metrics(res: RunResult) -> dict:
                  "lost_s": float(np.count_nonzero(ei > LOST_M) * dt),
                  "lost_after_200s_s": float(np.count_nonzero(ei[t >= LOST_AFTER_S] > LOST_M) * dt)}
             if counts is not None:
-                final = counts[-1, i]
-                if kind == "ekf":
-                    m |= {"rejected_range_sets": int(final[0]), "reacquisitions": int(final[1]),
-                          "mirror_switches": int(final[6])}
-                else:
-                    m |= {"fixes_fused": int(final[2]), "fixes_refused": int(final[3]),
-                          "fixes_gated": int(final[4]), "reacquisitions": int(final[5])}
+                m |= {key: int(counts[-1, i, column]) for key, column in FILTER_COUNT_KEYS[kind].items()}
             filters[f"{kind}/{name}"] = m
     return filters
 
