@@ -133,7 +133,6 @@ class MujocoAdapter:
 
     def advance(self, commands: Commands) -> PlantStep:
         """Inner loops once, then the physics steps of one control period."""
-        p = self.plant
         nu_r, pose, t = self._nu_r, self._pose, self._t
         yaw_rate = commands.yaw_rate_radps
         if self._rate_rows:  # the turn-rate limits of the yaw-rate-steered vehicles
@@ -146,6 +145,26 @@ class MujocoAdapter:
         u_ref, r_ref = self._loops.last_refs
         if self.predictor is not None:
             self.predictor.record(u_ref, r_ref)
+        return self._push(thrust, r_ref)
+
+    def advance_thrust(self, thrust_n: np.ndarray) -> PlantStep:
+        """One control period with the thrusters commanded directly, the inner loops bypassed
+        (a learning agent's thrust actions; the plant's thruster model still limits, delays and
+        lags them).
+
+        Args:
+            thrust_n: (N, 2) port and starboard thrust commands [N].
+
+        Returns:
+            The period's record (its yaw-rate reference NaN: no loop asked for one).
+        """
+        thrust = np.array(thrust_n, dtype=float).reshape(len(self.vehicles), 2)
+        return self._push(thrust, np.full(len(self.vehicles), np.nan))
+
+    def _push(self, thrust: np.ndarray, r_ref: np.ndarray) -> PlantStep:
+        """Command the thrusts, then run the physics of the period; its record."""
+        p = self.plant
+        nu_r, pose, t = self._nu_r, self._pose, self._t
         f = self._thrust
         saturated = np.abs(thrust).max(axis=1) >= self._f_max - 1e-9
         tau_u, tau_r = common_differential(f[:, 0], f[:, 1], self._arm)

@@ -265,6 +265,36 @@ def control_grid(scenario: Scenario, mode: Mode, control_period_s: float | None 
     return scenario.run.grid(scenario.name, control_period_s)
 
 
+def build_plant(scenario: Scenario, mode: Mode, dt_s: float):
+    """The plant a run of ``scenario`` in ``mode`` drives, at its start state: the vehicles at
+    their starts, their turn-rate limits, sensors (seeded by the run's seed), current and faults
+    (what :func:`simulate` runs, and what the learning environments step).
+
+    Args:
+        scenario: the scenario (its mode already checked: :meth:`Scenario.check_mode`).
+        mode: the plant.
+        dt_s: the control period [s].
+
+    Returns:
+        A :class:`medusa_sim.sim.loop.Plant` (the kinematic adapter, or the MuJoCo one).
+    """
+    setup, run = scenario.formation, scenario.run
+    vehicles = setup.vehicles()
+    auv_rows = [j for j, v in enumerate(vehicles) if v.role is Role.AUV]
+    asv_rows = [j for j, v in enumerate(vehicles) if v.role is Role.ASV]
+    sensors = SensorSuite(scenario.sensors, auv_rows, asv_rows, dt_s, run.seed)
+    starts = np.array(setup.starts_rad(), dtype=float)
+    limits: list[TurnRateLimit] = ([setup.turn_limits.auv] * len(auv_rows)
+                                   + [setup.turn_limits.asv] * len(asv_rows))
+    current = scenario.current_field()
+    if mode is Mode.KINEMATIC:
+        return KinematicAdapter(vehicles, starts, limits, dt_s, run.method, current, sensors, run.faults)
+    from medusa_sim.sim.dynamic import MujocoAdapter  # MuJoCo is imported when a dynamic run starts
+
+    return MujocoAdapter(vehicles, starts, limits, dt_s, current, sensors, run.faults, scenario.dynamics,
+                         scenario.hull())
+
+
 def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: Controller | None = None,
              progress=None, control_period_s: float | None = None) -> RunResult:
     """Run a scenario on the kinematic or the MuJoCo plant.
@@ -288,22 +318,10 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
     mode = Mode.parse(mode)
     scenario.check_mode(mode)
     dt, n_steps = control_grid(scenario, mode, control_period_s)
-    setup, run = scenario.formation, scenario.run
+    setup = scenario.formation
     vehicles = setup.vehicles()
-    auv_rows = [j for j, v in enumerate(vehicles) if v.role is Role.AUV]
     asv_rows = [j for j, v in enumerate(vehicles) if v.role is Role.ASV]
-    sensors = SensorSuite(scenario.sensors, auv_rows, asv_rows, dt, run.seed)
-    starts = np.array(setup.starts_rad(), dtype=float)
-    limits: list[TurnRateLimit] = ([setup.turn_limits.auv] * len(auv_rows)
-                                   + [setup.turn_limits.asv] * len(asv_rows))
-    current = scenario.current_field()
-    if mode is Mode.KINEMATIC:
-        plant = KinematicAdapter(vehicles, starts, limits, dt, run.method, current, sensors, run.faults)
-    else:
-        from medusa_sim.sim.dynamic import MujocoAdapter  # MuJoCo is imported when a dynamic run starts
-
-        plant = MujocoAdapter(vehicles, starts, limits, dt, current, sensors, run.faults, scenario.dynamics,
-                              scenario.hull())
+    plant = build_plant(scenario, mode, dt)
     ctl = controller if controller is not None else scenario.default_controller()
     if isinstance(ctl, FormationController):
         driver = "formation"
