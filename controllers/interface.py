@@ -11,7 +11,10 @@ their inner loops. A controller is any object with::
 and optionally a ``telemetry`` attribute (a NamedTuple of floats or arrays, refreshed by each
 step) that the simulator records every step into ``RunResult.control`` (the Rerun log and the
 metrics read the formation controller's fields from there; another controller's fields are in the
-result, not in the log).
+result, not in the log). A controller that needs the run's scenario (its paths and limits: a
+learned policy's observer, ``medusa_sim.envs.PolicyController``) may have a
+``bind_scenario(scenario, mode)`` method, which ``simulate`` calls before ``reset``; margins read a
+controller's own ``linearise(scenario, auv_index)`` -> (k_theta, k_y) where it has one.
 
 A controller (or a path-following law, :class:`controllers.pf.PFOutput`) may also declare
 **telemetry channels** of its own, the quantities one wants to see beside the vehicles' (a

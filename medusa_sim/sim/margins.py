@@ -293,8 +293,13 @@ def scenario_margins(scenario, mode: str, model: LoopModel | None = None,
     gains = scenario.dynamics.gains(model, period) if dynamic else None
     out = {}
     names = setup.vehicle_names()[0]
-    for name, auv in zip(names, setup.auv, strict=True):
-        if auv.builtin_law:
+    # a plug-in controller that can be linearised about its paths (a learned policy) gives its own gains
+    linearise_controller = (getattr(scenario.default_controller(), "linearise", None)
+                            if scenario.controller is not None else None)
+    for i, (name, auv) in enumerate(zip(names, setup.auv, strict=True)):
+        if callable(linearise_controller):
+            k_theta, k_y = linearise_controller(scenario, i)
+        elif auv.builtin_law:
             k_theta, k_y = linearise_law(auv.law_spec(), auv.speed_mps, setup.pf)
         else:
             k_theta, k_y = linearise(lambda path, auv=auv: plugins.build(

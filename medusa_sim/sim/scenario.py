@@ -323,6 +323,9 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
     asv_rows = [j for j, v in enumerate(vehicles) if v.role is Role.ASV]
     plant = build_plant(scenario, mode, dt)
     ctl = controller if controller is not None else scenario.default_controller()
+    bind = getattr(ctl, "bind_scenario", None)
+    if callable(bind):  # a controller that reads the scenario (a learned policy's observer)
+        bind(scenario, mode)
     if isinstance(ctl, FormationController):
         driver = "formation"
     elif isinstance(ctl, plugins.GuardedController):

@@ -1,0 +1,40 @@
+"""Learning-based controllers on the simulation loop: Gymnasium, PettingZoo and dm_env environments.
+
+Importing this package registers with Gymnasium:
+
+- ``medusa_sim/PathFollowing-v0``: one AUV of any scenario on its path, on either plant
+  (``gymnasium.make("medusa_sim/PathFollowing-v0", scenario="pf_line", mode="dynamic")``);
+- ``medusa_sim/CooperativePathFollowing-v0``: the AUVs of a cooperative scenario as one agent.
+
+:class:`CooperativeParallelEnv` is the cooperative task as a PettingZoo ``ParallelEnv`` (each AUV
+an agent), :class:`DmEnvAdapter` any of them as a ``dm_env.Environment``, and
+:class:`PolicyController` a policy (obs -> action) as a controller that ``simulate``,
+``validate``, ``sweep`` and ``campaign`` run. The rest of medusa-sim never imports this package:
+the simulator does not need Gymnasium.
+"""
+
+from __future__ import annotations
+
+try:
+    import gymnasium
+    import pettingzoo  # noqa: F401
+except ImportError as exc:  # pragma: no cover - the extra is installed in CI
+    raise ImportError(f"medusa_sim.envs needs Gymnasium and PettingZoo ({exc.name} is missing): "
+                      "pip install medusa-sim[envs]") from exc
+
+from medusa_sim.envs.dm import DmEnvAdapter
+from medusa_sim.envs.gym_envs import CooperativePathFollowingEnv, PathFollowingEnv
+from medusa_sim.envs.parallel import CooperativeParallelEnv
+from medusa_sim.envs.policy import LinearPolicy, PolicyController, policy_scenario
+from medusa_sim.envs.task import OWN_FIELDS, Bounds, Limits, RewardWeights
+
+#: The environments' ids, and their classes.
+ENV_IDS = {"medusa_sim/PathFollowing-v0": "medusa_sim.envs.gym_envs:PathFollowingEnv",
+           "medusa_sim/CooperativePathFollowing-v0": "medusa_sim.envs.gym_envs:CooperativePathFollowingEnv"}
+
+for _id, _entry in ENV_IDS.items():
+    if _id not in gymnasium.registry:
+        gymnasium.register(id=_id, entry_point=_entry, disable_env_checker=False)
+
+__all__ = ["ENV_IDS", "OWN_FIELDS", "Bounds", "CooperativeParallelEnv", "CooperativePathFollowingEnv", "DmEnvAdapter",
+           "Limits", "LinearPolicy", "PathFollowingEnv", "PolicyController", "RewardWeights", "policy_scenario"]
