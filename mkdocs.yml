@@ -72,6 +72,7 @@ nav:
   - Current disturbance tests: currents.md
   - Faults: faults.md
   - Campaigns: campaigns.md
+  - Learning-based controllers: learning.md
   - Identifying a vehicle: identification.md
   - The thesis and its code: thesis.md
   - Benchmarks: benchmarks.md

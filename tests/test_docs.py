@@ -61,6 +61,7 @@ WRITES = {
     "identification.md": ("excite.csv", "log.csv", "ident/vehicle.toml", "ident_py/vehicle.toml",
                           "out/cpf_identified/metrics.json", "turn.csv"),
     "installation.md": ("pf_line/metrics.json", "my_survey/metrics.json"),
+    "learning.md": ("out/policy_run/metrics.json",),
     "README.md": ("out/pf_line/metrics.json", "out/val_pf_line/report.html", "out/sweep/sweep.csv",
                   "out/mc/campaign.parquet"),
 }

@@ -262,3 +262,12 @@ def test_the_simulator_does_not_need_gymnasium_and_the_envs_name_the_extra():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "pip install medusa-sim[envs]" in out.stdout
+
+
+def test_the_documentation_lists_every_observation_field_with_its_unit():
+    from pathlib import Path
+
+    page = (Path(__file__).parents[1] / "docs" / "learning.md").read_text(encoding="utf-8")
+    rows = [line for line in page.splitlines() if line.startswith("| `")]
+    for name, unit, _ in envs.OWN_FIELDS:
+        assert any(f"`{name}`" in row and f"| {unit} |" in row for row in rows), name
