@@ -271,3 +271,48 @@ def test_the_documentation_lists_every_observation_field_with_its_unit():
     rows = [line for line in page.splitlines() if line.startswith("| `")]
     for name, unit, _ in envs.OWN_FIELDS:
         assert any(f"`{name}`" in row and f"| {unit} |" in row for row in rows), name
+
+
+def _singles_under(actions, seeds, settings):
+    """N single environments stepped with the actions, each restarted (seed drawn from its own
+    generator) on the step after its episode ended, as the vector env's next-step autoreset."""
+    out = []
+    for i, seed in enumerate(seeds):
+        env = envs.PathFollowingEnv(**settings)
+        obs, _ = env.reset(seed=seed)
+        rows, done = [(obs, 0.0, False, False)], False
+        for a in actions[:, i]:
+            if done:
+                obs, _ = env.reset()
+                rows.append((obs, 0.0, False, False))
+                done = False
+                continue
+            obs, r, te, tr, _ = env.step(a)
+            rows.append((obs, r, te, tr))
+            done = te or tr
+        env.close()
+        out.append(rows)
+    return out
+
+
+@pytest.mark.parametrize("keys", [{}, {"sensors.gyro_std_radps": 0.01, "current.model": "gauss_markov",
+                                       "current.speed_mps": 0.1}])
+def test_the_kinematic_vector_env_gives_each_world_its_single_environments_trajectory(keys):
+    sc = scenarios.get("pf_line").with_keys(keys) if keys else "pf_line"
+    settings = {"scenario": sc, "duration_s": 3.0, "control_period_s": DT_S}
+    n, seeds = 4, [3, 4, 5, 6]
+    actions = np.random.default_rng(1).uniform(-1.2, 1.2, (75, n, 2))  # some clipped; two restarts each
+    vec = envs.KinematicVectorEnv(n, **settings)
+    obs, _ = vec.reset(seed=3)
+    rows = [(obs, np.zeros(n), np.zeros(n, bool), np.zeros(n, bool))]
+    for a in actions:
+        obs, r, te, tr, _ = vec.step(a)
+        rows.append((obs, r, te, tr))
+    vec.close()
+    singles = _singles_under(actions, seeds, settings)
+    for i in range(n):
+        for k, (obs_v, r_v, te_v, tr_v) in enumerate(rows):
+            obs_s, r_s, te_s, tr_s = singles[i][k]
+            assert obs_v[i].tobytes() == obs_s.tobytes(), (i, k)
+            assert (r_v[i], te_v[i], tr_v[i]) == (r_s, te_s, tr_s), (i, k)
+    assert sum(row[3].sum() for row in rows) == 2 * n  # every world truncated twice

@@ -6,7 +6,8 @@ Importing this package registers with Gymnasium:
   (``gymnasium.make("medusa_sim/PathFollowing-v0", scenario="pf_line", mode="dynamic")``);
 - ``medusa_sim/CooperativePathFollowing-v0``: the AUVs of a cooperative scenario as one agent.
 
-:class:`CooperativeParallelEnv` is the cooperative task as a PettingZoo ``ParallelEnv`` (each AUV
+:class:`KinematicVectorEnv` is N kinematic worlds of the first in one process (one kernel call
+steps every unicycle), :class:`CooperativeParallelEnv` is the cooperative task as a PettingZoo ``ParallelEnv`` (each AUV
 an agent), :class:`DmEnvAdapter` any of them as a ``dm_env.Environment``, and
 :class:`PolicyController` a policy (obs -> action) as a controller that ``simulate``,
 ``validate``, ``sweep`` and ``campaign`` run. The rest of medusa-sim never imports this package:
@@ -27,6 +28,7 @@ from medusa_sim.envs.gym_envs import CooperativePathFollowingEnv, PathFollowingE
 from medusa_sim.envs.parallel import CooperativeParallelEnv
 from medusa_sim.envs.policy import LinearPolicy, PolicyController, policy_scenario
 from medusa_sim.envs.task import OWN_FIELDS, Bounds, Limits, RewardWeights
+from medusa_sim.envs.vector import KinematicVectorEnv
 
 #: The environments' ids, and their classes.
 ENV_IDS = {"medusa_sim/PathFollowing-v0": "medusa_sim.envs.gym_envs:PathFollowingEnv",
@@ -37,4 +39,5 @@ for _id, _entry in ENV_IDS.items():
         gymnasium.register(id=_id, entry_point=_entry, disable_env_checker=False)
 
 __all__ = ["ENV_IDS", "OWN_FIELDS", "Bounds", "CooperativeParallelEnv", "CooperativePathFollowingEnv", "DmEnvAdapter",
-           "Limits", "LinearPolicy", "PathFollowingEnv", "PolicyController", "RewardWeights", "policy_scenario"]
+           "KinematicVectorEnv", "Limits", "LinearPolicy", "PathFollowingEnv", "PolicyController", "RewardWeights",
+           "policy_scenario"]

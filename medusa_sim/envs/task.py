@@ -31,7 +31,7 @@ from controllers.errors import ConfigError
 from controllers.etc import Channel, EventTriggeredCPF
 from controllers.formation import AUVComm, AUVNetwork, InitialEstimates, TrackerSetup
 from controllers.interface import Commands, Measurements
-from controllers.paths import Path
+from controllers.paths import Line, Path
 from controllers.pf import frenet_at
 from medusa_sim.sim.loop import Mode
 from medusa_sim.sim.scenario import Scenario
@@ -231,6 +231,7 @@ class Observer:
         self.n = len(self.names)
         self.paths: tuple[Path, ...] = setup.auv_paths()
         self.lengths = np.array([p.length for p in self.paths], dtype=float)
+        self._line_cs = [p.frame(0.0)[4:] if isinstance(p, Line) else None for p in self.paths]
         self.speeds = np.array([a.speed_mps for a in setup.auv], dtype=float)
         self.s0 = np.array([a.s0_m for a in setup.auv], dtype=float)
         net = setup.auv_network
@@ -265,7 +266,7 @@ class Observer:
         self._s = np.zeros(self.n)  # projections' arc length, unwrapped
         xy = first.pose_ned[: self.n, :2]
         for i, p in enumerate(self.paths):
-            s = p.closest(float(xy[i, 0]), float(xy[i, 1]))
+            s = self._closest(i, float(xy[i, 0]), float(xy[i, 1]))
             self._s[i] = self.s0[i] + self._wrap_arc(i, s - self.s0[i]) if p.closed else s
         self.gamma = self._s / self.lengths
         self.progress_m = np.zeros(self.n)
@@ -283,6 +284,15 @@ class Observer:
             self.received = np.tile(gamma0, (self.n, 1))
             self._values: dict[tuple[float, int], float] = {}
             self._n_sent = self._n_delivered = 0
+
+    def _closest(self, i: int, x: float, y: float, s_hint: float | None = None) -> float:
+        """Arc length of the point of AUV i's path closest to (x, y): in closed form on a line
+        (the foot of the perpendicular, within the segment), else the path's own search."""
+        p = self.paths[i]
+        if isinstance(p, Line):
+            c, sn = self._line_cs[i]
+            return min(max((x - p.start[0]) * c + (y - p.start[1]) * sn, 0.0), p.length)
+        return p.closest(x, y, s_hint=s_hint)
 
     def _wrap_arc(self, i: int, ds: float) -> float:
         """An arc-length difference on AUV i's closed path, into [-L/2, L/2)."""
@@ -330,7 +340,7 @@ class Observer:
                 s_new[i] = self._s[i]
             elif math.isfinite(x) and math.isfinite(y):
                 s_now = self._s[i] % self.lengths[i] if p.closed else self._s[i]
-                s = p.closest(x, y, s_hint=s_now)
+                s = self._closest(i, x, y, s_now)
                 s_new[i] = self._s[i] + (self._wrap_arc(i, s - s_now) if p.closed else s - s_now)
             else:
                 s_new[i] = math.nan

@@ -1,0 +1,220 @@
+"""N worlds of ``PathFollowing-v0`` on the kinematic plant, batched in one process.
+
+Every world is the same scenario with its own seed: one AUV on its path. The N unicycles are one
+:class:`medusa_sim.sim.kinematic.KinematicPlant` of N rows, stepped by one call of its compiled
+kernel (Eq. 2.24, row by row the operations of a single world's step, so each world's trajectory
+is the one a single environment with its seed gives, bit for bit); each world keeps its own
+sensors (their noise drawn from its seed), its current (a Gauss-Markov current draws from it
+too) and its observer. Episodes end per world and restart on the next step (Gymnasium's
+``next_step`` autoreset): that step ignores the world's action and returns its first
+observation with a reward of 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar
+
+import gymnasium
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from controllers.interface import Measurements, Role
+from medusa_sim.envs.gym_envs import PathFollowingEnv
+from medusa_sim.envs.task import Bounds, Observer, RewardWeights
+from medusa_sim.sim.kinematic import KinematicPlant, _unicycle_step_kernel, motor_outages
+from medusa_sim.sim.scenario import Scenario
+from medusa_sim.sim.sensors import SensorSuite, SensorTruth
+
+
+class KinematicVectorEnv(VectorEnv):
+    """N kinematic worlds of ``PathFollowing-v0`` (see the module docstring).
+
+    Attributes:
+        num_envs: N.
+        template: a single environment of the same settings (its scenario, limits, spaces).
+        single_observation_space, single_action_space: one world's spaces.
+        observation_space, action_space: the batch's, (N, ...).
+    """
+
+    metadata: ClassVar[dict] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int, scenario: Scenario | str = "pf_line",
+                 reward_weights: RewardWeights | Mapping[str, float] | None = None, bounds: Bounds | None = None,
+                 duration_s: float | None = None, control_period_s: float | None = None, vehicle: int = 0) -> None:
+        """Args:
+            num_envs: how many worlds (N >= 1).
+            scenario: as :class:`medusa_sim.envs.PathFollowingEnv`'s (kinematic, velocity actions).
+            reward_weights: the reward's weights.
+            bounds: where an episode ends early.
+            duration_s: an episode's length instead of the scenario's [s].
+            control_period_s: the control period instead of the scenario's [s].
+            vehicle: which AUV of the scenario.
+
+        Raises:
+            ValueError: a bad N, or what :class:`medusa_sim.envs.PathFollowingEnv` refuses.
+        """
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs = {num_envs!r}: expected an integer >= 1")
+        self.template = PathFollowingEnv(scenario, "kinematic", "velocity", reward_weights, bounds, duration_s,
+                                         control_period_s, None, vehicle)
+        t = self.template
+        self.num_envs = num_envs
+        self.dt_s, self.n_steps, self.weights = t.dt_s, t.n_steps, t.weights
+        self.single_observation_space = t.observation_space
+        self.single_action_space = t.action_space
+        self.observation_space = batch_space(t.observation_space, num_envs)
+        self.action_space = batch_space(t.action_space, num_envs)
+        sc = t.scenario
+        self._vehicles = sc.formation.vehicles()
+        limit = sc.formation.turn_limits.auv
+        start = np.array(sc.formation.starts_rad(), dtype=float)
+        self._start = np.repeat(start, num_envs, axis=0)
+        self.plant = KinematicPlant(self._start, [limit] * num_envs, (0.0, 0.0), sc.run.method)
+        self._outages = motor_outages(self._vehicles, sc.faults, self.dt_s)  # row 0 of every world
+        self.observers = [Observer(sc, "velocity", bounds) for _ in range(num_envs)]
+        self._k = np.zeros(num_envs, dtype=int)
+        self._needs_reset = np.ones(num_envs, dtype=bool)
+        self._rngs: list[np.random.Generator | None] = [None] * num_envs
+
+    # ------------------------------------------------------------------------------------------
+    def _reset_world(self, i: int, seed: int | None) -> np.ndarray:
+        """World i from its start (``seed``: its run seed, else drawn from its generator)."""
+        if seed is not None:
+            self._rngs[i], _ = seeding.np_random(int(seed))
+        elif self._rngs[i] is None:
+            self._rngs[i], _ = seeding.np_random()
+        run_seed = int(seed) if seed is not None else int(self._rngs[i].integers(0, 2**31 - 1))
+        episode = self.template.scenario.with_overrides(seed=run_seed)
+        if i == 0:
+            self._sensors: list[SensorSuite | None] = getattr(self, "_sensors", [None] * self.num_envs)
+            self._currents: list[Any] = getattr(self, "_currents", [None] * self.num_envs)
+        auv = [j for j, v in enumerate(self._vehicles) if v.role is Role.AUV]
+        self._sensors[i] = SensorSuite(episode.sensors, auv, [], self.dt_s, run_seed)
+        self._currents[i] = episode.current_field()
+        self.plant.pose[i] = self._start[i]
+        self.plant.water_velocity_ned[i] = 0.0
+        self._velocity[i] = 0.0
+        self._yaw_rate[i] = 0.0
+        self._current_ned[i] = np.asarray(self._currents[i].sample(0.0)[0], dtype=float)
+        self._k[i] = 0
+        m = self._measure(i)
+        self.observers[i].reset(self.dt_s, m, run_seed)
+        self._needs_reset[i] = False
+        return np.concatenate(self.observers[i].observe(0, m))
+
+    def _measure(self, i: int) -> Measurements:
+        """World i's measurements now (as the kinematic adapter's ``measure``)."""
+        pose = self.plant.pose[i:i + 1].copy()
+        truth = SensorTruth(pose[:, :2], self.plant.water_velocity_ned[i:i + 1], self._yaw_rate[i:i + 1],
+                            pose[:, 2])
+        readings = self._sensors[i].read(int(self._k[i]), truth)
+        return Measurements(pose, self._velocity[i:i + 1].copy(), readings.yaw_rate_radps, readings.dvl_water_ned,
+                            readings.ranges)
+
+    def reset(self, *, seed: int | Sequence[int] | None = None, options: dict | None = None):
+        """Every world from its start.
+
+        Args:
+            seed: an int s (world i gets s + i), one seed per world, or None.
+            options: unused.
+
+        Returns:
+            ((N, F) observations, info with ``"seed"``: each world's run seed or -1).
+        """
+        if seed is None:
+            seeds: list[int | None] = [None] * self.num_envs
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed: {len(seeds)} seeds for {self.num_envs} worlds")
+        self._velocity = np.zeros((self.num_envs, 2))
+        self._yaw_rate = np.zeros(self.num_envs)
+        self._current_ned = np.zeros((self.num_envs, 2))
+        obs = np.stack([self._reset_world(i, s) for i, s in enumerate(seeds)])
+        return obs, {"seed": np.array([-1 if s is None else s for s in seeds])}
+
+    def step(self, actions):
+        """One control period in every world.
+
+        Args:
+            actions: (N, 2) actions in [-1, 1] (entries outside are clipped and
+                ``info["action_clipped"]`` says where).
+
+        Returns:
+            ((N, F) observations, (N,) rewards, (N,) terminated, (N,) truncated, info with
+            ``action_clipped``, ``cross_track_m``, ``t_s`` and ``left_area`` per world).
+
+        Raises:
+            gymnasium.error.ResetNeeded: before reset.
+            ValueError: actions of the wrong shape or not finite, naming the world.
+        """
+        if not hasattr(self, "_velocity"):
+            raise gymnasium.error.ResetNeeded("step() before reset(): call reset()")
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 2):
+            raise ValueError(f"actions have shape {a.shape}, expected ({self.num_envs}, 2): surge, yaw_rate per world")
+        n = self.num_envs
+        restarting = self._needs_reset.copy()
+        clipped = np.zeros(n, dtype=bool)
+        a_used = np.zeros((n, 2))
+        for i in np.flatnonzero(~restarting):
+            checked, clipped[i] = self.observers[i].check_action(a[i], f"action of world {i}")
+            a_used[i] = checked[0]
+        lim = self.observers[0].limits
+        surge = 0.5 * (a_used[:, 0] + 1.0) * lim.surge_max_mps
+        yaw = a_used[:, 1] * lim.yaw_rate_max_radps
+        live = np.flatnonzero(~restarting)
+        for i in live:  # the adapter's current and outages, per world
+            if not self._currents[i].is_constant or self._k[i] == 0:
+                self._current_ned[i] = np.asarray(self._currents[i].sample(self._k[i] * self.dt_s)[0], dtype=float)
+            for _, k0, k1 in self._outages:
+                if k0 <= self._k[i] < k1:
+                    surge[i], yaw[i] = 0.0, 0.0
+        self._advance(live, surge, yaw)
+        obs = np.empty((n, self.single_observation_space.shape[0]))
+        rewards, terminated, truncated = np.zeros(n), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+        cross = np.zeros(n)
+        for i in range(n):
+            if restarting[i]:
+                obs[i] = self._reset_world(i, None)
+                continue
+            self._k[i] += 1
+            ob = self.observers[i]
+            obs[i] = np.concatenate(ob.observe(int(self._k[i]), self._measure(i)))
+            rewards[i] = float(ob.rewards(self.weights, a_used[i:i + 1]).sum())
+            terminated[i] = ob.outside() or not np.isfinite(obs[i]).all()
+            truncated[i] = not terminated[i] and self._k[i] >= self.n_steps
+            cross[i] = ob.cross_track_m[0]
+        self._needs_reset = terminated | truncated
+        info = {"action_clipped": clipped, "cross_track_m": cross, "t_s": self._k * self.dt_s,
+                "left_area": terminated.copy()}
+        return obs, rewards, terminated, truncated, info
+
+    def _advance(self, rows: np.ndarray, surge: np.ndarray, yaw: np.ndarray) -> None:
+        """One unicycle step of the given worlds: one kernel call when they share a current
+        (the compiled kernel's rows are independent), else one per world."""
+        p = self.plant
+        if len(rows) == 0:
+            return
+        applied = np.empty(self.num_envs)
+        cur = self._current_ned
+        if len(rows) == self.num_envs and (cur == cur[0]).all():
+            _unicycle_step_kernel(p.pose, surge, yaw, p._kinds, p._limits, cur[0, 0], cur[0, 1], self.dt_s,
+                                  p.method == "euler", p.water_velocity_ned, applied)
+        else:
+            for i in rows:
+                sl = slice(i, i + 1)
+                _unicycle_step_kernel(p.pose[sl], surge[sl], yaw[sl], p._kinds[sl], p._limits[sl], cur[i, 0],
+                                      cur[i, 1], self.dt_s, p.method == "euler", p.water_velocity_ned[sl],
+                                      applied[sl])
+        self._yaw_rate[rows] = applied[rows]
+        self._velocity[rows] = p.water_velocity_ned[rows] + cur[rows]
+
+    def close_extras(self, **kwargs) -> None:
+        """Release the template environment."""
+        self.template.close()
