@@ -220,12 +220,12 @@ def test_leaving_the_area_terminates():
 
 
 def test_cross_entropy_policy_beats_the_initial_one_threefold_reproducibly():
-    from medusa_sim.examples.cem_policy import CEMSettings, cross_track_rms, policy_of, train
+    from medusa_sim.examples.cem_policy import N_PARAMS, CEMSettings, cross_track_rms, policy_of, train
 
     settings = CEMSettings()
     policy, history = train(settings, seed=0)
     seeds = (0, 1)
-    initial = cross_track_rms(policy_of(np.zeros(6)), seeds, settings)
+    initial = cross_track_rms(policy_of(np.zeros(N_PARAMS)), seeds, settings)
     trained = cross_track_rms(policy, seeds, settings)
     assert trained * 3 <= initial, (initial, trained)
     _, again = train(CEMSettings(iterations=2), seed=0)

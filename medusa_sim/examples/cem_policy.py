@@ -1,10 +1,11 @@
 """A linear policy learned by the cross-entropy method, then validated like any controller.
 
 Trained on ``medusa_sim/PathFollowing-v0`` (``pf_line`` on the kinematic plant, short episodes),
-the policy a = clip(W [y1, theta_e] + b, -1, 1) maps the cross-track error and the heading error
-to surge and yaw-rate actions. It then becomes the scenario's controller
-(:func:`medusa_sim.envs.policy_scenario`) and ``validate`` runs it on both plants in a cross
-current, with verdicts and loop margins (the margins from the policy's own linearisation)::
+the policy holds a constant surge action and maps the cross-track error and the heading error to
+its yaw-rate action, a = clip(W [y1, theta_e] + b, -1, 1) with W's surge row zero. It then
+becomes the scenario's controller (:func:`medusa_sim.envs.policy_scenario`) and ``validate``
+runs it on both plants in a cross current, with verdicts and loop margins (the margins from the
+policy's own linearisation)::
 
     python -m medusa_sim.examples.cem_policy
 
@@ -44,12 +45,17 @@ class CEMSettings:
     scenario: str = "pf_line"
 
 
+#: The policy's parameters: the yaw-rate row's gains on FIELDS, then the surge and yaw-rate offsets.
+N_PARAMS = len(FIELDS) + 2
+
+
 def policy_of(theta: np.ndarray):
-    """The linear policy of a parameter vector (W row-major, then b)."""
+    """The linear policy of a parameter vector: surge a constant (its offset), the yaw rate
+    linear in the errors, a = clip([[0, 0], [k_y, k_theta]] [y1, theta_e] + [b_u, b_r], -1, 1)."""
     from medusa_sim.envs import LinearPolicy
 
     k = len(FIELDS)
-    return LinearPolicy(theta[: 2 * k].reshape(2, k), theta[2 * k:], FIELDS)
+    return LinearPolicy([[0.0] * k, list(theta[:k])], theta[k:k + 2], FIELDS)
 
 
 def episode(env, policy, seed: int) -> tuple[float, float]:
@@ -84,7 +90,7 @@ def train(settings: CEMSettings = CEMSettings(), seed: int = 0, episode_seeds: t
     env = gymnasium.make("medusa_sim/PathFollowing-v0", scenario=settings.scenario, mode="kinematic",
                          duration_s=settings.duration_s, control_period_s=settings.control_period_s)
     rng = np.random.default_rng(seed)
-    dim = 2 * len(FIELDS) + 2
+    dim = N_PARAMS
     mean, std = np.zeros(dim), np.full(dim, settings.initial_std)
     history = []
     try:
@@ -119,7 +125,7 @@ def main() -> None:
 
     settings = CEMSettings()
     policy, history = train(settings)
-    initial = policy_of(np.zeros(2 * len(FIELDS) + 2))
+    initial = policy_of(np.zeros(N_PARAMS))
     print(f"elite returns per round: {', '.join(f'{h:.1f}' for h in history)}")
     print(f"cross-track RMS: initial {cross_track_rms(initial, (0, 1)):.2f} m, "
           f"trained {cross_track_rms(policy, (0, 1)):.2f} m")
