@@ -316,3 +316,28 @@ def test_the_kinematic_vector_env_gives_each_world_its_single_environments_traje
             assert obs_v[i].tobytes() == obs_s.tobytes(), (i, k)
             assert (r_v[i], te_v[i], tr_v[i]) == (r_s, te_s, tr_s), (i, k)
     assert sum(row[3].sum() for row in rows) == 2 * n  # every world truncated twice
+
+
+def test_a_cooperative_policy_drives_simulate_as_it_drove_the_env():
+    # each AUV's surge from what it received of the other: the network's messages are in the loop
+    def policy(obs):
+        per = len(obs) // 2
+        own, other = obs[:per], obs[per:]
+        gap = [own[13] - own[-2], other[13] - other[-2]]
+        return np.array([[-5.0 * g, -0.3 * b[9] - 1.0 * b[11]] for g, b in zip(gap, (own, other), strict=True)]
+                        ).reshape(-1)
+
+    sc = scenarios.get("cpf_etc", duration_s=20.0).with_keys({"comms.loss": 0.3, "comms.delay_s": 0.5})
+    env = envs.CooperativePathFollowingEnv(sc, control_period_s=DT_S)
+    try:
+        obs, _ = env.reset(seed=sc.run.seed)
+        xy = [obs.reshape(2, -1)[:, :2]]
+        while True:
+            obs, _, terminated, truncated, _ = env.step(policy(obs))
+            xy.append(obs.reshape(2, -1)[:, :2])
+            if terminated or truncated:
+                break
+    finally:
+        env.close()
+    run = simulate(sc, "kinematic", controller=envs.PolicyController(policy), control_period_s=DT_S)
+    assert np.array(xy).tobytes() == np.ascontiguousarray(run.pose_ned[:, :, :2]).tobytes()
