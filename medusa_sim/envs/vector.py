@@ -5,7 +5,8 @@ Every world is the same scenario with its own seed: one AUV on its path. The N u
 kernel (Eq. 2.24, row by row the operations of a single world's step, so each world's trajectory
 is the one a single environment with its seed gives, bit for bit); each world keeps its own
 sensors (their noise drawn from its seed), its current (a Gauss-Markov current draws from it
-too) and its observer. Episodes end per world and restart on the next step (Gymnasium's
+too) and its observer; on a line with noiseless sensors the observers' arithmetic is done for
+every world at once (the same operations, element by element). Episodes end per world and restart on the next step (Gymnasium's
 ``next_step`` autoreset): that step ignores the world's action and returns its first
 observation with a reward of 0.
 """
@@ -21,7 +22,9 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from controllers.angles import wrap
 from controllers.interface import Measurements, Role
+from controllers.paths import Line
 from medusa_sim.envs.gym_envs import PathFollowingEnv
 from medusa_sim.envs.task import Bounds, Observer, RewardWeights
 from medusa_sim.sim.kinematic import KinematicPlant, _unicycle_step_kernel, motor_outages
@@ -78,6 +81,11 @@ class KinematicVectorEnv(VectorEnv):
         self._k = np.zeros(num_envs, dtype=int)
         self._needs_reset = np.ones(num_envs, dtype=bool)
         self._rngs: list[np.random.Generator | None] = [None] * num_envs
+        self._constant_currents = False  # known once the worlds' currents are built (reset)
+        sensed = sc.sensors
+        # on a line with noiseless sensors every world's observation is array arithmetic
+        self._lines = (isinstance(sc.formation.auv_paths()[0], Line) and sensed.gyro_std_radps == 0
+                       and not sensed.dvl and not sensed.ranges)
 
     # ------------------------------------------------------------------------------------------
     def _reset_world(self, i: int, seed: int | None) -> np.ndarray:
@@ -102,6 +110,7 @@ class KinematicVectorEnv(VectorEnv):
         self._k[i] = 0
         m = self._measure(i)
         self.observers[i].reset(self.dt_s, m, run_seed)
+        self._s_line[i] = self.observers[i]._s[0]
         self._needs_reset[i] = False
         return np.concatenate(self.observers[i].observe(0, m))
 
@@ -135,7 +144,9 @@ class KinematicVectorEnv(VectorEnv):
         self._velocity = np.zeros((self.num_envs, 2))
         self._yaw_rate = np.zeros(self.num_envs)
         self._current_ned = np.zeros((self.num_envs, 2))
+        self._s_line = np.zeros(self.num_envs)
         obs = np.stack([self._reset_world(i, s) for i, s in enumerate(seeds)])
+        self._constant_currents = all(c.is_constant for c in self._currents)  # the scenario's model: every episode's
         return obs, {"seed": np.array([-1 if s is None else s for s in seeds])}
 
     def step(self, actions):
@@ -156,44 +167,84 @@ class KinematicVectorEnv(VectorEnv):
         if not hasattr(self, "_velocity"):
             raise gymnasium.error.ResetNeeded("step() before reset(): call reset()")
         a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs, 2):
-            raise ValueError(f"actions have shape {a.shape}, expected ({self.num_envs}, 2): surge, yaw_rate per world")
         n = self.num_envs
+        if a.shape != (n, 2):
+            raise ValueError(f"actions have shape {a.shape}, expected ({n}, 2): surge, yaw_rate per world")
         restarting = self._needs_reset.copy()
-        clipped = np.zeros(n, dtype=bool)
+        live = np.flatnonzero(~restarting)
+        bad = [i for i in live if not np.isfinite(a[i]).all()]
+        if bad:  # the single environment's message, naming the world
+            self.observers[bad[0]].check_action(a[bad[0]], f"action of world {bad[0]}")
         a_used = np.zeros((n, 2))
-        for i in np.flatnonzero(~restarting):
-            checked, clipped[i] = self.observers[i].check_action(a[i], f"action of world {i}")
-            a_used[i] = checked[0]
+        a_used[live] = np.clip(a[live], -1.0, 1.0)
+        clipped = np.zeros(n, dtype=bool)
+        clipped[live] = (a_used[live] != a[live]).any(axis=1)
         lim = self.observers[0].limits
         surge = 0.5 * (a_used[:, 0] + 1.0) * lim.surge_max_mps
         yaw = a_used[:, 1] * lim.yaw_rate_max_radps
-        live = np.flatnonzero(~restarting)
-        for i in live:  # the adapter's current and outages, per world
-            if not self._currents[i].is_constant or self._k[i] == 0:
-                self._current_ned[i] = np.asarray(self._currents[i].sample(self._k[i] * self.dt_s)[0], dtype=float)
-            for _, k0, k1 in self._outages:
-                if k0 <= self._k[i] < k1:
-                    surge[i], yaw[i] = 0.0, 0.0
+        for i in live if not self._constant_currents else live[self._k[live] == 0]:
+            self._current_ned[i] = np.asarray(self._currents[i].sample(self._k[i] * self.dt_s)[0], dtype=float)
+        for _, k0, k1 in self._outages:  # motors off: the adapter's outages, per world
+            stopped = live[(k0 <= self._k[live]) & (self._k[live] < k1)]
+            surge[stopped], yaw[stopped] = 0.0, 0.0
         self._advance(live, surge, yaw)
         obs = np.empty((n, self.single_observation_space.shape[0]))
-        rewards, terminated, truncated = np.zeros(n), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
-        cross = np.zeros(n)
-        for i in range(n):
-            if restarting[i]:
-                obs[i] = self._reset_world(i, None)
-                continue
-            self._k[i] += 1
-            ob = self.observers[i]
-            obs[i] = np.concatenate(ob.observe(int(self._k[i]), self._measure(i)))
-            rewards[i] = float(ob.rewards(self.weights, a_used[i:i + 1]).sum())
-            terminated[i] = ob.outside() or not np.isfinite(obs[i]).all()
-            truncated[i] = not terminated[i] and self._k[i] >= self.n_steps
-            cross[i] = ob.cross_track_m[0]
+        rewards, terminated, cross = np.zeros(n), np.zeros(n, dtype=bool), np.zeros(n)
+        self._k[live] += 1
+        if self._lines:
+            self._observe_lines(live, a_used, obs, rewards, terminated, cross)
+        else:
+            for i in live:
+                ob = self.observers[i]
+                obs[i] = np.concatenate(ob.observe(int(self._k[i]), self._measure(i)))
+                rewards[i] = float(ob.rewards(self.weights, a_used[i:i + 1]).sum())
+                terminated[i] = ob.outside() or not np.isfinite(obs[i]).all()
+                cross[i] = ob.cross_track_m[0]
+        for i in np.flatnonzero(restarting):
+            obs[i] = self._reset_world(i, None)
+        truncated = ~terminated & ~restarting & (self._k >= self.n_steps)
         self._needs_reset = terminated | truncated
         info = {"action_clipped": clipped, "cross_track_m": cross, "t_s": self._k * self.dt_s,
                 "left_area": terminated.copy()}
         return obs, rewards, terminated, truncated, info
+
+    def _observe_lines(self, rows: np.ndarray, a: np.ndarray, obs: np.ndarray, rewards: np.ndarray,
+                       terminated: np.ndarray, cross: np.ndarray) -> None:
+        """The observations, rewards and ends of the given worlds in one pass of array arithmetic:
+        on a line, with noiseless sensors, every field is additions and products (the operations
+        of :meth:`medusa_sim.envs.task.Observer.observe`, in its order, element by element, so the
+        same bits)."""
+        if len(rows) == 0:
+            return
+        ob = self.observers[0]
+        path = ob.paths[0]
+        c, sn = ob._line_cs[0]
+        x0, y0 = path.start
+        length, angle = path.length, path.angle_rad
+        pose = self.plant.pose[rows]
+        x, y, psi = pose[:, 0], pose[:, 1], pose[:, 2]
+        s_prev = self._s_line[rows]
+        s_new = s_prev + (np.minimum(np.maximum((x - x0) * c + (y - y0) * sn, 0.0), length) - s_prev)
+        dx, dy = x - (x0 + s_new * c), y - (y0 + s_new * sn)
+        y1 = -sn * dx + c * dy
+        s_ref = np.minimum(ob.s0[0] + ob.speeds[0] * (self._k[rows] * self.dt_s), length)
+        block = obs[rows]
+        block[:, 0], block[:, 1], block[:, 2] = x, y, wrap(psi)
+        block[:, 3:5], block[:, 5] = self._velocity[rows], self._yaw_rate[rows]
+        block[:, 6], block[:, 7], block[:, 8] = x0 + s_ref * c, y0 + s_ref * sn, wrap(angle)
+        block[:, 9], block[:, 10], block[:, 11] = y1, s_new - s_ref, wrap(psi - angle)
+        block[:, 12], block[:, 13] = 0.0, s_new / length
+        obs[rows] = block
+        w = self.weights
+        progress = s_new - s_prev
+        rewards[rows] = (-w.cross_track_per_m2 * y1**2 + w.progress_per_m * progress
+                         - w.effort * (a[rows] ** 2).sum(axis=1) - w.coordination_per_m2 * np.zeros(len(rows))**2)
+        xy = pose[:, :2]
+        area = ob.area_ned
+        terminated[rows] = (~np.isfinite(xy).all(axis=1) | (xy < area[0]).any(axis=1) | (xy > area[1]).any(axis=1)
+                            | ~np.isfinite(block).all(axis=1))
+        cross[rows] = y1
+        self._s_line[rows] = s_new
 
     def _advance(self, rows: np.ndarray, surge: np.ndarray, yaw: np.ndarray) -> None:
         """One unicycle step of the given worlds: one kernel call when they share a current
