@@ -6,9 +6,9 @@ kernel (Eq. 2.24, row by row the operations of a single world's step, so each wo
 is the one a single environment with its seed gives, bit for bit); each world keeps its own
 sensors (their noise drawn from its seed), its current (a Gauss-Markov current draws from it
 too) and its observer; on a line with noiseless sensors the observers' arithmetic is done for
-every world at once (the same operations, element by element). Episodes end per world and restart on the next step (Gymnasium's
-``next_step`` autoreset): that step ignores the world's action and returns its first
-observation with a reward of 0.
+every world at once (the same operations, element by element). Episodes end per world and
+restart on the next step (Gymnasium's ``next_step`` autoreset): that step ignores the world's
+action and returns its first observation with a reward of 0.
 """
 
 from __future__ import annotations
