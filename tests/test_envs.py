@@ -341,3 +341,11 @@ def test_a_cooperative_policy_drives_simulate_as_it_drove_the_env():
         env.close()
     run = simulate(sc, "kinematic", controller=envs.PolicyController(policy), control_period_s=DT_S)
     assert np.array(xy).tobytes() == np.ascontiguousarray(run.pose_ned[:, :, :2]).tobytes()
+
+
+def test_importing_the_envs_leaves_the_process_environment_as_it_was():
+    # PettingZoo and Gymnasium set SDL and pygame variables when imported
+    code = ("import os, medusa_sim; before = dict(os.environ); import medusa_sim.envs; "
+            "assert dict(os.environ) == before, set(os.environ.items()) ^ set(before.items())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr

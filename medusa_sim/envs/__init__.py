@@ -16,13 +16,7 @@ the simulator does not need Gymnasium.
 
 from __future__ import annotations
 
-try:
-    import gymnasium
-    import pettingzoo  # noqa: F401
-except ImportError as exc:  # pragma: no cover - the extra is installed in CI
-    raise ImportError(f"medusa_sim.envs needs Gymnasium and PettingZoo ({exc.name} is missing): "
-                      "pip install medusa-sim[envs]") from exc
-
+from medusa_sim.envs._deps import gymnasium  # first: the extra checked, or an ImportError naming it
 from medusa_sim.envs.dm import DmEnvAdapter
 from medusa_sim.envs.gym_envs import CooperativePathFollowingEnv, PathFollowingEnv
 from medusa_sim.envs.parallel import CooperativeParallelEnv
