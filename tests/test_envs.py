@@ -246,7 +246,7 @@ def test_a_policy_runs_through_validate_sweep_and_campaign_like_any_controller(t
         assert m.k_y == pytest.approx(-limit * w_y, rel=1e-6)
         assert m.k_theta == pytest.approx(-limit * w_theta, rel=1e-6)
         assert v.verdict("auv0", mode) is not None
-    assert v.runs["dynamic"].controller == envs.policy.POLICY_SPEC
+    assert v.runs["dynamic"].controller == envs.policy.POLICY_CONTROLLER
     points = sweep(sc, {"current.direction_deg": [0.0, 90.0]}, mode="kinematic")
     assert all(p.ok for p in points), [p.error for p in points]
     runs = campaign(sc, tmp_path / "c", seeds=range(2), mode="kinematic", jobs=1)

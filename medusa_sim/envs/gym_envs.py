@@ -26,7 +26,6 @@ from medusa_sim.envs.task import (
     check_mode,
     resolve_scenario,
 )
-from medusa_sim.sim.loop import Mode
 from medusa_sim.sim.scenario import Scenario, build_plant, control_grid
 
 
@@ -274,7 +273,3 @@ class CooperativePathFollowingEnv(_LoopEnv):
         super().__init__(sc, mode, action, reward_weights, bounds, duration_s, control_period_s, render_mode,
                          None, render_size)
 
-
-def modes() -> tuple[str, ...]:
-    """The plants an environment can run on."""
-    return tuple(m.value for m in Mode)

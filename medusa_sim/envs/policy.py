@@ -25,7 +25,7 @@ from medusa_sim.sim.plugins import ControllerSetup
 from medusa_sim.sim.scenario import Scenario
 
 #: The controller spec of :class:`PolicyController`.
-POLICY_SPEC = "medusa_sim.envs:PolicyController"
+POLICY_CONTROLLER = "medusa_sim.envs:PolicyController"
 
 
 class LinearPolicy:
@@ -230,4 +230,4 @@ def policy_scenario(scenario: Scenario, policy: str | LinearPolicy, policy_args:
     args: dict[str, Any] = {"policy": policy}
     if policy_args:
         args["policy_args"] = dict(policy_args)
-    return replace(scenario, controller=ControllerSetup(POLICY_SPEC, args))
+    return replace(scenario, controller=ControllerSetup(POLICY_CONTROLLER, args))
