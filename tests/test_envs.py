@@ -349,3 +349,15 @@ def test_importing_the_envs_leaves_the_process_environment_as_it_was():
             "assert dict(os.environ) == before, set(os.environ.items()) ^ set(before.items())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
+
+
+def test_a_policy_scenario_written_to_its_file_runs_again_the_same(tmp_path):
+    from medusa_sim.output.outputs import write_scenario_toml
+    from medusa_sim.sim.config import load
+
+    policy = envs.LinearPolicy([[0.0, 0.0], [-0.4, -1.2]], [0.5, 0.0], ("cross_track_m", "heading_error_rad"))
+    first = simulate(envs.policy_scenario(scenarios.get("pf_line", duration_s=20.0), policy), "kinematic")
+    write_scenario_toml(first.scenario, tmp_path / "scenario.toml")  # what write_run writes
+    again = simulate(load(str(tmp_path / "scenario.toml")), "kinematic")
+    assert again.controller == first.controller == envs.policy.POLICY_CONTROLLER
+    assert again.pose_ned.tobytes() == first.pose_ned.tobytes()
