@@ -164,8 +164,11 @@ class DmEnvAdapterTest(__import__("dm_env.test_utils", fromlist=["EnvironmentTes
 
 
 def test_rgb_array_renders_the_episode():
+    from gymnasium.utils.env_checker import check_env
+
     env = envs.PathFollowingEnv("pf_line", duration_s=SHORT_S, render_mode="rgb_array", render_size=(160, 120))
     try:
+        check_env(env)  # its render check included
         env.reset(seed=0)
         env.step(np.zeros(2))
         frame = env.render()
