@@ -364,3 +364,11 @@ def test_a_policy_scenario_written_to_its_file_runs_again_the_same(tmp_path):
     again = simulate(load(str(tmp_path / "scenario.toml")), "kinematic")
     assert again.controller == first.controller == envs.policy.POLICY_CONTROLLER
     assert again.pose_ned.tobytes() == first.pose_ned.tobytes()
+
+
+def test_a_linear_policy_that_does_not_fit_the_auvs_says_so():
+    two_auvs = np.zeros(2 * (len(envs.OWN_FIELDS) + 2))
+    with pytest.raises(ValueError, match=r"weights \(2, 2\) for an observation of 2 AUV\(s\): expected \(4, 4\)"):
+        envs.LinearPolicy([[0.0, 0.0], [-0.4, -1.2]], [0.0, 0.0], ("cross_track_m", "heading_error_rad"))(two_auvs)
+    with pytest.raises(ValueError, match="unknown field"):
+        envs.LinearPolicy([[0.0]], [0.0], ("speed",))

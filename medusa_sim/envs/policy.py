@@ -75,8 +75,17 @@ class LinearPolicy:
         return np.concatenate([obs[i * per_auv + np.array(self._index)] for i in range(n)])
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        """The action of an observation."""
-        return np.clip(self.weights @ self.features(obs) + self.bias, -1.0, 1.0)
+        """The action of an observation.
+
+        Raises:
+            ValueError: weights that do not fit the observation's AUVs, naming both sizes.
+        """
+        f = self.features(obs)
+        if self.weights.shape != (len(f) // len(self.fields) * 2, len(f)):
+            n = len(f) // len(self.fields)
+            raise ValueError(f"LinearPolicy: weights {self.weights.shape} for an observation of {n} AUV(s): "
+                             f"expected ({2 * n}, {len(f)}), {len(self.fields)} fields per AUV")
+        return np.clip(self.weights @ f + self.bias, -1.0, 1.0)
 
     def args(self) -> dict[str, Any]:
         """Its constructor's arguments as plain lists (what a scenario file holds)."""
