@@ -191,3 +191,12 @@ def test_the_readmes_links_lead_somewhere():
     assert len(targets) >= 10
     for target in targets:
         assert (ROOT / target).is_file(), target
+
+
+def test_the_readmes_test_command_is_what_ci_runs():
+    """The README says its second command is what .ci/run does: the same line, character for
+    character (an extra the tests need, added to one and not the other, fails here)."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
+    command = next(line for line in ci.splitlines() if "pytest" in line and not line.startswith("#"))
+    assert command in readme.splitlines(), command
