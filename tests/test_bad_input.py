@@ -360,3 +360,42 @@ def test_sweep_where_every_point_fails_is_an_error(tmp_path, capsys, monkeypatch
     assert main(["--quiet", "sweep", "cpf", "--mode", "kinematic", "--duration", "5", "--current-speeds", "0",
                  "--jobs", "30", "--out", str(tmp_path / "one")]) == 0
     assert workers == [1]
+
+
+def _strict_json(path: Path):
+    """The file read by a strict parser: NaN and Infinity are not JSON (a JavaScript reader, or
+    Python's with parse_constant raising, refuses them)."""
+    import json
+
+    def refuse(token: str):
+        raise ValueError(f"{path.name}: {token} is not JSON")
+
+    return json.loads(path.read_text(), parse_constant=refuse)
+
+
+def test_a_current_faster_than_the_vehicle_is_judged_and_written_as_json(tmp_path, capsys) -> None:
+    """pf_line's AUV at 0.8 m/s in a 1 m/s current across its line has no steady state (the
+    crab angle asin(c / v) does not exist): the run ends and is judged (diverged), its offset's
+    parts are null where the law has no steady state, and every JSON file of run, validate and
+    sweep is strict JSON (a bare Infinity there once made the run a traceback with no folder)."""
+    run = tmp_path / "run"
+    argv = ["--current-speed", "1.0", "--current-direction", "90"]
+    assert main(["--quiet", "run", "pf_line", "--mode", "kinematic", "--duration", "30", "--no-rrd", *argv,
+                 "--out", str(run)]) == 0
+    auv = _strict_json(run / "metrics.json")["vehicles"]["auv0"]
+    parts = auv["verdict_figures"]["offset_parts"]
+    assert parts["current_mps"] == pytest.approx(1.0) and parts["current_m"] is None and parts["steady_peak_m"] is None
+    assert main(["--quiet", "validate", "pf_line", "--duration", "30", *argv, "--out", str(tmp_path / "v")]) == 0
+    _strict_json(tmp_path / "v" / "comparison.json")
+    assert main(["--quiet", "sweep", "pf_line", "--mode", "kinematic", "--duration", "30", "--current-speeds", "1.0",
+                 "--current-directions", "0,90", "--jobs", "1", "--out", str(tmp_path / "s")]) == 0
+    _strict_json(tmp_path / "s" / "sweep.json")
+
+
+def test_an_offset_without_a_steady_state_says_so() -> None:
+    """The offset's words where the law has no steady state in the current: no figure, and why."""
+    from medusa_sim.output.verdict import STEADY_SEARCH_M, OffsetParts
+
+    text = OffsetParts(float("nan"), 1.0, False, float("nan")).text()
+    assert "no steady state in the 1.00 m/s current" in text and f"{STEADY_SEARCH_M:g} m" in text
+    assert "nan" not in text.lower()

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from medusa_sim.output import json_text
 from medusa_sim.output.colours import NETWORK_COLOURS, unit_rgb, vehicle_colour
 from medusa_sim.output.folders import writes_folder
 from medusa_sim.output.metrics import compute, cross_track_series, filter_errors, network_coordination
@@ -594,7 +595,7 @@ def validate(sel: Scenario, out_dir: str | os.PathLike, probe: bool = False,
     if filter_errors(dyn, "ekf") is not None:
         entries.append(plot("filters", "EKF and CKF position errors", lambda p: _figure_filters(runs, p)))
     files = dict(entries)
-    files["comparison.json"] = lambda p: p.write_text(json.dumps(table, indent=2) + "\n")
+    files["comparison.json"] = lambda p: p.write_text(json_text.dumps(table, indent=2) + "\n")
     files["comparison.md"] = lambda p: p.write_text(_markdown(sel, rows, mk, md, probes))
     files["report.html"] = lambda p: p.write_text(_html(sel, rows, plots, params, probes))  # after the PNGs
     with staged_folder(out_dir) as stage:

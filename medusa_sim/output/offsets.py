@@ -38,15 +38,13 @@ from scipy.optimize import brentq
 from controllers.interface import Role
 from controllers.paths import Line, Path
 from controllers.pf import PathFollowingLaw
-from medusa_sim.output.verdict import OffsetParts
+from medusa_sim.output.verdict import STEADY_SEARCH_M, OffsetParts
 from medusa_sim.sim.loop import Mode, RunResult
 
 #: Points along the window where the steady distance is solved (interpolated between).
 WINDOW_POINTS = 24
 #: Points along the path where the largest steady distance is sought.
 PATH_POINTS = 24
-#: Largest steady cross-track error sought [m] (beyond it the law does not hold the path).
-SEARCH_M = 20.0
 #: The probe current of the integral-action test, as a fraction of the speed across the path.
 PROBE_RATIO = 0.2
 #: The integral-action test's closed loop: its length [s] and step [s].
@@ -105,14 +103,14 @@ def steady_offset(make_law: MakeLaw, path: Path, s_m: float, speed_mps: float, c
 
     Returns:
         y1 [m], or None where no steady state exists (a current across the path as fast as the
-        vehicle, or none within ``SEARCH_M``).
+        vehicle, or none within ``STEADY_SEARCH_M``).
     """
     if speed_mps <= 0 or abs(current_n_mps) >= speed_mps:
         return None
     course = -math.asin(current_n_mps / speed_mps)
     kappa = path.curvature(s_m)
     tube = path.max_curvature  # Micaelli-Samson's projection, and 1 - kappa y1, need |y1| < 1 / it
-    reach = SEARCH_M if tube == 0 else min(SEARCH_M, 0.9 / tube)
+    reach = STEADY_SEARCH_M if tube == 0 else min(STEADY_SEARCH_M, 0.9 / tube)
 
     def residual(y1: float) -> float:
         need = kappa * (speed_mps * math.cos(course) + current_t_mps) / (1.0 - kappa * y1)
@@ -236,19 +234,23 @@ def _vehicle_parts(res: RunResult, j: int, k0: int, path: Path, speed: float, ma
     mean_current = current.mean(axis=0)
     peak = [steady_offset(make, path, float(s), speed, *_components(path, float(s), mean_current), beta)
             for s in np.linspace(0.0, path.length, PATH_POINTS, endpoint=not path.closed)]
-    steady_peak = max((abs(p) for p in peak if p is not None), default=math.inf)
+    # no steady state somewhere: no figure (NaN, null in metrics.json), and never converged
+    steady_peak = math.nan if any(p is None for p in peak) else max(abs(p) for p in peak)
+    held = all(v is not None for v in with_slip + no_slip)  # a steady state all along the window
+    current_m = float(np.mean(b)) if held else math.nan
+    sideslip_m = float(np.mean(a) - np.mean(b)) if held else math.nan
     if integral:
-        a, b, steady_peak = np.zeros_like(a), np.zeros_like(b), 0.0
+        a, b, steady_peak, current_m, sideslip_m = np.zeros_like(a), np.zeros_like(b), 0.0, 0.0, 0.0
     expected = np.interp(np.arange(len(s_all)), picks, a)
-    parts = OffsetParts(current_m=float(np.mean(b)), current_mps=float(np.mean(np.hypot(*current.T))),
+    parts = OffsetParts(current_m=current_m, current_mps=float(np.mean(np.hypot(*current.T))),
                         integral_action=integral, steady_peak_m=float(steady_peak),
-                        sideslip_m=float(np.mean(a) - np.mean(b)), navigation_m=navigation_m)
+                        sideslip_m=sideslip_m, navigation_m=navigation_m)
     return parts, expected
 
 
 def _abs_series(values: list[float | None]) -> np.ndarray:
     """|values|, a point without a steady state as the largest search distance."""
-    return np.array([SEARCH_M if v is None else abs(v) for v in values])
+    return np.array([STEADY_SEARCH_M if v is None else abs(v) for v in values])
 
 
 def _navigation_error(res: RunResult, k0: int) -> list[float]:

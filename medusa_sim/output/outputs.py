@@ -3,7 +3,6 @@ it and replaces it whole only once every file (the video included) is complete."
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import shutil
@@ -17,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from medusa_sim.errors import ConfigError, Interrupted
+from medusa_sim.output import json_text
 from medusa_sim.output.metrics import compute, trajectory_columns, trajectory_table
 from medusa_sim.sim.loop import RunResult
 
@@ -175,7 +175,7 @@ def write_files(folder: Path, writers: dict[str, Callable[[Path], None]]) -> lis
 
 def write_metrics(metrics: dict, path: Path) -> None:
     """metrics.json, from :func:`medusa_sim.output.metrics.compute`."""
-    path.write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    path.write_text(json_text.dumps(metrics, indent=2) + "\n")
 
 
 #: Control steps of trajectory.csv formatted at a time (bounds the memory writing takes).

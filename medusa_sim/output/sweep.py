@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import csv
 import itertools
-import json
 import math
 import os
 import traceback
@@ -39,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from controllers.errors import ConfigError
+from medusa_sim.output import json_text
 from medusa_sim.output.folders import writes_folder
 from medusa_sim.output.metrics import compute
 from medusa_sim.output.outputs import check_writable, staged_folder, write_files
@@ -366,7 +366,7 @@ def write_sweep(rows: list[dict], params: list[Param], out_dir: str | os.PathLik
     axes = map_axes(params)
     files = {
         "sweep.csv": lambda p: _table(rows, params, vehicles, p),
-        "sweep.json": lambda p: p.write_text(json.dumps(rows, indent=2) + "\n"),
+        "sweep.json": lambda p: p.write_text(json_text.dumps(rows, indent=2) + "\n"),
         "sweep.png": lambda p: _map(rows, axes, _fixed_title(title, params), p),
     }
     names = [p.name for p in params]

@@ -90,6 +90,9 @@ MIN_PERIODS = 3
 #: ``undecided`` ranks above ``converged`` (a run with one undecided vehicle cannot be called
 #: converged) and below every finding off the path: an offset, a limit cycle or a divergence
 #: seen in one vehicle is a result, an undecided one only a request for a longer run.
+#: Largest steady cross-track error sought for a law's steady state in a current [m] (beyond it
+#: the law does not hold the path; :mod:`medusa_sim.output.offsets`).
+STEADY_SEARCH_M = 20.0
 VERDICTS = ("converged", "undecided", "offset", "limit_cycle", "diverged")
 #: The runs that decide are rounded up to this [s].
 DECIDE_STEP_S = 10.0
@@ -121,11 +124,13 @@ class OffsetParts:
 
     Attributes:
         current_m: the law's own steady distance from the path in the run's current where the
-            vehicle was, mean over W [m] (0 for a law with integral action).
+            vehicle was, mean over W [m] (0 for a law with integral action; NaN, null in JSON,
+            where the law has no steady state somewhere in W).
         current_mps: the current's mean speed over W [m/s].
         integral_action: the law removes a steady offset itself (its steady state in a current
             is on the path).
-        steady_peak_m: the largest steady distance anywhere along the path in that current [m].
+        steady_peak_m: the largest steady distance anywhere along the path in that current [m]
+            (NaN, null in JSON, where the law has no steady state somewhere along it).
         sideslip_m: what the hull's sideslip adds when the law is fed the heading: the steady
             distance with the sideslip's normal velocity less without, mean over W [m] (0
             kinematic or fed the course).
@@ -145,9 +150,14 @@ class OffsetParts:
         action; up to 0.50 m along the path), sideslip 0.005 m, navigation 0.11 m``."""
         if self.integral_action:
             cur = f"0 m from the {self.current_mps:.2f} m/s current (the law's integral action removes it)"
+        elif self.current_mps > 0 and not math.isfinite(self.current_m):
+            cur = (f"no steady state in the {self.current_mps:.2f} m/s current (across the path it is as fast "
+                   f"as the vehicle, or the law's steady offset lies beyond {STEADY_SEARCH_M:g} m)")
         elif self.current_mps > 0:
+            along = (f"up to {self.steady_peak_m:.2f} m along the path" if math.isfinite(self.steady_peak_m)
+                     else "with no steady state somewhere along the path")
             cur = (f"{self.current_m:.2f} m from the {self.current_mps:.2f} m/s current (the law has no integral "
-                   f"action; up to {self.steady_peak_m:.2f} m along the path)")
+                   f"action; {along})")
         else:
             cur = "no current"
         return f"{cur}, sideslip {self.sideslip_m:.3f} m, navigation {self.navigation_m:.2f} m"
