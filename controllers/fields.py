@@ -120,6 +120,27 @@ def check_ranges(record: Any, prefix: str) -> None:
             raise ConfigError(f"{prefix}.{f.name} = {value!r}: expected {meta.range_text(f.name)}")
 
 
+def check_finite_arguments(arguments: dict[str, Any], prefix: str) -> None:
+    """Check that every number of a table of constructor arguments (a law's or a controller's,
+    whose meaning only its class knows) is finite, in nested lists and tables too.
+
+    Args:
+        arguments: the arguments by name.
+        prefix: the table they sit in, for the message (``"law_args"``).
+
+    Raises:
+        ConfigError: a NaN or infinite number, e.g. ``law_args.gain = nan: expected a finite number``.
+    """
+    for name, value in arguments.items():
+        where = f"{prefix}.{name}"
+        if isinstance(value, dict):
+            check_finite_arguments(value, where)
+        elif isinstance(value, list | tuple):
+            check_finite_arguments({f"{i}": v for i, v in enumerate(value)}, where)
+        elif isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{where} = {value!r}: expected a finite number")
+
+
 def coerce_enums(record: Any) -> None:
     """Turn the string given for each enum-typed field of a frozen dataclass into its member
     (``AUVNetwork(comm="continuous")`` holds ``AUVComm.CONTINUOUS``), so that code comparing

@@ -21,7 +21,7 @@ from controllers.cmfc import VirtualCircle, elected_target_speed, scpf_speed, tr
 from controllers.cpf import ContinuousCPF, CPFParams, Graph
 from controllers.errors import ConfigError
 from controllers.etc import Channel, EventTriggeredCPF, StateTrigger, TimeTrigger
-from controllers.fields import coerce_enums, param
+from controllers.fields import check_finite_arguments, coerce_enums, param
 from controllers.filters import (
     CKF_W,
     ComplementaryKF,
@@ -254,6 +254,7 @@ class AUVSetup:
                                      "name")
 
     def __post_init__(self) -> None:
+        check_finite_arguments(self.law_args, "law_args")
         if self.builtin_law:
             self.law_spec()  # an unknown law or gain fails here, naming it, not when the run starts
 

@@ -399,3 +399,24 @@ def test_an_offset_without_a_steady_state_says_so() -> None:
     text = OffsetParts(float("nan"), 1.0, False, float("nan")).text()
     assert "no steady state in the 1.00 m/s current" in text and f"{STEADY_SEARCH_M:g} m" in text
     assert "nan" not in text.lower()
+
+
+@pytest.mark.parametrize("where, argv", [
+    ("law_args.lookahead_m = nan", []),  # the file's law, with a NaN argument
+    ("controller.args.k = inf", ["--controller", "my_law.py:CourseLOS", "--controller-arg", "k=inf"]),
+])
+def test_a_plug_ins_argument_that_is_not_finite_is_refused_before_the_run(tmp_path, capsys, monkeypatch, where,
+                                                                          argv) -> None:
+    """A law's or controller's arguments mean what their class says, but a NaN or infinite one
+    is never meant: refused on one line naming the argument, exit 2, before anything runs."""
+    monkeypatch.chdir(tmp_path)
+    toml = tmp_path / "bad.toml"
+    law = 'law_args = { lookahead_m = nan }\nlaw = "my_law.py:CourseLOS"\n' if "law_args" in where else ""
+    toml.write_text('base = "pf_line"\n[[auv]]\nstart = [0.0, -5.0, 0.0]\nspeed_mps = 0.8\n'
+                    'path = { type = "line", start = [0.0, 0.0], heading_deg = 0.0, length_m = 300.0 }\n' + law)
+    (tmp_path / "my_law.py").write_text("class CourseLOS:\n    pass\n")
+    code = main(["--quiet", "run", str(toml), *argv, "--duration", "5",
+                 "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and where in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()

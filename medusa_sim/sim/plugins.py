@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from controllers.errors import ConfigError
-from controllers.fields import param
+from controllers.fields import check_finite_arguments, param
 from controllers.interface import Commands, Measurements, VehicleInfo
 
 #: Entry-point groups installed packages register their designs in, by kind.
@@ -199,6 +199,9 @@ class ControllerSetup:
     spec: str = param(doc="FILE.py:Class (relative to the scenario file), package.module:Class, or a "
                       "registered name (medusa-sim list controllers)")
     args: dict[str, Any] = param(default_factory=dict, doc="its constructor's keyword arguments")
+
+    def __post_init__(self) -> None:
+        check_finite_arguments(self.args, "controller.args")
 
 
 class GuardedLaw:
