@@ -86,7 +86,7 @@ def test_a_scenario_file_names_its_plug_ins_relative_to_itself(tmp_path, monkeyp
 
 @pytest.mark.parametrize(("argv", "message"), [
     (["--pf-law", "nosuch.py:X"], "no file"),
-    (["--pf-law", f"{EXAMPLES / 'my_law.py'}:Nope"], "has no class 'Nope'"),
+    (["--pf-law", f"{EXAMPLES / 'my_law.py'}:Nope"], "has no class 'Nope' (its classes: CourseLOS)"),
     (["--pf-law", "json:JSONDecoder"], "TypeError"),  # a class that is not a law: its constructor refuses the path
     (["--set", "auv[0].law_args={k = -1}", "--pf-law", LAW], "must be > 0"),
     (["--controller", "not.a.module:X"], "importing not.a.module failed"),
@@ -129,3 +129,38 @@ def test_a_law_on_a_line_is_built_with_the_path_and_speed():
     law, origin = plugins.build(LAW, "law", Line((0.0, 0.0), 0.0, 100.0), speed_mps=0.5, s0_m=0.0)
     assert type(law).__name__ == CourseLOS.__name__ and law.path.length == 100.0  # the file's own module
     assert origin.file == str(EXAMPLES / "my_law.py") and len(origin.sha256) == 64
+
+
+@pytest.mark.parametrize("command", ["sweep", "campaign"])
+def test_a_point_whose_law_does_not_take_its_argument_is_refused_before_any_run(tmp_path, capsys, command):
+    """A misspelt law argument on a sweep's or campaign's axis names the point, the law and the
+    argument, exit 2, before any run and before the folder exists (its constructor's signature
+    is checked, the law is not built)."""
+    out, toml = tmp_path / "o", tmp_path / "mine.toml"
+    toml.write_text(f'base = "pf_line"\n[[auv]]\nstart = [0.0, -5.0, 0.0]\nspeed_mps = 0.8\nlaw = "{LAW}"\n'
+                    'path = { type = "line", start = [0.0, 0.0], heading_deg = 0.0, length_m = 300.0 }\n')
+    argv = [command, str(toml), "--mode", "kinematic", "--duration", "5",
+            "--param", "auv[*].law_args.lookahed_m=2,4", "--out", str(out)]
+    assert main(argv + (["--seeds", "0:2", "--jobs", "1"] if command == "campaign" else ["--jobs", "1"])) == 2
+    err = capsys.readouterr().err
+    assert "point {'auv[*].law_args.lookahed_m': 2}" in err and "unexpected keyword argument 'lookahed_m'" in err, err
+    assert not out.exists()
+
+
+def test_a_law_file_imports_the_modules_beside_it(tmp_path, monkeypatch):
+    """A plug-in file may import a module of its own folder (a researcher's code in several
+    files); the folder is on the import path only while the file imports."""
+    import sys
+
+    (tmp_path / "helpers_for_my_law.py").write_text("LOOKAHEAD_M = 4.0\n")
+    (tmp_path / "split_law.py").write_text(
+        "from helpers_for_my_law import LOOKAHEAD_M\n"
+        "from medusa_sim.examples.my_law import CourseLOS\n\n\n"
+        "class SplitLOS(CourseLOS):\n"
+        "    def __init__(self, path, speed_mps, s0_m=0.0):\n"
+        "        super().__init__(path, speed_mps, s0_m, lookahead_m=LOOKAHEAD_M)\n")
+    before = list(sys.path)
+    law, _ = plugins.build(f"{tmp_path / 'split_law.py'}:SplitLOS", "law", Line((0.0, 0.0), 0.0, 100.0),
+                           speed_mps=0.8)
+    assert law.lookahead_m == 4.0 and sys.path == before
+    sys.modules.pop("helpers_for_my_law", None)

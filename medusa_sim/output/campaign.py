@@ -502,6 +502,11 @@ def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "
         jobs = os.cpu_count() or 1
     if jobs < 1:
         raise ConfigError(f"--jobs {jobs}: need at least 1")
+    for values, scenario in campaign.grid:  # a plug-in that cannot take a point's arguments: before any run
+        try:
+            scenario.check_plugins()
+        except ConfigError as exc:
+            raise ConfigError(f"campaign point {values}: {exc}") from None
     from medusa_sim.output.folders import exclusive
 
     with exclusive(out_dir), _ray_session(jobs, address) if executor == "ray" else nullcontext():

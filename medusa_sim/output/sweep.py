@@ -344,15 +344,20 @@ def sweep(tasks: list[tuple[dict, Scenario]], params: list[Param], out_dir: str 
 
 
 def check_grid(tasks: list[tuple[dict, Scenario]], mode: str, jobs: int) -> None:
-    """Refuse, before any run, jobs below 1 and a point the plant of ``mode`` cannot run.
+    """Refuse, before any run, jobs below 1 and a point the plant of ``mode`` cannot run or
+    whose plug-ins do not take their arguments.
 
     Raises:
-        ConfigError: naming the option or the point's scenario.
+        ConfigError: naming the option, or the point and its scenario's problem.
     """
     if jobs < 1:
         raise ConfigError(f"sweep: --jobs {jobs}: at least 1")
-    for _, scenario in tasks:
+    for values, scenario in tasks:
         scenario.check_mode(Mode.parse(mode))
+        try:
+            scenario.check_plugins()
+        except ConfigError as exc:
+            raise ConfigError(f"sweep point {values}: {exc}") from None
 
 
 def write_sweep(rows: list[dict], params: list[Param], out_dir: str | os.PathLike, title: str = "",

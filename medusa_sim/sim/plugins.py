@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import importlib.util
+import inspect
 import sys
 from dataclasses import dataclass
 from importlib.metadata import entry_points
@@ -98,8 +99,29 @@ def load_class(spec: str, kind: str) -> tuple[type, PluginOrigin]:
     module = _import_file(spec, module_name) if module_name.endswith(".py") else _import_module(spec, module_name)
     cls = getattr(module, cls_name, None)
     if not isinstance(cls, type):
-        raise PluginError(f"{kind} {spec!r}: {module_name} has no class {cls_name!r}")
+        own = sorted(n for n, v in vars(module).items() if isinstance(v, type) and v.__module__ == module.__name__)
+        raise PluginError(f"{kind} {spec!r}: {module_name} has no class {cls_name!r} (its classes: "
+                          f"{', '.join(own) or 'none'})")
     return cls, _origin(spec, module)
+
+
+def check_arguments(spec: str, kind: str, *args: Any, **kwargs: Any) -> None:
+    """Check, without building it, that the class a spec names takes these arguments (a sweep
+    or a campaign checks every point's plug-ins so before any run).
+
+    Raises:
+        PluginError: it cannot be loaded, or its constructor does not take them, naming the spec.
+    """
+    cls, _ = load_class(spec, kind)
+    try:
+        signature = inspect.signature(cls)
+    except (TypeError, ValueError):
+        return  # a constructor Python cannot describe: its own call will say
+    try:
+        signature.bind(*args, **kwargs)
+    except TypeError as exc:
+        raise PluginError(f"{kind} {spec!r}: {cls.__name__}({', '.join(f'{k}={v!r}' for k, v in kwargs.items())}): "
+                          f"{exc}") from None
 
 
 def _import_file(spec: str, file_name: str):
@@ -112,10 +134,14 @@ def _import_file(spec: str, file_name: str):
         return sys.modules[name]
     loader_spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(loader_spec)
+    folder = str(path.resolve().parent)
+    sys.path.insert(0, folder)  # while it imports, the modules beside it can be imported by it
     try:
         loader_spec.loader.exec_module(module)
     except Exception as exc:
         raise PluginError(f"{spec!r}: importing {file_name} failed: {type(exc).__name__}: {exc}") from exc
+    finally:
+        sys.path.remove(folder)
     sys.modules[name] = module
     return module
 

@@ -123,6 +123,21 @@ class Scenario:
                                       "has no thrusters; only motors off (thruster = both, kind = loss, fraction = 1) "
                                       "stops a unicycle, other faults need --mode dynamic")
 
+    def check_plugins(self) -> None:
+        """Load each plug-in the scenario names and check that its constructor takes the
+        scenario's arguments, without building it (a sweep or campaign does so for every point
+        before any run).
+
+        Raises:
+            PluginError: a plug-in that cannot be loaded or does not take its arguments.
+        """
+        if self.controller is not None:
+            plugins.check_arguments(self.controller.spec, "controller", **self.controller.args)
+        for auv in self.formation.auv:
+            if not auv.builtin_law:
+                plugins.check_arguments(auv.law, "law", auv.geometry, speed_mps=auv.speed_mps, s0_m=auv.s0_m,
+                                        **auv.law_args)
+
     def with_profile(self, profile: FilterProfile | str, where: str = "profile") -> Scenario:
         """A copy with a filter profile's keys set on its filters, sensors and networks
         (:mod:`medusa_sim.sim.profiles`).
