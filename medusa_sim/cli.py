@@ -1,4 +1,5 @@
-"""The ``medusa-sim`` command line."""
+"""medusa-sim: cooperative control designs for MEDUSA-class marine vehicles, run on a kinematic
+unicycle and on MuJoCo hulls, and compared (the commands below; `medusa-sim COMMAND --help`)."""
 
 from __future__ import annotations
 
@@ -71,7 +72,8 @@ def _add_overrides(p: argparse.ArgumentParser, seed: bool = True) -> None:
                    help="every vehicle's parameters from a vehicle file ([hydro], [rigid], [thruster]; "
                         "what identify writes); dynamic runs")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="set any scenario-file key (repeatable; docs/scenario-file.md): e.g. "
+                   help="set any scenario-file key (repeatable; every key: python -m medusa_sim.sim.config "
+                        "--reference FILE.md): e.g. "
                         "auv[1].speed_mps=0.4, pf.gamma=0.5, current.direction_deg=90")
     p.add_argument("--fault", action="append", default=[], metavar=FAULT_SYNTAX,
                    help="thruster fault (repeatable): THRUSTER port, stbd or both; KIND loss (VALUE the "
@@ -212,7 +214,7 @@ def _run(args: argparse.Namespace) -> None:
                     f", progress {v['progress']:.2f} of the fault-free plan ({v['mission_time_lost_s']:.0f} s lost)")
         print(f"  {name}{f' ({law})' if law else ''}: {verdict}cross-track RMS (last quarter) "
               f"{v['cross_track_rms_last_quarter_m']:.3f} m, PF error RMS {pf_text}, "
-              f"below 0.5 m from {'never' if t05 is None else f'{t05:.0f} s'}{progress}")
+              f"{'never below 0.5 m' if t05 is None else f'below 0.5 m from {t05:.0f} s'}{progress}")
     for channel, c in m["telemetry"].items():
         for name, v in c["vehicles"].items():
             print(f"  {name} {channel} [{c['unit']}]: mean {v['mean']:.4g}, min {v['min']:.4g}, max {v['max']:.4g}, "

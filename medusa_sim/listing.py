@@ -100,6 +100,13 @@ _LITERAL = re.compile(r"``([^`]+)``")
 _SENTENCE_END = re.compile(r"(?<=[.!?])\s+(?=[A-Z])")
 
 
+#: What a kind whose entries are not all there is takes besides them (printed after its list).
+PLUG_IN_KINDS = {
+    "laws": "(and your own: FILE.py:Class or package.module:Class, e.g. --pf-law my_law.py:CourseLOS)",
+    "controllers": "(and your own: FILE.py:Class or package.module:Class, e.g. --controller my_ctl.py:MyController)",
+}
+
+
 def summary(doc: str) -> str:
     """A docstring's first sentence on one line, without reStructuredText markup (``""`` for none)."""
     paragraph = " ".join(doc.strip().split("\n\n")[0].split())
@@ -130,3 +137,5 @@ def run(args: argparse.Namespace) -> None:
         width = max(len(name) for name, _ in rows)
         for name, text in rows:
             print(f"{indent}{name:<{width}}  {text}".rstrip())
+        if kind in PLUG_IN_KINDS:
+            print(f"{indent}{PLUG_IN_KINDS[kind]}")

@@ -153,6 +153,8 @@ def test_list_gives_every_entry_one_line_from_its_docstring(capsys, kind, names)
     (no reStructuredText markup, never empty)."""
     assert main(["list", kind]) == 0
     lines = capsys.readouterr().out.splitlines()
+    if kind in listing.PLUG_IN_KINDS:  # then the line that says one's own may be named too
+        assert lines.pop() == listing.PLUG_IN_KINDS[kind] and "FILE.py:Class" in listing.PLUG_IN_KINDS[kind]
     assert [line.split()[0] for line in lines] == names
     for line, (name, text) in zip(lines, listing.entries(kind), strict=True):
         assert text and line.split(None, 1)[1] == text, name
@@ -177,7 +179,7 @@ def test_a_registered_plug_in_is_listed_and_named_by_its_name(capsys, monkeypatc
     registered = [EntryPoint("waypoints", "medusa_sim.examples.own_controller:WaypointLOS", "medusa_sim.controllers")]
     monkeypatch.setattr(plugins, "entry_points", lambda group: registered if group == "medusa_sim.controllers" else [])
     assert main(["list", "controllers"]) == 0
-    lines = capsys.readouterr().out.splitlines()
+    lines = capsys.readouterr().out.splitlines()[:-1]  # the last says one's own may be named too
     assert [line.split()[0] for line in lines] == ["formation", "waypoints"]
     assert lines[1].split(None, 1)[1].startswith("Steer along the segment")
     cls, origin = plugins.load_class("waypoints", "controller")

@@ -415,8 +415,8 @@ Verdicts from the late cross-track error and yaw rate, an offset with its parts 
 steady offset in the current, the sideslip's, the navigation's), an undecided one with the run
 length that would decide; margins of the linearised cross-track loop
 (negative: the small-signal loop is unstable; "marginal": within {MARGINAL_DEG:g} deg of zero;
-"fragile": under {SMALL_MARGIN_DEG:g} deg). How to read them:
-docs/reading-a-validation.md.</p>
+"fragile": under {SMALL_MARGIN_DEG:g} deg). How to read them: the page "Reading a validation"
+of medusa-sim's documentation.</p>
 <h2>Verdicts and margins</h2>
 <table id="verdicts"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>
 {''.join(f'<p class="probe">{html.escape(line)}</p>' for line in probes)}

@@ -229,7 +229,8 @@ def write_scenario_toml(scenario, path: Path) -> None:
         auv["law"] = resolve(auv["law"], None)
     if isinstance(table.get("controller"), dict):
         table["controller"]["spec"] = resolve(table["controller"]["spec"], None)
-    header = (f"# The scenario {scenario.name!r} as run (every key; docs/scenario-file.md).\n"
+    header = (f"# The scenario {scenario.name!r} as run, every key (each described by\n"
+              "# `python -m medusa_sim.sim.config --reference FILE.md`).\n"
               "# `medusa-sim run THIS_FILE` runs it again, with the same seed.\n")
     path.write_text(header + tomli_w.dumps(table))
 
