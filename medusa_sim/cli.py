@@ -268,9 +268,16 @@ def _sweep(args: argparse.Namespace) -> None:
                           "--current-directions)")
     _no_clash(args, params)
     tasks = _grid(args, params)
-    for p in sweep(tasks, params, args.out, args.mode, args.jobs, title=f"{args.scenario} ({args.mode})",
+    for p in sweep(tasks, params, args.out, args.mode, args.jobs, title=f"{_label(args, tasks)} ({args.mode})",
                    polar_metric=args.metric):
         print(f"wrote {p}")
+
+
+def _label(args: argparse.Namespace, grid: list) -> str:
+    """What a sweep's or campaign's titles call its scenario: its name, and the file it is read
+    from (``pp_design (pp.toml)``)."""
+    name = grid[0][1].name if grid else args.scenario
+    return name if name == args.scenario else f"{name} ({args.scenario})"
 
 
 def _grid(args: argparse.Namespace, params) -> list:
@@ -307,13 +314,13 @@ def _campaign(args: argparse.Namespace) -> int:
     plugins = {origin["spec"]: origin for _, sc in grid for origin in sc.plugin_origins().values()}
     campaign = Campaign(args.scenario, args.mode, {p.name: list(p.values) for p in params}, seeds, options,
                         args.timeout, grid, digest, plugins)
-    with Progress(campaign.size, f"campaign {args.scenario} ({args.mode})", "runs") as bar:
+    with Progress(campaign.size, f"campaign {_label(args, grid)} ({args.mode})", "runs") as bar:
         rows, paths = execute(campaign, args.out, executor=args.executor, jobs=args.jobs, address=args.address,
                               resume=args.resume, retry_failed=args.retry_failed, progress=bar)
     failed = [r for r in rows if r["status"] != "ok"]
     verdicts = Counter(outcome(r) for r in rows)
     wall = sum(r["wall_s"] for r in rows)
-    print(f"campaign {args.scenario} ({args.mode}): {len(rows)} of {campaign.size} runs, {len(failed)} failed; "
+    print(f"campaign {_label(args, grid)} ({args.mode}): {len(rows)} of {campaign.size} runs, {len(failed)} failed; "
           f"{', '.join(f'{k} {v}' for k, v in sorted(verdicts.items()))}; {wall / max(len(rows), 1):.2f} s a run")
     for r in failed[:5]:
         print(f"  failed: point {r['point']} {r['key']}: {r['error']}")

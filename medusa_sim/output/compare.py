@@ -47,6 +47,9 @@ SECTIONS = ("vehicles", "networks", "filters", "run")
 COORDINATION_FLOOR = 1e-6
 #: kinematic dashed, dynamic solid
 STYLES = {"kinematic": "--", "dynamic": "-"}
+#: Below this distance to the path [m] the cross-track plots' axis is linear (symlog): a run on
+#: its path reads as a floor, not as a log axis falling without end.
+CROSS_TRACK_LINEAR_M = 0.01
 
 
 def _flat(tree: dict, prefix: str = "") -> dict[str, Any]:
@@ -131,7 +134,7 @@ def _figure_cross_track(runs: dict[str, RunResult], path: Path) -> None:
     for mode, res in runs.items():
         draw_cross_track(ax, res, STYLES[mode], f" {mode}")
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("distance to the path [m]")
+    ax.set_ylabel(f"distance to the path [m] (linear below {CROSS_TRACK_LINEAR_M:g})")
     ax.legend(fontsize=7, ncol=4)
     ax.set_title("cross-track error (kinematic dashed, dynamic solid)")
     fig.tight_layout()
@@ -196,7 +199,7 @@ def _figure_trajectories(runs: dict[str, RunResult], sc: Scenario, path: Path) -
         ax.plot(res0.pose_ned[0, j, 1], res0.pose_ned[0, j, 0], "o", color=colour(j), ms=7, mec="k")
     ax.set_xlabel("East [m]")
     ax.set_ylabel("North [m]")
-    ax.set_aspect("equal")
+    ax.set_aspect("equal", adjustable="datalim")  # a long, thin track keeps the panel
     ax.legend(fontsize=7, ncol=2)
     ax.set_title(f"{sc.name}: kinematic (dashed) vs dynamic (solid); circles: starts")
     fig.tight_layout()
@@ -298,12 +301,14 @@ def draw_tracks(ax, res: RunResult, style: str = "-", suffix: str = "") -> None:
 
 
 def draw_cross_track(ax, res: RunResult, style: str = "-", suffix: str = "") -> None:
-    """Each vehicle's distance to its path (min-max envelopes) on a symlog axis (linear below 1 cm)."""
+    """Each vehicle's distance to its path (min-max envelopes) on a symlog axis, linear below
+    ``CROSS_TRACK_LINEAR_M`` (a dotted line there: a curve bends where it crosses it)."""
     cross = cross_track_series(res)
     for j, name in enumerate(res.names):
         if np.isfinite(cross[:, j]).any():
             ax.plot(*envelope(res.t_s, cross[:, j]), style, color=colour(j), lw=1, label=f"{name}{suffix}")
-    log_axis(ax, linthresh=0.01)
+    log_axis(ax, linthresh=CROSS_TRACK_LINEAR_M)
+    ax.axhline(CROSS_TRACK_LINEAR_M, color="0.75", lw=0.6, ls=":", zorder=0)  # where the scale turns linear
 
 
 def draw_coordination(ax, res: RunResult, style: str = "-", suffix: str = "") -> None:
@@ -348,7 +353,7 @@ def summary_figure(res: RunResult, path: Path) -> None:
             ax.plot(xy[:, 1], xy[:, 0], color=colour(j), lw=3, alpha=0.25)
         ax.plot(res.pose_ned[0, j, 1], res.pose_ned[0, j, 0], "o", color=colour(j), mec="k")
     draw_tracks(ax, res)
-    ax.set_aspect("equal")
+    ax.set_aspect("equal", adjustable="datalim")  # a long, thin track keeps the panel
     ax.set_xlabel("East [m]")
     ax.set_ylabel("North [m]")
     ax.legend(fontsize=7, ncol=2)
@@ -357,7 +362,7 @@ def summary_figure(res: RunResult, path: Path) -> None:
         a = fig.add_subplot(grid[row, 1])
         if panel == "cross_track":
             draw_cross_track(a, res)
-            a.set_ylabel("cross-track [m]")
+            a.set_ylabel(f"cross-track [m] (linear below {CROSS_TRACK_LINEAR_M:g})")
         elif panel == "coordination":
             draw_coordination(a, res)
             a.set_ylabel("coordination [gamma]")

@@ -244,9 +244,12 @@ def _map(rows: list[dict], params: list[Param], title: str, path: Path) -> None:
                       ha="center", va="center", fontsize=8)
     for ax in (ax_v, ax_e):
         ax.set_xticks(range(len(p0.values)), [_label(v) for v in p0.values])
-        ax.set_yticks(range(len(p1.values)), [_label(v) for v in p1.values])
+        if p1.name:
+            ax.set_yticks(range(len(p1.values)), [_label(v) for v in p1.values])
+        else:  # one parameter: a row, no second axis
+            ax.set_yticks([])
         ax.set_xlabel(p0.name)
-        ax.set_ylabel(p1.name or "-")
+        ax.set_ylabel(p1.name)
         ax.set_xlim(-0.5, len(p0.values) - 0.5)
         ax.set_ylim(-0.5, len(p1.values) - 0.5)
     ax_v.set_title("verdict (worst vehicle) and its cross-track RMS")
