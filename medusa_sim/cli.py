@@ -275,9 +275,9 @@ def _sweep(args: argparse.Namespace) -> None:
 
 def _label(args: argparse.Namespace, grid: list) -> str:
     """What a sweep's or campaign's titles call its scenario: its name, and the file it is read
-    from (``pp_design (pp.toml)``)."""
+    from (``pp_design [pp.toml]``)."""
     name = grid[0][1].name if grid else args.scenario
-    return name if name == args.scenario else f"{name} ({args.scenario})"
+    return name if name == args.scenario else f"{name} [{args.scenario}]"
 
 
 def _grid(args: argparse.Namespace, params) -> list:
