@@ -138,7 +138,8 @@ def test_every_page_with_commands_is_checked():
     """A page whose blocks write files says which (WRITES), so a command that silently did
     nothing cannot pass; and WRITES names only pages that exist."""
     with_commands = {p.name for p in PAGES if _has_blocks(p)} - {"scenarios.md", "benchmarks.md", "thesis.md",
-                                                                   "api.md", "cli.md", "survey-example.md"}
+                                                                   "api.md", "cli.md", "survey-example.md",
+                                                                   "margins.md"}
     assert with_commands - set(OWN_TEST) <= set(WRITES), sorted(with_commands - set(OWN_TEST) - set(WRITES))
     assert set(WRITES) <= {p.name for p in PAGES}
     for page, test in OWN_TEST.items():

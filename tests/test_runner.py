@@ -192,6 +192,31 @@ def test_video_drawn_in_workers_is_the_one_drawn_here(tmp_path):
     assert (tmp_path / "w1.mp4").read_bytes() == (tmp_path / "w2.mp4").read_bytes()
 
 
+@pytest.mark.skipif(not hasattr(__import__("os"), "sched_setaffinity"), reason="CPU sets are Linux's")
+def test_a_video_is_the_same_file_on_one_cpu_and_on_all(tmp_path):
+    """The encoder's thread count is fixed (video.X264_THREADS): a process confined to one CPU
+    (taskset, a container's cpuset) writes the same bytes as one with every CPU (libx264's own
+    default, 1.5 x the CPUs, changed the bitstream with them)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = ("import os, sys; from pathlib import Path; "
+              "cpus = sys.argv[2]; cpus != 'all' and os.sched_setaffinity(0, {int(cpus)}); "
+              "from medusa_sim.output.video import render, video_data; "
+              "from medusa_sim.sim.scenario import simulate; from medusa_sim.sim.scenarios import get; "
+              "data = video_data(simulate(get('cmpf', duration_s=20.0), 'kinematic')); "
+              "render(data, Path(sys.argv[1]), width=160, height=96, fps=4, video_s=2.0, workers=1)")
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": str(root), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    one_cpu = str(min(os.sched_getaffinity(0)))
+    for name, cpus in (("one.mp4", one_cpu), ("all.mp4", "all")):
+        subprocess.run([sys.executable, "-c", script, str(tmp_path / name), cpus], check=True, env=env,
+                       capture_output=True, timeout=300)
+    assert (tmp_path / "one.mp4").read_bytes() == (tmp_path / "all.mp4").read_bytes()
+
+
 def test_video_worker_that_dies_is_a_clear_error(tmp_path, monkeypatch):
     """A drawing process that cannot start (here: no such GL backend in its environment) is a
     RenderError that says what to check, not a broken pool's traceback; no frames are written."""

@@ -14,7 +14,7 @@ from medusa_sim.output.metrics import compute
 from medusa_sim.output.verdict import CONVERGED_M, classify
 from medusa_sim.sim.config import apply_overrides
 from medusa_sim.sim.dynamic_setup import PFFeedback
-from medusa_sim.sim.margins import SPEC_FORM, frequency_margins, scenario_margins
+from medusa_sim.sim.margins import SIMPLE_FORM, frequency_margins, scenario_margins
 from medusa_sim.sim.run_settings import Integration
 from medusa_sim.sim.scenario import simulate
 from medusa_sim.sim.scenarios import get
@@ -95,8 +95,9 @@ def test_margins_of_table_3_1_at_0_8_mps():
     assert scenario_margins(exact_arc, "kinematic")["auv0"].phase_margin_deg == pytest.approx(34.8, abs=0.3)
     assert scenario_margins(pf, "kinematic")["auv0"].phase_margin_deg == pytest.approx(33.8, abs=0.3)
     heading, course = (apply_overrides(pf, pf_feedback=f.value) for f in (PFFeedback.HEADING, PFFeedback.COURSE_WATER))
-    assert scenario_margins(heading, "dynamic", form=SPEC_FORM)["auv0"].phase_margin_deg == pytest.approx(7.0, abs=1.5)
-    assert scenario_margins(course, "dynamic", form=SPEC_FORM)["auv0"].phase_margin_deg == pytest.approx(-21.0, abs=1.5)
+    simple = {name: scenario_margins(sc, "dynamic", form=SIMPLE_FORM)["auv0"].phase_margin_deg
+              for name, sc in (("heading", heading), ("course", course))}
+    assert simple["heading"] == pytest.approx(7.0, abs=1.5) and simple["course"] == pytest.approx(-21.0, abs=1.5)
     full_course = scenario_margins(course, "dynamic")["auv0"]
     assert full_course.phase_margin_deg < -10 and full_course.predicted == "limit_cycle"
     full_heading = scenario_margins(heading, "dynamic")["auv0"]

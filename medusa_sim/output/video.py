@@ -69,6 +69,11 @@ MARKER_PER_EXTENT = 0.1
 #: The H.264 encoder's preset: "veryfast" encodes the main job's frames 5x faster than libx264's
 #: default "medium", and its files were no larger (flat water, thin lines).
 X264_PRESET = "veryfast"
+#: The encoder's threads, fixed: libx264 picks 1.5 x the process's CPUs by default, and its
+#: bitstream depends on the thread count, so the same run's video differed between a machine,
+#: a CPU set (taskset, a container's cpuset) and another (measured: 1 thread 59 890 bytes, 3
+#: threads 60 868 bytes). Fixed, it is the same file everywhere.
+X264_THREADS = 2
 
 
 def _add_connector(scn: mujoco.MjvScene, kind: mujoco.mjtGeom, a: np.ndarray, b: np.ndarray, width: float,
@@ -532,7 +537,8 @@ def render(data: VideoData, out_path: Path, width: int = 1280, height: int = 720
     workers = min(workers, n_frames, max(1, MAX_WORKER_COPIES_BYTES // max(data.nbytes, 1)))
     writer = imageio_ffmpeg.write_frames(str(out_path), (width, height), fps=fps, codec="libx264",
                                          pix_fmt_out="yuv420p", macro_block_size=8, quality=6,
-                                         ffmpeg_log_level="error", output_params=["-preset", X264_PRESET])
+                                         ffmpeg_log_level="error",
+                                         output_params=["-preset", X264_PRESET, "-threads", str(X264_THREADS)])
     writer.send(None)
     bar = Progress(n_frames, "rendering", "frames")
     try:

@@ -261,7 +261,7 @@ class LoopForm:
 
 
 #: The simplified form: the thrusters' delay and lag alone, the sideslip only in the fed angle.
-SPEC_FORM = LoopForm(sideslip_on_cross_track=False, munk_residue=False)
+SIMPLE_FORM = LoopForm(sideslip_on_cross_track=False, munk_residue=False)
 
 
 def loop_response(k_theta: float, k_y: float, speed_mps: float, period_s: float,
