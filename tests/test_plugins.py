@@ -164,3 +164,16 @@ def test_a_law_file_imports_the_modules_beside_it(tmp_path, monkeypatch):
                            speed_mps=0.8)
     assert law.lookahead_m == 4.0 and sys.path == before
     sys.modules.pop("helpers_for_my_law", None)
+
+
+def test_a_copy_of_a_plug_in_file_is_its_own_plug_in(tmp_path):
+    """The same law file copied elsewhere is another plug-in: its records name the copy's file,
+    and the original's name the original (a cache keyed by content alone once gave the
+    original the copy's path, depending on which the process imported first)."""
+    copy = tmp_path / "my_law.py"
+    shutil.copy(EXAMPLES / "my_law.py", copy)
+    line = Line((0.0, 0.0), 0.0, 100.0)
+    _, first = plugins.build(f"{copy}:CourseLOS", "law", line, speed_mps=0.8)
+    _, second = plugins.build(LAW, "law", line, speed_mps=0.8)
+    assert first.file == str(copy.resolve()) and second.file == str((EXAMPLES / "my_law.py").resolve())
+    assert first.sha256 == second.sha256

@@ -439,10 +439,18 @@ def vehicle_loops(scenario, mode: str, model: LoopModel | None = None,
     limit = setup.turn_limits.auv
     turn_slope = (limit.apply_scalar(1e-6) - limit.apply_scalar(-1e-6)) / 2e-6
     out = {}
-    for name, auv in zip(setup.vehicle_names()[0], setup.auv, strict=True):
-        make = _law_maker(auv, setup)
-        k_theta, k_y = linearise(make, auv.speed_mps)
-        law = sampled_loop.law_state_space(make, auv.speed_mps, period)
+    # a plug-in controller that can be linearised about its paths (a learned policy) gives its own
+    # gains, the instantaneous ones of a law without memory
+    linearise_controller = (getattr(scenario.default_controller(), "linearise", None)
+                            if scenario.controller is not None else None)
+    for i, (name, auv) in enumerate(zip(setup.vehicle_names()[0], setup.auv, strict=True)):
+        if callable(linearise_controller):
+            k_theta, k_y = linearise_controller(scenario, i)
+            law = sampled_loop.static_law(k_theta, k_y)
+        else:
+            make = _law_maker(auv, setup)
+            k_theta, k_y = linearise(make, auv.speed_mps)
+            law = sampled_loop.law_state_space(make, auv.speed_mps, period)
         hull_speed = auv.speed_mps
         if dynamic and dyn.surge_ref_max_mps is not None:
             hull_speed = min(hull_speed, dyn.surge_ref_max_mps)

@@ -128,8 +128,9 @@ def _import_file(spec: str, file_name: str):
     path = Path(file_name)
     if not path.is_file():
         raise PluginError(f"{spec!r}: no file {file_name}")
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
-    name = f"medusa_sim_plugin_{path.stem}_{digest}"  # one module per file content
+    where = str(path.resolve()).encode()
+    digest = hashlib.sha256(where + b"\0" + path.read_bytes()).hexdigest()[:16]
+    name = f"medusa_sim_plugin_{path.stem}_{digest}"  # one module per file and content (a copy is its own)
     if name in sys.modules:
         return sys.modules[name]
     loader_spec = importlib.util.spec_from_file_location(name, path)

@@ -175,6 +175,17 @@ def law_state_space(make_law: Callable[[Path], PathFollowingLaw], speed_mps: flo
     return realise(law_markov(make_law, speed_mps, period_s))
 
 
+def static_law(k_theta: float, k_y: float) -> DiscreteSystem:
+    """A law without memory, omega = -(k_theta theta + k_y y1), as a discrete system (what a
+    controller's own linearisation gives: its instantaneous gains).
+
+    Args:
+        k_theta: heading-error gain [1/s].
+        k_y: cross-track gain [1/(m s)].
+    """
+    return DiscreteSystem(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((1, 0)), np.array([[-k_y, -k_theta]]))
+
+
 def _zoh_pieces(a: np.ndarray, b: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
     """(exp(A tau), int_0^tau exp(A s) ds B)."""
     n, m = b.shape
