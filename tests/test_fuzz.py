@@ -85,9 +85,12 @@ def command_lines(draw) -> tuple[str, list[str]]:
     """A run, sweep or video command line, its options drawn from valid and invalid values."""
     command = draw(st.sampled_from(["run"] * 6 + ["sweep", "video"]))
     if command == "video":
-        args = ["video", "OUT"]
+        # --video-seconds is always given (valid or not): left out, a valid case renders the
+        # default full-length video (60 s at 15 fps, 900 frames at 1280x720, most of a minute),
+        # which proves nothing more about input handling than a one-second one.
+        args = ["video", "OUT", "--video-seconds", draw(st.sampled_from(VIDEO["--video-seconds"]))]
         for option, values in VIDEO.items():
-            if draw(st.booleans()):
+            if option != "--video-seconds" and draw(st.booleans()):
                 args += [option, draw(st.sampled_from(values))]
         return command, args
     scenario = draw(st.sampled_from([*names(), "nosuch", "missing.toml", ""]))
