@@ -18,13 +18,22 @@ from .conftest import run_schedule
 T_END = MANOEUVRE_END_S
 
 
-def _errors(one_vehicle, current, dt, tol=1e-13):
+def _errors(one_vehicle, current, dt, tol=1e-13, ref=None):
+    """Largest position [m] and heading [rad] errors of the plant at step dt against CVODES,
+    and the reference. Given a reference on a finer grid of step dt / k (k whole), its every
+    k-th sample is used instead of integrating again."""
     plant = one_vehicle(current=current, timestep_s=dt)
     t, pose = run_schedule(plant, MANOEUVRE[:, 0], MANOEUVRE[:, 1:], T_END)
-    ref = simulate_reference(plant.scene.params[0], MANOEUVRE[:, 0], MANOEUVRE[:, 1:], t,
-                             current=current, tol=tol)
-    pos = np.hypot(*(pose[:, :2] - ref.pose_ned[:, :2]).T).max()
-    psi = np.abs(pose[:, 2] - ref.pose_ned[:, 2]).max()
+    if ref is None:
+        ref = simulate_reference(plant.scene.params[0], MANOEUVRE[:, 0], MANOEUVRE[:, 1:], t,
+                                 current=current, tol=tol)
+        ref_pose = ref.pose_ned
+    else:
+        k = round((len(ref.pose_ned) - 1) / (len(t) - 1))
+        assert len(t) == (len(ref.pose_ned) - 1) // k + 1 and np.allclose(t, np.asarray(ref.t_s)[::k], atol=1e-9)
+        ref_pose = ref.pose_ned[::k]
+    pos = np.hypot(*(pose[:, :2] - ref_pose[:, :2]).T).max()
+    psi = np.abs(pose[:, 2] - ref_pose[:, 2]).max()
     return pos, psi, ref
 
 
@@ -45,7 +54,7 @@ def test_mujoco_matches_cvodes_and_converges_at_fourth_order(one_vehicle, name):
     MuJoCo's RK4 integrates the whole model (the hydrodynamic force is its passive callback,
     evaluated at every stage) and the plant cuts steps at the delayed command switches and the
     current's breakpoints, so the global error is O(dt^4). Measured: about 4e-8 m / 5e-9 rad at
-    0.01 s; from 0.04 s to 0.02 s the error falls 14-24x (order 3.8-4.6). The order is taken
+    0.01 s; from 0.04 s to 0.02 s the error falls 14-25x (order 3.9-4.6). The order is taken
     there because at 0.01 s the error is within 2x of the floor that CVODES (tolerance 1e-13)
     and rounding over 12 000 steps leave, ~5e-8 m; we require an order above 3.5 in position
     and heading (a second-order scheme gives 2). The 0.3 mm / 5e-5 rad are issue 15's target;
@@ -59,8 +68,11 @@ def test_mujoco_matches_cvodes_and_converges_at_fourth_order(one_vehicle, name):
     assert pos_1 < 3e-4, f"position error {pos_1:.3e} m"
     assert psi_1 < 5e-5, f"heading error {psi_1:.3e} rad"
     assert pos_1 < 1e-6 and psi_1 < 1e-7, (pos_1, psi_1)
-    pos_coarse, psi_coarse, _ = _errors(one_vehicle, current, 0.04)
-    pos_fine, psi_fine, _ = _errors(one_vehicle, current, 0.02)
+    # the coarse runs are held to the default step's reference, every 4th and 2nd sample (its
+    # times are theirs): integrating CVODES again at their own samples gives the same errors
+    # within 5 % (the floor, ~2e-8 m, moves with the samples CVODES stops at)
+    pos_coarse, psi_coarse, _ = _errors(one_vehicle, current, 0.04, ref=ref)
+    pos_fine, psi_fine, _ = _errors(one_vehicle, current, 0.02, ref=ref)
     order_pos, order_psi = math.log2(pos_coarse / pos_fine), math.log2(psi_coarse / psi_fine)
     assert order_pos > 3.5 and order_psi > 3.5, (order_pos, order_psi, pos_coarse, pos_fine)
 
