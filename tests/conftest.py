@@ -85,6 +85,17 @@ def process_state_restored():
         pytest.fail("the test left the process changed (now restored): " + "; ".join(leaked), pytrace=False)
 
 
+@pytest.fixture(scope="session")
+def survey_dynamic():
+    """The registered survey (seed 0, its whole 1100 s) on the hulls: one run, read by
+    tests/test_scenarios.py (coordination and path following in its current) and by
+    tests/test_survey.py (the filters' criterion), which each simulated it before."""
+    from medusa_sim.sim.scenario import simulate
+    from medusa_sim.sim.scenarios import get
+
+    return simulate(get("survey"), "dynamic")
+
+
 def run_schedule(plant: MujocoPlant, times_s: np.ndarray, thrust_n: np.ndarray,
                  t_end_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Drive vehicle 0 with held thrust commands issued at the given times.

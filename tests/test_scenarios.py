@@ -41,17 +41,18 @@ def test_every_registered_scenario_runs_shortened(name: str, mode: str) -> None:
 
 
 @pytest.mark.parametrize("mode", ["kinematic", "dynamic"])
-def test_survey_coordinates_in_a_current(mode: str) -> None:
+def test_survey_coordinates_in_a_current(mode: str, request) -> None:
     """The survey in its 0.1 m/s cross current, the AUVs navigating on their CKFs: the three AUVs'
     final coordination error (gamma units) below 0.01 (measured 5e-4 kinematic, 3e-4 dynamic), the
     trackers' network below 0.01 too (measured 0.0058, 0.0056), each AUV within 0.5 m of its
     lawn-mower over the last quarter (measured 0.15-0.18 m: Lapierre has no integral action, so
     the cross current leaves a steady offset, and the AUVs steer on estimates), and no CKF ever
     lost (error < 5 m; measured max 2.2 m kinematic, 2.8 m dynamic). tests/test_survey.py holds
-    the filters to the example's criterion."""
+    the filters to the example's criterion (on the same dynamic run: the session's
+    ``survey_dynamic``)."""
     sc = get("survey")
     assert math.isclose(np.hypot(*sc.current_field().sample(0.0)[0][:2]), 0.1)
-    m = compute(simulate(sc, mode))
+    m = compute(request.getfixturevalue("survey_dynamic") if mode == "dynamic" else simulate(sc, mode))
     assert m["networks"]["auv"]["coordination_error_final"] < 0.01
     assert m["networks"]["asv"]["coordination_error_final"] < 0.01
     for name in ("auv0", "auv1", "auv2"):

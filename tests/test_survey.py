@@ -12,7 +12,7 @@ from importlib import resources
 import pytest
 
 from medusa_sim.output.metrics import LOST_AFTER_S
-from medusa_sim.tools.survey_check import MEAN_LIMIT_M, main, parse_seeds, run_seed
+from medusa_sim.tools.survey_check import MEAN_LIMIT_M, filter_rows, main, parse_seeds, run_seed
 
 SURVEY_TOML = str(resources.files("medusa_sim.examples") / "survey.toml")
 
@@ -28,12 +28,17 @@ MIN_CROSSING_DEG = 20.0
     # seed 6: on the 25 m circle the file's AUV 1 crossed the chord, its EKF and CKF 28 and
     # 38 m off from 100 to 190 s; seed 0: on R 30 the scenario's AUV 0 EKF was lost 68 s after 200 s
     (SURVEY_TOML, 6), ("survey", 0)])
-def test_survey_filters_hold(scenario: str, seed: int) -> None:
+def test_survey_filters_hold(scenario: str, seed: int, request) -> None:
     """Every filter's last-half mean below MEAN_LIMIT_M (measured 0.09-0.16 m; the bound is the
     criterion's), never above LOST_M after LOST_AFTER_S, and the range lines at every AUV crossing
     at MIN_CROSSING_DEG or more: the 25 m circle passes the first two on seeds 6 and 9 (its AUV 1
-    3.5 m off after 200 s) and fails the third (0 degrees)."""
-    rows = run_seed(scenario, seed, "dynamic")
+    3.5 m off after 200 s) and fails the third (0 degrees). The registered scenario's seed 0 is
+    the session's ``survey_dynamic`` run (tests/test_scenarios.py reads it too), the file's is
+    run here by ``run_seed``."""
+    if (scenario, seed) == ("survey", 0):
+        rows = filter_rows(request.getfixturevalue("survey_dynamic"), seed)
+    else:
+        rows = run_seed(scenario, seed, "dynamic")
     assert len(rows) == 2 * (2 if scenario == SURVEY_TOML else 3)  # an EKF and a CKF per AUV
     for r in rows:
         assert r.mean_last_half_m < MEAN_LIMIT_M, r

@@ -103,14 +103,24 @@ def run_seed(scenario: str, seed: int, mode: str, duration_s: float | None = Non
         mode: "dynamic" or "kinematic".
         duration_s: a shorter (or longer) run than the scenario's (None: its own).
     """
-    from medusa_sim.output.metrics import LOST_AFTER_S, compute, filter_errors
     from medusa_sim.sim.config import load
     from medusa_sim.sim.scenario import simulate
 
     sc = load(scenario).with_overrides(seed=seed)
     if duration_s is not None:
         sc = sc.with_overrides(duration_s=duration_s)
-    res = simulate(sc, mode)
+    return filter_rows(simulate(sc, mode), seed)
+
+
+def filter_rows(res, seed: int) -> list[FilterRow]:
+    """The filters' rows of a finished run (:func:`run_seed` without the run).
+
+    Args:
+        res: the run (a ``RunResult``).
+        seed: its seed, for the rows.
+    """
+    from medusa_sim.output.metrics import LOST_AFTER_S, compute, filter_errors
+
     figures = compute(res)["filters"]
     after = res.t_s >= LOST_AFTER_S
     sines = crossing_sines(res)[after]
