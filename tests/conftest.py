@@ -96,6 +96,18 @@ def survey_dynamic():
     return simulate(get("survey"), "dynamic")
 
 
+@pytest.fixture(scope="session")
+def cmfc_filters_kinematic():
+    """The registered cmfc_filters (seed 0, default profile, 1000 s) on the unicycles: one run,
+    read by tests/test_formation.py (the thesis run's coordination and filter RMS) and by
+    tests/test_filter_profiles.py (the default profile's filters, seed 0), which each simulated
+    it before."""
+    from medusa_sim.sim.scenario import simulate
+    from medusa_sim.sim.scenarios import get
+
+    return simulate(get("cmfc_filters"))
+
+
 def run_schedule(plant: MujocoPlant, times_s: np.ndarray, thrust_n: np.ndarray,
                  t_end_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Drive vehicle 0 with held thrust commands issued at the given times.

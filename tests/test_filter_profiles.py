@@ -35,14 +35,21 @@ def _broadcasts(res) -> tuple[int, int, int]:
     return int(c["broadcasts_auv"].sum()), int(c["broadcasts_asv"].sum()), int(c["broadcasts_cmfc"].sum())
 
 
+@pytest.fixture(scope="module")
+def thesis_code_seed0():
+    """cmfc_filters on thesis-code, seed 0, kinematic: one run for the two tests that read it."""
+    return simulate(scenarios.get("cmfc_filters").with_profile("thesis-code"))
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_thesis_code_profile_reproduces_the_filter_figures(seed):
+def test_thesis_code_profile_reproduces_the_filter_figures(seed, request):
     """--profile thesis-code, kinematic cmfc_filters: each EKF's mean position error over the last
     half within 20 % of the code's 0.015-0.021 m (measured 0.015-0.021 m), each CKF's within 20 %
     of 0.035-0.049 m (measured 0.030-0.037 m), the AUVs' true path-following RMS over the last half
     within 20 % of 0.035-0.050 m (measured 0.032-0.040 m), and the broadcasts within 10 % of the
     code's 28 / 300 / 39 (AUVs / ASVs / link; measured 28 / 312 / 39 in each seed)."""
-    res = simulate(scenarios.get("cmfc_filters", seed=seed).with_profile("thesis-code"))
+    res = (request.getfixturevalue("thesis_code_seed0") if seed == 0
+           else simulate(scenarios.get("cmfc_filters", seed=seed).with_profile("thesis-code")))
     assert np.all((_late_mean(res, "ekf") > 0.8 * 0.015) & (_late_mean(res, "ekf") < 1.2 * 0.021))
     assert np.all((_late_mean(res, "ckf") > 0.8 * 0.035) & (_late_mean(res, "ckf") < 1.2 * 0.049))
     half = res.t_s >= 0.5 * res.t_s[-1]
@@ -52,7 +59,7 @@ def test_thesis_code_profile_reproduces_the_filter_figures(seed):
         assert abs(count - code) <= 0.1 * code, (count, code)
 
 
-def test_broadcast_counts_are_the_initial_estimates_and_the_tracker_factor():
+def test_broadcast_counts_are_the_initial_estimates_and_the_tracker_factor(thesis_code_seed0):
     """Item 3's causes, one at a time on thesis-code (seed 0). The AUVs start at gamma 0.125, 57-85 m
     behind their virtual targets, whose s_dot = v cos(theta) + k1 s1 runs them back by 0.25 in the
     first 3 s. With estimates that start at the true 0.125 (this project's default), each AUV's
@@ -69,7 +76,8 @@ def test_broadcast_counts_are_the_initial_estimates_and_the_tracker_factor():
     capped = code.with_overrides(cmfc=replace(code.formation.cmfc, clip_tracker_factor=True))
     known = simulate(capped.with_keys({"auv_network.initial_estimates": "true_states"}))
     zeros = simulate(capped)
-    res = simulate(code)
+    res = thesis_code_seed0
+    assert res.scenario == code
     assert _broadcasts(known) == (32, 398, 43)
     assert _broadcasts(zeros) == (29, 398, 42)
     assert _broadcasts(res) == (28, 312, 39)
@@ -82,7 +90,7 @@ def test_broadcast_counts_are_the_initial_estimates_and_the_tracker_factor():
 
 
 @pytest.mark.parametrize("seed", range(10))
-def test_default_profile_never_loses_a_filter(seed):
+def test_default_profile_never_loses_a_filter(seed, request):
     """Default profile, kinematic cmfc_filters: every EKF's and CKF's error stays under 1 m over the
     last half (measured max 0.65 m), no filter is lost (> 5 m) after 200 s (the trackers' approach)
     and none is above 5 m after 300 s (measured 0.87 m at most). Seed 9 is the hard one: the
@@ -91,8 +99,10 @@ def test_default_profile_never_loses_a_filter(seed):
     at 0.25 m^2/s^2 the filters put 0.8 m/s there, came out on the mirror solution and stayed on it
     until 268 s; at 0.04 (an AUV's speed, :class:`FilterSetup`) they stay on the truth. Every
     re-acquisition happens on an estimate already off by more than 1 m (measured 3.2 m at least):
-    the guard never resets a correct estimate."""
-    res = simulate(scenarios.get("cmfc_filters", seed=seed))
+    the guard never resets a correct estimate. Seed 0's run is the session's (tests/test_formation.py
+    reads it too)."""
+    res = (request.getfixturevalue("cmfc_filters_kinematic") if seed == 0
+           else simulate(scenarios.get("cmfc_filters", seed=seed)))
     m = compute(res)["filters"]
     for name, f in m.items():
         assert f["position_error_max_last_half_m"] < 1.0, name

@@ -60,10 +60,16 @@ def test_mpf_tracker_converges_to_the_moving_circle(target, rotating):
     assert d == pytest.approx(14.0, abs=0.15)
 
 
-def test_two_trackers_hold_90_degrees():
+@pytest.fixture(scope="module")
+def cmpf_run():
+    """The registered cmpf on the unicycles, one run for the tests below."""
+    return simulate(fsc.get("cmpf"))
+
+
+def test_two_trackers_hold_90_degrees(cmpf_run):
     """cmpf: once coordinated (after 200 s), the two trackers stay 90 +- 2 degrees apart about the
     frame origin (their circles start a quarter turn apart and their gammas agree)."""
-    r = simulate(fsc.get("cmpf"))
+    r = cmpf_run
     k = r.t_s > 200.0
     rel = _split(r)[2][k, :, :2] - r.control["frame_xy"][k, None, :]
     ang = np.arctan2(rel[:, :, 1], rel[:, :, 0])
@@ -71,10 +77,10 @@ def test_two_trackers_hold_90_degrees():
     assert np.abs(phase - 90.0).max() < 2.0
 
 
-def test_reproduction_cmpf_broadcasts():
+def test_reproduction_cmpf_broadcasts(cmpf_run):
     """cmpf with the thesis-code setup: AUV and ASV broadcast totals each within 15 % of the
     thesis's 46 and 54."""
-    r = simulate(fsc.get("cmpf"))
+    r = cmpf_run
     auv, asv = int(r.control["broadcasts_auv"].sum()), int(r.control["broadcasts_asv"].sum())
     assert abs(auv - 46) <= 0.15 * 46 and abs(asv - 54) <= 0.15 * 54, (auv, asv)
 
@@ -140,11 +146,12 @@ def test_cmfc_coordinates_and_trackers_wait_for_alignment():
     assert np.all(asv_gamma[-1] - asv_gamma[aligned] > 2.0)
 
 
-def test_cmfc_filters_thesis_run():
+def test_cmfc_filters_thesis_run(cmfc_filters_kinematic):
     """cmfc_filters, 1000 s with the thesis parameters: formations coordinated within twice the
     trigger floor, AUVs on their paths, EKF and CKF RMS errors over the last half under 0.2 m
-    (measured 0.11-0.14 m and 0.11-0.13 m)."""
-    r = simulate(fsc.get("cmfc_filters"))
+    (measured 0.11-0.14 m and 0.11-0.13 m). The run is the session's (tests/test_filter_profiles.py
+    reads it too)."""
+    r = cmfc_filters_kinematic
     half = r.t_s > 500.0
     auv_gamma = _gamma(r)[0]
     assert np.abs(r.control["circle_gamma"][half] - auv_gamma[half, 1]).max() < 0.02
