@@ -297,12 +297,14 @@ def test_validate_writes_the_report_with_every_plot_and_the_verdict_table(tmp_pa
 
 def test_validate_pf_fed_the_course_says_limit_cycle_and_why(tmp_path):
     """validate pf with the thesis gains fed the course, 260 s (three periods of its 20 s cycle in
-    the last quarter; 200 s reads undecided): the dynamic verdict is a limit cycle, the predicted
-    phase margin is negative, the kinematic run converges with a positive margin."""
+    the last quarter; 200 s reads undecided): the dynamic verdict is a limit cycle of metres
+    (measured 2.9 m, 20 s), the predicted phase margin is negative, the kinematic run converges
+    with a positive margin."""
     out = tmp_path / "val"
     assert main(["validate", "pf", "--pf-feedback", "course-water", "--duration", "260", "--out", str(out)]) == 0
     row = json.loads((out / "comparison.json").read_text())["verdicts"][0]
     assert row["dynamic"] == "limit_cycle" and row["dynamic_margins"]["phase_margin_deg"] < 0
+    assert row["dynamic_figures"]["amplitude_m"] > 1.0
     assert row["kinematic"] == "converged" and row["kinematic_margins"]["phase_margin_deg"] > 20
 
 

@@ -137,17 +137,6 @@ def test_predicted_verdict_agrees_with_the_simulated_one_over_a_gain_grid():
     assert called == 18 and kinds == {"converged", "limit_cycle"} and reran <= 10
 
 
-def test_pf_fed_the_course_limit_cycles_and_its_margin_says_so():
-    """validate pf's dynamic half with the thesis gains fed the course, 260 s (three periods of
-    the 20 s cycle in the last quarter): the run's verdict is a limit cycle (measured 3.0 m,
-    20 s) and the predicted phase margin is negative."""
-    sc = apply_overrides(get("pf"), pf_feedback="course-water", duration_s=260.0)
-    v = compute(simulate(sc, "dynamic"))["vehicles"]["auv0"]
-    assert v["verdict"] == "limit_cycle"
-    assert v["verdict_figures"]["amplitude_m"] > 1.0
-    assert scenario_margins(sc, "dynamic")["auv0"].phase_margin_deg < 0
-
-
 def test_latency_compensation_makes_the_thesis_gains_converge():
     """pf on the hulls, Table 3.1's gains fed the course (limit cycle of 3 m without): with the
     pose predicted one thruster delay plus lag ahead, the cross-track RMS over the last quarter is
