@@ -85,7 +85,9 @@ def test_partial_faults_need_the_dynamic_plant() -> None:
 
 @pytest.fixture(scope="module")
 def motor_loss_dynamic():
-    return with_fault_free_plan(simulate(get("cmfc_filters_motor_loss"), "dynamic"))
+    """cmfc_filters_motor_loss on the hulls, its whole 1000 s (the recovery after 700 s is what
+    it shows); the fault-free plan is run only by the test that reads it."""
+    return simulate(get("cmfc_filters_motor_loss"), "dynamic")
 
 
 def test_motor_loss_recovers_after_700_s(motor_loss_dynamic) -> None:
@@ -118,12 +120,13 @@ def test_progress_shows_the_stalled_mission(motor_loss_dynamic) -> None:
     progress at most 1 - 66.7 / 1000 < 0.95, and none loses more than the stall itself (after it
     they run at up to their SCPF speeds; measured 136-142 s). The plan against itself reads 1
     and no time lost, exactly."""
-    m = compute(motor_loss_dynamic)["vehicles"]
+    planned = with_fault_free_plan(motor_loss_dynamic)
+    m = compute(planned)["vehicles"]
     for name in ("auv0", "auv1", "auv2"):
         assert m[name]["progress"] < 0.95, m[name]
         assert 200.0 / 3 < m[name]["mission_time_lost_s"] < 200.0, m[name]
-    plan = motor_loss_dynamic.events["fault_free_gamma"]
-    itself = replace(motor_loss_dynamic, control={**motor_loss_dynamic.control, "gamma": plan})
+    plan = planned.events["fault_free_gamma"]
+    itself = replace(planned, control={**planned.control, "gamma": plan})
     for v in list(compute(itself)["vehicles"].values())[:3]:
         assert v["progress"] == 1.0 and v["mission_time_lost_s"] == 0.0
     assert compute(simulate(get("cmfc_filters", duration_s=20.0), "kinematic"))["vehicles"]["auv0"]["progress"] is None
