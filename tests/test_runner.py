@@ -218,14 +218,17 @@ def test_video_of_a_toml_run_folder_draws_its_paths_and_explains_itself(tmp_path
     it reads the folder's scenario.json, not the registry (rendered again with the paths removed
     from scenario.json, the last frame loses 1403 of its 2014 near-white pixels at 640 x 360; at
     least 400 asked). The time stamp's text is at least 2 % of the frame's height (its font is
-    4.5 %; the digits' white measured 3.1 % after encoding)."""
+    4.5 %; the digits' white measured 3.1 % after encoding). The four frames are drawn here
+    (--video-workers 1): two drawing processes would cost more to start than to draw them, and
+    test_video_drawn_in_workers_is_the_one_drawn_here holds the workers' frames to these."""
     import shutil
     from importlib import resources
 
     survey_toml = str(resources.files("medusa_sim.examples") / "survey.toml")
     out = tmp_path / "run"
     assert main(["--quiet", "run", survey_toml, "--duration", "60", "--no-rrd", "--out", str(out)]) == 0
-    assert main(["--quiet", "video", str(out), "--fps", "2", "--video-seconds", "2", "--size", "640x360"]) == 0
+    assert main(["--quiet", "video", str(out), "--fps", "2", "--video-seconds", "2", "--size", "640x360",
+                 "--video-workers", "1"]) == 0
     with_paths = _frames(out / "video.mp4")
     bare = tmp_path / "bare"
     shutil.copytree(out, bare)
@@ -233,7 +236,8 @@ def test_video_of_a_toml_run_folder_draws_its_paths_and_explains_itself(tmp_path
     assert set(geo["paths"]) == {"auv0", "auv1"} and len(geo["paths"]["auv0"]) > 100
     geo["paths"] = {}
     (bare / "scenario.json").write_text(json.dumps(geo))
-    assert main(["--quiet", "video", str(bare), "--fps", "2", "--video-seconds", "2", "--size", "640x360"]) == 0
+    assert main(["--quiet", "video", str(bare), "--fps", "2", "--video-seconds", "2", "--size", "640x360",
+                 "--video-workers", "1"]) == 0
     without = _frames(bare / "video.mp4")
     white = [((f > 200).all(axis=2)).sum() for f in (with_paths[-1], without[-1])]
     assert white[0] - white[1] > 400, white
