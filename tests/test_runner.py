@@ -243,14 +243,17 @@ def test_video_of_a_toml_run_folder_draws_its_paths_and_explains_itself(tmp_path
     it reads the folder's scenario.json, not the registry (rendered again with the paths removed
     from scenario.json, the last frame loses 1403 of its 2014 near-white pixels at 640 x 360; at
     least 400 asked). The time stamp's text is at least 2 % of the frame's height (its font is
-    4.5 %; the digits' white measured 3.1 % after encoding)."""
+    4.5 %; the digits' white measured 3.1 % after encoding). The four frames are drawn here
+    (--video-workers 1): two drawing processes would cost more to start than to draw them, and
+    test_video_drawn_in_workers_is_the_one_drawn_here holds the workers' frames to these."""
     import shutil
     from importlib import resources
 
     survey_toml = str(resources.files("medusa_sim.examples") / "survey.toml")
     out = tmp_path / "run"
     assert main(["--quiet", "run", survey_toml, "--duration", "60", "--no-rrd", "--out", str(out)]) == 0
-    assert main(["--quiet", "video", str(out), "--fps", "2", "--video-seconds", "2", "--size", "640x360"]) == 0
+    assert main(["--quiet", "video", str(out), "--fps", "2", "--video-seconds", "2", "--size", "640x360",
+                 "--video-workers", "1"]) == 0
     with_paths = _frames(out / "video.mp4")
     bare = tmp_path / "bare"
     shutil.copytree(out, bare)
@@ -258,7 +261,8 @@ def test_video_of_a_toml_run_folder_draws_its_paths_and_explains_itself(tmp_path
     assert set(geo["paths"]) == {"auv0", "auv1"} and len(geo["paths"]["auv0"]) > 100
     geo["paths"] = {}
     (bare / "scenario.json").write_text(json.dumps(geo))
-    assert main(["--quiet", "video", str(bare), "--fps", "2", "--video-seconds", "2", "--size", "640x360"]) == 0
+    assert main(["--quiet", "video", str(bare), "--fps", "2", "--video-seconds", "2", "--size", "640x360",
+                 "--video-workers", "1"]) == 0
     without = _frames(bare / "video.mp4")
     white = [((f > 200).all(axis=2)).sum() for f in (with_paths[-1], without[-1])]
     assert white[0] - white[1] > 400, white
@@ -322,12 +326,14 @@ def test_validate_writes_the_report_with_every_plot_and_the_verdict_table(tmp_pa
 
 def test_validate_pf_fed_the_course_says_limit_cycle_and_why(tmp_path):
     """validate pf with the thesis gains fed the course, 260 s (three periods of its 20 s cycle in
-    the last quarter; 200 s reads undecided): the dynamic verdict is a limit cycle, the predicted
-    phase margin is negative, the kinematic run converges with a positive margin."""
+    the last quarter; 200 s reads undecided): the dynamic verdict is a limit cycle of metres
+    (measured 2.9 m, 20 s), the predicted phase margin is negative, the kinematic run converges
+    with a positive margin."""
     out = tmp_path / "val"
     assert main(["validate", "pf", "--pf-feedback", "course-water", "--duration", "260", "--out", str(out)]) == 0
     row = json.loads((out / "comparison.json").read_text())["verdicts"][0]
     assert row["dynamic"] == "limit_cycle" and row["dynamic_margins"]["phase_margin_deg"] < 0
+    assert row["dynamic_figures"]["amplitude_m"] > 1.0
     assert row["kinematic"] == "converged" and row["kinematic_margins"]["phase_margin_deg"] > 20
 
 
