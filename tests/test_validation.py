@@ -114,7 +114,7 @@ def test_predicted_verdict_agrees_with_the_simulated_one_over_a_gain_grid():
     limit_cycle; measured: all 18 agree). Both verdicts occur, so the test can fail either way.
     The limit cycles of gamma >= 1 have periods of 17-26 s, fewer than three in the 50 s window:
     those runs read undecided and are rerun at the length their verdict names (210-320 s), which
-    decides them (measured: 9 reruns)."""
+    decides them (measured: 10 reruns, every point whose cycle is slower than the window)."""
     base = get("pf_line")
     x, y, theta = base.formation.auv[0].geometry.frame(0.0)[:3]
     called, reran, kinds = 0, 0, set()
