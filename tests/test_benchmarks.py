@@ -15,10 +15,6 @@ from medusa_sim.benchmarks.__main__ import main
 def test_every_benchmark_is_reachable_by_name(name, capsys):
     """Each registered benchmark imports and answers --help under the runner's name for it (a
     module that still parsed sys.argv, or was left out of the package, fails here)."""
-    if name == "thesis_table":  # takes no options: any is refused by name
-        with pytest.raises(SystemExit, match="takes no options"):
-            benchmarks.module(name).main(["--help"])
-        return
     with pytest.raises(SystemExit) as done:
         benchmarks.module(name).main(["--help"])
     assert done.value.code == 0
