@@ -21,6 +21,7 @@ import numpy as np
 from controllers.errors import ConfigError
 
 ERROR_UNITS = ("metres", "normalised")
+CONTINUOUS_FORMS = ("tanh", "code")
 
 
 class Graph:
@@ -107,12 +108,17 @@ class CPFParams:
         gains: (N,) k_xi > 0, the bound on each correction [m/s].
         lengths: (N,) path lengths L_i [m].
         error_units: "metres" or "normalised" (see the module docstring).
+        continuous_form: the continuous law's form: "tanh", v_d = v_p - k tanh(eps) (Eq. 4.7),
+            or "code", v_d = v_p - k L tanh(gamma_i - mean_j gamma_j), the normalised error in
+            the tanh and the path length outside it (the thesis code's continuous CPF, whose
+            correction reaches k L rather than k).
     """
 
     speed_profiles: tuple[float, ...]
     gains: tuple[float, ...]
     lengths: tuple[float, ...]
     error_units: str = "metres"
+    continuous_form: str = "tanh"
 
     def __post_init__(self) -> None:
         for name in ("speed_profiles", "gains", "lengths"):  # plain floats, whatever came in
@@ -128,6 +134,8 @@ class CPFParams:
             raise ConfigError("cpf.lengths must be > 0")
         if self.error_units not in ERROR_UNITS:
             raise ConfigError(f"cpf.error_units = {self.error_units!r}: expected one of {ERROR_UNITS}")
+        if self.continuous_form not in CONTINUOUS_FORMS:
+            raise ConfigError(f"cpf.continuous_form = {self.continuous_form!r}: expected one of {CONTINUOUS_FORMS}")
 
     def require_network(self, graph: Graph, what: str) -> None:
         """One entry per vehicle of a connected graph, or a clear error."""
@@ -160,6 +168,7 @@ class ContinuousCPF:
         self._vp = np.array(params.speed_profiles, dtype=float)
         self._k = np.array(params.gains, dtype=float)
         self._scale = params.scale()
+        self._e = np.zeros(len(params.speed_profiles))
 
     def command(self, gamma: np.ndarray | list[float]) -> tuple[list[float], list[float]]:
         """Desired speeds for the current coordination states.
@@ -170,6 +179,17 @@ class ContinuousCPF:
         Returns:
             (v_d [m/s], eps in the law's unit), each a list of N floats.
         """
-        eps = self._scale * (self.graph.normalised_laplacian @ np.asarray(gamma, dtype=float))
+        e = self.graph.normalised_laplacian @ np.asarray(gamma, dtype=float)
+        self._e = e
+        if self.params.continuous_form == "code":  # v_p - k L tanh(e): the thesis code's
+            return (self._vp - self._k * np.array(self.params.lengths) * np.tanh(e)).tolist(), e.tolist()
+        eps = self._scale * e
         return (self._vp - self._k * np.tanh(eps)).tolist(), eps.tolist()
+
+    def code_speed_rate(self, speed: list[float]) -> list[float]:
+        """The rate of the desired speeds as the thesis code computes it and feeds its path
+        followers' delta (``CPFContinuousController.vd_dot``): -k_i sech^2(e_i) (L_D v)_i, with e
+        the last :meth:`command`'s error in gamma units and v the speeds commanded."""
+        lv = self.graph.normalised_laplacian @ np.asarray(speed, dtype=float)
+        return (-self._k / np.cosh(self._e) ** 2 * lv).tolist()
 

@@ -11,6 +11,7 @@ from j sent at t_k and delivered at t_d sets gamma_hat^[i]_j = gamma_j(t_k) + (t
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -262,6 +263,23 @@ class EventTriggeredCPF:
             eps.append(e)
             v_d.append(self._vp[i] - self._k[i] * math.tanh(e))
         return v_d, eps
+
+    def code_speed_rate(self, speed: Sequence[float], eps: Sequence[float]) -> list[float]:
+        """The rate of the desired speeds as the thesis code computes it and feeds its path
+        followers' delta (``CPFDiscreteControllerETC.vd_dot``):
+        -k_i sech^2(e_i) (v_i - L_i (1/|N_i|) sum_j a_ij v_p,j / L_j), with e_i the error in gamma
+        units (the code's argument, not scaled by the path length) and v_i the speed commanded.
+
+        Args:
+            speed: (N,) the speeds commanded this step [m/s].
+            eps: (N,) the errors :meth:`command` returned (in the law's unit).
+        """
+        out = []
+        for i in range(self._n):
+            e = eps[i] / self._scale[i]
+            lead = self.params.lengths[i] * self._rate_sum[i] * self._inv_degree[i]
+            out.append(-self._k[i] / math.cosh(e) ** 2 * (speed[i] - lead))
+        return out
 
     def propagate(self, dt: float) -> None:
         """Run every estimate open loop over one step: gamma_hat_j += v_p,j / L_j dt (exactly)."""

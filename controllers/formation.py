@@ -330,11 +330,19 @@ class AUVNetwork:
     error_units: str = param("metres", doc='the coordination error in "metres" or "normalised" (Eq. 4.12 as '
                              "printed)")
     initial_estimates: InitialEstimates = param(InitialEstimates.TRUE_STATES, doc="where the estimators start")
+    continuous_form: str = param("tanh", doc='the continuous CPF: "tanh", v_p - k tanh(eps) (Eq. 4.7), or "code", '
+                                 "v_p - k L tanh(gamma error), the thesis code's")
+    speed_rate: str = param("none", doc='what the path followers take as the rate of their speed: "none" (0) or '
+                            '"code", the thesis code\'s CPF speed derivative (every network; 0 under CMFC, as there)')
 
     def __post_init__(self) -> None:
         coerce_enums(self)
         if self.error_units not in ("metres", "normalised"):
             raise ConfigError(f"error_units = {self.error_units!r}: expected 'metres' or 'normalised'")
+        if self.continuous_form not in ("tanh", "code"):
+            raise ConfigError(f"continuous_form = {self.continuous_form!r}: expected 'tanh' or 'code'")
+        if self.speed_rate not in ("none", "code"):
+            raise ConfigError(f"speed_rate = {self.speed_rate!r}: expected 'none' or 'code'")
 
 
 @dataclass(frozen=True)
@@ -540,7 +548,10 @@ class FormationController:
                                          1, delay=s.comms.delay_s, loss=s.comms.loss)
         elif na > 1 and s.auv_network.comm is AUVComm.CONTINUOUS:
             self.cont_auv = ContinuousCPF(Graph(adj_a), CPFParams(
-                tuple(self.auv_vp), tuple(auv_gains), tuple(self.auv_len), s.auv_network.error_units))
+                tuple(self.auv_vp), tuple(auv_gains), tuple(self.auv_len), s.auv_network.error_units,
+                s.auv_network.continuous_form))
+        # the thesis code feeds its CPF's speed derivative to the path followers, but 0 under CMFC
+        self._code_speed_rate = s.auv_network.speed_rate == "code" and s.cmfc is None
         asv_paths = s.asv_paths()
         self.asv_len = [float(p.length) for p in asv_paths]
         self.asv_vp = [float(a.speed_mps) for a in s.asv]
@@ -564,6 +575,7 @@ class FormationController:
         self.last_auv_omega = [0.0] * na  # the AUVs' last turn-rate commands (a rotating frame's rate)
         self._networks = [n for n in (self.net_auv, self.net_asv, self.net_f) if n is not None]
         self._no_fire_auv, self._no_fire_asv, self._no_fire_f = (np.zeros(m, dtype=bool) for m in (na, ns, 2))
+        self._zero_rate_auv = [0.0] * na
         for z in (self._no_fire_auv, self._no_fire_asv, self._no_fire_f):
             z.flags.writeable = False  # shared "nobody broadcast" rows
         if ns:
@@ -742,11 +754,16 @@ class FormationController:
             e_true_a.append(ref.distance_from(auv_l[i][0], auv_l[i][1]) if on_ckf else ref.distance)
         fired_a = self._no_fire_auv
         v_a = vp_a
+        vdot_a = self._zero_rate_auv
         if self.net_auv is not None:
             fired_a = self.net_auv.communicate(t, g_a)
-            v_a = self.net_auv.command(g_a)[0]
+            v_a, eps_a = self.net_auv.command(g_a)
+            if self._code_speed_rate:
+                vdot_a = self.net_auv.code_speed_rate(v_a, eps_a)
         elif self.cont_auv is not None:
             v_a = self.cont_auv.command(g_a)[0]
+            if self._code_speed_rate:
+                vdot_a = self.cont_auv.code_speed_rate(v_a)
         fired_f = self._no_fire_f
         v_cf = (0.0, 0.0)
         if cm is not None:
@@ -764,7 +781,8 @@ class FormationController:
             speed_a = [0.0] * self.na
         omega_a, law_out = [], []
         for i, law in enumerate(self.auv_laws):
-            out = law.step(nav_l[i][0], nav_l[i][1], auv_l[i][2], speed_a[i], dt, reference=ref_a[i])
+            out = law.step(nav_l[i][0], nav_l[i][1], auv_l[i][2], speed_a[i], dt, reference=ref_a[i],
+                           **({"v_dot": vdot_a[i]} if self._code_speed_rate else {}))
             omega_a.append(out.omega)
             law_out.append(out)
         return speed_a, omega_a, g_a, e_true_a, fired_a, fired_f, v_cf, law_out
@@ -787,9 +805,12 @@ class FormationController:
             e_f_s.append(math.hypot(s1, y1))
         fired_s = self._no_fire_asv
         v_s = vp_s
+        vdot_s = [0.0] * self.ns
         if self.net_asv is not None:
             fired_s = self.net_asv.communicate(t, g_s)
-            v_s = self.net_asv.command(g_s)[0]
+            v_s, eps_s = self.net_asv.command(g_s)
+            if self._code_speed_rate:
+                vdot_s = self.net_asv.code_speed_rate(v_s, eps_s)
         gamma_err = 0.0
         if cm is not None:
             gamma_err = self.circle.gamma - self.net_f.estimate(0, 1)
@@ -802,7 +823,7 @@ class FormationController:
         u_s, r_s, psi_s = [], [], []
         for i, tr in enumerate(self.trackers):
             x, y, heading = asv_l[i]
-            c = tr.step(frame, x, y, heading, speed_s[i], dt, self._asv_turn_clip, tgt_s[i])
+            c = tr.step(frame, x, y, heading, speed_s[i], dt, self._asv_turn_clip, tgt_s[i], vdot_s[i])
             u_s.append(c.speed)
             r_s.append(c.yaw_rate)
             psi_s.append(c.heading)

@@ -128,7 +128,8 @@ class MovingPathTracker:
 
     def step(self, frame: FrameState, x: float, y: float, heading: float, v_rel: float,
              dt: float, turn_limit: float = math.inf,
-             target: tuple[float, float, float, float, float, float] | None = None) -> MPFCommand:
+             target: tuple[float, float, float, float, float, float] | None = None,
+             v_dot: float = 0.0) -> MPFCommand:
         """Command for this control step, then advance the law's state by dt.
 
         Args:
@@ -140,13 +141,14 @@ class MovingPathTracker:
             dt: control step [s].
             turn_limit: clip on the relative turn rate (the thesis's ASV limit) [rad/s].
             target: the law's virtual-target frame ``law.target()``, if the caller has it.
+            v_dot: the rate of v_rel, for the law's delta (the thesis code's; 0 by default) [m/s^2].
 
         Returns:
             The command.
         """
         xr, yr = frame.to_frame(self.xv, self.yv)
         law = self.law
-        out = law.command(xr, yr, self.theta_rel, v_rel,
+        out = law.command(xr, yr, self.theta_rel, v_rel, v_dot,
                           geometry=frenet_at(law.target() if target is None else target, xr, yr))
         vx_rel, vy_rel = v_rel * math.cos(self.theta_rel), v_rel * math.sin(self.theta_rel)
         if self.rotating:

@@ -17,7 +17,12 @@
     range sets); no gate and no consistency check (the code has neither). Beyond the filters,
     the two choices of the code that set its broadcast figures: every coordination estimate
     starts at 0 (:class:`controllers.formation.InitialEstimates`), and Eq. 7.10's tracker
-    factor is not capped (``CMFCSetup.clip_tracker_factor``). Measured on cmfc_filters, seeds
+    factor is not capped (``CMFCSetup.clip_tracker_factor``); and the two of its CPF layers: its
+    continuous CPF puts the path length outside the tanh (``auv_network.continuous_form``), and
+    its path followers take the CPF's speed derivative into their delta (``auv_network.speed_rate``;
+    0 under CMFC, as in the code). Without them, cpf_etc broadcasts 100 times against the
+    code's 107, and cpf's coordination error settles below 0.01 at 21 s against the code's 31 s
+    (with them: 107, and 31 s; docs/thesis.md has every scenario's figures). Measured on cmfc_filters, seeds
     0-2: 28 / 312 / 39 broadcasts (AUVs / ASVs / link) against the code's 28 / 300 / 39; with the
     default's estimates and cap, 32 / 398 / 43.
 
@@ -85,6 +90,8 @@ THESIS_CODE_KEYS: dict[str, Any] = {
     "sensors.dvl_std_mps": 0.1,
     "sensors.dvl_noise_axes": "surge",
     "auv_network.initial_estimates": "zero",
+    "auv_network.continuous_form": "code",
+    "auv_network.speed_rate": "code",
     "cmfc.clip_tracker_factor": False,
 }
 #: Of those, the keys the default profile leaves to the scenario (the noise its sensors draw).

@@ -200,8 +200,8 @@ def cmpf() -> Scenario:
 def _ekf_setup(name: str = "ekf", radius_m: float = 25.0, auv_speed_mps: float = 0.2,
                asv_speed_mps: float = 0.6, filters: FilterSetup | None = None) -> FormationSetup:
     auv = AUVSetup(CircleSpec((0.0, 0.0), radius_m), (-2.0, -10.0, 0.0), auv_speed_mps)
-    asvs = (ASVSetup((0.0, -12.0, 0.0), asv_speed_mps, 0.5, -90.0),
-            ASVSetup((-1.0, -14.0, 0.0), asv_speed_mps, 0.5, 0.0))
+    asvs = (ASVSetup((0.0, -12.0, 0.0), asv_speed_mps, 0.5, 0.0),  # start angles as the thesis code's
+            ASVSetup((-1.0, -14.0, 0.0), asv_speed_mps, 0.5, -90.0))
     return FormationSetup(name=name, auv=(auv,), asv=asvs, trackers=TrackerSetup(7.0, FrameSource.EKF),
                           filters=filters if filters is not None else FilterSetup())
 
@@ -209,8 +209,8 @@ def _ekf_setup(name: str = "ekf", radius_m: float = 25.0, auv_speed_mps: float =
 @register("ekf")
 def ekf() -> Scenario:
     """6.1.1: a target on R 25 at 0.2 m/s from (-2, -10); ASVs on R 7 circles about the EKF
-    estimate, 0.6 m/s, k_xi 0.5, from (0, -12), (-1, -14); ranges from both every 2 s; the EKF
-    starts at the true position with zero velocity; 500 s."""
+    estimate (start angles 0 and -pi/2), 0.6 m/s, k_xi 0.5, from (0, -12), (-1, -14); ranges from
+    both every 2 s; the EKF starts at the true position with zero velocity; 500 s."""
     return Scenario(_ekf_setup(), RunSettings(duration_s=500.0), THESIS_RANGES)
 
 

@@ -59,7 +59,7 @@ SIMULATIONS = {"pf": "sim1", "cpf": "sim2", "cpf_etc": "sim3", "mpf": "sim5", "c
                "ekf": "sim8_2", "ckf": "sim10", "cmfc": "sim11", "cmfc_filters": "sim12"}
 #: The scenarios whose runs draw noise (range and DVL noise): their figures are compared as the
 #: mean over seeds; the others' runs are the same whatever the seed.
-NOISY = ("ekf", "ckf", "cmfc_filters")
+NOISY = ("cmfc_filters", "ckf", "ekf")
 #: The seeds the noisy scenarios are run with.
 SEEDS = (0, 1, 2, 3, 4)
 #: Where the stored figures are.
@@ -195,12 +195,38 @@ FIXED_PATHS: dict[str, dict[str, tuple[str, str]]] = {
 }
 
 
-def _same_instant_pf_error(path, out: dict, suffix: str) -> np.ndarray:
+#: The trackers, by simulation: tracker -> (its path in ``paths``, the suffix of its
+#: ``all_outputs`` keys), and where the moving frame's origin is: ("xy", x key, y key) in
+#: ``all_outputs``, ("path", path, gamma key) a path's point, ("entry", i) an entry's x and y
+#: (an EKF's estimate), ("circle", path, i) the virtual circle's point on a path.
+TRACKERS: dict[str, tuple[dict[str, tuple[str, str]], tuple]] = {
+    "sim5": ({"asv0": ("p_tracker", "_tracker")}, ("xy", "x_target", "y_target")),
+    "sim6": ({"asv0": ("p_follower0", "_follower0"), "asv1": ("p_follower1", "_follower1")},
+             ("path", "p_target1", "s_target1")),
+    "sim8_2": ({"asv0": ("p_tracker0", "_tracker0"), "asv1": ("p_tracker1", "_tracker1")}, ("entry", 9)),
+    "sim10": ({"asv0": ("p_tracker0", "_tracker0"), "asv1": ("p_tracker1", "_tracker1")}, ("entry", 10)),
+    "sim11": ({"asv0": ("p_tracker0", "_tracker0"), "asv1": ("p_tracker1", "_tracker1")}, ("circle", "p_target1", 15)),
+    "sim12": ({"asv0": ("p_tracker0", "_tracker0"), "asv1": ("p_tracker1", "_tracker1")}, ("circle", "p_target1", 18)),
+}
+
+
+def _frame_origin(spec: tuple, paths: dict, out: dict, past: Sequence) -> tuple[np.ndarray, np.ndarray]:
+    kind = spec[0]
+    if kind == "xy":
+        return np.asarray(out[spec[1]], dtype=float), np.asarray(out[spec[2]], dtype=float)
+    if kind == "entry":
+        return np.asarray(past[spec[1]]["x"], dtype=float), np.asarray(past[spec[1]]["y"], dtype=float)
+    gamma = np.asarray(out[spec[2]] if kind == "path" else past[spec[2]], dtype=float)
+    xy = np.array([paths[spec[1]].get_xy(g) for g in gamma])
+    return xy[:, 0], xy[:, 1]
+
+
+def _same_instant_pf_error(path, out: dict, suffix: str, origin=(0.0, 0.0)) -> np.ndarray:
     """|vehicle - virtual target| with both at the same step, from ``all_outputs``' x, y and s
-    (both recorded after the step) and the path."""
+    (recorded together), the path and the origin of the path's frame."""
     x, y, gamma = (np.asarray(out[k + suffix], dtype=float) for k in ("x", "y", "s"))
     xy = np.array([path.get_xy(g) for g in gamma])
-    return np.hypot(x - xy[:, 0], y - xy[:, 1])
+    return np.hypot(x - origin[0] - xy[:, 0], y - origin[1] - xy[:, 1])
 
 
 def code_series(sim: str, t: np.ndarray, past: Sequence, paths: dict | None = None) -> Series:
@@ -208,9 +234,9 @@ def code_series(sim: str, t: np.ndarray, past: Sequence, paths: dict | None = No
 
     The code's path followers record the distance from the vehicle before the step to the
     virtual target after it (``pf_update`` advances s, then measures from the inputs' position),
-    v dt along the path more than at one instant: with ``paths``, a vehicle on a fixed path
-    (:data:`FIXED_PATHS`) has the distance at one instant instead; a tracker (its path in the
-    moving frame) keeps the recorded one.
+    v dt along the path more than at one instant: with ``paths``, every vehicle has the distance
+    at one instant instead, from the recorded positions and gammas (a tracker's path in its
+    moving frame, :data:`TRACKERS`).
     """
     lay, out = LAYOUT[sim], past[0]
     s = Series(np.asarray(t, dtype=float))
@@ -218,6 +244,11 @@ def code_series(sim: str, t: np.ndarray, past: Sequence, paths: dict | None = No
         s.pf_error[v] = np.hypot(np.asarray(past[i]["s1_geo"]), np.asarray(past[i]["y1_geo"]))
     for v, (name, suffix) in FIXED_PATHS[sim].items() if paths is not None else ():
         s.pf_error[v] = _same_instant_pf_error(paths[name], out, suffix)
+    if paths is not None:
+        trackers, spec = TRACKERS.get(sim, ({}, ("xy",)))
+        origin = _frame_origin(spec, paths, out, past) if trackers else (0.0, 0.0)
+        for v, (name, suffix) in trackers.items():
+            s.pf_error[v] = _same_instant_pf_error(paths[name], out, suffix, origin)
     for v, key in lay.get("gamma", {}).items():
         s.gamma[v] = np.asarray(out[key], dtype=float)
     if "circle" in lay:  # the virtual circle's gamma, a list of its own
@@ -360,7 +391,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                  "noisy": list(NOISY)})
     runs = data.setdefault("scenarios", {})
     code = str(Path(a.code).resolve())
-    jobs = [(code, n, seed) for n in names for seed in seeds_of(n, _seeds(a.seeds))]
+    # the longest runs first, so that two workers finish together
+    jobs = [(code, n, seed) for n in sorted(names, key=lambda n: n not in NOISY)
+            for seed in seeds_of(n, _seeds(a.seeds))]
     with ProcessPoolExecutor(max_workers=max(1, a.workers)) as pool:
         for scenario, seed, figs in pool.map(_run_code_job, jobs):
             entry = runs.setdefault(scenario, {"simulation": f"Simulations/lib/{SIMULATIONS[scenario]}", "seeds": {}})
@@ -386,19 +419,26 @@ if __name__ == "__main__":
 
 #: How close a figure must be to the code's: within 10 % of it.
 TOLERANCE = 0.10
-#: Figures whose two values are both below these are at the floor of what either code resolves,
-#: not a difference (distances: Euler's steady residual on a circle, 0.3-2 mm in either code;
-#: gamma differences: 1e-3 of a lap, 0.1-0.3 m on the thesis's paths).
-FLOORS = {"_m": 0.01, "coord/": 1e-3}
+#: Figures whose two values are both below these are at the floor of what either record
+#: resolves, not a difference: a path-following distance (``pf/..._m``), 5 cm: which step a
+#: position is paired with moves it by up to v dt, 0.04 m at 0.8 m/s (the codes record their
+#: states at different points of a step, and their steady residuals are 0.3-3 mm on fixed paths,
+#: 1-3 cm for trackers in a frame moving 0.01-0.025 m a step); a network's steady coordination
+#: error (``coord/.../final``, ``.../rms_last_quarter``), 0.01: c0 of Table 4.1, the event trigger
+#: does not act on a gap below it, so where it stays is where the last broadcasts left it.
+FLOORS = {"pf/": 0.05, "coord/": 0.01}
+
+
 #: Figures off by more than the tolerance, with the reason found in the thesis code (figure
 #: names are matched as prefixes after the scenario; ``*`` matches any scenario).
 EXPLAINED: dict[tuple[str, str], str] = {}
 
 
 def _floor(name: str) -> float:
-    for key, floor in FLOORS.items():
-        if (name.endswith(key) if key.startswith("_") else name.startswith(key)):
-            return floor
+    if name.startswith("pf/") and name.endswith("_m"):
+        return FLOORS["pf/"]
+    if name.startswith("coord/") and name.endswith(("/final", "/rms_last_quarter")):
+        return FLOORS["coord/"]
     return 0.0
 
 
