@@ -76,6 +76,7 @@ nav:
   - Campaigns: campaigns.md
   - Identifying a vehicle: identification.md
   - The thesis and its code: thesis.md
+  - The thesis code's figures: thesis-code.md
   - Benchmarks: benchmarks.md
   - Reference:
       - Python API: api.md

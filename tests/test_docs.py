@@ -18,7 +18,7 @@ job and the test suite in Getting started (they install the package; the suite w
 itself), the Rerun viewer (it opens a window), synopses with placeholders (the tour of the
 commands, ``replay``), full-length runs of registry scenarios (the Scenarios page's commands, the
 motor loss, the validation shown with its output), sweeps, campaigns and benchmarks of minutes,
-and ``thesis_table`` (a minute). Each page that leaves a long command out also holds a short form
+and ``thesis_table`` (a minute), the thesis code's own runs and the full table of its figures. Each page that leaves a long command out also holds a short form
 that runs.
 
 Why Sybil: it parses Markdown fences robustly (fences inside lists, longer fences), gives each
@@ -61,6 +61,7 @@ WRITES = {
     "identification.md": ("excite.csv", "log.csv", "ident/vehicle.toml", "ident_py/vehicle.toml",
                           "out/cpf_identified/metrics.json", "turn.csv"),
     "installation.md": ("pf_line/metrics.json", "my_survey/metrics.json"),
+    "thesis-code.md": ("bench-thesis_table.json",),
     "README.md": ("out/pf_line/metrics.json", "out/val_pf_line/report.html", "out/sweep/sweep.csv",
                   "out/mc/campaign.parquet", "out/mine/report.html"),
 }

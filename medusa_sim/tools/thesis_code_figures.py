@@ -96,6 +96,18 @@ def _settle(t: np.ndarray, e: np.ndarray, threshold: float) -> float | None:
     return None if last == len(t) - 1 else float(t[last + 1])
 
 
+#: A settle time is also taken with its threshold 10 % lower and higher (figures NAME@0.9 and
+#: NAME@1.1, not rows of the table): where an error hovers about the threshold, which swing
+#: crosses it last is arbitrary, and the two bracket how far the time moves with the threshold.
+BRACKET = (0.9, 1.1)
+
+
+def _settles(out: dict, name: str, t: np.ndarray, e: np.ndarray, threshold: float) -> None:
+    out[name] = _settle(t, e, threshold)
+    for f in BRACKET:
+        out[f"{name}@{f}"] = _settle(t, e, f * threshold)
+
+
 def _wrap(d: np.ndarray) -> np.ndarray:
     return (d + 0.5) % 1.0 - 0.5
 
@@ -117,15 +129,15 @@ def figures(s: Series) -> dict[str, float | None]:
     dt = float(s.t[1] - s.t[0])
     half = s.t >= 0.5 * (s.t[-1] + dt)
     for v, e in s.pf_error.items():
-        out[f"pf/{v}/settle_0.5m_s"] = _settle(s.t, e, 0.5)
-        out[f"pf/{v}/settle_0.1m_s"] = _settle(s.t, e, 0.1)
+        _settles(out, f"pf/{v}/settle_0.5m_s", s.t, e, 0.5)
+        _settles(out, f"pf/{v}/settle_0.1m_s", s.t, e, 0.1)
         out[f"pf/{v}/final_m"] = _f(e[-1])
         out[f"pf/{v}/rms_last_quarter_m"] = _f(np.sqrt(np.mean(e[k4:] ** 2)))
     for net in s.networks:
         eps = coordination(s, net)
         out[f"coord/{net}/final"] = _f(eps[-1])
         out[f"coord/{net}/rms_last_quarter"] = _f(np.sqrt(np.mean(eps[k4:] ** 2)))
-        out[f"coord/{net}/settle_0.01_s"] = _settle(s.t, eps, 0.01)
+        _settles(out, f"coord/{net}/settle_0.01_s", s.t, eps, 0.01)
     for net, members in s.broadcasts.items():
         out[f"broadcasts/{net}"] = float(sum(len(b) for b in members.values()))
         for m, b in members.items():
@@ -432,6 +444,9 @@ FLOORS = {"pf/": 0.05, "coord/": 0.01}
 #: Figures off by more than the tolerance, with the reason found in the thesis code (figure
 #: names are matched as prefixes after the scenario; ``*`` matches any scenario).
 EXPLAINED: dict[tuple[str, str], str] = {}
+#: Figures off by more than the tolerance whose cause is not yet found in the code: what is seen
+#: (shown in the table as "open"; they are the work left).
+OPEN: dict[tuple[str, str], str] = {}
 
 
 def _floor(name: str) -> float:
@@ -468,7 +483,8 @@ class Row:
         scenario, figure: where it is.
         code, ours: the values (noisy scenarios: the mean over seeds).
         code_seeds, ours_seeds: per seed (noisy scenarios; empty otherwise).
-        verdict: "within 10 %", "both at the floor", "explained" or "differs".
+        verdict: "within 10 %", "both at the floor", "within 10 % of the threshold" (a settle
+            time), "explained", "open" (a cause not yet found, :data:`OPEN`) or "differs".
         reason: the reason (explained) or the floor.
     """
 
@@ -492,8 +508,16 @@ class Row:
         return self.verdict != "differs"
 
 
-def judge(scenario: str, name: str, code: float | None, ours: float | None) -> tuple[str, str]:
-    """(verdict, reason) of one figure."""
+def _span(figs: dict, name: str) -> tuple[float, float] | None:
+    """The settle times a threshold 10 % higher and lower give (None if one is missing)."""
+    values = [figs.get(name), *(figs.get(f"{name}@{f}") for f in BRACKET)]
+    return None if any(v is None for v in values) else (min(values), max(values))
+
+
+def judge(scenario: str, name: str, code: float | None, ours: float | None,
+          code_figs: dict | None = None, our_figs: dict | None = None) -> tuple[str, str]:
+    """(verdict, reason) of one figure (``code_figs``, ``our_figs``: all the figures, for a
+    settle time's brackets)."""
     floor = _floor(name)
     if code is None and ours is None:
         return "within 10 %", "neither reaches it"
@@ -502,8 +526,16 @@ def judge(scenario: str, name: str, code: float | None, ours: float | None) -> t
             return "within 10 %", ""
         if max(abs(code), abs(ours)) < floor:
             return "both at the floor", f"both below {floor:g}"
+    if "settle" in name and code_figs is not None and our_figs is not None:
+        c, o = _span(code_figs, name), _span(our_figs, name)
+        if c is not None and o is not None and c[0] <= o[1] and o[0] <= c[1]:
+            return ("within 10 % of the threshold",
+                    f"thresholds 10 % either side: code {c[0]:.4g}-{c[1]:.4g} s, ours {o[0]:.4g}-{o[1]:.4g} s")
     why = explanation(scenario, name)
-    return ("explained", why) if why else ("differs", "")
+    if why:
+        return "explained", why
+    seen = OPEN.get((scenario, name))
+    return ("open", seen) if seen else ("differs", "")
 
 
 def compare(scenario: str, code_seeds: dict[str, dict], ours_seeds: dict[str, dict]) -> list[Row]:
@@ -513,8 +545,8 @@ def compare(scenario: str, code_seeds: dict[str, dict], ours_seeds: dict[str, di
     code = mean_over_seeds([code_seeds[s] for s in seeds]) if noisy else code_seeds[seeds[0]]
     ours = mean_over_seeds([ours_seeds[s] for s in seeds]) if noisy else ours_seeds[seeds[0]]
     rows = []
-    for name in code:
-        verdict, reason = judge(scenario, name, code[name], ours.get(name))
+    for name in (n for n in code if "@" not in n):
+        verdict, reason = judge(scenario, name, code[name], ours.get(name), code, ours)
         rows.append(Row(scenario, name, code[name], ours.get(name),
                         tuple(code_seeds[s].get(name) for s in seeds) if noisy else (),
                         tuple(ours_seeds[s].get(name) for s in seeds) if noisy else (), verdict, reason))

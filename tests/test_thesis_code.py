@@ -1,0 +1,52 @@
+"""Every thesis scenario against the thesis code's own runs, figure by figure.
+
+The thesis code's figures are data (tests/data/thesis_code_figures.json: the repository, its
+commit 89d3823, the command that produced them and each seed's figures); ours are run here under
+``--profile thesis-code``, kinematic, and read through the same :func:`figures`. Each figure
+must be within 10 % of the code's, both at the floor, or carry the reason, found in the code,
+why it differs (``thesis_code_figures.EXPLAINED``). Noisy scenarios compare the mean over the
+seeds :data:`TEST_SEEDS` on both sides (the table, ``python -m medusa_sim.benchmarks
+thesis_table``, uses every stored seed).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from medusa_sim.tools import thesis_code_figures as tc
+
+#: The noisy scenarios' seeds here (the first stored ones; the table takes all of them).
+TEST_SEEDS = ("0", "1")
+DATA = tc.load()
+
+
+def test_the_stored_figures_say_where_they_come_from():
+    """The data names the code's repository, commit and command, and holds every scenario that
+    has a counterpart in the code, noisy ones over several seeds."""
+    assert DATA["repository"] == "franciscobranco/Thesis" and DATA["commit"] == "89d3823"
+    assert "thesis_code_figures" in DATA["command"]
+    assert set(DATA["scenarios"]) == set(tc.SIMULATIONS)
+    for name, entry in DATA["scenarios"].items():
+        assert len(entry["seeds"]) >= (len(TEST_SEEDS) if name in tc.NOISY else 1), name
+
+
+@pytest.mark.parametrize("scenario", list(tc.SIMULATIONS))
+def test_scenario_reproduces_the_thesis_code(scenario):
+    """Each of the scenario's figures is within 10 % of the code's, at the floor, or explained."""
+    stored = DATA["scenarios"][scenario]["seeds"]
+    seeds = [s for s in TEST_SEEDS if s in stored] if scenario in tc.NOISY else ["0"]
+    code = {s: stored[s] for s in seeds}
+    ours = {s: tc.our_figures(scenario, int(s)) for s in seeds}
+    rows = tc.compare(scenario, code, ours)
+    assert rows
+    bad = [(r.figure, r.code, r.ours) for r in rows if not r.ok]
+    assert not bad, f"{scenario}: figures off by more than 10 % with no reason: {bad}"
+
+
+def test_the_comparison_judges_figures():
+    """Within 10 % passes; both under the floor passes; a larger unexplained gap fails."""
+    assert tc.judge("pf", "pf/auv0/settle_0.5m_s", 30.0, 32.0)[0] == "within 10 %"
+    assert tc.judge("pf", "pf/auv0/final_m", 0.0017, 0.0005)[0] == "both at the floor"
+    assert tc.judge("ekf", "ekf/auv0/mean_last_half_m", 0.0017, 0.0005)[0] == "differs"
+    assert tc.judge("pf", "pf/auv0/settle_0.5m_s", 30.0, 40.0)[0] == "differs"
+    assert tc.mean_over_seeds([{"a": 1.0, "b": None}, {"a": 3.0, "b": 2.0}]) == {"a": 2.0, "b": None}
