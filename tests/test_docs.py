@@ -18,8 +18,8 @@ job and the test suite in Getting started (they install the package; the suite w
 itself), the Rerun viewer (it opens a window), synopses with placeholders (the tour of the
 commands, ``replay``), full-length runs of registry scenarios (the Scenarios page's commands, the
 motor loss, the validation shown with its output), sweeps, campaigns and benchmarks of minutes,
-and ``thesis_table`` (a minute), the thesis code's own runs and the full table of its figures. Each page that leaves a long command out also holds a short form
-that runs.
+and the full ``thesis_table`` (minutes) and the thesis code's own runs. Each page that leaves a
+long command out also holds a short form that runs.
 
 Why Sybil: it parses Markdown fences robustly (fences inside lists, longer fences), gives each
 page one namespace so that its blocks build on each other, carries skip directives that the

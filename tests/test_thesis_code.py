@@ -4,9 +4,12 @@ The thesis code's figures are data (tests/data/thesis_code_figures.json: the rep
 commit 89d3823, the command that produced them and each seed's figures); ours are run here under
 ``--profile thesis-code``, kinematic, and read through the same :func:`figures`. Each figure
 must be within 10 % of the code's, both at the floor, or carry the reason, found in the code,
-why it differs (``thesis_code_figures.EXPLAINED``). Noisy scenarios compare the mean over the
-seeds :data:`TEST_SEEDS` on both sides (the table, ``python -m medusa_sim.benchmarks
-thesis_table``, uses every stored seed).
+why it differs (``thesis_code_figures.EXPLAINED``; ``OPEN``: a difference whose cause is not
+found yet, listed with what is seen). Noisy scenarios compare the mean over the stored seeds
+(0-4) on both sides, as the table (``python -m medusa_sim.benchmarks thesis_table``) does: over
+fewer, the two codes' different noise moves the maxima and the broadcast counts by more than
+10 % (seeds 0-1: the EKF's maximum over the last half 1.29 times the code's, 1.05 over 0-4).
+The runs take about three minutes (fifteen noisy runs of 500-1000 s and six others).
 """
 
 from __future__ import annotations
@@ -15,9 +18,9 @@ import pytest
 
 from medusa_sim.tools import thesis_code_figures as tc
 
-#: The noisy scenarios' seeds here (the first stored ones; the table takes all of them).
-TEST_SEEDS = ("0", "1")
 DATA = tc.load()
+#: The noisy scenarios' seeds: every stored one.
+TEST_SEEDS = tuple(str(s) for s in tc.SEEDS)
 
 
 def test_the_stored_figures_say_where_they_come_from():

@@ -58,8 +58,12 @@ def markdown(table: list[tc.Row]) -> str:
 PAGE_HEAD = """# The thesis code's figures
 
 Every thesis scenario that has a counterpart in the thesis code ([The thesis and its
-code](thesis.md)), its figures beside the thesis code's own, figure by figure. The code's are
-from its commit 89d3823 (the version delivered with the thesis), run headless by
+code](thesis.md)), its figures beside the thesis code's own, figure by figure: pf is the
+code's `Simulations/lib/sim1`, cpf sim2, cpf_etc sim3, mpf sim5, cmpf sim6, ekf sim8_2, ckf
+sim10, cmfc sim11 and cmfc_filters sim12 (its other simulations are drafts of these: sim4 an MPF
+test with two AUVs, sim7 one tracker, sim8_1 three targets, sim9 the first complementary
+filter). The code's figures are from its commit 89d3823 (the version delivered with the
+thesis), run headless by
 
 <!-- skip: next "the thesis code's nine simulations, 21 runs of 10 s to 2 min each, need a checkout of it" -->
 ```sh

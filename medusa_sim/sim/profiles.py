@@ -12,9 +12,11 @@
     What produced the thesis's Chapter 7 figures (the thesis's own simulation code, as delivered
     with the thesis): ranges drawn with std 0.01 m while the EKF assumes R = 0.01 m^2; EKF
     Q = 10 exp(-6) diag(10, 10, 1, 1) per step and P0 = Q (``ekf_p0`` unset); the DVL noise drawn on the speed along
-    the heading (std 0.1 m/s) while the CKF assumes N = 0.1 I; the CKF's process noise adds the
-    printed N term twice; a fix fused every 5.05 s at any step (the EKF's prediction between
-    range sets); no gate and no consistency check (the code has neither). Beyond the filters,
+    the heading (std 0.1 m/s) while the CKF assumes N = 0.1 I; the CKF's process noise W is the
+    EKF's Q (the code builds its CKF's from its EKF's: the CKF errors of cmfc_filters are 0.8 of
+    the code's with the text's 1e-6 diag(10, 10, 1, 1)) and adds the printed N term twice; a
+    fix fused every 5.05 s at any step (the EKF's prediction between range sets); no gate and
+    no consistency check (the code has neither). Beyond the filters,
     the two choices of the code that set its broadcast figures: every coordination estimate
     starts at 0 (:class:`controllers.formation.InitialEstimates`), and Eq. 7.10's tracker
     factor is not capped (``CMFCSetup.clip_tracker_factor``); and the two of its CPF layers: its
@@ -79,6 +81,7 @@ THESIS_CODE_KEYS: dict[str, Any] = {
     "filters.ekf_q": plain(THESIS_CODE_EKF_Q),
     "filters.ekf_p0": False,  # P0 = Q
     "filters.ekf_guard": {"gate": False},
+    "filters.ckf_w": plain(THESIS_CODE_EKF_Q),  # the code's CKF process noise is its EKF's Q
     "filters.ckf_p0": False,  # P0 = W_nu
     "filters.dvl_variance_m2ps2": 0.1,
     "filters.dvl_noise": "code",

@@ -418,9 +418,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _write(out: Path, data: dict) -> None:
     """Store the figures (after each run, so that a long job keeps what it has)."""
-    data["scenarios"] = {n: data["scenarios"][n] for n in SIMULATIONS if n in data["scenarios"]}
+    ordered = {**data, "scenarios": {n: data["scenarios"][n] for n in SIMULATIONS if n in data["scenarios"]}}
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(data, indent=1) + "\n")
+    out.write_text(json.dumps(ordered, indent=1) + "\n")
 
 
 if __name__ == "__main__":
