@@ -110,6 +110,13 @@ class CMFCSetup:
     trigger: TimeTrigger | StateTrigger | None = param(None, doc="the formation link's trigger (false: the AUV "
                                                        "network's)")
     clip_tracker_factor: bool = param(True, doc="cap Eq. 7.10's first factor at 1 (false: the thesis code)")
+    tracker_gamma_error: str = param("estimate", doc='the gamma error the trackers wait on (Eq. 7.10): "estimate", '
+                                     "the circle's minus its estimate of the elected AUV's (what the link tells it), "
+                                     'or "true", minus the elected AUV\'s own (the thesis code\'s)')
+
+    def __post_init__(self) -> None:
+        if self.tracker_gamma_error not in ("estimate", "true"):
+            raise ConfigError(f"tracker_gamma_error = {self.tracker_gamma_error!r}: expected 'estimate' or 'true'")
 
     @cached_property
     def geometry(self) -> Path:
@@ -813,7 +820,11 @@ class FormationController:
                 vdot_s = self.net_asv.code_speed_rate(v_s, eps_s)
         gamma_err = 0.0
         if cm is not None:
-            gamma_err = self.circle.gamma - self.net_f.estimate(0, 1)
+            if cm.tracker_gamma_error == "true":  # the thesis code's: the elected AUV's own gamma
+                k = self.setup.trackers.frame_auv
+                gamma_err = self.circle.gamma - self.auv_laws[k].s / self.auv_len[k]
+            else:
+                gamma_err = self.circle.gamma - self.net_f.estimate(0, 1)
             speed_s = [tracker_speed(vp_s[i], v_s[i] - vp_s[i], gamma_err, e_f_s[i], cm.k_g, cm.k_s,
                                      cm.clip_tracker_factor) for i in range(self.ns)]
         else:

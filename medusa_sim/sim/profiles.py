@@ -24,8 +24,8 @@
     its path followers take the CPF's speed derivative into their delta (``auv_network.speed_rate``;
     0 under CMFC, as in the code). Without them, cpf_etc broadcasts 100 times against the
     code's 107, and cpf's coordination error settles below 0.01 at 21 s against the code's 31 s
-    (with them: 107, and 31 s; docs/thesis.md has every scenario's figures). Measured on cmfc_filters, seeds
-    0-2: 28 / 312 / 39 broadcasts (AUVs / ASVs / link) against the code's 28 / 300 / 39; with the
+    (with them: 107, and 31 s; docs/thesis-code.md has every scenario's figures). Measured on
+    cmfc_filters, seeds 0-2: 28 / 312 / 39 broadcasts (AUVs / ASVs / link) against the code's 28 / 300 / 39; with the
     default's estimates and cap, 32 / 398 / 43.
 
 A profile is a set of scenario-file keys and their values (:data:`THESIS_CODE_KEYS`; the
@@ -96,6 +96,7 @@ THESIS_CODE_KEYS: dict[str, Any] = {
     "auv_network.continuous_form": "code",
     "auv_network.speed_rate": "code",
     "cmfc.clip_tracker_factor": False,
+    "cmfc.tracker_gamma_error": "true",
 }
 #: Of those, the keys the default profile leaves to the scenario (the noise its sensors draw).
 SCENARIO_OWNED = ("sensors.range_std_m", "sensors.dvl_std_mps")
@@ -112,7 +113,7 @@ def profile_keys(profile: FilterProfile) -> dict[str, Any]:
         if key in SCENARIO_OWNED:
             continue
         section, name = key.split(".", 1)
-        default = (CMFCSetup.__dataclass_fields__["clip_tracker_factor"].default if section == "cmfc"
+        default = (CMFCSetup.__dataclass_fields__[name].default if section == "cmfc"
                    else getattr(_DEFAULTS[section], name))
         out[key] = plain(default)
     return out
