@@ -96,7 +96,6 @@ THESIS_CODE_KEYS: dict[str, Any] = {
     "auv_network.continuous_form": "code",
     "auv_network.speed_rate": "code",
     "cmfc.clip_tracker_factor": False,
-    "cmfc.tracker_gamma_error": "true",
 }
 #: Of those, the keys the default profile leaves to the scenario (the noise its sensors draw).
 SCENARIO_OWNED = ("sensors.range_std_m", "sensors.dvl_std_mps")

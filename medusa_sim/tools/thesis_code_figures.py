@@ -446,7 +446,22 @@ FLOORS = {"pf/": 0.05, "coord/": 0.01}
 EXPLAINED: dict[tuple[str, str], str] = {}
 #: Figures off by more than the tolerance whose cause is not yet found in the code: what is seen
 #: (shown in the table as "open"; they are the work left).
-OPEN: dict[tuple[str, str], str] = {}
+_FIRST_TRACKER = ("the trackers start 100 m from their virtual targets, which run at k1 s1 for the first steps: "
+                  "asv0's gamma error crosses the trigger's 0.42 on the code's 4th step and on our 7th (giving the "
+                  "code's MPF the circle's centre on its first step, where it has (0, 0), moves its broadcast to "
+                  "0.25 s only)")
+_TRACKER_ARRIVAL = ("the trackers reach their circles 7 % later here (0.5 m at 179 s against the code's 167 s, asv1 "
+                    "254 s against 238 s: within 10 %), and asv0, slowing while asv1 arrives (211-221 s), leaves "
+                    "its target by up to 0.18 m; the code's asv0 stays within 1 cm")
+OPEN: dict[tuple[str, str], str] = {
+    ("cmpf", "broadcasts/auv/auv2"): "the same broadcasts, to a step, up to 102.9 s; the code's auv2 adds two at "
+                                     "109.8 and 120.0 s, where its error is at the trigger's floor c0 = 0.01 (the "
+                                     "others' last ones fall at 113.3-113.6 s there, at 115.5 s here)",
+    ("cmfc", "first_broadcast/asv/asv0"): _FIRST_TRACKER,
+    ("cmfc_filters", "first_broadcast/asv/asv0"): _FIRST_TRACKER,
+    ("cmfc", "pf/asv0/settle_0.1m_s"): _TRACKER_ARRIVAL,
+    ("cmfc_filters", "pf/asv0/settle_0.1m_s"): _TRACKER_ARRIVAL,
+}
 
 
 def _floor(name: str) -> float:
