@@ -173,9 +173,11 @@ def test_every_scenario_has_its_picture():
 
 def test_pages_carry_no_development_history():
     """What users read names no internal reference document, issue, commit or measurement date
-    (the metavar SPEC, a plug-in's spec, is the one upper-case SPEC a page may show)."""
+    (the metavar SPEC, a plug-in's spec, is the one upper-case SPEC a page may show; the thesis
+    code's commit, the provenance of its figures, is the one commit a page may name)."""
     for page in [*DOCS.glob("*.md"), ROOT / "README.md"]:
         text = page.read_text(encoding="utf-8").replace("NAME|SPEC", "").replace("--controller SPEC", "")
+        text = text.replace("89d3823", "")
         assert "SPEC" not in text, page.name
         assert not re.search(r"\b[Ii]ssues? \d+|#\d{2,}\b", text), page.name
         assert not re.search(r"\b20\d\d-\d\d-\d\d\b", text), page.name

@@ -100,15 +100,24 @@ instant); its figures are taken at one instant, from its recorded positions and 
 
 **Seeds.** `ekf`, `ckf` and `cmfc_filters` draw range and DVL noise; the two codes draw
 different noise, so their figures are compared as the mean over seeds 0-4 (each seed's values
-in the last column). The others' runs are the same whatever the seed: seed 0, figure by figure.
+in the last column). A run is lost when one of its filters' mean error over the second half is
+above 5 m: its EKF took the mirror of the two range circles' crossings, which neither code's
+memoryless EKF recovers from, and the formation follows it (the thesis code's own cmfc_filters
+seed 4 is: its AUV 0 ends 98 m off and its AUVs broadcast 549 times; ours is seed 3). A lost run
+is another mode, not noise about the same mean: the row `lost_runs` counts them, and every other
+figure is the mean over the runs that are not lost. The others' runs are the same whatever the
+seed: seed 0, figure by figure.
 
 **Verdicts.** *within 10 %* of the code's value; *both at the floor*, both below what either
 record resolves (path-following distances 5 cm: which step a position is paired with moves it
 by up to v dt; a network's steady coordination error 0.01: c0 of Table 4.1, the trigger does
 not act on a gap below it); *within 10 % of the threshold*, a settle time whose error hovers
 about its threshold, so that the threshold 10 % lower and higher give overlapping spans of
-times (the spans are in the reason); *explained*, with the cause found in the code; *open*, a
-difference whose cause is not yet found (what is seen).
+times (the spans are in the reason); *within the seeds' spread*, a noisy figure whose two means
+differ by less than twice the standard error of their difference (from each side's spread over
+its runs: a maximum over the last half, or a settle time the noise decides, varies from seed to
+seed by more than 10 %); *explained*, with the cause found in the code; *open*, a difference
+whose cause is not yet found (what is seen).
 
 """
 

@@ -461,6 +461,16 @@ OPEN: dict[tuple[str, str], str] = {
     ("cmfc_filters", "first_broadcast/asv/asv0"): _FIRST_TRACKER,
     ("cmfc", "pf/asv0/settle_0.1m_s"): _TRACKER_ARRIVAL,
     ("cmfc_filters", "pf/asv0/settle_0.1m_s"): _TRACKER_ARRIVAL,
+    ("cmfc_filters", "pf/auv2/settle_0.5m_s"): "ours' AUV 2 comes within 0.5 m of its target for good at 82-86 s in "
+                                               "every run; the code's at 75 s in one run of the four kept, at "
+                                               "251-305 s in the others (it leaves 0.5 m again later there)",
+    ("cmfc_filters", "pf/auv1/settle_0.1m_s"): "the AUVs navigate on their CKFs, so the distance to the target "
+                                               "hovers about 0.1 m all run (the CKF's error: 0.04 m mean, 0.2 m "
+                                               "max); its last crossing is late in both, at 937-973 s here and "
+                                               "778-869 s in the code",
+    ("cmfc_filters", "ekf/auv2/max_last_half_m"): "lower here in every run kept (0.079-0.109 m against the code's "
+                                                  "0.107-0.139 m), while the mean and RMS of the same error agree "
+                                                  "within 10 %",
 }
 
 
@@ -499,7 +509,8 @@ class Row:
         code, ours: the values (noisy scenarios: the mean over seeds).
         code_seeds, ours_seeds: per seed (noisy scenarios; empty otherwise).
         verdict: "within 10 %", "both at the floor", "within 10 % of the threshold" (a settle
-            time), "explained", "open" (a cause not yet found, :data:`OPEN`) or "differs".
+            time), "within the seeds' spread" (a noisy figure), "explained", "open" (a cause
+            not yet found, :data:`OPEN`) or "differs".
         reason: the reason (explained) or the floor.
     """
 
@@ -553,15 +564,58 @@ def judge(scenario: str, name: str, code: float | None, ours: float | None,
     return ("open", seen) if seen else ("differs", "")
 
 
+#: A run is lost when one of its filters' mean error over the second half is above this
+#: (medusa_sim.output.verdict.LOST_M): its EKF took the mirror of the two range circles'
+#: crossings, which neither code's memoryless EKF recovers from (the thesis code's own seed 4 of
+#: cmfc_filters, ours seed 3). A lost run is another mode, not noise about the same mean: the
+#: noisy scenarios count the lost runs and average each figure over the runs that are not.
+LOST_MEAN_M = 5.0
+
+
+def lost(figs: dict) -> bool:
+    """Whether a run is lost (:data:`LOST_MEAN_M`)."""
+    return any(v is not None and v > LOST_MEAN_M for n, v in figs.items()
+               if n.startswith(("ekf/", "ckf/")) and n.endswith("/mean_last_half_m"))
+
+
+def _within_spread(name: str, code: list, ours: list, verdict: str) -> tuple[str, str]:
+    """A noisy figure whose two means differ by less than twice the standard error of their
+    difference (each mean's over its runs' spread: the runs' standard deviation / sqrt(n)) is
+    within what the seeds resolve."""
+    if any(v is None for v in (*code, *ours)) or min(len(code), len(ours)) < 2:
+        return verdict, ""
+    se = math.hypot(np.std(code, ddof=1) / math.sqrt(len(code)), np.std(ours, ddof=1) / math.sqrt(len(ours)))
+    gap = abs(float(np.mean(ours)) - float(np.mean(code)))
+    if gap <= 2.0 * se:
+        return "within the seeds' spread", f"the means differ by {gap:.3g}, twice their standard error is {2 * se:.3g}"
+    return verdict, ""
+
+
 def compare(scenario: str, code_seeds: dict[str, dict], ours_seeds: dict[str, dict]) -> list[Row]:
-    """The rows of one scenario: the code's figures (by seed) beside ours (by seed)."""
+    """The rows of one scenario: the code's figures (by seed) beside ours (by seed); a noisy
+    scenario's are means over the seeds whose runs are not lost, and its first row counts the
+    lost runs."""
     seeds = sorted(code_seeds, key=int)
     noisy = scenario in NOISY
-    code = mean_over_seeds([code_seeds[s] for s in seeds]) if noisy else code_seeds[seeds[0]]
-    ours = mean_over_seeds([ours_seeds[s] for s in seeds]) if noisy else ours_seeds[seeds[0]]
     rows = []
+    if noisy:
+        kept_c = [s for s in seeds if not lost(code_seeds[s])] or seeds
+        kept_o = [s for s in seeds if not lost(ours_seeds[s])] or seeds
+        code = mean_over_seeds([code_seeds[s] for s in kept_c])
+        ours = mean_over_seeds([ours_seeds[s] for s in kept_o])
+        n_c, n_o = float(len(seeds) - len(kept_c)), float(len(seeds) - len(kept_o))
+        verdict, reason = judge(scenario, "lost_runs", n_c, n_o) if n_c else (
+            ("within 10 %", "") if n_o == 0 else ("differs", ""))
+        rows.append(Row(scenario, "lost_runs", n_c, n_o,
+                        tuple(float(lost(code_seeds[s])) for s in seeds),
+                        tuple(float(lost(ours_seeds[s])) for s in seeds), verdict, reason))
+    else:
+        code, ours = code_seeds[seeds[0]], ours_seeds[seeds[0]]
     for name in (n for n in code if "@" not in n):
         verdict, reason = judge(scenario, name, code[name], ours.get(name), code, ours)
+        if noisy and verdict == "differs":
+            verdict, reason = _within_spread(name, [code_seeds[s].get(name) for s in kept_c],
+                                             [ours_seeds[s].get(name) for s in kept_o], verdict)
         rows.append(Row(scenario, name, code[name], ours.get(name),
                         tuple(code_seeds[s].get(name) for s in seeds) if noisy else (),
                         tuple(ours_seeds[s].get(name) for s in seeds) if noisy else (), verdict, reason))
