@@ -9,7 +9,7 @@ found yet, listed with what is seen). Noisy scenarios compare the mean over the 
 (0-4) on both sides, as the table (``python -m medusa_sim.benchmarks thesis_table``) does: over
 fewer, the two codes' different noise moves the maxima and the broadcast counts by more than
 10 % (seeds 0-1: the EKF's maximum over the last half 1.29 times the code's, 1.05 over 0-4).
-The runs take about three minutes (fifteen noisy runs of 500-1000 s and six others).
+The runs take about 90 s on one core (fifteen noisy runs of 500-1000 s and six others).
 """
 
 from __future__ import annotations
