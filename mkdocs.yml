@@ -77,6 +77,7 @@ nav:
   - Learning-based controllers: learning.md
   - Identifying a vehicle: identification.md
   - The thesis and its code: thesis.md
+  - The thesis code's figures: thesis-code.md
   - Benchmarks: benchmarks.md
   - Reference:
       - Python API: api.md

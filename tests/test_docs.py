@@ -18,8 +18,8 @@ job and the test suite in Getting started (they install the package; the suite w
 itself), the Rerun viewer (it opens a window), synopses with placeholders (the tour of the
 commands, ``replay``), full-length runs of registry scenarios (the Scenarios page's commands, the
 motor loss, the validation shown with its output), sweeps, campaigns and benchmarks of minutes,
-and ``thesis_table`` (a minute). Each page that leaves a long command out also holds a short form
-that runs.
+and the full ``thesis_table`` (minutes) and the thesis code's own runs. Each page that leaves a
+long command out also holds a short form that runs.
 
 Why Sybil: it parses Markdown fences robustly (fences inside lists, longer fences), gives each
 page one namespace so that its blocks build on each other, carries skip directives that the
@@ -62,6 +62,7 @@ WRITES = {
                           "out/cpf_identified/metrics.json", "turn.csv"),
     "installation.md": ("pf_line/metrics.json", "my_survey/metrics.json"),
     "learning.md": ("out/policy_run/metrics.json",),
+    "thesis-code.md": ("bench-thesis_table.json",),
     "README.md": ("out/pf_line/metrics.json", "out/val_pf_line/report.html", "out/sweep/sweep.csv",
                   "out/mc/campaign.parquet", "out/mine/report.html"),
 }
@@ -174,9 +175,11 @@ def test_every_scenario_has_its_picture():
 
 def test_pages_carry_no_development_history():
     """What users read names no internal reference document, issue, commit or measurement date
-    (the metavar SPEC, a plug-in's spec, is the one upper-case SPEC a page may show)."""
+    (the metavar SPEC, a plug-in's spec, is the one upper-case SPEC a page may show; the thesis
+    code's commit, the provenance of its figures, is the one commit a page may name)."""
     for page in [*DOCS.glob("*.md"), ROOT / "README.md"]:
         text = page.read_text(encoding="utf-8").replace("NAME|SPEC", "").replace("--controller SPEC", "")
+        text = text.replace("89d3823", "")
         assert "SPEC" not in text, page.name
         assert not re.search(r"\b[Ii]ssues? \d+|#\d{2,}\b", text), page.name
         assert not re.search(r"\b20\d\d-\d\d-\d\d\b", text), page.name

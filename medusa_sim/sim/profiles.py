@@ -12,13 +12,20 @@
     What produced the thesis's Chapter 7 figures (the thesis's own simulation code, as delivered
     with the thesis): ranges drawn with std 0.01 m while the EKF assumes R = 0.01 m^2; EKF
     Q = 10 exp(-6) diag(10, 10, 1, 1) per step and P0 = Q (``ekf_p0`` unset); the DVL noise drawn on the speed along
-    the heading (std 0.1 m/s) while the CKF assumes N = 0.1 I; the CKF's process noise adds the
-    printed N term twice; a fix fused every 5.05 s at any step (the EKF's prediction between
-    range sets); no gate and no consistency check (the code has neither). Beyond the filters,
+    the heading (std 0.1 m/s) while the CKF assumes N = 0.1 I; the CKF's process noise W is the
+    EKF's Q (the code builds its CKF's from its EKF's: the CKF errors of cmfc_filters are 0.8 of
+    the code's with the text's 1e-6 diag(10, 10, 1, 1)) and adds the printed N term twice; a
+    fix fused every 5.05 s at any step (the EKF's prediction between range sets); no gate and
+    no consistency check (the code has neither). Beyond the filters,
     the two choices of the code that set its broadcast figures: every coordination estimate
     starts at 0 (:class:`controllers.formation.InitialEstimates`), and Eq. 7.10's tracker
-    factor is not capped (``CMFCSetup.clip_tracker_factor``). Measured on cmfc_filters, seeds
-    0-2: 28 / 312 / 39 broadcasts (AUVs / ASVs / link) against the code's 28 / 300 / 39; with the
+    factor is not capped (``CMFCSetup.clip_tracker_factor``); and the two of its CPF layers: its
+    continuous CPF puts the path length outside the tanh (``auv_network.continuous_form``), and
+    its path followers take the CPF's speed derivative into their delta (``auv_network.speed_rate``;
+    0 under CMFC, as in the code). Without them, cpf_etc broadcasts 100 times against the
+    code's 107, and cpf's coordination error settles below 0.01 at 21 s against the code's 31 s
+    (with them: 107, and 31 s; docs/thesis-code.md has every scenario's figures). Measured on
+    cmfc_filters, seeds 0-2: 28 / 312 / 39 broadcasts (AUVs / ASVs / link) against the code's 28 / 300 / 39; with the
     default's estimates and cap, 32 / 398 / 43.
 
 A profile is a set of scenario-file keys and their values (:data:`THESIS_CODE_KEYS`; the
@@ -74,6 +81,7 @@ THESIS_CODE_KEYS: dict[str, Any] = {
     "filters.ekf_q": plain(THESIS_CODE_EKF_Q),
     "filters.ekf_p0": False,  # P0 = Q
     "filters.ekf_guard": {"gate": False},
+    "filters.ckf_w": plain(THESIS_CODE_EKF_Q),  # the code's CKF process noise is its EKF's Q
     "filters.ckf_p0": False,  # P0 = W_nu
     "filters.dvl_variance_m2ps2": 0.1,
     "filters.dvl_noise": "code",
@@ -85,6 +93,8 @@ THESIS_CODE_KEYS: dict[str, Any] = {
     "sensors.dvl_std_mps": 0.1,
     "sensors.dvl_noise_axes": "surge",
     "auv_network.initial_estimates": "zero",
+    "auv_network.continuous_form": "code",
+    "auv_network.speed_rate": "code",
     "cmfc.clip_tracker_factor": False,
 }
 #: Of those, the keys the default profile leaves to the scenario (the noise its sensors draw).
@@ -102,7 +112,7 @@ def profile_keys(profile: FilterProfile) -> dict[str, Any]:
         if key in SCENARIO_OWNED:
             continue
         section, name = key.split(".", 1)
-        default = (CMFCSetup.__dataclass_fields__["clip_tracker_factor"].default if section == "cmfc"
+        default = (CMFCSetup.__dataclass_fields__[name].default if section == "cmfc"
                    else getattr(_DEFAULTS[section], name))
         out[key] = plain(default)
     return out
