@@ -245,6 +245,10 @@ def _validate(args: argparse.Namespace) -> None:
           f"{', latency-compensated' if sel.dynamics.latency_compensation else ''})")
     for row in table["verdicts"]:
         print("  " + " | ".join(verdict_cells(row)))
+    if sel.controller is not None and not any(row["dynamic_margins"] for row in table["verdicts"]):
+        from medusa_sim.sim.margins import NO_MARGINS_WHY
+
+        print(f"  {sel.controller.spec}: {NO_MARGINS_WHY}")
     for name, p in table.get("probes", {}).items():
         ratio = "-" if p["ratio"] is None else f"{p['ratio']:.2f}"
         print(f"  probe {name}: predicted {p['predicted_rate_per_s']:+.4f} 1/s, fitted {p['fitted_rate_per_s']:+.4f} "

@@ -177,3 +177,21 @@ def test_a_copy_of_a_plug_in_file_is_its_own_plug_in(tmp_path):
     _, second = plugins.build(LAW, "law", line, speed_mps=0.8)
     assert first.file == str(copy.resolve()) and second.file == str((EXAMPLES / "my_law.py").resolve())
     assert first.sha256 == second.sha256
+
+
+def test_a_whole_controller_without_its_linearisation_has_no_margins_and_says_why(tmp_path, capsys):
+    """A whole plug-in controller runs its own laws, which the loop model cannot see: without a
+    linearise(scenario, auv_index) method validate gives it no margins and no probe and says how
+    to have them (it once gave the scenario's unused built-in law's margins: pf_line's Lapierre,
+    2.2 deg, for a waypoint LOS that never runs it)."""
+    from medusa_sim.sim.margins import NO_MARGINS_WHY, probe
+
+    argv = ["--controller", f"{EXAMPLES / 'own_controller.py'}:WaypointLOS", "--controller-arg", "a=[0.0, 0.0]",
+            "--controller-arg", "b=[300.0, 0.0]"]
+    sc = apply_overrides(get("pf_line", duration_s=20.0), controller=argv[1],
+                         controller_args={"a": [0.0, 0.0], "b": [300.0, 0.0]})
+    assert scenario_margins(sc, "dynamic") == {} and scenario_margins(sc, "kinematic") == {}
+    assert probe(sc) == {}
+    assert main(["--quiet", "validate", "pf_line", "--duration", "20", *argv, "--out", str(tmp_path / "v")]) == 0
+    out = capsys.readouterr().out
+    assert NO_MARGINS_WHY in out and " | - | " in out

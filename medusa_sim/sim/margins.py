@@ -413,6 +413,11 @@ def _law_maker(auv, setup) -> Callable[[Path], PathFollowingLaw]:
                                       **auv.law_args)[0]
 
 
+#: Why a scenario driven by a whole plug-in controller has no margins unless it can say its gains.
+NO_MARGINS_WHY = ("no loop margins: a whole controller's laws are its own; give it a method "
+                  "linearise(scenario, auv_index) -> (k_theta, k_y) (controllers/interface.py) to have them")
+
+
 def vehicle_loops(scenario, mode: str, model: LoopModel | None = None,
                   period_s: float | None = None) -> dict[str, tuple[sampled_loop.Loop, float, float]]:
     """Every AUV's exact sampled-data loop in a scenario and mode (:mod:`sampled_loop`), with the
@@ -425,7 +430,8 @@ def vehicle_loops(scenario, mode: str, model: LoopModel | None = None,
         period_s: the control period (default: the mode's).
 
     Returns:
-        AUV name -> (loop, k_theta [1/s], k_y [1/(m s)]).
+        AUV name -> (loop, k_theta [1/s], k_y [1/(m s)]); empty for a whole plug-in controller
+        without a ``linearise(scenario, auv_index)`` method (:data:`NO_MARGINS_WHY`).
     """
     setup = scenario.formation
     dynamic = Mode.parse(mode) is Mode.DYNAMIC
@@ -440,9 +446,12 @@ def vehicle_loops(scenario, mode: str, model: LoopModel | None = None,
     turn_slope = (limit.apply_scalar(1e-6) - limit.apply_scalar(-1e-6)) / 2e-6
     out = {}
     # a plug-in controller that can be linearised about its paths (a learned policy) gives its own
-    # gains, the instantaneous ones of a law without memory
+    # gains, the instantaneous ones of a law without memory; one that cannot has no margins here
+    # (its laws are its own: the scenario's AUV laws, which it does not run, would be wrong ones)
     linearise_controller = (getattr(scenario.default_controller(), "linearise", None)
                             if scenario.controller is not None else None)
+    if scenario.controller is not None and not callable(linearise_controller):
+        return out
     for i, (name, auv) in enumerate(zip(setup.vehicle_names()[0], setup.auv, strict=True)):
         if callable(linearise_controller):
             k_theta, k_y = linearise_controller(scenario, i)
@@ -733,6 +742,8 @@ def probe(scenario, mode: str = "dynamic", period_s: float | None = None) -> dic
     """
     run_mode = Mode.parse(mode)
     loops = vehicle_loops(scenario, run_mode.value, period_s=period_s)
+    if not loops:  # nothing predicted (a whole controller without its linearisation): nothing to check
+        return {}
     plans = {}
     for name, (loop, k_theta, k_y) in loops.items():
         m = sampled_margins(loop, k_theta, k_y)
