@@ -195,3 +195,14 @@ def test_a_whole_controller_without_its_linearisation_has_no_margins_and_says_wh
     assert main(["--quiet", "validate", "pf_line", "--duration", "20", *argv, "--out", str(tmp_path / "v")]) == 0
     out = capsys.readouterr().out
     assert NO_MARGINS_WHY in out and " | - | " in out
+
+
+def test_the_continuous_reference_gives_a_whole_controller_no_margins_either():
+    """The continuous reference model (an explicit form) treats a whole controller without its
+    linearisation as the exact model does: no margins, not those of a law it does not run."""
+    from medusa_sim.sim.margins import SIMPLE_FORM
+
+    sc = apply_overrides(get("pf_line", duration_s=20.0), controller=f"{EXAMPLES / 'own_controller.py'}:WaypointLOS",
+                         controller_args={"a": [0.0, 0.0], "b": [300.0, 0.0]})
+    assert scenario_margins(sc, "dynamic", form=SIMPLE_FORM) == {}
+    assert scenario_margins(get("pf_line"), "dynamic", form=SIMPLE_FORM)  # the thesis's stack has them

@@ -418,6 +418,18 @@ NO_MARGINS_WHY = ("no loop margins: a whole controller's laws are its own; give 
                   "linearise(scenario, auv_index) -> (k_theta, k_y) (controllers/interface.py) to have them")
 
 
+def controller_linearisation(scenario) -> Callable[[object, int], tuple[float, float]] | None:
+    """A whole plug-in controller's own ``linearise(scenario, auv_index) -> (k_theta, k_y)``
+    (a learned policy's), or None: for the thesis's stack (the AUVs' laws are linearised
+    instead) and for a controller without one, whose laws are its own and which has no margins
+    (:data:`NO_MARGINS_WHY`; the scenario's AUV laws, which it does not run, would give wrong ones).
+    """
+    if scenario.controller is None:
+        return None
+    linearise = getattr(scenario.default_controller(), "linearise", None)
+    return linearise if callable(linearise) else None
+
+
 def vehicle_loops(scenario, mode: str, model: LoopModel | None = None,
                   period_s: float | None = None) -> dict[str, tuple[sampled_loop.Loop, float, float]]:
     """Every AUV's exact sampled-data loop in a scenario and mode (:mod:`sampled_loop`), with the
@@ -445,15 +457,11 @@ def vehicle_loops(scenario, mode: str, model: LoopModel | None = None,
     limit = setup.turn_limits.auv
     turn_slope = (limit.apply_scalar(1e-6) - limit.apply_scalar(-1e-6)) / 2e-6
     out = {}
-    # a plug-in controller that can be linearised about its paths (a learned policy) gives its own
-    # gains, the instantaneous ones of a law without memory; one that cannot has no margins here
-    # (its laws are its own: the scenario's AUV laws, which it does not run, would be wrong ones)
-    linearise_controller = (getattr(scenario.default_controller(), "linearise", None)
-                            if scenario.controller is not None else None)
-    if scenario.controller is not None and not callable(linearise_controller):
+    linearise_controller = controller_linearisation(scenario)
+    if scenario.controller is not None and linearise_controller is None:
         return out
     for i, (name, auv) in enumerate(zip(setup.vehicle_names()[0], setup.auv, strict=True)):
-        if callable(linearise_controller):
+        if linearise_controller is not None:
             k_theta, k_y = linearise_controller(scenario, i)
             law = sampled_loop.static_law(k_theta, k_y)
         else:
@@ -502,11 +510,11 @@ def scenario_margins(scenario, mode: str, model: LoopModel | None = None,
     gains = scenario.dynamics.gains(model, period) if dynamic else None
     out = {}
     names = setup.vehicle_names()[0]
-    # a plug-in controller that can be linearised about its paths (a learned policy) gives its own gains
-    linearise_controller = (getattr(scenario.default_controller(), "linearise", None)
-                            if scenario.controller is not None else None)
+    linearise_controller = controller_linearisation(scenario)
+    if scenario.controller is not None and linearise_controller is None:
+        return out  # as the exact model: no margins rather than those of a law it does not run
     for i, (name, auv) in enumerate(zip(names, setup.auv, strict=True)):
-        if callable(linearise_controller):
+        if linearise_controller is not None:
             k_theta, k_y = linearise_controller(scenario, i)
         elif auv.builtin_law:
             k_theta, k_y = linearise_law(auv.law_spec(), auv.speed_mps, setup.pf)
