@@ -27,12 +27,12 @@ def _na(r: RunResult) -> int:
 
 def _auv_gamma(r: RunResult) -> np.ndarray:
     """(K, Na) the AUVs' coordination states."""
-    return r.control["gamma"][:, :_na(r)]
+    return r.control.gamma[:, :_na(r)]
 
 
 def _auv_pf_error(r: RunResult) -> np.ndarray:
     """(K, Na) each AUV's distance to its virtual target [m]."""
-    return r.control["pf_error_m"][:, :_na(r)]
+    return r.control.pf_error_m[:, :_na(r)]
 
 
 def _auv_speed(r: RunResult) -> np.ndarray:
@@ -97,8 +97,8 @@ def test_etc_coordinates_with_few_broadcasts():
     steps: under 2 % of the 3 x 6001 vehicle-steps."""
     r = _etc()
     assert r.settle_time(_auv_coordination_error(r), 0.005) < 250.0
-    steps = r.control["broadcasts_auv"].size
-    assert r.control["broadcasts_auv"].sum() < 0.02 * steps
+    steps = r.control.broadcasts_auv.size
+    assert r.control.broadcasts_auv.sum() < 0.02 * steps
     assert _auv_pf_error(r)[-1].max() < 0.05
 
 
@@ -150,8 +150,8 @@ def test_reproduction_cpf_etc_broadcasts():
     the time trigger's floor c0 = 0.01, speeds back on their profiles, and a broadcast total
     within 15 % of the thesis's 107."""
     r = simulate(sc.get("cpf_etc"))
-    total = int(r.control["broadcasts_auv"].sum())
-    assert abs(total - 107) <= 0.15 * 107, r.control["broadcasts_auv"].sum(axis=0)
+    total = int(r.control.broadcasts_auv.sum())
+    assert abs(total - 107) <= 0.15 * 107, r.control.broadcasts_auv.sum(axis=0)
     assert _auv_pf_error(r)[-1].max() < 0.01
     assert np.abs(_auv_coordination_error(r)[len(r.t_s) // 2:]).max() < 0.01
     np.testing.assert_allclose(_auv_speed(r)[-1], [a.speed_mps for a in r.scenario.formation.auv], atol=1e-3)
@@ -175,5 +175,5 @@ def test_same_seed_same_run():
     b = _etc(comms=Comms(loss=0.3), seed=5)
     na = _na(a)
     assert a.pose_ned[:, :na].tobytes() == b.pose_ned[:, :na].tobytes()
-    assert np.array_equal(a.control["broadcasts_auv"], b.control["broadcasts_auv"])
+    assert np.array_equal(a.control.broadcasts_auv, b.control.broadcasts_auv)
     assert math.isfinite(a.settle_time(_auv_pf_error(a), 0.05))

@@ -135,7 +135,7 @@ def test_cmfc_filters_log_holds_the_filters_for_every_auv(tmp_path):
             rb = chunk.to_record_batch()
             if "Points2D:positions" in rb.schema.names and rb.num_rows > 1:
                 pts = np.array([x[0] for x in rb.column("Points2D:positions").to_pylist()])
-                ekf = res.control["ekf"][:, 1, :2]
+                ekf = res.control.ekf[:, 1, :2]
                 np.testing.assert_allclose(pts[:, 0], ekf[:, 1], rtol=1e-6, atol=1e-4)  # East
                 np.testing.assert_allclose(-pts[:, 1], ekf[:, 0], rtol=1e-6, atol=1e-4)  # North up
 

@@ -130,7 +130,7 @@ def test_dynamic_run_is_the_same_on_the_thread_here_and_in_python(monkeypatch):
     def run():
         res = simulate(scenario, "dynamic")
         return np.concatenate([res.pose_ned.ravel(), res.thrust_n.ravel(), res.nu_r_body.ravel(),
-                               *(np.asarray(v, dtype=float).ravel() for v in res.control.values())])
+                               *(np.asarray(v, dtype=float).ravel() for _, v in res.control.arrays())])
 
     threaded = run()
     monkeypatch.setattr(plant_module, "threads_available", lambda: False)

@@ -126,7 +126,7 @@ def test_progress_shows_the_stalled_mission(motor_loss_dynamic) -> None:
         assert m[name]["progress"] < 0.95, m[name]
         assert 200.0 / 3 < m[name]["mission_time_lost_s"] < 200.0, m[name]
     plan = planned.events["fault_free_gamma"]
-    itself = replace(planned, control={**planned.control, "gamma": plan})
+    itself = replace(planned, control=planned.control.replace(gamma=plan))
     for v in list(compute(itself)["vehicles"].values())[:3]:
         assert v["progress"] == 1.0 and v["mission_time_lost_s"] == 0.0
     assert compute(simulate(get("cmfc_filters", duration_s=20.0), "kinematic"))["vehicles"]["auv0"]["progress"] is None

@@ -32,7 +32,7 @@ def _late_mean(res, kind: str) -> np.ndarray:
 
 def _broadcasts(res) -> tuple[int, int, int]:
     c = res.control
-    return int(c["broadcasts_auv"].sum()), int(c["broadcasts_asv"].sum()), int(c["broadcasts_cmfc"].sum())
+    return int(c.broadcasts_auv.sum()), int(c.broadcasts_asv.sum()), int(c.broadcasts_cmfc.sum())
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +53,7 @@ def test_thesis_code_profile_reproduces_the_filter_figures(seed, request):
     assert np.all((_late_mean(res, "ekf") > 0.8 * 0.015) & (_late_mean(res, "ekf") < 1.2 * 0.021))
     assert np.all((_late_mean(res, "ckf") > 0.8 * 0.035) & (_late_mean(res, "ckf") < 1.2 * 0.049))
     half = res.t_s >= 0.5 * res.t_s[-1]
-    pf_rms = np.sqrt(np.mean(res.control["pf_error_m"][half, :3] ** 2, axis=0))
+    pf_rms = np.sqrt(np.mean(res.control.pf_error_m[half, :3] ** 2, axis=0))
     assert np.all((pf_rms > 0.8 * 0.035) & (pf_rms < 1.2 * 0.050))
     for count, code in zip(_broadcasts(res), (28, 300, 39), strict=True):
         assert abs(count - code) <= 0.1 * code, (count, code)
@@ -83,8 +83,8 @@ def test_broadcast_counts_are_the_initial_estimates_and_the_tracker_factor(thesi
     assert _broadcasts(res) == (28, 312, 39)
     t = res.t_s
     for i in range(3):
-        first_known = t[np.flatnonzero(known.control["broadcasts_auv"][:, i])[:2]]
-        first_code = t[np.flatnonzero(zeros.control["broadcasts_auv"][:, i])[:2]]
+        first_known = t[np.flatnonzero(known.control.broadcasts_auv[:, i])[:2]]
+        first_code = t[np.flatnonzero(zeros.control.broadcasts_auv[:, i])[:2]]
         np.testing.assert_allclose(first_known, [1.1, 2.45], atol=0.06)
         np.testing.assert_allclose(first_code, [1.75, 3.5], atol=0.06)
 
@@ -110,7 +110,7 @@ def test_default_profile_never_loses_a_filter(seed, request):
     for kind in ("ekf", "ckf"):
         e = filter_errors(res, kind)
         assert (e[res.t_s >= 300.0] < 5.0).all()
-    counts, e = res.control["filter_counts"], filter_errors(res, "ekf")
+    counts, e = res.control.filter_counts, filter_errors(res, "ekf")
     for i in range(counts.shape[1]):
         steps = np.flatnonzero(np.diff(counts[:, i, FilterCount.EKF_REACQUISITIONS]) > 0) + 1
         assert np.all(e[steps - 1, i] > 1.0), (i, res.t_s[steps])
@@ -136,7 +136,7 @@ def test_guard_reacquires_a_target_30_m_off(seed):
     e = filter_errors(res, "ekf")
     assert e[0, 0] == pytest.approx(30.0)
     assert res.settle_time(e, 0.5) < 90.0
-    assert res.control["filter_counts"][-1, 0, FilterCount.EKF_REACQUISITIONS] >= 1
+    assert res.control.filter_counts[-1, 0, FilterCount.EKF_REACQUISITIONS] >= 1
 
 
 def test_position_fix_resolves_the_mirror_with_history():

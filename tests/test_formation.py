@@ -30,12 +30,12 @@ def _split(r: RunResult) -> tuple[int, np.ndarray, np.ndarray]:
 def _gamma(r: RunResult) -> tuple[np.ndarray, np.ndarray]:
     """The AUVs' (K, Na) and the ASVs' (K, Ns) coordination states."""
     na = len(r.scenario.formation.auv)
-    return r.control["gamma"][:, :na], r.control["gamma"][:, na:]
+    return r.control.gamma[:, :na], r.control.gamma[:, na:]
 
 
 def _filter(r: RunResult, kind: str) -> tuple[np.ndarray, np.ndarray]:
     """The ``kind`` ("ekf" or "ckf") filters' estimates (K, Na, 4) and covariances (K, Na, 4, 4)."""
-    return FilterBank.split(r.control[kind], STATE_DIM)
+    return FilterBank.split(getattr(r.control, kind), STATE_DIM)
 
 
 def _mpf(target_path, rotating):
@@ -55,7 +55,7 @@ def test_mpf_tracker_converges_to_the_moving_circle(target, rotating):
     path = LineSpec((0.0, 0.0), 1000.0, math.degrees(0.5)) if target == "line" else CircleSpec((0.0, 30.0), 30.0)
     r = _mpf(path, rotating)
     na, auv_pose, asv_pose = _split(r)
-    assert r.settle_time(r.control["pf_error_m"][:, na:], 0.1) < 300.0
+    assert r.settle_time(r.control.pf_error_m[:, na:], 0.1) < 300.0
     d = np.hypot(*(asv_pose[-1, 0, :2] - auv_pose[-1, 0, :2]))
     assert d == pytest.approx(14.0, abs=0.15)
 
@@ -71,7 +71,7 @@ def test_two_trackers_hold_90_degrees(cmpf_run):
     frame origin (their circles start a quarter turn apart and their gammas agree)."""
     r = cmpf_run
     k = r.t_s > 200.0
-    rel = _split(r)[2][k, :, :2] - r.control["frame_xy"][k, None, :]
+    rel = _split(r)[2][k, :, :2] - r.control.frame_xy[k, None, :]
     ang = np.arctan2(rel[:, :, 1], rel[:, :, 0])
     phase = np.degrees(np.remainder(ang[:, 1] - ang[:, 0], 2 * math.pi))
     assert np.abs(phase - 90.0).max() < 2.0
@@ -81,7 +81,7 @@ def test_reproduction_cmpf_broadcasts(cmpf_run):
     """cmpf with the thesis-code setup: AUV and ASV broadcast totals each within 15 % of the
     thesis's 46 and 54."""
     r = cmpf_run
-    auv, asv = int(r.control["broadcasts_auv"].sum()), int(r.control["broadcasts_asv"].sum())
+    auv, asv = int(r.control.broadcasts_auv.sum()), int(r.control.broadcasts_asv.sum())
     assert abs(auv - 46) <= 0.15 * 46 and abs(asv - 54) <= 0.15 * 54, (auv, asv)
 
 
@@ -136,11 +136,11 @@ def test_cmfc_coordinates_and_trackers_wait_for_alignment():
     cmfc = fsc.get("cmfc")
     r = simulate(cmfc.with_overrides(cmfc=replace(cmfc.formation.cmfc, trigger=TimeTrigger(1e-4, 0.5, 1.0))))
     auv_gamma, asv_gamma = _gamma(r)
-    err = r.control["circle_gamma"] - auv_gamma[:, 1]
+    err = r.control.circle_gamma - auv_gamma[:, 1]
     assert r.settle_time(err, 1e-3) < 800.0
     na = auv_gamma.shape[1]
     np.testing.assert_allclose(r.surge_cmd_mps[-1, :na], [a.speed_mps for a in r.scenario.formation.auv], atol=2e-3)
-    aligned = int(np.flatnonzero(np.abs(r.control["gamma_error"]) >= 0.05)[-1]) + 1
+    aligned = int(np.flatnonzero(np.abs(r.control.gamma_error) >= 0.05)[-1]) + 1
     progress_before = asv_gamma[aligned] - asv_gamma[0]
     assert np.all(progress_before < 0.25)
     assert np.all(asv_gamma[-1] - asv_gamma[aligned] > 2.0)
@@ -154,8 +154,8 @@ def test_cmfc_filters_thesis_run(cmfc_filters_kinematic):
     r = cmfc_filters_kinematic
     half = r.t_s > 500.0
     auv_gamma = _gamma(r)[0]
-    assert np.abs(r.control["circle_gamma"][half] - auv_gamma[half, 1]).max() < 0.02
-    assert r.control["pf_error_m"][-1, :auv_gamma.shape[1]].max() < 0.5
+    assert np.abs(r.control.circle_gamma[half] - auv_gamma[half, 1]).max() < 0.02
+    assert r.control.pf_error_m[-1, :auv_gamma.shape[1]].max() < 0.5
     assert np.sqrt(np.mean(filter_errors(r, "ekf")[half] ** 2, axis=0)).max() < 0.2
     assert np.sqrt(np.mean(filter_errors(r, "ckf")[half] ** 2, axis=0)).max() < 0.2
 

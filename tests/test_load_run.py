@@ -39,7 +39,7 @@ def test_write_then_load_gives_the_stored_arrays_bit_for_bit(dynamic_run):
     back = load_run(out)
     for name in STORED:
         np.testing.assert_array_equal(getattr(back, name), getattr(res, name), err_msg=name, strict=True)
-    np.testing.assert_array_equal(back.control["gamma"], res.control["gamma"], strict=True)
+    np.testing.assert_array_equal(back.control.gamma, res.control.gamma, strict=True)
     assert back.channels.keys() == res.channels.keys() == {"los_angle_rad", "course_error_rad"}
     for name, values in res.channels.items():
         np.testing.assert_array_equal(back.channels[name], values, strict=True)

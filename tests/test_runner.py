@@ -48,10 +48,10 @@ def test_kinematic_runner_equals_the_controllers_own_run():
     assert len(a.t_s) == n_t
     for name, mine, theirs in (("auv_pose", a.pose_ned[:, :na], b["pose_ned"][:, :na]),
                                ("asv_pose", a.pose_ned[:, na:], b["pose_ned"][:, na:]),
-                               ("auv_gamma", a.control["gamma"][:, :na], b["gamma"][:, :na]),
-                               ("asv_gamma", a.control["gamma"][:, na:], b["gamma"][:, na:]),
-                               ("broadcasts_auv", a.control["broadcasts_auv"], b["broadcasts_auv"]),
-                               ("broadcasts_asv", a.control["broadcasts_asv"], b["broadcasts_asv"])):
+                               ("auv_gamma", a.control.gamma[:, :na], b["gamma"][:, :na]),
+                               ("asv_gamma", a.control.gamma[:, na:], b["gamma"][:, na:]),
+                               ("broadcasts_auv", a.control.broadcasts_auv, b["broadcasts_auv"]),
+                               ("broadcasts_asv", a.control.broadcasts_asv, b["broadcasts_asv"])):
         assert mine.dtype == theirs.dtype and mine.tobytes() == theirs.tobytes(), name
 
 

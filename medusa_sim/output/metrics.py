@@ -113,7 +113,8 @@ def _rms_last_quarter(series: np.ndarray) -> float | None:
 
 def pf_errors(res: RunResult) -> np.ndarray:
     """(K, N) distance of every vehicle to its law's reference point [m] (NaN if not reported)."""
-    return res.control.get("pf_error_m", np.full(res.pose_ned.shape[:2], np.nan))
+    pf_error_m = res.control.pf_error_m
+    return pf_error_m if pf_error_m is not None else np.full(res.pose_ned.shape[:2], np.nan)
 
 
 def cross_track_last_quarter(res: RunResult) -> np.ndarray:
@@ -128,7 +129,7 @@ def cross_track_series(res: RunResult, k0: int = 0) -> np.ndarray:
     circle in its moving frame; NaN for a vehicle without a path."""
     out = np.full((len(res.t_s) - k0, len(res.vehicles)), np.nan)
     circles = res.scenario.formation.asv_paths()
-    frame_xy, frame_angle = res.control.get("frame_xy"), res.control.get("frame_angle_rad")
+    frame_xy, frame_angle = res.control.frame_xy, res.control.frame_angle_rad
     k_asv = 0
     for j, path in enumerate(res.paths):
         xy = res.pose_ned[k0:, j, :2]
@@ -212,7 +213,7 @@ def mission_progress(res: RunResult) -> list[tuple[float | None, float | None]]:
         (progress ratio, mission time lost [s]) per vehicle; (None, None) without faults or a
         gamma series.
     """
-    gamma, plan = res.control.get("gamma"), res.events.get("fault_free_gamma")
+    gamma, plan = res.control.gamma, res.events.get("fault_free_gamma")
     if gamma is None or plan is None or len(res.t_s) < 2:
         return [(None, None)] * len(res.vehicles)
     t, out = res.t_s, []
@@ -240,24 +241,24 @@ def network_coordination(res: RunResult) -> dict[str, np.ndarray]:
     with two or more that talk) and of the trackers ("asv", two or more), and CMFC's
     |gamma_circle - gamma_elected| ("cmfc") (empty for a controller that reports no gammas)."""
     c, setup = res.control, res.scenario.formation
-    if "gamma" not in c:
+    if c.gamma is None:
         return {}
-    na, g = len(setup.auv), c["gamma"]
+    na, g = len(setup.auv), c.gamma
     out = {}
     if na > 1 and setup.auv_network.comm is not AUVComm.NONE:
         out["auv"] = np.abs(coordination_error(g[:, :na], setup.auv_network.adjacency)).max(axis=1)
     if len(setup.asv) > 1:
         out["asv"] = np.abs(coordination_error(g[:, na:], setup.asv_network.adjacency)).max(axis=1)
     if setup.cmfc is not None:
-        out["cmfc"] = np.abs(c["circle_gamma"] - g[:, setup.trackers.frame_auv])
+        out["cmfc"] = np.abs(c.circle_gamma - g[:, setup.trackers.frame_auv])
     return out
 
 
 def _network_metrics(res: RunResult) -> dict:
     c, setup = res.control, res.scenario.formation
     auv, asv = setup.vehicle_names()
-    members = {"auv": (c.get("broadcasts_auv"), auv), "asv": (c.get("broadcasts_asv"), asv),
-               "cmfc": (c.get("broadcasts_cmfc"), ["circle", auv[setup.trackers.frame_auv]] if auv else [])}
+    members = {"auv": (c.broadcasts_auv, auv), "asv": (c.broadcasts_asv, asv),
+               "cmfc": (c.broadcasts_cmfc, ["circle", auv[setup.trackers.frame_auv]] if auv else [])}
     networks = {}
     for net, eps in network_coordination(res).items():
         fired, names = members[net]
@@ -269,7 +270,7 @@ def _network_metrics(res: RunResult) -> dict:
 
 def filter_errors(res: RunResult, kind: str) -> np.ndarray | None:
     """(K, Na) position error of the ``kind`` ("ekf" or "ckf") filters [m], or None."""
-    rows = res.control.get(kind)
+    rows = getattr(res.control, kind)
     if rows is None:
         return None
     auv = [j for j, v in enumerate(res.vehicles) if v.role is Role.AUV]
@@ -290,7 +291,7 @@ def _filter_metrics(res: RunResult) -> dict:
     auv = [v.name for v in res.vehicles if v.role is Role.AUV]
     t, dt = res.t_s, res.dt_s if len(res.t_s) > 1 else 0.0
     half = t >= 0.5 * (t[-1] + dt)
-    counts = res.control.get("filter_counts")
+    counts = res.control.filter_counts
     for kind in ("ekf", "ckf"):
         e = filter_errors(res, kind)
         if e is None:
@@ -362,7 +363,7 @@ def trajectory_table(res: RunResult, k0: int = 0, k1: int | None = None) -> np.n
     window = slice(k0, k1)
     t, pose = res.t_s[window], res.pose_ned[window]
     n_t, n = pose.shape[:2]
-    gamma = res.control["gamma"][window] if "gamma" in res.control else np.full((n_t, n), np.nan)
+    gamma = res.control.gamma[window] if res.control.gamma is not None else np.full((n_t, n), np.nan)
     nu, thrust = res.nu_body[window], res.thrust_n[window]
     cols = [np.repeat(t[:, None], n, axis=1), pose[..., 0], pose[..., 1], pose[..., 2], nu[..., 0],
             nu[..., 1], nu[..., 2], thrust[..., 0], thrust[..., 1], gamma, res.surge_cmd_mps[window],

@@ -192,7 +192,7 @@ def offset_parts(res: RunResult, k0: int) -> list[tuple[OffsetParts, np.ndarray]
         Per vehicle: (parts, (K - k0,) |steady distance| [m]); None for a vehicle without a law
         of the formation (a tracker, or another controller's vehicle) or a gamma series.
     """
-    gamma = res.control.get("gamma")
+    gamma = res.control.gamma
     out: list[tuple[OffsetParts, np.ndarray] | None] = [None] * len(res.vehicles)
     if gamma is None or res.controller != "formation" or len(res.t_s) - k0 < 2:
         return out
@@ -216,7 +216,7 @@ def offset_parts(res: RunResult, k0: int) -> list[tuple[OffsetParts, np.ndarray]
 def _vehicle_parts(res: RunResult, j: int, k0: int, path: Path, speed: float, make: MakeLaw, fed_heading: bool,
                    current: np.ndarray, navigation_m: float) -> tuple[OffsetParts, np.ndarray]:
     """One AUV's :func:`offset_parts`."""
-    gamma = res.control["gamma"]
+    gamma = res.control.gamma
     beta = 0.0
     if fed_heading:
         nu = res.nu_r_body[k0:, j]

@@ -18,6 +18,7 @@ import numpy as np
 from medusa_sim.errors import ConfigError, Interrupted
 from medusa_sim.output import json_text
 from medusa_sim.output.metrics import compute, trajectory_columns, trajectory_table
+from medusa_sim.sim.control_record import ControlRecord
 from medusa_sim.sim.loop import RunResult
 
 
@@ -357,6 +358,6 @@ def load_run(run_dir: str | os.PathLike) -> RunResult:
         thrust_n=np.stack([column(c) for c in ("thrust_port_n", "thrust_stbd_n")], axis=2),
         saturated=np.zeros((k, n), dtype=bool), power_w=nan.copy(), surge_cmd_mps=column("surge_cmd_mps"),
         yaw_rate_cmd_radps=column("yaw_rate_cmd_radps"), heading_cmd_rad=nan.copy(),
-        control={"gamma": gamma} if np.isfinite(gamma).any() else {},
+        control=ControlRecord(gamma=gamma if np.isfinite(gamma).any() else None),
         wall_s=float(metrics["run"].get("wall_s", math.nan)), controller=str(metrics["controller"]),
         channels={c: column(c) for c in channels}, channel_units=units)

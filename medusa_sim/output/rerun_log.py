@@ -85,8 +85,8 @@ def scene_bounds(res: RunResult, pad: float = 0.12) -> tuple[list[float], list[f
     starts stays off-screen; zoom out to see it)."""
     pts = [p.sample(200) for p in res.paths if p is not None] + [res.pose_ned[-1, :, :2]]
     c, setup = res.control, res.scenario.formation
-    if len(setup.asv) and "frame_xy" in c:
-        pts.append(c["frame_xy"][-1] + setup.trackers.radius_m * np.array([[1, 1], [-1, -1]]))
+    if len(setup.asv) and c.frame_xy is not None:
+        pts.append(c.frame_xy[-1] + setup.trackers.radius_m * np.array([[1, 1], [-1, -1]]))
     xy = _display(*np.concatenate(pts).T)
     lo, hi = xy.min(axis=0), xy.max(axis=0)
     margin = pad * float(np.max(hi - lo)) + 5.0
@@ -189,10 +189,10 @@ def _log_world(rec: rr.RecordingStream, res: RunResult, t: np.ndarray, slow: np.
         rec.log(f"world/trails/{name}", rr.LineStrips2D.from_fields(colors=[[*colour, 160]], radii=[0.12]),
                 static=True)
     c, setup = res.control, res.scenario.formation
-    if len(setup.asv) and "frame_xy" in c:
+    if len(setup.asv) and c.frame_xy is not None:
         a = np.linspace(0.0, 2 * math.pi, CIRCLE_POINTS)
         ring = setup.trackers.radius_m * np.stack([np.cos(a), np.sin(a)], axis=1)
-        strips = [_display(*(c["frame_xy"][k] + ring).T) for k in slow]
+        strips = [_display(*(c.frame_xy[k] + ring).T) for k in slow]
         _send(rec, "world/circle", t[slow], lambda w: _strips(strips[w]), RRD_CHUNK_STRIPS)
         rec.log("world/circle", rr.LineStrips2D.from_fields(colors=[CIRCLE_COLOUR], radii=[0.15],
                                                             labels=["moving circle"]), static=True)
@@ -214,7 +214,7 @@ def _log_filters(rec: rr.RecordingStream, res: RunResult, t: np.ndarray, slow: n
     """Estimates, 2-sigma ellipses, errors and ranges of the EKFs and CKFs."""
     auv_names = res.scenario.formation.vehicle_names()[0]
     for kind in ("ekf", "ckf"):
-        rows = res.control.get(kind)
+        rows = getattr(res.control, kind)
         if rows is None:
             continue
         err = filter_errors(res, kind)
@@ -232,7 +232,7 @@ def _log_filters(rec: rr.RecordingStream, res: RunResult, t: np.ndarray, slow: n
             rec.log(f"world/{kind}_ellipse/{name}",
                     rr.LineStrips2D.from_fields(colors=[[*colour, 140]], radii=[0.08]), static=True)
             _scalars(rec, t, f"plots/filter_error/{kind}/{name}", err[:, i], colour, 1.5 if kind == "ekf" else 0.8)
-    ekf = res.control.get("ekf")
+    ekf = res.control.ekf
     sensors = res.scenario.sensors
     if ekf is None or not sensors.ranges:
         return
@@ -256,7 +256,7 @@ def _log_plots(rec: rr.RecordingStream, res: RunResult, t: np.ndarray) -> None:
     """Every per-vehicle time series, the coordination errors and the broadcasts."""
     n = len(res.vehicles)
     cross = cross_track_series(res)
-    gamma = res.control.get("gamma", np.full((len(res.t_s), n), np.nan))
+    gamma = res.control.gamma if res.control.gamma is not None else np.full((len(res.t_s), n), np.nan)
     err = pf_errors(res)
     dynamic = res.mode is Mode.DYNAMIC
     slip = sideslip(res)
@@ -279,12 +279,12 @@ def _log_plots(rec: rr.RecordingStream, res: RunResult, t: np.ndarray) -> None:
             if np.isfinite(values).any():  # a command or second thruster: thinner
                 _scalars(rec, t, path, values, colour, 0.8 if part in ("command", "stbd", "yaw_rate") else 1.5)
     c, s = res.control, res.scenario.formation
-    if "broadcasts_auv" not in c:
+    if c.broadcasts_auv is None:
         return
     auv, asv = s.vehicle_names()
-    nets = {"auv": (c["broadcasts_auv"], auv), "asv": (c.get("broadcasts_asv"), asv)}
+    nets = {"auv": (c.broadcasts_auv, auv), "asv": (c.broadcasts_asv, asv)}
     if s.cmfc is not None:
-        nets["cmfc"] = (c["broadcasts_cmfc"], ["circle", auv[s.trackers.frame_auv]])
+        nets["cmfc"] = (c.broadcasts_cmfc, ["circle", auv[s.trackers.frame_auv]])
     for net, (fired, members) in nets.items():
         if fired is None:
             continue
@@ -324,12 +324,12 @@ def logged_plots(res: RunResult) -> list[tuple[str, str]]:
     """The plots this run has data for (a view for an empty quantity would be a blank panel)."""
     dynamic = res.mode is Mode.DYNAMIC
     c, s = res.control, res.scenario.formation
-    fired = any(np.any(c.get(key, 0)) for key in ("broadcasts_auv", "broadcasts_asv", "broadcasts_cmfc"))
+    fired = any(rows is not None and np.any(rows) for rows in (c.broadcasts_auv, c.broadcasts_asv, c.broadcasts_cmfc))
     has = {"cross_track": any(p is not None for p in res.paths) or len(s.asv) > 0,
-           "pf_error": "pf_error_m" in c, "yaw_rate": True, "surge": True, "gamma": "gamma" in c,
+           "pf_error": c.pf_error_m is not None, "yaw_rate": True, "surge": True, "gamma": c.gamma is not None,
            "coordination": bool(network_coordination(res)),
-           "broadcasts": "broadcasts_auv" in c and bool(fired),
-           "filter_error": c.get("ekf") is not None,
+           "broadcasts": c.broadcasts_auv is not None and bool(fired),
+           "filter_error": c.ekf is not None,
            "thrust": dynamic, "sideslip": dynamic, "inner_loop_error": dynamic, "telemetry": bool(res.channels)}
     return [(k, title) for k, title in PLOTS + (DYNAMIC_PLOTS if dynamic else ()) + TELEMETRY_PLOTS if has[k]]
 

@@ -139,8 +139,8 @@ def video_data(res: RunResult) -> VideoData:
     """The video's data of a finished run."""
     roles = [v.role.value for v in res.vehicles]
     paths = {name: p.sample(200) for name, p in zip(res.names, res.paths, strict=True) if p is not None}
-    circle = res.control.get("frame_xy") if "asv" in roles else None
-    estimates = {k: res.control[k][:, :, :2] for k in ("ekf", "ckf") if res.control.get(k) is not None}
+    circle = res.control.frame_xy if "asv" in roles else None
+    estimates = {k: getattr(res.control, k)[:, :, :2] for k in ("ekf", "ckf") if getattr(res.control, k) is not None}
     return VideoData(res.t_s, res.pose_ned, list(res.names), roles, paths, circle,
                      res.scenario.formation.trackers.radius_m, res.current_ned, estimates)
 

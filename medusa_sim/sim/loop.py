@@ -35,6 +35,7 @@ from controllers.interface import (
     heading_rows,
 )
 from controllers.paths import Path
+from medusa_sim.sim.control_record import ControlRecord
 
 if TYPE_CHECKING:  # the scenario module builds on this one
     from medusa_sim.sim.scenario import Scenario
@@ -126,11 +127,12 @@ class RunResult:
         mode: the plant.
         vehicles: the vehicles, in column order.
         paths: each vehicle's path (NED, fixed), or None (a tracker's circle moves: see
-            ``control["frame_xy"]`` and ``scenario.formation.asv_paths()``).
+            ``control.frame_xy`` and ``scenario.formation.asv_paths()``).
         t_s: (K,) control instants [s].
         surge_cmd_mps, yaw_rate_cmd_radps, heading_cmd_rad: (K, N) the controller's commands.
         control: the controller's telemetry, one (K, ...) array per field of its ``telemetry``
-            (empty for a controller without one).
+            (:class:`~medusa_sim.sim.control_record.ControlRecord`; every field None for a
+            controller without one).
         events: per-run tables the controller reports at the end (e.g. ``deliveries_auv``).
         channels: the telemetry channels the controller (or a plug-in law) declared, one (K, N)
             array each (NaN on the vehicles it has no value for), in declared order.
@@ -156,7 +158,7 @@ class RunResult:
     surge_cmd_mps: np.ndarray
     yaw_rate_cmd_radps: np.ndarray
     heading_cmd_rad: np.ndarray
-    control: dict[str, np.ndarray] = field(default_factory=dict)
+    control: ControlRecord = field(default_factory=ControlRecord)
     events: dict[str, np.ndarray] = field(default_factory=dict)
     wall_s: float = math.nan
     controller: str = "formation"
@@ -278,7 +280,7 @@ class LoopRecords(NamedTuple):
     """
 
     series: dict[str, np.ndarray]
-    control: dict[str, np.ndarray]
+    control: ControlRecord
     channels: dict[str, np.ndarray]
     channel_units: dict[str, str]
     wall_s: float
@@ -350,5 +352,5 @@ def run_loop(plant: Plant, controller: Controller, n_steps: int, progress=None,
         raise
     plant.close()
     wall = time.perf_counter() - wall
-    return LoopRecords(plant.finish({**plant_rec.series, **cmd_rec.series}), ctl_rec.series, chan_rec.series,
-                       {c.name: c.unit for c in specs}, wall)
+    return LoopRecords(plant.finish({**plant_rec.series, **cmd_rec.series}), ControlRecord.from_series(ctl_rec.series),
+                       chan_rec.series, {c.name: c.unit for c in specs}, wall)

@@ -368,10 +368,10 @@ def with_fault_free_plan(res: RunResult, progress=None) -> RunResult:
         res: a finished run.
         progress: a progress bar for the plan's run, or None.
     """
-    if not res.scenario.faults or "gamma" not in res.control:
+    if not res.scenario.faults or res.control.gamma is None:
         return res
     fault_free = res.scenario.with_overrides(faults=())
     dt, n = control_grid(fault_free, res.mode)
     period = None if (dt, n) == (res.dt_s, len(res.t_s)) else res.dt_s  # the run's own grid either way
     plan = simulate(fault_free, res.mode, progress=progress, control_period_s=period)
-    return replace(res, events={**res.events, "fault_free_gamma": plan.control["gamma"]})
+    return replace(res, events={**res.events, "fault_free_gamma": plan.control.gamma})

@@ -327,22 +327,22 @@ def our_series(res) -> Series:
     names = [*auv, *asv]
     s = Series(np.asarray(res.t_s, dtype=float))
     for j, v in enumerate(names):
-        s.pf_error[v] = np.asarray(c["pf_error_m"][:, j])
-    if "gamma" in c:
+        s.pf_error[v] = np.asarray(c.pf_error_m[:, j])
+    if c.gamma is not None:
         for j, v in enumerate(names):
-            s.gamma[v] = np.asarray(c["gamma"][:, j])
+            s.gamma[v] = np.asarray(c.gamma[:, j])
     if len(auv) > 1 and setup.auv_network.comm is not AUVComm.NONE:
         s.networks["auv"] = list(auv)
         if setup.auv_network.comm is not AUVComm.CONTINUOUS:
-            s.broadcasts["auv"] = _fired(s.t, c["broadcasts_auv"], auv)
+            s.broadcasts["auv"] = _fired(s.t, c.broadcasts_auv, auv)
     if len(asv) > 1:
         s.networks["asv"] = list(asv)
-        s.broadcasts["asv"] = _fired(s.t, c["broadcasts_asv"], asv)
+        s.broadcasts["asv"] = _fired(s.t, c.broadcasts_asv, asv)
     if setup.cmfc is not None:
-        s.gamma["circle"] = np.asarray(c["circle_gamma"])
+        s.gamma["circle"] = np.asarray(c.circle_gamma)
         members = ["circle", auv[setup.trackers.frame_auv]]
         s.networks["cmfc"] = members
-        s.broadcasts["cmfc"] = _fired(s.t, c["broadcasts_cmfc"], members)
+        s.broadcasts["cmfc"] = _fired(s.t, c.broadcasts_cmfc, members)
     for kind in ("ekf", "ckf"):
         e = filter_errors(res, kind)
         if e is not None:
