@@ -11,6 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from medusa_sim.vehicle.execution import InThread
 from medusa_sim.vehicle.plant import MujocoPlant
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
 
@@ -131,10 +132,11 @@ def run_schedule(plant: MujocoPlant, times_s: np.ndarray, thrust_n: np.ndarray,
 
 @pytest.fixture
 def one_vehicle():
-    """Factory of a one-vehicle plant: one_vehicle(**spec_kwargs, current=..., timestep_s=...)."""
+    """Factory of a one-vehicle plant: one_vehicle(**spec_kwargs, current=..., timestep_s=...,
+    execution=...)."""
 
-    def make(current=None, timestep_s=None, faults=(), **spec):
+    def make(current=None, timestep_s=None, faults=(), execution=InThread, **spec):
         scene = build_scene([VehicleSpec("medusa", **spec)], timestep_s=timestep_s)
-        return MujocoPlant(scene, current=current, faults=faults)
+        return MujocoPlant(scene, current=current, faults=faults, execution=execution)
 
     return make

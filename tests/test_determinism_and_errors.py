@@ -9,6 +9,7 @@ import pytest
 
 from medusa_sim.errors import ConfigError, DivergenceError
 from medusa_sim.vehicle.currents import ConstantCurrent, GaussMarkov, GaussMarkovCurrent
+from medusa_sim.vehicle.execution import BackgroundThread, InThread
 from medusa_sim.vehicle.params import HydroParams, ThrusterParams
 from medusa_sim.vehicle.plant import MujocoPlant
 from medusa_sim.vehicle.replay import read_commands
@@ -107,8 +108,9 @@ def test_diverging_period_on_the_thread_names_vehicle_and_its_step():
     with the vehicle and the time of the very step (the first, 0.01 s), raised by wait(); the
     plant can be read again after it."""
     scene = build_scene([VehicleSpec("calm"), VehicleSpec("wild", start_velocity=(1e200, 0, 0))])
-    plant = MujocoPlant(scene)
-    plant.start(100)
+    plant = MujocoPlant(scene, execution=BackgroundThread)
+    plant.advance(100)
+    assert plant._execution.thread is not None, "the period did not go to the thread: nothing tested"
     with pytest.raises(DivergenceError, match=r"vehicle 'wild': state became non-finite at t = 0.010 s"):
         plant.wait()
     assert not plant.in_flight and plant.t_s == pytest.approx(0.01, abs=1e-12)
@@ -119,24 +121,24 @@ def test_dynamic_run_is_the_same_on_the_thread_here_and_in_python(monkeypatch):
     current) gives the same bits with each period's physics on the plant's thread while the
     controller computes (the default), in the caller's thread, and in Python: the thread changes
     when the physics runs, never what it computes."""
-    from medusa_sim.sim import scenarios
+    import functools
+
+    from medusa_sim.sim import dynamic, scenarios
     from medusa_sim.sim.run_settings import CurrentModel, CurrentSetup
     from medusa_sim.sim.scenario import simulate
-    from medusa_sim.vehicle import plant as plant_module
 
     current = CurrentSetup(CurrentModel.GAUSS_MARKOV, 0.2, 60.0, speed_std_mps=0.1, direction_std_deg=25.0, tau_s=10.0)
     scenario = scenarios.get("cmfc_filters", duration_s=20.0, seed=3).with_overrides(current=current)
 
-    def run():
-        res = simulate(scenario, "dynamic")
+    def run(execution=BackgroundThread):
+        res = simulate(scenario, "dynamic", execution=execution)
         return np.concatenate([res.pose_ned.ravel(), res.thrust_n.ravel(), res.nu_r_body.ravel(),
                                *(np.asarray(v, dtype=float).ravel() for v in res.control.values())])
 
     threaded = run()
-    monkeypatch.setattr(plant_module, "threads_available", lambda: False)
-    here = run()
-    monkeypatch.setattr(MujocoPlant, "compiled", False)
-    python = run()
+    here = run(InThread)
+    monkeypatch.setattr(dynamic, "MujocoPlant", functools.partial(MujocoPlant, compiled=False))
+    python = run(InThread)
     assert np.array_equal(threaded, here, equal_nan=True)
     # the Python leg computes the body velocities with numpy's cos and sin, the compiled one with
     # the C library's: equal on this machine (so equal bits), a last-bit difference elsewhere,
@@ -210,8 +212,8 @@ def test_runs_and_plants_ended_any_way_give_mujocos_callback_back(monkeypatch):
             assert mujoco.get_mjcb_passive() is users_callback, f"stopped at {when} s"
             assert not [t for t in threading.enumerate() if t.name == "medusa-physics"], f"stopped at {when} s"
         for _ in range(3):  # a plant dropped with its period in flight
-            plant = MujocoPlant(build_scene([VehicleSpec("a"), VehicleSpec("b")]))
-            plant.start(500)
+            plant = MujocoPlant(build_scene([VehicleSpec("a"), VehicleSpec("b")]), execution=BackgroundThread)
+            plant.advance(500)
             del plant
             gc.collect()
             assert mujoco.get_mjcb_passive() is users_callback

@@ -260,35 +260,39 @@ def test_plants_sharing_a_scene_step_correctly_in_threads():
     assert scene.model.opt.timestep == 0.03
 
 
-def _fleet_plant(current):
+def _fleet_plant(current, execution=None, compiled=True):
+    from medusa_sim.vehicle.execution import InThread
     from medusa_sim.vehicle.plant import MujocoPlant
 
     specs = [VehicleSpec(f"v{i}", "auv" if i < 3 else "asv", 2.0 if i < 3 else 0.0, (5.0 * i, 0.0, 0.3 * i))
              for i in range(5)]
-    return MujocoPlant(build_scene(specs), current=current)
+    return MujocoPlant(build_scene(specs), current=current, execution=execution or InThread, compiled=compiled)
 
 
 def _drive_fleet(plant, overlapped, periods=200, seed=3, prepare=None):
     """Random thrust commands each 0.1 s period (10 steps); the full state after each period.
 
-    ``prepare``: None, or "used" (the next period planned while one runs, as the dynamic adapter
-    does), or "dropped" (planned for 20 steps instead: start plans its 10 again, reading the
-    delay line at times before those the dropped plan read it at)."""
+    ``overlapped``: each period advanced first and its command given after, at its start (as the
+    dynamic adapter does; on a plant with a background thread the period runs meanwhile).
+    ``prepare``: None (a plant with a thread plans the next period itself, as the time is read),
+    or "used" (the next period planned explicitly), or "dropped" (planned for 20 steps instead:
+    the advance plans its 10 again, reading the delay line at times before those the dropped
+    plan read it at)."""
     rng = np.random.default_rng(seed)
     states = np.empty((periods, 3 * 15 + 10 + 1))
     for k in range(periods):
         command, t = rng.uniform(-25.0, 35.0, (5, 2)), plant.t_s
         if overlapped:
-            plant.start(10)
-            plant.command_thrust(command, at_s=t)  # acts 0.345 s later: after the running period
+            plant.advance(10)
+            plant.command_thrust(command, at_s=t)  # acts 0.345 s later: after the period advanced
             if prepare is not None:
                 plant.prepare(10 if prepare == "used" else 20)
-            plant.wait()
         else:
             plant.command_thrust(command)
             plant.advance(10)
+        t_end = plant.t_s
         d = plant.data
-        states[k] = np.concatenate([d.qpos, d.qvel, d.qacc, d.act, [d.time]])
+        states[k] = np.concatenate([d.qpos, d.qvel, d.qacc, d.act, [t_end]])
     return states
 
 
@@ -298,37 +302,39 @@ def test_compiled_and_threaded_advance_equal_the_python_advance(name):
     same mj_step calls on the same inputs as the Python advance, so five hulls under random
     commands agree to the bit (state, accelerations, thruster states, time) over 20 s; the
     0.345 s delay cuts a step every period and the Gauss-Markov current (1 s pieces) more."""
-    from medusa_sim.vehicle.plant import MujocoPlant
+    from medusa_sim.vehicle.execution import BackgroundThread
 
-    python = _fleet_plant(CURRENTS[name])
-    python.compiled = False
-    want = _drive_fleet(python, overlapped=False)
+    want = _drive_fleet(_fleet_plant(CURRENTS[name], compiled=False), overlapped=False)
     compiled = _drive_fleet(_fleet_plant(CURRENTS[name]), overlapped=False)
-    threaded_plant = _fleet_plant(CURRENTS[name])
+    threaded_plant = _fleet_plant(CURRENTS[name], BackgroundThread)
     threaded = _drive_fleet(threaded_plant, overlapped=True)
-    assert threaded_plant._thread is not None and threaded_plant._thread.alive  # it did run on the thread
+    thread = threaded_plant._execution.thread
+    assert thread is not None and thread.alive  # it did run on the thread
     threaded_plant.close()
     assert np.array_equal(compiled, want) and np.array_equal(threaded, want)
-    assert np.abs(want[-1, :10]).max() > 1.0 and MujocoPlant.compiled
+    assert np.abs(want[-1, :10]).max() > 1.0
 
 
 @pytest.mark.parametrize("name", ["constant", "gauss_markov"])
-@pytest.mark.parametrize("prepare", ["used", "dropped"])
+@pytest.mark.parametrize("prepare", [None, "used", "dropped"])
 def test_a_period_planned_while_the_last_runs_gives_the_same_bits(name, prepare):
-    """MujocoPlant.prepare plans the next period while one runs on the thread, into the other
-    plan buffer. Used, or dropped because start asks for another number of steps (it then plans
-    again, reading the delay line at times before those the dropped plan read): the same bits as
-    advancing in turn, over 20 s of random commands."""
+    """The next period is planned while one runs on the thread, into the other plan buffer: by
+    the plant itself before it waits (as long as the last), or by MujocoPlant.prepare. Used, or
+    dropped because the advance asks for another number of steps (it then plans again, reading
+    the delay line at times before those the dropped plan read): the same bits as advancing in
+    turn, over 20 s of random commands."""
+    from medusa_sim.vehicle.execution import BackgroundThread
+
     want = _drive_fleet(_fleet_plant(CURRENTS[name]), overlapped=False)
-    plant = _fleet_plant(CURRENTS[name])
-    planned, plan = [], plant._plan
-    plant._plan = lambda *args: planned.append(args) or plan(*args)
+    plant = _fleet_plant(CURRENTS[name], BackgroundThread)
+    planned, pieces = [], plant._pieces
+    plant._pieces = lambda *args: planned.append(args) or pieces(*args)
     got = _drive_fleet(plant, overlapped=True, prepare=prepare)
-    assert plant._thread is not None
+    assert plant._execution.thread is not None
     plant.close()
     assert np.array_equal(got, want)
-    # used: the first period is planned at its start, every other one only by prepare
-    assert len(planned) == (1 + 200 if prepare == "used" else 1 + 2 * 200 - 1)
+    # planned ahead and used: the first period is planned at its start, every other one ahead
+    assert len(planned) == (1 + 2 * 200 - 1 if prepare == "dropped" else 1 + 200)
 
 
 #: What goes into a plan, changed between prepare and the advance: a command acting inside the
@@ -350,11 +356,11 @@ def test_a_prepared_plan_is_dropped_when_what_it_read_changes(change):
         plant.command_thrust(np.full((5, 2), 30.0))
         if prepared:
             plant.prepare(50)
-            assert plant._prepared is not None
+            assert plant._plans.prepared is not None
         INPUT_CHANGES[change](plant)
         plant.advance(50)
     states = [np.concatenate([p.data.qpos, p.data.qvel, p.data.qacc, p.data.act, [p.data.time]]) for p in plants]
-    assert np.array_equal(states[0], states[1]) and plants[1]._prepared is None
+    assert np.array_equal(states[0], states[1]) and plants[1]._plans.prepared is None
     assert np.abs(plants[1].thrust_n - 30.0).min() > 1.0  # not what the dropped plan held
 
 
@@ -364,61 +370,58 @@ def test_a_current_replaced_between_periods_acts_from_then_on():
     the Python advance given the same replacement; with the thrusters idle, 60 s later the hulls
     drift with the new current: within 0.05 m/s of it (the quadratic damping leaves a relative
     speed that decays as 1/t, 0.02 m/s after 60 s here), where the old one is 0.49 m/s away."""
-    from medusa_sim.vehicle.plant import MujocoPlant
+    from medusa_sim.vehicle.execution import BackgroundThread
 
-    python, threaded = _fleet_plant(CURRENTS["constant"]), _fleet_plant(CURRENTS["constant"])
-    python.compiled = False
+    python = _fleet_plant(CURRENTS["constant"], compiled=False)
+    threaded = _fleet_plant(CURRENTS["constant"], BackgroundThread)
     for plant, overlapped in ((python, False), (threaded, True)):
         _drive_fleet(plant, overlapped=overlapped, periods=30, prepare="used" if overlapped else None)
         plant.current = ConstantCurrent.from_degrees(0.3, -90.0)  # flowing West
         plant.command_thrust(np.zeros((5, 2)))
         for _ in range(600):
+            plant.advance(10)
             if overlapped:
-                plant.start(10)
                 plant.prepare(10)
-                plant.wait()
-            else:
-                plant.advance(10)
     threaded.close()
     assert np.array_equal(python.data.qpos, threaded.data.qpos) and np.array_equal(python.data.qvel, threaded.data.qvel)
     drift = threaded.vel_ned[:, :2]
     assert np.abs(drift - threaded.current.velocity_ned).max() < 0.05
     assert np.linalg.norm(drift - CURRENTS["constant"].velocity_ned, axis=1).min() > 0.4
-    assert MujocoPlant.compiled
 
 
-def test_a_started_period_refuses_what_would_change_it(one_vehicle):
-    """While a period runs on the thread, the plant refuses a second start or advance, a command
-    before the period's start, and one that would act inside the running period (0.5 s of steps
-    against the 0.345 s delay); the user's passive callback is back once the period is waited
-    for, and a plant collected in flight ends its thread and gives the callback back."""
+def test_a_period_in_flight_refuses_commands_that_would_change_it(one_vehicle):
+    """While a period runs on the thread, the plant refuses a command before the period's start
+    and one that would act inside it (0.5 s of steps against the 0.345 s delay), and takes one
+    that acts after it; an advance, or a read, waits for the period first. The user's passive
+    callback is back once the period is waited for, and a plant collected in flight ends its
+    thread and gives the callback back."""
     import gc
 
     from medusa_sim.errors import ConfigError
+    from medusa_sim.vehicle.execution import BackgroundThread
 
     def users_callback(model, data):
         pass
 
-    plant = one_vehicle()
+    plant = one_vehicle(execution=BackgroundThread)
     mujoco.set_mjcb_passive(users_callback)
     try:
-        plant.start(50)
+        plant.advance(50)
         try:
-            with pytest.raises(RuntimeError, match="still running"):
-                plant.advance(1)
-            with pytest.raises(RuntimeError, match="still running"):
-                plant.start(1)
+            assert plant.in_flight, "the period did not go to the thread: nothing tested"
             with pytest.raises(ConfigError, match="before the plant time"):
                 plant.command_thrust(np.array([[5.0, 5.0]]), at_s=-0.1)
             with pytest.raises(ConfigError, match="inside the period running"):
                 plant.command_thrust(np.array([[5.0, 5.0]]), at_s=0.0)
             plant.command_thrust(np.array([[5.0, 5.0]]), at_s=0.2)  # acts at 0.545 s: after it
+            assert plant.in_flight
+            plant.advance(1)  # waits for the 50 steps, then one more
         finally:
             plant.wait()
         assert mujoco.get_mjcb_passive() is users_callback
-        assert plant.t_s == pytest.approx(0.5, abs=1e-12)
-        thread = plant._thread._thread
-        plant.start(10)
+        assert plant.t_s == pytest.approx(0.51, abs=1e-12)
+        thread = plant._execution.thread._thread
+        plant.advance(10)
         del plant
         gc.collect()
         thread.join(timeout=10.0)
@@ -427,19 +430,40 @@ def test_a_started_period_refuses_what_would_change_it(one_vehicle):
         mujoco.set_mjcb_passive(None)
 
 
-def test_one_core_per_run_steps_in_the_callers_thread(monkeypatch):
-    """A campaign or sweep worker (one_core_per_run) starts no thread: start() advances at once
-    in the caller's thread, with the same rules until wait() and the same bits."""
-    from medusa_sim.vehicle.plant import MujocoPlant
-    from medusa_sim.vehicle.workers import one_core_per_run
+def test_in_thread_execution_starts_no_thread():
+    """A plant built with InThread (what a campaign's or sweep's worker asks for) starts no
+    thread: each advance runs at once in the caller's thread, taking the commands given after it
+    at its start as a plant with a thread does, with the same bits."""
+    from medusa_sim.vehicle.execution import InThread
 
     want = _drive_fleet(_fleet_plant(CURRENTS["constant"]), overlapped=False, periods=50)
-    monkeypatch.setattr(MujocoPlant, "threaded", True)  # restored after the test
-    one_core_per_run()
-    assert MujocoPlant.threaded is False
-    plant = _fleet_plant(CURRENTS["constant"])
+    plant = _fleet_plant(CURRENTS["constant"], InThread)
     got = _drive_fleet(plant, overlapped=True, periods=50)
-    assert plant._thread is None and np.array_equal(got, want)
+    assert not hasattr(plant._execution, "thread") and np.array_equal(got, want)
+
+
+def test_pool_workers_ask_for_the_in_thread_execution(monkeypatch):
+    """A campaign's pool or Ray task and a sweep's pool worker run their runs with InThread, by
+    argument (the parent's own runs keep the background thread)."""
+    import functools
+
+    from medusa_sim.output import campaign, sweep
+    from medusa_sim.sim import scenario as scenario_module
+    from medusa_sim.sim.scenarios import get
+    from medusa_sim.vehicle.execution import BackgroundThread, InThread
+
+    asked = []
+
+    def simulate(*args, execution=BackgroundThread, **kwargs):
+        asked.append(execution)
+        raise RuntimeError("stop")
+
+    monkeypatch.setattr(scenario_module, "simulate", simulate)
+    monkeypatch.setattr(sweep, "simulate", simulate)
+    campaign.run_point_on_one_core((0, "k", {}, 0, get("pf_line"), "dynamic", None))
+    campaign.run_point((0, "k", {}, 0, get("pf_line"), "dynamic", None))
+    functools.partial(sweep._run_one, execution=InThread)(({}, get("pf_line"), "dynamic"))
+    assert asked == [InThread, BackgroundThread, InThread]
 
 
 def test_the_state_the_compiled_advance_evaluates_is_the_python_properties():
@@ -448,16 +472,16 @@ def test_the_state_the_compiled_advance_evaluates_is_the_python_properties():
     Python from the same state they agree: to the bit where the two do the same multiplications
     (thrust, the sensors' axis swaps), within 1e-15 for the rotations (numpy's and the C
     library's cos and sin may differ in the last bit), under a Gauss-Markov current."""
-    from medusa_sim.vehicle import plant as plant_module
+    from medusa_sim.vehicle.readout import Evaluated
 
     plant = _fleet_plant(CURRENTS["gauss_markov"])
     rng = np.random.default_rng(8)
     for _ in range(20):
         plant.command_thrust(rng.uniform(-25.0, 35.0, (5, 2)))
         plant.advance(10)
-    assert plant._evaluated is plant_module._Evaluated.SAMPLE
+    assert plant._readout.evaluated is Evaluated.SAMPLE
     got = plant.nu_body, plant.nu_r_body, plant.thrust_n, plant.read_sensors()
-    plant._evaluated = plant_module._Evaluated.FORWARD  # the Python properties, from the same data
+    plant._readout.evaluated = Evaluated.FORWARD  # the Python properties, from the same data
     want = plant.nu_body, plant.nu_r_body, plant.thrust_n, plant.read_sensors()
     np.testing.assert_allclose(got[0], want[0], rtol=1e-15, atol=1e-15)
     np.testing.assert_allclose(got[1], want[1], rtol=1e-15, atol=1e-15)
@@ -469,8 +493,9 @@ def test_the_state_the_compiled_advance_evaluates_is_the_python_properties():
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2,
                     reason="needs two cores and CPU affinity (Linux) to take one away")
 def test_no_physics_thread_on_one_core():
-    """Confined to one core, a plant starts no thread (it would wait for time slices with the
-    caller): start() advances at once, with the same bits."""
+    """Confined to one core, a plant with a background thread starts none (it would wait for
+    time slices with the caller): each advance runs at once, with the same bits."""
+    from medusa_sim.vehicle.execution import BackgroundThread
     from medusa_sim.vehicle.native_step import threads_available
 
     want = _drive_fleet(_fleet_plant(CURRENTS["constant"]), overlapped=False, periods=30)
@@ -478,18 +503,19 @@ def test_no_physics_thread_on_one_core():
     os.sched_setaffinity(0, {min(cores)})
     try:
         assert not threads_available()
-        plant = _fleet_plant(CURRENTS["constant"])
+        plant = _fleet_plant(CURRENTS["constant"], BackgroundThread)
         got = _drive_fleet(plant, overlapped=True, periods=30)
     finally:
         os.sched_setaffinity(0, cores)
-    assert plant._thread is None and np.array_equal(got, want) and threads_available()
+    assert plant._execution.thread is None and np.array_equal(got, want) and threads_available()
 
 
 def test_an_interrupted_wait_leaves_the_period_to_be_waited_for(monkeypatch):
     """Ctrl-C (SIGINT, to the main thread) during the caller's wait for a period on the thread
     raises KeyboardInterrupt there and leaves the period running and counted, its end not taken:
-    the plant still refuses reads, the next wait takes the end (the state is the whole period's,
-    as without the signal), the user's callback is back, and the thread ends on close.
+    the plant still refuses a command that would act inside it, the next wait takes the end (the
+    state is the whole period's, as without the signal), the user's callback is back, and the
+    thread ends on close.
 
     Nothing here depends on how fast the machine is: the period is handed to the thread only
     once the interrupt has been taken (until then the thread has nothing to finish), the signal
@@ -501,14 +527,16 @@ def test_an_interrupted_wait_leaves_the_period_to_be_waited_for(monkeypatch):
     import signal
     import threading
 
+    from medusa_sim.errors import ConfigError
     from medusa_sim.vehicle import native_step
+    from medusa_sim.vehicle.execution import BackgroundThread
 
     def users_callback(model, data):
         pass
 
     want = _fleet_plant(CURRENTS["constant"])
     want.advance(2_000)
-    plant = _fleet_plant(CURRENTS["constant"])
+    plant = _fleet_plant(CURRENTS["constant"], BackgroundThread)
     held_back, in_wait, interrupted = [], threading.Event(), threading.Event()
 
     def post_later(semaphores, go, header, n_pieces, buffer):  # counted as posted, the thread not woken
@@ -540,20 +568,21 @@ def test_an_interrupted_wait_leaves_the_period_to_be_waited_for(monkeypatch):
     mujoco.set_mjcb_passive(users_callback)
     previous = signal.signal(signal.SIGINT, handler)
     try:
-        plant.start(2_000)
-        assert plant._thread is not None and held_back, "the period did not go to the thread: nothing tested"
+        plant.advance(2_000)
+        physics = plant._execution.thread
+        assert physics is not None and held_back, "the period did not go to the thread: nothing tested"
         sender.start()
         with pytest.raises(KeyboardInterrupt):
             plant.wait()
         sender.join()
-        assert plant.in_flight and plant._thread.running  # the period's end is not taken yet
-        with pytest.raises(RuntimeError, match="still running"):
-            _ = plant.pose_ned
+        assert plant.in_flight and physics.running  # the period's end is not taken yet
+        with pytest.raises(ConfigError, match="inside the period running"):
+            plant.command_thrust(np.zeros((5, 2)), at_s=0.0)
         ctypes.CDLL(None).sem_post(ctypes.c_void_p(held_back.pop()))  # the thread runs the period now
         plant.wait()
         assert np.array_equal(plant.data.qpos, want.data.qpos) and plant.t_s == want.t_s
         assert mujoco.get_mjcb_passive() is users_callback
-        thread = plant._thread._thread
+        thread = physics._thread
         plant.close()
         assert not thread.is_alive()
     finally:
@@ -566,17 +595,20 @@ def test_an_interrupted_wait_leaves_the_period_to_be_waited_for(monkeypatch):
 
 
 def test_a_period_that_start_advances_at_once_keeps_its_own_sample():
-    """A period too long to compile in one plan (more than MAX_PIECES pieces) is advanced by
-    start() at once, in Python, even on a plant that has a thread: the values read after wait()
-    are that period's, not the last threaded period's."""
-    plant = _fleet_plant(CURRENTS["constant"])
+    """A period too long to compile in one plan (more than MAX_PIECES pieces) is advanced at
+    once, in Python, even on a plant that has a thread: the values read after it are that
+    period's, not the last threaded period's."""
+    from medusa_sim.vehicle.execution import BackgroundThread
+
+    plant = _fleet_plant(CURRENTS["constant"], BackgroundThread)
     plant.command_thrust(np.full((5, 2), 20.0))
-    plant.start(10)
+    plant.advance(10)
     plant.wait()  # a threaded period: its sample is filled
+    assert plant._execution.thread is not None
     for k in range(70):  # 70 command switches inside the next period: 141 pieces
         plant.command_thrust(np.full((5, 2), 5.0 + k % 7), at_s=plant.t_s + 0.01 * k + 0.005)
-    plant.start(100)
-    plant.wait()
+    plant.advance(100)
+    assert not plant.in_flight
     got = plant.nu_body, plant.thrust_n
     plant._forward()  # the Python properties of the same state
     want = plant.nu_body, plant.thrust_n

@@ -9,6 +9,7 @@ the DVL). Agreement to 1e-9: the sensors are evaluated at the same state; only r
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from controllers.interface import Commands
 from medusa_sim.sim.dynamic import MujocoAdapter
@@ -29,11 +30,12 @@ def test_dynamic_sensor_readings_are_the_plant_state_plus_the_drawn_noise() -> N
     cmd = Commands.of([0.3, 0.5, 0.5], [0.05, 0.0, 0.0], [np.nan, 0.3, -0.2])
     for _ in range(30):
         plant.advance(cmd)
-    pose = plant.plant.pose_ned  # the state measure() reads (it then starts the next period's physics)
+    pose = plant.plant.pose_ned  # the state measure() reads (it then advances the next period's physics)
     vel = plant.plant.vel_ned
     t_s = plant.plant.t_s
     m = plant.measure(30)
-    assert plant.plant.in_flight == plant.overlapped
+    assert plant.physics_at_measure and plant.plant.t_s == pytest.approx(t_s + 0.1, abs=1e-9)
+    plant.close()
     rng = np.random.default_rng(5)
     d = np.hypot(pose[0, 0] - pose[1:, 0], pose[0, 1] - pose[1:, 1])
     expected_ranges = d + 0.3 * rng.standard_normal(2)

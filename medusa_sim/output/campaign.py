@@ -42,6 +42,7 @@ from typing import Any
 from medusa_sim.errors import ConfigError, MedusaSimError
 from medusa_sim.files import read_json
 from medusa_sim.sim.scenario import Scenario
+from medusa_sim.vehicle.execution import BackgroundThread, ExecutionFactory, InThread
 
 #: A part file is written at least this often while runs finish [s] ...
 FLUSH_S = 5.0
@@ -178,11 +179,14 @@ def _headlines(metrics: dict) -> dict[str, float | None]:
     return {name: worst_of(metrics, group, key) for name, (group, key) in HEADLINES.items()}
 
 
-def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None]) -> dict[str, Any]:
+def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None],
+              execution: ExecutionFactory = BackgroundThread) -> dict[str, Any]:
     """Run one point and return its row (never raises for the run's own failure).
 
     Args:
         task: (index, key, parameter values, seed, scenario, mode, timeout [s] or None).
+        execution: where the plant's periods run (``InThread`` in a worker that has one core:
+            the physics thread would take a second core from the next worker).
 
     Returns:
         The row (module docstring).
@@ -198,7 +202,7 @@ def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None]) -> 
     wall = time.perf_counter()
     deadline = _Deadline(timeout_s)
     try:
-        res = simulate(apply_overrides(scenario, seed=seed), mode, progress=deadline)
+        res = simulate(apply_overrides(scenario, seed=seed), mode, progress=deadline, execution=execution)
         metrics = compute(with_fault_free_plan(res, progress=deadline))  # a faulty run's plan, as run's
     except PointTimeoutError as exc:
         row |= {"status": "timeout", "error": str(exc)}
@@ -213,12 +217,9 @@ def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None]) -> 
 
 
 def run_point_on_one_core(task: tuple) -> dict[str, Any]:
-    """:func:`run_point` in a worker that has one core (a Ray task's ``num_cpus=1``): the plant
-    steps in the run's own thread (:func:`medusa_sim.vehicle.workers.one_core_per_run`)."""
-    from medusa_sim.vehicle.workers import one_core_per_run
-
-    one_core_per_run()
-    return run_point(task)
+    """:func:`run_point` in a worker that has one core (a Ray task's ``num_cpus=1``, a pool's
+    process): the plant steps in the run's own thread."""
+    return run_point(task, execution=InThread)
 
 
 def _cell(value: Any) -> Any:
@@ -365,7 +366,7 @@ def _local(tasks: list[tuple], jobs: int, lost: list[int]) -> Iterator[dict[str,
 
     pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), initializer=pool_worker, initargs=(os.getpid(),))
     try:
-        pending = {pool.submit(run_point, t): t[0] for t in tasks}
+        pending = {pool.submit(run_point_on_one_core, t): t[0] for t in tasks}
         while pending:
             done, _ = wait(pending, timeout=FLUSH_S, return_when=FIRST_COMPLETED)
             for f in done:

@@ -32,6 +32,7 @@ import os
 import traceback
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,7 @@ from medusa_sim.output.verdict import VERDICTS
 from medusa_sim.sim import schema
 from medusa_sim.sim.loop import Mode
 from medusa_sim.sim.scenario import Scenario, simulate, with_fault_free_plan
+from medusa_sim.vehicle.execution import BackgroundThread, ExecutionFactory, InThread
 
 #: The worst-vehicle figures each row carries.
 ROW_METRICS = ("cross_track_rms_last_quarter_m", "pf_error_rms_last_quarter_m", "cross_track_max_last_quarter_m")
@@ -149,11 +151,13 @@ def worst_of(metrics: dict, group: str, key: str) -> float | None:
     return max(values) if values else None
 
 
-def _run_one(task: tuple[dict, Scenario, str]) -> dict:
+def _run_one(task: tuple[dict, Scenario, str], execution: ExecutionFactory = BackgroundThread) -> dict:
+    """One point's row (``execution``: where the plant's periods run; ``InThread`` in a pool's
+    worker, which has one core)."""
     point, scenario, mode = task
     row: dict[str, Any] = {"params": point, "ok": False, "error": None}
     try:  # a faulty run's progress is measured against its fault-free plan, as run's and campaign's
-        m = compute(with_fault_free_plan(simulate(scenario, mode)))
+        m = compute(with_fault_free_plan(simulate(scenario, mode, execution=execution)))
     except Exception as exc:  # a failed run is reported with its reason, not lost
         row["error"] = f"{type(exc).__name__}: {exc}"
         row["trace"] = traceback.format_exc(limit=3)
@@ -182,7 +186,7 @@ def run_grid(tasks: list[tuple[dict, Scenario]], mode: str, jobs: int) -> list[d
 
         with ProcessPoolExecutor(max_workers=min(jobs, len(work)), initializer=pool_worker,
                                  initargs=(os.getpid(),)) as pool:
-            for row in pool.map(_run_one, work):  # in grid order, as they finish
+            for row in pool.map(partial(_run_one, execution=InThread), work):  # in grid order, as they finish
                 rows.append(row)
                 bar.step()
     return rows

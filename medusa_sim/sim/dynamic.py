@@ -6,10 +6,11 @@ per the vehicle's :class:`controllers.interface.Steering`), the resulting thrust
 the physics steps, and the vehicles' sensors are read from MuJoCo's ``sensordata``.
 
 When the thrusters' delay is at least the control period (MEDUSA: 0.345 s against 0.1 s), the
-physics of [t, t + dt) cannot depend on step t's commands: :meth:`MujocoAdapter.measure` starts
-it on the plant's thread once the sensors are read, and :meth:`MujocoAdapter.advance` waits for
-it after the inner loops have pushed the commands (:meth:`MujocoPlant.start`), having planned
-the next period meanwhile (:meth:`MujocoPlant.prepare`). Same bits as stepping in turn.
+physics of [t, t + dt) cannot depend on step t's commands: :meth:`MujocoAdapter.measure` advances
+the plant over the period as soon as the sensors are read, and the commands follow, given at t.
+With the plant's :class:`medusa_sim.vehicle.execution.BackgroundThread` (the default) the period's
+physics then runs on the plant's thread while the controller and the inner loops compute; the
+plant waits for it when the next state is read. Same bits as stepping in turn.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from medusa_sim.sim.dynamic_setup import AUV_DEPTH_M, COURSE_MIN_SPEED_MPS, Dyna
 from medusa_sim.sim.loop import PlantStep
 from medusa_sim.sim.sensors import SensorSuite, SensorTruth
 from medusa_sim.vehicle.currents import Current
+from medusa_sim.vehicle.execution import BackgroundThread, ExecutionFactory
 from medusa_sim.vehicle.frames import body_to_ned_velocity
 from medusa_sim.vehicle.plant import MujocoPlant
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
@@ -60,17 +62,26 @@ class MujocoAdapter:
         vehicles: the vehicles, in row order.
         dt_s: control period [s].
         plant: the MuJoCo plant.
+        physics_at_measure: the commands act only after the period (the thrusters' delay is at
+            least the control period), so a period's physics is advanced as soon as its start is
+            measured; else after its commands are given.
     """
 
     def __init__(self, vehicles: tuple[VehicleInfo, ...], start_poses: np.ndarray,
                  limits: list[TurnRateLimit], dt_s: float, current: Current, sensors: SensorSuite,
                  faults: tuple[ThrusterFault, ...] = (), setup: DynamicSetup | None = None,
-                 hull: VehicleFile | None = None) -> None:
+                 hull: VehicleFile | None = None, execution: ExecutionFactory = BackgroundThread) -> None:
+        """Build the scene and its plant at the start poses.
+
+        Args:
+            execution: where the plant's compiled periods run (:mod:`medusa_sim.vehicle.execution`;
+                a process that runs one run per core asks for ``InThread``).
+        """
         self.vehicles, self.dt_s, self.sensors = vehicles, dt_s, sensors
         self.setup = setup if setup is not None else DynamicSetup()
         self.feedback = self.setup.pf_feedback
         self.plant = MujocoPlant(build_scene(vehicle_specs(vehicles, start_poses, hull)), current=current,
-                                 faults=faults)
+                                 faults=faults, execution=execution)
         self.sub = control_substeps(dt_s, self.plant.dt)
         settings = self.setup.loop_settings(dt_s)
         gains = self.setup.gains(loop_model(self.plant.scene.params[0]), dt_s)
@@ -85,9 +96,8 @@ class MujocoAdapter:
         self._f_max = self._loops.model.max_thrust_n
         self._arm = self._loops.model.arm_m
         self._velocity = self.plant.vel_ned[:, :2]  # the ground velocity at the last sample
-        # the physics of a period cannot depend on its own commands when they act only after
-        # the thrusters' delay: measure() then starts it on the plant's thread, advance() waits
-        self.overlapped = self.plant.min_delay_s >= self.sub * self.plant.dt
+        self.physics_at_measure = self.plant.min_delay_s >= self.sub * self.plant.dt
+        self._period_advanced = False  # the physics of the period measured last is advanced
         self._sample()
 
     def start_moving(self, speed_mps: np.ndarray) -> None:
@@ -121,8 +131,9 @@ class MujocoAdapter:
         sensors: GPS antenna position, DVL velocimeter (water track: the current the hull sits in
         removed, rotated to NED with the heading), gyro."""
         data = self.plant.read_sensors()
-        if self.overlapped:  # the period's physics runs while the controller computes its commands
-            self.plant.start(self.sub)
+        if self.physics_at_measure and not self._period_advanced:
+            self.plant.advance(self.sub)  # on the plant's thread: it runs while the controller computes
+            self._period_advanced = True
         if self.predictor is None:
             nav = self._pose.copy()
             nav[:, 2] = self._fed_angle(self._pose[:, 2], self._nu_r, self._velocity)
@@ -191,11 +202,9 @@ class MujocoAdapter:
         current = p.current.sample(t)[0][:2]
         record = PlantStep(pose, r_ref, current, nu_r, self._nu_body, f, saturated, power)
         p.command_thrust(thrust, at_s=t)
-        if p.in_flight:  # started by measure(); the next period's inputs are all given now
-            p.prepare(self.sub)
-            p.wait()
-        else:
+        if not self._period_advanced:
             p.advance(self.sub)
+        self._period_advanced = False
         self._sample()
         self._velocity = p.vel_ned[:, :2]
         return record
@@ -205,5 +214,5 @@ class MujocoAdapter:
         return series
 
     def close(self) -> None:
-        """End the plant's physics thread (waiting for a period left running on it)."""
+        """End the plant's physics thread, if it has one (waiting for a period left running on it)."""
         self.plant.close()

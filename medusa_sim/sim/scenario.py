@@ -32,6 +32,7 @@ from medusa_sim.sim.profiles import FilterProfile, apply_profile, profile_of
 from medusa_sim.sim.run_settings import CurrentSetup, RunSettings
 from medusa_sim.sim.sensors import SensorSetup, SensorSuite
 from medusa_sim.vehicle.currents import Current
+from medusa_sim.vehicle.execution import BackgroundThread, ExecutionFactory
 from medusa_sim.vehicle.thrusters import ThrusterFault
 from medusa_sim.vehicle.vehicle_file import VehicleFile, read_vehicle
 
@@ -280,7 +281,7 @@ def control_grid(scenario: Scenario, mode: Mode, control_period_s: float | None 
     return scenario.run.grid(scenario.name, control_period_s)
 
 
-def build_plant(scenario: Scenario, mode: Mode, dt_s: float):
+def build_plant(scenario: Scenario, mode: Mode, dt_s: float, execution: ExecutionFactory = BackgroundThread):
     """The plant a run of ``scenario`` in ``mode`` drives, at its start state: the vehicles at
     their starts, their turn-rate limits, sensors (seeded by the run's seed), current and faults
     (what :func:`simulate` runs, and what the learning environments step).
@@ -289,6 +290,8 @@ def build_plant(scenario: Scenario, mode: Mode, dt_s: float):
         scenario: the scenario (its mode already checked: :meth:`Scenario.check_mode`).
         mode: the plant.
         dt_s: the control period [s].
+        execution: where the MuJoCo plant's periods run (:mod:`medusa_sim.vehicle.execution`:
+            ``BackgroundThread``, or ``InThread`` in a process that runs one run per core).
 
     Returns:
         A :class:`medusa_sim.sim.loop.Plant` (the kinematic adapter, or the MuJoCo one).
@@ -307,11 +310,12 @@ def build_plant(scenario: Scenario, mode: Mode, dt_s: float):
     from medusa_sim.sim.dynamic import MujocoAdapter  # MuJoCo is imported when a dynamic run starts
 
     return MujocoAdapter(vehicles, starts, limits, dt_s, current, sensors, run.faults, scenario.dynamics,
-                         scenario.hull())
+                         scenario.hull(), execution)
 
 
 def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: Controller | None = None,
-             progress=None, control_period_s: float | None = None) -> RunResult:
+             progress=None, control_period_s: float | None = None,
+             execution: ExecutionFactory = BackgroundThread) -> RunResult:
     """Run a scenario on the kinematic or the MuJoCo plant.
 
     Args:
@@ -321,6 +325,9 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
             formation controller, the thesis's stack).
         progress: an object with ``update(t_s)`` (a progress bar), or None.
         control_period_s: the control period instead of the mode's default [s].
+        execution: where the MuJoCo plant's periods run (:mod:`medusa_sim.vehicle.execution`):
+            on the plant's thread while the controller computes (``BackgroundThread``), or in the
+            run's own (``InThread``: a process that runs one run per core). The same bits.
 
     Returns:
         The run, as plain data (:func:`with_fault_free_plan` adds the plan a faulty run's
@@ -336,7 +343,7 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
     setup = scenario.formation
     vehicles = setup.vehicles()
     asv_rows = [j for j, v in enumerate(vehicles) if v.role is Role.ASV]
-    plant = build_plant(scenario, mode, dt)
+    plant = build_plant(scenario, mode, dt, execution)
     ctl = controller if controller is not None else scenario.default_controller()
     bind = getattr(ctl, "bind_scenario", None)
     if callable(bind):  # a controller that reads the scenario (a learned policy's observer)

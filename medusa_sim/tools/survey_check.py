@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from medusa_sim.vehicle.execution import BackgroundThread, ExecutionFactory, InThread
+
 #: The criterion's bound on each filter's mean position error over the run's second half [m]
 #: (the survey example's acceptance: well below the 5 m at which a filter counts as lost).
 MEAN_LIMIT_M = 1.0
@@ -94,7 +96,8 @@ def crossing_sines(res) -> np.ndarray:
     return best
 
 
-def run_seed(scenario: str, seed: int, mode: str, duration_s: float | None = None) -> list[FilterRow]:
+def run_seed(scenario: str, seed: int, mode: str, duration_s: float | None = None,
+             execution: ExecutionFactory = BackgroundThread) -> list[FilterRow]:
     """One run of ``scenario`` (a registry name or a .toml file) with ``seed``: its filters' rows.
 
     Args:
@@ -102,6 +105,8 @@ def run_seed(scenario: str, seed: int, mode: str, duration_s: float | None = Non
         seed: the run's seed.
         mode: "dynamic" or "kinematic".
         duration_s: a shorter (or longer) run than the scenario's (None: its own).
+        execution: where the plant's periods run (``InThread`` in a pool's worker, which has one
+            core).
     """
     from medusa_sim.sim.config import load
     from medusa_sim.sim.scenario import simulate
@@ -109,7 +114,7 @@ def run_seed(scenario: str, seed: int, mode: str, duration_s: float | None = Non
     sc = load(scenario).with_overrides(seed=seed)
     if duration_s is not None:
         sc = sc.with_overrides(duration_s=duration_s)
-    return filter_rows(simulate(sc, mode), seed)
+    return filter_rows(simulate(sc, mode, execution=execution), seed)
 
 
 def filter_rows(res, seed: int) -> list[FilterRow]:
@@ -141,10 +146,7 @@ def filter_rows(res, seed: int) -> list[FilterRow]:
 
 def _run_job(job: tuple[str, int, str, float | None]) -> list[FilterRow]:
     """A pool worker's run (one core: the plant steps in the worker's own thread)."""
-    from medusa_sim.vehicle.workers import one_core_per_run
-
-    one_core_per_run()
-    return run_seed(*job)
+    return run_seed(*job, execution=InThread)
 
 
 def check(scenario: str, seeds: Sequence[int], mode: str = "dynamic", workers: int = 2,

@@ -33,18 +33,8 @@ def die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-def one_core_per_run() -> None:
-    """Make this process's plants step in the run's own thread: a pool runs one run per core, and
-    the plant's physics thread would take a second core from the next worker
-    (:attr:`medusa_sim.vehicle.plant.MujocoPlant.threaded`)."""
-    from medusa_sim.vehicle.plant import MujocoPlant
-
-    MujocoPlant.threaded = False
-
-
 def pool_worker(parent_pid: int) -> None:
-    """A campaign's or sweep's pool worker: dies with its parent (:func:`die_with_parent`), one
-    core per run (:func:`one_core_per_run`). The pool's ``initializer``, with
-    ``initargs=(os.getpid(),)``."""
+    """A campaign's or sweep's pool worker: dies with its parent (:func:`die_with_parent`). The
+    pool's ``initializer``, with ``initargs=(os.getpid(),)``; its runs are given
+    :class:`medusa_sim.vehicle.execution.InThread` (one core per run) by their tasks."""
     die_with_parent(parent_pid)
-    one_core_per_run()
