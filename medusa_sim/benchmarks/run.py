@@ -130,15 +130,16 @@ def main(argv: list[str] | None = None) -> dict:
     return figures
 
 
-#: The dynamic run's phases, timed by wrapping these methods (class path, method, label).
+#: The dynamic run's phases, timed by wrapping these functions (module or class path, name,
+#: label). A phase's time excludes the phases it calls.
 PHASES = (
-    ("medusa_sim.vehicle.plant.MujocoPlant", "start", "plant: starting a period (prepared: a hand-over)"),
+    ("medusa_sim.vehicle.plant.MujocoPlant", "advance", "plant: planning a period now, handing it to the thread"),
     ("medusa_sim.vehicle.plant.MujocoPlant", "prepare", "plant: planning the next period (physics running)"),
-    ("medusa_sim.vehicle.plant.MujocoPlant", "wait", "plant: waiting for the thread (physics not hidden)"),
-    ("medusa_sim.vehicle.plant.MujocoPlant", "advance", "plant: physics in the caller's thread"),
+    ("medusa_sim.vehicle.execution.BackgroundThread", "wait", "plant: waiting for the thread (physics not hidden)"),
+    ("medusa_sim.vehicle.execution", "run_here", "plant: physics in the caller's thread"),
     ("inner_loops.compiled.CompiledInnerLoops", "surge_steered", "inner loops (one compiled call for the fleet)"),
     ("medusa_sim.sim.dynamic.MujocoAdapter", "measure", "hull sensors and navigation (measure)"),
-    ("medusa_sim.sim.dynamic.MujocoAdapter", "advance", "adapter's advance"),
+    ("medusa_sim.sim.dynamic.MujocoAdapter", "advance", "adapter's own bookkeeping (records, power, commands)"),
     ("controllers.formation.FormationController", "step", "control stack (the formation controller)"),
 )
 
@@ -152,33 +153,34 @@ def dynamic_breakdown(scenario) -> tuple[list[tuple[str, float]], float]:
     """
     import importlib
 
-    spent: dict[str, float] = {}
+    spent = {label: 0.0 for _, _, label in PHASES}
+    nested: list[float] = []  # per phase running now (innermost last): the time of the phases it called
     originals = []
     for path, name, label in PHASES:
-        module, cls_name = path.rsplit(".", 1)
-        cls = getattr(importlib.import_module(module), cls_name)
-        original = getattr(cls, name)
-        originals.append((cls, name, original))
+        module, owner_name = path.rsplit(".", 1)
+        owner = getattr(importlib.import_module(module), owner_name)
+        original = getattr(owner, name)
+        originals.append((owner, name, original))
 
         def timed(*args, _original=original, _label=label, **kwargs):
             t0 = time.perf_counter()
+            nested.append(0.0)
             try:
                 return _original(*args, **kwargs)
             finally:
-                spent[_label] = spent.get(_label, 0.0) + time.perf_counter() - t0
+                total = time.perf_counter() - t0
+                spent[_label] += total - nested.pop()
+                if nested:
+                    nested[-1] += total
 
-        setattr(cls, name, timed)
+        setattr(owner, name, timed)
     try:
         res = simulate(scenario, "dynamic")
     finally:
-        for cls, name, original in originals:
-            setattr(cls, name, original)
-    start, prepare, wait, here, loops, measure, advance, control = (spent.get(label, 0.0) for _, _, label in PHASES)
-    rest = res.wall_s - measure - advance - control
-    return ([(PHASES[0][2], start), (PHASES[1][2], prepare), (PHASES[2][2], wait), (PHASES[3][2], here),
-             (PHASES[4][2], loops), ("hull sensors and navigation (measure, without start)", measure - start),
-             ("adapter's own bookkeeping (records, power, commands)", advance - prepare - wait - here - loops),
-             (PHASES[7][2], control), ("the loop's rest (records, command checks)", rest)], res.wall_s)
+        for owner, name, original in originals:
+            setattr(owner, name, original)
+    rest = res.wall_s - sum(spent.values())
+    return [*spent.items(), ("the loop's rest (records, command checks)", rest)], res.wall_s
 
 
 if __name__ == "__main__":
