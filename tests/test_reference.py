@@ -303,9 +303,16 @@ def test_compiled_and_threaded_advance_equal_the_python_advance(name):
     commands agree to the bit (state, accelerations, thruster states, time) over 20 s; the
     0.345 s delay cuts a step every period and the Gauss-Markov current (1 s pieces) more."""
     from medusa_sim.vehicle.execution import BackgroundThread
+    from medusa_sim.vehicle.readout import Evaluated
 
-    want = _drive_fleet(_fleet_plant(CURRENTS[name], compiled=False), overlapped=False)
-    compiled = _drive_fleet(_fleet_plant(CURRENTS[name]), overlapped=False)
+    python_plant, in_python = _fleet_plant(CURRENTS[name], compiled=False), []
+    run = python_plant._python.run
+    python_plant._python.run = lambda *args: in_python.append(args) or run(*args)
+    want = _drive_fleet(python_plant, overlapped=False)
+    assert len(in_python) == 200  # every period advanced by the readable PythonStepper
+    compiled_plant = _fleet_plant(CURRENTS[name])
+    compiled = _drive_fleet(compiled_plant, overlapped=False)
+    assert compiled_plant._readout.evaluated is Evaluated.SAMPLE  # the compiled kernel ran
     threaded_plant = _fleet_plant(CURRENTS[name], BackgroundThread)
     threaded = _drive_fleet(threaded_plant, overlapped=True)
     thread = threaded_plant._execution.thread

@@ -129,7 +129,8 @@ class MujocoAdapter:
     def measure(self, k: int) -> Measurements:
         """Navigation (x, y, the fed angle), the last period's ground velocity, and the MJCF
         sensors: GPS antenna position, DVL velocimeter (water track: the current the hull sits in
-        removed, rotated to NED with the heading), gyro."""
+        removed, rotated to NED with the heading), gyro. With :attr:`physics_at_measure`, the
+        plant is then advanced over the period (once, however often the period is measured)."""
         data = self.plant.read_sensors()
         if self.physics_at_measure and not self._period_advanced:
             self.plant.advance(self.sub)  # on the plant's thread: it runs while the controller computes

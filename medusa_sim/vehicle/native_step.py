@@ -1,19 +1,21 @@
 """A control period's physics steps in one compiled call, and on a thread of their own.
 
-:class:`medusa_sim.vehicle.plant.MujocoPlant` plans a period as pieces (whole steps between
-input changes, and steps cut at a change), each with the thruster commands and the current's
-linear piece it holds. :func:`run_pieces` runs the pieces with MuJoCo's C ``mj_step``, called
-from compiled code without the interpreter: the inputs written into ``mjData``, the cut steps'
-``opt.timestep`` set and put back, and the velocity checked after every step, so a divergence is
-found on its step.
+A plant plans a period as pieces (:class:`medusa_sim.vehicle.period_planner.PeriodPlanner`:
+whole steps between input changes, and steps cut at a change), written with the thruster
+commands and the current's linear piece each holds into a plan buffer
+(:class:`medusa_sim.vehicle.compiled_plans.CompiledPlans`). :func:`run_pieces` runs the pieces
+with MuJoCo's C ``mj_step``, called from compiled code without the interpreter: the inputs
+written into ``mjData``, the cut steps' ``opt.timestep`` set and put back, and the velocity
+checked after every step, so a divergence is found on its step.
 
 :class:`PhysicsThread` runs :func:`run_pieces` on a thread that waits inside compiled code on a
 POSIX semaphore, so it needs the interpreter lock neither to start a period nor to finish it.
 A plant whose next period's inputs are all known (its thrusters' delay is at least the control
-period) hands the period to the thread and the controller computes its commands meanwhile, on
-the other core: the physics of [t, t + dt) cannot depend on the commands of step t, which act
-only after the delay. The results are the same bits as stepping in the caller's thread: the same
-calls on the same data, in the same order.
+period) hands the period to the thread (its :class:`medusa_sim.vehicle.execution.BackgroundThread`)
+and the controller computes its commands meanwhile, on the other core: the physics of
+[t, t + dt) cannot depend on the commands of step t, which act only after the delay. The results
+are the same bits as stepping in the caller's thread: the same calls on the same data, in the
+same order.
 
 The thread needs ``sem_init`` (Linux and most POSIX systems; macOS lacks unnamed semaphores):
 where it fails, :func:`threads_available` is False and plants step in the caller's thread.
@@ -145,7 +147,8 @@ def _sample(addresses, sensor_rows, current_end, sample):  # pragma: no cover (c
 
 @njit(nogil=True, cache=True)
 def run_pieces(addresses, pieces, ctrl, current, n_pieces, sensor_rows, current_end, sample):  # pragma: no cover
-    """Run a period's pieces on one plant (what :meth:`MujocoPlant._run` does, piece by piece).
+    """Run a period's pieces on one plant (what
+    :class:`medusa_sim.vehicle.python_stepper.PythonStepper` does, piece by piece).
 
     Args:
         addresses: (ADDRESSES,) int64: mjModel, mjData, data.time, model.opt.timestep,
