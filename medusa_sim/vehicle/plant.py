@@ -388,8 +388,7 @@ class MujocoPlant:
             self._finish_plan(result)
 
     def start(self, n_steps: int) -> None:
-        """The same as :meth:`advance` (the name of its first half where a caller ends it with
-        :meth:`wait`)."""
+        """Advance n physics steps (:meth:`advance`), for a caller that pairs it with :meth:`wait`."""
         self.advance(n_steps)
 
     def run_until(self, t_end_s: float) -> None:
