@@ -123,10 +123,10 @@ class BackgroundThread:
 
     def _thread_ready(self, plans: CompiledPlans) -> bool:
         """The thread is there, started now if there was none and one can help here."""
-        from medusa_sim.vehicle.native_step import PhysicsThread, threads_available
-
         if self.thread is not None and self.thread.alive:
             return True
+        from medusa_sim.vehicle.native_step import PhysicsThread, threads_available
+
         if not threads_available():
             return False
         self.thread = PhysicsThread(plans.operands, keep=plans.keep)
