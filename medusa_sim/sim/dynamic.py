@@ -26,7 +26,7 @@ from medusa_sim.sim.dynamic_setup import AUV_DEPTH_M, COURSE_MIN_SPEED_MPS, Dyna
 from medusa_sim.sim.loop import PlantStep
 from medusa_sim.sim.sensors import SensorSuite, SensorTruth
 from medusa_sim.vehicle.currents import Current
-from medusa_sim.vehicle.execution import BackgroundThread, ExecutionFactory
+from medusa_sim.vehicle.execution import BackgroundThread, ExecutionFactory, InThread
 from medusa_sim.vehicle.frames import body_to_ned_velocity
 from medusa_sim.vehicle.plant import MujocoPlant
 from medusa_sim.vehicle.scene import VehicleSpec, build_scene
@@ -75,14 +75,19 @@ class MujocoAdapter:
 
         Args:
             execution: where the plant's compiled periods run (:mod:`medusa_sim.vehicle.execution`;
-                a process that runs one run per core asks for ``InThread``).
+                a process that runs one run per core asks for ``InThread``, which is also taken
+                when the commands act inside their own period: then nothing can overlap).
         """
         self.vehicles, self.dt_s, self.sensors = vehicles, dt_s, sensors
         self.setup = setup if setup is not None else DynamicSetup()
         self.feedback = self.setup.pf_feedback
-        self.plant = MujocoPlant(build_scene(vehicle_specs(vehicles, start_poses, hull)), current=current,
-                                 faults=faults, execution=execution)
-        self.sub = control_substeps(dt_s, self.plant.dt)
+        scene = build_scene(vehicle_specs(vehicles, start_poses, hull))
+        physics_dt_s = float(scene.model.opt.timestep)
+        self.sub = control_substeps(dt_s, physics_dt_s)
+        self.physics_at_measure = min(p.thruster.delay_s for p in scene.params) >= self.sub * physics_dt_s
+        # a period that must wait for its own commands overlaps nothing: it runs in the run's thread
+        self.plant = MujocoPlant(scene, current=current, faults=faults,
+                                 execution=execution if self.physics_at_measure else InThread)
         settings = self.setup.loop_settings(dt_s)
         gains = self.setup.gains(loop_model(self.plant.scene.params[0]), dt_s)
         self._rate_rows = [j for j, v in enumerate(vehicles) if v.steering is Steering.YAW_RATE]
@@ -96,7 +101,6 @@ class MujocoAdapter:
         self._f_max = self._loops.model.max_thrust_n
         self._arm = self._loops.model.arm_m
         self._velocity = self.plant.vel_ned[:, :2]  # the ground velocity at the last sample
-        self.physics_at_measure = self.plant.min_delay_s >= self.sub * self.plant.dt
         self._period_advanced = False  # the physics of the period measured last is advanced
         self._sample()
 

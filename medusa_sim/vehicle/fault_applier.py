@@ -37,6 +37,7 @@ class FaultApplier:
         Raises:
             ConfigError: a fault on a vehicle not in ``names``.
         """
+        faults = list(faults)
         for f in faults:
             if f.vehicle not in names:
                 raise ConfigError(f"fault.vehicle = {f.vehicle!r} is not in the scene {list(names)}")
