@@ -30,7 +30,8 @@ PARAMETERS = 24
 # last reference (NaN: none yet), then the reference history (u rows, then r rows).
 U_LIMITER, R_LIMITER, I_U, I_R, PREVIOUS_HEADING = range(5)
 STATE_ROWS = 5
-# Entries of the counters: started (0/1), the history's next row and how many rows it holds.
+# Rows of the counters, one column per vehicle: started (0/1), the history's next row and how
+# many rows it holds (per vehicle, so that one vehicle's loops can start again alone: restart).
 STARTED, HEAD, COUNT = range(3)
 
 #: The kernel's result when every input was finite; otherwise the index of the first that was
@@ -114,11 +115,11 @@ def _surge_steered(u_ref, r_ref, psi_ref, psi, nu_r, by_heading, p, state, histo
         return bad
     n, dt = u_ref.shape[0], p[DT]
     depth = history.shape[0] // 2
-    row = counters[HEAD]
-    counters[HEAD] = (row + 1) % depth
-    counters[COUNT] = min(counters[COUNT] + 1, depth)
-    oldest = (counters[HEAD] - counters[COUNT]) % depth
     for j in range(n):
+        row = counters[HEAD, j]
+        counters[HEAD, j] = (row + 1) % depth
+        counters[COUNT, j] = min(counters[COUNT, j] + 1, depth)
+        oldest = (counters[HEAD, j] - counters[COUNT, j]) % depth
         u, v, r = nu_r[j, 0], nu_r[j, 1], nu_r[j, 2]
         # heading loop (run on every row, as the batch does; a yaw-rate row follows its heading)
         target = psi_ref[j] if by_heading[j] else psi[j]
@@ -129,7 +130,7 @@ def _surge_steered(u_ref, r_ref, psi_ref, psi, nu_r, by_heading, p, state, histo
         r_cmd = _limit(r_from_heading if by_heading[j] else r_ref[j], u, p)
         u_cmd = u_ref[j] if math.isnan(p[SURGE_REF_MAX]) else min(u_ref[j], p[SURGE_REF_MAX])
         # rate limiters, started from where the vehicle is
-        if counters[STARTED] == 0:
+        if counters[STARTED, j] == 0:
             state[U_LIMITER, j] = u
             state[R_LIMITER, j] = r
         u_c, u_c_dot = _rate_limited(u_cmd, state[U_LIMITER, j], p[U_RATE], dt)
@@ -159,7 +160,7 @@ def _surge_steered(u_ref, r_ref, psi_ref, psi, nu_r, by_heading, p, state, histo
         state[I_U, j] = _integrate(state[I_U, j], p[KI_U], u_exp - u, tau_u, port + stbd, dt)
         state[I_R, j] = _integrate(state[I_R, j], p[KI_R], r_err, tau_r, p[ARM] * (port - stbd), dt)
         refs[0, j], refs[1, j] = u_c, r_c
-    counters[STARTED] = 1
+        counters[STARTED, j] = 1
     return FINITE
 
 
@@ -204,10 +205,24 @@ class CompiledInnerLoops:
         self._state = np.zeros((STATE_ROWS, n))
         self._state[PREVIOUS_HEADING] = math.nan
         self._history = np.zeros((2 * (self.reference_lag_steps + 1), n))
-        self._counters = np.zeros(3, dtype=np.int64)
+        self._counters = np.zeros((3, n), dtype=np.int64)
         self._thrust = np.zeros((n, 2))
         self._refs = np.zeros((2, n))
         self.last_refs = (np.zeros(n), np.zeros(n))
+
+    def restart(self, rows) -> None:
+        """Start the loops of the given vehicles again, as new loops would start: integrators
+        and rate limiters cleared (the limiters start from the next measurement), no heading
+        reference yet, the reference history empty. The other vehicles' loops go on untouched
+        (a batch of independent episodes restarts one episode's vehicle alone).
+
+        Args:
+            rows: indices of the vehicles (anything numpy indexes a column with).
+        """
+        self._state[:, rows] = 0.0
+        self._state[PREVIOUS_HEADING, rows] = math.nan
+        self._history[:, rows] = 0.0
+        self._counters[:, rows] = 0
 
     def surge_steered(self, u_ref: np.ndarray, r_ref: np.ndarray, psi_ref: np.ndarray, psi: np.ndarray,
                       nu_r: np.ndarray, by_heading: np.ndarray, t_s: float | None = None) -> np.ndarray:

@@ -242,6 +242,43 @@ def test_compiled_loops_equal_the_readable_loops_bit_for_bit(name):
     assert np.array_equal(compiled._state[3], readable.yaw.state.integral)
 
 
+@pytest.mark.parametrize("name", list(SETTINGS_CASES))
+def test_a_restarted_row_of_the_compiled_loops_runs_as_new_loops_and_the_others_go_on(name):
+    """restart() gives one vehicle's loops a fresh start (what a batch of independent episodes
+    needs when one episode ends): from then on its thrusts and references equal, to the bit,
+    those of new one-vehicle loops fed the same inputs, at every step, including the first
+    periods while its reference history fills (shorter than the others'); the rows not
+    restarted equal loops that were never restarted. Row by row the kernel's operations are the
+    same, so equality is exact."""
+    from inner_loops.compiled import CompiledInnerLoops
+
+    settings = SETTINGS_CASES[name]
+    gains = design(MODEL, period_s=settings.period_s)
+    batch, untouched = (CompiledInnerLoops(MODEL, gains, 3, settings) for _ in range(2))
+    fresh, differs = None, 0
+    by_heading = np.array([False, True, False])
+    rng = np.random.default_rng(5)
+    for k in range(60):
+        if k in (17, 41):  # row 2 restarts twice, once before its history was full again
+            batch.restart([2])
+            fresh = CompiledInnerLoops(MODEL, gains, 1, settings)
+        args = (rng.uniform(-0.3, 2.5, 3), np.where(by_heading, np.nan, rng.uniform(-1.0, 1.0, 3)),
+                np.where(by_heading, rng.uniform(-7.0, 7.0, 3), np.nan), rng.uniform(-4.0, 4.0, 3),
+                rng.normal(0.0, [0.8, 0.2, 0.3], (3, 3)))
+        got = batch.surge_steered(*args, by_heading)
+        if fresh is None:
+            assert np.array_equal(got, untouched.surge_steered(*args, by_heading)), k
+            continue
+        want_others = untouched.surge_steered(*args, by_heading)
+        assert np.array_equal(got[:2], want_others[:2]), k
+        differs += int(not np.array_equal(got[2], want_others[2]))
+        want_row = fresh.surge_steered(*(a[2:3] for a in args), by_heading[2:3])
+        assert np.array_equal(got[2:3], want_row), k
+        assert np.array_equal(batch.last_refs[0][2:3], fresh.last_refs[0]), k
+        assert np.array_equal(batch.last_refs[1][2:3], fresh.last_refs[1]), k
+    assert differs > 10  # the restart changed row 2's thrusts
+
+
 def test_compiled_loops_refuse_what_the_readable_loops_refuse():
     """The compiled loops name a non-finite input as the readable ones do, and change no state:
     a NaN yaw-rate command on a yaw-rate row, a NaN heading on a heading row, a NaN velocity;
@@ -260,6 +297,6 @@ def test_compiled_loops_refuse_what_the_readable_loops_refuse():
             loops.surge_steered(*args, by_heading, 2.5)
         with pytest.raises(ConfigError, match=f"inner loops: {name} is not finite"):
             InnerLoops(model, gains, 2).surge_steered(*args, by_heading, 2.5)
-        assert loops._counters[0] == 0 and not loops._state[:4].any()
+        assert not loops._counters.any() and not loops._state[:4].any()
     readable, compiled = InnerLoops(model, gains, 2), CompiledInnerLoops(model, gains, 2)
     assert np.array_equal(compiled.surge_steered(*good, by_heading), readable.surge_steered(*good, by_heading))
