@@ -210,41 +210,13 @@ class KinematicVectorEnv(VectorEnv):
 
     def _observe_lines(self, rows: np.ndarray, a: np.ndarray, obs: np.ndarray, rewards: np.ndarray,
                        terminated: np.ndarray, cross: np.ndarray) -> None:
-        """The observations, rewards and ends of the given worlds in one pass of array arithmetic:
-        on a line, with noiseless sensors, every field is additions and products (the operations
-        of :meth:`medusa_sim.envs.task.Observer.observe`, in its order, element by element, so the
-        same bits)."""
+        """The observations, rewards and ends of the given worlds in one pass of array arithmetic
+        (:func:`observe_lines`)."""
         if len(rows) == 0:
             return
-        ob = self.observers[0]
-        path = ob.paths[0]
-        c, sn = ob._line_cs[0]
-        x0, y0 = path.start
-        length, angle = path.length, path.angle_rad
-        pose = self.plant.pose[rows]
-        x, y, psi = pose[:, 0], pose[:, 1], pose[:, 2]
-        s_prev = self._s_line[rows]
-        s_new = s_prev + (np.minimum(np.maximum((x - x0) * c + (y - y0) * sn, 0.0), length) - s_prev)
-        dx, dy = x - (x0 + s_new * c), y - (y0 + s_new * sn)
-        y1 = -sn * dx + c * dy
-        s_ref = np.minimum(ob.s0[0] + ob.speeds[0] * (self._k[rows] * self.dt_s), length)
-        block = obs[rows]
-        block[:, 0], block[:, 1], block[:, 2] = x, y, wrap(psi)
-        block[:, 3:5], block[:, 5] = self._velocity[rows], self._yaw_rate[rows]
-        block[:, 6], block[:, 7], block[:, 8] = x0 + s_ref * c, y0 + s_ref * sn, wrap(angle)
-        block[:, 9], block[:, 10], block[:, 11] = y1, s_new - s_ref, wrap(psi - angle)
-        block[:, 12], block[:, 13] = 0.0, s_new / length
-        obs[rows] = block
-        w = self.weights
-        progress = s_new - s_prev
-        rewards[rows] = (-w.cross_track_per_m2 * y1**2 + w.progress_per_m * progress
-                         - w.effort * (a[rows] ** 2).sum(axis=1) - w.coordination_per_m2 * np.zeros(len(rows))**2)
-        xy = pose[:, :2]
-        area = ob.area_ned
-        terminated[rows] = (~np.isfinite(xy).all(axis=1) | (xy < area[0]).any(axis=1) | (xy > area[1]).any(axis=1)
-                            | ~np.isfinite(block).all(axis=1))
-        cross[rows] = y1
-        self._s_line[rows] = s_new
+        obs[rows], rewards[rows], terminated[rows], cross[rows], self._s_line[rows] = observe_lines(
+            self.observers[0], self.weights, self.dt_s, self._k[rows], self.plant.pose[rows], self._velocity[rows],
+            self._yaw_rate[rows], self._s_line[rows], a[rows])
 
     def _advance(self, rows: np.ndarray, surge: np.ndarray, yaw: np.ndarray) -> None:
         """One unicycle step of the given worlds: one kernel call when they share a current
@@ -269,3 +241,51 @@ class KinematicVectorEnv(VectorEnv):
     def close_extras(self, **kwargs) -> None:
         """Release the template environment."""
         self.template.close()
+
+
+def observe_lines(ob: Observer, weights: RewardWeights, dt_s: float, k: np.ndarray, pose_ned: np.ndarray,
+                  velocity_ned: np.ndarray, yaw_rate_radps: np.ndarray, s_prev_m: np.ndarray, actions: np.ndarray):
+    """What :meth:`medusa_sim.envs.task.Observer.observe` and :meth:`~medusa_sim.envs.task.Observer.rewards`
+    give one AUV on a line, for R worlds at once: on a line every field is additions and products,
+    done here in the observer's order, element by element, so each row has the bits a single
+    world's observer gives it.
+
+    Args:
+        ob: an observer of the worlds' scenario (its line, area and reference speed).
+        weights: the reward's weights.
+        dt_s: the control period [s].
+        k: (R,) each world's control instant (> 0).
+        pose_ned: (R, 3) the poses the AUVs' controllers see: x, y [m], psi [rad].
+        velocity_ned: (R, 2) their ground velocities [m/s].
+        yaw_rate_radps: (R,) their measured yaw rates [rad/s].
+        s_prev_m: (R,) each world's arc length at its last instant [m].
+        actions: (R, 2) the step's actions (after clipping).
+
+    Returns:
+        (observations (R, F), rewards (R,), left the area or not finite (R,), cross-track
+        errors (R,) [m], arc lengths now (R,) [m]).
+    """
+    path = ob.paths[0]
+    c, sn = ob._line_cs[0]
+    x0, y0 = path.start
+    length, angle = path.length, path.angle_rad
+    x, y, psi = pose_ned[:, 0], pose_ned[:, 1], pose_ned[:, 2]
+    s_new = s_prev_m + (np.minimum(np.maximum((x - x0) * c + (y - y0) * sn, 0.0), length) - s_prev_m)
+    dx, dy = x - (x0 + s_new * c), y - (y0 + s_new * sn)
+    y1 = -sn * dx + c * dy
+    s_ref = np.minimum(ob.s0[0] + ob.speeds[0] * (k * dt_s), length)
+    block = np.empty((len(k), len(ob.fields[0])))
+    block[:, 0], block[:, 1], block[:, 2] = x, y, wrap(psi)
+    block[:, 3:5], block[:, 5] = velocity_ned, yaw_rate_radps
+    block[:, 6], block[:, 7], block[:, 8] = x0 + s_ref * c, y0 + s_ref * sn, wrap(angle)
+    block[:, 9], block[:, 10], block[:, 11] = y1, s_new - s_ref, wrap(psi - angle)
+    block[:, 12], block[:, 13] = 0.0, s_new / length
+    w = weights
+    progress = s_new - s_prev_m
+    rewards = (-w.cross_track_per_m2 * y1**2 + w.progress_per_m * progress
+               - w.effort * (actions ** 2).sum(axis=1) - w.coordination_per_m2 * np.zeros(len(k))**2)
+    xy = pose_ned[:, :2]
+    area = ob.area_ned
+    ended = (~np.isfinite(xy).all(axis=1) | (xy < area[0]).any(axis=1) | (xy > area[1]).any(axis=1)
+             | ~np.isfinite(block).all(axis=1))
+    return block, rewards, ended, y1, s_new
