@@ -1,0 +1,481 @@
+"""N worlds of ``PathFollowing-v0`` on the dynamic plant: N hulls in one MuJoCo model.
+
+Every world is the same scenario with its own seed: one AUV on its path. The N hulls are one
+scene of :func:`medusa_sim.vehicle.scene.build_scene` (the plant's MJCF assembly; the hulls share
+the start pose and pass through each other: their geoms have no contacts, and contacts are off in
+the model), their hydrodynamics the compiled passive callback of
+:mod:`medusa_sim.vehicle.passive`, a control period's physics one compiled call of
+:func:`medusa_sim.vehicle.native_step.run_pieces` for every hull: the same ``mj_step`` calls
+the single world's :class:`medusa_sim.vehicle.plant.MujocoPlant` makes, on a model whose mass
+matrix is block diagonal (each hull its own kinematic tree), so that each world's rows of the
+state see the operations they see alone. The inner loops of every world are one call of
+:class:`inner_loops.compiled.CompiledInnerLoops` (one row each, restarted per world), the
+observations on a line with noiseless sensors one pass of array arithmetic
+(:func:`medusa_sim.envs.vector.observe_lines`).
+
+Each world keeps its own clock: its thrusters' delay line, its physics steps since its start and
+so its plan of a period, the plant's (whole steps, and the step its delayed command switches
+inside cut at the switch). The cut's length is computed from the world's own times, as the single
+plant computes it from its own, so it can differ in its last bits between worlds whose episodes
+started at different periods: worlds whose plans differ are stepped in one call per plan, each
+from the same start state, and each keeps its own rows (the others' rows of that call are
+discarded). Worlds that start together keep one plan, and one call steps them all.
+
+What the single dynamic environment has that this does not is refused by name: thruster faults,
+a current that varies (the model has one current, and a Gauss-Markov current draws from each
+world's seed), latency compensation and a fed angle other than the heading. Episodes end per
+world and restart on the next step (Gymnasium's ``next_step`` autoreset): that step ignores the
+world's action and returns its first observation with a reward of 0.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
+from typing import ClassVar
+
+import gymnasium
+import mujoco
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from controllers.interface import Measurements, Steering
+from controllers.paths import Line
+from inner_loops.compiled import CompiledInnerLoops
+from medusa_sim.envs.gym_envs import PathFollowingEnv
+from medusa_sim.envs.task import Bounds, Observer, RewardWeights
+from medusa_sim.envs.vector import observe_lines
+from medusa_sim.sim.dynamic import vehicle_specs
+from medusa_sim.sim.dynamic_setup import PFFeedback
+from medusa_sim.sim.scenario import Scenario
+from medusa_sim.sim.sensors import SensorSuite, SensorTruth
+from medusa_sim.vehicle import frames
+from medusa_sim.vehicle.frames import body_to_ned_velocity
+from medusa_sim.vehicle.hydro import relative_body_velocity
+from medusa_sim.vehicle.hydro_kernel import coefficient_block
+from medusa_sim.vehicle.native_step import DVL, FINITE, GPS, GYRO, NU_R_BODY, SAMPLE_COLUMNS, addresses_of, run_pieces
+from medusa_sim.vehicle.passive import CURRENT_FIELDS, Registration, installed
+from medusa_sim.vehicle.plant import MAX_PIECES, SENSORS, SNAP_STEPS
+from medusa_sim.vehicle.scene import build_scene
+from medusa_sim.vehicle.thrusters import DelayLine, percent_to_thrust
+from medusa_sim.vehicle.tracking import control_substeps, loop_model
+
+#: Columns of a world's plan: a piece's start and end times [s] (the native kernel's first four
+#: columns, :mod:`medusa_sim.vehicle.native_step`), then the time its inputs are read at [s].
+T_MID = 4
+#: The columns that decide the physics (whole steps, or the cut step's timestep): worlds whose
+#: pieces agree in them are stepped by one call.
+_PLAN_COLUMNS = slice(2, 4)
+
+
+def period_pieces(switch_steps: list[float], n_steps: int) -> list[tuple[float, float]]:
+    """A period's ``mj_step`` calls, as :class:`medusa_sim.vehicle.plant.MujocoPlant` plans them:
+    (start, length) in physics steps from the period's start, each a whole number of whole steps
+    or a piece of one step, covering [0, n_steps] and cut at every switch (a switch within
+    SNAP_STEPS of a step boundary is taken at the boundary).
+
+    Args:
+        switch_steps: where the inputs switch, in steps from the period's start.
+        n_steps: the period's physics steps.
+    """
+    pieces: list[tuple[float, float]] = []
+    done = 0.0
+    snapped = {round(c) if abs(c - round(c)) < SNAP_STEPS else c for c in switch_steps} | {float(n_steps)}
+    for cut in sorted(snapped):
+        if cut <= done:
+            continue
+        if done != math.floor(done):  # finish the step we are inside, or cut it again
+            end = min(cut, math.floor(done) + 1.0)
+            pieces.append((done, end - done))
+            done = end
+        whole = math.floor(cut) - done
+        if whole > 0:
+            pieces.append((done, float(whole)))
+            done += whole
+        if cut > done:
+            pieces.append((done, cut - done))
+            done = cut
+    return pieces
+
+
+class DynamicVectorEnv(VectorEnv):
+    """N dynamic worlds of ``PathFollowing-v0`` in one MuJoCo model (see the module docstring).
+
+    Attributes:
+        num_envs: N.
+        template: a single environment of the same settings (its scenario, limits, spaces).
+        single_observation_space, single_action_space: one world's spaces.
+        observation_space, action_space: the batch's, (N, ...).
+        model, data: the MuJoCo model of the N hulls and its data (row i of qpos, qvel, act:
+            world i).
+        physics_calls: ``run_pieces`` calls of the last step (1 when every world had one plan).
+    """
+
+    metadata: ClassVar[dict] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int, scenario: Scenario | str = "pf_line", action: str = "velocity",
+                 reward_weights: RewardWeights | Mapping[str, float] | None = None, bounds: Bounds | None = None,
+                 duration_s: float | None = None, control_period_s: float | None = None, vehicle: int = 0) -> None:
+        """Args:
+            num_envs: how many worlds (N >= 1).
+            scenario: as :class:`medusa_sim.envs.PathFollowingEnv`'s (on the dynamic plant).
+            action: "velocity" (surge and yaw rate, through the inner loops) or "thrust".
+            reward_weights: the reward's weights.
+            bounds: where an episode ends early.
+            duration_s: an episode's length instead of the scenario's [s].
+            control_period_s: the control period instead of the dynamic 10 Hz [s].
+            vehicle: which AUV of the scenario.
+
+        Raises:
+            ValueError: a bad N, what :class:`medusa_sim.envs.PathFollowingEnv` refuses, or a
+                scenario that worlds cannot share a model in (module docstring), naming it.
+        """
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs = {num_envs!r}: expected an integer >= 1")
+        self.template = PathFollowingEnv(scenario, "dynamic", action, reward_weights, bounds, duration_s,
+                                         control_period_s, None, vehicle)
+        t = self.template
+        sc = t.scenario
+        self._check_shareable(sc)
+        n = self.num_envs = num_envs
+        self.action_kind = action
+        self.dt_s, self.n_steps, self.weights = t.dt_s, t.n_steps, t.weights
+        self.single_observation_space = t.observation_space
+        self.single_action_space = t.action_space
+        self.observation_space = batch_space(t.observation_space, n)
+        self.action_space = batch_space(t.action_space, n)
+        self._current = sc.current_field()
+        vc, vc_dot = self._current.sample(0.0)
+        self._current_ned = np.asarray(vc, dtype=float)[:2].copy()
+        # the scene: the single world's hull, N times (the names apart)
+        vehicles = sc.formation.vehicles()
+        base = vehicle_specs(vehicles, np.array(sc.formation.starts_rad(), dtype=float), sc.hull())[0]
+        self.scene = build_scene([replace(base, name=f"world{i}") for i in range(n)])
+        self.model = copy.copy(self.scene.model)
+        self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT  # the worlds never touch
+        self.data = mujoco.MjData(self.model)
+        arm = np.array([p.rigid.thruster_arm_m for p in self.scene.params])
+        self._registration = Registration(self.model, self.data, coefficient_block(self.scene.coeffs, arm))
+        piece = self._registration.current
+        piece[0], piece[1:3], piece[3:5] = 0.0, vc, vc_dot  # the constant current's one piece
+        self._key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, "start")
+        self._start_qpos = self.model.key_qpos[self._key].reshape(n, 3).copy()
+        self._start_qvel = self.model.key_qvel[self._key].reshape(n, 3).copy()
+        self._qpos = self.data.qpos.reshape(n, 3)
+        self._qvel = self.data.qvel.reshape(n, 3)
+        self._act = self.data.act.reshape(n, 2)
+        self._gain = self.model.actuator_gainprm[:, 0].reshape(n, 2)
+        self.physics_dt_s = float(self.model.opt.timestep)
+        self._sub = control_substeps(self.dt_s, self.physics_dt_s)
+        # thrusters: one model for every hull (the plant's limits and dead zone)
+        tp = self.scene.params[0].thruster
+        self._max_n = float(tp.max_thrust_n)
+        self._dead_n = float(percent_to_thrust(np.array(tp.dead_zone_pct), tp))
+        self._lines = [DelayLine(tp.delay_s, 2) for _ in range(n)]
+        # the inner loops: the single world's design, one row per world
+        setup = sc.dynamics
+        model = loop_model(self.scene.params[0])
+        self._loops = CompiledInnerLoops(model, setup.gains(model, self.dt_s), n, setup.loop_settings(self.dt_s))
+        self._by_heading = np.full(n, vehicles[0].steering is Steering.HEADING)
+        self._turn_limit = sc.formation.turn_limits.auv if vehicles[0].steering is Steering.YAW_RATE else None
+        # the compiled period's operands (as the plant's)
+        self._sensor_rows = np.hstack([self._sensor_adr(s) for s in SENSORS])
+        self._gps_adr, self._dvl_adr, self._gyro_adr = (self._sensor_rows[:, 3 * j:3 * j + 3] for j in range(3))
+        self._pieces = np.zeros((MAX_PIECES, 4))
+        self._piece_ctrl = np.zeros((MAX_PIECES, 2 * n))
+        self._piece_current = np.tile(piece, (MAX_PIECES, 1))
+        self._current_end = self._current_ned.copy()
+        self._sample = np.zeros((n, SAMPLE_COLUMNS))
+        self._addresses = addresses_of(self.model, self.data, piece)
+        assert piece.shape == (CURRENT_FIELDS,)
+        self.physics_calls = 0
+        self.observers = [Observer(sc, action, bounds) for _ in range(n)]
+        self._sensors: list[SensorSuite | None] = [None] * n
+        self._rngs: list[np.random.Generator | None] = [None] * n
+        sensed = sc.sensors
+        # on a line with noiseless sensors every world's observation is array arithmetic
+        self._fast = (isinstance(sc.formation.auv_paths()[0], Line) and sensed.gyro_std_radps == 0
+                      and not sensed.dvl and not sensed.ranges)
+        self._started = False
+
+    @staticmethod
+    def _check_shareable(sc: Scenario) -> None:
+        """Refuse, by name, what worlds cannot share a model in (module docstring)."""
+        if sc.run.faults:
+            raise ValueError(f"scenario {sc.name!r}: thruster faults are not batched (the single environment "
+                             "runs them: PathFollowingEnv)")
+        current = sc.current_field()
+        if not current.is_constant:
+            raise ValueError(f"scenario {sc.name!r}: current.model = {sc.current.model!r} varies in time (or with "
+                             "the seed); the worlds of one model share one constant current")
+        if sc.dynamics.latency_compensation:
+            raise ValueError(f"scenario {sc.name!r}: dynamics.latency_compensation is not batched")
+        if sc.dynamics.pf_feedback is not PFFeedback.HEADING:
+            raise ValueError(f"scenario {sc.name!r}: dynamics.pf_feedback = {sc.dynamics.pf_feedback.value!r} is "
+                             "not batched (the heading is)")
+
+    def _sensor_adr(self, sensor: str) -> np.ndarray:
+        """(N, 3) indices into ``sensordata`` of one MJCF sensor of every world's hull."""
+        rows = []
+        for name in self.scene.names:
+            sid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SENSOR, f"{name}/{sensor}")
+            adr = int(self.model.sensor_adr[sid])
+            rows.append(range(adr, adr + 3))
+        return np.array(rows, dtype=np.int64)
+
+    # ------------------------------------------------------------------------------------------
+    def _start_rows(self, rows: np.ndarray) -> None:
+        """The worlds' hulls, thrusters and loops at their start (the keyframe, idle thrusters, no
+        command given, new loops), then the state evaluated (mj_forward) and sampled as the plant
+        samples a state it has not stepped to."""
+        self._qpos[rows] = self._start_qpos[rows]
+        self._qvel[rows] = self._start_qvel[rows]
+        self._act[rows] = 0.0
+        for i in rows:
+            self._lines[i].reset()
+        self._loops.restart(rows)
+        self._time[rows] = 0.0
+        with installed():
+            mujoco.mj_forward(self.model, self.data)
+        pose, vel = self._qpos[rows], self._qvel[rows]
+        self._pose[rows] = pose
+        self._velocity[rows] = vel[:, :2]
+        self._nu_r[rows] = relative_body_velocity(pose, vel, self._current.sample(0.0)[0])
+        data = self.data.sensordata
+        self._gps[rows] = frames.world_to_ned(data[self._gps_adr[rows]])
+        self._dvl[rows] = frames.flu_to_frd(data[self._dvl_adr[rows]])
+        self._gyro[rows] = frames.flu_to_frd(data[self._gyro_adr[rows]])
+
+    def _measure(self, i: int) -> Measurements:
+        """World i's measurements now (as the dynamic adapter's ``measure``, heading fed)."""
+        sl = slice(i, i + 1)
+        pose = self._pose[sl]
+        ground_ned = body_to_ned_velocity(pose[:, 2], self._dvl[sl])[:, :2]
+        truth = SensorTruth(self._gps[sl, :2], ground_ned - self._current_ned, self._gyro[sl, 2], pose[:, 2])
+        readings = self._sensors[i].read(int(self._k[i]), truth)
+        return Measurements(pose.copy(), self._velocity[sl].copy(), readings.yaw_rate_radps, readings.dvl_water_ned,
+                            readings.ranges)
+
+    def _reset_worlds(self, rows: np.ndarray, seeds: Sequence[int | None]) -> np.ndarray:
+        """The given worlds from their start (``seeds``: their run seeds, else drawn from their
+        generators); their first observations."""
+        run_seeds = []
+        for i, seed in zip(rows, seeds, strict=True):
+            if seed is not None:
+                self._rngs[i], _ = seeding.np_random(int(seed))
+            elif self._rngs[i] is None:
+                self._rngs[i], _ = seeding.np_random()
+            run_seed = int(seed) if seed is not None else int(self._rngs[i].integers(0, 2**31 - 1))
+            episode = self.template.scenario.with_overrides(seed=run_seed)
+            self._sensors[i] = SensorSuite(episode.sensors, [0], [], self.dt_s, run_seed)
+            run_seeds.append(run_seed)
+        self._start_rows(rows)
+        self._k[rows] = 0
+        out = np.empty((len(rows), self.single_observation_space.shape[0]))
+        for j, (i, run_seed) in enumerate(zip(rows, run_seeds, strict=True)):
+            m = self._measure(i)
+            self.observers[i].reset(self.dt_s, m, run_seed)
+            out[j] = np.concatenate(self.observers[i].observe(0, m))
+            self._s_line[i] = self.observers[i]._s[0]
+        self._last[rows] = out
+        self._needs_reset[rows] = False
+        return out
+
+    def reset(self, *, seed: int | Sequence[int] | None = None, options: dict | None = None):
+        """Every world from its start.
+
+        Args:
+            seed: an int s (world i gets s + i), one seed per world, or None.
+            options: unused.
+
+        Returns:
+            ((N, F) observations, info with ``"seed"``: each world's run seed or -1).
+        """
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"seed: {len(seeds)} seeds for {n} worlds")
+        mujoco.mj_resetDataKeyframe(self.model, self.data, self._key)
+        self._time, self._k = np.zeros(n), np.zeros(n, dtype=np.int64)
+        self._pose, self._nu_r = np.zeros((n, 3)), np.zeros((n, 3))
+        self._gps, self._dvl, self._gyro = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        self._velocity = np.zeros((n, 2))
+        self._s_line = np.zeros(n)
+        self._last = np.zeros((n, self.single_observation_space.shape[0]))
+        self._needs_reset = np.ones(n, dtype=bool)
+        obs = self._reset_worlds(np.arange(n), seeds)
+        self._started = True
+        return obs, {"seed": np.array([-1 if s is None else s for s in seeds])}
+
+    # ------------------------------------------------------------------------------------------
+    def step(self, actions):
+        """One control period in every world.
+
+        Args:
+            actions: (N, 2) actions in [-1, 1] (entries outside are clipped and
+                ``info["action_clipped"]`` says where).
+
+        Returns:
+            ((N, F) observations, (N,) rewards, (N,) terminated, (N,) truncated, info with
+            ``action_clipped``, ``cross_track_m``, ``t_s``, ``left_area`` and ``diverged`` (the
+            state or the observation became non-finite: the world's last observation is
+            returned with a reward of 0, as the single environment does) per world).
+
+        Raises:
+            gymnasium.error.ResetNeeded: before reset.
+            ValueError: actions of the wrong shape or not finite, naming the world.
+        """
+        if not self._started:
+            raise gymnasium.error.ResetNeeded("step() before reset(): call reset()")
+        n = self.num_envs
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions = {actions!r}: expected ({n}, 2) numbers in [-1, 1]") from None
+        if a.shape != (n, 2):
+            raise ValueError(f"actions have shape {a.shape}, expected ({n}, 2): "
+                             f"{', '.join(f[1] for f in self.template.action_fields)} per world")
+        restarting = self._needs_reset.copy()
+        live = np.flatnonzero(~restarting)
+        bad = [i for i in live if not np.isfinite(a[i]).all()]
+        if bad:  # the single environment's message, naming the world
+            self.observers[bad[0]].check_action(a[bad[0]], f"action of world {bad[0]}")
+        a_used = np.zeros((n, 2))
+        a_used[live] = np.clip(a[live], -1.0, 1.0)
+        clipped = np.zeros(n, dtype=bool)
+        clipped[live] = (a_used[live] != a[live]).any(axis=1)
+        self._command(a_used)
+        diverged = self._advance()
+        self._k += ~diverged  # a diverged world's clock stops where the single environment's does
+        obs = np.empty((n, self.single_observation_space.shape[0]))
+        rewards, terminated, cross = np.zeros(n), np.zeros(n, dtype=bool), np.zeros(n)
+        rows = live[~diverged[live]]
+        if self._fast:
+            if len(rows):
+                obs[rows], rewards[rows], terminated[rows], cross[rows], s_new = observe_lines(
+                    self.observers[0], self.weights, self.dt_s, self._k[rows], self._pose[rows],
+                    self._velocity[rows], self._gyro[rows, 2], self._s_line[rows], a_used[rows])
+                self._s_line[rows] = s_new
+        else:
+            for i in rows:
+                ob = self.observers[i]
+                obs[i] = np.concatenate(ob.observe(int(self._k[i]), self._measure(i)))
+                rewards[i] = float(ob.rewards(self.weights, a_used[i:i + 1]).sum())
+                terminated[i] = ob.outside()
+                cross[i] = ob.cross_track_m[0]
+        not_finite = np.zeros(n, dtype=bool)
+        not_finite[rows] = ~np.isfinite(obs[rows]).all(axis=1)
+        ended = diverged | not_finite
+        ended[restarting] = False
+        obs[ended], rewards[ended], terminated[ended] = self._last[ended], 0.0, True
+        left = terminated & ~ended
+        self._last[rows] = obs[rows]
+        if restarting.any():
+            obs[restarting] = self._reset_worlds(np.flatnonzero(restarting), [None] * int(restarting.sum()))
+        truncated = ~terminated & ~restarting & (self._k >= self.n_steps)
+        self._needs_reset = terminated | truncated
+        info = {"action_clipped": clipped, "cross_track_m": cross, "t_s": self._k * self.dt_s, "left_area": left,
+                "diverged": ended}
+        return obs, rewards, terminated, truncated, info
+
+    def _command(self, a: np.ndarray) -> None:
+        """Every world's thrust commands of its (N, 2) clipped actions, given to its delay line at
+        its own time: through the inner loops (velocity actions) or as they are (thrust), then the
+        plant's limits and dead zone."""
+        ob = self.observers[0]
+        if self.action_kind == "thrust":
+            thrust = ob.thrust_n(a)
+        else:
+            commands = ob.commands(a)
+            yaw_rate = commands.yaw_rate_radps
+            if self._turn_limit is not None:
+                yaw_rate = np.array([self._turn_limit.apply_scalar(w) for w in yaw_rate.tolist()])
+            thrust = self._loops.surge_steered(commands.surge_mps, yaw_rate, commands.heading_rad, self._pose[:, 2],
+                                               self._nu_r, self._by_heading)
+        clipped = np.minimum(np.maximum(thrust, -self._max_n), self._max_n)
+        thrust = np.where(np.abs(clipped) < self._dead_n, 0.0, clipped)
+        for i, line in enumerate(self._lines):
+            line.push(float(self._time[i]), thrust[i])
+
+    def _plan(self, i: int) -> np.ndarray:
+        """World i's period as the plant plans and writes it from its own time (its plant's
+        ``data.time``): (pieces, 5) each piece's start and end times [s], whole steps (0: a cut
+        step), the cut step's timestep [s], and the time its delayed commands are read at [s]."""
+        dt, line = self.physics_dt_s, self._lines[i]
+        t0 = float(self._time[i])
+        line.forget(t0)
+        cuts = [(e - t0) / dt for e in line.switch_times(t0, t0 + self._sub * dt)]
+        k0 = round(t0 / dt)
+        rows = []
+        for start, length in period_pieces(cuts, self._sub):
+            t_start = (k0 + start) * dt
+            whole = length == math.floor(length)
+            rows.append((t_start, (k0 + start + length) * dt, length if whole else 0.0, dt if whole else length * dt,
+                         t_start + 0.5 * length * dt))
+        return np.array(rows)
+
+    def _advance(self) -> np.ndarray:
+        """One control period of every world's physics: one compiled call per distinct plan
+        (module docstring). Returns (N,) whether each world's state became non-finite (its hull
+        is then put back at its start, to keep the batch finite; its episode ends)."""
+        n = self.num_envs
+        plans = [self._plan(i) for i in range(n)]
+        groups: dict[bytes, list[int]] = {}
+        for i, plan in enumerate(plans):
+            groups.setdefault(plan[:, _PLAN_COLUMNS].tobytes(), []).append(i)
+        diverged = np.zeros(n, dtype=bool)
+        saved = (self._qpos.copy(), self._qvel.copy(), self._act.copy())
+        several = len(groups) > 1
+        merged = [a.copy() for a in saved] + [self._sample.copy()] if several else None
+        ctrl = self._piece_ctrl.reshape(MAX_PIECES, n, 2)
+        calls = 0
+        for members in groups.values():
+            plan = plans[members[0]]
+            self._pieces[:len(plan)] = plan[:, :T_MID]
+            for i in members:  # each world's delayed commands at its own times
+                line = self._lines[i]
+                for p, t_mid in enumerate(plans[i][:, T_MID].tolist()):
+                    ctrl[p, i] = line.output(t_mid)
+            again = several
+            while True:
+                if again:
+                    self._qpos[:], self._qvel[:], self._act[:] = saved
+                with installed():
+                    result = run_pieces(self._addresses, self._pieces, self._piece_ctrl, self._piece_current,
+                                        len(plan), self._sensor_rows, self._current_end, self._sample)
+                calls += 1
+                if result == FINITE:
+                    break
+                bad = np.flatnonzero(~np.isfinite(self._qvel).all(axis=1))
+                diverged[bad] = True  # the rest step the period again, from its start
+                saved[0][bad], saved[1][bad], saved[2][bad] = self._start_qpos[bad], self._start_qvel[bad], 0.0
+                again = True
+            if merged is not None:
+                rows = np.array(members)
+                for target, source in zip(merged, (self._qpos, self._qvel, self._act, self._sample), strict=True):
+                    target[rows] = source[rows]
+        if merged is not None:
+            self._qpos[:], self._qvel[:], self._act[:], self._sample[:] = merged
+        self.physics_calls = calls
+        self._time[:] = [plan[-1, 1] for plan in plans]  # data.time after the last piece, as the plant has it
+        self._pose[:] = self._qpos
+        self._velocity[:] = self._qvel[:, :2]
+        self._nu_r[:] = self._sample[:, NU_R_BODY]
+        self._gps[:], self._dvl[:], self._gyro[:] = self._sample[:, GPS], self._sample[:, DVL], self._sample[:, GYRO]
+        if diverged.any():
+            self._start_rows(np.flatnonzero(diverged))
+        return diverged
+
+    def close_extras(self, **kwargs) -> None:
+        """Release the callback's registration and the template environment."""
+        self._registration.release()
+        self.template.close()
