@@ -26,10 +26,39 @@ from controllers.angles import wrap
 from controllers.interface import Measurements, Role
 from controllers.paths import Line
 from medusa_sim.envs.gym_envs import PathFollowingEnv
-from medusa_sim.envs.task import Bounds, Observer, RewardWeights
+from medusa_sim.envs.task import Bounds, Observer, RewardWeights, check_mode
 from medusa_sim.sim.kinematic import KinematicPlant, _unicycle_step_kernel, motor_outages
+from medusa_sim.sim.loop import Mode
 from medusa_sim.sim.scenario import Scenario
 from medusa_sim.sim.sensors import SensorSuite, SensorTruth
+
+
+def make_vector(num_envs: int, scenario: Scenario | str = "pf_line", mode: str = "kinematic",
+                action: str = "velocity", render_mode: str | None = None, **settings: Any) -> VectorEnv:
+    """``PathFollowing-v0``'s vector entry point: ``gymnasium.make_vec("medusa_sim/PathFollowing-v0",
+    num_envs=N, mode=...)`` gives N worlds batched in one process, :class:`KinematicVectorEnv` on
+    the kinematic plant, :class:`medusa_sim.envs.DynamicVectorEnv` on the dynamic one
+    (``vectorization_mode="sync"`` gives Gymnasium's ``SyncVectorEnv`` of single environments).
+
+    Args:
+        num_envs: how many worlds.
+        scenario, mode, action: as :class:`medusa_sim.envs.PathFollowingEnv`'s.
+        render_mode: None (the batched worlds do not render: a single environment does).
+        settings: the rest of the vector env's arguments (``reward_weights``, ``bounds``,
+            ``duration_s``, ``control_period_s``, ``vehicle``).
+
+    Raises:
+        ValueError: what the vector env refuses, a render mode, or an unknown mode, naming it.
+    """
+    if render_mode is not None:
+        raise ValueError(f"render_mode = {render_mode!r}: the vector envs do not render (a single "
+                         "PathFollowingEnv does; or vectorization_mode='sync')")
+    settings.pop("max_episode_steps", None)  # the registration's (none): an episode ends at duration_s
+    if check_mode(mode, action) is Mode.KINEMATIC:
+        return KinematicVectorEnv(num_envs, scenario, **settings)
+    from medusa_sim.envs.dynamic_vector import DynamicVectorEnv  # MuJoCo is imported when it is asked for
+
+    return DynamicVectorEnv(num_envs, scenario, action, **settings)
 
 
 class KinematicVectorEnv(VectorEnv):
