@@ -16,7 +16,8 @@ from gymnasium.utils.passive_env_checker import check_obs  # noqa: E402
 
 import medusa_sim.envs as envs  # noqa: E402
 from medusa_sim import scenarios  # noqa: E402
-from medusa_sim.envs.dynamic_vector import DynamicVectorEnv, period_pieces  # noqa: E402
+from medusa_sim.envs.delay_lines import period_pieces  # noqa: E402
+from medusa_sim.envs.dynamic_vector import DynamicVectorEnv  # noqa: E402
 from medusa_sim.vehicle import passive  # noqa: E402
 
 #: pf_line's AUV leaves an area grown 1 m around its line and start after some 11 s straight on
@@ -213,3 +214,40 @@ def test_the_dynamic_vector_env_frees_its_callback_row_on_close_and_on_collectio
     del vec
     gc.collect()
     assert passive._TABLE[slot, passive.DATA] == 0
+
+
+def test_the_compiled_delay_lines_plan_every_period_as_the_readable_form_does():
+    """DelayLines (N lines as arrays, one compiled call) against plan_period on DelayLine objects
+    (the plant's own line and arithmetic), world by world: the same plans and commands to the
+    bit, over 300 periods of commands that sometimes repeat (no switch then), with worlds whose
+    clocks restart at different periods (their cut lengths then differ in the last bits), and
+    delays shorter and longer than the period."""
+    from medusa_sim.envs.delay_lines import DelayLines, plan_period
+    from medusa_sim.vehicle.thrusters import DelayLine
+
+    dt, sub, n = 0.01, 10, 5
+    rng = np.random.default_rng(3)
+    cuts = 0
+    for delay in (0.345, 0.055, 0.3, 1.2345):  # 0.3: whole steps, switches on step boundaries
+        fast, lines = DelayLines(delay, n, sub, dt), [DelayLine(delay, 2) for _ in range(n)]
+        t = np.zeros(n)
+        for k in range(300):
+            restart = rng.random(n) < 0.03
+            fast.reset(np.flatnonzero(restart))
+            for i in np.flatnonzero(restart):
+                lines[i].reset()
+            t[restart] = 0.0
+            thrust = np.round(rng.uniform(-20, 20, (n, 2)), 0)  # repeats now and then
+            thrust[rng.random(n) < 0.2] = 0.0
+            fast.push(t, thrust)
+            for i in range(n):
+                lines[i].push(float(t[i]), thrust[i])
+            fast.plan(t)
+            for i in range(n):
+                plan, ctrl = plan_period(lines[i], float(t[i]), sub, dt)
+                got = fast.plans[i, :fast.n_pieces[i]]
+                assert got.tobytes() == plan.tobytes(), (delay, k, i)
+                assert fast.ctrl[i, :fast.n_pieces[i]].tobytes() == ctrl.tobytes(), (delay, k, i)
+                cuts += int((plan[:, 2] == 0).sum())
+                t[i] = plan[-1, 1]
+    assert cuts > 2000  # the switches cut steps

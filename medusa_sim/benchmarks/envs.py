@@ -1,61 +1,188 @@
-"""Benchmark (not a test): environment steps per second of the learning environments.
+"""Benchmark (not a test): the learning environments' steps against bare ``mj_step`` of their models.
 
-Run: ``python -m medusa_sim.benchmarks envs [--worlds 1 8 64] [--steps 300]``. Steps the kinematic
-vector env (:class:`medusa_sim.envs.KinematicVectorEnv`: N worlds, one kernel call for every
-unicycle) against its baseline measured in the same run, Gymnasium's ``SyncVectorEnv`` of N
-single ``PathFollowing-v0`` environments (the same worlds, bit for bit), on ``pf_line`` at 10 Hz
-with random actions; and one dynamic world for scale. Compare the ratios, not the seconds.
+Run: ``python -m medusa_sim.benchmarks envs [--worlds 64] [--steps 200] [--repeats 3]``. On
+``pf_line`` at 10 Hz with random actions, on one core (the process pinned to one CPU for the run,
+and put back after; ``--all-cores`` leaves it), each measured against its baseline in the same
+run, the figures taken as the best of the repeats, baseline and environment in turn:
+
+- the single dynamic environment (``PathFollowing-v0``, ``mode="dynamic"``): a step's time
+  against the bare physics of one control period of its one-hull model (``mj_step`` of as many
+  steps, the hydrodynamic callback installed): target at most TARGETS["single_dynamic_ratio"];
+- the dynamic vector env of N worlds (:class:`medusa_sim.envs.DynamicVectorEnv`) against the
+  bare physics of its N-hull model: target at most TARGETS["vector_dynamic_ratio"], and at least
+  TARGETS["vector_dynamic_steps_per_s"] environment steps per second;
+- the kinematic vector env (:class:`medusa_sim.envs.KinematicVectorEnv`): at least
+  TARGETS["vector_kinematic_steps_per_s"] environment steps per second, beside Gymnasium's
+  ``SyncVectorEnv`` of N single environments (the same worlds, bit for bit).
+
+A shared machine's other load slows both sides of a ratio alike over a run; the seconds move
+with it. Compare the ratios.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
+import os
 import time
+from collections.abc import Callable
 
+import mujoco
 import numpy as np
 
 from medusa_sim.benchmarks import run_benchmark
+from medusa_sim.vehicle.hydro_kernel import coefficient_block
+from medusa_sim.vehicle.passive import Registration, installed
+
+#: The targets: (figure, at most or at least, value).
+TARGETS = {"single_dynamic_ratio": ("<=", 2.5), "vector_dynamic_ratio": ("<=", 1.5),
+           "vector_dynamic_steps_per_s": (">=", 15_000.0), "vector_kinematic_steps_per_s": (">=", 100_000.0)}
+#: The environments' settings: long enough that no episode ends within the measured steps.
+SETTINGS = {"scenario": "pf_line", "duration_s": 600.0, "control_period_s": 0.1}
 
 
-def steps_per_s(vec, n_steps: int, n: int) -> float:
-    """World steps per second of a vector env over n_steps batched steps (after a warm-up)."""
+def _best(run: Callable[[], float], repeats: int) -> float:
+    """The shortest of ``repeats`` timings [s] (the least disturbed by other load)."""
+    return min(run() for _ in range(repeats))
+
+
+def vector_seconds_per_step(vec, n_steps: int) -> Callable[[], float]:
+    """A timing of n_steps batched steps of a vector env under random actions: seconds per step."""
     rng = np.random.default_rng(0)
-    actions = rng.uniform(-1, 1, (n_steps, n, 2))
-    vec.reset(seed=0)
-    vec.step(actions[0])  # warm-up: the kernels compiled or loaded
-    t0 = time.perf_counter()
-    for a in actions:
-        vec.step(a)
-    return n * n_steps / (time.perf_counter() - t0)
+    actions = rng.uniform(-1, 1, (n_steps, vec.num_envs, 2))
+
+    def run() -> float:
+        vec.reset(seed=0)
+        vec.step(actions[0])  # warm-up: the kernels compiled or loaded
+        t0 = time.perf_counter()
+        for a in actions:
+            vec.step(a)
+        return (time.perf_counter() - t0) / n_steps
+
+    return run
+
+
+def single_seconds_per_step(env, n_steps: int) -> Callable[[], float]:
+    """A timing of n_steps steps of a single environment under random actions: seconds per step."""
+    actions = np.random.default_rng(0).uniform(-1, 1, (n_steps, 2))
+
+    def run() -> float:
+        env.reset(seed=0)
+        env.step(actions[0])
+        t0 = time.perf_counter()
+        for a in actions:
+            env.step(a)
+        return (time.perf_counter() - t0) / n_steps
+
+    return run
+
+
+class BarePhysics:
+    """A timing of bare ``mj_step`` of a scene's model of hulls: ``physics_steps`` steps a control
+    period (one call), the hydrodynamic callback installed, the thrusters held at a steady
+    command; seconds per period. The baseline: the physics alone, with nothing of an environment.
+    """
+
+    def __init__(self, scene, model, n_steps: int, physics_steps: int) -> None:
+        """Args:
+            scene: the environment's scene (:class:`medusa_sim.vehicle.scene.Scene`).
+            model: the environment's model of it (with its options), copied here.
+            n_steps: control periods of a timing.
+            physics_steps: physics steps of a period.
+        """
+        self.model = copy.copy(model)
+        self.data = mujoco.MjData(self.model)
+        arm = np.array([p.rigid.thruster_arm_m for p in scene.params])
+        self.registration = Registration(self.model, self.data, coefficient_block(scene.coeffs, arm))
+        self.n_steps, self.physics_steps = n_steps, physics_steps
+
+    def __call__(self) -> float:
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.ctrl[:] = 10.0
+        with installed():
+            mujoco.mj_step(self.model, self.data, self.physics_steps)
+            t0 = time.perf_counter()
+            for _ in range(self.n_steps):
+                mujoco.mj_step(self.model, self.data, self.physics_steps)
+            return (time.perf_counter() - t0) / self.n_steps
+
+
+def _met(name: str, value: float) -> str:
+    how, target = TARGETS[name]
+    ok = value <= target if how == "<=" else value >= target
+    return f"target {how} {target:g}: {'met' if ok else 'MISSED'}"
 
 
 def main(argv: list[str] | None = None) -> dict:
     """Print the table; return its figures."""
-    parser = argparse.ArgumentParser(prog="python -m medusa_sim.benchmarks envs", description=__doc__)
-    parser.add_argument("--worlds", type=int, nargs="+", default=[1, 8, 64])
-    parser.add_argument("--steps", type=int, default=300)
+    parser = argparse.ArgumentParser(prog="python -m medusa_sim.benchmarks envs", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--worlds", type=int, default=64, help="worlds of the vector envs [64]")
+    parser.add_argument("--steps", type=int, default=200, help="steps of each timing [200]")
+    parser.add_argument("--repeats", type=int, default=3, help="timings of each, the best taken [3]")
+    parser.add_argument("--all-cores", action="store_true", help="do not pin the process to one CPU")
     args = parser.parse_args(argv)
+    pinned = None
+    if not args.all_cores and hasattr(os, "sched_setaffinity"):
+        pinned = os.sched_getaffinity(0)
+        os.sched_setaffinity(0, {min(pinned)})
+    try:
+        return _measure(args)
+    finally:
+        if pinned is not None:
+            os.sched_setaffinity(0, pinned)
+
+
+def _measure(args) -> dict:
+    """The measurements of :func:`main` (the process already pinned)."""
     import gymnasium
 
     import medusa_sim.envs as envs
 
-    settings = {"scenario": "pf_line", "duration_s": 60.0, "control_period_s": 0.1}
-    figures: dict = {"steps": args.steps}
-    print(f"{'worlds':>7} {'vector env [steps/s]':>21} {'SyncVectorEnv [steps/s]':>24} {'ratio':>6}")
-    for n in args.worlds:
-        vec = envs.KinematicVectorEnv(n, **settings)
-        fast = steps_per_s(vec, args.steps, n)
-        vec.close()
-        sync = gymnasium.vector.SyncVectorEnv([lambda: envs.PathFollowingEnv(**settings)] * n)
-        slow = steps_per_s(sync, args.steps, n)
-        sync.close()
-        print(f"{n:>7} {fast:>21.0f} {slow:>24.0f} {fast / slow:>6.2f}")
-        figures[f"vector_steps_per_s_{n}"] = fast
-        figures[f"sync_steps_per_s_{n}"] = slow
-    dyn = gymnasium.vector.SyncVectorEnv([lambda: envs.PathFollowingEnv(mode="dynamic", **settings)])
-    figures["dynamic_steps_per_s_1"] = steps_per_s(dyn, args.steps, 1)
-    dyn.close()
-    print(f"one dynamic world: {figures['dynamic_steps_per_s_1']:.0f} steps/s")
+    n, steps, repeats = args.worlds, args.steps, args.repeats
+    figures: dict = {"worlds": n, "steps": steps, "repeats": repeats, "one_core": not args.all_cores}
+    # the single dynamic environment against its one-hull model's bare physics
+    single = envs.PathFollowingEnv(mode="dynamic", **SETTINGS)
+    single.reset(seed=0)
+    plant = single._plant.plant
+    sub = round(single.dt_s / plant.dt)
+    env_run = single_seconds_per_step(single, steps)
+    bare_run = BarePhysics(plant.scene, plant.model, steps, sub)
+    bare_1, env_1 = _best(bare_run, repeats), _best(env_run, repeats)
+    single.close()
+    bare_run.registration.release()
+    figures.update(single_dynamic_s_per_step=env_1, single_bare_s_per_period=bare_1,
+                   single_dynamic_ratio=env_1 / bare_1)
+    # the dynamic vector env against its N-hull model's bare physics
+    vec = envs.DynamicVectorEnv(n, **SETTINGS)
+    env_run = vector_seconds_per_step(vec, steps)
+    bare_run = BarePhysics(vec.scene, vec.model, steps, sub)
+    bare_n, env_n = _best(bare_run, repeats), _best(env_run, repeats)
+    bare_run.registration.release()
+    calls = vec.physics_calls
+    vec.close()
+    figures.update(vector_dynamic_s_per_step=env_n, vector_bare_s_per_period=bare_n,
+                   vector_dynamic_ratio=env_n / bare_n, vector_dynamic_steps_per_s=n / env_n,
+                   vector_dynamic_physics_calls_last_step=calls)
+    # the kinematic vector env, and a SyncVectorEnv of single environments
+    vec = envs.KinematicVectorEnv(n, **SETTINGS)
+    kin = _best(vector_seconds_per_step(vec, steps), repeats)
+    vec.close()
+    sync = gymnasium.vector.SyncVectorEnv([lambda: envs.PathFollowingEnv(**SETTINGS)] * n)
+    slow = _best(vector_seconds_per_step(sync, max(steps // 10, 5)), repeats)
+    sync.close()
+    figures.update(vector_kinematic_steps_per_s=n / kin, sync_kinematic_steps_per_s=n / slow)
+
+    print(f"{'':<36} {'step [ms]':>10} {'bare [ms]':>10} {'ratio':>6} {'env steps/s':>12}")
+    print(f"{'single dynamic env':<36} {env_1 * 1e3:>10.3f} {bare_1 * 1e3:>10.3f} {env_1 / bare_1:>6.2f} "
+          f"{1 / env_1:>12.0f}   ratio {_met('single_dynamic_ratio', env_1 / bare_1)}")
+    print(f"{f'dynamic vector env, {n} worlds':<36} {env_n * 1e3:>10.3f} {bare_n * 1e3:>10.3f} "
+          f"{env_n / bare_n:>6.2f} {n / env_n:>12.0f}   ratio {_met('vector_dynamic_ratio', env_n / bare_n)}; "
+          f"steps/s {_met('vector_dynamic_steps_per_s', n / env_n)}")
+    print(f"{f'kinematic vector env, {n} worlds':<36} {kin * 1e3:>10.3f} {'':>10} {'':>6} {n / kin:>12.0f}   "
+          f"steps/s {_met('vector_kinematic_steps_per_s', n / kin)}")
+    print(f"{f'SyncVectorEnv, {n} kinematic worlds':<36} {slow * 1e3:>10.3f} {'':>10} {'':>6} {n / slow:>12.0f}")
+    figures["targets_met"] = {name: _met(name, figures[name]).endswith(": met") for name in TARGETS}
     return figures
 
 

@@ -31,7 +31,6 @@ world's action and returns its first observation with a reward of 0.
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from typing import ClassVar
@@ -46,6 +45,7 @@ from gymnasium.vector.utils import batch_space
 from controllers.interface import Measurements, Steering
 from controllers.paths import Line
 from inner_loops.compiled import CompiledInnerLoops
+from medusa_sim.envs.delay_lines import STEPS, T_END, T_MID, TIMESTEP, DelayLines
 from medusa_sim.envs.gym_envs import PathFollowingEnv
 from medusa_sim.envs.task import Bounds, Observer, RewardWeights
 from medusa_sim.envs.vector import observe_lines
@@ -59,47 +59,14 @@ from medusa_sim.vehicle.hydro import relative_body_velocity
 from medusa_sim.vehicle.hydro_kernel import coefficient_block
 from medusa_sim.vehicle.native_step import DVL, FINITE, GPS, GYRO, NU_R_BODY, SAMPLE_COLUMNS, addresses_of, run_pieces
 from medusa_sim.vehicle.passive import CURRENT_FIELDS, Registration, installed
-from medusa_sim.vehicle.plant import MAX_PIECES, SENSORS, SNAP_STEPS
+from medusa_sim.vehicle.plant import MAX_PIECES, SENSORS
 from medusa_sim.vehicle.scene import build_scene
-from medusa_sim.vehicle.thrusters import DelayLine, percent_to_thrust
+from medusa_sim.vehicle.thrusters import percent_to_thrust
 from medusa_sim.vehicle.tracking import control_substeps, loop_model
 
-#: Columns of a world's plan: a piece's start and end times [s] (the native kernel's first four
-#: columns, :mod:`medusa_sim.vehicle.native_step`), then the time its inputs are read at [s].
-T_MID = 4
-#: The columns that decide the physics (whole steps, or the cut step's timestep): worlds whose
-#: pieces agree in them are stepped by one call.
-_PLAN_COLUMNS = slice(2, 4)
-
-
-def period_pieces(switch_steps: list[float], n_steps: int) -> list[tuple[float, float]]:
-    """A period's ``mj_step`` calls, as :class:`medusa_sim.vehicle.plant.MujocoPlant` plans them:
-    (start, length) in physics steps from the period's start, each a whole number of whole steps
-    or a piece of one step, covering [0, n_steps] and cut at every switch (a switch within
-    SNAP_STEPS of a step boundary is taken at the boundary).
-
-    Args:
-        switch_steps: where the inputs switch, in steps from the period's start.
-        n_steps: the period's physics steps.
-    """
-    pieces: list[tuple[float, float]] = []
-    done = 0.0
-    snapped = {round(c) if abs(c - round(c)) < SNAP_STEPS else c for c in switch_steps} | {float(n_steps)}
-    for cut in sorted(snapped):
-        if cut <= done:
-            continue
-        if done != math.floor(done):  # finish the step we are inside, or cut it again
-            end = min(cut, math.floor(done) + 1.0)
-            pieces.append((done, end - done))
-            done = end
-        whole = math.floor(cut) - done
-        if whole > 0:
-            pieces.append((done, float(whole)))
-            done += whole
-        if cut > done:
-            pieces.append((done, cut - done))
-            done = cut
-    return pieces
+#: The columns of a plan that decide the physics (whole steps, or the cut step's timestep):
+#: worlds whose pieces agree in them are stepped by one call.
+_PLAN_COLUMNS = slice(STEPS, TIMESTEP + 1)
 
 
 class DynamicVectorEnv(VectorEnv):
@@ -175,7 +142,7 @@ class DynamicVectorEnv(VectorEnv):
         tp = self.scene.params[0].thruster
         self._max_n = float(tp.max_thrust_n)
         self._dead_n = float(percent_to_thrust(np.array(tp.dead_zone_pct), tp))
-        self._lines = [DelayLine(tp.delay_s, 2) for _ in range(n)]
+        self._delays = DelayLines(tp.delay_s, n, self._sub, self.physics_dt_s)
         # the inner loops: the single world's design, one row per world
         setup = sc.dynamics
         model = loop_model(self.scene.params[0])
@@ -235,8 +202,7 @@ class DynamicVectorEnv(VectorEnv):
         self._qpos[rows] = self._start_qpos[rows]
         self._qvel[rows] = self._start_qvel[rows]
         self._act[rows] = 0.0
-        for i in rows:
-            self._lines[i].reset()
+        self._delays.reset(rows)
         self._loops.restart(rows)
         self._time[rows] = 0.0
         with installed():
@@ -402,36 +368,23 @@ class DynamicVectorEnv(VectorEnv):
             thrust = self._loops.surge_steered(commands.surge_mps, yaw_rate, commands.heading_rad, self._pose[:, 2],
                                                self._nu_r, self._by_heading)
         clipped = np.minimum(np.maximum(thrust, -self._max_n), self._max_n)
-        thrust = np.where(np.abs(clipped) < self._dead_n, 0.0, clipped)
-        for i, line in enumerate(self._lines):
-            line.push(float(self._time[i]), thrust[i])
-
-    def _plan(self, i: int) -> np.ndarray:
-        """World i's period as the plant plans and writes it from its own time (its plant's
-        ``data.time``): (pieces, 5) each piece's start and end times [s], whole steps (0: a cut
-        step), the cut step's timestep [s], and the time its delayed commands are read at [s]."""
-        dt, line = self.physics_dt_s, self._lines[i]
-        t0 = float(self._time[i])
-        line.forget(t0)
-        cuts = [(e - t0) / dt for e in line.switch_times(t0, t0 + self._sub * dt)]
-        k0 = round(t0 / dt)
-        rows = []
-        for start, length in period_pieces(cuts, self._sub):
-            t_start = (k0 + start) * dt
-            whole = length == math.floor(length)
-            rows.append((t_start, (k0 + start + length) * dt, length if whole else 0.0, dt if whole else length * dt,
-                         t_start + 0.5 * length * dt))
-        return np.array(rows)
+        self._delays.push(self._time, np.where(np.abs(clipped) < self._dead_n, 0.0, clipped))
 
     def _advance(self) -> np.ndarray:
         """One control period of every world's physics: one compiled call per distinct plan
         (module docstring). Returns (N,) whether each world's state became non-finite (its hull
         is then put back at its start, to keep the batch finite; its episode ends)."""
         n = self.num_envs
-        plans = [self._plan(i) for i in range(n)]
-        groups: dict[bytes, list[int]] = {}
-        for i, plan in enumerate(plans):
-            groups.setdefault(plan[:, _PLAN_COLUMNS].tobytes(), []).append(i)
+        d = self._delays
+        d.plan(self._time)
+        plans, n_pieces = d.plans, d.n_pieces
+        first = plans[0, :n_pieces[0], _PLAN_COLUMNS]
+        if (n_pieces == n_pieces[0]).all() and (plans[:, :n_pieces[0], _PLAN_COLUMNS] == first).all():
+            groups = {b"": list(range(n))}  # one plan: the worlds in step (the common case)
+        else:
+            groups = {}
+            for i in range(n):
+                groups.setdefault(plans[i, :n_pieces[i], _PLAN_COLUMNS].tobytes(), []).append(i)
         diverged = np.zeros(n, dtype=bool)
         saved = (self._qpos.copy(), self._qvel.copy(), self._act.copy())
         several = len(groups) > 1
@@ -439,19 +392,16 @@ class DynamicVectorEnv(VectorEnv):
         ctrl = self._piece_ctrl.reshape(MAX_PIECES, n, 2)
         calls = 0
         for members in groups.values():
-            plan = plans[members[0]]
-            self._pieces[:len(plan)] = plan[:, :T_MID]
-            for i in members:  # each world's delayed commands at its own times
-                line = self._lines[i]
-                for p, t_mid in enumerate(plans[i][:, T_MID].tolist()):
-                    ctrl[p, i] = line.output(t_mid)
+            n_p = int(n_pieces[members[0]])
+            self._pieces[:n_p] = plans[members[0], :n_p, :T_MID]
+            ctrl[:n_p, members] = d.ctrl[members, :n_p].transpose(1, 0, 2)  # each world's commands at its times
             again = several
             while True:
                 if again:
                     self._qpos[:], self._qvel[:], self._act[:] = saved
                 with installed():
                     result = run_pieces(self._addresses, self._pieces, self._piece_ctrl, self._piece_current,
-                                        len(plan), self._sensor_rows, self._current_end, self._sample)
+                                        n_p, self._sensor_rows, self._current_end, self._sample)
                 calls += 1
                 if result == FINITE:
                     break
@@ -466,7 +416,7 @@ class DynamicVectorEnv(VectorEnv):
         if merged is not None:
             self._qpos[:], self._qvel[:], self._act[:], self._sample[:] = merged
         self.physics_calls = calls
-        self._time[:] = [plan[-1, 1] for plan in plans]  # data.time after the last piece, as the plant has it
+        self._time[:] = plans[np.arange(n), n_pieces - 1, T_END]  # data.time after the last piece, as the plant has it
         self._pose[:] = self._qpos
         self._velocity[:] = self._qvel[:, :2]
         self._nu_r[:] = self._sample[:, NU_R_BODY]
