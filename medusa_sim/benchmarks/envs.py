@@ -1,6 +1,6 @@
 """Benchmark (not a test): the learning environments' steps against bare ``mj_step`` of their models.
 
-Run: ``python -m medusa_sim.benchmarks envs [--worlds 64] [--steps 200] [--repeats 3]``. On
+Run: ``python -m medusa_sim.benchmarks envs [--worlds 64] [--steps 200] [--repeats 5]``. On
 ``pf_line`` at 10 Hz with random actions, on one core (the process pinned to one CPU for the run,
 and put back after; ``--all-cores`` leaves it), each measured against its baseline in the same
 run, the figures taken as the best of the repeats, baseline and environment in turn:
@@ -44,6 +44,13 @@ SETTINGS = {"scenario": "pf_line", "duration_s": 600.0, "control_period_s": 0.1}
 def _best(run: Callable[[], float], repeats: int) -> float:
     """The shortest of ``repeats`` timings [s] (the least disturbed by other load)."""
     return min(run() for _ in range(repeats))
+
+
+def _best_in_turn(baseline: Callable[[], float], measured: Callable[[], float], repeats: int) -> tuple[float, float]:
+    """The shortest of ``repeats`` timings of each, taken in turn (so that a spell of other load
+    falls on both)."""
+    pairs = [(baseline(), measured()) for _ in range(repeats)]
+    return min(p[0] for p in pairs), min(p[1] for p in pairs)
 
 
 def vector_seconds_per_step(vec, n_steps: int) -> Callable[[], float]:
@@ -119,7 +126,7 @@ def main(argv: list[str] | None = None) -> dict:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--worlds", type=int, default=64, help="worlds of the vector envs [64]")
     parser.add_argument("--steps", type=int, default=200, help="steps of each timing [200]")
-    parser.add_argument("--repeats", type=int, default=3, help="timings of each, the best taken [3]")
+    parser.add_argument("--repeats", type=int, default=5, help="timings of each, the best taken [5]")
     parser.add_argument("--all-cores", action="store_true", help="do not pin the process to one CPU")
     args = parser.parse_args(argv)
     pinned = None
@@ -148,7 +155,7 @@ def _measure(args) -> dict:
     sub = round(single.dt_s / plant.dt)
     env_run = single_seconds_per_step(single, steps)
     bare_run = BarePhysics(plant.scene, plant.model, steps, sub)
-    bare_1, env_1 = _best(bare_run, repeats), _best(env_run, repeats)
+    bare_1, env_1 = _best_in_turn(bare_run, env_run, repeats)
     single.close()
     bare_run.registration.release()
     figures.update(single_dynamic_s_per_step=env_1, single_bare_s_per_period=bare_1,
@@ -157,7 +164,7 @@ def _measure(args) -> dict:
     vec = envs.DynamicVectorEnv(n, **SETTINGS)
     env_run = vector_seconds_per_step(vec, steps)
     bare_run = BarePhysics(vec.scene, vec.model, steps, sub)
-    bare_n, env_n = _best(bare_run, repeats), _best(env_run, repeats)
+    bare_n, env_n = _best_in_turn(bare_run, env_run, repeats)
     bare_run.registration.release()
     calls = vec.physics_calls
     vec.close()

@@ -312,8 +312,8 @@ class DynamicVectorEnv(VectorEnv):
                              f"{', '.join(f[1] for f in self.template.action_fields)} per world")
         restarting = self._needs_reset.copy()
         live = np.flatnonzero(~restarting)
-        bad = [i for i in live if not np.isfinite(a[i]).all()]
-        if bad:  # the single environment's message, naming the world
+        bad = live[~np.isfinite(a[live]).all(axis=1)]
+        if len(bad):  # the single environment's message, naming the world
             self.observers[bad[0]].check_action(a[bad[0]], f"action of world {bad[0]}")
         a_used = np.zeros((n, 2))
         a_used[live] = np.clip(a[live], -1.0, 1.0)
@@ -363,8 +363,11 @@ class DynamicVectorEnv(VectorEnv):
         else:
             commands = ob.commands(a)
             yaw_rate = commands.yaw_rate_radps
-            if self._turn_limit is not None:
-                yaw_rate = np.array([self._turn_limit.apply_scalar(w) for w in yaw_rate.tolist()])
+            limit = self._turn_limit
+            if limit is not None and limit.kind == "clip":  # apply_scalar's min(max()), element by element
+                yaw_rate = np.minimum(np.maximum(yaw_rate, -limit.limit_radps), limit.limit_radps)
+            elif limit is not None and limit.kind != "none":
+                yaw_rate = np.array([limit.apply_scalar(w) for w in yaw_rate.tolist()])
             thrust = self._loops.surge_steered(commands.surge_mps, yaw_rate, commands.heading_rad, self._pose[:, 2],
                                                self._nu_r, self._by_heading)
         clipped = np.minimum(np.maximum(thrust, -self._max_n), self._max_n)
