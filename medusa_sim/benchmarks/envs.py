@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import math
 import os
 import time
 from collections.abc import Callable
@@ -33,10 +34,13 @@ import numpy as np
 from medusa_sim.benchmarks import run_benchmark
 from medusa_sim.vehicle.hydro_kernel import coefficient_block
 from medusa_sim.vehicle.passive import Registration, installed
+from medusa_sim.vehicle.scene import build_scene
 
 #: The targets: (figure, at most or at least, value).
 TARGETS = {"single_dynamic_ratio": ("<=", 2.5), "vector_dynamic_ratio": ("<=", 1.5),
            "vector_dynamic_steps_per_s": (">=", 15_000.0), "vector_kinematic_steps_per_s": (">=", 100_000.0)}
+#: Hulls of the smaller model the N-hull model's physics per hull is compared with.
+SMALL_MODEL = 16
 #: The environments' settings: long enough that no episode ends within the measured steps.
 SETTINGS = {"scenario": "pf_line", "duration_s": 600.0, "control_period_s": 0.1}
 
@@ -114,6 +118,45 @@ class BarePhysics:
             return (time.perf_counter() - t0) / self.n_steps
 
 
+class PlantAlone:
+    """A timing of the single world's plant alone (:class:`medusa_sim.vehicle.plant.MujocoPlant`:
+    a thrust command and one control period's ``advance`` a period, random commands): seconds
+    per period. What the plant's own planning costs over bare ``mj_step``, without the adapter,
+    the inner loops or the environment."""
+
+    def __init__(self, scene, n_steps: int, physics_steps: int) -> None:
+        from medusa_sim.vehicle.plant import MujocoPlant
+
+        self.plant = MujocoPlant(scene)
+        self.plant.threaded = False
+        rng = np.random.default_rng(0)
+        self.commands = rng.uniform(-20.0, 20.0, (n_steps, len(scene.names), 2))
+        self.physics_steps = physics_steps
+
+    def __call__(self) -> float:
+        p = self.plant
+        p.reset()
+        t0 = time.perf_counter()
+        for c in self.commands:
+            p.command_thrust(c)
+            p.advance(self.physics_steps)
+        return (time.perf_counter() - t0) / len(self.commands)
+
+
+def seconds_per_call(function, model, repeats: int, calls: int = 200) -> float:
+    """The shortest of ``repeats`` timings of a MuJoCo pipeline function on a model's data (its
+    state evaluated first): seconds per call."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            function(model, data)
+        best = min(best, (time.perf_counter() - t0) / calls)
+    return best
+
+
 def _met(name: str, value: float) -> str:
     how, target = TARGETS[name]
     ok = value <= target if how == "<=" else value >= target
@@ -167,10 +210,35 @@ def _measure(args) -> dict:
     bare_n, env_n = _best_in_turn(bare_run, env_run, repeats)
     bare_run.registration.release()
     calls = vec.physics_calls
-    vec.close()
     figures.update(vector_dynamic_s_per_step=env_n, vector_bare_s_per_period=bare_n,
                    vector_dynamic_ratio=env_n / bare_n, vector_dynamic_steps_per_s=n / env_n,
                    vector_dynamic_physics_calls_last_step=calls)
+    # where the time goes: the single world's plant alone; the N-hull model's physics per hull
+    # against a model of SMALL_MODEL hulls, and MuJoCo's actuator transmission in it
+    single = envs.PathFollowingEnv(mode="dynamic", **SETTINGS)
+    single.reset(seed=0)
+    scene_1 = single._plant.plant.scene
+    single.close()
+    plant_alone = PlantAlone(scene_1, steps, sub)
+    bare_run = BarePhysics(scene_1, scene_1.model, steps, sub)
+    bare_p, plant_p = _best_in_turn(bare_run, plant_alone, repeats)
+    bare_run.registration.release()
+    plant_alone.plant.close()
+    figures["single_plant_alone_ratio"] = plant_p / bare_p
+    small = min(SMALL_MODEL, n)
+    scene_s = build_scene(vec.scene.specs[:small])
+    model_s = copy.copy(scene_s.model)
+    model_s.opt.disableflags = vec.model.opt.disableflags
+    bare_s = _best(BarePhysics(scene_s, model_s, steps, sub), repeats)
+    per_hull = {small: bare_s / (small * sub), n: bare_n / (n * sub)}
+    transmission = {small: seconds_per_call(mujoco.mj_transmission, model_s, repeats) / small,
+                    n: seconds_per_call(mujoco.mj_transmission, vec.model, repeats) / n}
+    forward = {small: seconds_per_call(mujoco.mj_forward, model_s, repeats) / small,
+               n: seconds_per_call(mujoco.mj_forward, vec.model, repeats) / n}
+    for size in (small, n):
+        figures[f"bare_us_per_hull_step_{size}_hulls"] = per_hull[size] * 1e6
+        figures[f"mj_forward_us_per_hull_{size}_hulls"] = forward[size] * 1e6
+        figures[f"mj_transmission_us_per_hull_{size}_hulls"] = transmission[size] * 1e6
     # the kinematic vector env, and a SyncVectorEnv of single environments
     vec = envs.KinematicVectorEnv(n, **SETTINGS)
     kin = _best(vector_seconds_per_step(vec, steps), repeats)
@@ -189,7 +257,14 @@ def _measure(args) -> dict:
     print(f"{f'kinematic vector env, {n} worlds':<36} {kin * 1e3:>10.3f} {'':>10} {'':>6} {n / kin:>12.0f}   "
           f"steps/s {_met('vector_kinematic_steps_per_s', n / kin)}")
     print(f"{f'SyncVectorEnv, {n} kinematic worlds':<36} {slow * 1e3:>10.3f} {'':>10} {'':>6} {n / slow:>12.0f}")
+    print(f"where the time goes: the single world's plant alone (command and advance) "
+          f"{figures['single_plant_alone_ratio']:.2f}x bare mj_step;")
+    print(f"  bare physics per hull and step: {per_hull[small] * 1e6:.2f} us in a {small}-hull model, "
+          f"{per_hull[n] * 1e6:.2f} us in the {n}-hull one; per hull, mj_forward {forward[small] * 1e6:.2f} "
+          f"against {forward[n] * 1e6:.2f} us, of which mj_transmission {transmission[small] * 1e6:.2f} "
+          f"against {transmission[n] * 1e6:.2f} us")
     figures["targets_met"] = {name: _met(name, figures[name]).endswith(": met") for name in TARGETS}
+    vec.close()
     return figures
 
 
