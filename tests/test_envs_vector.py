@@ -69,27 +69,30 @@ def _assert_same_bits(rows, singles):
             assert (r_v[i], te_v[i], tr_v[i]) == (r_s, te_s, tr_s), (i, k)
 
 
-@pytest.mark.parametrize("keys, action", [({}, "velocity"), ({}, "thrust"),
-                                          ({"sensors.gyro_std_radps": 0.01, "current.speed_mps": 0.1}, "velocity")])
-def test_the_dynamic_vector_env_gives_each_world_its_single_environments_trajectory(keys, action):
+@pytest.mark.parametrize("keys, action, per_model", [
+    ({}, "velocity", None), ({}, "velocity", 2), ({}, "thrust", None),
+    ({"sensors.gyro_std_radps": 0.01, "current.speed_mps": 0.1}, "velocity", None)])
+def test_the_dynamic_vector_env_gives_each_world_its_single_environments_trajectory(keys, action, per_model):
     """Each world's observations, rewards and ends equal, to the bit, those of a single dynamic
     environment with its seed under the same actions, through two restarts. Bit identity holds
     because nothing couples the worlds' arithmetic: each hull is its own kinematic tree (the
     mass matrix is block diagonal, factorised tree by tree), the hydrodynamic callback and the
     sensors work vehicle by vehicle, the inner-loop kernel row by row, and each world's period
     is planned from its own clock as its single plant plans it. Cases: pf_line's noiseless line
-    (the observations as arrays), thrust actions (no inner loops), and a noisy gyro in a
-    cross current (each world's sensors drawn from its seed, observed one by one)."""
+    (the observations as arrays), the same in models of two hulls, thrust actions (no inner
+    loops), and a noisy gyro in a cross current (each world's sensors drawn from its seed,
+    observed one by one)."""
     sc = scenarios.get("pf_line").with_keys(keys) if keys else "pf_line"
     settings = {"scenario": sc, "duration_s": 2.0, "action": action}
     n, seeds = 3, [3, 4, 5]
     actions = np.random.default_rng(1).uniform(-1.2, 1.2, (50, n, 2))  # some clipped
-    rows, _ = _vector_under(DynamicVectorEnv(n, **settings), actions, 3)
+    rows, _ = _vector_under(DynamicVectorEnv(n, **settings, worlds_per_model=per_model), actions, 3)
     _assert_same_bits(rows, _singles_under(actions, seeds, settings))
     assert sum(row[3].sum() for row in rows) == 2 * n  # every world truncated twice
 
 
-def test_worlds_whose_episodes_started_apart_keep_their_single_trajectories():
+@pytest.mark.parametrize("per_model", [None, 2])
+def test_worlds_whose_episodes_started_apart_keep_their_single_trajectories(per_model):
     """World 1 runs straight on at full speed out of a tight area, ending its episodes early,
     so that its periods start at other times than the others': a delayed command's switch then
     falls at a cut whose length differs in its last bits between the worlds (each plans it from
@@ -99,9 +102,9 @@ def test_worlds_whose_episodes_started_apart_keep_their_single_trajectories():
     n, seeds = 3, [3, 4, 5]
     actions = np.random.default_rng(1).uniform(-1.2, 1.2, (240, n, 2))
     actions[:, 1] = [1.0, 0.0]
-    rows, calls = _vector_under(DynamicVectorEnv(n, **settings), actions, 3)
+    rows, calls = _vector_under(DynamicVectorEnv(n, **settings, worlds_per_model=per_model), actions, 3)
     assert sum(row[2][1] for row in rows) >= 2  # world 1 left the area twice
-    assert max(calls) > 1  # the worlds' plans parted
+    assert max(calls) > len(range(0, n, per_model or n))  # the worlds' plans parted within a model
     _assert_same_bits(rows, _singles_under(actions, seeds, settings))
 
 
@@ -177,6 +180,7 @@ def test_bad_actions_raise_one_value_error_naming_them():
     (lambda: DynamicVectorEnv(2, scenarios.get("pf_line").with_keys({"dynamics.latency_compensation": True})),
      "dynamics.latency_compensation is not batched"),
     (lambda: DynamicVectorEnv(2, action="push"), "action = 'push'"),
+    (lambda: DynamicVectorEnv(2, worlds_per_model=0), "worlds_per_model = 0: expected an integer >= 1"),
     (lambda: gymnasium.make_vec("medusa_sim/PathFollowing-v0", 2, mode="dynamic", render_mode="rgb_array"),
      "render_mode = 'rgb_array': the vector envs do not render"),
     (lambda: gymnasium.make_vec("medusa_sim/PathFollowing-v0", 2, mode="hover"), "mode"),
@@ -205,15 +209,16 @@ def test_the_dynamic_vector_env_frees_its_callback_row_on_close_and_on_collectio
     vec = DynamicVectorEnv(2, duration_s=1.0)
     vec.reset(seed=0)
     vec.step(np.zeros((2, 2)))
-    slot = vec._registration.slot
-    assert passive._TABLE[slot, passive.DATA] == vec.data._address
+    slots = [h.registration.slot for h in vec._hulls]
+    assert [passive._TABLE[s, passive.DATA] for s in slots] == [h.data._address for h in vec._hulls]
     vec.close()
-    assert passive._TABLE[slot, passive.DATA] == 0
-    vec = DynamicVectorEnv(2, duration_s=1.0)
-    slot = vec._registration.slot
+    assert not passive._TABLE[slots, passive.DATA].any()
+    vec = DynamicVectorEnv(3, duration_s=1.0, worlds_per_model=2)
+    slots = [h.registration.slot for h in vec._hulls]
+    assert len(slots) == 2
     del vec
     gc.collect()
-    assert passive._TABLE[slot, passive.DATA] == 0
+    assert not passive._TABLE[slots, passive.DATA].any()
 
 
 def test_the_compiled_delay_lines_plan_every_period_as_the_readable_form_does():

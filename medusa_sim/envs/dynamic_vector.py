@@ -58,15 +58,79 @@ from medusa_sim.vehicle.frames import body_to_ned_velocity
 from medusa_sim.vehicle.hydro import relative_body_velocity
 from medusa_sim.vehicle.hydro_kernel import coefficient_block
 from medusa_sim.vehicle.native_step import DVL, FINITE, GPS, GYRO, NU_R_BODY, SAMPLE_COLUMNS, addresses_of, run_pieces
-from medusa_sim.vehicle.passive import CURRENT_FIELDS, Registration, installed
+from medusa_sim.vehicle.passive import Registration, installed
 from medusa_sim.vehicle.plant import MAX_PIECES, SENSORS
-from medusa_sim.vehicle.scene import build_scene
+from medusa_sim.vehicle.scene import Scene, build_scene
 from medusa_sim.vehicle.thrusters import percent_to_thrust
 from medusa_sim.vehicle.tracking import control_substeps, loop_model
 
 #: The columns of a plan that decide the physics (whole steps, or the cut step's timestep):
 #: worlds whose pieces agree in them are stepped by one call.
 _PLAN_COLUMNS = slice(STEPS, TIMESTEP + 1)
+
+
+class _Hulls:
+    """One MuJoCo model of some worlds' hulls (worlds lo to lo + n - 1, a scene of the single
+    world's hull repeated) and the operands of its compiled period, as the plant's.
+
+    Attributes:
+        n, lo: its worlds' count and first index.
+        rows: their slice of the batch.
+        model, data: the model (contacts off: the hulls pass through each other) and its data.
+        registration: the data's row in the passive callback's table.
+        qpos, qvel, act: (n, 3), (n, 3), (n, 2) views of the data's state, a row a world.
+    """
+
+    def __init__(self, scene: Scene, lo: int, current_piece: np.ndarray, current_end: np.ndarray) -> None:
+        """Args:
+            scene: the hulls' scene (:func:`medusa_sim.vehicle.scene.build_scene`).
+            lo: the first world's index.
+            current_piece: (5,) the constant current's piece the callback reads
+                (:data:`medusa_sim.vehicle.passive.CURRENT_FIELDS`).
+            current_end: (2,) the current [m/s].
+        """
+        n = self.n = len(scene.names)
+        self.lo, self.rows = lo, slice(lo, lo + n)
+        self.model = copy.copy(scene.model)
+        self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT  # the worlds never touch
+        self.data = mujoco.MjData(self.model)
+        arm = np.array([p.rigid.thruster_arm_m for p in scene.params])
+        self.registration = Registration(self.model, self.data, coefficient_block(scene.coeffs, arm))
+        self.registration.current[:] = current_piece
+        self.key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, "start")
+        self.start_qpos = self.model.key_qpos[self.key].reshape(n, 3).copy()
+        self.start_qvel = self.model.key_qvel[self.key].reshape(n, 3).copy()
+        self.qpos, self.qvel = self.data.qpos.reshape(n, 3), self.data.qvel.reshape(n, 3)
+        self.act = self.data.act.reshape(n, 2)
+        sensor_rows = []
+        for sensor in SENSORS:  # (n, 3) sensordata rows of each, a world a row
+            ids = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SENSOR, f"{name}/{sensor}")
+                   for name in scene.names]
+            adr = self.model.sensor_adr[ids].astype(np.int64)
+            sensor_rows.append(adr[:, None] + np.arange(3))
+        self.sensor_rows = np.hstack(sensor_rows)
+        self.gps_adr, self.dvl_adr, self.gyro_adr = (self.sensor_rows[:, 3 * j:3 * j + 3] for j in range(3))
+        self.pieces = np.zeros((MAX_PIECES, 4))
+        self.piece_ctrl = np.zeros((MAX_PIECES, 2 * n))
+        self.piece_current = np.tile(self.registration.current, (MAX_PIECES, 1))
+        self.current_end = np.array(current_end, dtype=float)
+        self.sample = np.zeros((n, SAMPLE_COLUMNS))
+        self.addresses = addresses_of(self.model, self.data, self.registration.current)
+
+    def reset(self) -> None:
+        """Every hull at the keyframe (``data.time`` 0, thrusters idle)."""
+        mujoco.mj_resetDataKeyframe(self.model, self.data, self.key)
+
+    def forward(self) -> None:
+        """mj_forward with the hydrodynamic force (sensordata at the state as it is)."""
+        with installed():
+            mujoco.mj_forward(self.model, self.data)
+
+    def run(self, n_pieces: int) -> int:
+        """The first n_pieces pieces of the plan in :attr:`pieces` (:func:`run_pieces`)."""
+        with installed():
+            return run_pieces(self.addresses, self.pieces, self.piece_ctrl, self.piece_current, n_pieces,
+                              self.sensor_rows, self.current_end, self.sample)
 
 
 class DynamicVectorEnv(VectorEnv):
@@ -77,16 +141,19 @@ class DynamicVectorEnv(VectorEnv):
         template: a single environment of the same settings (its scenario, limits, spaces).
         single_observation_space, single_action_space: one world's spaces.
         observation_space, action_space: the batch's, (N, ...).
-        model, data: the MuJoCo model of the N hulls and its data (row i of qpos, qvel, act:
-            world i).
-        physics_calls: ``run_pieces`` calls of the last step (1 when every world had one plan).
+        scene: the scene of a model's hulls (the single world's hull, repeated).
+        models: the MuJoCo models of the hulls (one by default; worlds_per_model hulls each).
+        physics_dt_s: the physics step [s].
+        physics_calls: ``run_pieces`` calls of the last step (one a model when its worlds had
+            one plan).
     """
 
     metadata: ClassVar[dict] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int, scenario: Scenario | str = "pf_line", action: str = "velocity",
                  reward_weights: RewardWeights | Mapping[str, float] | None = None, bounds: Bounds | None = None,
-                 duration_s: float | None = None, control_period_s: float | None = None, vehicle: int = 0) -> None:
+                 duration_s: float | None = None, control_period_s: float | None = None, vehicle: int = 0,
+                 worlds_per_model: int | None = None) -> None:
         """Args:
             num_envs: how many worlds (N >= 1).
             scenario: as :class:`medusa_sim.envs.PathFollowingEnv`'s (on the dynamic plant).
@@ -96,9 +163,14 @@ class DynamicVectorEnv(VectorEnv):
             duration_s: an episode's length instead of the scenario's [s].
             control_period_s: the control period instead of the dynamic 10 Hz [s].
             vehicle: which AUV of the scenario.
+            worlds_per_model: hulls of a MuJoCo model (None: every world in one). MuJoCo's
+                actuator transmission costs each thruster a pass over all the model's degrees of
+                freedom at every RK4 stage, so a model's physics per hull grows with its hulls:
+                several smaller models, each one compiled call, step many worlds faster (the
+                benchmark ``envs`` measures it). The worlds' trajectories are the same bits.
 
         Raises:
-            ValueError: a bad N, what :class:`medusa_sim.envs.PathFollowingEnv` refuses, or a
+            ValueError: a bad N or worlds_per_model, what :class:`medusa_sim.envs.PathFollowingEnv` refuses, or a
                 scenario that worlds cannot share a model in (module docstring), naming it.
         """
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
@@ -118,25 +190,27 @@ class DynamicVectorEnv(VectorEnv):
         self._current = sc.current_field()
         vc, vc_dot = self._current.sample(0.0)
         self._current_ned = np.asarray(vc, dtype=float)[:2].copy()
-        # the scene: the single world's hull, N times (the names apart)
+        # the scenes: the single world's hull, worlds_per_model times (the names apart)
+        if worlds_per_model is None:
+            worlds_per_model = n
+        if isinstance(worlds_per_model, bool) or not isinstance(worlds_per_model, int) or worlds_per_model < 1:
+            raise ValueError(f"worlds_per_model = {worlds_per_model!r}: expected an integer >= 1 (or None: one "
+                             "model)")
+        per = min(worlds_per_model, n)
         vehicles = sc.formation.vehicles()
         base = vehicle_specs(vehicles, np.array(sc.formation.starts_rad(), dtype=float), sc.hull())[0]
-        self.scene = build_scene([replace(base, name=f"world{i}") for i in range(n)])
-        self.model = copy.copy(self.scene.model)
-        self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT  # the worlds never touch
-        self.data = mujoco.MjData(self.model)
-        arm = np.array([p.rigid.thruster_arm_m for p in self.scene.params])
-        self._registration = Registration(self.model, self.data, coefficient_block(self.scene.coeffs, arm))
-        piece = self._registration.current
-        piece[0], piece[1:3], piece[3:5] = 0.0, vc, vc_dot  # the constant current's one piece
-        self._key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, "start")
-        self._start_qpos = self.model.key_qpos[self._key].reshape(n, 3).copy()
-        self._start_qvel = self.model.key_qvel[self._key].reshape(n, 3).copy()
-        self._qpos = self.data.qpos.reshape(n, 3)
-        self._qvel = self.data.qvel.reshape(n, 3)
-        self._act = self.data.act.reshape(n, 2)
-        self._gain = self.model.actuator_gainprm[:, 0].reshape(n, 2)
-        self.physics_dt_s = float(self.model.opt.timestep)
+        specs = [replace(base, name=f"world{i}") for i in range(per)]
+        piece = np.array([0.0, vc[0], vc[1], vc_dot[0], vc_dot[1]])  # the constant current's one piece
+        scenes: dict[int, Scene] = {}
+        self._hulls: list[_Hulls] = []
+        for lo in range(0, n, per):
+            size = min(per, n - lo)
+            if size not in scenes:
+                scenes[size] = build_scene(specs[:size])
+            self._hulls.append(_Hulls(scenes[size], lo, piece, self._current_ned))
+        self.scene = scenes[per]
+        self.models = [h.model for h in self._hulls]
+        self.physics_dt_s = float(self.models[0].opt.timestep)
         self._sub = control_substeps(self.dt_s, self.physics_dt_s)
         # thrusters: one model for every hull (the plant's limits and dead zone)
         tp = self.scene.params[0].thruster
@@ -149,16 +223,6 @@ class DynamicVectorEnv(VectorEnv):
         self._loops = CompiledInnerLoops(model, setup.gains(model, self.dt_s), n, setup.loop_settings(self.dt_s))
         self._by_heading = np.full(n, vehicles[0].steering is Steering.HEADING)
         self._turn_limit = sc.formation.turn_limits.auv if vehicles[0].steering is Steering.YAW_RATE else None
-        # the compiled period's operands (as the plant's)
-        self._sensor_rows = np.hstack([self._sensor_adr(s) for s in SENSORS])
-        self._gps_adr, self._dvl_adr, self._gyro_adr = (self._sensor_rows[:, 3 * j:3 * j + 3] for j in range(3))
-        self._pieces = np.zeros((MAX_PIECES, 4))
-        self._piece_ctrl = np.zeros((MAX_PIECES, 2 * n))
-        self._piece_current = np.tile(piece, (MAX_PIECES, 1))
-        self._current_end = self._current_ned.copy()
-        self._sample = np.zeros((n, SAMPLE_COLUMNS))
-        self._addresses = addresses_of(self.model, self.data, piece)
-        assert piece.shape == (CURRENT_FIELDS,)
         self.physics_calls = 0
         self.observers = [Observer(sc, action, bounds) for _ in range(n)]
         self._sensors: list[SensorSuite | None] = [None] * n
@@ -185,36 +249,30 @@ class DynamicVectorEnv(VectorEnv):
             raise ValueError(f"scenario {sc.name!r}: dynamics.pf_feedback = {sc.dynamics.pf_feedback.value!r} is "
                              "not batched (the heading is)")
 
-    def _sensor_adr(self, sensor: str) -> np.ndarray:
-        """(N, 3) indices into ``sensordata`` of one MJCF sensor of every world's hull."""
-        rows = []
-        for name in self.scene.names:
-            sid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SENSOR, f"{name}/{sensor}")
-            adr = int(self.model.sensor_adr[sid])
-            rows.append(range(adr, adr + 3))
-        return np.array(rows, dtype=np.int64)
-
     # ------------------------------------------------------------------------------------------
     def _start_rows(self, rows: np.ndarray) -> None:
         """The worlds' hulls, thrusters and loops at their start (the keyframe, idle thrusters, no
         command given, new loops), then the state evaluated (mj_forward) and sampled as the plant
         samples a state it has not stepped to."""
-        self._qpos[rows] = self._start_qpos[rows]
-        self._qvel[rows] = self._start_qvel[rows]
-        self._act[rows] = 0.0
         self._delays.reset(rows)
         self._loops.restart(rows)
         self._time[rows] = 0.0
-        with installed():
-            mujoco.mj_forward(self.model, self.data)
-        pose, vel = self._qpos[rows], self._qvel[rows]
-        self._pose[rows] = pose
-        self._velocity[rows] = vel[:, :2]
-        self._nu_r[rows] = relative_body_velocity(pose, vel, self._current.sample(0.0)[0])
-        data = self.data.sensordata
-        self._gps[rows] = frames.world_to_ned(data[self._gps_adr[rows]])
-        self._dvl[rows] = frames.flu_to_frd(data[self._dvl_adr[rows]])
-        self._gyro[rows] = frames.flu_to_frd(data[self._gyro_adr[rows]])
+        vc = self._current.sample(0.0)[0]
+        for h in self._hulls:
+            local = rows[(rows >= h.lo) & (rows < h.lo + h.n)] - h.lo
+            if not len(local):
+                continue
+            h.qpos[local], h.qvel[local], h.act[local] = h.start_qpos[local], h.start_qvel[local], 0.0
+            h.forward()
+            worlds = local + h.lo
+            pose, vel = h.qpos[local], h.qvel[local]
+            self._pose[worlds] = pose
+            self._velocity[worlds] = vel[:, :2]
+            self._nu_r[worlds] = relative_body_velocity(pose, vel, vc)
+            data = h.data.sensordata
+            self._gps[worlds] = frames.world_to_ned(data[h.gps_adr[local]])
+            self._dvl[worlds] = frames.flu_to_frd(data[h.dvl_adr[local]])
+            self._gyro[worlds] = frames.flu_to_frd(data[h.gyro_adr[local]])
 
     def _measure(self, i: int) -> Measurements:
         """World i's measurements now (as the dynamic adapter's ``measure``, heading fed)."""
@@ -270,7 +328,8 @@ class DynamicVectorEnv(VectorEnv):
             seeds = list(seed)
             if len(seeds) != n:
                 raise ValueError(f"seed: {len(seeds)} seeds for {n} worlds")
-        mujoco.mj_resetDataKeyframe(self.model, self.data, self._key)
+        for h in self._hulls:
+            h.reset()
         self._time, self._k = np.zeros(n), np.zeros(n, dtype=np.int64)
         self._pose, self._nu_r = np.zeros((n, 3)), np.zeros((n, 3))
         self._gps, self._dvl, self._gyro = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
@@ -374,61 +433,67 @@ class DynamicVectorEnv(VectorEnv):
         self._delays.push(self._time, np.where(np.abs(clipped) < self._dead_n, 0.0, clipped))
 
     def _advance(self) -> np.ndarray:
-        """One control period of every world's physics: one compiled call per distinct plan
-        (module docstring). Returns (N,) whether each world's state became non-finite (its hull
-        is then put back at its start, to keep the batch finite; its episode ends)."""
+        """One control period of every world's physics: in each model, one compiled call per
+        distinct plan of its worlds (module docstring). Returns (N,) whether each world's state
+        became non-finite (its hull is then put back at its start, to keep the batch finite; its
+        episode ends)."""
         n = self.num_envs
         d = self._delays
         d.plan(self._time)
-        plans, n_pieces = d.plans, d.n_pieces
-        first = plans[0, :n_pieces[0], _PLAN_COLUMNS]
-        if (n_pieces == n_pieces[0]).all() and (plans[:, :n_pieces[0], _PLAN_COLUMNS] == first).all():
-            groups = {b"": list(range(n))}  # one plan: the worlds in step (the common case)
-        else:
-            groups = {}
-            for i in range(n):
-                groups.setdefault(plans[i, :n_pieces[i], _PLAN_COLUMNS].tobytes(), []).append(i)
         diverged = np.zeros(n, dtype=bool)
-        saved = (self._qpos.copy(), self._qvel.copy(), self._act.copy())
-        several = len(groups) > 1
-        merged = [a.copy() for a in saved] + [self._sample.copy()] if several else None
-        ctrl = self._piece_ctrl.reshape(MAX_PIECES, n, 2)
-        calls = 0
-        for members in groups.values():
-            n_p = int(n_pieces[members[0]])
-            self._pieces[:n_p] = plans[members[0], :n_p, :T_MID]
-            ctrl[:n_p, members] = d.ctrl[members, :n_p].transpose(1, 0, 2)  # each world's commands at its times
-            again = several
-            while True:
-                if again:
-                    self._qpos[:], self._qvel[:], self._act[:] = saved
-                with installed():
-                    result = run_pieces(self._addresses, self._pieces, self._piece_ctrl, self._piece_current,
-                                        n_p, self._sensor_rows, self._current_end, self._sample)
-                calls += 1
-                if result == FINITE:
-                    break
-                bad = np.flatnonzero(~np.isfinite(self._qvel).all(axis=1))
-                diverged[bad] = True  # the rest step the period again, from its start
-                saved[0][bad], saved[1][bad], saved[2][bad] = self._start_qpos[bad], self._start_qvel[bad], 0.0
-                again = True
-            if merged is not None:
-                rows = np.array(members)
-                for target, source in zip(merged, (self._qpos, self._qvel, self._act, self._sample), strict=True):
-                    target[rows] = source[rows]
-        if merged is not None:
-            self._qpos[:], self._qvel[:], self._act[:], self._sample[:] = merged
-        self.physics_calls = calls
-        self._time[:] = plans[np.arange(n), n_pieces - 1, T_END]  # data.time after the last piece, as the plant has it
-        self._pose[:] = self._qpos
-        self._velocity[:] = self._qvel[:, :2]
-        self._nu_r[:] = self._sample[:, NU_R_BODY]
-        self._gps[:], self._dvl[:], self._gyro[:] = self._sample[:, GPS], self._sample[:, DVL], self._sample[:, GYRO]
+        self.physics_calls = sum(self._advance_model(h, diverged) for h in self._hulls)
+        self._time[:] = d.plans[np.arange(n), d.n_pieces - 1, T_END]  # data.time after the period, as the plant's
         if diverged.any():
             self._start_rows(np.flatnonzero(diverged))
         return diverged
 
+    def _advance_model(self, h: _Hulls, diverged: np.ndarray) -> int:
+        """One control period of one model's worlds (:meth:`_advance`); its compiled calls."""
+        d = self._delays
+        plans, n_pieces, commands = d.plans[h.rows], d.n_pieces[h.rows], d.ctrl[h.rows]
+        first = plans[0, :n_pieces[0], _PLAN_COLUMNS]
+        if (n_pieces == n_pieces[0]).all() and (plans[:, :n_pieces[0], _PLAN_COLUMNS] == first).all():
+            groups = {b"": list(range(h.n))}  # one plan: the worlds in step (the common case)
+        else:
+            groups = {}
+            for i in range(h.n):
+                groups.setdefault(plans[i, :n_pieces[i], _PLAN_COLUMNS].tobytes(), []).append(i)
+        saved = (h.qpos.copy(), h.qvel.copy(), h.act.copy())
+        several = len(groups) > 1
+        merged = [a.copy() for a in saved] + [h.sample.copy()] if several else None
+        ctrl = h.piece_ctrl.reshape(MAX_PIECES, h.n, 2)
+        calls = 0
+        for members in groups.values():
+            n_p = int(n_pieces[members[0]])
+            h.pieces[:n_p] = plans[members[0], :n_p, :T_MID]
+            ctrl[:n_p, members] = commands[members, :n_p].transpose(1, 0, 2)  # each world's at its own times
+            again = several
+            while True:
+                if again:
+                    h.qpos[:], h.qvel[:], h.act[:] = saved
+                result = h.run(n_p)
+                calls += 1
+                if result == FINITE:
+                    break
+                bad = np.flatnonzero(~np.isfinite(h.qvel).all(axis=1))
+                diverged[bad + h.lo] = True  # the rest step the period again, from its start
+                saved[0][bad], saved[1][bad], saved[2][bad] = h.start_qpos[bad], h.start_qvel[bad], 0.0
+                again = True
+            if merged is not None:
+                rows = np.array(members)
+                for target, source in zip(merged, (h.qpos, h.qvel, h.act, h.sample), strict=True):
+                    target[rows] = source[rows]
+        if merged is not None:
+            h.qpos[:], h.qvel[:], h.act[:], h.sample[:] = merged
+        worlds = h.rows
+        self._pose[worlds] = h.qpos
+        self._velocity[worlds] = h.qvel[:, :2]
+        self._nu_r[worlds] = h.sample[:, NU_R_BODY]
+        self._gps[worlds], self._dvl[worlds], self._gyro[worlds] = h.sample[:, GPS], h.sample[:, DVL], h.sample[:, GYRO]
+        return calls
+
     def close_extras(self, **kwargs) -> None:
-        """Release the callback's registration and the template environment."""
-        self._registration.release()
+        """Release the callback's registrations and the template environment."""
+        for h in self._hulls:
+            h.registration.release()
         self.template.close()
