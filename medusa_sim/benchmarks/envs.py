@@ -89,33 +89,47 @@ def single_seconds_per_step(env, n_steps: int) -> Callable[[], float]:
 
 
 class BarePhysics:
-    """A timing of bare ``mj_step`` of a scene's model of hulls: ``physics_steps`` steps a control
-    period (one call), the hydrodynamic callback installed, the thrusters held at a steady
-    command; seconds per period. The baseline: the physics alone, with nothing of an environment.
-    """
+    """A timing of bare ``mj_step`` of an environment's models of hulls: ``physics_steps`` steps a
+    control period (one call a model), the hydrodynamic callback installed, the thrusters held at
+    a steady command; seconds per period. The baseline: the physics alone, with nothing of an
+    environment."""
 
-    def __init__(self, scene, model, n_steps: int, physics_steps: int) -> None:
+    def __init__(self, scene, models, n_steps: int, physics_steps: int) -> None:
         """Args:
-            scene: the environment's scene (:class:`medusa_sim.vehicle.scene.Scene`).
-            model: the environment's model of it (with its options), copied here.
+            scene: the scene of the models' hulls (:class:`medusa_sim.vehicle.scene.Scene`; its
+                hydrodynamic parameters, the same for each model's hulls).
+            models: the environment's models (with their options), copied here.
             n_steps: control periods of a timing.
             physics_steps: physics steps of a period.
         """
-        self.model = copy.copy(model)
-        self.data = mujoco.MjData(self.model)
-        arm = np.array([p.rigid.thruster_arm_m for p in scene.params])
-        self.registration = Registration(self.model, self.data, coefficient_block(scene.coeffs, arm))
+        self.models = [copy.copy(m) for m in models]
+        self.datas = [mujoco.MjData(m) for m in self.models]
+        self.registrations = []
+        for model, data in zip(self.models, self.datas, strict=True):
+            hulls = model.nv // 3
+            arm = np.array([scene.params[0].rigid.thruster_arm_m] * hulls)
+            coeffs = coefficient_block(type(scene.coeffs).from_params([scene.params[0]] * hulls), arm)
+            self.registrations.append(Registration(model, data, coeffs))
         self.n_steps, self.physics_steps = n_steps, physics_steps
 
     def __call__(self) -> float:
-        mujoco.mj_resetData(self.model, self.data)
-        self.data.ctrl[:] = 10.0
+        pairs = list(zip(self.models, self.datas, strict=True))
+        for model, data in pairs:
+            mujoco.mj_resetData(model, data)
+            data.ctrl[:] = 10.0
         with installed():
-            mujoco.mj_step(self.model, self.data, self.physics_steps)
+            for model, data in pairs:
+                mujoco.mj_step(model, data, self.physics_steps)
             t0 = time.perf_counter()
             for _ in range(self.n_steps):
-                mujoco.mj_step(self.model, self.data, self.physics_steps)
+                for model, data in pairs:
+                    mujoco.mj_step(model, data, self.physics_steps)
             return (time.perf_counter() - t0) / self.n_steps
+
+    def release(self) -> None:
+        """Free the callback's table rows."""
+        for r in self.registrations:
+            r.release()
 
 
 class PlantAlone:
@@ -195,46 +209,46 @@ def _measure(args) -> dict:
     single = envs.PathFollowingEnv(mode="dynamic", **SETTINGS)
     single.reset(seed=0)
     plant = single._plant.plant
-    sub = round(single.dt_s / plant.dt)
-    env_run = single_seconds_per_step(single, steps)
-    bare_run = BarePhysics(plant.scene, plant.model, steps, sub)
-    bare_1, env_1 = _best_in_turn(bare_run, env_run, repeats)
+    scene_1, sub = plant.scene, round(single.dt_s / plant.dt)
+    bare = BarePhysics(scene_1, [plant.model], steps, sub)
+    bare_1, env_1 = _best_in_turn(bare, single_seconds_per_step(single, steps), repeats)
     single.close()
-    bare_run.registration.release()
+    bare.release()
     figures.update(single_dynamic_s_per_step=env_1, single_bare_s_per_period=bare_1,
                    single_dynamic_ratio=env_1 / bare_1)
-    # the dynamic vector env against its N-hull model's bare physics
-    vec = envs.DynamicVectorEnv(n, **SETTINGS)
-    env_run = vector_seconds_per_step(vec, steps)
-    bare_run = BarePhysics(vec.scene, vec.model, steps, sub)
-    bare_n, env_n = _best_in_turn(bare_run, env_run, repeats)
-    bare_run.registration.release()
-    calls = vec.physics_calls
+    # the dynamic vector env against its N-hull model's bare physics; and in models of SMALL_MODEL
+    rows = {}
+    for per in (None, min(SMALL_MODEL, n)):
+        vec = envs.DynamicVectorEnv(n, **SETTINGS, worlds_per_model=per)
+        bare = BarePhysics(vec.scene, vec.models, steps, sub)
+        rows[per] = _best_in_turn(bare, vector_seconds_per_step(vec, steps), repeats)
+        bare.release()
+        if per is None:
+            big = vec
+        else:
+            vec.close()
+    (bare_n, env_n), (bare_small, env_small) = rows[None], rows[min(SMALL_MODEL, n)]
     figures.update(vector_dynamic_s_per_step=env_n, vector_bare_s_per_period=bare_n,
                    vector_dynamic_ratio=env_n / bare_n, vector_dynamic_steps_per_s=n / env_n,
-                   vector_dynamic_physics_calls_last_step=calls)
+                   small_models_dynamic_s_per_step=env_small, small_models_bare_s_per_period=bare_small,
+                   small_models_dynamic_ratio=env_small / bare_small, small_models_dynamic_steps_per_s=n / env_small)
     # where the time goes: the single world's plant alone; the N-hull model's physics per hull
     # against a model of SMALL_MODEL hulls, and MuJoCo's actuator transmission in it
-    single = envs.PathFollowingEnv(mode="dynamic", **SETTINGS)
-    single.reset(seed=0)
-    scene_1 = single._plant.plant.scene
-    single.close()
     plant_alone = PlantAlone(scene_1, steps, sub)
-    bare_run = BarePhysics(scene_1, scene_1.model, steps, sub)
-    bare_p, plant_p = _best_in_turn(bare_run, plant_alone, repeats)
-    bare_run.registration.release()
+    bare = BarePhysics(scene_1, [scene_1.model], steps, sub)
+    bare_p, plant_p = _best_in_turn(bare, plant_alone, repeats)
+    bare.release()
     plant_alone.plant.close()
     figures["single_plant_alone_ratio"] = plant_p / bare_p
     small = min(SMALL_MODEL, n)
-    scene_s = build_scene(vec.scene.specs[:small])
-    model_s = copy.copy(scene_s.model)
-    model_s.opt.disableflags = vec.model.opt.disableflags
-    bare_s = _best(BarePhysics(scene_s, model_s, steps, sub), repeats)
-    per_hull = {small: bare_s / (small * sub), n: bare_n / (n * sub)}
+    model_s = copy.copy(build_scene(big.scene.specs[:small]).model)
+    model_s.opt.disableflags = big.models[0].opt.disableflags
+    per_hull = {small: bare_small / (n * sub), n: bare_n / (n * sub)}
     transmission = {small: seconds_per_call(mujoco.mj_transmission, model_s, repeats) / small,
-                    n: seconds_per_call(mujoco.mj_transmission, vec.model, repeats) / n}
+                    n: seconds_per_call(mujoco.mj_transmission, big.models[0], repeats) / n}
     forward = {small: seconds_per_call(mujoco.mj_forward, model_s, repeats) / small,
-               n: seconds_per_call(mujoco.mj_forward, vec.model, repeats) / n}
+               n: seconds_per_call(mujoco.mj_forward, big.models[0], repeats) / n}
+    big.close()
     for size in (small, n):
         figures[f"bare_us_per_hull_step_{size}_hulls"] = per_hull[size] * 1e6
         figures[f"mj_forward_us_per_hull_{size}_hulls"] = forward[size] * 1e6
@@ -248,23 +262,25 @@ def _measure(args) -> dict:
     sync.close()
     figures.update(vector_kinematic_steps_per_s=n / kin, sync_kinematic_steps_per_s=n / slow)
 
-    print(f"{'':<36} {'step [ms]':>10} {'bare [ms]':>10} {'ratio':>6} {'env steps/s':>12}")
-    print(f"{'single dynamic env':<36} {env_1 * 1e3:>10.3f} {bare_1 * 1e3:>10.3f} {env_1 / bare_1:>6.2f} "
+    print(f"{'':<44} {'step [ms]':>10} {'bare [ms]':>10} {'ratio':>6} {'env steps/s':>12}")
+    print(f"{'single dynamic env':<44} {env_1 * 1e3:>10.3f} {bare_1 * 1e3:>10.3f} {env_1 / bare_1:>6.2f} "
           f"{1 / env_1:>12.0f}   ratio {_met('single_dynamic_ratio', env_1 / bare_1)}")
-    print(f"{f'dynamic vector env, {n} worlds':<36} {env_n * 1e3:>10.3f} {bare_n * 1e3:>10.3f} "
+    print(f"{f'dynamic vector env, {n} worlds, one model':<44} {env_n * 1e3:>10.3f} {bare_n * 1e3:>10.3f} "
           f"{env_n / bare_n:>6.2f} {n / env_n:>12.0f}   ratio {_met('vector_dynamic_ratio', env_n / bare_n)}; "
           f"steps/s {_met('vector_dynamic_steps_per_s', n / env_n)}")
-    print(f"{f'kinematic vector env, {n} worlds':<36} {kin * 1e3:>10.3f} {'':>10} {'':>6} {n / kin:>12.0f}   "
+    print(f"{f'  the same in models of {small} hulls':<44} {env_small * 1e3:>10.3f} {bare_small * 1e3:>10.3f} "
+          f"{env_small / bare_small:>6.2f} {n / env_small:>12.0f}   steps/s "
+          f"{_met('vector_dynamic_steps_per_s', n / env_small)}")
+    print(f"{f'kinematic vector env, {n} worlds':<44} {kin * 1e3:>10.3f} {'':>10} {'':>6} {n / kin:>12.0f}   "
           f"steps/s {_met('vector_kinematic_steps_per_s', n / kin)}")
-    print(f"{f'SyncVectorEnv, {n} kinematic worlds':<36} {slow * 1e3:>10.3f} {'':>10} {'':>6} {n / slow:>12.0f}")
+    print(f"{f'SyncVectorEnv, {n} kinematic worlds':<44} {slow * 1e3:>10.3f} {'':>10} {'':>6} {n / slow:>12.0f}")
     print(f"where the time goes: the single world's plant alone (command and advance) "
           f"{figures['single_plant_alone_ratio']:.2f}x bare mj_step;")
-    print(f"  bare physics per hull and step: {per_hull[small] * 1e6:.2f} us in a {small}-hull model, "
-          f"{per_hull[n] * 1e6:.2f} us in the {n}-hull one; per hull, mj_forward {forward[small] * 1e6:.2f} "
+    print(f"  bare physics per hull and step: {per_hull[small] * 1e6:.2f} us in models of {small} hulls, "
+          f"{per_hull[n] * 1e6:.2f} us in one of {n}; per hull, mj_forward {forward[small] * 1e6:.2f} "
           f"against {forward[n] * 1e6:.2f} us, of which mj_transmission {transmission[small] * 1e6:.2f} "
           f"against {transmission[n] * 1e6:.2f} us")
     figures["targets_met"] = {name: _met(name, figures[name]).endswith(": met") for name in TARGETS}
-    vec.close()
     return figures
 
 
