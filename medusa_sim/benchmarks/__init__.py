@@ -34,7 +34,7 @@ BENCHMARKS: dict[str, str] = {
     "identify": "identification of a logged manoeuvre, against a baseline tree",
     "startup": "seconds before the first control step",
     "campaign": "a 100-run campaign on one worker against several",
-    "envs": "the kinematic vector env's steps per second against a SyncVectorEnv of single environments",
+    "envs": "the single and vector dynamic envs against bare mj_step of their models, the kinematic vector env",
     "thesis_table": "the thesis code's figures beside this simulator's under --profile thesis-code",
 }
 
