@@ -256,3 +256,36 @@ def test_the_compiled_delay_lines_plan_every_period_as_the_readable_form_does():
                 cuts += int((plan[:, 2] == 0).sum())
                 t[i] = plan[-1, 1]
     assert cuts > 2000  # the switches cut steps
+
+
+@pytest.mark.parametrize("per_model", [None, 2])
+def test_a_world_whose_state_turns_non_finite_ends_alone(per_model):
+    """A hull whose velocity turns NaN (set here, as an overflow in the damping would) stops
+    the compiled call for every hull of its model; that world ends as the single environment's
+    episode does on a divergence (its last observation, a reward of 0, terminated,
+    info["diverged"]) and restarts on the next step, while the period is stepped again for the
+    others from its start: their trajectories are, to the bit, those of a batch where nothing
+    diverged."""
+    n = 3
+    actions = np.random.default_rng(2).uniform(-1, 1, (12, n, 2))
+    runs = []
+    for poison in (False, True):
+        vec = DynamicVectorEnv(n, duration_s=5.0, worlds_per_model=per_model)
+        obs, _ = vec.reset(seed=0)
+        rows = [obs]
+        for k, a in enumerate(actions):
+            if poison and k == 5:
+                vec._hulls[0].qvel[1, 0] = np.nan
+                last = rows[-1][1].copy()
+            obs, r, te, tr, info = vec.step(a)
+            if poison and k == 5:
+                assert info["diverged"].tolist() == [False, True, False] and te[1] and not tr[1] and r[1] == 0.0
+                assert obs[1].tobytes() == last.tobytes()
+                assert not info["left_area"][1]
+            if poison and k == 6:  # the next-step restart
+                assert info["t_s"][1] == 0.0 and r[1] == 0.0 and np.isfinite(obs).all()
+            rows.append(obs)
+        vec.close()
+        runs.append(np.array(rows))
+    clean, poisoned = runs
+    assert clean[:, [0, 2]].tobytes() == poisoned[:, [0, 2]].tobytes()

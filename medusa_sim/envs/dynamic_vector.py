@@ -10,16 +10,23 @@ the single world's :class:`medusa_sim.vehicle.plant.MujocoPlant` makes, on a mod
 matrix is block diagonal (each hull its own kinematic tree), so that each world's rows of the
 state see the operations they see alone. The inner loops of every world are one call of
 :class:`inner_loops.compiled.CompiledInnerLoops` (one row each, restarted per world), the
-observations on a line with noiseless sensors one pass of array arithmetic
-(:func:`medusa_sim.envs.vector.observe_lines`).
+thrusters' delay lines and the period plans of every world one call of
+:class:`medusa_sim.envs.delay_lines.DelayLines`, the observations on a line with noiseless
+sensors one pass of array arithmetic (:func:`medusa_sim.envs.vector.observe_lines`).
+``worlds_per_model`` splits the worlds into several such models, one call each.
 
-Each world keeps its own clock: its thrusters' delay line, its physics steps since its start and
-so its plan of a period, the plant's (whole steps, and the step its delayed command switches
-inside cut at the switch). The cut's length is computed from the world's own times, as the single
-plant computes it from its own, so it can differ in its last bits between worlds whose episodes
+Each world keeps its own clock: its thrusters' delay line, its time since its start and so its
+plan of a period, the plant's (whole steps, and the step its delayed command switches inside cut
+at the switch). The cut's length is computed from the world's own time, as the single plant
+computes it from its own, so it can differ in its last bits between worlds whose episodes
 started at different periods: worlds whose plans differ are stepped in one call per plan, each
 from the same start state, and each keeps its own rows (the others' rows of that call are
 discarded). Worlds that start together keep one plan, and one call steps them all.
+
+A world whose state turns non-finite ends as its single environment's episode does (a
+divergence): a NaN reaches every hull of its model within the step (MuJoCo sums the actuators'
+forces over all the model's degrees of freedom, and zero times NaN is NaN), so the worlds of that
+call are stepped again alone to find it, and the others step the period again without it.
 
 What the single dynamic environment has that this does not is refused by name: thruster faults,
 a current that varies (the model has one current, and a Gauss-Markov current draws from each
@@ -224,6 +231,7 @@ class DynamicVectorEnv(VectorEnv):
         self._by_heading = np.full(n, vehicles[0].steering is Steering.HEADING)
         self._turn_limit = sc.formation.turn_limits.auv if vehicles[0].steering is Steering.YAW_RATE else None
         self.physics_calls = 0
+        self._alone: _Hulls | None = None  # a one-hull model, to find a diverging world (_diverging)
         self.observers = [Observer(sc, action, bounds) for _ in range(n)]
         self._sensors: list[SensorSuite | None] = [None] * n
         self._rngs: list[np.random.Generator | None] = [None] * n
@@ -475,7 +483,7 @@ class DynamicVectorEnv(VectorEnv):
                 calls += 1
                 if result == FINITE:
                     break
-                bad = np.flatnonzero(~np.isfinite(h.qvel).all(axis=1))
+                bad = self._diverging(saved, h, members, n_p)
                 diverged[bad + h.lo] = True  # the rest step the period again, from its start
                 saved[0][bad], saved[1][bad], saved[2][bad] = h.start_qpos[bad], h.start_qvel[bad], 0.0
                 again = True
@@ -492,8 +500,31 @@ class DynamicVectorEnv(VectorEnv):
         self._gps[worlds], self._dvl[worlds], self._gyro[worlds] = h.sample[:, GPS], h.sample[:, DVL], h.sample[:, GYRO]
         return calls
 
+    def _diverging(self, saved: tuple[np.ndarray, np.ndarray, np.ndarray], h: _Hulls, members: list[int],
+                   n_pieces: int) -> np.ndarray:
+        """Which of a model's worlds turn non-finite in the period just stepped (local indices).
+
+        A non-finite value does not stay in its world: MuJoCo forms the actuators' generalised
+        forces as sums over every degree of freedom of the model, where the zero moment of another
+        hull's thruster times a NaN force is NaN, so after the failed step every hull of the
+        model is NaN. Each world of the plan is stepped again alone, from the period's start, in
+        a one-hull model of the same hull: its own trajectory, bit for bit, that goes non-finite
+        where its single environment's would."""
+        if self._alone is None:
+            self._alone = _Hulls(build_scene(self.scene.specs[:1]), 0, h.registration.current, h.current_end)
+        alone = self._alone
+        alone.pieces[:n_pieces] = h.pieces[:n_pieces]
+        ctrl = h.piece_ctrl.reshape(MAX_PIECES, h.n, 2)
+        bad = []
+        for i in members:
+            alone.qpos[0], alone.qvel[0], alone.act[0] = saved[0][i], saved[1][i], saved[2][i]
+            alone.piece_ctrl[:n_pieces] = ctrl[:n_pieces, i]
+            if alone.run(n_pieces) != FINITE:
+                bad.append(i)
+        return np.array(bad if bad else members, dtype=np.int64)
+
     def close_extras(self, **kwargs) -> None:
         """Release the callback's registrations and the template environment."""
-        for h in self._hulls:
+        for h in self._hulls + ([self._alone] if self._alone is not None else []):
             h.registration.release()
         self.template.close()
