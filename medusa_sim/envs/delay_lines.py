@@ -17,14 +17,15 @@ import math
 import numpy as np
 from numba import njit
 
+from medusa_sim.vehicle.native_step import PIECE_COLUMNS, STEPS, T_END, T_START, TIMESTEP
 from medusa_sim.vehicle.plant import SNAP_STEPS
 from medusa_sim.vehicle.thrusters import DelayLine
 
-#: Columns of a plan's rows: the piece's start and end times [s], its whole steps (0: one cut
-#: step), the cut step's timestep [s] (the native kernel's four), and the time its delayed
+#: Columns of a plan's rows: the native kernel's (the piece's start and end times [s], its whole
+#: steps, 0 for one cut step, and the cut step's timestep [s]), then the time the piece's delayed
 #: commands are read at [s].
-T_START, T_END, STEPS, TIMESTEP, T_MID = range(5)
-PLAN_COLUMNS = 5
+T_MID = PIECE_COLUMNS
+PLAN_COLUMNS = PIECE_COLUMNS + 1
 #: Most pieces a world's period has here: whole steps before and after a switch and its cut step
 #: in two, for each of two switches (a period shorter than the delay has at most one).
 MAX_PIECES = 8

@@ -52,7 +52,7 @@ from gymnasium.vector.utils import batch_space
 from controllers.interface import Measurements, Steering
 from controllers.paths import Line
 from inner_loops.compiled import CompiledInnerLoops
-from medusa_sim.envs.delay_lines import STEPS, T_END, T_MID, TIMESTEP, DelayLines
+from medusa_sim.envs.delay_lines import MAX_PIECES, DelayLines
 from medusa_sim.envs.gym_envs import PathFollowingEnv
 from medusa_sim.envs.task import Bounds, Observer, RewardWeights
 from medusa_sim.envs.vector import observe_lines
@@ -64,9 +64,22 @@ from medusa_sim.vehicle import frames
 from medusa_sim.vehicle.frames import body_to_ned_velocity
 from medusa_sim.vehicle.hydro import relative_body_velocity
 from medusa_sim.vehicle.hydro_kernel import coefficient_block
-from medusa_sim.vehicle.native_step import DVL, FINITE, GPS, GYRO, NU_R_BODY, SAMPLE_COLUMNS, addresses_of, run_pieces
+from medusa_sim.vehicle.native_step import (
+    DVL,
+    FINITE,
+    GPS,
+    GYRO,
+    NU_R_BODY,
+    PIECE_COLUMNS,
+    SAMPLE_COLUMNS,
+    STEPS,
+    T_END,
+    TIMESTEP,
+    addresses_of,
+    run_pieces,
+)
 from medusa_sim.vehicle.passive import Registration, installed
-from medusa_sim.vehicle.plant import MAX_PIECES, SENSORS
+from medusa_sim.vehicle.plant import SENSORS
 from medusa_sim.vehicle.scene import Scene, build_scene
 from medusa_sim.vehicle.thrusters import percent_to_thrust
 from medusa_sim.vehicle.tracking import control_substeps, loop_model
@@ -117,7 +130,7 @@ class _Hulls:
             sensor_rows.append(adr[:, None] + np.arange(3))
         self.sensor_rows = np.hstack(sensor_rows)
         self.gps_adr, self.dvl_adr, self.gyro_adr = (self.sensor_rows[:, 3 * j:3 * j + 3] for j in range(3))
-        self.pieces = np.zeros((MAX_PIECES, 4))
+        self.pieces = np.zeros((MAX_PIECES, PIECE_COLUMNS))
         self.piece_ctrl = np.zeros((MAX_PIECES, 2 * n))
         self.piece_current = np.tile(self.registration.current, (MAX_PIECES, 1))
         self.current_end = np.array(current_end, dtype=float)
@@ -264,7 +277,7 @@ class DynamicVectorEnv(VectorEnv):
         samples a state it has not stepped to."""
         self._delays.reset(rows)
         self._loops.restart(rows)
-        self._time[rows] = 0.0
+        self._t_s[rows] = 0.0
         vc = self._current.sample(0.0)[0]
         for h in self._hulls:
             local = rows[(rows >= h.lo) & (rows < h.lo + h.n)] - h.lo
@@ -274,22 +287,22 @@ class DynamicVectorEnv(VectorEnv):
             h.forward()
             worlds = local + h.lo
             pose, vel = h.qpos[local], h.qvel[local]
-            self._pose[worlds] = pose
-            self._velocity[worlds] = vel[:, :2]
-            self._nu_r[worlds] = relative_body_velocity(pose, vel, vc)
+            self._pose_ned[worlds] = pose
+            self._velocity_ned[worlds] = vel[:, :2]
+            self._nu_r_body[worlds] = relative_body_velocity(pose, vel, vc)
             data = h.data.sensordata
-            self._gps[worlds] = frames.world_to_ned(data[h.gps_adr[local]])
-            self._dvl[worlds] = frames.flu_to_frd(data[h.dvl_adr[local]])
-            self._gyro[worlds] = frames.flu_to_frd(data[h.gyro_adr[local]])
+            self._gps_ned[worlds] = frames.world_to_ned(data[h.gps_adr[local]])
+            self._dvl_body[worlds] = frames.flu_to_frd(data[h.dvl_adr[local]])
+            self._gyro_body[worlds] = frames.flu_to_frd(data[h.gyro_adr[local]])
 
     def _measure(self, i: int) -> Measurements:
         """World i's measurements now (as the dynamic adapter's ``measure``, heading fed)."""
         sl = slice(i, i + 1)
-        pose = self._pose[sl]
-        ground_ned = body_to_ned_velocity(pose[:, 2], self._dvl[sl])[:, :2]
-        truth = SensorTruth(self._gps[sl, :2], ground_ned - self._current_ned, self._gyro[sl, 2], pose[:, 2])
+        pose = self._pose_ned[sl]
+        ground_ned = body_to_ned_velocity(pose[:, 2], self._dvl_body[sl])[:, :2]
+        truth = SensorTruth(self._gps_ned[sl, :2], ground_ned - self._current_ned, self._gyro_body[sl, 2], pose[:, 2])
         readings = self._sensors[i].read(int(self._k[i]), truth)
-        return Measurements(pose.copy(), self._velocity[sl].copy(), readings.yaw_rate_radps, readings.dvl_water_ned,
+        return Measurements(pose.copy(), self._velocity_ned[sl].copy(), readings.yaw_rate_radps, readings.dvl_water_ned,
                             readings.ranges)
 
     def _reset_worlds(self, rows: np.ndarray, seeds: Sequence[int | None]) -> np.ndarray:
@@ -338,10 +351,10 @@ class DynamicVectorEnv(VectorEnv):
                 raise ValueError(f"seed: {len(seeds)} seeds for {n} worlds")
         for h in self._hulls:
             h.reset()
-        self._time, self._k = np.zeros(n), np.zeros(n, dtype=np.int64)
-        self._pose, self._nu_r = np.zeros((n, 3)), np.zeros((n, 3))
-        self._gps, self._dvl, self._gyro = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
-        self._velocity = np.zeros((n, 2))
+        self._t_s, self._k = np.zeros(n), np.zeros(n, dtype=np.int64)
+        self._pose_ned, self._nu_r_body = np.zeros((n, 3)), np.zeros((n, 3))
+        self._gps_ned, self._dvl_body, self._gyro_body = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        self._velocity_ned = np.zeros((n, 2))
         self._s_line = np.zeros(n)
         self._last = np.zeros((n, self.single_observation_space.shape[0]))
         self._needs_reset = np.ones(n, dtype=bool)
@@ -395,8 +408,8 @@ class DynamicVectorEnv(VectorEnv):
         if self._fast:
             if len(rows):
                 obs[rows], rewards[rows], terminated[rows], cross[rows], s_new = observe_lines(
-                    self.observers[0], self.weights, self.dt_s, self._k[rows], self._pose[rows],
-                    self._velocity[rows], self._gyro[rows, 2], self._s_line[rows], a_used[rows])
+                    self.observers[0], self.weights, self.dt_s, self._k[rows], self._pose_ned[rows],
+                    self._velocity_ned[rows], self._gyro_body[rows, 2], self._s_line[rows], a_used[rows])
                 self._s_line[rows] = s_new
         else:
             for i in rows:
@@ -435,10 +448,10 @@ class DynamicVectorEnv(VectorEnv):
                 yaw_rate = np.minimum(np.maximum(yaw_rate, -limit.limit_radps), limit.limit_radps)
             elif limit is not None and limit.kind != "none":
                 yaw_rate = np.array([limit.apply_scalar(w) for w in yaw_rate.tolist()])
-            thrust = self._loops.surge_steered(commands.surge_mps, yaw_rate, commands.heading_rad, self._pose[:, 2],
-                                               self._nu_r, self._by_heading)
+            thrust = self._loops.surge_steered(commands.surge_mps, yaw_rate, commands.heading_rad, self._pose_ned[:, 2],
+                                               self._nu_r_body, self._by_heading)
         clipped = np.minimum(np.maximum(thrust, -self._max_n), self._max_n)
-        self._delays.push(self._time, np.where(np.abs(clipped) < self._dead_n, 0.0, clipped))
+        self._delays.push(self._t_s, np.where(np.abs(clipped) < self._dead_n, 0.0, clipped))
 
     def _advance(self) -> np.ndarray:
         """One control period of every world's physics: in each model, one compiled call per
@@ -447,10 +460,10 @@ class DynamicVectorEnv(VectorEnv):
         episode ends)."""
         n = self.num_envs
         d = self._delays
-        d.plan(self._time)
+        d.plan(self._t_s)
         diverged = np.zeros(n, dtype=bool)
         self.physics_calls = sum(self._advance_model(h, diverged) for h in self._hulls)
-        self._time[:] = d.plans[np.arange(n), d.n_pieces - 1, T_END]  # data.time after the period, as the plant's
+        self._t_s[:] = d.plans[np.arange(n), d.n_pieces - 1, T_END]  # data.time after the period, as the plant's
         if diverged.any():
             self._start_rows(np.flatnonzero(diverged))
         return diverged
@@ -473,7 +486,7 @@ class DynamicVectorEnv(VectorEnv):
         calls = 0
         for members in groups.values():
             n_p = int(n_pieces[members[0]])
-            h.pieces[:n_p] = plans[members[0], :n_p, :T_MID]
+            h.pieces[:n_p] = plans[members[0], :n_p, :PIECE_COLUMNS]
             ctrl[:n_p, members] = commands[members, :n_p].transpose(1, 0, 2)  # each world's at its own times
             again = several
             while True:
@@ -494,10 +507,11 @@ class DynamicVectorEnv(VectorEnv):
         if merged is not None:
             h.qpos[:], h.qvel[:], h.act[:], h.sample[:] = merged
         worlds = h.rows
-        self._pose[worlds] = h.qpos
-        self._velocity[worlds] = h.qvel[:, :2]
-        self._nu_r[worlds] = h.sample[:, NU_R_BODY]
-        self._gps[worlds], self._dvl[worlds], self._gyro[worlds] = h.sample[:, GPS], h.sample[:, DVL], h.sample[:, GYRO]
+        self._pose_ned[worlds] = h.qpos
+        self._velocity_ned[worlds] = h.qvel[:, :2]
+        self._nu_r_body[worlds] = h.sample[:, NU_R_BODY]
+        self._gps_ned[worlds], self._dvl_body[worlds] = h.sample[:, GPS], h.sample[:, DVL]
+        self._gyro_body[worlds] = h.sample[:, GYRO]
         return calls
 
     def _diverging(self, saved: tuple[np.ndarray, np.ndarray, np.ndarray], h: _Hulls, members: list[int],
