@@ -147,10 +147,10 @@ class _Hulls:
             mujoco.mj_forward(self.model, self.data)
 
     def run(self, n_pieces: int) -> int:
-        """The first n_pieces pieces of the plan in :attr:`pieces` (:func:`run_pieces`)."""
-        with installed():
-            return run_pieces(self.addresses, self.pieces, self.piece_ctrl, self.piece_current, n_pieces,
-                              self.sensor_rows, self.current_end, self.sample)
+        """The first n_pieces pieces of the plan in :attr:`pieces` (:func:`run_pieces`; the
+        callback installed by the caller: :func:`medusa_sim.vehicle.passive.installed`)."""
+        return run_pieces(self.addresses, self.pieces, self.piece_ctrl, self.piece_current, n_pieces,
+                          self.sensor_rows, self.current_end, self.sample)
 
 
 class DynamicVectorEnv(VectorEnv):
@@ -462,7 +462,8 @@ class DynamicVectorEnv(VectorEnv):
         d = self._delays
         d.plan(self._t_s)
         diverged = np.zeros(n, dtype=bool)
-        self.physics_calls = sum(self._advance_model(h, diverged) for h in self._hulls)
+        with installed():
+            self.physics_calls = sum(self._advance_model(h, diverged) for h in self._hulls)
         self._t_s[:] = d.plans[np.arange(n), d.n_pieces - 1, T_END]  # data.time after the period, as the plant's
         if diverged.any():
             self._start_rows(np.flatnonzero(diverged))
@@ -526,7 +527,7 @@ class DynamicVectorEnv(VectorEnv):
         where its single environment's would."""
         if self._alone is None:
             self._alone = _Hulls(build_scene(self.scene.specs[:1]), 0, h.registration.current, h.current_end)
-        alone = self._alone
+        alone = self._alone  # (the callback is installed: _advance)
         alone.pieces[:n_pieces] = h.pieces[:n_pieces]
         ctrl = h.piece_ctrl.reshape(MAX_PIECES, h.n, 2)
         bad = []
