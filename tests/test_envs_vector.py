@@ -184,6 +184,9 @@ def test_bad_actions_raise_one_value_error_naming_them():
     (lambda: gymnasium.make_vec("medusa_sim/PathFollowing-v0", 2, mode="dynamic", render_mode="rgb_array"),
      "render_mode = 'rgb_array': the vector envs do not render"),
     (lambda: gymnasium.make_vec("medusa_sim/PathFollowing-v0", 2, mode="hover"), "mode"),
+    (lambda: gymnasium.make_vec("medusa_sim/PathFollowing-v0", 2, mode="dynamic", scenario=scenarios.get(
+        "pf_line").with_keys({"dynamics.latency_compensation": True})),
+     r"latency_compensation is not batched \(vectorization_mode='sync' steps single environments"),
 ])
 def test_bad_vector_settings_raise_one_value_error_naming_them(make, match):
     with pytest.raises(ValueError, match=match):

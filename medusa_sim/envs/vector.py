@@ -58,7 +58,10 @@ def make_vector(num_envs: int, scenario: Scenario | str = "pf_line", mode: str =
         return KinematicVectorEnv(num_envs, scenario, **settings)
     from medusa_sim.envs.dynamic_vector import DynamicVectorEnv  # MuJoCo is imported when it is asked for
 
-    return DynamicVectorEnv(num_envs, scenario, action, **settings)
+    try:
+        return DynamicVectorEnv(num_envs, scenario, action, **settings)
+    except ValueError as exc:
+        raise ValueError(f"{exc} (vectorization_mode='sync' steps single environments, which run it)") from None
 
 
 class KinematicVectorEnv(VectorEnv):
