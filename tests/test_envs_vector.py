@@ -292,3 +292,17 @@ def test_a_world_whose_state_turns_non_finite_ends_alone(per_model):
         runs.append(np.array(rows))
     clean, poisoned = runs
     assert clean[:, [0, 2]].tobytes() == poisoned[:, [0, 2]].tobytes()
+
+
+def test_in_a_model_of_64_hulls_each_world_keeps_its_single_trajectory():
+    """The benchmark's size: in one model of 64 hulls (192 degrees of freedom, where MuJoCo's
+    vector arithmetic runs in its wide lanes where a one-hull model's runs element by element),
+    the first, a middle and the last world equal their single environments to the bit over
+    three seconds of random actions."""
+    n, watched = 64, [0, 31, 63]
+    settings = {"scenario": "pf_line", "duration_s": 10.0}
+    actions = np.random.default_rng(4).uniform(-1, 1, (30, n, 2))
+    rows, calls = _vector_under(DynamicVectorEnv(n, **settings), actions, 100)
+    assert set(calls) == {1}  # every world in step: one call a period
+    singles = _singles_under(actions[:, watched], [100 + i for i in watched], settings)
+    _assert_same_bits([tuple(part[watched] for part in row) for row in rows], singles)
