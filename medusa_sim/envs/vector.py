@@ -9,6 +9,10 @@ too) and its observer; on a line with noiseless sensors the observers' arithmeti
 every world at once (the same operations, element by element). Episodes end per world and
 restart on the next step (Gymnasium's ``next_step`` autoreset): that step ignores the world's
 action and returns its first observation with a reward of 0.
+
+:func:`observe_lines` (the line's observation of many worlds as arrays) serves the dynamic
+vector env too, and :func:`make_vector` is ``PathFollowing-v0``'s vector entry point, the
+kinematic or the dynamic vector env by mode.
 """
 
 from __future__ import annotations
