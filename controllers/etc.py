@@ -6,6 +6,15 @@ gamma_hat_dot = v_p,j / L_j. Vehicle i broadcasts when its trigger h_i >= 0, wit
 e_i = gamma_hat^[i]_i - gamma_i (4.14); it then resets its self-estimate to gamma_i. A message
 from j sent at t_k and delivered at t_d sets gamma_hat^[i]_j = gamma_j(t_k) + (t_d - t_k) v_p,j / L_j
 (the estimator's own model carried over the delay; with no delay, exactly errata 3's reset).
+
+Gammas are unwrapped (a lap is never an error). The thesis code instead keeps every gamma and
+estimate in [0, 1) and takes a difference across the wrap only when one of the two lies in
+[0, 0.25] and the other in [0.75, 1] (its ``utils.gamma_difference``, ``gamma_change_one`` and
+``gamma_vector_check``): the same as the wrapped difference while the two are within a quarter
+lap, the plain difference of the wrapped values beyond it. ``gamma_arithmetic = "code"`` takes
+its rule (:func:`code_gamma_difference`, :func:`code_law_gammas`). It decides where a tracker
+starting far from its circle first broadcasts: its virtual target runs back from 0 at k1 s1, and
+the code's trigger sees an error of 0.72 (not 0.28) the step its gamma passes below 0.75.
 """
 
 from __future__ import annotations
@@ -21,6 +30,55 @@ from controllers._lists import as_floats
 from controllers.cpf import CPFParams, Graph
 from controllers.errors import ConfigError
 from controllers.fields import param
+
+#: How the networks difference coordination states: "unwrapped" or the thesis code's "code".
+GAMMA_ARITHMETIC = ("unwrapped", "code")
+
+
+def _in_low(g: float) -> bool:
+    return 0.0 <= g <= 0.25
+
+
+def _in_high(g: float) -> bool:
+    return 0.75 <= g <= 1.0
+
+
+def code_gamma_difference(a: float, b: float) -> float:
+    """a - b for two gammas in [0, 1), as the thesis code's event trigger takes it
+    (``utils.gamma_difference``): across the wrap only when one lies in [0, 0.25] and the other
+    in [0.75, 1], else the plain difference."""
+    if _in_low(a) and _in_high(b):
+        return a + 1.0 - b
+    if _in_low(b) and _in_high(a):
+        return a - b - 1.0
+    return a - b
+
+
+def code_law_gammas(own: float, estimates: list[float]) -> tuple[float, list[float]]:
+    """The gammas the thesis code's CPF law differences (``CPFDiscreteControllerETC.vd``): the
+    estimates (in [0, 1)) with those in [0, 0.25] lifted by 1 when another is in [0.75, 1]
+    (``gamma_vector_check``), then, estimate by estimate, the vehicle's own gamma lifted by 1
+    when it is in [0, 0.25] and the estimate at or above 0.75, or the estimate lifted when it is
+    in [0, 0.25] and the own gamma in [0.75, 1] (``gamma_change_one``).
+
+    Returns:
+        (own gamma, estimates) as the law takes them.
+    """
+    est = list(estimates)
+    lo = hi = est[0]
+    for g in est:  # the code's scan: a new minimum, else a new maximum
+        if lo >= g:
+            lo = g
+        elif hi <= g:
+            hi = g
+    if _in_low(lo) and _in_high(hi):
+        est = [g + 1.0 if _in_low(g) else g for g in est]
+    for j, g in enumerate(est):
+        if g >= 0.75 and _in_low(own):
+            own += 1.0
+        elif _in_high(own) and _in_low(g):
+            est[j] = g + 1.0
+    return own, est
 
 
 @dataclass(frozen=True)
@@ -161,16 +219,21 @@ class EventTriggeredCPF:
     """
 
     def __init__(self, graph: Graph, params: CPFParams, trigger: TimeTrigger | StateTrigger,
-                 channel: Channel | None = None, gamma0: np.ndarray | None = None) -> None:
+                 channel: Channel | None = None, gamma0: np.ndarray | None = None,
+                 arithmetic: str = "unwrapped") -> None:
         """Start with every estimate at ``gamma0`` (zeros when None): the initial coordination
         states when they are known a priori, or 0 as the thesis code
-        (:class:`controllers.formation.InitialEstimates`).
+        (:class:`controllers.formation.InitialEstimates`). ``arithmetic``: how gammas are
+        differenced, "unwrapped" or the thesis code's "code" (the module docstring).
 
         Raises:
-            ConfigError: disconnected graph or mismatched sizes.
+            ConfigError: disconnected graph, mismatched sizes or an unknown arithmetic.
         """
         n = graph.size
         params.require_network(graph, "event-triggered CPF")
+        if arithmetic not in GAMMA_ARITHMETIC:
+            raise ConfigError(f"gamma_arithmetic = {arithmetic!r}: expected one of {GAMMA_ARITHMETIC}")
+        self._code = arithmetic == "code"
         self.graph, self.params, self.trigger = graph, params, trigger
         self.channel = channel if channel is not None else Channel(n)
         g0 = np.zeros(n) if gamma0 is None else np.asarray(gamma0, dtype=float)
@@ -223,7 +286,10 @@ class EventTriggeredCPF:
             self._deliver(t)
         n, tau, rate, base, trig = self._n, self._tau, self._rate, self._base, self.trigger
         g = as_floats(gamma, n, "event-triggered CPF: gamma")
-        if self._time_trigger:  # one threshold for all vehicles at this time
+        if self._code:
+            g = [x % 1.0 for x in g]  # the code's gammas and estimates are in [0, 1)
+            hits = self._code_hits(t, g)
+        elif self._time_trigger:  # one threshold for all vehicles at this time
             thr = trig.c0 + trig.c1 * math.exp(-trig.c2 * t)
             hits = []
             for i in range(n):
@@ -242,6 +308,19 @@ class EventTriggeredCPF:
         self._deliver(t)  # messages with zero delay arrive at once
         return fired
 
+    def _code_hits(self, t: float, g: list[float]) -> list[int]:
+        """The vehicles whose trigger fires, the thesis code's way: its estimates and gammas in
+        [0, 1), differenced by :func:`code_gamma_difference` (the state trigger's spread too)."""
+        hat = (np.array(self._base) + self._tau * np.array(self._rate)[None, :]) % 1.0
+        hits = []
+        for i in range(self._n):
+            e = code_gamma_difference(float(hat[i, i]), g[i])
+            # a row whose differences from hat_ii are the code's, for the state trigger's spread
+            row = np.array([hat[i, i] - code_gamma_difference(float(hat[i, i]), float(h)) for h in hat[i]])
+            if self.trigger.value(t, i, e, row, self.graph) > 0:
+                hits.append(i)
+        return hits
+
     def _deliver(self, t: float) -> None:
         """Apply the messages due by t (the estimator's model carried over each one's delay)."""
         for t_del, t_sent, j, i, value in self.channel.due(t):
@@ -256,10 +335,24 @@ class EventTriggeredCPF:
             (v_d [m/s], eps in the law's unit), each a list of N floats.
         """
         g = as_floats(gamma, self._n, "event-triggered CPF: gamma")
+        if self._code:
+            return self._code_command(g)
         tau, base_sum, rate_sum, inv_degree = self._tau, self._base_sum, self._rate_sum, self._inv_degree
         v_d, eps = [], []
         for i in range(self._n):
             e = (g[i] - (base_sum[i] + rate_sum[i] * tau) * inv_degree[i]) * self._scale[i]
+            eps.append(e)
+            v_d.append(self._vp[i] - self._k[i] * math.tanh(e))
+        return v_d, eps
+
+    def _code_command(self, g: list[float]) -> tuple[list[float], list[float]]:
+        """:meth:`command` on the thesis code's gammas (:func:`code_law_gammas`)."""
+        v_d, eps = [], []
+        for i in range(self._n):
+            row = [(b + r * self._tau) % 1.0 for b, r in zip(self._base[i], self._rate, strict=True)]
+            own, est = code_law_gammas(g[i] % 1.0, row)
+            mean = sum(a * est[j] for j, a in self._links[i]) * self._inv_degree[i]
+            e = (own - mean) * self._scale[i]
             eps.append(e)
             v_d.append(self._vp[i] - self._k[i] * math.tanh(e))
         return v_d, eps

@@ -20,7 +20,7 @@ import numpy as np
 from controllers.cmfc import VirtualCircle, elected_target_speed, scpf_speed, tracker_speed
 from controllers.cpf import ContinuousCPF, CPFParams, Graph
 from controllers.errors import ConfigError
-from controllers.etc import Channel, EventTriggeredCPF, StateTrigger, TimeTrigger
+from controllers.etc import GAMMA_ARITHMETIC, Channel, EventTriggeredCPF, StateTrigger, TimeTrigger
 from controllers.fields import check_finite_arguments, coerce_enums, param
 from controllers.filters import (
     CKF_W,
@@ -112,11 +112,14 @@ class CMFCSetup:
     clip_tracker_factor: bool = param(True, doc="cap Eq. 7.10's first factor at 1 (false: the thesis code)")
     tracker_gamma_error: str = param("estimate", doc='the gamma error the trackers wait on (Eq. 7.10): "estimate", '
                                      "the circle's minus its estimate of the elected AUV's (what the link tells it), "
-                                     'or "true", minus the elected AUV\'s own (the thesis code\'s)')
+                                     '"true", minus the elected AUV\'s own, or "code", the thesis code\'s: minus '
+                                     "the elected AUV's own at the step's start wrapped to [0, 1), the circle's "
+                                     "not wrapped")
 
     def __post_init__(self) -> None:
-        if self.tracker_gamma_error not in ("estimate", "true"):
-            raise ConfigError(f"tracker_gamma_error = {self.tracker_gamma_error!r}: expected 'estimate' or 'true'")
+        if self.tracker_gamma_error not in ("estimate", "true", "code"):
+            raise ConfigError(f"tracker_gamma_error = {self.tracker_gamma_error!r}: expected 'estimate', 'true' "
+                              "or 'code'")
 
     @cached_property
     def geometry(self) -> Path:
@@ -314,9 +317,18 @@ class TrackerSetup:
     frame: FrameSource = param(FrameSource.AUV_VIRTUAL_TARGET, doc="what the moving frame rides")
     frame_auv: int = param(0, doc="the AUV it rides (and CMFC's elected AUV)", ge=0)
     rotating: bool = param(False, doc="the frame turns with that AUV")
+    course: str = param("steered", doc='how a tracker takes its inertial course: "steered", turned onto it by '
+                        'its heading loop within its turn-rate limit, or "free", at once (kinematic: the ASVs\' '
+                        "turn-rate limit then clips only the course in the frame; the thesis code's)")
+    law_frame: str = param("current", doc='the frame origin the trackers\' law measures from: "current", or '
+                           '"previous", the previous step\'s, (0, 0) at the first (the thesis code\'s)')
 
     def __post_init__(self) -> None:
         coerce_enums(self)
+        if self.course not in ("steered", "free"):
+            raise ConfigError(f"trackers.course = {self.course!r}: expected 'steered' or 'free'")
+        if self.law_frame not in ("current", "previous"):
+            raise ConfigError(f"trackers.law_frame = {self.law_frame!r}: expected 'current' or 'previous'")
 
 
 @dataclass(frozen=True)
@@ -342,6 +354,9 @@ class AUVNetwork:
                                  "v_p - k L tanh(gamma error), the thesis code's")
     speed_rate: str = param("none", doc='what the path followers take as the rate of their speed: "none" (0) or '
                             '"code", the thesis code\'s CPF speed derivative (every network; 0 under CMFC, as there)')
+    gamma_arithmetic: str = param("unwrapped", doc='how every network differences gammas: "unwrapped" or "code", in '
+                                  "[0, 1) and across the wrap only between the first and the last quarter (the "
+                                  "thesis code's)")
 
     def __post_init__(self) -> None:
         coerce_enums(self)
@@ -351,6 +366,8 @@ class AUVNetwork:
             raise ConfigError(f"continuous_form = {self.continuous_form!r}: expected 'tanh' or 'code'")
         if self.speed_rate not in ("none", "code"):
             raise ConfigError(f"speed_rate = {self.speed_rate!r}: expected 'none' or 'code'")
+        if self.gamma_arithmetic not in GAMMA_ARITHMETIC:
+            raise ConfigError(f"gamma_arithmetic = {self.gamma_arithmetic!r}: expected one of {GAMMA_ARITHMETIC}")
 
 
 @dataclass(frozen=True)
@@ -575,7 +592,11 @@ class FormationController:
         asv_paths = s.asv_paths()
         self.asv_len = [float(p.length) for p in asv_paths]
         self.asv_vp = [float(a.speed_mps) for a in s.asv]
-        self.trackers = [MovingPathTracker(p, s.trackers.rotating, s.pf) for p in asv_paths]
+        self.trackers = [MovingPathTracker(p, s.trackers.rotating, s.pf, free_course=s.trackers.course == "free")
+                         for p in asv_paths]
+        # the frame the trackers' law measured from last step (the thesis code's order: its MPF
+        # block still holds the zeros it was built with on the first step)
+        self._law_frame = NO_FRAME if s.trackers.law_frame == "previous" else None
         self.net_asv = self._network(_graph(s.asv_network.adjacency, ns).adjacency, self.asv_vp,
                                      [a.k_xi for a in s.asv], self.asv_len, np.zeros(ns), 2) if ns > 1 else None
         # the trackers' relative turn-rate clip (the thesis's ASV limit); a tanh limit has none
@@ -688,7 +709,7 @@ class FormationController:
             gamma0 = np.zeros(len(vp))
         chan = Channel(len(vp), delay, loss, seed=self.seed + seed_offset)
         trig = trigger if trigger is not None else net.trigger
-        return EventTriggeredCPF(Graph(adj), params, trig, chan, gamma0)
+        return EventTriggeredCPF(Graph(adj), params, trig, chan, gamma0, net.gamma_arithmetic)
 
     # ------------------------------------------------------------------------------------------
     def nav_position(self, auv_pose: np.ndarray) -> np.ndarray:
@@ -740,10 +761,17 @@ class FormationController:
         auv_pose, asv_pose = measurements.pose_ned[:na], measurements.pose_ned[na:]
         circle_gamma = self.circle.gamma if self.circle is not None else math.nan  # before it moves
         pre = self.setup.filters is not None and t_s < self.setup.filters.pre_estimation_s
+        # the thesis code's order (law_frame "previous") gives the trackers the frame of the AUVs'
+        # state at the step's start, before their laws advance
+        early = self.ns and self._law_frame is not None
+        frame = self.frame(auv_pose, measurements.velocity_ned[:na]) if early else NO_FRAME
         speed_a, omega_a, g_a, e_true_a, fired_a, fired_f, v_cf, law_out = self._auv_layers(t_s, auv_pose, pre)
-        frame = self.frame(auv_pose, measurements.velocity_ned[:na]) if self.ns else NO_FRAME
+        if self.ns and not early:
+            frame = self.frame(auv_pose, measurements.velocity_ned[:na])
         self.last_auv_omega = omega_a
-        u_s, r_s, psi_s, g_s, e_f_s, fired_s, gamma_err = self._asv_layers(t_s, asv_pose, frame, v_cf, pre)
+        g_elected = g_a[self.setup.trackers.frame_auv] if self.circle is not None else math.nan
+        u_s, r_s, psi_s, g_s, e_f_s, fired_s, gamma_err = self._asv_layers(t_s, asv_pose, frame, v_cf, pre,
+                                                                            g_elected)
         if self.circle is not None:
             self.circle.step(sum(e_f_s) / self.ns, v_cf[0], self.dt)
         for net in self._networks:
@@ -808,10 +836,10 @@ class FormationController:
         return speed_a, omega_a, g_a, e_true_a, fired_a, fired_f, v_cf, law_out
 
     def _asv_layers(self, t: float, asv_pose: np.ndarray, frame: FrameState, v_cf: tuple[float, float],
-                    pre_estimation: bool):
+                    pre_estimation: bool, g_elected: float = math.nan):
         """The ASVs: coordination states, each tracker's distance to its target on the moving
         circle, CPF / CMFC speeds (their nominal speeds during the pre-estimation), the MPF
-        commands."""
+        commands (``g_elected``: the elected AUV's gamma at the step's start)."""
         cm, dt = self.setup.cmfc, self.dt
         asv_l = asv_pose.tolist()
         vp_s = self.asv_vp
@@ -833,9 +861,11 @@ class FormationController:
                 vdot_s = self.net_asv.code_speed_rate(v_s, eps_s)
         gamma_err = 0.0
         if cm is not None:
-            if cm.tracker_gamma_error == "true":  # the thesis code's: the elected AUV's own gamma
+            if cm.tracker_gamma_error == "true":  # the elected AUV's own gamma
                 k = self.setup.trackers.frame_auv
                 gamma_err = self.circle.gamma - self.auv_laws[k].s / self.auv_len[k]
+            elif cm.tracker_gamma_error == "code":  # the thesis code's: its own, wrapped, minus the circle's
+                gamma_err = self.circle.gamma - g_elected % 1.0
             else:
                 gamma_err = self.circle.gamma - self.net_f.estimate(0, 1)
             speed_s = [tracker_speed(vp_s[i], v_s[i] - vp_s[i], gamma_err, e_f_s[i], cm.k_g, cm.k_s,
@@ -845,9 +875,12 @@ class FormationController:
         if pre_estimation:
             speed_s = list(vp_s)
         u_s, r_s, psi_s = [], [], []
+        law_frame = self._law_frame
+        if law_frame is not None:
+            self._law_frame = frame
         for i, tr in enumerate(self.trackers):
             x, y, heading = asv_l[i]
-            c = tr.step(frame, x, y, heading, speed_s[i], dt, self._asv_turn_clip, tgt_s[i], vdot_s[i])
+            c = tr.step(frame, x, y, heading, speed_s[i], dt, self._asv_turn_clip, tgt_s[i], vdot_s[i], law_frame)
             u_s.append(c.speed)
             r_s.append(c.yaw_rate)
             psi_s.append(c.heading)

@@ -103,6 +103,11 @@ class MovingPathTracker:
         max_correction_mps: bound on that correction [m/s].
         xv, yv: the virtual unicycle's inertial position [m] (state; it moves with the frame's
             velocity plus its own, Euler-integrated as the thesis code does).
+        free_course: turn the vehicle onto the commanded inertial course within the step
+            (yaw rate wrap(psi_d - psi) / dt, no heading loop), for a kinematic vehicle without
+            an inertial turn-rate limit: the thesis code's tracker, whose inertial velocity is
+            the frame's plus its own in the frame and whose inertial course is not a state.
+            False: the heading loop (a vehicle that turns at a finite rate).
         law: the Lapierre law in the frame (its s is the tracker's virtual target).
     """
 
@@ -116,6 +121,7 @@ class MovingPathTracker:
     max_correction_mps: float = 0.5
     xv: float = 0.0
     yv: float = 0.0
+    free_course: bool = False
     law: LapierrePF = field(init=False)
 
     def __post_init__(self) -> None:
@@ -129,7 +135,7 @@ class MovingPathTracker:
     def step(self, frame: FrameState, x: float, y: float, heading: float, v_rel: float,
              dt: float, turn_limit: float = math.inf,
              target: tuple[float, float, float, float, float, float] | None = None,
-             v_dot: float = 0.0) -> MPFCommand:
+             v_dot: float = 0.0, law_frame: FrameState | None = None) -> MPFCommand:
         """Command for this control step, then advance the law's state by dt.
 
         Args:
@@ -142,11 +148,14 @@ class MovingPathTracker:
             turn_limit: clip on the relative turn rate (the thesis's ASV limit) [rad/s].
             target: the law's virtual-target frame ``law.target()``, if the caller has it.
             v_dot: the rate of v_rel, for the law's delta (the thesis code's; 0 by default) [m/s^2].
+            law_frame: the frame the law measures the tracker's position in (default ``frame``;
+                the previous step's for the thesis code's order, see
+                ``controllers.formation.TrackerSetup.law_frame``); the motion takes ``frame``'s.
 
         Returns:
             The command.
         """
-        xr, yr = frame.to_frame(self.xv, self.yv)
+        xr, yr = (frame if law_frame is None else law_frame).to_frame(self.xv, self.yv)
         law = self.law
         out = law.command(xr, yr, self.theta_rel, v_rel, v_dot,
                           geometry=frenet_at(law.target() if target is None else target, xr, yr))
@@ -171,6 +180,11 @@ class MovingPathTracker:
         law.advance(out.s_dot, dt)
         self.xv, self.yv = ref_x + (px - cx) * dt, ref_y + (py - cy) * dt
         self.theta_rel = wrap(self.theta_rel + max(-turn_limit, min(turn_limit, out.omega)) * dt)
-        omega = self.heading_loop.omega(psi_d, heading, dt)
+        if self.free_course:  # onto the course within the step, the step after led by its rate
+            ff = 0.0 if self.heading_loop.previous_ref is None else wrap(psi_d - self.heading_loop.previous_ref)
+            self.heading_loop.previous_ref = psi_d
+            omega = (wrap(psi_d - heading) + ff) / dt
+        else:
+            omega = self.heading_loop.omega(psi_d, heading, dt)
         return MPFCommand((px, py), speed, psi_d, omega, out)
 

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from controllers.errors import ConfigError
-from controllers.formation import AUVNetwork, CMFCSetup, FilterSetup
+from controllers.formation import AUVNetwork, CMFCSetup, FilterSetup, TrackerSetup
 from medusa_sim.sim.schema import get_key, plain, set_key
 from medusa_sim.sim.sensors import SensorSetup
 
@@ -96,11 +96,17 @@ THESIS_CODE_KEYS: dict[str, Any] = {
     "auv_network.continuous_form": "code",
     "auv_network.speed_rate": "code",
     "cmfc.clip_tracker_factor": False,
+    "auv_network.gamma_arithmetic": "code",
+    "cmfc.k_g": 0.1,
+    "cmfc.tracker_gamma_error": "code",
+    "trackers.course": "free",
+    "trackers.law_frame": "previous",
 }
 #: Of those, the keys the default profile leaves to the scenario (the noise its sensors draw).
 SCENARIO_OWNED = ("sensors.range_std_m", "sensors.dvl_std_mps")
 #: The record defaults the default profile's values come from, by section.
-_DEFAULTS = {"filters": FilterSetup(), "sensors": SensorSetup(), "auv_network": AUVNetwork()}
+_DEFAULTS = {"filters": FilterSetup(), "sensors": SensorSetup(), "auv_network": AUVNetwork(),
+             "trackers": TrackerSetup()}
 
 
 def profile_keys(profile: FilterProfile) -> dict[str, Any]:

@@ -303,6 +303,8 @@ def build_plant(scenario: Scenario, mode: Mode, dt_s: float):
                                    + [setup.turn_limits.asv] * len(asv_rows))
     current = scenario.current_field()
     if mode is Mode.KINEMATIC:
+        if setup.trackers.course == "free":  # the trackers' limit clips their course in the frame only
+            limits[len(auv_rows):] = [TurnRateLimit()] * len(asv_rows)
         return KinematicAdapter(vehicles, starts, limits, dt_s, run.method, current, sensors, run.faults)
     from medusa_sim.sim.dynamic import MujocoAdapter  # MuJoCo is imported when a dynamic run starts
 
