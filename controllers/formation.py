@@ -157,6 +157,10 @@ class FilterSetup:
         ekf_initial_offset: (2,) offset of the EKFs' initial position from the truth [m].
         ekf_guard: the EKFs' NIS gate and re-acquisition (:class:`controllers.filters.EKFGuard`,
             its fields and units; ``gate = false`` fuses every set, the thesis code).
+        first_fix_after_period: the CKFs' first fix waits one fix period from the start, as the
+            thesis code's (its fix clock, ``last_cf_ekf_time``, starts at 0, so its first fix
+            comes after 5 s); False: a fix as soon as one is allowed (cmfc_filters fuses one at
+            its first step, while the circle and AUV 1 start within t_h).
         pre_estimation_s: time the AUVs hold still while the ASVs circle them (6.1.1); the EKFs
             know it and keep their velocity at zero meanwhile [s].
         ckf: True to run a CKF on every AUV.
@@ -199,6 +203,8 @@ class FilterSetup:
     ekf_initial_offset: tuple[float, float] = param((0.0, 0.0), doc="EKFs' initial position minus the truth",
                                                     unit="m")
     ekf_guard: EKFGuard = param(default_factory=EKFGuard, doc="the EKFs' NIS gate and re-acquisition")
+    first_fix_after_period: bool = param(False, doc="the CKFs' first fix waits one fix period from the start (the "
+                                         "thesis code's fix clock starts at 0); false: as soon as one is allowed")
     pre_estimation_s: float = param(0.0, doc="time the AUVs hold still while the ASVs circle them (6.1.1)",
                                     unit="s", ge=0.0)
     ckf: bool = param(False, doc="run a CKF on every AUV")
@@ -695,7 +701,8 @@ class FormationController:
             self.ckfs = [ComplementaryKF(np.r_[auv_pose[i, :2], unknown_current], self.dt, w, n, p0_c,
                                          dvl_noise=f.dvl_noise)
                          for i in range(na)]
-        self.last_fix_step = np.full(na, -10**9)
+        # the step of each CKF's last fix; a fix period from the start, as if one was fused at 0
+        self.last_fix_step = np.full(na, 0 if f.first_fix_after_period else -10**9)
         self.ekf_bank = FilterBank(self.ekfs)
         self.ckf_bank = FilterBank(self.ckfs) if self.ckfs else None
         # the AUVs follow their paths on their CKF estimates (else on the truth)

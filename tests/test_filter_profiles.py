@@ -47,7 +47,7 @@ def test_thesis_code_profile_reproduces_the_filter_figures(seed, request):
     half within 20 % of the code's 0.015-0.021 m (measured 0.015-0.021 m), each CKF's within 20 %
     of 0.035-0.049 m (measured 0.030-0.037 m), the AUVs' true path-following RMS over the last half
     within 20 % of 0.035-0.050 m (measured 0.032-0.040 m), and the broadcasts within 10 % of the
-    code's 28 / 300 / 39 (AUVs / ASVs / link; measured 28 / 312 / 39 in each seed)."""
+    code's 28 / 300 / 39 (AUVs / ASVs / link; measured 28 / 301 / 39 in each seed)."""
     res = (request.getfixturevalue("thesis_code_seed0") if seed == 0
            else simulate(scenarios.get("cmfc_filters", seed=seed).with_profile("thesis-code")))
     assert np.all((_late_mean(res, "ekf") > 0.8 * 0.015) & (_late_mean(res, "ekf") < 1.2 * 0.021))
@@ -69,9 +69,10 @@ def test_broadcast_counts_are_the_initial_estimates_and_the_tracker_factor(thesi
     1.5 s. Measured with the factor capped: 32 / 398 / 43 (AUVs / ASVs / link) with known estimates,
     29 / 398 / 42 with zeros. Eq. 7.10's tracker factor capped at 1 (the default) makes the trackers
     approach at v_p, their gammas behind their estimators for ~350 s: 398 ASV broadcasts against
-    312 unclipped, as the code (its 300). Both as the code: 28 / 312 / 39. (Unclipped with known
-    estimates, the memoryless EKF flips to the mirror solution in this seed: 463 AUV broadcasts.)
-    The counts are exact: a seed's run is bit-identical from run to run."""
+    301 unclipped, as the code (its 300; with the profile's tracker options, tests/
+    test_thesis_code_trackers.py). Both as the code: 28 / 301 / 39 (unclipped with known
+    estimates: 31 / 302 / 40). The counts are exact: a seed's run is bit-identical from run to
+    run."""
     code = scenarios.get("cmfc_filters").with_profile("thesis-code")
     capped = code.with_overrides(cmfc=replace(code.formation.cmfc, clip_tracker_factor=True))
     known = simulate(capped.with_keys({"auv_network.initial_estimates": "true_states"}))
@@ -80,7 +81,7 @@ def test_broadcast_counts_are_the_initial_estimates_and_the_tracker_factor(thesi
     assert res.scenario == code
     assert _broadcasts(known) == (32, 398, 43)
     assert _broadcasts(zeros) == (29, 398, 42)
-    assert _broadcasts(res) == (28, 312, 39)
+    assert _broadcasts(res) == (28, 301, 39)
     t = res.t_s
     for i in range(3):
         first_known = t[np.flatnonzero(known.control["broadcasts_auv"][:, i])[:2]]

@@ -89,6 +89,7 @@ THESIS_CODE_KEYS: dict[str, Any] = {
     "filters.fix_on_range_steps": False,
     "filters.fix_needs_trusted_ekf": False,
     "filters.ckf_fix_gate_probability": False,
+    "filters.first_fix_after_period": True,
     "sensors.range_std_m": 0.01,
     "sensors.dvl_std_mps": 0.1,
     "sensors.dvl_noise_axes": "surge",

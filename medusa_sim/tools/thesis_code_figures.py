@@ -446,31 +446,17 @@ FLOORS = {"pf/": 0.05, "coord/": 0.01}
 EXPLAINED: dict[tuple[str, str], str] = {}
 #: Figures off by more than the tolerance whose cause is not yet found in the code: what is seen
 #: (shown in the table as "open"; they are the work left).
-_FIRST_TRACKER = ("the trackers start 100 m from their virtual targets, which run at k1 s1 for the first steps: "
-                  "asv0's gamma error crosses the trigger's 0.42 on the code's 4th step and on our 7th (giving the "
-                  "code's MPF the circle's centre on its first step, where it has (0, 0), moves its broadcast to "
-                  "0.25 s only)")
-_TRACKER_ARRIVAL = ("the trackers reach their circles 7 % later here (0.5 m at 179 s against the code's 167 s, asv1 "
-                    "254 s against 238 s: within 10 %), and asv0, slowing while asv1 arrives (211-221 s), leaves "
-                    "its target by up to 0.18 m; the code's asv0 stays within 1 cm")
+_EKF_TAIL = ("lower here in every run kept (0.071-0.113 m against the code's 0.082-0.165 m), while the mean and "
+             "RMS of the same error agree within 10 %: the peaks are the error's growth over the 2 s between range "
+             "sets (the constant-velocity prediction of a manoeuvring AUV), and the code's tail is the heavier "
+             "(seed 1, last half: 99th percentile 0.072 m against 0.055 m here, median 0.017 m in both)")
 OPEN: dict[tuple[str, str], str] = {
     ("cmpf", "broadcasts/auv/auv2"): "the same broadcasts, to a step, up to 102.9 s; the code's auv2 adds two at "
-                                     "109.8 and 120.0 s, where its error is at the trigger's floor c0 = 0.01 (the "
-                                     "others' last ones fall at 113.3-113.6 s there, at 115.5 s here)",
-    ("cmfc", "first_broadcast/asv/asv0"): _FIRST_TRACKER,
-    ("cmfc_filters", "first_broadcast/asv/asv0"): _FIRST_TRACKER,
-    ("cmfc", "pf/asv0/settle_0.1m_s"): _TRACKER_ARRIVAL,
-    ("cmfc_filters", "pf/asv0/settle_0.1m_s"): _TRACKER_ARRIVAL,
-    ("cmfc_filters", "pf/auv2/settle_0.5m_s"): "ours' AUV 2 comes within 0.5 m of its target for good at 82-86 s in "
-                                               "every run; the code's at 75 s in one run of the four kept, at "
-                                               "251-305 s in the others (it leaves 0.5 m again later there)",
-    ("cmfc_filters", "pf/auv1/settle_0.1m_s"): "the AUVs navigate on their CKFs, so the distance to the target "
-                                               "hovers about 0.1 m all run (the CKF's error: 0.04 m mean, 0.2 m "
-                                               "max); its last crossing is late in both, at 937-973 s here and "
-                                               "778-869 s in the code",
-    ("cmfc_filters", "ekf/auv2/max_last_half_m"): "lower here in every run kept (0.079-0.109 m against the code's "
-                                                  "0.107-0.139 m), while the mean and RMS of the same error agree "
-                                                  "within 10 %",
+                                     "109.8 and 120.0 s, where its error is at the trigger's floor c0 = 0.01; here "
+                                     "that error peaks at 0.0098 over 105-115 s, 2 % below the floor, and auv2 "
+                                     "broadcasts once more, at 128.0 s",
+    ("cmfc_filters", "ekf/auv0/max_last_half_m"): _EKF_TAIL,
+    ("cmfc_filters", "ekf/auv2/max_last_half_m"): _EKF_TAIL,
 }
 
 
@@ -604,11 +590,13 @@ def compare(scenario: str, code_seeds: dict[str, dict], ours_seeds: dict[str, di
         code = mean_over_seeds([code_seeds[s] for s in kept_c])
         ours = mean_over_seeds([ours_seeds[s] for s in kept_o])
         n_c, n_o = float(len(seeds) - len(kept_c)), float(len(seeds) - len(kept_o))
+        lost_c = tuple(float(lost(code_seeds[s])) for s in seeds)
+        lost_o = tuple(float(lost(ours_seeds[s])) for s in seeds)
         verdict, reason = judge(scenario, "lost_runs", n_c, n_o) if n_c else (
             ("within 10 %", "") if n_o == 0 else ("differs", ""))
-        rows.append(Row(scenario, "lost_runs", n_c, n_o,
-                        tuple(float(lost(code_seeds[s])) for s in seeds),
-                        tuple(float(lost(ours_seeds[s])) for s in seeds), verdict, reason))
+        if verdict == "differs":  # each seed's run is lost or not: a count the seeds' spread judges
+            verdict, reason = _within_spread("lost_runs", list(lost_c), list(lost_o), verdict)
+        rows.append(Row(scenario, "lost_runs", n_c, n_o, lost_c, lost_o, verdict, reason))
     else:
         code, ours = code_seeds[seeds[0]], ours_seeds[seeds[0]]
     for name in (n for n in code if "@" not in n):
