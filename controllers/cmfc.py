@@ -40,7 +40,8 @@ def tracker_speed(v_p: float, v_c: float, gamma_error: float, e_f: float, k_g: f
     code's law, and what its figures need: the trackers of ``cmfc_filters`` start about 100 m
     from the moving circle, and at most v_p they take some 150 s longer to reach it, their
     gammas lagging the estimators all that time (measured: 398 ASV broadcasts instead of the
-    code's 300; with f unclipped, 312). ``clip_factor`` (the default, see
+    code's 300; with f unclipped, 312, and 301 with the code's trackers, the thesis-code profile).
+    ``clip_factor`` (the default, see
     ``controllers.formation.CMFCSetup.clip_tracker_factor``) caps f at 1 instead: a far tracker
     moves at its nominal speed, never beyond it.
     """

@@ -93,10 +93,14 @@ class CMFCSetup:
 
     ``clip_tracker_factor`` caps Eq. 7.10's first factor at 1 (see
     :func:`controllers.cmfc.tracker_speed`). The thesis code does not, and false reproduces its
-    ASV broadcast count (312 against its 300; 398 clipped), but its trackers then reach the circle
-    while AUV 2 crosses the line through them, where the thesis code's memoryless EKF
-    (``--profile thesis-code``) flips to the mirror solution in 5 of 10 seeds (the thesis's 3
-    seeds did not): clipped by default.
+    ASV broadcast count (312 against its 300, 301 with the code's trackers; 398 clipped), but its
+    trackers then reach the circle while AUV 2 crosses the line through them, where the thesis
+    code's memoryless EKF (``--profile thesis-code``) flips to the mirror solution in 5 of 10
+    seeds (the thesis's 3 seeds did not): clipped by default.
+
+    ``k_g`` is the text's 1 by default; the thesis code's law takes its ``tracker = 0.1`` (its
+    ``kg = 1`` is never read). ``tracker_gamma_error = "code"`` is its gamma error: the circle's
+    gamma, never wrapped, minus the elected AUV's wrapped to [0, 1), at the step's start.
     """
 
     path: PathSpec = param(doc="the path the virtual circle's centre rides (a path table)")

@@ -24,9 +24,20 @@
     its path followers take the CPF's speed derivative into their delta (``auv_network.speed_rate``;
     0 under CMFC, as in the code). Without them, cpf_etc broadcasts 100 times against the
     code's 107, and cpf's coordination error settles below 0.01 at 21 s against the code's 31 s
-    (with them: 107, and 31 s; docs/thesis-code.md has every scenario's figures). Measured on
-    cmfc_filters, seeds 0-2: 28 / 312 / 39 broadcasts (AUVs / ASVs / link) against the code's 28 / 300 / 39; with the
-    default's estimates and cap, 32 / 398 / 43.
+    (with them: 107, and 31 s; docs/thesis-code.md has every scenario's figures). And its
+    trackers as it runs them: its gamma arithmetic (every gamma and estimate in [0, 1), a
+    difference taken across the wrap only between the first and the last quarter:
+    ``auv_network.gamma_arithmetic``), its tracker gain k_g = 0.1 (its ``tracker``; the ``kg = 1``
+    beside it is never read) and gamma error (the circle's minus the elected AUV's gamma wrapped
+    to [0, 1): ``cmfc.tracker_gamma_error = "code"``, about 0.75 for the first 300 s of cmfc), its
+    trackers' inertial course, which is not a state (``trackers.course = "free"``), the frame
+    one step old in their law, (0, 0) at the first step (``trackers.law_frame = "previous"``),
+    and its CKFs' fix clock from 0 (``filters.first_fix_after_period``). Without these, the
+    trackers of cmfc reach their circles 7 % later and asv0 first broadcasts at 0.35 s against
+    the code's 0.2 s; with them its 378 ASV broadcasts, 0.2 s and 172 s (asv0 within 0.1 m) are
+    the code's to a step. Measured on cmfc_filters, seeds 0-2: 28 / 301 / 39 broadcasts (AUVs /
+    ASVs / link) against the code's 28 / 300 / 39; with the default's estimates and cap,
+    32 / 398 / 43.
 
 A profile is a set of scenario-file keys and their values (:data:`THESIS_CODE_KEYS`; the
 default profile sets the same keys to the records' own defaults), applied through the schema
