@@ -321,15 +321,25 @@ class ASVSetup:
 
 @dataclass(frozen=True)
 class TrackerSetup:
-    """The trackers' moving circle (Chapter 5)."""
+    """The trackers' moving circle (Chapter 5).
+
+    ``course`` and ``law_frame`` are where the thesis code's trackers differ from a vehicle: its
+    tracker is a point whose inertial velocity is the frame's plus its own in the frame (its
+    inertial course is not a state, only its course in the frame turns at a bounded rate), and
+    its MPF block hands the path follower the position against the frame's centre of the step
+    before, (0, 0) at the first step. ``"free"`` and ``"previous"`` take its ways (the
+    ``thesis-code`` profile); the defaults steer a vehicle onto its course at a finite rate and
+    measure it from the frame of now.
+    """
 
     radius_m: float = param(1.0, doc="radius of the trackers' circles", unit="m", gt=0.0)
     frame: FrameSource = param(FrameSource.AUV_VIRTUAL_TARGET, doc="what the moving frame rides")
     frame_auv: int = param(0, doc="the AUV it rides (and CMFC's elected AUV)", ge=0)
     rotating: bool = param(False, doc="the frame turns with that AUV")
-    course: str = param("steered", doc='how a tracker takes its inertial course: "steered", turned onto it by '
-                        'its heading loop within its turn-rate limit, or "free", at once (kinematic: the ASVs\' '
-                        "turn-rate limit then clips only the course in the frame; the thesis code's)")
+    course: str = param("steered", doc='how a kinematic tracker takes its inertial course: "steered", turned onto '
+                        'it by its heading loop within its turn-rate limit, or "free", at once, the ASVs\' '
+                        "turn-rate limit clipping only its course in the frame (the thesis code's; the hulls "
+                        "steer the ASVs by heading either way)")
     law_frame: str = param("current", doc='the frame origin the trackers\' law measures from: "current", or '
                            '"previous", the previous step\'s, (0, 0) at the first (the thesis code\'s)')
 
