@@ -155,6 +155,11 @@ class LapierreParams:
         theta_a: maximum approach angle [rad], in [0, pi).
         delta_form: "text": delta = -sign(v) theta_a tanh(k_delta y1) (Eqs. 3.50-3.51);
             "code": delta = -theta_a tanh(k_delta y1 v), the thesis code's form (docs/thesis.md).
+        turn_rate_inputs: what :meth:`LapierrePF.step`'s turn rate is evaluated on: "current",
+            this step's position, heading, speed and speed rate; or "previous", the previous
+            step's (zeros before the first) with this step's virtual target, as the thesis
+            code's ``Lapierre.pf_output``, which reads the inputs its ``pf_update`` stored a step
+            before (the virtual target's rate takes this step's in both).
     """
 
     gamma: float = param(1.0, doc="Lyapunov weight gamma of Eq. 3.66", gt=0.0)
@@ -164,6 +169,8 @@ class LapierreParams:
     theta_a: float = param(0.8, doc="maximum approach angle", unit="rad", ge=0.0, lt=math.pi)
     delta_form: str = param("code", doc='"code": delta = -theta_a tanh(k_delta y1 v), the thesis code\'s form; '
                             '"text": -sign(v) theta_a tanh(k_delta y1), Eqs. 3.50-3.51')
+    turn_rate_inputs: str = param("current", doc='the turn rate on this step\'s pose and speed, "current", or on '
+                                  'the previous step\'s, "previous" (the thesis code\'s path follower)')
 
     def __post_init__(self) -> None:
         _check_gains("lapierre", gamma=self.gamma, k1=self.k1, k2=self.k2, k_delta=self.k_delta,
@@ -172,6 +179,8 @@ class LapierreParams:
             raise ConfigError("lapierre: need gamma > 0 and 0 <= theta_a < pi")
         if self.delta_form not in ("text", "code"):
             raise ConfigError(f"lapierre.delta_form = {self.delta_form!r}: 'text' or 'code'")
+        if self.turn_rate_inputs not in ("current", "previous"):
+            raise ConfigError(f"lapierre.turn_rate_inputs = {self.turn_rate_inputs!r}: 'current' or 'previous'")
 
 
 @dataclass
@@ -198,6 +207,9 @@ class LapierrePF:
     path: Path
     params: LapierreParams = field(default_factory=LapierreParams)
     s: float = 0.0
+    #: the last step's (x, y, theta_m, v, v_dot), for ``turn_rate_inputs = "previous"``
+    _previous_inputs: tuple[float, float, float, float, float] = field(
+        default=(0.0, 0.0, 0.0, 0.0, 0.0), init=False, repr=False, compare=False)
 
     def target(self) -> tuple[float, float, float, float, float, float]:
         """The virtual target's Serret-Frenet frame now, ``path.frame(s)``: (x, y, theta_c,
@@ -252,6 +264,9 @@ class LapierrePF:
         step's :meth:`reference` at (x, y), if the caller has it)."""
         geometry = None if reference is None else reference[1:5]
         out = self.command(x, y, theta_m, v, v_dot, geometry=geometry)
+        if self.params.turn_rate_inputs == "previous":
+            previous, self._previous_inputs = self._previous_inputs, (x, y, theta_m, v, v_dot)
+            out = out._replace(omega=self.command(*previous).omega)
         self.advance(out.s_dot, dt)
         return out
 

@@ -1,6 +1,7 @@
-"""The thesis code's ways with its trackers, each as a scenario option of the thesis-code
-profile: its gamma arithmetic in [0, 1), its tracker gamma error and gain, its trackers' free
-inertial course and one-step-old frame, and its CKF fix clock. Unit checks of each, and the cmfc
+"""The thesis code's ways with its trackers and path followers, each as a scenario option of the
+thesis-code profile: its gamma arithmetic in [0, 1), its tracker gamma error and gain, its
+trackers' free inertial course and one-step-old frame, its CKF fix clock and its path followers'
+turn rate on the previous step's inputs. Unit checks of each, and the cmfc
 run they reproduce (the code's figures: tests/data/thesis_code_figures.json)."""
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from controllers.formation import AUVNetwork, CMFCSetup, TrackerSetup
 from controllers.mpf import FrameState, MovingPathTracker
 from controllers.path_specs import CircleSpec
 from controllers.paths import circle
+from controllers.pf import LapierreParams, LapierrePF
 from medusa_sim.sim import scenarios
 from medusa_sim.sim.scenario import simulate
 from medusa_sim.tools import thesis_code_figures as tc
@@ -112,6 +114,7 @@ def test_thesis_code_profile_sets_the_tracker_options():
     assert code.cmfc.tracker_gamma_error == "code"
     assert (code.trackers.course, code.trackers.law_frame) == ("free", "previous")
     assert scenarios.get("cmfc_filters").with_profile("thesis-code").formation.filters.first_fix_after_period
+    assert code.pf.turn_rate_inputs == "previous"
     default = scenarios.get("cmfc").with_profile("default").formation
     assert default.auv_network.gamma_arithmetic == "unwrapped" and default.cmfc.k_g == 1.0
     assert (default.trackers.course, default.trackers.law_frame) == ("steered", "current")
@@ -127,3 +130,20 @@ def test_cmfc_trackers_as_the_thesis_code():
                  "pf/asv0/settle_0.1m_s", "pf/asv0/settle_0.5m_s", "pf/asv1/settle_0.1m_s",
                  "coord/asv/settle_0.01_s"):
         assert ours[name] == pytest.approx(code[name], rel=0.01, abs=0.051), name
+
+
+def test_previous_turn_rate_inputs_lag_the_turn_rate_by_a_step():
+    """turn_rate_inputs = "previous": the turn rate is the law's on the last step's pose and speed
+    (zeros before the first) at this step's virtual target, the virtual target's rate this step's
+    (the thesis code's Lapierre.pf_output on the inputs pf_update stored)."""
+    path = circle((0.0, 0.0), 20.0)
+    lag = LapierrePF(path, LapierreParams(turn_rate_inputs="previous"))
+    now = LapierrePF(path)
+    first = lag.step(1.0, -22.0, 0.3, 0.5, 0.05)
+    assert first.omega == LapierrePF(path).command(0.0, 0.0, 0.0, 0.0).omega
+    ref = now.step(1.0, -22.0, 0.3, 0.5, 0.05)
+    assert (first.s_dot, lag.s) == (ref.s_dot, now.s)
+    second = lag.step(1.02, -21.9, 0.31, 0.5, 0.05)
+    assert second.omega == now.command(1.0, -22.0, 0.3, 0.5).omega
+    with pytest.raises(ConfigError, match="turn_rate_inputs"):
+        LapierreParams(turn_rate_inputs="next")

@@ -32,7 +32,8 @@
     to [0, 1): ``cmfc.tracker_gamma_error = "code"``, about 0.75 for the first 300 s of cmfc), its
     trackers' inertial course, which is not a state (``trackers.course = "free"``), the frame
     one step old in their law, (0, 0) at the first step (``trackers.law_frame = "previous"``),
-    and its CKFs' fix clock from 0 (``filters.first_fix_after_period``). Without these, the
+    its CKFs' fix clock from 0 (``filters.first_fix_after_period``), and its path followers'
+    turn rate on the previous step's pose and speed (``pf.turn_rate_inputs``). Without these, the
     trackers of cmfc reach their circles 7 % later and asv0 first broadcasts at 0.35 s against
     the code's 0.2 s; with them its 378 ASV broadcasts, 0.2 s and 172 s (asv0 within 0.1 m) are
     the code's to a step. Measured on cmfc_filters, seeds 0-2: 28 / 301 / 39 broadcasts (AUVs /
@@ -55,6 +56,7 @@ import numpy as np
 
 from controllers.errors import ConfigError
 from controllers.formation import AUVNetwork, CMFCSetup, FilterSetup, TrackerSetup
+from controllers.pf import LapierreParams
 from medusa_sim.sim.schema import get_key, plain, set_key
 from medusa_sim.sim.sensors import SensorSetup
 
@@ -113,12 +115,13 @@ THESIS_CODE_KEYS: dict[str, Any] = {
     "cmfc.tracker_gamma_error": "code",
     "trackers.course": "free",
     "trackers.law_frame": "previous",
+    "pf.turn_rate_inputs": "previous",
 }
 #: Of those, the keys the default profile leaves to the scenario (the noise its sensors draw).
 SCENARIO_OWNED = ("sensors.range_std_m", "sensors.dvl_std_mps")
 #: The record defaults the default profile's values come from, by section.
 _DEFAULTS = {"filters": FilterSetup(), "sensors": SensorSetup(), "auv_network": AUVNetwork(),
-             "trackers": TrackerSetup()}
+             "trackers": TrackerSetup(), "pf": LapierreParams()}
 
 
 def profile_keys(profile: FilterProfile) -> dict[str, Any]:

@@ -446,17 +446,19 @@ FLOORS = {"pf/": 0.05, "coord/": 0.01}
 EXPLAINED: dict[tuple[str, str], str] = {}
 #: Figures off by more than the tolerance whose cause is not yet found in the code: what is seen
 #: (shown in the table as "open"; they are the work left).
-_EKF_TAIL = ("lower here in every run kept (0.071-0.113 m against the code's 0.082-0.165 m), while the mean and "
+_EKF_TAIL = ("lower here in every run kept (0.067-0.113 m against the code's 0.082-0.165 m), while the mean and "
              "RMS of the same error agree within 10 %: the peaks are the error's growth over the 2 s between range "
              "sets (the constant-velocity prediction of a manoeuvring AUV), and the code's tail is the heavier "
-             "(seed 1, last half: 99th percentile 0.072 m against 0.055 m here, median 0.017 m in both)")
+             "(seed 1, last half: 99th percentile 0.072 m against 0.053-0.059 m here, median 0.017 m in both); "
+             "there its AUVs 0 and 2 turn harder (99th percentile of the turn rate 0.015 and 0.020 rad/s against "
+             "0.010 and 0.016 here; AUV 1, whose maximum agrees, 0.010 against 0.012)")
 OPEN: dict[tuple[str, str], str] = {
-    ("cmpf", "broadcasts/auv/auv2"): "the same broadcasts, to a step, up to 102.9 s; the code's auv2 adds two at "
-                                     "109.8 and 120.0 s, where its error is at the trigger's floor c0 = 0.01; here "
-                                     "that error peaks at 0.0098 over 105-115 s, 2 % below the floor, and auv2 "
-                                     "broadcasts once more, at 128.0 s",
     ("cmfc_filters", "ekf/auv0/max_last_half_m"): _EKF_TAIL,
     ("cmfc_filters", "ekf/auv2/max_last_half_m"): _EKF_TAIL,
+    ("cmfc_filters", "pf/auv1/settle_0.1m_s"): "the AUVs navigate on their CKFs, so the distance to the target "
+                                               "hovers about 0.1 m all run (the CKF's error: 0.04 m mean, 0.2 m "
+                                               "max); its last crossing is late in both, at 884-990 s here and "
+                                               "778-869 s in the code's four runs kept (ours 1.100 of the code's)",
 }
 
 
