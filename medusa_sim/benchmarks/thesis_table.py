@@ -103,10 +103,10 @@ different noise, so their figures are compared as the mean over seeds 0-4 (each 
 in the last column). A run is lost when one of its filters' mean error over the second half is
 above 5 m: its EKF took the mirror of the two range circles' crossings, which neither code's
 memoryless EKF recovers from, and the formation follows it (the thesis code's own cmfc_filters
-seed 4 is: its AUV 0 ends 98 m off and its AUVs broadcast 549 times; none of ours in 0-4, seed 7
-of 5-9). A lost run is another mode, not noise about the same mean: the row `lost_runs` counts
-them, and every other figure is the mean over the runs that are not lost. The others' runs are
-the same whatever the seed: seed 0, figure by figure.
+seed 4 is: its AUV 0 ends 98 m off and its AUVs broadcast 549 times; none of ours in seeds 0-9).
+A lost run is another mode, not noise about the same mean: the row `lost_runs` counts them, and
+every other figure is the mean over the runs that are not lost. The others' runs are the same
+whatever the seed: seed 0, figure by figure.
 
 **Verdicts.** *within 10 %* of the code's value; *both at the floor*, both below what either
 record resolves (path-following distances 5 cm: which step a position is paired with moves it

@@ -555,7 +555,7 @@ def judge(scenario: str, name: str, code: float | None, ours: float | None,
 #: A run is lost when one of its filters' mean error over the second half is above this
 #: (medusa_sim.output.verdict.LOST_M): its EKF took the mirror of the two range circles'
 #: crossings, which neither code's memoryless EKF recovers from (the thesis code's own seed 4 of
-#: cmfc_filters; of ours, seed 7 of 0-9). A lost run is another mode, not noise about the same mean: the
+#: cmfc_filters; none of ours in seeds 0-9). A lost run is another mode, not noise about the same mean: the
 #: noisy scenarios count the lost runs and average each figure over the runs that are not.
 LOST_MEAN_M = 5.0
 
