@@ -885,7 +885,7 @@ class FormationController:
             if cm.tracker_gamma_error == "true":  # the elected AUV's own gamma
                 k = self.setup.trackers.frame_auv
                 gamma_err = self.circle.gamma - self.auv_laws[k].s / self.auv_len[k]
-            elif cm.tracker_gamma_error == "code":  # the thesis code's: its own, wrapped, minus the circle's
+            elif cm.tracker_gamma_error == "code":  # the thesis code's: the circle's minus the AUV's own, wrapped
                 gamma_err = self.circle.gamma - g_elected % 1.0
             else:
                 gamma_err = self.circle.gamma - self.net_f.estimate(0, 1)
