@@ -147,3 +147,14 @@ def test_previous_turn_rate_inputs_lag_the_turn_rate_by_a_step():
     assert second.omega == now.command(1.0, -22.0, 0.3, 0.5).omega
     with pytest.raises(ConfigError, match="turn_rate_inputs"):
         LapierreParams(turn_rate_inputs="next")
+
+
+def test_a_sweep_may_not_vary_a_key_the_profile_sets():
+    """--profile's clash check covers every key the thesis-code profile sets: a sweep that also
+    varied one would have its value overwritten by the profile at every point, unannounced."""
+    from medusa_sim.sim.config import OPTIONS
+    from medusa_sim.sim.profiles import THESIS_CODE_KEYS
+    from medusa_sim.sim.schema import keys_overlap
+
+    profile = next(o for o in OPTIONS if o.override == "profile")
+    assert all(any(keys_overlap(k, key) for k in profile.keys) for key in THESIS_CODE_KEYS)

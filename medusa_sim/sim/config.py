@@ -31,7 +31,7 @@ from typing import Any
 from controllers.errors import ConfigError
 from medusa_sim.files import read_toml
 from medusa_sim.sim import plugins, schema
-from medusa_sim.sim.profiles import FilterProfile, apply_profile
+from medusa_sim.sim.profiles import THESIS_CODE_KEYS, FilterProfile, apply_profile
 from medusa_sim.sim.scenario import Scenario
 from medusa_sim.sim.scenarios import get, pf_law
 
@@ -159,7 +159,8 @@ OPTIONS = (
     Option("dvl_std", "dvl_std_mps", ("sensors.dvl_std_mps",)),
     Option("gps_std", "gps_std_m", ("sensors.gps_std_m",)),
     Option("pf_law", "pf_law", ("auv[*].law", "auv[*].law_args")),
-    Option("profile", "profile", ("filters", "sensors", "auv_network.initial_estimates", "cmfc.clip_tracker_factor")),
+    Option("profile", "profile", ("filters", "sensors", *(k for k in THESIS_CODE_KEYS
+                                                          if not k.startswith(("filters.", "sensors."))))),
     Option("pf_feedback", "pf_feedback", ("dynamics.pf_feedback",)),
     Option("latency_compensation", "latency_compensation", ("dynamics.latency_compensation",)),
     Option("fault", "faults", ("faults",)),
