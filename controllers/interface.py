@@ -14,7 +14,8 @@ field per formation telemetry field, which the Rerun log and the metrics read; a
 name is in its ``other`` mapping, in the result, not in the log). A controller that needs the
 run's scenario (its paths and limits: a learned policy's observer,
 ``medusa_sim.envs.PolicyController``) may have a ``bind_scenario(scenario, mode)`` method,
-which ``simulate`` calls before ``reset``; margins read a controller's own ``linearise(scenario, auv_index)`` -> (k_theta, k_y) where it has one.
+which ``simulate`` calls before ``reset``; margins read a controller's own
+``linearise(scenario, auv_index)`` -> (k_theta, k_y) where it has one.
 
 A controller (or a path-following law, :class:`controllers.pf.PFOutput`) may also declare
 **telemetry channels** of its own, the quantities one wants to see beside the vehicles' (a
