@@ -374,10 +374,10 @@ def test_sweep_reports_a_failed_run_with_its_reason(tmp_path, monkeypatch):
 
     real = sweep_module.simulate
 
-    def flaky(sc, mode):
+    def flaky(sc, mode, **options):
         if sc.run.seed == 1:
             raise ValueError("made to fail, with a comma")
-        return real(sc, mode)
+        return real(sc, mode, **options)
 
     monkeypatch.setattr(sweep_module, "simulate", flaky)
     out = tmp_path / "sw"
