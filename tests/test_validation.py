@@ -105,37 +105,44 @@ def test_margins_of_table_3_1_at_0_8_mps():
     assert full_heading.predicted == "converged" and full_heading.fragile
 
 
-def test_predicted_verdict_agrees_with_the_simulated_one_over_a_gain_grid():
-    """pf_line on the hulls from 0.2 m off the path (the small-signal regime the margins speak
-    of), 200 s, over gamma in {0.3, 1, 2} x k_delta in {0.25, 0.5, 1} x heading / course fed:
-    wherever the model calls it (every point, PM from -44 to +45 deg: the one within 3 deg,
-    Table 3.1's gamma 1 and k_delta 0.5 fed the heading at +2.2 deg, is ill-conditioned and its
-    decaying poles call it converged), the simulated verdict is the predicted one (converged /
-    limit_cycle; measured: all 18 agree). Both verdicts occur, so the test can fail either way.
-    The limit cycles of gamma >= 1 have periods of 17-26 s, fewer than three in the 50 s window:
-    those runs read undecided and are rerun at the length their verdict names (210-320 s), which
-    decides them (measured: 10 reruns, every point whose cycle is slower than the window)."""
+#: The gain grid of the predicted-against-simulated test: (fed angle, gamma, k_delta).
+GAIN_GRID = [(feedback, gamma, k_delta) for feedback in ("heading", "course-water")
+             for gamma in (0.3, 1.0, 2.0) for k_delta in (0.25, 0.5, 1.0)]
+
+
+def _grid_point(feedback: str, gamma: float, k_delta: float):
+    """pf_line on the hulls from 0.2 m off the path, 200 s, with these gains and fed angle."""
     base = get("pf_line")
     x, y, theta = base.formation.auv[0].geometry.frame(0.0)[:3]
-    called, reran, kinds = 0, 0, set()
-    for feedback in ("heading", "course-water"):
-        for gamma in (0.3, 1.0, 2.0):
-            for k_delta in (0.25, 0.5, 1.0):
-                sc = base.with_keys({"auv[0].start": [x, y + 0.2, math.degrees(theta)], "duration_s": 200.0,
-                                     "pf.gamma": gamma, "pf.k_delta": k_delta})
-                sc = apply_overrides(sc, pf_feedback=feedback)
-                predicted = scenario_margins(sc, "dynamic")["auv0"].predicted
-                if predicted == "marginal":
-                    continue
-                v = compute(simulate(sc, "dynamic"))["vehicles"]["auv0"]
-                if v["verdict"] == "undecided":  # too few periods of a slow cycle: the run it names
-                    longer = sc.with_keys({"duration_s": v["verdict_figures"]["decide_after_s"]})
-                    v = compute(simulate(longer, "dynamic"))["vehicles"]["auv0"]
-                    reran += 1
-                assert v["verdict"] == predicted, (feedback, gamma, k_delta)
-                called += 1
-                kinds.add(predicted)
-    assert called == 18 and kinds == {"converged", "limit_cycle"} and reran <= 10
+    sc = base.with_keys({"auv[0].start": [x, y + 0.2, math.degrees(theta)], "duration_s": 200.0,
+                         "pf.gamma": gamma, "pf.k_delta": k_delta})
+    return apply_overrides(sc, pf_feedback=feedback)
+
+
+def test_the_gain_grid_is_called_everywhere_and_both_ways():
+    """The margins call every point of the grid (none marginal; PM from -44 to +45 deg: the one
+    within 3 deg, Table 3.1's gamma 1 and k_delta 0.5 fed the heading at +2.2 deg, is
+    ill-conditioned and its decaying poles call it converged), and both verdicts occur, so the
+    simulated comparison below can fail either way."""
+    predicted = [scenario_margins(_grid_point(*point), "dynamic")["auv0"].predicted for point in GAIN_GRID]
+    assert "marginal" not in predicted and set(predicted) == {"converged", "limit_cycle"}
+
+
+@pytest.mark.parametrize(("feedback", "gamma", "k_delta"), GAIN_GRID)
+def test_predicted_verdict_agrees_with_the_simulated_one_over_a_gain_grid(feedback, gamma, k_delta):
+    """pf_line on the hulls from 0.2 m off the path (the small-signal regime the margins speak
+    of), 200 s, over gamma in {0.3, 1, 2} x k_delta in {0.25, 0.5, 1} x heading / course fed: the
+    simulated verdict is the predicted one (converged / limit_cycle; measured: all 18 agree). The
+    limit cycles of gamma >= 1 have periods of 17-26 s, fewer than three in the 50 s window:
+    those runs read undecided and are rerun at the length their verdict names (210-320 s), which
+    decides them (measured: 10 reruns, every point whose cycle is slower than the window)."""
+    sc = _grid_point(feedback, gamma, k_delta)
+    predicted = scenario_margins(sc, "dynamic")["auv0"].predicted
+    v = compute(simulate(sc, "dynamic"))["vehicles"]["auv0"]
+    if v["verdict"] == "undecided":  # too few periods of a slow cycle: the run it names
+        longer = sc.with_keys({"duration_s": v["verdict_figures"]["decide_after_s"]})
+        v = compute(simulate(longer, "dynamic"))["vehicles"]["auv0"]
+    assert v["verdict"] == predicted
 
 
 def test_latency_compensation_makes_the_thesis_gains_converge():
