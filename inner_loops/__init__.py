@@ -1,4 +1,4 @@
 """Low-level surge, yaw-rate and heading loops and thrust allocation.
 
-Never imports mujoco or rerun: parameters come in as data. Filled in by the inner-loops issue.
+Never imports mujoco or rerun: parameters come in as data.
 """

@@ -1,4 +1,4 @@
-"""Bad input never crashes and never destroys a good run (issue 14): every example of the issue,
+"""Bad input never crashes and never destroys a good run: every example of the issue,
 each as a test. A failure is exit status 2 with one line on stderr naming the field, and the
 output folder exactly as it was."""
 

@@ -1,4 +1,4 @@
-"""The Rerun dashboard as users open it (issue 17): every view's query resolves to logged data,
+"""The Rerun dashboard as users open it: every view's query resolves to logged data,
 the filters are in the log, and a real browser draws every panel."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Thruster faults with an end (issue 14): the syntax, the plant's thrusters during and after a
+"""Thruster faults with an end: the syntax, the plant's thrusters during and after a
 fault, motors off on the unicycle, and the thesis code's extreme case, cmfc_filters_motor_loss."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Filter profiles (thesis-code against the thesis code's figures, default against its promises),
-the EKF guard's re-acquisition, and the cause of the ASV broadcast count (issue 12).
+the EKF guard's re-acquisition, and the cause of the ASV broadcast count.
 
 The thesis code's figures are SPEC section 7's: kinematic cmfc_filters, 1000 s, 3 seeds.
 """

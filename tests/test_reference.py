@@ -57,7 +57,7 @@ def test_mujoco_matches_cvodes_and_converges_at_fourth_order(one_vehicle, name):
     0.01 s; from 0.04 s to 0.02 s the error falls 14-25x (order 3.9-4.6). The order is taken
     there because at 0.01 s the error is within 2x of the floor that CVODES (tolerance 1e-13)
     and rounding over 12 000 steps leave, ~5e-8 m; we require an order above 3.5 in position
-    and heading (a second-order scheme gives 2). The 0.3 mm / 5e-5 rad are issue 15's target;
+    and heading (a second-order scheme gives 2). The 0.3 mm / 5e-5 rad are the replay's stated accuracy target;
     the scheme is also held to 1e-6 m / 1e-7 rad, 20x that floor, which the earlier second-order
     scheme (0.6 mm) missed by three orders of magnitude.
     """

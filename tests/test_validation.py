@@ -1,4 +1,4 @@
-"""Dynamic validation that explains itself (issue 13): verdicts, loop margins, and the predicted
+"""Dynamic validation that explains itself: verdicts, loop margins, and the predicted
 verdict against the simulated one."""
 
 from __future__ import annotations
