@@ -7,9 +7,11 @@ import math
 from dataclasses import dataclass
 from enum import StrEnum
 
+import numpy as np
+
 from controllers.errors import ConfigError
 from controllers.fields import coerce_enums, param
-from medusa_sim.vehicle.currents import ConstantCurrent, Current, GaussMarkov, GaussMarkovCurrent
+from medusa_sim.vehicle.currents import ConstantCurrent, Current, GaussMarkov, GaussMarkovCurrent, StepCurrent
 from medusa_sim.vehicle.thrusters import ThrusterFault
 
 #: The most control steps a run records (its (K, ...) arrays are allocated up front: about
@@ -25,6 +27,7 @@ class CurrentModel(StrEnum):
 
     CONSTANT = "constant"
     GAUSS_MARKOV = "gauss_markov"
+    STEP = "step"
 
 
 class Integration(StrEnum):
@@ -36,10 +39,11 @@ class Integration(StrEnum):
 
 @dataclass(frozen=True)
 class CurrentSetup:
-    """The ocean current: uniform in space, constant or a bounded Gauss-Markov process in time
-    (speed and direction each, drawn from the run's seed)."""
+    """The ocean current: uniform in space; in time constant, a bounded Gauss-Markov process
+    (speed and direction each, drawn from the run's seed), or a step: one change of speed and
+    direction, ramped, at an instant the seed may draw (an unknown change, for adaptation)."""
 
-    model: CurrentModel = param(CurrentModel.CONSTANT, doc="constant or gauss_markov")
+    model: CurrentModel = param(CurrentModel.CONSTANT, doc="constant, gauss_markov or step")
     speed_mps: float = param(0.0, doc="its speed (the mean speed of a Gauss-Markov current)", unit="m/s",
                              ge=0.0, le=3.0)
     direction_deg: float = param(0.0, doc="where it flows to, from North towards East", unit="deg",
@@ -49,14 +53,33 @@ class CurrentSetup:
     direction_std_deg: float = param(10.0, doc="Gauss-Markov: stationary std of the direction", unit="deg",
                                      ge=0.0, le=180.0)
     tau_s: float = param(60.0, doc="Gauss-Markov: correlation time", unit="s", gt=0.0, le=1e6)
+    change_at_s: float = param(100.0, doc="step: when the change starts (the middle of its window)", unit="s",
+                               ge=0.0, le=1e7)
+    change_jitter_s: float = param(0.0, doc="step: the seed draws the start uniformly within this of "
+                                   "change_at_s", unit="s", ge=0.0, le=1e6)
+    ramp_s: float = param(10.0, doc="step: how long the change takes (a linear ramp)", unit="s", gt=0.0, le=1e6)
+    speed_after_mps: float = param(0.0, doc="step: the speed after the change", unit="m/s", ge=0.0, le=3.0)
+    direction_after_deg: float = param(0.0, doc="step: where it flows to after the change, from North towards "
+                                       "East", unit="deg", ge=-3600.0, le=3600.0)
 
     def __post_init__(self) -> None:
         coerce_enums(self)
+
+    def change_start_s(self, seed: int) -> float:
+        """A step current's start of change in a run with ``seed``: change_at_s, moved by a
+        uniform draw within change_jitter_s (none without jitter; never before 0)."""
+        if self.change_jitter_s == 0.0:
+            return self.change_at_s
+        u = float(np.random.default_rng(seed).uniform(-1.0, 1.0))
+        return max(0.0, self.change_at_s + self.change_jitter_s * u)
 
     def build(self, seed: int) -> Current:
         """The current field of a run with ``seed``."""
         if self.model is CurrentModel.CONSTANT:
             return ConstantCurrent.from_degrees(self.speed_mps, self.direction_deg)
+        if self.model is CurrentModel.STEP:
+            return StepCurrent.from_degrees(self.speed_mps, self.direction_deg, self.speed_after_mps,
+                                            self.direction_after_deg, self.change_start_s(seed), self.ramp_s)
         s_std, d0, d_std = self.speed_std_mps, math.radians(self.direction_deg), math.radians(self.direction_std_deg)
         return GaussMarkovCurrent(GaussMarkov(self.speed_mps, s_std, self.tau_s, 0.0, self.speed_mps + 3 * s_std),
                                   GaussMarkov(d0, d_std, self.tau_s, d0 - 3 * d_std, d0 + 3 * d_std), seed=seed)

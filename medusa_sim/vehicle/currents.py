@@ -198,3 +198,63 @@ class GaussMarkovCurrent(Current):
         times = np.arange(k0, k1) * self.period_s
         return times[(times > t0_s) & (times < t1_s)]
 
+
+
+@dataclass(frozen=True)
+class StepCurrent(Current):
+    """A current that changes once: ``before`` until ``t_change_s``, then a linear ramp over
+    ``ramp_s`` to ``after``, which it keeps. V_c is continuous and V_c_dot piecewise constant
+    (its two breakpoints), so the plant integrates it exactly, as it does a Gauss-Markov current;
+    a ramp rather than a jump keeps the added-mass term M_A nu_c_dot finite.
+
+    Attributes:
+        before: NED velocity before the change [m/s], shape (2,).
+        after: NED velocity after the ramp [m/s], shape (2,).
+        t_change_s: when the ramp starts [s].
+        ramp_s: how long it takes [s] (> 0).
+    """
+
+    before: tuple[float, float]
+    after: tuple[float, float]
+    t_change_s: float
+    ramp_s: float
+
+    def __post_init__(self) -> None:
+        for name in ("t_change_s", "ramp_s"):
+            require_finite(f"current.{name}", getattr(self, name))
+        for x in (*self.before, *self.after):
+            require_finite("current velocity", x)
+        if self.ramp_s <= 0.0:
+            raise ConfigError(f"current.ramp_s = {self.ramp_s} must be > 0")
+        v0, v1 = np.array(self.before, dtype=float), np.array(self.after, dtype=float)
+        slope = (v1 - v0) / self.ramp_s
+        zero = np.zeros(2)
+        for a in (v0, v1, slope, zero):
+            a.flags.writeable = False
+        object.__setattr__(self, "_v0", v0)
+        object.__setattr__(self, "_v1", v1)
+        object.__setattr__(self, "_slope", slope)
+        object.__setattr__(self, "_zero", zero)
+
+    @classmethod
+    def from_degrees(cls, speed_mps: float, direction_deg: float, speed_after_mps: float,
+                     direction_after_deg: float, t_change_s: float, ramp_s: float) -> StepCurrent:
+        """Build from speeds and directions in degrees from North (where it flows to)."""
+        for name, value in (("speed_mps", speed_mps), ("speed_after_mps", speed_after_mps)):
+            require_finite(f"current.{name}", value)
+            if value < 0.0:
+                raise ConfigError(f"current.{name} = {value} must be >= 0")
+        v0 = ConstantCurrent.from_degrees(speed_mps, direction_deg).velocity_ned
+        v1 = ConstantCurrent.from_degrees(speed_after_mps, direction_after_deg).velocity_ned
+        return cls((float(v0[0]), float(v0[1])), (float(v1[0]), float(v1[1])), float(t_change_s), float(ramp_s))
+
+    def sample(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        if t_s < self.t_change_s:
+            return self._v0, self._zero
+        if t_s >= self.t_change_s + self.ramp_s:
+            return self._v1, self._zero
+        return self._v0 + self._slope * (t_s - self.t_change_s), self._slope
+
+    def breakpoints(self, t0_s: float, t1_s: float) -> np.ndarray:
+        times = np.array([self.t_change_s, self.t_change_s + self.ramp_s])
+        return times[(times > t0_s) & (times < t1_s)]
