@@ -33,7 +33,7 @@ import math
 import os
 import time
 import traceback
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -178,11 +178,15 @@ def _headlines(metrics: dict) -> dict[str, float | None]:
     return {name: worst_of(metrics, group, key) for name, (group, key) in HEADLINES.items()}
 
 
-def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None]) -> dict[str, Any]:
+def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None],
+              figures: Callable[[Any, dict], dict[str, Any]] | None = None) -> dict[str, Any]:
     """Run one point and return its row (never raises for the run's own failure).
 
     Args:
         task: (index, key, parameter values, seed, scenario, mode, timeout [s] or None).
+        figures: a module-level function (it travels to the workers) of the run's
+            :class:`RunResult` and its metrics that returns more columns for the row (the
+            benchmark's own figures); it raising fails the row as the run raising does.
 
     Returns:
         The row (module docstring).
@@ -199,7 +203,9 @@ def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None]) -> 
     deadline = _Deadline(timeout_s)
     try:
         res = simulate(apply_overrides(scenario, seed=seed), mode, progress=deadline)
-        metrics = compute(with_fault_free_plan(res, progress=deadline))  # a faulty run's plan, as run's
+        res = with_fault_free_plan(res, progress=deadline)  # a faulty run's plan, as run's
+        metrics = compute(res)
+        extra = {} if figures is None else figures(res, metrics)
     except PointTimeoutError as exc:
         row |= {"status": "timeout", "error": str(exc)}
     except Exception as exc:  # a failed run is a row with its reason, not a lost campaign
@@ -207,18 +213,18 @@ def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None]) -> 
                 "trace": traceback.format_exc(limit=4)}
     else:
         row["verdict"] = worst_verdict([v["verdict"] for v in metrics["vehicles"].values()])
-        row |= _headlines(metrics) | flatten(metrics)
+        row |= _headlines(metrics) | flatten(metrics) | extra
     row["wall_s"] = time.perf_counter() - wall
     return row
 
 
-def run_point_on_one_core(task: tuple) -> dict[str, Any]:
+def run_point_on_one_core(task: tuple, figures: Callable | None = None) -> dict[str, Any]:
     """:func:`run_point` in a worker that has one core (a Ray task's ``num_cpus=1``): the plant
     steps in the run's own thread (:func:`medusa_sim.vehicle.workers.one_core_per_run`)."""
     from medusa_sim.vehicle.workers import one_core_per_run
 
     one_core_per_run()
-    return run_point(task)
+    return run_point(task, figures)
 
 
 def _cell(value: Any) -> Any:
@@ -352,12 +358,13 @@ class WorkerLostError(MedusaSimError):
     """Worker processes died (killed, out of memory, a crash in native code): their runs have no row."""
 
 
-def _local(tasks: list[tuple], jobs: int, lost: list[int]) -> Iterator[dict[str, Any] | None]:
+def _local(tasks: list[tuple], jobs: int, lost: list[int], figures: Callable | None = None
+           ) -> Iterator[dict[str, Any] | None]:
     """Rows as they finish, from a pool of ``jobs`` processes (in this process for one job); the
     points whose worker died go to ``lost``."""
     if jobs <= 1:
         for t in tasks:
-            yield run_point(t)
+            yield run_point(t, figures)
         return
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
@@ -365,7 +372,7 @@ def _local(tasks: list[tuple], jobs: int, lost: list[int]) -> Iterator[dict[str,
 
     pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), initializer=pool_worker, initargs=(os.getpid(),))
     try:
-        pending = {pool.submit(run_point, t): t[0] for t in tasks}
+        pending = {pool.submit(run_point, t, figures): t[0] for t in tasks}
         while pending:
             done, _ = wait(pending, timeout=FLUSH_S, return_when=FIRST_COMPLETED)
             for f in done:
@@ -380,7 +387,8 @@ def _local(tasks: list[tuple], jobs: int, lost: list[int]) -> Iterator[dict[str,
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _ray(tasks: list[tuple], jobs: int, lost: list[int]) -> Iterator[dict[str, Any] | None]:
+def _ray(tasks: list[tuple], jobs: int, lost: list[int], figures: Callable | None = None
+         ) -> Iterator[dict[str, Any] | None]:
     """Rows as they finish, from Ray tasks on the connected cluster (at most twice its CPUs in
     flight); the points whose worker died go to ``lost``."""
     import ray
@@ -392,7 +400,7 @@ def _ray(tasks: list[tuple], jobs: int, lost: list[int]) -> Iterator[dict[str, A
         while queue or pending:
             while queue and len(pending) < in_flight:
                 task = queue.pop()
-                pending[remote.remote(task)] = task[0]
+                pending[remote.remote(task, figures)] = task[0]
             done, _ = ray.wait(list(pending), num_returns=1, timeout=FLUSH_S)
             for ref in done:
                 point = pending.pop(ref)
@@ -468,7 +476,8 @@ def _start_reaper():
 
 def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "local", jobs: int | None = None,
             address: str | None = None, resume: bool = False, retry_failed: bool = False,
-            progress=None) -> tuple[list[dict[str, Any]], list[Path]]:
+            progress=None, figures: Callable[[Any, dict], dict[str, Any]] | None = None
+            ) -> tuple[list[dict[str, Any]], list[Path]]:
     """Run the points without a row, streaming rows to the folder; then write the table and summary.
 
     Args:
@@ -481,6 +490,7 @@ def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "
         retry_failed: with ``resume``, run the failed and timed-out points again too (their new
             rows replace the old; the timeout may be changed for it).
         progress: a bar (``update(n)``, ``step()``) over the points, or None.
+        figures: more columns per row from each run (:func:`run_point`).
 
     Returns:
         (every row in point order, the files written: campaign.parquet, campaign.md, campaign.png).
@@ -518,7 +528,7 @@ def execute(campaign: Campaign, out_dir: str | os.PathLike, *, executor: str = "
             progress.update(campaign.size - len(tasks))
         with sigterm_raises():
             try:
-                source = [] if not tasks else (_local if executor == "local" else _ray)(tasks, jobs, lost)
+                source = [] if not tasks else (_local if executor == "local" else _ray)(tasks, jobs, lost, figures)
                 for row in source:
                     writer.add(row)
                     if row is not None and progress is not None:
