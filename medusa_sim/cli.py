@@ -333,6 +333,29 @@ def _campaign(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _benchmark(args: argparse.Namespace) -> int:
+    from medusa_sim.bench.run import Design, benchmark
+    from medusa_sim.bench.suite import load
+    from medusa_sim.sim.progress import Progress
+
+    suite = load(args.bench_version).select(None if args.tasks is None else
+                                            [t for t in args.tasks.split(",") if t])
+    design = Design(args.pf_law, args.controller, _controller_args(args), _set_options(args))
+    with Progress(len(suite.tasks) * len(suite.seeds), f"benchmark {suite.version}: {design.label}", "runs") as bar:
+        card, paths = benchmark(design, args.out, suite=suite, executor=args.executor, jobs=args.jobs,
+                                address=args.address, resume=args.resume, progress=bar)
+    print(f"{card['version']}: {card['design']['name']}: score {card['score']:.3f} "
+          f"(95 % {card['ci95'][0]:.2f} - {card['ci95'][1]:.2f}); {card['failed_runs']} failed runs")
+    for name, task in card["tasks"].items():
+        failed = [s for s in task["seeds"] if s["failure"]]
+        why = f"; failed: seed {failed[0]['seed']}: {failed[0]['failure']}" if failed else ""
+        print(f"  {name}: {task['score']:.3f} ({task['ci95'][0]:.2f} - {task['ci95'][1]:.2f}), "
+              f"{len(failed)} of {len(task['seeds'])} seeds failed{why}")
+    for p in paths:
+        print(f"wrote {p}")
+    return 1 if card["failed_runs"] else 0
+
+
 def _no_clash(args: argparse.Namespace, params) -> None:
     """A sweep's or campaign's parameter and a command-line option may not set the same key.
 
@@ -495,6 +518,29 @@ def _parser() -> argparse.ArgumentParser:
     cmp.add_argument("--out", required=True, help="campaign folder (campaign.json, runs/, campaign.parquet, "
                      "campaign.md, campaign.png)")
     _add_overrides(cmp, seed=False)  # its seeds are --seeds A:B
+    ben = sub.add_parser("benchmark", parents=[quiet], help="score a design on the benchmark of record "
+                         "(medusa-bench v1): fixed tasks, seeds and scores against the thesis's design")
+    ben.add_argument("--pf-law", default=None, metavar="NAME|SPEC",
+                     help="every AUV's path-following law: a built-in one with its bench gains or FILE.py:Class, "
+                          "package.module:Class, an entry point")
+    ben.add_argument("--controller", default=None, metavar="SPEC",
+                     help="a whole controller driving every vehicle: FILE.py:Class, package.module:Class, an "
+                          "entry point, or a learned policy (medusa_sim.envs:PolicyController with --controller-arg)")
+    ben.add_argument("--controller-arg", action="append", default=[], metavar="NAME=VALUE",
+                     help="a keyword argument of --controller's class (repeatable; a TOML literal)")
+    ben.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="a design key (repeatable): pf.*, dynamics.*, auv[*].law_args.*, controller.args.*; "
+                          "the tasks' own keys cannot be set")
+    ben.add_argument("--tasks", default=None, metavar="T1,T2,...", help="only these tasks (default: all)")
+    ben.add_argument("--bench-version", default="medusa-bench v1", help="the task set (default medusa-bench v1)")
+    ben.add_argument("--executor", choices=("local", "ray"), default="local",
+                     help="local: a process pool on this machine; ray: Ray tasks (pip install 'medusa-sim[cluster]')")
+    ben.add_argument("--jobs", type=int, default=None,
+                     help="local worker processes, or the CPUs of a local Ray cluster (default: all cores)")
+    ben.add_argument("--address", default=None, help="an existing Ray cluster (default: start a local one)")
+    ben.add_argument("--resume", action="store_true", help="finish the benchmark in --out (runs only what it lacks)")
+    ben.add_argument("--out", required=True, help="benchmark folder (the campaign's files, then scorecard.json, "
+                     "scorecard.md, scorecard.html)")
     exc = sub.add_parser("excite", parents=[quiet], help="write a thruster command sequence that excites every "
                          "hydrodynamic parameter (for identify)")
     exc.add_argument("--out", required=True, help="command CSV to write (replay's input format)")
@@ -610,13 +656,14 @@ def _identify(args: argparse.Namespace) -> int:
 def _kept(args: argparse.Namespace) -> str:
     """What an interrupted command leaves: a campaign that made its folder its finished runs; the
     others, and a campaign interrupted before that, nothing."""
-    if args.command == "campaign" and (Path(args.out) / "campaign.json").is_file():
+    if args.command in ("campaign", "benchmark") and (Path(args.out) / "campaign.json").is_file():
         return f"the finished runs are in {args.out} (add --resume to run the rest)"
     return "no output written"
 
 
 #: The commands that write a folder, and the argument naming it.
-FOLDER_WRITERS = {"run": "out", "validate": "out", "sweep": "out", "campaign": "out", "identify": "out",
+FOLDER_WRITERS = {"run": "out", "validate": "out", "sweep": "out", "campaign": "out", "benchmark": "out",
+                  "identify": "out",
                   "video": "dir"}
 
 
@@ -644,7 +691,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Returns:
         Process exit status: 0 on success, 1 when ``identify`` judges its fit bad (its outputs
-        are written) or a campaign has failed runs (rows with their errors), 2 on bad input, a
+        are written), a campaign has failed runs (rows with their errors) or a benchmark has
+        failed runs (scored 0, the others scored), 2 on bad input, a
         failed run or a campaign's lost workers, 130 on SIGINT and
         143 on SIGTERM (an output folder being built is then removed, the old one kept).
     """
@@ -658,6 +706,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with _one_writer(args):
             status = {"replay": _replay, "run": _run, "validate": _validate, "sweep": _sweep, "campaign": _campaign,
+                      "benchmark": _benchmark,
                       "video": _video, "excite": _excite, "identify": _identify,
                       "list": listing.run}[args.command](args)
     except MedusaSimError as exc:

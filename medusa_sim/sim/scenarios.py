@@ -305,3 +305,10 @@ def survey() -> Scenario:
     sensors = SensorSetup(ranges=True, range_period_s=2.0, range_std_m=0.1, dvl=True, dvl_std_mps=0.05)
     return Scenario(setup, RunSettings(duration_s=1100.0, current=CurrentSetup(speed_mps=0.1, direction_deg=90.0)),
                     sensors)
+
+
+# The benchmark's tasks (medusa_sim/bench/v1.toml) are registry scenarios too, bench_v1_NAME; they
+# start from the scenarios above, so they are registered after them.
+from medusa_sim.bench.suite import _register as _register_bench  # noqa: E402
+
+_register_bench()
