@@ -174,7 +174,7 @@ def stored_reference(suite: Suite) -> dict[str, dict[str, dict[str, float | None
         ConfigError: the file was made from another task set (regenerate it).
     """
     data = json.loads(resources.files("medusa_sim.bench").joinpath(REFERENCE_FILE).read_text(encoding="utf-8"))
-    if data["definition_sha256"] != suite.definition_sha256:
+    if data["definition_sha256"] != suite.definition_sha256.split("+")[0]:
         raise ConfigError(f"{REFERENCE_FILE}: made from another task set ({data['definition_sha256']}); "
                           f"regenerate it with {REFERENCE_COMMAND}")
     return data["figures"]
@@ -256,7 +256,7 @@ def benchmark(design: Design, out_dir: str | os.PathLike, *, suite: Suite | None
 
     suite = (suite or load()).select(tasks)
     with exclusive(out_dir) as out:
-        reference = None if suite.is_reduced else stored_reference(suite)
+        reference = stored_reference(suite) if suite.frozen_runs else None
         rows, record = collect(suite, design, out, executor=executor, jobs=jobs, address=address, resume=resume,
                                progress=progress)
         source = REFERENCE_FILE

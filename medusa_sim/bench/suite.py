@@ -126,7 +126,10 @@ class Suite:
                               f"{', '.join(self.tasks)}")
         if not names:
             raise ConfigError("--tasks: give at least one task")
-        return replace(self, tasks={n: t for n, t in self.tasks.items() if n in names})
+        kept = {n: t for n, t in self.tasks.items() if n in names}
+        if len(kept) == len(self.tasks):
+            return self
+        return replace(self, tasks=kept, definition_sha256=self.definition_sha256 + "+tasks")
 
     def reduced(self, tasks: list[str], seeds: list[int], durations_s: dict[str, float],
                 settle_s: dict[str, float] | None = None) -> Suite:
@@ -138,6 +141,20 @@ class Suite:
         kept = {n: replace(t, settle_s=settle.get(n, t.settle_s)) for n, t in suite.tasks.items()}
         return replace(suite, tasks=kept, seeds=tuple(seeds), durations_s=dict(durations_s),
                        definition_sha256=suite.definition_sha256 + "+reduced")
+
+    def with_seeds(self, seeds: list[int]) -> Suite:
+        """The suite on some of its seeds only, the runs as frozen (so the stored reference still
+        applies); its score cards say they are reduced."""
+        unknown = [s for s in seeds if s not in self.seeds]
+        if unknown or not seeds:
+            raise ConfigError(f"seeds {seeds}: need some of {self.version}'s seeds {list(self.seeds)}")
+        return replace(self, seeds=tuple(seeds), definition_sha256=self.definition_sha256.split("+")[0] + "+seeds")
+
+    @property
+    def frozen_runs(self) -> bool:
+        """True when every run is as the version freezes it (tasks and seeds may be fewer): the
+        stored reference's figures then apply."""
+        return not self.durations_s and "+reduced" not in self.definition_sha256
 
     def scenarios_sha256(self) -> str:
         """SHA-256 of every task's scenario table (canonical JSON), in order."""
