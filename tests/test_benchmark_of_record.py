@@ -10,6 +10,7 @@ seconds of dynamic runs in all, Ray's start-up aside.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 from dataclasses import replace
@@ -142,7 +143,8 @@ def test_reference_scores_one_and_cards_are_bit_identical(tmp_path):
     benchmark(design, tmp_path / "pool", suite=small(), jobs=2, resume=True)
     assert card_bytes(tmp_path / "pool") == before
     assert one["score"] != 1.0 and one["design"]["pf_law"] == "ilos" and len(one["design"]["sha256"]) == 64
-    pytest.importorskip("ray")
+    if importlib.util.find_spec("ray") is None:  # not imported here: importing Ray sets variables in os.environ
+        pytest.skip("Ray comes with the cluster extra, which .ci/run installs")
     benchmark(design, tmp_path / "ray", suite=small(), executor="ray", jobs=2)
     assert card_bytes(tmp_path / "ray") == before
 
@@ -170,12 +172,12 @@ class Raises(CourseLOS):
 
 
 def test_a_failing_design_scores_zero_and_says_why(tmp_path):
-    """A law that holds its heading on the circle diverges: every seed scores 0 with the reason
-    "diverged: auv0"; a law that raises scores 0 on every task with its error; the card is still
-    written, and the command's exit code is 1 (failed runs, scored 0)."""
+    """A law that holds its heading leaves the circle and diverges (over 120 s: 96 m straight
+    on): every seed scores 0 with the reason "diverged: auv0"; a law that raises scores 0 with
+    its error; the card is still written, its failures listed."""
     law = tmp_path / "bad_law.py"
     law.write_text(STRAIGHT_LAW)
-    suite = small().select(["circle_near_margin"])
+    suite = load().reduced(["circle_near_margin"], [0, 1], {"circle_near_margin": 120.0}, SETTLE_S)
     card, paths = benchmark(Design(pf_law=f"{law}:Straight"), tmp_path / "straight", suite=suite, jobs=1)
     seeds = card["tasks"]["circle_near_margin"]["seeds"]
     assert [s["score"] for s in seeds] == [0.0, 0.0] and all(s["failure"] == "diverged: auv0" for s in seeds)

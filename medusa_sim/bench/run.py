@@ -253,9 +253,10 @@ def benchmark(design: Design, out_dir: str | os.PathLike, *, suite: Suite | None
     from medusa_sim.bench.card import write_card
     from medusa_sim.bench.suite import load
     from medusa_sim.output.folders import exclusive
+    from medusa_sim.output.outputs import sigterm_raises
 
     suite = (suite or load()).select(tasks)
-    with exclusive(out_dir) as out:
+    with sigterm_raises(), exclusive(out_dir) as out:  # SIGTERM's handler restored after (Ray's replaces it)
         reference = stored_reference(suite) if suite.frozen_runs else None
         rows, record = collect(suite, design, out, executor=executor, jobs=jobs, address=address, resume=resume,
                                progress=progress)
