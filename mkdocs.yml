@@ -78,6 +78,7 @@ nav:
   - Identifying a vehicle: identification.md
   - The thesis and its code: thesis.md
   - The thesis code's figures: thesis-code.md
+  - The benchmark of record: benchmark.md
   - Benchmarks: benchmarks.md
   - Reference:
       - Python API: api.md
