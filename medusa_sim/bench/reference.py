@@ -30,7 +30,8 @@ def regenerate(out_file: Path, jobs: int | None = None, work_dir: str | None = N
     with tempfile.TemporaryDirectory(dir=work_dir) as tmp:
         rows, _ = collect(suite, Design(), Path(tmp) / "reference", jobs=jobs)
     for row in rows:
-        why = score.failure(row, suite.tasks[task_of(row)].figures, suite.max_filter_lost_s)
+        why = score.failure(row, suite.tasks[task_of(row)].figures, suite.max_filter_lost_s,
+                            suite.diverged_min_m)
         if why:
             raise ConfigError(f"the reference fails task {task_of(row)}, seed {row['seed']}: {why}")
     data = {"version": suite.version, "definition_sha256": suite.definition_sha256,

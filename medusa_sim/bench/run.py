@@ -205,7 +205,7 @@ def score_card(suite: Suite, rows: list[dict[str, Any]], reference: dict, design
                 raise ConfigError(f"benchmark: the reference has no figures for task {name}, seed {seed} "
                                   f"({reference_source})")
             value, parts, why = score.seed_score(row, ref, task.figures, suite.floors, suite.score_cap,
-                                                 suite.max_filter_lost_s)
+                                                 suite.max_filter_lost_s, suite.diverged_min_m)
             seeds.append({"seed": seed, "score": value, "failure": why, "figure_scores": parts,
                           "figures": {f: row.get(score.PREFIX + f) for f in task.figures},
                           "reference": {f: ref[f] for f in task.figures}})
@@ -224,7 +224,8 @@ def score_card(suite: Suite, rows: list[dict[str, Any]], reference: dict, design
             "reference": {"design": "the tasks' own: the thesis's stack with the built-in Lapierre law",
                           "figures_from": reference_source},
             "score_cap": suite.score_cap, "floors": {f: suite.floors[f] for f in sorted(suite.floors)},
-            "max_filter_lost_s": suite.max_filter_lost_s, "run_time_limit_s": suite.run_time_limit_s,
+            "max_filter_lost_s": suite.max_filter_lost_s, "diverged_min_m": suite.diverged_min_m,
+            "run_time_limit_s": suite.run_time_limit_s,
             "bootstrap": {"resamples": suite.bootstrap_resamples, "seed": suite.bootstrap_seed},
             "score": overall, "ci95": list(overall_ci),
             "failed_runs": sum(t["failed_seeds"] for t in tasks.values()), "tasks": tasks}
@@ -269,7 +270,8 @@ def benchmark(design: Design, out_dir: str | os.PathLike, *, suite: Suite | None
             else:
                 ref_rows, _ = collect(suite, Design(), ref_dir, executor=executor, jobs=jobs, address=address,
                                       resume=resume and (ref_dir / "campaign.json").is_file())
-                bad = [score.failure(r, suite.tasks[task_of(r)].figures, suite.max_filter_lost_s) for r in ref_rows]
+                bad = [score.failure(r, suite.tasks[task_of(r)].figures, suite.max_filter_lost_s,
+                                     suite.diverged_min_m) for r in ref_rows]
                 if any(bad):
                     raise ConfigError(f"benchmark: the reference design fails on this suite "
                                       f"({next(b for b in bad if b)}): its figures cannot normalise")

@@ -100,6 +100,7 @@ def run_figures(res, metrics: dict, settle_s: dict[str, float]) -> dict[str, Any
     row = {PREFIX + k: (None if v is None or not math.isfinite(v) else float(v)) for k, v in out.items()}
     row[PREFIX + FILTER_LOST] = max(lost)
     row[PREFIX + "diverged"] = ",".join(n for n, v in metrics["vehicles"].items() if v["verdict"] == "diverged")
+    # (the verdicts judged diverged; score.failure keeps those that were also far from their path)
     return row
 
 
@@ -108,16 +109,20 @@ def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def failure(row: dict[str, Any], figures: tuple[str, ...], max_filter_lost_s: float) -> str | None:
+def failure(row: dict[str, Any], figures: tuple[str, ...], max_filter_lost_s: float,
+            diverged_min_m: float) -> str | None:
     """Why a run scores 0 (None: it does not): it raised, ran past the time limit, a vehicle
-    diverged, a filter was lost for longer than ``max_filter_lost_s`` after the settling time,
-    or a scored figure is missing or not finite."""
+    diverged (its verdict, and farther than ``diverged_min_m`` from its path in the last quarter),
+    a filter was lost for longer than ``max_filter_lost_s`` after the settling time, or a scored
+    figure is missing or not finite."""
     if row.get("status") == "timeout":
         return f"time limit: {row.get('error')}"
     if row.get("status") != "ok":
         return f"failed: {row.get('error')}"
-    if row.get(PREFIX + "diverged"):
-        return f"diverged: {row[PREFIX + 'diverged']}"
+    diverged = [name for name in (row.get(PREFIX + "diverged") or "").split(",") if name
+                and not (row.get(f"vehicles.{name}.cross_track_max_last_quarter_m") or math.inf) <= diverged_min_m]
+    if diverged:
+        return f"diverged: {','.join(diverged)}"
     lost = row.get(PREFIX + FILTER_LOST) or 0.0
     if lost > max_filter_lost_s:
         return f"filter lost: {lost:.1f} s with a position error above 5 m after the settling time"
@@ -134,14 +139,15 @@ def normalised(design: float, reference: float, floor: float, cap: float) -> flo
 
 
 def seed_score(row: dict[str, Any], reference: dict[str, float], figures: tuple[str, ...], floors: dict[str, float],
-               cap: float, max_filter_lost_s: float) -> tuple[float, dict[str, float], str | None]:
+               cap: float, max_filter_lost_s: float, diverged_min_m: float
+               ) -> tuple[float, dict[str, float], str | None]:
     """A run's score on its task against the reference's figures of the same task and seed.
 
     Returns:
         (score, {figure: its normalised score}, the reason it failed or None); a failed run
         scores 0 and has no figure scores.
     """
-    why = failure(row, figures, max_filter_lost_s)
+    why = failure(row, figures, max_filter_lost_s, diverged_min_m)
     if why is not None:
         return 0.0, {}, why
     parts = {f: normalised(row[PREFIX + f], reference[f], floors[f], cap) for f in figures}

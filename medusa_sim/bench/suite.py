@@ -27,7 +27,7 @@ VERSION = "medusa-bench v1"
 #: The frozen file of v1, in this package.
 V1_FILE = "v1.toml"
 #: SHA-256 of v1.toml's parsed content as canonical JSON (:func:`definition_sha256`).
-V1_DEFINITION_SHA256 = "154527c83bb3a7226f4f3b3cc22f9a80fff48d698aa9684ae497b3009cb0c374"
+V1_DEFINITION_SHA256 = "198a594c5e721bd6c6f1dc7e8e0d446bc7349a7c122d945b4326c831d9cfcd16"
 #: SHA-256 of the scenario tables v1's tasks build (:meth:`Suite.scenarios_sha256`).
 V1_SCENARIOS_SHA256 = "22d59c00a9e29e3f4f3cb18ca79092baf4e6d9973660d57a744dc00f829b9a2b"
 #: The prefix of the tasks' registered scenario names.
@@ -79,6 +79,8 @@ class Suite:
         run_time_limit_s: a run's wall-clock limit [s].
         score_cap: the most a normalised figure counts.
         max_filter_lost_s: a filter lost longer than this after the settling time fails the run [s].
+        diverged_min_m: a vehicle judged diverged fails the run when it was farther than this
+            from its path in the run's last quarter [m].
         floors: {figure: its floor}, added to both values before their ratio.
         bootstrap_resamples: resamples of the seeds for the 95 % intervals.
         bootstrap_seed: their generator's seed.
@@ -93,6 +95,7 @@ class Suite:
     run_time_limit_s: float
     score_cap: float
     max_filter_lost_s: float
+    diverged_min_m: float
     floors: dict[str, float]
     bootstrap_resamples: int
     bootstrap_seed: int
@@ -184,7 +187,8 @@ def read_document(document: dict, where: str) -> Suite:
                  for name, t in document["tasks"].items()}
         suite = Suite(document["version"], document["mode"], tuple(int(s) for s in document["seeds"]), tasks,
                       float(document["run_time_limit_s"]), float(document["score_cap"]),
-                      float(document["max_filter_lost_s"]), {k: float(v) for k, v in document["floors"].items()},
+                      float(document["max_filter_lost_s"]), float(document["diverged_min_m"]),
+                      {k: float(v) for k, v in document["floors"].items()},
                       int(document["bootstrap_resamples"]), int(document["bootstrap_seed"]),
                       definition_sha256=definition_sha256(document))
     except (KeyError, TypeError, ValueError) as exc:
