@@ -217,3 +217,22 @@ def test_rows_carry_the_figures_of_their_task(tmp_path):
             assert math.isfinite(row[score.PREFIX + figure]), (task_of(row), figure)
     circle = next(r for r in rows if task_of(r) == "circle_near_margin")
     assert circle[score.PREFIX + "auv_coordination_rms"] is None
+
+
+def test_failure_rules():
+    """A row's failure, rule by rule: a run that raised or ran out of time; a vehicle judged
+    diverged only when it was also more than diverged_min_m (5 m) off its path in the last
+    quarter (1.8 m past the survey's end is not a failure, 6 m is); a filter lost longer than
+    max_filter_lost_s (30 s); a scored figure missing. A clean row has none."""
+    ok = {"status": "ok", "bench.diverged": "", "bench.filter_lost_after_settle_s": 0.0, "bench.cross_track_rms_m": 0.1}
+    figures = ("cross_track_rms_m",)
+    assert score.failure(ok, figures, 30.0, 5.0) is None
+    timeout = ok | {"status": "timeout", "error": "run stopped"}
+    assert score.failure(timeout, figures, 30.0, 5.0).startswith("time limit")
+    assert score.failure(ok | {"status": "failed", "error": "boom"}, figures, 30.0, 5.0) == "failed: boom"
+    grown = ok | {"bench.diverged": "auv0", "vehicles.auv0.cross_track_max_last_quarter_m": 1.8}
+    assert score.failure(grown, figures, 30.0, 5.0) is None
+    far = grown | {"vehicles.auv0.cross_track_max_last_quarter_m": 6.0}
+    assert score.failure(far, figures, 30.0, 5.0) == "diverged: auv0"
+    assert score.failure(ok | {"bench.filter_lost_after_settle_s": 31.0}, figures, 30.0, 5.0).startswith("filter lost")
+    assert score.failure(ok | {"bench.cross_track_rms_m": None}, figures, 30.0, 5.0).startswith("no figure")

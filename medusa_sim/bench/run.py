@@ -258,6 +258,7 @@ def benchmark(design: Design, out_dir: str | os.PathLike, *, suite: Suite | None
 
     suite = (suite or load()).select(tasks)
     with sigterm_raises(), exclusive(out_dir) as out:  # SIGTERM's handler restored after (Ray's replaces it)
+        campaign_of(suite, design)  # a design that does not apply is named first, before the reference is read
         reference = stored_reference(suite) if suite.frozen_runs else None
         rows, record = collect(suite, design, out, executor=executor, jobs=jobs, address=address, resume=resume,
                                progress=progress)

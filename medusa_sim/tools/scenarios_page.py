@@ -90,7 +90,8 @@ def markdown() -> str:
         "# Scenarios",
         "",
         f"Generated from the scenario registry by `{_COMMAND}`; the pictures with `--pictures`",
-        "added to that command (a kinematic run of each scenario, its full duration, seed 0).",
+        "added to that command (a kinematic run of each scenario, its full duration, seed 0; a dynamic",
+        "one where a fault needs the thrusters).",
         "`medusa-sim list scenarios` gives the same names, one line each, in alphabetical order. Each",
         "scenario runs as",
         "`medusa-sim run NAME --mode kinematic|dynamic --out DIR`, with any override",
@@ -107,8 +108,22 @@ def markdown() -> str:
         lines += [f"- **{what}**: {value}" for what, value in _facts(name)]
         skip = f'<!-- skip: next "a full {sc_duration(name)} s dynamic run" -->'
         lines += ["", skip, "```sh", f"medusa-sim run {name} --mode dynamic --out out/{name}", "```", "",
-                  f"![{name}, kinematic]({PICTURES}/{name}.png)", ""]
+                  f"![{name}, {picture_mode(name)}]({PICTURES}/{name}.png)", ""]
     return "\n".join(lines)
+
+
+def picture_mode(name: str) -> str:
+    """The plant a scenario's picture is drawn from: kinematic, or dynamic where the scenario has a
+    fault that needs the thrusters (a kinematic run refuses it)."""
+    from controllers.errors import ConfigError
+    from medusa_sim.sim.loop import Mode
+    from medusa_sim.sim.scenarios import get
+
+    try:
+        get(name).check_mode(Mode.KINEMATIC)
+    except ConfigError:
+        return "dynamic"
+    return "kinematic"
 
 
 def picture(name: str, path: Path) -> None:
@@ -124,7 +139,7 @@ def picture(name: str, path: Path) -> None:
     from medusa_sim.sim.scenario import simulate
     from medusa_sim.sim.scenarios import get
 
-    res = simulate(get(name), "kinematic")
+    res = simulate(get(name), picture_mode(name))
     fig = plt.figure(figsize=PICTURE_SIZE_IN)
     grid = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.5])
     ax = fig.add_subplot(grid[0, 0])
