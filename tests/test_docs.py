@@ -58,13 +58,14 @@ WRITES = {
     "currents.md": ("out/cross_current/metrics.json",),
     "faults.md": ("out/half_port/metrics.json",),
     "campaigns.md": ("out/small_mc/campaign.parquet",),
+    "benchmark.md": ("out/bench_ilos_line/scorecard.json", "out/bench_ilos_line/scorecard.html"),
     "identification.md": ("excite.csv", "log.csv", "ident/vehicle.toml", "ident_py/vehicle.toml",
                           "out/cpf_identified/metrics.json", "turn.csv"),
     "installation.md": ("pf_line/metrics.json", "my_survey/metrics.json"),
     "learning.md": ("out/policy_run/metrics.json",),
     "thesis-code.md": ("bench-thesis_table.json",),
     "README.md": ("out/pf_line/metrics.json", "out/val_pf_line/report.html", "out/sweep/sweep.csv",
-                  "out/mc/campaign.parquet", "out/mine/report.html"),
+                  "out/mc/campaign.parquet", "out/bench/scorecard.json", "out/mine/report.html"),
 }
 #: What a page's blocks must have printed (Python blocks in this process).
 PRINTS: dict[str, tuple[str, ...]] = {}
