@@ -236,3 +236,20 @@ def test_failure_rules():
     assert score.failure(far, figures, 30.0, 5.0) == "diverged: auv0"
     assert score.failure(ok | {"bench.filter_lost_after_settle_s": 31.0}, figures, 30.0, 5.0).startswith("filter lost")
     assert score.failure(ok | {"bench.cross_track_rms_m": None}, figures, 30.0, 5.0).startswith("no figure")
+
+
+def test_a_learned_policys_file_is_on_the_card(tmp_path):
+    """A learned policy given as PolicyController's argument (a file of one's own) is recorded
+    with its file's SHA-256 beside the controller's, and the record's own SHA-256 changes when
+    the policy's file does (the card names exactly what was scored)."""
+    import hashlib
+
+    policy = tmp_path / "my_policy.py"
+    policy.write_text("def policy(obs):\n    return [0.0, 0.0]\n")
+    design = Design(controller="medusa_sim.envs:PolicyController", controller_args={"policy": f"{policy}:policy"})
+    scenarios = [design.apply(load().scenario("line_cross_current"))]
+    record = design.record(scenarios)
+    mine = next(p for p in record["plugins"] if p["spec"] == f"{policy}:policy")
+    assert mine["sha256"] == hashlib.sha256(policy.read_bytes()).hexdigest()
+    policy.write_text("def policy(obs):\n    return [0.1, 0.0]\n")
+    assert design.record(scenarios)["sha256"] != record["sha256"]

@@ -106,10 +106,39 @@ class Design:
         """The score card's account of the design: as given, the plug-ins it loaded (spec, file,
         SHA-256, as a run's metrics record them) and the SHA-256 of all that."""
         plugins = {o["spec"]: o for sc in scenarios for o in sc.plugin_origins().values()}
+        for value in self.controller_args.values():  # a learned policy named by its own spec, say
+            origin = _spec_origin(value)
+            if origin is not None:
+                plugins[origin["spec"]] = origin
         given = {"name": self.label, "pf_law": self.pf_law, "controller": self.controller,
                  "controller_args": self.controller_args, "keys": self.keys,
                  "plugins": [plugins[k] for k in sorted(plugins)]}
         return given | {"sha256": hashlib.sha256(canonical(given).encode()).hexdigest()}
+
+
+def _spec_origin(value: Any) -> dict[str, Any] | None:
+    """A controller argument that is itself a spec (``FILE.py:name``, ``module:name``: the policy
+    of ``medusa_sim.envs:PolicyController``) with its source file and that file's SHA-256; None
+    for any other argument or a module without a source file."""
+    import importlib.util
+
+    from medusa_sim.sim import plugins
+
+    if not isinstance(value, str) or not plugins.is_spec(value):
+        return None
+    spec = plugins.resolve(value, None)
+    module = spec.rpartition(":")[0]
+    if module.endswith(".py"):
+        path = Path(module)
+    else:
+        try:
+            found = importlib.util.find_spec(module)
+        except (ImportError, ValueError):
+            found = None
+        path = Path(found.origin) if found is not None and found.origin and found.has_location else None
+    if path is None or not path.is_file():
+        return {"spec": spec, "file": None, "sha256": None}
+    return {"spec": spec, "file": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
 
 
 def _settle(suite: Suite):
