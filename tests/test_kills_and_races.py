@@ -202,14 +202,15 @@ def test_a_run_killed_while_writing_keeps_the_old_folder_and_its_leftovers_go_at
 # ----------------------------------------------------------------------------------------------
 # one writer per folder
 def test_a_second_writer_of_a_folder_is_refused_for_every_command(tmp_path) -> None:
-    """While a process writes a folder (holds its lock), run, validate, sweep, video DIR and
-    campaign (new or --resume) into it are refused at once, exit 2, one line naming the holder;
+    """While a process writes a folder (holds its lock), run, validate, sweep, video DIR,
+    campaign (new or --resume) and benchmark into it are refused at once, exit 2, one line naming the holder;
     the lock goes with its holder and the folder can be written again."""
     d = tmp_path / "D"
     commands = [["run", "cpf", "--duration", "2"], ["validate", "cpf", "--duration", "2"],
                 ["sweep", "cpf", "--duration", "2", "--current-speeds", "0"],
                 ["campaign", "cpf", "--duration", "2", "--seeds", "0:2"],
-                ["campaign", "cpf", "--duration", "2", "--seeds", "0:2", "--resume"]]
+                ["campaign", "cpf", "--duration", "2", "--seeds", "0:2", "--resume"],
+                ["benchmark", "--tasks", "line_cross_current"]]
     argvs = [[*c, "--out", str(d)] for c in commands] + [["video", str(d)]]
     script = ("import sys; from medusa_sim.cli import main; "
               f"print([main(['--quiet', *a]) for a in {argvs!r}])")
