@@ -55,7 +55,7 @@ WRITES = {
     "getting-started.md": ("out/pf_line/metrics.json",),
     "concepts.md": ("my_survey.toml", "out/my_survey/metrics.json"),
     "reading-a-validation.md": ("out/gains/sweep.csv",),
-    "currents.md": ("out/cross_current/metrics.json",),
+    "currents.md": ("out/cross_current/metrics.json", "out/current_step/metrics.json"),
     "faults.md": ("out/half_port/metrics.json",),
     "campaigns.md": ("out/small_mc/campaign.parquet",),
     "benchmark.md": ("out/bench_ilos_line/scorecard.json", "out/bench_ilos_line/scorecard.html"),
