@@ -192,3 +192,16 @@ def test_the_option_table_is_the_command_line(command):
             assert key in keys, (option.flag, key)
     assert config.option_flags("current") == "--current-speed/--current-direction/--current-model"
     assert config.option_flags("current", {"direction_deg": 90.0}) == "--current-direction"
+
+
+def test_changed_table_holds_only_what_differs_from_the_defaults():
+    """A scenario's changed keys are what its file must say: the same scenario with one more key
+    set has that key more and nothing else."""
+    from medusa_sim.sim.scenarios import get
+    from medusa_sim.sim.schema import changed_table
+
+    base = get("cpf_etc")
+    more = base.with_keys({"comms.loss": 0.25})
+    before, after = changed_table(base), changed_table(more)
+    assert after["comms"]["loss"] == 0.25 and "loss" not in before.get("comms", {})
+    assert {k: v for k, v in after.items() if k != "comms"} == {k: v for k, v in before.items() if k != "comms"}

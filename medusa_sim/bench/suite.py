@@ -20,6 +20,7 @@ from importlib import resources
 from typing import Any
 
 from controllers.errors import ConfigError
+from medusa_sim.sim import schema
 from medusa_sim.sim.scenario import Scenario
 
 #: The version this package scores.
@@ -29,7 +30,7 @@ V1_FILE = "v1.toml"
 #: SHA-256 of v1.toml's parsed content as canonical JSON (:func:`definition_sha256`).
 V1_DEFINITION_SHA256 = "198a594c5e721bd6c6f1dc7e8e0d446bc7349a7c122d945b4326c831d9cfcd16"
 #: SHA-256 of the scenario tables v1's tasks build (:meth:`Suite.scenarios_sha256`).
-V1_SCENARIOS_SHA256 = "22d59c00a9e29e3f4f3cb18ca79092baf4e6d9973660d57a744dc00f829b9a2b"
+V1_SCENARIOS_SHA256 = "6ae1fddfa7d10d04c7441dfc7a5301ffc316dae717f9fca6e8b4ed35dd633d88"
 #: The prefix of the tasks' registered scenario names.
 SCENARIO_PREFIX = "bench_v1_"
 
@@ -160,8 +161,12 @@ class Suite:
         return not self.durations_s and "+reduced" not in self.definition_sha256
 
     def scenarios_sha256(self) -> str:
-        """SHA-256 of every task's scenario table (canonical JSON), in order."""
-        tables = {n: self.scenario(n).to_table() for n in self.tasks}  # an unbounded limit is Infinity
+        """SHA-256 of every task's scenario as the keys it sets away from the schema's defaults
+        (canonical JSON, in order): a change to a scenario the tasks start from changes it; a
+        field added to the schema later, at a default that keeps the old behaviour, does not
+        (:func:`medusa_sim.sim.schema.changed_table`). What the defaults do is held by the
+        reference's stored figures, which a fresh reference run must reproduce."""
+        tables = {n: schema.changed_table(self.scenario(n)) for n in self.tasks}  # unbounded: Infinity
         return hashlib.sha256(json.dumps(tables, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 

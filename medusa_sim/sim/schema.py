@@ -276,6 +276,35 @@ def to_table(record: Any) -> dict[str, Any]:
     return out
 
 
+def changed_table(record: Any) -> dict[str, Any]:
+    """The keys of a record that are not at their field's default, at every depth (a nested
+    record by its own changed keys): what a scenario file must say to give this record. A field
+    added later with a default that keeps the old behaviour does not change it.
+    """
+    out: dict[str, Any] = {}
+    for f in schema_fields(type(record)):
+        value, default = getattr(record, f.name), _default(f)
+        if default is not MISSING and plain(value) == plain(default):
+            continue
+        if meta_of(f).flatten:
+            out.update(changed_table(value))
+        else:
+            out[f.name] = _changed_plain(value)
+    return out
+
+
+def _changed_plain(value: Any) -> Any:
+    """:func:`plain`, with nested records by their changed keys (:func:`changed_table`)."""
+    if is_dataclass(value) and not isinstance(value, type):
+        table = changed_table(value)
+        if hasattr(type(value), "kind") and "kind" not in {f.name for f in fields(value)}:
+            return {tag_key((type(value),)): value.kind, **table}
+        return table
+    if isinstance(value, (tuple, list)):
+        return [_changed_plain(v) for v in value]
+    return plain(value)
+
+
 def plain(value: Any) -> Any:
     """A field's value as a plain value (None as ``false``, records as tables, enums by value)."""
     if value is None:
