@@ -11,8 +11,8 @@ their inner loops. A controller is any object with::
 and optionally a ``telemetry`` attribute (a NamedTuple of floats or arrays, refreshed by each
 step) that the simulator records every step into ``RunResult.control`` (a record with one
 field per formation telemetry field, which the Rerun log and the metrics read; a field of another
-name is in its ``other`` mapping, in the result, not in the log). A controller that needs the run's scenario (its paths and limits: a
-learned policy's observer, ``medusa_sim.envs.PolicyController``) may have a
+name is in its ``other`` mapping, in the result, not in the log). A controller that needs the
+run's scenario (its paths and limits: a learned policy's observer, ``medusa_sim.envs.PolicyController``) may have a
 ``bind_scenario(scenario, mode)`` method, which ``simulate`` calls before ``reset``; margins read a
 controller's own ``linearise(scenario, auv_index)`` -> (k_theta, k_y) where it has one.
 
