@@ -87,7 +87,7 @@ def test_delay_line_looks_ahead_and_back_until_it_forgets():
     assert line.output(0.9)[0] == 5.0 and line.output(0.5)[0] == 1.0 and line.output(0.3)[0] == 0.0
     line.forget(0.6)  # outputs from 0.6 s on read the inputs pushed from 0.2 s (the one then held)
     assert line.output(0.6)[0] == 2.0 and line.output(0.95)[0] == 5.0
-    assert len(line._times) == 4  # 0.2, 0.3, 0.4, 0.5 s
+    assert line.kept == 4  # 0.2, 0.3, 0.4, 0.5 s
     assert line.switch_times(0.6, 0.9) == [pytest.approx(0.645), pytest.approx(0.745), pytest.approx(0.845)]
     assert line.output(0.55)[0] == 2.0  # before t, but still given by a kept input
     with pytest.raises(ValueError, match="forgotten"):

@@ -96,3 +96,9 @@ class CommandSchedule:
     def switch_times(self, t0_s: float, t1_s: float) -> list[float]:
         """Times in (t0, t1) [s] at which what the thrusters receive changes."""
         return [t for line, _ in self._lines for t in line.switch_times(t0_s, t1_s)]
+
+    @property
+    def single_line(self) -> DelayLine | None:
+        """The one line when every vehicle's thrusters share a delay (its rows are then every
+        vehicle's, in order: (2 N,) values), else None."""
+        return self._lines[0][0] if len(self._lines) == 1 else None

@@ -26,7 +26,9 @@ from medusa_sim.vehicle.native_step import (
     addresses_of,
 )
 from medusa_sim.vehicle.passive import CURRENT_FIELDS, Registration
-from medusa_sim.vehicle.period_planner import PeriodPlanner, Piece
+from medusa_sim.vehicle.period_planner import SNAP_STEPS, PeriodPlanner, Piece
+from medusa_sim.vehicle.planner_kernel import write_plan
+from medusa_sim.vehicle.thrusters import DelayLine
 
 #: Most pieces a plan holds (a control period has four; a period with more runs in Python).
 MAX_PIECES = 64
@@ -122,6 +124,23 @@ class CompiledPlans:
                 row_current = self._current[buffer, row]
                 row_current[0], row_current[1:3], row_current[3:5] = times.mid_s, vc, vc_dot
         return Plan(buffer, len(pieces), t_end)
+
+    def write_compiled(self, t0_s: float, n_steps: int, dt_s: float, line: DelayLine, current: Current) -> Plan | None:
+        """Plan a period and write it in the buffer not last run, in one compiled call
+        (:func:`medusa_sim.vehicle.planner_kernel.write_plan`: the same plan, to the bit, as
+        :meth:`PeriodPlanner.pieces` then :meth:`write`), where the only inputs that change are
+        the commands of one delay line: every vehicle's thrusters share it, the current is
+        constant (so its slope never breaks) and no fault acts. None: more pieces than a buffer
+        holds (the period runs in Python)."""
+        buffer = 1 - self._last
+        times, values, kept = line.held()
+        n_pieces = write_plan(times, values, kept, line.delay_s, t0_s, n_steps, dt_s, SNAP_STEPS,
+                              self._pieces[buffer], self._ctrl[buffer])
+        if n_pieces < 0:
+            return None
+        t_end = float(self._pieces[buffer, n_pieces - 1, T_END]) if n_pieces else t0_s
+        self._current_end[buffer] = current.sample(t_end)[0][:2]
+        return Plan(buffer, n_pieces, t_end)
 
     def running(self, plan: Plan) -> None:
         """The plan is the one run now (the next is written in the other buffer)."""

@@ -12,7 +12,9 @@ the compiled one to it.
   :class:`~medusa_sim.vehicle.commands.CommandSchedule`: the commands, limited, then delayed;
 - :class:`~medusa_sim.vehicle.fault_applier.FaultApplier`: the thruster faults on their steps;
 - :class:`~medusa_sim.vehicle.period_planner.PeriodPlanner`: a period cut into pieces where an
-  input MuJoCo cannot see changes (so every input is exact and RK4 keeps its order);
+  input MuJoCo cannot see changes (so every input is exact and RK4 keeps its order); in the
+  common case (one thruster delay, a constant current, no faults) the same plan is made in one
+  compiled call (:mod:`medusa_sim.vehicle.planner_kernel`);
 - :class:`~medusa_sim.vehicle.compiled_plans.CompiledPlans`: the compiled advance's two plan
   buffers, the plan written ahead, and the end state the kernel evaluates;
 - :class:`~medusa_sim.vehicle.python_stepper.PythonStepper`: the readable advance, one
@@ -43,7 +45,7 @@ import numpy as np
 from controllers._lists import all_finite
 from medusa_sim.errors import ConfigError
 from medusa_sim.vehicle.commands import CommandSchedule, ThrusterLimits
-from medusa_sim.vehicle.compiled_plans import CompiledPlans
+from medusa_sim.vehicle.compiled_plans import CompiledPlans, Plan
 from medusa_sim.vehicle.currents import ConstantCurrent, Current
 from medusa_sim.vehicle.execution import ExecutionFactory, InThread
 from medusa_sim.vehicle.fault_applier import FaultApplier
@@ -374,12 +376,11 @@ class MujocoPlant:
         self._schedule.forget(t0)  # outputs from now on are at t0 or later
         self._last_steps = n_steps
         plan = self._plans.take_prepared(t0, n_steps, self._inputs_version)
-        if plan is None or not self.compiled:  # not written ahead (or no longer right): plan now
-            pieces = self._pieces(t0, n_steps)
-            if not self._compilable(pieces):
-                self._advance_in_python(t0, pieces)
+        if plan is None:  # not written ahead (or no longer right): plan now
+            plan = self._compiled_plan(t0, n_steps)
+            if plan is None:
+                self._advance_in_python(t0, self._pieces(t0, n_steps))
                 return
-            plan = self._plans.write(t0, pieces, self._planner, self._schedule, self._current)
         self._plans.running(plan)
         self._readout.evaluated = Evaluated.STALE
         self._period = Period(t0, plan.t_end_s)
@@ -418,9 +419,8 @@ class MujocoPlant:
         if not self.compiled or self._faults:
             return
         t0 = self._period.t1_s if self.in_flight else float(self._data.time)
-        pieces = self._pieces(t0, n_steps)
-        if self._compilable(pieces):
-            plan = self._plans.write(t0, pieces, self._planner, self._schedule, self._current)
+        plan = self._compiled_plan(t0, n_steps)
+        if plan is not None:
             self._plans.prepare(t0, n_steps, self._inputs_version, plan)
 
     def wait(self) -> None:
@@ -461,8 +461,21 @@ class MujocoPlant:
         times.extend(self._faults.event_times(t0_s, t1_s))
         return times
 
-    def _compilable(self, pieces: list[Piece]) -> bool:
-        return self.compiled and not self._faults and self._plans.fits(pieces)
+    def _compiled_plan(self, t0_s: float, n_steps: int) -> Plan | None:
+        """The plan of the compiled advance of n steps from t0, written in a plan buffer; None
+        where the period runs in Python (faults, ``compiled`` off, more pieces than a buffer
+        holds). Planned in one compiled call where the only inputs that change are one delay
+        line's commands (:meth:`CompiledPlans.write_compiled`), else by the readable planner:
+        the same plan, to the bit."""
+        if not self.compiled or self._faults:
+            return None
+        line = self._schedule.single_line
+        if line is not None and self._current.is_constant:  # a constant current's slope never breaks
+            return self._plans.write_compiled(t0_s, n_steps, self.dt, line, self._current)
+        pieces = self._pieces(t0_s, n_steps)
+        if not self._plans.fits(pieces):
+            return None
+        return self._plans.write(t0_s, pieces, self._planner, self._schedule, self._current)
 
     def _advance_in_python(self, t0_s: float, pieces: list[Piece]) -> None:
         """Run the pieces one ``mj_step`` call at a time (faults, ``compiled`` off, many pieces)."""

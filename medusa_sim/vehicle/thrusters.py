@@ -177,6 +177,7 @@ class DelayLine:
 
     Attributes:
         delay_s: the transport delay [s].
+        kept: how many inputs the line keeps (the one held now and those still to come out).
     """
 
     def __init__(self, delay_s: float, size: int) -> None:
@@ -192,9 +193,13 @@ class DelayLine:
 
     def reset(self, value: np.ndarray | None = None) -> None:
         """Forget every command: the input is ``value`` (default zero) for all past time."""
-        self._times: list[float] = [-math.inf]
-        init = np.zeros(self.size) if value is None else np.array(value, dtype=float)
-        self._values: list[np.ndarray] = [init]
+        # the inputs kept, in time order, as arrays (so that compiled code can read them): the
+        # first `kept` rows of each; the first time is -inf (the input for all past time)
+        self._times = np.full(4, -math.inf)
+        self._values = np.zeros((4, self.size))
+        if value is not None:
+            self._values[0] = np.asarray(value, dtype=float)
+        self.kept = 1
 
     def push(self, t_s: float, value: np.ndarray) -> None:
         """Set the input from time t on (t must not go back in time).
@@ -203,16 +208,21 @@ class DelayLine:
             t_s: time of the change [s].
             value: the new input.
         """
-        if t_s < self._times[-1]:
+        last = self.kept - 1
+        if t_s < self._times[last]:
             raise ConfigError(f"delay line: command time {t_s} s goes back in time")
         value = np.asarray(value, dtype=float)
-        if value.tolist() == self._values[-1].tolist():  # unchanged (np.array_equal, at a third of its cost)
+        if value.tolist() == self._values[last].tolist():  # unchanged (np.array_equal, at a third of its cost)
             return
-        if t_s == self._times[-1]:
-            self._values[-1] = np.array(value, dtype=float)
+        if t_s == self._times[last]:
+            self._values[last] = value
             return
-        self._times.append(float(t_s))
-        self._values.append(np.array(value, dtype=float))
+        if self.kept == len(self._times):  # full: twice the room
+            self._times = np.concatenate([self._times, np.full(len(self._times), math.inf)])
+            self._values = np.concatenate([self._values, np.zeros_like(self._values)])
+        self._times[self.kept] = t_s
+        self._values[self.kept] = value
+        self.kept += 1
 
     def output(self, t_s: float) -> np.ndarray:
         """The delayed input u(t - delay), at any t not before the last :meth:`forget`.
@@ -221,9 +231,10 @@ class DelayLine:
             t_s: time [s].
 
         Returns:
-            The output vector (do not modify it).
+            The output vector (a view of the line's storage, valid until the next push or
+            forget: do not modify it).
         """
-        k = bisect.bisect_right(self._times, t_s - self.delay_s) - 1
+        k = bisect.bisect_right(self._times, t_s - self.delay_s, 0, self.kept) - 1
         if k < 0:
             raise ValueError(f"delay line: output at t = {t_s} s, before the inputs forgotten")
         return self._values[k]
@@ -235,9 +246,14 @@ class DelayLine:
             t_s: the earliest time [s] an output will be asked for from now on.
         """
         a = t_s - self.delay_s
-        times, values = self._times, self._values
-        while len(times) > 1 and times[1] <= a:
-            del times[0], values[0]
+        drop = 0
+        while self.kept - drop > 1 and self._times[drop + 1] <= a:
+            drop += 1
+        if drop:
+            keep = self.kept - drop
+            self._times[:keep] = self._times[drop:self.kept]
+            self._values[:keep] = self._values[drop:self.kept]
+            self.kept = keep
 
     def switch_times(self, t0_s: float, t1_s: float) -> list[float]:
         """Times in (t0, t1) at which the output changes (the pushes, delayed).
@@ -249,4 +265,9 @@ class DelayLine:
         Returns:
             Sorted times [s].
         """
-        return [t + self.delay_s for t in self._times[1:] if t0_s < t + self.delay_s < t1_s]
+        return [t + self.delay_s for t in self._times[1:self.kept].tolist() if t0_s < t + self.delay_s < t1_s]
+
+    def held(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """The inputs kept, for compiled readers: (times [s], (rows, size) values, how many of
+        the rows are kept); rows past those are free room. Valid until the next push or forget."""
+        return self._times, self._values, self.kept
