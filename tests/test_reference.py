@@ -334,8 +334,8 @@ def test_a_period_planned_while_the_last_runs_gives_the_same_bits(name, prepare)
 
     want = _drive_fleet(_fleet_plant(CURRENTS[name]), overlapped=False)
     plant = _fleet_plant(CURRENTS[name], BackgroundThread)
-    planned, pieces = [], plant._pieces
-    plant._pieces = lambda *args: planned.append(args) or pieces(*args)
+    planned, plan = [], plant._compiled_plan
+    plant._compiled_plan = lambda *args: planned.append(args) or plan(*args)
     got = _drive_fleet(plant, overlapped=True, prepare=prepare)
     assert plant._execution.thread is not None
     plant.close()

@@ -75,8 +75,8 @@ class BackgroundThread:
     """Periods run on the plant's own physics thread while the caller goes on.
 
     The thread is started with the first period, where one can help (two cores and POSIX
-    semaphores: :func:`medusa_sim.vehicle.native_step.threads_available`, looked at then);
-    elsewhere the periods run at once, as :class:`InThread` runs them. A signal (Ctrl-C) during
+    semaphores: :func:`medusa_sim.vehicle.native_step.threads_available`, looked at then, once:
+    a plant that found none runs every period at once, as :class:`InThread` runs them). A signal (Ctrl-C) during
     :meth:`wait` leaves the period in flight: the next wait, or the close, takes its end.
 
     Attributes:
@@ -86,6 +86,7 @@ class BackgroundThread:
     def __init__(self) -> None:
         self.thread: PhysicsThread | None = None
         self._in_flight = False
+        self._no_thread_helps = False  # the first period found that none can help here
 
     @property
     def in_flight(self) -> bool:
@@ -125,9 +126,12 @@ class BackgroundThread:
         """The thread is there, started now if there was none and one can help here."""
         if self.thread is not None and self.thread.alive:
             return True
+        if self._no_thread_helps:
+            return False
         from medusa_sim.vehicle.native_step import PhysicsThread, threads_available
 
         if not threads_available():
+            self._no_thread_helps = True
             return False
         self.thread = PhysicsThread(plans.operands, keep=plans.keep)
         return True

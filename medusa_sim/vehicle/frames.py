@@ -89,7 +89,11 @@ def body_to_ned_velocity(psi: np.ndarray, nu_body: np.ndarray) -> np.ndarray:
     """
     c, s = np.cos(psi), np.sin(psi)
     u, v = nu_body[:, 0], nu_body[:, 1]
-    return np.stack([c * u - s * v, s * u + c * v, nu_body[:, 2]], axis=1)
+    out = np.empty((len(u), 3))  # filled column by column (cheaper than np.stack for a few rows)
+    out[:, 0] = c * u - s * v
+    out[:, 1] = s * u + c * v
+    out[:, 2] = nu_body[:, 2]
+    return out
 
 
 def ned_to_body_velocity(psi: np.ndarray, vel_ned: np.ndarray) -> np.ndarray:
@@ -104,4 +108,8 @@ def ned_to_body_velocity(psi: np.ndarray, vel_ned: np.ndarray) -> np.ndarray:
     """
     c, s = np.cos(psi), np.sin(psi)
     xd, yd = vel_ned[:, 0], vel_ned[:, 1]
-    return np.stack([c * xd + s * yd, -s * xd + c * yd, vel_ned[:, 2]], axis=1)
+    out = np.empty((len(xd), 3))  # filled column by column (cheaper than np.stack for a few rows)
+    out[:, 0] = c * xd + s * yd
+    out[:, 1] = -s * xd + c * yd
+    out[:, 2] = vel_ned[:, 2]
+    return out
