@@ -33,6 +33,7 @@ from controllers.formation import AUVComm, AUVNetwork, InitialEstimates, Tracker
 from controllers.interface import Commands, Measurements
 from controllers.paths import Line, Path
 from controllers.pf import frenet_at
+from medusa_sim.envs.line_observation import observe_on_line
 from medusa_sim.sim.loop import Mode
 from medusa_sim.sim.scenario import Scenario
 
@@ -211,11 +212,15 @@ class Observer:
         area_ned: (2, 2) the area's [min, max] North and East corners [m].
     """
 
-    def __init__(self, scenario: Scenario, action: str = "velocity", bounds: Bounds | None = None) -> None:
+    def __init__(self, scenario: Scenario, action: str = "velocity", bounds: Bounds | None = None,
+                 compiled: bool = True) -> None:
         """Args:
             scenario: a scenario of AUVs only (:func:`auvs_only`).
             action: "velocity" or "thrust".
             bounds: where episodes end (default :class:`Bounds`).
+            compiled: observe one AUV on a line without neighbours in one compiled call
+                (:func:`medusa_sim.envs.line_observation.observe_on_line`, the same bits); False:
+                always the readable form.
 
         Raises:
             ValueError: an unknown action kind, or a scenario with trackers.
@@ -242,6 +247,10 @@ class Observer:
         bounds = bounds if bounds is not None else Bounds()
         pts = np.vstack([p.sample(400) for p in self.paths] + [np.array([a.start[:2] for a in setup.auv])])
         self.area_ned = np.array([pts.min(axis=0) - bounds.area_margin_m, pts.max(axis=0) + bounds.area_margin_m])
+        # one AUV on a line with no neighbours: the line for the compiled observation, else None
+        path = self.paths[0]
+        self._line = (np.array([path.start[0], path.start[1], *self._line_cs[0], path.angle_rad, path.length])
+                      if compiled and self.n == 1 and isinstance(path, Line) and self.comm is AUVComm.NONE else None)
 
     def _neighbour_fields(self, i: int) -> tuple[tuple[str, str, str], ...]:
         """AUV i's fields of the other AUVs, in order: what it last received of each and its age."""
@@ -330,6 +339,8 @@ class Observer:
             k: the control instant.
             m: its measurements.
         """
+        if k > 0 and self._line is not None:
+            return [self._observe_on_line(k, m)]
         t = k * self.dt
         pose, vel = m.pose_ned, m.velocity_ned
         s_new = np.empty(self.n)
@@ -368,6 +379,20 @@ class Observer:
             out.append(np.array(row, dtype=np.float64))
         self.position_ned = np.asarray(pose[: self.n, :2], dtype=float)
         return out
+
+    def _observe_on_line(self, k: int, m: Measurements) -> np.ndarray:
+        """:meth:`observe` of one AUV on a line without neighbours at an instant k > 0, its fields
+        computed in one compiled call (:func:`medusa_sim.envs.line_observation.observe_on_line`)."""
+        row = np.empty(len(self.fields[0]))
+        s_prev = float(self._s[0])
+        s_new = observe_on_line(m.pose_ned[0], m.velocity_ned[0], float(m.yaw_rate_radps[0]), s_prev, k * self.dt,
+                                self._line, float(self.s0[0]), float(self.speeds[0]), row)
+        self.progress_m = np.array([s_new - s_prev])
+        self._s = np.array([s_new])
+        self.gamma = self._s / self.lengths
+        self.cross_track_m = row[9:10].copy()
+        self.position_ned = np.asarray(m.pose_ned[:1, :2], dtype=float)
+        return row
 
     def coordination_error_m(self) -> np.ndarray:
         """(N,) each AUV's gamma less its neighbours' mean gamma (the true ones), in metres of its
