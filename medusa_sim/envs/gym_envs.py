@@ -16,6 +16,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from controllers._lists import all_finite
 from controllers.errors import ConfigError, DivergenceError
 from medusa_sim.envs.task import (
     ACTION_FIELDS,
@@ -154,7 +155,7 @@ class _LoopEnv(gymnasium.Env):
         if diverged is None:
             obs = np.concatenate(self.observer.observe(self._k, m))
             self._history.append(np.array(m.pose_ned, dtype=float))
-            if not np.isfinite(obs).all():
+            if not all_finite(obs):
                 diverged = "the observation is not finite"
         if diverged is not None:
             info["diverged"] = diverged

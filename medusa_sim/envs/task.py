@@ -25,6 +25,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from controllers._lists import all_finite
 from controllers.angles import wrap
 from controllers.cpf import CPFParams, Graph
 from controllers.errors import ConfigError
@@ -247,6 +248,7 @@ class Observer:
         bounds = bounds if bounds is not None else Bounds()
         pts = np.vstack([p.sample(400) for p in self.paths] + [np.array([a.start[:2] for a in setup.auv])])
         self.area_ned = np.array([pts.min(axis=0) - bounds.area_margin_m, pts.max(axis=0) + bounds.area_margin_m])
+        self._area_corners = self.area_ned.tolist()  # as floats, for the per-step test
         # one AUV on a line with no neighbours: the line for the compiled observation, else None
         path = self.paths[0]
         self._line = (np.array([path.start[0], path.start[1], *self._line_cs[0], path.angle_rad, path.length])
@@ -405,8 +407,9 @@ class Observer:
 
     def outside(self) -> bool:
         """A vehicle left the area, or its position is not finite."""
-        xy = self.position_ned
-        return bool(not np.isfinite(xy).all() or (xy < self.area_ned[0]).any() or (xy > self.area_ned[1]).any())
+        (x_min, y_min), (x_max, y_max) = self._area_corners
+        # a position that is not finite is outside too: NaN compares false, infinities past the corners
+        return not all(x_min <= x <= x_max and y_min <= y <= y_max for x, y in self.position_ned.tolist())
 
     def rewards(self, weights: RewardWeights, actions: np.ndarray) -> np.ndarray:
         """(N,) each AUV's reward for the step just observed (:class:`RewardWeights`).
@@ -438,13 +441,15 @@ class Observer:
             raise ValueError(f"{where} has shape {a.shape}, expected ({2 * self.n},): "
                              f"{', '.join(f[0] for f in ACTION_FIELDS[self.action])} per AUV")
         a = a.reshape(self.n, 2)
-        if not np.isfinite(a).all():
+        values = a.ravel().tolist()  # a handful of floats: cheaper tested in Python than with numpy
+        if not all_finite(values):
             bad = np.argwhere(~np.isfinite(a))[0]
             name = ACTION_FIELDS[self.action][bad[1]][0]
             raise ValueError(f"{where}: {name} of {self.names[bad[0]]} is {a[bad[0], bad[1]]}, "
                              "expected a finite number")
-        clipped = np.clip(a, -1.0, 1.0)
-        return clipped, bool((clipped != a).any())
+        if all(-1.0 <= v <= 1.0 for v in values):
+            return a.copy(), False
+        return np.clip(a, -1.0, 1.0), True
 
     def commands(self, a: np.ndarray) -> Commands:
         """The velocity commands of (N, 2) actions in [-1, 1]: surge 0 to the top speed, yaw rate
