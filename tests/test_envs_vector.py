@@ -17,7 +17,7 @@ from gymnasium.utils.passive_env_checker import check_obs  # noqa: E402
 import medusa_sim.envs as envs  # noqa: E402
 from medusa_sim import scenarios  # noqa: E402
 from medusa_sim.envs.delay_lines import period_pieces  # noqa: E402
-from medusa_sim.envs.dynamic_vector import DynamicVectorEnv  # noqa: E402
+from medusa_sim.envs.dynamic_vector import DEFAULT_WORLDS_PER_MODEL, DynamicVectorEnv  # noqa: E402
 from medusa_sim.vehicle import passive  # noqa: E402
 
 #: pf_line's AUV leaves an area grown 1 m around its line and start after some 11 s straight on
@@ -294,15 +294,16 @@ def test_a_world_whose_state_turns_non_finite_ends_alone(per_model):
     assert clean[:, [0, 2]].tobytes() == poisoned[:, [0, 2]].tobytes()
 
 
-def test_in_a_model_of_64_hulls_each_world_keeps_its_single_trajectory():
+@pytest.mark.parametrize("per_model", [None, DEFAULT_WORLDS_PER_MODEL])
+def test_in_a_model_of_64_hulls_each_world_keeps_its_single_trajectory(per_model):
     """The benchmark's size: in one model of 64 hulls (192 degrees of freedom, where MuJoCo's
     vector arithmetic runs in its wide lanes where a one-hull model's runs element by element),
-    the first, a middle and the last world equal their single environments to the bit over
-    three seconds of random actions."""
+    and in the default models of 16, the first, a middle and the last world equal their single
+    environments to the bit over three seconds of random actions."""
     n, watched = 64, [0, 31, 63]
     settings = {"scenario": "pf_line", "duration_s": 10.0}
     actions = np.random.default_rng(4).uniform(-1, 1, (30, n, 2))
-    rows, calls = _vector_under(DynamicVectorEnv(n, **settings), actions, 100)
-    assert set(calls) == {1}  # every world in step: one call a period
+    rows, calls = _vector_under(DynamicVectorEnv(n, **settings, worlds_per_model=per_model), actions, 100)
+    assert set(calls) == {len(range(0, n, per_model or n))}  # every world in step: one call a model and period
     singles = _singles_under(actions[:, watched], [100 + i for i in watched], settings)
     _assert_same_bits([tuple(part[watched] for part in row) for row in rows], singles)

@@ -83,3 +83,16 @@ def test_no_mujoco_warnings_in_any_scene():
     data = mujoco.MjData(model)
     mujoco.mj_step(model, data, 100)
     assert all(w.number == 0 for w in data.warning)
+
+
+def test_a_scene_without_its_drawing_geoms_has_the_same_dynamics():
+    """build_scene(drawn=False) drops the geoms of zero mass (bow caps, frame, ducts): the
+    compiled masses, inertias, their frames, the armature, the sites and the thrusters are the
+    same numbers, so the same trajectories."""
+    specs = [VehicleSpec(f"w{k}", "auv", 0.5, (1.0, -2.0, 0.3), mass_kg=20.0) for k in range(3)]
+    drawn, bare = build_scene(specs).model, build_scene(specs, drawn=False).model
+    assert bare.ngeom == drawn.ngeom - 7 * len(specs)
+    for field in ("body_mass", "body_inertia", "body_ipos", "body_iquat", "body_subtreemass", "dof_armature",
+                  "dof_invweight0", "site_pos", "site_quat", "actuator_gainprm", "actuator_dynprm", "actuator_acc0",
+                  "qpos0", "key_qpos", "key_qvel"):
+        assert getattr(bare, field).tobytes() == getattr(drawn, field).tobytes(), field

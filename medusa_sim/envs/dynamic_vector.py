@@ -3,7 +3,8 @@
 Every world is the same scenario with its own seed: one AUV on its path. The N hulls are one
 scene of :func:`medusa_sim.vehicle.scene.build_scene` (the plant's MJCF assembly; the hulls share
 the start pose and pass through each other: their geoms have no contacts, and contacts are off in
-the model), their hydrodynamics the compiled passive callback of
+the model; the geoms that only draw a hull are left out, as nothing draws these models: the same
+masses and inertias), their hydrodynamics the compiled passive callback of
 :mod:`medusa_sim.vehicle.passive`, a control period's physics one compiled call of
 :func:`medusa_sim.vehicle.native_step.run_pieces` for every hull: the same ``mj_step`` calls
 the single world's :class:`medusa_sim.vehicle.plant.MujocoPlant` makes, on a model whose mass
@@ -13,7 +14,8 @@ state see the operations they see alone. The inner loops of every world are one 
 thrusters' delay lines and the period plans of every world one call of
 :class:`medusa_sim.envs.delay_lines.DelayLines`, the observations on a line with noiseless
 sensors one pass of array arithmetic (:func:`medusa_sim.envs.vector.observe_lines`).
-``worlds_per_model`` splits the worlds into several such models, one call each.
+``worlds_per_model`` (DEFAULT_WORLDS_PER_MODEL) splits the worlds into several such models, one
+call each.
 
 Each world keeps its own clock: its thrusters' delay line, its time since its start and so its
 plan of a period, the plant's (whole steps, and the step its delayed command switches inside cut
@@ -83,6 +85,12 @@ from medusa_sim.vehicle.plant import SENSORS
 from medusa_sim.vehicle.scene import Scene, build_scene
 from medusa_sim.vehicle.thrusters import percent_to_thrust
 from medusa_sim.vehicle.tracking import control_substeps, loop_model
+
+#: Hulls of a model by default: MuJoCo's actuator transmission passes over all a model's degrees
+#: of freedom for each thruster, so the physics per hull grows with the model; in models of 16
+#: hulls it costs some 0.9 us a hull per ``mj_forward``, in one of 64 some 2 us (``python -m
+#: medusa_sim.benchmarks envs``), while smaller models cost more calls.
+DEFAULT_WORLDS_PER_MODEL = 16
 
 #: The columns of a plan that decide the physics (whole steps, or the cut step's timestep):
 #: worlds whose pieces agree in them are stepped by one call.
@@ -162,7 +170,7 @@ class DynamicVectorEnv(VectorEnv):
         single_observation_space, single_action_space: one world's spaces.
         observation_space, action_space: the batch's, (N, ...).
         scene: the scene of a model's hulls (the single world's hull, repeated).
-        models: the MuJoCo models of the hulls (one by default; worlds_per_model hulls each).
+        models: the MuJoCo models of the hulls (worlds_per_model hulls each, the last the rest).
         physics_dt_s: the physics step [s].
         physics_calls: ``run_pieces`` calls of the last step (one a model when its worlds had
             one plan).
@@ -173,7 +181,7 @@ class DynamicVectorEnv(VectorEnv):
     def __init__(self, num_envs: int, scenario: Scenario | str = "pf_line", action: str = "velocity",
                  reward_weights: RewardWeights | Mapping[str, float] | None = None, bounds: Bounds | None = None,
                  duration_s: float | None = None, control_period_s: float | None = None, vehicle: int = 0,
-                 worlds_per_model: int | None = None) -> None:
+                 worlds_per_model: int | None = DEFAULT_WORLDS_PER_MODEL) -> None:
         """Args:
             num_envs: how many worlds (N >= 1).
             scenario: as :class:`medusa_sim.envs.PathFollowingEnv`'s (on the dynamic plant).
@@ -187,7 +195,8 @@ class DynamicVectorEnv(VectorEnv):
                 actuator transmission costs each thruster a pass over all the model's degrees of
                 freedom at every RK4 stage, so a model's physics per hull grows with its hulls:
                 several smaller models, each one compiled call, step many worlds faster (the
-                benchmark ``envs`` measures it). The worlds' trajectories are the same bits.
+                benchmark ``envs`` measures it; DEFAULT_WORLDS_PER_MODEL). The worlds'
+                trajectories are the same bits.
 
         Raises:
             ValueError: a bad N or worlds_per_model, what :class:`medusa_sim.envs.PathFollowingEnv` refuses, or a
@@ -226,7 +235,7 @@ class DynamicVectorEnv(VectorEnv):
         for lo in range(0, n, per):
             size = min(per, n - lo)
             if size not in scenes:
-                scenes[size] = build_scene(specs[:size])
+                scenes[size] = build_scene(specs[:size], drawn=False)
             self._hulls.append(_Hulls(scenes[size], lo, piece, self._current_ned))
         self.scene = scenes[per]
         self.models = [h.model for h in self._hulls]
@@ -526,7 +535,8 @@ class DynamicVectorEnv(VectorEnv):
         a one-hull model of the same hull: its own trajectory, bit for bit, that goes non-finite
         where its single environment's would."""
         if self._alone is None:
-            self._alone = _Hulls(build_scene(self.scene.specs[:1]), 0, h.registration.current, h.current_end)
+            self._alone = _Hulls(build_scene(self.scene.specs[:1], drawn=False), 0, h.registration.current,
+                                 h.current_end)
         alone = self._alone  # (the callback is installed: _advance)
         alone.pieces[:n_pieces] = h.pieces[:n_pieces]
         ctrl = h.piece_ctrl.reshape(MAX_PIECES, h.n, 2)

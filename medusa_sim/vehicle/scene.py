@@ -122,10 +122,27 @@ def _environment() -> mjcf.RootElement:
     return mjcf.from_xml_string(ET.tostring(top, encoding="unicode"), model_dir=str(SCENE_XML.parent))
 
 
-def _vehicle(spec: VehicleSpec, armature: np.ndarray) -> mjcf.RootElement:
+def _geom_mass(geom) -> float | None:
+    """A geom's mass as the MJCF gives it: its own, else its class's or a parent class's (None:
+    none is given, and the compiler derives one from its volume)."""
+    if geom.mass is not None:
+        return float(geom.mass)
+    default = geom.dclass
+    while default is not None and getattr(default, "tag", None) == "default":
+        if default.geom is not None and default.geom.mass is not None:
+            return float(default.geom.mass)
+        default = default.parent
+    return None
+
+
+def _vehicle(spec: VehicleSpec, armature: np.ndarray, drawn: bool = True) -> mjcf.RootElement:
     veh = mjcf.from_xml_string(resources.read_text(VEHICLE_XML), model_dir=str(VEHICLE_XML.parent))
     veh.model = spec.name
     hull = veh.find("body", "hull")
+    if not drawn:  # the geoms of zero mass only draw the hull: nothing of the dynamics is theirs
+        for g in hull.find_all("geom"):
+            if _geom_mass(g) == 0.0:
+                g.remove()
     if spec.mass_kg is not None:
         geoms = [g for g in hull.find_all("geom") if g.mass is not None and g.mass > 0]
         total = sum(float(g.mass) for g in geoms)
@@ -149,12 +166,17 @@ def _vehicle(spec: VehicleSpec, armature: np.ndarray) -> mjcf.RootElement:
     return veh
 
 
-def build_scene(specs: Sequence[VehicleSpec], timestep_s: float | None = None) -> Scene:
+def build_scene(specs: Sequence[VehicleSpec], timestep_s: float | None = None, drawn: bool = True) -> Scene:
     """Assemble and compile a scene of N vehicles.
 
     Args:
         specs: the vehicles (1 or more, unique names).
         timestep_s: physics step [s]; None keeps scene.xml's.
+        drawn: keep the geoms that only draw the hulls (those of zero mass: the bow caps, the
+            frame, the thruster ducts). False drops them, for a model that is stepped and never
+            drawn: the same masses and inertias (the compiler takes them from the geoms of
+            nonzero mass), the same trajectories, and less work for MuJoCo's kinematics at every
+            RK4 stage.
 
     Returns:
         The compiled scene.
@@ -179,7 +201,7 @@ def build_scene(specs: Sequence[VehicleSpec], timestep_s: float | None = None) -
     armature = HydroCoefficients.from_params(
         [VehicleParams(dummy, s.hydro, s.thruster) for s in specs]).armature
     for k, spec in enumerate(specs):
-        frame = root.worldbody.attach(_vehicle(spec, armature[k]))
+        frame = root.worldbody.attach(_vehicle(spec, armature[k], drawn))
         frame.pos = [0.0, 0.0, -spec.depth_m]
         frame.quat = list(frames.ATTACH_QUAT)
     start_qpos, start_qvel = _start_state(specs)
