@@ -8,9 +8,10 @@ run, the figures taken as the best of the repeats, baseline and environment in t
 - the single dynamic environment (``PathFollowing-v0``, ``mode="dynamic"``): a step's time
   against the bare physics of one control period of its one-hull model (``mj_step`` of as many
   steps, the hydrodynamic callback installed): target at most TARGETS["single_dynamic_ratio"];
-- the dynamic vector env of N worlds (:class:`medusa_sim.envs.DynamicVectorEnv`) against the
-  bare physics of its N-hull model: target at most TARGETS["vector_dynamic_ratio"], and at least
-  TARGETS["vector_dynamic_steps_per_s"] environment steps per second;
+- the dynamic vector env of N worlds (:class:`medusa_sim.envs.DynamicVectorEnv`, its worlds in
+  models of ``DEFAULT_WORLDS_PER_MODEL`` hulls) against the bare physics of its models: target at
+  most TARGETS["vector_dynamic_ratio"], and at least TARGETS["vector_dynamic_steps_per_s"]
+  environment steps per second; beside it the same worlds in one model of N hulls;
 - the kinematic vector env (:class:`medusa_sim.envs.KinematicVectorEnv`): at least
   TARGETS["vector_kinematic_steps_per_s"] environment steps per second, beside Gymnasium's
   ``SyncVectorEnv`` of N single environments (the same worlds, bit for bit).
@@ -34,13 +35,10 @@ import numpy as np
 from medusa_sim.benchmarks import run_benchmark
 from medusa_sim.vehicle.hydro_kernel import coefficient_block
 from medusa_sim.vehicle.passive import Registration, installed
-from medusa_sim.vehicle.scene import build_scene
 
 #: The targets: (figure, at most or at least, value).
 TARGETS = {"single_dynamic_ratio": ("<=", 2.5), "vector_dynamic_ratio": ("<=", 1.5),
            "vector_dynamic_steps_per_s": (">=", 15_000.0), "vector_kinematic_steps_per_s": (">=", 100_000.0)}
-#: Hulls of the smaller model the N-hull model's physics per hull is compared with.
-SMALL_MODEL = 16
 #: The environments' settings: long enough that no episode ends within the measured steps.
 SETTINGS = {"scenario": "pf_line", "duration_s": 600.0, "control_period_s": 0.1}
 
@@ -202,6 +200,7 @@ def _measure(args) -> dict:
     import gymnasium
 
     import medusa_sim.envs as envs
+    from medusa_sim.envs.dynamic_vector import DEFAULT_WORLDS_PER_MODEL
 
     n, steps, repeats = args.worlds, args.steps, args.repeats
     figures: dict = {"worlds": n, "steps": steps, "repeats": repeats, "one_core": not args.all_cores}
@@ -216,39 +215,36 @@ def _measure(args) -> dict:
     bare.release()
     figures.update(single_dynamic_s_per_step=env_1, single_bare_s_per_period=bare_1,
                    single_dynamic_ratio=env_1 / bare_1)
-    # the dynamic vector env against its N-hull model's bare physics; and in models of SMALL_MODEL
-    rows = {}
-    for per in (None, min(SMALL_MODEL, n)):
-        vec = envs.DynamicVectorEnv(n, **SETTINGS, worlds_per_model=per)
+    # the dynamic vector env (models of ``DEFAULT_WORLDS_PER_MODEL`` hulls) against its models' bare
+    # physics; and the same worlds in one model of N hulls
+    small = min(DEFAULT_WORLDS_PER_MODEL, n)
+    vectors, rows = {}, {}
+    for per in (small, n):
+        vec = vectors[per] = envs.DynamicVectorEnv(n, **SETTINGS, worlds_per_model=per)
         bare = BarePhysics(vec.scene, vec.models, steps, sub)
         rows[per] = _best_in_turn(bare, vector_seconds_per_step(vec, steps), repeats)
         bare.release()
-        if per is None:
-            big = vec
-        else:
-            vec.close()
-    (bare_n, env_n), (bare_small, env_small) = rows[None], rows[min(SMALL_MODEL, n)]
-    figures.update(vector_dynamic_s_per_step=env_n, vector_bare_s_per_period=bare_n,
-                   vector_dynamic_ratio=env_n / bare_n, vector_dynamic_steps_per_s=n / env_n,
-                   small_models_dynamic_s_per_step=env_small, small_models_bare_s_per_period=bare_small,
-                   small_models_dynamic_ratio=env_small / bare_small, small_models_dynamic_steps_per_s=n / env_small)
+    (bare_v, env_v), (bare_n, env_n) = rows[small], rows[n]
+    figures.update(vector_dynamic_s_per_step=env_v, vector_bare_s_per_period=bare_v,
+                   vector_dynamic_ratio=env_v / bare_v, vector_dynamic_steps_per_s=n / env_v,
+                   one_model_dynamic_s_per_step=env_n, one_model_bare_s_per_period=bare_n,
+                   one_model_dynamic_ratio=env_n / bare_n, one_model_dynamic_steps_per_s=n / env_n)
     # where the time goes: the single world's plant alone; the N-hull model's physics per hull
-    # against a model of SMALL_MODEL hulls, and MuJoCo's actuator transmission in it
+    # against a model of DEFAULT_WORLDS_PER_MODEL hulls, and MuJoCo's actuator transmission in it
     plant_alone = PlantAlone(scene_1, steps, sub)
     bare = BarePhysics(scene_1, [scene_1.model], steps, sub)
     bare_p, plant_p = _best_in_turn(bare, plant_alone, repeats)
     bare.release()
     plant_alone.plant.close()
     figures["single_plant_alone_ratio"] = plant_p / bare_p
-    small = min(SMALL_MODEL, n)
-    model_s = copy.copy(build_scene(big.scene.specs[:small]).model)
-    model_s.opt.disableflags = big.models[0].opt.disableflags
-    per_hull = {small: bare_small / (n * sub), n: bare_n / (n * sub)}
+    model_s, model_n = vectors[small].models[0], vectors[n].models[0]
+    per_hull = {small: bare_v / (n * sub), n: bare_n / (n * sub)}
     transmission = {small: seconds_per_call(mujoco.mj_transmission, model_s, repeats) / small,
-                    n: seconds_per_call(mujoco.mj_transmission, big.models[0], repeats) / n}
+                    n: seconds_per_call(mujoco.mj_transmission, model_n, repeats) / n}
     forward = {small: seconds_per_call(mujoco.mj_forward, model_s, repeats) / small,
-               n: seconds_per_call(mujoco.mj_forward, big.models[0], repeats) / n}
-    big.close()
+               n: seconds_per_call(mujoco.mj_forward, model_n, repeats) / n}
+    for vec in vectors.values():
+        vec.close()
     for size in (small, n):
         figures[f"bare_us_per_hull_step_{size}_hulls"] = per_hull[size] * 1e6
         figures[f"mj_forward_us_per_hull_{size}_hulls"] = forward[size] * 1e6
@@ -265,12 +261,11 @@ def _measure(args) -> dict:
     print(f"{'':<44} {'step [ms]':>10} {'bare [ms]':>10} {'ratio':>6} {'env steps/s':>12}")
     print(f"{'single dynamic env':<44} {env_1 * 1e3:>10.3f} {bare_1 * 1e3:>10.3f} {env_1 / bare_1:>6.2f} "
           f"{1 / env_1:>12.0f}   ratio {_met('single_dynamic_ratio', env_1 / bare_1)}")
-    print(f"{f'dynamic vector env, {n} worlds, one model':<44} {env_n * 1e3:>10.3f} {bare_n * 1e3:>10.3f} "
-          f"{env_n / bare_n:>6.2f} {n / env_n:>12.0f}   ratio {_met('vector_dynamic_ratio', env_n / bare_n)}; "
-          f"steps/s {_met('vector_dynamic_steps_per_s', n / env_n)}")
-    print(f"{f'  the same in models of {small} hulls':<44} {env_small * 1e3:>10.3f} {bare_small * 1e3:>10.3f} "
-          f"{env_small / bare_small:>6.2f} {n / env_small:>12.0f}   steps/s "
-          f"{_met('vector_dynamic_steps_per_s', n / env_small)}")
+    print(f"{f'dynamic vector env, {n} worlds, models of {small}':<44} {env_v * 1e3:>10.3f} {bare_v * 1e3:>10.3f} "
+          f"{env_v / bare_v:>6.2f} {n / env_v:>12.0f}   ratio {_met('vector_dynamic_ratio', env_v / bare_v)}; "
+          f"steps/s {_met('vector_dynamic_steps_per_s', n / env_v)}")
+    print(f"{f'  the same in one model of {n} hulls':<44} {env_n * 1e3:>10.3f} {bare_n * 1e3:>10.3f} "
+          f"{env_n / bare_n:>6.2f} {n / env_n:>12.0f}")
     print(f"{f'kinematic vector env, {n} worlds':<44} {kin * 1e3:>10.3f} {'':>10} {'':>6} {n / kin:>12.0f}   "
           f"steps/s {_met('vector_kinematic_steps_per_s', n / kin)}")
     print(f"{f'SyncVectorEnv, {n} kinematic worlds':<44} {slow * 1e3:>10.3f} {'':>10} {'':>6} {n / slow:>12.0f}")
