@@ -56,3 +56,19 @@ def observe_on_line(pose, velocity, yaw_rate, s_prev, t, line, s0, speed, out): 
     out[9], out[10], out[11] = y1, s_new - s_ref, _wrap(pose[2] - angle)
     out[12], out[13] = 0.0, s_new / length
     return s_new
+
+
+@njit(cache=True)
+def reward_on_line(cross_track_w, progress_w, effort_w, coordination_w, y1, progress, action):  # pragma: no cover
+    """Observer.rewards of one AUV without neighbours (its coordination error zero), the same
+    operations in the same order (so the same bits; of an observation that is not finite, a NaN
+    whose sign bit may differ: the environments end such an episode without a reward).
+
+    Args:
+        cross_track_w, progress_w, effort_w, coordination_w: the reward's weights.
+        y1: the cross-track error [m]; progress: the progress along the path [m].
+        action: (2,) the step's action (after clipping).
+    """
+    effort = action[0] * action[0] + action[1] * action[1]
+    e = 0.0
+    return -cross_track_w * (y1 * y1) + progress_w * progress - effort_w * effort - coordination_w * (e * e)

@@ -34,7 +34,7 @@ from controllers.formation import AUVComm, AUVNetwork, InitialEstimates, Tracker
 from controllers.interface import Commands, Measurements
 from controllers.paths import Line, Path
 from controllers.pf import frenet_at
-from medusa_sim.envs.line_observation import observe_on_line
+from medusa_sim.envs.line_observation import observe_on_line, reward_on_line
 from medusa_sim.sim.loop import Mode
 from medusa_sim.sim.scenario import Scenario
 
@@ -418,6 +418,10 @@ class Observer:
             weights: the reward's weights.
             actions: (N, 2) the step's actions (after clipping to [-1, 1]).
         """
+        if self._line is not None:  # one AUV on a line, without neighbours: one compiled call
+            return np.array([reward_on_line(float(weights.cross_track_per_m2), float(weights.progress_per_m),
+                                            float(weights.effort), float(weights.coordination_per_m2),
+                                            float(self.cross_track_m[0]), float(self.progress_m[0]), actions[0])])
         e = self.coordination_error_m()
         return (-weights.cross_track_per_m2 * self.cross_track_m**2 + weights.progress_per_m * self.progress_m
                 - weights.effort * (actions**2).sum(axis=1) - weights.coordination_per_m2 * e**2)
