@@ -25,6 +25,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from controllers._lists import all_finite
 from controllers.angles import wrap
 from controllers.cpf import CPFParams, Graph
 from controllers.errors import ConfigError
@@ -33,6 +34,7 @@ from controllers.formation import AUVComm, AUVNetwork, InitialEstimates, Tracker
 from controllers.interface import Commands, Measurements
 from controllers.paths import Line, Path
 from controllers.pf import frenet_at
+from medusa_sim.envs.line_observation import observe_on_line, reward_on_line
 from medusa_sim.sim.loop import Mode
 from medusa_sim.sim.scenario import Scenario
 
@@ -211,11 +213,15 @@ class Observer:
         area_ned: (2, 2) the area's [min, max] North and East corners [m].
     """
 
-    def __init__(self, scenario: Scenario, action: str = "velocity", bounds: Bounds | None = None) -> None:
+    def __init__(self, scenario: Scenario, action: str = "velocity", bounds: Bounds | None = None,
+                 compiled: bool = True) -> None:
         """Args:
             scenario: a scenario of AUVs only (:func:`auvs_only`).
             action: "velocity" or "thrust".
             bounds: where episodes end (default :class:`Bounds`).
+            compiled: observe one AUV on a line without neighbours in one compiled call
+                (:func:`medusa_sim.envs.line_observation.observe_on_line`, the same bits); False:
+                always the readable form.
 
         Raises:
             ValueError: an unknown action kind, or a scenario with trackers.
@@ -242,6 +248,11 @@ class Observer:
         bounds = bounds if bounds is not None else Bounds()
         pts = np.vstack([p.sample(400) for p in self.paths] + [np.array([a.start[:2] for a in setup.auv])])
         self.area_ned = np.array([pts.min(axis=0) - bounds.area_margin_m, pts.max(axis=0) + bounds.area_margin_m])
+        self._area_corners = self.area_ned.tolist()  # as floats, for the per-step test
+        # one AUV on a line with no neighbours: the line for the compiled observation, else None
+        path = self.paths[0]
+        self._line = (np.array([path.start[0], path.start[1], *self._line_cs[0], path.angle_rad, path.length])
+                      if compiled and self.n == 1 and isinstance(path, Line) and self.comm is AUVComm.NONE else None)
 
     def _neighbour_fields(self, i: int) -> tuple[tuple[str, str, str], ...]:
         """AUV i's fields of the other AUVs, in order: what it last received of each and its age."""
@@ -330,6 +341,8 @@ class Observer:
             k: the control instant.
             m: its measurements.
         """
+        if k > 0 and self._line is not None:
+            return [self._observe_on_line(k, m)]
         t = k * self.dt
         pose, vel = m.pose_ned, m.velocity_ned
         s_new = np.empty(self.n)
@@ -369,6 +382,20 @@ class Observer:
         self.position_ned = np.asarray(pose[: self.n, :2], dtype=float)
         return out
 
+    def _observe_on_line(self, k: int, m: Measurements) -> np.ndarray:
+        """:meth:`observe` of one AUV on a line without neighbours at an instant k > 0, its fields
+        computed in one compiled call (:func:`medusa_sim.envs.line_observation.observe_on_line`)."""
+        row = np.empty(len(self.fields[0]))
+        s_prev = float(self._s[0])
+        s_new = observe_on_line(m.pose_ned[0], m.velocity_ned[0], float(m.yaw_rate_radps[0]), s_prev, k * self.dt,
+                                self._line, float(self.s0[0]), float(self.speeds[0]), row)
+        self.progress_m = np.array([s_new - s_prev])
+        self._s = np.array([s_new])
+        self.gamma = self._s / self.lengths
+        self.cross_track_m = row[9:10].copy()
+        self.position_ned = np.asarray(m.pose_ned[:1, :2], dtype=float)
+        return row
+
     def coordination_error_m(self) -> np.ndarray:
         """(N,) each AUV's gamma less its neighbours' mean gamma (the true ones), in metres of its
         path (0 without neighbours)."""
@@ -380,8 +407,9 @@ class Observer:
 
     def outside(self) -> bool:
         """A vehicle left the area, or its position is not finite."""
-        xy = self.position_ned
-        return bool(not np.isfinite(xy).all() or (xy < self.area_ned[0]).any() or (xy > self.area_ned[1]).any())
+        (x_min, y_min), (x_max, y_max) = self._area_corners
+        # a position that is not finite is outside too: NaN compares false, infinities past the corners
+        return not all(x_min <= x <= x_max and y_min <= y <= y_max for x, y in self.position_ned.tolist())
 
     def rewards(self, weights: RewardWeights, actions: np.ndarray) -> np.ndarray:
         """(N,) each AUV's reward for the step just observed (:class:`RewardWeights`).
@@ -390,6 +418,10 @@ class Observer:
             weights: the reward's weights.
             actions: (N, 2) the step's actions (after clipping to [-1, 1]).
         """
+        if self._line is not None:  # one AUV on a line, without neighbours: one compiled call
+            return np.array([reward_on_line(float(weights.cross_track_per_m2), float(weights.progress_per_m),
+                                            float(weights.effort), float(weights.coordination_per_m2),
+                                            float(self.cross_track_m[0]), float(self.progress_m[0]), actions[0])])
         e = self.coordination_error_m()
         return (-weights.cross_track_per_m2 * self.cross_track_m**2 + weights.progress_per_m * self.progress_m
                 - weights.effort * (actions**2).sum(axis=1) - weights.coordination_per_m2 * e**2)
@@ -413,13 +445,15 @@ class Observer:
             raise ValueError(f"{where} has shape {a.shape}, expected ({2 * self.n},): "
                              f"{', '.join(f[0] for f in ACTION_FIELDS[self.action])} per AUV")
         a = a.reshape(self.n, 2)
-        if not np.isfinite(a).all():
+        values = a.ravel().tolist()  # a handful of floats: cheaper tested in Python than with numpy
+        if not all_finite(values):
             bad = np.argwhere(~np.isfinite(a))[0]
             name = ACTION_FIELDS[self.action][bad[1]][0]
             raise ValueError(f"{where}: {name} of {self.names[bad[0]]} is {a[bad[0], bad[1]]}, "
                              "expected a finite number")
-        clipped = np.clip(a, -1.0, 1.0)
-        return clipped, bool((clipped != a).any())
+        if all(-1.0 <= v <= 1.0 for v in values):
+            return a.copy(), False
+        return np.clip(a, -1.0, 1.0), True
 
     def commands(self, a: np.ndarray) -> Commands:
         """The velocity commands of (N, 2) actions in [-1, 1]: surge 0 to the top speed, yaw rate
