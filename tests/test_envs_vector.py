@@ -16,9 +16,10 @@ from gymnasium.utils.passive_env_checker import check_obs  # noqa: E402
 
 import medusa_sim.envs as envs  # noqa: E402
 from medusa_sim import scenarios  # noqa: E402
-from medusa_sim.envs.delay_lines import period_pieces  # noqa: E402
 from medusa_sim.envs.dynamic_vector import DEFAULT_WORLDS_PER_MODEL, DynamicVectorEnv  # noqa: E402
 from medusa_sim.vehicle import passive  # noqa: E402
+from medusa_sim.vehicle.period_planner import period_pieces  # noqa: E402
+from tests.test_envs import _singles_under as singles_under  # noqa: E402
 
 #: pf_line's AUV leaves an area grown 1 m around its line and start after some 11 s straight on
 #: at full speed: the world driven so ends its episodes early, and its clock leaves the others'.
@@ -26,26 +27,9 @@ TIGHT = envs.Bounds(area_margin_m=1.0)
 
 
 def _singles_under(actions, seeds, settings):
-    """N single dynamic environments stepped with the actions, each restarted (seed drawn from
-    its own generator) on the step after its episode ended, as the vector env's next-step
-    autoreset."""
-    out = []
-    for i, seed in enumerate(seeds):
-        env = envs.PathFollowingEnv(mode="dynamic", **settings)
-        obs, _ = env.reset(seed=seed)
-        rows, done = [(obs, 0.0, False, False)], False
-        for a in actions[:, i]:
-            if done:
-                obs, _ = env.reset()
-                rows.append((obs, 0.0, False, False))
-                done = False
-                continue
-            obs, r, te, tr, _ = env.step(a)
-            rows.append((obs, r, te, tr))
-            done = te or tr
-        env.close()
-        out.append(rows)
-    return out
+    """N single dynamic environments stepped with the actions, each restarted on the step after
+    its episode ended (tests/test_envs.py's reference, on the hulls)."""
+    return singles_under(actions, seeds, {"mode": "dynamic", **settings})
 
 
 def _vector_under(vec, actions, seed):

@@ -4,10 +4,11 @@ A world's plant (:class:`medusa_sim.vehicle.plant.MujocoPlant`) gives its thrust
 :class:`medusa_sim.vehicle.thrusters.DelayLine` and plans each control period as ``mj_step``
 calls: whole steps, and the step the delayed command switches inside cut at the switch. The
 readable form of a world's plan is :func:`plan_period` (the line object and
-:func:`period_pieces`, the plant's arithmetic); :class:`DelayLines` holds N lines as arrays and
-plans every world's period in one compiled call, with the same operations in the same order, so
-the same bits (``tests/test_envs_vector.py`` holds them to it). The plan's columns are the native
-kernel's (:mod:`medusa_sim.vehicle.native_step`) and the time the piece's commands are read at.
+:func:`medusa_sim.vehicle.period_planner.period_pieces`, the plant's own arithmetic);
+:class:`DelayLines` holds N lines as arrays and plans every world's period in one compiled call,
+with the same operations in the same order, so the same bits (``tests/test_envs_vector.py``
+holds them to it). The plan's columns are the native kernel's
+(:mod:`medusa_sim.vehicle.native_step`) and the time the piece's commands are read at.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from medusa_sim.vehicle.native_step import PIECE_COLUMNS, STEPS, T_END, T_START, TIMESTEP
-from medusa_sim.vehicle.plant import SNAP_STEPS
+from medusa_sim.vehicle.period_planner import SNAP_STEPS, period_pieces
 from medusa_sim.vehicle.thrusters import DelayLine
 
 #: Columns of a plan's rows: the native kernel's (the piece's start and end times [s], its whole
@@ -29,36 +30,6 @@ PLAN_COLUMNS = PIECE_COLUMNS + 1
 #: Most pieces a world's period has here: whole steps before and after a switch and its cut step
 #: in two, for each of two switches (a period shorter than the delay has at most one).
 MAX_PIECES = 8
-
-
-def period_pieces(switch_steps: list[float], n_steps: int) -> list[tuple[float, float]]:
-    """A period's ``mj_step`` calls, as :class:`medusa_sim.vehicle.plant.MujocoPlant` plans them:
-    (start, length) in physics steps from the period's start, each a whole number of whole steps
-    or a piece of one step, covering [0, n_steps] and cut at every switch (a switch within
-    SNAP_STEPS of a step boundary is taken at the boundary).
-
-    Args:
-        switch_steps: where the inputs switch, in steps from the period's start.
-        n_steps: the period's physics steps.
-    """
-    pieces: list[tuple[float, float]] = []
-    done = 0.0
-    snapped = {round(c) if abs(c - round(c)) < SNAP_STEPS else c for c in switch_steps} | {float(n_steps)}
-    for cut in sorted(snapped):
-        if cut <= done:
-            continue
-        if done != math.floor(done):  # finish the step we are inside, or cut it again
-            end = min(cut, math.floor(done) + 1.0)
-            pieces.append((done, end - done))
-            done = end
-        whole = math.floor(cut) - done
-        if whole > 0:
-            pieces.append((done, float(whole)))
-            done += whole
-        if cut > done:
-            pieces.append((done, cut - done))
-            done = cut
-    return pieces
 
 
 def plan_period(line: DelayLine, t0_s: float, n_steps: int, dt_s: float) -> tuple[np.ndarray, np.ndarray]:

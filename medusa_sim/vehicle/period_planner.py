@@ -51,24 +51,7 @@ class PeriodPlanner:
             n_steps: its physics steps.
             change_times_s: the times in (t0, t0 + n dt) where an input changes [s].
         """
-        dt = self.dt_s
-        cuts = [(e - t0_s) / dt for e in change_times_s]
-        pieces, done = [], 0.0
-        for cut in sorted({round(c) if abs(c - round(c)) < SNAP_STEPS else c for c in cuts} | {float(n_steps)}):
-            if cut <= done:
-                continue
-            if done != math.floor(done):  # finish the step we are inside, or cut it again
-                end = min(cut, math.floor(done) + 1.0)
-                pieces.append((done, end - done))
-                done = end
-            whole = math.floor(cut) - done
-            if whole > 0:
-                pieces.append((done, float(whole)))
-                done += whole
-            if cut > done:
-                pieces.append((done, cut - done))
-                done = cut
-        return pieces
+        return period_pieces([(e - t0_s) / self.dt_s for e in change_times_s], n_steps)
 
     def times(self, k0: int, piece: Piece) -> PieceTimes:
         """The times [s] of a piece of the period that starts on physics step k0."""
@@ -87,3 +70,32 @@ class PeriodPlanner:
     def is_whole(piece: Piece) -> bool:
         """The piece is whole steps (else one cut step)."""
         return piece[1] == math.floor(piece[1])
+
+
+def period_pieces(switch_steps: Iterable[float], n_steps: int) -> list[Piece]:
+    """A period's ``mj_step`` calls: (start, length) in physics steps from the period's start,
+    each a whole number of whole steps or a piece of one step, covering [0, n_steps] and cut at
+    every switch (a switch within SNAP_STEPS of a step boundary is taken at the boundary).
+
+    Args:
+        switch_steps: where the inputs switch, in steps from the period's start.
+        n_steps: the period's physics steps.
+    """
+    pieces: list[Piece] = []
+    done = 0.0
+    snapped = {round(c) if abs(c - round(c)) < SNAP_STEPS else c for c in switch_steps} | {float(n_steps)}
+    for cut in sorted(snapped):
+        if cut <= done:
+            continue
+        if done != math.floor(done):  # finish the step we are inside, or cut it again
+            end = min(cut, math.floor(done) + 1.0)
+            pieces.append((done, end - done))
+            done = end
+        whole = math.floor(cut) - done
+        if whole > 0:
+            pieces.append((done, float(whole)))
+            done += whole
+        if cut > done:
+            pieces.append((done, cut - done))
+            done = cut
+    return pieces
