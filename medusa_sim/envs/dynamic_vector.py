@@ -57,7 +57,7 @@ from inner_loops.compiled import CompiledInnerLoops
 from medusa_sim.envs.delay_lines import MAX_PIECES, DelayLines
 from medusa_sim.envs.gym_envs import PathFollowingEnv
 from medusa_sim.envs.task import Bounds, Observer, RewardWeights
-from medusa_sim.envs.vector import observe_lines
+from medusa_sim.envs.vector import checked_actions, observe_lines
 from medusa_sim.sim.dynamic import vehicle_specs
 from medusa_sim.sim.dynamic_setup import PFFeedback
 from medusa_sim.sim.scenario import Scenario
@@ -392,22 +392,9 @@ class DynamicVectorEnv(VectorEnv):
         if not self._started:
             raise gymnasium.error.ResetNeeded("step() before reset(): call reset()")
         n = self.num_envs
-        try:
-            a = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"actions = {actions!r}: expected ({n}, 2) numbers in [-1, 1]") from None
-        if a.shape != (n, 2):
-            raise ValueError(f"actions have shape {a.shape}, expected ({n}, 2): "
-                             f"{', '.join(f[1] for f in self.template.action_fields)} per world")
         restarting = self._needs_reset.copy()
-        live = np.flatnonzero(~restarting)
-        bad = live[~np.isfinite(a[live]).all(axis=1)]
-        if len(bad):  # the single environment's message, naming the world
-            self.observers[bad[0]].check_action(a[bad[0]], f"action of world {bad[0]}")
-        a_used = np.zeros((n, 2))
-        a_used[live] = np.clip(a[live], -1.0, 1.0)
-        clipped = np.zeros(n, dtype=bool)
-        clipped[live] = (a_used[live] != a[live]).any(axis=1)
+        live, a_used, clipped = checked_actions(actions, restarting, self.observers,
+                                                ", ".join(f[1] for f in self.template.action_fields))
         self._command(a_used)
         diverged = self._advance()
         self._k += ~diverged  # a diverged world's clock stops where the single environment's does

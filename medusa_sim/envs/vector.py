@@ -202,19 +202,9 @@ class KinematicVectorEnv(VectorEnv):
         """
         if not hasattr(self, "_velocity"):
             raise gymnasium.error.ResetNeeded("step() before reset(): call reset()")
-        a = np.asarray(actions, dtype=np.float64)
         n = self.num_envs
-        if a.shape != (n, 2):
-            raise ValueError(f"actions have shape {a.shape}, expected ({n}, 2): surge, yaw_rate per world")
         restarting = self._needs_reset.copy()
-        live = np.flatnonzero(~restarting)
-        bad = [i for i in live if not np.isfinite(a[i]).all()]
-        if bad:  # the single environment's message, naming the world
-            self.observers[bad[0]].check_action(a[bad[0]], f"action of world {bad[0]}")
-        a_used = np.zeros((n, 2))
-        a_used[live] = np.clip(a[live], -1.0, 1.0)
-        clipped = np.zeros(n, dtype=bool)
-        clipped[live] = (a_used[live] != a[live]).any(axis=1)
+        live, a_used, clipped = checked_actions(actions, restarting, self.observers, "surge, yaw_rate")
         lim = self.observers[0].limits
         surge = 0.5 * (a_used[:, 0] + 1.0) * lim.surge_max_mps
         yaw = a_used[:, 1] * lim.yaw_rate_max_radps
@@ -325,3 +315,39 @@ def observe_lines(ob: Observer, weights: RewardWeights, dt_s: float, k: np.ndarr
     ended = (~np.isfinite(xy).all(axis=1) | (xy < area[0]).any(axis=1) | (xy > area[1]).any(axis=1)
              | ~np.isfinite(block).all(axis=1))
     return block, rewards, ended, y1, s_new
+
+
+def checked_actions(actions, restarting: np.ndarray, observers: Sequence[Observer],
+                    names: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A vector env's (N, 2) actions as its worlds take them: checked, and clipped to [-1, 1].
+
+    Args:
+        actions: the step's actions, one row per world.
+        restarting: (N,) the worlds that restart this step (their rows are not read).
+        observers: each world's observer (its single environment's action check and message).
+        names: the action's two fields, for the shape message.
+
+    Returns:
+        (the indices of the live worlds, the (N, 2) actions used (0 for a restarting world),
+        (N,) which live worlds' actions were clipped).
+
+    Raises:
+        ValueError: actions that are not numbers, of the wrong shape, or not finite (naming the
+            world, in the single environment's words).
+    """
+    n = len(restarting)
+    try:
+        a = np.asarray(actions, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"actions = {actions!r}: expected ({n}, 2) numbers in [-1, 1]") from None
+    if a.shape != (n, 2):
+        raise ValueError(f"actions have shape {a.shape}, expected ({n}, 2): {names} per world")
+    live = np.flatnonzero(~restarting)
+    bad = live[~np.isfinite(a[live]).all(axis=1)]
+    if len(bad):  # the single environment's message, naming the world
+        observers[bad[0]].check_action(a[bad[0]], f"action of world {bad[0]}")
+    a_used = np.zeros((n, 2))
+    a_used[live] = np.clip(a[live], -1.0, 1.0)
+    clipped = np.zeros(n, dtype=bool)
+    clipped[live] = (a_used[live] != a[live]).any(axis=1)
+    return live, a_used, clipped
