@@ -207,7 +207,7 @@ def run_point(task: tuple[int, str, dict, int, Scenario, str, float | None],
     deadline = _Deadline(timeout_s)
     try:
         res = simulate(apply_overrides(scenario, seed=seed), mode, progress=deadline, execution=execution)
-        res = with_fault_free_plan(res, progress=deadline)  # a faulty run's plan, as run's
+        res = with_fault_free_plan(res, progress=deadline, execution=execution)  # a faulty run's plan, as run's
         metrics = compute(res)
         extra = {} if figures is None else figures(res, metrics)
     except PointTimeoutError as exc:

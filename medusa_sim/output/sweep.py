@@ -157,7 +157,7 @@ def _run_one(task: tuple[dict, Scenario, str], execution: ExecutionFactory = Bac
     point, scenario, mode = task
     row: dict[str, Any] = {"params": point, "ok": False, "error": None}
     try:  # a faulty run's progress is measured against its fault-free plan, as run's and campaign's
-        m = compute(with_fault_free_plan(simulate(scenario, mode, execution=execution)))
+        m = compute(with_fault_free_plan(simulate(scenario, mode, execution=execution), execution=execution))
     except Exception as exc:  # a failed run is reported with its reason, not lost
         row["error"] = f"{type(exc).__name__}: {exc}"
         row["trace"] = traceback.format_exc(limit=3)

@@ -367,7 +367,7 @@ def simulate(scenario: Scenario, mode: Mode | str = Mode.KINEMATIC, controller: 
                      channel_units=rec.channel_units, **rec.series)
 
 
-def with_fault_free_plan(res: RunResult, progress=None) -> RunResult:
+def with_fault_free_plan(res: RunResult, progress=None, execution: ExecutionFactory = BackgroundThread) -> RunResult:
     """The run with its fault-free plan: the same scenario, mode, seed and control period run
     again without its faults by the scenario's own controller; the plan's gamma becomes
     ``events["fault_free_gamma"]``, which the metrics' ``progress`` and ``mission_time_lost_s``
@@ -376,11 +376,12 @@ def with_fault_free_plan(res: RunResult, progress=None) -> RunResult:
     Args:
         res: a finished run.
         progress: a progress bar for the plan's run, or None.
+        execution: where the plan's plant runs its periods (as :func:`simulate`'s).
     """
     if not res.scenario.faults or res.control.gamma is None:
         return res
     fault_free = res.scenario.with_overrides(faults=())
     dt, n = control_grid(fault_free, res.mode)
     period = None if (dt, n) == (res.dt_s, len(res.t_s)) else res.dt_s  # the run's own grid either way
-    plan = simulate(fault_free, res.mode, progress=progress, control_period_s=period)
+    plan = simulate(fault_free, res.mode, progress=progress, control_period_s=period, execution=execution)
     return replace(res, events={**res.events, "fault_free_gamma": plan.control.gamma})
